@@ -1,0 +1,83 @@
+"""Command line: ``eelenv solve | compare | bench`` (``python -m eelenv``).
+
+Heavy libraries are imported inside the commands that use them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+
+def _cmd_solve(args: argparse.Namespace) -> int:
+    from .posture import passive, proprioceptive, stability
+
+    solver = passive if args.kind == "passive" else proprioceptive
+    p = solver(args.drag, args.buoyancy)
+    print(p.summary())
+    if p.success and args.stability:
+        sp = stability(p)
+        print(f"  spectrum: leading eigenvalues {sp.eigenvalues[:4]} "
+              f"({'stable' if sp.stable else 'UNSTABLE'}; {sp.message})")
+    return 0 if p.success else 1
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .posture import passive, proprioceptive, stability
+
+    print(f"Default scene: Λ_D = {args.drag:g}, Λ_B = {args.buoyancy:g}")
+    print("(the controller comparison lands with the env and baselines; until then the"
+          " scene's equilibrium postures and their linear stability)")
+    rows = []
+    for name, solver in (("passive", passive), ("proprioceptive", proprioceptive)):
+        p = solver(args.drag, args.buoyancy)
+        sp = stability(p) if p.success else None
+        rows.append((name, p, sp))
+    print(f"{'posture':<16}{'θ(1)':>10}{'x(1)':>10}{'h/l':>10}{'l*/l':>10}"
+          f"{'Re λ₁':>12}  verdict")
+    for name, p, sp in rows:
+        verdict = "failed" if sp is None else ("stable" if sp.stable else "unstable")
+        lead = f"{sp.abscissa:12.4f}" if sp is not None else f"{'—':>12}"
+        print(f"{name:<16}{p.head_angle:10.4f}{p.head_x:10.4f}{p.head_height:10.4f}"
+              f"{p.effective_length:10.4f}{lead}  {verdict} [{p.branch}"
+              f"{'' if p.admissible else ', not admissible'}]")
+    return 0 if all(p.success for _, p, _ in rows) else 1
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import equilibrium as bench_eq
+
+    bench_eq.main(quick=args.quick)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="eelenv", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("solve", help="solve one equilibrium posture")
+    s.add_argument("kind", choices=["passive", "proprioceptive"])
+    s.add_argument("--drag", type=float, default=300.0)
+    s.add_argument("--buoyancy", type=float, default=0.0)
+    s.add_argument("--no-stability", dest="stability", action="store_false")
+    s.set_defaults(func=_cmd_solve)
+
+    c = sub.add_parser("compare", help="controller comparison on a scene (main job)")
+    c.add_argument("--drag", type=float, default=300.0)
+    c.add_argument("--buoyancy", type=float, default=0.0)
+    c.set_defaults(func=_cmd_compare)
+
+    b = sub.add_parser("bench", help="run time against error benchmarks")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.set_defaults(func=_cmd_bench)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ValueError as e:
+        print(f"eelenv: error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,432 @@
+"""Continuation of equilibrium postures in a load parameter.
+
+Two methods, both warm-started and adaptive:
+
+* ``"natural"`` — step the parameter, Newton from the previous posture. Stops,
+  and says so, at a fold (where the branch turns back) or a failure.
+* ``"arclength"`` — pseudo-arclength: parametrise the branch by its arc length in
+  (θ, Λ/Λ_ref) and follow it through folds, which are located and reported.
+
+Steps grow after easy corrections and shrink after hard ones or when θ moves by
+more than ``max_angle_step`` radians, so a step never hops silently to another
+branch. Every point carries its branch label (x(1) sign, SPEC §2.3) and its
+admissibility flag (SPEC §2.5); the :class:`Branch` says where either changes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import spectral
+from .equilibrium import DEFAULT_TOL, _newton, _Problem, _problem_for, passive, proprioceptive
+from .model import Load, check_finite
+from .result import Posture
+
+__all__ = ["Branch", "continuation"]
+
+Array = NDArray[np.float64]
+Parameter = Literal["drag", "buoyancy"]
+_PARAMETERS = ("drag", "buoyancy")
+_KINDS = ("passive", "proprioceptive")
+
+
+@dataclass
+class Branch:
+    """A branch of postures along one parameter, in the order they were found.
+
+    Attributes
+    ----------
+    parameter : str
+        Name of the continued parameter ("drag" or "buoyancy").
+    values : ndarray, shape (k,)
+        Parameter value at each point.
+    postures : list of Posture
+    label : str
+        Name of the sweep (e.g. ``"passive drag up"``).
+    folds : list of float
+        Parameter values where the branch turns back (arclength only; natural
+        continuation stops at the first one and reports it in ``message``).
+    success : bool
+        True when ``stop`` was reached.
+    message : str
+    """
+
+    parameter: str
+    postures: list[Posture] = field(default_factory=list)
+    label: str = ""
+    folds: list[float] = field(default_factory=list)
+    success: bool = False
+    message: str = ""
+    solve_time: float = 0.0
+    method: str = "natural"
+
+    def __len__(self) -> int:
+        return len(self.postures)
+
+    def __iter__(self) -> Iterator[Posture]:
+        return iter(self.postures)
+
+    def __getitem__(self, i: int) -> Posture:
+        return self.postures[i]
+
+    @property
+    def values(self) -> Array:
+        return np.array([p.params[self.parameter] for p in self.postures], dtype=float)
+
+    @property
+    def labels(self) -> list[str]:
+        """Per-point branch label: "forward" or "reclining"."""
+        return [p.branch for p in self.postures]
+
+    @property
+    def admissible(self) -> NDArray[np.bool_]:
+        return np.array([p.admissible for p in self.postures], dtype=bool)
+
+    def _changes(self, flags: Sequence[object]) -> list[float]:
+        v = self.values
+        return [0.5 * (v[i] + v[i + 1]) for i in range(len(flags) - 1)
+                if flags[i] != flags[i + 1]]
+
+    @property
+    def label_changes(self) -> list[float]:
+        """Parameter values (midpoints) where the forward/reclining label flips."""
+        return self._changes(self.labels)
+
+    @property
+    def admissibility_changes(self) -> list[float]:
+        """Parameter values (midpoints) where admissibility is lost or regained."""
+        return self._changes(list(self.admissible))
+
+    def table(self) -> dict[str, Array]:
+        """Columns for plotting or saving: one entry per point."""
+        return {
+            self.parameter: self.values,
+            "head_angle": np.array([p.head_angle for p in self]),
+            "head_x": np.array([p.head_x for p in self]),
+            "head_height": np.array([p.head_height for p in self]),
+            "effective_length": np.array([p.effective_length for p in self]),
+            "drag_force": np.array([p.drag_force for p in self]),
+            "admissible": self.admissible,
+        }
+
+
+def _start_posture(start: Posture | str, parameter: str, params: dict[str, Any],
+                   tol: float, n: int | None) -> Posture:
+    if isinstance(start, Posture):
+        if start.kind not in _KINDS:
+            raise ValueError(f"start must be a passive or proprioceptive Posture, got "
+                             f"kind={start.kind!r} (optimal postures continue in "
+                             "eelenv.posture.control)")
+        if not start.success:
+            raise ValueError(f"start posture did not converge: {start.message}")
+        if "tip" not in start.extra or "n" not in start.extra:
+            raise ValueError("start must come from the spectral solver (method='spectral')")
+        return start
+    if start not in _KINDS:
+        raise ValueError(f"start must be a Posture or one of {_KINDS}, got {start!r}")
+    kw = dict(params)
+    kw.setdefault("drag", 0.0)
+    if start == "passive":
+        kw.pop("tip_angle", None)
+        p = passive(**kw, tol=tol, n=n)
+    else:
+        p = proprioceptive(**kw, tol=tol, n=n)
+    if not p.success:
+        raise ValueError(f"could not solve the start posture: {p.message}")
+    return p
+
+
+def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
+                 method: Literal["natural", "arclength"] = "natural",
+                 step: float | None = None, min_step: float | None = None,
+                 max_step: float | None = None, max_points: int = 2000,
+                 max_angle_step: float = 0.2, scale: float | None = None,
+                 tol: float = DEFAULT_TOL, n: int | None = None, label: str | None = None,
+                 progress: bool = False, **params: float) -> Branch:
+    """Follow an equilibrium branch in ``parameter`` up (or down) to ``stop``.
+
+    Parameters
+    ----------
+    start : Posture or {"passive", "proprioceptive"}
+        First point, or the kind of posture to start from; then ``params``
+        (``drag=…, buoyancy=…, tip_angle=…``) give the starting values.
+    parameter : {"drag", "buoyancy"}
+        The parameter to vary (for proprioceptive postures: the rescaled Λ̄).
+    stop : float
+        Final value of the parameter.
+    method : {"natural", "arclength"}
+        Natural continuation stops at folds; pseudo-arclength follows them.
+    step, min_step, max_step : float, optional
+        Initial, smallest and largest step (parameter units for natural,
+        arclength units for arclength). Defaults scale with |stop − start|.
+    max_points : int
+        Safety cap on the number of points.
+    max_angle_step : float
+        Largest change of θ (rad, max over σ) accepted in one step.
+    scale : float, optional
+        Λ_ref of the arclength metric (parameter units equal to one radian of θ).
+    tol, n
+        Newton tolerance and Chebyshev resolution (default: that of the start).
+    label : str, optional
+        Name of the branch; defaults to ``"<kind> <parameter> up|down"``.
+    progress : bool
+        Show a tqdm progress bar over the parameter range.
+
+    Returns
+    -------
+    Branch
+        ``success`` tells whether ``stop`` was reached; failures and folds are in
+        ``message`` and ``folds``, never skipped silently.
+    """
+    if parameter not in _PARAMETERS:
+        raise ValueError(f"parameter must be one of {_PARAMETERS}, got {parameter!r}")
+    if method not in ("natural", "arclength"):
+        raise ValueError(f"method must be 'natural' or 'arclength', got {method!r}")
+    stop = check_finite(stop, "stop", nonnegative=(parameter == "drag"))
+    if not isinstance(max_points, int) or max_points < 2:
+        raise ValueError(f"max_points must be an integer ≥ 2, got {max_points!r}")
+    max_angle_step = check_finite(max_angle_step, "max_angle_step", nonnegative=True)
+    if n is not None:
+        n = spectral.check_resolution(n, "n")
+    known = {"drag", "buoyancy", "tip_angle"}
+    bad = set(params) - known
+    if bad:
+        raise ValueError(f"unknown parameter(s) {sorted(bad)}; expected {sorted(known)}")
+    t0 = time.perf_counter()
+    p0 = _start_posture(start, parameter, params, tol, n)
+    a = float(p0.params[parameter])
+    span = abs(stop - a)
+    kind = p0.kind
+    direction = "up" if stop >= a else "down"
+    branch = Branch(parameter=parameter, label=label or f"{kind} {parameter} {direction}",
+                    method=method, postures=[p0])
+    if span == 0.0:
+        branch.success, branch.message = True, "start equals stop"
+        return branch
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=span, desc=branch.label, unit=parameter, leave=False)
+    try:
+        if method == "natural":
+            _natural(branch, p0, parameter, stop, step=step, min_step=min_step,
+                     max_step=max_step, max_points=max_points, max_angle=max_angle_step,
+                     tol=tol, bar=bar)
+        else:
+            _arclength(branch, p0, parameter, stop, step=step, min_step=min_step,
+                       max_step=max_step, max_points=max_points, max_angle=max_angle_step,
+                       scale=scale, tol=tol, bar=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    branch.solve_time = time.perf_counter() - t0
+    return branch
+
+
+def _load_of(p: Posture, parameter: str, value: float) -> Load:
+    d = {"drag": p.drag, "buoyancy": p.buoyancy, parameter: value}
+    return Load(drag=d["drag"], buoyancy=d["buoyancy"])
+
+
+def _make_posture(problem: _Problem, u: Array, p_prev: Posture, parameter: str,
+                  value: float, iterations: int, residual: float, message: str) -> Posture:
+    params = dict(p_prev.params)
+    params[parameter] = float(value)
+    load = Load(drag=params["drag"], buoyancy=params["buoyancy"])
+    gain = params.get("gain")
+    return problem.posture(u, load, kind=p_prev.kind, params=params, success=True,
+                           message=message, status="converged", solve_time=0.0,
+                           iterations=iterations, residual=residual, gain=gain)
+
+
+def _refine_if_needed(problem: _Problem, u: Array, load: Load, tol: float
+                      ) -> tuple[_Problem, Array, bool]:
+    """Double the resolution while the Chebyshev tail of θ exceeds tol."""
+    while spectral.coefficient_tail(problem.theta(u)) > tol and problem.n < 512:
+        fine = _Problem(2 * problem.n, problem.tip, problem.tip_angle)
+        res = _newton(fine, problem.resample(u, fine.n), load, tol=tol)
+        if not res.converged:
+            return problem, u, False
+        problem, u = fine, res.u
+    return problem, u, True
+
+
+def _natural(branch: Branch, p0: Posture, parameter: str, stop: float, *,
+             step: float | None, min_step: float | None, max_step: float | None,
+             max_points: int, max_angle: float, tol: float, bar: Any) -> None:
+    a = float(p0.params[parameter])
+    span = abs(stop - a)
+    sgn = 1.0 if stop > a else -1.0
+    h = step if step is not None else span / 50
+    h_min = min_step if min_step is not None else span * 1e-7
+    h_max = max_step if max_step is not None else span / 10
+    problem = _problem_for(p0)
+    u = np.asarray(p0.extra["unknown"], dtype=float)
+    lam, last = a, p0
+    while len(branch.postures) < max_points:
+        h = min(h, abs(stop - lam))
+        lam_new = stop if abs(stop - lam) <= h * (1 + 1e-12) else lam + sgn * h
+        load = _load_of(last, parameter, lam_new)
+        res = _newton(problem, u, load, tol=tol)
+        jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(u))))
+        if res.converged and jump <= max_angle:
+            problem, u_ok, refined = _refine_if_needed(problem, res.u, load, tol)
+            if refined:
+                u = u_ok
+                last = _make_posture(problem, u, last, parameter, lam_new, res.iterations,
+                                     res.residual, res.message)
+                branch.postures.append(last)
+                if bar is not None:
+                    bar.update(abs(lam_new - lam))
+                lam = lam_new
+                if lam == stop:
+                    branch.success = True
+                    branch.message = f"reached {parameter}={stop:g} in {len(branch) - 1} steps"
+                    return
+                if res.iterations <= 3 and jump < 0.5 * max_angle:
+                    h = min(h * 1.6, h_max)
+                continue
+        h *= 0.5
+        if h < h_min:
+            why = res.message if not res.converged else f"θ jumped by {jump:.3g} rad"
+            branch.message = (f"stopped at {parameter}={lam:.8g}: the branch does not "
+                              f"continue with natural steps (a fold? use "
+                              f"method='arclength'); last attempt: {why}")
+            branch.folds.append(lam) if not res.converged else None
+            return
+    branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
+
+
+def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
+               step: float | None, min_step: float | None, max_step: float | None,
+               max_points: int, max_angle: float, scale: float | None, tol: float,
+               bar: Any) -> None:
+    a = float(p0.params[parameter])
+    span = abs(stop - a)
+    sgn = 1.0 if stop > a else -1.0
+    lam_ref = scale if scale is not None else max(1.0, span / 10)
+    problem = _problem_for(p0)
+    u = np.asarray(p0.extra["unknown"], dtype=float)
+    lam, last = a, p0
+    lo, hi = min(a, stop), max(a, stop)
+
+    def metric(pr: _Problem) -> Array:
+        A = _operators_theta(pr)
+        w = spectral.quadrature_weights(pr.n)
+        m = pr.size
+        W = np.zeros((m + 1, m + 1))
+        W[:m, :m] = A.T @ (w[:, None] * A)
+        W[m, m] = 1.0 / lam_ref**2
+        return W
+
+    def bordered(pr: _Problem, uu: Array, ll: float, t: Array, W: Array) -> Array:
+        load = _load_of(last, parameter, ll)
+        J = pr.jacobian(uu, load)
+        g_l = pr.dparam(uu, parameter)
+        top = np.column_stack([J, g_l])
+        return np.vstack([top, (W @ t)[None, :]])
+
+    W = metric(problem)
+    # Initial tangent: the natural direction.
+    load0 = _load_of(last, parameter, lam)
+    du = np.linalg.solve(problem.jacobian(u, load0), -problem.dparam(u, parameter) * sgn)
+    t = np.append(du, sgn)
+    t /= math.sqrt(t @ W @ t)
+    h = step if step is not None else 0.5
+    h_min = min_step if min_step is not None else 1e-6
+    h_max = max_step if max_step is not None else 5.0
+    while len(branch.postures) < max_points:
+        zp = np.append(u, lam) + h * t
+        z = zp.copy()
+        ok = False
+        its = 0
+        for its in range(1, 16):  # noqa: B007 - its is reported below
+            uu, ll = z[:-1], z[-1]
+            load = _load_of(last, parameter, ll)
+            G = np.append(problem.residual(uu, load), t @ W @ (z - zp))
+            if not np.all(np.isfinite(G)):
+                break
+            try:
+                dz = np.linalg.solve(bordered(problem, uu, ll, t, W), -G)
+            except np.linalg.LinAlgError:
+                break
+            z = z + dz
+            if np.linalg.norm(dz, np.inf) <= tol * (1 + np.linalg.norm(z, np.inf)):
+                ok = True
+                break
+        jump = float(np.max(np.abs(problem.theta(z[:-1]) - problem.theta(u)))) if ok else math.inf
+        if not ok or jump > max_angle:
+            h *= 0.5
+            if h < h_min:
+                branch.message = (f"arclength continuation stalled at {parameter}={lam:.8g} "
+                                  f"(step below {h_min:g})")
+                return
+            continue
+        u_new, lam_new = z[:-1], float(z[-1])
+        # New tangent, oriented along the old one.
+        B = bordered(problem, u_new, lam_new, t, W)
+        rhs = np.zeros(B.shape[0])
+        rhs[-1] = 1.0
+        t_new = np.linalg.solve(B, rhs)
+        t_new /= math.sqrt(t_new @ W @ t_new)
+        if t_new @ W @ t < 0:
+            t_new = -t_new
+        if t_new[-1] * t[-1] < 0:  # λ-component changed sign: a fold in between
+            branch.folds.append(0.5 * (lam + lam_new))
+        crossed = (lam_new - stop) * sgn >= 0
+        left = lam_new < lo - 1e-12 * (1 + abs(lo)) or lam_new > hi + 1e-12 * (1 + abs(hi))
+        if crossed:
+            # Land exactly on stop with a natural solve from the interpolated state.
+            f = (stop - lam) / (lam_new - lam)
+            guess = u + f * (u_new - u)
+            load = _load_of(last, parameter, stop)
+            res = _newton(problem, guess, load, tol=tol)
+            if res.converged:
+                last = _make_posture(problem, res.u, last, parameter, stop, res.iterations,
+                                     res.residual, res.message)
+                branch.postures.append(last)
+                if bar is not None:
+                    bar.update(max(0.0, abs(stop - lam)))
+                branch.success = True
+                branch.message = (f"reached {parameter}={stop:g} in {len(branch) - 1} steps"
+                                  f" through {len(branch.folds)} fold(s)")
+                return
+            h *= 0.5
+            continue
+        load = _load_of(last, parameter, lam_new)
+        problem2, u_ref, refined = _refine_if_needed(problem, u_new, load, tol)
+        if problem2.n != problem.n:
+            # Resolution changed: restart the tangent on the new grid.
+            problem, u_new = problem2, u_ref
+            W = metric(problem)
+            du = np.linalg.solve(problem.jacobian(u_new, load),
+                                 -problem.dparam(u_new, parameter) * np.sign(t[-1] or sgn))
+            t_new = np.append(du, np.sign(t[-1] or sgn))
+            t_new /= math.sqrt(t_new @ W @ t_new)
+        last = _make_posture(problem, u_new, last, parameter, lam_new, its, 0.0,
+                             f"pseudo-arclength corrector: {its} iterations")
+        branch.postures.append(last)
+        if bar is not None:
+            bar.update(max(0.0, (lam_new - lam) * sgn))
+        u, lam, t = u_new, lam_new, t_new
+        if left:
+            branch.message = (f"the branch left the range [{lo:g}, {hi:g}] at "
+                              f"{parameter}={lam:.8g} after {len(branch.folds)} fold(s)")
+            return
+        if its <= 3 and jump < 0.5 * max_angle:
+            h = min(1.5 * h, h_max)
+    branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
+
+
+def _operators_theta(problem: _Problem) -> Array:
+    from .model import integral_operators
+
+    return integral_operators(problem.n, problem.tip)[0]

@@ -1,0 +1,483 @@
+"""Equilibrium shapes: the passive filament and the proprioceptive feedback law.
+
+Both solve the shape equation (E) of :mod:`eelenv.posture.model`,
+
+    θ''' = F(θ; Λ) = Λ_B cos θ − Λ_D sin²θ,   θ(0) = π/2,  θ''(1) = 0,
+
+closed at the tip by either
+
+* ``"free"`` — θ'(1) = 0, no tip moment (passive filament, SPEC §2.1), or
+* ``"angle"`` — θ(1) = θ_tip, the head held at an angle (the proprioceptive
+  "forward-facing" conditions with θ_tip = π, SPEC §2.2, where Λ is the rescaled
+  Λ̄ = Λ B_p/(B_p + B_a)).
+
+Default method (``"spectral"``): the unknown is w = θ''' on n + 1 Chebyshev nodes,
+integrated with the boundary conditions built in::
+
+    θ'' = −R w,   θ' = c + R R w,   θ = π/2 + c σ + Q R R w,
+
+(Q integrates from the base, R to the tip; c = θ'(1) is 0 for a free tip and an
+unknown fixed by θ(1) = θ_tip otherwise), and Newton's method solves
+w − F(θ(w)) = 0. The Jacobian I − diag(F'(θ)) ∂θ/∂w is a compact perturbation of
+the identity, so the iteration is well conditioned at any resolution. The
+resolution doubles until the Chebyshev tail of θ is below ``tol``.
+
+Cross-check (``method="solve_bvp"``): :func:`scipy.integrate.solve_bvp` on the
+first-order system (θ, θ', θ'').
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import spectral
+from .model import BASE_ANGLE, Load, check_finite
+from .model import integral_operators as _operators
+from .result import Posture, SolverError
+
+__all__ = ["passive", "proprioceptive", "equilibrium", "DEFAULT_TOL"]
+
+Array = NDArray[np.float64]
+Tip = Literal["free", "angle"]
+Method = Literal["spectral", "solve_bvp"]
+
+#: Default accuracy target (Chebyshev tail of θ and Newton residual scale).
+DEFAULT_TOL = 1e-11
+_START_RESOLUTION = 24
+_MAX_AUTO_RESOLUTION = 512
+#: Largest change of θ (rad) accepted in one continuation step.
+_MAX_ANGLE_STEP = 0.3
+
+
+# ----------------------------------------------------------------------------------
+# The discrete problem
+# ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Problem:
+    """Residual and Jacobian of the collocated shape equation at resolution n."""
+
+    n: int
+    tip: Tip
+    tip_angle: float
+
+    @property
+    def size(self) -> int:
+        return self.n + 1 + (self.tip == "angle")
+
+    def theta(self, u: Array) -> Array:
+        return BASE_ANGLE + _operators(self.n, self.tip)[0] @ u
+
+    def residual(self, u: Array, load: Load) -> Array:
+        th = self.theta(u)
+        g = u[: self.n + 1] - load.force(th)
+        if self.tip == "angle":
+            g = np.append(g, th[-1] - self.tip_angle)
+        return g
+
+    def jacobian(self, u: Array, load: Load) -> Array:
+        A = _operators(self.n, self.tip)[0]
+        th = self.theta(u)
+        J = -load.dforce(th)[:, None] * A
+        J[:, : self.n + 1] += np.eye(self.n + 1)
+        if self.tip == "angle":
+            J = np.vstack([J, A[-1]])
+        return J
+
+    def dparam(self, u: Array, name: str) -> Array:
+        """∂G/∂Λ for a load parameter (the residual is linear in Λ)."""
+        g = -Load.dforce_dparam(self.theta(u), name)
+        if self.tip == "angle":
+            g = np.append(g, 0.0)
+        return g
+
+    def zero_load_guess(self) -> Array:
+        """The exact solution at zero load: upright, or a uniform arc to θ_tip."""
+        u = np.zeros(self.size)
+        if self.tip == "angle":
+            u[-1] = self.tip_angle - BASE_ANGLE
+        return u
+
+    def resample(self, u: Array, n_new: int) -> Array:
+        """Interpolate the unknown to another resolution."""
+        w = spectral.interpolate(u[: self.n + 1], spectral.nodes(n_new))
+        return np.append(w, u[self.n + 1:]) if self.tip == "angle" else w
+
+    def posture(self, u: Array, load: Load, *, kind: str, params: dict[str, Any],
+                success: bool, message: str, status: str, solve_time: float,
+                iterations: int, residual: float, gain: float | None) -> Posture:
+        n = self.n
+        A, Ak = _operators(n, self.tip)
+        s = spectral.nodes(n)
+        Q = spectral.integration_matrix(n)
+        th = BASE_ANGLE + A @ u
+        ka = Ak @ u
+        x = Q @ np.cos(th)
+        y = Q @ np.sin(th)
+        moment = gain * ka if gain is not None else None
+        cols = [th, ka, x, y] + ([moment] if moment is not None else [])
+        table = np.column_stack(cols)
+
+        def interpolant(sq: Array, _t: Array = table, _n: int = n) -> Array:
+            return spectral.interpolation_matrix(_n, sq) @ _t
+
+        return Posture(
+            sigma=s, theta=th, kappa=ka, x=x, y=y, moment=moment, kind=kind,
+            params=params, success=success, message=message, status=status,
+            solve_time=solve_time, iterations=iterations, residual=residual,
+            method=f"spectral(n={n})",
+            extra={"quadrature": spectral.quadrature_weights(n), "n": n,
+                   "unknown": u.copy(), "tip": self.tip, "tail": spectral.coefficient_tail(th)},
+            _interpolant=interpolant,
+        )
+
+
+@dataclass
+class _NewtonResult:
+    u: Array
+    converged: bool
+    iterations: int
+    residual: float
+    message: str
+
+
+def _newton(problem: _Problem, u0: Array, load: Load, *, tol: float,
+            maxiter: int = 50) -> _NewtonResult:
+    """Damped Newton on the collocated equations.
+
+    Converged when the update is below ``tol`` relative to the size of u (after at
+    least one step) and the residual is small; the step is halved while the
+    residual norm grows (Armijo-style backtracking), so a poor guess fails
+    visibly instead of wandering.
+    """
+    u = np.array(u0, dtype=float)
+    g = problem.residual(u, load)
+    gnorm = float(np.linalg.norm(g, np.inf))
+    scale = 1.0 + load.drag + abs(load.buoyancy)
+    if not np.isfinite(gnorm):
+        return _NewtonResult(u, False, 0, gnorm, "non-finite residual at the initial guess")
+    for it in range(1, maxiter + 1):
+        try:
+            du = np.linalg.solve(problem.jacobian(u, load), -g)
+        except np.linalg.LinAlgError:
+            return _NewtonResult(u, False, it, gnorm, "singular Jacobian (at a fold?)")
+        lam = 1.0
+        while True:
+            u_new = u + lam * du
+            g_new = problem.residual(u_new, load)
+            gn_new = float(np.linalg.norm(g_new, np.inf))
+            if np.isfinite(gn_new) and (gn_new <= (1 - 1e-4 * lam) * gnorm
+                                        or gn_new <= 1e3 * tol * scale):
+                break
+            lam *= 0.5
+            if lam < 1e-4:
+                return _NewtonResult(u, False, it, gnorm,
+                                     "line search failed: no descent from this guess")
+        u, g, gnorm = u_new, g_new, gn_new
+        step = lam * float(np.linalg.norm(du, np.inf))
+        if step <= tol * (1.0 + float(np.linalg.norm(u, np.inf))) and gnorm <= 1e3 * tol * scale:
+            return _NewtonResult(u, True, it, gnorm, f"converged in {it} Newton iterations")
+    return _NewtonResult(u, False, maxiter, gnorm, f"no convergence in {maxiter} iterations")
+
+
+# ----------------------------------------------------------------------------------
+# Public solvers
+# ----------------------------------------------------------------------------------
+def _check_tip(tip: object) -> Tip:
+    if tip not in ("free", "angle"):
+        raise ValueError(f"tip must be 'free' or 'angle', got {tip!r}")
+    return tip  # type: ignore[return-value]
+
+
+def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
+    """Turn a guess (None, Posture, or θ samples) into the unknown u."""
+    if guess is None:
+        return None
+    if isinstance(guess, Posture):
+        u = guess.extra.get("unknown")
+        n_old = guess.extra.get("n")
+        if u is not None and guess.extra.get("tip") == problem.tip:
+            if n_old == problem.n:
+                return np.array(u, dtype=float)
+            return _Problem(int(n_old), problem.tip, problem.tip_angle).resample(
+                np.asarray(u), problem.n)
+        th = guess.at(spectral.nodes(problem.n)).theta
+    else:
+        th = np.asarray(guess, dtype=float)
+        if th.ndim != 1 or th.size < 2:
+            raise ValueError("guess must be a Posture or a 1-D array of θ samples")
+        th = np.interp(spectral.nodes(problem.n), np.linspace(0, 1, th.size), th)
+    # Least-squares fit of u to the sampled θ (the map u -> θ is linear).
+    A = _operators(problem.n, problem.tip)[0]
+    u, *_ = np.linalg.lstsq(A, th - BASE_ANGLE, rcond=None)
+    return u
+
+
+def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
+                n: int | None = None, tol: float = DEFAULT_TOL, guess: object = None,
+                method: Method = "spectral", kind: str = "equilibrium",
+                gain: float | None = None, params: dict[str, Any] | None = None,
+                raise_on_failure: bool = False, bvp_nodes: int = 200) -> Posture:
+    """Solve θ''' = F(θ; Λ) with the base upright and a free or angled tip.
+
+    Parameters
+    ----------
+    load : Load
+        Drag and buoyancy (already rescaled by the caller where that applies).
+    tip : {"free", "angle"}
+        Tip condition besides θ''(1) = 0: θ'(1) = 0 or θ(1) = ``tip_angle``.
+    n : int, optional
+        Chebyshev resolution; by default it doubles from 24 until the Chebyshev
+        tail of θ is below ``tol`` (up to 512).
+    tol : float
+        Accuracy target: Newton update and Chebyshev tail (spectral) or the
+        ``tol`` of :func:`scipy.integrate.solve_bvp`.
+    guess : Posture or array_like, optional
+        Starting shape. Without one, Newton starts from the exact zero-load
+        solution and, if that fails, follows the load up from zero (homotopy).
+    method : {"spectral", "solve_bvp"}
+    raise_on_failure : bool
+        Raise :class:`SolverError` instead of returning ``success=False``.
+    """
+    tip = _check_tip(tip)
+    tip_angle = check_finite(tip_angle, "tip_angle")
+    tol = check_finite(tol, "tol", nonnegative=True)
+    if not 0 < tol < 1:
+        raise ValueError(f"tol must be in (0, 1), got {tol!r}")
+    if method not in ("spectral", "solve_bvp"):
+        raise ValueError(f"method must be 'spectral' or 'solve_bvp', got {method!r}")
+    if n is not None:
+        n = spectral.check_resolution(n, "n")
+    params = dict(params or {"drag": load.drag, "buoyancy": load.buoyancy})
+    t0 = time.perf_counter()
+    if method == "solve_bvp":
+        result = _solve_bvp(load, tip, tip_angle, tol=tol, guess=guess, kind=kind,
+                            gain=gain, params=params, nodes=bvp_nodes)
+    else:
+        result = _solve_spectral(load, tip, tip_angle, n=n, tol=tol, guess=guess,
+                                 kind=kind, gain=gain, params=params)
+    result = result.replace(solve_time=time.perf_counter() - t0)
+    if raise_on_failure and not result.success:
+        raise SolverError(f"{kind} solve failed: {result.message}", result)
+    return result
+
+
+def _solve_spectral(load: Load, tip: Tip, tip_angle: float, *, n: int | None,
+                    tol: float, guess: object, kind: str, gain: float | None,
+                    params: dict[str, Any]) -> Posture:
+    auto = n is None
+    # Boundary layers have width ~ Λ^{-1/3}: start finer for large loads.
+    scale = load.drag + abs(load.buoyancy)
+    n_cur = (_START_RESOLUTION * (1 if scale < 50 else 2 if scale < 2000 else 4)
+             if auto else int(n))  # type: ignore[arg-type]
+    if auto and isinstance(guess, Posture) and guess.extra.get("n"):
+        n_cur = max(n_cur, int(guess.extra["n"]))
+    problem = _Problem(n_cur, tip, tip_angle)
+    u0 = _initial_unknown(problem, guess)
+    total_it = 0
+    note = ""
+    res = None
+    if u0 is not None:
+        res = _newton(problem, u0, load, tol=tol)
+        total_it += res.iterations
+    if res is None or not res.converged:
+        res0 = _newton(problem, problem.zero_load_guess(), load, tol=tol)
+        total_it += res0.iterations
+        while not res0.converged:
+            res0, k = _homotopy(problem, load, tol=tol)
+            total_it += res0.iterations
+            note = f" (reached by continuation from zero load in {k} steps)"
+            if res0.converged or not auto or problem.n >= 4 * _START_RESOLUTION * 2:
+                break
+            problem = _Problem(2 * problem.n, tip, tip_angle)  # retry finer
+        res = res0
+    while res.converged and auto:
+        tail = spectral.coefficient_tail(problem.theta(res.u))
+        if tail <= tol or problem.n >= _MAX_AUTO_RESOLUTION:
+            if tail > tol:
+                note += f"; resolution capped at n={problem.n} (Chebyshev tail {tail:.1e})"
+            break
+        u_next = problem.resample(res.u, 2 * problem.n)
+        problem = _Problem(2 * problem.n, tip, tip_angle)
+        res = _newton(problem, u_next, load, tol=tol)
+        total_it += res.iterations
+    status = "converged" if res.converged else "failed"
+    return problem.posture(res.u, load, kind=kind, params=params, success=res.converged,
+                           message=res.message + note, status=status, solve_time=0.0,
+                           iterations=total_it, residual=res.residual, gain=gain)
+
+
+def _homotopy(problem: _Problem, load: Load, *, tol: float) -> tuple[_NewtonResult, int]:
+    """Follow the load t·Λ up from near zero to t = 1 (used when Newton fails).
+
+    Steps are geometric in t (the shapes change on the scale Λ^{1/3}), grow after
+    easy steps and shrink after failures or large shape changes, so the path
+    stays on the branch connected to the zero-load solution.
+    """
+    u = problem.zero_load_guess()
+    scale = load.drag + abs(load.buoyancy)
+    t = 0.0
+    t_next = min(1.0, 1.0 / max(scale, 1.0))
+    ratio, k, its = 2.0, 0, 0
+    last = _NewtonResult(u, False, 0, math.inf, "homotopy did not start")
+    while k < 5000:
+        k += 1
+        res = _newton(problem, u, load.scaled(t_next), tol=tol)
+        its += res.iterations
+        jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(u))))
+        if res.converged and jump <= _MAX_ANGLE_STEP:
+            u, t, last = res.u, t_next, res
+            if t >= 1.0:
+                last.iterations = its
+                return last, k
+            ratio = min(ratio * 1.5, 4.0) if res.iterations <= 4 else ratio
+            t_next = min(1.0, t * ratio) if t > 0 else min(1.0, t_next * ratio)
+        else:
+            ratio = 1.0 + 0.5 * (ratio - 1.0)
+            t_next = t * ratio if t > 0 else 0.5 * t_next
+            if ratio < 1.0 + 1e-6:
+                why = res.message if not res.converged else "shape jumped"
+                return (_NewtonResult(u, False, its, res.residual,
+                                      f"homotopy stalled at {t:.6g} of the load "
+                                      f"(a fold?): {why}"), k)
+    return _NewtonResult(u, False, its, last.residual, "homotopy: too many steps"), k
+
+
+def _solve_bvp(load: Load, tip: Tip, tip_angle: float, *, tol: float, guess: object,
+               kind: str, gain: float | None, params: dict[str, Any],
+               nodes: int) -> Posture:
+    from scipy.integrate import solve_bvp
+
+    def rhs(s: Array, Y: Array) -> Array:
+        return np.vstack([Y[1], Y[2], load.force(Y[0])])
+
+    def bc(ya: Array, yb: Array) -> Array:
+        third = yb[1] if tip == "free" else yb[0] - tip_angle
+        return np.array([ya[0] - BASE_ANGLE, yb[2], third])
+
+    s = np.linspace(0.0, 1.0, nodes)
+    if isinstance(guess, Posture):
+        smp = guess.at(s)
+        D = None
+        th, ka = smp.theta, smp.kappa
+        D = np.gradient(ka, s)
+        Y0 = np.vstack([th, ka, D])
+    else:
+        if guess is not None:
+            th = np.interp(s, np.linspace(0, 1, len(guess)), np.asarray(guess, float))  # type: ignore[arg-type]
+        elif tip == "free":
+            th = np.full_like(s, BASE_ANGLE)
+        else:
+            th = BASE_ANGLE + (tip_angle - BASE_ANGLE) * s
+        ka = np.gradient(th, s)
+        Y0 = np.vstack([th, ka, np.gradient(ka, s)])
+    sol = solve_bvp(rhs, bc, s, Y0, tol=tol, max_nodes=200000, bc_tol=tol)
+    sg = sol.x
+    th, ka = sol.y[0], sol.y[1]
+    # Centreline by integrating the dense (quartic) interpolant with Gauss points.
+    from scipy.integrate import cumulative_trapezoid
+
+    fine = np.linspace(0.0, 1.0, max(20 * sg.size, 4001))
+    thf = sol.sol(fine)[0]
+    xf = cumulative_trapezoid(np.cos(thf), fine, initial=0.0)
+    yf = cumulative_trapezoid(np.sin(thf), fine, initial=0.0)
+    x = np.interp(sg, fine, xf)
+    y = np.interp(sg, fine, yf)
+    moment = gain * ka if gain is not None else None
+
+    def interpolant(sq: Array) -> Array:
+        Y = sol.sol(sq)
+        cols = [Y[0], Y[1], np.interp(sq, fine, xf), np.interp(sq, fine, yf)]
+        if gain is not None:
+            cols.append(gain * Y[1])
+        return np.column_stack(cols)
+
+    status = "converged" if sol.status == 0 else f"solve_bvp status {sol.status}"
+    return Posture(
+        sigma=sg, theta=th, kappa=ka, x=x, y=y, moment=moment, kind=kind, params=params,
+        success=bool(sol.success), message=str(sol.message), status=status,
+        iterations=int(sol.niter), residual=float(np.max(sol.rms_residuals)),
+        method=f"solve_bvp(tol={tol:g})", extra={"tip": tip}, _interpolant=interpolant,
+    )
+
+
+def passive(drag: float, buoyancy: float = 0.0, *, n: int | None = None,
+            tol: float = DEFAULT_TOL, guess: object = None, method: Method = "spectral",
+            raise_on_failure: bool = False) -> Posture:
+    """Passive filament (M = 0, SPEC §2.1): θ''' = Λ_B cos θ − Λ_D sin²θ,
+    θ(0) = π/2, θ'(1) = 0, θ''(1) = 0.
+
+    Parameters
+    ----------
+    drag : float
+        Λ_D ≥ 0.
+    buoyancy : float
+        Λ_B (negative = heavier than water).
+    n, tol, guess, method, raise_on_failure
+        See :func:`equilibrium`.
+
+    Returns
+    -------
+    Posture
+        ``kind="passive"``; check ``success``.
+
+    Examples
+    --------
+    >>> p = passive(100.0)
+    >>> p.success, round(p.effective_length, 4)  # doctest: +SKIP
+    """
+    load = Load(drag=drag, buoyancy=buoyancy)
+    return equilibrium(load, tip="free", n=n, tol=tol, guess=guess, method=method,
+                       kind="passive", raise_on_failure=raise_on_failure,
+                       params={"drag": load.drag, "buoyancy": load.buoyancy})
+
+
+def proprioceptive(drag: float, buoyancy: float = 0.0, *, gain: float | None = None,
+                   tip_angle: float = math.pi, n: int | None = None,
+                   tol: float = DEFAULT_TOL, guess: object = None,
+                   method: Method = "spectral", raise_on_failure: bool = False) -> Posture:
+    """Proprioceptive feedback M = B_a κ (SPEC §2.2) with forward-facing BCs.
+
+    The law only rescales the load, so this solves (E) for the *rescaled*
+    parameters Λ̄ = Λ B_p/(B_p + B_a) — ``drag`` and ``buoyancy`` are Λ̄_D and
+    Λ̄_B — with θ(0) = π/2, θ''(1) = 0, θ(1) = ``tip_angle`` (π: head upstream).
+
+    Parameters
+    ----------
+    drag, buoyancy : float
+        Λ̄_D ≥ 0 and Λ̄_B.
+    gain : float, optional
+        B_a/B_p. When given, ``moment`` = gain·κ (in units of B_p/l) is filled in.
+        It does not change the shape, which depends on Λ̄ only.
+    tip_angle : float
+        θ(1), π by default.
+
+    Returns
+    -------
+    Posture
+        ``kind="proprioceptive"``. At larger drag there are several solutions
+        and folds; follow them with :func:`eelenv.posture.continuation`.
+    """
+    load = Load(drag=drag, buoyancy=buoyancy)
+    if gain is not None:
+        gain = check_finite(gain, "gain", nonnegative=True)
+    params: dict[str, Any] = {"drag": load.drag, "buoyancy": load.buoyancy,
+                              "tip_angle": float(tip_angle)}
+    if gain is not None:
+        params["gain"] = gain
+    return equilibrium(load, tip="angle", tip_angle=tip_angle, n=n, tol=tol, guess=guess,
+                       method=method, kind="proprioceptive", gain=gain, params=params,
+                       raise_on_failure=raise_on_failure)
+
+
+def _problem_for(posture: Posture) -> _Problem:
+    """The discrete problem a spectral posture was solved on (for continuation)."""
+    tip = posture.extra.get("tip", "free")
+    return _Problem(int(posture.extra["n"]), tip,
+                    float(posture.params.get("tip_angle", math.pi)))
+

@@ -1,0 +1,196 @@
+"""The :class:`Posture` result object returned by every posture solver."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Posture", "PostureSample", "SolverError", "branch_label", "is_admissible"]
+
+Array = NDArray[np.float64]
+
+
+class SolverError(RuntimeError):
+    """Raised by a solver called with ``raise_on_failure=True`` when it fails."""
+
+    def __init__(self, message: str, result: Posture | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+class PostureSample(NamedTuple):
+    """Fields of a posture evaluated at given σ (each an array like σ)."""
+
+    sigma: Array
+    theta: Array
+    kappa: Array
+    x: Array
+    y: Array
+    moment: Array | None
+
+
+def branch_label(head_x: float) -> str:
+    """SPEC §2.3: forward-leaning when x(1) < 0, reclining when x(1) > 0."""
+    return "forward" if head_x < 0 else "reclining"
+
+
+def is_admissible(theta: Array, y: Array, tol: float = 1e-9) -> tuple[bool, str]:
+    """SPEC §2.5: no part below the seabed and no loop. Returns (flag, reason)."""
+    reasons = []
+    if np.min(y) < -tol:
+        reasons.append(f"part of the body below the seabed (min y = {np.min(y):.3g})")
+    lo, hi = float(np.min(theta)), float(np.max(theta))
+    if lo < -math.pi / 2 - tol or hi > 3 * math.pi / 2 + tol:
+        reasons.append(f"looped (θ spans [{lo:.3g}, {hi:.3g}], beyond [−π/2, 3π/2])")
+    return (not reasons), "; ".join(reasons)
+
+
+@dataclass(frozen=True, eq=False)
+class Posture:
+    """An equilibrium or optimal posture, ordered from base (σ = 0) to head (σ = 1).
+
+    Attributes
+    ----------
+    sigma, theta, kappa, x, y : ndarray, shape (m,)
+        Arc length (both ends included), tangent angle, curvature θ', centreline.
+    moment, control : ndarray, shape (m,) or None
+        Active moment M (scaled by B_p/l) and control u = M'' where they apply.
+    kind : str
+        ``"passive"``, ``"proprioceptive"`` or ``"optimal"``.
+    params : dict
+        The parameters it was solved for (drag, buoyancy, …).
+    success, status, message :
+        Whether the solver converged, a short status code and a readable message.
+        A posture with ``success=False`` is the solver's last iterate, not a solution.
+    solve_time : float
+        Wall time of the solve in seconds.
+    iterations : int
+        Newton or Ipopt iterations.
+    cost, running_cost, terminal_cost : float or None
+        J, ∫ j_R dσ and the terminal part, for optimal postures.
+    residual : float
+        Final residual norm of the discrete equations.
+    method : str
+        Which discretisation/solver produced it.
+    """
+
+    sigma: Array
+    theta: Array
+    kappa: Array
+    x: Array
+    y: Array
+    kind: str
+    params: Mapping[str, Any]
+    success: bool
+    message: str
+    status: str = "converged"
+    solve_time: float = 0.0
+    iterations: int = 0
+    moment: Array | None = None
+    control: Array | None = None
+    cost: float | None = None
+    running_cost: float | None = None
+    terminal_cost: float | None = None
+    residual: float = math.nan
+    method: str = ""
+    extra: Mapping[str, Any] = field(default_factory=dict, repr=False)
+    _interpolant: Callable[[Array], Array] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        for name in ("sigma", "theta", "kappa", "x", "y", "moment", "control"):
+            v = getattr(self, name)
+            if v is not None:
+                a = np.asarray(v, dtype=float)
+                a.setflags(write=False)
+                object.__setattr__(self, name, a)
+
+    # -- derived quantities (SPEC §2.1) ----------------------------------------------
+    @property
+    def drag(self) -> float:
+        return float(self.params.get("drag", 0.0))
+
+    @property
+    def buoyancy(self) -> float:
+        return float(self.params.get("buoyancy", 0.0))
+
+    @property
+    def effective_length(self) -> float:
+        """l*/l = ∫₀¹ sin²θ dσ."""
+        return float(self._integrate(np.sin(self.theta) ** 2))
+
+    @property
+    def drag_force(self) -> float:
+        """Λ_D ∫₀¹ sin²θ dσ."""
+        return self.drag * self.effective_length
+
+    @property
+    def head_height(self) -> float:
+        """h/l = y(1)."""
+        return float(self.y[-1])
+
+    @property
+    def head_x(self) -> float:
+        """x(1): negative for forward-leaning postures, positive for reclining."""
+        return float(self.x[-1])
+
+    @property
+    def head_angle(self) -> float:
+        """θ(1)."""
+        return float(self.theta[-1])
+
+    @property
+    def branch(self) -> str:
+        """``"forward"`` (x(1) < 0) or ``"reclining"`` (x(1) > 0), SPEC §2.3."""
+        return branch_label(self.head_x)
+
+    @property
+    def admissible(self) -> bool:
+        """False when part of the body is below the seabed or looped (SPEC §2.5)."""
+        return is_admissible(self.theta, self.y)[0]
+
+    @property
+    def admissibility(self) -> str:
+        """Why the posture is not admissible ('' when it is)."""
+        return is_admissible(self.theta, self.y)[1]
+
+    # -- evaluation ------------------------------------------------------------------
+    def at(self, s: float | Array) -> PostureSample:
+        """Evaluate θ, κ, x, y (and M) at arbitrary σ ∈ [0, 1]."""
+        s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+        if np.any(~np.isfinite(s_arr)) or np.any(s_arr < 0) or np.any(s_arr > 1):
+            raise ValueError("s must lie in [0, 1]")
+        if self._interpolant is not None:
+            vals = self._interpolant(s_arr)
+        else:
+            cols = [self.theta, self.kappa, self.x, self.y]
+            if self.moment is not None:
+                cols.append(self.moment)
+            vals = np.column_stack([np.interp(s_arr, self.sigma, c) for c in cols])
+        moment = vals[:, 4] if vals.shape[1] > 4 else None
+        return PostureSample(s_arr, vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3], moment)
+
+    def _integrate(self, f: Array) -> float:
+        q = self.extra.get("quadrature")
+        if q is not None:
+            return float(np.dot(q, f))
+        return float(np.trapezoid(f, self.sigma))
+
+    def replace(self, **changes: Any) -> Posture:
+        return replace(self, **changes)
+
+    def summary(self) -> str:
+        """One line: kind, parameters, derived quantities and status."""
+        p = ", ".join(f"{k}={v:g}" for k, v in self.params.items() if isinstance(v, (int, float)))
+        flag = "" if self.admissible else " NOT ADMISSIBLE"
+        s = (f"{self.kind}({p}): θ(1)={self.head_angle:.6f} x(1)={self.head_x:.6f} "
+             f"h/l={self.head_height:.6f} l*/l={self.effective_length:.6f} "
+             f"[{self.branch}{flag}]")
+        if self.cost is not None:
+            s += f" J={self.cost:.6g}"
+        s += f" {'ok' if self.success else 'FAILED'}: {self.message}"
+        return s
