@@ -170,6 +170,27 @@ class LinearisedSystem:
     K: Array
     A: Array
 
+    def nodal_generator(self) -> tuple[Array, Array]:
+        """(L, B) with ∂_t δθ[1:] = L δθ[1:] + B f for a nodal forcing f.
+
+        The forced problem is K ∂_t v = A v + f. Row 0 is algebraic (δθ(0) = 0
+        in every column of K): v_0 = f_0. For a forcing held constant over a
+        step (zero-order hold), eliminating v_0 leaves an ODE on the interior
+        nodal values δθ[1:] = K[1:, 0] v_0 + K[1:, 1:] v[1:]::
+
+            L = A₁₁ K₁₁⁻¹,   B = [A₁₀ − L K₁₀ | I]  (columns for f_0 and f[1:]).
+
+        L has exactly the finite eigenvalues of :func:`stability`. Shapes:
+        L (n, n), B (n, n + 1).
+        """
+        K11 = self.K[1:, 1:]
+        A11 = self.A[1:, 1:]
+        L = np.linalg.solve(K11.T, A11.T).T
+        B = np.empty((self.n, self.n + 1))
+        B[:, 0] = self.A[1:, 0] - L @ self.K[1:, 0]
+        B[:, 1:] = np.eye(self.n)
+        return L, B
+
 
 def linearised_system(theta0: Array, load: Load, n: int | None = None) -> LinearisedSystem:
     """Discretise the linearised operator about θ₀ given on the Chebyshev nodes.
