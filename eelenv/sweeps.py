@@ -1,0 +1,493 @@
+"""Resumable, parallel sweeps: run independent *lines* of work locally or on Dask.
+
+A sweep is a list of :class:`Line` s. Each line is one warm-started continuation
+(for example one upward drag sweep of the optimal posture): points within a line are
+sequential, lines are independent and run in parallel. A line is a small picklable
+spec — a stable ``key``, an importable top-level ``task`` (``"module:function"``) and
+JSON-serialisable keyword ``params`` — so the same line runs in a local process pool
+or on a Dask distributed cluster.
+
+Results go to a JSON Lines journal, one record per finished line, appended by the
+parent process with ``flush`` + ``fsync``. Rerunning the same sweep on the same file
+resumes: a line whose key *and* fingerprint (a hash of its task and params) are
+already in the journal with status ``"ok"`` is not recomputed. A half-written
+trailing record (the process was killed mid-write) is skipped, never a crash, and the
+next append starts on a fresh line. Lines that raised are journalled with status
+``"error"`` and their traceback, and are retried on the next run.
+
+Example
+-------
+>>> lines = [Line(key=f"sq/{i}", task="math:sqrt", params={"x": float(i)})
+...          for i in range(4)]
+>>> res = run_sweep(lines, out="sq.jsonl", workers=1, progress=False)  # doctest: +SKIP
+>>> res["sq/3"]  # doctest: +SKIP
+1.7320508075688772
+
+Records hold floats as JSON numbers; ``NaN`` and ``Infinity`` are written as the
+(non-strict) JSON tokens Python's :mod:`json` reads back.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import datetime as _dt
+import hashlib
+import importlib
+import json
+import math
+import multiprocessing
+import os
+import socket
+import time
+import traceback
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["Line", "SweepResult", "load_records", "run_sweep", "to_jsonable"]
+
+
+# ----------------------------------------------------------------------------------
+# JSON encoding
+# ----------------------------------------------------------------------------------
+def to_jsonable(obj: Any) -> Any:
+    """Convert NumPy arrays and scalars (and tuples) to plain JSON-able Python.
+
+    Complex numbers become ``[re, im]`` pairs. Used by the journal; task functions
+    may call it on their results too.
+    """
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, (str, bool, int, float)) or obj is None:
+        return obj
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    tolist = getattr(obj, "tolist", None)  # NumPy arrays and scalars
+    if callable(tolist):
+        return to_jsonable(tolist())
+    raise TypeError(f"cannot store a {type(obj).__name__} in a sweep record: {obj!r}")
+
+
+def _dumps(obj: Any) -> str:
+    return json.dumps(to_jsonable(obj), allow_nan=True, ensure_ascii=False,
+                      separators=(",", ":"))
+
+
+# ----------------------------------------------------------------------------------
+# Lines
+# ----------------------------------------------------------------------------------
+def _task_name(task: str | Callable[..., Any]) -> str:
+    if isinstance(task, str):
+        module, sep, name = task.partition(":")
+        if not sep or not module or not name:
+            raise ValueError(f"task must be 'module:function', got {task!r}")
+        return task
+    if not callable(task):
+        raise ValueError(f"task must be a callable or 'module:function', got {task!r}")
+    module = getattr(task, "__module__", None)
+    qual = getattr(task, "__qualname__", "")
+    if not module or not qual or "<" in qual or module == "__main__":
+        raise ValueError(f"task must be a top-level function importable by worker "
+                         f"processes, got {task!r} (module {module!r}, name {qual!r})")
+    return f"{module}:{qual}"
+
+
+def _resolve(task: str) -> Callable[..., Any]:
+    module, _, name = task.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+@dataclass(frozen=True)
+class Line:
+    """One independent unit of work: ``task(**params)``.
+
+    Parameters
+    ----------
+    key : str
+        Stable, unique name of the line within its sweep (e.g. ``"branches/up"``).
+    task : str or callable
+        A top-level function, or its ``"module:function"`` path; it is stored as the
+        path so the line pickles cheaply and resolves on any worker.
+    params : mapping
+        Keyword arguments; must be JSON-serialisable (NumPy values are converted).
+        Together with ``task`` they define the line's :attr:`fingerprint`.
+    """
+
+    key: str
+    task: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.key, str) or not self.key:
+            raise ValueError(f"key must be a non-empty string, got {self.key!r}")
+        object.__setattr__(self, "task", _task_name(self.task))
+        if not isinstance(self.params, Mapping):
+            raise ValueError(f"params must be a mapping, got {type(self.params).__name__}")
+        try:
+            params = json.loads(_dumps(dict(self.params)))
+        except TypeError as e:
+            raise ValueError(f"params of line {self.key!r} must be JSON-serialisable: {e}"
+                             ) from None
+        object.__setattr__(self, "params", params)
+
+    @property
+    def fingerprint(self) -> str:
+        """SHA-256 (first 16 hex digits) of the task and params, canonically encoded."""
+        blob = json.dumps({"task": self.task, "params": self.params}, sort_keys=True,
+                          allow_nan=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def run(self) -> Any:
+        """Run the task in this process and return its (JSON-able) result."""
+        return to_jsonable(_resolve(self.task)(**self.params))
+
+
+def _execute(line: Line) -> dict[str, Any]:
+    """Worker entry point: run one line and return its journal record (never raises)."""
+    t0 = time.perf_counter()
+    record: dict[str, Any] = {"key": line.key, "fingerprint": line.fingerprint,
+                              "task": line.task, "params": line.params}
+    try:
+        record["result"] = line.run()
+        record["status"] = "ok"
+    except Exception as e:  # noqa: BLE001 - reported in the record, retried on rerun
+        record["status"] = "error"
+        record["error"] = f"{type(e).__name__}: {e}"
+        record["traceback"] = traceback.format_exc()
+    record["elapsed"] = time.perf_counter() - t0
+    record["worker"] = f"{socket.gethostname()}:{os.getpid()}"
+    record["finished"] = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    return record
+
+
+# ----------------------------------------------------------------------------------
+# The journal
+# ----------------------------------------------------------------------------------
+def _read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
+    records: dict[str, dict[str, Any]] = {}
+    bad = 0
+    if not path.exists():
+        return records, bad
+    with open(path, "rb") as f:
+        for raw in f:
+            text = raw.strip()
+            if not text:
+                continue
+            try:
+                rec = json.loads(text)
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                bad += 1
+                continue
+            if not isinstance(rec, dict) or not isinstance(rec.get("key"), str):
+                bad += 1
+                continue
+            records[rec["key"]] = rec  # the last record of a key wins
+    return records, bad
+
+
+def load_records(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
+    """Read a sweep journal: ``{key: record}``, the last record of each key winning.
+
+    Corrupt records (a half-written trailing line after a kill) are skipped with a
+    :class:`RuntimeWarning`.
+    """
+    records, bad = _read_records(Path(path))
+    if bad:
+        warnings.warn(f"{path}: skipped {bad} corrupt record(s)", RuntimeWarning,
+                      stacklevel=2)
+    return records
+
+
+class _Journal:
+    """Append-only JSON Lines file, locked against a second writer."""
+
+    def __init__(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self.fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+        try:
+            import fcntl
+
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except ImportError:  # pragma: no cover - non-POSIX: no lock
+            pass
+        except OSError:
+            os.close(self.fd)
+            raise ValueError(f"out={str(path)!r} is being written by another sweep") from None
+        # A killed writer may have left a partial last line: start a fresh one so
+        # the next record is not glued to the garbage.
+        size = os.fstat(self.fd).st_size
+        if size:
+            os.lseek(self.fd, size - 1, os.SEEK_SET)
+            if os.read(self.fd, 1) != b"\n":
+                self._write(b"\n")
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view:
+            n = os.write(self.fd, view)
+            view = view[n:]
+        os.fsync(self.fd)
+
+    def append(self, record: Mapping[str, Any]) -> None:
+        self._write((_dumps(record) + "\n").encode())
+
+    def close(self) -> None:
+        os.close(self.fd)  # closing releases the lock
+
+
+# ----------------------------------------------------------------------------------
+# Executors
+# ----------------------------------------------------------------------------------
+class _SerialExecutor(cf.Executor):
+    """Runs each submission at once in this process (``workers=1``; easy to debug)."""
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except BaseException as e:  # noqa: BLE001 - handed to the caller via the future
+            fut.set_exception(e)
+        return fut
+
+
+def _cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def _executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor, int]]:
+    """Yield (executor, slots): the local pool or a Dask client's executor."""
+    if scheduler is None:
+        n = _cpu_count() if workers is None else workers
+        if n == 1:
+            yield _SerialExecutor(), 1
+            return
+        methods = multiprocessing.get_all_start_methods()
+        # Not fork: the parent runs threads (tqdm, Dask) and fork would copy their locks.
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods
+                                          else "spawn")
+        ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx)
+        try:
+            yield ex, n
+        except BaseException:
+            _abort_pool(ex)
+            raise
+        else:
+            ex.shutdown(wait=True)
+        return
+    from distributed import Client
+
+    own = not isinstance(scheduler, Client)
+    client = Client(scheduler) if own else scheduler
+    try:
+        slots = max(1, sum(client.nthreads().values()))
+        # pure=False: a rerun really reruns instead of returning Dask's cached result.
+        yield client.get_executor(pure=False), slots
+    finally:
+        if own:
+            client.close()
+
+
+def _abort_pool(ex: cf.ProcessPoolExecutor) -> None:
+    """Cancel queued lines and stop this pool's workers (interrupted sweep)."""
+    procs = list(getattr(ex, "_processes", {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:  # only the processes this pool started, by handle
+        with contextlib.suppress(Exception):
+            p.terminate()
+
+
+# ----------------------------------------------------------------------------------
+# The runner
+# ----------------------------------------------------------------------------------
+@dataclass
+class SweepResult:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    records : dict
+        ``{key: record}`` for every line, in the order the lines were given. A record
+        has ``key, fingerprint, task, params, status ("ok" | "error"), result`` (or
+        ``error`` and ``traceback``), ``elapsed`` (s), ``worker`` and ``finished``.
+    computed : list of str
+        Keys run in this call.
+    reused : list of str
+        Keys found finished in the journal and not recomputed.
+    failed : list of str
+        Keys whose task raised (their records hold the traceback).
+    out : Path
+    elapsed : float
+        Wall time of the call (s).
+    """
+
+    records: dict[str, dict[str, Any]]
+    computed: list[str]
+    reused: list[str]
+    failed: list[str]
+    out: Path
+    elapsed: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    @property
+    def results(self) -> dict[str, Any]:
+        """``{key: result}`` of the lines that finished."""
+        return {k: r["result"] for k, r in self.records.items() if r.get("status") == "ok"}
+
+    def __getitem__(self, key: str) -> Any:
+        rec = self.records[key]
+        if rec.get("status") != "ok":
+            raise KeyError(f"line {key!r} failed: {rec.get('error')}")
+        return rec["result"]
+
+
+def _check_lines(lines: Iterable[Line]) -> list[Line]:
+    out = list(lines)
+    seen: set[str] = set()
+    for ln in out:
+        if not isinstance(ln, Line):
+            raise ValueError(f"lines must hold Line objects, got {type(ln).__name__}")
+        if ln.key in seen:
+            raise ValueError(f"lines: duplicate key {ln.key!r}")
+        seen.add(ln.key)
+    return out
+
+
+def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[str],
+              scheduler: Any = None, workers: int | None = None, progress: bool = True,
+              retry_errors: bool = True, desc: str | None = None) -> SweepResult:
+    """Run the lines in parallel, journalling each finished line; resume if rerun.
+
+    Parameters
+    ----------
+    lines : sequence of Line
+        Independent units of work with unique keys.
+    out : path
+        JSON Lines journal. Existing ``"ok"`` records with the same key and
+        fingerprint are reused, not recomputed; everything else runs and is appended
+        as it finishes (``flush`` + ``fsync``), so a killed sweep loses at most the
+        lines that were running.
+    scheduler : str or distributed.Client, optional
+        Address of a Dask distributed scheduler (``"tcp://host:8786"``) or a client.
+        ``None`` (default) runs on local processes. Workers must be able to import
+        the tasks (``eelenv`` installed on them).
+    workers : int, optional
+        Local processes (default: all cores available to this process). ``1`` runs
+        the lines one after the other in this process. Ignored with ``scheduler``.
+    progress : bool
+        Show a tqdm progress bar over lines.
+    retry_errors : bool
+        Rerun lines journalled with status ``"error"`` (default). If False they are
+        reported as failed again without running.
+    desc : str, optional
+        Label of the progress bar (default: the journal's file name).
+
+    Returns
+    -------
+    SweepResult
+        Records of all lines; ``failed`` lists the lines whose task raised.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments, duplicate keys, or the journal locked by another sweep.
+    """
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
+                                or workers < 1):
+        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
+    if scheduler is not None and not isinstance(scheduler, str):
+        from distributed import Client
+
+        if not isinstance(scheduler, Client):
+            raise ValueError(f"scheduler must be an address string, a distributed.Client "
+                             f"or None, got {type(scheduler).__name__}")
+    todo_lines = _check_lines(lines)
+    path = Path(out)
+    t0 = time.perf_counter()
+    journal = _Journal(path)
+    try:
+        old, bad = _read_records(path)
+        if bad:
+            warnings.warn(f"{path}: skipped {bad} corrupt record(s); their lines rerun",
+                          RuntimeWarning, stacklevel=2)
+        records: dict[str, dict[str, Any]] = {}
+        reused, failed, todo = [], [], []
+        for ln in todo_lines:
+            rec = old.get(ln.key)
+            if rec is not None and rec.get("fingerprint") == ln.fingerprint and (
+                    rec.get("status") == "ok" or not retry_errors):
+                records[ln.key] = rec
+                (reused if rec.get("status") == "ok" else failed).append(ln.key)
+            else:
+                todo.append(ln)
+        computed: list[str] = []
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(todo_lines), initial=len(records), unit="line",
+                       desc=desc or path.name, dynamic_ncols=True)
+        try:
+            if todo:
+                with _executor(scheduler, workers) as (ex, slots):
+                    for rec in _stream(ex, todo, window=2 * slots):
+                        journal.append(rec)
+                        records[rec["key"]] = rec
+                        computed.append(rec["key"])
+                        if rec["status"] != "ok":
+                            failed.append(rec["key"])
+                        if bar is not None:
+                            bar.update(1)
+                            if failed:
+                                bar.set_postfix(failed=len(failed))
+        finally:
+            if bar is not None:
+                bar.close()
+    finally:
+        journal.close()
+    ordered = {ln.key: records[ln.key] for ln in todo_lines}
+    return SweepResult(records=ordered, computed=computed, reused=reused, failed=failed,
+                       out=path, elapsed=time.perf_counter() - t0)
+
+
+def _stream(ex: cf.Executor, todo: list[Line], *, window: int) -> Iterator[dict[str, Any]]:
+    """Submit at most ``window`` lines at a time and yield records as they finish."""
+    queue = iter(todo)
+    running: dict[cf.Future, Line] = {}
+
+    def fill() -> None:
+        while len(running) < window:
+            ln = next(queue, None)
+            if ln is None:
+                return
+            running[ex.submit(_execute, ln)] = ln
+
+    fill()
+    while running:
+        done, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+        for fut in done:
+            ln = running.pop(fut)
+            try:
+                rec = fut.result()
+            except Exception as e:  # noqa: BLE001 - the worker process itself died
+                rec = {"key": ln.key, "fingerprint": ln.fingerprint, "task": ln.task,
+                       "params": ln.params, "status": "error", "elapsed": math.nan,
+                       "error": f"worker lost: {type(e).__name__}: {e}",
+                       "traceback": "".join(traceback.format_exception(e))}
+            yield rec
+        fill()

@@ -1,0 +1,185 @@
+"""The sweep runner: resume without recomputation, corrupt records, Dask = local."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from eelenv.sweeps import Line, _Journal, load_records, run_sweep
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+
+
+# Top-level tasks, importable by worker processes as ``test_sweeps:<name>``.
+def square(x: float, calls: str | None = None, delay: float = 0.0,
+           fail_if: str | None = None) -> dict:
+    """x² with a call log (one line per start), an optional delay and failure flag."""
+    if calls:
+        with open(calls, "a") as f:
+            f.write(f"{x!r}\n")
+    if fail_if and os.path.exists(fail_if):
+        raise RuntimeError(f"asked to fail at x={x}")
+    time.sleep(delay)
+    return {"x": x, "y": x * x, "points": [x, 2 * x]}
+
+
+def _lines(n: int, **kw) -> list[Line]:
+    return [Line(key=f"sq/{i}", task="test_sweeps:square", params={"x": float(i), **kw})
+            for i in range(n)]
+
+
+def _calls(path: Path) -> list[float]:
+    return [float(s) for s in path.read_text().split()] if path.exists() else []
+
+
+def test_serial_results_in_line_order(tmp_path: Path) -> None:
+    res = run_sweep(_lines(5), out=tmp_path / "a.jsonl", workers=1, progress=False)
+    assert res.ok and len(res.computed) == 5 and not res.reused
+    assert list(res.records) == [f"sq/{i}" for i in range(5)]
+    assert [res[f"sq/{i}"]["y"] for i in range(5)] == [0.0, 1.0, 4.0, 9.0, 16.0]
+    assert len(load_records(tmp_path / "a.jsonl")) == 5
+
+
+def test_rerun_reuses_and_changed_params_recompute(tmp_path: Path) -> None:
+    out, calls = tmp_path / "a.jsonl", tmp_path / "calls.txt"
+    run_sweep(_lines(4, calls=str(calls)), out=out, workers=1, progress=False)
+    res = run_sweep(_lines(4, calls=str(calls)), out=out, workers=1, progress=False)
+    assert res.computed == [] and len(res.reused) == 4
+    assert len(_calls(calls)) == 4  # nothing ran twice
+    # Same key, different params: the old record is stale and the line reruns.
+    changed = _lines(4, calls=str(calls))
+    changed[2] = Line(key="sq/2", task="test_sweeps:square",
+                      params={"x": 7.0, "calls": str(calls)})
+    res = run_sweep(changed, out=out, workers=1, progress=False)
+    assert res.computed == ["sq/2"] and res["sq/2"]["y"] == 49.0
+
+
+def test_failed_lines_are_journalled_and_retried(tmp_path: Path) -> None:
+    out, calls, flag = tmp_path / "a.jsonl", tmp_path / "calls.txt", tmp_path / "fail"
+    lines = _lines(3, calls=str(calls))
+    lines[1] = Line(key="sq/1", task="test_sweeps:square",
+                    params={"x": 1.0, "calls": str(calls), "fail_if": str(flag)})
+    flag.touch()
+    res = run_sweep(lines, out=out, workers=2, progress=False)
+    assert res.failed == ["sq/1"] and not res.ok
+    assert "asked to fail" in res.records["sq/1"]["traceback"]
+    with pytest.raises(KeyError, match="failed"):
+        res["sq/1"]
+    flag.unlink()
+    res = run_sweep(lines, out=out, workers=2, progress=False)
+    assert res.ok and res.computed == ["sq/1"] and res["sq/1"]["y"] == 1.0
+    assert sorted(_calls(calls)) == [0.0, 1.0, 1.0, 2.0]
+
+
+def test_killed_sweep_resumes_without_recomputation(tmp_path: Path) -> None:
+    """SIGKILL a running sweep, add a half-written record, rerun: the same result."""
+    out, calls = tmp_path / "a.jsonl", tmp_path / "calls.txt"
+    n = 8
+    script = (
+        "import sys; from test_sweeps import _lines; from eelenv.sweeps import run_sweep; "
+        f"run_sweep(_lines({n}, calls={str(calls)!r}, delay=0.4), out={str(out)!r}, "
+        "workers=2, progress=False)"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, cwd=tmp_path,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if out.exists() and out.read_bytes().count(b"\n") >= 2:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the sweep never journalled two lines")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep we started and its workers
+        proc.wait(timeout=30)
+    done_before = set(load_records(out))
+    assert 2 <= len(done_before) < n
+    with open(out, "ab") as f:  # a record cut off mid-write
+        f.write(b'{"key":"sq/7","fingerprint":"0123","status":"ok","resu')
+    with pytest.warns(RuntimeWarning, match="corrupt"):
+        res = run_sweep(_lines(n, calls=str(calls), delay=0.4), out=out, workers=2,
+                        progress=False)
+    assert res.ok
+    assert set(res.reused) == done_before
+    assert set(res.computed) == {f"sq/{i}" for i in range(n)} - done_before
+    started = _calls(calls)
+    for key in done_before:  # finished lines ran exactly once
+        assert started.count(float(key.split("/")[1])) == 1
+    fresh = run_sweep(_lines(n, delay=0.0), out=tmp_path / "fresh.jsonl", workers=1,
+                      progress=False)
+    assert {k: r["y"] for k, r in res.results.items()} == \
+        {k: r["y"] for k, r in fresh.results.items()}
+    # The file is readable again: the garbage line is skipped, the rest is intact.
+    with pytest.warns(RuntimeWarning, match="1 corrupt"):
+        assert len(load_records(out)) == n
+
+
+def test_corrupt_record_in_the_middle_is_skipped(tmp_path: Path) -> None:
+    out = tmp_path / "a.jsonl"
+    run_sweep(_lines(2), out=out, workers=1, progress=False)
+    text = out.read_text().splitlines()
+    out.write_text(text[0] + "\n" + "{not json\n" + text[1] + "\n")
+    with pytest.warns(RuntimeWarning):
+        res = run_sweep(_lines(3), out=out, workers=1, progress=False)
+    assert res.computed == ["sq/2"]
+    assert all(json.loads(s) for s in out.read_text().splitlines() if s.startswith('{"'))
+
+
+def test_progress_bar_is_optional(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    run_sweep(_lines(2), out=tmp_path / "a.jsonl", workers=1, progress=False)
+    assert capsys.readouterr().err == ""
+    run_sweep(_lines(3), out=tmp_path / "b.jsonl", workers=1, progress=True, desc="demo")
+    err = capsys.readouterr().err
+    assert "demo" in err and "3/3" in err
+
+
+def test_dask_local_cluster_matches_local(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    local = run_sweep(_lines(4), out=tmp_path / "local.jsonl", workers=2, progress=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        # The address string: exactly what a remote cluster is given.
+        res = run_sweep(_lines(4), out=tmp_path / "dask.jsonl",
+                        scheduler=cluster.scheduler_address, progress=False)
+        assert res.ok and len(res.computed) == 4
+        again = run_sweep(_lines(4), out=tmp_path / "dask.jsonl",
+                          scheduler=cluster.scheduler_address, progress=False)
+        assert again.computed == []
+    assert res.results == local.results
+    workers = {r["worker"] for r in res.records.values()}
+    assert all(w.split(":")[1] != str(os.getpid()) for w in workers)
+
+
+def test_bad_arguments(tmp_path: Path) -> None:
+    out = tmp_path / "a.jsonl"
+    for w in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="workers"):
+            run_sweep(_lines(1), out=out, workers=w)
+    with pytest.raises(ValueError, match="duplicate key 'sq/0'"):
+        run_sweep(_lines(1) + _lines(1), out=out)
+    with pytest.raises(ValueError, match="scheduler"):
+        run_sweep(_lines(1), out=out, scheduler=42)
+    with pytest.raises(ValueError, match="top-level"):
+        Line(key="k", task=lambda: 1)
+    with pytest.raises(ValueError, match="module:function"):
+        Line(key="k", task="square")
+    with pytest.raises(ValueError, match="JSON"):
+        Line(key="k", task="test_sweeps:square", params={"x": object()})
+    with pytest.raises(ValueError, match="key"):
+        Line(key="", task="test_sweeps:square")
+    held = _Journal(out)
+    try:
+        with pytest.raises(ValueError, match="another sweep"):
+            run_sweep(_lines(1), out=out, workers=1, progress=False)
+    finally:
+        held.close()
