@@ -53,6 +53,9 @@ _START_RESOLUTION = 24
 _MAX_AUTO_RESOLUTION = 512
 #: Largest change of θ (rad) accepted in one continuation step.
 _MAX_ANGLE_STEP = 0.3
+#: Largest Λ_D + |Λ_B| solved by Newton straight from the zero-load shape.
+_DIRECT_LOAD = 20.0
+_MAX_HOMOTOPY_STEPS = 400
 
 
 # ----------------------------------------------------------------------------------
@@ -286,13 +289,19 @@ def _solve_spectral(load: Load, tip: Tip, tip_angle: float, *, n: int | None,
         res = _newton(problem, u0, load, tol=tol)
         total_it += res.iterations
     if res is None or not res.converged:
-        res0 = _newton(problem, problem.zero_load_guess(), load, tol=tol)
-        total_it += res0.iterations
+        # From the zero-load shape Newton is only trusted for small loads: for
+        # large ones it can converge to a distant (looped) solution, so follow
+        # the load up from zero instead.
+        if scale <= _DIRECT_LOAD:
+            res0 = _newton(problem, problem.zero_load_guess(), load, tol=tol)
+            total_it += res0.iterations
+        else:
+            res0 = _NewtonResult(problem.zero_load_guess(), False, 0, math.inf, "")
         while not res0.converged:
             res0, k = _homotopy(problem, load, tol=tol)
             total_it += res0.iterations
             note = f" (reached by continuation from zero load in {k} steps)"
-            if res0.converged or not auto or problem.n >= 4 * _START_RESOLUTION * 2:
+            if res0.converged or not auto or problem.n >= 4 * _START_RESOLUTION:
                 break
             problem = _Problem(2 * problem.n, tip, tip_angle)  # retry finer
         res = res0
@@ -325,7 +334,7 @@ def _homotopy(problem: _Problem, load: Load, *, tol: float) -> tuple[_NewtonResu
     t_next = min(1.0, 1.0 / max(scale, 1.0))
     ratio, k, its = 2.0, 0, 0
     last = _NewtonResult(u, False, 0, math.inf, "homotopy did not start")
-    while k < 5000:
+    while k < _MAX_HOMOTOPY_STEPS:
         k += 1
         res = _newton(problem, u, load.scaled(t_next), tol=tol)
         its += res.iterations
@@ -351,48 +360,56 @@ def _homotopy(problem: _Problem, load: Load, *, tol: float) -> tuple[_NewtonResu
 def _solve_bvp(load: Load, tip: Tip, tip_angle: float, *, tol: float, guess: object,
                kind: str, gain: float | None, params: dict[str, Any],
                nodes: int) -> Posture:
+    """Cross-check: solve_bvp on Y = (θ, θ', θ'', x, y), x' = cos θ, y' = sin θ."""
     from scipy.integrate import solve_bvp
 
     def rhs(s: Array, Y: Array) -> Array:
-        return np.vstack([Y[1], Y[2], load.force(Y[0])])
+        return np.vstack([Y[1], Y[2], load.force(Y[0]), np.cos(Y[0]), np.sin(Y[0])])
 
     def bc(ya: Array, yb: Array) -> Array:
         third = yb[1] if tip == "free" else yb[0] - tip_angle
-        return np.array([ya[0] - BASE_ANGLE, yb[2], third])
+        return np.array([ya[0] - BASE_ANGLE, yb[2], third, ya[3], ya[4]])
 
     s = np.linspace(0.0, 1.0, nodes)
     if isinstance(guess, Posture):
         smp = guess.at(s)
-        D = None
-        th, ka = smp.theta, smp.kappa
-        D = np.gradient(ka, s)
-        Y0 = np.vstack([th, ka, D])
+        th, ka, xg, yg = smp.theta, smp.kappa, smp.x, smp.y
     else:
         if guess is not None:
-            th = np.interp(s, np.linspace(0, 1, len(guess)), np.asarray(guess, float))  # type: ignore[arg-type]
+            g = np.asarray(guess, dtype=float)
+            th = np.interp(s, np.linspace(0, 1, g.size), g)
         elif tip == "free":
             th = np.full_like(s, BASE_ANGLE)
         else:
             th = BASE_ANGLE + (tip_angle - BASE_ANGLE) * s
         ka = np.gradient(th, s)
-        Y0 = np.vstack([th, ka, np.gradient(ka, s)])
-    sol = solve_bvp(rhs, bc, s, Y0, tol=tol, max_nodes=200000, bc_tol=tol)
+        xg, yg = np.cumsum(np.cos(th)) / nodes, np.cumsum(np.sin(th)) / nodes
+    Y0 = np.vstack([th, ka, np.gradient(ka, s), xg, yg])
+    scale = load.drag + abs(load.buoyancy)
+    if guess is None and scale > _DIRECT_LOAD:
+        # Independent homotopy for the cross-check (it shares nothing with the
+        # spectral path): raise the load geometrically along the ray t·Λ, each
+        # solve warm-started from the previous mesh and solution.
+        full = load
+        x_mesh, Y = s, Y0
+        t0 = 2.0 / scale
+        for t in np.geomspace(t0, 1.0, 2 + int(np.ceil(np.log(1 / t0) / np.log(1.4)))):
+            load = full.scaled(float(t))
+            sol = solve_bvp(rhs, bc, x_mesh, Y, tol=max(tol, 1e-6), max_nodes=20000)
+            if not sol.success:
+                break
+            x_mesh, Y = sol.x, sol.y
+        load = full
+        sol = solve_bvp(rhs, bc, x_mesh, Y, tol=tol, max_nodes=100000, bc_tol=tol)
+    else:
+        sol = solve_bvp(rhs, bc, s, Y0, tol=tol, max_nodes=100000, bc_tol=tol)
     sg = sol.x
-    th, ka = sol.y[0], sol.y[1]
-    # Centreline by integrating the dense (quartic) interpolant with Gauss points.
-    from scipy.integrate import cumulative_trapezoid
-
-    fine = np.linspace(0.0, 1.0, max(20 * sg.size, 4001))
-    thf = sol.sol(fine)[0]
-    xf = cumulative_trapezoid(np.cos(thf), fine, initial=0.0)
-    yf = cumulative_trapezoid(np.sin(thf), fine, initial=0.0)
-    x = np.interp(sg, fine, xf)
-    y = np.interp(sg, fine, yf)
+    th, ka, x, y = sol.y[0], sol.y[1], sol.y[3], sol.y[4]
     moment = gain * ka if gain is not None else None
 
     def interpolant(sq: Array) -> Array:
         Y = sol.sol(sq)
-        cols = [Y[0], Y[1], np.interp(sq, fine, xf), np.interp(sq, fine, yf)]
+        cols = [Y[0], Y[1], Y[3], Y[4]]
         if gain is not None:
             cols.append(gain * Y[1])
         return np.column_stack(cols)

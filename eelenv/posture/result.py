@@ -121,7 +121,7 @@ class Posture:
     @property
     def effective_length(self) -> float:
         """l*/l = ∫₀¹ sin²θ dσ."""
-        return float(self._integrate(np.sin(self.theta) ** 2))
+        return self.integrate(lambda smp: np.sin(smp.theta) ** 2)
 
     @property
     def drag_force(self) -> float:
@@ -174,11 +174,26 @@ class Posture:
         moment = vals[:, 4] if vals.shape[1] > 4 else None
         return PostureSample(s_arr, vals[:, 0], vals[:, 1], vals[:, 2], vals[:, 3], moment)
 
-    def _integrate(self, f: Array) -> float:
+    def integrate(self, f: Callable[[PostureSample], Array]) -> float:
+        """∫₀¹ f dσ for f a function of the fields (e.g. ``lambda p: p.theta**2``).
+
+        Uses the solver's own quadrature when it has one (Clenshaw–Curtis on a
+        Chebyshev grid), else 3-point Gauss–Legendre on every mesh interval of the
+        solver's interpolant, else the trapezoidal rule.
+        """
         q = self.extra.get("quadrature")
         if q is not None:
-            return float(np.dot(q, f))
-        return float(np.trapezoid(f, self.sigma))
+            return float(np.dot(q, f(self._nodal_sample())))
+        if self._interpolant is not None:
+            g, w = np.polynomial.legendre.leggauss(3)
+            a, b = self.sigma[:-1], self.sigma[1:]
+            pts = (0.5 * (b - a)[:, None] * (g[None, :] + 1) + a[:, None]).ravel()
+            wts = (0.5 * (b - a)[:, None] * w[None, :]).ravel()
+            return float(np.dot(wts, f(self.at(np.clip(pts, 0.0, 1.0)))))
+        return float(np.trapezoid(f(self._nodal_sample()), self.sigma))
+
+    def _nodal_sample(self) -> PostureSample:
+        return PostureSample(self.sigma, self.theta, self.kappa, self.x, self.y, self.moment)
 
     def replace(self, **changes: Any) -> Posture:
         return replace(self, **changes)

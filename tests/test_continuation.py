@@ -1,0 +1,72 @@
+"""Continuation: reach large drag, report folds, follow them with arclength."""
+
+import numpy as np
+import pytest
+
+from eelenv.posture import continuation, passive, proprioceptive
+
+
+def test_passive_reaches_large_drag_from_zero():
+    b = continuation("passive", "drag", 1e4)
+    assert b.success, b.message
+    v = b.values
+    assert v[0] == 0.0 and v[-1] == 1e4 and np.all(np.diff(v) > 0)
+    direct = passive(1e4)
+    assert np.abs(b[-1].at(direct.sigma).theta - direct.theta).max() < 1e-9
+    # The shape never jumps: successive head angles move by less than the cap.
+    assert np.abs(np.diff(b.table()["head_angle"])).max() < 0.2 + 1e-12
+    assert set(b.labels) == {"reclining"} or b.labels[0] == "forward"
+
+
+def test_downward_sweep_and_buoyancy_parameter():
+    b = continuation("passive", "buoyancy", -5.0, drag=50.0)
+    assert b.success and b.values[-1] == -5.0
+    direct = passive(50.0, -5.0)
+    assert abs(b[-1].head_x - direct.head_x) < 1e-9
+
+
+def test_natural_continuation_stops_at_a_fold_and_says_so():
+    b = continuation("proprioceptive", "drag", 300.0)
+    assert not b.success
+    assert "fold" in b.message and "arclength" in b.message
+    assert 100.0 < b.values[-1] < 130.0
+
+
+def test_arclength_follows_folds_and_points_are_solutions():
+    b = continuation("proprioceptive", "drag", 300.0, method="arclength", scale=30.0,
+                     max_step=0.5)
+    assert b.success, b.message
+    assert len(b.folds) >= 2
+    v = b.values
+    # The parameter really turns back: it is not monotone along the branch.
+    assert np.any(np.diff(v) < 0) and np.any(np.diff(v) > 0)
+    # Each point is a solution: Newton from it at its own parameter does not move.
+    for p in b.postures[:: max(1, len(b) // 8)]:
+        q = proprioceptive(p.drag, guess=p, n=p.extra["n"])
+        assert q.success and np.abs(q.theta - p.theta).max() < 1e-9
+    # At the first fold the turning point is a local maximum of Λ̄ along the path.
+    first = b.folds[0]
+    i = int(np.argmin(np.abs(v - first)))
+    assert v[: i + 1].max() == pytest.approx(first, rel=0.02)
+    # Labels flip along the branch and the flips are located.
+    assert len(b.label_changes) >= 1
+
+
+def test_branch_reports_admissibility_changes():
+    b = continuation("proprioceptive", "drag", 300.0, method="arclength", scale=30.0,
+                     max_step=0.5)
+    assert len(b.admissibility_changes) >= 1
+    assert not b.admissible.all() and b.admissible[0]
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="parameter"):
+        continuation("passive", "stiffness", 10.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="method"):
+        continuation("passive", "drag", 10.0, method="secant")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="start"):
+        continuation("optimal", "drag", 10.0)
+    with pytest.raises(ValueError, match="stop"):
+        continuation("passive", "drag", -1.0)
+    with pytest.raises(ValueError, match="unknown parameter"):
+        continuation("passive", "drag", 10.0, gravity=1.0)
