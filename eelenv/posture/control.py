@@ -88,7 +88,7 @@ _IPOPT_BASE: dict[str, Any] = {
     "sb": "yes",
     "tol": 1e-10,
     "acceptable_tol": 1e-7,
-    "max_iter": 2000,
+    "max_iter": 1000,
 }
 #: Extra options of the warm solver (SPEC §7: start with a small barrier).
 _IPOPT_WARM: dict[str, Any] = {
@@ -273,7 +273,7 @@ def _build(mesh: Mesh, running_cost: str, load: Any, ipopt: dict[str, Any],
             for j in range(1, d + 1):
                 rows.append(i)
                 cols.append(k * d + j - 1)
-                vals.append(C[r, j] / h)
+                vals.append(C[r, j])
             erows.append(i)
             ecols.append(k)
             evals.append(D[r])
@@ -287,7 +287,7 @@ def _build(mesh: Mesh, running_cost: str, load: Any, ipopt: dict[str, Any],
         force = load.force(th, ca)
     rhs = ca.vertcat(ca.cos(th), ca.sin(th), Xc[_IK, :], Xc[_IDK, :], force - U,
                      Xc[_IDM, :], U)
-    g_dyn = ca.mtimes(X, Dmat) - rhs
+    g_dyn = ca.mtimes(X, Dmat) - h * rhs
     g_cont = X[:, ist[1:].tolist()] - ca.mtimes(X, Emat)
 
     # --- boundary conditions ----------------------------------------------------
@@ -401,8 +401,9 @@ def reclining_shape(s: Array, lean: float = 1.2, curl: float = 6.0,
 
 
 def _initial_guess(guess: Any, mesh: Mesh, *, drag: float, buoyancy: float,
-                   target: float, force: Callable[[Array], Array],
-                   structure: tuple) -> tuple[Array, Array | None, Array | None, str]:
+                   target: float, force: Callable[[Array], Array], structure: tuple,
+                   head: tuple[float | None, float | None] | None = None,
+                   ) -> tuple[Array, Array | None, Array | None, str]:
     """(w0, lam_x0, lam_g0, description). Duals only for a same-structure Posture."""
     sigma = mesh.sigma
     ic = mesh.collocation_index
@@ -427,11 +428,51 @@ def _initial_guess(guess: Any, mesh: Mesh, *, drag: float, buoyancy: float,
         else:
             shape = lambda s: reclining_shape(s, angle=target)  # noqa: E731
             how = "reclining: question-mark shape"
+        if head is not None:
+            shape, fit = _head_shape(shape, target, head)
+            how += f", bent by a sin(πσ) + b sin(2πσ) to reach the head (miss {fit:.1e})"
         X, uall = states_from_shape(shape, force, sigma)
         u = uall[ic]
     # vec of the (7, m) casadi matrix is node by node: the row-major ravel of X.
     w0 = np.concatenate([X.ravel(), u])
     return w0, None, None, how
+
+
+def _head_shape(shape: Callable[[Array], Array], target: float,
+                head: tuple[float | None, float | None]) -> tuple[Callable[[Array], Array], float]:
+    """Add a sin(πσ) + b sin(2πσ) to θ (ends unchanged) so the head reaches (x*, y*).
+
+    (a, b) minimise the head miss by least squares from a few starts; the best fit
+    is returned with its miss distance.
+    """
+    from scipy.optimize import least_squares
+
+    n = _GUESS_N
+    s = spectral.nodes(n)
+    wq = spectral.quadrature_weights(n)
+    base = np.asarray(shape(s), dtype=float)
+    hx, hy = head
+
+    def bent(c: Array, ss: Array, b0: Array) -> Array:
+        return b0 + c[0] * np.sin(np.pi * ss) + c[1] * np.sin(2 * np.pi * ss)
+
+    def miss(c: Array) -> Array:
+        th = bent(c, s, base)
+        r = []
+        if hx is not None:
+            r.append(wq @ np.cos(th) - hx)
+        if hy is not None:
+            r.append(wq @ np.sin(th) - hy)
+        return np.array(r + [1e-3 * c[0], 1e-3 * c[1]])
+
+    best = None
+    for c0 in ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0), (0.0, 1.5), (0.0, -1.5)):
+        r = least_squares(miss, np.array(c0))
+        if best is None or r.cost < best.cost:
+            best = r
+    c = best.x
+    fit = float(np.linalg.norm(best.fun[:-2]))
+    return (lambda ss: bent(c, np.asarray(ss), np.asarray(shape(ss), dtype=float))), fit
 
 
 def _forward_shape(drag: float, buoyancy: float, target: float) -> Callable[[Array], Array]:
@@ -449,6 +490,23 @@ def _forward_shape(drag: float, buoyancy: float, target: float) -> Callable[[Arr
 # ----------------------------------------------------------------------------------
 # The public solver
 # ----------------------------------------------------------------------------------
+def _infeasible_by_bounds(hard_angle: bool, target: float, K: float, hx: float | None,
+                          hy: float | None) -> str | None:
+    """A reason why the constraints cannot hold, from necessary conditions, or None.
+
+    θ(1) − θ(0) = ∫κ dσ, so |θ* − π/2| ≤ 𝒦 is needed for a hard θ(1) = θ*; the
+    body is inextensible, so a prescribed head must lie within unit distance.
+    """
+    if hard_angle and abs(target - BASE_ANGLE) > K:
+        return (f"infeasible (Ipopt not run): θ(1) − θ(0) = ∫κ dσ needs "
+                f"|θ* − π/2| = {abs(target - BASE_ANGLE):.4g} ≤ curvature_bound = {K:.4g}")
+    r2 = (hx or 0.0) ** 2 + (hy or 0.0) ** 2
+    if r2 > 1.0:
+        return (f"infeasible (Ipopt not run): the head target is {math.sqrt(r2):.4g} from "
+                "the base, beyond the body length 1")
+    return None
+
+
 def _check_bound(value: object, name: str) -> float:
     v = check_finite(value, name, nonnegative=True, allow_inf=True)
     return v
@@ -595,23 +653,33 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
     # --- initial guess ------------------------------------------------------------
     w0, lam_x0, lam_g0, how = _initial_guess(
         guess, mesh, drag=drag, buoyancy=buoyancy, target=target_angle, force=force_np,
-        structure=nlp.key)
+        structure=nlp.key, head=None if hx is None and hy is None else (hx, hy))
     w0 = np.clip(w0, lbx, ubx)
 
     # --- solve --------------------------------------------------------------------
-    args: dict[str, Any] = {"x0": w0, "p": pval, "lbx": lbx, "ubx": ubx,
-                            "lbg": 0.0, "ubg": 0.0}
+    reason = _infeasible_by_bounds(hard_angle, target_angle, K,
+                                   hx if "x" not in tw else None,
+                                   hy if "y" not in tw else None)
     warm = lam_x0 is not None
-    if warm:
-        args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
-        solver = nlp.warm_solver()
+    if reason is not None:
+        # Ipopt would wander for its whole iteration budget: say why at once.
+        status, message, ipopt_time, stats = "Infeasible_Bounds", reason, 0.0, {}
+        sol = {"x": w0, "g": np.full(nlp.n_g, np.nan), "lam_x": np.zeros(nlp.n_w),
+               "lam_g": np.zeros(nlp.n_g)}
     else:
-        solver = nlp.cold
-    t0 = time.perf_counter()
-    sol = solver(**args)
-    ipopt_time = time.perf_counter() - t0
-    stats = solver.stats()
-    status = str(stats.get("return_status", "unknown"))
+        args: dict[str, Any] = {"x0": w0, "p": pval, "lbx": lbx, "ubx": ubx,
+                                "lbg": 0.0, "ubg": 0.0}
+        if warm:
+            args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
+            solver = nlp.warm_solver()
+        else:
+            solver = nlp.cold
+        t0 = time.perf_counter()
+        sol = solver(**args)
+        ipopt_time = time.perf_counter() - t0
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        message = f"Ipopt: {status}"
     success = status in _SUCCESS
 
     # --- result -------------------------------------------------------------------
@@ -619,8 +687,10 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
     Xs = wv[: m * _NX].reshape(m, _NX)
     uc = wv[m * _NX:]
     J_run, J_term = (float(v) for v in nlp.parts(wv, pval))
+    if reason is not None:
+        J_run = J_term = math.nan  # nothing was solved
     g = np.asarray(sol["g"]).ravel()
-    viol = max(float(np.max(np.abs(g))) if g.size else 0.0,
+    viol = max(float(np.max(np.abs(g))) if g.size and np.all(np.isfinite(g)) else math.inf,
                float(np.max(np.maximum(lbx - wv, 0.0))),
                float(np.max(np.maximum(wv - ubx, 0.0))))
     if not np.all(np.isfinite(wv)):
@@ -679,7 +749,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
     result = Posture(
         sigma=sigma, theta=Xs[:, _ITH], kappa=Xs[:, _IK], x=Xs[:, _IX], y=Xs[:, _IY],
         moment=Xs[:, _IM], control=control, kind="optimal", params=params,
-        success=success, status=status, message=status, cost=J_run + J_term,
+        success=success, status=status, message=message, cost=J_run + J_term,
         running_cost=J_run, terminal_cost=J_term, residual=viol,
         solve_time=time.perf_counter() - t_start, iterations=int(stats.get("iter_count", 0)),
         method=(f"direct collocation: {intervals} intervals × Legendre degree {degree}, "
