@@ -204,7 +204,7 @@ def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
     if isinstance(guess, Posture):
         u = guess.extra.get("unknown")
         n_old = guess.extra.get("n")
-        if u is not None and guess.extra.get("tip") == problem.tip:
+        if u is not None and n_old is not None and guess.extra.get("tip") == problem.tip:
             if n_old == problem.n:
                 return np.array(u, dtype=float)
             return _Problem(int(n_old), problem.tip, problem.tip_angle).resample(
@@ -218,7 +218,7 @@ def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
     # Least-squares fit of u to the sampled θ (the map u -> θ is linear).
     A = _operators(problem.n, problem.tip)[0]
     u, *_ = np.linalg.lstsq(A, th - BASE_ANGLE, rcond=None)
-    return u
+    return np.asarray(u, dtype=np.float64)
 
 
 def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,

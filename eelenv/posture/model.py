@@ -189,7 +189,7 @@ class LinearisedSystem:
         B = np.empty((self.n, self.n + 1))
         B[:, 0] = self.A[1:, 0] - L @ self.K[1:, 0]
         B[:, 1:] = np.eye(self.n)
-        return L, B
+        return np.asarray(L, dtype=np.float64), B
 
 
 def linearised_system(theta0: Array, load: Load, n: int | None = None) -> LinearisedSystem:

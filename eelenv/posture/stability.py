@@ -141,7 +141,8 @@ def spectrum_of(theta0_fn, load: Load, *, count: int = 8, rtol: float = 1e-9,
                    f"only {confirmed} eigenvalues confirmed to rtol={rtol:g} at n={n2}; "
                    "the leading ones did not converge")
             return Spectrum(
-                eigenvalues=lam_f[sel], modes=mod if mod is not None else np.zeros((n2 + 1, 0)),
+                eigenvalues=lam_f[sel], modes=(mod if mod is not None
+                                            else np.zeros((n2 + 1, 0), dtype=complex)),
                 sigma=spectral.nodes(n2), errors=err[idx], n=n2,
                 rejected=int(lam_c.size - confirmed), solve_time=time.perf_counter() - t0,
                 success=success, message=msg)
