@@ -78,6 +78,8 @@ _IX, _IY, _ITH, _IK, _IDK, _IM, _IDM = range(_NX)
 _P_NAMES = ("drag", "buoyancy", "target_angle", "alpha", "eps",
             "weight_x", "head_x", "weight_y", "head_y")
 _MAX_DEGREE = 9
+#: Cold solves on finer meshes first land on this one, then refine (see optimal).
+_PRESOLVE_INTERVALS = 100
 _CACHE_SIZE = 32
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -651,6 +653,18 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
     ubx = np.concatenate([ubX.ravel(), np.full(nu, Ub)])
 
     # --- initial guess ------------------------------------------------------------
+    presolve = None
+    if not isinstance(guess, Posture) and intervals > _PRESOLVE_INTERVALS:
+        # Where Ipopt lands from a rough shape depends on the mesh; landing on the
+        # paper's mesh first and refining from there keeps the branch mesh-independent.
+        presolve = optimal(drag, buoyancy, target_angle=target_angle, alpha=alpha, eps=eps,
+                           curvature_bound=K, moment_bound=Mb, control_bound=Ub,
+                           intervals=_PRESOLVE_INTERVALS, degree=degree, guess=guess,
+                           running_cost=running_cost, head_x=hx, head_y=hy,
+                           terminal_weights=tw or None, load=load,
+                           ipopt_options=ipopt_options)
+        if presolve.success:
+            guess = presolve
     w0, lam_x0, lam_g0, how = _initial_guess(
         guess, mesh, drag=drag, buoyancy=buoyancy, target=target_angle, force=force_np,
         structure=nlp.key, head=None if hx is None and hy is None else (hx, hy))
@@ -732,7 +746,9 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         "ipopt_time": ipopt_time,
         "cache_hit": cache_hit,
         "warm_start": warm,
-        "guess": how,
+        "guess": how if presolve is None or not presolve.success else
+                 f"{how} (presolved from '{presolve.extra['guess']}' on "
+                 f"{_PRESOLVE_INTERVALS} intervals in {presolve.solve_time:.3g} s)",
         "constraint_violation": viol,
         "active_nodes": active,
         "structure": nlp.key,
