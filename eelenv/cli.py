@@ -52,6 +52,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_figures(args: argparse.Namespace) -> int:
+    from .figures import main as figures_main
+
+    return figures_main(args.rest)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="eelenv", description=__doc__)
     sub = ap.add_subparsers(dest="command", required=True)
@@ -67,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--drag", type=float, default=300.0)
     c.add_argument("--buoyancy", type=float, default=0.0)
     c.set_defaults(func=_cmd_compare)
+
+    f = sub.add_parser("figures", help="regenerate the paper's figures (PNG + data)",
+                       add_help=False)
+    f.add_argument("rest", nargs=argparse.REMAINDER)
+    f.set_defaults(func=_cmd_figures)
 
     b = sub.add_parser("bench", help="run time against error benchmarks")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
