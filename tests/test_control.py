@@ -1,0 +1,257 @@
+"""Tests of the direct-collocation optimal-control solver (SPEC §2.3–2.4)."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from eelenv.posture import stability  # noqa: E402
+from eelenv.posture.control import Mesh, collocation_tables, optimal, optimal_sweep  # noqa: E402
+from eelenv.posture.model import Load  # noqa: E402
+from eelenv.posture.result import Posture, SolverError  # noqa: E402
+
+INF = math.inf
+UNBOUNDED = dict(curvature_bound=INF, moment_bound=INF, control_bound=INF)
+
+
+@pytest.fixture(scope="module")
+def branches() -> dict[str, Posture]:
+    """Both branches at Λ_D = 300 with the paper settings (𝒦 = 28, 𝒰 = 600, 100 × 3)."""
+    return {g: optimal(300.0, guess=g) for g in ("forward", "reclining")}
+
+
+# ----------------------------------------------------------------------------------
+# Both branches at the paper's scene
+# ----------------------------------------------------------------------------------
+def test_both_branches_at_paper_settings(branches: dict[str, Posture]) -> None:
+    fwd, rec = branches["forward"], branches["reclining"]
+    for p in (fwd, rec):
+        assert p.success, p.message
+        assert p.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        assert p.kind == "optimal"
+        assert np.isfinite(p.cost) and p.cost > 0
+        assert p.head_angle == pytest.approx(math.pi, abs=1e-9)  # α = ∞: hard θ(1) = θ*
+        assert p.residual < 1e-8
+        assert "one control value per collocation point" in p.method
+        assert p.params["drag"] == 300.0 and p.params["intervals"] == 100
+    assert fwd.head_x < 0 and fwd.branch == "forward"
+    assert rec.head_x > 0 and rec.branch == "reclining"
+    assert abs(fwd.cost - rec.cost) > 1.0  # two distinct local optima
+    cheaper = "forward" if fwd.cost < rec.cost else "reclining"
+    print(f"\nΛ_D = 300: forward J = {fwd.cost:.6f} x(1) = {fwd.head_x:.6f}; "
+          f"reclining J = {rec.cost:.6f} x(1) = {rec.head_x:.6f}; cheaper: {cheaper}")
+
+
+def test_paper_bounds_hold(branches: dict[str, Posture]) -> None:
+    for p in branches.values():
+        assert np.max(np.abs(p.kappa)) <= 28.0 + 1e-8
+        assert np.max(np.abs(p.control)) <= 600.0 + 1e-6
+        # Free tip: κ(1) = −M(1).
+        assert p.kappa[-1] == pytest.approx(-p.moment[-1], abs=1e-8)
+        assert p.x[0] == 0.0 and p.y[0] == 0.0 and p.theta[0] == pytest.approx(math.pi / 2)
+
+
+def test_result_layout_quadrature_and_interpolant(branches: dict[str, Posture]) -> None:
+    p = branches["reclining"]
+    m = 100 * 4 + 1
+    assert p.sigma.shape == p.theta.shape == p.moment.shape == p.control.shape == (m,)
+    assert p.sigma[0] == 0.0 and p.sigma[-1] == 1.0 and np.all(np.diff(p.sigma) > 0)
+    w = p.extra["quadrature"]
+    assert w.shape == (m,) and w.sum() == pytest.approx(1.0, abs=1e-13)
+    # weights @ f ≈ ∫ f: the running cost from the reported arrays.
+    assert w @ (p.moment ** 2 + 0.01 * p.control ** 2) == pytest.approx(p.running_cost,
+                                                                        rel=1e-12)
+    assert p.cost == pytest.approx(p.running_cost + p.terminal_cost, rel=1e-14)
+    # at() reproduces the nodes and is a polynomial (not linear) interpolant:
+    smp = p.at(p.sigma)
+    np.testing.assert_allclose(smp.theta, p.theta, atol=1e-9)
+    np.testing.assert_allclose(smp.moment, p.moment, atol=1e-8)
+    fine = optimal(300.0, guess=p, intervals=200)
+    s = np.linspace(0.0, 1.0, 777)
+    assert np.max(np.abs(p.at(s).theta - fine.at(s).theta)) < 1e-6
+    assert np.max(np.abs(p.at(s).x - fine.at(s).x)) < 1e-6
+
+
+def test_stability_accepts_optimal_postures(branches: dict[str, Posture]) -> None:
+    for name, p in branches.items():
+        sp = stability(p, count=4)
+        assert sp.success, sp.message
+        print(f"\n{name}: leading eigenvalue {sp.leading:.6g} "
+              f"({'stable' if sp.stable else 'unstable'})")
+
+
+def test_warm_start_reuses_structure_and_duals(branches: dict[str, Posture]) -> None:
+    p = branches["reclining"]
+    q = optimal(301.0, guess=p)
+    assert q.success and q.extra["warm_start"] and q.extra["cache_hit"]
+    assert q.extra["build_time"] == 0.0
+    assert q.iterations <= 15
+    assert q.branch == "reclining"
+    assert q.cost > p.cost  # more drag, more effort (same branch)
+
+
+# ----------------------------------------------------------------------------------
+# Mesh convergence
+# ----------------------------------------------------------------------------------
+def test_cost_converges_under_refinement() -> None:
+    """J and θ converge at the collocation orders (J superconvergent, θ ~ h^(d+1))."""
+    ref = optimal(300.0, guess="reclining", intervals=320)
+    assert ref.success and ref.branch == "reclining"
+    s = np.linspace(0.0, 1.0, 1001)
+    Ns = np.array([10, 20, 40])
+    eJ, eth = [], []
+    for N in Ns:
+        p = optimal(300.0, guess=ref, intervals=int(N))
+        assert p.success and p.branch == "reclining"
+        eJ.append(abs(p.cost - ref.cost) / ref.cost)
+        eth.append(np.max(np.abs(p.at(s).theta - ref.at(s).theta)))
+    order_J = -np.polyfit(np.log(Ns), np.log(eJ), 1)[0]
+    order_th = -np.polyfit(np.log(Ns), np.log(eth), 1)[0]
+    print(f"\nobserved orders (degree 3): J {order_J:.2f}, θ {order_th:.2f}; "
+          f"errors J {eJ}, θ {eth}")
+    assert order_J > 5.0  # 2d = 6 expected
+    assert order_th > 3.5  # d + 1 = 4 expected
+    assert eJ[-1] < 1e-6
+
+
+# ----------------------------------------------------------------------------------
+# Other problem variants
+# ----------------------------------------------------------------------------------
+def test_finite_alpha_terminal_cost() -> None:
+    p = optimal(20.0, alpha=5.0, **UNBOUNDED)
+    assert p.success
+    assert p.terminal_cost == pytest.approx(5.0 * (p.head_angle - math.pi) ** 2, rel=1e-12)
+    hard = optimal(20.0, **UNBOUNDED)
+    assert p.cost < hard.cost  # relaxing the hard constraint can only lower J
+    assert p.head_angle < math.pi
+
+
+def test_hard_and_soft_head_position() -> None:
+    hard = optimal(10.0, head_x=0.0, head_y=0.5, target_angle=math.pi)
+    assert hard.success, hard.message
+    assert hard.head_x == pytest.approx(0.0, abs=1e-9)
+    assert hard.head_height == pytest.approx(0.5, abs=1e-9)
+    soft = optimal(10.0, head_x=0.0, head_y=0.5, terminal_weights={"x": 1e4, "y": 1e4})
+    assert soft.success
+    assert abs(soft.head_x) < 0.05 and abs(soft.head_height - 0.5) < 0.05
+    assert soft.terminal_cost > 0
+
+
+@pytest.mark.parametrize("running_cost", ["moment", "work"])
+def test_other_running_costs(running_cost: str) -> None:
+    p = optimal(20.0, running_cost=running_cost)
+    assert p.success, p.message
+    w = p.extra["quadrature"]
+    jr = p.moment ** 2 if running_cost == "moment" else p.moment * p.kappa
+    assert w @ jr == pytest.approx(p.running_cost, rel=1e-10, abs=1e-12)
+
+
+def test_general_load_matches_builtin() -> None:
+    class Tilted:
+        """Same load as Load(drag=20, buoyancy=3), as a foreign object."""
+
+        def force(self, theta, xp):  # noqa: ANN001
+            return 3.0 * xp.cos(theta) - 20.0 * xp.sin(theta) ** 2
+
+    a = optimal(20.0, 3.0, load=Tilted())
+    b = optimal(20.0, 3.0)
+    c = optimal(0.0, load=Load(drag=20.0, buoyancy=3.0))
+    assert a.success and b.success and c.success
+    assert a.cost == pytest.approx(b.cost, rel=1e-9)
+    assert c.cost == pytest.approx(b.cost, rel=1e-12)
+
+
+def test_degree_five_and_collocation_tables() -> None:
+    tau, C, D, w = collocation_tables(5)
+    assert w.sum() == pytest.approx(1.0)
+    # The derivative of a constant is 0 and of σ is 1 at each collocation point.
+    np.testing.assert_allclose(C.sum(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(tau @ C, 1.0, atol=1e-12)
+    assert D.sum() == pytest.approx(1.0)
+    p = optimal(20.0, degree=5, intervals=20, **UNBOUNDED)
+    q = optimal(20.0, degree=3, intervals=100, **UNBOUNDED)
+    assert p.success and p.cost == pytest.approx(q.cost, rel=1e-9)
+    mesh = Mesh(20, 5)
+    assert p.sigma.shape == (mesh.size,)
+
+
+# ----------------------------------------------------------------------------------
+# Sweeps
+# ----------------------------------------------------------------------------------
+def test_sweep_in_drag_is_warm_and_labelled() -> None:
+    ps = optimal_sweep("drag", [280.0, 290.0, 300.0], guess="forward")
+    assert [p.success for p in ps] == [True] * 3
+    assert [p.branch for p in ps] == ["forward"] * 3
+    assert [p.extra["warm_start"] for p in ps] == [False, True, True]
+    assert not any(p.extra["branch_changed"] for p in ps)
+    assert [p.drag for p in ps] == [280.0, 290.0, 300.0]
+    costs = [p.cost for p in ps]
+    assert costs == sorted(costs)
+
+
+def test_sweep_other_parameter_and_validation() -> None:
+    ps = optimal_sweep("alpha", [1e3, 1e2], drag=20.0, guess="forward", **UNBOUNDED)
+    assert all(p.success for p in ps) and ps[1].cost < ps[0].cost
+    with pytest.raises(ValueError, match="parameter"):
+        optimal_sweep("speed", [1.0], drag=1.0)
+    with pytest.raises(ValueError, match="drag"):
+        optimal_sweep("alpha", [1.0])
+
+
+# ----------------------------------------------------------------------------------
+# Failures and bad input
+# ----------------------------------------------------------------------------------
+def test_infeasible_bounds_fail_cleanly() -> None:
+    p = optimal(300.0, curvature_bound=0.5)
+    assert not p.success
+    assert "infeasible" in p.message.lower()
+    with pytest.raises(SolverError):
+        optimal(300.0, curvature_bound=0.5, raise_on_failure=True)
+
+
+def test_ipopt_failure_is_never_success() -> None:
+    p = optimal(300.0, guess="reclining", ipopt_options={"max_iter": 2})
+    assert not p.success
+    assert p.status == "Maximum_Iterations_Exceeded"
+    assert "Maximum_Iterations_Exceeded" in p.message
+    with pytest.raises(SolverError) as err:
+        optimal(300.0, guess="reclining", ipopt_options={"max_iter": 2},
+                raise_on_failure=True)
+    assert err.value.result is not None and not err.value.result.success
+
+
+@pytest.mark.parametrize(("kwargs", "name"), [
+    ({"curvature_bound": -1.0}, "curvature_bound"),
+    ({"moment_bound": -1.0}, "moment_bound"),
+    ({"control_bound": -0.1}, "control_bound"),
+    ({"degree": 0}, "degree"),
+    ({"degree": 10}, "degree"),
+    ({"intervals": 1}, "intervals"),
+    ({"intervals": 10.5}, "intervals"),
+    ({"drag": math.nan}, "drag"),
+    ({"drag": math.inf}, "drag"),
+    ({"drag": -1.0}, "drag"),
+    ({"running_cost": "fuel"}, "running_cost"),
+    ({"guess": "sideways"}, "guess"),
+    ({"alpha": -1.0}, "alpha"),
+    ({"eps": math.nan}, "eps"),
+    ({"terminal_weights": {"z": 1.0}, "head_x": 0.0}, "terminal_weights"),
+    ({"terminal_weights": {"x": 1.0}}, "head_x"),
+])
+def test_bad_arguments_raise_value_error(kwargs: dict, name: str) -> None:
+    kw = {"drag": 10.0, **kwargs}
+    drag = kw.pop("drag")
+    with pytest.raises(ValueError, match=name):
+        optimal(drag, **kw)
+
+
+def test_import_eelenv_does_not_import_casadi() -> None:
+    code = ("import sys, eelenv, eelenv.posture.control, eelenv.posture.pontryagin; "
+            "assert 'casadi' not in sys.modules, 'casadi imported'")
+    subprocess.run([sys.executable, "-c", code], check=True)
