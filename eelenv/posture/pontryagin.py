@@ -73,7 +73,7 @@ def _guess_from_posture(p: Posture, s: Array, eps: float) -> Array:
 
 def pontryagin(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi,
                alpha: float = math.inf, eps: float = 0.01, guess: Posture | None = None,
-               tol: float = 1e-10, nodes: int = 400, max_nodes: int = 200_000,
+               tol: float = 1e-8, nodes: int = 400, max_nodes: int = 50_000,
                raise_on_failure: bool = False) -> Posture:
     """Solve the Pontryagin BVP of the unbounded problem with ``solve_bvp``.
 
