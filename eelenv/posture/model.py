@@ -50,6 +50,8 @@ BASE_ANGLE = math.pi / 2
 def check_finite(value: object, name: str, *, nonnegative: bool = False,
                  allow_inf: bool = False) -> float:
     """Return ``value`` as a float or raise ``ValueError`` naming ``name``."""
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
     try:
         v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
