@@ -1,4 +1,4 @@
-"""Command line: ``eelenv solve | compare | bench`` (``python -m eelenv``).
+"""Command line: ``eelenv solve | compare | sweep | figures | bench`` (``python -m eelenv``).
 
 Heavy libraries are imported inside the commands that use them.
 """
@@ -52,6 +52,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .experiments import main as experiments_main
+
+    return experiments_main(args.rest)
+
+
 def _cmd_figures(args: argparse.Namespace) -> int:
     from .figures import main as figures_main
 
@@ -73,6 +79,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--drag", type=float, default=300.0)
     c.add_argument("--buoyancy", type=float, default=0.0)
     c.set_defaults(func=_cmd_compare)
+
+    w = sub.add_parser("sweep", help="regenerate the paper's sweep data (resumable; Dask)",
+                       add_help=False)
+    w.add_argument("rest", nargs=argparse.REMAINDER)
+    w.set_defaults(func=_cmd_sweep)
 
     f = sub.add_parser("figures", help="regenerate the paper's figures (PNG + data)",
                        add_help=False)
