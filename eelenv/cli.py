@@ -96,7 +96,18 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: Commands with their own argument parsers: everything after the name is theirs.
+_DELEGATED = {"sweep": _cmd_sweep, "figures": _cmd_figures}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in _DELEGATED:
+        try:
+            return int(_DELEGATED[argv[0]](argparse.Namespace(rest=argv[1:])))
+        except ValueError as e:
+            print(f"eelenv: error: {e}", file=sys.stderr)
+            return 2
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
