@@ -1,0 +1,17 @@
+"""Time stepping of the eel (SPEC §3–4): exact ZOH propagator of the linearised
+relaxation, exponential integrator of the full one, counter-based noise, and the
+per-scene step matrices. Never imports gymnasium.
+"""
+
+from .linear import LinearPropagator, linear_propagator
+from .nonlinear import NonlinearPropagator, nonlinear_propagator
+from .task import TaskDynamics, build_task
+
+__all__ = [
+    "LinearPropagator",
+    "NonlinearPropagator",
+    "TaskDynamics",
+    "build_task",
+    "linear_propagator",
+    "nonlinear_propagator",
+]

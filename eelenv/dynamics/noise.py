@@ -1,0 +1,57 @@
+"""Counter-based random numbers: one independent, reproducible stream per copy.
+
+A batched environment with per-copy seeds cannot afford one NumPy ``Generator``
+per copy (a Python loop per step). Instead every random number is a pure
+function of (key, episode, domain, index), computed for all copies in one array
+operation with the SplitMix64 finaliser (Steele, Lea & Flood 2014), a bijective
+mixer of 64-bit integers. A copy seeded with s draws exactly what a single
+environment seeded with s draws, whatever the batch size, and regenerating a
+stream never depends on what other copies did.
+
+Normals come from pairs of uniforms by the Box–Muller transform.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["key_from_seed", "mix64", "normals"]
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_EPISODE = np.uint64(0xD6E8FEB86659FD93)
+_DOMAIN = np.uint64(0xA0761D6478BD642F)
+_S30, _S27, _S31, _S11 = (np.uint64(k) for k in (30, 27, 31, 11))
+
+
+def mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    """SplitMix64 finaliser, element-wise (uint64 arithmetic wraps modulo 2⁶⁴)."""
+    z = np.asarray(z, dtype=np.uint64)
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+def key_from_seed(seed: int | NDArray[np.integer]) -> NDArray[np.uint64]:
+    """64-bit stream keys from non-negative integer seeds (array like ``seed``)."""
+    s = np.asarray(seed, dtype=np.uint64)
+    return mix64(np.atleast_1d(s) * _GOLDEN + _GOLDEN)
+
+
+def normals(key: NDArray[np.uint64], episode: NDArray[np.uint64], domain: int,
+            start: NDArray[np.int64] | int, count: int) -> NDArray[np.float64]:
+    """Standard normals, shape (len(key), count): entries start … start + count − 1
+    of the stream (key, episode, domain) of each copy."""
+    key = np.asarray(key, dtype=np.uint64)[:, None]
+    base = mix64(np.asarray(episode, dtype=np.uint64)[:, None] * _EPISODE
+                 + np.uint64(domain) * _DOMAIN)
+    j = (np.asarray(start, dtype=np.uint64).reshape(-1, 1)
+         + np.arange(count, dtype=np.uint64)[None, :]) * np.uint64(2)
+    z1 = mix64(key ^ mix64(base + j))
+    z2 = mix64(key ^ mix64(base + j + np.uint64(1)))
+    scale = 2.0 ** -53
+    u1 = ((z1 >> _S11).astype(np.float64) + 0.5) * scale
+    u2 = (z2 >> _S11).astype(np.float64) * scale
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)

@@ -1,0 +1,310 @@
+"""Everything fixed for a scene, built once: the step as array operations.
+
+The single and the batched environment both step through :meth:`TaskDynamics.advance`,
+which works on one copy (arrays of shape (m,)) or a batch (shape (N, m)) alike.
+The input of a step is the row ``W = [δθ (n), a (k), d (1), f (1)]``: the shape
+deviation on σ_1 … σ_n, the action, d = δΛ_D/Λ_D held over the step and the
+flow observation after the step. The output row ``Y`` stacks::
+
+    [δθ₊ (n) | −δθ₊ (n) | observation (n_obs) | H a (k) | g·a (1) | s·δθ₊ (1)]
+
+so the deviation max|δθ₊| is one ``max``, the observation one slice, and the
+actuation cost ∫(M² + εu²) = c_M0 + 2 g·a + a·(H a) one dot. In linear mode the
+whole map W ↦ Y is one matrix (the exact ZOH propagator composed with the
+read-out): a step is one matrix product. In nonlinear mode the ETD2RK step gives
+δθ₊ and the read-out matrix gives the rest.
+
+Never imports gymnasium.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..posture import spectral
+from ..posture.model import Load
+from ..scene import BasePosture, Scene, cache_dir
+from . import noise
+from .linear import linear_propagator
+from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
+
+__all__ = ["CHUNK", "OBS_BOUND", "TaskDynamics", "actuator_shapes", "build_task"]
+
+Array = NDArray[np.float64]
+
+#: Flow noise is drawn per copy in chunks of this many steps.
+CHUNK = 32
+#: Observations are clipped to [−OBS_BOUND, OBS_BOUND].
+OBS_BOUND = 10.0
+
+DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
+
+
+def actuator_shapes(sigma: Array, count: int, width: float) -> tuple[Array, Array]:
+    """Gaussian bumps b_i(σ) centred at (i + ½)/count and their second derivatives.
+
+    Returns (b, b''), each of shape (len(σ), count).
+    """
+    c = (np.arange(count) + 0.5) / count
+    z = (np.asarray(sigma)[:, None] - c[None, :]) / width
+    b = np.exp(-0.5 * z * z)
+    return b, b * (z * z - 1.0) / width**2
+
+
+def _propagator_key(scene: Scene) -> str:
+    import hashlib
+    import json
+
+    payload = {"base": scene.base_key(), "n": scene.n, "dt": repr(scene.dt), "format": 1}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def _cached_linear(scene: Scene, theta0: Array) -> tuple[Array, Array, Array]:
+    """(E, G_moment, g_flow) of the linear propagator: shipped, cached or built."""
+    key = _propagator_key(scene)
+    paths = [DEFAULT_PROPAGATOR_FILE, cache_dir() / f"linear-{key}.npz"]
+    for path in paths:
+        if not path.exists():
+            continue
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if str(z["key"]) != key:
+                    continue
+                E, G, g = (np.array(z[k], dtype=float) for k in ("E", "G_moment", "g_flow"))
+            n = scene.n
+            if (E.shape == (n, n) and G.shape == (n, n + 1) and g.shape == (n,)
+                    and np.isfinite(E).all() and np.isfinite(G).all() and np.isfinite(g).all()):
+                return E, G, g
+        except Exception:  # noqa: BLE001 - a corrupt cache file is recomputed
+            pass
+    P = linear_propagator(theta0, Load(drag=scene.drag, buoyancy=scene.buoyancy), scene.dt)
+    path = paths[1]
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, key=np.array(key), E=P.E, G_moment=P.G_moment, g_flow=P.g_flow)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+    return P.E, P.G_moment, P.g_flow
+
+
+@dataclass(frozen=True, eq=False)
+class TaskDynamics:
+    """The fixed matrices and constants of a scene (see the module docstring).
+
+    Attributes
+    ----------
+    scene : Scene
+    n, k, obs_dim : int
+        Resolution, number of actuators, observation size.
+    sigma : ndarray, shape (n + 1,)
+        Chebyshev nodes.
+    theta0, moment0, control0 : ndarray, shape (n + 1,)
+        Base posture on the nodes.
+    actuators : ndarray, shape (n + 1, k)
+        δM on the nodes per unit action (scale included).
+    step_matrix_T : ndarray, shape (n + k + 2, rows) or None
+        Linear mode: Y = W @ step_matrix_T.
+    readout_T : ndarray, shape (n + k + 2, rows)
+        Y = [δθ₊, a, d, f] @ readout_T (nonlinear mode).
+    propagator : NonlinearPropagator or None
+    cost_moment0 : float
+        ∫(M₀² + εu₀²) of the base.
+    cost_ref : float
+        Normalisation of the reward: the base posture's cost rate (at least 1).
+    head0 : float
+        θ₀(1) − θ*.
+    init_shapes : ndarray, shape (init_modes, n)
+        Start perturbation shapes on σ_1 … σ_n (already weighted and scaled).
+    weights : ndarray, shape (n + 1,)
+        Clenshaw–Curtis weights.
+    ou_decay, ou_kick, flow_scale : float
+        ξ₊ = ou_decay·ξ + ou_kick·z, and the flow observation ξ·flow_scale.
+    """
+
+    scene: Scene
+    base: BasePosture
+    n: int
+    k: int
+    obs_dim: int
+    sigma: Array
+    theta0: Array
+    moment0: Array
+    control0: Array
+    actuators: Array
+    step_matrix_T: Array | None
+    readout_T: Array
+    propagator: NonlinearPropagator | None
+    cost_moment0: float
+    cost_ref: float
+    head0: float
+    drag0: float
+    init_shapes: Array
+    weights: Array
+    ou_decay: float
+    ou_kick: float
+    flow_scale: float
+
+    # -- layout of W and Y ----------------------------------------------------------
+    @property
+    def w_size(self) -> int:
+        return self.n + self.k + 2
+
+    @property
+    def obs_slice(self) -> slice:
+        return slice(2 * self.n, 2 * self.n + self.obs_dim)
+
+    @property
+    def ha_slice(self) -> slice:
+        s = 2 * self.n + self.obs_dim
+        return slice(s, s + self.k)
+
+    @property
+    def ga_index(self) -> int:
+        return 2 * self.n + self.obs_dim + self.k
+
+    @property
+    def drag_index(self) -> int:
+        return self.ga_index + 1
+
+    # -- stepping -------------------------------------------------------------------
+    def advance(self, W: Array) -> Array:
+        """One step for one copy (W shape (m,)) or a batch (shape (N, m)); returns Y."""
+        if self.step_matrix_T is not None:
+            return W @ self.step_matrix_T
+        n, k = self.n, self.k
+        W2 = np.atleast_2d(W)
+        assert self.propagator is not None
+        x = self.propagator.step(W2[:, :n], W2[:, n:n + k] @ self.actuators.T, W2[:, n + k])
+        W3 = W2.copy()
+        W3[:, :n] = x
+        Y = W3 @ self.readout_T
+        return Y if W.ndim == 2 else Y[0]
+
+    def drag_force(self, Y: Array, d: Array | float) -> Array | float:
+        """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step.
+
+        Linear mode: linearised in δθ (consistent with the linear dynamics);
+        nonlinear mode: exact.
+        """
+        drag = self.scene.drag * (1.0 + d)
+        if self.step_matrix_T is not None:
+            return drag * (self.drag0 + Y[..., self.drag_index])
+        x = Y[..., :self.n]
+        th = self.theta0[1:] + x
+        return drag * (np.sin(th) ** 2 @ self.weights[1:] + self.weights[0])
+
+    # -- randomness -----------------------------------------------------------------
+    def initial(self, key: Array, episode: Array) -> tuple[Array, Array, Array]:
+        """Start of an episode for copies (key, episode).
+
+        Returns the start shapes δθ (N, n), the flow deviations ξ (N,) and the
+        flow normals of steps 0 … CHUNK − 1 (N, CHUNK): one stream per copy and
+        episode, whose first ``init_modes + 1`` entries make the start state.
+        """
+        j = self.init_shapes.shape[0] + 1
+        z = noise.normals(key, episode, 0, 0, j + CHUNK)
+        x = z[:, 1:j] @ self.init_shapes
+        peak = np.abs(x).max(axis=1)
+        limit = 0.9 * self.scene.max_deviation
+        x *= np.where(peak > limit, limit / np.maximum(peak, 1e-300), 1.0)[:, None]
+        return x, self.scene.flow_amplitude * z[:, 0], z[:, j:]
+
+    def flow_noise(self, key: Array, episode: Array, start: Array | int) -> Array:
+        """Flow normals of steps start … start + CHUNK − 1, shape (N, CHUNK)."""
+        j = self.init_shapes.shape[0] + 1
+        return noise.normals(key, episode, 0, np.asarray(start) + j, CHUNK)
+
+
+def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
+    """Build everything fixed for ``scene`` (the base posture from the cache if not given)."""
+    from ..scene import base_posture
+
+    if base is None:
+        base = base_posture(scene)
+    n, k = scene.n, scene.actuators
+    s = spectral.nodes(n)
+    theta0, _, moment0, control0 = base.resample(n)
+    load = scene.load
+
+    # Actuators and the actuation cost, integrated on the fine storage grid.
+    m = base.sigma.shape[0] - 1
+    wf = spectral.quadrature_weights(m)
+    bf, bf2 = actuator_shapes(base.sigma, k, scene.actuator_width)
+    bf, bf2 = scene.actuator_scale * bf, scene.actuator_scale * bf2
+    eps = scene.eps
+    cost_moment0 = float(wf @ (base.moment**2 + eps * base.control**2))
+    g = (wf * base.moment) @ bf + eps * (wf * base.control) @ bf2
+    H = bf.T @ (wf[:, None] * bf) + eps * bf2.T @ (wf[:, None] * bf2)
+    act = scene.actuator_scale * actuator_shapes(s, k, scene.actuator_width)[0]
+
+    head0 = float(theta0[-1] - scene.target_angle)
+    cost_base = cost_moment0 + scene.angle_weight * head0**2
+    cost_ref = max(cost_base, 1.0)
+
+    # Sensors: δθ and δκ at σ_i = i/sensors, from δθ on σ_1 … σ_n (δθ(0) = 0).
+    sens = np.arange(1, scene.sensors + 1) / scene.sensors
+    Es = spectral.interpolation_matrix(n, sens)
+    D = spectral.differentiation_matrix(n)
+    rows = []
+    if scene.sense in ("angle", "both"):
+        rows.append(Es[:, 1:] / scene.max_deviation)
+    if scene.sense in ("curvature", "both"):
+        rows.append((Es @ D)[:, 1:] / (2.0 * scene.max_deviation))
+    O = np.vstack(rows)
+    obs_dim = O.shape[0] + 1
+    w = spectral.quadrature_weights(n)
+    drag0 = float(w @ np.sin(theta0) ** 2)
+
+    # Read-out R: rows of Y from [δθ₊ (n), a (k), d, f].
+    size = n + k + 2
+    nrows = 2 * n + obs_dim + k + 2
+    R = np.zeros((nrows, size))
+    R[:n, :n] = np.eye(n)
+    R[n:2 * n, :n] = -np.eye(n)
+    R[2 * n:2 * n + O.shape[0], :n] = O
+    R[2 * n + O.shape[0], n + k + 1] = 1.0  # flow observation passes through
+    r = 2 * n + obs_dim
+    R[r:r + k, n:n + k] = H
+    R[r + k, n:n + k] = g
+    R[r + k + 1, :n] = w[1:] * np.sin(2 * theta0[1:])  # d/dθ sin²θ = sin 2θ
+
+    step_T = None
+    prop = None
+    if scene.dynamics == "linear":
+        E, G_moment, g_flow = _cached_linear(scene, theta0)
+        T = np.zeros((size, size))
+        T[:n, :n] = E
+        T[:n, n:n + k] = G_moment @ act
+        T[:n, n + k] = g_flow
+        T[n:, n:] = np.eye(k + 2)
+        step_T = np.ascontiguousarray((R @ T).T)
+        step_T[np.abs(step_T) < 1e-300] = 0.0  # no subnormals in the product
+    else:
+        sub = scene.substeps or auto_substeps(load, scene.dt, scene.flow_amplitude)
+        prop = nonlinear_propagator(theta0, load, scene.dt, sub)
+
+    # Start shapes: sin((j − ½)πσ)/j, normalised so the expected size is init_amplitude.
+    j = np.arange(1, scene.init_modes + 1)
+    shapes = np.sin((j[:, None] - 0.5) * np.pi * s[None, 1:]) / j[:, None]
+    shapes *= scene.init_amplitude / math.sqrt(float(np.sum(1.0 / j**2)))
+
+    a = math.exp(-scene.dt / scene.flow_time)
+    return TaskDynamics(
+        scene=scene, base=base, n=n, k=k, obs_dim=obs_dim, sigma=np.array(s), theta0=theta0,
+        moment0=moment0, control0=control0, actuators=act, step_matrix_T=step_T,
+        readout_T=np.ascontiguousarray(R.T), propagator=prop, cost_moment0=cost_moment0,
+        cost_ref=cost_ref, head0=head0, drag0=drag0, init_shapes=shapes,
+        weights=np.array(w), ou_decay=a,
+        ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
+        flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))

@@ -1,0 +1,176 @@
+"""Time stepping: exact propagator, exponential integrator, stability verdicts (SPEC §3)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from eelenv.dynamics import linear_propagator, nonlinear_propagator
+from eelenv.dynamics.linear import expm_stiff
+from eelenv.dynamics.noise import key_from_seed, normals
+from eelenv.posture import passive, proprioceptive, spectral, stability
+from eelenv.posture.model import Load, linearised_system
+
+N = 24
+DT = 0.005
+
+
+@pytest.fixture(scope="module")
+def passive300():
+    p = passive(300.0)
+    return p, p.at(spectral.nodes(N)).theta, Load(drag=300.0)
+
+
+def radau_iia(L: np.ndarray, c: np.ndarray, y0: np.ndarray, T: float, steps: int) -> np.ndarray:
+    """Fixed-step 3-stage Radau IIA (order 5, L-stable) for y' = L y + c: an
+    independent reference, fine steps instead of an exponential."""
+    s6 = math.sqrt(6.0)
+    A = np.array([[(88 - 7 * s6) / 360, (296 - 169 * s6) / 1800, (-2 + 3 * s6) / 225],
+                  [(296 + 169 * s6) / 1800, (88 + 7 * s6) / 360, (-2 - 3 * s6) / 225],
+                  [(16 - s6) / 36, (16 + s6) / 36, 1 / 9]])
+    h, m = T / steps, L.shape[0]
+    lu = sla.lu_factor(np.eye(3 * m) - h * np.kron(A, L))
+    hc = h * np.kron(A.sum(axis=1), c)
+    y = y0.copy()
+    for _ in range(steps):
+        y = sla.lu_solve(lu, np.tile(y, 3) + hc)[-m:]
+    return y
+
+
+def test_linear_propagator_matches_fine_step_reference(passive300):
+    """Several steps with a changing moment and flow: the exact ZOH step (with the
+    jump of φ = δθ + ∫δM at each step boundary) against Radau IIA at dt/100."""
+    _, theta0, load = passive300
+    s = spectral.nodes(N)
+    P = linear_propagator(theta0, load, DT)
+    system = linearised_system(theta0, load, N)
+    L, B = system.nodal_generator()
+    Q = spectral.integration_matrix(N)
+    x = x_ref = 0.05 * np.sin(0.5 * np.pi * s[1:])
+    for j, (amp, d) in enumerate([(3.0, 0.2), (-2.0, -0.1), (1.0, 0.05)]):
+        dM = amp * np.exp(-((s - 0.3 - 0.2 * j) ** 2) / 0.04)
+        x = P.step(x, dM, d)
+        QdM = Q @ dM
+        h = system.q * QdM + load.drag * Load.dforce_dparam(theta0, "drag") * d
+        x_ref = radau_iia(L, B @ h, x_ref + QdM[1:], DT, 100) - QdM[1:]
+        assert np.max(np.abs(x - x_ref)) < 1e-10
+        assert np.max(np.abs(x)) > 1e-2  # the comparison is not between zeros
+
+
+def test_expm_stiff_known_answers():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((6, 6))
+    assert np.allclose(expm_stiff(A), sla.expm(A), rtol=1e-13, atol=1e-14)
+    # A stiff diagonal-plus-nilpotent matrix with a closed-form exponential.
+    Z = np.array([[-1.0, 1.0], [0.0, -1e6]])
+    exact = np.array([[math.exp(-1.0), (math.exp(-1.0) - 0.0) / (1e6 - 1.0)], [0.0, 0.0]])
+    assert np.allclose(expm_stiff(Z), exact, rtol=1e-12, atol=1e-300)
+
+
+def test_propagator_is_a_semigroup(passive300):
+    _, theta0, load = passive300
+    P1 = linear_propagator(theta0, load, DT)
+    P2 = linear_propagator(theta0, load, 2 * DT)
+    assert np.allclose(P1.E @ P1.E, P2.E, rtol=0, atol=5e-12)
+    # Constant input over two steps = one step of twice the length.
+    s = spectral.nodes(N)
+    dM = np.cos(s)
+    x = 0.1 * s[1:]
+    assert np.allclose(P1.step(P1.step(x, dM, 0.3), dM, 0.3), P2.step(x, dM, 0.3),
+                       rtol=0, atol=5e-11)
+
+
+def test_no_subnormals_in_propagator(passive300):
+    _, theta0, load = passive300
+    P = linear_propagator(theta0, load, DT)
+    for M in (P.E, P.G_moment, P.g_flow):
+        a = np.abs(M[M != 0])
+        assert a.size == 0 or a.min() > 1e-290
+        assert not (np.abs(M.astype(np.float32)[M.astype(np.float32) != 0])
+                    < np.finfo(np.float32).tiny).any()
+
+
+def test_nonlinear_agrees_with_linear_to_second_order(passive300):
+    _, theta0, load = passive300
+    s = spectral.nodes(N)
+    Pl = linear_propagator(theta0, load, DT)
+    Pn = nonlinear_propagator(theta0, load, DT, 4)
+    x0 = np.sin(0.5 * np.pi * s[1:])
+    dM = np.exp(-((s - 0.5) ** 2) / 0.04)
+    errs = []
+    for eps in (1e-2, 5e-3, 2.5e-3):
+        xl = Pl.step(eps * x0, eps * dM, eps)
+        xn = Pn.step(eps * x0, eps * dM, eps)[0]
+        errs.append(np.max(np.abs(xl - xn)))
+    assert errs[0] > 1e-7  # the nonlinear remainder is really there
+    for a, b in zip(errs, errs[1:]):
+        assert b / a == pytest.approx(0.25, abs=0.02)
+
+
+def test_nonlinear_large_kick_is_stable_and_converges(passive300):
+    """A 2-rad kick: stays finite and converges in the number of sub-steps."""
+    _, theta0, load = passive300
+    s = spectral.nodes(N)
+    x0 = -2.0 * np.sin(0.5 * np.pi * s[1:])[None]
+    out = {}
+    for m in (3, 12, 48):
+        P = nonlinear_propagator(theta0, load, DT, m)
+        x = x0.copy()
+        for _ in range(40):
+            x = P.step(x, np.zeros((1, N + 1)), np.array([0.3]))
+        out[m] = x[0]
+        assert np.isfinite(x).all()
+    assert np.max(np.abs(out[12] - out[48])) < 1e-6
+    assert np.max(np.abs(out[3] - out[48])) < 1e-5
+    # The kick is large: the shape ends far from the base (another equilibrium).
+    assert np.max(np.abs(out[48])) > 1.0
+
+
+def _rate_from_run(theta0, load, propagate, steps_a, steps_b):
+    s = spectral.nodes(N)
+    x = 1e-6 * np.sin(0.5 * np.pi * s[1:])
+    norms = []
+    for _ in range(steps_b + 1):
+        norms.append(np.linalg.norm(x))
+        x = propagate(x)
+    return math.log(norms[steps_b] / norms[steps_a]) / ((steps_b - steps_a) * DT)
+
+
+@pytest.mark.parametrize("kind", ["passive", "proprioceptive"])
+def test_relaxation_or_growth_at_the_leading_eigenvalue(kind):
+    """Zero action, no flow: the deviation decays (stable) or grows (unstable) at the
+    rate of the leading eigenvalue of posture.stability — measured, not assumed."""
+    if kind == "passive":
+        p, drag = passive(300.0), 300.0
+    else:
+        p, drag = proprioceptive(60.0), 60.0
+    lam = stability(p).leading
+    assert abs(lam.imag) < 1e-9
+    load = Load(drag=drag)
+    theta0 = p.at(spectral.nodes(N)).theta
+    P = linear_propagator(theta0, load, DT)
+    zero = np.zeros(N + 1)
+    a, b = (10, 20) if lam.real < 0 else (60, 100)
+    rate = _rate_from_run(theta0, load, lambda x: P.step(x, zero, 0.0), a, b)
+    assert rate == pytest.approx(lam.real, rel=1e-3)
+    Pn = nonlinear_propagator(theta0, load, DT, 2)
+    rate_n = _rate_from_run(theta0, load, lambda x: Pn.step(x, zero[None], 0.0)[0], a, b)
+    assert rate_n == pytest.approx(lam.real, rel=1e-3)
+    # The verdicts measured for this project (see the report): passive stable,
+    # proprioceptive at Λ̄_D = 60 unstable with M held fixed.
+    assert (lam.real < 0) == (kind == "passive")
+
+
+def test_counter_based_noise_is_per_copy():
+    k4 = key_from_seed(np.arange(4))
+    k1 = key_from_seed(np.array([2]))
+    ep = np.zeros(4, np.uint64)
+    a = normals(k4, ep, 0, 0, 50)
+    b = normals(k1, ep[:1], 0, 10, 20)
+    assert np.array_equal(a[2, 10:30], b[0])
+    z = normals(key_from_seed(np.array([7])), np.zeros(1, np.uint64), 0, 0, 20000)[0]
+    assert abs(z.mean()) < 0.03 and abs(z.std() - 1) < 0.02
+    assert not np.array_equal(a[0], a[1])
