@@ -1,0 +1,48 @@
+"""Regenerate the default scene's shipped files (needs casadi).
+
+    python -m eelenv.data.make_base_posture
+
+Writes, next to this script,
+
+* ``default_base.npz`` — the default base posture (the optimal reclining posture at
+  Λ_D = 300, Λ_B = 0, θ* = π, paper bounds) sampled on the Chebyshev nodes of
+  ``eelenv.scene.STORE_RESOLUTION``: σ, θ₀, κ₀, M₀, u₀ and its parameters;
+* ``default_propagator.npz`` — the exact linear propagator of the default scene
+  (E, G_moment, g_flow at the default n and dt), so that ``gym.make`` of the
+  default scene imports neither casadi nor scipy.
+
+``tests/test_scene.py`` checks both against a fresh solve and build.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from eelenv.dynamics.linear import linear_propagator
+from eelenv.dynamics.task import DEFAULT_PROPAGATOR_FILE, _propagator_key
+from eelenv.scene import DEFAULT_BASE_FILE, Scene, solve_base_posture
+
+
+def main() -> None:
+    scene = Scene()
+    base, posture = solve_base_posture(scene)
+    print(posture.summary())
+    base.save(DEFAULT_BASE_FILE)
+    theta0 = base.resample(scene.n)[0]
+    P = linear_propagator(theta0, scene.load, scene.dt)
+    path = Path(DEFAULT_PROPAGATOR_FILE)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "wb") as fh:
+        np.savez(fh, key=np.array(_propagator_key(scene)), E=P.E, G_moment=P.G_moment,
+                 g_flow=P.g_flow)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, path)
+    print(f"wrote {DEFAULT_BASE_FILE} and {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,85 @@
+"""Drawing of the eel: the centreline, the base posture as a ghost and the flow.
+
+Matplotlib is imported here only, when a render mode is set.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..dynamics.task import TaskDynamics
+from ..posture import spectral
+
+
+class Renderer:
+    """Draws frames for ``render_mode`` "rgb_array" (an (H, W, 3) uint8 array) or "human"."""
+
+    def __init__(self, task: TaskDynamics, mode: str, size: tuple[int, int] = (480, 360)) -> None:
+        import matplotlib
+
+        if mode == "rgb_array":
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            self.fig = Figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
+            FigureCanvasAgg(self.fig)
+        else:
+            import matplotlib.pyplot as plt
+
+            if matplotlib.get_backend().lower() == "agg":
+                pass  # headless: frames are still drawn, just not shown
+            plt.ion()
+            self.fig = plt.figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
+        self.mode = mode
+        self.task = task
+        n = task.n
+        self.Q = spectral.integration_matrix(n)
+        self.fine = np.linspace(0.0, 1.0, 101)
+        self.E = spectral.interpolation_matrix(n, self.fine)
+        self.ax = self.fig.add_subplot(1, 1, 1)
+        bx, by = self._centreline(task.theta0)
+        self.ax.plot(bx, by, color="0.75", lw=6, solid_capstyle="round", label="base posture")
+        (self.line,) = self.ax.plot(bx, by, color="tab:brown", lw=4, solid_capstyle="round",
+                                    label="eel")
+        self.ax.axhline(0.0, color="k", lw=1)
+        self.ax.set_xlim(-1.05, 1.05)
+        self.ax.set_ylim(-0.1, 1.1)
+        self.ax.set_aspect("equal")
+        self.ax.set_xticks([])
+        self.ax.set_yticks([])
+        self.arrow: Any = None
+        self.text = self.ax.text(-1.0, 1.02, "", fontsize=8)
+        self.ax.legend(loc="upper right", fontsize=7)
+
+    def _centreline(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        th = self.E @ theta
+        x = np.concatenate([[0.0], np.cumsum(0.5 * (np.cos(th[1:]) + np.cos(th[:-1])))]) * 0.01
+        y = np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(th[1:]) + np.sin(th[:-1])))]) * 0.01
+        return x, y
+
+    def draw(self, dtheta: np.ndarray, flow: float) -> np.ndarray | None:
+        theta = self.task.theta0.copy()
+        theta[1:] += dtheta
+        x, y = self._centreline(theta)
+        self.line.set_data(x, y)
+        if self.arrow is not None:
+            self.arrow.remove()
+        length = 0.4 * max(flow, 0.0)
+        self.arrow = self.ax.arrow(-0.95, 0.9, length, 0.0, width=0.015, color="tab:blue")
+        self.text.set_text(f"flow v/v0 = {flow:.3f}")
+        self.fig.canvas.draw()
+        if self.mode == "rgb_array":
+            buf = np.asarray(self.fig.canvas.buffer_rgba())
+            return np.array(buf[:, :, :3])
+        import matplotlib.pyplot as plt
+
+        plt.pause(0.001)
+        return None
+
+    def close(self) -> None:
+        if self.mode == "human":
+            import matplotlib.pyplot as plt
+
+            plt.close(self.fig)

@@ -1,0 +1,158 @@
+"""Native batched GardenEel-v0 and the SB3 adapter."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+from eelenv.envs import register_envs
+from eelenv.envs.vector import GardenEelVectorEnv
+
+register_envs()
+
+
+def batched_rollout(venv, seed, actions):
+    obs, _ = venv.reset(seed=seed)
+    O, R, T, U = [obs], [], [], []
+    for a in actions:
+        obs, r, term, trunc, info = venv.step(a)
+        O.append(obs)
+        R.append(r)
+        T.append(term)
+        U.append(trunc)
+    return np.array(O), np.array(R), np.array(T), np.array(U)
+
+
+def test_make_vec_uses_the_native_entry_point():
+    venv = gym.make_vec("GardenEel-v0", num_envs=16)
+    assert isinstance(venv.unwrapped, GardenEelVectorEnv)
+    assert venv.observation_space.shape == (16, 17)
+    assert venv.action_space.shape == (16, 4)
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+
+
+def test_copy_i_reproduces_the_single_env_seeded_s_plus_i():
+    """Per-copy seeding with autoreset (NEXT_STEP): copy i of a batch seeded s is the
+    single env seeded s + i, episode after episode (same arithmetic up to BLAS
+    summation order)."""
+    steps = 150
+    acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, 4, 4)).astype(np.float32)
+    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v0", num_envs=4), 100, acts)
+    assert (T | U)[:, 2].sum() >= 2  # several episodes in the comparison
+    env = gym.make("GardenEel-v0")
+    obs, _ = env.reset(seed=102)
+    so, sr = [obs], []
+    done = False
+    for i in range(steps):
+        if done:
+            obs, _ = env.reset()
+            so.append(obs)
+            sr.append(0.0)
+            done = False
+            continue
+        obs, r, term, trunc, _ = env.step(acts[i, 2])
+        so.append(obs)
+        sr.append(r)
+        done = term or trunc
+    assert np.allclose(np.array(so), O[:, 2], rtol=0, atol=1e-10)
+    assert np.allclose(np.array(sr), R[:, 2], rtol=1e-12, atol=1e-10)
+
+
+def test_same_seed_bitwise_identical_and_independent_of_batch_size():
+    acts = np.random.default_rng(1).uniform(-0.3, 0.3, (60, 8, 4)).astype(np.float32)
+    a = batched_rollout(GardenEelVectorEnv(num_envs=8), 5, acts)
+    b = batched_rollout(GardenEelVectorEnv(num_envs=8), 5, acts)
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+    c = batched_rollout(GardenEelVectorEnv(num_envs=3), 5, acts[:, :3])
+    assert np.allclose(c[0], a[0][:, :3], rtol=0, atol=1e-10)
+    assert not np.array_equal(a[0][:, 0], a[0][:, 1])
+
+
+def test_next_step_autoreset_semantics():
+    venv = GardenEelVectorEnv(num_envs=2, horizon=3, base="passive")
+    venv.reset(seed=0)
+    zero = np.zeros((2, 4), np.float32)
+    for _ in range(2):
+        _, _, term, trunc, _ = venv.step(zero)
+        assert not (term | trunc).any()
+    _, _, term, trunc, _ = venv.step(zero)
+    assert trunc.all() and not term.any()
+    obs, r, term, trunc, info = venv.step(zero)  # the reset step
+    assert np.all(r == 0.0) and not (term | trunc).any() and not info["_cost"].any()
+    # The reset step returns the first observation of each copy's second episode.
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    single = GardenEelEnv(horizon=3, base="passive")
+    single.reset(seed=1)
+    assert np.allclose(obs[1], single.reset()[0], rtol=0, atol=1e-12)
+
+
+def test_same_step_autoreset_gives_final_obs():
+    venv = GardenEelVectorEnv(num_envs=3, horizon=2, base="passive",
+                              autoreset_mode="SameStep")
+    venv.reset(seed=0)
+    zero = np.zeros((3, 4), np.float32)
+    venv.step(zero)
+    obs, _, _, trunc, info = venv.step(zero)
+    assert trunc.all() and info["_final_obs"].all()
+    assert info["final_obs"][0].shape == (17,)
+    assert not np.array_equal(info["final_obs"][0], obs[0])
+
+
+def test_non_finite_actions_raise():
+    venv = GardenEelVectorEnv(num_envs=4)
+    venv.reset(seed=0)
+    a = np.zeros((4, 4), np.float32)
+    a[3, 1] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        venv.step(a)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 4), np.float32))
+    with pytest.raises(ValueError, match="num_envs"):
+        GardenEelVectorEnv(num_envs=0)
+
+
+@pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
+def test_a_hundred_thousand_random_batched_steps_stay_finite(dynamics):
+    N = 1024 if dynamics == "linear" else 256
+    steps = 100_000 // N
+    venv = GardenEelVectorEnv(num_envs=N, dynamics=dynamics)
+    venv.reset(seed=0)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(steps):
+        obs, r, term, trunc, info = venv.step(rng.uniform(-1, 1, (N, 4)).astype(np.float32))
+        assert np.isfinite(obs).all() and np.isfinite(r).all()
+        assert venv.single_observation_space.contains(obs[0])
+        for k in ("cost", "deviation", "drag_force", "head_angle"):
+            assert np.isfinite(info[k]).all()
+        ends += int((term | trunc).sum())
+    assert ends > 0
+
+
+def test_sb3_trains_on_the_adapter():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from eelenv.envs.sb3 import GardenEelSB3VecEnv
+
+    venv = GardenEelSB3VecEnv(num_envs=8, seed=0, horizon=20)
+    obs = venv.reset()
+    assert obs.shape == (8, 17)
+    obs, rew, done, infos = venv.step(np.zeros((8, 4), np.float32))
+    assert rew.dtype == np.float32 and len(infos) == 8 and "cost" in infos[0]
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=1, seed=0)
+    model.learn(512)
+    # Terminal observations are passed the SB3 way.
+    for _ in range(25):
+        obs, rew, done, infos = venv.step(np.zeros((8, 4), np.float32))
+        if done.any():
+            i = int(np.nonzero(done)[0][0])
+            assert infos[i]["terminal_observation"].shape == (17,)
+            assert "TimeLimit.truncated" in infos[i]
+            break
+    else:
+        raise AssertionError("no episode ended in 25 steps of a 20-step horizon")
