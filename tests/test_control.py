@@ -88,9 +88,9 @@ def test_stability_accepts_optimal_postures(branches: dict[str, Posture]) -> Non
 
 def test_warm_start_reuses_structure_and_duals(branches: dict[str, Posture]) -> None:
     p = branches["reclining"]
-    q = optimal(301.0, guess=p)
+    q = optimal(301.0, guess=optimal(300.5, guess=p))
     assert q.success and q.extra["warm_start"] and q.extra["cache_hit"]
-    assert q.extra["build_time"] == 0.0
+    assert q.extra["build_time"] == 0.0  # nothing compiled: same structure, new p
     assert q.iterations <= 15
     assert q.branch == "reclining"
     assert q.cost > p.cost  # more drag, more effort (same branch)

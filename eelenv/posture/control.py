@@ -675,6 +675,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
                                    hx if "x" not in tw else None,
                                    hy if "y" not in tw else None)
     warm = lam_x0 is not None
+    built = 0.0 if cache_hit else nlp.build_time
     if reason is not None:
         # Ipopt would wander for its whole iteration budget: say why at once.
         status, message, ipopt_time, stats = "Infeasible_Bounds", reason, 0.0, {}
@@ -685,7 +686,9 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
                                 "lbg": 0.0, "ubg": 0.0}
         if warm:
             args["lam_x0"], args["lam_g0"] = lam_x0, lam_g0
+            b0 = nlp.build_time
             solver = nlp.warm_solver()
+            built += nlp.build_time - b0  # the warm solver is compiled on first use
         else:
             solver = nlp.cold
         t0 = time.perf_counter()
@@ -742,7 +745,9 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         "quadrature": mesh.quadrature,
         "ipopt": {k: stats[k] for k in ("return_status", "iter_count", "success",
                                        "t_wall_total", "t_proc_total") if k in stats},
-        "build_time": nlp.build_time if not cache_hit else 0.0,
+        "build_time": built,
+        "presolve_time": presolve.solve_time if presolve is not None else 0.0,
+        "presolve_build_time": presolve.extra["build_time"] if presolve is not None else 0.0,
         "ipopt_time": ipopt_time,
         "cache_hit": cache_hit,
         "warm_start": warm,
