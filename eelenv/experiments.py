@@ -62,6 +62,7 @@ __all__ = [
     "moment_bound",
     "optimal_line",
     "point_columns",
+    "segments",
 ]
 
 #: Paper settings of the optimal-control problem (SPEC §2.3).
@@ -356,7 +357,7 @@ def feasibility_line(drags: Sequence[float], buoyancy: float, target_angle: floa
                    "set": name, **{k: float(v) for k, v in sets[name].items()},
                    "feasible": bool(p.success), "status": p.status,
                    "cost": p.cost if p.success else math.nan, "attempts": attempts,
-                   "guess": how, "branch": p.branch,
+                   "guess": how,
                    "max_moment": _absmax(p.moment), "max_kappa": _absmax(p.kappa),
                    "admissible": bool(p.admissible), "solve_time": float(p.solve_time)}
             if arrays and p.success:
@@ -461,8 +462,34 @@ def crossovers(points: Sequence[Mapping[str, Any]], *, key: str = "value"
     return out
 
 
+def segments(points: Sequence[Mapping[str, Any]], key: str = "branch"
+             ) -> list[dict[str, Any]]:
+    """Runs of equal ``key`` (branch label, admissibility) along a sweep.
+
+    Successful points only, refinement points included, in sweep order (see
+    :func:`point_columns`). Returns ``[{key: label, "from": v0, "to": v1, "points": k}]``.
+    """
+    cols = point_columns([p for p in points if p.get("success")])
+    out: list[dict[str, Any]] = []
+    if not cols:
+        return out
+    for v, lab in zip(cols["value"].tolist(), cols[key].tolist()):
+        if out and out[-1][key] == lab:
+            out[-1]["to"] = v
+            out[-1]["points"] += 1
+        else:
+            out.append({key: lab, "from": v, "to": v, "points": 1})
+    return out
+
+
 def _jumps_of(res: SweepResult) -> dict[str, list[dict[str, Any]]]:
     return {k: r.get("jumps", []) for k, r in res.results.items()}
+
+
+def _segments_of(res: SweepResult) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    return {k: {"branch": segments(r["points"]),
+                "admissible": segments(r["points"], "admissible")}
+            for k, r in res.results.items() if "jumps" in r}
 
 
 # ----------------------------------------------------------------------------------
@@ -497,8 +524,10 @@ def _default_out(name: str, quick: bool) -> Path:
 
 def _common(res: SweepResult) -> dict[str, Any]:
     failed = {k: res.records[k].get("error") for k in res.failed}
+    line_time = {k: r.get("elapsed") for k, r in res.records.items()}
     return {"out": str(res.out), "elapsed": res.elapsed, "computed": len(res.computed),
-            "reused": len(res.reused), "failed_lines": failed}
+            "reused": len(res.reused), "failed_lines": failed, "line_time": line_time,
+            "segments": _segments_of(res)}
 
 
 def branches_lines(*, quick: bool = False, drag_min: float = 5.0, drag_max: float = 400.0,
@@ -785,8 +814,8 @@ EXPERIMENTS: dict[str, Callable[..., dict[str, Any]]] = {
 
 def summary(name: str, data: Mapping[str, Any]) -> dict[str, Any]:
     """The located jumps / crossovers of an experiment, without the point data."""
-    keep = ("out", "elapsed", "computed", "reused", "failed_lines", "jumps", "crossovers",
-            "smallest_feasible", "counts", "violations")
+    keep = ("out", "elapsed", "computed", "reused", "failed_lines", "line_time", "jumps",
+            "segments", "crossovers", "smallest_feasible", "counts", "violations")
     s: dict[str, Any] = {"experiment": name}
     s.update({k: data[k] for k in keep if k in data})
     return to_jsonable(s)
@@ -812,6 +841,13 @@ def _print_summary(s: Mapping[str, Any]) -> None:
           f"{s.get('reused', 0)} reused, {s.get('elapsed', 0.0):.1f} s -> {s.get('out')}")
     for k, err in (s.get("failed_lines") or {}).items():
         print(f"   FAILED {k}: {err}")
+    for k, seg in (s.get("segments") or {}).items():
+        path = ", ".join(f"{g['branch']} [{g['from']:.6g} … {g['to']:.6g}]"
+                         for g in seg["branch"])
+        bad = [g for g in seg["admissible"] if not g["admissible"]]
+        lost = ("; NOT admissible in " + ", ".join(f"[{g['from']:.6g} … {g['to']:.6g}]"
+                                                   for g in bad)) if bad else ""
+        print(f"   {k}: {path}{lost}")
     for k, js in (s.get("jumps") or {}).items():
         for j in js:
             kind = "continuous change" if j["continuous"] else "jump"

@@ -17,11 +17,16 @@ next append starts on a fresh line. Lines that raised are journalled with status
 
 Example
 -------
->>> lines = [Line(key=f"sq/{i}", task="math:sqrt", params={"x": float(i)})
+With ``def square(x): return {"y": x * x}`` in an importable module ``mytasks``:
+
+>>> lines = [Line(key=f"sq/{i}", task="mytasks:square", params={"x": float(i)})
 ...          for i in range(4)]
->>> res = run_sweep(lines, out="sq.jsonl", workers=1, progress=False)  # doctest: +SKIP
+>>> res = run_sweep(lines, out="sq.jsonl", progress=False)  # doctest: +SKIP
 >>> res["sq/3"]  # doctest: +SKIP
-1.7320508075688772
+{'y': 9.0}
+>>> res = run_sweep(lines, out="sq.jsonl")  # doctest: +SKIP  (rerun: nothing recomputed)
+>>> res.reused  # doctest: +SKIP
+['sq/0', 'sq/1', 'sq/2', 'sq/3']
 
 Records hold floats as JSON numbers; ``NaN`` and ``Infinity`` are written as the
 (non-strict) JSON tokens Python's :mod:`json` reads back.
@@ -274,10 +279,7 @@ def _executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor
         if n == 1:
             yield _SerialExecutor(), 1
             return
-        methods = multiprocessing.get_all_start_methods()
-        # Not fork: the parent runs threads (tqdm, Dask) and fork would copy their locks.
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods
-                                          else "spawn")
+        ctx = multiprocessing.get_context(_start_method())
         ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx)
         try:
             yield ex, n
@@ -298,6 +300,21 @@ def _executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor
     finally:
         if own:
             client.close()
+
+
+def _start_method() -> str:
+    """forkserver where it exists (fork would copy the locks of the parent's threads:
+    tqdm, Dask); fork when ``__main__`` cannot be re-imported by a fresh process
+    (code piped to ``python -``), since forkserver and spawn would fail there."""
+    import sys
+
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    spec = getattr(main, "__spec__", None)
+    methods = multiprocessing.get_all_start_methods()
+    if spec is None and path is not None and not os.path.exists(path) and "fork" in methods:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
 
 
 def _abort_pool(ex: cf.ProcessPoolExecutor) -> None:

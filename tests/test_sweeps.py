@@ -183,3 +183,18 @@ def test_bad_arguments(tmp_path: Path) -> None:
             run_sweep(_lines(1), out=out, workers=1, progress=False)
     finally:
         held.close()
+
+
+def test_local_pool_from_piped_script(tmp_path: Path) -> None:
+    """Code piped to ``python -`` has a __main__ no fresh process can re-import."""
+    out = tmp_path / "a.jsonl"
+    script = (
+        "from eelenv.sweeps import run_sweep; from test_sweeps import _lines\n"
+        f"res = run_sweep(_lines(3), out={str(out)!r}, workers=2, progress=False)\n"
+        "assert res.ok, res.records\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}
+    done = subprocess.run([sys.executable, "-"], input=script, text=True, env=env,
+                          cwd=tmp_path, capture_output=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert len(load_records(out)) == 3
