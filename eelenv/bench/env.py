@@ -21,6 +21,9 @@ import numpy as np
 
 __all__ = ["main", "measure"]
 
+#: A scene that never ends early (no flow, no start perturbation): the step's own cost.
+QUIET = {"flow_amplitude": 0.0, "init_amplitude": 0.0}
+
 
 def _rate(env: Any, actions: np.ndarray, steps: int, seed: int = 0) -> float:
     """Steps per second of a single env, resetting when an episode ends."""
@@ -64,42 +67,69 @@ def measure(quick: bool = False) -> dict[str, float]:
     cart_actions = np.random.default_rng(0).integers(0, 2, 1024)
     eel = gym.make("GardenEel-v0")
     acts = _small_actions(eel.action_space.shape[0])
+    steady = gym.make("GardenEel-v0", **QUIET)
     nl = gym.make("GardenEel-v0", dynamics="nonlinear")
     # Interleave the measurements so that load on the machine hits all alike.
-    rc, re, rn = [], [], []
+    rc, re, rs, rn = [], [], [], []
     for _ in range(3):
         rc.append(_rate(cart, cart_actions, steps))
         re.append(_rate(eel, acts, steps))
+        rs.append(_rate(steady, 0.0 * acts, steps))
         rn.append(_rate(nl, acts, steps // 4))
     res["cartpole_steps_per_s"] = max(rc)
     res["eel_linear_steps_per_s"] = max(re)
+    res["eel_linear_steady_steps_per_s"] = max(rs)
     res["eel_nonlinear_steps_per_s"] = max(rn)
     res["ratio_eel_vs_cartpole"] = res["eel_linear_steps_per_s"] / res["cartpole_steps_per_s"]
+    res["ratio_eel_steady_vs_cartpole"] = (res["eel_linear_steady_steps_per_s"]
+                                           / res["cartpole_steps_per_s"])
     res["ratio_nonlinear_vs_linear"] = (res["eel_linear_steps_per_s"]
                                         / res["eel_nonlinear_steps_per_s"])
 
-    # Batched env against the raw product with the same matrix and batch.
+    # Batched env against the raw product with the same matrix and batch (both
+    # orientations; the faster is the reference), and against the bare state
+    # propagation δθ₊ = [E | G_a | g_f] [δθ; a; d] for transparency.
     N = 1024
-    venv = gym.make_vec("GardenEel-v0", num_envs=N)
-    venv.reset(seed=0)
-    task = venv.unwrapped.task
+    bsteps = 200 if quick else 2000
+    task = None
+    for name, kwargs in (("batched", {}), ("batched_steady", QUIET)):
+        venv = gym.make_vec("GardenEel-v0", num_envs=N, **kwargs)
+        venv.reset(seed=0)
+        task = venv.unwrapped.task
+        # The steady scene holds the (unstable) base only with exactly zero action.
+        scale = 0.0 if kwargs else 0.01
+        bact = (scale * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))
+                ).astype(np.float32)
+        rv = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for i in range(bsteps):
+                venv.step(bact[i % 8])
+            rv.append(bsteps / (time.perf_counter() - t0))
+        res[f"{name}_steps_per_s"] = max(rv) * N
+    assert task is not None and task.step_matrix_T is not None
     T = task.step_matrix_T
-    W = np.random.default_rng(0).standard_normal((N, T.shape[0]))
-    bsteps = 300 if quick else 3000
-    bact = (0.01 * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))).astype(np.float32)
-    rv, rm = [], []
+    Tr = np.ascontiguousarray(T.T)
+    rng = np.random.default_rng(0)
+    W = rng.standard_normal((N, T.shape[0]))
+    Wt = np.ascontiguousarray(W.T)
+    S = np.ascontiguousarray(Tr[:task.n, :task.n + task.k + 1])
+    Ws = np.ascontiguousarray(Wt[:task.n + task.k + 1])
+    rates: dict[str, list[float]] = {"full": [], "state": []}
     for _ in range(3):
-        t0 = time.perf_counter()
-        for i in range(bsteps):
-            venv.step(bact[i % 8])
-        rv.append(bsteps / (time.perf_counter() - t0))
-        t0 = time.perf_counter()
-        for _ in range(bsteps):
-            W @ T
-        rm.append(bsteps / (time.perf_counter() - t0))
-    res["batched_steps_per_s"] = max(rv) * N
-    res["raw_matmul_rows_per_s"] = max(rm) * N
-    res["ratio_batched_vs_matmul"] = max(rv) / max(rm)
+        for label, f in (("full", lambda: W @ T), ("full", lambda: Tr @ Wt),
+                         ("state", lambda: S @ Ws)):
+            t0 = time.perf_counter()
+            for _ in range(bsteps):
+                f()
+            rates[label].append(bsteps / (time.perf_counter() - t0))
+    res["raw_matmul_rows_per_s"] = max(rates["full"]) * N
+    res["raw_state_matmul_rows_per_s"] = max(rates["state"]) * N
+    for name in ("batched", "batched_steady"):
+        res[f"ratio_{name}_vs_matmul"] = (res[f"{name}_steps_per_s"]
+                                          / res["raw_matmul_rows_per_s"])
+    res["ratio_batched_steady_vs_state_matmul"] = (res["batched_steady_steps_per_s"]
+                                                   / res["raw_state_matmul_rows_per_s"])
     res["ratio_batched_vs_cartpole"] = res["batched_steps_per_s"] / res["cartpole_steps_per_s"]
 
     t0 = time.perf_counter()
@@ -114,7 +144,9 @@ def main(quick: bool = False) -> dict[str, float]:
     res = measure(quick)
     goals = {
         "ratio_eel_vs_cartpole": ("≥", 1.0),
+        "ratio_eel_steady_vs_cartpole": ("≥", 1.0),
         "ratio_batched_vs_matmul": ("≥", 0.5),
+        "ratio_batched_steady_vs_matmul": ("≥", 0.5),
         "make_default_fresh_ms": ("<", 50.0),
         "ratio_nonlinear_vs_linear": ("≤", 5.0),
     }

@@ -23,7 +23,8 @@ _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
 _EPISODE = np.uint64(0xD6E8FEB86659FD93)
 _DOMAIN = np.uint64(0xA0761D6478BD642F)
-_S30, _S27, _S31, _S11 = (np.uint64(k) for k in (30, 27, 31, 11))
+_S30, _S27, _S31, _S32 = (np.uint64(k) for k in (30, 27, 31, 32))
+_LOW = np.uint64(0xFFFFFFFF)
 
 
 def mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
@@ -43,15 +44,18 @@ def key_from_seed(seed: int | NDArray[np.integer]) -> NDArray[np.uint64]:
 def normals(key: NDArray[np.uint64], episode: NDArray[np.uint64], domain: int,
             start: NDArray[np.int64] | int, count: int) -> NDArray[np.float64]:
     """Standard normals, shape (len(key), count): entries start … start + count − 1
-    of the stream (key, episode, domain) of each copy."""
-    key = np.asarray(key, dtype=np.uint64)[:, None]
-    base = mix64(np.asarray(episode, dtype=np.uint64)[:, None] * _EPISODE
-                 + np.uint64(domain) * _DOMAIN)
-    j = (np.asarray(start, dtype=np.uint64).reshape(-1, 1)
-         + np.arange(count, dtype=np.uint64)[None, :]) * np.uint64(2)
-    z1 = mix64(key ^ mix64(base + j))
-    z2 = mix64(key ^ mix64(base + j + np.uint64(1)))
-    scale = 2.0 ** -53
-    u1 = ((z1 >> _S11).astype(np.float64) + 0.5) * scale
-    u2 = (z2 >> _S11).astype(np.float64) * scale
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+    of the stream (key, episode, domain) of each copy.
+
+    The stream is SplitMix64 seeded with mix(key ⊕ mix(episode, domain)): entry j
+    is mix(seed + (j + 1)·γ). One 64-bit value gives two 32-bit uniforms for
+    Box–Muller (resolution 2⁻³², so |z| ≤ 6.7: tails beyond are not needed here).
+    """
+    key = np.asarray(key, dtype=np.uint64)
+    tag = np.asarray(episode, dtype=np.uint64) * _EPISODE + np.uint64(domain) * _DOMAIN
+    seed = mix64(key ^ mix64(tag))
+    j = np.asarray(start, dtype=np.uint64).reshape(-1, 1) + np.arange(
+        1, count + 1, dtype=np.uint64)[None, :]
+    z = mix64(seed[:, None] + j * _GOLDEN)
+    u1 = ((z >> _S32).astype(np.float64) + 0.5) * 2.0**-32
+    u2 = (z & _LOW).astype(np.float64) * (2.0 * np.pi * 2.0**-32)
+    return np.sqrt(-2.0 * np.log(u1)) * np.cos(u2)

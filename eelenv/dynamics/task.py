@@ -23,6 +23,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -191,8 +192,18 @@ class TaskDynamics:
         Y = W3 @ self.readout_T
         return Y if W.ndim == 2 else Y[0]
 
+    def advance_columns(self, Wt: Array) -> Array:
+        """The same step for a batch stored by columns: Wt (m, N) ↦ Yt (rows, N).
+
+        Column storage makes the per-copy reductions (the deviation max over 2n
+        rows) run over contiguous N-vectors instead of short rows.
+        """
+        if self.step_matrix_T is not None:
+            return np.dot(self._step_rows, Wt)
+        return self.advance(Wt.T).T
+
     def drag_force(self, Y: Array, d: Array | float) -> Array | float:
-        """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step.
+        """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step (Y by rows).
 
         Linear mode: linearised in δθ (consistent with the linear dynamics);
         nonlinear mode: exact.
@@ -203,6 +214,11 @@ class TaskDynamics:
         x = Y[..., :self.n]
         th = self.theta0[1:] + x
         return drag * (np.sin(th) ** 2 @ self.weights[1:] + self.weights[0])
+
+    @cached_property
+    def _step_rows(self) -> Array:
+        assert self.step_matrix_T is not None
+        return np.ascontiguousarray(self.step_matrix_T.T)
 
     # -- randomness -----------------------------------------------------------------
     def initial(self, key: Array, episode: Array) -> tuple[Array, Array, Array]:

@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 from ..dynamics import noise
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene
-from .garden_eel import make_scene
+from .garden_eel import _clip, make_scene
 
 __all__ = ["GardenEelVectorEnv"]
 
@@ -80,8 +80,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         N = self.num_envs
-        self._W = np.zeros((N, t.w_size))
-        self._Y = np.zeros((N, t.readout_T.shape[1]))
+        # Copies are columns: W (m, N), Y (rows, N) (see TaskDynamics.advance_columns).
+        self._W = np.zeros((t.w_size, N))
+        self._Y = np.zeros((t.readout_T.shape[1], N))
         self._key = np.zeros(N, np.uint64)
         self._episode = np.zeros(N, np.uint64)
         self._t = np.zeros(N, np.int64)
@@ -92,6 +93,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._seeded = False
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
+        self._obs_rows = np.ascontiguousarray(t.readout_T[:t.n, t.obs_slice].T)
 
     # -- helpers ----------------------------------------------------------------------
     def _start(self, idx: np.ndarray) -> None:
@@ -101,14 +103,14 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         x0, xi0, self._noise[idx] = t.initial(key, ep)
         self._t[idx] = 0
         self._xi[idx] = xi0
-        self._W[idx] = 0.0
-        self._W[idx, :t.n] = x0
-        self._Y[idx] = 0.0
-        self._Y[idx, :t.n] = x0
+        self._W[:, idx] = 0.0
+        self._W[:t.n, idx] = x0.T
+        self._Y[:, idx] = 0.0
+        self._Y[:t.n, idx] = x0.T
 
     def _observe(self, idx: np.ndarray | slice) -> np.ndarray:
         t = self.task
-        obs = self._W[idx, :t.n] @ self.task.readout_T[:t.n, t.obs_slice]
+        obs = (self._obs_rows @ self._W[:t.n, idx]).T
         obs[:, -1] = self._xi[idx] * t.flow_scale
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
@@ -145,25 +147,24 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.num_envs, k):
             raise ValueError(f"actions must have shape {(self.num_envs, k)}, got {a.shape}")
-        if not np.isfinite(a).all():
+        if not np.isfinite(a.sum()) and not np.isfinite(a).all():
             bad = np.nonzero(~np.isfinite(a).all(axis=1))[0]
             raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not")
         W = self._W
-        np.clip(a, -1.0, 1.0, out=W[:, n:n + k])
+        _clip(a.T, -1.0, 1.0, out=W[n:n + k])
         xi = self._xi
         d = xi * (2.0 + xi)
         steps = self._t
         xi_new = t.ou_decay * xi + t.ou_kick * self._noise[self._rows, steps % CHUNK]
-        W[:, n + k] = d
-        W[:, n + k + 1] = xi_new * t.flow_scale
-        Y = t.advance(W)
-        aa = W[:, n:n + k]
-        cost_act = t.cost_moment0 + 2.0 * Y[:, t.ga_index] + np.einsum("ij,ij->i", aa,
-                                                                        Y[:, t.ha_slice])
-        head = t.head0 + Y[:, n - 1]
+        W[n + k] = d
+        W[n + k + 1] = xi_new * t.flow_scale
+        Y = t.advance_columns(W)
+        cost_act = (t.cost_moment0 + 2.0 * Y[t.ga_index]
+                    + np.einsum("ij,ij->j", W[n:n + k], Y[t.ha_slice]))
+        head = t.head0 + Y[n - 1]
         cost_angle = sc.angle_weight * head * head
         cost = cost_act + cost_angle
-        dev = Y[:, :2 * n].max(axis=1)
+        dev = Y[:2 * n].max(axis=0)
         steps += 1
         finite = np.isfinite(cost) & np.isfinite(dev)
         terminated = ~((dev <= sc.max_deviation) & finite)
@@ -174,13 +175,13 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if not finite.all():
                 Y = np.nan_to_num(Y, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
                 cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
-        obs = np.clip(Y[:, t.obs_slice], -OBS_BOUND, OBS_BOUND).astype(np.float32)
-        W[:, :n] = Y[:, :n]
+        obs = _clip(Y[t.obs_slice].T, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        W[:n] = Y[:n]
         self._Y = Y
         flow = 1.0 + xi
         self._xi = xi_new
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
-                "head_angle": head + sc.target_angle, "drag_force": t.drag_force(Y, d),
+                "head_angle": head + sc.target_angle, "drag_force": t.drag_force(Y.T, d),
                 "deviation": dev, "flow_speed": flow}
 
         # Noise chunks run out after CHUNK steps of an episode.
@@ -227,7 +228,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.task, "rgb_array")
-        return self._renderer.draw(self._W[0, :self.task.n], 1.0 + float(self._xi[0]))
+        return self._renderer.draw(self._W[:self.task.n, 0], 1.0 + float(self._xi[0]))
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderer = None
