@@ -24,25 +24,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .posture import passive, proprioceptive, stability
+    from baselines.compare import main as compare_main
 
-    print(f"Default scene: Λ_D = {args.drag:g}, Λ_B = {args.buoyancy:g}")
-    print("(the controller comparison lands with the env and baselines; until then the"
-          " scene's equilibrium postures and their linear stability)")
-    rows = []
-    for name, solver in (("passive", passive), ("proprioceptive", proprioceptive)):
-        p = solver(args.drag, args.buoyancy)
-        sp = stability(p) if p.success else None
-        rows.append((name, p, sp))
-    print(f"{'posture':<16}{'θ(1)':>10}{'x(1)':>10}{'h/l':>10}{'l*/l':>10}"
-          f"{'Re λ₁':>12}  verdict")
-    for name, p, sp in rows:
-        verdict = "failed" if sp is None else ("stable" if sp.stable else "unstable")
-        lead = f"{sp.abscissa:12.4f}" if sp is not None else f"{'—':>12}"
-        print(f"{name:<16}{p.head_angle:10.4f}{p.head_x:10.4f}{p.head_height:10.4f}"
-              f"{p.effective_length:10.4f}{lead}  {verdict} [{p.branch}"
-              f"{'' if p.admissible else ', not admissible'}]")
-    return 0 if all(p.success for _, p, _ in rows) else 1
+    return compare_main(args.rest)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -75,9 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-stability", dest="stability", action="store_false")
     s.set_defaults(func=_cmd_solve)
 
-    c = sub.add_parser("compare", help="controller comparison on a scene (main job)")
-    c.add_argument("--drag", type=float, default=300.0)
-    c.add_argument("--buoyancy", type=float, default=0.0)
+    c = sub.add_parser("compare", help="controller comparison on the scenes (main job)",
+                       add_help=False)
+    c.add_argument("rest", nargs=argparse.REMAINDER)
     c.set_defaults(func=_cmd_compare)
 
     w = sub.add_parser("sweep", help="regenerate the paper's sweep data (resumable; Dask)",
@@ -97,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: Commands with their own argument parsers: everything after the name is theirs.
-_DELEGATED = {"sweep": _cmd_sweep, "figures": _cmd_figures}
+_DELEGATED = {"sweep": _cmd_sweep, "figures": _cmd_figures, "compare": _cmd_compare}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

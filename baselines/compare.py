@@ -1,0 +1,263 @@
+"""The controller comparison — the project's main job (``eelenv compare``).
+
+For each scene: solve (or load) its base posture, say whether it is linearly
+stable (from :func:`eelenv.posture.stability`, not assumed), tune the
+proprioceptive gain and the LQR shape weight on training seeds, score every
+controller on the same held-out seeds, normalise (passive 0, expert 1), print a
+table, and write ``compare.json`` and ``compare.png`` (base and controlled
+postures, cost and deviation over time) atomically.
+
+Scenes: ``default`` (the optimal reclining posture at Λ_D = 300, GardenEel-v0's
+default) and ``forward`` (the same on the forward-leaning branch).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eelenv.scene import Scene
+
+from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, evaluate, normalise, tune
+
+__all__ = ["SCENES", "base_stability", "compare", "main"]
+
+#: Named scenes of the comparison.
+SCENES: dict[str, dict[str, Any]] = {
+    "default": {},
+    "forward": {"branch": "forward"},
+}
+
+#: Candidate values tuned on TRAIN_SEEDS.
+GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
+SHAPE_WEIGHTS = (1e2, 3e2, 1e3, 3e3, 1e4)
+
+
+def base_stability(scene: Scene) -> dict[str, Any]:
+    """Spectrum of the scene's base posture (linearised operator, M held fixed)."""
+    from eelenv.posture import spectral
+    from eelenv.posture.stability import spectrum_of
+    from eelenv.scene import base_posture
+
+    base = base_posture(scene)
+    m = base.sigma.shape[0] - 1
+
+    def theta0(s: np.ndarray) -> np.ndarray:
+        return spectral.interpolation_matrix(m, s) @ base.theta
+
+    sp = spectrum_of(theta0, scene.load, count=4, rtol=1e-6, modes=False)
+    lead = sp.eigenvalues[:3]
+    return {"branch": base.branch, "stable": bool(sp.stable), "abscissa": sp.abscissa,
+            "leading": [[float(z.real), float(z.imag)] for z in lead],
+            "converged": sp.success, "message": sp.message}
+
+
+def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
+                 ) -> tuple[list[tuple[str, Any]], dict[str, Any]]:
+    from eelenv.dynamics.task import build_task
+
+    from .controllers import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert
+
+    task = build_task(scene)
+    seeds = TRAIN_SEEDS[:8] if quick else TRAIN_SEEDS
+    g, g_table = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=seeds)
+    w, w_table = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=seeds)
+    ctrls: list[tuple[str, Any]] = [
+        ("passive", Passive(task)),
+        ("proprioceptive", Proprioceptive(task, gain=g)),
+        ("lqr", LQR(task, shape_weight=w)),
+        ("mpc", MPC(task, shape_weight=w)),
+    ]
+    tuned = {"proprioceptive_gain": g, "gain_table": g_table, "lqr_shape_weight": w,
+             "shape_weight_table": w_table}
+    try:
+        ctrls.append(("expert-static", QuasiStaticExpert(task)))
+    except Exception as exc:  # noqa: BLE001 - reported, not fatal
+        tuned["expert_static_error"] = f"{type(exc).__name__}: {exc}"
+    ctrls.extend(extra)
+    return ctrls, tuned
+
+
+def _trace(policy: Any, scene: Scene, seed: int) -> dict[str, Any]:
+    """One episode on the single env: deviation, cost and the final shape."""
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(scene=scene)
+    obs, _ = env.reset(seed=seed)
+    dev, cost, state, start = [], [], None, True
+    shape = env.dtheta
+    for _ in range(scene.horizon):
+        a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
+        start = False
+        obs, _, term, trunc, info = env.step(np.asarray(a, dtype=np.float64))
+        dev.append(info["deviation"])
+        cost.append(info["cost"])
+        shape = env.dtheta
+        if term or trunc:
+            break
+    t = env.task
+    env.close()
+    return {"deviation": dev, "cost": cost, "dtheta": shape.tolist(),
+            "theta0": t.theta0.tolist(), "sigma": t.sigma.tolist()}
+
+
+def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[int] | None = None,
+            episodes: int = 32, quick: bool = False, policies: Sequence[tuple[str, Any]] = (),
+            out: str | Path | None = "results/compare", progress: bool = True,
+            **scene_kwargs: Any) -> dict[str, Any]:
+    """Score every controller on every scene; returns the report (also written)."""
+    unknown = [s for s in scenes if s not in SCENES]
+    if unknown:
+        raise ValueError(f"unknown scene(s) {unknown}; choose from {list(SCENES)}")
+    if seeds is None:
+        if episodes < 2:
+            raise ValueError(f"episodes must be at least 2, got {episodes!r}")
+        seeds = tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + episodes))
+    from tqdm.auto import tqdm
+
+    report: dict[str, Any] = {"seeds": [int(s) for s in seeds], "scenes": {}}
+    t0 = time.perf_counter()
+    for name in scenes:
+        scene = Scene(**{**SCENES[name], **scene_kwargs})
+        stab = base_stability(scene)
+        ctrls, tuned = _controllers(scene, quick=quick, extra=policies)
+        scores: dict[str, Score] = {}
+        bar = tqdm(ctrls, desc=f"compare {name}", unit="ctrl", disable=not progress,
+                   leave=False)
+        for label, ctrl in bar:
+            bar.set_postfix_str(label)
+            scores[label] = evaluate(ctrl, scene, seeds=seeds, name=label,
+                                     kicks=4 if quick else 8)
+        normalise(scores, passive="passive", expert="mpc")
+        traces = {label: _trace(ctrl, scene, int(seeds[0])) for label, ctrl in ctrls}
+        report["scenes"][name] = {
+            "scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
+                      for k, v in scene.__dict__.items()},
+            "stability": stab, "tuned": tuned,
+            "scores": {k: v.as_dict() for k, v in scores.items()}, "traces": traces}
+    report["seconds"] = time.perf_counter() - t0
+    if out is not None:
+        _write(report, Path(out))
+    return report
+
+
+def table(report: dict[str, Any]) -> str:
+    """The comparison as text, one block per scene."""
+    lines = []
+    cols = ("score", "cost_rate", "cost_actuation", "cost_angle", "head_angle_error",
+            "drag_force", "survival", "time_to_failure", "recovery_time", "growth_rate")
+    heads = ("score", "cost", "J_act", "J_angle", "|Δθ(1)|", "drag", "surv", "t_fail",
+             "t_rec", "growth")
+    for name, block in report["scenes"].items():
+        st = block["stability"]
+        verdict = "STABLE" if st["stable"] else "UNSTABLE"
+        lines.append(f"\nscene {name!r}: base = optimal {st['branch']} posture at "
+                     f"Λ_D = {block['scene']['drag']:g}; linearised spectrum: leading "
+                     f"λ = {st['abscissa']:+.4g} → {verdict} (M held fixed)")
+        tu = block["tuned"]
+        lines.append(f"  tuned on training seeds: proprioceptive gain g = "
+                     f"{tu['proprioceptive_gain']:g}, LQR shape weight β = "
+                     f"{tu['lqr_shape_weight']:g}")
+        lines.append("  " + f"{'controller':<16}" + "".join(f"{h:>9}" for h in heads))
+        for label, s in block["scores"].items():
+            row = [s[c] for c in cols]
+            cells = "".join(f"{'—':>9}" if v is None or (isinstance(v, float) and
+                                                         math.isnan(v))
+                            else f"{v:9.3g}" for v in row)
+            lines.append(f"  {label:<16}{cells}")
+        if "expert_static_error" in tu:
+            lines.append(f"  (expert-static unavailable: {tu['expert_static_error']})")
+    lines.append("\ncost = mean env cost per step (1 ≈ the base posture's own cost rate; a "
+                 "lost posture is charged at the clip rate for the rest of the episode); "
+                 "score: passive 0, MPC expert 1; surv = fraction of episodes held to the "
+                 "horizon; t_fail, t_rec in env time units; growth = closed-loop "
+                 "log(spectral radius)/Δt for linear controllers.")
+    return "\n".join(lines)
+
+
+def _write(report: dict[str, Any], out: Path) -> None:
+    from eelenv.figures.common import atomic_write_bytes
+
+    out.mkdir(parents=True, exist_ok=True)
+    slim = json.loads(json.dumps(report, default=float))
+    atomic_write_bytes(out / "compare.json", json.dumps(slim, indent=1).encode())
+    atomic_write_bytes(out / "compare.txt", table(report).encode())
+    try:
+        _figure(report, out / "compare.png")
+    except ImportError:  # matplotlib is optional
+        pass
+
+
+def _figure(report: dict[str, Any], path: Path) -> None:
+    import io
+
+    from eelenv.figures.common import atomic_write_bytes, plt
+    from eelenv.posture import spectral
+
+    pyplot = plt()
+    scenes = list(report["scenes"])
+    fig, axes = pyplot.subplots(len(scenes), 3, figsize=(13, 3.6 * len(scenes)),
+                                squeeze=False)
+    for row, name in enumerate(scenes):
+        block = report["scenes"][name]
+        ax_s, ax_d, ax_c = axes[row]
+        for i, (label, tr) in enumerate(block["traces"].items()):
+            s = np.asarray(tr["sigma"])
+            th0 = np.asarray(tr["theta0"])
+            Q = spectral.integration_matrix(s.size - 1)
+            if i == 0:
+                ax_s.plot(Q @ np.cos(th0), Q @ np.sin(th0), color="0.6", lw=4, alpha=0.5,
+                          label="base")
+            th = th0 + np.concatenate([[0.0], tr["dtheta"]])
+            ax_s.plot(Q @ np.cos(th), Q @ np.sin(th), lw=1.2, label=label)
+            t = np.arange(1, len(tr["deviation"]) + 1) * block["scene"]["dt"]
+            ax_d.semilogy(t, tr["deviation"], lw=1, label=label)
+            ax_c.semilogy(t, np.maximum(tr["cost"], 1e-3), lw=1, label=label)
+        ax_s.set_aspect("equal")
+        ax_s.set_title(f"{name}: final shapes (seed {report['seeds'][0]})")
+        ax_s.legend(fontsize=6)
+        ax_d.axhline(block["scene"]["max_deviation"], color="k", ls=":", lw=0.8)
+        ax_d.set_title("max |δθ| (posture lost above the dotted line)")
+        ax_d.set_xlabel("t")
+        ax_c.set_title("cost rate")
+        ax_c.set_xlabel("t")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    pyplot.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="eelenv compare", description=__doc__)
+    ap.add_argument("--scenes", nargs="+", default=["default", "forward"],
+                    help=f"scenes to compare: {list(SCENES)}")
+    ap.add_argument("--episodes", type=int, default=32, help="held-out episodes per scene")
+    ap.add_argument("--quick", action="store_true", help="fewer tuning seeds and kicks")
+    ap.add_argument("--policy", action="append", default=[],
+                    help="extra policy to score: NAME=path/to/model.zip (repeatable)")
+    ap.add_argument("--out", default="results/compare", help="output folder")
+    ap.add_argument("--no-progress", dest="progress", action="store_false")
+    args = ap.parse_args(argv)
+    extra = []
+    for spec in args.policy:
+        label, _, path = spec.partition("=")
+        if not path:
+            raise ValueError(f"--policy must be NAME=PATH, got {spec!r}")
+        from .scoring import as_policy
+
+        extra.append((label, as_policy(path)))
+    rep = compare(args.scenes, episodes=args.episodes, quick=args.quick, policies=extra,
+                  out=args.out, progress=args.progress)
+    print(table(rep))
+    print(f"\nwrote {args.out}/compare.json, compare.txt, compare.png "
+          f"({rep['seconds']:.0f} s)")
+    return 0

@@ -1,0 +1,429 @@
+"""Baseline controllers for ``GardenEel-v0`` with a stable-baselines3-like ``predict``.
+
+Every controller has ``predict(obs, state=None, episode_start=None,
+deterministic=True) -> (action, state)`` and accepts one observation (shape
+(obs_dim,)) or a batch (shape (N, obs_dim)), so it runs on the single env and on
+the native batched env alike. Estimator state travels in ``state`` (one row per
+copy) and is reset where ``episode_start`` is True, as for SB3 recurrent policies.
+
+* :class:`Passive` — δM = 0.
+* :class:`Proprioceptive` — δM = g·δκ at the sensors, fitted onto the actuators.
+* :class:`LQR` — the unconstrained linear-quadratic optimum on the env's own
+  model (u = a* − K(z − z*)), with a Kalman filter from the sensors.
+* :class:`MPC` — receding horizon on the env's discrete model with the actuator
+  bounds, a CasADi (qpOASES) QP warm-started each step; same filter and cost,
+  terminal cost from the Riccati solution (so it equals LQR when no bound is hit).
+* :class:`QuasiStaticExpert` — the CasADi optimal posture for the current flow
+  speed (tabulated over Λ_D once per scene), applied through the actuators. It
+  is feed-forward only: it cannot hold a linearly unstable posture.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from eelenv.dynamics.task import TaskDynamics, actuator_shapes
+from eelenv.scene import cache_dir
+
+from .model import LinearModel, linear_model
+
+Array = NDArray[np.float64]
+
+__all__ = ["Controller", "LQR", "MPC", "Passive", "Proprioceptive", "QuasiStaticExpert",
+           "Observer"]
+
+
+def _task_of(env_or_task: Any) -> TaskDynamics:
+    if isinstance(env_or_task, TaskDynamics):
+        return env_or_task
+    for obj in (env_or_task, getattr(env_or_task, "unwrapped", None)):
+        task = getattr(obj, "task", None)
+        if isinstance(task, TaskDynamics):
+            return task
+    raise ValueError("expected a GardenEel env (single or batched) or its TaskDynamics, "
+                     f"got {type(env_or_task).__name__}")
+
+
+class Controller:
+    """Base class: batching, clipping and the SB3 ``predict`` signature."""
+
+    name = "controller"
+
+    def __init__(self, env_or_task: Any) -> None:
+        self.task = _task_of(env_or_task)
+        self.k = self.task.k
+        self.p = self.task.obs_dim - 1  # sensor entries; the last one is the flow
+
+    def predict(self, obs: Array, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Array, Any]:
+        o = np.asarray(obs, dtype=np.float64)
+        single = o.ndim == 1
+        O2 = o[None, :] if single else o
+        if O2.shape[1] != self.task.obs_dim:
+            raise ValueError(f"obs must have {self.task.obs_dim} entries, got {O2.shape[1]}")
+        if not np.all(np.isfinite(O2)):
+            raise ValueError("obs must be finite")
+        N = O2.shape[0]
+        if episode_start is None:
+            starts = np.full(N, state is None)
+        else:
+            starts = np.broadcast_to(np.asarray(episode_start, dtype=bool), (N,)).copy()
+            if state is None:
+                starts[:] = True
+        a, new_state = self._act(O2, state, starts)
+        a = np.clip(a, -1.0, 1.0).astype(np.float32)
+        return (a[0], new_state) if single else (a, new_state)
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        raise NotImplementedError
+
+    def flow(self, obs: Array) -> Array:
+        """ξ = v/v₀ − 1 from the observation's last entry."""
+        scale = self.task.flow_scale
+        return obs[:, -1] / scale if scale > 0 else np.zeros(obs.shape[0])
+
+    def closed_loop(self) -> Array | None:
+        """Discrete closed-loop matrix on δθ for linear controllers (None otherwise)."""
+        return None
+
+
+class Passive(Controller):
+    """Zero action: the base moment M₀ held, δM = 0."""
+
+    name = "passive"
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        return np.zeros((obs.shape[0], self.k)), None
+
+    def closed_loop(self) -> Array:
+        return linear_model(self.task).E
+
+
+class Proprioceptive(Controller):
+    """δM = g·δκ: the curvature sensed at σ_j, fitted onto the actuators by least squares.
+
+    Parameters
+    ----------
+    gain : float
+        g (δM per unit δκ, moments in units of B_p/l). Tune it with
+        :func:`baselines.scoring.tune_gain` on training seeds.
+    """
+
+    name = "proprioceptive"
+
+    def __init__(self, env_or_task: Any, gain: float = 1.0) -> None:
+        super().__init__(env_or_task)
+        sc = self.task.scene
+        if sc.sense not in ("curvature", "both"):
+            raise ValueError(f"the proprioceptive law needs curvature sensors; scene.sense is "
+                             f"{sc.sense!r}")
+        if not math.isfinite(gain):
+            raise ValueError(f"gain must be finite, got {gain!r}")
+        self.gain = float(gain)
+        sens = np.arange(1, sc.sensors + 1) / sc.sensors
+        As = sc.actuator_scale * actuator_shapes(sens, self.k, sc.actuator_width)[0]
+        start = sc.sensors if sc.sense == "both" else 0
+        self._curv = slice(start, start + sc.sensors)
+        # obs_curv = δκ / (2 max_dev)  →  a = pinv(As) g δκ.
+        self.G = self.gain * np.linalg.pinv(As) * (2.0 * sc.max_deviation)
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        return obs[:, self._curv] @ self.G.T, None
+
+    def closed_loop(self) -> Array:
+        m = linear_model(self.task)
+        Cc = m.C[self._curv]
+        return m.E + m.B @ np.clip(self.G, -np.inf, np.inf) @ Cc
+
+
+class Observer:
+    """Time-varying Kalman filter on δθ from the sensors (exact model in linear mode).
+
+    Prior δθ₀ ~ N(0, S0) (the env's reset law); model noise W = w²I covers the
+    linearisation of the flow forcing and, in nonlinear mode, the dynamics; the
+    float32 sensors get V = v²I. The gains do not depend on the data, so all
+    copies of a batch share them.
+    """
+
+    def __init__(self, model: LinearModel, *, process: float = 1e-4,
+                 measurement: float = 1e-6, steps: int = 400) -> None:
+        E, C = model.E, model.C
+        n, p = E.shape[0], C.shape[0]
+        W = process**2 * np.eye(n)
+        V = measurement**2 * np.eye(p)
+        P = model.S0 + 1e-12 * np.eye(n)
+        gains = []
+        for t in range(steps):
+            if t > 0:
+                P = E @ P @ E.T + W
+            S = C @ P @ C.T + V
+            L = np.linalg.solve(S, C @ P).T  # P Cᵀ S⁻¹
+            P = (np.eye(n) - L @ C) @ P
+            P = 0.5 * (P + P.T)
+            gains.append(L)
+            if t > 10 and np.abs(gains[-1] - gains[-2]).max() < 1e-12 * (1 + np.abs(L).max()):
+                break
+        self.gains = np.array(gains)
+        self.model = model
+
+    def update(self, xhat: Array, a_prev: Array, xi_prev: Array, y: Array, t: Array,
+               starts: NDArray[np.bool_]) -> Array:
+        m = self.model
+        d = xi_prev * (2.0 + xi_prev)  # the env's exact d for the last step
+        prior = xhat @ m.E.T + a_prev @ m.B.T + np.outer(d, m.g_flow)
+        prior[starts] = 0.0
+        idx = np.minimum(t, len(self.gains) - 1)
+        innov = y - prior @ m.C.T
+        return prior + np.einsum("bij,bj->bi", self.gains[idx], innov)
+
+
+class _Estimating(Controller):
+    """A controller on the Kalman estimate; state rows = [x̂ (n), a (k), ξ, t]."""
+
+    def __init__(self, env_or_task: Any, shape_weight: float = 0.0, **observer: float) -> None:
+        super().__init__(env_or_task)
+        if not (math.isfinite(shape_weight) and shape_weight >= 0):
+            raise ValueError(f"shape_weight must be finite and ≥ 0, got {shape_weight!r}")
+        self.shape_weight = float(shape_weight)
+        self.model = linear_model(self.task, shape_weight=self.shape_weight)
+        self.observer = Observer(self.model, **observer)
+
+    def _estimate(self, obs: Array, state: Any, starts: NDArray[np.bool_]
+                  ) -> tuple[Array, Array, Array]:
+        n, k = self.model.n, self.k
+        N = obs.shape[0]
+        if state is None or np.shape(state) != (N, n + k + 2):
+            state = np.zeros((N, n + k + 2))
+            starts = np.ones(N, dtype=bool)
+        st = np.array(state, dtype=np.float64)
+        t = np.where(starts, 0, st[:, -1] + 1).astype(int)
+        xhat = self.observer.update(st[:, :n], st[:, n:n + k], st[:, n + k],
+                                    obs[:, :self.p], t, starts)
+        xi = self.flow(obs)
+        return xhat, xi, np.column_stack([xhat, np.zeros((N, k)), xi, t])
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        xhat, xi, new_state = self._estimate(obs, state, starts)
+        a = np.clip(self._control(np.column_stack([xhat, xi])), -1.0, 1.0)
+        n = self.model.n
+        new_state[:, n:n + self.k] = a
+        return a, new_state
+
+    def _control(self, z: Array) -> Array:
+        raise NotImplementedError
+
+
+class LQR(_Estimating):
+    """u = a* − K(ẑ − z*): the unconstrained LQ optimum on the env's linear model."""
+
+    name = "lqr"
+
+    def __init__(self, env_or_task: Any, shape_weight: float = 0.0, **observer: float) -> None:
+        super().__init__(env_or_task, shape_weight=shape_weight, **observer)
+        self.K = self.model.lqr.K
+        self.z_star, self.a_star = self.model.target
+
+    def _control(self, z: Array) -> Array:
+        return self.a_star - (z - self.z_star) @ self.K.T
+
+    def closed_loop(self) -> Array:
+        m = self.model
+        return (m.A - m.Bz @ self.K)[: m.n, : m.n]
+
+
+@contextlib.contextmanager
+def _quiet_stdout():  # noqa: ANN202 - qpOASES prints a banner from C on first use
+    try:
+        fd = os.dup(1)
+    except OSError:
+        yield
+        return
+    with open(os.devnull, "w") as null:
+        os.dup2(null.fileno(), 1)
+        try:
+            yield
+        finally:
+            os.dup2(fd, 1)
+            os.close(fd)
+
+
+class MPC(LQR):
+    """Receding-horizon QP on the env's discrete model with |a| ≤ 1 (CasADi, qpOASES).
+
+    Minimises Σ_{j<H} stage(z̃_j, ã_j) + z̃_Hᵀ P z̃_H over ã (shifted by the steady
+    target, where the affine cost terms telescope away), condensed to a dense QP
+    in the H·k inputs with a constant Hessian; each step only the gradient (the
+    current estimate) changes and the previous solution, shifted, warm-starts it.
+
+    Parameters
+    ----------
+    horizon : int
+        H, in env steps.
+    """
+
+    name = "mpc"
+
+    def __init__(self, env_or_task: Any, horizon: int = 20, shape_weight: float = 0.0,
+                 **observer: float) -> None:
+        super().__init__(env_or_task, shape_weight=shape_weight, **observer)
+        if not isinstance(horizon, int) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        import casadi as ca
+
+        m = self.model
+        A, B, Q, R, N, P = m.A, m.Bz, m.Q, m.R, m.N, m.lqr.P
+        nz, k, H = A.shape[0], self.k, horizon
+        # z̃_j = Φ_j z̃_0 + Σ_{i<j} Γ_{j,i} ã_i
+        Phi = [np.eye(nz)]
+        for _ in range(H):
+            Phi.append(A @ Phi[-1])
+        Gam = np.zeros((H + 1, nz, H * k))
+        for j in range(1, H + 1):
+            for i in range(j):
+                Gam[j, :, i * k:(i + 1) * k] = Phi[j - 1 - i] @ B
+        Hs = np.zeros((H * k, H * k))
+        F = np.zeros((H * k, nz))
+        for j in range(H):
+            Sj = np.zeros((k, H * k))
+            Sj[:, j * k:(j + 1) * k] = np.eye(k)
+            G = Gam[j]
+            Hs += G.T @ Q @ G + Sj.T @ R @ Sj + G.T @ N @ Sj + Sj.T @ N.T @ G
+            F += G.T @ Q @ Phi[j] + Sj.T @ N.T @ Phi[j]
+        Hs += Gam[H].T @ P @ Gam[H]
+        F += Gam[H].T @ P @ Phi[H]
+        self._H = 0.5 * (Hs + Hs.T) * 2.0  # ½UᵀHU convention of the QP
+        self._F = 2.0 * F
+        self.horizon = H
+        lo = -1.0 - np.tile(self.a_star, H)
+        hi = 1.0 - np.tile(self.a_star, H)
+        self._lo, self._hi = lo, hi
+        opts = {"printLevel": "none", "print_time": False, "error_on_fail": False}
+        self._qp = ca.conic("mpc", "qpoases", {"h": ca.DM(self._H).sparsity(),
+                                                "a": ca.Sparsity(0, H * k)}, opts)
+        self._Hinv = np.linalg.inv(self._H)  # symmetric
+        self._warm: dict[int, Array] = {}
+        self.failures = 0
+        self.qp_solves = 0
+        self.unconstrained = 0
+
+    def _control(self, z: Array) -> Array:
+        zt = z - self.z_star
+        out = np.empty((z.shape[0], self.k))
+        k = self.k
+        G = zt @ self._F.T
+        U = -G @ self._Hinv  # unconstrained optima (the QP's answer when feasible)
+        for i in range(z.shape[0]):
+            g = G[i]
+            if np.all(U[i] >= self._lo) and np.all(U[i] <= self._hi):
+                self._warm[i] = np.concatenate([U[i, k:], U[i, -k:]])
+                out[i] = self.a_star + U[i, :k]
+                self.unconstrained += 1
+                continue
+            x0 = self._warm.get(i)
+            if x0 is None:
+                x0 = np.clip(U[i], self._lo, self._hi)
+            self.qp_solves += 1
+            with _quiet_stdout():
+                sol = self._qp(h=self._H, g=g, lbx=self._lo, ubx=self._hi, x0=x0)
+            u = np.asarray(sol["x"]).ravel()
+            if not np.all(np.isfinite(u)):
+                self.failures += 1
+                u = np.clip(U[i], self._lo, self._hi)
+            self._warm[i] = np.concatenate([u[k:], u[-k:]])  # shift by one step
+            out[i] = self.a_star + u[:k]
+        return out
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        for i in np.nonzero(starts)[0]:
+            self._warm.pop(int(i), None)
+        return super()._act(obs, state, starts)
+
+
+class QuasiStaticExpert(Controller):
+    """The optimal posture for the current flow speed, through the actuators.
+
+    Tabulates the CasADi optimum (same α, θ*, bounds and branch as the scene's
+    base) at Λ_D(1 + d) for d on a grid covering ±4 standard deviations of the
+    flow, projects M_opt − M₀ onto the actuators in the actuation-cost metric
+    (H a = ∫ b δM + ε b'' δu) and interpolates in d. The table is cached on disk
+    (atomically) by scene.
+    """
+
+    name = "expert-static"
+
+    def __init__(self, env_or_task: Any, points: int = 9) -> None:
+        super().__init__(env_or_task)
+        self.d_grid, self.table = self._table(points)
+
+    def _table(self, points: int) -> tuple[Array, Array]:
+        sc = self.task.scene
+        if sc.base != "optimal":
+            raise ValueError(f"the quasi-static expert needs an optimal base (scene.base="
+                             f"{sc.base!r})")
+        amp = max(sc.flow_amplitude, 1e-3)
+        xi = np.linspace(-4 * amp, 4 * amp, points)
+        d_grid = xi * (2 + xi)
+        key = hashlib.sha256(json.dumps({"base": sc.base_key(), "d": d_grid.tolist(),
+                                         "k": self.k, "w": sc.actuator_width,
+                                         "s": sc.actuator_scale}).encode()).hexdigest()[:20]
+        path = cache_dir() / f"expert-static-{key}.npz"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                table = np.array(z["table"], dtype=float)
+            if table.shape == (points, self.k) and np.isfinite(table).all():
+                return d_grid, table
+        except Exception:  # noqa: BLE001 - missing or corrupt: recompute
+            pass
+        table = self._solve_table(d_grid)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, table=table)
+        os.replace(tmp, path)
+        return d_grid, table
+
+    def _solve_table(self, d_grid: Sequence[float]) -> Array:
+        from eelenv.posture import spectral
+        from eelenv.posture.control import optimal
+
+        t, sc = self.task, self.task.scene
+        base = t.base
+        m = base.sigma.shape[0] - 1
+        wf = spectral.quadrature_weights(m)
+        bf, bf2 = actuator_shapes(base.sigma, self.k, sc.actuator_width)
+        bf, bf2 = sc.actuator_scale * bf, sc.actuator_scale * bf2
+        Hm = bf.T @ (wf[:, None] * bf) + sc.eps * bf2.T @ (wf[:, None] * bf2)
+        kw = dict(target_angle=sc.target_angle, alpha=sc.alpha, eps=sc.eps,
+                  curvature_bound=sc.curvature_bound, moment_bound=sc.moment_bound,
+                  control_bound=sc.control_bound)
+        ref = optimal(sc.drag, sc.buoyancy, guess=sc.branch, **kw)
+        if not ref.success:
+            raise RuntimeError(f"optimal base solve failed: {ref.message}")
+        rows = []
+        for d in d_grid:
+            p = optimal(sc.drag * (1 + d), sc.buoyancy, guess=ref, **kw)
+            if not p.success or p.branch != sc.branch:
+                raise RuntimeError(f"quasi-static table: solve at d={d:.4g} failed or left "
+                                   f"the {sc.branch} branch: {p.message}")
+            smp = p.at(base.sigma)
+            dM = smp.moment - base.moment
+            du = np.interp(base.sigma, p.sigma, p.control) - base.control
+            rows.append(np.linalg.solve(Hm, bf.T @ (wf * dM) + sc.eps * bf2.T @ (wf * du)))
+        return np.array(rows)
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        xi = self.flow(obs)
+        d = xi * (2 + xi)
+        return np.column_stack([np.interp(d, self.d_grid, self.table[:, j])
+                                for j in range(self.k)]), None
+

@@ -1,0 +1,151 @@
+"""The env's own linear model and cost, read off its :class:`TaskDynamics`.
+
+Nothing here re-derives the physics: the matrices are the env's (the exact ZOH
+propagator of :mod:`eelenv.dynamics.linear`, the actuator shapes, the sensor
+read-out and the actuation cost), arranged for linear-quadratic design.
+
+State z = (δθ on σ_1 … σ_n, ξ) with ξ = v/v₀ − 1 the flow deviation
+(Ornstein–Uhlenbeck, observed). One env step, with d = δΛ_D/Λ_D ≈ 2ξ::
+
+    δθ₊ = E δθ + B a + g_f d,        ξ₊ = ρ ξ + noise,
+    cost(after the step) = c₀ + 2 g·a + aᵀH a + w (h₀ + δθ₊(1))²,
+
+which in z is z₊ = A z + B_z a and the stage cost
+zᵀQz + aᵀRa + 2zᵀN a + 2qᵀz + 2rᵀa + const (the cost is charged on the posture
+*after* the step, so it is folded back through the dynamics).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+from eelenv.dynamics.task import TaskDynamics
+
+from .linalg import LQRGain, dlqr, steady_target
+
+Array = NDArray[np.float64]
+
+__all__ = ["LinearModel", "linear_model"]
+
+
+@dataclass(frozen=True, eq=False)
+class LinearModel:
+    """Linear model and quadratic cost of one scene (shapes: n states + 1 flow, k inputs).
+
+    Attributes
+    ----------
+    E, B, g_flow : (n, n), (n, k), (n,)
+        δθ₊ = E δθ + B a + g_flow d.
+    A, Bz : (n + 1, n + 1), (n + 1, k)
+        The same in z = (δθ, ξ) with d linearised as 2ξ.
+    C : (p, n)
+        Sensor read-out: obs[:p] = C δθ (obs[p] is the flow).
+    Q, R, N, q, r : cost terms in (z, a).
+    S0 : (n, n)
+        Covariance of the start perturbation δθ (the reset distribution).
+    flow_decay, flow_scale : float
+        ρ and obs[p] = ξ·flow_scale.
+    """
+
+    task: TaskDynamics
+    E: Array
+    B: Array
+    g_flow: Array
+    A: Array
+    Bz: Array
+    C: Array
+    Q: Array
+    R: Array
+    N: Array
+    q: Array
+    r: Array
+    S0: Array
+    flow_decay: float
+    flow_scale: float
+    dt: float
+
+    @property
+    def n(self) -> int:
+        return self.E.shape[0]
+
+    @property
+    def k(self) -> int:
+        return self.B.shape[1]
+
+    @cached_property
+    def lqr(self) -> LQRGain:
+        """The unconstrained LQ optimum on this model (raises ValueError if none)."""
+        return dlqr(self.A, self.Bz, self.Q, self.R, self.N)
+
+    @cached_property
+    def target(self) -> tuple[Array, Array]:
+        """(z*, a*): the best steady state; u = a* − K(z − z*) is average-cost optimal."""
+        return steady_target(self.A, self.Bz, self.Q, self.R, self.N, self.q, self.r)
+
+    def growth_rate(self, closed_loop: Array) -> float:
+        """Continuous-time growth rate log(ρ)/Δt of a discrete closed-loop matrix."""
+        rho = float(np.abs(np.linalg.eigvals(closed_loop)).max())
+        return float(np.log(max(rho, 1e-300)) / self.dt)
+
+
+#: Tiny state penalty (per unit δθ², quadrature-weighted) that keeps the Riccati
+#: equation well posed when a mode is invisible to the head-angle cost.
+STATE_REGULARISATION = 1e-6
+
+
+def linear_model(task: TaskDynamics, shape_weight: float = 0.0) -> LinearModel:
+    """Extract the linear model and cost of ``task`` (linear or nonlinear mode).
+
+    ``shape_weight`` β adds β ∫ δθ₊² dσ to the stage cost: a design weight (not in
+    the env's reward) that keeps the shape inside the range where the posture is
+    held, which the reward enforces only through termination.
+    """
+    n, k = task.n, task.k
+    sc = task.scene
+    if task.step_matrix_T is not None:
+        T = task.step_matrix_T  # Y = W @ T, W = [δθ, a, d, f]
+        E = np.array(T[:n, :n].T)
+        B = np.array(T[n:n + k, :n].T)
+        g_flow = np.array(T[n + k, :n])
+    else:  # nonlinear mode: the linearisation the linear mode would use
+        from eelenv.dynamics.task import _cached_linear
+
+        E, G_moment, g_flow = _cached_linear(sc.replace(dynamics="linear"), task.theta0)
+        B = G_moment @ task.actuators
+    R_out = task.readout_T  # Y = [δθ₊, a, d, f] @ readout_T
+    obs = task.obs_slice
+    C = np.array(R_out[:n, obs][:, :-1].T)
+    H = np.array(R_out[n:n + k, task.ha_slice].T)
+    g = np.array(R_out[n:n + k, task.ga_index])
+    w = sc.angle_weight
+    h0 = task.head0
+    # z = (δθ, ξ); d ≈ 2ξ.
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n] = E
+    A[:n, n] = 2.0 * g_flow
+    A[n, n] = task.ou_decay
+    Bz = np.zeros((n + 1, k))
+    Bz[:n] = B
+    # Cost on the posture after the step: e·δθ₊ = e·(F z + B a), e = tip row.
+    eF = A[n - 1, :]  # row of δθ₊(1) in terms of z
+    eB = Bz[n - 1, :]
+    Q = w * np.outer(eF, eF)
+    Rm = H + w * np.outer(eB, eB)
+    N = w * np.outer(eF, eB)
+    q = w * h0 * eF
+    r = g + w * h0 * eB
+    # Design weight on the shape after the step (δθ₊ = Fx z + Bx a).
+    Wq = np.diag(task.weights[1:])
+    Fx, Bx = A[:n, :], Bz[:n, :]
+    Q = Q + shape_weight * Fx.T @ Wq @ Fx
+    Rm = Rm + shape_weight * Bx.T @ Wq @ Bx
+    N = N + shape_weight * Fx.T @ Wq @ Bx
+    Q[:n, :n] += STATE_REGULARISATION * Wq
+    S0 = task.init_shapes.T @ task.init_shapes
+    return LinearModel(task=task, E=E, B=B, g_flow=np.asarray(g_flow), A=A, Bz=Bz, C=C,
+                       Q=Q, R=0.5 * (Rm + Rm.T), N=N, q=q, r=r, S0=S0,
+                       flow_decay=task.ou_decay, flow_scale=task.flow_scale, dt=sc.dt)

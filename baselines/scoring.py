@@ -1,0 +1,252 @@
+"""Scoring: every controller on the same held-out seeded episodes (SPEC §5).
+
+An episode is one run of ``GardenEel-v0`` from ``reset(seed=s)`` to termination
+(posture lost) or the horizon. All episodes of a controller run as one batch on
+the native batched env, whose copy i reproduces the single env seeded with
+``seeds[i]``, so every controller sees exactly the same starts and the same flow.
+
+Metrics (means over episodes unless said):
+
+* ``cost_rate`` — −return / horizon: the env's normalised cost per step, a lost
+  posture charged at the clip rate for the rest of the episode (so it compares
+  with and without failures); ``cost_actuation``, ``cost_angle`` — the two parts
+  of the raw cost rate over the steps survived (units of the paper's J rate).
+* ``head_angle_error`` — mean |θ(1) − θ*|; ``drag_force`` — mean Λ_D(t)∫sin²θ.
+* ``survival`` — fraction of episodes reaching the horizon; ``time_to_failure`` —
+  mean time (env time units) to loss among the lost ones.
+* ``recovery_time`` — after a kick (reset with a smooth δθ of 0.3·max_deviation,
+  in still water: the same scene without flow fluctuation), time until max|δθ|
+  first falls below 20 % of the kick; ``recovered`` — the fraction that did.
+* ``growth_rate`` — for linear controllers, log(spectral radius)/Δt of the closed
+  loop on δθ (< 0: stable), from the env's own matrices.
+* ``score`` — expert-normalised: 0 for passive, 1 for the expert, by
+  (c_passive − c) / (c_passive − c_expert) on ``cost_rate``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from eelenv.scene import Scene
+
+Array = NDArray[np.float64]
+
+__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "evaluate", "normalise",
+           "tune"]
+
+#: Held-out evaluation seeds (training and tuning never use them).
+DEFAULT_SEEDS = tuple(range(1_000_000, 1_000_032))
+#: Seeds for tuning gains (disjoint from DEFAULT_SEEDS).
+TRAIN_SEEDS = tuple(range(0, 16))
+
+
+@dataclass
+class Score:
+    """Scores of one controller on one scene (see the module docstring)."""
+
+    name: str
+    episodes: int
+    cost_rate: float
+    cost_rate_std: float
+    cost_actuation: float
+    cost_angle: float
+    head_angle_error: float
+    drag_force: float
+    survival: float
+    time_to_failure: float
+    recovery_time: float
+    recovered: float
+    growth_rate: float | None
+    seconds: float
+    score: float = math.nan
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class _CallablePolicy:
+    def __init__(self, fn: Callable[[Array], Array], name: str) -> None:
+        self.fn, self.name = fn, name
+
+    def predict(self, obs: Array, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Array, Any]:
+        return np.asarray(self.fn(obs), dtype=np.float32), None
+
+
+def as_policy(policy: Any, name: str | None = None) -> Any:
+    """A baselines controller, an SB3 model (object or ``.zip`` path) or a callable."""
+    if isinstance(policy, (str, Path)):
+        path = Path(policy)
+        if not path.exists():
+            raise ValueError(f"policy file {path} does not exist")
+        from training.policy import load_policy  # torch and SB3 only here
+
+        return load_policy(path)
+    if hasattr(policy, "predict"):
+        return policy
+    if callable(policy):
+        return _CallablePolicy(policy, name or getattr(policy, "__name__", "callable"))
+    raise ValueError(f"policy must have predict(), be callable or a model path, got "
+                     f"{type(policy).__name__}")
+
+
+def _rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> dict[str, Array]:
+    """Run the first episode of every copy; per-episode arrays of the metrics."""
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    N = len(seeds)
+    env = GardenEelVectorEnv(num_envs=N, scene=scene)
+    try:
+        obs, _ = env.reset(seed=list(seeds))
+        H = scene.horizon
+        active = np.ones(N, dtype=bool)
+        ret = np.zeros(N)
+        steps = np.zeros(N, dtype=int)
+        sums = {k: np.zeros(N) for k in ("cost_actuation", "cost_angle", "head_err",
+                                         "drag_force")}
+        failed = np.zeros(N, dtype=bool)
+        state = None
+        start = np.ones(N, dtype=bool)
+        for _ in range(H):
+            a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
+            start = np.zeros(N, dtype=bool)
+            a = np.asarray(a, dtype=np.float64).reshape(N, -1)
+            obs, r, term, trunc, info = env.step(a)
+            live = active
+            ret[live] += r[live]
+            steps[live] += 1
+            ok = live & ~term
+            sums["cost_actuation"][ok] += info["cost_actuation"][ok]
+            sums["cost_angle"][ok] += info["cost_angle"][ok]
+            sums["head_err"][ok] += np.abs(info["head_angle"][ok] - scene.target_angle)
+            sums["drag_force"][ok] += info["drag_force"][ok]
+            failed |= live & term
+            active = live & ~(term | trunc)
+            if not active.any():
+                break
+    finally:
+        env.close()
+    alive = np.maximum(steps - failed, 1)
+    return {"return": ret, "steps": steps, "failed": failed,
+            "cost_actuation": sums["cost_actuation"] / alive,
+            "cost_angle": sums["cost_angle"] / alive,
+            "head_err": sums["head_err"] / alive, "drag_force": sums["drag_force"] / alive}
+
+
+def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
+    """Recovery times after a kick (single env, ``reset(options={"dtheta", "flow"})``)."""
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(scene=scene.replace(flow_amplitude=0.0))  # still water
+    kick = kick_shape(scene, env.task.n)
+    dev0 = float(np.abs(kick).max())
+    out = np.full(len(seeds), np.nan)
+    try:
+        for i, seed in enumerate(seeds):
+            obs, _ = env.reset(seed=int(seed), options={"dtheta": kick, "flow": 0.0})
+            state, start = None, True
+            for step in range(1, scene.horizon + 1):
+                a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
+                start = False
+                obs, _, term, trunc, info = env.step(np.asarray(a, dtype=np.float64))
+                if term:
+                    break
+                if info["deviation"] <= _RECOVERY * dev0:
+                    out[i] = step * scene.dt
+                    break
+                if trunc:
+                    break
+    finally:
+        env.close()
+    return out
+
+
+#: Recovery threshold: the kick has decayed to this fraction.
+_RECOVERY = 0.2
+
+
+def kick_shape(scene: Scene, n: int) -> Array:
+    """A smooth kick δθ = 0.3·max_deviation·sin(πσ/2) on σ_1 … σ_n."""
+    from eelenv.posture import spectral
+
+    s = spectral.nodes(n)[1:]
+    return 0.3 * scene.max_deviation * np.sin(0.5 * np.pi * s)
+
+
+def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = DEFAULT_SEEDS,
+             kicks: int = 8, name: str | None = None, growth_rate: bool = True) -> Score:
+    """Score ``policy`` on ``scene`` over the episodes seeded by ``seeds``.
+
+    Parameters
+    ----------
+    policy : controller, SB3 model, model path or callable obs -> action
+    scene : Scene, optional (default: the default scene)
+    seeds : sequence of int
+        One episode per seed (held-out by default).
+    kicks : int
+        Episodes of the recovery test (first ``kicks`` seeds); 0 skips it.
+    """
+    scene = scene or Scene()
+    if len(seeds) == 0:
+        raise ValueError("seeds must not be empty")
+    pol = as_policy(policy, name)
+    label = name or getattr(pol, "name", type(pol).__name__)
+    t0 = time.perf_counter()
+    r = _rollout(pol, scene, seeds)
+    rec_t = np.array([math.nan])
+    if kicks:
+        rec_t = _kick_rollout(pol, scene, seeds[:kicks])
+    cost = -r["return"] / scene.horizon
+    failed = r["failed"]
+    ttf = (float(np.mean(r["steps"][failed] * scene.dt)) if failed.any() else math.nan)
+    g = None
+    if growth_rate and hasattr(pol, "closed_loop"):
+        M = pol.closed_loop()
+        if M is not None:
+            g = float(np.log(max(np.abs(np.linalg.eigvals(M)).max(), 1e-300)) / scene.dt)
+    return Score(
+        name=label, episodes=len(seeds), cost_rate=float(cost.mean()),
+        cost_rate_std=float(cost.std(ddof=1)) if len(seeds) > 1 else 0.0,
+        cost_actuation=float(np.mean(r["cost_actuation"])),
+        cost_angle=float(np.mean(r["cost_angle"])),
+        head_angle_error=float(np.mean(r["head_err"])),
+        drag_force=float(np.mean(r["drag_force"])),
+        survival=float(1.0 - failed.mean()), time_to_failure=ttf,
+        recovery_time=float(np.nanmean(rec_t)) if np.isfinite(rec_t).any() else math.nan,
+        recovered=float(np.isfinite(rec_t).mean()), growth_rate=g,
+        seconds=time.perf_counter() - t0)
+
+
+def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "mpc"
+              ) -> dict[str, Score]:
+    """Fill ``score`` = (c_passive − c)/(c_passive − c_expert): passive 0, expert 1."""
+    if passive not in scores or expert not in scores:
+        raise ValueError(f"normalise needs {passive!r} and {expert!r} among {list(scores)}")
+    cp, ce = scores[passive].cost_rate, scores[expert].cost_rate
+    span = cp - ce
+    for s in scores.values():
+        s.score = (cp - s.cost_rate) / span if span != 0 else math.nan
+    scores[passive].score, scores[expert].score = 0.0, 1.0
+    return scores
+
+
+def tune(make: Callable[[float], Any], values: Sequence[float], scene: Scene, *,
+         seeds: Sequence[int] = TRAIN_SEEDS) -> tuple[float, list[tuple[float, float]]]:
+    """Pick the parameter value with the lowest ``cost_rate`` on training seeds."""
+    if set(seeds) & set(DEFAULT_SEEDS):
+        raise ValueError("tuning seeds must not overlap the held-out evaluation seeds")
+    results = []
+    for v in values:
+        s = evaluate(make(v), scene, seeds=seeds, kicks=0, growth_rate=False)
+        results.append((float(v), s.cost_rate))
+    best = min(results, key=lambda t: t[1])[0]
+    return best, results

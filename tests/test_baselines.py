@@ -1,0 +1,150 @@
+"""Baselines and scoring: known orderings, optimality, consistency with the spectrum."""
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium")
+pytest.importorskip("casadi")
+
+from baselines import LQR, MPC, Passive, Proprioceptive, evaluate, normalise  # noqa: E402
+from baselines.compare import base_stability  # noqa: E402
+from baselines.model import linear_model  # noqa: E402
+from eelenv.dynamics.task import build_task  # noqa: E402
+from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
+from eelenv.scene import Scene  # noqa: E402
+
+SEEDS = tuple(range(2_000_000, 2_000_012))
+CALM = dict(flow_amplitude=0.03)  # gentle current: the posture can be held by all
+
+
+@pytest.fixture(scope="module")
+def stable_scene():
+    return Scene(branch="forward", **CALM)
+
+
+@pytest.fixture(scope="module")
+def unstable_scene():
+    return Scene(**CALM)
+
+
+def test_which_base_is_stable_comes_from_the_spectrum(stable_scene, unstable_scene):
+    st, un = base_stability(stable_scene), base_stability(unstable_scene)
+    assert st["branch"] == "forward" and un["branch"] == "reclining"
+    assert st["stable"] and not un["stable"]
+    # The env's own passive step matrix grows at exactly the spectrum's rate.
+    for scene, stab in ((stable_scene, st), (unstable_scene, un)):
+        m = linear_model(build_task(scene))
+        assert m.growth_rate(m.E) == pytest.approx(stab["abscissa"], rel=1e-4)
+
+
+def test_stable_scene_ordering(stable_scene):
+    task = build_task(stable_scene)
+    s = {c.name: evaluate(c, stable_scene, seeds=SEEDS, kicks=2)
+         for c in (Passive(task), Proprioceptive(task, gain=0.5),
+                   LQR(task, shape_weight=100.0), MPC(task, shape_weight=100.0))}
+    assert all(v.survival == 1.0 for v in s.values()), {k: v.survival for k, v in s.items()}
+    assert s["lqr"].cost_rate < s["proprioceptive"].cost_rate < s["passive"].cost_rate
+    assert s["mpc"].cost_rate <= s["lqr"].cost_rate * (1 + 1e-9)
+    normalise(s)
+    assert s["passive"].score == 0.0 and s["mpc"].score == 1.0
+    assert s["proprioceptive"].score < 1.0 + 1e-6 and s["lqr"].score <= 1.0 + 1e-6
+    assert s["lqr"].growth_rate < s["passive"].growth_rate < 0
+
+
+def test_unstable_scene_passive_fails_lqr_and_expert_hold(unstable_scene):
+    task = build_task(unstable_scene)
+    p = evaluate(Passive(task), unstable_scene, seeds=SEEDS, kicks=0)
+    lqr = evaluate(LQR(task, shape_weight=1e3), unstable_scene, seeds=SEEDS, kicks=0)
+    mpc = evaluate(MPC(task, shape_weight=1e3), unstable_scene, seeds=SEEDS, kicks=0)
+    assert p.survival == 0.0 and p.growth_rate > 0
+    assert lqr.survival == 1.0 and mpc.survival == 1.0
+    assert lqr.growth_rate < 0
+    assert p.time_to_failure < 0.5
+
+
+def _model_cost(m, K, a_star, z_star, steps=400, seeds=6):
+    """Exact state feedback on the noise-free model: mean stage cost."""
+    rng = np.random.default_rng(0)
+    total = 0.0
+    for _ in range(seeds):
+        z = np.zeros(m.A.shape[0])
+        z[:m.n] = m.task.init_shapes.T @ rng.standard_normal(m.task.init_shapes.shape[0])
+        for _ in range(steps):
+            a = a_star - K @ (z - z_star)
+            total += z @ m.Q @ z + a @ m.R @ a + 2 * z @ m.N @ a + 2 * m.q @ z + 2 * m.r @ a
+            z = m.A @ z + m.Bz @ a
+    return total / (seeds * steps)
+
+
+def test_lqr_gain_is_optimal_on_its_model(stable_scene):
+    m = linear_model(build_task(stable_scene), shape_weight=100.0)
+    K = m.lqr.K
+    zs, as_ = m.target
+    best = _model_cost(m, K, as_, zs)
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        dK = 0.05 * np.abs(K).max() * rng.standard_normal(K.shape)
+        assert _model_cost(m, K + dK, as_, zs) > best
+    # The steady target beats a shifted one.
+    assert _model_cost(m, K, as_ * 1.5 + 0.01, zs) > best
+
+
+def test_mpc_equals_lqr_when_bounds_are_inactive_and_helps_when_they_bind():
+    scene = Scene(branch="forward", **CALM)
+    task = build_task(scene)
+    env = GardenEelEnv(scene=scene)
+    obs, _ = env.reset(seed=5)
+    lqr, mpc = LQR(task, shape_weight=100.0), MPC(task, shape_weight=100.0)
+    a1, _ = lqr.predict(obs)
+    a2, _ = mpc.predict(obs)
+    assert np.allclose(a1, a2, atol=1e-6)
+    # Weak actuators: the bounds bind and the QP does better than clipped LQR.
+    weak = Scene(actuator_scale=0.05, **CALM)
+    tw = build_task(weak)
+    lw = evaluate(LQR(tw, shape_weight=1e3), weak, seeds=SEEDS[:6], kicks=0)
+    mw_ctrl = MPC(tw, shape_weight=1e3)
+    mw = evaluate(mw_ctrl, weak, seeds=SEEDS[:6], kicks=0)
+    assert mw_ctrl.qp_solves > 0
+    assert mw.cost_rate <= lw.cost_rate * 1.02
+
+
+def test_kalman_estimate_converges_to_the_true_shape(unstable_scene):
+    task = build_task(unstable_scene)
+    env = GardenEelEnv(scene=unstable_scene)
+    ctrl = LQR(task, shape_weight=1e3)
+    obs, _ = env.reset(seed=3)
+    state, start = None, True
+    errs = []
+    for _ in range(60):
+        a, state = ctrl.predict(obs, state, episode_start=start)
+        start = False
+        errs.append(np.abs(state[0, :task.n] - env.dtheta).max())
+        obs, *_ = env.step(a)
+    assert errs[-1] < 1e-3 * max(errs[0], 1e-6) or errs[-1] < 1e-7
+
+
+def test_predict_batched_equals_single_and_validates():
+    task = build_task(Scene(branch="forward", **CALM))
+    ctrl = LQR(task, shape_weight=100.0)
+    env = GardenEelEnv(scene=task.scene)
+    o1, _ = env.reset(seed=1)
+    o2, _ = env.reset(seed=2)
+    a_b, st = ctrl.predict(np.stack([o1, o2]))
+    a_1, _ = ctrl.predict(o1)
+    assert a_b.shape == (2, task.k) and st.shape[0] == 2
+    assert np.allclose(a_b[0], a_1)
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.predict(np.full_like(o1, math.nan))
+    with pytest.raises(ValueError, match="entries"):
+        ctrl.predict(o1[:-1])
+    with pytest.raises(ValueError, match="gain"):
+        Proprioceptive(task, gain=math.inf)
+
+
+def test_any_callable_can_be_scored(stable_scene):
+    s = evaluate(lambda obs: np.zeros((np.atleast_2d(obs).shape[0], 4)), stable_scene,
+                 seeds=SEEDS[:4], kicks=0, name="zeros")
+    p = evaluate(Passive(build_task(stable_scene)), stable_scene, seeds=SEEDS[:4], kicks=0)
+    assert s.cost_rate == pytest.approx(p.cost_rate, rel=1e-12)
