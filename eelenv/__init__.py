@@ -1,9 +1,11 @@
 """eelenv: posture selection of garden eels as solvers, a Gymnasium env and a benchmark.
 
-The public API is re-exported here. Importing eelenv is light: it pulls in NumPy
-and the posture core only (no casadi, torch, stable_baselines3 or matplotlib).
+The public API is re-exported here, and importing it registers ``GardenEel-v0``
+with Gymnasium. Importing eelenv is light: NumPy, the posture core and
+Gymnasium's registry only (no casadi, torch, stable_baselines3 or matplotlib).
 """
 
+from .envs.registration import ENV_ID, register_envs
 from .posture import (
     Branch,
     Load,
@@ -15,18 +17,25 @@ from .posture import (
     proprioceptive,
     stability,
 )
+from .scene import Scene
 
 __version__ = "0.1.0"
 
+# gym.make("GardenEel-v0") after `import eelenv`, and gym.make("eelenv:GardenEel-v0").
+register_envs()
+
 __all__ = [
+    "ENV_ID",
     "Branch",
     "Load",
     "Posture",
+    "Scene",
     "SolverError",
     "Spectrum",
     "__version__",
     "continuation",
     "passive",
     "proprioceptive",
+    "register_envs",
     "stability",
 ]
