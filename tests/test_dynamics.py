@@ -11,6 +11,7 @@ import scipy.linalg as sla
 from eelenv.dynamics import linear_propagator, nonlinear_propagator
 from eelenv.dynamics.linear import expm_stiff
 from eelenv.dynamics.noise import key_from_seed, normals
+from eelenv.dynamics.nonlinear import auto_substeps
 from eelenv.posture import passive, proprioceptive, spectral, stability
 from eelenv.posture.model import Load, linearised_system
 
@@ -116,7 +117,9 @@ def test_nonlinear_large_kick_is_stable_and_converges(passive300):
     s = spectral.nodes(N)
     x0 = -2.0 * np.sin(0.5 * np.pi * s[1:])[None]
     out = {}
-    for m in (3, 12, 48):
+    auto = auto_substeps(load, DT, 0.1)
+    assert auto == 2
+    for m in (auto, 12, 48):
         P = nonlinear_propagator(theta0, load, DT, m)
         x = x0.copy()
         for _ in range(40):
@@ -124,7 +127,7 @@ def test_nonlinear_large_kick_is_stable_and_converges(passive300):
         out[m] = x[0]
         assert np.isfinite(x).all()
     assert np.max(np.abs(out[12] - out[48])) < 1e-6
-    assert np.max(np.abs(out[3] - out[48])) < 1e-5
+    assert np.max(np.abs(out[auto] - out[48])) < 1e-5
     # The kick is large: the shape ends far from the base (another equilibrium).
     assert np.max(np.abs(out[48])) > 1.0
 

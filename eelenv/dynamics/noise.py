@@ -46,16 +46,24 @@ def normals(key: NDArray[np.uint64], episode: NDArray[np.uint64], domain: int,
     """Standard normals, shape (len(key), count): entries start … start + count − 1
     of the stream (key, episode, domain) of each copy.
 
-    The stream is SplitMix64 seeded with mix(key ⊕ mix(episode, domain)): entry j
-    is mix(seed + (j + 1)·γ). One 64-bit value gives two 32-bit uniforms for
-    Box–Muller (resolution 2⁻³², so |z| ≤ 6.7: tails beyond are not needed here).
+    The stream is SplitMix64 seeded with mix(key ⊕ mix(episode, domain)): pair p
+    is mix(seed + (p + 1)·γ), whose two 32-bit halves give entries 2p and 2p + 1
+    by Box–Muller (r cos, r sin; resolution 2⁻³², so |z| ≤ 6.7).
     """
     key = np.asarray(key, dtype=np.uint64)
     tag = np.asarray(episode, dtype=np.uint64) * _EPISODE + np.uint64(domain) * _DOMAIN
     seed = mix64(key ^ mix64(tag))
-    j = np.asarray(start, dtype=np.uint64).reshape(-1, 1) + np.arange(
-        1, count + 1, dtype=np.uint64)[None, :]
-    z = mix64(seed[:, None] + j * _GOLDEN)
-    u1 = ((z >> _S32).astype(np.float64) + 0.5) * 2.0**-32
-    u2 = (z & _LOW).astype(np.float64) * (2.0 * np.pi * 2.0**-32)
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(u2)
+    start = np.broadcast_to(np.asarray(start, dtype=np.int64), key.shape)
+    offset = start % 2
+    pairs = (count + 2) // 2
+    p = (start // 2).astype(np.uint64)[:, None] + np.arange(1, pairs + 1, dtype=np.uint64)
+    z = mix64(seed[:, None] + p * _GOLDEN)
+    r = np.sqrt(-2.0 * np.log(((z >> _S32).astype(np.float64) + 0.5) * 2.0**-32))
+    angle = (z & _LOW).astype(np.float64) * (2.0 * np.pi * 2.0**-32)
+    out = np.empty((key.shape[0], 2 * pairs))
+    np.multiply(r, np.cos(angle), out=out[:, 0::2])
+    np.multiply(r, np.sin(angle), out=out[:, 1::2])
+    if not offset.any():
+        return out[:, :count]
+    cols = offset[:, None] + np.arange(count)[None, :]
+    return np.take_along_axis(out, cols, axis=1)

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,14 +40,16 @@ __all__ = ["NonlinearPropagator", "auto_substeps", "nonlinear_propagator"]
 
 Array = NDArray[np.float64]
 
-#: Target of h·max|F'(θ) − F'(θ₀)| per sub-step (ETD2RK stays stable well beyond).
-_STIFFNESS_PER_SUBSTEP = 2.0
+#: Largest h·max|F'(θ) − F'(θ₀)| per sub-step. ETD2RK treats the remainder
+#: explicitly; with this bound a 2-rad kick at Λ_D = 300 is stable and within
+#: 2e-4 of a 64-sub-step reference (tests/test_dynamics.py).
+_STIFFNESS_PER_SUBSTEP = 6.0
 
 
 def auto_substeps(load: Load, dt: float, flow_amplitude: float = 0.0) -> int:
-    """Sub-steps per step so that h·(2|Λ_B| + 4Λ_D(1 + 3a)²)/2 ≤ 2."""
+    """Sub-steps per step so that h·(2|Λ_B| + 4Λ_D(1 + 3a)²) ≤ 6 (2 by default)."""
     lip = 2 * abs(load.buoyancy) + 4 * load.drag * (1 + 3 * flow_amplitude) ** 2
-    return max(1, math.ceil(0.5 * dt * lip / _STIFFNESS_PER_SUBSTEP))
+    return max(1, math.ceil(dt * lip / _STIFFNESS_PER_SUBSTEP))
 
 
 @dataclass(frozen=True)
@@ -81,38 +84,56 @@ class NonlinearPropagator:
     P2: Array
     Q: Array
 
-    def _forcing(self, phi: Array, qQdM: Array, QdM1: Array, d: Array) -> Array:
-        """h(φ) on all n + 1 nodes for a batch (rows)."""
-        batch = phi.shape[0]
-        dtheta = np.empty((batch, self.n + 1))
-        dtheta[:, 0] = 0.0
-        np.subtract(phi, QdM1, out=dtheta[:, 1:])
-        theta = self.theta0 + dtheta
-        f = (self.load.force(theta) - self.force0
-             + (self.load.drag * d)[:, None] * Load.dforce_dparam(theta, "drag"))
-        f += self.q * dtheta
-        f += qQdM
-        return f
-
     def step(self, dtheta: Array, dmoment: Array, d: Array) -> Array:
         """Advance δθ on σ_1 … σ_n, shape (batch, n), by one step.
 
         ``dmoment`` has shape (batch, n + 1), ``d`` = δΛ_D/Λ_D shape (batch,).
+        Internally φ is kept on all n + 1 nodes (φ(0) = 0: the matrices have a
+        zero row and column 0), so δθ = φ − QδM needs no slicing.
         """
         dtheta = np.atleast_2d(dtheta)
         dmoment = np.atleast_2d(dmoment)
         d = np.atleast_1d(np.asarray(d, dtype=float))
-        QdM = dmoment @ self.Q.T
-        QdM1 = QdM[:, 1:]
-        qQdM = self.q * QdM
-        phi = dtheta + QdM1
-        ET, P1T, P2T = self.E.T, self.P1.T, self.P2.T
+        load, theta0, q, force0 = self.load, self.theta0, self.q, self.force0
+        QdM = dmoment @ self.Q.T  # QdM[:, 0] = 0
+        base = q * QdM - force0  # the parts of h that stay fixed over the step
+        flow = (load.drag * d)[:, None]
+        phi = np.zeros((dtheta.shape[0], self.n + 1))
+        phi[:, 1:] = dtheta
+        phi += QdM
+        ET, P1T, P2T = self._ET, self._P1T, self._P2T
+
+        def h(phi: Array) -> Array:
+            dth = phi - QdM
+            theta = theta0 + dth
+            return (load.force(theta) + flow * Load.dforce_dparam(theta, "drag")
+                    + q * dth + base)
+
         for _ in range(self.substeps):
-            h0 = self._forcing(phi, qQdM, QdM1, d)
+            h0 = h(phi)
             a = phi @ ET + h0 @ P1T
-            h1 = self._forcing(a, qQdM, QdM1, d)
-            phi = a + (h1 - h0) @ P2T
-        return phi - QdM1
+            phi = a + (h(a) - h0) @ P2T
+        return phi[:, 1:] - QdM[:, 1:]
+
+    def _embedded(self, M: Array, square: bool) -> Array:
+        out = np.zeros((self.n + 1, self.n + 1))
+        if square:
+            out[1:, 1:] = M
+        else:
+            out[1:, :] = M
+        return np.ascontiguousarray(out.T)
+
+    @cached_property
+    def _ET(self) -> Array:
+        return self._embedded(self.E, True)
+
+    @cached_property
+    def _P1T(self) -> Array:
+        return self._embedded(self.P1, False)
+
+    @cached_property
+    def _P2T(self) -> Array:
+        return self._embedded(self.P2, False)
 
 
 def nonlinear_propagator(theta0: Array, load: Load, dt: float,

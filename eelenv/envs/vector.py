@@ -166,13 +166,14 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         cost = cost_act + cost_angle
         dev = Y[:2 * n].max(axis=0)
         steps += 1
-        finite = np.isfinite(cost) & np.isfinite(dev)
-        terminated = ~((dev <= sc.max_deviation) & finite)
+        # A non-finite state makes dev NaN or inf (every δθ row enters the max), and
+        # the cost depends on the action (checked finite) and the state only.
+        terminated = ~(dev <= sc.max_deviation)
         truncated = (steps >= sc.horizon) & ~terminated
         reward = -np.minimum(cost / t.cost_ref, sc.reward_clip)
         if terminated.any():
             reward = np.where(terminated, -sc.reward_clip * (sc.horizon - steps + 1), reward)
-            if not finite.all():
+            if not (np.isfinite(dev).all() and np.isfinite(cost).all()):
                 Y = np.nan_to_num(Y, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
                 cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
         obs = _clip(Y[t.obs_slice].T, -OBS_BOUND, OBS_BOUND).astype(np.float32)
