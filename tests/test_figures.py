@@ -26,3 +26,14 @@ def test_equilibrium_figures_quick(tmp_path):
 def test_unknown_figure_name():
     with pytest.raises(ValueError, match="unknown figure"):
         main(["--quick", "fig99"])
+
+
+def test_feasibility_figure_quick(tmp_path, monkeypatch):
+    pytest.importorskip("casadi")
+    monkeypatch.chdir(tmp_path)  # the sweep journal goes to ./results/quick/
+    assert main(["--quick", "--out", str(tmp_path / "figs"), "fig4"]) == 0
+    d = json.loads((tmp_path / "figs" / "fig4.json").read_text())
+    assert d["violations"] == []  # feasible under a tighter set ⇒ under a looser one
+    c = d["counts"]["x=0"]
+    assert c["B1"] >= c["B4"]
+    assert (tmp_path / "results" / "quick" / "feasibility.jsonl").exists()

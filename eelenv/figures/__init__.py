@@ -13,11 +13,12 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from . import equilibria
+from . import equilibria, optimal
 
 #: name -> (function(quick) -> (figure, data), description)
 FIGURES: dict[str, tuple[Callable[[bool], tuple[Any, dict]], str]] = {
     **equilibria.FIGURES,
+    **optimal.FIGURES,
 }
 
 
