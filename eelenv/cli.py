@@ -29,10 +29,39 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return compare_main(args.rest)
 
 
-def _cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import equilibrium as bench_eq
+BENCHES = ("equilibrium", "stepping", "control", "env")
 
-    bench_eq.main(quick=args.quick)
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    """Run benchmarks; write JSON and work-precision PNGs under ``--out``."""
+    import importlib
+    from pathlib import Path
+
+    from .bench import plots
+
+    names = args.names or list(BENCHES)
+    unknown = [n for n in names if n not in BENCHES]
+    if unknown:
+        raise ValueError(f"unknown benchmark(s) {unknown}; choose from {list(BENCHES)}")
+    out = Path(args.out)
+    for name in names:
+        print(f"\n######## bench {name}")
+        mod = importlib.import_module(f".bench.{name}", __package__)
+        kw = {"out": str(out / f"bench_{name}.json")} if name in ("equilibrium",
+                                                                  "stepping") else {}
+        rep = mod.main(quick=args.quick, **kw)
+        draw = getattr(plots, name, None)
+        if draw is not None:
+            try:
+                print(f"wrote {draw(rep, out / f'bench_{name}')}")
+            except ImportError:
+                print("(matplotlib missing: no plot)")
+        elif name == "env":
+            import json
+
+            from .figures.common import atomic_write_bytes
+
+            atomic_write_bytes(out / "bench_env.json", json.dumps(rep, indent=1).encode())
     return 0
 
 
@@ -74,8 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("rest", nargs=argparse.REMAINDER)
     f.set_defaults(func=_cmd_figures)
 
-    b = sub.add_parser("bench", help="run time against error benchmarks")
+    b = sub.add_parser("bench", help="run time against error benchmarks (JSON + PNG)")
+    b.add_argument("names", nargs="*", help="equilibrium, stepping, control, env (default all)")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.add_argument("--out", default="results/bench", help="output folder")
     b.set_defaults(func=_cmd_bench)
     return ap
 

@@ -1,0 +1,199 @@
+"""Work-precision of time stepping: exact propagator against the schemes one might try.
+
+Problem: the linearised relaxation about the default scene's base posture (the
+optimal reclining posture at Λ_D = 300, linearly unstable), from a smooth start
+δθ₀ = 0.05 sin(πσ/2) with a constant moment perturbation and a +10 % drag
+offset, integrated to T = 0.05 (10 env steps). Reference: the exact exponential
+with one step of length T (the solution is exactly representable: inputs are
+constant).
+
+Schemes on the same generator L (the one operator of :mod:`eelenv.posture.model`):
+exact zero-order-hold exponential, Crank–Nicolson, implicit (backward) Euler and
+explicit Euler, each over step sizes Δt; error = max |δθ(T) − ref|. Then the
+nonlinear ETD2RK integrator against sub-steps (error vs a 512-sub-step
+reference, a larger start δθ₀ = 0.2 sin(πσ/2) so the nonlinearity matters) with
+its observed order, and the spatial resolution n of the exact propagator
+against n = 64.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..dynamics.linear import linear_propagator
+from ..dynamics.nonlinear import nonlinear_propagator
+from ..posture import spectral
+from ..posture.model import Load, linearised_system
+from ..scene import Scene, base_posture
+
+T_END = 0.05
+
+
+def _setup(n: int) -> dict[str, Any]:
+    scene = Scene()
+    base = base_posture(scene)
+    theta0, _, _, _ = base.resample(n)
+    load = scene.load
+    s = spectral.nodes(n)
+    x0 = 0.05 * np.sin(0.5 * np.pi * s[1:])
+    dM = 0.5 * np.exp(-((s - 0.5) / 0.2) ** 2)
+    return {"scene": scene, "theta0": theta0, "load": load, "s": s, "x0": x0, "dM": dM,
+            "d": 0.1}
+
+
+def _forcing(st: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(L, B, f) with ∂_t φ[1:] = L φ[1:] + B f for the held inputs (see dynamics.linear)."""
+    n = st["s"].size - 1
+    sysm = linearised_system(st["theta0"], st["load"], n)
+    L, B = sysm.nodal_generator()
+    Q = spectral.integration_matrix(n)
+    c_flow = st["load"].drag * np.asarray(Load.dforce_dparam(st["theta0"], "drag"))
+    f = sysm.q * (Q @ st["dM"]) + c_flow * st["d"]
+    return L, B, f
+
+
+def _exact(st: dict[str, Any], dt: float, steps: int, P: Any = None) -> np.ndarray:
+    """Exact ZOH steps; pass a prebuilt propagator ``P`` to time the stepping alone."""
+    P = P if P is not None else linear_propagator(st["theta0"], st["load"], dt)
+    x = st["x0"][None, :]
+    for _ in range(steps):
+        x = P.step(x, st["dM"][None, :], np.array([st["d"]]))
+    return x[0]
+
+
+def _theta_scheme(st: dict[str, Any], dt: float, steps: int, theta: float) -> np.ndarray:
+    """θ-method on φ (θ = 1 backward Euler, ½ Crank–Nicolson, 0 forward Euler)."""
+    L, B, f = _forcing(st)
+    n = L.shape[0]
+    Q1 = spectral.integration_matrix(n)[1:, :]
+    phi = st["x0"] + Q1 @ st["dM"]  # φ = δθ + ∫δM (inputs constant from t = 0)
+    g = B @ f
+    Id = np.eye(n)
+    lhs = Id - theta * dt * L
+    rhs_m = Id + (1 - theta) * dt * L
+    with np.errstate(all="ignore"):
+        if theta > 0:
+            lu = np.linalg.inv(lhs)
+            for _ in range(steps):
+                phi = lu @ (rhs_m @ phi + dt * g)
+        else:
+            for _ in range(steps):
+                phi = rhs_m @ phi + dt * g
+                if not np.all(np.isfinite(phi)):
+                    break
+    return phi - Q1 @ st["dM"]
+
+
+def _time(fn: Any, repeats: int = 3) -> tuple[float, Any]:
+    out = fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)), out
+
+
+def _order(dts: list[float], errs: list[float]) -> float:
+    d, e = np.asarray(dts), np.asarray(errs)
+    ok = np.isfinite(e) & (e > 1e-14) & (e < 1)
+    if ok.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(d[ok]), np.log(e[ok]), 1)[0])
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    rep: dict[str, Any] = {"T": T_END}
+    st = _setup(24)
+    ref = _exact(st, T_END, 1)
+    ladder = [T_END / k for k in (1, 10, 100, 1000)] + ([] if quick else [T_END / 10000])
+    rows = []
+    props = {dt: linear_propagator(st["theta0"], st["load"], dt) for dt in ladder}
+    rep["exact_build_time"] = _time(lambda: linear_propagator(st["theta0"], st["load"],
+                                                              ladder[1]), 3)[0]
+    for name, fn in (("exact ZOH", lambda dt, k: _exact(st, dt, k, props[dt])),
+                     ("Crank-Nicolson", lambda dt, k: _theta_scheme(st, dt, k, 0.5)),
+                     ("backward Euler", lambda dt, k: _theta_scheme(st, dt, k, 1.0)),
+                     ("forward Euler", lambda dt, k: _theta_scheme(st, dt, k, 0.0))):
+        errs = []
+        for dt in ladder:
+            k = int(round(T_END / dt))
+            t, x = _time(lambda dt=dt, k=k, fn=fn: fn(dt, k), 1 if k > 1000 else 3)
+            err = float(np.abs(x - ref).max()) if np.all(np.isfinite(x)) else float("inf")
+            errs.append(err)
+            rows.append({"scheme": name, "dt": dt, "steps": k, "time": t, "error": err})
+        rep.setdefault("order", {})[name] = _order(ladder, errs)
+    rep["linear"] = rows
+    # Nonlinear: ETD2RK sub-steps at one env step Δt = 0.005 over T.
+    dt = 0.005
+    k = int(round(T_END / dt))
+    big = dict(st, x0=4 * st["x0"])
+
+    def nl(sub: int) -> np.ndarray:
+        P = nonlinear_propagator(big["theta0"], big["load"], dt, sub)
+        x = big["x0"][None, :]
+        for _ in range(k):
+            x = P.step(x, big["dM"][None, :], np.array([big["d"]]))
+        return x[0]
+
+    nref = nl(512)
+    nrows = []
+    subs = [1, 2, 4, 8, 16, 32] + ([] if quick else [64])
+    for sub in subs:
+        t, x = _time(lambda sub=sub: nl(sub), 3)
+        nrows.append({"substeps": sub, "h": dt / sub, "time": t,
+                      "error": float(np.abs(x - nref).max())})
+    rep["nonlinear"] = nrows
+    rep["order"]["ETD2RK"] = _order([r["h"] for r in nrows], [r["error"] for r in nrows])
+    lin = _exact(big, dt, k)
+    rep["nonlinear_vs_linear"] = float(np.abs(nref - lin).max())
+    # Resolution: exact propagator at n against n = 64, compared on a common grid.
+    s_eval = np.linspace(0, 1, 101)[1:]
+    fine = _setup(64)
+    xf = _exact(fine, T_END, 1)
+    xf_eval = spectral.interpolate(np.concatenate([[0.0], xf]), s_eval)
+    rrows = []
+    for n in (8, 12, 16, 24, 32, 48):
+        stn = _setup(n)
+        t, x = _time(lambda stn=stn: _exact(stn, T_END, 1), 3)
+        e = spectral.interpolate(np.concatenate([[0.0], x]), s_eval)
+        rrows.append({"n": n, "build_time": t, "error": float(np.abs(e - xf_eval).max())})
+    rep["resolution"] = rrows
+    return rep
+
+
+def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -> dict:
+    rep = run(quick=quick)
+    print(f"Time stepping to T = {rep['T']:g}: error vs the exact solution "
+          "(default scene base, linearised)")
+    print(f"  {'scheme':<16}{'dt':>10}{'steps':>7}{'time [ms]':>11}{'error':>11}")
+    for r in rep["linear"]:
+        print(f"  {r['scheme']:<16}{r['dt']:10.2e}{r['steps']:7d}{1e3 * r['time']:11.3f}"
+              f"{r['error']:11.2e}")
+    print(f"  (exact ZOH: propagator built once per scene in {1e3 * rep['exact_build_time']:.1f}"
+          " ms, not included above)")
+    print("  observed orders: " + ", ".join(f"{k} {v:.2f}" for k, v in rep["order"].items()))
+    print("\nNonlinear ETD2RK (Δt = 0.005, 10 steps) vs 512 sub-steps:")
+    for r in rep["nonlinear"]:
+        print(f"  substeps {r['substeps']:4d}  {1e3 * r['time']:9.3f} ms  error {r['error']:.2e}")
+    print(f"  nonlinear − linear at this amplitude: {rep['nonlinear_vs_linear']:.2e}")
+    print("\nResolution of the exact propagator (build + one step) vs n = 64:")
+    for r in rep["resolution"]:
+        print(f"  n {r['n']:3d}  {1e3 * r['build_time']:9.3f} ms  error {r['error']:.2e}")
+    if out:
+        path = Path(out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(rep, indent=1, default=float))
+        tmp.replace(path)
+        print(f"\nwrote {path}")
+    return rep
+
+
+if __name__ == "__main__":
+    main()
