@@ -141,6 +141,11 @@ def measure(quick: bool = False) -> dict[str, float]:
 
 def main(quick: bool = False) -> dict[str, float]:
     """Print the measurements and the goals met; returns them."""
+    import os
+
+    threads = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
+    print(f"OPENBLAS_NUM_THREADS={threads} (on a shared machine, 1 is faster for the "
+          "small products here); load average {:.2f}".format(os.getloadavg()[0]))
     res = measure(quick)
     goals = {
         "ratio_eel_vs_cartpole": ("≥", 1.0),

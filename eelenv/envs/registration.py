@@ -10,9 +10,13 @@ ENV_ID = "GardenEel-v0"
 def register_envs() -> None:
     """Register ``GardenEel-v0`` (single and native batched entry points) once.
 
-    Safe to call any number of times; gymnasium is imported only here.
+    Safe to call any number of times; gymnasium is imported only here, and
+    without gymnasium installed (it is the optional ``env`` extra) this does nothing.
     """
-    import gymnasium as gym
+    try:
+        import gymnasium as gym
+    except ImportError:
+        return
 
     if ENV_ID in gym.registry:
         return
