@@ -228,13 +228,17 @@ class TaskDynamics:
         flow normals of steps 0 … CHUNK − 1 (N, CHUNK): one stream per copy and
         episode, whose first ``init_modes + 1`` entries make the start state.
         """
+        z = noise.normals(key, episode, 0, 0, self.init_shapes.shape[0] + 1 + CHUNK)
+        return self.initial_from_normals(z)
+
+    def initial_from_normals(self, z: Array) -> tuple[Array, Array, Array]:
+        """:meth:`initial` from the first ``init_modes + 1 + CHUNK`` stream entries."""
         j = self.init_shapes.shape[0] + 1
-        z = noise.normals(key, episode, 0, 0, j + CHUNK)
         x = z[:, 1:j] @ self.init_shapes
         peak = np.abs(x).max(axis=1)
         limit = 0.9 * self.scene.max_deviation
         x *= np.where(peak > limit, limit / np.maximum(peak, 1e-300), 1.0)[:, None]
-        return x, self.scene.flow_amplitude * z[:, 0], z[:, j:]
+        return x, self.scene.flow_amplitude * z[:, 0], z[:, j:j + CHUNK]
 
     def flow_noise(self, key: Array, episode: Array, start: Array | int) -> Array:
         """Flow normals of steps start … start + CHUNK − 1, shape (N, CHUNK)."""

@@ -96,17 +96,36 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._obs_rows = np.ascontiguousarray(t.readout_T[:t.n, t.obs_slice].T)
 
     # -- helpers ----------------------------------------------------------------------
-    def _start(self, idx: np.ndarray) -> None:
-        """Start a new episode for copies ``idx`` (their episode counters already set)."""
+    def _start(self, idx: np.ndarray, z: np.ndarray | None = None) -> None:
+        """Start a new episode for copies ``idx`` (their episode counters already set);
+        ``z``: their first stream entries if already drawn."""
         t = self.task
-        key, ep = self._key[idx], self._episode[idx]
-        x0, xi0, self._noise[idx] = t.initial(key, ep)
+        if z is None:
+            x0, xi0, self._noise[idx] = t.initial(self._key[idx], self._episode[idx])
+        else:
+            x0, xi0, self._noise[idx] = t.initial_from_normals(z)
         self._t[idx] = 0
         self._xi[idx] = xi0
         self._W[:, idx] = 0.0
         self._W[:t.n, idx] = x0.T
         self._Y[:, idx] = 0.0
         self._Y[:t.n, idx] = x0.T
+
+    def _renew(self, reset: np.ndarray, refill: np.ndarray) -> None:
+        """New episodes for copies ``reset`` and the next noise chunk for ``refill``,
+        drawn in one call (the per-call cost dominates at these sizes)."""
+        t = self.task
+        j = t.init_shapes.shape[0] + 1
+        if reset.size:
+            self._episode[reset] += np.uint64(1)
+        rows = np.concatenate([reset, refill])
+        starts = np.zeros(rows.size, np.int64)
+        starts[reset.size:] = j + self._t[refill]
+        z = noise.normals(self._key[rows], self._episode[rows], 0, starts, j + CHUNK)
+        if refill.size:
+            self._noise[refill] = z[reset.size:, :CHUNK]
+        if reset.size:
+            self._start(reset, z[:reset.size])
 
     def _observe(self, idx: np.ndarray | slice) -> np.ndarray:
         t = self.task
@@ -186,28 +205,29 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 "deviation": dev, "flow_speed": flow}
 
         # Noise chunks run out after CHUNK steps of an episode.
-        refill = np.nonzero(steps % CHUNK == 0)[0]
-        if refill.size:
-            self._noise[refill] = t.flow_noise(self._key[refill], self._episode[refill],
-                                               steps[refill])
-
+        at_end = steps % CHUNK == 0
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             prev = np.nonzero(self._done)[0]
             if prev.size:
-                self._episode[prev] += np.uint64(1)
-                self._start(prev)
+                refill = np.nonzero(at_end & ~self._done)[0]
+                self._renew(prev, refill)
                 obs[prev] = self._observe(prev)
                 reward[prev] = 0.0
                 terminated[prev] = False
                 truncated[prev] = False
                 mask = ~self._done
             else:
+                refill = np.nonzero(at_end)[0]
+                if refill.size:
+                    self._renew(prev, refill)
                 mask = self._ones
             self._done = terminated | truncated
             for key in _INFO_KEYS:
                 info["_" + key] = mask
         else:  # SAME_STEP
-            done = np.nonzero(terminated | truncated)[0]
+            ended = terminated | truncated
+            done = np.nonzero(ended)[0]
+            refill = np.nonzero(at_end & ~ended)[0]
             for key in _INFO_KEYS:
                 info["_" + key] = self._ones
             if done.size:
@@ -216,9 +236,10 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 for i in done:
                     final[i] = obs[i].copy()
                 info["final_obs"] = final
-                info["_final_obs"] = terminated | truncated
-                self._episode[done] += np.uint64(1)
-                self._start(done)
+                info["_final_obs"] = ended
+            if done.size or refill.size:
+                self._renew(done, refill)
+            if done.size:
                 obs[done] = self._observe(done)
         return obs, reward, terminated, truncated, info
 
