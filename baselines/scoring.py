@@ -15,8 +15,9 @@ Metrics (means over episodes unless said):
 * ``survival`` — fraction of episodes reaching the horizon; ``time_to_failure`` —
   mean time (env time units) to loss among the lost ones.
 * ``recovery_time`` — after a kick (reset with a smooth δθ of 0.3·max_deviation,
-  in still water: the same scene without flow fluctuation), time until max|δθ|
-  first falls below 20 % of the kick; ``recovered`` — the fraction that did.
+  in still water: the same scene without flow fluctuation), time until the
+  shape is within 20 % of the kick of the same controller's unkicked run;
+  ``recovered`` — the fraction of kicks recovered (lost or not: NaN).
 * ``growth_rate`` — for linear controllers, log(spectral radius)/Δt of the closed
   loop on δθ (< 0: stable), from the env's own matrices.
 * ``score`` — expert-normalised: 0 for passive, 1 for the expert, by
@@ -143,30 +144,42 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> dict[str, Array
 
 
 def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
-    """Recovery times after a kick (single env, ``reset(options={"dtheta", "flow"})``)."""
+    """Recovery times after a kick, in still water (single env, reset options).
+
+    The kicked run and an unkicked run (δθ₀ = 0) of the same controller are
+    stepped side by side; recovery is the first time their shapes differ by at
+    most ``_RECOVERY`` of the kick, so a controller that holds a steady offset
+    from the base is not penalised for it. NaN: lost or not recovered.
+    """
     from eelenv.envs.garden_eel import GardenEelEnv
 
-    env = GardenEelEnv(scene=scene.replace(flow_amplitude=0.0))  # still water
-    kick = kick_shape(scene, env.task.n)
+    still = scene.replace(flow_amplitude=0.0)
+    kicked, calm = GardenEelEnv(scene=still), GardenEelEnv(scene=still)
+    kick = kick_shape(scene, kicked.task.n)
     dev0 = float(np.abs(kick).max())
     out = np.full(len(seeds), np.nan)
     try:
         for i, seed in enumerate(seeds):
-            obs, _ = env.reset(seed=int(seed), options={"dtheta": kick, "flow": 0.0})
-            state, start = None, True
+            o1, _ = kicked.reset(seed=int(seed), options={"dtheta": kick, "flow": 0.0})
+            o2, _ = calm.reset(seed=int(seed), options={"dtheta": 0 * kick, "flow": 0.0})
+            s1 = s2 = None
+            start = True
             for step in range(1, scene.horizon + 1):
-                a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
+                a1, s1 = policy.predict(o1, s1, episode_start=start, deterministic=True)
+                a2, s2 = policy.predict(o2, s2, episode_start=start, deterministic=True)
                 start = False
-                obs, _, term, trunc, info = env.step(np.asarray(a, dtype=np.float64))
-                if term:
+                o1, _, t1, tr1, _ = kicked.step(np.asarray(a1, dtype=np.float64))
+                o2, _, t2, _, _ = calm.step(np.asarray(a2, dtype=np.float64))
+                if t1 or t2:
                     break
-                if info["deviation"] <= _RECOVERY * dev0:
+                if np.abs(kicked.dtheta - calm.dtheta).max() <= _RECOVERY * dev0:
                     out[i] = step * scene.dt
                     break
-                if trunc:
+                if tr1:
                     break
     finally:
-        env.close()
+        kicked.close()
+        calm.close()
     return out
 
 

@@ -62,16 +62,24 @@ class Spectrum:
     solve_time: float = 0.0
     success: bool = True
     message: str = ""
+    raw_leading: complex = complex("nan")
     extra: dict = field(default_factory=dict, repr=False)
 
     @property
     def abscissa(self) -> float:
-        """Largest real part (the spectral abscissa): < 0 means stable."""
+        """Largest real part of the *confirmed* eigenvalues: < 0 means stable.
+
+        When ``success`` is False the leading eigenvalue was not confirmed and may
+        be missing here; ``raw_leading`` is the finest grid's leading eigenvalue,
+        confirmed or not. Check ``success`` before trusting a verdict.
+        """
         return float(self.eigenvalues[0].real) if self.eigenvalues.size else float("nan")
 
     @property
     def stable(self) -> bool:
-        return bool(self.abscissa < 0)
+        """abscissa < 0; also requires the unconfirmed raw leading eigenvalue < 0."""
+        raw = self.raw_leading.real
+        return bool(self.abscissa < 0 and not (raw == raw and raw >= 0))
 
     @property
     def leading(self) -> complex:
@@ -145,7 +153,8 @@ def spectrum_of(theta0_fn, load: Load, *, count: int = 8, rtol: float = 1e-9,
                                             else np.zeros((n2 + 1, 0), dtype=complex)),
                 sigma=spectral.nodes(n2), errors=err[idx], n=n2,
                 rejected=int(lam_c.size - confirmed), solve_time=time.perf_counter() - t0,
-                success=success, message=msg)
+                success=success, message=msg,
+                raw_leading=complex(lam_f[0]) if lam_f.size else complex("nan"))
         n, lam_c = n2, lam_f
 
 
