@@ -70,3 +70,17 @@ def test_bad_arguments():
         continuation("passive", "drag", -1.0)
     with pytest.raises(ValueError, match="unknown parameter"):
         continuation("passive", "drag", 10.0, gravity=1.0)
+
+
+def test_tip_angle_continuation_matches_direct_solves():
+    import math
+
+    b = continuation("proprioceptive", "tip_angle", 3 * math.pi / 4, drag=20.0)
+    assert b.success and b[-1].head_angle == pytest.approx(3 * math.pi / 4, abs=1e-12)
+    d = proprioceptive(20.0, tip_angle=3 * math.pi / 4)
+    assert np.abs(d.theta - b[-1].at(d.sigma).theta).max() < 1e-10
+    a = continuation("proprioceptive", "tip_angle", math.pi / 2, drag=60.0,
+                     method="arclength", scale=1.0)
+    assert a.success and abs(a[-1].head_angle - math.pi / 2) < 1e-12
+    with pytest.raises(ValueError, match="proprioceptive"):
+        continuation("passive", "tip_angle", 1.0)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -32,8 +32,8 @@ from .result import Posture
 __all__ = ["Branch", "continuation"]
 
 Array = NDArray[np.float64]
-Parameter = Literal["drag", "buoyancy"]
-_PARAMETERS = ("drag", "buoyancy")
+Parameter = Literal["drag", "buoyancy", "tip_angle"]
+_PARAMETERS = ("drag", "buoyancy", "tip_angle")
 _KINDS = ("passive", "proprioceptive")
 
 
@@ -157,8 +157,9 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
     start : Posture or {"passive", "proprioceptive"}
         First point, or the kind of posture to start from; then ``params``
         (``drag=…, buoyancy=…, tip_angle=…``) give the starting values.
-    parameter : {"drag", "buoyancy"}
-        The parameter to vary (for proprioceptive postures: the rescaled Λ̄).
+    parameter : {"drag", "buoyancy", "tip_angle"}
+        The parameter to vary (for proprioceptive postures: the rescaled Λ̄, or the
+        held head angle θ(1)).
     stop : float
         Final value of the parameter.
     method : {"natural", "arclength"}
@@ -190,6 +191,10 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
     if method not in ("natural", "arclength"):
         raise ValueError(f"method must be 'natural' or 'arclength', got {method!r}")
     stop = check_finite(stop, "stop", nonnegative=(parameter == "drag"))
+    if parameter == "tip_angle" and not (start == "proprioceptive" or (
+            isinstance(start, Posture) and start.kind == "proprioceptive")):
+        raise ValueError("parameter 'tip_angle' needs a proprioceptive start (head held at "
+                         "an angle)")
     if not isinstance(max_points, int) or max_points < 2:
         raise ValueError(f"max_points must be an integer ≥ 2, got {max_points!r}")
     max_angle_step = check_finite(max_angle_step, "max_angle_step", nonnegative=True)
@@ -232,8 +237,17 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
 
 
 def _load_of(p: Posture, parameter: str, value: float) -> Load:
+    if parameter == "tip_angle":
+        return Load(drag=p.drag, buoyancy=p.buoyancy)
     d = {"drag": p.drag, "buoyancy": p.buoyancy, parameter: value}
     return Load(drag=d["drag"], buoyancy=d["buoyancy"])
+
+
+def _at(problem: _Problem, p: Posture, parameter: str, value: float) -> tuple[_Problem, Load]:
+    """The discrete problem and load with ``parameter`` set to ``value``."""
+    if parameter == "tip_angle":
+        return replace(problem, tip_angle=float(value)), _load_of(p, parameter, value)
+    return problem, _load_of(p, parameter, value)
 
 
 def _make_posture(problem: _Problem, u: Array, p_prev: Posture, parameter: str,
@@ -274,7 +288,7 @@ def _natural(branch: Branch, p0: Posture, parameter: str, stop: float, *,
     while len(branch.postures) < max_points:
         h = min(h, abs(stop - lam))
         lam_new = stop if abs(stop - lam) <= h * (1 + 1e-12) else lam + sgn * h
-        load = _load_of(last, parameter, lam_new)
+        problem, load = _at(problem, last, parameter, lam_new)
         res = _newton(problem, u, load, tol=tol)
         jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(u))))
         if res.converged and jump <= max_angle:
@@ -328,7 +342,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
         return W
 
     def bordered(pr: _Problem, uu: Array, ll: float, t: Array, W: Array) -> Array:
-        load = _load_of(last, parameter, ll)
+        pr, load = _at(pr, last, parameter, ll)
         J = pr.jacobian(uu, load)
         g_l = pr.dparam(uu, parameter)
         top = np.column_stack([J, g_l])
@@ -336,7 +350,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
 
     W = metric(problem)
     # Initial tangent: the natural direction.
-    load0 = _load_of(last, parameter, lam)
+    problem, load0 = _at(problem, last, parameter, lam)
     du = np.linalg.solve(problem.jacobian(u, load0), -problem.dparam(u, parameter) * sgn)
     t = np.append(du, sgn)
     t /= math.sqrt(t @ W @ t)
@@ -350,8 +364,8 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
         its = 0
         for its in range(1, 16):  # noqa: B007 - its is reported below
             uu, ll = z[:-1], z[-1]
-            load = _load_of(last, parameter, ll)
-            G = np.append(problem.residual(uu, load), t @ W @ (z - zp))
+            pr_l, load = _at(problem, last, parameter, ll)
+            G = np.append(pr_l.residual(uu, load), t @ W @ (z - zp))
             if not np.all(np.isfinite(G)):
                 break
             try:
@@ -387,8 +401,8 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
             # Land exactly on stop with a natural solve from the interpolated state.
             f = (stop - lam) / (lam_new - lam)
             guess = u + f * (u_new - u)
-            load = _load_of(last, parameter, stop)
-            res = _newton(problem, guess, load, tol=tol)
+            pr_s, load = _at(problem, last, parameter, stop)
+            res = _newton(pr_s, guess, load, tol=tol)
             if res.converged:
                 last = _make_posture(problem, res.u, last, parameter, stop, res.iterations,
                                      res.residual, res.message)
@@ -401,7 +415,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
                 return
             h *= 0.5
             continue
-        load = _load_of(last, parameter, lam_new)
+        problem, load = _at(problem, last, parameter, lam_new)
         problem2, u_ref, refined = _refine_if_needed(problem, u_new, load, tol)
         if problem2.n != problem.n:
             # Resolution changed: restart the tangent on the new grid.

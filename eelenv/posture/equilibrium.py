@@ -93,7 +93,13 @@ class _Problem:
         return J
 
     def dparam(self, u: Array, name: str) -> Array:
-        """∂G/∂Λ for a load parameter (the residual is linear in Λ)."""
+        """∂G/∂Λ for a load parameter (the residual is linear in Λ), or ∂G/∂θ_tip."""
+        if name == "tip_angle":
+            if self.tip != "angle":
+                raise ValueError("tip_angle is a parameter only of the angled tip")
+            g = np.zeros(self.size)
+            g[-1] = -1.0
+            return g
         g = -Load.dforce_dparam(self.theta(u), name)
         if self.tip == "angle":
             g = np.append(g, 0.0)
