@@ -124,7 +124,9 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     report: dict[str, Any] = {"seeds": [int(s) for s in seeds], "scenes": {}}
     t0 = time.perf_counter()
     for name in scenes:
-        scene = Scene(**{**SCENES[name], **scene_kwargs})
+        from eelenv.envs.garden_eel import make_scene  # unknown fields: ValueError
+
+        scene = make_scene(**{**SCENES[name], **scene_kwargs})
         stab = base_stability(scene)
         ctrls, tuned = _controllers(scene, quick=quick, extra=policies)
         scores: dict[str, Score] = {}
@@ -241,6 +243,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--scenes", nargs="+", default=["default", "forward"],
                     help=f"scenes to compare: {list(SCENES)}")
     ap.add_argument("--episodes", type=int, default=32, help="held-out episodes per scene")
+    ap.add_argument("--first-seed", type=int, default=DEFAULT_SEEDS[0],
+                    help="episodes use seeds first-seed … first-seed + episodes − 1")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a Scene field in every scene, e.g. --set drag=200 "
+                         "(repeatable)")
     ap.add_argument("--quick", action="store_true", help="fewer tuning seeds and kicks")
     ap.add_argument("--policy", action="append", default=[],
                     help="extra policy to score: NAME=path/to/model.zip (repeatable)")
@@ -255,8 +262,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .scoring import as_policy
 
         extra.append((label, as_policy(path)))
-    rep = compare(args.scenes, episodes=args.episodes, quick=args.quick, policies=extra,
-                  out=args.out, progress=args.progress)
+    overrides: dict[str, Any] = {}
+    for spec in args.set:
+        field, _, value = spec.partition("=")
+        if not value:
+            raise ValueError(f"--set must be FIELD=VALUE, got {spec!r}")
+        try:
+            overrides[field] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[field] = value  # a string field, e.g. dynamics=nonlinear
+    if args.episodes < 2:
+        raise ValueError(f"--episodes must be at least 2, got {args.episodes!r}")
+    seeds = tuple(range(args.first_seed, args.first_seed + args.episodes))
+    if set(seeds) & set(TRAIN_SEEDS):
+        raise ValueError("evaluation seeds must not overlap the tuning seeds "
+                         f"{TRAIN_SEEDS[0]}…{TRAIN_SEEDS[-1]}")
+    rep = compare(args.scenes, seeds=seeds, quick=args.quick, policies=extra,
+                  out=args.out, progress=args.progress, **overrides)
     print(table(rep))
     print(f"\nwrote {args.out}/compare.json, compare.txt, compare.png "
           f"({rep['seconds']:.0f} s)")

@@ -406,20 +406,30 @@ class QuasiStaticExpert(Controller):
         kw = dict(target_angle=sc.target_angle, alpha=sc.alpha, eps=sc.eps,
                   curvature_bound=sc.curvature_bound, moment_bound=sc.moment_bound,
                   control_bound=sc.control_bound)
-        ref = optimal(sc.drag, sc.buoyancy, guess=sc.branch, **kw)
-        if not ref.success:
-            raise RuntimeError(f"optimal base solve failed: {ref.message}")
-        rows = []
-        for d in d_grid:
-            p = optimal(sc.drag * (1 + d), sc.buoyancy, guess=ref, **kw)
-            if not p.success or p.branch != sc.branch:
-                raise RuntimeError(f"quasi-static table: solve at d={d:.4g} failed or left "
-                                   f"the {sc.branch} branch: {p.message}")
-            smp = p.at(base.sigma)
-            dM = smp.moment - base.moment
-            du = np.interp(base.sigma, p.sigma, p.control) - base.control
-            rows.append(np.linalg.solve(Hm, bf.T @ (wf * dM) + sc.eps * bf2.T @ (wf * du)))
-        return np.array(rows)
+        from eelenv.scene import optimal_on_branch
+
+        ref = optimal_on_branch(sc.drag, sc.branch, buoyancy=sc.buoyancy, **kw)
+        if not ref.success or ref.branch != sc.branch:
+            raise RuntimeError(f"optimal base solve failed on the {sc.branch} branch: "
+                               f"{ref.message}")
+        # Two warm-started sweeps out from d = 0 keep the table on the base's branch.
+        d_arr = np.asarray(d_grid, dtype=float)
+        rows: dict[int, Array] = {}
+        up = [int(i) for i in np.argsort(d_arr) if d_arr[i] >= 0]
+        down = [int(i) for i in np.argsort(-d_arr) if d_arr[i] < 0]
+        for sweep in (up, down):
+            prev = ref
+            for i in sweep:
+                p = optimal(sc.drag * (1 + d_arr[i]), sc.buoyancy, guess=prev, **kw)
+                if not p.success or p.branch != sc.branch:
+                    raise RuntimeError(f"quasi-static table: solve at d={d_arr[i]:.4g} "
+                                       f"failed or left the {sc.branch} branch: {p.message}")
+                prev = p
+                smp = p.at(base.sigma)
+                dM = smp.moment - base.moment
+                du = np.interp(base.sigma, p.sigma, p.control) - base.control
+                rows[i] = np.linalg.solve(Hm, bf.T @ (wf * dM) + sc.eps * bf2.T @ (wf * du))
+        return np.array([rows[i] for i in range(d_arr.size)])
 
     def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
         xi = self.flow(obs)

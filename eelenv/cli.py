@@ -123,6 +123,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         except ValueError as e:
             print(f"eelenv: error: {e}", file=sys.stderr)
             return 2
+        except RuntimeError as e:  # a solver failure, reported with its reason
+            print(f"eelenv: failed: {e}", file=sys.stderr)
+            return 1
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

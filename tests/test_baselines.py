@@ -148,3 +148,14 @@ def test_any_callable_can_be_scored(stable_scene):
                  seeds=SEEDS[:4], kicks=0, name="zeros")
     p = evaluate(Passive(build_task(stable_scene)), stable_scene, seeds=SEEDS[:4], kicks=0)
     assert s.cost_rate == pytest.approx(p.cost_rate, rel=1e-12)
+
+
+def test_named_branch_is_followed_when_a_cold_guess_lands_elsewhere():
+    from eelenv.posture.control import optimal
+    from eelenv.scene import optimal_on_branch
+
+    cold = optimal(250.0, guess="forward")
+    p = optimal_on_branch(250.0, "forward")
+    assert p.success and p.branch == "forward"
+    if cold.branch != "forward":  # the case that motivated the fallback
+        assert p.cost < cold.cost
