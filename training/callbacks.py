@@ -1,0 +1,196 @@
+"""Training callbacks: held-out evaluation with the baselines harness, checkpoints, progress.
+
+Evaluations and checkpoints run at rollout boundaries (``_on_rollout_start``),
+after the previous update and before the next rollout, so a checkpoint holds the
+learner exactly between two iterations and a resumed run repeats nothing.
+Each callback's state is a plain dict (``state_dict``/``load_state_dict``) saved
+in the checkpoint.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from .policy import NormalizedPolicy
+
+__all__ = ["Checkpointer", "Clock", "ProgressBar", "ScoreEval", "references"]
+
+
+class Clock:
+    """Wall time of a run, summed over its resumed pieces."""
+
+    def __init__(self, offset: float = 0.0) -> None:
+        self.offset, self.t0 = float(offset), time.perf_counter()
+
+    def elapsed(self) -> float:
+        return self.offset + time.perf_counter() - self.t0
+
+
+def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
+    """Cost rates of the baselines on ``seeds``, tuned as ``eelenv compare`` tunes them.
+
+    The proprioceptive gain and the LQR shape weight are picked on ``TRAIN_SEEDS``
+    from ``baselines.compare.GAINS`` and ``SHAPE_WEIGHTS``; MPC (the expert of the
+    normalised score) uses the LQR's weight.
+    """
+    from baselines.compare import GAINS, SHAPE_WEIGHTS
+    from baselines.controllers import LQR, MPC, Passive, Proprioceptive
+    from baselines.scoring import TRAIN_SEEDS, evaluate, tune
+    from eelenv.dynamics.task import build_task
+
+    task = build_task(scene)
+    g, _ = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=TRAIN_SEEDS)
+    w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=TRAIN_SEEDS)
+    ctrls = {"passive": Passive(task), "proprioceptive": Proprioceptive(task, gain=g),
+             "lqr": LQR(task, shape_weight=w), "mpc": MPC(task, shape_weight=w)}
+    out: dict[str, Any] = {"proprioceptive_gain": g, "lqr_shape_weight": w,
+                           "seeds": [int(s) for s in seeds]}
+    for name, c in ctrls.items():
+        s = evaluate(c, scene, seeds=seeds, kicks=0, growth_rate=False, name=name)
+        out[name] = {"cost_rate": s.cost_rate, "survival": s.survival}
+    return out
+
+
+def normalised(cost: float, refs: dict[str, Any]) -> float:
+    """(c_passive − c)/(c_passive − c_mpc): passive 0, MPC expert 1."""
+    cp, ce = refs["passive"]["cost_rate"], refs["mpc"]["cost_rate"]
+    return (cp - cost) / (cp - ce) if cp != ce else math.nan
+
+
+def live_policy(model: Any) -> NormalizedPolicy:
+    """The model being trained, with the current VecNormalize statistics frozen."""
+    vn = model.get_vec_normalize_env()
+    if vn is None or not vn.norm_obs:
+        return NormalizedPolicy(model, name="live")
+    rms = vn.obs_rms
+    return NormalizedPolicy(model, rms.mean.copy(), rms.var.copy(), epsilon=vn.epsilon,
+                            clip_obs=vn.clip_obs, name="live")
+
+
+class ScoreEval(BaseCallback):
+    """Every ``freq`` env steps, score the policy on held-out seeds (deterministic).
+
+    Logs ``eval/cost_rate``, ``eval/survival`` and ``eval/score`` (expert-normalised),
+    rewrites ``csv_path`` with the whole history, and records the first step and
+    wall time at which the score reaches ``target``.
+    """
+
+    def __init__(self, scene: Any, refs: dict[str, Any], *, freq: int,
+                 seeds: Sequence[int], target: float, csv_path: Path, clock: Clock,
+                 bar: ProgressBar | None = None) -> None:
+        super().__init__()
+        self.scene, self.refs, self.freq = scene, refs, freq
+        self.seeds, self.target, self.csv_path = tuple(seeds), target, csv_path
+        self.clock, self.bar = clock, bar
+        self.history: list[dict[str, float]] = []
+        self.next_eval = freq if freq > 0 else math.inf
+        self.reached: dict[str, float] | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"history": list(self.history), "next_eval": self.next_eval,
+                "reached": self.reached}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.history, self.next_eval, self.reached = list(d["history"]), d["next_eval"], \
+            d["reached"]
+
+    def evaluate(self) -> dict[str, float]:
+        from baselines.scoring import evaluate
+
+        t0 = time.perf_counter()
+        s = evaluate(live_policy(self.model), self.scene, seeds=self.seeds, kicks=0,
+                     growth_rate=False, name="live")
+        row = {"step": float(self.model.num_timesteps), "seconds": self.clock.elapsed(),
+               "cost_rate": s.cost_rate, "survival": s.survival,
+               "score": normalised(s.cost_rate, self.refs),
+               "eval_seconds": time.perf_counter() - t0}
+        self.history.append(row)
+        if self.reached is None and row["score"] >= self.target:
+            self.reached = {"step": row["step"], "seconds": row["seconds"]}
+        for k in ("cost_rate", "survival", "score"):
+            self.logger.record(f"eval/{k}", row[k])
+        self._write_csv()
+        if self.bar is not None:
+            self.bar.postfix = {"score": f"{row['score']:.3f}",
+                                "surv": f"{row['survival']:.2f}"}
+        return row
+
+    def _write_csv(self) -> None:
+        from eelenv.figures.common import atomic_write_bytes
+
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=list(self.history[0]))
+        w.writeheader()
+        w.writerows(self.history)
+        atomic_write_bytes(self.csv_path, buf.getvalue().encode())
+
+    def _on_rollout_start(self) -> None:
+        if self.model.num_timesteps >= self.next_eval:
+            self.evaluate()
+            while self.next_eval <= self.model.num_timesteps:
+                self.next_eval += self.freq
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class Checkpointer(BaseCallback):
+    """Every ``freq`` env steps (at the next rollout boundary), ``save()``."""
+
+    def __init__(self, save: Callable[[], None], freq: int) -> None:
+        super().__init__()
+        self.save, self.freq = save, freq
+        self.next_save = freq if freq > 0 else math.inf
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"next_save": self.next_save}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.next_save = d["next_save"]
+
+    def _on_rollout_start(self) -> None:
+        n = self.model.num_timesteps
+        if n >= self.next_save:
+            while self.next_save <= n:
+                self.next_save += self.freq
+            self.save()
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class ProgressBar(BaseCallback):
+    """A tqdm bar over env steps (resumed runs start where they left off)."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        super().__init__()
+        self.enabled = enabled
+        self.postfix: dict[str, str] = {}
+        self._bar: Any = None
+
+    def _on_training_start(self) -> None:
+        from tqdm.auto import tqdm
+
+        total = int(self.locals["total_timesteps"])
+        self._bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step",
+                         unit_scale=True, disable=not self.enabled, dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self._bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if self.postfix:
+            self._bar.set_postfix(self.postfix, refresh=False)
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()

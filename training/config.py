@@ -1,0 +1,228 @@
+"""One typed config per training run, and RL-Zoo-format hyperparameter YAML.
+
+The hyperparameters live in ``training/hyperparams/{algo}.yml`` under the env id
+key, exactly as RL Zoo reads them (``python -m rl_zoo3.train --algo ppo --env
+GardenEel-v0 --gym-packages eelenv``): besides the algorithm's own keyword
+arguments, the Zoo keys ``n_envs``, ``n_timesteps``, ``policy`` and ``normalize``
+(a bool or a Python dict literal for ``VecNormalize``), ``policy_kwargs`` as a
+Python expression with ``nn`` in scope, and schedules ``"lin_3e-4"``.
+:func:`parse_zoo` turns such an entry into an :class:`AlgoSpec` the way the Zoo's
+``ExperimentManager`` does, so what trains here is what trains there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Literal
+
+__all__ = ["ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig", "load_hyperparams",
+           "parse_zoo", "scene_of"]
+
+ENV_ID = "GardenEel-v0"
+HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
+ALGOS = ("ppo", "sac")
+#: Zoo keys that are not keyword arguments of the algorithm.
+_ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_wrapper", "callback",
+             "vec_env_wrapper", "frame_stack")
+#: Zoo schedule keys ("lin_<value>" strings become linear schedules).
+_SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
+
+
+@dataclass(frozen=True, kw_only=True)
+class AlgoSpec:
+    """A parsed hyperparameter entry: what the Zoo would build.
+
+    ``kwargs`` go straight to ``PPO(policy, env, **kwargs)`` (or SAC);
+    ``normalize`` is None (no ``VecNormalize``) or its keyword arguments.
+    """
+
+    algo: str
+    policy: str
+    n_envs: int
+    n_timesteps: int
+    normalize: dict[str, Any] | None
+    kwargs: dict[str, Any]
+
+
+def load_hyperparams(algo: str, env_id: str = ENV_ID, path: str | Path | None = None
+                     ) -> dict[str, Any]:
+    """The raw YAML entry ``env_id`` of ``hyperparams/{algo}.yml`` (or ``path``)."""
+    import yaml
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    p = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yml"
+    with open(p) as f:
+        doc = yaml.safe_load(f)
+    if not isinstance(doc, dict) or env_id not in doc:
+        raise ValueError(f"{p} has no entry {env_id!r}")
+    return dict(doc[env_id])
+
+
+def _linear(initial: float) -> Any:
+    def schedule(progress_remaining: float) -> float:
+        return progress_remaining * initial
+
+    return schedule
+
+
+def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
+    """Preprocess a Zoo entry as ``rl_zoo3.exp_manager`` does.
+
+    Raises ``ValueError`` for keys this project does not support (Zoo wrappers and
+    callbacks) and for values of the wrong type, naming the key.
+    """
+    import torch.nn as nn
+
+    hp = dict(raw)
+    for key in ("env_wrapper", "callback", "vec_env_wrapper", "frame_stack"):
+        if key in hp:
+            raise ValueError(f"hyperparameter {key!r} is not supported here")
+    n_envs = hp.pop("n_envs", 1)
+    n_timesteps = hp.pop("n_timesteps", 1_000_000)
+    policy = hp.pop("policy", "MlpPolicy")
+    for key, value in (("n_envs", n_envs), ("n_timesteps", n_timesteps)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 1 \
+                or not float(value).is_integer():
+            raise ValueError(f"{key} must be a positive integer, got {value!r}")
+    normalize = hp.pop("normalize", False)
+    norm: dict[str, Any] | None
+    if isinstance(normalize, str):
+        norm = eval(normalize, {"__builtins__": {}}, {"dict": dict})  # the Zoo's format
+        if not isinstance(norm, dict):
+            raise ValueError(f"normalize must be a bool or a dict literal, got {normalize!r}")
+    elif isinstance(normalize, bool):
+        norm = {} if normalize else None
+    else:
+        raise ValueError(f"normalize must be a bool or a dict literal, got {normalize!r}")
+    if norm is not None and "gamma" in hp:
+        norm["gamma"] = hp["gamma"]  # the Zoo discounts normalised returns with gamma
+    if isinstance(hp.get("policy_kwargs"), str):
+        hp["policy_kwargs"] = eval(hp["policy_kwargs"], {"__builtins__": {}},
+                                   {"dict": dict, "nn": nn})
+    for key in _SCHEDULES:
+        value = hp.get(key)
+        if isinstance(value, str):
+            kind, _, initial = value.partition("_")
+            if kind != "lin":
+                raise ValueError(f"{key}: only 'lin_<value>' schedules, got {value!r}")
+            hp[key] = _linear(float(initial))
+        elif value is not None and not isinstance(value, (int, float)):
+            raise ValueError(f"{key} must be a number or 'lin_<value>', got {value!r}")
+    for key in ("learning_rate", "gamma", "gae_lambda", "ent_coef", "vf_coef",
+                "max_grad_norm", "tau"):
+        value = hp.get(key)
+        if isinstance(value, str) and key not in _SCHEDULES and value != "auto":
+            raise ValueError(f"{key} must be a number, got the string {value!r} "
+                             f"(YAML reads 3e-4 as a string: write !!float 3e-4)")
+    return AlgoSpec(algo=algo, policy=str(policy), n_envs=int(n_envs),
+                    n_timesteps=int(n_timesteps), normalize=norm, kwargs=hp)
+
+
+def scene_of(name: str, overrides: dict[str, Any] | None = None) -> Any:
+    """The named comparison scene (``baselines.compare.SCENES``) with overrides."""
+    from baselines.compare import SCENES
+    from eelenv.scene import Scene
+
+    if name not in SCENES:
+        raise ValueError(f"scene must be one of {list(SCENES)}, got {name!r}")
+    return Scene(**{**SCENES[name], **(overrides or {})})
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Everything one run depends on (written to ``out/config.json``).
+
+    Parameters
+    ----------
+    algo : {"ppo", "sac"}
+    scene : str
+        A scene of ``baselines.compare.SCENES`` ("default", "forward").
+    scene_kwargs : dict
+        Scene field overrides (e.g. a calmer flow for a curriculum).
+    seed : int
+        Seeds torch, NumPy, Python and the env copies (copy i: seed + i).
+    timesteps : int, optional
+        Total env steps (default: the YAML's ``n_timesteps``).
+    n_envs : int, optional
+        Copies of the batched env (default: the YAML's ``n_envs``).
+    out : str
+        Run folder: ``config.json``, ``checkpoint.pkl``, ``progress.csv``,
+        ``eval.csv``, TensorBoard events, ``final/model.zip``, ``summary.json``.
+    hyperparams : str, optional
+        A YAML file in RL Zoo format (default ``training/hyperparams/{algo}.yml``).
+    eval_freq : int
+        Env steps between evaluations on held-out seeds (0: only at the end).
+    eval_episodes : int
+        Held-out episodes per evaluation (the first of ``DEFAULT_SEEDS``).
+    target_score : float
+        The expert-normalised score whose first crossing is reported.
+    checkpoint_freq : int
+        Env steps between checkpoints (taken at the next rollout boundary).
+    keep_checkpoints : bool
+        Also keep every checkpoint as ``checkpoints/step_<n>.pkl``.
+    threads : int
+        ``torch.set_num_threads``.
+    progress : bool
+        A progress bar.
+    """
+
+    algo: Literal["ppo", "sac"] = "ppo"
+    scene: str = "default"
+    scene_kwargs: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+    timesteps: int | None = None
+    n_envs: int | None = None
+    out: str = "runs/ppo-default-0"
+    hyperparams: str | None = None
+    eval_freq: int = 200_000
+    eval_episodes: int = 32
+    target_score: float = 0.9
+    checkpoint_freq: int = 200_000
+    keep_checkpoints: bool = False
+    threads: int = 1
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        for name in ("timesteps", "n_envs"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+                raise ValueError(f"{name} must be a positive integer or None, got {v!r}")
+        for name in ("eval_freq", "checkpoint_freq", "seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        if self.eval_episodes < 2:
+            raise ValueError(f"eval_episodes must be at least 2, got {self.eval_episodes!r}")
+        if self.threads < 1:
+            raise ValueError(f"threads must be at least 1, got {self.threads!r}")
+        if not math.isfinite(self.target_score):
+            raise ValueError(f"target_score must be finite, got {self.target_score!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"unknown config field(s) {unknown}")
+        return cls(**d)
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> TrainConfig:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+    def spec(self) -> AlgoSpec:
+        """The parsed hyperparameters, with this config's overrides applied."""
+        spec = parse_zoo(load_hyperparams(self.algo, path=self.hyperparams), self.algo)
+        return AlgoSpec(algo=spec.algo, policy=spec.policy,
+                        n_envs=self.n_envs or spec.n_envs,
+                        n_timesteps=self.timesteps or spec.n_timesteps,
+                        normalize=spec.normalize, kwargs=spec.kwargs)

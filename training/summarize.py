@@ -1,0 +1,92 @@
+"""Aggregate training runs: ``python -m training.summarize runs/bench``.
+
+Reads every ``*/summary.json`` below the folder and prints, per scene, one row per
+training seed and the mean ± std: PPO's held-out cost, survival and
+expert-normalised score (passive 0, MPC 1), the step and wall time at which the
+evaluation first reached the target score, and the same normalised score of the
+LQR and the proprioceptive law on the same held-out seeds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["collect", "main", "table"]
+
+
+def _norm(cost: float, refs: dict[str, Any]) -> float:
+    cp, ce = refs["passive"]["cost_rate"], refs["mpc"]["cost_rate"]
+    return (cp - cost) / (cp - ce) if cp != ce else math.nan
+
+
+def collect(root: str | Path) -> dict[str, list[dict[str, Any]]]:
+    """Runs by scene: seed, final metrics, time to target, reference scores."""
+    runs: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for p in sorted(Path(root).glob("**/summary.json")):
+        s = json.loads(p.read_text())
+        refs, reached = s["references"], s["reached_target"]
+        runs[s["config"]["scene"]].append({
+            "run": p.parent.name, "seed": s["config"]["seed"], "steps": s["steps"],
+            "seconds": s["train_seconds"], "cost": s["final"]["cost_rate"],
+            "survival": s["final"]["survival"], "score": s["final"]["score"],
+            "best": s["best_eval"]["score"],
+            "target": s["target_score"],
+            "steps_to_target": reached["step"] if reached else math.nan,
+            "seconds_to_target": reached["seconds"] if reached else math.nan,
+            "lqr": _norm(refs["lqr"]["cost_rate"], refs),
+            "proprioceptive": _norm(refs["proprioceptive"]["cost_rate"], refs),
+            "lqr_cost": refs["lqr"]["cost_rate"], "mpc_cost": refs["mpc"]["cost_rate"],
+            "passive_cost": refs["passive"]["cost_rate"],
+            "proprioceptive_cost": refs["proprioceptive"]["cost_rate"]})
+    return dict(runs)
+
+
+def table(runs: dict[str, list[dict[str, Any]]]) -> str:
+    cols = ("seed", "score", "cost", "survival", "best", "steps_to_target",
+            "seconds_to_target", "steps", "seconds")
+    lines = []
+    for scene, rows in runs.items():
+        r0 = rows[0]
+        lines.append(f"\nscene {scene!r}: references on the held-out seeds — cost passive "
+                     f"{r0['passive_cost']:.3f}, proprioceptive {r0['proprioceptive_cost']:.3f} "
+                     f"(score {r0['proprioceptive']:.3f}), LQR {r0['lqr_cost']:.3f} (score "
+                     f"{r0['lqr']:.3f}), MPC expert {r0['mpc_cost']:.3f} (score 1)")
+        lines.append("  " + "".join(f"{c:>18}" for c in cols))
+        for r in rows:
+            lines.append("  " + "".join(f"{r[c]:>18.4g}" if isinstance(r[c], float)
+                                        else f"{r[c]:>18}" for c in cols))
+        mean = ["mean±std"]
+        for c in cols[1:]:
+            v = np.array([r[c] for r in rows], dtype=float)
+            ok = v[np.isfinite(v)]
+            mean.append(f"{ok.mean():.4g}±{ok.std():.2g} ({ok.size}/{v.size})" if ok.size
+                        else "—")
+        lines.append("  " + "".join(f"{m:>18}" for m in mean))
+    lines.append("\nscore: expert-normalised on held-out seeds (passive 0, MPC 1); best: best "
+                 "evaluation during training; *_to_target: first evaluation at or above "
+                 "the target score (wall time includes evaluations); (k/n): runs with a "
+                 "finite value.")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    root = args[0] if args else "runs/bench"
+    runs = collect(root)
+    if not runs:
+        print(f"no summary.json under {root}")
+        return 1
+    print(table(runs))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
