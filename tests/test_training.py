@@ -74,6 +74,23 @@ def test_shipped_yaml_parses_into_valid_sb3_kwargs(algo):
     env.close()
 
 
+def test_hyperparams_train_on_the_gym_make_path_as_rl_zoo_does():
+    """RL Zoo builds ``make_vec_env(env_id)`` of single envs, then VecNormalize."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from eelenv.envs.registration import register_envs
+
+    register_envs()
+    spec = parse_zoo(load_hyperparams("ppo"), "ppo")
+    env = VecNormalize(make_vec_env(ENV_ID, n_envs=2, seed=0), **spec.normalize)
+    kw = {**spec.kwargs, "n_steps": 16, "batch_size": 32, "n_epochs": 1}
+    model = PPO(spec.policy, env, device="cpu", seed=0, **kw).learn(32)
+    assert model.num_timesteps == 32
+    env.close()
+
+
 def test_zoo_preprocessing(tmp_path):
     import torch.nn as nn
 
