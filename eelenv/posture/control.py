@@ -78,8 +78,8 @@ _IX, _IY, _ITH, _IK, _IDK, _IM, _IDM = range(_NX)
 _P_NAMES = ("drag", "buoyancy", "target_angle", "alpha", "eps",
             "weight_x", "head_x", "weight_y", "head_y")
 _MAX_DEGREE = 9
-#: Cold solves on finer meshes first land on this one, then refine (see optimal).
-_PRESOLVE_INTERVALS = 100
+#: Cold solves on other meshes first land on this one (the paper's), see optimal.
+_PRESOLVE_MESH = (100, 3)
 _CACHE_SIZE = 32
 
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -553,7 +553,10 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
     guess : {"forward", "reclining"} or Posture
         Starting point: a forward-leaning shape (x(1) < 0), a question-mark
         reclining shape (x(1) > 0), or a previous posture. A posture solved on the
-        same structure warm-starts Ipopt from its primal and dual solution.
+        same structure warm-starts Ipopt from its primal and dual solution; one
+        from another mesh is interpolated (primal only). A named guess on a mesh
+        other than the paper's 100 × 3 is first solved on 100 × 3 and interpolated
+        from there, so which branch it finds does not depend on the mesh.
     running_cost : {"effort", "moment", "work"}
         j_R = M² + εu², M², or M κ (SPEC §2.4).
     head_x, head_y : float, optional
@@ -654,12 +657,13 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
 
     # --- initial guess ------------------------------------------------------------
     presolve = None
-    if not isinstance(guess, Posture) and intervals > _PRESOLVE_INTERVALS:
-        # Where Ipopt lands from a rough shape depends on the mesh; landing on the
-        # paper's mesh first and refining from there keeps the branch mesh-independent.
+    if not isinstance(guess, Posture) and (intervals, degree) != _PRESOLVE_MESH:
+        # Where Ipopt lands from a rough shape depends on the mesh (coarse and fine
+        # meshes can fall on the other branch); landing on the paper's mesh first
+        # and interpolating from there keeps the branch mesh-independent.
         presolve = optimal(drag, buoyancy, target_angle=target_angle, alpha=alpha, eps=eps,
                            curvature_bound=K, moment_bound=Mb, control_bound=Ub,
-                           intervals=_PRESOLVE_INTERVALS, degree=degree, guess=guess,
+                           intervals=_PRESOLVE_MESH[0], degree=_PRESOLVE_MESH[1], guess=guess,
                            running_cost=running_cost, head_x=hx, head_y=hy,
                            terminal_weights=tw or None, load=load,
                            ipopt_options=ipopt_options)
@@ -753,7 +757,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         "warm_start": warm,
         "guess": how if presolve is None or not presolve.success else
                  f"{how} (presolved from '{presolve.extra['guess']}' on "
-                 f"{_PRESOLVE_INTERVALS} intervals in {presolve.solve_time:.3g} s)",
+                 f"{_PRESOLVE_MESH[0]}×{_PRESOLVE_MESH[1]} in {presolve.solve_time:.3g} s)",
         "constraint_violation": viol,
         "active_nodes": active,
         "structure": nlp.key,
