@@ -60,8 +60,9 @@ def test_shipped_yaml_parses_into_valid_sb3_kwargs(algo):
     params = set(inspect.signature(Algo.__init__).parameters)
     assert set(spec.kwargs) <= params, set(spec.kwargs) - params
     assert spec.n_envs >= 1 and spec.n_timesteps >= 1
-    for k in ("learning_rate", "gamma"):
-        assert isinstance(spec.kwargs[k], float), k  # not YAML's string "3e-4"
+    assert isinstance(spec.kwargs["gamma"], float)
+    lr = spec.kwargs["learning_rate"]  # a number or a Zoo schedule, not YAML's "3e-4"
+    assert isinstance(lr if isinstance(lr, float) else lr(1.0), float)
     # The kwargs build a model on the batched env, as the Zoo would.
     env = GardenEelSB3VecEnv(num_envs=2, seed=0)
     kw = dict(spec.kwargs)

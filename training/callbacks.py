@@ -21,7 +21,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from .policy import NormalizedPolicy
 
-__all__ = ["Checkpointer", "Clock", "ProgressBar", "ScoreEval", "references"]
+__all__ = ["VALIDATION_SEEDS", "Checkpointer", "Clock", "ProgressBar", "ScoreEval",
+           "references"]
+
+#: Seeds for picking the best model during training: disjoint from the held-out
+#: DEFAULT_SEEDS (which only report) and from the training copies' seeds (small ints).
+VALIDATION_SEEDS = tuple(range(2_000_000, 2_000_032))
 
 
 class Clock:
@@ -80,27 +85,33 @@ class ScoreEval(BaseCallback):
 
     Logs ``eval/cost_rate``, ``eval/survival`` and ``eval/score`` (expert-normalised),
     rewrites ``csv_path`` with the whole history, and records the first step and
-    wall time at which the score reaches ``target``.
+    wall time at which the score reaches ``target``. The held-out seeds only
+    report; the model is *chosen* on ``val_seeds``: whenever its validation cost
+    is the lowest so far, ``save_best()`` is called (the RL Zoo's best model).
     """
 
     def __init__(self, scene: Any, refs: dict[str, Any], *, freq: int,
                  seeds: Sequence[int], target: float, csv_path: Path, clock: Clock,
-                 bar: ProgressBar | None = None) -> None:
+                 bar: ProgressBar | None = None, val_seeds: Sequence[int] = (),
+                 save_best: Callable[[], None] | None = None) -> None:
         super().__init__()
         self.scene, self.refs, self.freq = scene, refs, freq
         self.seeds, self.target, self.csv_path = tuple(seeds), target, csv_path
         self.clock, self.bar = clock, bar
+        self.val_seeds, self.save_best = tuple(val_seeds), save_best
         self.history: list[dict[str, float]] = []
         self.next_eval = freq if freq > 0 else math.inf
         self.reached: dict[str, float] | None = None
+        self.best_val = math.inf
 
     def state_dict(self) -> dict[str, Any]:
         return {"history": list(self.history), "next_eval": self.next_eval,
-                "reached": self.reached}
+                "reached": self.reached, "best_val": self.best_val}
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         self.history, self.next_eval, self.reached = list(d["history"]), d["next_eval"], \
             d["reached"]
+        self.best_val = d["best_val"]
 
     def evaluate(self) -> dict[str, float]:
         from baselines.scoring import evaluate
@@ -112,6 +123,15 @@ class ScoreEval(BaseCallback):
                "cost_rate": s.cost_rate, "survival": s.survival,
                "score": normalised(s.cost_rate, self.refs),
                "eval_seconds": time.perf_counter() - t0}
+        if self.val_seeds:
+            v = evaluate(live_policy(self.model), self.scene, seeds=self.val_seeds, kicks=0,
+                         growth_rate=False, name="live")
+            row["val_cost_rate"] = v.cost_rate
+            if v.cost_rate < self.best_val:
+                self.best_val = v.cost_rate
+                if self.save_best is not None:
+                    self.save_best()
+            row["best_val_cost_rate"] = self.best_val
         self.history.append(row)
         if self.reached is None and row["score"] >= self.target:
             self.reached = {"step": row["step"], "seconds": row["seconds"]}

@@ -177,6 +177,15 @@ def _build_env(cfg: TrainConfig, spec: Any, scene: Any) -> Any:
     return venv
 
 
+def _export(model: Any, vn: Any, path: Path, algo: str) -> None:
+    from .policy import export_policy
+
+    norm = vn is not None and vn.norm_obs
+    export_policy(model, vn.obs_rms if norm else None, path, algo,
+                  clip_obs=vn.clip_obs if vn is not None else 10.0,
+                  epsilon=vn.epsilon if vn is not None else 1e-8)
+
+
 def _algo(name: str) -> Any:
     from stable_baselines3 import PPO, SAC
 
@@ -209,6 +218,7 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
     from eelenv.figures.common import atomic_write_bytes
 
     from .callbacks import (
+        VALIDATION_SEEDS,
         Checkpointer,
         Clock,
         ProgressBar,
@@ -218,7 +228,7 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
         references,
     )
     from .config import scene_of
-    from .policy import export_policy
+    from .policy import load_policy
 
     torch.set_num_threads(cfg.threads)
     cfg = _resolve(cfg, resume)
@@ -256,10 +266,17 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
         clock = Clock(ck["elapsed"])
     model.set_logger(_logger(out, ck["step"] if ck else None))
 
+    def save_best() -> None:
+        vn = model.get_vec_normalize_env()
+        _export(model, vn, out / "best" / "model.zip", cfg.algo)
+        best_step.update(step=int(model.num_timesteps), seconds=clock.elapsed())
+        atomic_write_bytes(out / "best" / "step.json", json.dumps(best_step).encode())
+
+    best_step: dict[str, Any] = {}
     bar = ProgressBar(cfg.progress)
     evaluator = ScoreEval(scene, refs, freq=cfg.eval_freq, seeds=seeds,
                           target=cfg.target_score, csv_path=out / "eval.csv", clock=clock,
-                          bar=bar)
+                          bar=bar, val_seeds=VALIDATION_SEEDS, save_best=save_best)
     named: dict[str, Any] = {"eval": evaluator}
     ckpt = Checkpointer(lambda: _write_checkpoint(out, model, cfg, named, clock),
                         cfg.checkpoint_freq)
@@ -278,16 +295,19 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
         evaluator.evaluate()
     _write_checkpoint(out, model, cfg, named, clock)
 
-    vn = model.get_vec_normalize_env()
-    final = out / "final" / "model.zip"
-    export_policy(model, vn.obs_rms if vn is not None and vn.norm_obs else None, final,
-                  cfg.algo, clip_obs=vn.clip_obs if vn is not None else 10.0,
-                  epsilon=vn.epsilon if vn is not None else 1e-8)
+    _export(model, model.get_vec_normalize_env(), out / "final" / "model.zip", cfg.algo)
     s = evaluate(live_policy(model), scene, seeds=seeds, name=cfg.algo)
+    best: dict[str, Any] | None = None
+    if (out / "best" / "model.zip").exists():
+        b = evaluate(load_policy(out / "best" / "model.zip"), scene, seeds=seeds,
+                     name=f"{cfg.algo}-best")
+        best = {**b.as_dict(), "score": normalised(b.cost_rate, refs),
+                **json.loads((out / "best" / "step.json").read_text())}
     summary = {
         "config": cfg.to_dict(), "steps": int(model.num_timesteps),
         "train_seconds": train_seconds,
         "final": {**s.as_dict(), "score": normalised(s.cost_rate, refs)},
+        "best_on_validation": best,
         "references": refs,
         "score_vs": {k: refs[k]["cost_rate"] for k in ("passive", "proprioceptive", "lqr",
                                                         "mpc")},

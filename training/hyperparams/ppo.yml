@@ -9,6 +9,8 @@
 #   in a 1M-step trial (score 0.84 against 0.10 at equal steps); the critic is an MLP.
 # * n_steps 32: with σ this small each update moves the mean by a fraction of σ
 #   (the clip range binds), so more, smaller rollouts learn faster per env step.
+# * lin_3e-4: with a constant rate the held-out score reached 0.99 by 1.8M steps and
+#   then wandered (0.83-0.99); a decaying rate settles the end of the run.
 # * rewards are normalised too: a lost posture charges the rest of the episode in one
 #   step (up to -4000), which would swamp the value loss.
 GardenEel-v0:
@@ -21,7 +23,7 @@ GardenEel-v0:
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
-  learning_rate: !!float 3e-4
+  learning_rate: lin_3e-4
   clip_range: 0.2
   ent_coef: 0.0
   vf_coef: 0.5
