@@ -84,6 +84,21 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
     return ctrls, tuned
 
 
+def _shipped_policy() -> Any:
+    """The shipped PPO policy, or None when absent or its libraries are missing."""
+    try:
+        from training.policy import load_policy, shipped_policy_path
+    except ImportError:
+        return None
+    path = shipped_policy_path()
+    if not path.exists():
+        return None
+    try:
+        return load_policy(path, name="ppo (shipped)")
+    except ImportError:
+        return None
+
+
 def _trace(policy: Any, scene: Scene, seed: int) -> dict[str, Any]:
     """One episode on the single env: deviation, cost and the final shape."""
     from eelenv.envs.garden_eel import GardenEelEnv
@@ -110,8 +125,12 @@ def _trace(policy: Any, scene: Scene, seed: int) -> dict[str, Any]:
 def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[int] | None = None,
             episodes: int = 32, quick: bool = False, policies: Sequence[tuple[str, Any]] = (),
             out: str | Path | None = "results/compare", progress: bool = True,
-            **scene_kwargs: Any) -> dict[str, Any]:
-    """Score every controller on every scene; returns the report (also written)."""
+            include_shipped: bool = True, **scene_kwargs: Any) -> dict[str, Any]:
+    """Score every controller on every scene; returns the report (also written).
+
+    The shipped PPO policy (trained on the default scene) joins the default scene
+    when it is present and its dependencies (torch, stable-baselines3) import.
+    """
     unknown = [s for s in scenes if s not in SCENES]
     if unknown:
         raise ValueError(f"unknown scene(s) {unknown}; choose from {list(SCENES)}")
@@ -128,7 +147,12 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
 
         scene = make_scene(**{**SCENES[name], **scene_kwargs})
         stab = base_stability(scene)
-        ctrls, tuned = _controllers(scene, quick=quick, extra=policies)
+        extra = list(policies)
+        if name == "default" and include_shipped:
+            shipped = _shipped_policy()
+            if shipped is not None:
+                extra.append(("ppo (shipped)", shipped))
+        ctrls, tuned = _controllers(scene, quick=quick, extra=extra)
         scores: dict[str, Score] = {}
         bar = tqdm(ctrls, desc=f"compare {name}", unit="ctrl", disable=not progress,
                    leave=False)
