@@ -99,6 +99,11 @@ _IPOPT_WARM: dict[str, Any] = {
     "warm_start_bound_push": 1e-9,
     "warm_start_slack_bound_push": 1e-9,
     "warm_start_mult_bound_push": 1e-9,
+    # From a warm point MUMPS' automatic (MC64) scaling made the step computation
+    # fail on meshes ≥ 200 intervals (Restoration_Failed after ~50 s in iteration 1);
+    # unscaled it takes 3–4 iterations on every mesh tried (25 … 800, degree 3 and 5).
+    "mumps_permuting_scaling": 0,
+    "mumps_scaling": 0,
 }
 
 # F is linear in Λ, so F(θ; Λ) = Λ_D F(θ; (1, 0)) + Λ_B F(θ; (0, 1)): the one
