@@ -145,3 +145,15 @@ def test_crossovers_and_columns_on_synthetic_records() -> None:
     assert cross[0]["value"] == pytest.approx(20 / 3)
     cols = ex.point_columns(pts)
     assert cols["cost"].dtype == float and cols["success"].dtype == bool
+
+
+@pytest.mark.slow
+def test_paper_resolution_branches_jump_location(tmp_path: Path) -> None:
+    """Full Λ_D grid (step 5, refined to 0.5): the downward sweep leaves the reclining
+    branch near Λ_D ≈ 45.5 and the upward sweep stays forward up to 400."""
+    data = ex.branches(out=tmp_path / "b.jsonl", workers=2, progress=False, arrays=False,
+                       spectrum=False)
+    assert data["jumps"]["branches/up"] == []
+    (j,) = data["jumps"]["branches/down"]
+    lo, hi = j["interval"]
+    assert hi - lo <= 0.5 and 40.0 < lo < hi < 50.0

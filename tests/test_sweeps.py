@@ -82,10 +82,10 @@ def test_failed_lines_are_journalled_and_retried(tmp_path: Path) -> None:
 def test_killed_sweep_resumes_without_recomputation(tmp_path: Path) -> None:
     """SIGKILL a running sweep, add a half-written record, rerun: the same result."""
     out, calls = tmp_path / "a.jsonl", tmp_path / "calls.txt"
-    n = 8
+    n = 10
     script = (
         "import sys; from test_sweeps import _lines; from eelenv.sweeps import run_sweep; "
-        f"run_sweep(_lines({n}, calls={str(calls)!r}, delay=0.4), out={str(out)!r}, "
+        f"run_sweep(_lines({n}, calls={str(calls)!r}, delay=0.5), out={str(out)!r}, "
         "workers=2, progress=False)"
     )
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}
@@ -107,7 +107,7 @@ def test_killed_sweep_resumes_without_recomputation(tmp_path: Path) -> None:
     with open(out, "ab") as f:  # a record cut off mid-write
         f.write(b'{"key":"sq/7","fingerprint":"0123","status":"ok","resu')
     with pytest.warns(RuntimeWarning, match="corrupt"):
-        res = run_sweep(_lines(n, calls=str(calls), delay=0.4), out=out, workers=2,
+        res = run_sweep(_lines(n, calls=str(calls), delay=0.5), out=out, workers=2,
                         progress=False)
     assert res.ok
     assert set(res.reused) == done_before
