@@ -29,6 +29,8 @@ Command line
 moment-bound, feasibility, all``. ``--out`` is the journal (default
 ``results[/quick]/NAME.jsonl``; a directory for ``all``); a summary of the located
 jumps and crossovers is printed and written next to it as ``NAME.summary.json``.
+Rerunning the same command reuses every finished line. Scripts that call these
+functions with ``workers > 1`` need the usual ``if __name__ == "__main__":`` guard.
 """
 
 from __future__ import annotations
@@ -627,7 +629,10 @@ def buoyancy_lines(*, quick: bool = False, drag: float = 160.0, buoyancy_min: fl
     """Lines of the Λ_B sweep at Λ_D = ``drag`` with 𝒰 = ∞: each start, both ways.
 
     Forward starts are reached by a Λ_D walk at Λ_B = 0, then a Λ_B walk to the
-    line's first value; reclining starts are cold (the guess finds that branch).
+    line's first value; reclining starts are cold. A line's name gives its start
+    *guess*, not the branch found: where the reclining branch does not exist (Λ_B ≲ −9
+    at Λ_D = 160) the reclining guess lands forward; the point labels and the
+    summary's ``segments`` say what was found.
     """
     step = step if step is not None else (20.0 if quick else 2.0)
     refine = refine if refine is not None else (5.0 if quick else 0.25)
