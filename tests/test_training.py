@@ -286,6 +286,49 @@ def test_env_state_covers_the_batched_env():
     env.close()
 
 
+TINY_SAC = """
+GardenEel-v0:
+  n_envs: 4
+  n_timesteps: 192
+  policy: 'MlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  learning_rate: !!float 3e-4
+  buffer_size: 1000
+  batch_size: 32
+  learning_starts: 64
+  gamma: 0.99
+  train_freq: 4
+  gradient_steps: 2
+  ent_coef: 'auto'
+  policy_kwargs: "dict(log_std_init=-4.0, net_arch=[16, 16])"
+"""
+
+
+def test_sac_resume_restores_the_replay_buffer(tmp_path):
+    import io
+
+    from stable_baselines3 import SAC
+
+    hp = tmp_path / "sac.yml"
+    hp.write_text(TINY_SAC)
+    base = dict(algo="sac", hyperparams=str(hp), seed=1, eval_freq=0, eval_episodes=2,
+                checkpoint_freq=96, keep_checkpoints=True, progress=False)
+    a = tmp_path / "a"
+    train(TrainConfig(out=str(a), **base))
+    b = tmp_path / "b"
+    _share_references(a, b)
+    cfg_b = TrainConfig(out=str(b), **{**base, "keep_checkpoints": False})
+    (b / "config.json").write_text(json.dumps(cfg_b.to_dict()))
+    mid = sorted((a / "checkpoints").iterdir())[0]
+    assert load_checkpoint(mid)["step"] < 192
+    shutil.copy(mid, b / CHECKPOINT)
+    train(cfg_b, resume=True)
+    pa, pb = (SAC.load(io.BytesIO(load_checkpoint(d / CHECKPOINT)["model"]), device="cpu")
+              .policy.state_dict() for d in (a, b))
+    for k, v in pa.items():
+        assert torch.equal(v, pb[k]), k
+
+
 @pytest.mark.slow
 def test_killed_run_resumes_to_the_same_model(tmp_path):
     """SIGKILL a real run after its first checkpoint; --resume reaches the same model."""
@@ -322,6 +365,8 @@ def test_shipped_policy_beats_the_proprioceptive_law_on_held_out_seeds():
     assert path.exists(), path
     assert path.stat().st_size < 1_000_000
     assert (path.parent / "ppo_default.command.txt").exists()
+    with pytest.raises(ValueError, match="no PPO policy shipped"):
+        shipped_policy_path("no-such-scene")
     scene = Scene()
     task = build_task(scene)
     g, _ = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=TRAIN_SEEDS)

@@ -17,15 +17,21 @@ import numpy as np
 __all__ = ["NormalizedPolicy", "export_policy", "load_policy", "shipped_policy_path",
            "sidecar_path"]
 
-#: The shipped policy (trained on the default scene; see ppo_default.command.txt).
-SHIPPED = "ppo_default.zip"
+def shipped_policy_path(scene: str = "default") -> Path:
+    """Path of the PPO policy shipped for ``scene`` (``eelenv/data/ppo_<scene>.zip``).
 
-
-def shipped_policy_path() -> Path:
-    """Path of the PPO policy shipped with the package (``eelenv/data/ppo_default.zip``)."""
+    Each is trained on its own scene only (a base posture is a different task: the
+    default-scene policy loses the forward posture); ``ppo_<scene>.command.txt``
+    beside it holds the command that made it. ``ValueError`` if none is shipped.
+    """
     import eelenv
 
-    return Path(eelenv.__file__).resolve().parent / "data" / SHIPPED
+    data = Path(eelenv.__file__).resolve().parent / "data"
+    path = data / f"ppo_{scene}.zip"
+    if not path.exists():
+        shipped = sorted(p.stem.removeprefix("ppo_") for p in data.glob("ppo_*.zip"))
+        raise ValueError(f"no PPO policy shipped for scene {scene!r}; shipped: {shipped}")
+    return path
 
 
 def sidecar_path(model_path: str | Path) -> Path:
