@@ -159,7 +159,7 @@ def buoyancy_sweep(quick: bool) -> tuple[Any, dict]:
             ax.axvline(loc, color="k", ls=":", lw=0.8)
     ax.set_xlabel("Λ_B")
     ax.set_ylabel("J")
-    ax.set_title("Λ_D = 160, 𝒰 = ∞ (dotted: reclining becomes cheaper)")
+    ax.set_title("Λ_D = 160, U = ∞ (dotted: reclining becomes cheaper)")
     ax.legend(fontsize=7)
     return fig, {"crossovers": bu.get("crossovers"), "jumps": bu["jumps"],
                  "lines": {k: _columns(v) for k, v in bu["points"].items()}}
@@ -185,30 +185,48 @@ def moment_bound_sweep(quick: bool) -> tuple[Any, dict]:
 
 
 def fig4(quick: bool) -> tuple[Any, dict]:
+    import matplotlib as mpl
+
     fe = _run("feasibility", quick)
     pts = fe["points"]
     sets = sorted({p["set"] for p in pts})
     hx = sorted({p["head_x_target"] for p in pts})
+    buoy = sorted({p["buoyancy"] for p in pts})
+    b0 = min(buoy, key=abs)  # the panel shows Λ_B closest to 0
+    costs = [p["cost"] for p in pts if p["feasible"] and p["cost"] and p["cost"] > 0]
+    norm = mpl.colors.LogNorm(min(costs), max(costs)) if costs else None
     pyplot = plt()
-    fig, axes = pyplot.subplots(len(hx), len(sets), figsize=(3.2 * len(sets), 3 * len(hx)),
+    fig, axes = pyplot.subplots(len(hx), len(sets), figsize=(3.3 * len(sets), 3.1 * len(hx)),
                                 squeeze=False)
     for i, x in enumerate(hx):
         for j, name in enumerate(sets):
             ax = axes[i, j]
             sel = [p for p in pts if p["head_x_target"] == x and p["set"] == name]
-            for p in sel:
-                mark = "o" if p["feasible"] else "x"
-                color = ("C2" if p.get("admissible", True) else "C1") if p["feasible"] else "C3"
-                ax.scatter(p["drag"], p["buoyancy"], marker=mark, c=color, s=12)
-            ax.set_title(f"{name}, x(1) = {x:g}", fontsize=8)
+            shown = [p for p in sel if p["buoyancy"] == b0]
+            ok = [p for p in shown if p["feasible"]]
+            bad = [p for p in shown if not p["feasible"]]
+            if ok:
+                ax.scatter([p["drag"] for p in ok], [p["target_angle"] for p in ok],
+                           c=[p["cost"] for p in ok], norm=norm, cmap="viridis", s=22,
+                           edgecolors=["k" if not p.get("admissible", True) else "none"
+                                       for p in ok])
+            if bad:
+                ax.scatter([p["drag"] for p in bad], [p["target_angle"] for p in bad],
+                           marker="x", c="C3", s=18)
+            nf = sum(p["feasible"] for p in sel)
+            ax.set_title(f"{name}, x(1) = {x:g}\n{nf}/{len(sel)} feasible (all Λ_B)",
+                         fontsize=8)
             ax.set_xlabel("Λ_D")
-            ax.set_ylabel("Λ_B")
-    fig.suptitle("feasibility (o feasible, x not; all θ* stacked), y(1) = 0.5")
-    fig.tight_layout()
-    return fig, {"counts": fe["counts"], "violations": fe["violations"],
+            ax.set_ylabel("θ*")
+    if norm is not None:
+        fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=axes, shrink=0.7,
+                     label="J (feasible)")
+    fig.suptitle(f"feasibility at Λ_B = {b0:g} (x: no convergence; black edge: not "
+                 f"admissible), y(1) = 0.5")
+    return fig, {"counts": fe["counts"], "violations": fe["violations"], "shown_buoyancy": b0,
                  "table": [{k: p.get(k) for k in ("drag", "buoyancy", "target_angle",
                                                   "head_x_target", "set", "feasible",
-                                                  "cost")} for p in pts]}
+                                                  "cost", "admissible")} for p in pts]}
 
 
 FIGURES = {
