@@ -96,6 +96,16 @@ def test_warm_start_reuses_structure_and_duals(branches: dict[str, Posture]) -> 
     assert q.cost > p.cost  # more drag, more effort (same branch)
 
 
+def test_warm_steps_on_a_finer_mesh() -> None:
+    """Regression: warm steps on ≥ 200 intervals once failed inside MUMPS."""
+    p = optimal(300.0, guess="reclining", intervals=200)
+    assert p.success and p.branch == "reclining"
+    assert "presolved" in p.extra["guess"]  # landed on the paper mesh first
+    q = optimal(302.0, guess=p, intervals=200)
+    assert q.success and q.extra["warm_start"] and q.iterations <= 10, q.message
+    assert q.branch == "reclining"
+
+
 # ----------------------------------------------------------------------------------
 # Mesh convergence
 # ----------------------------------------------------------------------------------

@@ -91,6 +91,9 @@ _IPOPT_BASE: dict[str, Any] = {
     "tol": 1e-10,
     "acceptable_tol": 1e-7,
     "max_iter": 1000,
+    # Approximate minimum degree ordering: ~3× faster factorisations of this banded
+    # KKT system than MUMPS' automatic choice (measured on 400 × 3).
+    "mumps_pivot_order": 0,
 }
 #: Extra options of the warm solver (SPEC §7: start with a small barrier).
 _IPOPT_WARM: dict[str, Any] = {
