@@ -48,6 +48,20 @@ def test_both_branches_at_paper_settings(branches: dict[str, Posture]) -> None:
           f"reclining J = {rec.cost:.6f} x(1) = {rec.head_x:.6f}; cheaper: {cheaper}")
 
 
+def test_forward_guess_is_the_upward_continuation_branch(
+        branches: dict[str, Posture]) -> None:
+    """SPEC §2.3: the forward branch is what an upward sweep in Λ_D from small
+    values follows; an independent sweep (steps of 20 from Λ_D = 0) ends on it."""
+    ps = optimal_sweep("drag", np.arange(0.0, 301.0, 20.0), guess="forward")
+    assert all(p.success and p.branch == "forward" for p in ps)
+    assert ps[-1].cost == pytest.approx(branches["forward"].cost, rel=1e-8)
+
+
+def test_reclining_guess_below_the_paper_drag() -> None:
+    p = optimal(150.0, guess="reclining")
+    assert p.success and p.branch == "reclining", p.extra["guess"]
+
+
 def test_paper_bounds_hold(branches: dict[str, Posture]) -> None:
     for p in branches.values():
         assert np.max(np.abs(p.kappa)) <= 28.0 + 1e-8
@@ -198,7 +212,8 @@ def test_sweep_in_drag_is_warm_and_labelled() -> None:
     ps = optimal_sweep("drag", [280.0, 290.0, 300.0], guess="forward")
     assert [p.success for p in ps] == [True] * 3
     assert [p.branch for p in ps] == ["forward"] * 3
-    assert [p.extra["warm_start"] for p in ps] == [False, True, True]
+    assert [p.extra["warm_start"] for p in ps[1:]] == [True, True]
+    assert "warm steps" in ps[0].extra["guess"]  # the forward landing path
     assert not any(p.extra["branch_changed"] for p in ps)
     assert [p.drag for p in ps] == [280.0, 290.0, 300.0]
     costs = [p.cost for p in ps]

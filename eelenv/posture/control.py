@@ -485,6 +485,51 @@ def _head_shape(shape: Callable[[Array], Array], target: float,
     return (lambda ss: bent(c, np.asarray(ss), np.asarray(shape(ss), dtype=float))), fit
 
 
+#: Λ_D where the forward landing path starts, and its largest warm step.
+_FORWARD_START = 25.0
+_RECLINING_START = 300.0
+_LANDING_STEP = 25.0
+
+
+def _walk(start: Posture, drag: float, kw: dict[str, Any]) -> Posture | None:
+    """Warm steps of ≤ _LANDING_STEP in Λ_D from ``start`` to ``drag`` (None on failure)."""
+    d0 = start.drag
+    n = max(1, math.ceil(abs(drag - d0) / _LANDING_STEP))
+    p = start
+    for v in np.linspace(d0, drag, n + 1)[1:]:
+        p = optimal(float(v), guess=p, **kw)
+        if not p.success:
+            return None
+    return p
+
+
+def _landing(guess: str, drag: float, kw: dict[str, Any]) -> tuple[Posture, str]:
+    """Solve a named guess on the paper's mesh along a fixed path. Returns (posture, path).
+
+    Cold solves from a rough shape at large Λ_D land on one of several local
+    optima depending on details (mesh, pivoting order); continuation is what
+    defines the branches (SPEC §2.3), so it is used where it matters.
+    """
+    if guess == "forward" and drag > _FORWARD_START and kw.get("load") is None:
+        start = optimal(_FORWARD_START, guess="forward", _land=False, **kw)
+        if start.success:
+            p = _walk(start, drag, kw)
+            if p is not None:
+                return p, (f"forward: proprioceptive shape at Λ_D = {_FORWARD_START:g}, "
+                           f"then warm steps of ≤ {_LANDING_STEP:g} in Λ_D up to {drag:g}")
+    direct = optimal(drag, guess=guess, _land=False, **kw)
+    how = str(direct.extra.get("guess", guess))
+    if (guess == "reclining" and drag < _RECLINING_START and kw.get("load") is None
+            and not (direct.success and direct.branch == "reclining")):
+        start = optimal(_RECLINING_START, guess="reclining", _land=False, **kw)
+        if start.success and start.branch == "reclining":
+            p = _walk(start, drag, kw)
+            if p is not None:
+                return p, (f"reclining: question mark at Λ_D = {_RECLINING_START:g}, then "
+                           f"warm steps of ≤ {_LANDING_STEP:g} in Λ_D down to {drag:g}")
+    return direct, how
+
+
 def _forward_shape(drag: float, buoyancy: float, target: float) -> Callable[[Array], Array]:
     from .equilibrium import proprioceptive
 
@@ -539,7 +584,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
             head_y: float | None = None,
             terminal_weights: Mapping[str, float] | None = None, load: Any = None,
             ipopt_options: Mapping[str, Any] | None = None,
-            raise_on_failure: bool = False) -> Posture:
+            raise_on_failure: bool = False, _land: bool = True) -> Posture:
     """Least-cost posture: minimise J[u] = ∫ j_R dσ + α (θ(1) − θ*)² (SPEC §2.3).
 
     Parameters
@@ -562,9 +607,14 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         Starting point: a forward-leaning shape (x(1) < 0), a question-mark
         reclining shape (x(1) > 0), or a previous posture. A posture solved on the
         same structure warm-starts Ipopt from its primal and dual solution; one
-        from another mesh is interpolated (primal only). A named guess on a mesh
-        other than the paper's 100 × 3 is first solved on 100 × 3 and interpolated
-        from there, so which branch it finds does not depend on the mesh.
+        from another mesh is interpolated (primal only). A named guess first lands
+        on the paper's 100 × 3 mesh along a fixed path and is interpolated from
+        there, so which solution it finds depends neither on the mesh nor on the
+        linear algebra: "forward" follows Λ_D up from 25 in warm steps of ≤ 25
+        (the forward branch of SPEC §2.3, reached by sweeping Λ_D upward);
+        "reclining" is solved cold from the question mark and, if that lands
+        elsewhere below Λ_D = 300, followed down from Λ_D = 300. The path taken is
+        in ``extra["guess"]``.
     running_cost : {"effort", "moment", "work"}
         j_R = M² + εu², M², or M κ (SPEC §2.4).
     head_x, head_y : float, optional
@@ -665,18 +715,27 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
 
     # --- initial guess ------------------------------------------------------------
     presolve = None
-    if not isinstance(guess, Posture) and (intervals, degree) != _PRESOLVE_MESH:
-        # Where Ipopt lands from a rough shape depends on the mesh (coarse and fine
-        # meshes can fall on the other branch); landing on the paper's mesh first
-        # and interpolating from there keeps the branch mesh-independent.
-        presolve = optimal(drag, buoyancy, target_angle=target_angle, alpha=alpha, eps=eps,
-                           curvature_bound=K, moment_bound=Mb, control_bound=Ub,
-                           intervals=_PRESOLVE_MESH[0], degree=_PRESOLVE_MESH[1], guess=guess,
-                           running_cost=running_cost, head_x=hx, head_y=hy,
-                           terminal_weights=tw or None, load=load,
-                           ipopt_options=ipopt_options)
+    if not isinstance(guess, Posture) and _land:
+        # Where Ipopt lands from a rough shape depends on the mesh and even on the
+        # linear algebra, so a named guess first lands on the paper's mesh along a
+        # fixed path (see _landing) and is interpolated from there.
+        same = dict(buoyancy=buoyancy, target_angle=target_angle, alpha=alpha, eps=eps,
+                    curvature_bound=K, moment_bound=Mb, control_bound=Ub,
+                    intervals=_PRESOLVE_MESH[0], degree=_PRESOLVE_MESH[1],
+                    running_cost=running_cost, head_x=hx, head_y=hy,
+                    terminal_weights=tw or None, load=load, ipopt_options=ipopt_options)
+        presolve, path = _landing(str(guess), drag, same)
+        if (intervals, degree) == _PRESOLVE_MESH:
+            result = presolve.replace(
+                solve_time=time.perf_counter() - t_start,
+                extra={**presolve.extra, "guess": path, "presolve_time": 0.0,
+                       "presolve_build_time": 0.0})
+            if raise_on_failure and not result.success:
+                raise SolverError(f"optimal control solve failed: {result.status}", result)
+            return result
         if presolve.success:
             guess = presolve
+            presolve = presolve.replace(extra={**presolve.extra, "guess": path})
     w0, lam_x0, lam_g0, how = _initial_guess(
         guess, mesh, drag=drag, buoyancy=buoyancy, target=target_angle, force=force_np,
         structure=nlp.key, head=None if hx is None and hy is None else (hx, hy))
@@ -764,8 +823,8 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         "cache_hit": cache_hit,
         "warm_start": warm,
         "guess": how if presolve is None or not presolve.success else
-                 f"{how} (presolved from '{presolve.extra['guess']}' on "
-                 f"{_PRESOLVE_MESH[0]}×{_PRESOLVE_MESH[1]} in {presolve.solve_time:.3g} s)",
+                 f"{how} (presolved on {_PRESOLVE_MESH[0]}×{_PRESOLVE_MESH[1]} in "
+                 f"{presolve.solve_time:.3g} s: {presolve.extra['guess']})",
         "constraint_violation": viol,
         "active_nodes": active,
         "structure": nlp.key,
