@@ -37,7 +37,8 @@ def collect(root: str | Path) -> dict[str, list[dict[str, Any]]]:
             "run": p.parent.name, "seed": s["config"]["seed"], "steps": s["steps"],
             "seconds": s["train_seconds"], "cost": s["final"]["cost_rate"],
             "survival": s["final"]["survival"], "score": s["final"]["score"],
-            "best": s["best_eval"]["score"],
+            "max_eval": s["best_eval"]["score"],
+            "chosen": (s["best_on_validation"] or {}).get("score", math.nan),
             "target": s["target_score"],
             "steps_to_target": reached["step"] if reached else math.nan,
             "seconds_to_target": reached["seconds"] if reached else math.nan,
@@ -50,8 +51,9 @@ def collect(root: str | Path) -> dict[str, list[dict[str, Any]]]:
 
 
 def table(runs: dict[str, list[dict[str, Any]]]) -> str:
-    cols = ("seed", "score", "cost", "survival", "best", "steps_to_target",
+    cols = ("seed", "score", "cost", "survival", "chosen", "max_eval", "steps_to_target",
             "seconds_to_target", "steps", "seconds")
+    w = 22
     lines = []
     for scene, rows in runs.items():
         r0 = rows[0]
@@ -59,21 +61,23 @@ def table(runs: dict[str, list[dict[str, Any]]]) -> str:
                      f"{r0['passive_cost']:.3f}, proprioceptive {r0['proprioceptive_cost']:.3f} "
                      f"(score {r0['proprioceptive']:.3f}), LQR {r0['lqr_cost']:.3f} (score "
                      f"{r0['lqr']:.3f}), MPC expert {r0['mpc_cost']:.3f} (score 1)")
-        lines.append("  " + "".join(f"{c:>18}" for c in cols))
+        lines.append("  " + "".join(f"{c:>{w}}" for c in cols))
         for r in rows:
-            lines.append("  " + "".join(f"{r[c]:>18.4g}" if isinstance(r[c], float)
-                                        else f"{r[c]:>18}" for c in cols))
+            lines.append("  " + "".join(f"{r[c]:>{w}.4g}" if isinstance(r[c], float)
+                                        else f"{r[c]:>{w}}" for c in cols))
         mean = ["mean±std"]
         for c in cols[1:]:
             v = np.array([r[c] for r in rows], dtype=float)
             ok = v[np.isfinite(v)]
             mean.append(f"{ok.mean():.4g}±{ok.std():.2g} ({ok.size}/{v.size})" if ok.size
                         else "—")
-        lines.append("  " + "".join(f"{m:>18}" for m in mean))
-    lines.append("\nscore: expert-normalised on held-out seeds (passive 0, MPC 1); best: best "
-                 "evaluation during training; *_to_target: first evaluation at or above "
-                 "the target score (wall time includes evaluations); (k/n): runs with a "
-                 "finite value.")
+        lines.append("  " + "".join(f"{m:>{w}}" for m in mean))
+    lines.append("\nscore, cost, survival: the final model on the held-out seeds (score: "
+                 "expert-normalised, passive 0, MPC 1); chosen: held-out score of the model "
+                 "picked on validation seeds (best/); max_eval: best held-out evaluation "
+                 "during training (reported, never used to choose); *_to_target: first "
+                 "evaluation at or above the target score (wall time includes "
+                 "evaluations); (k/n): runs with a finite value.")
     return "\n".join(lines)
 
 
