@@ -15,7 +15,7 @@
 #   step (up to -4000), which would swamp the value loss.
 GardenEel-v0:
   n_envs: 64
-  n_timesteps: !!float 4e6
+  n_timesteps: !!float 1e7
   policy: 'MlpPolicy'
   normalize: "dict(norm_obs=True, norm_reward=True)"
   n_steps: 32
