@@ -5,9 +5,10 @@ the forward branch and the reclining branch with θ(1) = π hard, and the
 reclining start with a soft head angle (α = 100). For each Legendre degree
 (3, 5) and mesh (25 … 800 intervals):
 
-* cold solve — a fresh process-level cache, so it includes compiling the NLP
-  (``build``) and, above 100 intervals, the presolve on the paper's mesh that
-  fixes the branch; ``ipopt`` is the final Ipopt call alone;
+* cold solve — a fresh process-level cache, so it includes compiling every NLP
+  it needs (``build``) and the landing path on the paper's 100 × 3 mesh that fixes
+  the branch (forward: warm steps up in Λ_D from 25); ``ipopt`` is the final
+  Ipopt call alone;
 * warm continuation step — Λ_D → Λ_D + 1 from the previous posture (same
   structure: p changes, primal and dual warm start, small barrier), the median
   of a few steps after one untimed step that compiles the warm solver;
@@ -28,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from ..posture.control import clear_cache, optimal
+from ..posture.control import _CACHE, clear_cache, optimal
 
 CASES: dict[str, dict[str, Any]] = {
     "forward": {"guess": "forward"},
@@ -61,7 +62,9 @@ def run(quick: bool = False, verbose: bool = False) -> dict[str, Any]:
                 t0 = time.perf_counter()
                 p = optimal(DRAG, intervals=N, degree=d, **kw)
                 cold = time.perf_counter() - t0
-                build = p.extra["build_time"] + p.extra["presolve_build_time"]
+                # Everything in the (cleared) cache was compiled by this cold solve,
+                # including the landing path on the paper mesh.
+                build = sum(n.build_time for n in _CACHE.values())
                 eJ, eth, ex = _errors(p, ref) if p.success else (math.nan,) * 3
                 # Warm continuation in Λ_D: one untimed step compiles the warm solver.
                 q = optimal(DRAG + 1.0, intervals=N, degree=d, guess=p, **fixed)
@@ -98,9 +101,15 @@ def run(quick: bool = False, verbose: bool = False) -> dict[str, Any]:
 
 
 def _order(rows: list[dict[str, Any]], key: str, degree: int) -> float:
-    """Observed order −d log(error)/d log(N) fitted over the rows above round-off."""
+    """Observed order −d log(error)/d log(N), fitted over the rows above the floor.
+
+    The floor (Ipopt's tolerance, ~1e-10 relative in J) is the smallest error seen;
+    only errors more than 30 times above it enter the fit.
+    """
+    errs = [r[key] for r in rows if r["degree"] == degree and np.isfinite(r[key])]
+    floor = min((e for e in errs if e > 0), default=0.0)
     pts = [(r["intervals"], r[key]) for r in rows
-           if r["degree"] == degree and np.isfinite(r[key]) and r[key] > 1e-12]
+           if r["degree"] == degree and np.isfinite(r[key]) and r[key] > 30 * floor]
     if len(pts) < 2:
         return math.nan
     n, e = np.array(pts, dtype=float).T
@@ -130,7 +139,8 @@ def main(quick: bool = False) -> dict[str, Any]:
                   f"{r['error_theta1']:9.1e}{r['error_x1']:9.1e}  {r['branch']}{ok}")
         for d in (3, 5):
             print(f"   degree {d}: observed order J {_order(res['rows'], 'error_J', d):.2f}, "
-                  f"x(1) {_order(res['rows'], 'error_x1', d):.2f}")
+                  f"x(1) {_order(res['rows'], 'error_x1', d):.2f} (nan: at the floor "
+                  "already on the coarsest mesh)")
         paper = [r for r in res["rows"] if r["degree"] == 3 and r["intervals"] == 100]
         if paper:
             r = paper[0]
