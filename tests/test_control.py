@@ -145,6 +145,28 @@ def test_cost_converges_under_refinement() -> None:
 
 
 # ----------------------------------------------------------------------------------
+# Known answer: zero load
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("alpha", [INF, 3.0])
+def test_zero_load_has_the_analytic_optimum(alpha: float) -> None:
+    """Λ = 0: the dynamics are linear, the tip conditions force M = −κ, and J is
+    ∫M² + ε(M'')² with ∫M = −(θ(1) − π/2): a constant moment is optimal.
+
+    θ(1) − π/2 = Δ gives J = Δ² + α(Δ − π/2)², so Δ = (π/2)·α/(1 + α)
+    (Δ = π/2 when α = ∞) and J = (π/2)² α/(1 + α); M ≡ −Δ, θ = π/2 + Δσ,
+    x(1) = −(1 − cos Δ)/Δ, y(1) = sin Δ/Δ."""
+    p = optimal(0.0, alpha=alpha, **UNBOUNDED)
+    assert p.success
+    frac = 1.0 if math.isinf(alpha) else alpha / (1 + alpha)
+    delta = math.pi / 2 * frac
+    assert p.cost == pytest.approx((math.pi / 2) ** 2 * frac, rel=1e-10)
+    np.testing.assert_allclose(p.moment, -delta, atol=1e-8)
+    np.testing.assert_allclose(p.theta, math.pi / 2 + delta * p.sigma, atol=1e-8)
+    assert p.head_x == pytest.approx(-(1 - math.cos(delta)) / delta, abs=1e-9)
+    assert p.head_height == pytest.approx(math.sin(delta) / delta, abs=1e-9)
+
+
+# ----------------------------------------------------------------------------------
 # Other problem variants
 # ----------------------------------------------------------------------------------
 def test_finite_alpha_terminal_cost() -> None:
