@@ -38,6 +38,13 @@ starts from a previous :class:`Posture` of the same structure reuse its primal
 and dual solution with a small initial barrier parameter (SPEC §7: a large
 restart barrier makes warm continuation jump branches early near a fold).
 
+Several local optima exist at large Λ_D, and where Ipopt lands from a rough
+shape depends on the mesh and even on the sparse pivoting order. Named guesses
+therefore land on the paper's 100 × 3 mesh along a fixed path (forward: warm
+steps up in Λ_D from 25, the branch an upward sweep follows, SPEC §2.3;
+reclining: a cold solve from a question mark) and other meshes are interpolated
+from that landing.
+
 casadi is imported here (and in :mod:`.pontryagin`) only, so ``import eelenv``
 stays light.
 """
