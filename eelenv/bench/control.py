@@ -138,9 +138,10 @@ def main(quick: bool = False) -> dict[str, Any]:
                   f"{r['warm_iterations']:>4.0f}{r['warm_build']:7.3f}  {r['error_J']:8.1e}"
                   f"{r['error_theta1']:9.1e}{r['error_x1']:9.1e}  {r['branch']}{ok}")
         for d in (3, 5):
-            print(f"   degree {d}: observed order J {_order(res['rows'], 'error_J', d):.2f}, "
-                  f"x(1) {_order(res['rows'], 'error_x1', d):.2f} (nan: at the floor "
-                  "already on the coarsest mesh)")
+            oJ, ox = _order(res["rows"], "error_J", d), _order(res["rows"], "error_x1", d)
+            note = (" (nan: fewer than two errors above the floor)"
+                    if np.isnan([oJ, ox]).any() else "")
+            print(f"   degree {d}: observed order J {oJ:.2f}, x(1) {ox:.2f}{note}")
         paper = [r for r in res["rows"] if r["degree"] == 3 and r["intervals"] == 100]
         if paper:
             r = paper[0]
