@@ -62,6 +62,15 @@ def test_reclining_guess_below_the_paper_drag() -> None:
     assert p.success and p.branch == "reclining", p.extra["guess"]
 
 
+def test_reclining_guess_with_a_soft_head_angle() -> None:
+    """A cold solve at α = 10 slides to the forward branch; the landing path holds
+    θ(1) first and then releases it, staying reclining (Fig. 3d's α sweep)."""
+    p = optimal(300.0, alpha=10.0, guess="reclining")
+    assert p.success and p.branch == "reclining", p.extra["guess"]
+    hard = optimal(300.0, guess="reclining")
+    assert p.cost < hard.cost and p.terminal_cost > 0
+
+
 def test_paper_bounds_hold(branches: dict[str, Posture]) -> None:
     for p in branches.values():
         assert np.max(np.abs(p.kappa)) <= 28.0 + 1e-8

@@ -496,6 +496,7 @@ def _head_shape(shape: Callable[[Array], Array], target: float,
 _FORWARD_START = 25.0
 _RECLINING_START = 300.0
 _LANDING_STEP = 25.0
+_ALPHA_START = 1e4
 
 
 def _walk(start: Posture, drag: float, kw: dict[str, Any]) -> Posture | None:
@@ -505,6 +506,18 @@ def _walk(start: Posture, drag: float, kw: dict[str, Any]) -> Posture | None:
     p = start
     for v in np.linspace(d0, drag, n + 1)[1:]:
         p = optimal(float(v), guess=p, **kw)
+        if not p.success:
+            return None
+    return p
+
+
+def _walk_alpha(start: Posture, drag: float, alpha: float,
+                kw: dict[str, Any]) -> Posture | None:
+    """Warm steps from a hard-angle posture down in α (factor ≤ 10) to ``alpha``."""
+    n = max(1, math.ceil(math.log10(max(_ALPHA_START / max(alpha, 1e-12), 1.0))))
+    p = start
+    for a in np.geomspace(_ALPHA_START, max(alpha, 1e-12), n + 1):
+        p = optimal(drag, guess=p, **{**kw, "alpha": float(a if a > 1e-12 else alpha)})
         if not p.success:
             return None
     return p
@@ -526,6 +539,17 @@ def _landing(guess: str, drag: float, kw: dict[str, Any]) -> tuple[Posture, str]
                            f"then warm steps of ≤ {_LANDING_STEP:g} in Λ_D up to {drag:g}")
     direct = optimal(drag, guess=guess, _land=False, **kw)
     how = str(direct.extra.get("guess", guess))
+    alpha = float(kw.get("alpha", math.inf))
+    if (guess == "reclining" and not math.isinf(alpha)
+            and not (direct.success and direct.branch == "reclining")):
+        # A soft head angle lets the cold solve slide to the forward branch: land
+        # with θ(1) = θ* held, then release it (α from 1e4 down in warm steps).
+        hard, _ = _landing("reclining", drag, {**kw, "alpha": math.inf})
+        if hard.success and hard.branch == "reclining":
+            p = _walk_alpha(hard, drag, alpha, kw)
+            if p is not None:
+                return p, (f"reclining: landed with θ(1) = θ* held, then warm steps "
+                           f"down in α from {_ALPHA_START:g} to {alpha:g}")
     if (guess == "reclining" and drag < _RECLINING_START and kw.get("load") is None
             and not (direct.success and direct.branch == "reclining")):
         start = optimal(_RECLINING_START, guess="reclining", _land=False, **kw)
@@ -620,8 +644,10 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         linear algebra: "forward" follows Λ_D up from 25 in warm steps of ≤ 25
         (the forward branch of SPEC §2.3, reached by sweeping Λ_D upward);
         "reclining" is solved cold from the question mark and, if that lands
-        elsewhere below Λ_D = 300, followed down from Λ_D = 300. The path taken is
-        in ``extra["guess"]``.
+        elsewhere, reached with θ(1) = θ* held and α released in warm steps (finite
+        α) or followed down from Λ_D = 300 (smaller Λ_D). The path taken is in
+        ``extra["guess"]``; check ``posture.branch`` (no reclining optimum exists
+        below Λ_D ≈ 45, where the downward sweep jumps to the forward branch).
     running_cost : {"effort", "moment", "work"}
         j_R = M² + εu², M², or M κ (SPEC §2.4).
     head_x, head_y : float, optional
