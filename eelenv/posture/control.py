@@ -646,8 +646,9 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         "reclining" is solved cold from the question mark and, if that lands
         elsewhere, reached with θ(1) = θ* held and α released in warm steps (finite
         α) or followed down from Λ_D = 300 (smaller Λ_D). The path taken is in
-        ``extra["guess"]``; check ``posture.branch`` (no reclining optimum exists
-        below Λ_D ≈ 45, where the downward sweep jumps to the forward branch).
+        ``extra["guess"]``; check ``posture.branch`` (at the paper settings the
+        downward sweep in steps of 10 jumps to the forward branch between
+        Λ_D = 50 and 40, so small-Λ_D reclining guesses end forward).
     running_cost : {"effort", "moment", "work"}
         j_R = M² + εu², M², or M κ (SPEC §2.4).
     head_x, head_y : float, optional
