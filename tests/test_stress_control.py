@@ -55,4 +55,6 @@ def test_nearly_zero_control_bound_is_still_feasible():
     best = min(optimal(300.0, guess=g).cost for g in ("forward", "reclining"))
     _check(p)
     assert p.success and p.cost >= best - 1e-9
-    assert np.abs(p.control).max() <= 1e-3 + 1e-7  # Ipopt's bound tolerance
+    # The bound holds at the collocation points (the decision variables); the
+    # values at interval ends in p.control are extrapolated and may exceed it.
+    assert np.abs(np.asarray(p.extra["controls"])).max() <= 1e-3 + 1e-7
