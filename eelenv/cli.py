@@ -13,8 +13,13 @@ from collections.abc import Sequence
 def _cmd_solve(args: argparse.Namespace) -> int:
     from .posture import passive, proprioceptive, stability
 
-    solver = passive if args.kind == "passive" else proprioceptive
-    p = solver(args.drag, args.buoyancy)
+    if args.kind == "optimal":
+        from .posture import optimal
+
+        p = optimal(args.drag, args.buoyancy, guess=args.guess)
+    else:
+        solver = passive if args.kind == "passive" else proprioceptive
+        p = solver(args.drag, args.buoyancy)
     print(p.summary())
     if p.success and args.stability:
         sp = stability(p)
@@ -82,7 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("solve", help="solve one equilibrium posture")
-    s.add_argument("kind", choices=["passive", "proprioceptive"])
+    s.add_argument("kind", choices=["passive", "proprioceptive", "optimal"])
+    s.add_argument("--guess", choices=["forward", "reclining"], default="reclining",
+                   help="branch to start the optimal solve from")
     s.add_argument("--drag", type=float, default=300.0)
     s.add_argument("--buoyancy", type=float, default=0.0)
     s.add_argument("--no-stability", dest="stability", action="store_false")
