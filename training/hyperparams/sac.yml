@@ -1,4 +1,9 @@
-# SAC on GardenEel-v0, RL Zoo format (the pipeline runs; not tuned like ppo.yml):
+# SAC on GardenEel-v0, RL Zoo format. The pipeline runs (training, checkpoints,
+# resume with the replay buffer are tested) but these values do NOT learn yet: on the
+# forward scene after 1e5 steps the held-out survival is 0 (worse than passive); a
+# target_entropy of -16 with learning_starts 2000 did not help either. Likely culprit:
+# any action noise above ~0.03 loses the posture (see ppo.yml), and SAC's uniform warm-up
+# and entropy bonus both explore far wider than that. Untuned: use PPO.
 #   python -m training.train --algo sac --scene forward --seed 0
 #   python -m rl_zoo3.train --algo sac --env GardenEel-v0 --gym-packages eelenv
 GardenEel-v0:
