@@ -365,8 +365,8 @@ def test_shipped_policy_beats_the_proprioceptive_law_on_held_out_seeds():
     assert path.exists(), path
     assert path.stat().st_size < 1_000_000
     assert (path.parent / "ppo_default.command.txt").exists()
-    with pytest.raises(ValueError, match="no PPO policy shipped"):
-        shipped_policy_path("no-such-scene")
+    assert shipped_policy_path("forward").exists()
+    assert not shipped_policy_path("no-such-scene").exists()
     scene = Scene()
     task = build_task(scene)
     g, _ = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=TRAIN_SEEDS)

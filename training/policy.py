@@ -18,20 +18,16 @@ __all__ = ["NormalizedPolicy", "export_policy", "load_policy", "shipped_policy_p
            "sidecar_path"]
 
 def shipped_policy_path(scene: str = "default") -> Path:
-    """Path of the PPO policy shipped for ``scene`` (``eelenv/data/ppo_<scene>.zip``).
+    """Path of the PPO policy shipped for ``scene``: ``eelenv/data/ppo_<scene>.zip``.
 
-    Each is trained on its own scene only (a base posture is a different task: the
-    default-scene policy loses the forward posture); ``ppo_<scene>.command.txt``
-    beside it holds the command that made it. ``ValueError`` if none is shipped.
+    Shipped: "default" and "forward", each trained on its own scene only (a base
+    posture is a different task: the default-scene policy loses the forward
+    posture). ``ppo_<scene>.command.txt`` beside it holds the command that made it.
+    The path is returned whether or not it exists (check ``.exists()``).
     """
     import eelenv
 
-    data = Path(eelenv.__file__).resolve().parent / "data"
-    path = data / f"ppo_{scene}.zip"
-    if not path.exists():
-        shipped = sorted(p.stem.removeprefix("ppo_") for p in data.glob("ppo_*.zip"))
-        raise ValueError(f"no PPO policy shipped for scene {scene!r}; shipped: {shipped}")
-    return path
+    return Path(eelenv.__file__).resolve().parent / "data" / f"ppo_{scene}.zip"
 
 
 def sidecar_path(model_path: str | Path) -> Path:
