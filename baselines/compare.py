@@ -84,13 +84,13 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
     return ctrls, tuned
 
 
-def _shipped_policy() -> Any:
-    """The shipped PPO policy, or None when absent or its libraries are missing."""
+def _shipped_policy(scene: str) -> Any:
+    """The PPO policy shipped for ``scene``, or None when absent or torch/SB3 are missing."""
     try:
         from training.policy import load_policy, shipped_policy_path
     except ImportError:
         return None
-    path = shipped_policy_path()
+    path = shipped_policy_path(scene)
     if not path.exists():
         return None
     try:
@@ -128,8 +128,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             include_shipped: bool = True, **scene_kwargs: Any) -> dict[str, Any]:
     """Score every controller on every scene; returns the report (also written).
 
-    The shipped PPO policy (trained on the default scene) joins the default scene
-    when it is present and its dependencies (torch, stable-baselines3) import.
+    The PPO policy shipped for a scene (``eelenv/data/ppo_<scene>.zip``, trained on
+    that unmodified scene) joins it when present and torch/stable-baselines3 import.
     """
     unknown = [s for s in scenes if s not in SCENES]
     if unknown:
@@ -148,8 +148,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         scene = make_scene(**{**SCENES[name], **scene_kwargs})
         stab = base_stability(scene)
         extra = list(policies)
-        if name == "default" and include_shipped:
-            shipped = _shipped_policy()
+        if include_shipped and not scene_kwargs:  # trained on the unmodified scene only
+            shipped = _shipped_policy(name)
             if shipped is not None:
                 extra.append(("ppo (shipped)", shipped))
         ctrls, tuned = _controllers(scene, quick=quick, extra=extra)
