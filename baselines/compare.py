@@ -208,7 +208,7 @@ def table(report: dict[str, Any]) -> str:
 
 
 def _write(report: dict[str, Any], out: Path) -> None:
-    from eelenv.figures.common import atomic_write_bytes
+    from eelenv.io import atomic_write_bytes
 
     out.mkdir(parents=True, exist_ok=True)
     slim = json.loads(json.dumps(report, default=float))
@@ -223,7 +223,8 @@ def _write(report: dict[str, Any], out: Path) -> None:
 def _figure(report: dict[str, Any], path: Path) -> None:
     import io
 
-    from eelenv.figures.common import atomic_write_bytes, plt
+    from eelenv.figures.common import plt
+    from eelenv.io import atomic_write_bytes
     from eelenv.posture import spectral
 
     pyplot = plt()

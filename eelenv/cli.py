@@ -64,7 +64,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         elif name == "env":
             import json
 
-            from .figures.common import atomic_write_bytes
+            from .io import atomic_write_bytes
 
             atomic_write_bytes(out / "bench_env.json", json.dumps(rep, indent=1).encode())
     return 0

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .posture import spectral
-from .posture.model import Load
+from .posture.model import Load, check_finite
 
 __all__ = [
     "BASE_FIELDS",
@@ -60,14 +60,7 @@ DEFAULT_BASE_FILE = _DATA / "default_base.npz"
 
 def _real(value: object, name: str, *, lo: float | None = None, hi: float | None = None,
           lo_open: bool = False, allow_inf: bool = False) -> float:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+    v = check_finite(value, name, allow_inf=allow_inf)
     if lo is not None and (v < lo or (lo_open and v == lo)):
         raise ValueError(f"{name} must be {'>' if lo_open else '≥'} {lo:g}, got {value!r}")
     if hi is not None and v > hi:

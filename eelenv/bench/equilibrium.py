@@ -12,10 +12,8 @@ to read, since this machine is noisy.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -104,12 +102,10 @@ def main(quick: bool = False, out: str | None = "results/bench_equilibrium.json"
     for r in e["rows"]:
         print(f"  {r['n']!s:<24}{1e3 * r['time']:12.3f}{r['error']:12.1e}")
     if out:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(report, indent=1, default=str))
-        tmp.replace(path)
-        print(f"\nwrote {path}")
+        from ..io import atomic_write_json
+
+        atomic_write_json(out, report)
+        print(f"\nwrote {out}")
     return report
 
 

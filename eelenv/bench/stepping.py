@@ -18,9 +18,7 @@ against n = 64.
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -186,12 +184,10 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
     for r in rep["resolution"]:
         print(f"  n {r['n']:3d}  {1e3 * r['build_time']:9.3f} ms  error {r['error']:.2e}")
     if out:
-        path = Path(out)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(rep, indent=1, default=float))
-        tmp.replace(path)
-        print(f"\nwrote {path}")
+        from ..io import atomic_write_json
+
+        atomic_write_json(out, rep)
+        print(f"\nwrote {out}")
     return rep
 
 
