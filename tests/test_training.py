@@ -376,3 +376,17 @@ def test_shipped_policy_beats_the_proprioceptive_law_on_held_out_seeds():
     # The default base posture is linearly unstable: PPO must keep it.
     assert ppo.survival > prop.survival
     assert ppo.survival >= 0.5, ppo.survival
+
+
+@pytest.mark.slow
+def test_rl_zoo3_trains_with_the_shipped_yaml(tmp_path):
+    """RL Zoo's own train script, our YAML (runs only where rl_zoo3 is installed)."""
+    pytest.importorskip("rl_zoo3")
+    yml = Path(__file__).resolve().parents[1] / "training" / "hyperparams" / "ppo.yml"
+    out = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "GardenEel-v0",
+         "--gym-packages", "eelenv", "-conf", str(yml), "-n", "2048", "--eval-freq", "-1",
+         "-f", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    cfg = next(tmp_path.glob("ppo/GardenEel-v0_*/GardenEel-v0/config.yml")).read_text()
+    assert "log_std_init" in cfg  # our hyperparameters, not the Zoo's defaults
