@@ -156,3 +156,26 @@ def test_sb3_trains_on_the_adapter():
             break
     else:
         raise AssertionError("no episode ended in 25 steps of a 20-step horizon")
+
+
+def test_reset_options_match_the_single_env():
+    from eelenv.envs.garden_eel import GardenEelEnv
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    venv = GardenEelVectorEnv(num_envs=3, flow_amplitude=0.05)
+    n = venv.task.n
+    kick = 0.1 * np.sin(0.5 * np.pi * np.arange(1, n + 1) / n)
+    obs_v, _ = venv.reset(seed=[7, 8, 9], options={"dtheta": kick, "flow": 0.02})
+    env = GardenEelEnv(flow_amplitude=0.05)
+    obs_s, _ = env.reset(seed=8, options={"dtheta": kick, "flow": 0.02})
+    assert np.allclose(obs_v[1], obs_s, atol=1e-6)
+    a = np.full((3, venv.task.k), 1e-3, dtype=np.float32)  # small: no episode ends
+    for _ in range(5):
+        obs_v, _, term_v, _, _ = venv.step(a)
+        obs_s, _, term_s, _, _ = env.step(a[1])
+        assert not term_v[1] and not term_s
+    assert np.allclose(obs_v[1], obs_s, atol=1e-5)
+    with pytest.raises(ValueError, match="dtheta"):
+        venv.reset(options={"dtheta": np.zeros(n + 1)})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        venv.reset(options={"kick": 1.0})

@@ -157,7 +157,40 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._episode += np.uint64(1)
         self._start(self._rows)
         self._done[:] = False
+        if options:
+            self._override_start(options)
         return self._observe(slice(None)), {}
+
+    def _override_start(self, options: dict[str, Any]) -> None:
+        """``options``: ``"dtheta"`` (δθ on σ_1 … σ_n, shape (n,) or (num_envs, n)) and
+        ``"flow"`` (v/v₀ − 1, scalar or (num_envs,)) replace the random start, as
+        ``reset(options=...)`` of the single env does. Later autoresets are random."""
+        t, N = self.task, self.num_envs
+        unknown = set(options) - {"dtheta", "flow"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
+                             "expected 'dtheta' and/or 'flow'")
+        if "dtheta" in options:
+            x = np.asarray(options["dtheta"], dtype=float)
+            try:
+                x = np.broadcast_to(x, (N, t.n))
+            except ValueError:
+                raise ValueError(f"options['dtheta'] must have shape ({t.n},) or "
+                                 f"({N}, {t.n}), got {x.shape}") from None
+            if not np.isfinite(x).all():
+                raise ValueError("options['dtheta'] must be finite")
+            self._W[:t.n, :] = x.T
+            self._Y[:t.n, :] = x.T
+        if "flow" in options:
+            xi = np.asarray(options["flow"], dtype=float)
+            try:
+                xi = np.broadcast_to(xi, (N,))
+            except ValueError:
+                raise ValueError(f"options['flow'] must be a scalar or have shape ({N},), "
+                                 f"got {xi.shape}") from None
+            if not np.isfinite(xi).all():
+                raise ValueError("options['flow'] must be finite")
+            self._xi[:] = xi
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
