@@ -143,7 +143,7 @@ class Proprioceptive(Controller):
     def closed_loop(self) -> Array:
         m = linear_model(self.task)
         Cc = m.C[self._curv]
-        return m.E + m.B @ np.clip(self.G, -np.inf, np.inf) @ Cc
+        return m.E + m.B @ self.G @ Cc
 
 
 class Observer:
@@ -406,9 +406,7 @@ class QuasiStaticExpert(Controller):
         kw = dict(target_angle=sc.target_angle, alpha=sc.alpha, eps=sc.eps,
                   curvature_bound=sc.curvature_bound, moment_bound=sc.moment_bound,
                   control_bound=sc.control_bound)
-        from eelenv.scene import optimal_on_branch
-
-        ref = optimal_on_branch(sc.drag, sc.branch, buoyancy=sc.buoyancy, **kw)
+        ref = optimal(sc.drag, sc.buoyancy, guess=sc.branch, **kw)
         if not ref.success or ref.branch != sc.branch:
             raise RuntimeError(f"optimal base solve failed on the {sc.branch} branch: "
                                f"{ref.message}")

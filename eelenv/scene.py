@@ -303,28 +303,6 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "eelenv"
 
 
-def optimal_on_branch(drag: float, branch: str, **kw: Any) -> Any:
-    """The optimal posture at ``drag`` on the named branch (imports casadi).
-
-    A cold solve from the branch's guess is tried first; if it fails or lands on
-    the other branch, the branch is followed by warm-started continuation in Λ_D
-    from where it is known to persist (forward: up from Λ_D = 5; reclining: down
-    from Λ_D = 400, SPEC §2.3). The result may still be a failure or on the wrong
-    branch: callers check ``success`` and ``branch``.
-    """
-    from .posture.control import optimal, optimal_sweep
-
-    posture = optimal(drag, guess=branch, **kw)
-    if posture.success and posture.branch == branch:
-        return posture
-    anchor = 5.0 if branch == "forward" else max(400.0, drag)
-    ladder = [float(v) for v in np.geomspace(anchor, max(drag, 1e-3), 16)]
-    line = optimal_sweep("drag", ladder, guess=branch, **kw)
-    if line and line[-1].success and line[-1].branch == branch:
-        return line[-1]
-    return posture
-
-
 def solve_base_posture(scene: Scene) -> tuple[BasePosture, Any]:
     """Solve the base posture of ``scene`` (no cache). Returns (base, Posture).
 
@@ -336,7 +314,9 @@ def solve_base_posture(scene: Scene) -> tuple[BasePosture, Any]:
         kw = dict(buoyancy=scene.buoyancy, target_angle=scene.target_angle,
                   alpha=scene.alpha, eps=scene.eps, curvature_bound=scene.curvature_bound,
                   moment_bound=scene.moment_bound, control_bound=scene.control_bound)
-        posture = optimal_on_branch(scene.drag, scene.branch, **kw)
+        from .posture.control import optimal  # imports casadi; lands on the named branch
+
+        posture = optimal(scene.drag, guess=scene.branch, **kw)
         if posture.success and posture.branch != scene.branch:
             raise RuntimeError(f"the optimal solve from a {scene.branch} guess landed on the "
                                f"{posture.branch} branch at drag={scene.drag!r}")

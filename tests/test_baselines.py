@@ -150,12 +150,11 @@ def test_any_callable_can_be_scored(stable_scene):
     assert s.cost_rate == pytest.approx(p.cost_rate, rel=1e-12)
 
 
-def test_named_branch_is_followed_when_a_cold_guess_lands_elsewhere():
+def test_named_guess_lands_on_its_branch_across_drag():
+    """Regression: a cold forward guess once landed reclining at Λ_D = 250."""
     from eelenv.posture.control import optimal
-    from eelenv.scene import optimal_on_branch
 
-    cold = optimal(250.0, guess="forward")
-    p = optimal_on_branch(250.0, "forward")
-    assert p.success and p.branch == "forward"
-    if cold.branch != "forward":  # the case that motivated the fallback
-        assert p.cost < cold.cost
+    for drag in (60.0, 250.0, 400.0):
+        for branch in ("forward", "reclining"):
+            p = optimal(drag, guess=branch)
+            assert p.success and p.branch == branch, (drag, branch, p.message)
