@@ -12,8 +12,6 @@ to read, since this machine is noisy.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -21,16 +19,7 @@ import numpy as np
 from ..posture import passive, spectral, stability
 from ..posture.model import Load
 from ..posture.stability import _raw_spectrum
-
-
-def _timeit(fn: Callable[[], Any], repeats: int) -> tuple[float, Any]:
-    out = fn()  # warm-up (and the value)
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), out
+from .common import median_time, write_report
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -44,15 +33,16 @@ def run(quick: bool = False) -> dict[str, Any]:
         ref_gap = float(np.abs(chk.at(s_eval).theta - th_ref).max())
         rows = []
         for n in (12, 16, 20, 24, 32, 48, 64):
-            t, p = _timeit(lambda n=n, drag=drag: passive(drag, n=n), rep)
+            t, p = median_time(lambda n=n, drag=drag: passive(drag, n=n), rep)
             err = float(np.abs(p.at(s_eval).theta - th_ref).max()) if p.success else np.nan
             rows.append({"method": "spectral", "setting": n, "time": t, "error": err})
-        t, p = _timeit(lambda drag=drag: passive(drag), rep)
+        t, p = median_time(lambda drag=drag: passive(drag), rep)
         rows.append({"method": "spectral-auto", "setting": p.extra["n"], "time": t,
                      "error": float(np.abs(p.at(s_eval).theta - th_ref).max())})
         for tol in (1e-4, 1e-6, 1e-8, 1e-10):
-            t, p = _timeit(lambda tol=tol, drag=drag: passive(drag, method="solve_bvp", tol=tol),
-                           max(1, rep // 3))
+            t, p = median_time(
+                lambda tol=tol, drag=drag: passive(drag, method="solve_bvp", tol=tol),
+                max(1, rep // 3))
             err = float(np.abs(p.at(s_eval).theta - th_ref).max()) if p.success else np.nan
             rows.append({"method": "solve_bvp", "setting": tol, "time": t, "error": err})
         report["equilibrium"][str(drag)] = {"rows": rows, "reference_gap": ref_gap}
@@ -63,9 +53,9 @@ def run(quick: bool = False) -> dict[str, Any]:
     erows = []
     for n in (8, 12, 16, 24, 32, 48, 64, 96):
         th = p.at(spectral.nodes(n)).theta
-        t, (lam, _) = _timeit(lambda n=n, th=th: _raw_spectrum(th, load, n, False), rep)
+        t, (lam, _) = median_time(lambda n=n, th=th: _raw_spectrum(th, load, n, False), rep)
         erows.append({"n": n, "time": t, "error": float(abs(lam[0] - lam_ref) / abs(lam_ref))})
-    t, sp = _timeit(lambda: stability(p, count=5, modes=False), rep)
+    t, sp = median_time(lambda: stability(p, count=5, modes=False), rep)
     erows.append({"n": f"stability() auto -> {sp.n}", "time": t, "error": 0.0})
     report["eigenvalue"] = {"leading": [lam_ref.real, lam_ref.imag], "rows": erows}
     return report
@@ -101,11 +91,7 @@ def main(quick: bool = False, out: str | None = "results/bench_equilibrium.json"
     print(f"  {'n':<24}{'time [ms]':>12}{'rel. error':>12}")
     for r in e["rows"]:
         print(f"  {r['n']!s:<24}{1e3 * r['time']:12.3f}{r['error']:12.1e}")
-    if out:
-        from ..io import atomic_write_json
-
-        atomic_write_json(out, report)
-        print(f"\nwrote {out}")
+    write_report(out, report)
     return report
 
 

@@ -18,7 +18,6 @@ against n = 64.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -28,6 +27,7 @@ from ..dynamics.nonlinear import nonlinear_propagator
 from ..posture import spectral
 from ..posture.model import Load, linearised_system
 from ..scene import Scene, base_posture
+from .common import median_time, write_report
 
 T_END = 0.05
 
@@ -87,16 +87,6 @@ def _theta_scheme(st: dict[str, Any], dt: float, steps: int, theta: float) -> np
     return phi - Q1 @ st["dM"]
 
 
-def _time(fn: Any, repeats: int = 3) -> tuple[float, Any]:
-    out = fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), out
-
-
 def _order(dts: list[float], errs: list[float]) -> float:
     d, e = np.asarray(dts), np.asarray(errs)
     ok = np.isfinite(e) & (e > 1e-14) & (e < 1)
@@ -112,7 +102,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     ladder = [T_END / k for k in (1, 10, 100, 1000)] + ([] if quick else [T_END / 10000])
     rows = []
     props = {dt: linear_propagator(st["theta0"], st["load"], dt) for dt in ladder}
-    rep["exact_build_time"] = _time(lambda: linear_propagator(st["theta0"], st["load"],
+    rep["exact_build_time"] = median_time(lambda: linear_propagator(st["theta0"], st["load"],
                                                               ladder[1]), 3)[0]
     for name, fn in (("exact ZOH", lambda dt, k: _exact(st, dt, k, props[dt])),
                      ("Crank-Nicolson", lambda dt, k: _theta_scheme(st, dt, k, 0.5)),
@@ -121,7 +111,7 @@ def run(quick: bool = False) -> dict[str, Any]:
         errs = []
         for dt in ladder:
             k = int(round(T_END / dt))
-            t, x = _time(lambda dt=dt, k=k, fn=fn: fn(dt, k), 1 if k > 1000 else 3)
+            t, x = median_time(lambda dt=dt, k=k, fn=fn: fn(dt, k), 1 if k > 1000 else 3)
             err = float(np.abs(x - ref).max()) if np.all(np.isfinite(x)) else float("inf")
             errs.append(err)
             rows.append({"scheme": name, "dt": dt, "steps": k, "time": t, "error": err})
@@ -143,7 +133,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     nrows = []
     subs = [1, 2, 4, 8, 16, 32] + ([] if quick else [64])
     for sub in subs:
-        t, x = _time(lambda sub=sub: nl(sub), 3)
+        t, x = median_time(lambda sub=sub: nl(sub), 3)
         nrows.append({"substeps": sub, "h": dt / sub, "time": t,
                       "error": float(np.abs(x - nref).max())})
     rep["nonlinear"] = nrows
@@ -158,7 +148,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     rrows = []
     for n in (8, 12, 16, 24, 32, 48):
         stn = _setup(n)
-        t, x = _time(lambda stn=stn: _exact(stn, T_END, 1), 3)
+        t, x = median_time(lambda stn=stn: _exact(stn, T_END, 1), 3)
         e = spectral.interpolate(np.concatenate([[0.0], x]), s_eval)
         rrows.append({"n": n, "build_time": t, "error": float(np.abs(e - xf_eval).max())})
     rep["resolution"] = rrows
@@ -183,11 +173,7 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
     print("\nResolution of the exact propagator (build + one step) vs n = 64:")
     for r in rep["resolution"]:
         print(f"  n {r['n']:3d}  {1e3 * r['build_time']:9.3f} ms  error {r['error']:.2e}")
-    if out:
-        from ..io import atomic_write_json
-
-        atomic_write_json(out, rep)
-        print(f"\nwrote {out}")
+    write_report(out, rep)
     return rep
 
 

@@ -30,6 +30,11 @@ def _run(name: str, quick: bool) -> dict[str, Any]:
     return experiments.run(name, quick=quick, progress=False)[name]
 
 
+def _solved(points: list[dict]) -> list[dict]:
+    """The successful points of a line, in increasing parameter value."""
+    return sorted([p for p in points if p.get("success")], key=lambda p: p["value"])
+
+
 def _pick(points: list[dict], k: int) -> list[dict]:
     main = [p for p in points if p.get("success") and "x" in p and not p.get("refine")]
     if not main:
@@ -84,8 +89,7 @@ def fig3(quick: bool) -> tuple[Any, dict]:
     ax[1, 1].set_xlabel("σ")
     for pts, style, lab in ((up, "C0.-", "upward (from forward)"),
                             (down, "C3.-", "downward (from reclining)")):
-        ok = [p for p in pts if p.get("success")]
-        ok.sort(key=lambda p: p["value"])
+        ok = _solved(pts)
         v = [p["value"] for p in ok]
         ax[0, 2].semilogy(v, [p["cost"] for p in ok], style, ms=3, label=lab)
         ax[1, 2].plot(v, [p.get("abscissa", np.nan) for p in ok], style, ms=3, label=lab)
@@ -128,7 +132,7 @@ def alpha_sweep(quick: bool) -> tuple[Any, dict]:
     pyplot = plt()
     fig, (a1, a2) = pyplot.subplots(1, 2, figsize=(10, 3.8))
     for key, pts in al["points"].items():
-        ok = sorted([p for p in pts if p.get("success")], key=lambda p: p["value"])
+        ok = _solved(pts)
         v = [p["value"] for p in ok]
         a1.loglog(v, [p["cost"] for p in ok], ".-", ms=3, label=f"J ({key})")
         a1.loglog(v, [p["running_cost"] for p in ok], "--", lw=0.8, label=f"J_R ({key})")
@@ -151,7 +155,7 @@ def buoyancy_sweep(quick: bool) -> tuple[Any, dict]:
     pyplot = plt()
     fig, ax = pyplot.subplots(figsize=(5.5, 3.8))
     for key, pts in bu["points"].items():
-        ok = sorted([p for p in pts if p.get("success")], key=lambda p: p["value"])
+        ok = _solved(pts)
         ax.plot([p["value"] for p in ok], [p["cost"] for p in ok], ".-", ms=3, label=key)
     for c in bu.get("crossovers", []):
         loc = c.get("location") if isinstance(c, dict) else None
@@ -170,7 +174,7 @@ def moment_bound_sweep(quick: bool) -> tuple[Any, dict]:
     pyplot = plt()
     fig, (a1, a2) = pyplot.subplots(1, 2, figsize=(10, 3.8))
     for key, pts in mb["points"].items():
-        ok = sorted([p for p in pts if p.get("success")], key=lambda p: p["value"])
+        ok = _solved(pts)
         v = [p["value"] for p in ok]
         a1.plot(v, [p["cost"] for p in ok], ".-", ms=3, label=key)
         a2.plot(v, [p["max_kappa"] for p in ok], ".-", ms=3, label=key)

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from . import spectral
 from .equilibrium import DEFAULT_TOL, _newton, _Problem, _problem_for, passive, proprioceptive
-from .model import Load, check_finite
+from .model import Load, check_finite, integral_operators
 from .result import Posture
 
 __all__ = ["Branch", "continuation"]
@@ -333,7 +333,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
     lo, hi = min(a, stop), max(a, stop)
 
     def metric(pr: _Problem) -> Array:
-        A = _operators_theta(pr)
+        A = integral_operators(pr.n, pr.tip)[0]
         w = spectral.quadrature_weights(pr.n)
         m = pr.size
         W = np.zeros((m + 1, m + 1))
@@ -439,8 +439,3 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
             h = min(1.5 * h, h_max)
     branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
 
-
-def _operators_theta(problem: _Problem) -> Array:
-    from .model import integral_operators
-
-    return integral_operators(problem.n, problem.tip)[0]
