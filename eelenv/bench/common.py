@@ -1,0 +1,29 @@
+"""Shared by the benchmarks: median wall time and writing the report."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..io import atomic_write_json
+
+
+def median_time(fn: Callable[[], Any], repeats: int = 3) -> tuple[float, Any]:
+    """(median seconds over ``repeats`` calls after one warm-up call, its value)."""
+    out = fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)), out
+
+
+def write_report(out: str | None, report: Any) -> None:
+    """Write ``report`` as JSON atomically (``out`` None: nothing) and say where."""
+    if out:
+        atomic_write_json(out, report)
+        print(f"\nwrote {out}")
