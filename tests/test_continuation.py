@@ -15,7 +15,8 @@ def test_passive_reaches_large_drag_from_zero():
     assert np.abs(b[-1].at(direct.sigma).theta - direct.theta).max() < 1e-9
     # The shape never jumps: successive head angles move by less than the cap.
     assert np.abs(np.diff(b.table()["head_angle"])).max() < 0.2 + 1e-12
-    assert set(b.labels) == {"reclining"} or b.labels[0] == "forward"
+    # A passive filament bends downstream: every loaded point reclines (x(1) > 0).
+    assert all(p.head_x > 0 for p in b.postures[1:])
 
 
 def test_downward_sweep_and_buoyancy_parameter():
