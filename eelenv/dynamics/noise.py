@@ -8,7 +8,8 @@ mixer of 64-bit integers. A copy seeded with s draws exactly what a single
 environment seeded with s draws, whatever the batch size, and regenerating a
 stream never depends on what other copies did.
 
-Normals come from pairs of uniforms by the Box–Muller transform.
+Normals come from pairs of uniforms by the Box–Muller transform, with as few
+array passes and temporaries as possible: a batched env draws them every step.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ _EPISODE = np.uint64(0xD6E8FEB86659FD93)
 _DOMAIN = np.uint64(0xA0761D6478BD642F)
 _S30, _S27, _S31, _S32 = (np.uint64(k) for k in (30, 27, 31, 32))
 _LOW = np.uint64(0xFFFFFFFF)
+_ANGLE = np.float32(2.0 * np.pi * 2.0**-32)
 
 
 def mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
@@ -41,6 +43,29 @@ def key_from_seed(seed: int | NDArray[np.integer]) -> NDArray[np.uint64]:
     return mix64(np.atleast_1d(s) * _GOLDEN + _GOLDEN)
 
 
+def _mix_inplace(z: NDArray[np.uint64], tmp: NDArray[np.uint64]) -> None:
+    """:func:`mix64` in place (``tmp`` is scratch of the same shape): no temporaries."""
+    np.right_shift(z, _S30, out=tmp)
+    z ^= tmp
+    z *= _M1
+    np.right_shift(z, _S27, out=tmp)
+    z ^= tmp
+    z *= _M2
+    np.right_shift(z, _S31, out=tmp)
+    z ^= tmp
+
+
+_STEPS: dict[int, NDArray[np.uint64]] = {}
+
+
+def _golden_steps(pairs: int) -> NDArray[np.uint64]:
+    """0, γ, 2γ, … (pairs entries), cached: the SplitMix64 counter increments."""
+    s = _STEPS.get(pairs)
+    if s is None:
+        s = _STEPS[pairs] = np.arange(pairs, dtype=np.uint64) * _GOLDEN
+    return s
+
+
 def normals(key: NDArray[np.uint64], episode: NDArray[np.uint64], domain: int,
             start: NDArray[np.int64] | int, count: int) -> NDArray[np.float64]:
     """Standard normals, shape (len(key), count): entries start … start + count − 1
@@ -48,18 +73,33 @@ def normals(key: NDArray[np.uint64], episode: NDArray[np.uint64], domain: int,
 
     The stream is SplitMix64 seeded with mix(key ⊕ mix(episode, domain)): pair p
     is mix(seed + (p + 1)·γ), whose two 32-bit halves give entries 2p and 2p + 1
-    by Box–Muller (r cos, r sin; resolution 2⁻³², so |z| ≤ 6.7).
+    by Box–Muller: r = √(−2 ln u₁) from the high half (resolution 2⁻³², so
+    |z| ≤ 6.7) and the angle 2πu₂ from the low half, whose cosine and sine are
+    taken in single precision (the float64 ones cost 7× more; the normals are
+    then accurate to about 1e-7 relative, far below what a noise source needs).
+    The numbers depend only on (key, episode, domain, index), never on the
+    batch or on how a stream is split into calls.
     """
     key = np.asarray(key, dtype=np.uint64)
     tag = np.asarray(episode, dtype=np.uint64) * _EPISODE + np.uint64(domain) * _DOMAIN
     seed = mix64(key ^ mix64(tag))
     start = np.broadcast_to(np.asarray(start, dtype=np.int64), key.shape)
-    offset = start % 2
+    offset = start & 1
     pairs = (count + 2) // 2
-    p = (start // 2).astype(np.uint64)[:, None] + np.arange(1, pairs + 1, dtype=np.uint64)
-    z = mix64(seed[:, None] + p * _GOLDEN)
-    r = np.sqrt(-2.0 * np.log(((z >> _S32).astype(np.float64) + 0.5) * 2.0**-32))
-    angle = (z & _LOW).astype(np.float64) * (2.0 * np.pi * 2.0**-32)
+    seed += ((start >> 1).astype(np.uint64) + np.uint64(1)) * _GOLDEN
+    z = seed[:, None] + _golden_steps(pairs)
+    tmp = np.empty_like(z)
+    _mix_inplace(z, tmp)
+    np.right_shift(z, _S32, out=tmp)
+    r = tmp.astype(np.float64)
+    r += 0.5
+    r *= 2.0**-32
+    np.log(r, out=r)
+    r *= -2.0
+    np.sqrt(r, out=r)
+    z &= _LOW
+    angle = z.astype(np.float32)
+    angle *= _ANGLE
     out = np.empty((key.shape[0], 2 * pairs))
     np.multiply(r, np.cos(angle), out=out[:, 0::2])
     np.multiply(r, np.sin(angle), out=out[:, 1::2])

@@ -36,7 +36,7 @@ from . import noise
 from .linear import linear_propagator
 from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
 
-__all__ = ["CHUNK", "OBS_BOUND", "TaskDynamics", "actuator_shapes", "build_task"]
+__all__ = ["CHUNK", "OBS_BOUND", "SingleLayout", "TaskDynamics", "actuator_shapes", "build_task"]
 
 Array = NDArray[np.float64]
 
@@ -220,6 +220,18 @@ class TaskDynamics:
         assert self.step_matrix_T is not None
         return np.ascontiguousarray(self.step_matrix_T.T)
 
+    @cached_property
+    def single_layout(self) -> SingleLayout:
+        """The rows of the batched ``Y`` rearranged for one copy (see :class:`SingleLayout`)."""
+        n, k, p = self.n, self.k, self.obs_dim
+        M = (self.step_matrix_T if self.step_matrix_T is not None else self.readout_T).T
+        obs = M[2 * n:2 * n + p]
+        rows = np.vstack([M[n:2 * n], M[:n], np.zeros((k + 2, M.shape[1])), obs, -obs,
+                          M[2 * n + p:]])
+        return SingleLayout(matrix=np.ascontiguousarray(rows), n=n, k=k, obs_dim=p,
+                            linear=self.step_matrix_T is not None)
+
+
     # -- randomness -----------------------------------------------------------------
     def initial(self, key: Array, episode: Array) -> tuple[Array, Array, Array]:
         """Start of an episode for copies (key, episode).
@@ -240,10 +252,56 @@ class TaskDynamics:
         x *= np.where(peak > limit, limit / np.maximum(peak, 1e-300), 1.0)[:, None]
         return x, self.scene.flow_amplitude * z[:, 0], z[:, j:j + CHUNK]
 
-    def flow_noise(self, key: Array, episode: Array, start: Array | int) -> Array:
-        """Flow normals of steps start … start + CHUNK − 1, shape (N, CHUNK)."""
+    def flow_noise(self, key: Array, episode: Array, start: Array | int,
+                   count: int = CHUNK) -> Array:
+        """Flow normals of steps start … start + count − 1, shape (N, count)."""
         j = self.init_shapes.shape[0] + 1
-        return noise.normals(key, episode, 0, np.asarray(start) + j, CHUNK)
+        return noise.normals(key, episode, 0, np.asarray(start) + j, count)
+
+
+@dataclass(frozen=True, eq=False)
+class SingleLayout:
+    """One copy's step as ``Y = matrix @ W`` with the rows ordered so that every read
+    of the step is one contiguous view of ``Y``::
+
+        Y = [−δθ₊ (n) | δθ₊ (n) | a, d, f slots (k + 2, zero rows) |
+             obs (p) | −obs (p) | H a (k) | g·a (1) | s·δθ₊ (1)]
+
+    The next step's input ``W = [δθ₊, a, d, f]`` is the view ``Y[n:2n + k + 2]``
+    (the single env writes a, d, f into the zero slots and alternates two
+    buffers), ``max|δθ₊|`` is one ``argmax`` over ``Y[:2n]`` and ``max|obs|`` one
+    over the ±obs rows. Linear mode: ``matrix`` is the whole step (propagator and
+    read-out); nonlinear mode: only the read-out, applied to ``[δθ₊, a, d, f]``.
+    """
+
+    matrix: Array
+    n: int
+    k: int
+    obs_dim: int
+    linear: bool
+
+    @property
+    def rows(self) -> int:
+        return self.matrix.shape[0]
+
+    @property
+    def w_slice(self) -> slice:
+        return slice(self.n, 2 * self.n + self.k + 2)
+
+    @property
+    def obs_slice(self) -> slice:
+        s = 2 * self.n + self.k + 2
+        return slice(s, s + self.obs_dim)
+
+    @property
+    def obs_pm_slice(self) -> slice:
+        s = 2 * self.n + self.k + 2
+        return slice(s, s + 2 * self.obs_dim)
+
+    @property
+    def tail_slice(self) -> slice:
+        """[H a (k), g·a, s·δθ₊]."""
+        return slice(2 * self.n + self.k + 2 + 2 * self.obs_dim, self.rows)
 
 
 def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -18,6 +19,27 @@ __all__ = ["GardenEelEnv", "make_scene"]
 
 # The clip ufunc itself: np.clip's Python wrapper costs more than the whole product.
 _clip = getattr(getattr(np, "_core", None), "umath", np).clip
+_copyto = np.copyto
+_dot = np.dot
+_mul = operator.mul
+#: Largest number of episode starts drawn at once (see GardenEelEnv._draw_block).
+_MAX_BLOCK = 64
+
+
+class _StartBlock(NamedTuple):
+    """Start states of episodes first … first + len − 1 of one seed."""
+
+    first: int
+    x0: np.ndarray
+    xi0: list[float]
+    flow: list[list[float]]
+    obs: np.ndarray
+    dev: list[float]
+
+
+def _check_finite_action(al: list[float], a: np.ndarray) -> None:
+    if not all(map(math.isfinite, al)):
+        raise ValueError(f"action must be finite (no NaN or inf), got {a!r}")
 _SCENE_FIELDS = frozenset(f.name for f in fields(Scene))
 
 
@@ -133,27 +155,69 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self.scene = make_scene(scene, **kwargs)
         self.render_mode = render_mode
         self.task: TaskDynamics = build_task(self.scene)
-        t = self.task
+        t, sc = self.task, self.scene
         n, k = t.n, t.k
         self.action_space = spaces.Box(-1.0, 1.0, (k,), np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (t.obs_dim,), np.float32)
-        self._W = np.zeros(t.w_size)
-        self._Wx, self._Wa = self._W[:n], self._W[n:n + k]
-        self._Y = np.zeros(t.readout_T.shape[1])
-        # Linear mode: Y = T W with T row-major (a matrix-vector product).
-        self._T = (np.ascontiguousarray(t.step_matrix_T.T)
-                   if t.step_matrix_T is not None else None)
+        # Two buffers in the single-copy layout (TaskDynamics.single_layout): each
+        # step reads W from one and writes Y into the other, so nothing is copied.
+        lay = t.single_layout
+        self._M = lay.matrix
+        self._bufs = [self._views(np.zeros(lay.rows), lay) for _ in range(2)]
+        self._cur = 0
         self._shape = (k,)
-        self._dev = slice(0, 2 * n)
-        self._ga, self._ha, self._obs = t.ga_index, t.ha_slice, t.obs_slice
-        self._drag = t.drag_index
+        self._obs_rows = np.ascontiguousarray(t.readout_T[:n, t.obs_slice].T)
+        # Constants of the step, unpacked at once there.
+        self._const = (n, k, t.cost_moment0, t.head0, sc.angle_weight, 1.0 / t.cost_ref,
+                       sc.reward_clip, sc.max_deviation, sc.horizon, t.ou_decay,
+                       t.ou_kick, t.flow_scale, sc.drag, t.drag0, sc.target_angle)
         self._key: np.ndarray | None = None
         self._episode = 0
+        self._block: _StartBlock | None = None
+        self._block_size = 1
         self._t = 0
         self._xi = 0.0
-        self._noise: list[float] = []
+        self._flow: list[float] = []
+        self._flow_start = 0
+        self._flow_end = 0
         self._renderer: Any = None
         self._last_flow = 1.0
+
+    @staticmethod
+    def _views(Y: np.ndarray, lay: Any) -> tuple[np.ndarray, ...]:
+        """(Y, W, x, a, d-and-f, ±δθ, obs, ±obs, tail) views of one buffer."""
+        n, k = lay.n, lay.k
+        W = Y[lay.w_slice]
+        return (Y, W, W[:n], W[n:n + k], W[n + k:], Y[:2 * n], Y[lay.obs_slice],
+                Y[lay.obs_pm_slice], Y[lay.tail_slice])
+
+    # -- episode starts, drawn for several episodes at once -------------------------
+    def _draw_block(self) -> None:
+        """Start states of the next ``_block_size`` episodes in one vectorised draw
+        (the per-call cost of the counter-based normals dominates a single start).
+        The numbers depend only on (seed, episode), so blocks change nothing."""
+        t = self.task
+        size = self._block_size
+        assert self._key is not None
+        eps = np.arange(self._episode, self._episode + size, dtype=np.uint64)
+        x0, xi0, z = t.initial(np.repeat(self._key, size), eps)
+        self._block = _StartBlock(self._episode, x0, xi0.tolist(), z.tolist(),
+                                  self._observation(x0, xi0), np.abs(x0).max(axis=1).tolist())
+        self._block_size = min(2 * size, _MAX_BLOCK)
+
+    def _observation(self, x: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """Observations (rows) of shapes ``x`` (rows of δθ) and flow deviations ``xi``."""
+        obs = x @ self._obs_rows.T
+        obs[:, -1] = xi * self.task.flow_scale
+        return _clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def _next_flow(self, step: int) -> None:
+        """Flow normals from ``step`` on, in chunks that double up to 1024 steps."""
+        t = self.task
+        count = min(max(CHUNK, 2 * (self._flow_end - self._flow_start)), 1024)
+        ep = np.array([self._episode], dtype=np.uint64)
+        self._flow = t.flow_noise(self._key, ep, step, count)[0].tolist()  # type: ignore[arg-type]
+        self._flow_start, self._flow_end = step, step + count
 
     # -- Gymnasium API --------------------------------------------------------------
     def reset(self, *, seed: int | None = None,
@@ -163,89 +227,119 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         if seed is not None:
             self._key, self._episode = noise.key_from_seed(seed), 0
+            self._block, self._block_size = None, 1
         elif self._key is None:
             self._key = noise.key_from_seed(int(self.np_random.integers(2**62)))
             self._episode = 0
         else:
             self._episode += 1
-        t = self.task
-        n = t.n
-        x0, xi0, z = t.initial(self._key, np.array([self._episode], dtype=np.uint64))
-        if options and "dtheta" in options:
-            x0 = np.asarray(options["dtheta"], dtype=float).reshape(1, n)
-        if options and "flow" in options:
-            xi0 = np.array([float(options["flow"])])
-        self._noise = z[0].tolist()
+        blk = self._block
+        i = self._episode - blk.first if blk is not None else -1
+        if blk is None or not 0 <= i < len(blk.xi0):
+            self._draw_block()
+            blk, i = self._block, 0
+        assert blk is not None
         self._t = 0
-        self._xi = float(xi0[0])
-        self._W[:] = 0.0
-        self._Wx[:] = x0[0]
-        self._Y = np.zeros_like(self._Y)
-        self._Y[:n] = x0[0]
-        self._Y[n:2 * n] = -x0[0]
-        obs = (x0 @ t.readout_T[:n, t.obs_slice])[0]
-        obs[-1] = self._xi * t.flow_scale
-        obs = np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        self._flow = blk.flow[i]
+        self._flow_start, self._flow_end = 0, CHUNK
+        views = self._bufs[self._cur]
+        x = views[2]
+        if options and ("dtheta" in options or "flow" in options):
+            x0 = blk.x0[i]
+            xi = blk.xi0[i]
+            if "dtheta" in options:
+                x0 = np.asarray(options["dtheta"], dtype=float).reshape(self.task.n)
+                if not np.isfinite(x0).all():
+                    raise ValueError("options['dtheta'] must be finite")
+            if "flow" in options:
+                xi = float(options["flow"])
+                if not math.isfinite(xi):
+                    raise ValueError("options['flow'] must be finite")
+            x[:] = x0
+            self._xi = xi
+            obs = self._observation(x0[None, :], np.array([xi]))[0]
+            dev = float(np.abs(x0).max())
+        else:
+            x[:] = blk.x0[i]
+            self._xi = blk.xi0[i]
+            obs = blk.obs[i].copy()
+            dev = blk.dev[i]
         self._last_flow = 1.0 + self._xi
         if self.render_mode == "human":
             self.render()
-        return obs, {"deviation": float(np.abs(x0).max())}
+        return obs, {"deviation": dev}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        t, sc = self.task, self.scene
-        n = t.n
-        a = action if isinstance(action, np.ndarray) else np.asarray(action, dtype=np.float64)
+        a = action if type(action) is np.ndarray else np.asarray(action, dtype=np.float64)
         if a.shape != self._shape:
             raise ValueError(f"action must have shape {self._shape}, got {a.shape}")
         al = a.tolist()
-        if not math.isfinite(sum(al)):
-            raise ValueError(f"action must be finite (no NaN or inf), got {a!r}")
-        W, Wa = self._W, self._Wa
+        total = sum(al)
+        if total - total != 0.0:  # NaN or ±inf somewhere (or an overflowing sum)
+            _check_finite_action(al, a)
+        (n, k, c0, head0, w_angle, inv_ref, rclip, max_dev, horizon, decay, kick, fscale,
+         drag, drag0, target) = self._const
+        cur = self._cur
+        _, W, x, Wa, Wdf, _, _, _, _ = self._bufs[cur]
+        Y, _, _, _, _, dev_rows, obs_rows, obs_pm, tail_rows = nxt = self._bufs[1 - cur]
         if -1.0 <= min(al) and max(al) <= 1.0:
-            Wa[:] = a
+            _copyto(Wa, a)
         else:
-            Wa[:] = [min(max(v, -1.0), 1.0) for v in al]
+            al = [min(max(v, -1.0), 1.0) for v in al]
+            Wa[:] = al
         xi = self._xi
         d = xi * (2.0 + xi)
         step = self._t
-        if step and step % CHUNK == 0:
-            ep = np.array([self._episode], dtype=np.uint64)
-            self._noise = t.flow_noise(self._key, ep, step)[0].tolist()  # type: ignore[arg-type]
-        xi_new = t.ou_decay * xi + t.ou_kick * self._noise[step % CHUNK]
-        W[-2] = d
-        W[-1] = xi_new * t.flow_scale
-        Y = np.dot(self._T, W) if self._T is not None else t.advance(W)
-        cost_act = (t.cost_moment0 + 2.0 * Y.item(self._ga)
-                    + float(np.dot(Wa, Y[self._ha])))
-        head = t.head0 + Y.item(n - 1)
-        cost_angle = sc.angle_weight * head * head
+        if step >= self._flow_end:
+            self._next_flow(step)
+        xi_new = decay * xi + kick * self._flow[step - self._flow_start]
+        Wdf[0] = d
+        Wdf[1] = xi_new * fscale
+        if self.task.step_matrix_T is not None:
+            _dot(self._M, W, Y)
+        else:
+            self._nonlinear(W, nxt)
+        tail = tail_rows.tolist()
+        cost_act = c0 + 2.0 * tail[k] + sum(map(_mul, al, tail))
+        head = head0 + Y.item(2 * n - 1)
+        cost_angle = w_angle * head * head
         cost = cost_act + cost_angle
-        dev = float(np.maximum.reduce(Y[self._dev]))
+        dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
         self._t = step = step + 1
-        if dev <= sc.max_deviation and math.isfinite(cost):
+        if dev <= max_dev:
             terminated = False
-            reward = -min(cost / t.cost_ref, sc.reward_clip)
+            r = cost * inv_ref
+            reward = -(r if r < rclip else rclip)
         else:
             terminated = True
-            reward = -sc.reward_clip * (sc.horizon - step + 1)
+            reward = -rclip * (horizon - step + 1)
             if not (math.isfinite(dev) and math.isfinite(cost)):
-                Y = np.nan_to_num(Y, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-        truncated = step >= sc.horizon and not terminated
-        obs = _clip(Y[self._obs], -OBS_BOUND, OBS_BOUND).astype(np.float32)
-        self._Wx[:] = Y[:n]
-        self._Y = Y
-        self._xi = xi_new
-        self._last_flow = 1.0 + xi
-        if self._T is not None:
-            drag = sc.drag * (1.0 + d) * (t.drag0 + Y.item(self._drag))
+                np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
+        truncated = step >= horizon and not terminated
+        if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
+            obs = obs_rows.astype(np.float32)
         else:
-            drag = float(t.drag_force(Y, d))
+            obs = _clip(obs_rows, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        self._cur = 1 - cur
+        self._xi = xi_new
+        self._last_flow = flow = 1.0 + xi
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
-                "head_angle": head + sc.target_angle, "drag_force": drag,
-                "deviation": dev, "flow_speed": 1.0 + xi}
+                "head_angle": head + target, "drag_force": drag * (1.0 + d) * (drag0 + tail[-1]),
+                "deviation": dev, "flow_speed": flow}
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
+
+    def _nonlinear(self, W: np.ndarray, out: tuple[np.ndarray, ...]) -> None:
+        """Nonlinear mode: δθ₊ by the ETD2RK step, then the read-out into ``out``."""
+        t = self.task
+        n, k = t.n, t.k
+        assert t.propagator is not None
+        a = W[n:n + k]
+        x_new = t.propagator.step(W[None, :n], (t.actuators @ a)[None, :], W[n + k])[0]
+        W_new = W.copy()
+        W_new[:n] = x_new
+        _dot(self._M, W_new, out[0])
 
     # -- rendering (nothing is computed unless a render mode is set) -----------------
     def render(self) -> np.ndarray | None:
@@ -257,7 +351,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.task, self.render_mode)
-        return self._renderer.draw(self._Y[:self.task.n], self._last_flow)
+        return self._renderer.draw(self._bufs[self._cur][2].copy(), self._last_flow)
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -267,4 +361,4 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     @property
     def dtheta(self) -> np.ndarray:
         """Current δθ on σ_1 … σ_n (a copy)."""
-        return self._W[:self.task.n].copy()
+        return self._bufs[self._cur][2].copy()
