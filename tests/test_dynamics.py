@@ -111,6 +111,56 @@ def test_nonlinear_agrees_with_linear_to_second_order(passive300):
         assert b / a == pytest.approx(0.25, abs=0.02)
 
 
+def _etd2rk_reference(P, x, dM, d):
+    """ETD2RK written out from the model's F and the propagator's E, P₁, P₂ on rows,
+    with none of the stepper's folding (an independent check of its algebra)."""
+    load, Q = P.load, P.Q
+    QdM = dM @ Q.T
+    phi = np.hstack([np.zeros((x.shape[0], 1)), x]) + QdM
+
+    def h(phi):
+        dth = phi - QdM
+        theta = P.theta0 + dth
+        return (load.force(theta) - load.force(P.theta0)
+                + (load.drag * d)[:, None] * Load.dforce_dparam(theta, "drag")
+                + P.q * phi)
+
+    for _ in range(P.substeps):
+        h0 = h(phi)
+        a = phi[:, 1:] @ P.E.T + h0 @ P.P1.T
+        a = np.hstack([np.zeros((x.shape[0], 1)), a])
+        phi = a.copy()
+        phi[:, 1:] += (h(a) - h0) @ P.P2.T
+    return phi[:, 1:] - QdM[:, 1:]
+
+
+@pytest.mark.parametrize("buoyancy", [0.0, -20.0])
+def test_nonlinear_step_matches_a_plain_etd2rk(passive300, buoyancy):
+    _, theta0, load = passive300
+    load = load.replace(buoyancy=buoyancy)
+    s = spectral.nodes(N)
+    rng = np.random.default_rng(3)
+    P = nonlinear_propagator(theta0, load, DT, 3)
+    x = 0.4 * rng.standard_normal((5, 1)) * np.sin(0.5 * np.pi * s[1:])[None]
+    dM = rng.standard_normal((5, 1)) * np.exp(-((s - 0.5) ** 2) / 0.04)[None]
+    d = rng.uniform(-0.5, 0.7, 5)
+    got = P.step(x, dM, d)
+    ref = _etd2rk_reference(P, x, dM, d)
+    assert np.max(np.abs(got - ref)) < 1e-11 * max(1.0, np.max(np.abs(ref)))
+    assert np.max(np.abs(got - x)) > 1e-3  # the step really moves the shape
+
+
+def test_cos_coefficients_are_the_force():
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(-4, 4, 50)
+    for drag, buoyancy in [(0.0, 0.0), (300.0, 0.0), (12.5, -45.0), (1e4, 3.0)]:
+        load = Load(drag=drag, buoyancy=buoyancy)
+        c0, c1, c2 = load.cos_coefficients()
+        c = np.cos(theta)
+        assert np.allclose(c0 + c1 * c + c2 * c * c, load.force(theta),
+                           rtol=0, atol=1e-12 * max(1.0, drag))
+
+
 def test_nonlinear_large_kick_is_stable_and_converges(passive300):
     """A 2-rad kick: stays finite and converges in the number of sub-steps."""
     _, theta0, load = passive300

@@ -33,15 +33,17 @@ def test_make_vec_uses_the_native_entry_point():
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
 
 
-def test_copy_i_reproduces_the_single_env_seeded_s_plus_i():
+@pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
+def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
     """Per-copy seeding with autoreset (NEXT_STEP): copy i of a batch seeded s is the
     single env seeded s + i, episode after episode (same arithmetic up to BLAS
-    summation order)."""
+    summation order; the single env orders its read-out rows differently)."""
     steps = 150
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, 4, 4)).astype(np.float32)
-    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v0", num_envs=4), 100, acts)
+    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v0", num_envs=4, dynamics=dynamics),
+                                 100, acts)
     assert (T | U)[:, 2].sum() >= 2  # several episodes in the comparison
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v0", dynamics=dynamics)
     obs, _ = env.reset(seed=102)
     so, sr = [obs], []
     done = False

@@ -88,32 +88,75 @@ class NonlinearPropagator:
         """Advance δθ on σ_1 … σ_n, shape (batch, n), by one step.
 
         ``dmoment`` has shape (batch, n + 1), ``d`` = δΛ_D/Λ_D shape (batch,).
-        Internally φ is kept on all n + 1 nodes (φ(0) = 0: the matrices have a
-        zero row and column 0), so δθ = φ − QδM needs no slicing.
         """
         dtheta = np.atleast_2d(dtheta)
         dmoment = np.atleast_2d(dmoment)
         d = np.atleast_1d(np.asarray(d, dtype=float))
-        load, theta0, q, force0 = self.load, self.theta0, self.q, self.force0
-        QdM = dmoment @ self.Q.T  # QdM[:, 0] = 0
-        base = q * QdM - force0  # the parts of h that stay fixed over the step
-        flow = (load.drag * d)[:, None]
-        phi = np.zeros((dtheta.shape[0], self.n + 1))
-        phi[:, 1:] = dtheta
-        phi += QdM
-        ET, P1T, P2T = self._ET, self._P1T, self._P2T
+        out = np.empty((self.n, dtheta.shape[0]))
+        self.advance(dtheta.T, np.dot(self.Q, dmoment.T), d, out)
+        return out.T
 
-        def h(phi: Array) -> Array:
-            dth = phi - QdM
-            theta = theta0 + dth
-            return (load.force(theta) + flow * Load.dforce_dparam(theta, "drag")
-                    + q * dth + base)
+    def advance(self, x: Array, QdM: Array, d: Array, out: Array) -> None:
+        """:meth:`step` by columns, without checks: δθ ``x`` (n, N), ∫₀^σ δM
+        ``QdM`` (n + 1, N), ``d`` (N,); writes δθ₊ into ``out`` (n, N).
 
+        φ is kept on all n + 1 nodes (φ(0) = 0: the matrices have a zero row and
+        column 0). With F(θ; Λ(t)) = c₀(1 + d) + c₁ cos θ + c₂(1 + d) cos²θ
+        (:meth:`Load.cos_coefficients`) and θ = φ + (θ₀ − QδM), the remainder is
+        h(φ) = q∘φ + g(φ) + k₀ + c₀d with g(φ) = cos θ·(c₁ + c₂(1 + d) cos θ) and
+        k₀ = c₀ − F(θ₀; Λ). Its affine part is folded into the matrices, so each
+        ETD2RK stage is one matrix product written in place::
+
+            [a; r] = [[E + P₁q, P₁, P₁k₀, c₀P₁1]; [−P₂q, 0, 0, 0]] [φ; g(φ); 1; d],
+            φ₊     = [I + P₂q | I | P₂] [a; r; g(a) − g(φ)],
+
+        (P q = P diag(q)), which is a = e^{Lh}φ + P₁h(φ), φ₊ = a + P₂(h(a) − h(φ)).
+        g is five array operations.
+        """
+        m = self.n + 1
+        Z, Z2, c = self._workspace(x.shape[1])
+        _, c1, c2 = self._cos
+        shift = self._theta0_col - QdM  # θ = φ + shift
+        c2d = c2 + c2 * d  # (N,) broadcasts along the rows
+        phi, gphi = Z[:m], Z[m:2 * m]
+        Z[2 * m + 1] = d
+        ar, ga = Z2[:2 * m], Z2[2 * m:]
+        np.add(x, QdM[1:], out=phi[1:])  # phi[0] stays 0 (the matrices keep it)
+
+        def g(y: Array, res: Array) -> None:
+            np.add(y, shift, out=c)
+            np.cos(c, out=c)
+            np.multiply(c, c2d, out=res)
+            np.add(res, c1, out=res)
+            np.multiply(res, c, out=res)
+
+        S1, S2 = self._S1, self._S2
         for _ in range(self.substeps):
-            h0 = h(phi)
-            a = phi @ ET + h0 @ P1T
-            phi = a + (h(a) - h0) @ P2T
-        return phi[:, 1:] - QdM[:, 1:]
+            g(phi, gphi)
+            np.dot(S1, Z, out=ar)
+            g(ar[:m], ga)
+            np.subtract(ga, gphi, out=ga)
+            np.dot(S2, Z2, out=phi)
+        np.subtract(phi[1:], QdM[1:], out=out)
+
+    def _workspace(self, N: int) -> tuple[Array, Array, Array]:
+        """Buffers for a batch of N, kept per N: Z = [φ; g; 1; d] (φ(0) = 0),
+        Z2 = [a; r; g(a) − g(φ)] and scratch."""
+        ws = self._buffers.get(N)
+        if ws is None:
+            m = self.n + 1
+            Z = np.zeros((2 * m + 2, N))
+            Z[2 * m] = 1.0
+            ws = self._buffers[N] = (Z, np.zeros((3 * m, N)), np.empty((m, N)))
+        return ws
+
+    @cached_property
+    def _buffers(self) -> dict[int, tuple[Array, Array, Array]]:
+        return {}
+
+    @cached_property
+    def _cos(self) -> tuple[float, float, float]:
+        return self.load.cos_coefficients()
 
     def _embedded(self, M: Array, square: bool) -> Array:
         out = np.zeros((self.n + 1, self.n + 1))
@@ -121,19 +164,32 @@ class NonlinearPropagator:
             out[1:, 1:] = M
         else:
             out[1:, :] = M
-        return np.ascontiguousarray(out.T)
+        return out
 
     @cached_property
-    def _ET(self) -> Array:
-        return self._embedded(self.E, True)
+    def _S1(self) -> Array:
+        """[[E + P₁q, P₁, P₁k₀, c₀P₁1]; [−P₂q, 0, 0, 0]], embedded with zero rows and
+        columns for σ = 0."""
+        E, P1, P2 = (self._embedded(self.E, True), self._embedded(self.P1, False),
+                     self._embedded(self.P2, False))
+        q = self.q[None, :]
+        c0 = self.load.cos_coefficients()[0]
+        k0 = c0 - self.force0
+        top = np.hstack([E + P1 * q, P1, (P1 @ k0)[:, None], c0 * P1.sum(axis=1)[:, None]])
+        bottom = np.hstack([-P2 * q, np.zeros((self.n + 1, self.n + 3))])
+        return flush_tiny(np.ascontiguousarray(np.vstack([top, bottom])))
 
     @cached_property
-    def _P1T(self) -> Array:
-        return self._embedded(self.P1, False)
+    def _S2(self) -> Array:
+        """[I + P₂q | I | P₂]."""
+        eye = np.eye(self.n + 1)
+        P2 = self._embedded(self.P2, False)
+        return flush_tiny(np.ascontiguousarray(np.hstack([eye + P2 * self.q[None, :], eye, P2])))
 
     @cached_property
-    def _P2T(self) -> Array:
-        return self._embedded(self.P2, False)
+    def _theta0_col(self) -> Array:
+        return self.theta0[:, None].copy()
+
 
 
 def nonlinear_propagator(theta0: Array, load: Load, dt: float,

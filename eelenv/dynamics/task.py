@@ -200,7 +200,22 @@ class TaskDynamics:
         """
         if self.step_matrix_T is not None:
             return np.dot(self._step_rows, Wt)
-        return self.advance(Wt.T).T
+        n, k = self.n, self.k
+        assert self.propagator is not None
+        W3 = Wt.copy()
+        self.propagator.advance(Wt[:n], np.dot(self.moment_integral, Wt[n:n + k]), Wt[n + k],
+                                W3[:n])
+        return np.dot(self._readout_rows, W3)
+
+    @cached_property
+    def moment_integral(self) -> Array:
+        """∫₀^σ δM per unit action on the nodes, shape (n + 1, k) (nonlinear mode)."""
+        assert self.propagator is not None
+        return np.ascontiguousarray(self.propagator.Q @ self.actuators)
+
+    @cached_property
+    def _readout_rows(self) -> Array:
+        return np.ascontiguousarray(self.readout_T.T)
 
     def drag_force(self, Y: Array, d: Array | float) -> Array | float:
         """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step (Y by rows).

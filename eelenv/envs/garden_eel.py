@@ -20,20 +20,21 @@ __all__ = ["GardenEelEnv", "make_scene"]
 # The clip ufunc itself: np.clip's Python wrapper costs more than the whole product.
 _clip = getattr(getattr(np, "_core", None), "umath", np).clip
 _copyto = np.copyto
+_F32 = np.float32
 _dot = np.dot
 _mul = operator.mul
 #: Largest number of episode starts drawn at once (see GardenEelEnv._draw_block).
-_MAX_BLOCK = 64
+_MAX_BLOCK = 256
 
 
 class _StartBlock(NamedTuple):
     """Start states of episodes first … first + len − 1 of one seed."""
 
     first: int
-    x0: np.ndarray
+    x0: list[np.ndarray]
     xi0: list[float]
     flow: list[list[float]]
-    obs: np.ndarray
+    obs: list[np.ndarray]
     dev: list[float]
 
 
@@ -165,10 +166,19 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._M = lay.matrix
         self._bufs = [self._views(np.zeros(lay.rows), lay) for _ in range(2)]
         self._cur = 0
+        # Per parity: (W, a, [d, f]) of the buffer read, (Y, ±δθ, obs, ±obs, tail) of
+        # the one written.
+        self._io = [self._bufs[c][1:2] + self._bufs[c][3:5] + (self._bufs[1 - c][0],)
+                    + self._bufs[1 - c][5:] for c in (0, 1)]
+        self._linear = t.step_matrix_T is not None
+        if not self._linear:
+            scratch = np.zeros(t.w_size)
+            QdM = np.zeros((n + 1, 1))
+            self._nl_scratch = (scratch, scratch[:n, None], QdM, QdM[:, 0])
         self._shape = (k,)
         self._obs_rows = np.ascontiguousarray(t.readout_T[:n, t.obs_slice].T)
         # Constants of the step, unpacked at once there.
-        self._const = (n, k, t.cost_moment0, t.head0, sc.angle_weight, 1.0 / t.cost_ref,
+        self._const = (k, 2 * n - 1, t.cost_moment0, t.head0, sc.angle_weight, 1.0 / t.cost_ref,
                        sc.reward_clip, sc.max_deviation, sc.horizon, t.ou_decay,
                        t.ou_kick, t.flow_scale, sc.drag, t.drag0, sc.target_angle)
         self._key: np.ndarray | None = None
@@ -194,15 +204,17 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     # -- episode starts, drawn for several episodes at once -------------------------
     def _draw_block(self) -> None:
         """Start states of the next ``_block_size`` episodes in one vectorised draw
-        (the per-call cost of the counter-based normals dominates a single start).
+        (the per-call cost of the counter-based normals dominates a single start:
+        70 µs, against 5 µs a start drawn in a block of 256).
         The numbers depend only on (seed, episode), so blocks change nothing."""
         t = self.task
         size = self._block_size
         assert self._key is not None
         eps = np.arange(self._episode, self._episode + size, dtype=np.uint64)
         x0, xi0, z = t.initial(np.repeat(self._key, size), eps)
-        self._block = _StartBlock(self._episode, x0, xi0.tolist(), z.tolist(),
-                                  self._observation(x0, xi0), np.abs(x0).max(axis=1).tolist())
+        self._block = _StartBlock(self._episode, list(x0), xi0.tolist(), z.tolist(),
+                                  list(self._observation(x0, xi0)),
+                                  np.abs(x0).max(axis=1).tolist())
         self._block_size = min(2 * size, _MAX_BLOCK)
 
     def _observation(self, x: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -262,7 +274,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             x[:] = blk.x0[i]
             self._xi = blk.xi0[i]
-            obs = blk.obs[i].copy()
+            obs = blk.obs[i]  # a row of its own: each start is handed out once
             dev = blk.dev[i]
         self._last_flow = 1.0 + self._xi
         if self.render_mode == "human":
@@ -277,11 +289,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         total = sum(al)
         if total - total != 0.0:  # NaN or ±inf somewhere (or an overflowing sum)
             _check_finite_action(al, a)
-        (n, k, c0, head0, w_angle, inv_ref, rclip, max_dev, horizon, decay, kick, fscale,
-         drag, drag0, target) = self._const
+        (k, head_row, c0, head0, w_angle, inv_ref, rclip, max_dev, horizon, decay, kick,
+         fscale, drag, drag0, target) = self._const
         cur = self._cur
-        _, W, x, Wa, Wdf, _, _, _, _ = self._bufs[cur]
-        Y, _, _, _, _, dev_rows, obs_rows, obs_pm, tail_rows = nxt = self._bufs[1 - cur]
+        W, Wa, Wdf, Y, dev_rows, obs_rows, obs_pm, tail_rows = self._io[cur]
         if -1.0 <= min(al) and max(al) <= 1.0:
             _copyto(Wa, a)
         else:
@@ -295,13 +306,13 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         xi_new = decay * xi + kick * self._flow[step - self._flow_start]
         Wdf[0] = d
         Wdf[1] = xi_new * fscale
-        if self.task.step_matrix_T is not None:
+        if self._linear:
             _dot(self._M, W, Y)
         else:
-            self._nonlinear(W, nxt)
+            self._nonlinear(W, Y)
         tail = tail_rows.tolist()
         cost_act = c0 + 2.0 * tail[k] + sum(map(_mul, al, tail))
-        head = head0 + Y.item(2 * n - 1)
+        head = head0 + Y.item(head_row)
         cost_angle = w_angle * head * head
         cost = cost_act + cost_angle
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
@@ -317,7 +328,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
                 np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
         truncated = step >= horizon and not terminated
         if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
-            obs = obs_rows.astype(np.float32)
+            obs = obs_rows.astype(_F32)
         else:
             obs = _clip(obs_rows, -OBS_BOUND, OBS_BOUND).astype(np.float32)
         self._cur = 1 - cur
@@ -330,16 +341,16 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, reward, terminated, truncated, info
 
-    def _nonlinear(self, W: np.ndarray, out: tuple[np.ndarray, ...]) -> None:
-        """Nonlinear mode: δθ₊ by the ETD2RK step, then the read-out into ``out``."""
+    def _nonlinear(self, W: np.ndarray, Y: np.ndarray) -> None:
+        """Nonlinear mode: δθ₊ by the ETD2RK step into a scratch [δθ₊, a, d, f],
+        then its read-out into ``Y``."""
         t = self.task
-        n, k = t.n, t.k
-        assert t.propagator is not None
-        a = W[n:n + k]
-        x_new = t.propagator.step(W[None, :n], (t.actuators @ a)[None, :], W[n + k])[0]
-        W_new = W.copy()
-        W_new[:n] = x_new
-        _dot(self._M, W_new, out[0])
+        n = t.n
+        scratch, x_new, QdM, QdM_flat = self._nl_scratch
+        scratch[n:] = W[n:]
+        _dot(t.moment_integral, W[n:n + t.k], QdM_flat)
+        t.propagator.advance(W[:n, None], QdM, scratch[n + t.k:n + t.k + 1], x_new)  # type: ignore[union-attr]
+        _dot(self._M, scratch, Y)
 
     # -- rendering (nothing is computed unless a render mode is set) -----------------
     def render(self) -> np.ndarray | None:

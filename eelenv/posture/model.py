@@ -88,6 +88,14 @@ class Load:
         s = xp.sin(theta)
         return self.buoyancy * xp.cos(theta) - self.drag * s * s
 
+    def cos_coefficients(self) -> tuple[float, float, float]:
+        """(c₀, c₁, c₂) with F(θ) = c₀ + c₁ cos θ + c₂ cos²θ (sin²θ = 1 − cos²θ).
+
+        The same F with one transcendental instead of two, for the time steppers
+        that evaluate it many times; a test holds it to :meth:`force`.
+        """
+        return (-self.drag, self.buoyancy, self.drag)
+
     def dforce(self, theta: Any, xp: ModuleType = np) -> Any:
         """∂F/∂θ = −Λ_B sin θ − Λ_D sin 2θ."""
         return -self.buoyancy * xp.sin(theta) - self.drag * xp.sin(2 * theta)
