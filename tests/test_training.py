@@ -281,7 +281,7 @@ def test_env_state_covers_the_batched_env():
     env.reset()
     state = env_state(env)
     inner = state[-1]
-    for k in ("_W", "_key", "_episode", "_t", "_xi", "_noise", "_done"):
+    for k in ("_Y", "_cur", "_key", "_episode", "_seed", "_t", "_xi", "_done"):
         assert k in inner, k
     env.close()
 

@@ -7,6 +7,16 @@ Goals (issue 4): the linear env through ``gym.make`` at least as fast as
 batched matrix-product rate, ``gym.make`` of the default scene under 50 ms (in a
 fresh interpreter, imports of gymnasium and eelenv excluded; and warm), the
 nonlinear mode within 5× of the linear one.
+
+Two workloads each: the default scene under small actions, where the uncontrolled
+(unstable) posture is lost in about 8 steps, so an episode starts every 8 steps
+("reset-heavy", the early phase of training); and a scene without flow or start
+perturbation under zero action, where no episode ends ("steady": the step alone).
+
+Three batched references, all 1024 copies by columns into a preallocated output:
+the issue's 64×64 product (``raw_matmul64``, the goal), the env's own step matrix
+(``raw_own_matmul``: the same product the env does, so the ratio is the cost of
+everything around it) and the bare state propagation (``raw_state_matmul``).
 """
 
 from __future__ import annotations
@@ -39,7 +49,7 @@ def _rate(env: Any, actions: np.ndarray, steps: int, seed: int = 0) -> float:
 
 
 def _small_actions(k: int, m: int = 1024) -> np.ndarray:
-    # Small actions keep the posture for whole episodes, so the rate is the step's.
+    # Small random actions: the flow still ends an episode in about 8 steps.
     return (0.01 * np.random.default_rng(0).uniform(-1, 1, (m, k))).astype(np.float32)
 
 
@@ -71,7 +81,7 @@ def measure(quick: bool = False) -> dict[str, float]:
     nl = gym.make("GardenEel-v0", dynamics="nonlinear")
     # Interleave the measurements so that load on the machine hits all alike.
     rc, re, rs, rn = [], [], [], []
-    for _ in range(3):
+    for _ in range(5):
         rc.append(_rate(cart, cart_actions, steps))
         re.append(_rate(eel, acts, steps))
         rs.append(_rate(steady, 0.0 * acts, steps))
@@ -86,50 +96,45 @@ def measure(quick: bool = False) -> dict[str, float]:
     res["ratio_nonlinear_vs_linear"] = (res["eel_linear_steps_per_s"]
                                         / res["eel_nonlinear_steps_per_s"])
 
-    # Batched env against the raw product with the same matrix and batch (both
-    # orientations; the faster is the reference), and against the bare state
-    # propagation δθ₊ = [E | G_a | g_f] [δθ; a; d] for transparency.
+    # Batched env against raw products over the same batch (see the module docstring).
     N = 1024
     bsteps = 200 if quick else 2000
-    task = None
+    venvs, bacts = {}, {}
     for name, kwargs in (("batched", {}), ("batched_steady", QUIET)):
-        venv = gym.make_vec("GardenEel-v0", num_envs=N, **kwargs)
-        venv.reset(seed=0)
-        task = venv.unwrapped.task
+        venvs[name] = gym.make_vec("GardenEel-v0", num_envs=N, **kwargs)
+        venvs[name].reset(seed=0)
+        task = venvs[name].unwrapped.task
         # The steady scene holds the (unstable) base only with exactly zero action.
         scale = 0.0 if kwargs else 0.01
-        bact = (scale * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))
-                ).astype(np.float32)
-        rv = []
-        for _ in range(3):
+        bacts[name] = (scale * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))
+                       ).astype(np.float32)
+    M = task.batch_layout.matrix
+    rng = np.random.default_rng(0)
+    products = {
+        "raw_matmul64": (rng.standard_normal((64, 64)), rng.standard_normal((64, N))),
+        "raw_own_matmul": (M, rng.standard_normal((M.shape[1], N))),
+        "raw_state_matmul": (np.ascontiguousarray(M[task.n:2 * task.n]),
+                             rng.standard_normal((M.shape[1], N))),
+    }
+    rates: dict[str, list[float]] = {k: [] for k in (*venvs, *products)}
+    for _ in range(5):
+        for name, venv in venvs.items():
             t0 = time.perf_counter()
             for i in range(bsteps):
-                venv.step(bact[i % 8])
-            rv.append(bsteps / (time.perf_counter() - t0))
-        res[f"{name}_steps_per_s"] = max(rv) * N
-    assert task is not None and task.step_matrix_T is not None
-    T = task.step_matrix_T
-    Tr = np.ascontiguousarray(T.T)
-    rng = np.random.default_rng(0)
-    W = rng.standard_normal((N, T.shape[0]))
-    Wt = np.ascontiguousarray(W.T)
-    S = np.ascontiguousarray(Tr[:task.n, :task.n + task.k + 1])
-    Ws = np.ascontiguousarray(Wt[:task.n + task.k + 1])
-    rates: dict[str, list[float]] = {"full": [], "state": []}
-    for _ in range(3):
-        for label, f in (("full", lambda: W @ T), ("full", lambda: Tr @ Wt),
-                         ("state", lambda: S @ Ws)):
+                venv.step(bacts[name][i % 8])
+            rates[name].append(bsteps / (time.perf_counter() - t0))
+        for name, (A, B) in products.items():
+            out = np.empty((A.shape[0], N))
             t0 = time.perf_counter()
             for _ in range(bsteps):
-                f()
-            rates[label].append(bsteps / (time.perf_counter() - t0))
-    res["raw_matmul_rows_per_s"] = max(rates["full"]) * N
-    res["raw_state_matmul_rows_per_s"] = max(rates["state"]) * N
-    for name in ("batched", "batched_steady"):
-        res[f"ratio_{name}_vs_matmul"] = (res[f"{name}_steps_per_s"]
-                                          / res["raw_matmul_rows_per_s"])
-    res["ratio_batched_steady_vs_state_matmul"] = (res["batched_steady_steps_per_s"]
-                                                   / res["raw_state_matmul_rows_per_s"])
+                np.dot(A, B, out=out)
+            rates[name].append(bsteps / (time.perf_counter() - t0))
+    for name, r in rates.items():
+        res[f"{name}_steps_per_s"] = max(r) * N
+    for name in venvs:
+        for ref in products:
+            res[f"ratio_{name}_vs_{ref[4:]}"] = (res[f"{name}_steps_per_s"]
+                                                 / res[f"{ref}_steps_per_s"])
     res["ratio_batched_vs_cartpole"] = res["batched_steps_per_s"] / res["cartpole_steps_per_s"]
 
     t0 = time.perf_counter()
@@ -150,8 +155,8 @@ def main(quick: bool = False) -> dict[str, float]:
     goals = {
         "ratio_eel_vs_cartpole": ("≥", 1.0),
         "ratio_eel_steady_vs_cartpole": ("≥", 1.0),
-        "ratio_batched_vs_matmul": ("≥", 0.5),
-        "ratio_batched_steady_vs_matmul": ("≥", 0.5),
+        "ratio_batched_vs_matmul64": ("≥", 0.5),
+        "ratio_batched_steady_vs_matmul64": ("≥", 0.5),
         "make_default_fresh_ms": ("<", 50.0),
         "ratio_nonlinear_vs_linear": ("≤", 5.0),
     }

@@ -36,11 +36,11 @@ from . import noise
 from .linear import linear_propagator
 from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
 
-__all__ = ["CHUNK", "OBS_BOUND", "SingleLayout", "TaskDynamics", "actuator_shapes", "build_task"]
+__all__ = ["CHUNK", "OBS_BOUND", "StepLayout", "TaskDynamics", "actuator_shapes", "build_task"]
 
 Array = NDArray[np.float64]
 
-#: Flow noise is drawn per copy in chunks of this many steps.
+#: Flow noise is drawn per copy in chunks of this many steps (a power of two).
 CHUNK = 32
 #: Observations are clipped to [−OBS_BOUND, OBS_BOUND].
 OBS_BOUND = 10.0
@@ -236,63 +236,88 @@ class TaskDynamics:
         return np.ascontiguousarray(self.step_matrix_T.T)
 
     @cached_property
-    def single_layout(self) -> SingleLayout:
-        """The rows of the batched ``Y`` rearranged for one copy (see :class:`SingleLayout`)."""
+    def single_layout(self) -> StepLayout:
+        """One copy's step, with obs and −obs rows (see :class:`StepLayout`)."""
+        return self._layout(obs_blocks=2)
+
+    @cached_property
+    def batch_layout(self) -> StepLayout:
+        """The batched step by columns, with the obs rows once (clipped in place and
+        transposed into the returned rows)."""
+        return self._layout(obs_blocks=1)
+
+    def _layout(self, obs_blocks: int) -> StepLayout:
         n, k, p = self.n, self.k, self.obs_dim
         M = (self.step_matrix_T if self.step_matrix_T is not None else self.readout_T).T
         obs = M[2 * n:2 * n + p]
-        rows = np.vstack([M[n:2 * n], M[:n], np.zeros((k + 2, M.shape[1])), obs, -obs,
-                          M[2 * n + p:]])
-        return SingleLayout(matrix=np.ascontiguousarray(rows), n=n, k=k, obs_dim=p,
-                            linear=self.step_matrix_T is not None)
+        parts = [M[n:2 * n], M[:n], np.zeros((k + 2, M.shape[1]))]
+        parts += [obs, -obs][:obs_blocks]
+        parts.append(M[2 * n + p:])
+        return StepLayout(matrix=np.ascontiguousarray(np.vstack(parts)), n=n, k=k,
+                          obs_dim=p, obs_blocks=obs_blocks,
+                          linear=self.step_matrix_T is not None)
 
+    @cached_property
+    def sensor_rows(self) -> Array:
+        """The observation without its flow entry, from δθ on σ_1 … σ_n: (obs_dim − 1, n)."""
+        return np.ascontiguousarray(self.readout_T[:self.n, self.obs_slice][:, :-1].T)
 
     # -- randomness -----------------------------------------------------------------
-    def initial(self, key: Array, episode: Array) -> tuple[Array, Array, Array]:
+    def initial(self, key: Array, episode: Array,
+                flow_steps: int = CHUNK) -> tuple[Array, Array, Array]:
         """Start of an episode for copies (key, episode).
 
         Returns the start shapes δθ (N, n), the flow deviations ξ (N,) and the
-        flow normals of steps 0 … CHUNK − 1 (N, CHUNK): one stream per copy and
-        episode, whose first ``init_modes + 1`` entries make the start state.
+        flow normals of steps 0 … flow_steps − 1 (N, flow_steps): one stream per
+        copy and episode, whose first ``init_modes + 1`` entries make the start
+        state and whose entry :attr:`flow_offset` + t drives the flow at step t.
         """
-        z = noise.normals(key, episode, 0, 0, self.init_shapes.shape[0] + 1 + CHUNK)
+        z = noise.normals(key, episode, 0, 0, self.flow_offset + flow_steps)
         return self.initial_from_normals(z)
 
     def initial_from_normals(self, z: Array) -> tuple[Array, Array, Array]:
-        """:meth:`initial` from the first ``init_modes + 1 + CHUNK`` stream entries."""
-        j = self.init_shapes.shape[0] + 1
+        """:meth:`initial` from the first stream entries (at least ``flow_offset``)."""
+        j = self.flow_offset
         x = z[:, 1:j] @ self.init_shapes
         peak = np.abs(x).max(axis=1)
         limit = 0.9 * self.scene.max_deviation
-        x *= np.where(peak > limit, limit / np.maximum(peak, 1e-300), 1.0)[:, None]
-        return x, self.scene.flow_amplitude * z[:, 0], z[:, j:j + CHUNK]
+        big = peak > limit
+        if big.any():
+            x[big] *= (limit / peak[big])[:, None]
+        return x, self.scene.flow_amplitude * z[:, 0], z[:, j:]
+
+    @property
+    def flow_offset(self) -> int:
+        """Stream entry of the flow normal of step 0 (the start state uses those before)."""
+        return self.init_shapes.shape[0] + 1
 
     def flow_noise(self, key: Array, episode: Array, start: Array | int,
                    count: int = CHUNK) -> Array:
         """Flow normals of steps start … start + count − 1, shape (N, count)."""
-        j = self.init_shapes.shape[0] + 1
-        return noise.normals(key, episode, 0, np.asarray(start) + j, count)
+        return noise.normals(key, episode, 0, np.asarray(start) + self.flow_offset, count)
 
 
 @dataclass(frozen=True, eq=False)
-class SingleLayout:
-    """One copy's step as ``Y = matrix @ W`` with the rows ordered so that every read
-    of the step is one contiguous view of ``Y``::
+class StepLayout:
+    """The step as ``Y = matrix @ W`` with rows ordered so that every read of it is
+    one contiguous view of ``Y`` (for one copy a vector, for a batch columns)::
 
         Y = [−δθ₊ (n) | δθ₊ (n) | a, d, f slots (k + 2, zero rows) |
-             obs (p) | −obs (p) | H a (k) | g·a (1) | s·δθ₊ (1)]
+             obs (p) | −obs (p, if obs_blocks = 2) | H a (k) | g·a (1) | s·δθ₊ (1)]
 
     The next step's input ``W = [δθ₊, a, d, f]`` is the view ``Y[n:2n + k + 2]``
-    (the single env writes a, d, f into the zero slots and alternates two
-    buffers), ``max|δθ₊|`` is one ``argmax`` over ``Y[:2n]`` and ``max|obs|`` one
-    over the ±obs rows. Linear mode: ``matrix`` is the whole step (propagator and
+    (the envs write a, d, f into the zero slots and alternate two buffers),
+    ``max|δθ₊|`` is one reduction over ``Y[:2n]`` and ``max|obs|`` one over the
+    ±obs rows. Linear mode: ``matrix`` is the whole step (propagator and
     read-out); nonlinear mode: only the read-out, applied to ``[δθ₊, a, d, f]``.
+    The rows are those of ``step_matrix_T`` / ``readout_T``, rearranged.
     """
 
     matrix: Array
     n: int
     k: int
     obs_dim: int
+    obs_blocks: int
     linear: bool
 
     @property
@@ -310,13 +335,15 @@ class SingleLayout:
 
     @property
     def obs_pm_slice(self) -> slice:
+        assert self.obs_blocks == 2
         s = 2 * self.n + self.k + 2
         return slice(s, s + 2 * self.obs_dim)
 
     @property
     def tail_slice(self) -> slice:
         """[H a (k), g·a, s·δθ₊]."""
-        return slice(2 * self.n + self.k + 2 + 2 * self.obs_dim, self.rows)
+        s = 2 * self.n + self.k + 2 + self.obs_blocks * self.obs_dim
+        return slice(s, self.rows)
 
 
 def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:

@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..dynamics import noise
-from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
+from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene
 from .garden_eel import _clip, make_scene
 
@@ -80,58 +80,53 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         N = self.num_envs
-        # Copies are columns: W (m, N), Y (rows, N) (see TaskDynamics.advance_columns).
-        self._W = np.zeros((t.w_size, N))
-        self._Y = np.zeros((t.readout_T.shape[1], N))
+        lay = t.batch_layout
+        # Copies are columns. Two buffers in the batched layout (TaskDynamics.batch_layout):
+        # a step reads W = [δθ, a, d, f] from one and writes Y into the other.
+        # Views are taken per step, never stored: a checkpoint (training.train.env_state)
+        # copies these arrays one by one, which would cut stored views loose.
+        self._Y = np.zeros((2, lay.rows, N))
+        self._cur = 0
         self._key = np.zeros(N, np.uint64)
         self._episode = np.zeros(N, np.uint64)
         self._t = np.zeros(N, np.int64)
         self._xi = np.zeros(N)
-        self._noise = np.zeros((N, CHUNK))
-        self._rows = np.arange(N)
+        self._seed = np.zeros(N, np.uint64)  # stream seed of each copy's episode
         self._done = np.zeros(N, bool)
         self._seeded = False
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
-        self._obs_rows = np.ascontiguousarray(t.readout_T[:t.n, t.obs_slice].T)
+        self._M = lay.matrix
+        # Observation rows (N, obs_dim) = δθᵀ @ sensors_T; the flow column is set apart.
+        self._sensors_T = np.ascontiguousarray(
+            np.vstack([t.sensor_rows, np.zeros((1, t.n))]).T)
 
     # -- helpers ----------------------------------------------------------------------
-    def _start(self, idx: np.ndarray, z: np.ndarray | None = None) -> None:
-        """Start a new episode for copies ``idx`` (their episode counters already set);
-        ``z``: their first stream entries if already drawn."""
+    def _state(self) -> np.ndarray:
+        """δθ of every copy, (n, N): a view of the current buffer."""
+        n = self.task.n
+        return self._Y[self._cur, n:2 * n]
+
+    def _start(self, idx: np.ndarray) -> np.ndarray:
+        """Start a new episode for copies ``idx`` (their episode counters already set).
+        Returns their observations."""
         t = self.task
-        if z is None:
-            x0, xi0, self._noise[idx] = t.initial(self._key[idx], self._episode[idx])
-        else:
-            x0, xi0, self._noise[idx] = t.initial_from_normals(z)
+        seed = noise.stream_seed(self._key[idx], self._episode[idx], 0)
+        self._seed[idx] = seed
+        x0, xi0, _ = t.initial_from_normals(noise.normals_from_seed(seed, 0, t.flow_offset))
         self._t[idx] = 0
         self._xi[idx] = xi0
-        self._W[:, idx] = 0.0
-        self._W[:t.n, idx] = x0.T
-        self._Y[:, idx] = 0.0
-        self._Y[:t.n, idx] = x0.T
+        self._state()[:, idx] = x0.T
+        return self._observation(x0, xi0)
 
-    def _renew(self, reset: np.ndarray, refill: np.ndarray) -> None:
-        """New episodes for copies ``reset`` and the next noise chunk for ``refill``,
-        drawn in one call (the per-call cost dominates at these sizes)."""
-        t = self.task
-        j = t.init_shapes.shape[0] + 1
-        if reset.size:
-            self._episode[reset] += np.uint64(1)
-        rows = np.concatenate([reset, refill])
-        starts = np.zeros(rows.size, np.int64)
-        starts[reset.size:] = j + self._t[refill]
-        z = noise.normals(self._key[rows], self._episode[rows], 0, starts, j + CHUNK)
-        if refill.size:
-            self._noise[refill] = z[reset.size:, :CHUNK]
-        if reset.size:
-            self._start(reset, z[:reset.size])
-
-    def _observe(self, idx: np.ndarray | slice) -> np.ndarray:
-        t = self.task
-        obs = (self._obs_rows @ self._W[:t.n, idx]).T
-        obs[:, -1] = self._xi[idx] * t.flow_scale
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+    def _observation(self, x: np.ndarray, xi: np.ndarray, out: np.ndarray | None = None
+                     ) -> np.ndarray:
+        """Observations (rows) of shapes ``x`` (rows, or columns transposed) and flow
+        deviations ``xi``."""
+        obs = np.dot(x, self._sensors_T, out=out)
+        np.multiply(xi, self.task.flow_scale, out=obs[:, -1])
+        _clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
+        return obs.astype(np.float32)
 
     # -- VectorEnv API ------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None,
@@ -155,11 +150,12 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._seeded = True
         else:
             self._episode += np.uint64(1)
-        self._start(self._rows)
+        obs = self._start(np.arange(N))
         self._done[:] = False
         if options:
             self._override_start(options)
-        return self._observe(slice(None)), {}
+            obs = self._observation(self._state().T, self._xi)
+        return obs, {}
 
     def _override_start(self, options: dict[str, Any]) -> None:
         """``options``: ``"dtheta"`` (δθ on σ_1 … σ_n, shape (n,) or (num_envs, n)) and
@@ -179,8 +175,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                  f"({N}, {t.n}), got {x.shape}") from None
             if not np.isfinite(x).all():
                 raise ValueError("options['dtheta'] must be finite")
-            self._W[:t.n, :] = x.T
-            self._Y[:t.n, :] = x.T
+            self._state()[:] = x.T
         if "flow" in options:
             xi = np.asarray(options["flow"], dtype=float)
             try:
@@ -196,27 +191,40 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                                  np.ndarray, dict[str, Any]]:
         t, sc = self.task, self.scene
         n, k = t.n, t.k
+        N = self.num_envs
         a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, k):
-            raise ValueError(f"actions must have shape {(self.num_envs, k)}, got {a.shape}")
+        if a.shape != (N, k):
+            raise ValueError(f"actions must have shape {(N, k)}, got {a.shape}")
         if not np.isfinite(a.sum()) and not np.isfinite(a).all():
             bad = np.nonzero(~np.isfinite(a).all(axis=1))[0]
             raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not")
-        W = self._W
-        _clip(a.T, -1.0, 1.0, out=W[n:n + k])
+        cur = self._cur
+        Yc, Yn = self._Y[cur], self._Y[1 - cur]
+        W = Yc[n:2 * n + k + 2]
+        Wa = W[n:n + k]
+        _clip(a.T, -1.0, 1.0, out=Wa)
         xi = self._xi
         d = xi * (2.0 + xi)
-        steps = self._t
-        xi_new = t.ou_decay * xi + t.ou_kick * self._noise[self._rows, steps % CHUNK]
         W[n + k] = d
-        W[n + k + 1] = xi_new * t.flow_scale
-        Y = t.advance_columns(W)
-        cost_act = (t.cost_moment0 + 2.0 * Y[t.ga_index]
-                    + np.einsum("ij,ij->j", W[n:n + k], Y[t.ha_slice]))
-        head = t.head0 + Y[n - 1]
+        steps = self._t
+        z = noise.normal_at(self._seed, steps + t.flow_offset)
+        xi_new = t.ou_decay * xi + t.ou_kick * z
+        np.multiply(xi_new, t.flow_scale, out=W[n + k + 1])
+        if t.step_matrix_T is not None:
+            np.dot(self._M, W, out=Yn)
+        else:
+            self._nonlinear(W, Yn)
+        x_new = Yn[n:2 * n]
+        p = t.obs_dim
+        obs_rows = Yn[2 * n + k + 2:2 * n + k + 2 + p]
+        tail = Yn[2 * n + k + 2 + p:]
+        cost_act = np.einsum("ij,ij->j", Wa, tail[:k])
+        cost_act += 2.0 * tail[k]
+        cost_act += t.cost_moment0
+        head = t.head0 + x_new[n - 1]
         cost_angle = sc.angle_weight * head * head
         cost = cost_act + cost_angle
-        dev = Y[:2 * n].max(axis=0)
+        dev = Yn[:2 * n].max(axis=0)
         steps += 1
         # A non-finite state makes dev NaN or inf (every δθ row enters the max), and
         # the cost depends on the action (checked finite) and the state only.
@@ -226,33 +234,31 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if terminated.any():
             reward = np.where(terminated, -sc.reward_clip * (sc.horizon - steps + 1), reward)
             if not (np.isfinite(dev).all() and np.isfinite(cost).all()):
-                Y = np.nan_to_num(Y, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
+                np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
                 cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
-        obs = _clip(Y[t.obs_slice].T, -OBS_BOUND, OBS_BOUND).astype(np.float32)
-        W[:n] = Y[:n]
-        self._Y = Y
+        _clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
+        obs = obs_rows.T.astype(np.float32, order="C")
+        self._cur = 1 - cur
         flow = 1.0 + xi
         self._xi = xi_new
+        if t.step_matrix_T is not None:
+            drag = sc.drag * (1.0 + d) * (t.drag0 + tail[k + 1])
+        else:
+            drag = t.drag_force(x_new.T, d)  # exact: reads δθ₊ only in nonlinear mode
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
-                "head_angle": head + sc.target_angle, "drag_force": t.drag_force(Y.T, d),
+                "head_angle": head + sc.target_angle, "drag_force": drag,
                 "deviation": dev, "flow_speed": flow}
 
-        # Noise chunks run out after CHUNK steps of an episode.
-        at_end = steps % CHUNK == 0
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             prev = np.nonzero(self._done)[0]
             if prev.size:
-                refill = np.nonzero(at_end & ~self._done)[0]
-                self._renew(prev, refill)
-                obs[prev] = self._observe(prev)
+                self._episode[prev] += np.uint64(1)
+                obs[prev] = self._start(prev)
                 reward[prev] = 0.0
                 terminated[prev] = False
                 truncated[prev] = False
                 mask = ~self._done
             else:
-                refill = np.nonzero(at_end)[0]
-                if refill.size:
-                    self._renew(prev, refill)
                 mask = self._ones
             self._done = terminated | truncated
             for key in _INFO_KEYS:
@@ -260,7 +266,6 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         else:  # SAME_STEP
             ended = terminated | truncated
             done = np.nonzero(ended)[0]
-            refill = np.nonzero(at_end & ~ended)[0]
             for key in _INFO_KEYS:
                 info["_" + key] = self._ones
             if done.size:
@@ -270,11 +275,18 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                     final[i] = obs[i].copy()
                 info["final_obs"] = final
                 info["_final_obs"] = ended
-            if done.size or refill.size:
-                self._renew(done, refill)
-            if done.size:
-                obs[done] = self._observe(done)
+                self._episode[done] += np.uint64(1)
+                obs[done] = self._start(done)
         return obs, reward, terminated, truncated, info
+
+    def _nonlinear(self, W: np.ndarray, Y: np.ndarray) -> None:
+        """Nonlinear mode: δθ₊ by the ETD2RK step into a copy of W, then its read-out."""
+        t = self.task
+        n, k = t.n, t.k
+        assert t.propagator is not None
+        W_new = W.copy()
+        t.propagator.advance(W[:n], np.dot(t.moment_integral, W[n:n + k]), W[n + k], W_new[:n])
+        np.dot(self._M, W_new, out=Y)
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -283,7 +295,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.task, "rgb_array")
-        return self._renderer.draw(self._W[:self.task.n, 0], 1.0 + float(self._xi[0]))
+        return self._renderer.draw(self._state()[:, 0].copy(), 1.0 + float(self._xi[0]))
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderer = None
