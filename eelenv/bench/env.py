@@ -108,12 +108,14 @@ def measure(quick: bool = False) -> dict[str, float]:
         scale = 0.0 if kwargs else 0.01
         bacts[name] = (scale * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))
                        ).astype(np.float32)
-    M = task.batch_layout.matrix
+    lay = task.batch_layout
+    # The rows the batched env computes (it skips the zero slot rows), as one product.
+    M = np.ascontiguousarray(np.vstack([lay.matrix[:task.n], lay.matrix[lay.w_slice.stop:]]))
     rng = np.random.default_rng(0)
     products = {
         "raw_matmul64": (rng.standard_normal((64, 64)), rng.standard_normal((64, N))),
         "raw_own_matmul": (M, rng.standard_normal((M.shape[1], N))),
-        "raw_state_matmul": (np.ascontiguousarray(M[task.n:2 * task.n]),
+        "raw_state_matmul": (np.ascontiguousarray(M[:task.n]),
                              rng.standard_normal((M.shape[1], N))),
     }
     rates: dict[str, list[float]] = {k: [] for k in (*venvs, *products)}

@@ -70,9 +70,11 @@ def stream_seed(key: NDArray[np.uint64], episode: NDArray[np.uint64],
                 domain: int) -> NDArray[np.uint64]:
     """The SplitMix64 seed of the streams (key, episode, domain): fixed for an
     episode, so a batched env computes it once per episode (see :func:`normal_at`)."""
-    key = np.asarray(key, dtype=np.uint64)
-    tag = np.asarray(episode, dtype=np.uint64) * _EPISODE + np.uint64(domain) * _DOMAIN
-    return mix64(key ^ mix64(tag))
+    z = np.asarray(episode, dtype=np.uint64) * _EPISODE
+    z += np.uint64(domain) * _DOMAIN
+    z += np.asarray(key, dtype=np.uint64)
+    _mix_inplace(z, np.empty_like(z))
+    return z
 
 
 def _box_muller(z: NDArray[np.uint64]) -> tuple[NDArray[np.float64], NDArray[np.float32]]:
@@ -98,7 +100,8 @@ def normals(key: NDArray[np.uint64], episode: NDArray[np.uint64], domain: int,
     """Standard normals, shape (len(key), count): entries start … start + count − 1
     of the stream (key, episode, domain) of each copy.
 
-    The stream is SplitMix64 seeded with mix(key ⊕ mix(episode, domain)): pair p
+    The stream is SplitMix64 seeded with mix(key + episode·η + domain·δ) (η, δ odd
+    constants; the keys are mixed already, :func:`key_from_seed`): pair p
     is mix(seed + (p + 1)·γ), whose two 32-bit halves give entries 2p and 2p + 1
     by Box–Muller: r = √(−2 ln u₁) from the high half (resolution 2⁻³², so
     |z| ≤ 6.7) and the angle 2πu₂ from the low half, whose cosine and sine are

@@ -237,24 +237,26 @@ class TaskDynamics:
 
     @cached_property
     def single_layout(self) -> StepLayout:
-        """One copy's step, with obs and −obs rows (see :class:`StepLayout`)."""
-        return self._layout(obs_blocks=2)
+        """One copy's step: −δθ and δθ rows (one argmax gives max|δθ|), obs and −obs
+        rows (one argmax says whether to clip); see :class:`StepLayout`."""
+        return self._layout(neg_state=True, obs_blocks=2)
 
     @cached_property
     def batch_layout(self) -> StepLayout:
-        """The batched step by columns, with the obs rows once (clipped in place and
-        transposed into the returned rows)."""
-        return self._layout(obs_blocks=1)
+        """The batched step by columns: δθ and obs rows once each (a batch can afford
+        an ``abs`` and a clip; every row costs product time)."""
+        return self._layout(neg_state=False, obs_blocks=1)
 
-    def _layout(self, obs_blocks: int) -> StepLayout:
+    def _layout(self, neg_state: bool, obs_blocks: int) -> StepLayout:
         n, k, p = self.n, self.k, self.obs_dim
         M = (self.step_matrix_T if self.step_matrix_T is not None else self.readout_T).T
         obs = M[2 * n:2 * n + p]
-        parts = [M[n:2 * n], M[:n], np.zeros((k + 2, M.shape[1]))]
+        parts = [M[n:2 * n]] if neg_state else []
+        parts += [M[:n], np.zeros((k + 2, M.shape[1]))]
         parts += [obs, -obs][:obs_blocks]
         parts.append(M[2 * n + p:])
         return StepLayout(matrix=np.ascontiguousarray(np.vstack(parts)), n=n, k=k,
-                          obs_dim=p, obs_blocks=obs_blocks,
+                          obs_dim=p, neg_state=neg_state, obs_blocks=obs_blocks,
                           linear=self.step_matrix_T is not None)
 
     @cached_property
@@ -302,21 +304,23 @@ class StepLayout:
     """The step as ``Y = matrix @ W`` with rows ordered so that every read of it is
     one contiguous view of ``Y`` (for one copy a vector, for a batch columns)::
 
-        Y = [−δθ₊ (n) | δθ₊ (n) | a, d, f slots (k + 2, zero rows) |
-             obs (p) | −obs (p, if obs_blocks = 2) | H a (k) | g·a (1) | s·δθ₊ (1)]
+        Y = [(−δθ₊ (n), if neg_state) | δθ₊ (n) | a, d, f slots (k + 2, zero rows) |
+             obs (p) | (−obs (p), if obs_blocks = 2) | H a (k) | g·a (1) | s·δθ₊ (1)]
 
-    The next step's input ``W = [δθ₊, a, d, f]`` is the view ``Y[n:2n + k + 2]``
-    (the envs write a, d, f into the zero slots and alternate two buffers),
-    ``max|δθ₊|`` is one reduction over ``Y[:2n]`` and ``max|obs|`` one over the
-    ±obs rows. Linear mode: ``matrix`` is the whole step (propagator and
-    read-out); nonlinear mode: only the read-out, applied to ``[δθ₊, a, d, f]``.
-    The rows are those of ``step_matrix_T`` / ``readout_T``, rearranged.
+    The next step's input ``W = [δθ₊, a, d, f]`` is the view :attr:`w_slice` of
+    ``Y`` (the envs write a, d, f into the slots and alternate two buffers). With
+    ``neg_state``, ``max|δθ₊|`` is one reduction over ``Y[:2n]``; with two obs
+    blocks, ``max|obs|`` is one over the ±obs rows. Linear mode: ``matrix`` is
+    the whole step (propagator and read-out); nonlinear mode: only the read-out,
+    applied to ``[δθ₊, a, d, f]``. The rows are those of ``step_matrix_T`` /
+    ``readout_T``, rearranged.
     """
 
     matrix: Array
     n: int
     k: int
     obs_dim: int
+    neg_state: bool
     obs_blocks: int
     linear: bool
 
@@ -325,25 +329,30 @@ class StepLayout:
         return self.matrix.shape[0]
 
     @property
+    def state_start(self) -> int:
+        """Row of δθ₊(σ_1)."""
+        return self.n if self.neg_state else 0
+
+    @property
     def w_slice(self) -> slice:
-        return slice(self.n, 2 * self.n + self.k + 2)
+        s = self.state_start
+        return slice(s, s + self.n + self.k + 2)
 
     @property
     def obs_slice(self) -> slice:
-        s = 2 * self.n + self.k + 2
+        s = self.w_slice.stop
         return slice(s, s + self.obs_dim)
 
     @property
     def obs_pm_slice(self) -> slice:
         assert self.obs_blocks == 2
-        s = 2 * self.n + self.k + 2
+        s = self.w_slice.stop
         return slice(s, s + 2 * self.obs_dim)
 
     @property
     def tail_slice(self) -> slice:
         """[H a (k), g·a, s·δθ₊]."""
-        s = 2 * self.n + self.k + 2 + self.obs_blocks * self.obs_dim
-        return slice(s, self.rows)
+        return slice(self.w_slice.stop + self.obs_blocks * self.obs_dim, self.rows)
 
 
 def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:

@@ -96,7 +96,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._seeded = False
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
-        self._M = lay.matrix
+        # The product skips the zero slot rows: δθ₊ rows, then the read-out rows.
+        self._M_state = np.ascontiguousarray(lay.matrix[:t.n])
+        self._M_read = np.ascontiguousarray(lay.matrix[lay.w_slice.stop:])
         # Observation rows (N, obs_dim) = δθᵀ @ sensors_T; the flow column is set apart.
         self._sensors_T = np.ascontiguousarray(
             np.vstack([t.sensor_rows, np.zeros((1, t.n))]).T)
@@ -104,8 +106,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     # -- helpers ----------------------------------------------------------------------
     def _state(self) -> np.ndarray:
         """δθ of every copy, (n, N): a view of the current buffer."""
-        n = self.task.n
-        return self._Y[self._cur, n:2 * n]
+        return self._Y[self._cur, :self.task.n]
 
     def _start(self, idx: np.ndarray) -> np.ndarray:
         """Start a new episode for copies ``idx`` (their episode counters already set).
@@ -199,8 +200,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             bad = np.nonzero(~np.isfinite(a).all(axis=1))[0]
             raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not")
         cur = self._cur
+        m = n + k + 2
         Yc, Yn = self._Y[cur], self._Y[1 - cur]
-        W = Yc[n:2 * n + k + 2]
+        W = Yc[:m]
         Wa = W[n:n + k]
         _clip(a.T, -1.0, 1.0, out=Wa)
         xi = self._xi
@@ -210,32 +212,40 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         z = noise.normal_at(self._seed, steps + t.flow_offset)
         xi_new = t.ou_decay * xi + t.ou_kick * z
         np.multiply(xi_new, t.flow_scale, out=W[n + k + 1])
+        x_new = Yn[:n]
         if t.step_matrix_T is not None:
-            np.dot(self._M, W, out=Yn)
+            np.dot(self._M_state, W, out=x_new)
+            np.dot(self._M_read, W, out=Yn[m:])
         else:
             self._nonlinear(W, Yn)
-        x_new = Yn[n:2 * n]
         p = t.obs_dim
-        obs_rows = Yn[2 * n + k + 2:2 * n + k + 2 + p]
-        tail = Yn[2 * n + k + 2 + p:]
+        obs_rows = Yn[m:m + p]
+        tail = Yn[m + p:]
         cost_act = np.einsum("ij,ij->j", Wa, tail[:k])
         cost_act += 2.0 * tail[k]
         cost_act += t.cost_moment0
         head = t.head0 + x_new[n - 1]
         cost_angle = sc.angle_weight * head * head
         cost = cost_act + cost_angle
-        dev = Yn[:2 * n].max(axis=0)
+        dev = np.abs(x_new).max(axis=0)
         steps += 1
-        # A non-finite state makes dev NaN or inf (every δθ row enters the max), and
-        # the cost depends on the action (checked finite) and the state only.
-        terminated = ~(dev <= sc.max_deviation)
-        truncated = (steps >= sc.horizon) & ~terminated
-        reward = -np.minimum(cost / t.cost_ref, sc.reward_clip)
+        terminated = dev > sc.max_deviation
+        # reward = −min(c/c_ref, clip); on termination −clip·(horizon − t + 1).
+        reward = np.minimum(cost, sc.reward_clip * t.cost_ref)
+        reward *= -1.0 / t.cost_ref
         if terminated.any():
-            reward = np.where(terminated, -sc.reward_clip * (sc.horizon - steps + 1), reward)
-            if not (np.isfinite(dev).all() and np.isfinite(cost).all()):
-                np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-                cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
+            penalty = steps - (sc.horizon + 1)
+            np.copyto(reward, sc.reward_clip * penalty, where=terminated)
+        # A non-finite state makes dev NaN or inf (every δθ row enters the max); the
+        # cost depends on the state and the action (checked finite) only, and stays
+        # finite while dev < 1e100. One max catches both.
+        if not dev.max() < 1e100:
+            bad = ~(dev < 1e100)
+            terminated |= bad
+            reward[bad] = -sc.reward_clip * (sc.horizon - steps[bad] + 1)
+            np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
+            cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
+        truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
         _clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
         obs = obs_rows.T.astype(np.float32, order="C")
         self._cur = 1 - cur
@@ -280,13 +290,15 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return obs, reward, terminated, truncated, info
 
     def _nonlinear(self, W: np.ndarray, Y: np.ndarray) -> None:
-        """Nonlinear mode: δθ₊ by the ETD2RK step into a copy of W, then its read-out."""
+        """Nonlinear mode: δθ₊ by the ETD2RK step into ``Y``'s state rows, a, d, f
+        into its slots, then the read-out of that W into the rows after."""
         t = self.task
         n, k = t.n, t.k
+        m = n + k + 2
         assert t.propagator is not None
-        W_new = W.copy()
-        t.propagator.advance(W[:n], np.dot(t.moment_integral, W[n:n + k]), W[n + k], W_new[:n])
-        np.dot(self._M, W_new, out=Y)
+        Y[n:m] = W[n:]
+        t.propagator.advance(W[:n], np.dot(t.moment_integral, W[n:n + k]), W[n + k], Y[:n])
+        np.dot(self._M_read, Y[:m], out=Y[m:])
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
