@@ -219,3 +219,29 @@ def test_a_million_random_steps_stay_finite():
         if term or trunc:
             env.reset()
     assert bad == 0
+
+
+@pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
+def test_a_copied_env_continues_like_the_original(dynamics):
+    """deepcopy and pickle: the step's buffer views are rebuilt, not cut loose."""
+    import copy
+    import pickle
+
+    env = GardenEelEnv(dynamics=dynamics)
+    env.reset(seed=4)
+    acts = np.random.default_rng(2).uniform(-0.2, 0.2, (60, 4)).astype(np.float32)
+    for a in acts[:10]:
+        env.step(a)
+    copies = [copy.deepcopy(env), pickle.loads(pickle.dumps(env))]
+    runs = []
+    for e in [env, *copies]:
+        out = []
+        for a in acts[10:]:
+            obs, r, term, trunc, _ = e.step(a)
+            out.append(np.append(obs, r))
+            if term or trunc:
+                out.append(np.append(e.reset()[0], 0.0))
+        runs.append(np.array(out))
+    assert len(runs[0]) > 50  # episodes ended and restarted in the comparison
+    for other in runs[1:]:
+        np.testing.assert_array_equal(other, runs[0])

@@ -79,8 +79,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     Runge–Kutta), so large kicks and jumps between branches happen.
 
     The default base posture is linearly **unstable** with M held fixed (its
-    leading eigenvalue from :func:`eelenv.posture.stability` is ≈ +11.4): without
-    control the posture is lost in a few hundred steps.
+    leading eigenvalue from :func:`eelenv.posture.stability` is ≈ +11.4), and the
+    flow fluctuation is a strong forcing: without control the posture is lost in
+    about 8 steps (mean over seeds; about 50 steps without flow fluctuation).
 
     ## Action Space
 
@@ -164,17 +165,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         # step reads W from one and writes Y into the other, so nothing is copied.
         lay = t.single_layout
         self._M = lay.matrix
-        self._bufs = [self._views(np.zeros(lay.rows), lay) for _ in range(2)]
+        self._Ybuf = [np.zeros(lay.rows), np.zeros(lay.rows)]
         self._cur = 0
-        # Per parity: (W, a, [d, f]) of the buffer read, (Y, ±δθ, obs, ±obs, tail) of
-        # the one written.
-        self._io = [self._bufs[c][1:2] + self._bufs[c][3:5] + (self._bufs[1 - c][0],)
-                    + self._bufs[1 - c][5:] for c in (0, 1)]
         self._linear = t.step_matrix_T is not None
-        if not self._linear:
-            scratch = np.zeros(t.w_size)
-            QdM = np.zeros((n + 1, 1))
-            self._nl_scratch = (scratch, scratch[:n, None], QdM, QdM[:, 0])
+        self._build_views()
         self._shape = (k,)
         self._obs_rows = np.ascontiguousarray(t.readout_T[:n, t.obs_slice].T)
         # Constants of the step, unpacked at once there.
@@ -192,6 +186,31 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._flow_end = 0
         self._renderer: Any = None
         self._last_flow = 1.0
+
+    def _build_views(self) -> None:
+        """The views of the two buffers that a step reads and writes."""
+        t = self.task
+        n, lay = t.n, t.single_layout
+        self._bufs = [self._views(Y, lay) for Y in self._Ybuf]
+        # Per parity: (W, a, [d, f]) of the buffer read, (Y, ±δθ, obs, ±obs, tail) of
+        # the one written.
+        self._io = [self._bufs[c][1:2] + self._bufs[c][3:5] + (self._bufs[1 - c][0],)
+                    + self._bufs[1 - c][5:] for c in (0, 1)]
+        if not self._linear:
+            scratch = np.zeros(t.w_size)
+            QdM = np.zeros((n + 1, 1))
+            self._nl_scratch = (scratch, scratch[:n, None], QdM, QdM[:, 0])
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Views would come back from a copy as arrays of their own: rebuild them.
+        state = self.__dict__.copy()
+        for key in ("_bufs", "_io", "_nl_scratch"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._build_views()
 
     @staticmethod
     def _views(Y: np.ndarray, lay: Any) -> tuple[np.ndarray, ...]:
