@@ -111,7 +111,7 @@ class NonlinearPropagator:
             φ₊     = [I + P₂q | I | P₂] [a; r; g(a) − g(φ)],
 
         (P q = P diag(q)), which is a = e^{Lh}φ + P₁h(φ), φ₊ = a + P₂(h(a) − h(φ)).
-        g is five array operations.
+        g is five array operations (four without buoyancy).
         """
         m = self.n + 1
         Z, Z2, c = self._workspace(x.shape[1])
@@ -127,7 +127,8 @@ class NonlinearPropagator:
             np.add(y, shift, out=c)
             np.cos(c, out=c)
             np.multiply(c, c2d, out=res)
-            np.add(res, c1, out=res)
+            if c1:  # buoyancy; without it g = c₂(1 + d) cos²θ, one operation less
+                np.add(res, c1, out=res)
             np.multiply(res, c, out=res)
 
         S1, S2 = self._S1, self._S2
