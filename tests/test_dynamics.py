@@ -94,6 +94,20 @@ def test_no_subnormals_in_propagator(passive300):
                     < np.finfo(np.float32).tiny).any()
 
 
+@pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
+def test_no_subnormals_in_the_step_matrices_the_envs_use(dynamics):
+    from eelenv.dynamics.task import build_task
+    from eelenv.scene import Scene
+
+    task = build_task(Scene(dynamics=dynamics))
+    mats = [task.single_layout.matrix, task.batch_layout.matrix]
+    if task.propagator is not None:
+        mats += [task.propagator._S1, task.propagator._S2]
+    for M in mats:
+        a = np.abs(M[M != 0])
+        assert a.min() > 1e-290
+
+
 def test_nonlinear_agrees_with_linear_to_second_order(passive300):
     _, theta0, load = passive300
     s = spectral.nodes(N)

@@ -120,6 +120,7 @@ def normals_from_seed(seed: NDArray[np.uint64], start: NDArray[np.int64] | int,
     pairs = (count + 2) // 2
     if np.ndim(start) == 0:
         offset = int(start) & 1
+        pairs = (offset + count + 1) // 2
         z = seed[:, None] + ((int(start) >> 1) + 1 + np.arange(pairs, dtype=np.uint64)) * _GOLDEN
     else:
         start = np.asarray(start, dtype=np.int64)

@@ -280,13 +280,22 @@ class TaskDynamics:
     def initial_from_normals(self, z: Array) -> tuple[Array, Array, Array]:
         """:meth:`initial` from the first stream entries (at least ``flow_offset``)."""
         j = self.flow_offset
-        x = z[:, 1:j] @ self.init_shapes
-        peak = np.abs(x).max(axis=1)
+        zs = z[:, 1:j]
+        x = zs @ self.init_shapes
         limit = 0.9 * self.scene.max_deviation
-        big = peak > limit
-        if big.any():
-            x[big] *= (limit / peak[big])[:, None]
+        # max|x| ≤ Σ|z_i| max|shape_i|: the (slow, row-wise) peak only where that
+        # bound exceeds the limit, which for the default start is never.
+        maybe = np.abs(zs) @ self._init_shape_peaks > limit
+        if maybe.any():
+            rows = np.nonzero(maybe)[0]
+            peak = np.abs(x[rows]).max(axis=1)
+            big = peak > limit
+            x[rows[big]] *= (limit / peak[big])[:, None]
         return x, self.scene.flow_amplitude * z[:, 0], z[:, j:]
+
+    @cached_property
+    def _init_shape_peaks(self) -> Array:
+        return np.abs(self.init_shapes).max(axis=1)
 
     @property
     def flow_offset(self) -> int:

@@ -255,8 +255,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``options``: ``"dtheta"`` (δθ on σ_1 … σ_n) and
         ``"flow"`` (v/v₀ − 1) override the random start."""
-        super().reset(seed=seed)
-        if seed is not None:
+        if seed is not None:  # (gym.Env.reset does nothing else)
+            super().reset(seed=seed)
             self._key, self._episode = noise.key_from_seed(seed), 0
             self._block, self._block_size = None, 1
         elif self._key is None:
@@ -273,8 +273,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t = 0
         self._flow = blk.flow[i]
         self._flow_start, self._flow_end = 0, CHUNK
-        views = self._bufs[self._cur]
-        x = views[2]
+        x = self._bufs[self._cur][2]
         if options and ("dtheta" in options or "flow" in options):
             x0 = blk.x0[i]
             xi = blk.xi0[i]
