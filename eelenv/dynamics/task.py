@@ -239,7 +239,7 @@ class TaskDynamics:
     def single_layout(self) -> StepLayout:
         """One copy's step: −δθ and δθ rows (one argmax gives max|δθ|), obs and −obs
         rows (one argmax says whether to clip); see :class:`StepLayout`."""
-        return self._layout(neg_state=True, obs_blocks=2)
+        return self._layout(neg_state=True, obs_blocks=2, head_row=True)
 
     @cached_property
     def batch_layout(self) -> StepLayout:
@@ -247,7 +247,7 @@ class TaskDynamics:
         an ``abs`` and a clip; every row costs product time)."""
         return self._layout(neg_state=False, obs_blocks=1)
 
-    def _layout(self, neg_state: bool, obs_blocks: int) -> StepLayout:
+    def _layout(self, neg_state: bool, obs_blocks: int, head_row: bool = False) -> StepLayout:
         n, k, p = self.n, self.k, self.obs_dim
         M = (self.step_matrix_T if self.step_matrix_T is not None else self.readout_T).T
         obs = M[2 * n:2 * n + p]
@@ -255,6 +255,8 @@ class TaskDynamics:
         parts += [M[:n], np.zeros((k + 2, M.shape[1]))]
         parts += [obs, -obs][:obs_blocks]
         parts.append(M[2 * n + p:])
+        if head_row:
+            parts.append(M[n - 1:n])
         return StepLayout(matrix=np.ascontiguousarray(np.vstack(parts)), n=n, k=k,
                           obs_dim=p, neg_state=neg_state, obs_blocks=obs_blocks,
                           linear=self.step_matrix_T is not None)
@@ -314,7 +316,8 @@ class StepLayout:
     one contiguous view of ``Y`` (for one copy a vector, for a batch columns)::
 
         Y = [(−δθ₊ (n), if neg_state) | δθ₊ (n) | a, d, f slots (k + 2, zero rows) |
-             obs (p) | (−obs (p), if obs_blocks = 2) | H a (k) | g·a (1) | s·δθ₊ (1)]
+             obs (p) | (−obs (p), if obs_blocks = 2) | H a (k) | g·a (1) | s·δθ₊ (1) |
+             (δθ₊(1) again, for one read of every scalar of a single copy)]
 
     The next step's input ``W = [δθ₊, a, d, f]`` is the view :attr:`w_slice` of
     ``Y`` (the envs write a, d, f into the slots and alternate two buffers). With
@@ -360,7 +363,7 @@ class StepLayout:
 
     @property
     def tail_slice(self) -> slice:
-        """[H a (k), g·a, s·δθ₊]."""
+        """[H a (k), g·a, s·δθ₊ (, δθ₊(1))]."""
         return slice(self.w_slice.stop + self.obs_blocks * self.obs_dim, self.rows)
 
 

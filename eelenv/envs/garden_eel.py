@@ -28,14 +28,11 @@ _MAX_BLOCK = 256
 
 
 class _StartBlock(NamedTuple):
-    """Start states of episodes first … first + len − 1 of one seed."""
+    """Start states of episodes first … first + len(starts) − 1 of one seed, each
+    (δθ₀, ξ₀, flow normals of its first CHUNK steps, observation, deviation)."""
 
     first: int
-    x0: list[np.ndarray]
-    xi0: list[float]
-    flow: list[list[float]]
-    obs: list[np.ndarray]
-    dev: list[float]
+    starts: list[tuple[np.ndarray, float, list[float], np.ndarray, float]]
 
 
 def _check_finite_action(al: list[float], a: np.ndarray) -> None:
@@ -172,7 +169,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._shape = (k,)
         self._obs_rows = np.ascontiguousarray(t.readout_T[:n, t.obs_slice].T)
         # Constants of the step, unpacked at once there.
-        self._const = (k, 2 * n - 1, t.cost_moment0, t.head0, sc.angle_weight, 1.0 / t.cost_ref,
+        self._const = (k, t.cost_moment0, t.head0, sc.angle_weight, 1.0 / t.cost_ref,
                        sc.reward_clip, sc.max_deviation, sc.horizon, t.ou_decay,
                        t.ou_kick, t.flow_scale, sc.drag, t.drag0, sc.target_angle)
         self._key: np.ndarray | None = None
@@ -231,9 +228,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         assert self._key is not None
         eps = np.arange(self._episode, self._episode + size, dtype=np.uint64)
         x0, xi0, z = t.initial(np.repeat(self._key, size), eps)
-        self._block = _StartBlock(self._episode, list(x0), xi0.tolist(), z.tolist(),
-                                  list(self._observation(x0, xi0)),
-                                  np.abs(x0).max(axis=1).tolist())
+        self._block = _StartBlock(self._episode, list(zip(
+            x0, xi0.tolist(), z.tolist(), self._observation(x0, xi0),
+            np.abs(x0).max(axis=1).tolist())))
         self._block_size = min(2 * size, _MAX_BLOCK)
 
     def _observation(self, x: np.ndarray, xi: np.ndarray) -> np.ndarray:
@@ -266,17 +263,14 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._episode += 1
         blk = self._block
         i = self._episode - blk.first if blk is not None else -1
-        if blk is None or not 0 <= i < len(blk.xi0):
+        if blk is None or not 0 <= i < len(blk.starts):
             self._draw_block()
             blk, i = self._block, 0
         assert blk is not None
+        x0, xi, self._flow, obs, dev = blk.starts[i]  # each start is handed out once
         self._t = 0
-        self._flow = blk.flow[i]
         self._flow_start, self._flow_end = 0, CHUNK
-        x = self._bufs[self._cur][2]
         if options and ("dtheta" in options or "flow" in options):
-            x0 = blk.x0[i]
-            xi = blk.xi0[i]
             if "dtheta" in options:
                 x0 = np.asarray(options["dtheta"], dtype=float).reshape(self.task.n)
                 if not np.isfinite(x0).all():
@@ -285,15 +279,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
                 xi = float(options["flow"])
                 if not math.isfinite(xi):
                     raise ValueError("options['flow'] must be finite")
-            x[:] = x0
-            self._xi = xi
             obs = self._observation(x0[None, :], np.array([xi]))[0]
             dev = float(np.abs(x0).max())
-        else:
-            x[:] = blk.x0[i]
-            self._xi = blk.xi0[i]
-            obs = blk.obs[i]  # a row of its own: each start is handed out once
-            dev = blk.dev[i]
+        self._bufs[self._cur][2][:] = x0
+        self._xi = xi
         self._last_flow = 1.0 + self._xi
         if self.render_mode == "human":
             self.render()
@@ -307,8 +296,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         total = sum(al)
         if total - total != 0.0:  # NaN or ±inf somewhere (or an overflowing sum)
             _check_finite_action(al, a)
-        (k, head_row, c0, head0, w_angle, inv_ref, rclip, max_dev, horizon, decay, kick,
-         fscale, drag, drag0, target) = self._const
+        (k, c0, head0, w_angle, inv_ref, rclip, max_dev, horizon, decay, kick, fscale,
+         drag, drag0, target) = self._const
         cur = self._cur
         W, Wa, Wdf, Y, dev_rows, obs_rows, obs_pm, tail_rows = self._io[cur]
         if -1.0 <= min(al) and max(al) <= 1.0:
@@ -330,7 +319,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._nonlinear(W, Y)
         tail = tail_rows.tolist()
         cost_act = c0 + 2.0 * tail[k] + sum(map(_mul, al, tail))
-        head = head0 + Y.item(head_row)
+        head = head0 + tail[k + 2]
         cost_angle = w_angle * head * head
         cost = cost_act + cost_angle
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
@@ -353,7 +342,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._xi = xi_new
         self._last_flow = flow = 1.0 + xi
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
-                "head_angle": head + target, "drag_force": drag * (1.0 + d) * (drag0 + tail[-1]),
+                "head_angle": head + target, "drag_force": drag * (1.0 + d) * (drag0 + tail[k + 1]),
                 "deviation": dev, "flow_speed": flow}
         if self.render_mode == "human":
             self.render()
