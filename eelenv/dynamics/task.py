@@ -1,10 +1,8 @@
 """Everything fixed for a scene, built once: the step as array operations.
 
-The single and the batched environment both step through :meth:`TaskDynamics.advance`,
-which works on one copy (arrays of shape (m,)) or a batch (shape (N, m)) alike.
-The input of a step is the row ``W = [δθ (n), a (k), d (1), f (1)]``: the shape
-deviation on σ_1 … σ_n, the action, d = δΛ_D/Λ_D held over the step and the
-flow observation after the step. The output row ``Y`` stacks::
+The input of a step is ``W = [δθ (n), a (k), d (1), f (1)]``: the shape deviation
+on σ_1 … σ_n, the action, d = δΛ_D/Λ_D held over the step and the flow
+observation after the step. The canonical output ``Y = W @ step_matrix_T`` stacks::
 
     [δθ₊ (n) | −δθ₊ (n) | observation (n_obs) | H a (k) | g·a (1) | s·δθ₊ (1)]
 
@@ -12,7 +10,10 @@ so the deviation max|δθ₊| is one ``max``, the observation one slice, and the
 actuation cost ∫(M² + εu²) = c_M0 + 2 g·a + a·(H a) one dot. In linear mode the
 whole map W ↦ Y is one matrix (the exact ZOH propagator composed with the
 read-out): a step is one matrix product. In nonlinear mode the ETD2RK step gives
-δθ₊ and the read-out matrix gives the rest.
+δθ₊ and the read-out matrix gives the rest. The envs use these rows rearranged
+(:class:`StepLayout`: ``single_layout`` for one copy, ``batch_layout`` by
+columns for a batch) so that every read of a step is a contiguous view; the
+baselines read the canonical matrices.
 
 Never imports gymnasium.
 """
@@ -178,44 +179,12 @@ class TaskDynamics:
     def drag_index(self) -> int:
         return self.ga_index + 1
 
-    # -- stepping -------------------------------------------------------------------
-    def advance(self, W: Array) -> Array:
-        """One step for one copy (W shape (m,)) or a batch (shape (N, m)); returns Y."""
-        if self.step_matrix_T is not None:
-            return W @ self.step_matrix_T
-        n, k = self.n, self.k
-        W2 = np.atleast_2d(W)
-        assert self.propagator is not None
-        x = self.propagator.step(W2[:, :n], W2[:, n:n + k] @ self.actuators.T, W2[:, n + k])
-        W3 = W2.copy()
-        W3[:, :n] = x
-        Y = W3 @ self.readout_T
-        return Y if W.ndim == 2 else Y[0]
-
-    def advance_columns(self, Wt: Array) -> Array:
-        """The same step for a batch stored by columns: Wt (m, N) ↦ Yt (rows, N).
-
-        Column storage makes the per-copy reductions (the deviation max over 2n
-        rows) run over contiguous N-vectors instead of short rows.
-        """
-        if self.step_matrix_T is not None:
-            return np.dot(self._step_rows, Wt)
-        n, k = self.n, self.k
-        assert self.propagator is not None
-        W3 = Wt.copy()
-        self.propagator.advance(Wt[:n], np.dot(self.moment_integral, Wt[n:n + k]), Wt[n + k],
-                                W3[:n])
-        return np.dot(self._readout_rows, W3)
-
+    # -- stepping (the envs step the layouts below; see the module docstring) -------
     @cached_property
     def moment_integral(self) -> Array:
         """∫₀^σ δM per unit action on the nodes, shape (n + 1, k) (nonlinear mode)."""
         assert self.propagator is not None
         return np.ascontiguousarray(self.propagator.Q @ self.actuators)
-
-    @cached_property
-    def _readout_rows(self) -> Array:
-        return np.ascontiguousarray(self.readout_T.T)
 
     def drag_force(self, Y: Array, d: Array | float) -> Array | float:
         """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step (Y by rows).
@@ -229,11 +198,6 @@ class TaskDynamics:
         x = Y[..., :self.n]
         th = self.theta0[1:] + x
         return drag * (np.sin(th) ** 2 @ self.weights[1:] + self.weights[0])
-
-    @cached_property
-    def _step_rows(self) -> Array:
-        assert self.step_matrix_T is not None
-        return np.ascontiguousarray(self.step_matrix_T.T)
 
     @cached_property
     def single_layout(self) -> StepLayout:

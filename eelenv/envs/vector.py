@@ -1,9 +1,13 @@
 """Native batched ``GardenEel-v0``: all copies step in one array operation.
 
 ``gym.make_vec("GardenEel-v0", num_envs=1024)`` builds :class:`GardenEelVectorEnv`
-through the registered ``vector_entry_point``. A step is one matrix product
-``W @ step_matrix_T`` over the (num_envs, m) batch in linear mode (see
-:mod:`eelenv.dynamics.task`), the same matrices the single env uses.
+through the registered ``vector_entry_point``. Copies are columns. In linear mode a
+step is two matrix products (δθ₊, then the read-out) over the (m, num_envs) batch,
+written into the other of two buffers laid out by
+:attr:`eelenv.dynamics.task.TaskDynamics.batch_layout`: the rows of the same
+matrices the single env uses. The flow normal of every copy is drawn each step
+from its episode's stream (:func:`eelenv.dynamics.noise.normal_at`); a reset draws
+only the start shape.
 
 Seeding is per copy: ``reset(seed=s)`` seeds copy i with s + i (or pass a list),
 and copy i then reproduces ``gym.make("GardenEel-v0").reset(seed=s + i)`` —
