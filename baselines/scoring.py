@@ -144,42 +144,42 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> dict[str, Array
 
 
 def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
-    """Recovery times after a kick, in still water (single env, reset options).
+    """Recovery times after a kick, in still water (batched env, reset options).
 
-    The kicked run and an unkicked run (δθ₀ = 0) of the same controller are
-    stepped side by side; recovery is the first time their shapes differ by at
-    most ``_RECOVERY`` of the kick, so a controller that holds a steady offset
-    from the base is not penalised for it. NaN: lost or not recovered.
+    For every seed a kicked copy and an unkicked one (δθ₀ = 0) of the same
+    controller are stepped side by side in one batch; recovery is the first time
+    their shapes differ by at most ``_RECOVERY`` of the kick, so a controller that
+    holds a steady offset from the base is not penalised for it. NaN: lost or not
+    recovered.
     """
-    from eelenv.envs.garden_eel import GardenEelEnv
+    from eelenv.envs.vector import GardenEelVectorEnv
 
+    S = len(seeds)
     still = scene.replace(flow_amplitude=0.0)
-    kicked, calm = GardenEelEnv(scene=still), GardenEelEnv(scene=still)
-    kick = kick_shape(scene, kicked.task.n)
+    env = GardenEelVectorEnv(num_envs=2 * S, scene=still)
+    kick = kick_shape(scene, env.task.n)
     dev0 = float(np.abs(kick).max())
-    out = np.full(len(seeds), np.nan)
+    out = np.full(S, np.nan)
     try:
-        for i, seed in enumerate(seeds):
-            o1, _ = kicked.reset(seed=int(seed), options={"dtheta": kick, "flow": 0.0})
-            o2, _ = calm.reset(seed=int(seed), options={"dtheta": 0 * kick, "flow": 0.0})
-            s1 = s2 = None
-            start = True
-            for step in range(1, scene.horizon + 1):
-                a1, s1 = policy.predict(o1, s1, episode_start=start, deterministic=True)
-                a2, s2 = policy.predict(o2, s2, episode_start=start, deterministic=True)
-                start = False
-                o1, _, t1, tr1, _ = kicked.step(np.asarray(a1, dtype=np.float64))
-                o2, _, t2, _, _ = calm.step(np.asarray(a2, dtype=np.float64))
-                if t1 or t2:
-                    break
-                if np.abs(kicked.dtheta - calm.dtheta).max() <= _RECOVERY * dev0:
-                    out[i] = step * scene.dt
-                    break
-                if tr1:
-                    break
+        start = np.vstack([np.tile(kick, (S, 1)), np.zeros((S, kick.size))])
+        obs, _ = env.reset(seed=[int(s) for s in seeds] * 2,
+                           options={"dtheta": start, "flow": 0.0})
+        live = np.ones(S, dtype=bool)
+        state = None
+        first = np.ones(2 * S, dtype=bool)
+        for step in range(1, scene.horizon + 1):
+            a, state = policy.predict(obs, state, episode_start=first, deterministic=True)
+            first = np.zeros(2 * S, dtype=bool)
+            obs, _, term, trunc, _ = env.step(np.asarray(a, dtype=np.float64).reshape(2 * S, -1))
+            lost = term[:S] | term[S:]
+            x = env.dtheta
+            done = live & ~lost & (np.abs(x[:S] - x[S:]).max(axis=1) <= _RECOVERY * dev0)
+            out[done] = step * scene.dt
+            live &= ~(lost | done | trunc[:S])
+            if not live.any():
+                break
     finally:
-        kicked.close()
-        calm.close()
+        env.close()
     return out
 
 

@@ -304,6 +304,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         t.propagator.advance(W[:n], np.dot(t.moment_integral, W[n:n + k]), W[n + k], Y[:n])
         np.dot(self._M_read, Y[:m], out=Y[m:])
 
+    @property
+    def dtheta(self) -> np.ndarray:
+        """Current δθ of every copy on σ_1 … σ_n, shape (num_envs, n) (a copy)."""
+        return self._state().T.copy()
+
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
