@@ -158,3 +158,22 @@ def test_named_guess_lands_on_its_branch_across_drag():
         for branch in ("forward", "reclining"):
             p = optimal(drag, guess=branch)
             assert p.success and p.branch == branch, (drag, branch, p.message)
+
+
+def test_kick_recovery_time_of_the_passive_body_is_the_propagator_s(stable_scene):
+    """Passive in still water: the kicked shape is E^t kick and the unkicked one
+    stays 0, so recovery is the first t with max|E^t kick| ≤ 0.2 max|kick|."""
+    from baselines.scoring import _RECOVERY, _kick_rollout, kick_shape
+
+    task = build_task(stable_scene)
+    E = linear_model(task).E
+    kick = kick_shape(stable_scene, task.n)
+    x, want = kick.copy(), math.nan
+    for step in range(1, stable_scene.horizon + 1):
+        x = E @ x
+        if np.abs(x).max() <= _RECOVERY * np.abs(kick).max():
+            want = step * stable_scene.dt
+            break
+    assert math.isfinite(want) and want > 2 * stable_scene.dt
+    got = _kick_rollout(Passive(task), stable_scene, SEEDS[:3])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
