@@ -201,7 +201,7 @@ def fig4(quick: bool) -> tuple[Any, dict]:
     norm = mpl.colors.LogNorm(min(costs), max(costs)) if costs else None
     pyplot = plt()
     fig, axes = pyplot.subplots(len(hx), len(sets), figsize=(3.3 * len(sets), 3.1 * len(hx)),
-                                squeeze=False)
+                                squeeze=False, sharex=True, sharey=True, layout="constrained")
     for i, x in enumerate(hx):
         for j, name in enumerate(sets):
             ax = axes[i, j]
@@ -220,8 +220,10 @@ def fig4(quick: bool) -> tuple[Any, dict]:
             nf = sum(p["feasible"] for p in sel)
             ax.set_title(f"{name}, x(1) = {x:g}\n{nf}/{len(sel)} feasible (all Λ_B)",
                          fontsize=8)
-            ax.set_xlabel("Λ_D")
-            ax.set_ylabel("θ*")
+            if i == len(hx) - 1:
+                ax.set_xlabel("Λ_D")
+            if j == 0:
+                ax.set_ylabel("θ*")
     if norm is not None:
         fig.colorbar(mpl.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=axes, shrink=0.7,
                      label="J (feasible)")
