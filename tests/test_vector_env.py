@@ -181,3 +181,27 @@ def test_reset_options_match_the_single_env():
         venv.reset(options={"dtheta": np.zeros(n + 1)})
     with pytest.raises(ValueError, match="unknown reset option"):
         venv.reset(options={"kick": 1.0})
+
+
+def test_episode_starts_match_the_single_env_across_many_ring_top_ups():
+    """Horizon 2: every copy starts an episode every 3 steps, so the ring of
+    pre-drawn starts (8 a copy) is topped up several times; every start is the
+    single env's start of the same seed and episode."""
+    N, seed, episodes = 3, 40, 30
+    still = {"horizon": 2, "base": "passive", "flow_amplitude": 0.0}  # nothing ends early
+    venv = GardenEelVectorEnv(num_envs=N, **still)
+    obs, _ = venv.reset(seed=seed)
+    starts = [obs]
+    zero = np.zeros((N, 4), np.float32)
+    for _ in range(episodes - 1):
+        venv.step(zero)
+        venv.step(zero)
+        obs, r, *_ = venv.step(zero)  # the autoreset step: next episode's first obs
+        assert np.all(r == 0.0)
+        starts.append(obs)
+    got = np.array(starts)  # (episodes, N, obs_dim)
+    for i in range(N):
+        env = gym.make("GardenEel-v0", **still)
+        want = [env.reset(seed=seed + i)[0]] + [env.reset()[0] for _ in range(episodes - 1)]
+        np.testing.assert_allclose(got[:, i], np.array(want), rtol=0, atol=1e-6)
+    assert not np.allclose(got[0], got[1])

@@ -13,6 +13,10 @@ Two workloads each: the default scene under small actions, where the uncontrolle
 ("reset-heavy", the early phase of training); and a scene without flow or start
 perturbation under zero action, where no episode ends ("steady": the step alone).
 
+Every ratio is the median over short rounds of the ratio measured within a round
+(each round times every contestant back to back), and every rate the median over
+rounds: the load on a shared machine drifts over seconds.
+
 Three batched references, all 1024 copies by columns into a preallocated output:
 the issue's 64×64 product (``raw_matmul64``, the goal), the env's own step matrix
 (``raw_own_matmul``: the same product the env does, so the ratio is the cost of
@@ -35,8 +39,9 @@ __all__ = ["main", "measure"]
 QUIET = {"flow_amplitude": 0.0, "init_amplitude": 0.0}
 
 
-def _rate(env: Any, actions: np.ndarray, steps: int, seed: int = 0) -> float:
-    """Steps per second of a single env, resetting when an episode ends."""
+def _rate(env: Any, actions: np.ndarray, steps: int, seed: int | None = 0) -> float:
+    """Steps per second of a single env, resetting when an episode ends (seeded only
+    if ``seed`` is given: a run seeds once)."""
     env.reset(seed=seed)
     step = env.step
     m = len(actions)
@@ -79,26 +84,32 @@ def measure(quick: bool = False) -> dict[str, float]:
     acts = _small_actions(eel.action_space.shape[0])
     steady = gym.make("GardenEel-v0", **QUIET)
     nl = gym.make("GardenEel-v0", dynamics="nonlinear")
-    # Interleave the measurements so that load on the machine hits all alike.
-    rc, re, rs, rn = [], [], [], []
-    for _ in range(5):
-        rc.append(_rate(cart, cart_actions, steps))
-        re.append(_rate(eel, acts, steps))
-        rs.append(_rate(steady, 0.0 * acts, steps))
-        rn.append(_rate(nl, acts, steps // 4))
-    res["cartpole_steps_per_s"] = max(rc)
-    res["eel_linear_steps_per_s"] = max(re)
-    res["eel_linear_steady_steps_per_s"] = max(rs)
-    res["eel_nonlinear_steps_per_s"] = max(rn)
-    res["ratio_eel_vs_cartpole"] = res["eel_linear_steps_per_s"] / res["cartpole_steps_per_s"]
-    res["ratio_eel_steady_vs_cartpole"] = (res["eel_linear_steady_steps_per_s"]
-                                           / res["cartpole_steps_per_s"])
-    res["ratio_nonlinear_vs_linear"] = (res["eel_linear_steps_per_s"]
-                                        / res["eel_nonlinear_steps_per_s"])
+    # Many short rounds, each timing every contestant back to back: a ratio is the
+    # median over rounds of the ratio within a round, so that load on the machine,
+    # which drifts over seconds, hits both sides of a ratio alike.
+    rounds = 10 if quick else 40
+    per = steps // rounds
+    single = {"cartpole": (cart, cart_actions, per), "eel_linear": (eel, acts, per),
+              "eel_linear_steady": (steady, 0.0 * acts, per),
+              "eel_nonlinear": (nl, acts, max(per // 4, 1))}
+    srates: dict[str, list[float]] = {k: [] for k in single}
+    for r in range(rounds):
+        for name, (env, a, count) in single.items():
+            srates[name].append(_rate(env, a, count, seed=0 if r == 0 else None))
+    for name, r in srates.items():
+        res[f"{name}_steps_per_s"] = float(np.median(r))
+
+    def ratio(num: list[float], den: list[float]) -> float:
+        return float(np.median(np.asarray(num) / np.asarray(den)))
+
+    res["ratio_eel_vs_cartpole"] = ratio(srates["eel_linear"], srates["cartpole"])
+    res["ratio_eel_steady_vs_cartpole"] = ratio(srates["eel_linear_steady"],
+                                                srates["cartpole"])
+    res["ratio_nonlinear_vs_linear"] = ratio(srates["eel_linear"], srates["eel_nonlinear"])
 
     # Batched env against raw products over the same batch (see the module docstring).
     N = 1024
-    bsteps = 200 if quick else 2000
+    bsteps = (200 if quick else 4000) // rounds
     venvs, bacts = {}, {}
     for name, kwargs in (("batched", {}), ("batched_steady", QUIET)):
         venvs[name] = gym.make_vec("GardenEel-v0", num_envs=N, **kwargs)
@@ -119,25 +130,25 @@ def measure(quick: bool = False) -> dict[str, float]:
                              rng.standard_normal((M.shape[1], N))),
     }
     rates: dict[str, list[float]] = {k: [] for k in (*venvs, *products)}
-    for _ in range(5):
+    for _ in range(rounds):
         for name, venv in venvs.items():
             t0 = time.perf_counter()
             for i in range(bsteps):
                 venv.step(bacts[name][i % 8])
-            rates[name].append(bsteps / (time.perf_counter() - t0))
+            rates[name].append(N * bsteps / (time.perf_counter() - t0))
         for name, (A, B) in products.items():
             out = np.empty((A.shape[0], N))
             t0 = time.perf_counter()
             for _ in range(bsteps):
                 np.dot(A, B, out=out)
-            rates[name].append(bsteps / (time.perf_counter() - t0))
+            rates[name].append(N * bsteps / (time.perf_counter() - t0))
     for name, r in rates.items():
-        res[f"{name}_steps_per_s"] = max(r) * N
+        res[f"{name}_steps_per_s"] = float(np.median(r))
     for name in venvs:
         for ref in products:
-            res[f"ratio_{name}_vs_{ref[4:]}"] = (res[f"{name}_steps_per_s"]
-                                                 / res[f"{ref}_steps_per_s"])
+            res[f"ratio_{name}_vs_{ref[4:]}"] = ratio(rates[name], rates[ref])
     res["ratio_batched_vs_cartpole"] = res["batched_steps_per_s"] / res["cartpole_steps_per_s"]
+    res["rounds"] = rounds
 
     t0 = time.perf_counter()
     gym.make("GardenEel-v0")

@@ -34,6 +34,9 @@ from .garden_eel import _clip, make_scene
 
 __all__ = ["GardenEelVectorEnv"]
 
+#: Pre-drawn episode starts: 8 per copy up to 1024 copies, fewer (at least 2) beyond.
+_POOL_ROWS = 8192
+
 _INFO_KEYS = ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force",
               "deviation", "flow_speed")
 
@@ -96,6 +99,14 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._t = np.zeros(N, np.int64)
         self._xi = np.zeros(N)
         self._seed = np.zeros(N, np.uint64)  # stream seed of each copy's episode
+        # A ring of pre-drawn episode starts per copy: episode e sits in slot e % Q
+        # and is there while e < pool_end (see _start).
+        Q = self._pool_depth = int(np.clip(_POOL_ROWS // N, 2, 8))
+        self._pool_end = np.zeros(N, np.uint64)
+        self._pool_x0 = np.zeros((Q, N, t.n))
+        self._pool_xi0 = np.zeros((Q, N))
+        self._pool_seed = np.zeros((Q, N), np.uint64)
+        self._pool_obs = np.zeros((Q, N, t.obs_dim), np.float32)
         self._done = np.zeros(N, bool)
         self._seeded = False
         self._ones = np.ones(N, bool)
@@ -114,15 +125,44 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _start(self, idx: np.ndarray) -> np.ndarray:
         """Start a new episode for copies ``idx`` (their episode counters already set).
-        Returns their observations."""
-        t = self.task
-        seed = noise.stream_seed(self._key[idx], self._episode[idx], 0)
-        self._seed[idx] = seed
-        x0, xi0, _ = t.initial_from_normals(noise.normals_from_seed(seed, 0, t.flow_offset))
+        Returns their observations.
+
+        Starts come from a ring of pre-drawn ones per copy, topped up for every
+        copy at once when a copy's ring runs dry: drawing ~100 starts a step one
+        step at a time costs ~60 array operations a step, more than the product.
+        A start depends on (seed, episode) only, so the ring changes no number."""
+        ep = self._episode[idx]
+        if not (ep < self._pool_end[idx]).all():
+            nxt = self._episode + np.uint64(1)
+            nxt[idx] = ep
+            self._top_up(nxt)
+        Q, N = self._pool_depth, self.num_envs
+        flat = (ep % np.uint64(Q)).astype(np.intp) * N + idx  # slot-major rows
+        x0 = self._pool_x0.reshape(Q * N, -1).take(flat, axis=0)
+        self._seed[idx] = self._pool_seed.reshape(-1).take(flat)
         self._t[idx] = 0
-        self._xi[idx] = xi0
+        self._xi[idx] = self._pool_xi0.reshape(-1).take(flat)
         self._state()[:, idx] = x0.T
-        return self._observation(x0, xi0)
+        return self._pool_obs.reshape(Q * N, -1).take(flat, axis=0)
+
+    def _top_up(self, nxt: np.ndarray) -> None:
+        """Fill every copy's ring with episodes up to nxt + Q − 1 (nxt: the next
+        episode each copy will start)."""
+        t = self.task
+        Q = np.uint64(self._pool_depth)
+        first = np.maximum(self._pool_end, nxt)
+        count = (nxt + Q - first).astype(np.intp)
+        rows = np.repeat(np.arange(self.num_envs), count)
+        within = np.arange(rows.size) - np.repeat(np.cumsum(count) - count, count)
+        eps = np.repeat(first, count) + within.astype(np.uint64)
+        seed = noise.stream_seed(self._key[rows], eps, 0)
+        x0, xi0, _ = t.initial_from_normals(noise.normals_from_seed(seed, 0, t.flow_offset))
+        slot = (eps % Q).astype(np.intp)
+        self._pool_x0[slot, rows] = x0
+        self._pool_xi0[slot, rows] = xi0
+        self._pool_seed[slot, rows] = seed
+        self._pool_obs[slot, rows] = self._observation(x0, xi0)
+        self._pool_end[:] = nxt + Q
 
     def _observation(self, x: np.ndarray, xi: np.ndarray, out: np.ndarray | None = None
                      ) -> np.ndarray:
@@ -147,11 +187,13 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             fill = np.array([s if s is not None else int(r) for s, r in zip(seeds, rng_seeds)])
             self._key = noise.key_from_seed(fill)
             self._episode[:] = 0
+            self._pool_end[:] = 0
             self._seeded = True
         elif not self._seeded:
             super().reset(seed=None)
             self._key = noise.key_from_seed(self.np_random.integers(2**62, size=N))
             self._episode[:] = 0
+            self._pool_end[:] = 0
             self._seeded = True
         else:
             self._episode += np.uint64(1)
@@ -197,7 +239,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         t, sc = self.task, self.scene
         n, k = t.n, t.k
         N = self.num_envs
-        a = np.asarray(actions, dtype=np.float64)
+        a = actions if isinstance(actions, np.ndarray) and actions.dtype.kind == "f" \
+            else np.asarray(actions, dtype=np.float64)  # (the clip below casts)
         if a.shape != (N, k):
             raise ValueError(f"actions must have shape {(N, k)}, got {a.shape}")
         if not np.isfinite(a.sum()) and not np.isfinite(a).all():
@@ -210,8 +253,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         Wa = W[n:n + k]
         _clip(a.T, -1.0, 1.0, out=Wa)
         xi = self._xi
-        d = xi * (2.0 + xi)
-        W[n + k] = d
+        d = W[n + k]  # d = ξ(2 + ξ), written in place
+        np.add(xi, 2.0, out=d)
+        d *= xi
         steps = self._t
         z = noise.normal_at(self._seed, steps + t.flow_offset)
         xi_new = t.ou_decay * xi + t.ou_kick * z
