@@ -60,6 +60,11 @@ class Posture:
         Arc length (both ends included), tangent angle, curvature θ', centreline.
     moment, control : ndarray, shape (m,) or None
         Active moment M (scaled by B_p/l) and control u = M'' where they apply.
+        For an optimal posture the control is one value per collocation point
+        (``extra["controls"]``); at the interval ends, which are not collocation
+        points, ``control`` holds the interval's control polynomial evaluated
+        there, which can exceed the control bound (enforced at the collocation
+        points only) by up to about 2× where the bound is active.
     kind : str
         ``"passive"``, ``"proprioceptive"`` or ``"optimal"``.
     params : dict
