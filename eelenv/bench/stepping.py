@@ -129,15 +129,20 @@ def run(quick: bool = False) -> dict[str, Any]:
             x = P.step(x, big["dM"][None, :], np.array([big["d"]]))
         return x[0]
 
-    nref = nl(512)
+    # The reference must be far finer than the finest ladder step: against 512
+    # sub-steps the order looked like 1.5; against 2048 it climbs to 2 (the
+    # reduction at coarse sub-steps, where h·|∂h/∂δθ| ~ 1, is pre-asymptotic).
+    nref = nl(2048)
     nrows = []
-    subs = [1, 2, 4, 8, 16, 32] + ([] if quick else [64])
+    subs = [1, 2, 4, 8, 16, 32] + ([] if quick else [64, 128, 256])
     for sub in subs:
         t, x = median_time(lambda sub=sub: nl(sub), 3)
         nrows.append({"substeps": sub, "h": dt / sub, "time": t,
                       "error": float(np.abs(x - nref).max())})
     rep["nonlinear"] = nrows
     rep["order"]["ETD2RK"] = _order([r["h"] for r in nrows], [r["error"] for r in nrows])
+    rep["order_last_halving"] = {"ETD2RK": float(np.log2(nrows[-2]["error"]
+                                                        / nrows[-1]["error"]))}
     lin = _exact(big, dt, k)
     rep["nonlinear_vs_linear"] = float(np.abs(nref - lin).max())
     # Resolution: exact propagator at n against n = 64, compared on a common grid.
@@ -166,9 +171,10 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
     print(f"  (exact ZOH: propagator built once per scene in {1e3 * rep['exact_build_time']:.1f}"
           " ms, not included above)")
     print("  observed orders: " + ", ".join(f"{k} {v:.2f}" for k, v in rep["order"].items()))
-    print("\nNonlinear ETD2RK (Δt = 0.005, 10 steps) vs 512 sub-steps:")
+    print("\nNonlinear ETD2RK (Δt = 0.005, 10 steps) vs 2048 sub-steps:")
     for r in rep["nonlinear"]:
         print(f"  substeps {r['substeps']:4d}  {1e3 * r['time']:9.3f} ms  error {r['error']:.2e}")
+    print(f"  order on the last halving: {rep['order_last_halving']['ETD2RK']:.2f}")
     print(f"  nonlinear − linear at this amplitude: {rep['nonlinear_vs_linear']:.2e}")
     print("\nResolution of the exact propagator (build + one step) vs n = 64:")
     for r in rep["resolution"]:
