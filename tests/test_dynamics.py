@@ -164,6 +164,21 @@ def test_nonlinear_step_matches_a_plain_etd2rk(passive300, buoyancy):
     assert np.max(np.abs(got - x)) > 1e-3  # the step really moves the shape
 
 
+def test_a_non_finite_shape_does_not_poison_later_steps(passive300):
+    """The stepper keeps buffers per batch size; a NaN in one call must not leak
+    into the next."""
+    _, theta0, load = passive300
+    s = spectral.nodes(N)
+    P = nonlinear_propagator(theta0, load, DT, 2)
+    x = 0.1 * np.sin(0.5 * np.pi * s[1:])[None]
+    dM = np.zeros((1, N + 1))
+    before = P.step(x, dM, 0.0)
+    bad = x.copy()
+    bad[0, 3] = np.nan
+    assert not np.isfinite(P.step(bad, dM, 0.0)).all()
+    np.testing.assert_array_equal(P.step(x, dM, 0.0), before)
+
+
 def test_cos_coefficients_are_the_force():
     rng = np.random.default_rng(0)
     theta = rng.uniform(-4, 4, 50)

@@ -245,3 +245,18 @@ def test_a_copied_env_continues_like_the_original(dynamics):
     assert len(runs[0]) > 50  # episodes ended and restarted in the comparison
     for other in runs[1:]:
         np.testing.assert_array_equal(other, runs[0])
+
+
+def test_bad_reset_options_are_refused_before_anything_changes():
+    env = GardenEelEnv()
+    env.reset(seed=1)
+    for _ in range(3):
+        env.step(np.zeros(4, np.float32))
+    x, t, ep = env.dtheta, env._t, env._episode
+    n = env.task.n
+    for options in ({"kick": 1.0}, {"dtheta": np.full(n, np.nan)}, {"dtheta": np.zeros(n + 1)},
+                    {"flow": float("inf")}):
+        with pytest.raises(ValueError, match="option"):
+            env.reset(options=options)
+        assert env._t == t and env._episode == ep
+        np.testing.assert_array_equal(env.dtheta, x)

@@ -286,6 +286,33 @@ def test_env_state_covers_the_batched_env():
     env.close()
 
 
+def test_a_restored_env_state_continues_exactly():
+    """Checkpointed mid-run (episodes ending at different steps, the rings of starts
+    part used), restored into a fresh env: the same steps as the original."""
+    from eelenv.envs.sb3 import GardenEelSB3VecEnv
+    from training.train import set_env_state
+
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-0.05, 0.05, (120, 6, 4)).astype(np.float32)
+    a = GardenEelSB3VecEnv(num_envs=6, seed=3)
+    a.reset()
+    for act in acts[:60]:
+        a.step(act)
+    state = env_state(a)
+    b = GardenEelSB3VecEnv(num_envs=6, seed=99)
+    b.reset()
+    b.step(acts[0])
+    set_env_state(b, state)
+    dones = 0
+    for act in acts[60:]:
+        oa, ra, da, _ = a.step(act)
+        ob, rb, db, _ = b.step(act)
+        np.testing.assert_array_equal(ob, oa)
+        np.testing.assert_array_equal(rb, ra)
+        dones += int(da.sum())
+    assert dones > 6
+
+
 TINY_SAC = """
 GardenEel-v0:
   n_envs: 4

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 from eelenv.envs import register_envs
+from eelenv.envs.garden_eel import GardenEelEnv
 from eelenv.envs.vector import GardenEelVectorEnv
 
 register_envs()
@@ -36,17 +37,28 @@ def test_make_vec_uses_the_native_entry_point():
 @pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
 def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
     """Per-copy seeding with autoreset (NEXT_STEP): copy i of a batch seeded s is the
-    single env seeded s + i, episode after episode (same arithmetic up to BLAS
-    summation order; the single env orders its read-out rows differently)."""
+    single env seeded s + i, episode after episode, observations, rewards and every
+    info entry (same arithmetic up to BLAS summation order; the single env orders
+    its read-out rows differently)."""
     steps = 150
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, 4, 4)).astype(np.float32)
-    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v0", num_envs=4, dynamics=dynamics),
-                                 100, acts)
+    venv = gym.make_vec("GardenEel-v0", num_envs=4, dynamics=dynamics)
+    obs, _ = venv.reset(seed=100)
+    O, R, T, U, infos = [obs], [], [], [], []
+    for a in acts:
+        obs, r, term, trunc, info = venv.step(a)
+        O.append(obs)
+        R.append(r)
+        T.append(term)
+        U.append(trunc)
+        infos.append({k: v[2] for k, v in info.items() if not k.startswith("_")})
+    O, R, T, U = map(np.array, (O, R, T, U))
     assert (T | U)[:, 2].sum() >= 2  # several episodes in the comparison
     env = gym.make("GardenEel-v0", dynamics=dynamics)
     obs, _ = env.reset(seed=102)
     so, sr = [obs], []
     done = False
+    compared = 0
     for i in range(steps):
         if done:
             obs, _ = env.reset()
@@ -54,10 +66,15 @@ def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
             sr.append(0.0)
             done = False
             continue
-        obs, r, term, trunc, _ = env.step(acts[i, 2])
+        obs, r, term, trunc, info = env.step(acts[i, 2])
         so.append(obs)
         sr.append(r)
         done = term or trunc
+        if not term:  # (the batch sanitises a lost copy's numbers; the cost is the same)
+            for k, v in info.items():
+                assert infos[i][k] == pytest.approx(v, rel=1e-12, abs=1e-10), k
+            compared += 1
+    assert compared > 15
     assert np.allclose(np.array(so), O[:, 2], rtol=0, atol=1e-10)
     assert np.allclose(np.array(sr), R[:, 2], rtol=1e-12, atol=1e-10)
 
@@ -181,6 +198,42 @@ def test_reset_options_match_the_single_env():
         venv.reset(options={"dtheta": np.zeros(n + 1)})
     with pytest.raises(ValueError, match="unknown reset option"):
         venv.reset(options={"kick": 1.0})
+
+
+def test_episode_starts_match_the_single_env_with_copies_out_of_step():
+    """The default scene (flow, unstable base): copies lose the posture at different
+    steps, so their rings are topped up from different episodes. The observation a
+    copy gets at each autoreset is the single env's start of that seed and episode."""
+    N, seed = 4, 70
+    venv = GardenEelVectorEnv(num_envs=N)
+    obs, _ = venv.reset(seed=seed)
+    starts = [[o] for o in obs]
+    rng = np.random.default_rng(5)
+    done = np.zeros(N, bool)
+    for _ in range(300):
+        obs, _, term, trunc, _ = venv.step(rng.uniform(-0.05, 0.05, (N, 4)).astype(np.float32))
+        for i in np.nonzero(done)[0]:
+            starts[i].append(obs[i])
+        done = term | trunc
+    counts = [len(s) for s in starts]
+    assert min(counts) > 9 and len(set(counts)) > 1  # past a top-up, out of step
+    for i in range(N):
+        env = gym.make("GardenEel-v0")
+        want = [env.reset(seed=seed + i)[0]] + [env.reset()[0] for _ in range(counts[i] - 1)]
+        np.testing.assert_allclose(np.array(starts[i]), np.array(want), rtol=0, atol=1e-6)
+
+
+def test_a_clipped_reward_is_exactly_minus_the_clip():
+    # The base posture's own cost rate is 1 in these units: clipped at 0.08.
+    kw = {"reward_clip": 0.08, "horizon": 1, "flow_amplitude": 0.0, "init_amplitude": 0.0}
+    venv = GardenEelVectorEnv(num_envs=3, **kw)
+    venv.reset(seed=0)
+    _, r, term, *_ = venv.step(np.zeros((3, 4), np.float32))
+    env = GardenEelEnv(**kw)
+    env.reset(seed=0)
+    _, r1, term1, *_ = env.step(np.zeros(4, np.float32))
+    assert not term.any() and not term1
+    assert np.all(r == -0.08) and r1 == -0.08
 
 
 def test_episode_starts_match_the_single_env_across_many_ring_top_ups():

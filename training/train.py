@@ -38,7 +38,8 @@ from .config import TrainConfig
 __all__ = ["env_state", "load_checkpoint", "main", "set_env_state", "train"]
 
 CHECKPOINT = "checkpoint.pkl"
-_CHECKPOINT_VERSION = 1
+#: 2: the batched env's state layout (two buffers, stream seeds, a ring of starts).
+_CHECKPOINT_VERSION = 2
 #: Config fields a resumed run may change (they do not alter what is learnt).
 _RESUMABLE = ("timesteps", "progress", "eval_freq", "checkpoint_freq", "keep_checkpoints")
 

@@ -11,7 +11,8 @@ nonlinear mode within 5× of the linear one.
 Two workloads each: the default scene under small actions, where the uncontrolled
 (unstable) posture is lost in about 8 steps, so an episode starts every 8 steps
 ("reset-heavy", the early phase of training); and a scene without flow or start
-perturbation under zero action, where no episode ends ("steady": the step alone).
+perturbation under zero action, where no episode ends early ("steady": the step
+alone, with a reset at the 400-step horizon).
 
 Every ratio is the median over short rounds of the ratio measured within a round
 (each round times every contestant back to back), and every rate the median over

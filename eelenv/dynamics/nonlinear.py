@@ -121,7 +121,8 @@ class NonlinearPropagator:
         phi, gphi = Z[:m], Z[m:2 * m]
         Z[2 * m + 1] = d
         ar, ga = Z2[:2 * m], Z2[2 * m:]
-        np.add(x, QdM[1:], out=phi[1:])  # phi[0] stays 0 (the matrices keep it)
+        phi[0] = 0.0  # the matrices keep it 0, but 0·NaN is NaN: reset it every call
+        np.add(x, QdM[1:], out=phi[1:])
 
         def g(y: Array, res: Array) -> None:
             np.add(y, shift, out=c)

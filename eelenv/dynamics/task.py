@@ -41,7 +41,8 @@ __all__ = ["CHUNK", "OBS_BOUND", "StepLayout", "TaskDynamics", "actuator_shapes"
 
 Array = NDArray[np.float64]
 
-#: Flow noise is drawn per copy in chunks of this many steps (a power of two).
+#: The single env draws an episode's first CHUNK flow normals with its start, then
+#: chunks that double up to 1024 steps (the batched env draws one a step).
 CHUNK = 32
 #: Observations are clipped to [−OBS_BOUND, OBS_BOUND].
 OBS_BOUND = 10.0

@@ -133,7 +133,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     plus ``render_mode`` ("human" or "rgb_array") and ``scene`` (a Scene). Invalid
     values raise ``ValueError`` naming the field. ``info`` holds ``cost``,
     ``cost_actuation``, ``cost_angle``, ``head_angle`` (θ(1)), ``drag_force``
-    (Λ_D(t)∫sin²θ, linearised in linear mode), ``deviation`` (max|δθ|) and
+    (Λ_D(t)∫sin²θ: linearised in δθ in linear mode, exact in nonlinear mode),
+    ``deviation`` (max|δθ|) and
     ``flow_speed`` (v/v₀ during the step).
 
     Randomness is counter-based per seed (:mod:`eelenv.dynamics.noise`): a copy of
@@ -169,7 +170,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._shape = (k,)
         self._obs_rows = np.ascontiguousarray(t.readout_T[:n, t.obs_slice].T)
         # Constants of the step, unpacked at once there.
-        self._const = (k, t.cost_moment0, t.head0, sc.angle_weight, 1.0 / t.cost_ref,
+        self._const = (k, t.cost_moment0, t.head0, sc.angle_weight, t.cost_ref,
                        sc.reward_clip, sc.max_deviation, sc.horizon, t.ou_decay,
                        t.ou_kick, t.flow_scale, sc.drag, t.drag0, sc.target_angle)
         self._key: np.ndarray | None = None
@@ -251,7 +252,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``options``: ``"dtheta"`` (δθ on σ_1 … σ_n) and
-        ``"flow"`` (v/v₀ − 1) override the random start."""
+        ``"flow"`` (v/v₀ − 1) override the random start; other keys are an error."""
+        x_opt = xi_opt = None
+        if options:
+            x_opt, xi_opt = self._check_options(options)
         if seed is not None:  # (gym.Env.reset does nothing else)
             super().reset(seed=seed)
             self._key, self._episode = noise.key_from_seed(seed), 0
@@ -270,15 +274,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         x0, xi, self._flow, obs, dev = blk.starts[i]  # each start is handed out once
         self._t = 0
         self._flow_start, self._flow_end = 0, CHUNK
-        if options and ("dtheta" in options or "flow" in options):
-            if "dtheta" in options:
-                x0 = np.asarray(options["dtheta"], dtype=float).reshape(self.task.n)
-                if not np.isfinite(x0).all():
-                    raise ValueError("options['dtheta'] must be finite")
-            if "flow" in options:
-                xi = float(options["flow"])
-                if not math.isfinite(xi):
-                    raise ValueError("options['flow'] must be finite")
+        if x_opt is not None or xi_opt is not None:
+            x0 = x0 if x_opt is None else x_opt
+            xi = xi if xi_opt is None else xi_opt
             obs = self._observation(x0[None, :], np.array([xi]))[0]
             dev = float(np.abs(x0).max())
         self._bufs[self._cur][2][:] = x0
@@ -288,6 +286,26 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, {"deviation": dev}
 
+    def _check_options(self, options: dict[str, Any]) -> tuple[np.ndarray | None, float | None]:
+        unknown = set(options) - {"dtheta", "flow"}
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
+                             "expected 'dtheta' and/or 'flow'")
+        x = xi = None
+        if "dtheta" in options:
+            x = np.asarray(options["dtheta"], dtype=float)
+            if x.size != self.task.n:
+                raise ValueError(f"options['dtheta'] must have {self.task.n} values "
+                                 f"(δθ on σ_1 … σ_n), got shape {x.shape}")
+            x = x.reshape(self.task.n)
+            if not np.isfinite(x).all():
+                raise ValueError("options['dtheta'] must be finite")
+        if "flow" in options:
+            xi = float(options["flow"])
+            if not math.isfinite(xi):
+                raise ValueError("options['flow'] must be finite")
+        return x, xi
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = action if type(action) is np.ndarray else np.asarray(action, dtype=np.float64)
         if a.shape != self._shape:
@@ -296,7 +314,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         total = sum(al)
         if total - total != 0.0:  # NaN or ±inf somewhere (or an overflowing sum)
             _check_finite_action(al, a)
-        (k, c0, head0, w_angle, inv_ref, rclip, max_dev, horizon, decay, kick, fscale,
+        (k, c0, head0, w_angle, c_ref, rclip, max_dev, horizon, decay, kick, fscale,
          drag, drag0, target) = self._const
         cur = self._cur
         W, Wa, Wdf, Y, dev_rows, obs_rows, obs_pm, tail_rows = self._io[cur]
@@ -326,7 +344,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t = step = step + 1
         if dev <= max_dev:
             terminated = False
-            r = cost * inv_ref
+            r = cost / c_ref
             reward = -(r if r < rclip else rclip)
         else:
             terminated = True
@@ -341,8 +359,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._cur = 1 - cur
         self._xi = xi_new
         self._last_flow = flow = 1.0 + xi
+        if self._linear:
+            drag_force = drag * (1.0 + d) * (drag0 + tail[k + 1])
+        else:  # exact: Λ_D(t)∫sin²θ of the nonlinear shape
+            drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
-                "head_angle": head + target, "drag_force": drag * (1.0 + d) * (drag0 + tail[k + 1]),
+                "head_angle": head + target, "drag_force": drag_force,
                 "deviation": dev, "flow_speed": flow}
         if self.render_mode == "human":
             self.render()

@@ -2,12 +2,12 @@
 
 ``gym.make_vec("GardenEel-v0", num_envs=1024)`` builds :class:`GardenEelVectorEnv`
 through the registered ``vector_entry_point``. Copies are columns. In linear mode a
-step is two matrix products (δθ₊, then the read-out) over the (m, num_envs) batch,
-written into the other of two buffers laid out by
+step is two matrix products of W over the (m, num_envs) batch (the δθ₊ rows and the
+read-out rows), written into the other of two buffers laid out by
 :attr:`eelenv.dynamics.task.TaskDynamics.batch_layout`: the rows of the same
 matrices the single env uses. The flow normal of every copy is drawn each step
-from its episode's stream (:func:`eelenv.dynamics.noise.normal_at`); a reset draws
-only the start shape.
+from its episode's stream (:func:`eelenv.dynamics.noise.normal_at`); episode
+starts come from a ring of pre-drawn ones per copy.
 
 Seeding is per copy: ``reset(seed=s)`` seeds copy i with s + i (or pass a list),
 and copy i then reproduces ``gym.make("GardenEel-v0").reset(seed=s + i)`` —
@@ -279,8 +279,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         steps += 1
         terminated = dev > sc.max_deviation
         # reward = −min(c/c_ref, clip); on termination −clip·(horizon − t + 1).
-        reward = np.minimum(cost, sc.reward_clip * t.cost_ref)
-        reward *= -1.0 / t.cost_ref
+        reward = cost / t.cost_ref
+        np.minimum(reward, sc.reward_clip, out=reward)
+        np.negative(reward, out=reward)
         if terminated.any():
             penalty = steps - (sc.horizon + 1)
             np.copyto(reward, sc.reward_clip * penalty, where=terminated)
