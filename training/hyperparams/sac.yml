@@ -3,7 +3,10 @@
 # forward scene after 1e5 steps the held-out survival is 0 (worse than passive); a
 # target_entropy of -16 with learning_starts 2000 did not help either. Likely culprit:
 # any action noise above ~0.03 loses the posture (see ppo.yml), and SAC's uniform warm-up
-# and entropy bonus both explore far wider than that. Untuned: use PPO.
+# and entropy bonus both explore far wider than that. Also tried, 1e5 steps on forward,
+# survival 0 both times: gSDE (log_std_init -4, sde_sample_freq 8) with a fixed
+# ent_coef 1e-6 and learning_starts 256; the same with a linear actor (pi=[]),
+# qf=[256, 256], lr 1e-4 and no reward normalisation. Untuned: use PPO.
 #   python -m training.train --algo sac --scene forward --seed 0
 #   python -m rl_zoo3.train --algo sac --env GardenEel-v0 --gym-packages eelenv
 GardenEel-v0:
