@@ -117,7 +117,8 @@ class NonlinearPropagator:
         Z, Z2, c = self._workspace(x.shape[1])
         _, c1, c2 = self._cos
         shift = self._theta0_col - QdM  # θ = φ + shift
-        c2d = c2 + c2 * d  # (N,) broadcasts along the rows
+        # c₂(1 + d): (N,), broadcast along the rows; one copy: a scalar (cheaper).
+        c2d = c2 * (1.0 + float(d[0])) if d.shape[0] == 1 else c2 + c2 * d
         phi, gphi = Z[:m], Z[m:2 * m]
         Z[2 * m + 1] = d
         ar, ga = Z2[:2 * m], Z2[2 * m:]

@@ -196,9 +196,20 @@ class TaskDynamics:
         drag = self.scene.drag * (1.0 + d)
         if self.step_matrix_T is not None:
             return drag * (self.drag0 + Y[..., self.drag_index])
-        x = Y[..., :self.n]
-        th = self.theta0[1:] + x
-        return drag * (np.sin(th) ** 2 @ self.weights[1:] + self.weights[0])
+        # Σ wᵢ sin²θᵢ as |√w ∘ sin θ|² (the weights are positive); θ(0) = π/2.
+        s = np.add(Y[..., :self.n], self._theta0_inner)
+        np.sin(s, out=s)
+        s *= self._sqrt_weights
+        sums = np.dot(s, s) if s.ndim == 1 else np.einsum("...i,...i->...", s, s)
+        return drag * (sums + self.weights[0])
+
+    @cached_property
+    def _theta0_inner(self) -> Array:
+        return np.ascontiguousarray(self.theta0[1:])
+
+    @cached_property
+    def _sqrt_weights(self) -> Array:
+        return np.sqrt(self.weights[1:])
 
     @cached_property
     def single_layout(self) -> StepLayout:

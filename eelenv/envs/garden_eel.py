@@ -253,7 +253,6 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``options``: ``"dtheta"`` (δθ on σ_1 … σ_n) and
         ``"flow"`` (v/v₀ − 1) override the random start; other keys are an error."""
-        x_opt = xi_opt = None
         if options:
             x_opt, xi_opt = self._check_options(options)
         if seed is not None:  # (gym.Env.reset does nothing else)
@@ -274,7 +273,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         x0, xi, self._flow, obs, dev = blk.starts[i]  # each start is handed out once
         self._t = 0
         self._flow_start, self._flow_end = 0, CHUNK
-        if x_opt is not None or xi_opt is not None:
+        if options:
             x0 = x0 if x_opt is None else x_opt
             xi = xi if xi_opt is None else xi_opt
             obs = self._observation(x0[None, :], np.array([xi]))[0]
@@ -333,9 +332,13 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         Wdf[1] = xi_new * fscale
         if self._linear:
             _dot(self._M, W, Y)
+            tail = tail_rows.tolist()
+            drag_force = drag * (1.0 + d) * (drag0 + tail[k + 1])
         else:
             self._nonlinear(W, Y)
-        tail = tail_rows.tolist()
+            tail = tail_rows.tolist()
+            # exact: Λ_D(t)∫sin²θ of the nonlinear shape
+            drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
         cost_act = c0 + 2.0 * tail[k] + sum(map(_mul, al, tail))
         head = head0 + tail[k + 2]
         cost_angle = w_angle * head * head
@@ -359,10 +362,6 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._cur = 1 - cur
         self._xi = xi_new
         self._last_flow = flow = 1.0 + xi
-        if self._linear:
-            drag_force = drag * (1.0 + d) * (drag0 + tail[k + 1])
-        else:  # exact: Λ_D(t)∫sin²θ of the nonlinear shape
-            drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
                 "head_angle": head + target, "drag_force": drag_force,
                 "deviation": dev, "flow_speed": flow}
