@@ -286,6 +286,28 @@ def test_env_state_covers_the_batched_env():
     env.close()
 
 
+def test_an_env_state_of_another_layout_is_refused():
+    from eelenv.envs.sb3 import GardenEelSB3VecEnv
+    from training.train import set_env_state
+
+    a = GardenEelSB3VecEnv(num_envs=2, seed=0)
+    a.reset()
+    state = env_state(a)
+    with pytest.raises(ValueError, match="does not fit"):
+        set_env_state(GardenEelSB3VecEnv(num_envs=3, seed=0), state)
+    old = [dict(d) for d in state]
+    old[-1]["_Y"] = old[-1]["_Y"][0]  # one buffer, as before checkpoint version 2
+    b = GardenEelSB3VecEnv(num_envs=2, seed=1)
+    b.reset()
+    before = env_state(b)
+    with pytest.raises(ValueError, match="_Y"):
+        set_env_state(b, old)
+    after = env_state(b)[-1]
+    for k, v in before[-1].items():  # nothing was set
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(after[k], v)
+
+
 def test_a_restored_env_state_continues_exactly():
     """Checkpointed mid-run (episodes ending at different steps, the rings of starts
     part used), restored into a fresh env: the same steps as the original."""

@@ -258,3 +258,20 @@ def test_episode_starts_match_the_single_env_across_many_ring_top_ups():
         want = [env.reset(seed=seed + i)[0]] + [env.reset()[0] for _ in range(episodes - 1)]
         np.testing.assert_allclose(got[:, i], np.array(want), rtol=0, atol=1e-6)
     assert not np.allclose(got[0], got[1])
+
+
+def test_bad_reset_options_leave_the_batch_as_it_was():
+    venv = GardenEelVectorEnv(num_envs=3)
+    venv.reset(seed=0)
+    for _ in range(3):
+        venv.step(np.zeros((3, 4), np.float32))
+    x, t, ep, xi = venv.dtheta, venv._t.copy(), venv._episode.copy(), venv._xi.copy()
+    n = venv.task.n
+    for options in ({"kick": 1.0}, {"dtheta": np.zeros(n), "flow": np.nan},
+                    {"dtheta": np.zeros(n + 2)}):
+        with pytest.raises(ValueError, match="option"):
+            venv.reset(seed=5, options=options)
+        np.testing.assert_array_equal(venv.dtheta, x)
+        np.testing.assert_array_equal(venv._t, t)
+        np.testing.assert_array_equal(venv._episode, ep)
+        np.testing.assert_array_equal(venv._xi, xi)

@@ -72,10 +72,33 @@ def env_state(venv: Any) -> list[dict[str, Any]]:
             for layer in _layers(venv)]
 
 
+def _layout(d: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], Any]]:
+    """Names, shapes and dtypes of the arrays (the rest is made lazily, e.g. the RNG)."""
+    return {k: (v.shape, v.dtype) for k, v in d.items() if isinstance(v, np.ndarray)}
+
+
 def set_env_state(venv: Any, state: list[dict[str, Any]]) -> None:
+    """Restore :func:`env_state` into ``venv``. For the batched GardenEel env, whose
+    arrays are all made at construction, a state whose array names, shapes or dtypes
+    differ from the env's own (another env version, another number of copies) is
+    refused, naming the difference, before anything is set. (Wrapper layers such as
+    VecNormalize make some arrays lazily, so they are not compared.)"""
+    from eelenv.envs.vector import GardenEelVectorEnv
+
     layers = list(_layers(venv))
     if len(layers) != len(state):
         raise ValueError(f"checkpoint has {len(state)} env layers, the run has {len(layers)}")
+    for i, (layer, d) in enumerate(zip(layers, state)):
+        if not isinstance(layer, GardenEelVectorEnv):
+            continue
+        have = _layout(vars(layer))
+        want = _layout(d)
+        if have != want:
+            diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+            raise ValueError(f"checkpoint env state does not fit this env: layer {i} "
+                             f"({type(layer).__name__}) differs in {diff[:5]} "
+                             f"(checkpoint {[want.get(k) for k in diff[:2]]}, "
+                             f"env {[have.get(k) for k in diff[:2]]})")
     for layer, d in zip(layers, state):
         for k, v in d.items():
             setattr(layer, k, copy.deepcopy(v))

@@ -118,7 +118,8 @@ class NonlinearPropagator:
         _, c1, c2 = self._cos
         shift = self._theta0_col - QdM  # θ = φ + shift
         # c₂(1 + d): (N,), broadcast along the rows; one copy: a scalar (cheaper).
-        c2d = c2 * (1.0 + float(d[0])) if d.shape[0] == 1 else c2 + c2 * d
+        c2d = c2 * (1.0 + float(d[0])) if np.size(d) == 1 and np.ndim(d) == 1 \
+            else c2 + c2 * np.asarray(d)
         phi, gphi = Z[:m], Z[m:2 * m]
         Z[2 * m + 1] = d
         ar, ga = Z2[:2 * m], Z2[2 * m:]

@@ -188,7 +188,9 @@ class TaskDynamics:
         return np.ascontiguousarray(self.propagator.Q @ self.actuators)
 
     def drag_force(self, Y: Array, d: Array | float) -> Array | float:
-        """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step (Y by rows).
+        """Λ_D(t) ∫₀¹ sin²θ dσ of the posture after the step: ``Y`` by rows in the
+        canonical layout (``W @ step_matrix_T``); in nonlinear mode only its first n
+        entries are read, so δθ₊ itself will do.
 
         Linear mode: linearised in δθ (consistent with the linear dynamics);
         nonlinear mode: exact.

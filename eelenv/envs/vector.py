@@ -177,6 +177,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         N = self.num_envs
+        x_opt, xi_opt = self._check_options(options) if options else (None, None)
         if seed is not None:
             seeds = ([seed + i for i in range(N)] if isinstance(seed, (int, np.integer))
                      else list(seed))
@@ -199,20 +200,26 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._episode += np.uint64(1)
         obs = self._start(np.arange(N))
         self._done[:] = False
+        if x_opt is not None:
+            self._state()[:] = x_opt.T
+        if xi_opt is not None:
+            self._xi[:] = xi_opt
         if options:
-            self._override_start(options)
             obs = self._observation(self._state().T, self._xi)
         return obs, {}
 
-    def _override_start(self, options: dict[str, Any]) -> None:
+    def _check_options(self, options: dict[str, Any]
+                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``options``: ``"dtheta"`` (δθ on σ_1 … σ_n, shape (n,) or (num_envs, n)) and
         ``"flow"`` (v/v₀ − 1, scalar or (num_envs,)) replace the random start, as
-        ``reset(options=...)`` of the single env does. Later autoresets are random."""
+        ``reset(options=...)`` of the single env does; later autoresets are random.
+        Checked before the reset changes anything."""
         t, N = self.task, self.num_envs
         unknown = set(options) - {"dtheta", "flow"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
                              "expected 'dtheta' and/or 'flow'")
+        x = xi = None
         if "dtheta" in options:
             x = np.asarray(options["dtheta"], dtype=float)
             try:
@@ -222,7 +229,6 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                  f"({N}, {t.n}), got {x.shape}") from None
             if not np.isfinite(x).all():
                 raise ValueError("options['dtheta'] must be finite")
-            self._state()[:] = x.T
         if "flow" in options:
             xi = np.asarray(options["flow"], dtype=float)
             try:
@@ -232,7 +238,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                  f"got {xi.shape}") from None
             if not np.isfinite(xi).all():
                 raise ValueError("options['flow'] must be finite")
-            self._xi[:] = xi
+        return x, xi
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
