@@ -31,10 +31,9 @@ _ANGLE = np.float32(2.0 * np.pi * 2.0**-32)
 
 def mix64(z: NDArray[np.uint64]) -> NDArray[np.uint64]:
     """SplitMix64 finaliser, element-wise (uint64 arithmetic wraps modulo 2⁶⁴)."""
-    z = np.asarray(z, dtype=np.uint64)
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
+    z = np.array(z, dtype=np.uint64)  # a copy: mixed in place below
+    _mix_inplace(z, np.empty_like(z))
+    return z
 
 
 def key_from_seed(seed: int | NDArray[np.integer]) -> NDArray[np.uint64]:

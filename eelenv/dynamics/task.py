@@ -239,10 +239,19 @@ class TaskDynamics:
                           obs_dim=p, neg_state=neg_state, obs_blocks=obs_blocks,
                           linear=self.step_matrix_T is not None)
 
+    def observation(self, x: Array, xi: Array) -> NDArray[np.float32]:
+        """Observations (rows, clipped, float32) of shapes ``x`` (rows of δθ on
+        σ_1 … σ_n) and flow deviations ``xi``: the read-out the step matrices apply,
+        for episode starts, which no step produces."""
+        obs = np.dot(x, self._obs_of_state)
+        np.multiply(xi, self.flow_scale, out=obs[:, -1])
+        np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
+        return obs.astype(np.float32)
+
     @cached_property
-    def sensor_rows(self) -> Array:
-        """The observation without its flow entry, from δθ on σ_1 … σ_n: (obs_dim − 1, n)."""
-        return np.ascontiguousarray(self.readout_T[:self.n, self.obs_slice][:, :-1].T)
+    def _obs_of_state(self) -> Array:
+        """Observation per unit δθ, (n, obs_dim); its flow column is zero."""
+        return np.ascontiguousarray(self.readout_T[:self.n, self.obs_slice])
 
     # -- randomness -----------------------------------------------------------------
     def initial(self, key: Array, episode: Array,

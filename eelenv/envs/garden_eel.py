@@ -15,7 +15,7 @@ from ..dynamics import noise
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene
 
-__all__ = ["GardenEelEnv", "make_scene"]
+__all__ = ["GardenEelEnv", "check_reset_options", "make_scene"]
 
 # The clip ufunc itself: np.clip's Python wrapper costs more than the whole product.
 _clip = getattr(getattr(np, "_core", None), "umath", np).clip
@@ -33,6 +33,38 @@ class _StartBlock(NamedTuple):
 
     first: int
     starts: list[tuple[np.ndarray, float, list[float], np.ndarray, float]]
+
+
+def check_reset_options(options: dict[str, Any], n: int, copies: int
+                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The reset options of both envs, checked before a reset changes anything:
+    ``"dtheta"`` (δθ on σ_1 … σ_n, shape (n,) or (copies, n)) and ``"flow"``
+    (v/v₀ − 1, a scalar or (copies,)) replace the random start; any other key is an
+    error. Returns them broadcast to (copies, n) and (copies,), or None."""
+    unknown = set(options) - {"dtheta", "flow"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
+                         "expected 'dtheta' and/or 'flow'")
+    x = xi = None
+    if "dtheta" in options:
+        x = np.asarray(options["dtheta"], dtype=float)
+        try:
+            x = np.broadcast_to(x, (copies, n))
+        except ValueError:
+            raise ValueError(f"options['dtheta'] must have shape ({n},) or ({copies}, {n}) "
+                             f"(δθ on σ_1 … σ_n), got {x.shape}") from None
+        if not np.isfinite(x).all():
+            raise ValueError("options['dtheta'] must be finite")
+    if "flow" in options:
+        xi = np.asarray(options["flow"], dtype=float)
+        try:
+            xi = np.broadcast_to(xi, (copies,))
+        except ValueError:
+            raise ValueError(f"options['flow'] must be a scalar or have shape ({copies},), "
+                             f"got {xi.shape}") from None
+        if not np.isfinite(xi).all():
+            raise ValueError("options['flow'] must be finite")
+    return x, xi
 
 
 def _check_finite_action(al: list[float], a: np.ndarray) -> None:
@@ -156,7 +188,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.task: TaskDynamics = build_task(self.scene)
         t, sc = self.task, self.scene
-        n, k = t.n, t.k
+        k = t.k
         self.action_space = spaces.Box(-1.0, 1.0, (k,), np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (t.obs_dim,), np.float32)
         # Two buffers in the single-copy layout (TaskDynamics.single_layout): each
@@ -168,7 +200,6 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._linear = t.step_matrix_T is not None
         self._build_views()
         self._shape = (k,)
-        self._obs_rows = np.ascontiguousarray(t.readout_T[:n, t.obs_slice].T)
         # Constants of the step, unpacked at once there.
         self._const = (k, t.cost_moment0, t.head0, sc.angle_weight, t.cost_ref,
                        sc.reward_clip, sc.max_deviation, sc.horizon, t.ou_decay,
@@ -230,15 +261,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         eps = np.arange(self._episode, self._episode + size, dtype=np.uint64)
         x0, xi0, z = t.initial(np.repeat(self._key, size), eps)
         self._block = _StartBlock(self._episode, list(zip(
-            x0, xi0.tolist(), z.tolist(), self._observation(x0, xi0),
+            x0, xi0.tolist(), z.tolist(), self.task.observation(x0, xi0),
             np.abs(x0).max(axis=1).tolist())))
         self._block_size = min(2 * size, _MAX_BLOCK)
-
-    def _observation(self, x: np.ndarray, xi: np.ndarray) -> np.ndarray:
-        """Observations (rows) of shapes ``x`` (rows of δθ) and flow deviations ``xi``."""
-        obs = x @ self._obs_rows.T
-        obs[:, -1] = xi * self.task.flow_scale
-        return _clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
     def _next_flow(self, step: int) -> None:
         """Flow normals from ``step`` on, in chunks that double up to 1024 steps."""
@@ -254,7 +279,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         """Start an episode. ``options``: ``"dtheta"`` (δθ on σ_1 … σ_n) and
         ``"flow"`` (v/v₀ − 1) override the random start; other keys are an error."""
         if options:
-            x_opt, xi_opt = self._check_options(options)
+            x_opt, xi_opt = check_reset_options(options, self.task.n, 1)
         if seed is not None:  # (gym.Env.reset does nothing else)
             super().reset(seed=seed)
             self._key, self._episode = noise.key_from_seed(seed), 0
@@ -274,9 +299,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t = 0
         self._flow_start, self._flow_end = 0, CHUNK
         if options:
-            x0 = x0 if x_opt is None else x_opt
-            xi = xi if xi_opt is None else xi_opt
-            obs = self._observation(x0[None, :], np.array([xi]))[0]
+            x0 = x0 if x_opt is None else x_opt[0]
+            xi = xi if xi_opt is None else float(xi_opt[0])
+            obs = self.task.observation(x0[None, :], np.array([xi]))[0]
             dev = float(np.abs(x0).max())
         self._bufs[self._cur][2][:] = x0
         self._xi = xi
@@ -284,26 +309,6 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode == "human":
             self.render()
         return obs, {"deviation": dev}
-
-    def _check_options(self, options: dict[str, Any]) -> tuple[np.ndarray | None, float | None]:
-        unknown = set(options) - {"dtheta", "flow"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
-                             "expected 'dtheta' and/or 'flow'")
-        x = xi = None
-        if "dtheta" in options:
-            x = np.asarray(options["dtheta"], dtype=float)
-            if x.size != self.task.n:
-                raise ValueError(f"options['dtheta'] must have {self.task.n} values "
-                                 f"(δθ on σ_1 … σ_n), got shape {x.shape}")
-            x = x.reshape(self.task.n)
-            if not np.isfinite(x).all():
-                raise ValueError("options['dtheta'] must be finite")
-        if "flow" in options:
-            xi = float(options["flow"])
-            if not math.isfinite(xi):
-                raise ValueError("options['flow'] must be finite")
-        return x, xi
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = action if type(action) is np.ndarray else np.asarray(action, dtype=np.float64)

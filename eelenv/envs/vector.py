@@ -30,7 +30,7 @@ from gymnasium.vector.utils import batch_space
 from ..dynamics import noise
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene
-from .garden_eel import _clip, make_scene
+from .garden_eel import _clip, check_reset_options, make_scene
 
 __all__ = ["GardenEelVectorEnv"]
 
@@ -114,9 +114,6 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # The product skips the zero slot rows: δθ₊ rows, then the read-out rows.
         self._M_state = np.ascontiguousarray(lay.matrix[:t.n])
         self._M_read = np.ascontiguousarray(lay.matrix[lay.w_slice.stop:])
-        # Observation rows (N, obs_dim) = δθᵀ @ sensors_T; the flow column is set apart.
-        self._sensors_T = np.ascontiguousarray(
-            np.vstack([t.sensor_rows, np.zeros((1, t.n))]).T)
 
     # -- helpers ----------------------------------------------------------------------
     def _state(self) -> np.ndarray:
@@ -161,23 +158,15 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pool_x0[slot, rows] = x0
         self._pool_xi0[slot, rows] = xi0
         self._pool_seed[slot, rows] = seed
-        self._pool_obs[slot, rows] = self._observation(x0, xi0)
+        self._pool_obs[slot, rows] = self.task.observation(x0, xi0)
         self._pool_end[:] = nxt + Q
-
-    def _observation(self, x: np.ndarray, xi: np.ndarray, out: np.ndarray | None = None
-                     ) -> np.ndarray:
-        """Observations (rows) of shapes ``x`` (rows, or columns transposed) and flow
-        deviations ``xi``."""
-        obs = np.dot(x, self._sensors_T, out=out)
-        np.multiply(xi, self.task.flow_scale, out=obs[:, -1])
-        _clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
-        return obs.astype(np.float32)
 
     # -- VectorEnv API ------------------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         N = self.num_envs
-        x_opt, xi_opt = self._check_options(options) if options else (None, None)
+        x_opt, xi_opt = (check_reset_options(options, self.task.n, N) if options
+                         else (None, None))
         if seed is not None:
             seeds = ([seed + i for i in range(N)] if isinstance(seed, (int, np.integer))
                      else list(seed))
@@ -205,40 +194,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if xi_opt is not None:
             self._xi[:] = xi_opt
         if options:
-            obs = self._observation(self._state().T, self._xi)
+            obs = self.task.observation(self._state().T, self._xi)
         return obs, {}
-
-    def _check_options(self, options: dict[str, Any]
-                       ) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """``options``: ``"dtheta"`` (δθ on σ_1 … σ_n, shape (n,) or (num_envs, n)) and
-        ``"flow"`` (v/v₀ − 1, scalar or (num_envs,)) replace the random start, as
-        ``reset(options=...)`` of the single env does; later autoresets are random.
-        Checked before the reset changes anything."""
-        t, N = self.task, self.num_envs
-        unknown = set(options) - {"dtheta", "flow"}
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
-                             "expected 'dtheta' and/or 'flow'")
-        x = xi = None
-        if "dtheta" in options:
-            x = np.asarray(options["dtheta"], dtype=float)
-            try:
-                x = np.broadcast_to(x, (N, t.n))
-            except ValueError:
-                raise ValueError(f"options['dtheta'] must have shape ({t.n},) or "
-                                 f"({N}, {t.n}), got {x.shape}") from None
-            if not np.isfinite(x).all():
-                raise ValueError("options['dtheta'] must be finite")
-        if "flow" in options:
-            xi = np.asarray(options["flow"], dtype=float)
-            try:
-                xi = np.broadcast_to(xi, (N,))
-            except ValueError:
-                raise ValueError(f"options['flow'] must be a scalar or have shape ({N},), "
-                                 f"got {xi.shape}") from None
-            if not np.isfinite(xi).all():
-                raise ValueError("options['flow'] must be finite")
-        return x, xi
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                  np.ndarray, dict[str, Any]]:
