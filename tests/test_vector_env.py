@@ -14,7 +14,9 @@ from eelenv.envs.vector import GardenEelVectorEnv
 register_envs()
 
 
-def batched_rollout(venv, seed, actions):
+def batched_rollout(venv, seed, actions, infos=None):
+    """Observations, rewards, terminations, truncations; each step's info is
+    appended to ``infos`` if given."""
     obs, _ = venv.reset(seed=seed)
     O, R, T, U = [obs], [], [], []
     for a in actions:
@@ -23,6 +25,8 @@ def batched_rollout(venv, seed, actions):
         R.append(r)
         T.append(term)
         U.append(trunc)
+        if infos is not None:
+            infos.append(info)
     return np.array(O), np.array(R), np.array(T), np.array(U)
 
 
@@ -42,17 +46,9 @@ def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
     its read-out rows differently)."""
     steps = 150
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, 4, 4)).astype(np.float32)
-    venv = gym.make_vec("GardenEel-v0", num_envs=4, dynamics=dynamics)
-    obs, _ = venv.reset(seed=100)
-    O, R, T, U, infos = [obs], [], [], [], []
-    for a in acts:
-        obs, r, term, trunc, info = venv.step(a)
-        O.append(obs)
-        R.append(r)
-        T.append(term)
-        U.append(trunc)
-        infos.append({k: v[2] for k, v in info.items() if not k.startswith("_")})
-    O, R, T, U = map(np.array, (O, R, T, U))
+    infos = []
+    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v0", num_envs=4, dynamics=dynamics),
+                                 100, acts, infos)
     assert (T | U)[:, 2].sum() >= 2  # several episodes in the comparison
     env = gym.make("GardenEel-v0", dynamics=dynamics)
     obs, _ = env.reset(seed=102)
@@ -72,7 +68,7 @@ def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
         done = term or trunc
         if not term:  # (the batch sanitises a lost copy's numbers; the cost is the same)
             for k, v in info.items():
-                assert infos[i][k] == pytest.approx(v, rel=1e-12, abs=1e-10), k
+                assert infos[i][k][2] == pytest.approx(v, rel=1e-12, abs=1e-10), k
             compared += 1
     assert compared > 15
     assert np.allclose(np.array(so), O[:, 2], rtol=0, atol=1e-10)

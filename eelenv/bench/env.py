@@ -122,12 +122,12 @@ def measure(quick: bool = False) -> dict[str, float]:
                        ).astype(np.float32)
     lay = task.batch_layout
     # The rows the batched env computes (it skips the zero slot rows), as one product.
-    M = np.ascontiguousarray(np.vstack([lay.matrix[:task.n], lay.matrix[lay.w_slice.stop:]]))
+    M = np.ascontiguousarray(np.vstack([lay.state_rows, lay.readout_rows]))
     rng = np.random.default_rng(0)
     products = {
         "raw_matmul64": (rng.standard_normal((64, 64)), rng.standard_normal((64, N))),
         "raw_own_matmul": (M, rng.standard_normal((M.shape[1], N))),
-        "raw_state_matmul": (np.ascontiguousarray(M[:task.n]),
+        "raw_state_matmul": (lay.state_rows,
                              rng.standard_normal((M.shape[1], N))),
     }
     rates: dict[str, list[float]] = {k: [] for k in (*venvs, *products)}

@@ -348,6 +348,18 @@ class StepLayout:
         s = self.w_slice.stop
         return slice(s, s + 2 * self.obs_dim)
 
+    @cached_property
+    def state_rows(self) -> Array:
+        """The δθ₊ rows of ``matrix`` (contiguous)."""
+        s = self.state_start
+        return np.ascontiguousarray(self.matrix[s:s + self.n])
+
+    @cached_property
+    def readout_rows(self) -> Array:
+        """The rows after W's slots (obs, cost terms): with :attr:`state_rows`, all
+        that a product must compute (the slot rows are zero)."""
+        return np.ascontiguousarray(self.matrix[self.w_slice.stop:])
+
     @property
     def tail_slice(self) -> slice:
         """[H a (k), g·a, s·δθ₊ (, δθ₊(1))]."""

@@ -112,8 +112,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
         # The product skips the zero slot rows: δθ₊ rows, then the read-out rows.
-        self._M_state = np.ascontiguousarray(lay.matrix[:t.n])
-        self._M_read = np.ascontiguousarray(lay.matrix[lay.w_slice.stop:])
+        self._M_state, self._M_read = lay.state_rows, lay.readout_rows
 
     # -- helpers ----------------------------------------------------------------------
     def _state(self) -> np.ndarray:
