@@ -1,6 +1,6 @@
 """Baseline controllers for GardenEel-v0 and the scoring harness (SPEC §5).
 
-``from baselines import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert,
+``from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert,
 evaluate, compare``. casadi is imported only by MPC and QuasiStaticExpert.
 """
 

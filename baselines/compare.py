@@ -23,16 +23,11 @@ from typing import Any
 import numpy as np
 
 from eelenv.scene import Scene
+from eelenv.tasks import SCENES, scene_of
 
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, evaluate, normalise, tune
 
-__all__ = ["SCENES", "base_stability", "compare", "main"]
-
-#: Named scenes of the comparison.
-SCENES: dict[str, dict[str, Any]] = {
-    "default": {},
-    "forward": {"branch": "forward"},
-}
+__all__ = ["base_stability", "compare", "main"]
 
 #: Candidate values tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -87,7 +82,7 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
 def _shipped_policy(scene: str) -> Any:
     """The PPO policy shipped for ``scene``, or None when absent or torch/SB3 are missing."""
     try:
-        from training.policy import load_policy, shipped_policy_path
+        from eelenv.policies import load_policy, shipped_policy_path
     except ImportError:
         return None
     path = shipped_policy_path(scene)
@@ -143,9 +138,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     report: dict[str, Any] = {"seeds": [int(s) for s in seeds], "scenes": {}}
     t0 = time.perf_counter()
     for name in scenes:
-        from eelenv.envs.garden_eel import make_scene  # unknown fields: ValueError
-
-        scene = make_scene(**{**SCENES[name], **scene_kwargs})
+        scene = scene_of(name, **scene_kwargs)  # unknown fields: ValueError
         stab = base_stability(scene)
         extra = list(policies)
         if include_shipped and not scene_kwargs:  # trained on the unmodified scene only
@@ -223,8 +216,8 @@ def _write(report: dict[str, Any], out: Path) -> None:
 def _figure(report: dict[str, Any], path: Path) -> None:
     import io
 
-    from eelenv.figures.common import plt
     from eelenv.io import atomic_write_bytes
+    from eelenv.plotting import plt
     from eelenv.posture import spectral
 
     pyplot = plt()

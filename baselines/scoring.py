@@ -89,7 +89,7 @@ def as_policy(policy: Any, name: str | None = None) -> Any:
         path = Path(policy)
         if not path.exists():
             raise ValueError(f"policy file {path} does not exist")
-        from training.policy import load_policy  # torch and SB3 only here
+        from eelenv.policies import load_policy  # torch and SB3 only here
 
         return load_policy(path)
     if hasattr(policy, "predict"):

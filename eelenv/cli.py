@@ -29,7 +29,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from baselines.compare import main as compare_main
+    from eelenv.baselines.compare import main as compare_main
 
     return compare_main(args.rest)
 

@@ -35,7 +35,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .posture import spectral
-from .posture.model import Load, check_finite
+from .posture.model import Load
+from .validation import check_finite
 
 __all__ = [
     "BASE_FIELDS",
@@ -44,6 +45,7 @@ __all__ = [
     "Scene",
     "base_posture",
     "cache_dir",
+    "make_scene",
     "solve_base_posture",
 ]
 
@@ -219,6 +221,22 @@ BASE_FIELDS: dict[str, tuple[str, ...]] = {
     "proprioceptive": ("drag", "buoyancy", "target_angle"),
     "passive": ("drag", "buoyancy"),
 }
+
+
+_SCENE_FIELDS = frozenset(f.name for f in fields(Scene))
+
+
+def make_scene(scene: Scene | None = None, **kwargs: Any) -> Scene:
+    """A :class:`Scene` from keyword arguments; an unknown name is a ``ValueError``."""
+    unknown = sorted(set(kwargs) - _SCENE_FIELDS)
+    if unknown:
+        raise ValueError(f"unknown scene field(s) {unknown}; "
+                         f"valid fields: {sorted(_SCENE_FIELDS)}")
+    if scene is None:
+        return Scene(**kwargs)
+    if not isinstance(scene, Scene):
+        raise ValueError(f"scene must be a Scene, got {type(scene).__name__}")
+    return scene.replace(**kwargs) if kwargs else scene
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .posture.model import check_finite
+from .validation import check_finite
 
 __all__ = ["Physical", "PHYSICAL"]
 

@@ -8,9 +8,10 @@ import pytest
 pytest.importorskip("gymnasium")
 pytest.importorskip("casadi")
 
-from baselines import LQR, MPC, Passive, Proprioceptive, evaluate, normalise  # noqa: E402
-from baselines.compare import base_stability  # noqa: E402
-from baselines.model import linear_model  # noqa: E402
+from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, evaluate, normalise  # noqa: E402
+from eelenv.baselines.compare import base_stability  # noqa: E402
+from eelenv.baselines.model import linear_model  # noqa: E402
+
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
 from eelenv.scene import Scene  # noqa: E402
@@ -163,7 +164,7 @@ def test_named_guess_lands_on_its_branch_across_drag():
 def test_kick_recovery_time_of_the_passive_body_is_the_propagator_s(stable_scene):
     """Passive in still water: the kicked shape is E^t kick and the unkicked one
     stays 0, so recovery is the first t with max|E^t kick| ≤ 0.2 max|kick|."""
-    from baselines.scoring import _RECOVERY, _kick_rollout, kick_shape
+    from eelenv.baselines.scoring import _RECOVERY, _kick_rollout, kick_shape
 
     task = build_task(stable_scene)
     E = linear_model(task).E

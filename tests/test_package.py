@@ -32,3 +32,49 @@ def test_cli_solve_and_errors():
     bad = subprocess.run([sys.executable, "-m", "eelenv", "solve", "passive", "--drag", "-3"],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "drag" in bad.stderr
+
+
+def _layers_tool():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "tools" / "check_layers.py"
+    spec = importlib.util.spec_from_file_location("check_layers", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_import_layers_contract_is_kept():
+    """physics core → envs → baselines → training → command line (pyproject's
+    import-linter contracts, on the installed layout)."""
+    r = _layers_tool().check()
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "0 broken" in r.stdout
+
+
+def test_import_layers_contract_catches_an_upward_import(tmp_path):
+    """The same check fails when a core module imports the baselines, or the core
+    imports gymnasium."""
+    tool = _layers_tool()
+    staged = tool.stage(tmp_path)
+    model = staged / "eelenv" / "posture" / "spectral.py"
+    model.write_text(model.read_text() + "\nimport eelenv.baselines.scoring\n")
+    r = tool.check(staged=staged)
+    assert r.returncode != 0
+    assert "eelenv.posture is not allowed to import eelenv.baselines" in r.stdout
+    model.write_text(model.read_text().replace("import eelenv.baselines.scoring\n",
+                                               "import gymnasium\n"))
+    r = tool.check(staged=staged)
+    assert r.returncode != 0 and "gymnasium" in r.stdout
+
+
+def test_no_generic_top_level_packages_are_installed():
+    """baselines/ and training/ install as eelenv.baselines and eelenv.training."""
+    code = ("import importlib.util as u, os; os.chdir('/'); "
+            "print(u.find_spec('baselines') is None, u.find_spec('training') is None, "
+            "u.find_spec('eelenv.baselines') is not None, "
+            "u.find_spec('eelenv.training') is not None)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd="/")
+    assert out.stdout.split() == ["True", "True", "True", "True"]

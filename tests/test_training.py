@@ -18,15 +18,14 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 import torch  # noqa: E402
-
-from training.config import (  # noqa: E402
+from eelenv.training.config import (  # noqa: E402
     ENV_ID,
     HYPERPARAMS_DIR,
     TrainConfig,
     load_hyperparams,
     parse_zoo,
 )
-from training.train import CHECKPOINT, env_state, load_checkpoint, train  # noqa: E402
+from eelenv.training.train import CHECKPOINT, env_state, load_checkpoint, train  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -246,10 +245,10 @@ def test_existing_run_needs_resume_and_resume_needs_the_same_config(reference_ru
 
 
 def test_exported_policy_applies_the_saved_normalisation(reference_run):
+    from eelenv.baselines.scoring import as_policy
     from stable_baselines3 import PPO
 
-    from baselines.scoring import as_policy
-    from training.policy import load_policy
+    from eelenv.policies import load_policy
 
     _, cfg, _ = reference_run
     path = Path(cfg.out) / "final" / "model.zip"
@@ -287,8 +286,9 @@ def test_env_state_covers_the_batched_env():
 
 
 def test_an_env_state_of_another_layout_is_refused():
+    from eelenv.training.train import set_env_state
+
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
-    from training.train import set_env_state
 
     a = GardenEelSB3VecEnv(num_envs=2, seed=0)
     a.reset()
@@ -311,8 +311,9 @@ def test_an_env_state_of_another_layout_is_refused():
 def test_a_restored_env_state_continues_exactly():
     """Checkpointed mid-run (episodes ending at different steps, the rings of starts
     part used), restored into a fresh env: the same steps as the original."""
+    from eelenv.training.train import set_env_state
+
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
-    from training.train import set_env_state
 
     rng = np.random.default_rng(0)
     acts = rng.uniform(-0.05, 0.05, (120, 6, 4)).astype(np.float32)
@@ -403,12 +404,13 @@ def test_killed_run_resumes_to_the_same_model(tmp_path):
 
 # -- the shipped policy ---------------------------------------------------------------
 def test_shipped_policy_beats_the_proprioceptive_law_on_held_out_seeds():
-    from baselines.compare import GAINS
-    from baselines.controllers import Proprioceptive
-    from baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate, tune
+    from eelenv.baselines.compare import GAINS
+    from eelenv.baselines.controllers import Proprioceptive
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate, tune
+
     from eelenv.dynamics.task import build_task
+    from eelenv.policies import load_policy, shipped_policy_path
     from eelenv.scene import Scene
-    from training.policy import load_policy, shipped_policy_path
 
     path = shipped_policy_path()
     assert path.exists(), path

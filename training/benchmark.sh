@@ -4,7 +4,7 @@
 #   SCENES=default DEFAULT_STEPS=1e7 bash training/benchmark.sh runs/bench10m
 # Each run writes <out>/ppo-<scene>-<seed>/summary.json; a killed benchmark
 # re-run with the same arguments resumes its unfinished run. Aggregate with
-#   python -m training.summarize <out>
+#   python -m eelenv.training.summarize <out>
 set -euo pipefail
 OUT=${1:-runs/bench}
 PY=${PYTHON:-python}
@@ -16,7 +16,7 @@ for scene in $SCENES; do
     run="$OUT/ppo-$scene-$seed"
     if [ -f "$run/summary.json" ]; then continue; fi
     if [ -f "$run/checkpoint.pkl" ]; then resume=--resume; else resume=; fi
-    $PY -m training.train --algo ppo --scene "$scene" --seed "$seed" --timesteps "$steps" \
+    $PY -m eelenv.training.train --algo ppo --scene "$scene" --seed "$seed" --timesteps "$steps" \
       --eval-freq 2e5 --out "$run" --no-progress $resume
   done
 done

@@ -19,7 +19,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from .policy import NormalizedPolicy
+from eelenv.policies import NormalizedPolicy
 
 __all__ = ["VALIDATION_SEEDS", "Checkpointer", "Clock", "ProgressBar", "ScoreEval",
            "references"]
@@ -46,9 +46,10 @@ def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
     from ``baselines.compare.GAINS`` and ``SHAPE_WEIGHTS``; MPC (the expert of the
     normalised score) uses the LQR's weight.
     """
-    from baselines.compare import GAINS, SHAPE_WEIGHTS
-    from baselines.controllers import LQR, MPC, Passive, Proprioceptive
-    from baselines.scoring import TRAIN_SEEDS, evaluate, tune
+    from eelenv.baselines.compare import GAINS, SHAPE_WEIGHTS
+    from eelenv.baselines.controllers import LQR, MPC, Passive, Proprioceptive
+    from eelenv.baselines.scoring import TRAIN_SEEDS, evaluate, tune
+
     from eelenv.dynamics.task import build_task
 
     task = build_task(scene)
@@ -114,7 +115,7 @@ class ScoreEval(BaseCallback):
         self.best_val = d["best_val"]
 
     def evaluate(self) -> dict[str, float]:
-        from baselines.scoring import evaluate
+        from eelenv.baselines.scoring import evaluate
 
         t0 = time.perf_counter()
         s = evaluate(live_policy(self.model), self.scene, seeds=self.seeds, kicks=0,
@@ -144,7 +145,7 @@ class ScoreEval(BaseCallback):
         return row
 
     def _write_csv(self) -> None:
-        from eelenv.figures.common import atomic_write_bytes
+        from eelenv.io import atomic_write_bytes
 
         buf = io.StringIO()
         w = csv.DictWriter(buf, fieldnames=list(self.history[0]))

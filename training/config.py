@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 __all__ = ["ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig", "load_hyperparams",
-           "parse_zoo", "scene_of"]
+           "parse_zoo"]
 
 ENV_ID = "GardenEel-v0"
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
@@ -122,16 +122,6 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
                     n_timesteps=int(n_timesteps), normalize=norm, kwargs=hp)
 
 
-def scene_of(name: str, overrides: dict[str, Any] | None = None) -> Any:
-    """The named comparison scene (``baselines.compare.SCENES``) with overrides."""
-    from baselines.compare import SCENES
-    from eelenv.scene import Scene
-
-    if name not in SCENES:
-        raise ValueError(f"scene must be one of {list(SCENES)}, got {name!r}")
-    return Scene(**{**SCENES[name], **(overrides or {})})
-
-
 @dataclass(frozen=True, kw_only=True)
 class TrainConfig:
     """Everything one run depends on (written to ``out/config.json``).
@@ -140,7 +130,7 @@ class TrainConfig:
     ----------
     algo : {"ppo", "sac"}
     scene : str
-        A scene of ``baselines.compare.SCENES`` ("default", "forward").
+        A scene of ``eelenv.tasks.SCENES`` ("default", "forward").
     scene_kwargs : dict
         Scene field overrides (e.g. a calmer flow for a curriculum).
     seed : int

@@ -1,4 +1,4 @@
-"""Aggregate training runs: ``python -m training.summarize runs/bench``.
+"""Aggregate training runs: ``python -m eelenv.training.summarize runs/bench``.
 
 Reads every ``*/summary.json`` below the folder and prints, per scene, one row per
 training seed and the mean ± std: PPO's held-out cost, survival and

@@ -1,8 +1,8 @@
 """Train PPO or SAC on the native batched ``GardenEel-v0`` (one command per run).
 
-    python -m training.train --algo ppo --scene default --seed 0 --timesteps 5000000 \
+    python -m eelenv.training.train --algo ppo --scene default --seed 0 --timesteps 5000000 \
         --out runs/ppo-default-0
-    python -m training.train --out runs/ppo-default-0 --resume   # after a kill
+    python -m eelenv.training.train --out runs/ppo-default-0 --resume   # after a kill
 
 The run folder holds ``config.json`` (the :class:`~training.config.TrainConfig`),
 ``checkpoint.pkl`` (written atomically at rollout boundaries: the model with its
@@ -131,7 +131,7 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 
 def _write_checkpoint(out: Path, model: Any, cfg: TrainConfig, callbacks: dict[str, Any],
                       clock: Any) -> None:
-    from eelenv.figures.common import atomic_write_bytes
+    from eelenv.io import atomic_write_bytes
 
     buf = io.BytesIO()
     model.save(buf)  # policy, optimiser state, step count, last obs, episode buffer
@@ -202,7 +202,7 @@ def _build_env(cfg: TrainConfig, spec: Any, scene: Any) -> Any:
 
 
 def _export(model: Any, vn: Any, path: Path, algo: str) -> None:
-    from .policy import export_policy
+    from eelenv.policies import export_policy
 
     norm = vn is not None and vn.norm_obs
     export_policy(model, vn.obs_rms if norm else None, path, algo,
@@ -237,9 +237,10 @@ def _resolve(cfg: TrainConfig, resume: bool) -> TrainConfig:
 def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
     """Run (or resume) one training run; returns the summary (also ``summary.json``)."""
     import torch
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
 
-    from baselines.scoring import DEFAULT_SEEDS, evaluate
-    from eelenv.figures.common import atomic_write_bytes
+    from eelenv.io import atomic_write_bytes
+    from eelenv.tasks import scene_of
 
     from .callbacks import (
         VALIDATION_SEEDS,
@@ -251,15 +252,14 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
         normalised,
         references,
     )
-    from .config import scene_of
-    from .policy import load_policy
+    from eelenv.policies import load_policy
 
     torch.set_num_threads(cfg.threads)
     cfg = _resolve(cfg, resume)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     spec = cfg.spec()
-    scene = scene_of(cfg.scene, cfg.scene_kwargs)
+    scene = scene_of(cfg.scene, **(cfg.scene_kwargs or {}))
     seeds = DEFAULT_SEEDS[:cfg.eval_episodes] if cfg.eval_episodes <= len(DEFAULT_SEEDS) \
         else tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + cfg.eval_episodes))
     ref_path = out / "references.json"
@@ -345,10 +345,10 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m training.train", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.train", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--algo", choices=("ppo", "sac"))
-    ap.add_argument("--scene", help="a scene of baselines.compare.SCENES (default, forward)")
+    ap.add_argument("--scene", help="a scene of eelenv.tasks.SCENES (default, forward)")
     ap.add_argument("--scene-kwargs", type=json.loads,
                     help='scene overrides as JSON, e.g. \'{"flow_amplitude": 0.05}\'')
     ap.add_argument("--seed", type=int)

@@ -13,7 +13,7 @@ def _fig(pyplot: Any, ncols: int) -> tuple[Any, Any]:
 
 
 def equilibrium(rep: dict[str, Any], path: Path) -> Path:
-    from ..figures.common import plt, save
+    from ..plotting import plt, save
 
     pyplot = plt()
     blocks = rep["equilibrium"]
@@ -45,7 +45,7 @@ def equilibrium(rep: dict[str, Any], path: Path) -> Path:
 
 
 def stepping(rep: dict[str, Any], path: Path) -> Path:
-    from ..figures.common import plt, save
+    from ..plotting import plt, save
 
     pyplot = plt()
     fig, ax = _fig(pyplot, 3)
@@ -78,7 +78,7 @@ def stepping(rep: dict[str, Any], path: Path) -> Path:
 
 
 def control(rep: dict[str, Any], path: Path) -> Path:
-    from ..figures.common import plt, save
+    from ..plotting import plt, save
 
     pyplot = plt()
     fig, ax = _fig(pyplot, len(rep))

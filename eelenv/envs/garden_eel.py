@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import operator
-from dataclasses import fields
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -13,9 +12,9 @@ from gymnasium import spaces
 
 from ..dynamics import noise
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
-from ..scene import Scene
+from ..scene import Scene, make_scene
 
-__all__ = ["GardenEelEnv", "check_reset_options", "make_scene"]
+__all__ = ["GardenEelEnv", "check_reset_options"]
 
 # The clip ufunc itself: np.clip's Python wrapper costs more than the whole product.
 _clip = getattr(getattr(np, "_core", None), "umath", np).clip
@@ -70,20 +69,6 @@ def check_reset_options(options: dict[str, Any], n: int, copies: int
 def _check_finite_action(al: list[float], a: np.ndarray) -> None:
     if not all(map(math.isfinite, al)):
         raise ValueError(f"action must be finite (no NaN or inf), got {a!r}")
-_SCENE_FIELDS = frozenset(f.name for f in fields(Scene))
-
-
-def make_scene(scene: Scene | None = None, **kwargs: Any) -> Scene:
-    """A :class:`Scene` from keyword arguments; an unknown name is a ``ValueError``."""
-    unknown = sorted(set(kwargs) - _SCENE_FIELDS)
-    if unknown:
-        raise ValueError(f"unknown GardenEel-v0 argument(s) {unknown}; "
-                         f"valid fields: {sorted(_SCENE_FIELDS)}")
-    if scene is None:
-        return Scene(**kwargs)
-    if not isinstance(scene, Scene):
-        raise ValueError(f"scene must be a Scene, got {type(scene).__name__}")
-    return scene.replace(**kwargs) if kwargs else scene
 
 
 class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):

@@ -29,8 +29,8 @@ from gymnasium.vector.utils import batch_space
 
 from ..dynamics import noise
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
-from ..scene import Scene
-from .garden_eel import _clip, check_reset_options, make_scene
+from ..scene import Scene, make_scene
+from .garden_eel import _clip, check_reset_options
 
 __all__ = ["GardenEelVectorEnv"]
 

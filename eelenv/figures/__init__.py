@@ -34,7 +34,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise ValueError(f"unknown figure name(s) {unknown}; choose from {list(FIGURES)}")
     from tqdm.auto import tqdm
 
-    from .common import save
+    from ..plotting import save
 
     out = Path(args.out)
     for name in tqdm(names, desc="figures", unit="fig"):

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from ..plotting import plt
 from ..posture import continuation, passive
 from ..posture.exposure import exposure_tradeoff, local_slopes
-from .common import plt
 
 
 def _shape_panel(ax: Any, postures: list, values: list[float], label: str,

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from .common import plt
+from ..plotting import plt
 
 
 def _run(name: str, quick: bool) -> dict[str, Any]:

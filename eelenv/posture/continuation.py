@@ -24,9 +24,10 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..validation import check_finite
 from . import spectral
 from .equilibrium import DEFAULT_TOL, _newton, _Problem, _problem_for, passive, proprioceptive
-from .model import Load, check_finite, integral_operators
+from .model import Load, integral_operators
 from .result import Posture
 
 __all__ = ["Branch", "continuation"]

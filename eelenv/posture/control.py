@@ -62,8 +62,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..validation import check_finite
 from . import spectral
-from .model import BASE_ANGLE, Load, check_finite
+from .model import BASE_ANGLE, Load
 from .result import Posture, SolverError
 
 __all__ = ["optimal", "optimal_sweep", "RUNNING_COSTS", "GUESSES", "SWEEP_PARAMETERS",

@@ -36,8 +36,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..validation import check_finite
 from . import spectral
-from .model import BASE_ANGLE, Load, check_finite
+from .model import BASE_ANGLE, Load
 from .model import integral_operators as _operators
 from .result import Posture, SolverError
 

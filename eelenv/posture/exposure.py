@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..units import PHYSICAL, Physical
+from ..validation import check_finite
 from .equilibrium import proprioceptive
-from .model import check_finite
 from .result import Posture
 
 __all__ = ["ExposureTradeoff", "exposure_tradeoff", "local_slopes"]

@@ -30,6 +30,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..validation import check_finite
 from . import spectral
 
 Array = NDArray[np.float64]
@@ -38,29 +39,12 @@ __all__ = [
     "BASE_ANGLE",
     "Load",
     "LinearisedSystem",
-    "check_finite",
     "integral_operators",
     "linearised_system",
 ]
 
 #: θ(0): the base is anchored upright in the burrow.
 BASE_ANGLE = math.pi / 2
-
-
-def check_finite(value: object, name: str, *, nonnegative: bool = False,
-                 allow_inf: bool = False) -> float:
-    """Return ``value`` as a float or raise ``ValueError`` naming ``name``."""
-    if isinstance(value, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if nonnegative and v < 0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
-    return v
 
 
 @dataclass(frozen=True, kw_only=True)

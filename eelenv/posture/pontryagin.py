@@ -38,7 +38,8 @@ import time
 import numpy as np
 from numpy.typing import NDArray
 
-from .model import BASE_ANGLE, Load, check_finite
+from ..validation import check_finite
+from .model import BASE_ANGLE, Load
 from .result import Posture, SolverError
 
 __all__ = ["pontryagin"]

@@ -1,5 +1,5 @@
 # PPO on GardenEel-v0, RL Zoo format:
-#   python -m training.train --algo ppo --scene default --seed 0
+#   python -m eelenv.training.train --algo ppo --scene default --seed 0
 #   python -m rl_zoo3.train --algo ppo --env GardenEel-v0 --gym-packages eelenv
 # Why these values:
 # * log_std_init -4 (σ ≈ 0.018): an action noise of 0.1 (δM ≈ 2 with actuator_scale 20)

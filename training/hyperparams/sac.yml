@@ -7,7 +7,7 @@
 # survival 0 both times: gSDE (log_std_init -4, sde_sample_freq 8) with a fixed
 # ent_coef 1e-6 and learning_starts 256; the same with a linear actor (pi=[]),
 # qf=[256, 256], lr 1e-4 and no reward normalisation. Untuned: use PPO.
-#   python -m training.train --algo sac --scene forward --seed 0
+#   python -m eelenv.training.train --algo sac --scene forward --seed 0
 #   python -m rl_zoo3.train --algo sac --env GardenEel-v0 --gym-packages eelenv
 GardenEel-v0:
   n_envs: 16

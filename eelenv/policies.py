@@ -86,7 +86,7 @@ def export_policy(model: Any, obs_rms: Any, path: str | Path, algo: str,
     """Write ``path`` (SB3 zip) and its sidecar (algo + observation statistics)."""
     import io
 
-    from eelenv.figures.common import atomic_write_bytes
+    from eelenv.io import atomic_write_bytes
 
     path = Path(path)
     if path.suffix != ".zip":

@@ -1,4 +1,5 @@
-"""Shared plotting set-up and atomic saving of a figure with its data."""
+"""Plotting set-up (matplotlib, imported lazily, Agg) and atomic saving of a figure
+with its data: used by the figures, the benchmarks and the comparison."""
 
 from __future__ import annotations
 
@@ -8,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from ..io import atomic_write_bytes
+from .io import atomic_write_bytes
 
-__all__ = ["atomic_write_bytes", "plt", "save"]
+__all__ = ["plt", "save"]
 
 
 def plt():  # noqa: ANN201 - matplotlib is optional and imported lazily

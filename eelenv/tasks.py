@@ -1,0 +1,36 @@
+"""Named tasks: the scenes the comparison, training and the tests refer to by name.
+
+One definition of what "default" or "forward" means; everything that takes a scene
+name (``eelenv compare --scenes``, ``training.train --scene``, the shipped policies)
+looks it up here. A task is a :class:`~eelenv.scene.Scene` preset: its fields are
+overrides of the ``Scene`` defaults.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+from .scene import Scene, make_scene
+
+__all__ = ["SCENES", "scene_of"]
+
+#: Named scenes: Scene field overrides (read-only).
+SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
+    # the optimal reclining posture at Λ_D = 300 (unstable with M held fixed)
+    "default": MappingProxyType({}),
+    # the same on the forward-leaning branch (stable)
+    "forward": MappingProxyType({"branch": "forward"}),
+})
+
+
+def scene_of(name: str, **overrides: Any) -> Scene:
+    """The scene named ``name`` with ``overrides`` (Scene fields) applied.
+
+    Raises ``ValueError`` naming the scene for an unknown name, and naming the
+    field for an unknown or invalid override.
+    """
+    if not isinstance(name, str) or name not in SCENES:
+        raise ValueError(f"scene must be one of {list(SCENES)}, got {name!r}")
+    return make_scene(**{**SCENES[name], **overrides})
