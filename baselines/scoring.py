@@ -7,7 +7,8 @@ the native batched env, whose copy i reproduces the single env seeded with
 
 Metrics (means over episodes unless said):
 
-* ``cost_rate`` — −return / horizon: the env's normalised cost per step, a lost
+* ``cost_rate`` — C·(1 − return/horizon) (:func:`eelenv.dynamics.outcome.cost_rate_of_return`,
+  C the reward clip): the env's normalised cost per step, a lost
   posture charged at the clip rate for the rest of the episode (so it compares
   with and without failures); ``cost_actuation``, ``cost_angle`` — the two parts
   of the raw cost rate over the steps survived (units of the paper's J rate).
@@ -36,6 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.dynamics.outcome import cost_rate_of_return
 from eelenv.scene import Scene
 
 Array = NDArray[np.float64]
@@ -218,7 +220,7 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
     rec_t = np.array([math.nan])
     if kicks:
         rec_t = _kick_rollout(pol, scene, seeds[:kicks])
-    cost = -r["return"] / scene.horizon
+    cost = cost_rate_of_return(r["return"], scene.horizon, scene.reward_clip)
     failed = r["failed"]
     ttf = (float(np.mean(r["steps"][failed] * scene.dt)) if failed.any() else math.nan)
     g = None

@@ -103,15 +103,16 @@ def test_actions_are_clipped():
 
 def test_base_posture_known_answers():
     """At the base (no perturbation, no flow, zero action) the cost rate is the
-    optimal posture's J = ∫(M² + εu²) (α = ∞, θ(1) = θ*), the reward is −1, the
-    head angle is π and the drag force is Λ_D ∫sin²θ₀ of the base."""
+    optimal posture's J = ∫(M² + εu²) (α = ∞, θ(1) = θ*), its own reference rate, so
+    the reward is 1 − 1/C (C = reward_clip = 10), the head angle is π and the drag
+    force is Λ_D ∫sin²θ₀ of the base."""
     env = GardenEelEnv(**QUIET)
     env.reset(seed=0)
     obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
     base = env.task.base
     assert info["cost_actuation"] == pytest.approx(base.params["cost"], rel=1e-3)
     assert info["cost_angle"] == pytest.approx(0.0, abs=1e-8)
-    assert r == pytest.approx(-1.0, abs=1e-12)
+    assert r == pytest.approx(1.0 - 1.0 / 10.0, abs=1e-12)
     assert info["head_angle"] == pytest.approx(math.pi, abs=1e-6)
     from eelenv.posture import spectral
 
@@ -128,20 +129,26 @@ def test_truncated_at_horizon_on_a_stable_base():
         _, r, term, trunc, info = env.step(np.zeros(4, np.float32))
         assert not term
         assert trunc == (i == 49)
-        assert -10.0 <= r <= 0.0
+        # r = 1 − min(c/c_ref, C)/C with C = 10
+        assert r == pytest.approx(1.0 - min(info["cost"] / env.unwrapped.task.cost_ref,
+                                            10.0) / 10.0, abs=1e-12)
+        assert 0.0 < r <= 1.0
 
 
 def test_terminated_when_the_unstable_default_posture_is_lost():
     """The default (optimal reclining) base is linearly unstable: without control
-    the posture is lost; the last reward charges the rest of the horizon."""
+    the posture is lost; the step that loses it earns nothing (reward 0), every
+    step before it earned a positive reward."""
     env = gym.make("GardenEel-v0", flow_amplitude=0.0)
     env.reset(seed=0)
-    for i in range(400):  # noqa: B007 - i is the step at which the posture is lost
+    rewards = []
+    for _ in range(400):
         _, r, term, trunc, info = env.step(np.zeros(4, np.float32))
+        rewards.append(r)
         if term:
             break
     assert term and not trunc and info["deviation"] > 0.5
-    assert r == -10.0 * (400 - (i + 1) + 1)
+    assert rewards[-1] == 0.0 and all(r > 0.0 for r in rewards[:-1])
 
 
 def test_growth_at_the_leading_eigenvalue_of_the_default_base():

@@ -48,7 +48,9 @@ def _check_step(env, obs, r, term, trunc, info):
     sc = env.unwrapped.scene
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert np.all(np.isfinite(obs))
-    assert math.isfinite(r) and -sc.reward_clip * sc.horizon - 1e-9 <= r <= 0.0
+    assert math.isfinite(r) and 0.0 <= r <= 1.0
+    if term:
+        assert r == 0.0
     assert not (term and trunc)
     for k in ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force",
               "deviation", "flow_speed"):

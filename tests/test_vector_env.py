@@ -219,8 +219,9 @@ def test_episode_starts_match_the_single_env_with_copies_out_of_step():
         np.testing.assert_allclose(np.array(starts[i]), np.array(want), rtol=0, atol=1e-6)
 
 
-def test_a_clipped_reward_is_exactly_minus_the_clip():
-    # The base posture's own cost rate is 1 in these units: clipped at 0.08.
+def test_a_clipped_reward_is_exactly_zero():
+    # The base posture's own cost rate is 1 in these units: clipped at C = 0.08, so
+    # r = 1 − min(1, 0.08)/0.08 = 0 exactly, in both envs.
     kw = {"reward_clip": 0.08, "horizon": 1, "flow_amplitude": 0.0, "init_amplitude": 0.0}
     venv = GardenEelVectorEnv(num_envs=3, **kw)
     venv.reset(seed=0)
@@ -229,7 +230,7 @@ def test_a_clipped_reward_is_exactly_minus_the_clip():
     env.reset(seed=0)
     _, r1, term1, *_ = env.step(np.zeros(4, np.float32))
     assert not term.any() and not term1
-    assert np.all(r == -0.08) and r1 == -0.08
+    assert np.all(r == 0.0) and r1 == 0.0
 
 
 def test_episode_starts_match_the_single_env_across_many_ring_top_ups():

@@ -36,8 +36,10 @@ from ..scene import BasePosture, Scene, cache_dir
 from . import noise
 from .linear import linear_propagator
 from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
+from .outcome import StepOutcome
 
-__all__ = ["CHUNK", "OBS_BOUND", "StepLayout", "TaskDynamics", "actuator_shapes", "build_task"]
+__all__ = ["CHUNK", "OBS_BOUND", "LinearStep", "StepLayout", "TaskDynamics", "actuator_shapes",
+           "build_task"]
 
 Array = NDArray[np.float64]
 
@@ -133,6 +135,9 @@ class TaskDynamics:
         Clenshaw–Curtis weights.
     ou_decay, ou_kick, flow_scale : float
         ξ₊ = ou_decay·ξ + ou_kick·z, and the flow observation ξ·flow_scale.
+    outcome : StepOutcome
+        Cost parts, reward and termination of a step from its read-out (the one
+        definition both envs call).
     """
 
     scene: Scene
@@ -157,6 +162,7 @@ class TaskDynamics:
     ou_decay: float
     ou_kick: float
     flow_scale: float
+    outcome: StepOutcome
 
     # -- layout of W and Y ----------------------------------------------------------
     @property
@@ -195,15 +201,20 @@ class TaskDynamics:
         Linear mode: linearised in δθ (consistent with the linear dynamics);
         nonlinear mode: exact.
         """
-        drag = self.scene.drag * (1.0 + d)
         if self.step_matrix_T is not None:
-            return drag * (self.drag0 + Y[..., self.drag_index])
+            return self.linear_drag(d, Y[..., self.drag_index])
+        drag = self.scene.drag * (1.0 + d)
         # Σ wᵢ sin²θᵢ as |√w ∘ sin θ|² (the weights are positive); θ(0) = π/2.
         s = np.add(Y[..., :self.n], self._theta0_inner)
         np.sin(s, out=s)
         s *= self._sqrt_weights
         sums = np.dot(s, s) if s.ndim == 1 else np.einsum("...i,...i->...", s, s)
         return drag * (sums + self.weights[0])
+
+    def linear_drag(self, d: Array | float, lin: Array | float) -> Array | float:
+        """Λ_D(1 + d)(∫sin²θ₀ + s·δθ₊): the drag force linearised in δθ (linear mode),
+        from the read-out row ``lin`` = s·δθ₊ (s = w ∘ sin 2θ₀)."""
+        return self.scene.drag * (1.0 + d) * (self.drag0 + lin)
 
     @cached_property
     def _theta0_inner(self) -> Array:
@@ -237,7 +248,7 @@ class TaskDynamics:
             parts.append(M[n - 1:n])
         return StepLayout(matrix=np.ascontiguousarray(np.vstack(parts)), n=n, k=k,
                           obs_dim=p, neg_state=neg_state, obs_blocks=obs_blocks,
-                          linear=self.step_matrix_T is not None)
+                          linear=self.step_matrix_T is not None, head_row=head_row)
 
     def observation(self, x: Array, xi: Array) -> NDArray[np.float32]:
         """Observations (rows, clipped, float32) of shapes ``x`` (rows of δθ on
@@ -247,6 +258,22 @@ class TaskDynamics:
         np.multiply(xi, self.flow_scale, out=obs[:, -1])
         np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
         return obs.astype(np.float32)
+
+    def linear_step(self) -> LinearStep:
+        """The step's linear model and read-out as named matrices (for LQ design and
+        estimators): the only place that knows the rows of ``step_matrix_T``."""
+        n, k = self.n, self.k
+        if self.step_matrix_T is not None:
+            T = self.step_matrix_T  # Y = W @ T, W = [δθ, a, d, f]
+            E, B, f = T[:n, :n].T, T[n:n + k, :n].T, T[n + k, :n]
+        else:  # the linearisation the linear mode would step
+            E, G_moment, f = _cached_linear(self.scene.replace(dynamics="linear"), self.theta0)
+            B = G_moment @ self.actuators
+        R = self.readout_T  # Y = [δθ₊, a, d, f] @ readout_T
+        return LinearStep(E=np.array(E), B=np.array(B), f=np.array(f),
+                          C=np.array(R[:n, self.obs_slice][:, :-1].T),
+                          H=np.array(R[n:n + k, self.ha_slice].T),
+                          g=np.array(R[n:n + k, self.ga_index]))
 
     @cached_property
     def _obs_of_state(self) -> Array:
@@ -298,6 +325,36 @@ class TaskDynamics:
 
 
 @dataclass(frozen=True, eq=False)
+class LinearStep:
+    """The linear model of one step and its read-out (:meth:`TaskDynamics.linear_step`)::
+
+        δθ₊ = E δθ + B a + f d,     y = C δθ (sensors),
+        ∫(M² + εu²) = c_M0 + 2 g·a + a·(H a),   θ₊(1) − θ* = head0 + δθ₊(1),
+
+    with δθ on σ_1 … σ_n, a the (clipped) action and d = δΛ_D/Λ_D held over the
+    step. In nonlinear mode it is the linearisation about the base that the linear
+    mode steps exactly.
+
+    Attributes
+    ----------
+    E : ndarray (n, n)
+    B : ndarray (n, k)
+    f : ndarray (n,)
+    C : ndarray (n_sensors, n)
+        Sensor rows of the observation (without the flow entry).
+    H : ndarray (k, k)
+    g : ndarray (k,)
+    """
+
+    E: Array
+    B: Array
+    f: Array
+    C: Array
+    H: Array
+    g: Array
+
+
+@dataclass(frozen=True, eq=False)
 class StepLayout:
     """The step as ``Y = matrix @ W`` with rows ordered so that every read of it is
     one contiguous view of ``Y`` (for one copy a vector, for a batch columns)::
@@ -322,6 +379,7 @@ class StepLayout:
     neg_state: bool
     obs_blocks: int
     linear: bool
+    head_row: bool = False
 
     @property
     def rows(self) -> int:
@@ -362,8 +420,30 @@ class StepLayout:
 
     @property
     def tail_slice(self) -> slice:
-        """[H a (k), g·a, s·δθ₊ (, δθ₊(1))]."""
+        """[H a (k), g·a, s·δθ₊ (, δθ₊(1))]: read by the offsets below."""
         return slice(self.w_slice.stop + self.obs_blocks * self.obs_dim, self.rows)
+
+    @property
+    def tail_ha(self) -> slice:
+        """H a (k) within the tail."""
+        return slice(0, self.k)
+
+    @property
+    def tail_ga(self) -> int:
+        """g·a within the tail."""
+        return self.k
+
+    @property
+    def tail_drag(self) -> int:
+        """s·δθ₊ (the linearised drag's read-out) within the tail."""
+        return self.k + 1
+
+    @property
+    def tail_head(self) -> int:
+        """δθ₊(1) within the tail (layouts with ``head_row``)."""
+        if not self.head_row:
+            raise ValueError("this layout has no head row (head_row=False)")
+        return self.k + 2
 
 
 def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
@@ -446,5 +526,8 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         readout_T=np.ascontiguousarray(R.T), propagator=prop, cost_moment0=cost_moment0,
         cost_ref=cost_ref, head0=head0, drag0=drag0, init_shapes=shapes,
         weights=np.array(w), ou_decay=a,
+        outcome=StepOutcome(cost_moment0=cost_moment0, head0=head0,
+                            angle_weight=scene.angle_weight, cost_ref=cost_ref,
+                            reward_clip=scene.reward_clip, max_deviation=scene.max_deviation),
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
         flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..dynamics import noise
+from ..dynamics.outcome import SCALAR, drag_factor
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
 
@@ -117,17 +118,21 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Rewards
 
-    Minus the paper's cost rate of the instantaneous posture (SPEC §2.3),
-    normalised by that of the base posture itself::
+    From the paper's cost rate of the instantaneous posture (SPEC §2.3), normalised
+    by that of the base posture itself (:class:`eelenv.dynamics.outcome.StepOutcome`)::
 
         c = ∫₀¹ (M² + ε u²) dσ + angle_weight·(θ(1) − θ*)²,   M = M₀ + δM, u = M'',
-        r = −min(c / c_ref, reward_clip),   c_ref = max(c_base, 1),
+        r = 1 − min(c / c_ref, C) / C   while the posture is held,   c_ref = max(c_base, 1),
+        r = 0                           on the step that loses it,
 
-    so r ≈ −1 while holding the base posture without effort and scores compare
-    across scenes. On termination the step's reward is instead
-    −reward_clip·(horizon − t + 1) (the rest of the episode charged at the
-    largest rate, so losing the posture never pays). Bounds:
-    −reward_clip·horizon ≤ r ≤ 0. Never NaN.
+    with C = ``reward_clip``. So 0 ≤ r ≤ 1 (never NaN: a non-finite cost earns 0),
+    holding the base posture without effort earns 1 − 1/C per step, and a lost
+    posture forfeits the rest of the episode instead of paying a penalty that
+    dwarfs everything else. The return R of an episode gives the benchmark's cost
+    rate exactly, ĉ = C·(1 − R/horizon): the mean of min(c/c_ref, C) over the
+    horizon with a lost posture charged C for the rest of the episode (what
+    :mod:`eelenv.baselines.scoring` reports), so maximising the return is
+    minimising the scored cost.
 
     ## Starting State
 
@@ -159,6 +164,11 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
+    * v1: reward r = 1 − min(c/c_ref, C)/C in [0, 1] while held, 0 on the step
+      that loses the posture (v0: r = −min(c/c_ref, C) and −C·(horizon − t + 1)
+      on that step, up to −4000, which swamped value learning). Dynamics,
+      observations, actions and the cost parts in ``info`` are unchanged, and
+      the scored cost rate is identical.
     * v0: initial version.
     """
 
@@ -186,9 +196,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._build_views()
         self._shape = (k,)
         # Constants of the step, unpacked at once there.
-        self._const = (k, t.cost_moment0, t.head0, sc.angle_weight, t.cost_ref,
-                       sc.reward_clip, sc.max_deviation, sc.horizon, t.ou_decay,
-                       t.ou_kick, t.flow_scale, sc.drag, t.drag0, sc.target_angle)
+        self._const = (t.outcome, lay.tail_ga, lay.tail_drag, lay.tail_head, sc.horizon,
+                       t.ou_decay, t.ou_kick, t.flow_scale, t.linear_drag, sc.target_angle)
         self._key: np.ndarray | None = None
         self._episode = 0
         self._block: _StartBlock | None = None
@@ -303,8 +312,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         total = sum(al)
         if total - total != 0.0:  # NaN or ±inf somewhere (or an overflowing sum)
             _check_finite_action(al, a)
-        (k, c0, head0, w_angle, c_ref, rclip, max_dev, horizon, decay, kick, fscale,
-         drag, drag0, target) = self._const
+        (outcome, i_ga, i_drag, i_head, horizon, decay, kick, fscale, linear_drag,
+         target) = self._const
         cur = self._cur
         W, Wa, Wdf, Y, dev_rows, obs_rows, obs_pm, tail_rows = self._io[cur]
         if -1.0 <= min(al) and max(al) <= 1.0:
@@ -313,7 +322,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             al = [min(max(v, -1.0), 1.0) for v in al]
             Wa[:] = al
         xi = self._xi
-        d = xi * (2.0 + xi)
+        d = drag_factor(xi)
         step = self._t
         if step >= self._flow_end:
             self._next_flow(step)
@@ -323,27 +332,20 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._linear:
             _dot(self._M, W, Y)
             tail = tail_rows.tolist()
-            drag_force = drag * (1.0 + d) * (drag0 + tail[k + 1])
+            drag_force = linear_drag(d, tail[i_drag])
         else:
             self._nonlinear(W, Y)
             tail = tail_rows.tolist()
             # exact: Λ_D(t)∫sin²θ of the nonlinear shape
             drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
-        cost_act = c0 + 2.0 * tail[k] + sum(map(_mul, al, tail))
-        head = head0 + tail[k + 2]
-        cost_angle = w_angle * head * head
-        cost = cost_act + cost_angle
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
+        # a·(H a) from the tail's first k entries (zip stops at the action's end)
+        cost, cost_act, cost_angle, head, held, reward = outcome(
+            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], dev, SCALAR)
+        terminated = not held
+        if terminated and not (math.isfinite(dev) and math.isfinite(cost)):
+            np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
         self._t = step = step + 1
-        if dev <= max_dev:
-            terminated = False
-            r = cost / c_ref
-            reward = -(r if r < rclip else rclip)
-        else:
-            terminated = True
-            reward = -rclip * (horizon - step + 1)
-            if not (math.isfinite(dev) and math.isfinite(cost)):
-                np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
         truncated = step >= horizon and not terminated
         if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
             obs = obs_rows.astype(_F32)

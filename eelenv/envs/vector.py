@@ -28,6 +28,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..dynamics import noise
+from ..dynamics.outcome import drag_factor
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
 from .garden_eel import _clip, check_reset_options
@@ -215,9 +216,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         Wa = W[n:n + k]
         _clip(a.T, -1.0, 1.0, out=Wa)
         xi = self._xi
-        d = W[n + k]  # d = ξ(2 + ξ), written in place
-        np.add(xi, 2.0, out=d)
-        d *= xi
+        d = W[n + k]
+        np.copyto(d, drag_factor(xi))
         steps = self._t
         z = noise.normal_at(self._seed, steps + t.flow_offset)
         xi_new = t.ou_decay * xi + t.ou_kick * z
@@ -228,32 +228,19 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             np.dot(self._M_read, W, out=Yn[m:])
         else:
             self._nonlinear(W, Yn)
-        p = t.obs_dim
-        obs_rows = Yn[m:m + p]
-        tail = Yn[m + p:]
-        cost_act = np.einsum("ij,ij->j", Wa, tail[:k])
-        cost_act += 2.0 * tail[k]
-        cost_act += t.cost_moment0
-        head = t.head0 + x_new[n - 1]
-        cost_angle = sc.angle_weight * head * head
-        cost = cost_act + cost_angle
+        lay = t.batch_layout
+        obs_rows = Yn[lay.obs_slice]
+        tail = Yn[lay.tail_slice]
         dev = np.abs(x_new).max(axis=0)
+        cost, cost_act, cost_angle, head, held, reward = t.outcome(
+            tail[lay.tail_ga], np.einsum("ij,ij->j", Wa, tail[lay.tail_ha]), x_new[n - 1],
+            dev, np)
+        terminated = ~held
         steps += 1
-        terminated = dev > sc.max_deviation
-        # reward = −min(c/c_ref, clip); on termination −clip·(horizon − t + 1).
-        reward = cost / t.cost_ref
-        np.minimum(reward, sc.reward_clip, out=reward)
-        np.negative(reward, out=reward)
-        if terminated.any():
-            penalty = steps - (sc.horizon + 1)
-            np.copyto(reward, sc.reward_clip * penalty, where=terminated)
-        # A non-finite state makes dev NaN or inf (every δθ row enters the max); the
-        # cost depends on the state and the action (checked finite) only, and stays
-        # finite while dev < 1e100. One max catches both.
+        # A non-finite state makes dev NaN or inf (every δθ row enters the max): not
+        # held, so terminated with reward 0; zero it so that nothing non-finite
+        # reaches the observation or the next start.
         if not dev.max() < 1e100:
-            bad = ~(dev < 1e100)
-            terminated |= bad
-            reward[bad] = -sc.reward_clip * (sc.horizon - steps[bad] + 1)
             np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
             cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
@@ -263,7 +250,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         flow = 1.0 + xi
         self._xi = xi_new
         if t.step_matrix_T is not None:
-            drag = sc.drag * (1.0 + d) * (t.drag0 + tail[k + 1])
+            drag = t.linear_drag(d, tail[lay.tail_drag])
         else:
             drag = t.drag_force(x_new.T, d)  # exact: reads δθ₊ only in nonlinear mode
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,

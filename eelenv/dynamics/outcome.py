@@ -1,0 +1,114 @@
+"""The outcome of one step: cost parts, reward, termination and drag, written once.
+
+Both envs (one copy and the native batch) and the scoring call these functions;
+they take Python floats or NumPy arrays alike (``xp`` is the namespace of the
+element-wise minimum: :data:`SCALAR` for floats, ``numpy`` for arrays), as
+:meth:`eelenv.posture.model.Load.force` does for the load.
+
+From the read-out of a step (:class:`eelenv.dynamics.task.StepLayout`) — the
+actuation terms g·a and a·(H a) and the head-angle deviation δθ₊(1) — the cost
+rate of the posture after the step is (docs/model.md §2.3, §4)::
+
+    c = ∫₀¹ (M² + ε u²) dσ + w_θ (θ(1) − θ*)²
+      = c_M0 + 2 g·a + a·(H a) + w_θ (θ₀(1) − θ* + δθ₊(1))²,     M = M₀ + δM, u = M''
+
+and the reward (version 1 of the task, see the env card)::
+
+    r = 1 − min(c / c_ref, C) / C   while the posture is held (max|δθ₊| ≤ max_deviation),
+    r = 0                           on the step that loses it (termination),
+
+with C = ``reward_clip`` and c_ref = max(c_base, 1). So 0 ≤ r ≤ 1, a non-finite
+cost gives r = 0, and an episode's return R over a horizon H gives the score's
+cost rate exactly: ĉ = C (1 − R/H) = [Σ_held min(c/c_ref, C) + C·(steps not held)]/H
+(:func:`cost_rate_of_return`), so maximising the return is minimising the
+benchmark's cost rate, with a lost posture charged at the clip rate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["SCALAR", "StepOutcome", "cost_rate_of_return", "drag_factor"]
+
+
+class _ScalarOps:
+    """The element-wise minimum for Python floats, NaN-ignoring like ``np.fmin``:
+    ``fmin(nan, C) == C``, so a non-finite cost is charged the clip rate."""
+
+    @staticmethod
+    def fmin(a: float, b: float) -> float:
+        return a if a < b else b
+
+
+#: ``xp`` for one copy (Python floats).
+SCALAR = _ScalarOps()
+
+
+def drag_factor(xi: Any) -> Any:
+    """d = δΛ_D/Λ_D = (v/v₀)² − 1 = ξ(2 + ξ) for a flow speed deviation ξ = v/v₀ − 1."""
+    return xi * (2.0 + xi)
+
+
+def cost_rate_of_return(ret: Any, horizon: int, reward_clip: float) -> Any:
+    """The benchmark's cost rate ĉ = C (1 − R/H) of episode returns R (see the module
+    docstring): the mean of min(c/c_ref, C) over the horizon, C after a loss."""
+    return reward_clip * (1.0 - ret / horizon)
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """The constants of a task's step outcome (built once per task).
+
+    Attributes
+    ----------
+    cost_moment0 : float
+        c_M0 = ∫(M₀² + εu₀²) of the base posture.
+    head0 : float
+        θ₀(1) − θ*.
+    angle_weight : float
+        w_θ.
+    cost_ref : float
+        c_ref = max(c_base, 1), the base posture's own cost rate.
+    reward_clip : float
+        C, the largest cost rate charged per step.
+    max_deviation : float
+        The held range: the posture is lost when max|δθ| exceeds it.
+    """
+
+    cost_moment0: float
+    head0: float
+    angle_weight: float
+    cost_ref: float
+    reward_clip: float
+    max_deviation: float
+
+    def __call__(self, ga: Any, aha: Any, head_dev: Any, dev: Any,
+                 xp: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+        """The outcome of a step from its read-out.
+
+        Parameters
+        ----------
+        ga, aha : float or ndarray (N,)
+            g·a and a·(H a) of the (clipped) action.
+        head_dev : float or ndarray (N,)
+            δθ₊(1), the head's deviation after the step.
+        dev : float or ndarray (N,)
+            max|δθ₊| (NaN or inf for a non-finite state).
+        xp : :data:`SCALAR` or numpy
+
+        Returns
+        -------
+        cost, cost_actuation, cost_angle, head, held, reward
+            ``head`` is θ(1) − θ*; ``held`` is max|δθ₊| ≤ max_deviation (False for
+            NaN), its negation the termination; ``reward`` as in the module
+            docstring, finite whatever the state.
+        """
+        cost_act = self.cost_moment0 + 2.0 * ga + aha
+        head = self.head0 + head_dev
+        cost_angle = self.angle_weight * head * head
+        cost = cost_act + cost_angle
+        held = dev <= self.max_deviation
+        clip = self.reward_clip
+        reward = (1.0 - xp.fmin(cost / self.cost_ref, clip) / clip) * held
+        return cost, cost_act, cost_angle, head, held, reward
