@@ -110,7 +110,7 @@ class Scene:
     Actuators and sensors
         actuators : number of Gaussian moment actuators along the body (4),
         centred at (i + ½)/k with width ``actuator_width`` (0.15);
-        δM = actuator_scale · Σ a_i b_i(σ), a ∈ [−1, 1] (actuator_scale 20).
+        δM = actuator_scale · Σ a_i b_i(σ), a ∈ [−1, 1] (actuator_scale 20; at most 1e4).
         sensors : sensor points σ_i = i/sensors, i = 1 … sensors (8).
         sense : ``"angle"``, ``"curvature"`` or ``"both"`` (both).
     Numerics
@@ -118,9 +118,10 @@ class Scene:
         episode (400). dynamics : ``"linear"`` or ``"nonlinear"``.
         substeps : ETD2RK sub-steps per step in nonlinear mode (None: automatic).
     Reward and termination
-        angle_weight : weight of (θ(1) − θ*)² in the cost rate (100).
+        angle_weight : weight of (θ(1) − θ*)² in the cost rate (100; at most 1e8).
         max_deviation : the posture is lost when max_σ |δθ| exceeds it (0.5 rad).
-        reward_clip : largest cost per step in units of the base cost (10).
+        reward_clip : C, the largest cost per step in units of the base cost (10; at
+        most 1e6); the reward is 1 − min(c/c_ref, C)/C.
     """
 
     drag: float = 300.0
@@ -171,7 +172,9 @@ class Scene:
         set_(self, "actuators", _integer(self.actuators, "actuators", 1, 32))
         set_(self, "actuator_width", _real(self.actuator_width, "actuator_width",
                                            lo=0.02, hi=10.0))
-        set_(self, "actuator_scale", _real(self.actuator_scale, "actuator_scale", lo=0.0))
+        # Upper bounds keep every cost of a step finite in float64 (a·H a ~ scale²).
+        set_(self, "actuator_scale", _real(self.actuator_scale, "actuator_scale", lo=0.0,
+                                           hi=1e4))
         set_(self, "sensors", _integer(self.sensors, "sensors", 1, 64))
         set_(self, "sense", _choice(self.sense, "sense", ("angle", "curvature", "both")))
         set_(self, "n", spectral.check_resolution(self.n, "n"))
@@ -182,10 +185,11 @@ class Scene:
         set_(self, "dynamics", _choice(self.dynamics, "dynamics", ("linear", "nonlinear")))
         if self.substeps is not None:
             set_(self, "substeps", _integer(self.substeps, "substeps", 1, 10_000))
-        set_(self, "angle_weight", _real(self.angle_weight, "angle_weight", lo=0.0))
+        set_(self, "angle_weight", _real(self.angle_weight, "angle_weight", lo=0.0, hi=1e8))
         set_(self, "max_deviation", _real(self.max_deviation, "max_deviation", lo=0.0,
                                           lo_open=True, hi=10.0))
-        set_(self, "reward_clip", _real(self.reward_clip, "reward_clip", lo=0.0, lo_open=True))
+        set_(self, "reward_clip", _real(self.reward_clip, "reward_clip", lo=0.0, lo_open=True,
+                                        hi=1e6))
         if self.init_amplitude >= self.max_deviation:
             raise ValueError(f"init_amplitude must be below max_deviation "
                              f"({self.max_deviation!r}), got {self.init_amplitude!r}")

@@ -15,7 +15,7 @@ from ..dynamics.outcome import SCALAR, drag_factor
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
 
-__all__ = ["GardenEelEnv", "check_reset_options"]
+__all__ = ["GardenEelEnv", "check_action_dtype", "check_reset_options", "check_seed"]
 
 # The clip ufunc itself: np.clip's Python wrapper costs more than the whole product.
 _clip = getattr(getattr(np, "_core", None), "umath", np).clip
@@ -64,7 +64,35 @@ def check_reset_options(options: dict[str, Any], n: int, copies: int
                              f"got {xi.shape}") from None
         if not np.isfinite(xi).all():
             raise ValueError("options['flow'] must be finite")
+        if not ((xi >= -1.0) & (xi <= FLOW_OPTION_BOUND)).all():
+            raise ValueError(f"options['flow'] (v/v₀ − 1) must be in [−1, {FLOW_OPTION_BOUND:g}] "
+                             f"(a non-negative speed at most {FLOW_OPTION_BOUND + 1:g} v₀), "
+                             f"got {float(xi.min())!r} … {float(xi.max())!r}")
     return x, xi
+
+
+#: Largest |v/v₀ − 1| a reset option may set (v ≤ 11 v₀: Λ_D(t) ≤ 121 Λ_D).
+FLOW_OPTION_BOUND = 10.0
+#: Seeds are non-negative integers below 2⁶⁴ (the stream keys are 64-bit).
+SEED_LIMIT = 2**64
+
+
+def check_seed(seed: object, name: str = "seed") -> int | None:
+    """``seed`` as an int (or None), or ``ValueError`` naming ``name``: a
+    non-negative integer below 2⁶⁴ (not a bool or a float)."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"{name} must be a non-negative integer or None, got {seed!r}")
+    if not 0 <= int(seed) < SEED_LIMIT:
+        raise ValueError(f"{name} must be in [0, 2**64), got {seed!r}")
+    return int(seed)
+
+
+def check_action_dtype(a: np.ndarray, name: str = "action") -> None:
+    """Real actions only: a complex (or object, string) array is a ``ValueError``."""
+    if a.dtype.kind not in "fiub":
+        raise ValueError(f"{name} must be real numbers, got dtype {a.dtype}")
 
 
 def _check_finite_action(al: list[float], a: np.ndarray) -> None:
@@ -272,6 +300,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Start an episode. ``options``: ``"dtheta"`` (δθ on σ_1 … σ_n) and
         ``"flow"`` (v/v₀ − 1) override the random start; other keys are an error."""
+        seed = check_seed(seed)
         if options:
             x_opt, xi_opt = check_reset_options(options, self.task.n, 1)
         if seed is not None:  # (gym.Env.reset does nothing else)
@@ -305,7 +334,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, {"deviation": dev}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = action if type(action) is np.ndarray else np.asarray(action, dtype=np.float64)
+        a = action if type(action) is np.ndarray else np.asarray(action)
+        if a.dtype.kind != "f":
+            check_action_dtype(a)
+            a = a.astype(np.float64)
+        if self._key is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
         if a.shape != self._shape:
             raise ValueError(f"action must have shape {self._shape}, got {a.shape}")
         al = a.tolist()

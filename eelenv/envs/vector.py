@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -31,7 +32,7 @@ from ..dynamics import noise
 from ..dynamics.outcome import drag_factor
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
-from .garden_eel import _clip, check_reset_options
+from .garden_eel import _clip, check_action_dtype, check_reset_options, check_seed
 
 __all__ = ["GardenEelVectorEnv"]
 
@@ -168,10 +169,15 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         x_opt, xi_opt = (check_reset_options(options, self.task.n, N) if options
                          else (None, None))
         if seed is not None:
-            seeds = ([seed + i for i in range(N)] if isinstance(seed, (int, np.integer))
-                     else list(seed))
-            if len(seeds) != N:
-                raise ValueError(f"seed must be an int or a list of {N} seeds, got {seed!r}")
+            if isinstance(seed, (list, tuple, np.ndarray)):
+                seeds = [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
+                if len(seeds) != N:
+                    raise ValueError(f"seed must be an int or a list of {N} seeds, "
+                                     f"got {len(seeds)}")
+            else:
+                first = check_seed(seed)
+                check_seed(first + N - 1, "seed + num_envs − 1 (copy i is seeded seed + i)")
+                seeds = [first + i for i in range(N)]
             super().reset(seed=seeds[0] if seeds[0] is not None else None)
             rng_seeds = self.np_random.integers(2**62, size=N)
             fill = np.array([s if s is not None else int(r) for s, r in zip(seeds, rng_seeds)])
@@ -202,8 +208,12 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         t, sc = self.task, self.scene
         n, k = t.n, t.k
         N = self.num_envs
-        a = actions if isinstance(actions, np.ndarray) and actions.dtype.kind == "f" \
-            else np.asarray(actions, dtype=np.float64)  # (the clip below casts)
+        a = actions if isinstance(actions, np.ndarray) else np.asarray(actions)
+        if a.dtype.kind != "f":  # (the clip below casts floats)
+            check_action_dtype(a, "actions")
+            a = a.astype(np.float64)
+        if not self._seeded:
+            raise gym.error.ResetNeeded("call reset() before step()")
         if a.shape != (N, k):
             raise ValueError(f"actions must have shape {(N, k)}, got {a.shape}")
         if not np.isfinite(a.sum()) and not np.isfinite(a).all():
