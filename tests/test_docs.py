@@ -160,6 +160,9 @@ def test_cite_docs_rewrites_only_the_old_citations(tmp_path):
     hidden = tmp_path / ".venv"
     hidden.mkdir()
     (hidden / "b.py").write_text(f"# {OLD} §1\n", encoding="utf-8")  # skipped
+    (tmp_path / "tools").mkdir()
+    itself = tmp_path / "tools" / "cite_docs.py"
+    itself.write_text(f"# {OLD} §1\n", encoding="utf-8")  # the tool's own copy: skipped
 
     total, files, lines = tool.run(tmp_path)  # dry run
     assert (total, files, len(lines)) == (4, 1, 3)
@@ -173,6 +176,7 @@ def test_cite_docs_rewrites_only_the_old_citations(tmp_path):
         "x = 1  # docs/model.md §5.1\n")
     assert (pkg / "notes.md").read_text(encoding="utf-8") == f"{OLD} §2\n"
     assert (hidden / "b.py").read_text(encoding="utf-8") == f"# {OLD} §1\n"
+    assert itself.read_text(encoding="utf-8") == f"# {OLD} §1\n"
     assert tool.run(tmp_path)[0] == 0  # idempotent
 
 

@@ -98,9 +98,10 @@ def run(root: Path = ROOT, *, write: bool = False) -> tuple[int, int, list[Chang
     atomically (temporary file + rename, :func:`eelenv.io.atomic_write_bytes`).
     """
     total, files, lines = 0, 0, []
+    itself = {Path(__file__).resolve(), (root / "tools" / "cite_docs.py").resolve()}
     for path in source_files(root):
-        if path.resolve() == Path(__file__).resolve():
-            continue  # this file names the old form on purpose
+        if path.resolve() in itself:
+            continue  # this tool names the old form on purpose
         text = path.read_text(encoding="utf-8")
         new, count = rewrite(text)
         if not count:
