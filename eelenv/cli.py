@@ -1,13 +1,55 @@
-"""Command line: ``eelenv solve | compare | sweep | figures | bench`` (``python -m eelenv``).
+"""The eelenv command line (``eelenv COMMAND`` or ``python -m eelenv COMMAND``).
 
-Heavy libraries are imported inside the commands that use them.
+Solve a posture, compare the controllers, rerun the paper's sweeps and figures,
+time the solvers, animate the env; in a source checkout also run the tests and the
+linters. ``eelenv COMMAND --help`` describes each command.
+
+Heavy libraries are imported inside the commands that use them; a command whose
+optional dependency is missing says which extra to install (exit status 2).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from .progress import terminal_text
+
+#: Top-level module of an optional dependency -> (what to name, the extra providing it).
+#: tests/test_cli.py checks every extra named here against the package's metadata.
+EXTRAS: dict[str, tuple[str, str]] = {
+    "casadi": ("casadi", "control"),
+    "gymnasium": ("gymnasium", "env"),
+    "matplotlib": ("matplotlib", "figures"),
+    "stable_baselines3": ("stable-baselines3", "rl"),
+    "torch": ("torch", "rl"),
+    "yaml": ("pyyaml", "rl"),
+    "tensorboard": ("tensorboard", "rl"),
+    "dask": ("dask", "sweeps"),
+    "distributed": ("dask[distributed]", "sweeps"),
+    "pytest": ("pytest", "dev"),
+    "ruff": ("ruff", "dev"),
+    "importlinter": ("import-linter", "dev"),
+    "hypothesis": ("hypothesis", "dev"),
+}
+
+BENCHES = ("equilibrium", "stepping", "control", "env")
+
+
+def format_eigenvalues(values: Any) -> str:
+    """Eigenvalues as ``[-55.725, 3.1+2i]``: real numbers when the imaginary part is 0.
+
+    np.linalg.eig returns the real eigenvalues of a real matrix with an imaginary
+    part of exactly ±0, so no tolerance is needed to tell them apart.
+    """
+    out = []
+    for z in values:
+        z = complex(z)
+        out.append(f"{z.real:.6g}" if z.imag == 0 else f"{z.real:.6g}{z.imag:+.6g}i")
+    return "[" + ", ".join(out) + "]"
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
@@ -23,33 +65,43 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     print(p.summary())
     if p.success and args.stability:
         sp = stability(p)
-        print(f"  spectrum: leading eigenvalues {sp.eigenvalues[:4]} "
+        print(f"  spectrum: leading eigenvalues {format_eigenvalues(sp.eigenvalues[:4])} "
               f"({'stable' if sp.stable else 'UNSTABLE'}; {sp.message})")
     return 0 if p.success else 1
 
 
-def _cmd_compare(args: argparse.Namespace) -> int:
+def _cmd_compare(argv: list[str]) -> int:
     from eelenv.baselines.compare import main as compare_main
 
-    return compare_main(args.rest)
+    return int(compare_main(argv))
 
 
-BENCHES = ("equilibrium", "stepping", "control", "env")
+def _cmd_sweep(argv: list[str]) -> int:
+    from .experiments import main as experiments_main
+
+    return int(experiments_main(argv))
+
+
+def _cmd_figures(argv: list[str]) -> int:
+    from .figures import main as figures_main
+
+    return int(figures_main(argv))
+
+
+def _bench_name(name: str) -> str:
+    if name not in BENCHES:
+        raise argparse.ArgumentTypeError(f"unknown benchmark {name!r}; choose from "
+                                         f"{', '.join(BENCHES)}")
+    return name
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    """Run benchmarks; write JSON and work-precision PNGs under ``--out``."""
     import importlib
-    from pathlib import Path
 
     from .bench import plots
 
-    names = args.names or list(BENCHES)
-    unknown = [n for n in names if n not in BENCHES]
-    if unknown:
-        raise ValueError(f"unknown benchmark(s) {unknown}; choose from {list(BENCHES)}")
     out = Path(args.out)
-    for name in names:
+    for name in args.names or list(BENCHES):
         print(f"\n######## bench {name}")
         mod = importlib.import_module(f".bench.{name}", __package__)
         kw = {"out": str(out / f"bench_{name}.json")} if name in ("equilibrium",
@@ -60,7 +112,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             try:
                 print(f"wrote {draw(rep, out / f'bench_{name}')}")
             except ImportError:
-                print("(matplotlib missing: no plot)")
+                print("(matplotlib missing: no plot; pip install 'eelenv[figures]')")
         elif name == "env":
             import json
 
@@ -70,72 +122,181 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .experiments import main as experiments_main
+def source_root() -> Path:
+    """The source checkout this package runs from (where ``tests/`` and ``tools/`` are).
 
-    return experiments_main(args.rest)
+    Raises
+    ------
+    ValueError
+        The package is installed without its repository (the tests are not shipped).
+    """
+    root = Path(__file__).resolve().parent.parent
+    if not ((root / "tests").is_dir() and (root / "pyproject.toml").is_file()):
+        raise ValueError(f"needs a source checkout (no tests/ next to {Path(__file__).parent}): "
+                         "clone the repository and run ./eel there")
+    return root
 
 
-def _cmd_figures(args: argparse.Namespace) -> int:
-    from .figures import main as figures_main
+def _require(module: str) -> None:
+    """Raise ModuleNotFoundError (reported with its extra) when ``module`` is missing."""
+    import importlib.util
 
-    return figures_main(args.rest)
+    if sys.modules.get(module, ...) is None or importlib.util.find_spec(module) is None:
+        raise ModuleNotFoundError(f"No module named {module!r}", name=module)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="eelenv", description=__doc__)
-    sub = ap.add_subparsers(dest="command", required=True)
+def _cmd_test(args: argparse.Namespace) -> int:
+    import subprocess
 
-    s = sub.add_parser("solve", help="solve one equilibrium posture")
-    s.add_argument("kind", choices=["passive", "proprioceptive", "optimal"])
-    s.add_argument("--guess", choices=["forward", "reclining"], default="reclining",
-                   help="branch to start the optimal solve from")
-    s.add_argument("--drag", type=float, default=300.0)
-    s.add_argument("--buoyancy", type=float, default=0.0)
-    s.add_argument("--no-stability", dest="stability", action="store_false")
-    s.set_defaults(func=_cmd_solve)
+    root = source_root()
+    _require("pytest")
+    return subprocess.call([sys.executable, "-m", "pytest", *args.pytest_args], cwd=root)
 
-    c = sub.add_parser("compare", help="controller comparison on the scenes (main job)",
-                       add_help=False)
-    c.add_argument("rest", nargs=argparse.REMAINDER)
-    c.set_defaults(func=_cmd_compare)
 
-    w = sub.add_parser("sweep", help="regenerate the paper's sweep data (resumable; Dask)",
-                       add_help=False)
-    w.add_argument("rest", nargs=argparse.REMAINDER)
-    w.set_defaults(func=_cmd_sweep)
+def _cmd_lint(args: argparse.Namespace) -> int:
+    import subprocess
 
-    f = sub.add_parser("figures", help="regenerate the paper's figures (PNG + data)",
-                       add_help=False)
-    f.add_argument("rest", nargs=argparse.REMAINDER)
-    f.set_defaults(func=_cmd_figures)
-
-    b = sub.add_parser("bench", help="run time against error benchmarks (JSON + PNG)")
-    b.add_argument("names", nargs="*", help="equilibrium, stepping, control, env (default all)")
-    b.add_argument("--quick", action="store_true", help="fewer repetitions")
-    b.add_argument("--out", default="results/bench", help="output folder")
-    b.set_defaults(func=_cmd_bench)
-    return ap
+    root = source_root()
+    _require("ruff")
+    _require("importlinter")
+    rc = subprocess.call([sys.executable, "-m", "ruff", "check", "."], cwd=root)
+    if rc != 0:
+        return rc
+    return subprocess.call([sys.executable, "tools/check_layers.py"], cwd=root)
 
 
 #: Commands with their own argument parsers: everything after the name is theirs.
-_DELEGATED = {"sweep": _cmd_sweep, "figures": _cmd_figures, "compare": _cmd_compare}
+_DELEGATED: dict[str, Callable[[list[str]], int]] = {
+    "compare": _cmd_compare, "sweep": _cmd_sweep, "figures": _cmd_figures,
+}
+
+
+def _version() -> str:
+    from . import __version__
+
+    return f"eelenv {__version__}"
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """The top-level parser and the parser of each command (by name)."""
+    ap = argparse.ArgumentParser(prog="eelenv", description=terminal_text(__doc__),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=_version())
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    subs: dict[str, argparse.ArgumentParser] = {}
+
+    def add(name: str, help: str, description: str | None = None,
+            **kw: Any) -> argparse.ArgumentParser:
+        subs[name] = sub.add_parser(name, help=help, description=description or help,
+                                    formatter_class=argparse.RawDescriptionHelpFormatter,
+                                    **kw)
+        return subs[name]
+
+    s = add("solve", "solve one equilibrium or optimal posture and its linear stability",
+            "Solve one posture of the filament θ''' + M'' = Λ_B cos θ − Λ_D sin²θ\n"
+            "(SPEC §2) and print its summary and leading eigenvalues (SPEC §3).\n\n"
+            "  passive         M = 0, free tip\n"
+            "  proprioceptive  head held at θ(1) = π; --drag and --buoyancy are the\n"
+            "                  rescaled Λ̄_D, Λ̄_B = Λ B_p/(B_p + B_a)\n"
+            "  optimal         least-cost active posture (CasADi + Ipopt, paper\n"
+            "                  settings; needs eelenv[control])")
+    s.add_argument("kind", choices=["passive", "proprioceptive", "optimal"],
+                   help="which posture (see above)")
+    s.add_argument("--drag", type=float, default=300.0, metavar="Λ_D",
+                   help="drag number Λ_D = l³ρ C_D R v²/B_p, drag relative to bending "
+                        "stiffness (dimensionless, ≥ 0; default: %(default)g)")
+    s.add_argument("--buoyancy", type=float, default=0.0, metavar="Λ_B",
+                   help="buoyancy number Λ_B = l³Δρ g πR²/B_p (dimensionless; negative "
+                        "= heavier than water; default: %(default)g)")
+    s.add_argument("--guess", choices=["forward", "reclining"], default="reclining",
+                   help="optimal only: the branch the solve starts from "
+                        "(default: %(default)s)")
+    s.add_argument("--no-stability", dest="stability", action="store_false",
+                   help="skip the linear stability (eigenvalues with M held fixed)")
+    s.set_defaults(func=_cmd_solve)
+
+    add("compare", "controller comparison on the named scenes (the main job)", add_help=False)
+    add("sweep", "rerun the paper's sweeps (resumable; local processes or Dask)",
+        add_help=False)
+    add("figures", "regenerate the paper's figures (PNG + JSON data)", add_help=False)
+
+    b = add("bench", "time against error of the solvers and the env (JSON + PNG)",
+            "Run time-against-error benchmarks and write bench_NAME.json and\n"
+            "work-precision plots bench_NAME.png under --out. Speeds measured on a\n"
+            "loaded machine are noisy: compare ratios from one run.")
+    b.add_argument("names", nargs="*", type=_bench_name, metavar="NAME",
+                   help=f"benchmarks to run, from {', '.join(BENCHES)} (default: all)")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions (CI)")
+    b.add_argument("--out", default="results/bench",
+                   help="output folder (default: %(default)s)")
+    b.set_defaults(func=_cmd_bench)
+
+    t = add("test", "run the test suite (source checkout; pytest)",
+            "Run the test suite with pytest in the source checkout. Every argument\n"
+            "after 'test' goes to pytest unchanged, e.g. './eel test -q -x\n"
+            "tests/test_cli.py'; '-m slow' runs the long tests. pytest's own options:\n"
+            "'.venv/bin/python -m pytest --help'.",
+            add_help=False)
+    t.add_argument("-h", "--help", action="help", help="show this help message and exit")
+    t.add_argument("pytest_args", nargs=argparse.REMAINDER, metavar="PYTEST_ARGS",
+                   help="passed to pytest unchanged")
+    t.set_defaults(func=_cmd_test)
+
+    li = add("lint", "ruff and the import-layer contract (source checkout)",
+             "Run 'ruff check .' and tools/check_layers.py (the import-linter layer\n"
+             "contracts in pyproject.toml) in the source checkout; exit status is the\n"
+             "first failure's.")
+    li.set_defaults(func=_cmd_lint)
+    return ap, subs
+
+
+def _missing_extra(command: str, e: ModuleNotFoundError) -> str | None:
+    """The one-line hint for a missing optional dependency, or None if it is not one."""
+    top = (e.name or "").split(".")[0]
+    if top not in EXTRAS:
+        return None
+    what, extra = EXTRAS[top]
+    return (f"eelenv {command} needs the optional dependency {what}: "
+            f"pip install 'eelenv[{extra}]'")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; returns the exit status (2: bad usage or a missing extra)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in _DELEGATED:
-        try:
-            return int(_DELEGATED[argv[0]](argparse.Namespace(rest=argv[1:])))
-        except ValueError as e:
-            print(f"eelenv: error: {e}", file=sys.stderr)
-            return 2
-        except RuntimeError as e:  # a solver failure, reported with its reason
-            print(f"eelenv: failed: {e}", file=sys.stderr)
-            return 1
-    args = build_parser().parse_args(argv)
+    if argv[:1] == ["test"] and argv[1:2] not in (["-h"], ["--help"]):
+        # pytest's options are not ours: passed on unparsed
+        command, ns = "test", argparse.Namespace(pytest_args=argv[1:])
+
+        def run() -> int:
+            return _cmd_test(ns)
+    elif argv and argv[0] in _DELEGATED:
+        command, rest = argv[0], argv[1:]
+
+        def run() -> int:
+            return _DELEGATED[command](rest)
+    else:
+        ap, subs = build_parser()
+        args, extra = ap.parse_known_args(argv)
+        if extra:  # the command's own usage line, not the top-level one
+            subs[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+        command = args.command
+
+        def run() -> int:
+            return int(args.func(args))
     try:
-        return int(args.func(args))
-    except ValueError as e:
-        print(f"eelenv: error: {e}", file=sys.stderr)
+        return run()
+    except ModuleNotFoundError as e:
+        hint = _missing_extra(command, e)
+        if hint is None:
+            raise
+        print(hint, file=sys.stderr)
         return 2
+    except ValueError as e:
+        print(f"eelenv {command}: error: {e}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:  # a solver failure, reported with its reason
+        print(f"eelenv {command}: failed: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"eelenv {command}: interrupted", file=sys.stderr)
+        return 130

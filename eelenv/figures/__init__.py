@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from ..progress import progress, terminal_text
 from . import equilibria, optimal
 
 #: name -> (function(quick) -> (figure, data), description)
@@ -23,25 +24,26 @@ FIGURES: dict[str, tuple[Callable[[bool], tuple[Any, dict]], str]] = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="eelenv figures", description=__doc__)
-    ap.add_argument("names", nargs="*", help=f"figures to make (default all): {list(FIGURES)}")
+    ap = argparse.ArgumentParser(prog="eelenv figures", description=terminal_text(__doc__))
+    ap.add_argument("names", nargs="*", metavar="NAME",
+                    help=f"figures to make, from {', '.join(FIGURES)} (default: all)")
     ap.add_argument("--quick", action="store_true", help="fast low-resolution pass (CI)")
-    ap.add_argument("--out", default="results/figures", help="output folder")
+    ap.add_argument("--out", default="results/figures",
+                    help="output folder (default: %(default)s)")
     args = ap.parse_args(argv)
     names = args.names or list(FIGURES)
     unknown = [n for n in names if n not in FIGURES]
     if unknown:
         raise ValueError(f"unknown figure name(s) {unknown}; choose from {list(FIGURES)}")
-    from tqdm.auto import tqdm
-
     from ..plotting import save
 
     out = Path(args.out)
-    for name in tqdm(names, desc="figures", unit="fig"):
+    bar = progress(names, desc="figures", unit="fig")
+    for name in bar:
         t0 = time.perf_counter()
         fig, data = FIGURES[name][0](args.quick)
         data["_seconds"] = time.perf_counter() - t0
         data["_quick"] = args.quick
         png = save(fig, data, out / name)
-        tqdm.write(f"{name}: {png} ({data['_seconds']:.1f} s) — {FIGURES[name][1]}")
+        bar.write(f"{name}: {png} ({data['_seconds']:.1f} s) — {FIGURES[name][1]}")
     return 0

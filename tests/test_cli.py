@@ -1,0 +1,166 @@
+"""The command line as a user meets it: help text, exit codes, missing extras."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+from eelenv import cli
+
+#: reST that must not reach a terminal: ``literal``, :role:`x`, `x`.
+RST = re.compile(r"``|:[a-z]+:`|`")
+
+
+def run_main(capsys, *argv):
+    """``eelenv ARGV`` in this process: (exit status, stdout, stderr)."""
+    try:
+        rc = cli.main(list(argv))
+    except SystemExit as e:  # argparse's --help, --version and usage errors
+        rc = e.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def run_cli(*argv, pre="", timeout=120):
+    """``python -m eelenv ARGV`` in a fresh interpreter, after running ``pre``."""
+    code = f"import sys\n{pre}\nfrom eelenv.cli import main\nraise SystemExit(main({list(argv)!r}))"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_version(capsys):
+    import eelenv
+
+    rc, out, _ = run_main(capsys, "--version")
+    assert rc == 0 and out.strip() == f"eelenv {eelenv.__version__}"
+
+
+def test_top_level_help_lists_every_command_without_rest_markup(capsys):
+    rc, out, _ = run_main(capsys, "--help")
+    assert rc == 0
+    listed = re.findall(r"^    (\w+)\s", out, flags=re.MULTILINE)
+    assert listed == ["solve", "compare", "sweep", "figures", "bench", "test", "lint"]
+    assert not RST.search(out), out
+
+
+@pytest.mark.parametrize("command", ["solve", "bench", "test", "lint", "figures"])
+def test_command_help_is_plain_text_and_documents_every_option(capsys, command, monkeypatch):
+    monkeypatch.setattr(subprocess, "call", lambda *a, **k: pytest.fail("help ran a command"))
+    rc, out, err = run_main(capsys, command, "--help")
+    assert rc == 0 and out.startswith(f"usage: eelenv {command}"), err
+    assert not RST.search(out), out
+    _, subs = cli.build_parser()
+    if command in subs:
+        for action in subs[command]._actions:
+            assert action.help, f"{command}: {action.dest} has no help"
+
+
+def test_solve_help_gives_units_and_defaults(capsys):
+    _, out, _ = run_main(capsys, "solve", "--help")
+    flat = " ".join(out.split())
+    assert re.search(r"--drag Λ_D .*dimensionless.*default: 300\)", flat)
+    assert re.search(r"--buoyancy Λ_B .*dimensionless.*default: 0\)", flat)
+    assert "default: reclining" in flat
+
+
+def test_a_misspelt_option_is_the_commands_usage_error():
+    r = run_cli("bench", "--quik")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith("usage: eelenv bench")
+    assert "eelenv bench: error: unrecognized arguments: --quik" in r.stderr
+
+
+def test_an_unknown_benchmark_is_a_usage_error(capsys):
+    rc, _, err = run_main(capsys, "bench", "stepping", "nope")
+    assert rc == 2 and "unknown benchmark 'nope'" in err and "equilibrium" in err
+
+
+def test_test_passes_its_arguments_to_pytest_unchanged(capsys, monkeypatch):
+    calls = []
+    monkeypatch.setattr(subprocess, "call", lambda argv, **kw: calls.append((argv, kw)) or 5)
+    rc, _, _ = run_main(capsys, "test", "-q", "-x", "-m", "slow", "tests/test_cli.py")
+    assert rc == 5  # pytest's exit status is ours
+    (argv, kw), = calls
+    assert argv == [sys.executable, "-m", "pytest", "-q", "-x", "-m", "slow",
+                    "tests/test_cli.py"]
+    assert kw["cwd"] == cli.source_root()
+
+
+def test_lint_stops_at_the_first_failure(capsys, monkeypatch):
+    calls = []
+    monkeypatch.setattr(subprocess, "call", lambda argv, **kw: calls.append(argv) or 1)
+    assert run_main(capsys, "lint")[0] == 1
+    assert calls == [[sys.executable, "-m", "ruff", "check", "."]]
+
+
+def test_eigenvalues_print_as_real_numbers_when_real(capsys):
+    assert cli.format_eigenvalues([complex(-55.725, -0.0), -3.0]) == "[-55.725, -3]"
+    assert cli.format_eigenvalues([complex(1.5, 2.0), complex(1.5, -2.0)]) == \
+        "[1.5+2i, 1.5-2i]"
+    rc, out, _ = run_main(capsys, "solve", "passive", "--drag", "300")
+    assert rc == 0
+    spectrum = re.search(r"leading eigenvalues \[(.*?)\]", out).group(1)
+    assert "j" not in spectrum and "i" not in spectrum
+    assert float(spectrum.split(",")[0]) == pytest.approx(-86.364261, abs=1e-4)  # README
+
+
+@pytest.mark.parametrize(("argv", "blocked", "hint"), [
+    (["solve", "optimal", "--drag", "10"], "casadi",
+     "eelenv solve needs the optional dependency casadi: pip install 'eelenv[control]'"),
+    (["figures", "--quick", "fig2a"], "matplotlib",
+     "eelenv figures needs the optional dependency matplotlib: "
+     "pip install 'eelenv[figures]'"),
+    (["compare", "--quick", "--episodes", "2"], "gymnasium",
+     "eelenv compare needs the optional dependency gymnasium: pip install 'eelenv[env]'"),
+])
+def test_a_missing_extra_is_one_line_naming_it(argv, blocked, hint, tmp_path):
+    """As after ``pip install .`` without extras: the import fails (a None entry in
+    sys.modules makes ``import X`` raise ModuleNotFoundError), the CLI names the extra."""
+    out = [] if argv[0] == "solve" else ["--out", str(tmp_path)]
+    r = run_cli(*argv, *out, pre=f"sys.modules[{blocked!r}] = None")
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.splitlines() == [hint]
+
+
+def test_a_missing_core_module_is_not_dressed_up_as_an_extra(capsys, monkeypatch):
+    def boom(args):
+        raise ModuleNotFoundError("No module named 'scipy'", name="scipy")
+
+    monkeypatch.setattr(cli, "_cmd_solve", boom)
+    with pytest.raises(ModuleNotFoundError, match="scipy"):
+        cli.main(["solve", "passive"])
+
+
+def test_every_extra_named_exists_and_provides_the_module():
+    """EXTRAS agrees with the installed package's metadata (pyproject's extras)."""
+    from importlib.metadata import metadata, requires
+
+    extras = set(metadata("eelenv").get_all("Provides-Extra"))
+    reqs = requires("eelenv")
+    for module, (what, extra) in cli.EXTRAS.items():
+        assert extra in extras, (module, extra)
+        if module == "torch":  # pinned and installed first; stable-baselines3 requires it
+            what = "stable-baselines3"
+        name = re.split(r"[\[<>=; ]", what)[0]
+        assert any(r.startswith(name) and f'extra == "{extra}"' in r for r in reqs), \
+            (module, what, extra)
+
+
+def test_terminal_text_strips_rest_markup():
+    from eelenv.progress import terminal_text
+
+    doc = """Summary with ``code`` and :func:`eelenv.posture.stability`.
+
+        See :class:`~eelenv.scene.Scene`, :mod:`eelenv.dynamics.noise` and `x`;
+        every field is a keyword argument::
+
+            gym.make("GardenEel-v0")
+        """
+    assert terminal_text(doc) == (
+        "Summary with code and eelenv.posture.stability.\n\n"
+        "See Scene, eelenv.dynamics.noise and x;\n"
+        "every field is a keyword argument:\n\n"
+        '    gym.make("GardenEel-v0")')
