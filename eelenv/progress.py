@@ -46,7 +46,7 @@ def show_progress(stream: Any = None) -> bool:
 
 
 def progress(iterable: Iterable[Any] | None = None, *, enabled: bool = True,
-             delay: float = DELAY, **kwargs: Any) -> Any:
+             delay: float | None = None, **kwargs: Any) -> Any:
     """A tqdm bar that shows only on a terminal and only for work longer than ``delay``.
 
     Parameters
@@ -55,9 +55,10 @@ def progress(iterable: Iterable[Any] | None = None, *, enabled: bool = True,
         Wrapped as ``tqdm(iterable)``; without it, call ``update`` yourself.
     enabled : bool
         The caller's own switch (e.g. ``--no-progress``); ``False`` always hides the bar.
-    delay : float
-        Seconds before the bar is first drawn (tqdm's ``delay``): work that ends
-        sooner leaves no trace, not even a finished bar.
+    delay : float, optional
+        Seconds before the bar is first drawn (tqdm's ``delay``; default ``DELAY``,
+        read at call time): work that ends sooner leaves no trace, not even a
+        finished bar.
     **kwargs
         Passed to ``tqdm.tqdm`` (``total``, ``desc``, ``unit``, ``initial``, ``leave`` …).
 
@@ -69,7 +70,8 @@ def progress(iterable: Iterable[Any] | None = None, *, enabled: bool = True,
     from tqdm import tqdm
 
     kwargs.setdefault("dynamic_ncols", True)
-    return tqdm(iterable, disable=not (enabled and show_progress()), delay=delay, **kwargs)
+    return tqdm(iterable, disable=not (enabled and show_progress()),
+                delay=DELAY if delay is None else delay, **kwargs)
 
 
 _ROLE = re.compile(r":(?:py:)?[a-z]+:`~?([^`<]*?)(?:\s*<[^>]*>)?`")

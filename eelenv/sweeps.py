@@ -407,7 +407,8 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
         Local processes (default: all cores available to this process). ``1`` runs
         the lines one after the other in this process. Ignored with ``scheduler``.
     progress : bool
-        Show a tqdm progress bar over lines.
+        Show a progress bar over lines (on a terminal, once the sweep has run for a
+        second: :func:`eelenv.progress.progress`).
     retry_errors : bool
         Rerun lines journalled with status ``"error"`` (default). If False they are
         reported as failed again without running.
@@ -455,10 +456,10 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
         computed: list[str] = []
         bar = None
         if progress:
-            from tqdm.auto import tqdm
+            from .progress import progress as progress_bar  # terminal only, after 1 s
 
-            bar = tqdm(total=len(todo_lines), initial=len(records), unit="line",
-                       desc=desc or path.name, dynamic_ncols=True)
+            bar = progress_bar(total=len(todo_lines), initial=len(records), unit="line",
+                               desc=desc or path.name)
         try:
             if todo:
                 with _executor(scheduler, workers) as (ex, slots):

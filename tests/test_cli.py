@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -164,3 +165,60 @@ def test_terminal_text_strips_rest_markup():
         "See Scene, eelenv.dynamics.noise and x;\n"
         "every field is a keyword argument:\n\n"
         '    gym.make("GardenEel-v0")')
+
+
+class _Stream:
+    def __init__(self, tty):
+        self.tty = tty
+
+    def isatty(self):
+        return self.tty
+
+
+def test_progress_bars_only_on_a_terminal_unless_forced(monkeypatch):
+    from eelenv.progress import show_progress
+
+    monkeypatch.delenv("EELENV_PROGRESS", raising=False)
+    assert show_progress(_Stream(True)) and not show_progress(_Stream(False))
+    assert not show_progress(object())  # no isatty at all: a log, not a terminal
+    monkeypatch.setenv("EELENV_PROGRESS", "1")
+    assert show_progress(_Stream(False))
+    monkeypatch.setenv("EELENV_PROGRESS", "0")
+    assert not show_progress(_Stream(True))
+    monkeypatch.setenv("EELENV_PROGRESS", "yes")
+    with pytest.raises(ValueError, match="EELENV_PROGRESS.*'yes'"):
+        show_progress()
+
+
+def test_progress_prints_nothing_off_a_terminal_and_nothing_for_short_work(capsys,
+                                                                           monkeypatch):
+    import time
+
+    from eelenv.progress import progress
+
+    monkeypatch.delenv("EELENV_PROGRESS", raising=False)  # pytest's stderr is no tty
+    bar = progress(range(50), desc="off", delay=0.0)
+    assert bar.disable and sum(bar) == 1225
+    monkeypatch.setenv("EELENV_PROGRESS", "1")
+    assert sum(progress(range(50), desc="short")) == 1225  # well under DELAY
+    assert progress(range(3), enabled=False).disable  # the caller's --no-progress wins
+    assert capsys.readouterr().err == ""
+    for _ in progress(range(3), desc="long", delay=0.05):  # work that outlasts the delay
+        time.sleep(0.05)
+    err = capsys.readouterr().err
+    assert "long" in err and "3/3" in err
+
+
+@pytest.mark.slow
+def test_compare_prints_no_solver_banner_and_no_progress_frames(tmp_path):
+    """The main job's stdout is the table only (no qpOASES licence banner from building
+    the QP) and its stderr carries no carriage-return bar frames when it is a log.
+    About 6 s alone on this machine, longer under load: slow."""
+    r = subprocess.run([sys.executable, "-m", "eelenv", "compare", "--quick", "--episodes",
+                        "2", "--out", str(tmp_path)], capture_output=True, text=True,
+                       timeout=300, env={**os.environ,
+                                         "OPENBLAS_NUM_THREADS": "1"})
+    assert r.returncode == 0, r.stderr
+    assert "qpOASES" not in r.stdout
+    assert "scene 'default'" in r.stdout and "mpc" in r.stdout
+    assert "\r" not in r.stderr

@@ -135,9 +135,16 @@ def test_corrupt_record_in_the_middle_is_skipped(tmp_path: Path) -> None:
     assert all(json.loads(s) for s in out.read_text().splitlines() if s.startswith('{"'))
 
 
-def test_progress_bar_is_optional(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_progress_bar_is_optional(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                  monkeypatch: pytest.MonkeyPatch) -> None:
     run_sweep(_lines(2), out=tmp_path / "a.jsonl", workers=1, progress=False)
     assert capsys.readouterr().err == ""
+    # stderr is no terminal here: no bar (eelenv.progress) unless forced, and then
+    # only after eelenv.progress.DELAY seconds (0 here).
+    run_sweep(_lines(3), out=tmp_path / "c.jsonl", workers=1, progress=True, desc="demo")
+    assert capsys.readouterr().err == ""
+    monkeypatch.setenv("EELENV_PROGRESS", "1")
+    monkeypatch.setattr("eelenv.progress.DELAY", 0.0)
     run_sweep(_lines(3), out=tmp_path / "b.jsonl", workers=1, progress=True, desc="demo")
     err = capsys.readouterr().err
     assert "demo" in err and "3/3" in err

@@ -189,7 +189,11 @@ class Checkpointer(BaseCallback):
 
 
 class ProgressBar(BaseCallback):
-    """A tqdm bar over env steps (resumed runs start where they left off)."""
+    """A progress bar over env steps (resumed runs start where they left off).
+
+    Drawn only on a terminal and once training has run for a second
+    (:func:`eelenv.progress.progress`).
+    """
 
     def __init__(self, enabled: bool = True) -> None:
         super().__init__()
@@ -198,11 +202,11 @@ class ProgressBar(BaseCallback):
         self._bar: Any = None
 
     def _on_training_start(self) -> None:
-        from tqdm.auto import tqdm
+        from eelenv.progress import progress  # terminal only, after 1 s
 
         total = int(self.locals["total_timesteps"])
-        self._bar = tqdm(total=total, initial=self.model.num_timesteps, unit="step",
-                         unit_scale=True, disable=not self.enabled, dynamic_ncols=True)
+        self._bar = progress(total=total, initial=self.model.num_timesteps, unit="step",
+                             unit_scale=True, enabled=self.enabled)
 
     def _on_step(self) -> bool:
         self._bar.update(self.training_env.num_envs)
