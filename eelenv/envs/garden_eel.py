@@ -139,7 +139,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     * Termination: the posture is lost, max_σ |δθ| > max_deviation (or the state
       is not finite).
-    * Truncation: ``horizon`` steps (the env truncates itself; no TimeLimit).
+    * Truncation: ``horizon`` steps (the env truncates itself; no TimeLimit wrapper).
+      ``gym.make("GardenEel-v0", max_episode_steps=N)`` (and ``gym.make_vec``) sets
+      ``horizon = N``; an explicit ``horizon`` that differs from N raises ValueError.
 
     ## Arguments
 

@@ -1,10 +1,96 @@
-"""Register ``GardenEel-v0`` with Gymnasium (idempotent)."""
+"""Register ``GardenEel-v0`` with Gymnasium (idempotent).
+
+The episode length is the scene's ``horizon``, enforced by the env itself (and
+natively by the batched env), so ``gym.make`` adds no TimeLimit wrapper and its
+per-step cost. A ``max_episode_steps`` given to ``gym.make`` or ``gym.make_vec``
+becomes the horizon (Gymnasium's own TimeLimit, which ``gym.make`` then adds,
+agrees with it); one that disagrees with an explicit ``horizon`` is a ValueError.
+"""
 
 from __future__ import annotations
 
-__all__ = ["ENV_ID", "register_envs"]
+import sys
+from typing import Any
+
+__all__ = ["ENV_ID", "horizon_kwargs", "make_env", "make_vector_env", "register_envs"]
 
 ENV_ID = "GardenEel-v0"
+
+
+def horizon_kwargs(kwargs: dict[str, Any], max_episode_steps: Any) -> dict[str, Any]:
+    """The env's keyword arguments with ``max_episode_steps`` mapped onto ``horizon``.
+
+    Parameters
+    ----------
+    kwargs : dict
+        Scene fields (and ``scene``, ``render_mode``) as given to ``gym.make``.
+    max_episode_steps : int or None
+        The episode length asked of Gymnasium; ``None`` (or -1, Gymnasium's "no
+        TimeLimit") leaves ``kwargs`` unchanged.
+
+    Returns
+    -------
+    dict
+        ``kwargs`` plus ``horizon=max_episode_steps`` (a ``scene`` given too has
+        its horizon replaced, as any other field given with it).
+
+    Raises
+    ------
+    ValueError
+        ``max_episode_steps`` not a positive integer, or an explicit ``horizon``
+        that differs from it.
+    """
+    if max_episode_steps is None or max_episode_steps == -1:
+        return kwargs
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) \
+            or max_episode_steps < 1:
+        raise ValueError(f"max_episode_steps must be a positive integer (or None), "
+                         f"got {max_episode_steps!r}")
+    horizon = kwargs.get("horizon")
+    if horizon is not None and horizon != max_episode_steps:
+        raise ValueError(f"max_episode_steps={max_episode_steps!r} disagrees with "
+                         f"horizon={horizon!r}: the episode length of GardenEel-v0 is the "
+                         "scene's horizon; give one of them")
+    return {**kwargs, "horizon": max_episode_steps}
+
+
+def _max_episode_steps_of_make() -> Any:
+    """The ``max_episode_steps`` that ``gymnasium.make``, our caller, is applying.
+
+    ``gym.make`` consumes that argument for its TimeLimit wrapper and never passes it
+    to the env, so the env cannot otherwise know it; we read it (and the spec's
+    default, as ``make`` does) from ``make``'s frame. Called from anywhere else
+    (not from ``gymnasium.make`` itself), this returns None.
+    """
+    from gymnasium.envs import registration as reg
+
+    frame = sys._getframe(2)  # 0: here, 1: make_env, 2: its caller
+    if frame.f_code is not reg.make.__code__:
+        return None
+    steps = frame.f_locals.get("max_episode_steps")
+    if steps is None:
+        spec = frame.f_locals.get("env_spec")
+        steps = getattr(spec, "max_episode_steps", None)
+    return steps
+
+
+def make_env(**kwargs: Any) -> Any:
+    """``GardenEel-v0``'s entry point: the single env, horizon = ``max_episode_steps``.
+
+    See :func:`horizon_kwargs`; ``gym.make("GardenEel-v0", max_episode_steps=1000)``
+    runs episodes of 1000 steps (the scene's default horizon is 400).
+    """
+    from .garden_eel import GardenEelEnv
+
+    return GardenEelEnv(**horizon_kwargs(kwargs, _max_episode_steps_of_make()))
+
+
+def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
+                    **kwargs: Any) -> Any:
+    """``GardenEel-v0``'s vector entry point: the native batched env (``gym.make_vec``)."""
+    from .vector import GardenEelVectorEnv
+
+    return GardenEelVectorEnv(num_envs=num_envs, **horizon_kwargs(kwargs, max_episode_steps))
 
 
 def register_envs() -> None:
@@ -22,9 +108,9 @@ def register_envs() -> None:
         return
     gym.register(
         id=ENV_ID,
-        entry_point="eelenv.envs.garden_eel:GardenEelEnv",
-        vector_entry_point="eelenv.envs.vector:GardenEelVectorEnv",
-        max_episode_steps=None,  # the env truncates itself at Scene.horizon
+        entry_point="eelenv.envs.registration:make_env",
+        vector_entry_point="eelenv.envs.registration:make_vector_env",
+        max_episode_steps=None,  # the env truncates itself at Scene.horizon (no TimeLimit)
         # Scenes differ widely in cost scale; no single threshold makes sense.
         reward_threshold=None,
     )

@@ -1,0 +1,83 @@
+"""GardenEel-v0's registration: the episode length asked of Gymnasium is the one run."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import eelenv  # noqa: F401  (registers GardenEel-v0)
+from eelenv.scene import Scene
+
+#: A stable scene (passive base, weak flow): episodes end only by truncation.
+CALM = {"base": "passive", "flow_amplitude": 0.02}
+
+
+def wrappers(env):
+    names = []
+    while isinstance(env, gym.Wrapper):
+        names.append(type(env).__name__)
+        env = env.env
+    return names
+
+
+def episode_length(env, limit=2000):
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape, np.float32)
+    for t in range(1, limit + 1):
+        _, _, term, trunc, _ = env.step(a)
+        assert not term
+        if trunc:
+            return t
+    raise AssertionError("no truncation")
+
+
+def test_default_make_adds_no_time_limit_and_runs_the_scene_horizon():
+    env = gym.make("GardenEel-v0", **CALM)
+    assert "TimeLimit" not in wrappers(env)  # no per-step wrapper cost
+    assert env.unwrapped.scene.horizon == 400 == episode_length(env)
+
+
+@pytest.mark.parametrize("steps", [450, 37])
+def test_max_episode_steps_of_make_is_the_horizon(steps):
+    env = gym.make("GardenEel-v0", max_episode_steps=steps, **CALM)
+    assert env.unwrapped.scene.horizon == steps and env.spec.max_episode_steps == steps
+    assert episode_length(env) == steps
+    again = gym.make(env.spec)  # a spec read back from the env makes the same env
+    assert again.unwrapped.scene.horizon == steps
+
+
+def test_max_episode_steps_replaces_the_horizon_of_a_given_scene():
+    env = gym.make("GardenEel-v0", scene=Scene(**CALM, horizon=50), max_episode_steps=70)
+    assert episode_length(env) == 70
+
+
+def test_max_episode_steps_minus_one_is_no_time_limit():
+    env = gym.make("GardenEel-v0", max_episode_steps=-1, **CALM)
+    assert "TimeLimit" not in wrappers(env) and episode_length(env) == 400
+
+
+@pytest.mark.parametrize("make", [
+    lambda **kw: gym.make("GardenEel-v0", **kw),
+    lambda **kw: gym.make_vec("GardenEel-v0", num_envs=2, **kw),
+    lambda **kw: gym.make_vec("GardenEel-v0", num_envs=2, vectorization_mode="sync", **kw),
+])
+def test_disagreeing_horizon_and_max_episode_steps_raise(make):
+    with pytest.raises(ValueError, match=r"max_episode_steps=1000 disagrees with horizon=400"):
+        make(horizon=400, max_episode_steps=1000)
+    with pytest.raises(ValueError, match=r"max_episode_steps must be a positive integer.*0"):
+        make(max_episode_steps=0)
+    make(horizon=300, max_episode_steps=300).close()  # agreeing is fine
+
+
+@pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
+def test_make_vec_truncates_at_max_episode_steps(mode):
+    venv = gym.make_vec("GardenEel-v0", num_envs=3, vectorization_mode=mode,
+                        max_episode_steps=450, **CALM)
+    venv.reset(seed=0)
+    a = np.zeros(venv.action_space.shape, np.float32)
+    for t in range(1, 451):
+        _, _, term, trunc, _ = venv.step(a)
+        assert not term.any()
+        assert trunc.all() == (t == 450) and trunc.any() == (t == 450)
+    venv.close()
