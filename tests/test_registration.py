@@ -81,3 +81,31 @@ def test_make_vec_truncates_at_max_episode_steps(mode):
         assert not term.any()
         assert trunc.all() == (t == 450) and trunc.any() == (t == 450)
     venv.close()
+
+
+def test_human_render_without_a_display_warns_once(monkeypatch):
+    """No DISPLAY here, so matplotlib falls back to Agg: say nothing is shown, once."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from eelenv.envs import rendering
+
+    monkeypatch.setattr(plt, "get_backend", lambda: "agg")
+    monkeypatch.setattr(rendering, "_warned_headless", False)
+    env = gym.make("GardenEel-v0", render_mode="human")
+    with pytest.warns(UserWarning, match="render_mode='human' but matplotlib has no "
+                                         "display \\(backend 'agg'\\): nothing is shown"):
+        env.reset(seed=0)  # human mode renders from reset and step
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.step(np.zeros(4, np.float32))
+        other = gym.make("GardenEel-v0", render_mode="human")  # once per process
+        other.reset(seed=0)
+        assert env.render() is None
+    assert not env.unwrapped._renderer.display
+    env.close()
+    other.close()
+    assert rendering.has_display("TkAgg") and rendering.has_display("qtagg")
+    assert not rendering.has_display("Agg") and not rendering.has_display("svg")

@@ -12,24 +12,60 @@ import numpy as np
 from ..dynamics.task import TaskDynamics
 from ..posture import spectral
 
+#: Whether the "human mode without a display" warning was given (once a process).
+_warned_headless = False
+
+
+def has_display(backend: str) -> bool:
+    """Whether matplotlib ``backend`` shows windows (it is not one of the file/buffer ones).
+
+    Without a display (no ``DISPLAY`` on Linux, or ``MPLBACKEND=agg``) matplotlib
+    falls back to a non-interactive backend such as Agg.
+    """
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+    except ImportError:  # matplotlib < 3.9
+        from matplotlib import rcsetup
+
+        headless = [b.lower() for b in rcsetup.non_interactive_bk]
+    else:
+        headless = backend_registry.list_builtin(BackendFilter.NON_INTERACTIVE)
+    return backend.lower() not in headless
+
+
+def _warn_headless(backend: str) -> None:
+    global _warned_headless
+    if not _warned_headless:
+        _warned_headless = True
+        import gymnasium as gym
+
+        gym.logger.warn(f"render_mode='human' but matplotlib has no display (backend "
+                        f"{backend!r}): nothing is shown. Use render_mode='rgb_array' "
+                        "for frames, or set a GUI backend (MPLBACKEND) with a display.")
+
 
 class Renderer:
-    """Draws frames for ``render_mode`` "rgb_array" (an (H, W, 3) uint8 array) or "human"."""
+    """Draws frames for ``render_mode`` "rgb_array" (an (H, W, 3) uint8 array) or "human".
+
+    In "human" mode without a display nothing is drawn (there is nobody to see it)
+    and a warning says so, once per process.
+    """
 
     def __init__(self, task: TaskDynamics, mode: str, size: tuple[int, int] = (480, 360)) -> None:
-        import matplotlib
+        self.display = True
+        if mode == "human":
+            import matplotlib.pyplot as plt
 
-        if mode == "rgb_array":
+            self.display = has_display(plt.get_backend())
+            if not self.display:
+                _warn_headless(plt.get_backend())
+        if mode == "rgb_array" or not self.display:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
 
             self.fig = Figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
             FigureCanvasAgg(self.fig)
         else:
-            import matplotlib.pyplot as plt
-
-            if matplotlib.get_backend().lower() == "agg":
-                pass  # headless: frames are still drawn, just not shown
             plt.ion()
             self.fig = plt.figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
         self.mode = mode
@@ -60,6 +96,8 @@ class Renderer:
         return x, y
 
     def draw(self, dtheta: np.ndarray, flow: float) -> np.ndarray | None:
+        if not self.display:
+            return None
         theta = self.task.theta0.copy()
         theta[1:] += dtheta
         x, y = self._centreline(theta)
@@ -79,7 +117,7 @@ class Renderer:
         return None
 
     def close(self) -> None:
-        if self.mode == "human":
+        if self.mode == "human" and self.display:
             import matplotlib.pyplot as plt
 
             plt.close(self.fig)
