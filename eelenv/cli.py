@@ -122,6 +122,22 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_animate(args: argparse.Namespace) -> int:
+    from .figures.animation import PANELS, animate
+
+    rep = animate(args.out, scene=args.scene, panels=args.panels or PANELS, seed=args.seed,
+                  steps=args.steps, slow=args.slow, stride=args.stride, fps=args.fps,
+                  scale=args.scale)
+    w, h = rep["size"]
+    print(f"wrote {rep['path']}: {rep['frames']} frames, {w}×{h}, {rep['bytes'] / 1e6:.2f} MB "
+          f"(seed {rep['seed']}, {rep['steps']} steps)")
+    for label, p in rep["panels"].items():
+        held = ("held to the end" if p["lost_at_step"] is None
+                else f"posture lost at step {p['lost_at_step']}")
+        print(f"  {label:16s} {held}; return {p['return']:.5g}")
+    return 0
+
+
 def source_root() -> Path:
     """The source checkout this package runs from (where ``tests/`` and ``tools/`` are).
 
@@ -169,6 +185,14 @@ def _cmd_lint(args: argparse.Namespace) -> int:
 _DELEGATED: dict[str, Callable[[list[str]], int]] = {
     "compare": _cmd_compare, "sweep": _cmd_sweep, "figures": _cmd_figures,
 }
+
+
+def _animation_doc() -> str:
+    """The animation module's docstring, read without importing it (it is not light)."""
+    import ast
+
+    path = Path(__file__).resolve().parent / "figures" / "animation.py"
+    return ast.get_docstring(ast.parse(path.read_text(encoding="utf-8"))) or ""
 
 
 def _version() -> str:
@@ -230,6 +254,31 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
     b.add_argument("--out", default="results/bench",
                    help="output folder (default: %(default)s)")
     b.set_defaults(func=_cmd_bench)
+
+    an = add("animate", "a GIF of one episode under passive, the expert and the shipped "
+             "policy", terminal_text(_animation_doc()))
+    an.add_argument("--out", default="results/animation/garden_eel.gif",
+                    help="the GIF to write (default: %(default)s)")
+    an.add_argument("--scene", default="default",
+                    help="named scene, as for compare (default: %(default)s)")
+    an.add_argument("--panels", nargs="+", metavar="LABEL",
+                    help="controllers left to right, by their labels in compare (passive, "
+                         "proprioceptive, lqr, mpc, expert-static) or 'ppo (shipped)' "
+                         "(default: passive, the expert compare normalises on, and the "
+                         "shipped policy)")
+    an.add_argument("--seed", type=int, help="episode seed, the same for every panel "
+                                             "(default: compare's first held-out seed)")
+    an.add_argument("--steps", type=int, help="steps played (default: the scene's horizon)")
+    an.add_argument("--slow", type=int, default=40,
+                    help="the first SLOW steps are all drawn (default: %(default)s)")
+    an.add_argument("--stride", type=int, default=5,
+                    help="then every STRIDE-th step (default: %(default)s)")
+    an.add_argument("--fps", type=float, default=20.0,
+                    help="frames per second (default: %(default)g)")
+    an.add_argument("--scale", type=float, default=0.75,
+                    help="GIF size relative to the env's frames side by side "
+                         "(default: %(default)g)")
+    an.set_defaults(func=_cmd_animate)
 
     t = add("test", "run the test suite (source checkout; pytest)",
             "Run the test suite with pytest in the source checkout. Every argument\n"

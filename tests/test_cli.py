@@ -7,6 +7,7 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from eelenv import cli
@@ -43,11 +44,13 @@ def test_top_level_help_lists_every_command_without_rest_markup(capsys):
     rc, out, _ = run_main(capsys, "--help")
     assert rc == 0
     listed = re.findall(r"^    (\w+)\s", out, flags=re.MULTILINE)
-    assert listed == ["solve", "compare", "sweep", "figures", "bench", "test", "lint"]
+    assert listed == ["solve", "compare", "sweep", "figures", "bench", "animate", "test",
+                      "lint"]
     assert not RST.search(out), out
 
 
-@pytest.mark.parametrize("command", ["solve", "bench", "test", "lint", "figures"])
+@pytest.mark.parametrize("command", ["solve", "bench", "animate", "test", "lint",
+                                     "figures"])
 def test_command_help_is_plain_text_and_documents_every_option(capsys, command, monkeypatch):
     monkeypatch.setattr(subprocess, "call", lambda *a, **k: pytest.fail("help ran a command"))
     rc, out, err = run_main(capsys, command, "--help")
@@ -222,3 +225,47 @@ def test_compare_prints_no_solver_banner_and_no_progress_frames(tmp_path):
     assert "qpOASES" not in r.stdout
     assert "scene 'default'" in r.stdout and "mpc" in r.stdout
     assert "\r" not in r.stderr
+
+
+def test_frame_steps():
+    from eelenv.figures.animation import frame_steps
+
+    assert frame_steps(12, slow=3, stride=4) == [0, 1, 2, 3, 7, 11, 12]
+    assert frame_steps(5, slow=40) == [0, 1, 2, 3, 4, 5]
+    assert frame_steps(400) == [*range(41), *range(45, 401, 5)]
+    with pytest.raises(ValueError, match="stride must be an integer ≥ 1, got 0"):
+        frame_steps(10, stride=0)
+
+
+def test_animate_writes_a_small_gif_of_the_three_panels(tmp_path):
+    """The GIF has one frame per drawn step, three env frames (480 × 280) side by side
+    under a 70-pixel header, scaled, and the picture moves."""
+    from PIL import Image
+
+    gif = tmp_path / "eel.gif"
+    r = run_cli("animate", "--out", str(gif), "--steps", "6", "--slow", "3",
+                "--stride", "2", "--scale", "0.5")
+    assert r.returncode == 0, r.stderr
+    assert f"wrote {gif}: 6 frames, 720×175" in r.stdout
+    assert "passive" in r.stdout and "mpc" in r.stdout and "ppo (shipped)" in r.stdout
+    assert gif.stat().st_size < 2e6
+    with Image.open(gif) as im:
+        assert im.n_frames == 6 and im.size == (720, 175)
+        frames = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("L"), dtype=float))
+    assert np.abs(frames[-1] - frames[0]).max() > 50  # it moves
+
+
+def test_the_committed_animation_is_small():
+    from pathlib import Path
+
+    from PIL import Image
+
+    gif = Path(__file__).resolve().parent.parent / "docs" / "figures" / "garden_eel.gif"
+    assert gif.stat().st_size < 2e6
+    from eelenv.figures.animation import frame_steps
+
+    with Image.open(gif) as im:
+        assert im.n_frames == len(frame_steps(400))  # made with the defaults

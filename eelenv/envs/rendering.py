@@ -51,7 +51,7 @@ class Renderer:
     and a warning says so, once per process.
     """
 
-    def __init__(self, task: TaskDynamics, mode: str, size: tuple[int, int] = (480, 360)) -> None:
+    def __init__(self, task: TaskDynamics, mode: str, size: tuple[int, int] = (480, 280)) -> None:
         self.display = True
         if mode == "human":
             import matplotlib.pyplot as plt
@@ -74,7 +74,9 @@ class Renderer:
         self.Q = spectral.integration_matrix(n)
         self.fine = np.linspace(0.0, 1.0, 101)
         self.E = spectral.interpolation_matrix(n, self.fine)
-        self.ax = self.fig.add_subplot(1, 1, 1)
+        # The view fits any posture (upright to flat on the seabed) in a 2.1 × 1.2
+        # box; the figure's aspect is close to it, so the axes fill the frame.
+        self.ax = self.fig.add_axes((0.01, 0.01, 0.98, 0.98))
         bx, by = self._centreline(task.theta0)
         self.ax.plot(bx, by, color="0.75", lw=6, solid_capstyle="round", label="base posture")
         (self.line,) = self.ax.plot(bx, by, color="tab:brown", lw=4, solid_capstyle="round",
@@ -86,8 +88,8 @@ class Renderer:
         self.ax.set_xticks([])
         self.ax.set_yticks([])
         self.arrow: Any = None
-        self.text = self.ax.text(-1.0, 1.02, "", fontsize=8)
-        self.ax.legend(loc="upper right", fontsize=7)
+        self.text = self.ax.text(-1.0, 1.0, "", fontsize=10, va="top")
+        self.ax.legend(loc="upper right", fontsize=9)
 
     def _centreline(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         th = self.E @ theta
@@ -105,7 +107,7 @@ class Renderer:
         if self.arrow is not None:
             self.arrow.remove()
         length = 0.4 * max(flow, 0.0)
-        self.arrow = self.ax.arrow(-0.95, 0.9, length, 0.0, width=0.015, color="tab:blue")
+        self.arrow = self.ax.arrow(-0.95, 0.82, length, 0.0, width=0.015, color="tab:blue")
         self.text.set_text(f"flow v/v0 = {flow:.3f}")
         self.fig.canvas.draw()
         if self.mode == "rgb_array":
