@@ -78,3 +78,23 @@ def test_no_generic_top_level_packages_are_installed():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd="/")
     assert out.stdout.split() == ["True", "True", "True", "True"]
+
+
+def test_eel_script_delegates_every_command_to_the_cli():
+    """``./eel --help`` is eelenv's help (test and lint listed), and ``./eel lint --help``
+    prints help instead of running ruff."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    if not list((root / ".venv").glob(".eelenv-installed-*")):
+        import pytest
+
+        pytest.skip("./eel has not set up .venv here (it would install)")
+    for argv, usage in ((["--help"], "usage: eelenv [-h] [--version] COMMAND"),
+                        (["lint", "--help"], "usage: eelenv lint [-h]"),
+                        (["test", "--help"], "usage: eelenv test [-h]")):
+        r = subprocess.run(["bash", str(root / "eel"), *argv], capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 0 and r.stdout.startswith(usage), (argv, r.stdout, r.stderr)
+    r = subprocess.run(["bash", str(root / "eel"), "--help"], capture_output=True, text=True)
+    assert "    test " in r.stdout and "    lint " in r.stdout
