@@ -12,24 +12,60 @@ import numpy as np
 from ..dynamics.task import TaskDynamics
 from ..posture import spectral
 
+#: Whether the "human mode without a display" warning was given (once a process).
+_warned_headless = False
+
+
+def has_display(backend: str) -> bool:
+    """Whether matplotlib ``backend`` shows windows (it is not one of the file/buffer ones).
+
+    Without a display (no ``DISPLAY`` on Linux, or ``MPLBACKEND=agg``) matplotlib
+    falls back to a non-interactive backend such as Agg.
+    """
+    try:
+        from matplotlib.backends import BackendFilter, backend_registry
+    except ImportError:  # matplotlib < 3.9
+        from matplotlib import rcsetup
+
+        headless = [b.lower() for b in rcsetup.non_interactive_bk]
+    else:
+        headless = backend_registry.list_builtin(BackendFilter.NON_INTERACTIVE)
+    return backend.lower() not in headless
+
+
+def _warn_headless(backend: str) -> None:
+    global _warned_headless
+    if not _warned_headless:
+        _warned_headless = True
+        import gymnasium as gym
+
+        gym.logger.warn(f"render_mode='human' but matplotlib has no display (backend "
+                        f"{backend!r}): nothing is shown. Use render_mode='rgb_array' "
+                        "for frames, or set a GUI backend (MPLBACKEND) with a display.")
+
 
 class Renderer:
-    """Draws frames for ``render_mode`` "rgb_array" (an (H, W, 3) uint8 array) or "human"."""
+    """Draws frames for ``render_mode`` "rgb_array" (an (H, W, 3) uint8 array) or "human".
 
-    def __init__(self, task: TaskDynamics, mode: str, size: tuple[int, int] = (480, 360)) -> None:
-        import matplotlib
+    In "human" mode without a display nothing is drawn (there is nobody to see it)
+    and a warning says so, once per process.
+    """
 
-        if mode == "rgb_array":
+    def __init__(self, task: TaskDynamics, mode: str, size: tuple[int, int] = (480, 280)) -> None:
+        self.display = True
+        if mode == "human":
+            import matplotlib.pyplot as plt
+
+            self.display = has_display(plt.get_backend())
+            if not self.display:
+                _warn_headless(plt.get_backend())
+        if mode == "rgb_array" or not self.display:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
 
             self.fig = Figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
             FigureCanvasAgg(self.fig)
         else:
-            import matplotlib.pyplot as plt
-
-            if matplotlib.get_backend().lower() == "agg":
-                pass  # headless: frames are still drawn, just not shown
             plt.ion()
             self.fig = plt.figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
         self.mode = mode
@@ -38,7 +74,9 @@ class Renderer:
         self.Q = spectral.integration_matrix(n)
         self.fine = np.linspace(0.0, 1.0, 101)
         self.E = spectral.interpolation_matrix(n, self.fine)
-        self.ax = self.fig.add_subplot(1, 1, 1)
+        # The view fits any posture (upright to flat on the seabed) in a 2.1 × 1.2
+        # box; the figure's aspect is close to it, so the axes fill the frame.
+        self.ax = self.fig.add_axes((0.01, 0.01, 0.98, 0.98))
         bx, by = self._centreline(task.theta0)
         self.ax.plot(bx, by, color="0.75", lw=6, solid_capstyle="round", label="base posture")
         (self.line,) = self.ax.plot(bx, by, color="tab:brown", lw=4, solid_capstyle="round",
@@ -50,8 +88,8 @@ class Renderer:
         self.ax.set_xticks([])
         self.ax.set_yticks([])
         self.arrow: Any = None
-        self.text = self.ax.text(-1.0, 1.02, "", fontsize=8)
-        self.ax.legend(loc="upper right", fontsize=7)
+        self.text = self.ax.text(-1.0, 1.0, "", fontsize=10, va="top")
+        self.ax.legend(loc="upper right", fontsize=9)
 
     def _centreline(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         th = self.E @ theta
@@ -60,6 +98,8 @@ class Renderer:
         return x, y
 
     def draw(self, dtheta: np.ndarray, flow: float) -> np.ndarray | None:
+        if not self.display:
+            return None
         theta = self.task.theta0.copy()
         theta[1:] += dtheta
         x, y = self._centreline(theta)
@@ -67,7 +107,7 @@ class Renderer:
         if self.arrow is not None:
             self.arrow.remove()
         length = 0.4 * max(flow, 0.0)
-        self.arrow = self.ax.arrow(-0.95, 0.9, length, 0.0, width=0.015, color="tab:blue")
+        self.arrow = self.ax.arrow(-0.95, 0.82, length, 0.0, width=0.015, color="tab:blue")
         self.text.set_text(f"flow v/v0 = {flow:.3f}")
         self.fig.canvas.draw()
         if self.mode == "rgb_array":
@@ -79,7 +119,7 @@ class Renderer:
         return None
 
     def close(self) -> None:
-        if self.mode == "human":
+        if self.mode == "human" and self.display:
             import matplotlib.pyplot as plt
 
             plt.close(self.fig)
