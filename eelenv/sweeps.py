@@ -15,6 +15,12 @@ trailing record (the process was killed mid-write) is skipped, never a crash, an
 next append starts on a fresh line. Lines that raised are journalled with status
 ``"error"`` and their traceback, and are retried on the next run.
 
+Every record carries a ``sha256`` of its own canonical JSON: a record edited or
+damaged after it was written (a changed result, ``"result": null``) fails the check,
+is skipped with a :class:`RuntimeWarning` and its line is recomputed. Worker
+processes exit when the sweep process dies (even by ``kill -9``): nothing is left
+running.
+
 Example
 -------
 With ``def square(x): return {"y": x * x}`` in an importable module ``mytasks``:
@@ -43,7 +49,10 @@ import json
 import math
 import multiprocessing
 import os
+import select
+import signal
 import socket
+import threading
 import time
 import traceback
 import warnings
@@ -81,6 +90,22 @@ def to_jsonable(obj: Any) -> Any:
 def _dumps(obj: Any) -> str:
     return json.dumps(to_jsonable(obj), allow_nan=True, ensure_ascii=False,
                       separators=(",", ":"))
+
+
+def _record_hash(rec: Mapping[str, Any]) -> str:
+    """SHA-256 of a record's canonical JSON (keys sorted), without its ``sha256``."""
+    body = {k: v for k, v in rec.items() if k != "sha256"}
+    blob = json.dumps(body, sort_keys=True, allow_nan=True, ensure_ascii=False,
+                      separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _sealed(record: Mapping[str, Any]) -> dict[str, Any]:
+    """The record as JSON reads it back, with its ``sha256``."""
+    rec = json.loads(_dumps(record))
+    rec.pop("sha256", None)
+    rec["sha256"] = _record_hash(rec)
+    return rec
 
 
 # ----------------------------------------------------------------------------------
@@ -176,11 +201,16 @@ def _execute(line: Line) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------
 # The journal
 # ----------------------------------------------------------------------------------
-def _read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
+def _read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int, list[str]]:
+    """``({key: record}, corrupt, unverified)``: records that are not JSON objects
+    with a key are counted as corrupt; records whose ``sha256`` is missing or does
+    not match their content are left out, and the keys whose last record is such a
+    one are listed (a later valid record of the key supersedes a failed one)."""
     records: dict[str, dict[str, Any]] = {}
     bad = 0
+    failed_last: dict[str, bool] = {}
     if not path.exists():
-        return records, bad
+        return records, bad, []
     with open(path, "rb") as f:
         for raw in f:
             text = raw.strip()
@@ -194,20 +224,33 @@ def _read_records(path: Path) -> tuple[dict[str, dict[str, Any]], int]:
             if not isinstance(rec, dict) or not isinstance(rec.get("key"), str):
                 bad += 1
                 continue
-            records[rec["key"]] = rec  # the last record of a key wins
-    return records, bad
+            if rec.get("sha256") != _record_hash(rec):
+                failed_last[rec["key"]] = True
+                continue
+            failed_last[rec["key"]] = False
+            records[rec["key"]] = rec  # the last (valid) record of a key wins
+    return records, bad, [k for k, failed in failed_last.items() if failed]
+
+
+def _warn_skipped(path: Path, bad: int, unverified: list[str], what: str) -> None:
+    if bad:
+        warnings.warn(f"{path}: skipped {bad} corrupt record(s){what}", RuntimeWarning,
+                      stacklevel=3)
+    if unverified:
+        keys = sorted(unverified)
+        warnings.warn(f"{path}: skipped the last record of {len(keys)} line(s): its content hash "
+                      f"(sha256) is missing or does not match (edited or damaged; keys "
+                      f"{keys[:5]}){what}", RuntimeWarning, stacklevel=3)
 
 
 def load_records(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
-    """Read a sweep journal: ``{key: record}``, the last record of each key winning.
+    """Read a sweep journal: ``{key: record}``, the last valid record of each key winning.
 
-    Corrupt records (a half-written trailing line after a kill) are skipped with a
-    :class:`RuntimeWarning`.
+    Corrupt records (a half-written trailing line after a kill) and records whose
+    content hash fails (edited or damaged) are skipped with a :class:`RuntimeWarning`.
     """
-    records, bad = _read_records(Path(path))
-    if bad:
-        warnings.warn(f"{path}: skipped {bad} corrupt record(s)", RuntimeWarning,
-                      stacklevel=2)
+    records, bad, unverified = _read_records(Path(path))
+    _warn_skipped(Path(path), bad, unverified, "")
     return records
 
 
@@ -215,18 +258,11 @@ class _Journal:
     """Append-only JSON Lines file, locked against a second writer."""
 
     def __init__(self, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.path = path
-        self.fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
-        try:
-            import fcntl
+        from .io import open_locked
 
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except ImportError:  # pragma: no cover - non-POSIX: no lock
-            pass
-        except OSError:
-            os.close(self.fd)
-            raise ValueError(f"out={str(path)!r} is being written by another sweep") from None
+        self.path = path
+        self.fd = open_locked(path, f"out={str(path)!r} is being written by another sweep",
+                              append=True)
         # A killed writer may have left a partial last line: start a fresh one so
         # the next record is not glued to the garbage.
         size = os.fstat(self.fd).st_size
@@ -243,7 +279,7 @@ class _Journal:
         os.fsync(self.fd)
 
     def append(self, record: Mapping[str, Any]) -> None:
-        self._write((_dumps(record) + "\n").encode())
+        self._write((_dumps(_sealed(record)) + "\n").encode())
 
     def close(self) -> None:
         os.close(self.fd)  # closing releases the lock
@@ -280,7 +316,8 @@ def _executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor
             yield _SerialExecutor(), 1
             return
         ctx = multiprocessing.get_context(_start_method())
-        ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx)
+        ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
+                                    initargs=(os.getpid(),))
         try:
             yield ex, n
         except BaseException:
@@ -315,6 +352,50 @@ def _start_method() -> str:
     if spec is None and path is not None and not os.path.exists(path) and "fork" in methods:
         return "fork"
     return "forkserver" if "forkserver" in methods else "spawn"
+
+
+def _worker_init(parent: int) -> None:
+    """Make a pool worker exit when the sweep process ``parent`` dies.
+
+    A pool worker blocks on its call queue, whose write end it holds itself, so the
+    parent's death (``kill -9``: no cleanup runs) never reaches it and it would run
+    on under PID 1. Two guards: on Linux the kernel kills the worker when its own
+    parent (the forkserver, which exits when the sweep process does) dies
+    (``PR_SET_PDEATHSIG``), and a daemon thread waits on the sweep process itself
+    (a pidfd where there is one, else a poll every 0.5 s) and ends the worker.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+    threading.Thread(target=_exit_with, args=(parent,), name="eelenv-parent-watch",
+                     daemon=True).start()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover - exists, owned by someone else
+        return True
+    return True
+
+
+def _exit_with(parent: int) -> None:
+    """Block until process ``parent`` has exited, then end this process at once."""
+    fd = None
+    with contextlib.suppress(AttributeError, OSError):
+        fd = os.pidfd_open(parent)  # readable once the process has exited
+    if fd is not None:
+        select.select([fd], [], [])
+    else:  # pragma: no cover - no pidfd (old kernel, not Linux)
+        while _alive(parent):
+            time.sleep(0.5)
+    os._exit(70)  # the sweep is gone: nobody reads this worker's result
 
 
 def _abort_pool(ex: cf.ProcessPoolExecutor) -> None:
@@ -438,10 +519,8 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
     t0 = time.perf_counter()
     journal = _Journal(path)
     try:
-        old, bad = _read_records(path)
-        if bad:
-            warnings.warn(f"{path}: skipped {bad} corrupt record(s); their lines rerun",
-                          RuntimeWarning, stacklevel=2)
+        old, bad, unverified = _read_records(path)
+        _warn_skipped(path, bad, unverified, "; their lines rerun")
         records: dict[str, dict[str, Any]] = {}
         reused, failed, todo = [], [], []
         for ln in todo_lines:

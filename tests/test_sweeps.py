@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -198,3 +199,90 @@ def test_local_pool_from_piped_script(tmp_path: Path) -> None:
                           cwd=tmp_path, capture_output=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert len(load_records(out)) == 3
+
+
+# -- integrity and orphans ---------------------------------------------------------------
+def spin(x: float, calls: str, seconds: float) -> dict:
+    """Burn CPU in Python for ``seconds`` (a worker that never waits on anything)."""
+    with open(calls, "a") as f:
+        f.write(f"{x!r}\n")
+    t_end = time.monotonic() + seconds
+    n = 0
+    while time.monotonic() < t_end:
+        n += 1
+    return {"x": x, "n": n}
+
+
+def test_edited_or_null_records_are_recomputed_with_a_warning(tmp_path: Path) -> None:
+    out, calls = tmp_path / "a.jsonl", tmp_path / "calls.txt"
+    run_sweep(_lines(3, calls=str(calls)), out=out, workers=1, progress=False)
+    recs = [json.loads(s) for s in out.read_text().splitlines()]
+    assert all(len(r["sha256"]) == 64 for r in recs)
+    recs[0]["result"]["y"] = 123.0  # a valid key, a wrong result
+    recs[1]["result"] = None        # "result": null
+    out.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    with pytest.warns(RuntimeWarning, match=r"last record of 2 line\(s\): its content hash"):
+        assert set(load_records(out)) == {"sq/2"}
+    with pytest.warns(RuntimeWarning, match="sha256.*sq/0"):
+        res = run_sweep(_lines(3, calls=str(calls)), out=out, workers=1, progress=False)
+    assert sorted(res.computed) == ["sq/0", "sq/1"] and res.reused == ["sq/2"]
+    assert [res[f"sq/{i}"]["y"] for i in range(3)] == [0.0, 1.0, 4.0]
+    assert _calls(calls) == [0.0, 1.0, 2.0, 0.0, 1.0]
+    # The recomputed records verify: a third run reuses everything, silently.
+    import warnings as _w
+
+    with _w.catch_warnings():
+        _w.simplefilter("error")
+        again = run_sweep(_lines(3, calls=str(calls)), out=out, workers=1, progress=False)
+    assert again.computed == [] and len(again.reused) == 3
+
+
+def _session(sid: int) -> set[int]:
+    """PIDs of the live (non-zombie) processes in session ``sid`` (Linux /proc)."""
+    pids = set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2:].split()
+        if fields[0] != "Z" and int(fields[3]) == sid:  # state, ppid, pgrp, session
+            pids.add(int(d.name))
+    return pids
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_kill_9_of_the_sweep_leaves_no_process_behind(tmp_path: Path) -> None:
+    """SIGKILL only the sweep process while both workers burn CPU: its workers, the
+    forkserver and the resource tracker must all be gone within seconds."""
+    out, calls = tmp_path / "a.jsonl", tmp_path / "calls.txt"
+    script = (
+        "from eelenv.sweeps import Line, run_sweep\n"
+        f"lines = [Line(key=f's/{{i}}', task='test_sweeps:spin', params={{'x': float(i), "
+        f"'calls': {str(calls)!r}, 'seconds': 120.0}}) for i in range(4)]\n"
+        f"run_sweep(lines, out={str(out)!r}, workers=2, progress=False)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(ROOT)])}
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, cwd=tmp_path,
+                            start_new_session=True)
+    sid = proc.pid
+    try:
+        deadline = time.monotonic() + 90
+        while len(_calls(calls)) < 2 and time.monotonic() < deadline:
+            assert proc.poll() is None, "the sweep exited early"
+            time.sleep(0.1)
+        assert len(_calls(calls)) == 2, "the workers never started"
+        children = _session(sid) - {proc.pid}
+        assert len(children) >= 3, children  # two workers + forkserver (+ tracker)
+        proc.send_signal(signal.SIGKILL)  # the parent only
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while _session(sid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = _session(sid)
+        assert not left, f"still running after the sweep was killed: {sorted(left)}"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(sid, signal.SIGKILL)  # the session we started, if anything is left
