@@ -12,7 +12,9 @@ The base posture of a scene (θ₀, M₀, u₀ = M₀'') is solved once and cach
    imports casadi or scipy;
 2. other scenes look in the disk cache (``$EELENV_CACHE`` or ``~/.cache/eelenv``),
    keyed by a hash of the fields that define the base posture, written atomically
-   (temporary file + ``os.replace``); a corrupt or mismatching file is recomputed;
+   with a SHA-256 of the whole file (:func:`eelenv.io.atomic_write_npz`); a file
+   that is corrupt, edited (even under its own key), without the hash or for
+   another scene is recomputed, with a :class:`RuntimeWarning`;
 3. otherwise the posture is solved (``optimal`` imports casadi lazily).
 
 The base is stored on a fine Chebyshev grid (``STORE_RESOLUTION``) and
@@ -26,7 +28,7 @@ import hashlib
 import json
 import math
 import os
-import tempfile
+import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -276,43 +278,43 @@ class BasePosture:
 
     # -- storage --------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write atomically (temporary file in the same folder + ``os.replace``)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, sigma=self.sigma, theta=self.theta, kappa=self.kappa,
-                         moment=self.moment, control=self.control,
-                         meta=np.array(json.dumps({"kind": self.kind, "branch": self.branch,
-                                                   "params": self.params,
-                                                   "message": self.message})))
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        """Write atomically, with the file's SHA-256 (:func:`eelenv.io.atomic_write_npz`)."""
+        from .io import atomic_write_npz
+
+        atomic_write_npz(path, dict(
+            sigma=self.sigma, theta=self.theta, kappa=self.kappa, moment=self.moment,
+            control=self.control,
+            meta=np.array(json.dumps({"kind": self.kind, "branch": self.branch,
+                                      "params": self.params, "message": self.message}))))
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], key: str | None = None) -> BasePosture:
-        """Read a stored base posture; ``ValueError`` if it is corrupt or for another key."""
+    def load(cls, path: str | os.PathLike[str], key: str | None = None, *,
+             require_hash: bool = True) -> BasePosture:
+        """Read a stored base posture.
+
+        Raises ``ValueError`` naming the file if it is unreadable, fails its SHA-256
+        (``require_hash=False`` accepts a file written without one, as the shipped
+        file may be), has inconsistent or non-finite arrays, or is for another key.
+        """
+        from .io import read_npz
+
+        z = read_npz(path, require_hash=require_hash)
         try:
-            with np.load(path, allow_pickle=False) as z:
-                arrays = {k: np.array(z[k], dtype=float)
-                          for k in ("sigma", "theta", "kappa", "moment", "control")}
-                meta = json.loads(str(z["meta"]))
-        except Exception as exc:  # any unreadable file is "corrupt"
-            raise ValueError(f"unreadable base posture file {path}: {exc}") from exc
+            arrays = {k: np.array(z[k], dtype=float)
+                      for k in ("sigma", "theta", "kappa", "moment", "control")}
+            meta = json.loads(str(z["meta"]))
+            kind, branch, params = meta["kind"], meta["branch"], dict(meta["params"])
+        except Exception as exc:  # any unreadable content is "corrupt"
+            raise ValueError(f"unreadable base posture file {path}: {exc!r}") from exc
         m = arrays["sigma"].shape
         if len(m) != 1 or m[0] < 9 or any(a.shape != m for a in arrays.values()):
             raise ValueError(f"base posture file {path} has inconsistent shapes")
         if not all(np.isfinite(a).all() for a in arrays.values()):
             raise ValueError(f"base posture file {path} has non-finite values")
-        if key is not None and meta.get("params", {}).get("key") != key:
+        if key is not None and params.get("key") != key:
             raise ValueError(f"base posture file {path} is for another scene")
-        return cls(**arrays, kind=meta["kind"], branch=meta["branch"],
-                   params=meta["params"], message=meta.get("message", ""))
+        return cls(**arrays, kind=str(kind), branch=str(branch), params=params,
+                   message=str(meta.get("message", "")))
 
 
 def cache_dir() -> Path:
@@ -370,19 +372,25 @@ def solve_base_posture(scene: Scene) -> tuple[BasePosture, Any]:
 
 
 def base_posture(scene: Scene, *, use_cache: bool = True) -> BasePosture:
-    """The base posture of ``scene``: shipped, cached or solved (and then cached)."""
+    """The base posture of ``scene``: shipped, cached or solved (and then cached).
+
+    A shipped or cached file that fails to load (corrupt, edited, no hash, another
+    key) is reported with a :class:`RuntimeWarning` naming it and recomputed.
+    """
     key = scene.base_key()
     if use_cache and DEFAULT_BASE_FILE.exists() and key == Scene().base_key():
         try:
-            return BasePosture.load(DEFAULT_BASE_FILE, key)
-        except ValueError:
-            pass  # fall through to the cache / a fresh solve
+            return BasePosture.load(DEFAULT_BASE_FILE, key, require_hash=False)
+        except ValueError as e:
+            warnings.warn(f"shipped base posture not used, solving instead: {e}",
+                          RuntimeWarning, stacklevel=2)
     path = cache_dir() / f"base-{key}.npz"
     if use_cache and path.exists():
         try:
             return BasePosture.load(path, key)
-        except ValueError:
-            pass  # corrupt: recompute and overwrite
+        except ValueError as e:
+            warnings.warn(f"cached base posture not used, recomputing it: {e}",
+                          RuntimeWarning, stacklevel=2)
     base, _ = solve_base_posture(scene)
     if use_cache:
         try:

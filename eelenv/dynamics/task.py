@@ -21,8 +21,6 @@ Never imports gymnasium.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -70,34 +68,46 @@ def _propagator_key(scene: Scene) -> str:
 
 
 def _cached_linear(scene: Scene, theta0: Array) -> tuple[Array, Array, Array]:
-    """(E, G_moment, g_flow) of the linear propagator: shipped, cached or built."""
+    """(E, G_moment, g_flow) of the linear propagator: shipped, cached or built.
+
+    The cache file (``linear-<key>.npz``) is written with its SHA-256
+    (:func:`eelenv.io.atomic_write_npz`); one that fails the hash (edited, even under
+    its own key, or damaged), has no hash, another key, other shapes or non-finite
+    entries is reported with a :class:`RuntimeWarning` and rebuilt. The shipped
+    file of the default scene may predate hashes and is checked for key and shape.
+    """
+    import warnings
+
+    from ..io import atomic_write_npz, read_npz
+
     key = _propagator_key(scene)
-    paths = [DEFAULT_PROPAGATOR_FILE, cache_dir() / f"linear-{key}.npz"]
-    for path in paths:
+    n = scene.n
+    cached = cache_dir() / f"linear-{key}.npz"
+    for path, shipped in ((DEFAULT_PROPAGATOR_FILE, True), (cached, False)):
         if not path.exists():
             continue
         try:
-            with np.load(path, allow_pickle=False) as z:
-                if str(z["key"]) != key:
-                    continue
-                E, G, g = (np.array(z[k], dtype=float) for k in ("E", "G_moment", "g_flow"))
-            n = scene.n
-            if (E.shape == (n, n) and G.shape == (n, n + 1) and g.shape == (n,)
-                    and np.isfinite(E).all() and np.isfinite(G).all() and np.isfinite(g).all()):
-                return E, G, g
-        except Exception:  # noqa: BLE001 - a corrupt cache file is recomputed
-            pass
+            z = read_npz(path, require_hash=not shipped)
+            if str(z.get("key")) != key:
+                if shipped:
+                    continue  # the shipped file is for the default scene only
+                raise ValueError(f"{path} is for another scene")
+            E, G, g = (np.array(z[k], dtype=float) for k in ("E", "G_moment", "g_flow"))
+            if not (E.shape == (n, n) and G.shape == (n, n + 1) and g.shape == (n,)):
+                raise ValueError(f"{path} has shapes {E.shape}, {G.shape}, {g.shape} "
+                                 f"for n = {n}")
+            if not (np.isfinite(E).all() and np.isfinite(G).all() and np.isfinite(g).all()):
+                raise ValueError(f"{path} has non-finite entries")
+            return E, G, g
+        except (ValueError, KeyError) as e:
+            warnings.warn(f"propagator file not used, rebuilding it: {e}", RuntimeWarning,
+                          stacklevel=3)
     P = linear_propagator(theta0, Load(drag=scene.drag, buoyancy=scene.buoyancy), scene.dt)
-    path = paths[1]
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, key=np.array(key), E=P.E, G_moment=P.G_moment, g_flow=P.g_flow)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        atomic_write_npz(cached, {"key": np.array(key), "E": P.E, "G_moment": P.G_moment,
+                                  "g_flow": P.g_flow})
     except OSError:
-        pass
+        pass  # a read-only cache is not an error; the propagator is just not reused
     return P.E, P.G_moment, P.g_flow
 
 
