@@ -1,21 +1,282 @@
 """Trained policies as controllers: load a model file, apply its observation normalisation.
 
 A model is an SB3 ``.zip`` with a sidecar ``<stem>.vecnormalize.npz`` beside it
-holding the algorithm name and the ``VecNormalize`` observation statistics (mean,
-var, epsilon, clip) — plain arrays, no pickle. :func:`load_policy` returns an
-object with SB3's ``predict`` that normalises raw env observations exactly as
-training did, so ``baselines.scoring.evaluate`` can score it like any controller.
+holding the algorithm name, the ``VecNormalize`` observation statistics (mean,
+var, epsilon, clip) and the SHA-256 of the zip — plain arrays, no pickle.
+:func:`load_policy` returns an object with SB3's ``predict`` that normalises raw
+env observations exactly as training did, so ``baselines.scoring.evaluate`` can
+score it like any controller.
+
+Loading never unpickles (:func:`load_model`): SB3's zip stores the entries of its
+``data`` JSON that are not JSON (spaces, schedules, the policy class, buffers) as
+cloudpickle, which runs code when read. Every such entry is rebuilt here from its
+readable part or from what the caller knows and handed to SB3 as ``custom_objects``,
+so SB3 never reads the pickle; an entry this module does not know is refused. The
+network weights are read by ``torch.load(weights_only=True)`` (SB3's own call).
+:func:`parse_literal` is the one parser of the restricted literals (RL-Zoo
+``policy_kwargs``, ``normalize``) used here and by :mod:`eelenv.training.config`.
 """
 
 from __future__ import annotations
 
+import ast
+import io
+import json
+import math
+import re
+import zipfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["NormalizedPolicy", "export_policy", "load_policy", "shipped_policy_path",
-           "sidecar_path"]
+__all__ = ["ACTIVATIONS", "NormalizedPolicy", "export_policy", "load_model", "load_policy",
+           "parse_literal", "shipped_policy_path", "sidecar_path"]
+
+#: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
+ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus",
+               "Identity")
+_MAX_LITERAL = 10_000  # characters: a hyperparameter literal is a line, not a program
+
+
+# -- restricted literals ----------------------------------------------------------------
+def parse_literal(text: str, key: str) -> Any:
+    """The value of the literal ``text`` (the value of configuration key ``key``).
+
+    Nothing is evaluated: the text is parsed by :func:`ast.parse` and its tree read
+    node by node. The grammar: numbers (with a sign), strings, booleans, ``None``,
+    lists, tuples, ``{"k": v}`` with string keys, ``dict(k=v, ...)``, and
+    ``nn.<activation>`` (one of :data:`ACTIVATIONS`, returned as the ``torch.nn``
+    class) as the value of an ``activation_fn`` entry only.
+
+    Raises
+    ------
+    ValueError
+        Naming ``key`` and the first construct outside the grammar (a call, a name,
+        an attribute, an operator, a comprehension, ...).
+    """
+    if not isinstance(text, str) or len(text) > _MAX_LITERAL:
+        raise ValueError(f"{key} must be a literal string of at most {_MAX_LITERAL} "
+                         f"characters, got {str(text)[:80]!r}")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except (SyntaxError, ValueError, RecursionError, MemoryError) as e:
+        raise ValueError(f"{key}: {text[:80]!r} is not a literal ({type(e).__name__})"
+                         ) from None
+    try:
+        return _node_value(tree.body, key, activation=False)
+    except RecursionError:
+        raise ValueError(f"{key}: {text[:80]!r} is nested too deeply") from None
+
+
+def _node_value(node: ast.AST, key: str, *, activation: bool) -> Any:
+    if isinstance(node, ast.Constant) and (node.value is None or isinstance(
+            node.value, (bool, int, float, str))):
+        return node.value
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)) \
+            and isinstance(node.operand, ast.Constant) \
+            and type(node.operand.value) in (int, float):
+        v = node.operand.value
+        return -v if isinstance(node.op, ast.USub) else v
+    if isinstance(node, ast.List):
+        return [_node_value(e, key, activation=False) for e in node.elts]
+    if isinstance(node, ast.Tuple):
+        return tuple(_node_value(e, key, activation=False) for e in node.elts)
+    if isinstance(node, ast.Dict):
+        out: dict[str, Any] = {}
+        for k, v in zip(node.keys, node.values):
+            if not (isinstance(k, ast.Constant) and isinstance(k.value, str)):
+                raise ValueError(f"{key}: dict keys must be strings, got "
+                                 f"{ast.unparse(k) if k is not None else '**'}")
+            out[k.value] = _node_value(v, key, activation=k.value == "activation_fn")
+        return out
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
+            and node.func.id == "dict" and not node.args \
+            and all(kw.arg is not None for kw in node.keywords):
+        return {kw.arg: _node_value(kw.value, key, activation=kw.arg == "activation_fn")
+                for kw in node.keywords}
+    if activation and isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+            and node.value.id == "nn" and node.attr in ACTIVATIONS:
+        import torch.nn as nn
+
+        return getattr(nn, node.attr)
+    raise ValueError(
+        f"{key}: {ast.unparse(node)[:80]!r} is not allowed (nothing is evaluated: only "
+        f"numbers, strings, booleans, None, lists, dict(...) and, for activation_fn, "
+        f"nn.<{'|'.join(ACTIVATIONS)}>)")
+
+
+# -- SB3 zips without unpickling ---------------------------------------------------------
+class _NotRestored:
+    """Stands in for a schedule that a file stores only as pickled code.
+
+    SB3 calls a learning-rate schedule once at progress 1 to build the optimiser
+    (whose saved state then overwrites that rate); any later call means someone is
+    training a model loaded for prediction, which fails here, visibly."""
+
+    def __init__(self, key: str, label: str) -> None:
+        self.key, self.label = key, label
+
+    def __call__(self, progress_remaining: float) -> float:
+        if progress_remaining == 1:
+            return 0.0
+        raise RuntimeError(f"{self.key} of {self.label} was not loaded (the file stores it "
+                           f"as code, which is never unpickled): this model predicts only; "
+                           f"resume training from the run's checkpoint instead")
+
+    def __repr__(self) -> str:
+        return f"_NotRestored({self.key!r})"
+
+
+_CLASS_REPR = re.compile(r"<class '([\w.]+)'>")
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*(?:e[-+]?\d+)?|\.\d+(?:e[-+]?\d+)?|inf|nan)")
+
+
+def _entry_class(entry: Mapping[str, Any], expected: type, key: str, label: str) -> type:
+    """``expected`` if the readable part of a pickled class entry names it."""
+    init = str(entry.get("__init__", ""))
+    if entry.get("__module__") != expected.__module__ or \
+            f"{expected.__qualname__}.__init__" not in init:
+        mod = entry.get("__module__")
+        raise ValueError(f"{label}: entry {key!r} names a class of module {mod!r}, not "
+                         f"{expected.__module__}.{expected.__qualname__}; refusing it")
+    return expected
+
+
+def _entry_box(entry: Mapping[str, Any], key: str, label: str) -> Any:
+    """A ``gymnasium.spaces.Box`` from the readable part of a pickled Box entry."""
+    from gymnasium import spaces
+
+    try:
+        if entry.get(":type:") != "<class 'gymnasium.spaces.box.Box'>":
+            raise ValueError(f"type {entry.get(':type:')!r}")
+        shape = tuple(parse_literal(str(entry["_shape"]), key))
+        dtype = np.dtype(str(entry["dtype"]))
+        if dtype not in (np.float32, np.float64) or not all(
+                isinstance(d, int) and d > 0 for d in shape):
+            raise ValueError(f"dtype {dtype}, shape {shape}")
+        bounds = []
+        for side in ("low", "high"):
+            text = str(entry[side])
+            if "..." in text:
+                raise ValueError(f"{side} is abbreviated")
+            vals = np.array([float(v) for v in _NUMBER.findall(text)])
+            if vals.size != math.prod(shape):
+                raise ValueError(f"{side} has {vals.size} values for shape {shape}")
+            bounds.append(vals.reshape(shape).astype(dtype))
+        return spaces.Box(bounds[0], bounds[1], shape, dtype)
+    except (KeyError, ValueError, TypeError) as e:
+        raise ValueError(f"{label}: cannot rebuild the space {key!r} from its readable "
+                         f"part ({e}); refusing to unpickle it") from None
+
+
+def _entry_policy_kwargs(entry: Mapping[str, Any], label: str) -> dict[str, Any]:
+    """``policy_kwargs`` from the ``repr`` of each value SB3 writes beside the pickle."""
+    if entry.get(":type:") != "<class 'dict'>":
+        raise ValueError(f"{label}: policy_kwargs of type {entry.get(':type:')!r}; refusing it")
+    out: dict[str, Any] = {}
+    for k, text in entry.items():
+        if k.startswith(":"):
+            continue
+        text = str(text)
+        m = _CLASS_REPR.fullmatch(text)
+        if k == "activation_fn" and m and m.group(1).startswith("torch.nn.modules."):
+            text = "nn." + m.group(1).rsplit(".", 1)[1]
+            out[k] = parse_literal(f"dict(activation_fn={text})", f"policy_kwargs.{k}")[k]
+        else:
+            out[k] = parse_literal(text, f"{label}: policy_kwargs.{k}")
+    return out
+
+
+def _rebuilt(key: str, entry: Mapping[str, Any], Algo: Any, label: str) -> Any:
+    """A pickled entry of an SB3 ``data`` JSON rebuilt without unpickling it."""
+    from collections import deque
+
+    from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
+    from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
+
+    if key == "policy_class":
+        return _entry_class(entry, Algo.policy_aliases["MlpPolicy"], key, label)
+    if key == "rollout_buffer_class":
+        return _entry_class(entry, RolloutBuffer, key, label)
+    if key == "replay_buffer_class":
+        return _entry_class(entry, ReplayBuffer, key, label)
+    if key == "policy_kwargs":
+        return _entry_policy_kwargs(entry, label)
+    if key in ("observation_space", "action_space"):
+        return _entry_box(entry, key, label)
+    if key in ("lr_schedule", "learning_rate", "clip_range", "clip_range_vf"):
+        return _NotRestored(key, label)
+    if key in ("_last_obs", "_last_original_obs", "_last_episode_starts"):
+        return None  # the rollout state: a training checkpoint restores it from arrays
+    if key in ("ep_info_buffer", "ep_success_buffer"):
+        return deque(maxlen=100)
+    if key == "train_freq":
+        return TrainFreq(1, TrainFrequencyUnit.STEP)
+    raise ValueError(f"{label}: entry {key!r} is stored as a pickle, which this loader "
+                     f"does not rebuild and never unpickles; refusing the file")
+
+
+def load_model(source: str | Path | bytes, algo: str, *, env: Any = None,
+               device: str = "cpu", replace: Mapping[str, Any] | None = None,
+               label: str | None = None, **kwargs: Any) -> Any:
+    """Load an SB3 ``.zip`` (PPO or SAC) without unpickling anything from it.
+
+    SB3's ``load`` would ``cloudpickle.loads`` every entry of the zip's ``data``
+    JSON that is marked ``:serialized:`` — code runs. Here every such entry is
+    passed to SB3 as ``custom_objects`` (SB3 then never decodes it): the value in
+    ``replace`` if given, else one rebuilt from the entry's readable part (the
+    policy and buffer classes, checked by module and name; the Box spaces from
+    their printed bounds; ``policy_kwargs`` from the printed values by
+    :func:`parse_literal`); schedules become a stand-in that refuses training
+    (:class:`_NotRestored`) and the rollout state is left empty. Any other pickled
+    entry is refused. The weights are read by ``torch.load(weights_only=True)``.
+
+    Trust: no code from the file runs, but its plain JSON entries still become the
+    model's attributes and its weights its behaviour; load policies whose origin
+    you know.
+
+    Parameters
+    ----------
+    source : path or bytes
+        The zip file (or its content).
+    algo : {"ppo", "sac"}
+    env : VecEnv, optional
+        Passed to SB3 (spaces are checked against it).
+    replace : mapping, optional
+        Values for pickled entries (a training checkpoint passes its spaces,
+        schedules, rollout state and episode buffers).
+    label : str, optional
+        How errors name the file.
+    **kwargs
+        Passed to ``Algo.load``.
+
+    Raises
+    ------
+    ValueError
+        Not a zip, no readable ``data``, an unknown pickled entry, or an entry whose
+        readable part does not describe what it should; naming the file and entry.
+    """
+    Algo = _algo_class(algo)
+    label = label or (str(source) if not isinstance(source, bytes) else "model")
+    data = source if isinstance(source, bytes) else Path(source).read_bytes()
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            entries = json.loads(z.read("data").decode())
+    except (zipfile.BadZipFile, KeyError, UnicodeDecodeError, json.JSONDecodeError,
+            OSError, EOFError) as e:
+        raise ValueError(f"{label}: not an SB3 model zip ({type(e).__name__}: {e})") from None
+    if not isinstance(entries, dict):
+        raise ValueError(f"{label}: its data entry is not a JSON object")
+    given = dict(replace or {})
+    custom: dict[str, Any] = {}
+    for key, entry in entries.items():
+        if isinstance(entry, dict) and ":serialized:" in entry:
+            custom[key] = given[key] if key in given else _rebuilt(key, entry, Algo, label)
+    custom.update({k: v for k, v in given.items() if k in entries})
+    return Algo.load(io.BytesIO(data), env=env, device=device, custom_objects=custom,
+                     **kwargs)
 
 def shipped_policy_path(scene: str = "default") -> Path:
     """Path of the PPO policy shipped for ``scene``: ``eelenv/data/ppo_<scene>.zip``.
@@ -83,25 +344,24 @@ def _algo_class(algo: str) -> Any:
 
 def export_policy(model: Any, obs_rms: Any, path: str | Path, algo: str,
                   clip_obs: float = 10.0, epsilon: float = 1e-8) -> Path:
-    """Write ``path`` (SB3 zip) and its sidecar (algo + observation statistics)."""
-    import io
-
-    from eelenv.io import atomic_write_bytes
+    """Write ``path`` (SB3 zip) and its sidecar (algo, observation statistics and the
+    zip's SHA-256, as a checked ``.npz``)."""
+    from eelenv.io import atomic_write_bytes, atomic_write_npz, sha256_hex
 
     path = Path(path)
     if path.suffix != ".zip":
         raise ValueError(f"model path must end in .zip, got {path}")
     buf = io.BytesIO()
     model.save(buf)
-    atomic_write_bytes(path, buf.getvalue())
-    side = io.BytesIO()
+    payload = buf.getvalue()
+    atomic_write_bytes(path, payload)
     arrays: dict[str, Any] = {"algo": np.array(algo), "epsilon": np.array(epsilon),
-                              "clip_obs": np.array(clip_obs)}
+                              "clip_obs": np.array(clip_obs),
+                              "sha256": np.array(sha256_hex(payload))}
     if obs_rms is not None:
         arrays["mean"] = np.asarray(obs_rms.mean, dtype=np.float64)
         arrays["var"] = np.asarray(obs_rms.var, dtype=np.float64)
-    np.savez(side, **arrays)
-    atomic_write_bytes(sidecar_path(path), side.getvalue())
+    atomic_write_npz(sidecar_path(path), arrays)
     return path
 
 
@@ -110,25 +370,46 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     """A trained model as a controller with SB3's ``predict(obs, state, episode_start,
     deterministic=True)``, applying the saved observation normalisation.
 
+    The zip is read by :func:`load_model`: nothing in it is unpickled (an entry
+    edited to carry code, e.g. ``lr_schedule``, is never decoded), and the model is
+    for prediction (its training schedules are not restored). The zip must still
+    come from a source you trust: its weights and plain settings are what the
+    policy does.
+
     Parameters
     ----------
     path : str or Path
         An SB3 ``.zip``; its sidecar ``<stem>.vecnormalize.npz`` (written by
-        :func:`export_policy`) names the algorithm and holds the statistics. Without
-        a sidecar the model is loaded as PPO with raw observations.
+        :func:`export_policy`) names the algorithm, holds the statistics and the
+        zip's SHA-256, checked here. Without a sidecar the model is loaded as PPO
+        with raw observations.
+
+    Raises
+    ------
+    ValueError
+        Naming the file: missing, damaged (hash), or not a model this loads.
     """
+    from eelenv.io import read_npz, sha256_hex
+
     path = Path(path)
     if not path.exists():
         raise ValueError(f"policy file {path} does not exist")
+    data = path.read_bytes()
     side = sidecar_path(path)
     mean = var = None
     eps, clip, algo = 1e-8, 10.0, "ppo"
     if side.exists():
-        with np.load(side, allow_pickle=False) as z:
+        z = read_npz(side, require_hash=False)  # sidecars before hashes are plain npz
+        try:
             algo = str(z["algo"])
             eps, clip = float(z["epsilon"]), float(z["clip_obs"])
             if "mean" in z:
                 mean, var = z["mean"], z["var"]
-    model = _algo_class(algo).load(path, device=device)
+        except (KeyError, ValueError, TypeError) as e:
+            raise ValueError(f"{side}: not a policy sidecar ({e!r})") from None
+        if "sha256" in z and str(z["sha256"]) != sha256_hex(data):
+            raise ValueError(f"{path}: its SHA-256 differs from the one in {side.name} "
+                             f"(damaged, or not the file exported with it)")
+    model = load_model(data, algo, device=device, label=str(path))
     return NormalizedPolicy(model, mean, var, epsilon=eps, clip_obs=clip,
                             name=name or path.stem)

@@ -140,15 +140,14 @@ def _share_references(src: Path, dst: Path) -> None:
 
 
 def _final_state(out: Path) -> dict:
-    import io
-
-    from stable_baselines3 import PPO
+    from eelenv.policies import load_model
 
     ck = load_checkpoint(out / CHECKPOINT)
-    model = PPO.load(io.BytesIO(ck["model"]), device="cpu")
+    model = load_model(ck["model"], "ppo")
     return {"step": ck["step"], "params": model.policy.state_dict(),
-            "optim": model.policy.optimizer.state_dict(), "env": ck["env"],
-            "eval": ck["callbacks"]["eval"]["history"]}
+            "optim": model.policy.optimizer.state_dict(), "env": ck["arrays"],
+            "eval": ck["state"]["callbacks"]["eval"]["history"],
+            "rng": ck["state"]["rng"]}
 
 
 def _assert_same(a: dict, b: dict) -> None:
@@ -160,16 +159,13 @@ def _assert_same(a: dict, b: dict) -> None:
     for i in sa:
         for k in ("exp_avg", "exp_avg_sq"):
             assert torch.equal(sa[i][k], sb[i][k]), (i, k)
-    for la, lb in zip(a["env"], b["env"]):
-        for k, v in la.items():
-            w = lb[k]
-            if isinstance(v, np.ndarray):
-                np.testing.assert_array_equal(v, w, err_msg=k)
-            elif hasattr(v, "mean") and hasattr(v, "var"):  # RunningMeanStd
-                np.testing.assert_array_equal(v.mean, w.mean, err_msg=k)
-                np.testing.assert_array_equal(v.var, w.var, err_msg=k)
-            elif k != "t_start" and not isinstance(v, np.random.Generator):
-                assert v == w, k
+    # Every array of the checkpoint: env state, wrappers, rollout state (the wall
+    # clock of VecMonitor and of the episode infos excepted).
+    assert a["env"].keys() == b["env"].keys()
+    for k, v in a["env"].items():
+        if k not in ("vecmonitor/t_start", "model/ep_info_buffer.t"):
+            np.testing.assert_array_equal(v, b["env"][k], err_msg=k)
+    assert a["rng"] == b["rng"]
     assert [(r["step"], r["cost_rate"]) for r in a["eval"]] == \
         [(r["step"], r["cost_rate"]) for r in b["eval"]]
 
@@ -191,7 +187,7 @@ def test_run_writes_logs_checkpoint_and_final_model(reference_run):
         assert (out / f).exists(), f
     assert summary["steps"] == 256
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
-        f"step_{s:010d}.pkl" for s in (64, 128, 192, 256)]
+        f"step_{s:010d}.npz" for s in (64, 128, 192, 256)]
     rows = (out / "progress.csv").read_text().splitlines()
     assert len(rows) == 1 + 4  # header + one row per iteration
     ev = (out / "eval.csv").read_text().splitlines()
@@ -209,7 +205,7 @@ def test_resume_from_a_checkpoint_equals_the_uninterrupted_run(reference_run):
     _share_references(a, b)
     cfg_b = TrainConfig.from_dict({**cfg.to_dict(), "out": str(b), "keep_checkpoints": False})
     (b / "config.json").write_text(json.dumps(cfg_b.to_dict()))
-    shutil.copy(a / "checkpoints" / f"step_{128:010d}.pkl", b / CHECKPOINT)
+    shutil.copy(a / "checkpoints" / f"step_{128:010d}.npz", b / CHECKPOINT)
     # The killed process had also logged one row past its checkpoint.
     rows = (a / "progress.csv").read_text().splitlines()
     (b / "progress.csv").write_text("\n".join(rows[:4]) + "\n")
@@ -270,18 +266,25 @@ def test_exported_policy_applies_the_saved_normalisation(reference_run):
 
 def env_state_normalizer(ck: dict):
     """The VecNormalize observation statistics stored in a checkpoint."""
-    return ck["env"][0]["obs_rms"]
+    from types import SimpleNamespace
+
+    a = ck["arrays"]
+    return SimpleNamespace(mean=a["vecnormalize/obs_rms.mean"], var=a["vecnormalize/obs_rms.var"])
 
 
 def test_env_state_covers_the_batched_env():
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
+    from eelenv.envs.state import VECTOR_STATE_FIELDS
 
     env = GardenEelSB3VecEnv(num_envs=2, seed=0)
     env.reset()
     state = env_state(env)
-    inner = state[-1]
-    for k in ("_Y", "_cur", "_key", "_episode", "_seed", "_t", "_xi", "_done"):
-        assert k in inner, k
+    assert {k[4:] for k in state if k.startswith("env/")} == {*VECTOR_STATE_FIELDS, "version"}
+    # Every mutable array the env has is in the state (constants are rebuilt).
+    inner = env.venv
+    rebuilt = {"_ones", "_M_state", "_M_read"}
+    arrays = {k for k, v in vars(inner).items() if isinstance(v, np.ndarray)} - rebuilt
+    assert arrays <= set(VECTOR_STATE_FIELDS.values())
     env.close()
 
 
@@ -289,23 +292,37 @@ def test_an_env_state_of_another_layout_is_refused():
     from eelenv.training.train import set_env_state
 
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
+    from eelenv.envs.state import EnvState
 
     a = GardenEelSB3VecEnv(num_envs=2, seed=0)
     a.reset()
     state = env_state(a)
     with pytest.raises(ValueError, match="does not fit"):
         set_env_state(GardenEelSB3VecEnv(num_envs=3, seed=0), state)
-    old = [dict(d) for d in state]
-    old[-1]["_Y"] = old[-1]["_Y"][0]  # one buffer, as before checkpoint version 2
     b = GardenEelSB3VecEnv(num_envs=2, seed=1)
     b.reset()
     before = env_state(b)
-    with pytest.raises(ValueError, match="_Y"):
-        set_env_state(b, old)
-    after = env_state(b)[-1]
-    for k, v in before[-1].items():  # nothing was set
-        if isinstance(v, np.ndarray):
-            np.testing.assert_array_equal(after[k], v)
+    bad_cases = {
+        "Y": {**state, "env/Y": state["env/Y"][0]},  # one buffer, as before version 2
+        "Y'": {**state, "env/Y": state["env/Y"].astype(np.float32)},
+        "version": {**state, "env/version": np.array(99)},
+        "missing": {k: v for k, v in state.items() if k != "env/xi"},
+        "np_random": {**state, "env/np_random": np.array('{"bit_generator": "os"}')},
+        "cur": {**state, "env/cur": np.array(2)},
+    }
+    for name, bad in bad_cases.items():
+        with pytest.raises(ValueError, match=name.rstrip("'") if name != "missing" else "xi"):
+            set_env_state(b, bad)
+        after = env_state(b)
+        for k, v in before.items():  # nothing was set
+            if k != "vecmonitor/t_start":
+                np.testing.assert_array_equal(after[k], v, err_msg=(name, k))
+    st = b.venv.get_state()
+    assert isinstance(st, EnvState) and st.version == 1
+    with pytest.raises(ValueError, match="read-only"):
+        st.arrays["Y"][0, 0, 0] = 1.0
+    with pytest.raises(TypeError):
+        st.arrays["Y"] = None  # a frozen mapping
 
 
 def test_a_restored_env_state_continues_exactly():
@@ -355,9 +372,7 @@ GardenEel-v0:
 
 
 def test_sac_resume_restores_the_replay_buffer(tmp_path):
-    import io
-
-    from stable_baselines3 import SAC
+    from eelenv.policies import load_model
 
     hp = tmp_path / "sac.yml"
     hp.write_text(TINY_SAC)
@@ -373,10 +388,15 @@ def test_sac_resume_restores_the_replay_buffer(tmp_path):
     assert load_checkpoint(mid)["step"] < 192
     shutil.copy(mid, b / CHECKPOINT)
     train(cfg_b, resume=True)
-    pa, pb = (SAC.load(io.BytesIO(load_checkpoint(d / CHECKPOINT)["model"]), device="cpu")
-              .policy.state_dict() for d in (a, b))
+    pa, pb = (load_model(load_checkpoint(d / CHECKPOINT)["model"], "sac").policy.state_dict()
+              for d in (a, b))
     for k, v in pa.items():
         assert torch.equal(v, pb[k]), k
+    ra, rb = (load_checkpoint(d / CHECKPOINT)["arrays"] for d in (a, b))
+    assert ra["replay/observations"].shape[0] == 1000 // 4
+    for k in ra:
+        if k.startswith("replay/"):
+            np.testing.assert_array_equal(ra[k], rb[k], err_msg=k)
 
 
 @pytest.mark.slow

@@ -4,10 +4,17 @@ The hyperparameters live in ``training/hyperparams/{algo}.yml`` under the env id
 key, exactly as RL Zoo reads them (``python -m rl_zoo3.train --algo ppo --env
 GardenEel-v0 --gym-packages eelenv``): besides the algorithm's own keyword
 arguments, the Zoo keys ``n_envs``, ``n_timesteps``, ``policy`` and ``normalize``
-(a bool or a Python dict literal for ``VecNormalize``), ``policy_kwargs`` as a
-Python expression with ``nn`` in scope, and schedules ``"lin_3e-4"``.
+(a bool or a dict literal for ``VecNormalize``), ``policy_kwargs`` (a dict literal,
+activations written ``nn.Tanh``), and schedules ``"lin_3e-4"``.
 :func:`parse_zoo` turns such an entry into an :class:`AlgoSpec` the way the Zoo's
 ``ExperimentManager`` does, so what trains here is what trains there.
+
+Nothing in a YAML file is evaluated. The Zoo ``eval``s ``normalize`` and
+``policy_kwargs``; here they are parsed (:func:`eelenv.policies.parse_literal`) in a restricted
+grammar: numbers, strings, booleans, ``None``, lists, tuples, ``{...}`` and
+``dict(key=value, ...)``, and, as the value of ``activation_fn`` only,
+``nn.<name>`` for the activations in :data:`ACTIVATIONS`. Anything else (a call,
+an attribute, a name, an operator) is a ``ValueError`` naming the key.
 """
 
 from __future__ import annotations
@@ -18,8 +25,10 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig", "load_hyperparams",
-           "parse_zoo"]
+from eelenv.policies import ACTIVATIONS, parse_literal
+
+__all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig",
+           "load_hyperparams", "parse_literal", "parse_zoo"]
 
 ENV_ID = "GardenEel-v0"
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
@@ -29,6 +38,45 @@ _ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_wrapper", "cal
              "vec_env_wrapper", "frame_stack")
 #: Zoo schedule keys ("lin_<value>" strings become linear schedules).
 _SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
+#: ``VecNormalize`` keyword arguments a ``normalize`` literal may set, and their types.
+_NORMALIZE_KEYS: dict[str, tuple[type, ...]] = {
+    "norm_obs": (bool,), "norm_reward": (bool,), "clip_obs": (int, float),
+    "clip_reward": (int, float), "gamma": (int, float), "epsilon": (int, float)}
+
+
+def _parse_normalize(value: Any) -> dict[str, Any] | None:
+    """``normalize``: a bool, or a literal ``dict(norm_obs=..., ...)`` of VecNormalize
+    keywords (:data:`_NORMALIZE_KEYS`)."""
+    if isinstance(value, bool):
+        return {} if value else None
+    if not isinstance(value, str):
+        raise ValueError(f"normalize must be a bool or a dict literal, got {value!r}")
+    norm = parse_literal(value, "normalize")
+    if not isinstance(norm, dict):
+        raise ValueError(f"normalize must be a bool or a dict literal, got {value!r}")
+    for k, v in norm.items():
+        types = _NORMALIZE_KEYS.get(k)
+        if types is None:
+            raise ValueError(f"normalize: unsupported VecNormalize keyword {k!r} "
+                             f"(supported: {sorted(_NORMALIZE_KEYS)})")
+        if not isinstance(v, types) or (bool not in types and isinstance(v, bool)):
+            raise ValueError(f"normalize: {k} must be {' or '.join(t.__name__ for t in types)}"
+                             f", got {v!r}")
+    return norm
+
+
+def _check_plain(value: Any, key: str) -> None:
+    """A YAML value given as a mapping or list holds plain data only."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{key}: keys must be strings, got {k!r}")
+            _check_plain(v, f"{key}.{k}")
+    elif isinstance(value, (list, tuple)):
+        for v in value:
+            _check_plain(v, key)
+    elif not (value is None or isinstance(value, (bool, int, float, str))):
+        raise ValueError(f"{key}: unsupported value {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,8 +123,6 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
     Raises ``ValueError`` for keys this project does not support (Zoo wrappers and
     callbacks) and for values of the wrong type, naming the key.
     """
-    import torch.nn as nn
-
     hp = dict(raw)
     for key in ("env_wrapper", "callback", "vec_env_wrapper", "frame_stack"):
         if key in hp:
@@ -84,32 +130,37 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
     n_envs = hp.pop("n_envs", 1)
     n_timesteps = hp.pop("n_timesteps", 1_000_000)
     policy = hp.pop("policy", "MlpPolicy")
+    if policy != "MlpPolicy":  # what the loaders rebuild (the observations are a Box)
+        raise ValueError(f"policy must be 'MlpPolicy', got {policy!r}")
     for key, value in (("n_envs", n_envs), ("n_timesteps", n_timesteps)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 1 \
                 or not float(value).is_integer():
             raise ValueError(f"{key} must be a positive integer, got {value!r}")
-    normalize = hp.pop("normalize", False)
-    norm: dict[str, Any] | None
-    if isinstance(normalize, str):
-        norm = eval(normalize, {"__builtins__": {}}, {"dict": dict})  # the Zoo's format
-        if not isinstance(norm, dict):
-            raise ValueError(f"normalize must be a bool or a dict literal, got {normalize!r}")
-    elif isinstance(normalize, bool):
-        norm = {} if normalize else None
-    else:
-        raise ValueError(f"normalize must be a bool or a dict literal, got {normalize!r}")
+    norm = _parse_normalize(hp.pop("normalize", False))
     if norm is not None and "gamma" in hp:
         norm["gamma"] = hp["gamma"]  # the Zoo discounts normalised returns with gamma
-    if isinstance(hp.get("policy_kwargs"), str):
-        hp["policy_kwargs"] = eval(hp["policy_kwargs"], {"__builtins__": {}},
-                                   {"dict": dict, "nn": nn})
+    for key, value in hp.items():
+        if key != "policy_kwargs":
+            _check_plain(value, key)
+    pk = hp.get("policy_kwargs")
+    if isinstance(pk, str):
+        hp["policy_kwargs"] = pk = parse_literal(pk, "policy_kwargs")
+    if pk is not None:
+        if not isinstance(pk, dict):
+            raise ValueError(f"policy_kwargs must be a dict literal, got {pk!r}")
+        if not isinstance(raw.get("policy_kwargs"), str):
+            _check_plain(pk, "policy_kwargs")
     for key in _SCHEDULES:
         value = hp.get(key)
         if isinstance(value, str):
             kind, _, initial = value.partition("_")
-            if kind != "lin":
+            try:
+                start = float(initial)
+            except ValueError:
+                start = math.nan
+            if kind != "lin" or not math.isfinite(start):
                 raise ValueError(f"{key}: only 'lin_<value>' schedules, got {value!r}")
-            hp[key] = _linear(float(initial))
+            hp[key] = _linear(start)
         elif value is not None and not isinstance(value, (int, float)):
             raise ValueError(f"{key} must be a number or 'lin_<value>', got {value!r}")
     for key in ("learning_rate", "gamma", "gae_lambda", "ent_coef", "vf_coef",

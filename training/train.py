@@ -1,32 +1,47 @@
 """Train PPO or SAC on the native batched ``GardenEel-v0`` (one command per run).
 
-    python -m eelenv.training.train --algo ppo --scene default --seed 0 --timesteps 5000000 \
+    python -m eelenv.training.train --algo ppo --scene default --seed 0 --timesteps 5e6 \\
         --out runs/ppo-default-0
     python -m eelenv.training.train --out runs/ppo-default-0 --resume   # after a kill
 
-The run folder holds ``config.json`` (the :class:`~training.config.TrainConfig`),
-``checkpoint.pkl`` (written atomically at rollout boundaries: the model with its
-optimiser state, the VecNormalize statistics, the step count, the state of every
-env copy and wrapper, the RNG states of torch/NumPy/Python and of the callbacks),
-``progress.csv`` and TensorBoard events (if tensorboard is installed) from SB3's
-logger, ``eval.csv`` (expert-normalised score on held-out seeds over training),
-``references.json`` (the baselines' costs on those seeds), ``final/model.zip``
-with its ``model.vecnormalize.npz`` and ``summary.json``.
+The run folder holds ``config.json`` (the :class:`~eelenv.training.config.TrainConfig`),
+``checkpoint.npz`` (written atomically at rollout boundaries; the one before it is
+kept as ``checkpoint.prev.npz``), ``progress.csv`` and TensorBoard events (if
+tensorboard is installed) from SB3's logger, ``eval.csv`` (expert-normalised score
+on held-out seeds over training), ``references.json`` (the baselines' costs on
+those seeds), ``final/model.zip`` with its ``model.vecnormalize.npz`` and
+``summary.json``. A run holds a lock on its folder (``.lock``): a second process
+on the same folder is refused.
 
-``--resume`` continues from ``checkpoint.pkl`` and reaches the same final model
-as an uninterrupted run (same machine, one thread): nothing is redone or lost.
+A checkpoint is one ``.npz`` of plain arrays with the SHA-256 of the whole file
+(:func:`eelenv.io.read_npz`): the SB3 model zip (policy, optimiser state, step
+count; read by :func:`eelenv.policies.load_model`, which unpickles nothing), the
+frozen state of the batched env (:meth:`GardenEelVectorEnv.get_state`), the
+VecMonitor sums and VecNormalize statistics, the rollout state (last observation,
+episode starts, episode-info buffer), SAC's replay buffer, and as JSON the
+config, the callbacks' state and the RNG states of torch, NumPy and Python. No
+part of it is a pickle, so a checkpoint from elsewhere cannot run code on
+``--resume``; a damaged one (truncated, emptied, bytes changed) is refused naming
+the file, and ``--resume`` falls back to the previous checkpoint.
+
+``--resume`` continues from the newest good checkpoint and reaches the same final
+model as an uninterrupted run (same machine, one thread): nothing is redone or lost.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
+import base64
 import csv
+import inspect
 import io
 import json
-import pickle
+import os
 import random
+import sys
 import time
+import warnings
+from collections import deque
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -35,11 +50,14 @@ import numpy as np
 
 from .config import TrainConfig
 
-__all__ = ["env_state", "load_checkpoint", "main", "set_env_state", "train"]
+__all__ = ["CHECKPOINT", "PREVIOUS", "env_state", "load_checkpoint", "main",
+           "set_env_state", "train"]
 
-CHECKPOINT = "checkpoint.pkl"
-#: 2: the batched env's state layout (two buffers, stream seeds, a ring of starts).
-_CHECKPOINT_VERSION = 2
+CHECKPOINT = "checkpoint.npz"
+#: The checkpoint before the newest one, the fallback when the newest is damaged.
+PREVIOUS = "checkpoint.prev.npz"
+#: 3: one checked .npz of plain arrays + JSON (2 was a pickle).
+_CHECKPOINT_VERSION = 3
 #: Config fields a resumed run may change (they do not alter what is learnt).
 _RESUMABLE = ("timesteps", "progress", "eval_freq", "checkpoint_freq", "keep_checkpoints")
 
@@ -53,99 +71,295 @@ def _layers(venv: Any) -> Iterator[Any]:
         layer = getattr(layer, "venv", None)
 
 
-def _state_types() -> tuple[type, ...]:
-    from stable_baselines3.common.running_mean_std import RunningMeanStd
+def _wrapper_arrays(venv: Any) -> dict[str, np.ndarray]:
+    """The mutable state of the SB3 wrappers: VecMonitor's episode sums and clock,
+    VecNormalize's running statistics, discounted returns and last raw step."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    return (np.ndarray, np.random.Generator, np.generic, RunningMeanStd, bool, int, float)
+    out: dict[str, np.ndarray] = {}
+    for layer in _layers(venv):
+        if isinstance(layer, VecNormalize):
+            for name in ("obs_rms", "ret_rms"):
+                rms = getattr(layer, name)
+                out[f"vecnormalize/{name}.mean"] = np.asarray(rms.mean, np.float64)
+                out[f"vecnormalize/{name}.var"] = np.asarray(rms.var, np.float64)
+                out[f"vecnormalize/{name}.count"] = np.array(rms.count, np.float64)
+            for name in ("returns", "old_obs", "old_reward"):
+                if vars(layer).get(name) is not None:  # the last two exist after a step
+                    out[f"vecnormalize/{name}"] = np.asarray(vars(layer)[name])
+        elif isinstance(layer, VecMonitor):
+            out["vecmonitor/episode_returns"] = np.asarray(layer.episode_returns)
+            out["vecmonitor/episode_lengths"] = np.asarray(layer.episode_lengths)
+            out["vecmonitor/episode_count"] = np.array(layer.episode_count, np.int64)
+            out["vecmonitor/t_start"] = np.array(layer.t_start, np.float64)
+    return out
 
 
-def env_state(venv: Any) -> list[dict[str, Any]]:
-    """Every array, generator, running statistic and number of every layer.
+def _wrapper_layout(venv: Any) -> dict[str, tuple[tuple[int, ...], str]]:
+    """What :func:`_wrapper_arrays` of this run must look like (VecNormalize makes
+    its last-step arrays only at the first step, so they are not read off the env)."""
+    from stable_baselines3.common.vec_env import VecNormalize
 
-    That is the whole mutable state of the batched env (shapes, flow, noise keys,
-    episode counters, step counts), the adapter, VecMonitor's episode sums and
-    VecNormalize's statistics and discounted returns; the rest (task matrices,
-    spaces, scene) is rebuilt identically from the config.
+    have = {k: (v.shape, v.dtype.str) for k, v in _wrapper_arrays(venv).items()}
+    for layer in _layers(venv):
+        if isinstance(layer, VecNormalize):
+            n, obs = layer.num_envs, layer.observation_space
+            have["vecnormalize/old_obs"] = ((n, *obs.shape), np.dtype(obs.dtype).str)
+            have["vecnormalize/old_reward"] = ((n,), np.dtype(np.float32).str)
+    return have
+
+
+def env_state(venv: Any) -> dict[str, np.ndarray]:
+    """The whole mutable state of the training env as plain arrays.
+
+    ``env/*``: the batched env's frozen :class:`~eelenv.envs.state.EnvState`
+    (``to_arrays``); ``vecmonitor/*`` and ``vecnormalize/*``: the wrappers'. The rest
+    (task matrices, spaces, scene, wrapper settings) is rebuilt from the config.
     """
-    types = _state_types()
-    return [{k: copy.deepcopy(v) for k, v in vars(layer).items() if isinstance(v, types)}
-            for layer in _layers(venv)]
-
-
-def _layout(d: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], Any]]:
-    """Names, shapes and dtypes of the arrays (the rest is made lazily, e.g. the RNG)."""
-    return {k: (v.shape, v.dtype) for k, v in d.items() if isinstance(v, np.ndarray)}
-
-
-def set_env_state(venv: Any, state: list[dict[str, Any]]) -> None:
-    """Restore :func:`env_state` into ``venv``. For the batched GardenEel env, whose
-    arrays are all made at construction, a state whose array names, shapes or dtypes
-    differ from the env's own (another env version, another number of copies) is
-    refused, naming the difference, before anything is set. (Wrapper layers such as
-    VecNormalize make some arrays lazily, so they are not compared.)"""
     from eelenv.envs.vector import GardenEelVectorEnv
 
-    layers = list(_layers(venv))
-    if len(layers) != len(state):
-        raise ValueError(f"checkpoint has {len(state)} env layers, the run has {len(layers)}")
-    for i, (layer, d) in enumerate(zip(layers, state)):
-        if not isinstance(layer, GardenEelVectorEnv):
-            continue
-        have = _layout(vars(layer))
-        want = _layout(d)
-        if have != want:
-            diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
-            raise ValueError(f"checkpoint env state does not fit this env: layer {i} "
-                             f"({type(layer).__name__}) differs in {diff[:5]} "
-                             f"(checkpoint {[want.get(k) for k in diff[:2]]}, "
-                             f"env {[have.get(k) for k in diff[:2]]})")
-    for layer, d in zip(layers, state):
-        for k, v in d.items():
-            setattr(layer, k, copy.deepcopy(v))
+    inner = [layer for layer in _layers(venv) if isinstance(layer, GardenEelVectorEnv)]
+    if len(inner) != 1:
+        raise ValueError(f"expected one GardenEelVectorEnv below {type(venv).__name__}")
+    return {**inner[0].get_state().to_arrays("env/"), **_wrapper_arrays(venv)}
+
+
+def set_env_state(venv: Any, arrays: dict[str, np.ndarray]) -> None:
+    """Restore :func:`env_state`. Every name, shape and dtype (and the env state's
+    version) is checked against this run's env before anything is set; a state of
+    another env version or another number of copies is refused, naming the
+    difference."""
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    from eelenv.envs.state import EnvState
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    inner = next(layer for layer in _layers(venv) if isinstance(layer, GardenEelVectorEnv))
+    state = EnvState.from_arrays(arrays, "env/")
+    wrap = {k: v for k, v in arrays.items() if not k.startswith("env/")}
+    want = _wrapper_layout(venv)
+    have = {k: (v.shape, v.dtype.str) for k, v in wrap.items()}
+    if have != want:
+        diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+        raise ValueError(f"checkpoint env state does not fit this env: wrapper arrays "
+                         f"{diff[:5]} differ (checkpoint {[have.get(k) for k in diff[:2]]}, "
+                         f"env {[want.get(k) for k in diff[:2]]})")
+    try:
+        inner.set_state(state)  # checks before it changes anything
+    except ValueError as e:
+        raise ValueError(f"checkpoint env state does not fit this env: {e}") from None
+    for layer in _layers(venv):
+        if isinstance(layer, VecNormalize):
+            for name in ("obs_rms", "ret_rms"):
+                rms = getattr(layer, name)
+                rms.mean = wrap[f"vecnormalize/{name}.mean"].copy()
+                rms.var = wrap[f"vecnormalize/{name}.var"].copy()
+                rms.count = float(wrap[f"vecnormalize/{name}.count"])
+            for name in ("returns", "old_obs", "old_reward"):
+                setattr(layer, name, wrap[f"vecnormalize/{name}"].copy())
+        elif isinstance(layer, VecMonitor):
+            layer.episode_returns = wrap["vecmonitor/episode_returns"].copy()
+            layer.episode_lengths = wrap["vecmonitor/episode_lengths"].copy()
+            layer.episode_count = int(wrap["vecmonitor/episode_count"])
+            layer.t_start = float(wrap["vecmonitor/t_start"])
 
 
 def _rng_state() -> dict[str, Any]:
+    """torch, NumPy's global and Python's RNG states as JSON-able values."""
     import torch
 
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),  # noqa: NPY002 - SB3 seeds it
-            "random": random.getstate()}
+    name, keys, pos, has_gauss, gauss = np.random.get_state()  # noqa: NPY002 - SB3 seeds it
+    version, internal, gauss_next = random.getstate()
+    return {"torch": base64.b64encode(torch.get_rng_state().numpy().tobytes()).decode(),
+            "numpy": {"name": name, "keys": [int(k) for k in keys], "pos": int(pos),
+                      "has_gauss": int(has_gauss), "gauss": float(gauss)},
+            "random": {"version": version, "internal": list(internal),
+                       "gauss_next": gauss_next}}
 
 
 def _set_rng_state(d: dict[str, Any]) -> None:
     import torch
 
-    torch.set_rng_state(d["torch"])
-    np.random.set_state(d["numpy"])  # noqa: NPY002 - the global state SB3 seeds
-    random.setstate(d["random"])
+    raw = np.frombuffer(base64.b64decode(d["torch"]), np.uint8).copy()
+    torch.set_rng_state(torch.from_numpy(raw))
+    n = d["numpy"]
+    np.random.set_state((n["name"], np.array(n["keys"], np.uint32), n["pos"],  # noqa: NPY002
+                         n["has_gauss"], n["gauss"]))
+    r = d["random"]
+    random.setstate((r["version"], tuple(r["internal"]), r["gauss_next"]))
 
 
 # -- checkpoints ------------------------------------------------------------------------
+def _json_entry(obj: Any) -> np.ndarray:
+    return np.frombuffer(json.dumps(obj, allow_nan=True).encode(), np.uint8)
+
+
+def _rollout_arrays(model: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The model's rollout state that SB3's zip stores only as pickles: the last
+    observation(s) and episode starts, and the episode-info buffers (logging)."""
+    arrays: dict[str, np.ndarray] = {}
+    for name in ("_last_obs", "_last_original_obs", "_last_episode_starts"):
+        v = getattr(model, name, None)
+        if v is not None:
+            arrays[f"model/{name}"] = np.asarray(v)
+    meta: dict[str, Any] = {}
+    for name in ("ep_info_buffer", "ep_success_buffer"):
+        buf = list(getattr(model, name) or [])
+        if buf and isinstance(buf[0], dict):
+            keys = sorted(buf[0])
+            if any(sorted(e) != keys for e in buf):
+                raise ValueError(f"{name}: entries with different keys")
+            for k in keys:
+                arrays[f"model/{name}.{k}"] = np.array([e[k] for e in buf])
+            meta[name] = {"keys": keys, "maxlen": getattr(model, name).maxlen}
+        else:
+            arrays[f"model/{name}"] = np.array(buf)
+            meta[name] = {"keys": None, "maxlen": getattr(model, name).maxlen}
+    return arrays, meta
+
+
+def _restored_rollout(ck: dict[str, Any]) -> dict[str, Any]:
+    """The inverse of :func:`_rollout_arrays`: values for SB3's ``custom_objects``."""
+    a, meta = ck["arrays"], ck["state"]["rollout"]
+    out: dict[str, Any] = {name: (a[f"model/{name}"].copy() if f"model/{name}" in a else None)
+                           for name in ("_last_obs", "_last_original_obs",
+                                        "_last_episode_starts")}
+    for name, m in meta.items():
+        if m["keys"] is None:
+            entries = list(a[f"model/{name}"])
+        else:
+            cols = [a[f"model/{name}.{k}"] for k in m["keys"]]
+            entries = [dict(zip(m["keys"], row)) for row in zip(*cols)]
+        out[name] = deque(entries, maxlen=m["maxlen"])
+    return out
+
+
+_REPLAY = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _replay_arrays(model: Any) -> dict[str, np.ndarray]:
+    rb = getattr(model, "replay_buffer", None)
+    if rb is None:
+        return {}
+    out = {f"replay/{k}": getattr(rb, k) for k in _REPLAY if getattr(rb, k, None) is not None}
+    out["replay/pos"] = np.array(rb.pos, np.int64)
+    out["replay/full"] = np.array(rb.full, bool)
+    return out
+
+
+def _set_replay(model: Any, arrays: dict[str, np.ndarray], path: Path) -> None:
+    rb = model.replay_buffer
+    want = {k: (getattr(rb, k).shape, getattr(rb, k).dtype.str)
+            for k in _REPLAY if getattr(rb, k, None) is not None}
+    have = {k[len("replay/"):]: (v.shape, v.dtype.str) for k, v in arrays.items()
+            if k.startswith("replay/") and k not in ("replay/pos", "replay/full")}
+    if have != want:
+        raise ValueError(f"{path}: replay buffer {have} does not fit this run's {want}")
+    pos = int(arrays["replay/pos"])
+    if not 0 <= pos <= rb.buffer_size:
+        raise ValueError(f"{path}: replay buffer position {pos} out of range")
+    for k in want:
+        setattr(rb, k, arrays[f"replay/{k}"].copy())
+    rb.pos, rb.full = pos, bool(arrays["replay/full"])
+
+
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
-    with open(path, "rb") as f:
-        ck = pickle.load(f)
-    if ck.get("version") != _CHECKPOINT_VERSION:
-        raise ValueError(f"{path}: checkpoint version {ck.get('version')!r}, expected "
-                         f"{_CHECKPOINT_VERSION}")
-    return ck
+    """Read a checkpoint: ``{"state": JSON part, "model": zip bytes, "arrays": {...},
+    "step": int, "path": Path}``.
+
+    Nothing is unpickled. Raises ``ValueError`` naming the file when it is damaged
+    (its SHA-256 fails: truncated, empty, bytes changed), of another version, or
+    lacks an entry.
+    """
+    from eelenv.io import read_npz
+
+    path = Path(path)
+    arrays = read_npz(path)
+    try:
+        state = json.loads(arrays.pop("state.json").tobytes().decode())
+        model = arrays.pop("model.zip").tobytes()
+    except (KeyError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a training checkpoint ({type(e).__name__}: {e})"
+                         ) from None
+    if not isinstance(state, dict) or state.get("version") != _CHECKPOINT_VERSION:
+        got = state.get("version") if isinstance(state, dict) else state
+        raise ValueError(f"{path}: checkpoint version {got!r}, expected {_CHECKPOINT_VERSION}")
+    missing = [k for k in ("step", "rng", "callbacks", "elapsed", "config", "rollout")
+               if k not in state]
+    if missing:
+        raise ValueError(f"{path}: checkpoint lacks {missing}")
+    return {"state": state, "model": model, "arrays": arrays, "step": int(state["step"]),
+            "path": path}
+
+
+def _candidates(out: Path) -> list[Path]:
+    """Checkpoints of a run folder, newest first."""
+    kept = sorted((out / "checkpoints").glob("step_*.npz"), reverse=True)
+    return [p for p in (out / CHECKPOINT, out / PREVIOUS, *kept) if p.exists()]
+
+
+def latest_checkpoint(out: str | Path) -> dict[str, Any]:
+    """The newest checkpoint of ``out`` that reads back; each damaged one is reported
+    with a :class:`RuntimeWarning` naming it and the next older one is tried.
+
+    Raises ``ValueError`` when there is none, or none that reads.
+    """
+    out = Path(out)
+    errors = []
+    for path in _candidates(out):
+        try:
+            ck = load_checkpoint(path)
+        except ValueError as e:
+            errors.append(str(e))
+            warnings.warn(f"checkpoint not used: {e}; trying the previous one",
+                          RuntimeWarning, stacklevel=2)
+            continue
+        return ck
+    if not errors:
+        raise ValueError(f"--resume: no checkpoint in {out}")
+    raise ValueError(f"--resume: no usable checkpoint in {out}: " + "; ".join(errors))
 
 
 def _write_checkpoint(out: Path, model: Any, cfg: TrainConfig, callbacks: dict[str, Any],
                       clock: Any) -> None:
-    from eelenv.io import atomic_write_bytes
+    from eelenv.io import atomic_write_bytes, npz_bytes
 
     buf = io.BytesIO()
-    model.save(buf)  # policy, optimiser state, step count, last obs, episode buffer
-    ck = {"version": _CHECKPOINT_VERSION, "step": int(model.num_timesteps),
-          "model": buf.getvalue(), "env": env_state(model.get_env()), "rng": _rng_state(),
-          "callbacks": {k: cb.state_dict() for k, cb in callbacks.items()},
-          "elapsed": clock.elapsed(), "config": cfg.to_dict()}
-    if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
-        ck["replay_buffer"] = pickle.dumps(model.replay_buffer)  # SAC only
-    payload = pickle.dumps(ck, protocol=pickle.HIGHEST_PROTOCOL)
-    atomic_write_bytes(out / CHECKPOINT, payload)
+    model.save(buf)  # policy, optimiser state, step count (the pickled parts are ignored)
+    rollout, meta = _rollout_arrays(model)
+    state = {"version": _CHECKPOINT_VERSION, "step": int(model.num_timesteps),
+             "rng": _rng_state(), "callbacks": {k: cb.state_dict() for k, cb in
+                                                callbacks.items()},
+             "elapsed": clock.elapsed(), "config": cfg.to_dict(), "rollout": meta}
+    payload = npz_bytes({"state.json": _json_entry(state),
+                         "model.zip": np.frombuffer(buf.getvalue(), np.uint8),
+                         **env_state(model.get_env()), **rollout, **_replay_arrays(model)})
+    newest = out / CHECKPOINT
+    if newest.exists():
+        os.replace(newest, out / PREVIOUS)  # a kill here leaves PREVIOUS to resume from
+    atomic_write_bytes(newest, payload)
     if cfg.keep_checkpoints:
-        atomic_write_bytes(out / "checkpoints" / f"step_{model.num_timesteps:010d}.pkl",
+        atomic_write_bytes(out / "checkpoints" / f"step_{model.num_timesteps:010d}.npz",
                            payload)
+
+
+def _restore_model(ck: dict[str, Any], Algo: Any, venv: Any, spec: Any, algo: str) -> Any:
+    """The SB3 model of checkpoint ``ck`` on ``venv``, without unpickling: the
+    pickled entries of SB3's zip are given from this run (spaces, the YAML's
+    schedules and classes) and from the checkpoint's arrays (rollout state)."""
+    from eelenv.policies import load_model
+
+    defaults = {k: p.default for k, p in inspect.signature(Algo.__init__).parameters.items()}
+    replace: dict[str, Any] = {"observation_space": venv.observation_space,
+                               "action_space": venv.action_space, **_restored_rollout(ck)}
+    for key in ("learning_rate", "clip_range", "clip_range_vf", "train_freq"):
+        if key in defaults:
+            replace[key] = spec.kwargs.get(key, defaults[key])
+    replace["lr_schedule"] = replace["learning_rate"]  # rebuilt by SB3's _setup_model
+    if spec.kwargs.get("policy_kwargs") is not None:
+        replace["policy_kwargs"] = dict(spec.kwargs["policy_kwargs"])
+    return load_model(ck["model"], algo, env=venv, device="cpu", replace=replace,
+                      label=f"{ck['path']} (model)", force_reset=False)
 
 
 # -- logging --------------------------------------------------------------------------
@@ -220,27 +434,64 @@ def _resolve(cfg: TrainConfig, resume: bool) -> TrainConfig:
     out = Path(cfg.out)
     saved = out / "config.json"
     if resume:
-        if not (out / CHECKPOINT).exists():
-            raise ValueError(f"--resume: no {CHECKPOINT} in {out}")
+        if not _candidates(out):
+            raise ValueError(f"--resume: no checkpoint ({CHECKPOINT}) in {out}")
+        if not saved.exists():
+            raise ValueError(f"--resume: no config.json in {out}")
         old = TrainConfig.from_json(saved)
         bad = [k for k, v in cfg.to_dict().items()
                if k not in _RESUMABLE and k != "out" and v != getattr(old, k)]
         if bad:
             raise ValueError(f"--resume: config differs from {saved} in {bad}")
         return cfg
-    if (out / CHECKPOINT).exists():
+    if _candidates(out):
         raise ValueError(f"{out} already holds a run; pass --resume to continue it "
                          f"or choose another --out")
     return cfg
 
 
+def prepare(cfg: TrainConfig, resume: bool = False) -> tuple[TrainConfig, Any, Any]:
+    """Check a run before it starts: (config, parsed hyperparameters, scene).
+
+    Raises ``ValueError`` naming the field for a bad scene name or scene keyword,
+    bad hyperparameters, a folder that already holds a run (without ``resume``) or
+    none to resume, or a resumed config that differs from the saved one.
+    """
+    from eelenv.tasks import scene_of
+
+    cfg = _resolve(cfg, resume)
+    spec = cfg.spec()
+    scene = scene_of(cfg.scene, **(cfg.scene_kwargs or {}))
+    return cfg, spec, scene
+
+
+def _lock(out: Path) -> int:
+    from eelenv.io import open_locked
+
+    return open_locked(out / ".lock", f"{out} is in use by another training run (it holds "
+                                      f"{out / '.lock'}); wait for it or stop it first")
+
+
 def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
-    """Run (or resume) one training run; returns the summary (also ``summary.json``)."""
+    """Run (or resume) one training run; returns the summary (also ``summary.json``).
+
+    The run folder is locked for the whole run: a second ``train`` on it (another
+    ``--resume``, say) raises ``ValueError`` instead of interleaving the logs.
+    """
+    out = Path(cfg.out)
+    lock = _lock(out)
+    try:
+        return _train(cfg, resume)
+    finally:
+        os.close(lock)
+
+
+def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     import torch
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
 
     from eelenv.io import atomic_write_bytes
-    from eelenv.tasks import scene_of
+    from eelenv.policies import load_policy
 
     from .callbacks import (
         VALIDATION_SEEDS,
@@ -252,14 +503,11 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
         normalised,
         references,
     )
-    from eelenv.policies import load_policy
 
     torch.set_num_threads(cfg.threads)
-    cfg = _resolve(cfg, resume)
+    cfg, spec, scene = prepare(cfg, resume)
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    spec = cfg.spec()
-    scene = scene_of(cfg.scene, **(cfg.scene_kwargs or {}))
+    ck = latest_checkpoint(out) if resume else None
     seeds = DEFAULT_SEEDS[:cfg.eval_episodes] if cfg.eval_episodes <= len(DEFAULT_SEEDS) \
         else tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + cfg.eval_episodes))
     ref_path = out / "references.json"
@@ -272,22 +520,18 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
 
     venv = _build_env(cfg, spec, scene)
     Algo = _algo(cfg.algo)
-    ck = load_checkpoint(out / CHECKPOINT) if resume else None
     if ck is None:
         model = Algo(spec.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
                      **spec.kwargs)
         clock = Clock()
     else:
-        # custom_objects: schedules are rebuilt from the YAML, not unpickled.
-        sched = {k: v for k, v in spec.kwargs.items()
-                 if k in ("learning_rate", "clip_range", "clip_range_vf")}
-        model = Algo.load(io.BytesIO(ck["model"]), env=venv, device="cpu",
-                          force_reset=False, custom_objects=sched or None)
-        set_env_state(venv, ck["env"])
-        _set_rng_state(ck["rng"])
-        if "replay_buffer" in ck:
-            model.replay_buffer = pickle.loads(ck["replay_buffer"])
-        clock = Clock(ck["elapsed"])
+        model = _restore_model(ck, Algo, venv, spec, cfg.algo)
+        set_env_state(venv, {k: v for k, v in ck["arrays"].items()
+                             if k.startswith(("env/", "vecmonitor/", "vecnormalize/"))})
+        if getattr(model, "replay_buffer", None) is not None:
+            _set_replay(model, ck["arrays"], ck["path"])
+        _set_rng_state(ck["state"]["rng"])
+        clock = Clock(ck["state"]["elapsed"])
     model.set_logger(_logger(out, ck["step"] if ck else None))
 
     def save_best() -> None:
@@ -307,7 +551,7 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
     named["checkpoint"] = ckpt
     if ck is not None:
         for k, cb in named.items():
-            cb.load_state_dict(ck["callbacks"][k])
+            cb.load_state_dict(ck["state"]["callbacks"][k])
 
     total = spec.n_timesteps
     remaining = total - model.num_timesteps
@@ -344,40 +588,151 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
     return summary
 
 
+_DESCRIPTION = """\
+Train PPO or SAC on the native batched GardenEel-v0 (one command per run).
+
+The run folder (--out) gets config.json, checkpoint.npz (+ checkpoint.prev.npz),
+progress.csv, eval.csv, references.json, best/ and final/model.zip, summary.json.
+Flags left out take the defaults below; with --resume they take the saved run's
+values instead (only --timesteps, --eval-freq, --checkpoint-freq,
+--keep-checkpoints and --no-progress may differ from them)."""
+
+_EPILOG = """\
+examples:
+  python -m eelenv.training.train --algo ppo --scene default --seed 0 --timesteps 5e6 \\
+      --out runs/ppo-default-0
+  python -m eelenv.training.train --out runs/ppo-default-0 --resume    # continue a killed run
+  python -m eelenv.training.train --scene forward \\
+      --scene-kwargs '{"flow_amplitude": 0.05}' --out runs/forward-calm"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line naming the flag (exit 2), never a traceback."""
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see --help)\n")
+
+
+def _whole(text: str) -> int:
+    """A whole number, written as an integer or in exponent form (5e6)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number such as 5e6, got {text!r}"
+                                         ) from None
+    if not v.is_integer():
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}")
+    return int(v)
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    try:
+        v = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise argparse.ArgumentTypeError(f"not JSON ({e.msg}): {text!r}") from None
+    if not isinstance(v, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return v
+
+
+def _default(name: str) -> Any:
+    from dataclasses import fields
+
+    return next(f for f in fields(TrainConfig) if f.name == name).default
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m eelenv.training.train", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--algo", choices=("ppo", "sac"))
-    ap.add_argument("--scene", help="a scene of eelenv.tasks.SCENES (default, forward)")
-    ap.add_argument("--scene-kwargs", type=json.loads,
-                    help='scene overrides as JSON, e.g. \'{"flow_amplitude": 0.05}\'')
-    ap.add_argument("--seed", type=int)
-    ap.add_argument("--timesteps", type=lambda s: int(float(s)),
-                    help="total env steps (default: the YAML's n_timesteps)")
-    ap.add_argument("--n-envs", type=int)
-    ap.add_argument("--out", required=True, help="run folder")
-    ap.add_argument("--hyperparams", help="RL-Zoo-format YAML (default training/hyperparams)")
-    ap.add_argument("--eval-freq", type=lambda s: int(float(s)))
-    ap.add_argument("--eval-episodes", type=int)
-    ap.add_argument("--target-score", type=float)
-    ap.add_argument("--checkpoint-freq", type=lambda s: int(float(s)))
-    ap.add_argument("--keep-checkpoints", action="store_true", default=None)
-    ap.add_argument("--threads", type=int)
-    ap.add_argument("--no-progress", dest="progress", action="store_false", default=None)
+    ap = _Parser(prog="python -m eelenv.training.train", description=_DESCRIPTION,
+                 epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+    def add(flag: str, field: str, what: str, shown: Any = None, **kw: Any) -> None:
+        d = _default(field)
+        shown = shown if shown is not None else repr(d) if isinstance(d, str) else d
+        ap.add_argument(flag, dest=field, default=None, help=f"{what} (default: {shown})",
+                        **kw)
+
+    from eelenv.tasks import SCENES
+
+    add("--algo", "algo", "the algorithm", choices=("ppo", "sac"))
+    add("--scene", "scene", f"a named scene of eelenv.tasks.SCENES: {', '.join(SCENES)}",
+        metavar="NAME")
+    ap.add_argument("--scene-kwargs", dest="scene_kwargs", type=_json_object, default=None,
+                    metavar="JSON", help='Scene field overrides as a JSON object, e.g. '
+                    '\'{"flow_amplitude": 0.05}\' (default: none)')
+    add("--seed", "seed", "seeds torch, NumPy, Python and the env copies (copy i: seed + i)",
+        type=int)
+    add("--timesteps", "timesteps", "total env steps, e.g. 5e6", "the YAML's n_timesteps",
+        type=_whole, metavar="N")
+    add("--n-envs", "n_envs", "copies of the batched env", "the YAML's n_envs", type=int,
+        metavar="N")
+    ap.add_argument("--out", required=True, metavar="DIR",
+                    help="run folder (required; created if missing)")
+    add("--hyperparams", "hyperparams", "an RL-Zoo-format YAML file",
+        "training/hyperparams/<algo>.yml", metavar="YAML")
+    add("--eval-freq", "eval_freq", "env steps between held-out evaluations (0: at the "
+        "end only)", type=_whole, metavar="N")
+    add("--eval-episodes", "eval_episodes", "held-out episodes per evaluation", type=int,
+        metavar="N")
+    add("--target-score", "target_score", "the expert-normalised score whose first "
+        "crossing is reported", type=float, metavar="X")
+    add("--checkpoint-freq", "checkpoint_freq", "env steps between checkpoints (taken at "
+        "the next rollout boundary)", type=_whole, metavar="N")
+    add("--keep-checkpoints", "keep_checkpoints", "also keep every checkpoint as "
+        "checkpoints/step_<n>.npz", action="store_true")
+    add("--threads", "threads", "torch threads", type=int, metavar="N")
+    ap.add_argument("--no-progress", dest="progress", action="store_false", default=None,
+                    help="no progress bar (default: a bar)")
     ap.add_argument("--resume", action="store_true",
-                    help="continue the run in --out from its last checkpoint")
+                    help="continue the run in --out from its newest good checkpoint")
     return ap
 
 
+#: A config field named at the start of an error message -> its flag.
+def _flag_of(message: str) -> str | None:
+    from dataclasses import fields
+
+    names = sorted((f.name for f in fields(TrainConfig)), key=len, reverse=True)
+    for name in names:
+        if message.startswith(name):
+            return "--no-progress" if name == "progress" else "--" + name.replace("_", "-")
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = vars(_parser().parse_args(argv))
+    """The command line; usage errors print one line and return 2."""
+    ap = _parser()
+    args = vars(ap.parse_args(argv))
     resume = args.pop("resume")
     given = {k: v for k, v in args.items() if v is not None}
-    saved = Path(given["out"]) / "config.json"
-    base = TrainConfig.from_json(saved).to_dict() if resume and saved.exists() else {}
-    cfg = TrainConfig.from_dict({**base, **given})
+    try:
+        saved = Path(given["out"]) / "config.json"
+        base = TrainConfig.from_json(saved).to_dict() if resume and saved.exists() else {}
+        try:
+            cfg = TrainConfig.from_dict({**base, **given})
+        except ValueError as e:
+            flag = _flag_of(str(e))
+            raise ValueError(f"{flag}: {e}" if flag else str(e)) from None
+        try:
+            prepare(cfg, resume)
+        except ValueError as e:
+            msg = str(e)
+            if msg.startswith("scene must be"):
+                msg = f"--scene: {msg}"
+            elif "scene field" in msg or any(msg.startswith(f) for f in _scene_fields()):
+                msg = f"--scene-kwargs: {msg}"
+            elif not msg.startswith(("--", str(cfg.out))):
+                msg = f"--hyperparams: {msg}"
+            raise ValueError(msg) from None
+    except ValueError as e:
+        ap.error(str(e))
     t0 = time.perf_counter()
-    summary = train(cfg, resume=resume)
+    try:
+        summary = train(cfg, resume=resume)
+    except ValueError as e:
+        if "in use by another training run" not in str(e) and "checkpoint" not in str(e):
+            raise
+        print(f"{ap.prog}: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 1
     f = summary["final"]
     print(f"{cfg.algo} {cfg.scene} seed {cfg.seed}: {summary['steps']} steps, "
           f"{summary['train_seconds']:.0f} s; held-out cost {f['cost_rate']:.3f}, survival "
@@ -385,6 +740,14 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"{cfg.target_score:g}: {summary['reached_target']}; "
           f"wall {time.perf_counter() - t0:.0f} s")
     return 0
+
+
+def _scene_fields() -> tuple[str, ...]:
+    from dataclasses import fields
+
+    from eelenv.scene import Scene
+
+    return tuple(f.name for f in fields(Scene))
 
 
 if __name__ == "__main__":

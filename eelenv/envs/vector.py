@@ -327,3 +327,43 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderer = None
+
+    def get_state(self) -> Any:
+        """The env's whole mutable state as a frozen :class:`~eelenv.envs.state.EnvState`
+        (copies: stepping on changes nothing in it)."""
+        from .state import VECTOR_STATE_FIELDS, EnvState, generator_to_json
+
+        arrays: dict[str, Any] = {}
+        for name, attr in VECTOR_STATE_FIELDS.items():
+            if name == "np_random":
+                arrays[name] = np.array(generator_to_json(self._np_random))
+            elif name == "cur":
+                arrays[name] = np.array(self._cur, np.int64)
+            elif name == "seeded":
+                arrays[name] = np.array(self._seeded, bool)
+            else:
+                arrays[name] = getattr(self, attr)
+        return EnvState(arrays=arrays)
+
+    def set_state(self, state: Any) -> None:
+        """Restore :meth:`get_state`. The version, names, shapes and dtypes are checked
+        against this env (and the buffer index and generator state parsed) before
+        anything is changed; ``ValueError`` names what does not fit."""
+        from .state import VECTOR_STATE_FIELDS, EnvState, generator_from_json
+
+        if not isinstance(state, EnvState):
+            raise ValueError(f"state must be an EnvState, got {type(state).__name__}")
+        mine = self.get_state()
+        expected = {k: v for k, v in mine.layout().items() if k != "np_random"}
+        given = state.layout().get("np_random")  # a JSON string of any length
+        expected["np_random"] = ((), given[1]) if given and given[1][1:2] == "U" else ((), "<U")
+        state.check_fits(expected)
+        cur = int(state.arrays["cur"])
+        if cur not in (0, 1):
+            raise ValueError(f"env state cur must be 0 or 1, got {cur}")
+        gen = generator_from_json(str(state.arrays["np_random"]))
+        for name, attr in VECTOR_STATE_FIELDS.items():
+            if name not in ("np_random", "cur", "seeded"):
+                setattr(self, attr, np.array(state.arrays[name], copy=True))
+        self._cur, self._seeded = cur, bool(state.arrays["seeded"])
+        self._np_random = gen
