@@ -18,14 +18,14 @@ from eelenv.io import atomic_write_npz, npz_bytes, read_npz
 from eelenv.scene import Scene, base_posture
 
 
-def _damaged(data: bytes) -> dict[str, bytes]:
+def _damaged(data: bytes, seed: int = 0) -> dict[str, bytes]:
     """The four damages of issue 15: truncated, empty, random, 64 flipped bytes."""
-    rng = random.Random(0)
+    rng = random.Random(seed)
     flipped = bytearray(data)
     for i in rng.sample(range(len(data)), 64):
         flipped[i] ^= 0xFF
     return {"truncated": data[:len(data) // 2], "empty": b"",
-            "random": rng.randbytes(len(data)), "flipped": bytes(flipped)}
+            "random": rng.randbytes(len(data)), "64 flipped bytes": bytes(flipped)}
 
 
 def test_checked_npz_round_trips_and_stays_a_plain_npz(tmp_path):

@@ -461,3 +461,356 @@ def test_rl_zoo3_trains_with_the_shipped_yaml(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     cfg = next(tmp_path.glob("ppo/GardenEel-v0_*/GardenEel-v0/config.yml")).read_text()
     assert "log_std_init" in cfg  # our hyperparameters, not the Zoo's defaults
+
+
+# -- untrusted files never run code (issue 15) --------------------------------------------
+class _Payload:
+    """Unpickling this runs ``touch <marker>``: what an attacker's pickle would do."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.marker}",))
+
+
+def _live_payload(marker: Path) -> bytes:
+    """The pickle, shown to be live: loading it does create the marker."""
+    import pickle
+
+    blob = pickle.dumps(_Payload(marker))
+    pickle.loads(blob)  # noqa: S301 - the point: this is what must never happen on load
+    assert marker.exists()
+    marker.unlink()
+    return blob
+
+
+def _edit_zip(src: bytes, edit) -> bytes:
+    """A copy of an SB3 zip whose ``data`` JSON went through ``edit``."""
+    import io
+    import zipfile
+
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(src)) as zin, zipfile.ZipFile(out, "w") as zout:
+        for item in zin.infolist():
+            raw = zin.read(item.filename)
+            if item.filename == "data":
+                d = json.loads(raw)
+                edit(d)
+                raw = json.dumps(d).encode()
+            zout.writestr(item, raw)
+    return out.getvalue()
+
+
+def _with_code(entry: str, blob: bytes):
+    import base64
+
+    def edit(d):
+        d[entry] = {":type:": "<class 'function'>",
+                    ":serialized:": base64.b64encode(blob).decode()}
+    return edit
+
+
+def test_a_policy_zip_with_code_in_lr_schedule_is_inert(reference_run, tmp_path):
+    from eelenv.policies import load_model, load_policy, sidecar_path
+
+    _, cfg, _ = reference_run
+    src = Path(cfg.out) / "final" / "model.zip"
+    marker = tmp_path / "pwned"
+    evil = _edit_zip(src.read_bytes(), _with_code("lr_schedule", _live_payload(marker)))
+    path = tmp_path / "evil.zip"
+    path.write_bytes(evil)
+    shutil.copy(sidecar_path(src), sidecar_path(path))
+    # With the exported sidecar: refused, its sha256 names another file.
+    with pytest.raises(ValueError, match="SHA-256 differs"):
+        load_policy(path)
+    # Loaded anyway: the edited entry is never decoded; the policy acts as the original.
+    model = load_model(path, "ppo")
+    assert not marker.exists()
+    obs = np.random.default_rng(1).normal(size=(6, 17)).astype(np.float32)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0],
+                                  load_policy(src).model.predict(obs, deterministic=True)[0])
+    with pytest.raises(RuntimeError, match="learning_rate of .*evil.zip was not loaded"):
+        model.lr_schedule(0.5)  # training a loaded policy fails visibly
+    # A pickled entry the loader does not know is refused, naming it.
+    path.write_bytes(_edit_zip(src.read_bytes(), _with_code("evil", _live_payload(marker))))
+    with pytest.raises(ValueError, match="'evil' is stored as a pickle"):
+        load_model(path, "ppo")
+    assert not marker.exists()
+
+
+def test_the_shipped_policies_load_without_unpickling():
+    import stable_baselines3.common.save_util as su
+
+    from eelenv.policies import load_policy, shipped_policy_path
+
+    def refuse(*a, **kw):
+        raise AssertionError("cloudpickle.loads was called")
+
+    real = su.cloudpickle.loads
+    su.cloudpickle.loads = refuse
+    try:
+        for scene in ("default", "forward"):
+            pol = load_policy(shipped_policy_path(scene))
+            assert pol.model.observation_space.shape == (17,)
+            assert pol.model.policy_kwargs["net_arch"] == {"pi": [], "vf": [64, 64]}
+    finally:
+        su.cloudpickle.loads = real
+
+
+def test_a_pickle_checkpoint_is_refused_and_never_loaded(reference_run, tmp_path):
+    """The old exploit (a checkpoint whose pickle calls os.system), in every form it
+    can take now: refused, marker never made."""
+    import io
+
+    from eelenv.io import sha256_hex
+
+    tmp, cfg, _ = reference_run
+    marker = tmp_path / "pwned"
+    blob = _live_payload(marker)
+    run = tmp_path / "run"
+    _share_references(Path(cfg.out), run)
+    cfg_r = TrainConfig.from_dict({**cfg.to_dict(), "out": str(run),
+                                   "keep_checkpoints": False})
+    (run / "config.json").write_text(json.dumps(cfg_r.to_dict()))
+    # (a) the pickle as the checkpoint file: no content hash.
+    (run / CHECKPOINT).write_bytes(blob)
+    with pytest.raises(ValueError, match="no usable checkpoint.*no content hash"):
+        with pytest.warns(RuntimeWarning, match="checkpoint not used"):
+            train(cfg_r, resume=True)
+    # (b) an .npz with a pickled (object) array and a correct hash: numpy refuses it.
+    buf = io.BytesIO()
+    np.savez(buf, state=np.array([_Payload(marker)], dtype=object))
+    head = buf.getvalue()
+    (run / CHECKPOINT).write_bytes(head[:-2] + (71).to_bytes(2, "little") + b"sha256="
+                                   + sha256_hex(head[:-2] + (71).to_bytes(2, "little"))
+                                   .encode())
+    with pytest.raises(ValueError, match="not a readable .npz of plain arrays"):
+        load_checkpoint(run / CHECKPOINT)
+    # (c) a legacy checkpoint.pkl is not read at all.
+    (run / CHECKPOINT).unlink()
+    (run / "checkpoint.pkl").write_bytes(blob)
+    with pytest.raises(ValueError, match="no checkpoint"):
+        train(cfg_r, resume=True)
+    assert not marker.exists()
+
+
+def test_a_checkpoint_with_code_in_its_model_resumes_inert(reference_run, tmp_path):
+    """An attacker can recompute the hash: a valid checkpoint whose model zip carries
+    code in lr_schedule resumes, reaches the uninterrupted model, and runs nothing."""
+    from eelenv.io import npz_bytes, read_npz
+
+    tmp, cfg, _ = reference_run
+    a = Path(cfg.out)
+    marker = tmp_path / "pwned"
+    blob = _live_payload(marker)
+    arrays = read_npz(a / "checkpoints" / f"step_{128:010d}.npz")
+    model = arrays["model.zip"].tobytes()
+    arrays["model.zip"] = np.frombuffer(_edit_zip(model, _with_code("lr_schedule", blob)),
+                                        np.uint8)
+    b = tmp_path / "b"
+    _share_references(a, b)
+    cfg_b = TrainConfig.from_dict({**cfg.to_dict(), "out": str(b), "keep_checkpoints": False})
+    (b / "config.json").write_text(json.dumps(cfg_b.to_dict()))
+    (b / CHECKPOINT).write_bytes(npz_bytes(arrays))
+    train(cfg_b, resume=True)
+    assert not marker.exists()
+    _assert_same(_final_state(a), _final_state(b))
+
+
+@pytest.mark.parametrize("text", [
+    "__import__('os').system('touch {m}')",
+    "dict(norm_obs=__import__('os').system('touch {m}'))",
+    "().__class__.__base__.__subclasses__()",
+    "dict(norm_obs=True, **{{'x': 1}})",
+    "[__import__('os').system('touch {m}') for _ in (1,)]",
+    "(lambda: __import__('os').system('touch {m}'))()",
+    "dict(norm_obs=True) if True else 0",
+    # The escape from eval without builtins (the old parser): it did create the marker.
+    "[c for c in ().__class__.__base__.__subclasses__() if c.__name__ == 'catch_warnings']"
+    "[0]()._module.__builtins__['__import__']('os').system('touch {m}')",
+])
+def test_a_yaml_whose_normalize_is_an_expression_is_refused(tmp_path, text):
+    marker = tmp_path / "pwned"
+    p = tmp_path / "evil.yml"
+    p.write_text(TINY.replace('"dict(norm_obs=True, norm_reward=True)"',
+                              json.dumps(text.format(m=marker))))
+    raw = load_hyperparams("ppo", path=p)
+    with pytest.raises(ValueError, match=r"^normalize"):
+        parse_zoo(raw)
+    with pytest.raises(ValueError, match=r"^normalize"):
+        TrainConfig(hyperparams=str(p)).spec()
+    assert not marker.exists()
+
+
+def test_policy_kwargs_accept_the_shipped_literals_and_nothing_else(tmp_path):
+    import torch.nn as nn
+
+    from eelenv.policies import parse_literal
+
+    assert parse_literal("dict(log_std_init=-4, net_arch=dict(pi=[], vf=[64, 64]))",
+                         "policy_kwargs") == {"log_std_init": -4,
+                                              "net_arch": {"pi": [], "vf": [64, 64]}}
+    assert parse_literal("{'activation_fn': nn.ReLU, 'ortho_init': False}", "k") == \
+        {"activation_fn": nn.ReLU, "ortho_init": False}
+    for bad, why in [("dict(activation_fn=nn.Module)", "nn.Module"),
+                     ("dict(features_extractor_class=nn.Tanh)", "nn.Tanh"),
+                     ("dict(activation_fn=nn.Tanh.__init__)", "nn.Tanh.__init__"),
+                     ("dict(x=open('/etc/passwd'))", "open"),
+                     ("dict(x=1 + 2)", "1 \\+ 2"), ("dict(x=b'raw')", "b'raw'"),
+                     ("dict(x=1j)", "1j"), ("dict(", "not a literal"),
+                     ("[" * 5000 + "]" * 5000, "")]:
+        with pytest.raises(ValueError, match=f"^policy_kwargs.*{why}"):
+            parse_literal(bad, "policy_kwargs")
+    with pytest.raises(ValueError, match="normalize: unsupported VecNormalize keyword 'x'"):
+        parse_zoo({"normalize": "dict(x=1)"})
+    with pytest.raises(ValueError, match="normalize: norm_obs must be bool"):
+        parse_zoo({"normalize": "dict(norm_obs=1)"})
+    with pytest.raises(ValueError, match="policy must be 'MlpPolicy'"):
+        parse_zoo({"policy": "CnnPolicy"})
+    with pytest.raises(ValueError, match="learning_rate: only 'lin_<value>'"):
+        parse_zoo({"learning_rate": "lin_x"})
+    with pytest.raises(ValueError, match="^policy_kwargs"):
+        parse_zoo({"policy_kwargs": "__import__('os')"})
+
+
+# -- faults: damaged checkpoints, a second --resume ------------------------------------
+def _damages(data: bytes) -> dict[str, bytes]:
+    from test_integrity import _damaged  # the one list of damages
+
+    return _damaged(data, seed=15)
+
+
+def test_damaged_checkpoints_are_named_and_the_previous_one_is_used(reference_run, tmp_path):
+    from eelenv.training.train import PREVIOUS, latest_checkpoint
+
+    tmp, cfg, _ = reference_run
+    a = Path(cfg.out)
+    good = (a / "checkpoints" / f"step_{192:010d}.npz").read_bytes()
+    for name, bad in _damages(good).items():
+        path = tmp_path / name.replace(" ", "_") / CHECKPOINT
+        path.parent.mkdir()
+        path.write_bytes(bad)
+        with pytest.raises(ValueError, match=str(path)) as e:
+            load_checkpoint(path)
+        assert "Traceback" not in str(e.value)
+        with pytest.raises(ValueError, match="no usable checkpoint"):
+            with pytest.warns(RuntimeWarning, match=str(path)):
+                latest_checkpoint(path.parent)
+    # The newest damaged, the previous one good: resume from it, reach the same model.
+    b = tmp_path / "b"
+    _share_references(a, b)
+    cfg_b = TrainConfig.from_dict({**cfg.to_dict(), "out": str(b), "keep_checkpoints": False})
+    (b / "config.json").write_text(json.dumps(cfg_b.to_dict()))
+    shutil.copy(a / "checkpoints" / f"step_{128:010d}.npz", b / PREVIOUS)
+    (b / CHECKPOINT).write_bytes(_damages(good)["64 flipped bytes"])
+    with pytest.warns(RuntimeWarning, match=f"{b / CHECKPOINT}.*corrupt"):
+        train(cfg_b, resume=True)
+    _assert_same(_final_state(a), _final_state(b))
+    assert load_checkpoint(b / PREVIOUS)["step"] == 192  # rotated as the run went on
+
+
+def test_a_second_run_on_a_locked_folder_is_refused(reference_run, tmp_path):
+    import os
+
+    from eelenv.training.train import _lock
+
+    tmp, cfg, _ = reference_run
+    out = Path(cfg.out)
+    before = (out / "progress.csv").read_bytes()
+    fd = _lock(out)  # as a running `--resume` holds it
+    try:
+        with pytest.raises(ValueError, match="in use by another training run"):
+            train(cfg, resume=True)
+        done = subprocess.run([sys.executable, "-m", "eelenv.training.train", "--out",
+                               str(out), "--resume", "--no-progress"], capture_output=True,
+                              text=True, timeout=300)
+    finally:
+        os.close(fd)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.count("\n") == 1 and "in use by another training run" in done.stderr
+    assert (out / "progress.csv").read_bytes() == before
+
+
+# -- the training command line (issue 16) -----------------------------------------------
+def _cli(args: list[str], capsys) -> tuple[int, str]:
+    from eelenv.training.train import main
+
+    try:
+        code = main(args)
+    except SystemExit as e:
+        code = e.code
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--timesteps", "0"], "--timesteps: timesteps must be a positive integer"),
+    (["--timesteps", "1.5"], "argument --timesteps: expected a whole number"),
+    (["--scene", "defualt"], "--scene: scene must be one of ['default', 'forward']"),
+    (["--scene-kwargs", '{"flow_amplitud": 0.05}'], "--scene-kwargs: unknown scene field"),
+    (["--scene-kwargs", '{"flow_amplitude": -1}'], "--scene-kwargs: flow_amplitude must be"),
+    (["--scene-kwargs", "[1]"], "argument --scene-kwargs: expected a JSON object"),
+    (["--eval-episodes", "1"], "--eval-episodes: eval_episodes must be at least 2"),
+    (["--algo", "dqn"], "argument --algo: invalid choice"),
+    (["--resume"], "--resume: no checkpoint"),
+])
+def test_bad_flags_give_one_line_naming_the_flag(tmp_path, capsys, args, flag):
+    code, err = _cli(["--out", str(tmp_path / "r"), *args], capsys)
+    assert code == 2
+    assert err.count("\n") == 1 and flag in err, err
+    assert err.startswith("python -m eelenv.training.train: error: ")
+    assert not (tmp_path / "r" / "config.json").exists()
+
+
+def test_a_bad_yaml_is_one_line_naming_the_key(tmp_path, capsys):
+    p = tmp_path / "bad.yml"
+    p.write_text(TINY.replace("n_steps: 16", "n_steps: 16\n  env_wrapper: x"))
+    code, err = _cli(["--out", str(tmp_path / "r"), "--hyperparams", str(p)], capsys)
+    assert code == 2 and err.count("\n") == 1 and "env_wrapper" in err
+
+
+def test_help_has_a_working_example_and_every_flag_its_help_and_default():
+    import shlex
+
+    from eelenv.training.train import _parser
+
+    ap = _parser()
+    for act in ap._actions:
+        if act.dest in ("help",):
+            continue
+        assert act.help, act.dest
+        assert "default" in act.help or act.required or act.dest == "resume", act.dest
+    text = ap.format_help()
+    assert "(default: 200000)" in text and "(default: 'ppo')" in text
+    examples = text.split("examples:")[1].replace("\\\n", " ")
+    lines = [ln.split("#")[0].strip() for ln in examples.strip().splitlines()]
+    assert len(lines) == 3
+    for ln in lines:
+        words = shlex.split(ln)
+        assert words[:3] == ["python", "-m", "eelenv.training.train"], ln
+        ap.parse_args(words[3:])  # every example parses (exit 2 otherwise)
+    done = subprocess.run([sys.executable, "-m", "eelenv.training.train", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stderr == ""
+    assert "examples:" in done.stdout and "(default: 200000)" in done.stdout
+
+
+@pytest.mark.slow
+def test_benchmark_script_runs_in_the_venv_from_anywhere(tmp_path):
+    """``bash training/benchmark.sh`` as the README writes it, with a PATH whose python
+    has no torch: it must use the repository's .venv."""
+    hp = tmp_path / "tiny.yml"
+    hp.write_text(TINY)
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(Path.home()), "OPENBLAS_NUM_THREADS": "1",
+           "SCENES": "forward", "SEEDS": "0", "FORWARD_STEPS": "128", "EVAL_FREQ": "0",
+           "EXTRA_ARGS": f"--hyperparams {hp} --eval-episodes 2"}
+    done = subprocess.run(["bash", str(ROOT / "training" / "benchmark.sh"), "runs/b"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "runs/b/ppo-forward-0/summary.json").read_text())
+    assert summary["steps"] == 128 and summary["config"]["scene"] == "forward"
+    again = subprocess.run(["bash", str(ROOT / "training" / "benchmark.sh"), "runs/b"],
+                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "steps" not in again.stdout  # finished runs are skipped

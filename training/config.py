@@ -191,8 +191,9 @@ class TrainConfig:
     n_envs : int, optional
         Copies of the batched env (default: the YAML's ``n_envs``).
     out : str
-        Run folder: ``config.json``, ``checkpoint.pkl``, ``progress.csv``,
-        ``eval.csv``, TensorBoard events, ``final/model.zip``, ``summary.json``.
+        Run folder: ``config.json``, ``checkpoint.npz`` (and the one before it,
+        ``checkpoint.prev.npz``), ``progress.csv``, ``eval.csv``, TensorBoard
+        events, ``final/model.zip``, ``summary.json``, the lock ``.lock``.
     hyperparams : str, optional
         A YAML file in RL Zoo format (default ``training/hyperparams/{algo}.yml``).
     eval_freq : int
@@ -204,7 +205,7 @@ class TrainConfig:
     checkpoint_freq : int
         Env steps between checkpoints (taken at the next rollout boundary).
     keep_checkpoints : bool
-        Also keep every checkpoint as ``checkpoints/step_<n>.pkl``.
+        Also keep every checkpoint as ``checkpoints/step_<n>.npz``.
     threads : int
         ``torch.set_num_threads``.
     progress : bool
