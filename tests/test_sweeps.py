@@ -286,3 +286,34 @@ def test_kill_9_of_the_sweep_leaves_no_process_behind(tmp_path: Path) -> None:
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(sid, signal.SIGKILL)  # the session we started, if anything is left
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_kill_9_of_eelenv_sweep_leaves_no_process_behind(tmp_path: Path) -> None:
+    """The issue's case: ``eelenv sweep feasibility --workers 2`` (workers inside Ipopt
+    solves), its parent killed by SIGKILL: nothing of it survives."""
+    pytest.importorskip("casadi")
+    proc = subprocess.Popen([sys.executable, "-m", "eelenv", "sweep", "feasibility",
+                             "--workers", "2", "--out", str(tmp_path / "f.jsonl"),
+                             "--no-progress"],
+                            cwd=tmp_path, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sid = proc.pid
+    try:
+        deadline = time.monotonic() + 120
+        while len(_session(sid) - {proc.pid}) < 3 and time.monotonic() < deadline:
+            assert proc.poll() is None, "the sweep exited early"
+            time.sleep(0.2)
+        time.sleep(3.0)  # the workers are now solving
+        assert len(_session(sid) - {proc.pid}) >= 3
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        deadline = time.monotonic() + 20
+        while _session(sid) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = _session(sid)
+        assert not left, f"still running after the sweep was killed: {sorted(left)}"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(sid, signal.SIGKILL)
