@@ -764,11 +764,27 @@ def test_bad_flags_give_one_line_naming_the_flag(tmp_path, capsys, args, flag):
     assert not (tmp_path / "r" / "config.json").exists()
 
 
-def test_a_bad_yaml_is_one_line_naming_the_key(tmp_path, capsys):
+def test_a_bad_yaml_or_saved_config_is_one_line_naming_the_flag(tmp_path, capsys):
     p = tmp_path / "bad.yml"
-    p.write_text(TINY.replace("n_steps: 16", "n_steps: 16\n  env_wrapper: x"))
-    code, err = _cli(["--out", str(tmp_path / "r"), "--hyperparams", str(p)], capsys)
-    assert code == 2 and err.count("\n") == 1 and "env_wrapper" in err
+    for text, says in [(TINY.replace("n_steps: 16", "n_steps: 16\n  env_wrapper: x"),
+                        "'env_wrapper' is not supported"),
+                       ("GardenEel-v0: [unclosed", "not valid YAML"),
+                       ("GardenEel-v0:\n  n_envs: !!python/object/apply:os.system [ls]",
+                        "not valid YAML"),
+                       (None, "cannot read")]:
+        if text is None:
+            p.unlink()
+        else:
+            p.write_text(text)
+        code, err = _cli(["--out", str(tmp_path / "r"), "--hyperparams", str(p)], capsys)
+        assert code == 2 and err.count("\n") == 1, err
+        assert "--hyperparams: " in err and says in err, err
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / CHECKPOINT).write_bytes(b"x")
+    (run / "config.json").write_text("{not json")
+    code, err = _cli(["--out", str(run), "--resume"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "not a readable run config" in err, err
 
 
 def test_help_has_a_working_example_and_every_flag_its_help_and_default():
@@ -814,3 +830,21 @@ def test_benchmark_script_runs_in_the_venv_from_anywhere(tmp_path):
     again = subprocess.run(["bash", str(ROOT / "training" / "benchmark.sh"), "runs/b"],
                            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "steps" not in again.stdout  # finished runs are skipped
+
+
+def test_summarize_reads_the_runs_it_is_given(reference_run, tmp_path, capsys):
+    from eelenv.training.summarize import collect, main
+
+    tmp, cfg, summary = reference_run
+    runs = collect(Path(cfg.out).parent)
+    row = next(r for r in runs["default"] if r["run"] == Path(cfg.out).name)
+    assert row["seed"] == 3 and row["steps"] == 256
+    assert row["score"] == summary["final"]["score"]
+    refs = summary["references"]
+    cp, ce = refs["passive"]["cost_rate"], refs["mpc"]["cost_rate"]
+    assert row["lqr"] == pytest.approx((cp - refs["lqr"]["cost_rate"]) / (cp - ce), rel=1e-12)
+    assert main([str(Path(cfg.out).parent)]) == 0
+    out = capsys.readouterr().out
+    assert "scene 'default'" in out and f"{summary['final']['score']:.4g}" in out
+    assert main([str(tmp_path)]) == 1
+    assert "no summary.json" in capsys.readouterr().out

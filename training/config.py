@@ -103,8 +103,13 @@ def load_hyperparams(algo: str, env_id: str = ENV_ID, path: str | Path | None = 
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
     p = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yml"
-    with open(p) as f:
-        doc = yaml.safe_load(f)
+    try:
+        with open(p) as f:
+            doc = yaml.safe_load(f)  # plain YAML types only: no tags that build objects
+    except OSError as e:
+        raise ValueError(f"cannot read {p} ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise ValueError(f"{p} is not valid YAML ({' '.join(str(e).split())})") from None
     if not isinstance(doc, dict) or env_id not in doc:
         raise ValueError(f"{p} has no entry {env_id!r}")
     return dict(doc[env_id])

@@ -705,24 +705,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     resume = args.pop("resume")
     given = {k: v for k, v in args.items() if v is not None}
     try:
-        saved = Path(given["out"]) / "config.json"
-        base = TrainConfig.from_json(saved).to_dict() if resume and saved.exists() else {}
-        try:
-            cfg = TrainConfig.from_dict({**base, **given})
-        except ValueError as e:
-            flag = _flag_of(str(e))
-            raise ValueError(f"{flag}: {e}" if flag else str(e)) from None
-        try:
-            prepare(cfg, resume)
-        except ValueError as e:
-            msg = str(e)
-            if msg.startswith("scene must be"):
-                msg = f"--scene: {msg}"
-            elif "scene field" in msg or any(msg.startswith(f) for f in _scene_fields()):
-                msg = f"--scene-kwargs: {msg}"
-            elif not msg.startswith(("--", str(cfg.out))):
-                msg = f"--hyperparams: {msg}"
-            raise ValueError(msg) from None
+        cfg = _checked_config(given, resume)
     except ValueError as e:
         ap.error(str(e))
     t0 = time.perf_counter()
@@ -742,12 +725,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _scene_fields() -> tuple[str, ...]:
-    from dataclasses import fields
+def _checked_config(given: dict[str, Any], resume: bool) -> TrainConfig:
+    """The run's config from the given flags (and, with ``resume``, the saved config),
+    checked as :func:`prepare` checks it; ``ValueError`` messages start with the flag
+    to blame."""
+    from eelenv.tasks import scene_of
 
-    from eelenv.scene import Scene
-
-    return tuple(f.name for f in fields(Scene))
+    saved = Path(given["out"]) / "config.json"
+    base: dict[str, Any] = {}
+    if resume and saved.exists():
+        try:
+            base = TrainConfig.from_json(saved).to_dict()
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"--resume: {saved} is not a readable run config ({e})") from None
+    try:
+        cfg = TrainConfig.from_dict({**base, **given})
+    except ValueError as e:
+        flag = _flag_of(str(e))
+        raise ValueError(f"{flag}: {e}" if flag else str(e)) from None
+    _resolve(cfg, resume)  # its messages name --resume or the folder
+    try:
+        cfg.spec()
+    except (ValueError, OSError) as e:
+        raise ValueError(f"--hyperparams: {e}") from None
+    try:
+        scene_of(cfg.scene, **(cfg.scene_kwargs or {}))
+    except ValueError as e:
+        flag = "--scene" if str(e).startswith("scene must be") else "--scene-kwargs"
+        raise ValueError(f"{flag}: {e}") from None
+    return cfg
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
@@ -61,7 +61,6 @@ class EnvState:
 
     arrays: Mapping[str, np.ndarray]
     version: int = ENV_STATE_VERSION
-    _names: tuple[str, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.version, bool) or not isinstance(self.version, (int, np.integer)):
@@ -71,7 +70,6 @@ class EnvState:
         frozen = {str(k): _frozen(v) for k, v in self.arrays.items()}
         object.__setattr__(self, "version", int(self.version))
         object.__setattr__(self, "arrays", MappingProxyType(frozen))
-        object.__setattr__(self, "_names", tuple(sorted(frozen)))
 
     def layout(self) -> dict[str, tuple[tuple[int, ...], str]]:
         """``{name: (shape, dtype.str)}``."""
