@@ -530,7 +530,11 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
                              if k.startswith(("env/", "vecmonitor/", "vecnormalize/"))})
         if getattr(model, "replay_buffer", None) is not None:
             _set_replay(model, ck["arrays"], ck["path"])
-        _set_rng_state(ck["state"]["rng"])
+        try:
+            _set_rng_state(ck["state"]["rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise ValueError(f"{ck['path']}: its RNG state does not read back ({e!r})"
+                             ) from None
         clock = Clock(ck["state"]["elapsed"])
     model.set_logger(_logger(out, ck["step"] if ck else None))
 
