@@ -112,9 +112,10 @@ def _point(p: Any, parameter: str, value: float, *, arrays: bool, spectrum: bool
         "max_moment": _absmax(p.moment), "max_kappa": _absmax(p.kappa),
         "max_control": _absmax(p.control),
         "iterations": int(p.iterations), "solve_time": float(p.solve_time),
-        "guess": str(p.extra.get("guess", "")),
-        "warm_start": bool(p.extra.get("warm_start", False)),
-        "constraint_violation": float(p.extra.get("constraint_violation", math.nan)),
+        "guess": p.stats.guess if p.stats is not None else "",
+        "warm_start": bool(p.stats is not None and p.stats.warm_start),
+        "constraint_violation": (float(p.stats.constraint_violation) if p.stats is not None
+                                 else math.nan),
     }
     for k in ("alpha", "target_angle", "moment_bound", "curvature_bound", "control_bound"):
         if k in p.params:

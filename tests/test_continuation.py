@@ -43,7 +43,7 @@ def test_arclength_follows_folds_and_points_are_solutions():
     assert np.any(np.diff(v) < 0) and np.any(np.diff(v) > 0)
     # Each point is a solution: Newton from it at its own parameter does not move.
     for p in b.postures[:: max(1, len(b) // 8)]:
-        q = proprioceptive(p.drag, guess=p, n=p.extra["n"])
+        q = proprioceptive(p.drag, guess=p, n=p.spectral.n)
         assert q.success and np.abs(q.theta - p.theta).max() < 1e-9
     # At the first fold the turning point is a local maximum of Λ̄ along the path.
     first = b.folds[0]

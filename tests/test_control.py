@@ -59,14 +59,14 @@ def test_forward_guess_is_the_upward_continuation_branch(
 
 def test_reclining_guess_below_the_paper_drag() -> None:
     p = optimal(150.0, guess="reclining")
-    assert p.success and p.branch == "reclining", p.extra["guess"]
+    assert p.success and p.branch == "reclining", p.stats.guess
 
 
 def test_reclining_guess_with_a_soft_head_angle() -> None:
     """A cold solve at α = 10 slides to the forward branch; the landing path holds
     θ(1) first and then releases it, staying reclining (Fig. 3d's α sweep)."""
     p = optimal(300.0, alpha=10.0, guess="reclining")
-    assert p.success and p.branch == "reclining", p.extra["guess"]
+    assert p.success and p.branch == "reclining", p.stats.guess
     hard = optimal(300.0, guess="reclining")
     assert p.cost < hard.cost and p.terminal_cost > 0
 
@@ -85,7 +85,7 @@ def test_result_layout_quadrature_and_interpolant(branches: dict[str, Posture]) 
     m = 100 * 4 + 1
     assert p.sigma.shape == p.theta.shape == p.moment.shape == p.control.shape == (m,)
     assert p.sigma[0] == 0.0 and p.sigma[-1] == 1.0 and np.all(np.diff(p.sigma) > 0)
-    w = p.extra["quadrature"]
+    w = p.quadrature
     assert w.shape == (m,) and w.sum() == pytest.approx(1.0, abs=1e-13)
     # weights @ f ≈ ∫ f: the running cost from the reported arrays.
     assert w @ (p.moment ** 2 + 0.01 * p.control ** 2) == pytest.approx(p.running_cost,
@@ -112,8 +112,8 @@ def test_stability_accepts_optimal_postures(branches: dict[str, Posture]) -> Non
 def test_warm_start_reuses_structure_and_duals(branches: dict[str, Posture]) -> None:
     p = branches["reclining"]
     q = optimal(301.0, guess=optimal(300.5, guess=p))
-    assert q.success and q.extra["warm_start"] and q.extra["cache_hit"]
-    assert q.extra["build_time"] == 0.0  # nothing compiled: same structure, new p
+    assert q.success and q.stats.warm_start and q.stats.cache_hit
+    assert q.stats.build_time == 0.0  # nothing compiled: same structure, new p
     assert q.iterations <= 15
     assert q.branch == "reclining"
     assert q.cost > p.cost  # more drag, more effort (same branch)
@@ -123,9 +123,9 @@ def test_warm_steps_on_a_finer_mesh() -> None:
     """Regression: warm steps on ≥ 200 intervals once failed inside MUMPS."""
     p = optimal(300.0, guess="reclining", intervals=200)
     assert p.success and p.branch == "reclining"
-    assert "presolved" in p.extra["guess"]  # landed on the paper mesh first
+    assert "presolved" in p.stats.guess  # landed on the paper mesh first
     q = optimal(302.0, guess=p, intervals=200)
-    assert q.success and q.extra["warm_start"] and q.iterations <= 10, q.message
+    assert q.success and q.stats.warm_start and q.iterations <= 10, q.message
     assert q.branch == "reclining"
 
 
@@ -202,7 +202,7 @@ def test_hard_and_soft_head_position() -> None:
 def test_other_running_costs(running_cost: str) -> None:
     p = optimal(20.0, running_cost=running_cost)
     assert p.success, p.message
-    w = p.extra["quadrature"]
+    w = p.quadrature
     jr = p.moment ** 2 if running_cost == "moment" else p.moment * p.kappa
     assert w @ jr == pytest.approx(p.running_cost, rel=1e-10, abs=1e-12)
 
@@ -243,9 +243,9 @@ def test_sweep_in_drag_is_warm_and_labelled() -> None:
     ps = optimal_sweep("drag", [280.0, 290.0, 300.0], guess="forward")
     assert [p.success for p in ps] == [True] * 3
     assert [p.branch for p in ps] == ["forward"] * 3
-    assert [p.extra["warm_start"] for p in ps[1:]] == [True, True]
-    assert "warm steps" in ps[0].extra["guess"]  # the forward landing path
-    assert not any(p.extra["branch_changed"] for p in ps)
+    assert [p.stats.warm_start for p in ps[1:]] == [True, True]
+    assert "warm steps" in ps[0].stats.guess  # the forward landing path
+    assert ps.success and not ps.jumps  # no label change along the sweep
     assert [p.drag for p in ps] == [280.0, 290.0, 300.0]
     costs = [p.cost for p in ps]
     assert costs == sorted(costs)

@@ -85,8 +85,8 @@ def test_spectral_convergence_under_refinement():
 
 def test_auto_resolution_meets_tolerance_at_large_drag():
     p = passive(1e4)
-    assert p.success and p.extra["tail"] < 1e-11
-    assert p.extra["n"] >= 48
+    assert p.success and p.spectral.tail < 1e-11
+    assert p.spectral.n >= 48
     # Large-drag limit: nearly flat, effective length small.
     assert p.effective_length < 0.06 and 0 < p.head_angle < 0.01
 
@@ -135,7 +135,7 @@ def test_warm_start_from_a_posture_and_from_samples():
     p = passive(200.0)
     q = passive(210.0, guess=p)
     assert q.success and q.iterations <= 6
-    r = passive(210.0, guess=np.asarray(q.at(np.linspace(0, 1, 50)).theta), n=q.extra["n"])
+    r = passive(210.0, guess=np.asarray(q.at(np.linspace(0, 1, 50)).theta), n=q.spectral.n)
     assert r.success and np.abs(r.theta - q.theta).max() < 1e-10
 
 

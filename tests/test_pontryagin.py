@@ -36,7 +36,7 @@ def test_both_converge_to_an_unconstrained_optimum(pair) -> None:
     _, colloc, bvp = pair
     assert colloc.success, colloc.message
     assert bvp.success, bvp.message
-    assert colloc.extra["active_nodes"] == {"curvature": 0, "moment": 0, "control": 0}
+    assert colloc.stats.active_nodes == {"curvature": 0, "moment": 0, "control": 0}
 
 
 def test_cost_agrees(pair) -> None:
@@ -85,7 +85,7 @@ def test_paper_scene_optima_are_pontryagin_extremals(branch: str) -> None:
     start (the collocation posture) to stay on its branch."""
     colloc = optimal(300.0, guess=branch)
     assert colloc.success and colloc.branch == branch
-    assert colloc.extra["active_nodes"] == {"curvature": 0, "moment": 0, "control": 0}
+    assert colloc.stats.active_nodes == {"curvature": 0, "moment": 0, "control": 0}
     bvp = pontryagin(300.0, guess=colloc if branch == "reclining" else None)
     assert bvp.success, bvp.message
     assert bvp.branch == branch

@@ -57,4 +57,4 @@ def test_nearly_zero_control_bound_is_still_feasible():
     assert p.success and p.cost >= best - 1e-9
     # The bound holds at the collocation points (the decision variables); the
     # values at interval ends in p.control are extrapolated and may exceed it.
-    assert np.abs(np.asarray(p.extra["controls"])).max() <= 1e-3 + 1e-7
+    assert np.abs(np.asarray(p.collocation.controls)).max() <= 1e-3 + 1e-7

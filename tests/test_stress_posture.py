@@ -18,7 +18,7 @@ def _check(p):
     arrays = [p.theta, p.kappa, p.x, p.y]
     if p.success:
         assert all(np.all(np.isfinite(a)) for a in arrays)
-        assert p.extra["tail"] <= 1e-10
+        assert p.spectral.tail <= 1e-10
         assert math.isfinite(p.effective_length) and 0 <= p.effective_length <= 1 + 1e-12
         assert p.head_angle == p.theta[-1]
     else:

@@ -29,7 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from ..posture.control import _CACHE, clear_cache, optimal
+from ..posture.control import clear_cache, optimal
+from ..posture.ocp import _CACHE
 
 CASES: dict[str, dict[str, Any]] = {
     "forward": {"guess": "forward"},
@@ -68,20 +69,20 @@ def run(quick: bool = False, verbose: bool = False) -> dict[str, Any]:
                 eJ, eth, ex = _errors(p, ref) if p.success else (math.nan,) * 3
                 # Warm continuation in Λ_D: one untimed step compiles the warm solver.
                 q = optimal(DRAG + 1.0, intervals=N, degree=d, guess=p, **fixed)
-                warm_build = q.extra["build_time"]
+                warm_build = q.stats.build_time
                 tw, ti, its, same = [], [], [], True
                 for k in range(steps):
                     t0 = time.perf_counter()
                     q = optimal(DRAG + 2.0 + k, intervals=N, degree=d, guess=q, **fixed)
                     tw.append(time.perf_counter() - t0)
-                    ti.append(q.extra["ipopt_time"])
+                    ti.append(q.stats.ipopt_time)
                     its.append(q.iterations)
                     same &= q.success and q.branch == p.branch
                 rows.append({
-                    "degree": d, "intervals": N, "variables": p.extra["n_variables"],
+                    "degree": d, "intervals": N, "variables": p.stats.n_variables,
                     "success": p.success, "branch": p.branch, "cost": p.cost,
                     "cold_total": cold, "cold_build": build,
-                    "cold_ipopt": p.extra["ipopt_time"], "cold_iterations": p.iterations,
+                    "cold_ipopt": p.stats.ipopt_time, "cold_iterations": p.iterations,
                     "warm_build": warm_build, "warm_step": float(np.median(tw)),
                     "warm_ipopt": float(np.median(ti)),
                     "warm_iterations": float(np.median(its)), "warm_same_branch": same,

@@ -37,7 +37,7 @@ def run(quick: bool = False) -> dict[str, Any]:
             err = float(np.abs(p.at(s_eval).theta - th_ref).max()) if p.success else np.nan
             rows.append({"method": "spectral", "setting": n, "time": t, "error": err})
         t, p = median_time(lambda drag=drag: passive(drag), rep)
-        rows.append({"method": "spectral-auto", "setting": p.extra["n"], "time": t,
+        rows.append({"method": "spectral-auto", "setting": p.spectral.n, "time": t,
                      "error": float(np.abs(p.at(s_eval).theta - th_ref).max())})
         for tol in (1e-4, 1e-6, 1e-8, 1e-10):
             t, p = median_time(

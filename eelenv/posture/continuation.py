@@ -9,16 +9,17 @@ Two methods, both warm-started and adaptive:
 
 Steps grow after easy corrections and shrink after hard ones or when θ moves by
 more than ``max_angle_step`` radians, so a step never hops silently to another
-branch. Every point carries its branch label (x(1) sign, SPEC §2.3) and its
-admissibility flag (SPEC §2.5); the :class:`Branch` says where either changes.
+branch (the step rule of :mod:`eelenv.posture.stepper`; natural continuation is
+its :func:`~eelenv.posture.stepper.adaptive` loop). Every point carries its
+branch label (x(1) sign, SPEC §2.3) and its admissibility flag (SPEC §2.5); the
+:class:`Branch` says where either changes.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -29,6 +30,7 @@ from . import spectral
 from .equilibrium import DEFAULT_TOL, _newton, _Problem, _problem_for, passive, proprioceptive
 from .model import Load, integral_operators
 from .result import Posture
+from .stepper import Additive, Branch, adaptive
 
 __all__ = ["Branch", "continuation"]
 
@@ -36,86 +38,6 @@ Array = NDArray[np.float64]
 Parameter = Literal["drag", "buoyancy", "tip_angle"]
 _PARAMETERS = ("drag", "buoyancy", "tip_angle")
 _KINDS = ("passive", "proprioceptive")
-
-
-@dataclass
-class Branch:
-    """A branch of postures along one parameter, in the order they were found.
-
-    Attributes
-    ----------
-    parameter : str
-        Name of the continued parameter ("drag" or "buoyancy").
-    values : ndarray, shape (k,)
-        Parameter value at each point.
-    postures : list of Posture
-    label : str
-        Name of the sweep (e.g. ``"passive drag up"``).
-    folds : list of float
-        Parameter values where the branch turns back (arclength only; natural
-        continuation stops at the first one and reports it in ``message``).
-    success : bool
-        True when ``stop`` was reached.
-    message : str
-    """
-
-    parameter: str
-    postures: list[Posture] = field(default_factory=list)
-    label: str = ""
-    folds: list[float] = field(default_factory=list)
-    success: bool = False
-    message: str = ""
-    solve_time: float = 0.0
-    method: str = "natural"
-
-    def __len__(self) -> int:
-        return len(self.postures)
-
-    def __iter__(self) -> Iterator[Posture]:
-        return iter(self.postures)
-
-    def __getitem__(self, i: int) -> Posture:
-        return self.postures[i]
-
-    @property
-    def values(self) -> Array:
-        return np.array([p.params[self.parameter] for p in self.postures], dtype=float)
-
-    @property
-    def labels(self) -> list[str]:
-        """Per-point branch label: "forward" or "reclining"."""
-        return [p.branch for p in self.postures]
-
-    @property
-    def admissible(self) -> NDArray[np.bool_]:
-        return np.array([p.admissible for p in self.postures], dtype=bool)
-
-    def _changes(self, flags: Sequence[object]) -> list[float]:
-        v = self.values
-        return [0.5 * (v[i] + v[i + 1]) for i in range(len(flags) - 1)
-                if flags[i] != flags[i + 1]]
-
-    @property
-    def label_changes(self) -> list[float]:
-        """Parameter values (midpoints) where the forward/reclining label flips."""
-        return self._changes(self.labels)
-
-    @property
-    def admissibility_changes(self) -> list[float]:
-        """Parameter values (midpoints) where admissibility is lost or regained."""
-        return self._changes(list(self.admissible))
-
-    def table(self) -> dict[str, Array]:
-        """Columns for plotting or saving: one entry per point."""
-        return {
-            self.parameter: self.values,
-            "head_angle": np.array([p.head_angle for p in self]),
-            "head_x": np.array([p.head_x for p in self]),
-            "head_height": np.array([p.head_height for p in self]),
-            "effective_length": np.array([p.effective_length for p in self]),
-            "drag_force": np.array([p.drag_force for p in self]),
-            "admissible": self.admissible,
-        }
 
 
 def _start_posture(start: Posture | str, parameter: str, params: dict[str, Any],
@@ -127,7 +49,7 @@ def _start_posture(start: Posture | str, parameter: str, params: dict[str, Any],
                              "eelenv.posture.control)")
         if not start.success:
             raise ValueError(f"start posture did not converge: {start.message}")
-        if "tip" not in start.extra or "n" not in start.extra:
+        if start.spectral is None:
             raise ValueError("start must come from the spectral solver (method='spectral')")
         return start
     if start not in _KINDS:
@@ -212,7 +134,8 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
     kind = p0.kind
     direction = "up" if stop >= a else "down"
     branch = Branch(parameter=parameter, label=label or f"{kind} {parameter} {direction}",
-                    method=method, postures=[p0])
+                    method=method)
+    branch.add(a, p0)
     if span == 0.0:
         branch.success, branch.message = True, "start equals stop"
         return branch
@@ -279,45 +202,45 @@ def _natural(branch: Branch, p0: Posture, parameter: str, stop: float, *,
              max_points: int, max_angle: float, tol: float, bar: Any) -> None:
     a = float(p0.params[parameter])
     span = abs(stop - a)
-    sgn = 1.0 if stop > a else -1.0
-    h = step if step is not None else span / 50
-    h_min = min_step if min_step is not None else span * 1e-7
-    h_max = max_step if max_step is not None else span / 10
-    problem = _problem_for(p0)
-    u = np.asarray(p0.extra["unknown"], dtype=float)
-    lam, last = a, p0
-    while len(branch.postures) < max_points:
-        h = min(h, abs(stop - lam))
-        lam_new = stop if abs(stop - lam) <= h * (1 + 1e-12) else lam + sgn * h
-        problem, load = _at(problem, last, parameter, lam_new)
-        res = _newton(problem, u, load, tol=tol)
-        jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(u))))
+    rule = Additive(a, stop, step=step if step is not None else span / 50,
+                    min_step=min_step if min_step is not None else span * 1e-7,
+                    max_step=max_step if max_step is not None else span / 10, grow=1.6)
+    assert p0.spectral is not None
+    st: dict[str, Any] = {"problem": _problem_for(p0), "last": p0, "res": None,
+                          "u": np.asarray(p0.spectral.unknown, dtype=float), "jump": math.nan}
+
+    def attempt(lam: float, lam_new: float) -> tuple[bool, bool]:
+        problem, load = _at(st["problem"], st["last"], parameter, lam_new)
+        res = _newton(problem, st["u"], load, tol=tol)
+        jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(st["u"]))))
+        st["problem"], st["res"], st["jump"] = problem, res, jump
         if res.converged and jump <= max_angle:
             problem, u_ok, refined = _refine_if_needed(problem, res.u, load, tol)
+            st["problem"] = problem
             if refined:
-                u = u_ok
-                last = _make_posture(problem, u, last, parameter, lam_new, res.iterations,
-                                     res.residual, res.message)
-                branch.postures.append(last)
+                st["u"] = u_ok
+                st["last"] = _make_posture(problem, u_ok, st["last"], parameter, lam_new,
+                                           res.iterations, res.residual, res.message)
+                branch.add(lam_new, st["last"])
                 if bar is not None:
                     bar.update(abs(lam_new - lam))
-                lam = lam_new
-                if lam == stop:
-                    branch.success = True
-                    branch.message = f"reached {parameter}={stop:g} in {len(branch) - 1} steps"
-                    return
-                if res.iterations <= 3 and jump < 0.5 * max_angle:
-                    h = min(h * 1.6, h_max)
-                continue
-        h *= 0.5
-        if h < h_min:
-            why = res.message if not res.converged else f"θ jumped by {jump:.3g} rad"
-            branch.message = (f"stopped at {parameter}={lam:.8g}: the branch does not "
-                              f"continue with natural steps (a fold? use "
-                              f"method='arclength'); last attempt: {why}")
-            branch.folds.append(lam) if not res.converged else None
-            return
-    branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
+                return True, res.iterations <= 3 and jump < 0.5 * max_angle
+        return False, False
+
+    out = adaptive(attempt, a, stop, rule, max_accepted=max_points - len(branch.postures))
+    lam, res = out.value, st["res"]
+    if out.status == "reached":
+        branch.success = True
+        branch.message = f"reached {parameter}={stop:g} in {len(branch) - 1} steps"
+    elif out.status == "stalled":
+        why = res.message if not res.converged else f"θ jumped by {st['jump']:.3g} rad"
+        branch.message = (f"stopped at {parameter}={lam:.8g}: the branch does not "
+                          f"continue with natural steps (a fold? use "
+                          f"method='arclength'); last attempt: {why}")
+        if not res.converged:
+            branch.folds.append(lam)
+    else:
+        branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
 
 
 def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
@@ -329,7 +252,8 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
     sgn = 1.0 if stop > a else -1.0
     lam_ref = scale if scale is not None else max(1.0, span / 10)
     problem = _problem_for(p0)
-    u = np.asarray(p0.extra["unknown"], dtype=float)
+    assert p0.spectral is not None
+    u = np.asarray(p0.spectral.unknown, dtype=float)
     lam, last = a, p0
     lo, hi = min(a, stop), max(a, stop)
 
@@ -355,10 +279,13 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
     du = np.linalg.solve(problem.jacobian(u, load0), -problem.dparam(u, parameter) * sgn)
     t = np.append(du, sgn)
     t /= math.sqrt(t @ W @ t)
-    h = step if step is not None else 0.5
-    h_min = min_step if min_step is not None else 1e-6
-    h_max = max_step if max_step is not None else 5.0
+    # Arclength steps: grown by 1.5 (to max_step) after easy corrections, halved
+    # after failed ones, stalled below min_step (the shared step rule).
+    rule = Additive(a, stop, step=step if step is not None else 0.5,
+                    min_step=min_step if min_step is not None else 1e-6,
+                    max_step=max_step if max_step is not None else 5.0, grow=1.5)
     while len(branch.postures) < max_points:
+        h = rule.h
         zp = np.append(u, lam) + h * t
         z = zp.copy()
         ok = False
@@ -379,10 +306,9 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
                 break
         jump = float(np.max(np.abs(problem.theta(z[:-1]) - problem.theta(u)))) if ok else math.inf
         if not ok or jump > max_angle:
-            h *= 0.5
-            if h < h_min:
+            if rule.rejected(lam):
                 branch.message = (f"arclength continuation stalled at {parameter}={lam:.8g} "
-                                  f"(step below {h_min:g})")
+                                  f"(step below {rule.min_step:g})")
                 return
             continue
         u_new, lam_new = z[:-1], float(z[-1])
@@ -407,14 +333,14 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
             if res.converged:
                 last = _make_posture(problem, res.u, last, parameter, stop, res.iterations,
                                      res.residual, res.message)
-                branch.postures.append(last)
+                branch.add(stop, last)
                 if bar is not None:
                     bar.update(max(0.0, abs(stop - lam)))
                 branch.success = True
                 branch.message = (f"reached {parameter}={stop:g} in {len(branch) - 1} steps"
                                   f" through {len(branch.folds)} fold(s)")
                 return
-            h *= 0.5
+            rule.rejected(lam)  # halve the step and try again (no stall check here)
             continue
         problem, load = _at(problem, last, parameter, lam_new)
         problem2, u_ref, refined = _refine_if_needed(problem, u_new, load, tol)
@@ -428,7 +354,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
             t_new /= math.sqrt(t_new @ W @ t_new)
         last = _make_posture(problem, u_new, last, parameter, lam_new, its, 0.0,
                              f"pseudo-arclength corrector: {its} iterations")
-        branch.postures.append(last)
+        branch.add(lam_new, last)
         if bar is not None:
             bar.update(max(0.0, (lam_new - lam) * sgn))
         u, lam, t = u_new, lam_new, t_new
@@ -436,7 +362,6 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
             branch.message = (f"the branch left the range [{lo:g}, {hi:g}] at "
                               f"{parameter}={lam:.8g} after {len(branch.folds)} fold(s)")
             return
-        if its <= 3 and jump < 0.5 * max_angle:
-            h = min(1.5 * h, h_max)
+        rule.accepted(lam, its <= 3 and jump < 0.5 * max_angle)
     branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
 

@@ -40,7 +40,8 @@ from ..validation import check_finite
 from . import spectral
 from .model import BASE_ANGLE, Load
 from .model import integral_operators as _operators
-from .result import Posture, SolverError
+from .result import Posture, SolverError, SpectralSolution
+from .stepper import Relative, adaptive
 
 __all__ = ["passive", "proprioceptive", "equilibrium", "DEFAULT_TOL"]
 
@@ -140,9 +141,9 @@ class _Problem:
             sigma=s, theta=th, kappa=ka, x=x, y=y, moment=moment, kind=kind,
             params=params, success=success, message=message, status=status,
             solve_time=solve_time, iterations=iterations, residual=residual,
-            method=f"spectral(n={n})",
-            extra={"quadrature": spectral.quadrature_weights(n), "n": n,
-                   "unknown": u.copy(), "tip": self.tip, "tail": spectral.coefficient_tail(th)},
+            method=f"spectral(n={n})", quadrature=spectral.quadrature_weights(n),
+            spectral=SpectralSolution(n=n, unknown=u.copy(), tip=self.tip,
+                                      tail=spectral.coefficient_tail(th)),
             _interpolant=interpolant,
         )
 
@@ -209,13 +210,12 @@ def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
     if guess is None:
         return None
     if isinstance(guess, Posture):
-        u = guess.extra.get("unknown")
-        n_old = guess.extra.get("n")
-        if u is not None and n_old is not None and guess.extra.get("tip") == problem.tip:
-            if n_old == problem.n:
-                return np.array(u, dtype=float)
-            return _Problem(int(n_old), problem.tip, problem.tip_angle).resample(
-                np.asarray(u), problem.n)
+        sol = guess.spectral
+        if sol is not None and sol.tip == problem.tip:
+            if sol.n == problem.n:
+                return np.array(sol.unknown, dtype=float)
+            return _Problem(int(sol.n), problem.tip, problem.tip_angle).resample(
+                np.asarray(sol.unknown), problem.n)
         th = guess.at(spectral.nodes(problem.n)).theta
     else:
         th = np.asarray(guess, dtype=float)
@@ -285,8 +285,8 @@ def _solve_spectral(load: Load, tip: Tip, tip_angle: float, *, n: int | None,
     scale = load.drag + abs(load.buoyancy)
     n_cur = (_START_RESOLUTION * (1 if scale < 50 else 2 if scale < 2000 else 4)
              if auto else int(n))  # type: ignore[arg-type]
-    if auto and isinstance(guess, Posture) and guess.extra.get("n"):
-        n_cur = max(n_cur, int(guess.extra["n"]))
+    if auto and isinstance(guess, Posture) and guess.spectral is not None:
+        n_cur = max(n_cur, int(guess.spectral.n))
     problem = _Problem(n_cur, tip, tip_angle)
     u0 = _initial_unknown(problem, guess)
     total_it = 0
@@ -331,37 +331,40 @@ def _solve_spectral(load: Load, tip: Tip, tip_angle: float, *, n: int | None,
 def _homotopy(problem: _Problem, load: Load, *, tol: float) -> tuple[_NewtonResult, int]:
     """Follow the load t·Λ up from near zero to t = 1 (used when Newton fails).
 
-    Steps are geometric in t (the shapes change on the scale Λ^{1/3}), grow after
-    easy steps and shrink after failures or large shape changes, so the path
-    stays on the branch connected to the zero-load solution.
+    Steps are geometric in t (the shapes change on the scale Λ^{1/3}): the first
+    trial is t = 1/max(Λ_D + |Λ_B|, 1), then t → min(1, r t) with r = 2 growing by
+    1.5 (to 4) after easy steps (≤ 4 Newton iterations) and r − 1 halving after a
+    failure or a shape change above 0.3 rad, so the path stays on the branch
+    connected to the zero-load solution (:class:`~eelenv.posture.stepper.Relative`).
+    Returns the last Newton result and the number of attempts.
     """
-    u = problem.zero_load_guess()
     scale = load.drag + abs(load.buoyancy)
-    t = 0.0
-    t_next = min(1.0, 1.0 / max(scale, 1.0))
-    ratio, k, its = 2.0, 0, 0
-    last = _NewtonResult(u, False, 0, math.inf, "homotopy did not start")
-    while k < _MAX_HOMOTOPY_STEPS:
-        k += 1
-        res = _newton(problem, u, load.scaled(t_next), tol=tol)
-        its += res.iterations
-        jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(u))))
+    state = {"u": problem.zero_load_guess(), "its": 0, "res": None,
+             "last": _NewtonResult(problem.zero_load_guess(), False, 0, math.inf,
+                                   "homotopy did not start")}
+
+    def attempt(t: float, t_next: float) -> tuple[bool, bool]:
+        res = _newton(problem, state["u"], load.scaled(t_next), tol=tol)
+        state["its"] += res.iterations
+        state["res"] = res
+        jump = float(np.max(np.abs(problem.theta(res.u) - problem.theta(state["u"]))))
         if res.converged and jump <= _MAX_ANGLE_STEP:
-            u, t, last = res.u, t_next, res
-            if t >= 1.0:
-                last.iterations = its
-                return last, k
-            ratio = min(ratio * 1.5, 4.0) if res.iterations <= 4 else ratio
-            t_next = min(1.0, t * ratio) if t > 0 else min(1.0, t_next * ratio)
-        else:
-            ratio = 1.0 + 0.5 * (ratio - 1.0)
-            t_next = t * ratio if t > 0 else 0.5 * t_next
-            if ratio < 1.0 + 1e-6:
-                why = res.message if not res.converged else "shape jumped"
-                return (_NewtonResult(u, False, its, res.residual,
-                                      f"homotopy stalled at {t:.6g} of the load "
-                                      f"(a fold?): {why}"), k)
-    return _NewtonResult(u, False, its, last.residual, "homotopy: too many steps"), k
+            state["u"], state["last"] = res.u, res
+            return True, res.iterations <= 4
+        return False, False
+
+    out = adaptive(attempt, 0.0, 1.0, Relative(min(1.0, 1.0 / max(scale, 1.0))),
+                   max_attempts=_MAX_HOMOTOPY_STEPS)
+    k, its, last, res = out.attempts, state["its"], state["last"], state["res"]
+    if out.status == "reached":
+        last.iterations = its
+        return last, k
+    if out.status == "stalled":
+        why = res.message if not res.converged else "shape jumped"
+        return (_NewtonResult(state["u"], False, its, res.residual,
+                              f"homotopy stalled at {out.value:.6g} of the load "
+                              f"(a fold?): {why}"), k)
+    return _NewtonResult(state["u"], False, its, last.residual, "homotopy: too many steps"), k
 
 
 def _solve_bvp(load: Load, tip: Tip, tip_angle: float, *, tol: float, guess: object,
@@ -426,7 +429,7 @@ def _solve_bvp(load: Load, tip: Tip, tip_angle: float, *, tol: float, guess: obj
         sigma=sg, theta=th, kappa=ka, x=x, y=y, moment=moment, kind=kind, params=params,
         success=bool(sol.success), message=str(sol.message), status=status,
         iterations=int(sol.niter), residual=float(np.max(sol.rms_residuals)),
-        method=f"solve_bvp(tol={tol:g})", extra={"tip": tip}, _interpolant=interpolant,
+        method=f"solve_bvp(tol={tol:g})", _interpolant=interpolant,
     )
 
 
@@ -501,7 +504,8 @@ def proprioceptive(drag: float, buoyancy: float = 0.0, *, gain: float | None = N
 
 def _problem_for(posture: Posture) -> _Problem:
     """The discrete problem a spectral posture was solved on (for continuation)."""
-    tip = posture.extra.get("tip", "free")
-    return _Problem(int(posture.extra["n"]), tip,
-                    float(posture.params.get("tip_angle", math.pi)))
+    sol = posture.spectral
+    if sol is None:
+        raise ValueError("the posture does not come from the spectral solver (method='spectral')")
+    return _Problem(int(sol.n), sol.tip, float(posture.params.get("tip_angle", math.pi)))
 

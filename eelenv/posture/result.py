@@ -10,7 +10,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Posture", "PostureSample", "SolverError", "branch_label", "is_admissible"]
+__all__ = ["CollocationSolution", "Posture", "PostureSample", "SolveStats", "SolverError",
+           "SpectralSolution", "branch_label", "is_admissible"]
 
 Array = NDArray[np.float64]
 
@@ -51,6 +52,69 @@ def is_admissible(theta: Array, y: Array, tol: float = 1e-9) -> tuple[bool, str]
 
 
 @dataclass(frozen=True, eq=False)
+class SpectralSolution:
+    """The discrete state of a spectral equilibrium solve, for warm starts.
+
+    ``unknown`` is w = θ‴ on the n + 1 Chebyshev nodes (then c = θ'(1) for an
+    angled tip, :mod:`eelenv.posture.equilibrium`); ``tail`` is the Chebyshev tail
+    of θ the resolution was chosen by.
+    """
+
+    n: int
+    unknown: Array
+    tip: str
+    tail: float
+
+
+@dataclass(frozen=True, eq=False)
+class CollocationSolution:
+    """Primal and dual solution of an optimal-control NLP (:mod:`eelenv.posture.ocp`).
+
+    A later solve of the same ``structure`` (mesh, running cost, load, Ipopt
+    options) warm-starts from ``w``, ``lam_x``, ``lam_g``; one on another mesh
+    interpolates ``states`` (node table, columns ``state_names``) and ``controls``
+    (one value per collocation point) with ``mesh``.
+    """
+
+    structure: tuple
+    mesh: Any
+    states: Array
+    controls: Array
+    w: Array
+    lam_x: Array
+    lam_g: Array
+    state_names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class SolveStats:
+    """How an optimal-control solve went.
+
+    ``guess`` says where it started (the landing path of a named guess),
+    ``warm_start`` whether Ipopt restarted from a primal-dual solution,
+    ``cache_hit`` whether the NLP was already compiled; times in seconds
+    (``build_time``: compiling, ``ipopt_time``: the solve, ``presolve_*``: the
+    landing on the paper mesh when another mesh was asked for);
+    ``constraint_violation`` is the largest violation of the discrete constraints
+    and bounds, ``active_nodes`` the number of nodes at each path bound, ``ipopt``
+    Ipopt's own statistics (``return_status``, ``iter_count``, …).
+    """
+
+    guess: str
+    warm_start: bool
+    cache_hit: bool
+    build_time: float
+    ipopt_time: float
+    presolve_time: float
+    presolve_build_time: float
+    constraint_violation: float
+    active_nodes: Mapping[str, int]
+    n_variables: int
+    n_constraints: int
+    ipopt: Mapping[str, Any]
+
+
+@dataclass(frozen=True, eq=False)
 class Posture:
     """An equilibrium or optimal posture, ordered from base (σ = 0) to head (σ = 1).
 
@@ -61,7 +125,7 @@ class Posture:
     moment, control : ndarray, shape (m,) or None
         Active moment M (scaled by B_p/l) and control u = M'' where they apply.
         For an optimal posture the control is one value per collocation point
-        (``extra["controls"]``); at the interval ends, which are not collocation
+        (``collocation.controls``); at the interval ends, which are not collocation
         points, ``control`` holds the interval's control polynomial evaluated
         there, which can exceed the control bound (enforced at the collocation
         points only) by up to about 2× where the bound is active.
@@ -82,6 +146,15 @@ class Posture:
         Final residual norm of the discrete equations.
     method : str
         Which discretisation/solver produced it.
+    quadrature : ndarray, shape (m,) or None
+        Weights on the nodes, ``quadrature @ f ≈ ∫₀¹ f dσ`` (the solver's own rule).
+    spectral : SpectralSolution or None
+        The discrete state of an equilibrium solved by Chebyshev collocation.
+    collocation, stats : CollocationSolution, SolveStats or None
+        The NLP solution (for warm starts) and the statistics of an optimal solve.
+    extra : dict
+        Free-form outputs of one solver (the costates of
+        :func:`~eelenv.posture.pontryagin`).
     """
 
     sigma: Array
@@ -103,6 +176,10 @@ class Posture:
     terminal_cost: float | None = None
     residual: float = math.nan
     method: str = ""
+    quadrature: Array | None = field(default=None, repr=False)
+    spectral: SpectralSolution | None = field(default=None, repr=False)
+    collocation: CollocationSolution | None = field(default=None, repr=False)
+    stats: SolveStats | None = field(default=None, repr=False)
     extra: Mapping[str, Any] = field(default_factory=dict, repr=False)
     _interpolant: Callable[[Array], Array] | None = field(default=None, repr=False)
 
@@ -186,7 +263,7 @@ class Posture:
         Chebyshev grid), else 3-point Gauss–Legendre on every mesh interval of the
         solver's interpolant, else the trapezoidal rule.
         """
-        q = self.extra.get("quadrature")
+        q = self.quadrature
         if q is not None:
             return float(np.dot(q, f(self._nodal_sample())))
         if self._interpolant is not None:
