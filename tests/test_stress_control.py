@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("casadi")
 
-from eelenv.posture.control import optimal  # noqa: E402
+from eelenv.posture.control import MAX_DRAG, optimal, optimal_sweep  # noqa: E402
 
 
 def _check(p):
@@ -41,8 +41,9 @@ def test_tight_bounds_fail_with_a_status(kw):
     assert not p.success
 
 
-@pytest.mark.parametrize("drag,buoyancy", [(1e4, 0.0), (300.0, 100.0), (300.0, -100.0),
-                                           (0.0, 0.0)])
+@pytest.mark.parametrize("drag,buoyancy", [
+    pytest.param(1e4, 0.0, marks=pytest.mark.slow),  # 400 warm landing steps, ~30 s
+    (300.0, 100.0), (300.0, -100.0), (0.0, 0.0)])
 def test_extreme_loads_report_their_outcome(drag, buoyancy):
     _check(optimal(drag, buoyancy, guess="forward"))
 
@@ -58,3 +59,33 @@ def test_nearly_zero_control_bound_is_still_feasible():
     # The bound holds at the collocation points (the decision variables); the
     # values at interval ends in p.control are extrapolated and may exceed it.
     assert np.abs(np.asarray(p.collocation.controls)).max() <= 1e-3 + 1e-7
+
+
+# ----------------------------------------------------------------------------------
+# Bad input is named (issue 15)
+# ----------------------------------------------------------------------------------
+@pytest.mark.parametrize(("kw", "name"), [
+    ({"drag": 1e12}, "drag"),  # once a MemoryError: the landing path's linspace
+    ({"guess": np.zeros(10)}, "guess"),
+    ({"terminal_weights": [1, 2], "head_x": 0.0}, "terminal_weights"),
+    ({"ipopt_options": 5}, "ipopt_options"),
+])
+def test_bad_optimal_arguments_name_themselves(kw, name):
+    kw = {"drag": 10.0, **kw}
+    drag = kw.pop("drag")
+    with pytest.raises(ValueError, match=rf"^{name} "):
+        optimal(drag, **kw)
+
+
+def test_named_guess_drag_bound_is_documented_and_inclusive():
+    assert MAX_DRAG == 1e4 and "MAX_DRAG" in optimal.__doc__
+    with pytest.raises(ValueError, match="MAX_DRAG"):
+        optimal(MAX_DRAG * (1 + 1e-12), guess="reclining")
+
+
+def test_sweep_values_must_be_numbers_not_a_string():
+    # "300" was iterated as the values 3, 0, 0.
+    with pytest.raises(ValueError, match=r"^values "):
+        optimal_sweep("drag", "300")
+    with pytest.raises(ValueError, match=r"^values\[1\] "):
+        optimal_sweep("drag", [10.0, "x"])

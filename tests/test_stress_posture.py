@@ -11,7 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from eelenv.posture import passive, proprioceptive, stability
+from eelenv.posture import continuation, passive, proprioceptive, stability
+from eelenv.posture.continuation import MAX_LOAD
 
 
 def _check(p):
@@ -53,3 +54,59 @@ def test_extreme_corners(drag, buoyancy):
 def test_bad_drag_is_a_value_error(bad):
     with pytest.raises(ValueError, match="drag"):
         passive(bad)
+
+
+# ----------------------------------------------------------------------------------
+# Bad input is named, and an unresolved solution is never a success (issue 15)
+# ----------------------------------------------------------------------------------
+def test_unresolved_solution_is_not_reported_as_a_success():
+    # θ(1) = 1000 rad winds the body ~160 times: Newton converged at the nodes
+    # (n = 384) while the equation residual between them was ~45.
+    p = proprioceptive(40.0, tip_angle=1000.0)
+    _check(p)
+    assert not p.success and "between" in p.message
+
+
+def test_a_wound_but_resolved_solution_still_succeeds():
+    # θ(1) = 10 rad is resolved: the spectral solution agrees with solve_bvp.
+    p = proprioceptive(40.0, tip_angle=10.0)
+    q = proprioceptive(40.0, tip_angle=10.0, method="solve_bvp", tol=1e-8)
+    assert p.success and q.success
+    s = np.linspace(0.0, 1.0, 101)
+    assert np.abs(p.at(s).theta - q.at(s).theta).max() < 1e-10  # 3.6e-12 measured
+
+
+@pytest.mark.parametrize(("kw", "name"), [
+    ({"max_step": -5.0}, "max_step"),
+    ({"step": 0.0}, "step"),
+    ({"step": -10.0}, "step"),
+    ({"step": "5"}, "step"),
+    ({"min_step": 2.0, "max_step": 1.0}, "min_step"),
+    ({"scale": 0.0, "method": "arclength"}, "scale"),
+    ({"stop": 1e12}, "stop"),
+    ({"tol": 1e-300}, "tol"),
+])
+def test_bad_continuation_arguments_are_named(kw, name):
+    kw = {"stop": 100.0, **kw}
+    stop = kw.pop("stop")
+    with pytest.raises(ValueError, match=rf"^{name} "):
+        continuation("passive", "drag", stop, **kw)
+
+
+def test_continuation_reaches_its_documented_load_bound_without_folds():
+    b = continuation("passive", "drag", MAX_LOAD)
+    assert b.success and b.folds == [] and b.values[-1] == MAX_LOAD, b.message
+    ref = passive(MAX_LOAD)
+    assert np.abs(b[-1].at(ref.sigma).theta - ref.theta).max() < 1e-8
+
+
+@pytest.mark.parametrize(("call", "name"), [
+    (lambda: proprioceptive(40.0, tip_angle="pi"), "tip_angle"),
+    (lambda: passive(10.0, guess="abc"), "guess"),
+    (lambda: passive(10.0, guess=[1.0, math.nan]), "guess"),
+    (lambda: stability(passive(50.0), count=2.5), "count"),
+    (lambda: stability(passive(50.0), rtol="1e-9"), "rtol"),
+])
+def test_bad_arguments_name_themselves(call, name):
+    with pytest.raises(ValueError, match=rf"^{name} "):
+        call()

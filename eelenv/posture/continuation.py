@@ -27,16 +27,27 @@ from numpy.typing import NDArray
 
 from ..validation import check_finite
 from . import spectral
-from .equilibrium import DEFAULT_TOL, _newton, _Problem, _problem_for, passive, proprioceptive
+from .equilibrium import (
+    DEFAULT_TOL,
+    _newton,
+    _Problem,
+    _problem_for,
+    check_tol,
+    passive,
+    proprioceptive,
+)
 from .model import Load, integral_operators
 from .result import Posture
-from .stepper import Additive, Branch, adaptive
+from .stepper import Additive, Branch, adaptive, check_step
 
-__all__ = ["Branch", "continuation"]
+__all__ = ["Branch", "MAX_LOAD", "continuation"]
 
 Array = NDArray[np.float64]
 Parameter = Literal["drag", "buoyancy", "tip_angle"]
 _PARAMETERS = ("drag", "buoyancy", "tip_angle")
+#: Largest |stop| of a load parameter (Λ_D, Λ_B): the passive solver is checked to
+#: 1e6 (n = 192), and a span beyond it makes the default steps (span/50) useless.
+MAX_LOAD = 1e6
 _KINDS = ("passive", "proprioceptive")
 
 
@@ -84,20 +95,21 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
         The parameter to vary (for proprioceptive postures: the rescaled Λ̄, or the
         held head angle θ(1)).
     stop : float
-        Final value of the parameter.
+        Final value of the parameter (|stop| ≤ ``MAX_LOAD`` = 1e6 for Λ_D, Λ_B).
     method : {"natural", "arclength"}
         Natural continuation stops at folds; pseudo-arclength follows them.
     step, min_step, max_step : float, optional
-        Initial, smallest and largest step (parameter units for natural,
+        Initial, smallest and largest step, each > 0 (parameter units for natural,
         arclength units for arclength). Defaults scale with |stop − start|.
     max_points : int
         Safety cap on the number of points.
     max_angle_step : float
         Largest change of θ (rad, max over σ) accepted in one step.
     scale : float, optional
-        Λ_ref of the arclength metric (parameter units equal to one radian of θ).
+        Λ_ref > 0 of the arclength metric (parameter units equal to one radian of θ).
     tol, n
-        Newton tolerance and Chebyshev resolution (default: that of the start).
+        Newton tolerance in [1e-14, 1) and Chebyshev resolution (default: that of
+        the start).
     label : str, optional
         Name of the branch; defaults to ``"<kind> <parameter> up|down"``.
     progress : bool
@@ -114,6 +126,16 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
     if method not in ("natural", "arclength"):
         raise ValueError(f"method must be 'natural' or 'arclength', got {method!r}")
     stop = check_finite(stop, "stop", nonnegative=(parameter == "drag"))
+    if parameter != "tip_angle" and abs(stop) > MAX_LOAD:
+        raise ValueError(f"stop must be at most MAX_LOAD = {MAX_LOAD:g} in magnitude for "
+                         f"{parameter}, got {stop!r}")
+    step, min_step, max_step = (check_step(step, "step"), check_step(min_step, "min_step"),
+                                check_step(max_step, "max_step"))
+    if min_step is not None and max_step is not None and min_step > max_step:
+        raise ValueError(f"min_step must not exceed max_step, got min_step={min_step!r} > "
+                         f"max_step={max_step!r}")
+    scale = check_step(scale, "scale")
+    tol = check_tol(tol)
     if parameter == "tip_angle" and not (start == "proprioceptive" or (
             isinstance(start, Posture) and start.kind == "proprioceptive")):
         raise ValueError("parameter 'tip_angle' needs a proprioceptive start (head held at "

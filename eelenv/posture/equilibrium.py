@@ -43,7 +43,8 @@ from .model import integral_operators as _operators
 from .result import Posture, SolverError, SpectralSolution
 from .stepper import Relative, adaptive
 
-__all__ = ["passive", "proprioceptive", "equilibrium", "DEFAULT_TOL"]
+__all__ = ["passive", "proprioceptive", "equilibrium", "check_tol", "DEFAULT_TOL",
+           "MIN_TOL"]
 
 Array = NDArray[np.float64]
 Tip = Literal["free", "angle"]
@@ -51,6 +52,14 @@ Method = Literal["spectral", "solve_bvp"]
 
 #: Default accuracy target (Chebyshev tail of θ and Newton residual scale).
 DEFAULT_TOL = 1e-11
+#: Smallest accepted tol: below it Newton's update test asks for less than the
+#: round-off of θ (|u| up to ~1e4 at large loads).
+MIN_TOL = 1e-14
+#: Largest residual of w − F(θ(w)) between the nodes (on the 2n grid), relative
+#: to 1 + Λ_D + |Λ_B|, of a solution the automatic resolution calls resolved; the
+#: resolved solutions measured stay below 1e-9 (passive Λ_D ≤ 1e4, |Λ_B| ≤ 100;
+#: proprioceptive Λ̄_D ≤ 400, θ(1) ≤ 30), an unresolved one (θ(1) = 1000) is ~1.
+BETWEEN_NODES_TOL = 1e-6
 _START_RESOLUTION = 24
 _MAX_AUTO_RESOLUTION = 512
 #: Largest change of θ (rad) accepted in one continuation step.
@@ -205,6 +214,40 @@ def _check_tip(tip: object) -> Tip:
     return tip  # type: ignore[return-value]
 
 
+def _check_guess_samples(guess: object) -> Array:
+    """θ samples of a guess that is not a Posture (``ValueError`` naming ``guess``)."""
+    bad = ValueError(f"guess must be a Posture or a 1-D array of at least 2 finite θ "
+                     f"samples, got {guess!r}")
+    if isinstance(guess, (str, bytes)):
+        raise bad
+    try:
+        th = np.asarray(guess, dtype=float)
+    except (TypeError, ValueError):
+        raise bad from None
+    if th.ndim != 1 or th.size < 2 or not np.all(np.isfinite(th)):
+        raise bad
+    return th
+
+
+def check_tol(tol: object) -> float:
+    """The Newton/resolution tolerance, in [MIN_TOL, 1) (``ValueError`` naming tol)."""
+    t = check_finite(tol, "tol", nonnegative=True)
+    if not MIN_TOL <= t < 1:
+        raise ValueError(f"tol must be in [{MIN_TOL:g}, 1), got {tol!r}")
+    return t
+
+
+def _between_nodes(problem: _Problem, u: Array, load: Load) -> float:
+    """max |w − F(θ(w))| on the 2n grid (u interpolated), relative to 1 + Λ_D + |Λ_B|.
+
+    Newton makes the residual vanish at the n + 1 nodes only; between them it
+    measures whether the polynomial solution resolves the equation.
+    """
+    fine = _Problem(2 * problem.n, problem.tip, problem.tip_angle)
+    r = fine.residual(problem.resample(u, fine.n), load)
+    return float(np.max(np.abs(r))) / (1.0 + load.drag + abs(load.buoyancy))
+
+
 def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
     """Turn a guess (None, Posture, or θ samples) into the unknown u."""
     if guess is None:
@@ -218,9 +261,7 @@ def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
                 np.asarray(sol.unknown), problem.n)
         th = guess.at(spectral.nodes(problem.n)).theta
     else:
-        th = np.asarray(guess, dtype=float)
-        if th.ndim != 1 or th.size < 2:
-            raise ValueError("guess must be a Posture or a 1-D array of θ samples")
+        th = _check_guess_samples(guess)
         th = np.interp(spectral.nodes(problem.n), np.linspace(0, 1, th.size), th)
     # Least-squares fit of u to the sampled θ (the map u -> θ is linear).
     A = _operators(problem.n, problem.tip)[0]
@@ -245,8 +286,11 @@ def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
         Chebyshev resolution; by default it doubles from 24 until the Chebyshev
         tail of θ is below ``tol`` (up to 512).
     tol : float
-        Accuracy target: Newton update and Chebyshev tail (spectral) or the
-        ``tol`` of :func:`scipy.integrate.solve_bvp`.
+        Accuracy target in [1e-14, 1): Newton update and Chebyshev tail (spectral)
+        or the ``tol`` of :func:`scipy.integrate.solve_bvp`. With the automatic
+        resolution a solution also counts as resolved only when the residual
+        between the nodes (on the 2n grid) is below 1e-6 (1 + Λ_D + |Λ_B|); one
+        that is not by n = 512 is reported as failed.
     guess : Posture or array_like, optional
         Starting shape. Without one, Newton starts from the exact zero-load
         solution and, if that fails, follows the load up from zero (homotopy).
@@ -256,9 +300,7 @@ def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
     """
     tip = _check_tip(tip)
     tip_angle = check_finite(tip_angle, "tip_angle")
-    tol = check_finite(tol, "tol", nonnegative=True)
-    if not 0 < tol < 1:
-        raise ValueError(f"tol must be in (0, 1), got {tol!r}")
+    tol = check_tol(tol)
     if method not in ("spectral", "solve_bvp"):
         raise ValueError(f"method must be 'spectral' or 'solve_bvp', got {method!r}")
     if n is not None:
@@ -312,16 +354,28 @@ def _solve_spectral(load: Load, tip: Tip, tip_angle: float, *, n: int | None,
                 break
             problem = _Problem(2 * problem.n, tip, tip_angle)  # retry finer
         res = res0
+    unresolved = ""
     while res.converged and auto:
         tail = spectral.coefficient_tail(problem.theta(res.u))
-        if tail <= tol or problem.n >= _MAX_AUTO_RESOLUTION:
+        between = _between_nodes(problem, res.u, load) if tail <= tol else math.nan
+        if (tail <= tol and between <= BETWEEN_NODES_TOL) or problem.n >= _MAX_AUTO_RESOLUTION:
             if tail > tol:
                 note += f"; resolution capped at n={problem.n} (Chebyshev tail {tail:.1e})"
+            between = _between_nodes(problem, res.u, load) if math.isnan(between) else between
+            if between > BETWEEN_NODES_TOL:
+                # Solved at the nodes but not between them: not a solution to report.
+                unresolved = (f"not resolved: Newton converged on n={problem.n} nodes but "
+                              f"the residual between them is {between:.2g} (1 + Λ_D + |Λ_B|) "
+                              f"> {BETWEEN_NODES_TOL:g} (1 + Λ_D + |Λ_B|) at the largest "
+                              f"resolution tried; ")
             break
         u_next = problem.resample(res.u, 2 * problem.n)
         problem = _Problem(2 * problem.n, tip, tip_angle)
         res = _newton(problem, u_next, load, tol=tol)
         total_it += res.iterations
+    if unresolved:
+        res = _NewtonResult(res.u, False, res.iterations, res.residual,
+                            unresolved + res.message)
     status = "converged" if res.converged else "failed"
     return problem.posture(res.u, load, kind=kind, params=params, success=res.converged,
                            message=res.message + note, status=status, solve_time=0.0,
@@ -491,10 +545,11 @@ def proprioceptive(drag: float, buoyancy: float = 0.0, *, gain: float | None = N
         and folds; follow them with :func:`eelenv.posture.continuation`.
     """
     load = Load(drag=drag, buoyancy=buoyancy)
+    tip_angle = check_finite(tip_angle, "tip_angle")
     if gain is not None:
         gain = check_finite(gain, "gain", nonnegative=True)
     params: dict[str, Any] = {"drag": load.drag, "buoyancy": load.buoyancy,
-                              "tip_angle": float(tip_angle)}
+                              "tip_angle": tip_angle}
     if gain is not None:
         params["gain"] = gain
     return equilibrium(load, tip="angle", tip_angle=tip_angle, n=n, tol=tol, guess=guess,

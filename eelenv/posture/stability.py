@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from ..validation import check_finite
 from . import spectral
 from .model import Load, linearised_system
 from .result import Posture
@@ -111,8 +112,11 @@ def spectrum_of(theta0_fn, load: Load, *, count: int = 8, rtol: float = 1e-9,
     The callable is sampled on each Chebyshev grid, so the base shape's own
     accuracy bounds what can be confirmed.
     """
-    if count < 1:
-        raise ValueError(f"count must be at least 1, got {count!r}")
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+        raise ValueError(f"count must be an integer ≥ 1, got {count!r}")
+    rtol = check_finite(rtol, "rtol")
+    if not rtol > 0:
+        raise ValueError(f"rtol must be positive, got {rtol!r}")
     n = spectral.check_resolution(n, "n")
     t0 = time.perf_counter()
     lam_c, _ = _raw_spectrum(theta0_fn(spectral.nodes(n)), load, n, False)
