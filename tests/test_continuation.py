@@ -85,3 +85,79 @@ def test_tip_angle_continuation_matches_direct_solves():
     assert a.success and abs(a[-1].head_angle - math.pi / 2) < 1e-12
     with pytest.raises(ValueError, match="proprioceptive"):
         continuation("passive", "tip_angle", 1.0)
+
+
+# ----------------------------------------------------------------------------------
+# The stepper on synthetic problems with known answers
+# ----------------------------------------------------------------------------------
+def _shape(v, flip):
+    """A fake posture: θ jumps by 2 rad where v crosses ``flip``; label by side."""
+    from types import SimpleNamespace
+
+    side = v >= flip
+    return SimpleNamespace(success=True, branch="reclining" if side else "forward",
+                           theta=np.full(5, 2.0 if side else 0.0) + 1e-3 * v, value=v)
+
+
+def test_walk_bisects_a_jump_to_the_requested_width():
+    from eelenv.posture.stepper import walk
+
+    flip, calls = 37.3, []
+
+    def solve(v, guess):
+        calls.append((v, guess))
+        return _shape(v, flip)
+
+    b = walk(solve, [0.0, 20.0, 40.0, 60.0], None, parameter="p",
+             jumped=lambda a, c: a.branch != c.branch, refine=0.5, jump_angle=1.0)
+    assert b.success and len(b.jumps) == 1
+    j = b.jumps[0]
+    assert j.a < flip <= j.b and j.b - j.a <= 0.5 and j.step == 20.0
+    assert (j.before.branch, j.after.branch, j.continuous) == ("forward", "reclining", False)
+    # Bisection points are in solve order, before the point that revealed the jump,
+    # and each is warm-started from the last point on the old branch.
+    notes = [n["refine"] for n in b.notes]
+    assert notes[:2] == [False, False] and notes[-2:] == [False, False] and any(notes)
+    for v, guess in calls:
+        if 20.0 < v < 40.0:
+            assert guess.branch == "forward" and guess.value < v
+    assert b.last.value == 60.0
+
+
+def test_walk_retries_and_stops_after_consecutive_failures():
+    from types import SimpleNamespace
+
+    from eelenv.posture.stepper import walk
+
+    def solve(v, guess):
+        ok = v < 3 or guess == "cold"  # warm solves fail from 3 on; cold ones succeed
+        return SimpleNamespace(success=ok and v < 5, branch="forward", theta=np.zeros(3))
+
+    b = walk(solve, [1, 2, 3, 4, 5, 6, 7, 8], "cold", parameter="p", retry=lambda last: "cold",
+             stop_on_failure=False, max_failures=2)
+    assert [n["accepted"] for n in b.notes] == [True, True, True, True, False, False]
+    assert [n["retried"] for n in b.notes] == [False, False, True, True, True, True]
+    assert not b.success and "2 consecutive failures" in b.message
+
+
+def test_step_rules_reproduce_their_sequences():
+    from eelenv.posture.stepper import Additive, Relative, adaptive
+
+    seen = []
+
+    def easy(value, trial):
+        seen.append(trial)
+        return True, True
+
+    out = adaptive(easy, 0.0, 10.0, Additive(0.0, 10.0, step=1.0, min_step=1e-3, max_step=3.0))
+    # h = 1 → 1.6 → 2.56 → 3 (capped); the last step is cut to land on 10 exactly.
+    assert out.status == "reached" and seen == pytest.approx([1.0, 2.6, 5.16, 8.16, 10.0])
+    assert seen[-1] == 10.0
+    seen.clear()
+    out = adaptive(easy, 0.0, 1.0, Relative(1 / 64))
+    # r = 2 → 3 → 4 (capped): 1/64, 3/64, 12/64, 48/64, then 1.
+    assert out.status == "reached" and seen == [1 / 64, 3 / 64, 12 / 64, 48 / 64, 1.0]
+    stalls = adaptive(lambda v, t: (False, False), 0.0, 1.0,
+                      Additive(0.0, 1.0, step=0.5, min_step=0.1, max_step=1.0))
+    # Rejected steps 0.5, 0.25, 0.125; the next, 0.0625, is below min_step.
+    assert stalls.status == "stalled" and stalls.attempts == 3 and stalls.value == 0.0

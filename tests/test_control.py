@@ -114,7 +114,7 @@ def test_warm_start_reuses_structure_and_duals(branches: dict[str, Posture]) -> 
     q = optimal(301.0, guess=optimal(300.5, guess=p))
     assert q.success and q.stats.warm_start and q.stats.cache_hit
     assert q.stats.build_time == 0.0  # nothing compiled: same structure, new p
-    assert q.iterations <= 15
+    assert q.iterations <= 6  # 3 measured; the cold landing at Λ_D = 301 takes 13
     assert q.branch == "reclining"
     assert q.cost > p.cost  # more drag, more effort (same branch)
 
@@ -125,7 +125,7 @@ def test_warm_steps_on_a_finer_mesh() -> None:
     assert p.success and p.branch == "reclining"
     assert "presolved" in p.stats.guess  # landed on the paper mesh first
     q = optimal(302.0, guess=p, intervals=200)
-    assert q.success and q.stats.warm_start and q.iterations <= 10, q.message
+    assert q.success and q.stats.warm_start and q.iterations <= 6, q.message  # 4 measured
     assert q.branch == "reclining"
 
 
@@ -249,6 +249,32 @@ def test_sweep_in_drag_is_warm_and_labelled() -> None:
     assert [p.drag for p in ps] == [280.0, 290.0, 300.0]
     costs = [p.cost for p in ps]
     assert costs == sorted(costs)
+
+
+def test_sweep_that_must_stay_on_a_branch(branches: dict[str, Posture]) -> None:
+    """The quasi-static expert's table: warm steps that must keep the base's label."""
+    b = optimal_sweep("drag", [290.0, 280.0], guess=branches["reclining"], branch="reclining")
+    assert b.success and b.labels == ["reclining"] * 2 and list(b.values) == [290.0, 280.0]
+    assert all(p.stats.warm_start for p in b)
+    # From the forward posture every solve stays forward: the first is rejected and the
+    # walk stops there, saying where.
+    b = optimal_sweep("drag", [295.0, 290.0], guess=branches["forward"], branch="reclining")
+    assert not b.success and len(b) == 1 and b.labels == ["forward"]
+    assert b.notes[0]["accepted"] is False and "295" in b.message
+    with pytest.raises(ValueError, match="^branch "):
+        optimal_sweep("drag", [1.0], branch="sideways")
+
+
+def test_typed_results_are_frozen_and_carry_the_warm_start(
+        branches: dict[str, Posture]) -> None:
+    p = branches["reclining"]
+    assert p.stats.guess == "reclining: question-mark shape" and not p.stats.warm_start
+    assert p.stats.ipopt["return_status"] == p.status
+    assert p.collocation.state_names[2] == "theta"
+    np.testing.assert_array_equal(p.collocation.states[:, 2], p.theta)
+    with pytest.raises(AttributeError):
+        p.stats.guess = "edited"  # type: ignore[misc]
+    assert p.extra == {}  # nothing left untyped
 
 
 def test_sweep_other_parameter_and_validation() -> None:

@@ -157,3 +157,10 @@ def test_paper_resolution_branches_jump_location(tmp_path: Path) -> None:
     (j,) = data["jumps"]["branches/down"]
     lo, hi = j["interval"]
     assert hi - lo <= 0.5 and 40.0 < lo < hi < 50.0
+
+
+def test_sweep_help_names_the_command_and_every_flag() -> None:
+    ap = ex.build_parser()
+    assert ap.format_usage().startswith("usage: eelenv sweep ")
+    for action in ap._actions:
+        assert action.help, f"{action.option_strings or action.dest} has no help"
