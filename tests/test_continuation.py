@@ -161,3 +161,10 @@ def test_step_rules_reproduce_their_sequences():
                       Additive(0.0, 1.0, step=0.5, min_step=0.1, max_step=1.0))
     # Rejected steps 0.5, 0.25, 0.125; the next, 0.0625, is below min_step.
     assert stalls.status == "stalled" and stalls.attempts == 3 and stalls.value == 0.0
+
+
+def test_walk_of_no_values_is_an_empty_success():
+    from eelenv.posture.stepper import walk
+
+    b = walk(lambda v, g: 1 / 0, [], None, parameter="p")
+    assert b.success and len(b) == 0 and b.last is None

@@ -250,8 +250,7 @@ def walk(solve: Callable[[float, Any], Any], values: Sequence[float], start: Any
     Branch
         Every attempted point in solve order (bisection points ``refine=True``
         before the point that triggered them); ``success`` when every value was
-        attempted and the last one accepted (or, without ``stop_on_failure``, when
-        the walk was not cut short by ``max_failures``).
+        attempted and the last one accepted (True for no values).
     """
     branch = Branch(parameter=parameter, label=label, method="walk")
     last: Any = None
@@ -283,10 +282,13 @@ def walk(solve: Callable[[float, Any], Any], values: Sequence[float], start: Any
                                             retry=retry))
         branch.add(v, p, refine=False, retried=retried, accepted=True)
         last, last_v = p, v
-    branch.success = last is not None and bool(branch.notes) and branch.notes[-1]["accepted"]
-    if not branch.message:
-        branch.message = (f"reached {parameter}={last_v:g} in {len(values)} steps"
-                          if branch.success else f"no value of {parameter} accepted")
+    branch.success = not branch.notes or branch.notes[-1]["accepted"]
+    if not branch.notes:
+        branch.message = "no values to solve"
+    elif branch.success:
+        branch.message = f"reached {parameter}={last_v:g} in {len(values)} steps"
+    else:
+        branch.message = f"the last value of {parameter} was rejected"
     return branch
 
 
