@@ -45,7 +45,6 @@ def test_scene_validation_names_the_field(kwargs):
 
 
 def _check_step(env, obs, r, term, trunc, info):
-    sc = env.unwrapped.scene
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert np.all(np.isfinite(obs))
     assert math.isfinite(r) and 0.0 <= r <= 1.0
