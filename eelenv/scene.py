@@ -112,13 +112,21 @@ class Scene:
     Actuators and sensors
         actuators : number of Gaussian moment actuators along the body (4),
         centred at (i + ½)/k with width ``actuator_width`` (0.15);
-        δM = actuator_scale · Σ a_i b_i(σ), a ∈ [−1, 1] (actuator_scale 20; at most 1e4).
+        δM = actuator_scale · Σ a_i b_i(σ), a ∈ [−1, 1] (actuator_scale 10; at most 1e4;
+        v1 halved it from 20, see the env card).
         sensors : sensor points σ_i = i/sensors, i = 1 … sensors (8).
         sense : ``"angle"``, ``"curvature"`` or ``"both"`` (both).
     Numerics
         n : Chebyshev resolution (24). dt : step (0.005). horizon : steps per
         episode (400). dynamics : ``"linear"`` or ``"nonlinear"``.
-        substeps : ETD2RK sub-steps per step in nonlinear mode (None: automatic).
+        substeps : ETD2RK sub-steps per step in nonlinear mode (None: automatic, from
+        the stability bound). substep_tol : error control in nonlinear mode (None:
+        off, always ``substeps``): a copy whose ETD2RK correction exceeds it on a
+        sub-step repeats the step with twice the sub-steps (up to 64×). Off by
+        default because the held range bounds the motion: within max_deviation =
+        0.5 rad, 2 sub-steps are within ~2e-3 rad of a converged run. For large
+        motions (a large max_deviation) set it: 5e-3 keeps a 3-rad transient
+        within 5e-3 rad of the collocation reference (2 fixed sub-steps: 0.29 rad).
     Reward and termination
         angle_weight : weight of (θ(1) − θ*)² in the cost rate (100; at most 1e8).
         max_deviation : the posture is lost when max_σ |δθ| exceeds it (0.5 rad).
@@ -142,7 +150,7 @@ class Scene:
     init_modes: int = 3
     actuators: int = 4
     actuator_width: float = 0.15
-    actuator_scale: float = 20.0
+    actuator_scale: float = 10.0
     sensors: int = 8
     sense: Literal["angle", "curvature", "both"] = "both"
     n: int = 24
@@ -150,6 +158,7 @@ class Scene:
     horizon: int = 400
     dynamics: Literal["linear", "nonlinear"] = "linear"
     substeps: int | None = None
+    substep_tol: float | None = None
     angle_weight: float = 100.0
     max_deviation: float = 0.5
     reward_clip: float = 10.0
@@ -187,6 +196,9 @@ class Scene:
         set_(self, "dynamics", _choice(self.dynamics, "dynamics", ("linear", "nonlinear")))
         if self.substeps is not None:
             set_(self, "substeps", _integer(self.substeps, "substeps", 1, 10_000))
+        if self.substep_tol is not None:
+            set_(self, "substep_tol", _real(self.substep_tol, "substep_tol", lo=1e-12,
+                                            hi=1.0))
         set_(self, "angle_weight", _real(self.angle_weight, "angle_weight", lo=0.0, hi=1e8))
         set_(self, "max_deviation", _real(self.max_deviation, "max_deviation", lo=0.0,
                                           lo_open=True, hi=10.0))

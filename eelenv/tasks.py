@@ -20,8 +20,9 @@ __all__ = ["SCENES", "scene_of"]
 SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the optimal reclining posture at Λ_D = 300 (unstable with M held fixed)
     "default": MappingProxyType({}),
-    # the same on the forward-leaning branch (stable)
-    "forward": MappingProxyType({"branch": "forward"}),
+    # the same on the forward-leaning branch (stable); its expert needs moments 15x
+    # smaller (max |δM| 0.67 against 8), hence the actuator scale 1 (GardenEel-v1)
+    "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
 })
 
 
