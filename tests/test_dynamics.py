@@ -256,3 +256,82 @@ def test_counter_based_noise_is_per_copy():
     z = normals(key_from_seed(np.array([7])), np.zeros(1, np.uint64), 0, 0, 20000)[0]
     assert abs(z.mean()) < 0.03 and abs(z.std() - 1) < 0.02
     assert not np.array_equal(a[0], a[1])
+
+
+# -- accuracy for large motions: error control against an independent reference ------
+def _kick_run(substep_tol, substeps=None, steps=30, amp=-0.8):
+    """The passive filament at Λ_D = 300 kicked by amp·sin(πσ/2): a large transient
+    (the body swings ~3 rad). Returns the env's δθ per step and the reference's."""
+    from eelenv.dynamics.reference import CollocationReference
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    kw = {"base": "passive", "drag": 300.0, "dynamics": "nonlinear", "flow_amplitude": 0.0,
+          "init_amplitude": 0.0, "max_deviation": 10.0, "substeps": substeps,
+          "substep_tol": substep_tol}
+    env = GardenEelEnv(**kw)
+    n = env.task.n
+    x0 = amp * np.sin(0.5 * np.pi * spectral.nodes(n)[1:])
+    env.reset(seed=0, options={"dtheta": x0})
+    got = []
+    for _ in range(steps):
+        env.step(np.zeros(env.task.k))
+        got.append(env.dtheta)
+    base = env.task.base
+    mb = base.sigma.size - 1
+    sc = env.scene
+    ref = CollocationReference(lambda q: spectral.interpolation_matrix(mb, q) @ base.theta,
+                               sc.load, (np.arange(sc.actuators) + 0.5) / sc.actuators,
+                               sc.actuator_width, sc.actuator_scale, sc.dt, m=32)
+    y, want = ref.from_env(x0), []
+    for _ in range(steps):
+        y = ref.advance(y, np.zeros(sc.actuators), 0.0)
+        want.append(ref.to_env(y, n))
+    return np.array(got), np.array(want), env.task.propagator
+
+
+@pytest.mark.slow
+def test_error_control_keeps_a_large_transient_within_1e_2_rad():
+    """During the transient (every step, not only after it settles), error control
+    at DEFAULT_TOL stays within 1e-2 rad of the collocation/Radau reference, while
+    the stability rule's 2 fixed sub-steps are off by more than 0.1 rad; the env at
+    fine fixed sub-steps converges to the reference at second order."""
+    from eelenv.dynamics.nonlinear import DEFAULT_TOL
+
+    got, want, prop = _kick_run(substep_tol=DEFAULT_TOL)
+    assert np.abs(want).max() > 2.5  # a large motion indeed
+    err = np.abs(got - want).max()
+    assert err < 1e-2 and prop.refinements > 0
+    fixed, _, _ = _kick_run(substep_tol=None, substeps=2)
+    assert np.abs(fixed - want).max() > 0.1
+    e64 = np.abs(_kick_run(None, 64)[0] - want).max()
+    e256 = np.abs(_kick_run(None, 256)[0] - want).max()
+    assert e256 < 1e-4 and 12 < e64 / e256 < 20  # order 2: ×16 per ×4 sub-steps
+
+
+def test_error_control_is_decided_per_copy():
+    """A batched copy in a large transient is refined alone: each copy equals the
+    single env started the same way (to round-off: the single env folds c₂(1 + d)
+    into a scalar), whether or not its neighbour needs refinement."""
+    from eelenv.envs.garden_eel import GardenEelEnv
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    kw = {"base": "passive", "drag": 300.0, "dynamics": "nonlinear", "flow_amplitude": 0.05,
+          "init_amplitude": 0.0, "max_deviation": 10.0, "substep_tol": 5e-3}
+    venv = GardenEelVectorEnv(num_envs=2, **kw)
+    n = venv.task.n
+    s = spectral.nodes(n)[1:]
+    starts = np.vstack([-0.8 * np.sin(0.5 * np.pi * s), 0.01 * np.sin(0.5 * np.pi * s)])
+    venv.reset(seed=5, options={"dtheta": starts})
+    singles = []
+    for i in range(2):
+        e = GardenEelEnv(**kw)
+        e.reset(seed=5 + i, options={"dtheta": starts[i]})
+        singles.append(e)
+    for _ in range(12):
+        venv.step(np.zeros((2, 4)))
+        for i, e in enumerate(singles):
+            e.step(np.zeros(4))
+            np.testing.assert_allclose(venv.dtheta[i], e.dtheta, rtol=0, atol=1e-12)
+    assert venv.task.propagator.refinements > 0
+    assert singles[0].task.propagator.refinements == venv.task.propagator.refinements
+    assert singles[1].task.propagator.refinements == 0  # the small one never refines

@@ -21,12 +21,21 @@ sub-steps per step. The third-order operator never limits the step; only the
 remainder's Jacobian |F'(θ) − F'(θ₀)| ≤ 2|Λ_B| + 4Λ_D(1 + d) does, which sets
 the automatic number of sub-steps. With δM and d held over the step (as in the
 linear mode), nonlinear and linear steps agree to second order in δθ, δM, d.
+
+Accuracy for large motions (error control). The stability rule alone leaves a
+large transient (a 0.8 rad kick at Λ_D = 300 that carries the body 3 rad away) off
+by 0.3 rad at 2 sub-steps. With a tolerance ``tol`` each column of a step measures
+the ETD2RK correction |φ₊ − a| (the first-order stage's local error, O(h²)) on
+every sub-step; a column whose largest correction exceeds ``tol`` is stepped again
+from its start with twice the sub-steps, up to 2^max_level times the base count.
+Each column decides alone (a copy of the batch is stepped exactly as alone), and
+near the base, where the correction is tiny, a step costs one reduction more.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -36,7 +45,7 @@ from ..posture import spectral
 from ..posture.model import Load, linearised_system
 from .linear import augmented_exponential, flush_tiny
 
-__all__ = ["NonlinearPropagator", "auto_substeps", "nonlinear_propagator"]
+__all__ = ["DEFAULT_TOL", "NonlinearPropagator", "auto_substeps", "nonlinear_propagator"]
 
 Array = NDArray[np.float64]
 
@@ -44,6 +53,12 @@ Array = NDArray[np.float64]
 #: explicitly; with this bound a 2-rad kick at Λ_D = 300 is stable and within
 #: 2e-4 of a 64-sub-step reference (tests/test_dynamics.py).
 _STIFFNESS_PER_SUBSTEP = 6.0
+#: A tolerance on the largest ETD2RK correction per sub-step (rad) for large motions,
+#: and the most halvings of the sub-step: against the collocation reference
+#: (:mod:`eelenv.dynamics.reference`) a 3-rad transient stays within 5e-3 rad at 5e-3
+#: (within 7.9e-3 at 1e-2, 2.1e-3 at 3e-3; 0.29 rad with 2 fixed sub-steps).
+DEFAULT_TOL = 5e-3
+MAX_LEVEL = 6
 
 
 def auto_substeps(load: Load, dt: float, flow_amplitude: float = 0.0) -> int:
@@ -70,6 +85,12 @@ class NonlinearPropagator:
         h φ₁(Lh) B and h φ₂(Lh) B.
     Q : ndarray, shape (n + 1, n + 1)
         Integration matrix (∫₀^σ).
+    L, B : ndarray, shapes (n, n) and (n, n + 1)
+        The nodal generator (finer sub-steps' matrices are built from it).
+    tol : float or None
+        Error control (module docstring); None steps ``substeps`` always.
+    max_level : int
+        At most ``substeps·2^max_level`` sub-steps.
     """
 
     n: int
@@ -83,6 +104,10 @@ class NonlinearPropagator:
     P1: Array
     P2: Array
     Q: Array
+    L: Array | None = None
+    B: Array | None = None
+    tol: float | None = None
+    max_level: int = MAX_LEVEL
 
     def step(self, dtheta: Array, dmoment: Array, d: Array) -> Array:
         """Advance δθ on σ_1 … σ_n, shape (batch, n), by one step.
@@ -100,6 +125,41 @@ class NonlinearPropagator:
         """:meth:`step` by columns, without checks: δθ ``x`` (n, N), ∫₀^σ δM
         ``QdM`` (n + 1, N), ``d`` (N,); writes δθ₊ into ``out`` (n, N).
 
+        With :attr:`tol`, columns whose ETD2RK correction exceeded it are stepped
+        again, alone, with twice the sub-steps (see the module docstring);
+        :attr:`refinements` counts the columns stepped again.
+        """
+        err = self._advance_level(x, QdM, d, out, 0)
+        if err is None:
+            return
+        level = 0
+        while level < self.max_level:
+            bad = np.nonzero(~(err <= self.tol))[0]  # NaN: refine too (then give up)
+            if bad.size == 0:
+                return
+            level += 1
+            self._counts[0] += bad.size
+            sub_out = np.empty((self.n, bad.size))
+            err_sub = self._advance_level(x[:, bad], QdM[:, bad], np.asarray(d)[bad]
+                                          if np.size(d) > 1 else d, sub_out, level)
+            out[:, bad] = sub_out
+            err = np.zeros(err.shape)
+            err[bad] = err_sub
+
+    @property
+    def refinements(self) -> int:
+        """Columns stepped again with finer sub-steps since the propagator was built."""
+        return self._counts[0]
+
+    @cached_property
+    def _counts(self) -> list[int]:
+        return [0]
+
+    def _advance_level(self, x: Array, QdM: Array, d: Array, out: Array,
+                       level: int) -> Array | None:
+        """One step with ``substeps·2^level`` ETD2RK sub-steps; returns the largest
+        correction per column when error control is on (else None).
+
         φ is kept on all n + 1 nodes (φ(0) = 0: the matrices have a zero row and
         column 0). With F(θ; Λ(t)) = c₀(1 + d) + c₁ cos θ + c₂(1 + d) cos²θ
         (:meth:`Load.cos_coefficients`) and θ = φ + (θ₀ − QδM), the remainder is
@@ -114,7 +174,8 @@ class NonlinearPropagator:
         g is five array operations (four without buoyancy).
         """
         m = self.n + 1
-        Z, Z2, c = self._workspace(x.shape[1])
+        N = x.shape[1]
+        Z, Z2, c = self._workspace(N)
         _, c1, c2 = self._cos
         shift = self._theta0_col - QdM  # θ = φ + shift
         # c₂(1 + d): (N,), broadcast along the rows; one copy: a scalar (cheaper).
@@ -123,6 +184,7 @@ class NonlinearPropagator:
         phi, gphi = Z[:m], Z[m:2 * m]
         Z[2 * m + 1] = d
         ar, ga = Z2[:2 * m], Z2[2 * m:]
+        a = Z2[:m]
         phi[0] = 0.0  # the matrices keep it 0, but 0·NaN is NaN: reset it every call
         np.add(x, QdM[1:], out=phi[1:])
 
@@ -134,14 +196,42 @@ class NonlinearPropagator:
                 np.add(res, c1, out=res)
             np.multiply(res, c, out=res)
 
-        S1, S2 = self._S1, self._S2
-        for _ in range(self.substeps):
+        S1, S2, count = self._level(level)
+        measure = self.tol is not None
+        err = np.zeros(N) if measure else None
+        for _ in range(count):
             g(phi, gphi)
             np.dot(S1, Z, out=ar)
             g(ar[:m], ga)
             np.subtract(ga, gphi, out=ga)
             np.dot(S2, Z2, out=phi)
+            if measure:  # the correction φ₊ − a of this sub-step
+                np.subtract(phi, a, out=c)
+                np.abs(c, out=c)
+                np.maximum(err, c.max(axis=0), out=err)
         np.subtract(phi[1:], QdM[1:], out=out)
+        return err
+
+    def _level(self, level: int) -> tuple[Array, Array, int]:
+        """(S1, S2, sub-steps) for sub-steps of dt/(substeps·2^level)."""
+        got = self._levels.get(level)
+        if got is None:
+            if level == 0:
+                got = (self._S1, self._S2, self.substeps)
+            else:
+                if self.L is None or self.B is None:
+                    raise ValueError("error control needs the generator (L, B): build the "
+                                     "propagator with nonlinear_propagator")
+                count = self.substeps * 2**level
+                E, P1, P2 = augmented_exponential(self.L, [self.B, self.B], self.dt / count)
+                fine = replace(self, E=flush_tiny(E), P1=flush_tiny(P1), P2=flush_tiny(P2))
+                got = (fine._S1, fine._S2, count)
+            self._levels[level] = got
+        return got
+
+    @cached_property
+    def _levels(self) -> dict[int, tuple[Array, Array, int]]:
+        return {}
 
     def _workspace(self, N: int) -> tuple[Array, Array, Array]:
         """Buffers for a batch of N, kept per N: Z = [φ; g; 1; d] (φ(0) = 0),
@@ -196,9 +286,10 @@ class NonlinearPropagator:
 
 
 
-def nonlinear_propagator(theta0: Array, load: Load, dt: float,
-                         substeps: int) -> NonlinearPropagator:
-    """Build the ETD2RK matrices about θ₀ (given on ``spectral.nodes(n)``)."""
+def nonlinear_propagator(theta0: Array, load: Load, dt: float, substeps: int,
+                         tol: float | None = None) -> NonlinearPropagator:
+    """Build the ETD2RK matrices about θ₀ (given on ``spectral.nodes(n)``); ``tol``
+    turns on error control (module docstring)."""
     theta0 = np.asarray(theta0, dtype=float)
     n = theta0.shape[0] - 1
     system = linearised_system(theta0, load, n)
@@ -206,7 +297,10 @@ def nonlinear_propagator(theta0: Array, load: Load, dt: float,
     h = dt / substeps
     E, P1, P2 = augmented_exponential(L, [B, B], h)
     Q = np.array(spectral.integration_matrix(n))
+    if tol is not None and not (math.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be a positive number or None, got {tol!r}")
     return NonlinearPropagator(
         n=n, dt=float(dt), substeps=int(substeps), load=load, theta0=theta0,
         q=np.asarray(system.q, dtype=float), force0=np.asarray(load.force(theta0), dtype=float),
-        E=flush_tiny(E), P1=flush_tiny(P1), P2=flush_tiny(P2), Q=Q)
+        E=flush_tiny(E), P1=flush_tiny(P1), P2=flush_tiny(P2), Q=Q,
+        L=np.asarray(L), B=np.asarray(B), tol=tol)
