@@ -1,6 +1,6 @@
 """eelenv: posture selection of garden eels as solvers, a Gymnasium env and a benchmark.
 
-The public API is re-exported here, and importing it registers ``GardenEel-v0``
+The public API is re-exported here, and importing it registers ``GardenEel-v1``
 with Gymnasium. Importing eelenv is light: NumPy, the posture core and
 Gymnasium's registry only (no casadi, torch, stable_baselines3 or matplotlib).
 """
@@ -23,7 +23,7 @@ from .scene import Scene
 
 __version__ = "0.1.0"
 
-# gym.make("GardenEel-v0") after `import eelenv`, and gym.make("eelenv:GardenEel-v0").
+# gym.make("GardenEel-v1") after `import eelenv`, and gym.make("eelenv:GardenEel-v1").
 register_envs()
 
 __all__ = [

@@ -1,7 +1,7 @@
-"""The :class:`Scene`: everything that defines a ``GardenEel-v0`` task (SPEC §4).
+"""The :class:`Scene`: everything that defines a ``GardenEel-v1`` task (SPEC §4).
 
 A scene is a frozen, keyword-only, validated dataclass; every keyword argument
-of ``gym.make("GardenEel-v0", ...)`` is one of its fields. An invalid value
+of ``gym.make("GardenEel-v1", ...)`` is one of its fields. An invalid value
 raises ``ValueError`` naming the field and the value.
 
 The base posture of a scene (θ₀, M₀, u₀ = M₀'') is solved once and cached:
@@ -88,7 +88,7 @@ def _choice(value: object, name: str, options: tuple[str, ...]) -> str:
 
 @dataclass(frozen=True, kw_only=True)
 class Scene:
-    """A ``GardenEel-v0`` task: load, base posture, flow, start, actuators, numerics, reward.
+    """A ``GardenEel-v1`` task: load, base posture, flow, start, actuators, numerics, reward.
 
     Load
         drag : Λ_D ≥ 0 (300). buoyancy : Λ_B (0).

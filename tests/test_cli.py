@@ -161,13 +161,13 @@ def test_terminal_text_strips_rest_markup():
         See :class:`~eelenv.scene.Scene`, :mod:`eelenv.dynamics.noise` and `x`;
         every field is a keyword argument::
 
-            gym.make("GardenEel-v0")
+            gym.make("GardenEel-v1")
         """
     assert terminal_text(doc) == (
         "Summary with code and eelenv.posture.stability.\n\n"
         "See Scene, eelenv.dynamics.noise and x;\n"
         "every field is a keyword argument:\n\n"
-        '    gym.make("GardenEel-v0")')
+        '    gym.make("GardenEel-v1")')
 
 
 class _Stream:

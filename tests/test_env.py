@@ -1,4 +1,4 @@
-"""GardenEel-v0 (single): conformance, known answers at the base posture, episode ends."""
+"""GardenEel-v1 (single): conformance, known answers at the base posture, episode ends."""
 
 from __future__ import annotations
 
@@ -37,9 +37,9 @@ def rollout(env, seed, steps, actions):
 def test_registration_is_idempotent_and_string_id_works():
     register_envs()
     register_envs()
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v1")
     assert isinstance(env.unwrapped, GardenEelEnv)
-    code = ("import gymnasium as gym\nenv = gym.make('eelenv:GardenEel-v0')\n"
+    code = ("import gymnasium as gym\nenv = gym.make('eelenv:GardenEel-v1')\n"
             "print(type(env.unwrapped).__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT)
@@ -53,7 +53,7 @@ def test_registration_is_idempotent_and_string_id_works():
 def test_gymnasium_and_sb3_check_env(kwargs):
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("GardenEel-v0", **kwargs)
+    env = gym.make("GardenEel-v1", **kwargs)
     check_env(env.unwrapped, skip_render_check=True)
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -61,29 +61,29 @@ def test_gymnasium_and_sb3_check_env(kwargs):
 
 
 def test_spaces():
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v1")
     a, o = env.action_space, env.observation_space
     assert a.dtype == np.float32 and o.dtype == np.float32
     assert a.shape == (4,) and np.all(a.low == -1) and np.all(a.high == 1)
     assert o.shape == (17,) and np.isfinite(o.low).all() and np.isfinite(o.high).all()
-    assert gym.make("GardenEel-v0", sense="angle", sensors=5).observation_space.shape == (6,)
+    assert gym.make("GardenEel-v1", sense="angle", sensors=5).observation_space.shape == (6,)
 
 
 def test_same_seed_gives_bitwise_identical_trajectories():
     acts = np.random.default_rng(0).uniform(-0.05, 0.05, (300, 4)).astype(np.float32)
-    o1, r1, e1 = rollout(gym.make("GardenEel-v0"), 7, 300, acts)
-    o2, r2, e2 = rollout(gym.make("GardenEel-v0"), 7, 300, acts)
+    o1, r1, e1 = rollout(gym.make("GardenEel-v1"), 7, 300, acts)
+    o2, r2, e2 = rollout(gym.make("GardenEel-v1"), 7, 300, acts)
     assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and e1 == e2
-    o3, _, _ = rollout(gym.make("GardenEel-v0"), 8, 300, acts)
+    o3, _, _ = rollout(gym.make("GardenEel-v1"), 8, 300, acts)
     assert not np.array_equal(o1[:10], o3[:10])
-    n1, rn1, _ = rollout(gym.make("GardenEel-v0", dynamics="nonlinear"), 3, 100, acts)
-    n2, rn2, _ = rollout(gym.make("GardenEel-v0", dynamics="nonlinear"), 3, 100, acts)
+    n1, rn1, _ = rollout(gym.make("GardenEel-v1", dynamics="nonlinear"), 3, 100, acts)
+    n2, rn2, _ = rollout(gym.make("GardenEel-v1", dynamics="nonlinear"), 3, 100, acts)
     assert np.array_equal(n1, n2) and np.array_equal(rn1, rn2)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_actions_raise(bad):
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v1")
     env.reset(seed=0)
     a = np.zeros(4, np.float32)
     a[2] = bad
@@ -123,7 +123,7 @@ def test_base_posture_known_answers():
 
 
 def test_truncated_at_horizon_on_a_stable_base():
-    env = gym.make("GardenEel-v0", base="passive", horizon=50, flow_amplitude=0.02)
+    env = gym.make("GardenEel-v1", base="passive", horizon=50, flow_amplitude=0.02)
     env.reset(seed=0)
     for i in range(50):
         _, r, term, trunc, info = env.step(np.zeros(4, np.float32))
@@ -139,7 +139,7 @@ def test_terminated_when_the_unstable_default_posture_is_lost():
     """The default (optimal reclining) base is linearly unstable: without control
     the posture is lost; the step that loses it earns nothing (reward 0), every
     step before it earned a positive reward."""
-    env = gym.make("GardenEel-v0", flow_amplitude=0.0)
+    env = gym.make("GardenEel-v1", flow_amplitude=0.0)
     env.reset(seed=0)
     rewards = []
     for _ in range(400):
@@ -178,12 +178,12 @@ def test_growth_at_the_leading_eigenvalue_of_the_default_base():
 
 
 def test_rgb_render_and_nothing_rendered_without_mode():
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v1")
     env.reset(seed=0)
     env.step(np.zeros(4, np.float32))
     assert env.unwrapped._renderer is None
     pytest.importorskip("matplotlib")
-    env = gym.make("GardenEel-v0", render_mode="rgb_array")
+    env = gym.make("GardenEel-v1", render_mode="rgb_array")
     env.reset(seed=0)
     env.step(np.zeros(4, np.float32))
     frame = env.render()
@@ -194,15 +194,15 @@ def test_rgb_render_and_nothing_rendered_without_mode():
 
 def test_invalid_arguments_raise_value_error_naming_the_field():
     with pytest.raises(ValueError, match="drag"):
-        gym.make("GardenEel-v0", drag=-5.0)
+        gym.make("GardenEel-v1", drag=-5.0)
     with pytest.raises(ValueError, match="wobble"):
-        gym.make("GardenEel-v0", wobble=1)
+        gym.make("GardenEel-v1", wobble=1)
     with pytest.raises(ValueError, match="render_mode"):
         GardenEelEnv(render_mode="ansi")
 
 
 def test_random_steps_stay_finite():
-    env = gym.make("GardenEel-v0", dynamics="nonlinear")
+    env = gym.make("GardenEel-v1", dynamics="nonlinear")
     env.action_space.seed(0)
     env.reset(seed=0)
     for _ in range(2000):
@@ -215,7 +215,7 @@ def test_random_steps_stay_finite():
 
 @pytest.mark.slow
 def test_a_million_random_steps_stay_finite():
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v1")
     env.action_space.seed(1)
     env.reset(seed=1)
     acts = np.random.default_rng(1).uniform(-1, 1, (4096, 4)).astype(np.float32)

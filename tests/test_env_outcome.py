@@ -63,7 +63,7 @@ def test_termination_fires_exactly_beyond_the_held_range():
     assert held.tolist() == [True, False, True, False, False]
     np.testing.assert_array_equal(reward, [0.9, 0.0, 0.9, 0.0, 0.0])
     # the env terminates on exactly that rule, including just past the limit
-    env = gym.make("GardenEel-v0", flow_amplitude=0.0)
+    env = gym.make("GardenEel-v1", flow_amplitude=0.0)
     seen = []
     for seed in range(6):
         env.reset(seed=seed)

@@ -1,4 +1,4 @@
-"""GardenEel-v0's registration: the episode length asked of Gymnasium is the one run."""
+"""GardenEel-v1's registration: the episode length asked of Gymnasium is the one run."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import eelenv  # noqa: F401  (registers GardenEel-v0)
+import eelenv  # noqa: F401  (registers GardenEel-v1)
 from eelenv.scene import Scene
 
 #: A stable scene (passive base, weak flow): episodes end only by truncation.
@@ -33,14 +33,14 @@ def episode_length(env, limit=2000):
 
 
 def test_default_make_adds_no_time_limit_and_runs_the_scene_horizon():
-    env = gym.make("GardenEel-v0", **CALM)
+    env = gym.make("GardenEel-v1", **CALM)
     assert "TimeLimit" not in wrappers(env)  # no per-step wrapper cost
     assert env.unwrapped.scene.horizon == 400 == episode_length(env)
 
 
 @pytest.mark.parametrize("steps", [450, 37])
 def test_max_episode_steps_of_make_is_the_horizon(steps):
-    env = gym.make("GardenEel-v0", max_episode_steps=steps, **CALM)
+    env = gym.make("GardenEel-v1", max_episode_steps=steps, **CALM)
     assert env.unwrapped.scene.horizon == steps and env.spec.max_episode_steps == steps
     assert episode_length(env) == steps
     again = gym.make(env.spec)  # a spec read back from the env makes the same env
@@ -48,19 +48,19 @@ def test_max_episode_steps_of_make_is_the_horizon(steps):
 
 
 def test_max_episode_steps_replaces_the_horizon_of_a_given_scene():
-    env = gym.make("GardenEel-v0", scene=Scene(**CALM, horizon=50), max_episode_steps=70)
+    env = gym.make("GardenEel-v1", scene=Scene(**CALM, horizon=50), max_episode_steps=70)
     assert episode_length(env) == 70
 
 
 def test_max_episode_steps_minus_one_is_no_time_limit():
-    env = gym.make("GardenEel-v0", max_episode_steps=-1, **CALM)
+    env = gym.make("GardenEel-v1", max_episode_steps=-1, **CALM)
     assert "TimeLimit" not in wrappers(env) and episode_length(env) == 400
 
 
 @pytest.mark.parametrize("make", [
-    lambda **kw: gym.make("GardenEel-v0", **kw),
-    lambda **kw: gym.make_vec("GardenEel-v0", num_envs=2, **kw),
-    lambda **kw: gym.make_vec("GardenEel-v0", num_envs=2, vectorization_mode="sync", **kw),
+    lambda **kw: gym.make("GardenEel-v1", **kw),
+    lambda **kw: gym.make_vec("GardenEel-v1", num_envs=2, **kw),
+    lambda **kw: gym.make_vec("GardenEel-v1", num_envs=2, vectorization_mode="sync", **kw),
 ])
 def test_disagreeing_horizon_and_max_episode_steps_raise(make):
     with pytest.raises(ValueError, match=r"max_episode_steps=1000 disagrees with horizon=400"):
@@ -72,7 +72,7 @@ def test_disagreeing_horizon_and_max_episode_steps_raise(make):
 
 @pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
 def test_make_vec_truncates_at_max_episode_steps(mode):
-    venv = gym.make_vec("GardenEel-v0", num_envs=3, vectorization_mode=mode,
+    venv = gym.make_vec("GardenEel-v1", num_envs=3, vectorization_mode=mode,
                         max_episode_steps=450, **CALM)
     venv.reset(seed=0)
     a = np.zeros(venv.action_space.shape, np.float32)
@@ -92,7 +92,7 @@ def test_human_render_without_a_display_warns_once(monkeypatch):
 
     monkeypatch.setattr(plt, "get_backend", lambda: "agg")
     monkeypatch.setattr(rendering, "_warned_headless", False)
-    env = gym.make("GardenEel-v0", render_mode="human")
+    env = gym.make("GardenEel-v1", render_mode="human")
     with pytest.warns(UserWarning, match="render_mode='human' but matplotlib has no "
                                          "display \\(backend 'agg'\\): nothing is shown"):
         env.reset(seed=0)  # human mode renders from reset and step
@@ -101,7 +101,7 @@ def test_human_render_without_a_display_warns_once(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env.step(np.zeros(4, np.float32))
-        other = gym.make("GardenEel-v0", render_mode="human")  # once per process
+        other = gym.make("GardenEel-v1", render_mode="human")  # once per process
         other.reset(seed=0)
         assert env.render() is None
     assert not env.unwrapped._renderer.display

@@ -128,7 +128,7 @@ def test_shipped_default_propagator_matches_a_fresh_build():
 def test_default_make_imports_neither_casadi_nor_scipy():
     code = ("import sys, gymnasium as gym, eelenv\n"
             "from eelenv.envs import register_envs\nregister_envs()\n"
-            "gym.make('GardenEel-v0').reset(seed=0)\n"
+            "gym.make('GardenEel-v1').reset(seed=0)\n"
             "print(sorted(m for m in ('casadi', 'scipy', 'torch', 'stable_baselines3',"
             " 'matplotlib') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 gym = pytest.importorskip("gymnasium")
 
-import eelenv  # noqa: E402,F401 - registers GardenEel-v0
+import eelenv  # noqa: E402,F401 - registers GardenEel-v1
 from eelenv.scene import Scene  # noqa: E402
 
 FIELDS = {
@@ -62,7 +62,7 @@ def _check_step(env, obs, r, term, trunc, info):
 @given(seed=st.integers(0, 2**31 - 1), style=st.sampled_from(
     ["random", "saturated", "huge", "bang-bang", "zero"]))
 def test_adversarial_actions_stay_finite(dynamics, seed, style):
-    env = gym.make("GardenEel-v0", dynamics=dynamics, horizon=120)
+    env = gym.make("GardenEel-v1", dynamics=dynamics, horizon=120)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     k = env.action_space.shape[0]
@@ -86,7 +86,7 @@ def test_adversarial_actions_stay_finite(dynamics, seed, style):
 
 def test_growing_mode_drive_terminates_cleanly():
     """Push along the unstable direction every step: the posture is lost, visibly."""
-    env = gym.make("GardenEel-v0", flow_amplitude=0.0)
+    env = gym.make("GardenEel-v1", flow_amplitude=0.0)
     obs, _ = env.reset(seed=0)
     for _ in range(400):
         obs, r, term, trunc, info = env.step(np.ones(4, dtype=np.float32))
@@ -98,7 +98,7 @@ def test_growing_mode_drive_terminates_cleanly():
 
 
 def test_float32_observations_have_no_subnormals_or_overflow():
-    env = gym.make("GardenEel-v0")
+    env = gym.make("GardenEel-v1")
     obs, _ = env.reset(seed=1)
     tiny = np.finfo(np.float32).tiny
     for _ in range(200):

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # A tiny PPO: 4 copies × 16 steps = 64 env steps per iteration.
 TINY = """
-GardenEel-v0:
+GardenEel-v1:
   n_envs: 4
   n_timesteps: 256
   policy: 'MlpPolicy'
@@ -354,7 +354,7 @@ def test_a_restored_env_state_continues_exactly():
 
 
 TINY_SAC = """
-GardenEel-v0:
+GardenEel-v1:
   n_envs: 4
   n_timesteps: 192
   policy: 'MlpPolicy'
@@ -455,11 +455,11 @@ def test_rl_zoo3_trains_with_the_shipped_yaml(tmp_path):
     pytest.importorskip("rl_zoo3")
     yml = Path(__file__).resolve().parents[1] / "training" / "hyperparams" / "ppo.yml"
     out = subprocess.run(
-        [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "GardenEel-v0",
+        [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "GardenEel-v1",
          "--gym-packages", "eelenv", "-conf", str(yml), "-n", "2048", "--eval-freq", "-1",
          "-f", str(tmp_path)], capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
-    cfg = next(tmp_path.glob("ppo/GardenEel-v0_*/GardenEel-v0/config.yml")).read_text()
+    cfg = next(tmp_path.glob("ppo/GardenEel-v1_*/GardenEel-v1/config.yml")).read_text()
     assert "log_std_init" in cfg  # our hyperparameters, not the Zoo's defaults
 
 
@@ -768,8 +768,8 @@ def test_a_bad_yaml_or_saved_config_is_one_line_naming_the_flag(tmp_path, capsys
     p = tmp_path / "bad.yml"
     for text, says in [(TINY.replace("n_steps: 16", "n_steps: 16\n  env_wrapper: x"),
                         "'env_wrapper' is not supported"),
-                       ("GardenEel-v0: [unclosed", "not valid YAML"),
-                       ("GardenEel-v0:\n  n_envs: !!python/object/apply:os.system [ls]",
+                       ("GardenEel-v1: [unclosed", "not valid YAML"),
+                       ("GardenEel-v1:\n  n_envs: !!python/object/apply:os.system [ls]",
                         "not valid YAML"),
                        (None, "cannot read")]:
         if text is None:

@@ -1,4 +1,4 @@
-"""Native batched GardenEel-v0 and the SB3 adapter."""
+"""Native batched GardenEel-v1 and the SB3 adapter."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def batched_rollout(venv, seed, actions, infos=None):
 
 
 def test_make_vec_uses_the_native_entry_point():
-    venv = gym.make_vec("GardenEel-v0", num_envs=16)
+    venv = gym.make_vec("GardenEel-v1", num_envs=16)
     assert isinstance(venv.unwrapped, GardenEelVectorEnv)
     assert venv.observation_space.shape == (16, 17)
     assert venv.action_space.shape == (16, 4)
@@ -47,10 +47,10 @@ def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
     steps = 150
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, 4, 4)).astype(np.float32)
     infos = []
-    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v0", num_envs=4, dynamics=dynamics),
+    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v1", num_envs=4, dynamics=dynamics),
                                  100, acts, infos)
     assert (T | U)[:, 2].sum() >= 2  # several episodes in the comparison
-    env = gym.make("GardenEel-v0", dynamics=dynamics)
+    env = gym.make("GardenEel-v1", dynamics=dynamics)
     obs, _ = env.reset(seed=102)
     so, sr = [obs], []
     done = False
@@ -214,7 +214,7 @@ def test_episode_starts_match_the_single_env_with_copies_out_of_step():
     counts = [len(s) for s in starts]
     assert min(counts) > 9 and len(set(counts)) > 1  # past a top-up, out of step
     for i in range(N):
-        env = gym.make("GardenEel-v0")
+        env = gym.make("GardenEel-v1")
         want = [env.reset(seed=seed + i)[0]] + [env.reset()[0] for _ in range(counts[i] - 1)]
         np.testing.assert_allclose(np.array(starts[i]), np.array(want), rtol=0, atol=1e-6)
 
@@ -251,7 +251,7 @@ def test_episode_starts_match_the_single_env_across_many_ring_top_ups():
         starts.append(obs)
     got = np.array(starts)  # (episodes, N, obs_dim)
     for i in range(N):
-        env = gym.make("GardenEel-v0", **still)
+        env = gym.make("GardenEel-v1", **still)
         want = [env.reset(seed=seed + i)[0]] + [env.reset()[0] for _ in range(episodes - 1)]
         np.testing.assert_allclose(got[:, i], np.array(want), rtol=0, atol=1e-6)
     assert not np.allclose(got[0], got[1])

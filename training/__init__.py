@@ -1,4 +1,4 @@
-"""Training PPO and SAC on ``GardenEel-v0`` (stable-baselines3 on the native batched env).
+"""Training PPO and SAC on ``GardenEel-v1`` (stable-baselines3 on the native batched env).
 
 * :mod:`eelenv.training.config` — the typed run config and RL-Zoo-format hyperparameters;
 * :mod:`eelenv.training.train` — ``python -m eelenv.training.train``: one command per run,

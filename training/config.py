@@ -2,7 +2,7 @@
 
 The hyperparameters live in ``training/hyperparams/{algo}.yml`` under the env id
 key, exactly as RL Zoo reads them (``python -m rl_zoo3.train --algo ppo --env
-GardenEel-v0 --gym-packages eelenv``): besides the algorithm's own keyword
+GardenEel-v1 --gym-packages eelenv``): besides the algorithm's own keyword
 arguments, the Zoo keys ``n_envs``, ``n_timesteps``, ``policy`` and ``normalize``
 (a bool or a dict literal for ``VecNormalize``), ``policy_kwargs`` (a dict literal,
 activations written ``nn.Tanh``), and schedules ``"lin_3e-4"``.
@@ -30,7 +30,8 @@ from eelenv.policies import ACTIVATIONS, parse_literal
 __all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig",
            "load_hyperparams", "parse_literal", "parse_zoo"]
 
-ENV_ID = "GardenEel-v0"
+from eelenv.envs.registration import ENV_ID  # the one definition of the id
+
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
 ALGOS = ("ppo", "sac")
 #: Zoo keys that are not keyword arguments of the algorithm.

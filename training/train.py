@@ -1,4 +1,4 @@
-"""Train PPO or SAC on the native batched ``GardenEel-v0`` (one command per run).
+"""Train PPO or SAC on the native batched ``GardenEel-v1`` (one command per run).
 
     python -m eelenv.training.train --algo ppo --scene default --seed 0 --timesteps 5e6 \\
         --out runs/ppo-default-0
@@ -593,7 +593,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
 
 
 _DESCRIPTION = """\
-Train PPO or SAC on the native batched GardenEel-v0 (one command per run).
+Train PPO or SAC on the native batched GardenEel-v1 (one command per run).
 
 The run folder (--out) gets config.json, checkpoint.npz (+ checkpoint.prev.npz),
 progress.csv, eval.csv, references.json, best/ and final/model.zip, summary.json.

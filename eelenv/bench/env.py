@@ -1,4 +1,4 @@
-"""Speed of ``GardenEel-v0``, as ratios against references measured in the same run.
+"""Speed of ``GardenEel-v1``, as ratios against references measured in the same run.
 
     python -m eelenv.bench.env [--quick]
 
@@ -62,7 +62,7 @@ def _small_actions(k: int, m: int = 1024) -> np.ndarray:
 def _make_time_fresh() -> float:
     code = ("import time, gymnasium as gym, eelenv\n"
             "from eelenv.envs import register_envs\nregister_envs()\n"
-            "t = time.perf_counter(); gym.make('GardenEel-v0')\n"
+            "t = time.perf_counter(); gym.make('GardenEel-v1')\n"
             "print(time.perf_counter() - t)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
@@ -81,10 +81,10 @@ def measure(quick: bool = False) -> dict[str, float]:
 
     cart = gym.make("CartPole-v1")
     cart_actions = np.random.default_rng(0).integers(0, 2, 1024)
-    eel = gym.make("GardenEel-v0")
+    eel = gym.make("GardenEel-v1")
     acts = _small_actions(eel.action_space.shape[0])
-    steady = gym.make("GardenEel-v0", **QUIET)
-    nl = gym.make("GardenEel-v0", dynamics="nonlinear")
+    steady = gym.make("GardenEel-v1", **QUIET)
+    nl = gym.make("GardenEel-v1", dynamics="nonlinear")
     # Many short rounds, each timing every contestant back to back: a ratio is the
     # median over rounds of the ratio within a round, so that load on the machine,
     # which drifts over seconds, hits both sides of a ratio alike.
@@ -113,7 +113,7 @@ def measure(quick: bool = False) -> dict[str, float]:
     bsteps = (200 if quick else 4000) // rounds
     venvs, bacts = {}, {}
     for name, kwargs in (("batched", {}), ("batched_steady", QUIET)):
-        venvs[name] = gym.make_vec("GardenEel-v0", num_envs=N, **kwargs)
+        venvs[name] = gym.make_vec("GardenEel-v1", num_envs=N, **kwargs)
         venvs[name].reset(seed=0)
         task = venvs[name].unwrapped.task
         # The steady scene holds the (unstable) base only with exactly zero action.
@@ -152,7 +152,7 @@ def measure(quick: bool = False) -> dict[str, float]:
     res["rounds"] = rounds
 
     t0 = time.perf_counter()
-    gym.make("GardenEel-v0")
+    gym.make("GardenEel-v1")
     res["make_default_warm_ms"] = 1e3 * (time.perf_counter() - t0)
     res["make_default_fresh_ms"] = 1e3 * _make_time_fresh()
     return res

@@ -522,7 +522,7 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         step_T[np.abs(step_T) < 1e-300] = 0.0  # no subnormals in the product
     else:
         sub = scene.substeps or auto_substeps(load, scene.dt, scene.flow_amplitude)
-        prop = nonlinear_propagator(theta0, load, scene.dt, sub)
+        prop = nonlinear_propagator(theta0, load, scene.dt, sub, tol=scene.substep_tol)
 
     # Start shapes: sin((j − ½)πσ)/j, normalised so the expected size is init_amplitude.
     j = np.arange(1, scene.init_modes + 1)

@@ -1,4 +1,4 @@
-"""``GardenEel-v0``: a sessile eel holds its posture while the current fluctuates."""
+"""``GardenEel-v1``: a sessile eel holds its posture while the current fluctuates."""
 
 from __future__ import annotations
 
@@ -173,14 +173,14 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     * Termination: the posture is lost, max_σ |δθ| > max_deviation (or the state
       is not finite).
     * Truncation: ``horizon`` steps (the env truncates itself; no TimeLimit wrapper).
-      ``gym.make("GardenEel-v0", max_episode_steps=N)`` (and ``gym.make_vec``) sets
+      ``gym.make("GardenEel-v1", max_episode_steps=N)`` (and ``gym.make_vec``) sets
       ``horizon = N``; an explicit ``horizon`` that differs from N raises ValueError.
 
     ## Arguments
 
     Every field of :class:`eelenv.scene.Scene` is a keyword argument::
 
-        gym.make("GardenEel-v0", drag=200.0, base="passive", dynamics="nonlinear")
+        gym.make("GardenEel-v1", drag=200.0, base="passive", dynamics="nonlinear")
 
     plus ``render_mode`` ("human" or "rgb_array") and ``scene`` (a Scene). Invalid
     values raise ``ValueError`` naming the field. ``info`` holds ``cost``,
@@ -194,11 +194,17 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v1: reward r = 1 − min(c/c_ref, C)/C in [0, 1] while held, 0 on the step
-      that loses the posture (v0: r = −min(c/c_ref, C) and −C·(horizon − t + 1)
-      on that step, up to −4000, which swamped value learning). Dynamics,
-      observations, actions and the cost parts in ``info`` are unchanged, and
-      the scored cost rate is identical.
+    * v1: conditioned for learning (the physics, observations, cost parts in
+      ``info`` and the scored cost rate are unchanged):
+
+      - reward r = 1 − min(c/c_ref, C)/C in [0, 1] while held, 0 on the step that
+        loses the posture (v0: r = −min(c/c_ref, C), and −C·(horizon − t + 1), up
+        to −4000, on that step, which swamped value learning);
+      - the default ``actuator_scale`` 10 (v0: 20), so an action means half the
+        moment; the named task "forward" uses 1. An action noise of SB3's default
+        size (σ = 1) now costs the stable task nothing at once, and PPO with
+        library defaults beats the zero action on both hold tasks after 1e5 steps
+        (``python -m eelenv.training.defaults_check``).
     * v0: initial version.
     """
 
@@ -412,7 +418,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; "
-                            "use gym.make('GardenEel-v0', render_mode='rgb_array')")
+                            "use gym.make('GardenEel-v1', render_mode='rgb_array')")
             return None
         if self._renderer is None:
             from .rendering import Renderer

@@ -1,4 +1,4 @@
-"""Register ``GardenEel-v0`` with Gymnasium (idempotent).
+"""Register ``GardenEel-v1`` with Gymnasium (idempotent).
 
 The episode length is the scene's ``horizon``, enforced by the env itself (and
 natively by the batched env), so ``gym.make`` adds no TimeLimit wrapper and its
@@ -14,7 +14,7 @@ from typing import Any
 
 __all__ = ["ENV_ID", "horizon_kwargs", "make_env", "make_vector_env", "register_envs"]
 
-ENV_ID = "GardenEel-v0"
+ENV_ID = "GardenEel-v1"
 
 
 def horizon_kwargs(kwargs: dict[str, Any], max_episode_steps: Any) -> dict[str, Any]:
@@ -49,7 +49,7 @@ def horizon_kwargs(kwargs: dict[str, Any], max_episode_steps: Any) -> dict[str, 
     horizon = kwargs.get("horizon")
     if horizon is not None and horizon != max_episode_steps:
         raise ValueError(f"max_episode_steps={max_episode_steps!r} disagrees with "
-                         f"horizon={horizon!r}: the episode length of GardenEel-v0 is the "
+                         f"horizon={horizon!r}: the episode length of GardenEel-v1 is the "
                          "scene's horizon; give one of them")
     return {**kwargs, "horizon": max_episode_steps}
 
@@ -75,9 +75,9 @@ def _max_episode_steps_of_make() -> Any:
 
 
 def make_env(**kwargs: Any) -> Any:
-    """``GardenEel-v0``'s entry point: the single env, horizon = ``max_episode_steps``.
+    """``GardenEel-v1``'s entry point: the single env, horizon = ``max_episode_steps``.
 
-    See :func:`horizon_kwargs`; ``gym.make("GardenEel-v0", max_episode_steps=1000)``
+    See :func:`horizon_kwargs`; ``gym.make("GardenEel-v1", max_episode_steps=1000)``
     runs episodes of 1000 steps (the scene's default horizon is 400).
     """
     from .garden_eel import GardenEelEnv
@@ -87,14 +87,14 @@ def make_env(**kwargs: Any) -> Any:
 
 def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
                     **kwargs: Any) -> Any:
-    """``GardenEel-v0``'s vector entry point: the native batched env (``gym.make_vec``)."""
+    """``GardenEel-v1``'s vector entry point: the native batched env (``gym.make_vec``)."""
     from .vector import GardenEelVectorEnv
 
     return GardenEelVectorEnv(num_envs=num_envs, **horizon_kwargs(kwargs, max_episode_steps))
 
 
 def register_envs() -> None:
-    """Register ``GardenEel-v0`` (single and native batched entry points) once.
+    """Register ``GardenEel-v1`` (single and native batched entry points) once.
 
     Safe to call any number of times; gymnasium is imported only here, and
     without gymnasium installed (it is the optional ``env`` extra) this does nothing.

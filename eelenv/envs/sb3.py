@@ -1,4 +1,4 @@
-"""stable-baselines3 ``VecEnv`` adapter over the native batched ``GardenEel-v0``.
+"""stable-baselines3 ``VecEnv`` adapter over the native batched ``GardenEel-v1``.
 
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
     from stable_baselines3 import PPO
@@ -30,7 +30,7 @@ __all__ = ["GardenEelSB3VecEnv"]
 
 
 class GardenEelSB3VecEnv(VecEnv):
-    """``num_envs`` copies of ``GardenEel-v0`` as one SB3 ``VecEnv`` (one array step).
+    """``num_envs`` copies of ``GardenEel-v1`` as one SB3 ``VecEnv`` (one array step).
 
     Parameters
     ----------
@@ -38,7 +38,7 @@ class GardenEelSB3VecEnv(VecEnv):
     seed : int, optional
         Copy i is seeded with seed + i at the first reset.
     **kwargs
-        Scene fields, as for ``gym.make("GardenEel-v0", ...)``.
+        Scene fields, as for ``gym.make("GardenEel-v1", ...)``.
     """
 
     def __init__(self, num_envs: int = 8, seed: int | None = None, **kwargs: Any) -> None:

@@ -1,6 +1,6 @@
-"""Native batched ``GardenEel-v0``: all copies step in one array operation.
+"""Native batched ``GardenEel-v1``: all copies step in one array operation.
 
-``gym.make_vec("GardenEel-v0", num_envs=1024)`` builds :class:`GardenEelVectorEnv`
+``gym.make_vec("GardenEel-v1", num_envs=1024)`` builds :class:`GardenEelVectorEnv`
 through the registered ``vector_entry_point``. Copies are columns. In linear mode a
 step is two matrix products of W over the (m, num_envs) batch (the δθ₊ rows and the
 read-out rows), written into the other of two buffers laid out by
@@ -10,7 +10,7 @@ from its episode's stream (:func:`eelenv.dynamics.noise.normal_at`); episode
 starts come from a ring of pre-drawn ones per copy.
 
 Seeding is per copy: ``reset(seed=s)`` seeds copy i with s + i (or pass a list),
-and copy i then reproduces ``gym.make("GardenEel-v0").reset(seed=s + i)`` —
+and copy i then reproduces ``gym.make("GardenEel-v1").reset(seed=s + i)`` —
 counter-based noise (:mod:`eelenv.dynamics.noise`) makes every copy's stream
 independent of the batch. Autoreset: ``NEXT_STEP`` (Gymnasium's default: the
 step after a copy ends resets it, returning its first observation with reward 0)
@@ -44,7 +44,7 @@ _INFO_KEYS = ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force"
 
 
 class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
-    """``num_envs`` copies of ``GardenEel-v0`` stepped as one batch.
+    """``num_envs`` copies of ``GardenEel-v1`` stepped as one batch.
 
     Parameters
     ----------

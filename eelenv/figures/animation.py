@@ -1,7 +1,7 @@
 """An animated GIF of one episode under several controllers side by side.
 
 ``eelenv animate`` plays the same seeded episode of a named scene (by default the
-unstable optimal reclining posture of ``GardenEel-v0``) under the passive eel,
+unstable optimal reclining posture of ``GardenEel-v1``) under the passive eel,
 the expert the comparison normalises on, and the shipped PPO policy. Every panel
 is the env's own ``render_mode="rgb_array"`` frame (the eel, its base posture as
 a grey ghost, the flow arrow); a panel whose posture is lost freezes on its last
@@ -173,7 +173,7 @@ def animate(out: str | Path, *, scene: str = "default", panels: Sequence[str] = 
                                fontsize=10))
     title = fig.text(0.5, (h + head - 20) / (h + head), "", ha="center", fontsize=11)
     posture = f"{sc.base} {sc.branch}" if sc.base == "optimal" else sc.base
-    base = f"GardenEel-v0 {scene!r}: {posture} posture at Λ_D = {sc.drag:g}, seed {seed}"
+    base = f"GardenEel-v1 {scene!r}: {posture} posture at Λ_D = {sc.drag:g}, seed {seed}"
     dt = sc.dt
     pictures = []
     for k, step in enumerate(draw):

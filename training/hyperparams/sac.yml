@@ -1,4 +1,4 @@
-# SAC on GardenEel-v0, RL Zoo format. The pipeline runs (training, checkpoints,
+# SAC on GardenEel-v1, RL Zoo format. The pipeline runs (training, checkpoints,
 # resume with the replay buffer are tested) but these values do NOT learn yet: on the
 # forward scene after 1e5 steps the held-out survival is 0 (worse than passive); a
 # target_entropy of -16 with learning_starts 2000 did not help either. Likely culprit:
@@ -8,8 +8,8 @@
 # ent_coef 1e-6 and learning_starts 256; the same with a linear actor (pi=[]),
 # qf=[256, 256], lr 1e-4 and no reward normalisation. Untuned: use PPO.
 #   python -m eelenv.training.train --algo sac --scene forward --seed 0
-#   python -m rl_zoo3.train --algo sac --env GardenEel-v0 --gym-packages eelenv
-GardenEel-v0:
+#   python -m rl_zoo3.train --algo sac --env GardenEel-v1 --gym-packages eelenv
+GardenEel-v1:
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
