@@ -26,8 +26,7 @@ benchmark's cost rate, with a lost posture charged at the clip rate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 __all__ = ["SCALAR", "StepOutcome", "cost_rate_of_return", "drag_factor"]
 
@@ -56,9 +55,9 @@ def cost_rate_of_return(ret: Any, horizon: int, reward_clip: float) -> Any:
     return reward_clip * (1.0 - ret / horizon)
 
 
-@dataclass(frozen=True)
-class StepOutcome:
-    """The constants of a task's step outcome (built once per task).
+class StepOutcome(NamedTuple):
+    """The constants of a task's step outcome (built once per task; a NamedTuple,
+    which costs an import a tenth of a frozen dataclass).
 
     Attributes
     ----------

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -334,8 +335,7 @@ class TaskDynamics:
         return noise.normals(key, episode, 0, np.asarray(start) + self.flow_offset, count)
 
 
-@dataclass(frozen=True, eq=False)
-class LinearStep:
+class LinearStep(NamedTuple):
     """The linear model of one step and its read-out (:meth:`TaskDynamics.linear_step`)::
 
         δθ₊ = E δθ + B a + f d,     y = C δθ (sensors),
