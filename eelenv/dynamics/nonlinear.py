@@ -51,7 +51,7 @@ Array = NDArray[np.float64]
 
 #: Largest h·max|F'(θ) − F'(θ₀)| per sub-step. ETD2RK treats the remainder
 #: explicitly; with this bound a 2-rad kick at Λ_D = 300 is stable and within
-#: 2e-4 of a 64-sub-step reference (tests/test_dynamics.py).
+#: 2e-4 of a 64-sub-step reference (tests/dynamics/test_dynamics.py).
 _STIFFNESS_PER_SUBSTEP = 6.0
 #: A tolerance on the largest ETD2RK correction per sub-step (rad) for large motions,
 #: and the most halvings of the sub-step: against the collocation reference

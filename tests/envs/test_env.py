@@ -16,7 +16,7 @@ from eelenv.envs.garden_eel import GardenEelEnv
 from eelenv.scene import BasePosture
 
 register_envs()
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 QUIET = {"flow_amplitude": 0.0, "init_amplitude": 0.0}
 
 

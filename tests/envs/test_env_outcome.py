@@ -78,12 +78,14 @@ def test_termination_fires_exactly_beyond_the_held_range():
     assert ((devs > 0.5) & (devs < 0.55)).any()  # a threshold moved by 10 % is caught
 
 
-def test_the_return_gives_the_scored_cost_rate():
+@pytest.mark.parametrize("name", ["default", "forward"])
+def test_the_return_gives_the_scored_cost_rate(name, named_scene, task_of):
     """ĉ = C(1 − R/H) equals the mean over the horizon of min(c/c_ref, C), with C
     for every step from the loss on (written out per step here)."""
-    env = GardenEelEnv(flow_amplitude=0.1)
+    scene = named_scene(name)
+    env = GardenEelEnv(scene=scene)
     env.reset(seed=1)
-    sc, c_ref = env.scene, env.task.cost_ref
+    sc, c_ref = env.scene, task_of(scene).cost_ref
     R, charged = 0.0, []
     for _ in range(sc.horizon):
         _, r, term, trunc, info = env.step(np.zeros(4))

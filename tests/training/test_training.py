@@ -27,7 +27,7 @@ from eelenv.training.config import (  # noqa: E402
 )
 from eelenv.training.train import CHECKPOINT, env_state, load_checkpoint, train  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 # A tiny PPO: 4 copies × 16 steps = 64 env steps per iteration.
 TINY = """
@@ -453,7 +453,7 @@ def test_shipped_policy_beats_the_proprioceptive_law_on_held_out_seeds():
 def test_rl_zoo3_trains_with_the_shipped_yaml(tmp_path):
     """RL Zoo's own train script, our YAML (runs only where rl_zoo3 is installed)."""
     pytest.importorskip("rl_zoo3")
-    yml = Path(__file__).resolve().parents[1] / "training" / "hyperparams" / "ppo.yml"
+    yml = Path(__file__).resolve().parents[2] / "training" / "hyperparams" / "ppo.yml"
     out = subprocess.run(
         [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "GardenEel-v1",
          "--gym-packages", "eelenv", "-conf", str(yml), "-n", "2048", "--eval-freq", "-1",
