@@ -14,6 +14,12 @@ nonlinear ETD2RK integrator against sub-steps (error vs a 512-sub-step
 reference, a larger start δθ₀ = 0.2 sin(πσ/2) so the nonlinearity matters) with
 its observed order, and the spatial resolution n of the exact propagator
 against n = 64.
+
+Large transient (the accuracy the nonlinear rungs need): the passive filament at
+Λ_D = 300 kicked by δθ₀ = −0.8 sin(πσ/2) swings about 3 rad. The env's single
+nonlinear env (fixed sub-steps, and error control at several tolerances) against
+the independent collocation/Radau reference of :mod:`eelenv.dynamics.reference`,
+every step of the transient: max error over the run against the time per step.
 """
 
 from __future__ import annotations
@@ -157,7 +163,50 @@ def run(quick: bool = False) -> dict[str, Any]:
         e = spectral.interpolate(np.concatenate([[0.0], x]), s_eval)
         rrows.append({"n": n, "build_time": t, "error": float(np.abs(e - xf_eval).max())})
     rep["resolution"] = rrows
+    rep["transient"] = _transient(quick)
     return rep
+
+
+def _transient(quick: bool) -> dict[str, Any]:
+    """Max error over a large transient against the collocation reference, per setting."""
+    import time
+
+    from ..dynamics.reference import CollocationReference
+    from ..envs.garden_eel import GardenEelEnv
+
+    steps = 20 if quick else 60
+    kw = {"base": "passive", "drag": 300.0, "dynamics": "nonlinear", "flow_amplitude": 0.0,
+          "init_amplitude": 0.0, "max_deviation": 10.0}
+    env = GardenEelEnv(**kw)
+    n, sc, base = env.task.n, env.scene, env.task.base
+    x0 = -0.8 * np.sin(0.5 * np.pi * spectral.nodes(n)[1:])
+    mb = base.sigma.size - 1
+    ref = CollocationReference(lambda q: spectral.interpolation_matrix(mb, q) @ base.theta,
+                               sc.load, (np.arange(sc.actuators) + 0.5) / sc.actuators,
+                               sc.actuator_width, sc.actuator_scale, sc.dt, m=32)
+    y, want = ref.from_env(x0), []
+    for _ in range(steps):
+        y = ref.advance(y, np.zeros(sc.actuators), 0.0)
+        want.append(ref.to_env(y, n))
+    R = np.array(want)
+    settings = [(2, None), (4, None), (16, None), (64, None)]
+    settings += [(None, tol) for tol in (1e-2, 5e-3, 2e-3)]
+    rows = []
+    for sub, tol in settings:
+        e = GardenEelEnv(**kw, substeps=sub, substep_tol=tol)
+        e.reset(seed=0, options={"dtheta": x0})
+        e.step(np.zeros(sc.actuators))  # builds the finer levels outside the timing
+        e.reset(seed=0, options={"dtheta": x0})
+        before = e.task.propagator.refinements
+        got, t0 = [], time.perf_counter()
+        for _ in range(steps):
+            e.step(np.zeros(sc.actuators))
+            got.append(e.dtheta)
+        dt = (time.perf_counter() - t0) / steps
+        rows.append({"substeps": e.task.propagator.substeps, "tol": tol, "time_per_step": dt,
+                     "refinements": e.task.propagator.refinements - before,
+                     "error": float(np.abs(np.array(got) - R).max())})
+    return {"steps": steps, "max_dtheta": float(np.abs(R).max()), "rows": rows}
 
 
 def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -> dict:
@@ -176,6 +225,13 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
         print(f"  substeps {r['substeps']:4d}  {1e3 * r['time']:9.3f} ms  error {r['error']:.2e}")
     print(f"  order on the last halving: {rep['order_last_halving']['ETD2RK']:.2f}")
     print(f"  nonlinear − linear at this amplitude: {rep['nonlinear_vs_linear']:.2e}")
+    tr = rep["transient"]
+    print(f"\nLarge transient ({tr['steps']} steps, max|δθ| {tr['max_dtheta']:.2f} rad) vs the "
+          "collocation/Radau reference:")
+    for r in tr["rows"]:
+        label = f"tol {r['tol']:g}" if r["tol"] is not None else "fixed"
+        print(f"  substeps {r['substeps']:3d} {label:<10} {1e3 * r['time_per_step']:8.3f} ms/step"
+              f"  refinements {r['refinements']:4d}  max error {r['error']:.2e}")
     print("\nResolution of the exact propagator (build + one step) vs n = 64:")
     for r in rep["resolution"]:
         print(f"  n {r['n']:3d}  {1e3 * r['build_time']:9.3f} ms  error {r['error']:.2e}")
