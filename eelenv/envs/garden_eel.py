@@ -192,6 +192,14 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     Randomness is counter-based per seed (:mod:`eelenv.dynamics.noise`): a copy of
     the batched env (``gym.make_vec``) seeded with s reproduces this env seeded with s.
 
+    ## Reference policies
+
+    On the 32 held-out seeds (``python -m eelenv.training.defaults_check``): the zero
+    action loses the default posture in about 8 steps (return 5.2, cost rate 9.87,
+    survival 0) and holds the forward task in 12 % of episodes (return 158.3, cost
+    6.04); uniform random actions lose both at once (return 0.0 and 34.1). SB3's
+    PPO with library defaults, 1e5 steps, beats the zero action on both.
+
     ## Version History
 
     * v1: conditioned for learning (the physics, observations, cost parts in
