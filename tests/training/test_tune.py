@@ -1,0 +1,91 @@
+"""Hyperparameter search (eelenv.training.tune): the sampled entries are valid RL Zoo
+entries, and a study in SQLite is shared by two worker processes, one killed."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+optuna = pytest.importorskip("optuna")
+pytest.importorskip("stable_baselines3")
+
+from eelenv.training.config import parse_zoo  # noqa: E402
+from eelenv.training.tune import sample_hyperparams, study_storage  # noqa: E402
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_every_sampled_entry_parses_as_an_rl_zoo_entry(algo):
+    """Extremes of every distribution (the first and last choices) parse, and the
+    sampled values arrive where SB3 reads them."""
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    for _ in range(12):
+        trial = study.ask()
+        entry = sample_hyperparams(trial, algo)
+        spec = parse_zoo({**entry, "n_timesteps": 1000.0}, algo)
+        assert spec.n_envs == entry["n_envs"] and spec.n_timesteps == 1000
+        pk = spec.kwargs["policy_kwargs"]
+        assert pk["log_std_init"] == pytest.approx(trial.params["log_std_init"], abs=1e-4)
+        assert spec.kwargs["learning_rate"] == trial.params["learning_rate"]
+        if algo == "ppo":
+            assert spec.kwargs["batch_size"] <= spec.kwargs["n_steps"] * spec.n_envs
+            assert pk["net_arch"]["pi"] == ([] if trial.params["actor"] == "linear"
+                                            else [64, 64])
+        study.tell(trial, 0.0)
+    with pytest.raises(ValueError, match="algo"):
+        sample_hyperparams(study.ask(), "td3")
+
+
+def _states(storage, name):
+    st = optuna.load_study(study_name=name, storage=storage)
+    return st.get_trials(deepcopy=False)
+
+
+@pytest.mark.slow
+def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(tmp_path):
+    """Two worker processes run one SQLite study; one is killed (SIGKILL) while both
+    have a trial running. The survivor marks the killed trial FAIL once its heartbeat
+    is missing, runs it again (RetryHeartbeatStaleTrialCallback), and the study ends with its
+    trials complete and none left RUNNING."""
+    out = tmp_path / "tune"
+    out.mkdir()
+    url = f"sqlite:///{out / 'optuna.db'}"
+    optuna.create_study(study_name="s", storage=study_storage(url, 1, 3),
+                        direction="minimize")
+    cmd = [sys.executable, "-m", "eelenv.training.tune", "--worker", "--study", "s",
+           "--storage", url, "--out", str(out), "--trials", "3", "--timesteps", "1024",
+           "--eval-freq", "1024", "--eval-episodes", "2", "--heartbeat", "1", "--grace", "3"]
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    a = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    b = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            running = [t for t in _states(url, "s") if t.state.name == "RUNNING"]
+            if len(running) >= 2:
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the two workers never ran trials side by side")
+        os.kill(b.pid, signal.SIGKILL)
+        b.wait(timeout=30)
+        assert a.wait(timeout=600) == 0
+    finally:
+        for p in (a, b):
+            if p.poll() is None:
+                p.kill()
+    trials = _states(url, "s")
+    by_state = {}
+    for t in trials:
+        by_state.setdefault(t.state.name, []).append(t)
+    assert "RUNNING" not in by_state and "WAITING" not in by_state
+    assert len(by_state.get("COMPLETE", [])) >= 3
+    failed = by_state.get("FAIL", [])
+    assert len(failed) == 1
+    from optuna.storages import RetryHeartbeatStaleTrialCallback as Retry
+
+    retried = [t for t in trials if Retry.retried_trial_number(t) == failed[0].number]
+    assert retried and retried[0].state.name == "COMPLETE"
+    assert retried[0].params == failed[0].params  # the same hyperparameters, run again

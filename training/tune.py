@@ -1,0 +1,230 @@
+"""Hyperparameter search with Optuna; the study lives in a database.
+
+    python -m eelenv.training.tune --algo ppo --task default --trials 20 --timesteps 2e5 \\
+        --out runs/tune-ppo-default
+    python -m eelenv.training.tune ... --workers 2                     # two processes, one study
+    python -m eelenv.training.tune ... --storage postgresql://host/db  # trials over machines
+
+Every trial samples hyperparameters (an RL-Zoo-style sampler below), writes them as
+an RL Zoo YAML ``<out>/trial-<n>/hyperparams.yml`` and trains one run with
+:func:`eelenv.training.train.train` into ``<out>/trial-<n>/``; its value is the
+best cost rate on the *validation* seeds (``VALIDATION_SEEDS``: the held-out seeds
+only report), to be minimised. The study is stored in ``--storage`` (default: the
+SQLite file ``<out>/optuna.db``; any Optuna storage URL, e.g. PostgreSQL or MySQL,
+spreads trials over machines). Workers send a heartbeat: a worker killed mid-trial
+leaves its trial RUNNING only until another worker notices the missing heartbeat,
+which marks it FAIL and enqueues it again (``RetryHeartbeatStaleTrialCallback``), so no
+trial is lost. Re-running the same command continues the study (``load_if_exists``)
+up to ``--trials`` finished trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main", "objective", "sample_hyperparams", "study_storage", "summary"]
+
+#: Seconds between a worker's heartbeats, and how long a missing one is tolerated.
+HEARTBEAT = 10
+GRACE = 60
+
+
+def sample_hyperparams(trial: Any, algo: str) -> dict[str, Any]:
+    """An RL Zoo entry for ``algo`` with values drawn by ``trial`` (Optuna)."""
+    if algo == "ppo":
+        log_std = trial.suggest_float("log_std_init", -5.0, 0.0)
+        n_steps = trial.suggest_categorical("n_steps", [16, 32, 64, 128, 256])
+        n_envs = trial.suggest_categorical("n_envs", [16, 64])
+        batch = trial.suggest_categorical("batch_size", [64, 256, 1024])
+        actor = trial.suggest_categorical("actor", ["linear", "64x64"])
+        pi = "[]" if actor == "linear" else "[64, 64]"
+        return {
+            "n_envs": n_envs, "policy": "MlpPolicy",
+            "normalize": "dict(norm_obs=True, norm_reward=True)",
+            "n_steps": n_steps, "batch_size": min(batch, n_steps * n_envs),
+            "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
+            "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+            "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
+            "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+            "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
+            "ent_coef": trial.suggest_float("ent_coef", 1e-8, 1e-2, log=True),
+            "vf_coef": 0.5, "max_grad_norm": 0.5,
+            "policy_kwargs": (f"dict(log_std_init={log_std:.4f}, "
+                              f"ortho_init=True, activation_fn=nn.Tanh, "
+                              f"net_arch=dict(pi={pi}, vf=[64, 64]))"),
+        }
+    if algo == "sac":
+        log_std = trial.suggest_float("log_std_init", -4.0, 0.0)
+        arch = trial.suggest_categorical("net_arch", ["[64, 64]", "[256, 256]"])
+        return {
+            "n_envs": trial.suggest_categorical("n_envs", [4, 16]), "policy": "MlpPolicy",
+            "normalize": "dict(norm_obs=True, norm_reward=False)",
+            "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+            "buffer_size": 1_000_000,
+            "batch_size": trial.suggest_categorical("batch_size", [64, 256, 1024]),
+            "learning_starts": trial.suggest_categorical("learning_starts", [100, 1000, 10000]),
+            "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+            "tau": trial.suggest_categorical("tau", [0.005, 0.02]),
+            "train_freq": 1,
+            "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
+            "ent_coef": "auto",
+            "policy_kwargs": f"dict(log_std_init={log_std:.4f}, net_arch={arch})",
+        }
+    raise ValueError(f"algo must be 'ppo' or 'sac', got {algo!r}")
+
+
+def _write_yaml(path: Path, env_id: str, entry: dict[str, Any], timesteps: int) -> None:
+    import yaml
+
+    from eelenv.io import atomic_write_bytes
+
+    doc = {env_id: {**entry, "n_timesteps": float(timesteps)}}
+    atomic_write_bytes(path, yaml.safe_dump(doc, sort_keys=False).encode())
+
+
+def objective(trial: Any, args: argparse.Namespace) -> float:
+    """Train one run with the trial's hyperparameters; its best validation cost rate."""
+    import csv
+
+    from eelenv.training.config import TrainConfig
+    from eelenv.training.train import train
+
+    from eelenv.envs.registration import ENV_ID
+
+    out = Path(args.out) / f"trial-{trial.number}"
+    out.mkdir(parents=True, exist_ok=True)
+    yml = out / "hyperparams.yml"
+    _write_yaml(yml, ENV_ID, sample_hyperparams(trial, args.algo), args.timesteps)
+    cfg = TrainConfig(algo=args.algo, scene=args.task, seed=args.seed, timesteps=args.timesteps,
+                      out=str(out / "run"), hyperparams=str(yml), eval_freq=args.eval_freq,
+                      eval_episodes=args.eval_episodes, checkpoint_freq=args.timesteps,
+                      progress=False)
+    summary = train(cfg)
+    with open(out / "run" / "eval.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    vals = [float(r["val_cost_rate"]) for r in rows if r.get("val_cost_rate")]
+    if not vals or not all(map(math.isfinite, vals)):
+        raise RuntimeError(f"trial {trial.number}: no finite validation cost in {out}")
+    best = min(vals)
+    trial.set_user_attr("final_score", summary["final"]["score"])
+    trial.set_user_attr("run", str(out / "run"))
+    return best
+
+
+def study_storage(url: str, heartbeat: int = HEARTBEAT, grace: int = GRACE) -> Any:
+    """The study's storage with worker heartbeats and retry of failed trials."""
+    from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
+
+    # SQLite: wait for the other worker's write lock instead of failing at once.
+    engine = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None
+    return RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace,
+                      heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=3),
+                      engine_kwargs=engine)
+
+
+def _worker(args: argparse.Namespace) -> int:
+    import optuna
+
+    storage = study_storage(args.storage, args.heartbeat, args.grace)
+    study = optuna.create_study(study_name=args.study, storage=storage, direction="minimize",
+                                sampler=optuna.samplers.TPESampler(seed=args.seed),
+                                load_if_exists=True)
+    from optuna.trial import TrialState
+
+    # Stop once the study (all workers together) has --trials finished trials.
+    study.optimize(lambda t: objective(t, args), n_trials=None,
+                   callbacks=[optuna.study.MaxTrialsCallback(
+                       args.trials, states=(TrialState.COMPLETE, TrialState.PRUNED))],
+                   catch=(RuntimeError,))
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.tune",
+                                 description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="\n\n".join(__doc__.split("\n\n")[1:3]))
+    ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo",
+                    help="the algorithm (default: %(default)s)")
+    ap.add_argument("--task", default="default",
+                    help="a named task of eelenv.tasks (default: %(default)s)")
+    ap.add_argument("--trials", type=int, default=20,
+                    help="finished trials the study should reach (default: %(default)s)")
+    ap.add_argument("--timesteps", type=float, default=2e5,
+                    help="env steps per trial (default: %(default)g)")
+    ap.add_argument("--eval-freq", type=float, default=5e4,
+                    help="env steps between evaluations (default: %(default)g)")
+    ap.add_argument("--eval-episodes", type=int, default=8,
+                    help="held-out episodes per evaluation, reported only (default: "
+                         "%(default)s)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the runs' seed and the sampler's (default: %(default)s)")
+    ap.add_argument("--out", required=True, help="folder of the trials' runs (required)")
+    ap.add_argument("--storage", default=None,
+                    help="Optuna storage URL (default: sqlite:///<out>/optuna.db)")
+    ap.add_argument("--study", default=None,
+                    help="study name (default: <algo>-<task>)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="worker processes sharing the study (default: %(default)s)")
+    ap.add_argument("--heartbeat", type=int, default=HEARTBEAT,
+                    help="seconds between a worker's heartbeats (default: %(default)s)")
+    ap.add_argument("--grace", type=int, default=GRACE,
+                    help="seconds without a heartbeat before a running trial is marked "
+                         "failed and retried (default: %(default)s)")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = _parser()
+    args = ap.parse_args(argv)
+    from eelenv.tasks import SCENES
+
+    if args.task not in SCENES:
+        ap.error(f"--task must be one of {list(SCENES)}, got {args.task!r}")
+    for flag in ("trials", "timesteps", "eval_episodes", "workers", "heartbeat", "grace"):
+        if getattr(args, flag) < 1:
+            ap.error(f"--{flag.replace('_', '-')} must be at least 1")
+    if args.grace <= args.heartbeat:
+        ap.error("--grace must exceed --heartbeat")
+    args.timesteps, args.eval_freq = int(args.timesteps), int(args.eval_freq)
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    args.storage = args.storage or f"sqlite:///{Path(args.out).resolve() / 'optuna.db'}"
+    args.study = args.study or f"{args.algo}-{args.task}"
+    if args.worker or args.workers == 1:
+        return _worker(args)
+    argv = list(argv if argv is not None else sys.argv[1:])
+    cmd = [sys.executable, "-m", "eelenv.training.tune", *argv, "--worker",
+           "--storage", args.storage, "--study", args.study]
+    # Create the study once, before the workers race to it.
+    import optuna
+
+    optuna.create_study(study_name=args.study, storage=study_storage(args.storage),
+                        direction="minimize", load_if_exists=True)
+    procs = [subprocess.Popen(cmd) for _ in range(args.workers)]
+    codes = [p.wait() for p in procs]
+    return max(codes)
+
+
+def summary(storage: str, study: str) -> dict[str, Any]:
+    """The study's best trial and its trial states (for reports)."""
+    import optuna
+
+    st = optuna.load_study(study_name=study, storage=storage)
+    states: dict[str, int] = {}
+    for t in st.get_trials(deepcopy=False):
+        states[t.state.name] = states.get(t.state.name, 0) + 1
+    best = st.best_trial if any(t.state.name == "COMPLETE" for t in st.trials) else None
+    return {"states": states, "best": None if best is None else
+            {"number": best.number, "value": best.value, "params": best.params}}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
+
