@@ -25,13 +25,13 @@ import numpy as np
 from eelenv.scene import Scene
 from eelenv.tasks import SCENES, scene_of
 
+from .expert import SHAPE_WEIGHTS
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, evaluate, normalise, tune
 
-__all__ = ["base_stability", "compare", "main"]
+__all__ = ["GAINS", "SHAPE_WEIGHTS", "base_stability", "compare", "main"]
 
 #: Candidate values tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
-SHAPE_WEIGHTS = (1e2, 3e2, 1e3, 3e3, 1e4)
 
 
 def base_stability(scene: Scene) -> dict[str, Any]:
@@ -54,29 +54,45 @@ def base_stability(scene: Scene) -> dict[str, Any]:
 
 
 def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
-                 ) -> tuple[list[tuple[str, Any]], dict[str, Any]]:
+                 ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
+    """The controllers of a scene, tuned on training seeds. A controller that does not
+    apply (``NotApplicable``) or fails to build is a row saying so (third value), not
+    an abort."""
     from eelenv.dynamics.task import build_task
 
-    from .controllers import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert
+    from .controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive, QuasiStaticExpert
+    from .expert import Expert
 
     task = build_task(scene)
     seeds = TRAIN_SEEDS[:8] if quick else TRAIN_SEEDS
-    g, g_table = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=seeds)
+    rows: dict[str, Score] = {}
+    tuned: dict[str, Any] = {}
+
+    def build(label: str, make: Any) -> Any:
+        try:
+            return make()
+        except NotApplicable as exc:
+            rows[label] = Score.unavailable(label, "n/a", str(exc))
+        except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
+            rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
+        return None
+
+    ctrls: list[tuple[str, Any]] = [("passive", Passive(task))]
+    if build("proprioceptive", lambda: Proprioceptive(task)) is not None:
+        g, g_table = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=seeds)
+        tuned.update(proprioceptive_gain=g, gain_table=g_table)
+        ctrls.append(("proprioceptive", Proprioceptive(task, gain=g)))
     w, w_table = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=seeds)
-    ctrls: list[tuple[str, Any]] = [
-        ("passive", Passive(task)),
-        ("proprioceptive", Proprioceptive(task, gain=g)),
-        ("lqr", LQR(task, shape_weight=w)),
-        ("mpc", MPC(task, shape_weight=w)),
-    ]
-    tuned = {"proprioceptive_gain": g, "gain_table": g_table, "lqr_shape_weight": w,
-             "shape_weight_table": w_table}
-    try:
-        ctrls.append(("expert-static", QuasiStaticExpert(task)))
-    except Exception as exc:  # noqa: BLE001 - reported, not fatal
-        tuned["expert_static_error"] = f"{type(exc).__name__}: {exc}"
+    tuned.update(lqr_shape_weight=w, shape_weight_table=w_table)
+    for label, make in (("lqr", lambda: LQR(task, shape_weight=w)),
+                        ("mpc", lambda: MPC(task, shape_weight=w)),
+                        ("expert", lambda: Expert(task, shape_weight=w)),
+                        ("expert-static", lambda: QuasiStaticExpert(task))):
+        c = build(label, make)
+        if c is not None:
+            ctrls.append((label, c))
     ctrls.extend(extra)
-    return ctrls, tuned
+    return ctrls, tuned, rows
 
 
 def _shipped_policy(scene: str) -> Any:
@@ -145,16 +161,23 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             shipped = _shipped_policy(name)
             if shipped is not None:
                 extra.append(("ppo (shipped)", shipped))
-        ctrls, tuned = _controllers(scene, quick=quick, extra=extra)
-        scores: dict[str, Score] = {}
+        ctrls, tuned, rows = _controllers(scene, quick=quick, extra=extra)
         bar = tqdm(ctrls, desc=f"compare {name}", unit="ctrl", disable=not progress,
                    leave=False)
         for label, ctrl in bar:
             bar.set_postfix_str(label)
-            scores[label] = evaluate(ctrl, scene, seeds=seeds, name=label,
-                                     kicks=4 if quick else 8)
-        normalise(scores, passive="passive", expert="mpc")
-        traces = {label: _trace(ctrl, scene, int(seeds[0])) for label, ctrl in ctrls}
+            try:
+                rows[label] = evaluate(ctrl, scene, seeds=seeds, name=label,
+                                       kicks=4 if quick else 8, normalise_score=False)
+            except Exception as exc:  # noqa: BLE001 - the row says so; the others run
+                rows[label] = Score.unavailable(label, "failed",
+                                                f"{type(exc).__name__}: {exc}", len(seeds))
+        order = ["passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static"]
+        scores = {k: rows[k] for k in order if k in rows}
+        scores.update({k: v for k, v in rows.items() if k not in scores})
+        normalise(scores, passive="passive", expert="expert")
+        ok = [(label, c) for label, c in ctrls if scores[label].status == "ok"]
+        traces = {label: _trace(ctrl, scene, int(seeds[0])) for label, ctrl in ok}
         report["scenes"][name] = {
             "scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
                       for k, v in scene.__dict__.items()},
@@ -176,25 +199,39 @@ def table(report: dict[str, Any]) -> str:
     for name, block in report["scenes"].items():
         st = block["stability"]
         verdict = "STABLE" if st["stable"] else "UNSTABLE"
-        lines.append(f"\nscene {name!r}: base = optimal {st['branch']} posture at "
+        kind = block["scene"].get("base", "optimal")
+        lines.append(f"\nscene {name!r}: base = {kind} {st['branch']} posture at "
                      f"Λ_D = {block['scene']['drag']:g}; linearised spectrum: leading "
                      f"λ = {st['abscissa']:+.4g} → {verdict} (M held fixed)")
         tu = block["tuned"]
-        lines.append(f"  tuned on training seeds: proprioceptive gain g = "
-                     f"{tu['proprioceptive_gain']:g}, LQR shape weight β = "
-                     f"{tu['lqr_shape_weight']:g}")
-        lines.append("  " + f"{'controller':<16}" + "".join(f"{h:>9}" for h in heads))
+        g = tu.get("proprioceptive_gain")
+        lines.append("  tuned on training seeds: proprioceptive gain g = "
+                     + (f"{g:g}" if g is not None else "n/a")
+                     + f", LQR shape weight β = {tu['lqr_shape_weight']:g} (also the expert's)")
+        lines.append("  " + f"{'controller':<16}" + f"{'score [95% CI]':>22}"
+                     + "".join(f"{h:>9}" for h in heads[1:]))
+        notes = []
         for label, s in block["scores"].items():
-            row = [s[c] for c in cols]
+            if s.get("status", "ok") != "ok":
+                lines.append(f"  {label:<16}{s['status']:>22}  {s['note']}")
+                continue
+            lo, hi = s.get("score_ci", (math.nan, math.nan))
+            sc = s["score"]
+            cell = ("—" if sc is None or not math.isfinite(sc)
+                    else f"{sc:.4g} [{lo:.4g}, {hi:.4g}]" if math.isfinite(lo) else f"{sc:.4g}")
+            row = [s[c] for c in cols[1:]]
             cells = "".join(f"{'—':>9}" if v is None or (isinstance(v, float) and
                                                          math.isnan(v))
                             else f"{v:9.3g}" for v in row)
-            lines.append(f"  {label:<16}{cells}")
-        if "expert_static_error" in tu:
-            lines.append(f"  (expert-static unavailable: {tu['expert_static_error']})")
+            lines.append(f"  {label:<16}{cell:>22}{cells}")
+            if s.get("note") and "normalised" not in s["note"]:
+                notes.append(f"  ({label}: {s['note']})")
+        lines.extend(notes)
     lines.append("\ncost = mean env cost per step (1 ≈ the base posture's own cost rate; a "
                  "lost posture is charged at the clip rate for the rest of the episode); "
-                 "score: passive 0, MPC expert 1; surv = fraction of episodes held to the "
+                 "score: passive 0, expert 1 (receding-horizon optimal control on the env's "
+                 "model), with a 95 % paired bootstrap interval over episodes; surv = "
+                 "fraction of episodes held to the "
                  "horizon; t_fail, t_rec in env time units; growth = closed-loop "
                  "log(spectral radius)/Δt for linear controllers.")
     return "\n".join(lines)

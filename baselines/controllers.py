@@ -39,8 +39,12 @@ from .model import LinearModel, linear_model
 
 Array = NDArray[np.float64]
 
-__all__ = ["Controller", "LQR", "MPC", "Passive", "Proprioceptive", "QuasiStaticExpert",
-           "Observer"]
+__all__ = ["Controller", "LQR", "MPC", "NotApplicable", "Observer", "Passive", "Proprioceptive",
+           "QuasiStaticExpert"]
+
+
+class NotApplicable(ValueError):
+    """The controller does not apply to this scene (a comparison row says n/a and why)."""
 
 
 def _task_of(env_or_task: Any) -> TaskDynamics:
@@ -125,7 +129,7 @@ class Proprioceptive(Controller):
         super().__init__(env_or_task)
         sc = self.task.scene
         if sc.sense not in ("curvature", "both"):
-            raise ValueError(f"the proprioceptive law needs curvature sensors; scene.sense is "
+            raise NotApplicable(f"the proprioceptive law needs curvature sensors; scene.sense is "
                              f"{sc.sense!r}")
         if not math.isfinite(gain):
             raise ValueError(f"gain must be finite, got {gain!r}")
@@ -241,9 +245,23 @@ class LQR(_Estimating):
         return (m.A - m.Bz @ self.K)[: m.n, : m.n]
 
 
-@contextlib.contextmanager
-def _quiet_stdout():  # noqa: ANN202 - qpOASES prints a banner from C on first use
+def _c_fflush() -> None:
+    """fflush(NULL): every C stdio stream (the banner sits in stdout's buffer)."""
+    import ctypes
+
     try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+@contextlib.contextmanager
+def quiet_stdout():  # noqa: ANN202 - qpOASES prints its licence banner from C
+    """Silence C-level stdout (file descriptor 1) inside the block."""
+    import sys
+
+    try:
+        sys.stdout.flush()
         fd = os.dup(1)
     except OSError:
         yield
@@ -253,6 +271,11 @@ def _quiet_stdout():  # noqa: ANN202 - qpOASES prints a banner from C on first u
         try:
             yield
         finally:
+            try:
+                sys.stdout.flush()
+                _c_fflush()  # C stdio buffers the banner: flush it while fd 1 is null
+            except (OSError, ValueError):
+                pass
             os.dup2(fd, 1)
             os.close(fd)
 
@@ -308,8 +331,9 @@ class MPC(LQR):
         hi = 1.0 - np.tile(self.a_star, H)
         self._lo, self._hi = lo, hi
         opts = {"printLevel": "none", "print_time": False, "error_on_fail": False}
-        self._qp = ca.conic("mpc", "qpoases", {"h": ca.DM(self._H).sparsity(),
-                                                "a": ca.Sparsity(0, H * k)}, opts)
+        with quiet_stdout():  # the banner is printed when the QP is built
+            self._qp = ca.conic("mpc", "qpoases", {"h": ca.DM(self._H).sparsity(),
+                                                    "a": ca.Sparsity(0, H * k)}, opts)
         self._Hinv = np.linalg.inv(self._H)  # symmetric
         self._warm: dict[int, Array] = {}
         self.failures = 0
@@ -333,7 +357,7 @@ class MPC(LQR):
             if x0 is None:
                 x0 = np.clip(U[i], self._lo, self._hi)
             self.qp_solves += 1
-            with _quiet_stdout():
+            with quiet_stdout():
                 sol = self._qp(h=self._H, g=g, lbx=self._lo, ubx=self._hi, x0=x0)
             u = np.asarray(sol["x"]).ravel()
             if not np.all(np.isfinite(u)):
@@ -368,31 +392,46 @@ class QuasiStaticExpert(Controller):
     def _table(self, points: int) -> tuple[Array, Array]:
         sc = self.task.scene
         if sc.base != "optimal":
-            raise ValueError(f"the quasi-static expert needs an optimal base (scene.base="
-                             f"{sc.base!r})")
+            raise NotApplicable(f"the quasi-static expert needs an optimal base (scene.base="
+                                f"{sc.base!r})")
         amp = max(sc.flow_amplitude, 1e-3)
-        xi = np.linspace(-4 * amp, 4 * amp, points)
-        d_grid = xi * (2 + xi)
+        # d = ξ(2 + ξ) over ξ ∈ ±4 standard deviations: d ≥ −1 (v = 0), increasing
+        lo_xi, hi_xi = -4 * amp, 4 * amp
+        d_lo = -1.0 if lo_xi <= -1.0 else lo_xi * (2 + lo_xi)
+        d_grid = np.linspace(d_lo, hi_xi * (2 + hi_xi), points)
         key = hashlib.sha256(json.dumps({"base": sc.base_key(), "d": d_grid.tolist(),
                                          "k": self.k, "w": sc.actuator_width,
-                                         "s": sc.actuator_scale}).encode()).hexdigest()[:20]
+                                         "s": sc.actuator_scale, "format": 2}).encode()
+                             ).hexdigest()[:20]
         path = cache_dir() / f"expert-static-{key}.npz"
         try:
             with np.load(path, allow_pickle=False) as z:
                 table = np.array(z["table"], dtype=float)
-            if table.shape == (points, self.k) and np.isfinite(table).all():
+                valid = np.array(z["valid"], dtype=bool)
+                note = str(z["note"])
+            if (table.shape == (points, self.k) and valid.shape == (points,)
+                    and np.isfinite(table).all()):
+                self.valid, self.note = valid, note
                 return d_grid, table
         except Exception:  # noqa: BLE001 - missing or corrupt: recompute
             pass
-        table = self._solve_table(d_grid)
+        table, valid, note = self._solve_table(d_grid)
+        self.valid, self.note = valid, note
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, table=table)
+            np.savez(fh, table=table, valid=valid, note=np.array(note))
         os.replace(tmp, path)
         return d_grid, table
 
-    def _solve_table(self, d_grid: Sequence[float]) -> Array:
+    def report(self) -> dict[str, Any]:
+        """Where the table is clamped (the branch ends inside the flow range)."""
+        return {"table_note": self.note} if self.note else {}
+
+    def _solve_table(self, d_grid: Sequence[float]) -> tuple[Array, NDArray[np.bool_], str]:
+        """Rows of the table; where the branch ends inside the grid (a solve fails or
+        leaves the base's branch) the last row on the branch is held, and the returned
+        note says where and with the solver's message."""
         from eelenv.posture import spectral
         from eelenv.posture.control import optimal
 
@@ -413,21 +452,31 @@ class QuasiStaticExpert(Controller):
         # Two warm-started sweeps out from d = 0 keep the table on the base's branch.
         d_arr = np.asarray(d_grid, dtype=float)
         rows: dict[int, Array] = {}
+        notes: list[str] = []
+        held: set[int] = set()
         up = [int(i) for i in np.argsort(d_arr) if d_arr[i] >= 0]
         down = [int(i) for i in np.argsort(-d_arr) if d_arr[i] < 0]
+        zero = np.zeros(self.k)
         for sweep in (up, down):
-            prev = ref
-            for i in sweep:
+            prev, last = ref, zero
+            for pos, i in enumerate(sweep):
                 p = optimal(sc.drag * (1 + d_arr[i]), sc.buoyancy, guess=prev, **kw)
                 if not p.success or p.branch != sc.branch:
-                    raise RuntimeError(f"quasi-static table: solve at d={d_arr[i]:.4g} "
-                                       f"failed or left the {sc.branch} branch: {p.message}")
+                    notes.append(f"the {sc.branch} branch ends before d = {d_arr[i]:.3g} "
+                                 f"(solve: {p.message}; branch {p.branch}): table held at "
+                                 f"the last point on it")
+                    for j in sweep[pos:]:
+                        rows[j] = last
+                        held.add(j)
+                    break
                 prev = p
                 smp = p.at(base.sigma)
                 dM = smp.moment - base.moment
                 du = np.interp(base.sigma, p.sigma, p.control) - base.control
-                rows[i] = np.linalg.solve(Hm, bf.T @ (wf * dM) + sc.eps * bf2.T @ (wf * du))
-        return np.array([rows[i] for i in range(d_arr.size)])
+                last = np.linalg.solve(Hm, bf.T @ (wf * dM) + sc.eps * bf2.T @ (wf * du))
+                rows[i] = last
+        valid = np.array([i not in held for i in range(d_arr.size)])
+        return np.array([rows[i] for i in range(d_arr.size)]), valid, "; ".join(notes)
 
     def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
         xi = self.flow(obs)

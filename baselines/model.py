@@ -83,14 +83,28 @@ class LinearModel:
 
     @cached_property
     def target(self) -> tuple[Array, Array]:
-        """(z*, a*): the best steady state; u = a* − K(z − z*) is average-cost optimal."""
-        return steady_target(self.A, self.Bz, self.Q, self.R, self.N, self.q, self.r)
+        """(z*, a*): the best steady state that can be held; u = a* − K(z − z*).
+
+        Bounded to |δθ*| ≤ TARGET_DEVIATION·max_deviation (inside the held range,
+        with room for the current's fluctuations) and |a*| ≤ TARGET_ACTION (room
+        for feedback inside |a| ≤ 1). Unbounded, the LQ target on a passive base
+        drives the head toward θ* far outside the held range: every episode was
+        lost at the first step (drag 200, passive base).
+        """
+        md = self.task.scene.max_deviation
+        return steady_target(self.A, self.Bz, self.Q, self.R, self.N, self.q, self.r,
+                             x_bound=TARGET_DEVIATION * md, x_rows=self.n,
+                             u_bound=TARGET_ACTION)
 
     def growth_rate(self, closed_loop: Array) -> float:
         """Continuous-time growth rate log(ρ)/Δt of a discrete closed-loop matrix."""
         rho = float(np.abs(np.linalg.eigvals(closed_loop)).max())
         return float(np.log(max(rho, 1e-300)) / self.dt)
 
+
+#: Bounds of the steady target (fractions of max_deviation and of the action range).
+TARGET_DEVIATION = 0.5
+TARGET_ACTION = 0.5
 
 #: Tiny state penalty (per unit δθ², quadrature-weighted) that keeps the Riccati
 #: equation well posed when a mode is invisible to the head-angle cost.

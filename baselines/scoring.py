@@ -21,7 +21,13 @@ Metrics (means over episodes unless said):
 * ``growth_rate`` — for linear controllers, log(spectral radius)/Δt of the closed
   loop on δθ (< 0: stable), from the env's own matrices.
 * ``score`` — expert-normalised: 0 for passive, 1 for the expert, by
-  (c_passive − c) / (c_passive − c_expert) on ``cost_rate``.
+  (c_passive − c) / (c_passive − c_expert) on ``cost_rate``; ``score_ci`` and
+  ``cost_rate_ci`` are 95 % percentile-bootstrap intervals over episodes (for the
+  score the episodes are resampled jointly with the passive and expert runs on the
+  same seeds: the three share starts and flow).
+* ``status`` — "ok", "n/a" (the controller does not apply to the scene) or
+  "failed" (it could not be built or run), with the reason in ``note``; a row that
+  is not "ok" has NaN metrics and never aborts a comparison.
 """
 
 from __future__ import annotations
@@ -40,8 +46,8 @@ from eelenv.scene import Scene
 
 Array = NDArray[np.float64]
 
-__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "evaluate", "normalise",
-           "tune"]
+__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "bootstrap_ci", "evaluate",
+           "normalise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
 DEFAULT_SEEDS = tuple(range(1_000_000, 1_000_032))
@@ -68,10 +74,69 @@ class Score:
     growth_rate: float | None
     seconds: float
     score: float = math.nan
+    score_ci: tuple[float, float] = (math.nan, math.nan)
+    cost_rate_ci: tuple[float, float] = (math.nan, math.nan)
+    status: str = "ok"
+    note: str = ""
+    episode_costs: list[float] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def unavailable(cls, name: str, status: str, note: str, episodes: int = 0) -> Score:
+        """A row for a controller that does not apply ("n/a") or failed ("failed")."""
+        if status not in ("n/a", "failed"):
+            raise ValueError(f"status must be 'n/a' or 'failed', got {status!r}")
+        nan = math.nan
+        return cls(name=name, episodes=episodes, cost_rate=nan, cost_rate_std=nan,
+                   cost_actuation=nan, cost_angle=nan, head_angle_error=nan, drag_force=nan,
+                   survival=nan, time_to_failure=nan, recovery_time=nan, recovered=nan,
+                   growth_rate=None, seconds=0.0, status=status, note=note)
+
+
+#: Bootstrap resamples and the fixed seed of their generator (intervals are reproducible).
+BOOTSTRAP_RESAMPLES = 2000
+_BOOTSTRAP_SEED = 20_261_215
+
+
+def _bootstrap_indices(n: int, resamples: int = BOOTSTRAP_RESAMPLES) -> NDArray[np.int64]:
+    """(resamples, n) episode indices drawn with replacement, the same for every call
+    with the same n (so paired statistics resample the same episodes)."""
+    return np.random.default_rng(_BOOTSTRAP_SEED).integers(0, n, size=(resamples, n))
+
+
+def bootstrap_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float]:
+    """Percentile-bootstrap interval of the mean of ``values`` over episodes.
+
+    (q_{(1−level)/2}, q_{(1+level)/2}) of the means of ``BOOTSTRAP_RESAMPLES``
+    resamples with replacement; (nan, nan) for fewer than two finite values.
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size < 2 or not np.isfinite(v).all():
+        return (math.nan, math.nan)
+    if not 0 < level < 1:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    means = v[_bootstrap_indices(v.size)].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
+    return (float(lo), float(hi))
+
+
+def _score_ci(c: Array, cp: Array, ce: Array, level: float = 0.95) -> tuple[float, float]:
+    """Bootstrap interval of (mean cp − mean c)/(mean cp − mean ce), the three per-episode
+    cost arrays resampled with the same indices (same seeds)."""
+    if not (c.size == cp.size == ce.size) or c.size < 2:
+        return (math.nan, math.nan)
+    idx = _bootstrap_indices(c.size)
+    mp, me, mc = cp[idx].mean(axis=1), ce[idx].mean(axis=1), c[idx].mean(axis=1)
+    span = mp - me
+    ok = span != 0
+    if not ok.any():
+        return (math.nan, math.nan)
+    r = (mp[ok] - mc[ok]) / span[ok]
+    lo, hi = np.quantile(r, [(1 - level) / 2, (1 + level) / 2])
+    return (float(lo), float(hi))
 
 
 class _CallablePolicy:
@@ -106,6 +171,8 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> dict[str, Array
 
     N = len(seeds)
     env = GardenEelVectorEnv(num_envs=N, scene=scene)
+    if hasattr(policy, "bind_env"):  # the privileged expert reads the true state
+        policy.bind_env(env)
     try:
         obs, _ = env.reset(seed=list(seeds))
         H = scene.horizon
@@ -157,6 +224,8 @@ def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
     S = len(seeds)
     still = scene.replace(flow_amplitude=0.0)
     env = GardenEelVectorEnv(num_envs=2 * S, scene=still)
+    if hasattr(policy, "bind_env"):
+        policy.bind_env(env)
     kick = kick_shape(scene, env.task.n)
     dev0 = float(np.abs(kick).max())
     out = np.full(S, np.nan)
@@ -196,7 +265,8 @@ def kick_shape(scene: Scene, n: int) -> Array:
 
 
 def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = DEFAULT_SEEDS,
-             kicks: int = 8, name: str | None = None, growth_rate: bool = True) -> Score:
+             kicks: int = 8, name: str | None = None, growth_rate: bool = True,
+             normalise_score: bool = True) -> Score:
     """Score ``policy`` on ``scene`` over the episodes seeded by ``seeds``.
 
     Parameters
@@ -207,6 +277,11 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         One episode per seed (held-out by default).
     kicks : int
         Episodes of the recovery test (first ``kicks`` seeds); 0 skips it.
+    normalise_score : bool
+        Fill ``score`` (passive 0, expert 1) by also running the passive body and
+        the default :class:`~eelenv.baselines.expert.Expert` on the same seeds
+        (memoised per scene and seeds in this process). When False, or when the
+        expert cannot be built or run, ``score`` is NaN and ``note`` says why.
     """
     scene = scene or Scene()
     if len(seeds) == 0:
@@ -226,7 +301,8 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         M = pol.closed_loop()
         if M is not None:
             g = float(np.log(max(np.abs(np.linalg.eigvals(M)).max(), 1e-300)) / scene.dt)
-    return Score(
+    extra = dict(pol.report()) if hasattr(pol, "report") else {}
+    out = Score(
         name=label, episodes=len(seeds), cost_rate=float(cost.mean()),
         cost_rate_std=float(cost.std(ddof=1)) if len(seeds) > 1 else 0.0,
         cost_actuation=float(np.mean(r["cost_actuation"])),
@@ -236,19 +312,71 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         survival=float(1.0 - failed.mean()), time_to_failure=ttf,
         recovery_time=float(np.nanmean(rec_t)) if np.isfinite(rec_t).any() else math.nan,
         recovered=float(np.isfinite(rec_t).mean()), growth_rate=g,
-        seconds=time.perf_counter() - t0)
+        seconds=time.perf_counter() - t0, cost_rate_ci=bootstrap_ci(cost),
+        episode_costs=[float(c) for c in cost], extra=extra)
+    if extra.get("fallbacks"):
+        out.note = f"{extra['fallbacks']} solver fallbacks ({extra.get('fallback_reason', '')})"
+    if normalise_score:
+        refs = _references(scene, tuple(int(s) for s in seeds))
+        if isinstance(refs, str):
+            out.note = (out.note + "; " if out.note else "") + refs
+        else:
+            normalise({"passive": refs[0], "expert": refs[1], "_": out}, expert="expert")
+    else:
+        out.note = out.note or "score not normalised (normalise_score=False): see compare()"
+    return out
 
 
-def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "mpc"
+#: (scene, seeds) -> (passive, expert) scores, or the reason the expert is unavailable.
+_REFERENCES: dict[tuple[Scene, tuple[int, ...]], tuple[Score, Score] | str] = {}
+
+
+def _references(scene: Scene, seeds: tuple[int, ...]) -> tuple[Score, Score] | str:
+    """Passive and expert scores on ``seeds`` (memoised), or why the score cannot be filled."""
+    key = (scene, seeds)
+    if key not in _REFERENCES:
+        from eelenv.dynamics.task import build_task
+
+        from .controllers import Passive
+        from .expert import Expert
+
+        task = build_task(scene)
+        p = evaluate(Passive(task), scene, seeds=seeds, kicks=0, growth_rate=False,
+                     normalise_score=False)
+        try:
+            e = evaluate(Expert(task), scene, seeds=seeds, kicks=0, growth_rate=False,
+                         normalise_score=False)
+            _REFERENCES[key] = (p, e)
+        except Exception as exc:  # noqa: BLE001 - reported in the score's note
+            _REFERENCES[key] = (f"score unavailable: the expert failed on this scene "
+                                f"({type(exc).__name__}: {exc})")
+    return _REFERENCES[key]
+
+
+def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "expert"
               ) -> dict[str, Score]:
-    """Fill ``score`` = (c_passive − c)/(c_passive − c_expert): passive 0, expert 1."""
+    """Fill ``score`` = (c_passive − c)/(c_passive − c_expert): passive 0, expert 1,
+    and ``score_ci`` (paired bootstrap over episodes). Rows that are not "ok" keep NaN."""
     if passive not in scores or expert not in scores:
         raise ValueError(f"normalise needs {passive!r} and {expert!r} among {list(scores)}")
-    cp, ce = scores[passive].cost_rate, scores[expert].cost_rate
+    P, X = scores[passive], scores[expert]
+    if P.status != "ok" or X.status != "ok":
+        why = f"cannot normalise: {passive} is {P.status}, {expert} is {X.status}"
+        for s in scores.values():
+            s.score, s.score_ci = math.nan, (math.nan, math.nan)
+            s.note = s.note or why
+        return scores
+    cp, ce = P.cost_rate, X.cost_rate
     span = cp - ce
+    cpe, cee = np.asarray(P.episode_costs), np.asarray(X.episode_costs)
     for s in scores.values():
+        if s.status != "ok":
+            continue
         s.score = (cp - s.cost_rate) / span if span != 0 else math.nan
-    scores[passive].score, scores[expert].score = 0.0, 1.0
+        s.score_ci = _score_ci(np.asarray(s.episode_costs), cpe, cee)
+        if span == 0:
+            s.note = s.note or "score undefined: the expert costs what passive costs"
+    P.score, X.score = 0.0, 1.0
     return scores
 
 
@@ -259,7 +387,8 @@ def tune(make: Callable[[float], Any], values: Sequence[float], scene: Scene, *,
         raise ValueError("tuning seeds must not overlap the held-out evaluation seeds")
     results = []
     for v in values:
-        s = evaluate(make(v), scene, seeds=seeds, kicks=0, growth_rate=False)
+        s = evaluate(make(v), scene, seeds=seeds, kicks=0, growth_rate=False,
+                     normalise_score=False)
         results.append((float(v), s.cost_rate))
     best = min(results, key=lambda t: t[1])[0]
     return best, results

@@ -48,7 +48,7 @@ def test_stable_scene_ordering(stable_scene):
     assert all(v.survival == 1.0 for v in s.values()), {k: v.survival for k, v in s.items()}
     assert s["lqr"].cost_rate < s["proprioceptive"].cost_rate < s["passive"].cost_rate
     assert s["mpc"].cost_rate <= s["lqr"].cost_rate * (1 + 1e-9)
-    normalise(s)
+    normalise(s, expert="mpc")
     assert s["passive"].score == 0.0 and s["mpc"].score == 1.0
     assert s["proprioceptive"].score < 1.0 + 1e-6 and s["lqr"].score <= 1.0 + 1e-6
     assert s["lqr"].growth_rate < s["passive"].growth_rate < 0

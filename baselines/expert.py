@@ -1,0 +1,573 @@
+"""The expert: receding-horizon optimal control on the env's own model (issue 12).
+
+Every env step the expert solves, from its estimate x̂ of δθ and the observed flow,
+
+    min_U  Σ_{j<H} [ c₀ + 2g·a_j + a_jᵀH a_j + w (h₀ + δθ_{j+1}(1))² + β ∫δθ_{j+1}² ]
+           + V(z_H)
+    s.t.   δθ_{j+1} = f(δθ_j, a_j, d_j),   |a_j| ≤ 1,
+
+and applies a_0. The stage cost is the env's own cost of the posture after the
+step (actuation ∫(M² + εu²) = c₀ + 2g·a + aᵀHa and the head-angle term, read off
+the env's read-out matrix), plus the design weight β∫δθ² of the LQR (the held
+range, which the reward enforces only by termination). ``f`` is the env's step:
+in linear mode its exact ZOH matrix (the problem is a QP), in nonlinear mode its
+ETD2RK step (:class:`~eelenv.dynamics.nonlinear.NonlinearPropagator`, the same
+matrices and sub-steps). The flow forecast is the Ornstein–Uhlenbeck conditional
+mean E[d_j | ξ_0] = 2ρ^j ξ_0 + ρ^{2j} ξ_0² + a²(1 − ρ^{2j}) (d = ξ(2 + ξ), ρ =
+e^{−Δt/τ_f}, a the flow amplitude): exact for the linear mode, whose step is affine
+in d. V is the LQ relative value function about the held steady target (z*, a*):
+V = z̃ᵀP z̃ − 2λᵀz̃ with P the Riccati solution and λ the target's multiplier, so
+the horizon cost plus V is the infinite-horizon cost when no bound binds.
+
+Solution (condensed single shooting, Gauss–Newton SQP, real-time iteration as in
+acados): the previous plan shifted by one step warm-starts; the rollout X̄(Ū)
+and its sensitivities G = ∂X/∂U (constant in linear mode) give a QP in the H·k
+inputs with box bounds only. All copies of a batch are solved at once
+unconstrained (one batched linear solve); the QP (CasADi qpOASES, built once per
+scene) is solved only for copies whose unconstrained plan breaks a bound. A QP
+that fails falls back to the clipped unconstrained plan, counted in
+:meth:`Expert.report` and in the comparison row, never silently.
+
+Information: by default what a policy sees, through an estimator (the Kalman
+:class:`~eelenv.baselines.controllers.Observer` in linear mode, an EKF on the
+env's nonlinear step in nonlinear mode); ``estimator="privileged"`` reads the
+true state from the env it is bound to (:meth:`Expert.bind_env`, done by
+:func:`~eelenv.baselines.scoring.evaluate`) and is labelled "(privileged)".
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from eelenv.dynamics.task import TaskDynamics
+
+from .controllers import Controller, Observer, quiet_stdout
+from .model import LinearModel, linear_model
+
+Array = NDArray[np.float64]
+
+__all__ = ["ESTIMATORS", "Expert", "casadi_step", "cost_terms", "step_sensitivities"]
+
+ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
+
+
+# -- the env's model ------------------------------------------------------------------
+def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
+    """(H, g, e) of the env's cost after a step, read off its read-out matrix:
+    actuation c₀ + 2g·a + aᵀHa, head angle h₀ + e·δθ₊ (exact in both modes)."""
+    n, k = task.n, task.k
+    R = task.readout_T  # Y = [δθ₊, a, d, f] @ readout_T
+    H = np.array(R[n:n + k, task.ha_slice].T)
+    g = np.array(R[n:n + k, task.ga_index])
+    e = np.zeros(n)
+    e[n - 1] = 1.0  # δθ₊(1): the last node (the env's head row)
+    return 0.5 * (H + H.T), g, e
+
+
+def _linear_parts(task: TaskDynamics) -> tuple[Array, Array, Array]:
+    """(E, B, g_flow) of the linear step δθ₊ = E δθ + B a + g_flow d (linear mode)."""
+    T = task.step_matrix_T
+    assert T is not None
+    n, k = task.n, task.k
+    return np.array(T[:n, :n].T), np.array(T[n:n + k, :n].T), np.array(T[n + k, :n])
+
+
+def casadi_step(task: TaskDynamics) -> Any:
+    """The env's step as a CasADi function ``f(x, a, d) -> x₊`` (SX, built from the
+    env's own matrices): the ZOH matrix in linear mode, the ETD2RK sub-steps of
+    ``task.propagator`` in nonlinear mode (see :mod:`eelenv.dynamics.nonlinear`)."""
+    import casadi as ca
+
+    n, k = task.n, task.k
+    x = ca.SX.sym("x", n)
+    a = ca.SX.sym("a", k)
+    d = ca.SX.sym("d")
+    if task.step_matrix_T is not None:
+        E, B, gf = _linear_parts(task)
+        return ca.Function("step", [x, a, d], [ca.mtimes(ca.DM(E), x) + ca.mtimes(ca.DM(B), a)
+                                               + ca.DM(gf) * d], ["x", "a", "d"], ["x_next"])
+    p = task.propagator
+    assert p is not None
+    c0, c1, c2 = p.load.cos_coefficients()
+    Qa = ca.DM(task.moment_integral)  # ∫₀^σ δM per unit action, (n + 1, k)
+    QdM = ca.mtimes(Qa, a)
+    shift = ca.DM(p.theta0) - QdM  # θ = φ + shift
+    q = ca.DM(p.q)
+    k0 = ca.DM(c0 - p.force0)
+    E, P1, P2 = ca.DM(p.E), ca.DM(p.P1), ca.DM(p.P2)
+
+    def h(phi: Any) -> Any:
+        th = phi + shift
+        return q * phi + ca.cos(th) * (c1 + c2 * (1 + d) * ca.cos(th)) + k0 + c0 * d
+
+    phi = ca.vertcat(0, x + QdM[1:])
+    for _ in range(p.substeps):
+        hp = h(phi)
+        av = ca.vertcat(0, ca.mtimes(E, phi[1:]) + ca.mtimes(P1, hp))
+        phi = av + ca.vertcat(0, ca.mtimes(P2, h(av) - hp))
+    return ca.Function("step", [x, a, d], [phi[1:] - QdM[1:]], ["x", "a", "d"], ["x_next"])
+
+
+def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
+                       ) -> tuple[Array, Array, Array]:
+    """The env's step and its Jacobians for a batch: (x₊, ∂x₊/∂x, ∂x₊/∂a).
+
+    ``x`` (N, n), ``a`` (N, k), ``d`` (N,). Linear mode: the ZOH matrices.
+    Nonlinear mode: forward tangents through the ETD2RK sub-steps of
+    ``task.propagator`` (the formula of :func:`casadi_step`, batched in NumPy: a
+    CasADi Jacobian per copy and horizon step was 10–100× too slow for a step
+    budget of milliseconds); x₊ is the env's own :meth:`advance`.
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+    N, n = x.shape
+    k = a.shape[1]
+    if task.step_matrix_T is not None:
+        E, B, gf = _linear_parts(task)
+        xn = x @ E.T + a @ B.T + np.outer(d, gf)
+        return xn, np.broadcast_to(E, (N, n, n)), np.broadcast_to(B, (N, n, k))
+    p = task.propagator
+    assert p is not None
+    c0, c1, c2 = p.load.cos_coefficients()
+    m = n + 1
+    Qa = task.moment_integral
+    QdM = a @ Qa.T  # (N, m)
+    shift = p.theta0[None, :] - QdM
+    c2d = (c2 * (1.0 + d))[:, None]
+    # tangent directions: [δx (n) | δa (k)]
+    Tsh = np.zeros((N, m, n + k))
+    Tsh[:, :, n:] = -Qa[None]
+    T = np.zeros((N, m, n + k))
+    T[:, 1:, :n] = np.eye(n)
+    T[:, 1:, n:] = Qa[None, 1:]
+    phi = np.zeros((N, m))
+    phi[:, 1:] = x + QdM[:, 1:]
+    k0 = c0 - p.force0
+
+    def h_and_slope(y: Array) -> tuple[Array, Array]:
+        th = y + shift
+        c, s = np.cos(th), np.sin(th)
+        return (p.q * y + c * (c1 + c2d * c) + k0 + c0 * d[:, None],
+                -s * (c1 + 2.0 * c2d * c))
+
+    for _ in range(p.substeps):
+        hp, sp = h_and_slope(phi)
+        dhp = p.q[None, :, None] * T + sp[:, :, None] * (T + Tsh)
+        av = np.zeros((N, m))
+        av[:, 1:] = phi[:, 1:] @ p.E.T + hp @ p.P1.T
+        Ta = np.zeros_like(T)
+        Ta[:, 1:] = np.matmul(p.E, T[:, 1:]) + np.matmul(p.P1, dhp)
+        ha, sa = h_and_slope(av)
+        dha = p.q[None, :, None] * Ta + sa[:, :, None] * (Ta + Tsh)
+        phi = av.copy()
+        phi[:, 1:] += (ha - hp) @ p.P2.T
+        T = Ta
+        T[:, 1:] += np.matmul(p.P2, dha - dhp)
+    A = T[:, 1:, :n]
+    Bm = T[:, 1:, n:] - Qa[None, 1:]
+    xn = p.step(x, a @ task.actuators.T, d)
+    return xn, A, Bm
+
+
+# -- the expert -------------------------------------------------------------------------
+class Expert(Controller):
+    """Receding-horizon optimal control on the env's own model (see the module docstring).
+
+    Parameters
+    ----------
+    horizon : int
+        H, in env steps (≥ 1).
+    shape_weight : float or "tuned"
+        β of the design term β∫δθ² (≥ 0); "tuned" picks the LQR's weight on
+        training seeds (:func:`tuned_shape_weight`), as the comparison does.
+    estimator : {"auto", "kalman", "ekf", "privileged"}
+        "auto": Kalman in linear mode, EKF in nonlinear mode.
+    iterations : int
+        Gauss–Newton (SQP) iterations per env step (1: real-time iteration).
+        Linear mode: one is exact.
+    viability : float or None
+        Off by default (measured: it did not help, docs/expert.md). Growing
+        modes of the base (|μ| > 1 in the linear step) are kept within
+        this fraction of the largest amplitude saturated actuators can still
+        bring back, |ℓ·δθ_j| ≤ viability·Σ|ℓ·B_i|/(|μ| − 1), as a soft constraint
+        (one slack, penalised): an attempt to stop the quadratic cost, whose
+        terminal term assumes unbounded actuators, letting the mode drift to the
+        edge under weak actuators. Measured on actuators=2, actuator_scale=5 it
+        changed nothing (the current alone then exceeds the actuators' authority).
+    """
+
+    name = "expert"
+
+    def __init__(self, env_or_task: Any, horizon: int = 20,
+                 shape_weight: float | str = "tuned", estimator: str = "auto",
+                 iterations: int = 1, viability: float | None = None) -> None:
+        super().__init__(env_or_task)
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
+                or iterations < 1):
+            raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
+        if viability is not None and not (isinstance(viability, (int, float))
+                                          and 0 < viability <= 1):
+            raise ValueError(f"viability must be None or in (0, 1], got {viability!r}")
+        self.viability = viability
+        if estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
+        if isinstance(shape_weight, str):
+            if shape_weight != "tuned":
+                raise ValueError(f"shape_weight must be a number ≥ 0 or 'tuned', got "
+                                 f"{shape_weight!r}")
+            shape_weight = tuned_shape_weight(self.task)
+        try:
+            beta = float(shape_weight)
+        except (TypeError, ValueError):
+            raise ValueError(f"shape_weight must be a number ≥ 0 or 'tuned', got "
+                             f"{shape_weight!r}") from None
+        if not (math.isfinite(beta) and beta >= 0):
+            raise ValueError(f"shape_weight must be finite and ≥ 0, got {shape_weight!r}")
+        t = self.task
+        self.linear = t.step_matrix_T is not None
+        if estimator == "auto":
+            estimator = "kalman" if self.linear else "ekf"
+        if estimator == "ekf" and self.linear:
+            estimator = "kalman"  # the EKF of a linear model is the Kalman filter
+        self.estimator = estimator
+        self.horizon, self.iterations, self.shape_weight = int(horizon), int(iterations), beta
+        if estimator == "privileged":
+            self.name = "expert (privileged)"
+        self.model: LinearModel = linear_model(t, shape_weight=beta)
+        self.observer = Observer(self.model)
+        self._setup_cost()
+        self._setup_qp()
+        self._env: Any = None
+        self._U: Array | None = None  # warm start (N, H·k)
+        self._P: Array | None = None  # EKF covariances (N, n, n)
+        self.stats = {"steps": 0, "decisions": 0, "qp_solves": 0, "unconstrained": 0,
+                      "fallbacks": 0, "qp_iterations": 0, "seconds": 0.0}
+        self.fallback_reason = ""
+
+    # -- set-up ---------------------------------------------------------------------------
+    def _setup_cost(self) -> None:
+        t, m = self.task, self.model
+        n, k, Hh = t.n, self.k, self.horizon
+        Ha, g, e = cost_terms(t)
+        w = t.scene.angle_weight
+        Wq = np.diag(t.weights[1:])
+        from .model import STATE_REGULARISATION
+
+        self._Qx = w * np.outer(e, e) + (self.shape_weight + STATE_REGULARISATION) * Wq
+        self._qx = w * t.head0 * e
+        self._Ha, self._g = Ha, g
+        z_star, a_star = m.target
+        self._x_star, self._a_star = z_star[:n], a_star
+        P = m.lqr.P
+        from .model import TARGET_ACTION, TARGET_DEVIATION
+
+        md = t.scene.max_deviation
+        self.tracking = bool(np.abs(z_star[:n]).max() >= TARGET_DEVIATION * md * (1 - 1e-6)
+                             or np.abs(a_star).max() >= TARGET_ACTION * (1 - 1e-6))
+        if self.tracking:
+            # The cost's own optimum lies outside the held range (e.g. a passive base):
+            # track the held target instead, the stage cost shifted so that (x*, a*) is
+            # its stationary point (as LQR and MPC do), and no telescoping term.
+            self._qx = -self._Qx @ self._x_star
+            self._g = -Ha @ a_star
+            lam = np.zeros(n + 1)
+        else:
+            # λ of the target: its stationarity condition (the telescoping term of V).
+            lam = np.linalg.lstsq((np.eye(n + 1) - m.A).T,
+                                  -(m.Q @ z_star + m.N @ a_star + m.q), rcond=None)[0]
+        self._Pxx, self._Pxxi = P[:n, :n], P[:n, n]
+        self._lam_x = lam[:n]
+        # forecast of d: E[d_j | ξ₀] = 2ρ^j ξ₀ + ρ^{2j} ξ₀² + a²(1 − ρ^{2j})
+        rho = t.ou_decay
+        j = np.arange(Hh)
+        self._dlin, self._dsq = 2.0 * rho**j, rho ** (2 * j)
+        self._dconst = t.scene.flow_amplitude**2 * (1.0 - rho ** (2 * j))
+        self._dlin[0], self._dsq[0], self._dconst[0] = 2.0, 1.0, 0.0  # d₀ is known
+        self._rhoH = rho**Hh
+        # block-diagonal weights of the condensed problem
+        Qb = np.zeros((Hh, n, n))
+        Qb[:] = 2.0 * self._Qx
+        Qb[-1] += 2.0 * self._Pxx
+        self._Qb = Qb
+        self._Rb = np.kron(np.eye(Hh), 2.0 * Ha)
+        if self.linear:
+            E, B, gf = _linear_parts(t)
+            G = np.zeros((Hh, n, Hh * k))
+            Phi = np.zeros((Hh, n, n))
+            Psi = np.zeros((Hh, n, Hh))
+            Gp, Fp, Pp = np.zeros((n, Hh * k)), np.eye(n), np.zeros((n, Hh))
+            for jj in range(Hh):
+                Gp = E @ Gp
+                Gp[:, jj * k:(jj + 1) * k] += B
+                Fp = E @ Fp
+                Pp = E @ Pp
+                Pp[:, jj] += gf
+                G[jj], Phi[jj], Psi[jj] = Gp, Fp, Pp
+            self._G, self._Phi, self._Psi = G, Phi, Psi
+            Hc = np.einsum("jni,jnm,jmk->ik", G, Qb, G) + self._Rb
+            self._Hc = 0.5 * (Hc + Hc.T)
+            self._Hc_inv = np.linalg.inv(self._Hc)
+
+    def _setup_viability(self) -> None:
+        """Left eigenvectors ℓ of the growing modes of the linear step (|μ| > 1) and the
+        largest |ℓ·δθ| = Σ|ℓ·B_i| / (|μ| − 1) from which saturated actuators can
+        still bring the mode back in still water: beyond it the posture is lost
+        whatever the controller does. Only real modes (the spectrum here is real)."""
+        E, B = self.model.E, self.model.B
+        if self.viability is None:
+            self._ell, self._mode_limit = np.zeros((0, E.shape[0])), np.zeros(0)
+            return
+        mu, V = np.linalg.eig(E.T)
+        rows, limits = [], []
+        for i in np.nonzero((np.abs(mu) > 1.0) & (np.abs(mu.imag) < 1e-12))[0]:
+            ell = np.real(V[:, i])
+            ell /= np.abs(ell).max()
+            rows.append(ell)
+            limits.append(np.abs(ell @ B).sum() / (abs(mu[i].real) - 1.0))
+        self._ell = np.array(rows).reshape(len(rows), E.shape[0])
+        self._mode_limit = np.array(limits)
+
+    def _setup_qp(self) -> None:
+        import casadi as ca
+
+        self._setup_viability()
+        nv = self.horizon * self.k
+        opts = {"printLevel": "none", "print_time": False, "error_on_fail": False,
+                "sparse": False}
+        nc = 2 * self.horizon * self._ell.shape[0]
+        with quiet_stdout():  # qpOASES prints its licence banner when built
+            self._qp = ca.conic("expert", "qpoases", {"h": ca.Sparsity.dense(nv, nv),
+                                                      "a": ca.Sparsity(0, nv)}, opts)
+        if nc:  # with the soft viability rows, one slack s ≥ 0 more. qrqp, not qpOASES:
+            # CasADi's qpOASES hot-starts from the previous call, and with these rows that
+            # homotopy stopped as "infeasible" at iteration 0 on nearly every call.
+            self._qp_v = ca.conic("expert_v", "qrqp",
+                                  {"h": ca.Sparsity.dense(nv + 1, nv + 1),
+                                   "a": ca.Sparsity.dense(nc, nv + 1)},
+                                  {"print_iter": False, "print_header": False,
+                                   "print_info": False, "error_on_fail": False,
+                                   "print_time": False})
+
+    # -- information ----------------------------------------------------------------------
+    def bind_env(self, env: Any) -> None:
+        """Give the privileged variant the env whose true state it reads (``env.dtheta``)."""
+        self._env = env
+
+    def _estimate(self, obs: Array, state: Any, starts: NDArray[np.bool_]
+                  ) -> tuple[Array, Array, Array]:
+        n, k = self.task.n, self.k
+        N = obs.shape[0]
+        if state is None or np.shape(state) != (N, n + k + 2):
+            state = np.zeros((N, n + k + 2))
+            starts = np.ones(N, dtype=bool)
+        st = np.array(state, dtype=np.float64)
+        t = np.where(starts, 0, st[:, -1] + 1).astype(int)
+        xi = self.flow(obs)
+        y = obs[:, :self.p]
+        if self.estimator == "privileged":
+            if self._env is None:
+                raise ValueError("the privileged expert reads the true state: call "
+                                 "bind_env(env) first (evaluate() does)")
+            xhat = np.atleast_2d(np.asarray(self._env.dtheta, dtype=float))
+            if xhat.shape != (N, n):
+                raise ValueError(f"bound env has state shape {xhat.shape}, expected {(N, n)}")
+        elif self.estimator == "kalman":
+            xhat = self.observer.update(st[:, :n], st[:, n:n + k], st[:, n + k], y, t, starts)
+        else:
+            xhat = self._ekf(st[:, :n], st[:, n:n + k], st[:, n + k], y, starts)
+        return xhat, xi, np.column_stack([xhat, np.zeros((N, k)), xi, t])
+
+    def _ekf(self, xhat: Array, a_prev: Array, xi_prev: Array, y: Array,
+             starts: NDArray[np.bool_]) -> Array:
+        """Extended Kalman filter on the env's nonlinear step (noise as the Kalman one's)."""
+        m = self.model
+        n = m.n
+        N = xhat.shape[0]
+        if self._P is None or self._P.shape[0] != N:
+            self._P = np.broadcast_to(m.S0 + 1e-12 * np.eye(n), (N, n, n)).copy()
+        P = self._P
+        go = ~starts
+        prior = np.zeros((N, n))
+        if go.any():
+            d = xi_prev[go] * (2.0 + xi_prev[go])
+            xn, A, _ = step_sensitivities(self.task, xhat[go], a_prev[go], d)
+            prior[go] = xn
+            P[go] = np.matmul(np.matmul(A, P[go]), np.swapaxes(A, 1, 2)) + 1e-8 * np.eye(n)
+        P[starts] = m.S0 + 1e-12 * np.eye(n)
+        C = m.C
+        S = np.matmul(np.matmul(C, P), C.T) + 1e-12 * np.eye(C.shape[0])
+        PCt = np.matmul(P, C.T)
+        L = np.swapaxes(np.linalg.solve(S, np.swapaxes(PCt, 1, 2)), 1, 2)
+        innov = y - prior @ C.T
+        post = prior + np.einsum("bij,bj->bi", L, innov)
+        P[:] = P - np.matmul(L, np.matmul(C, P))
+        P[:] = 0.5 * (P + np.swapaxes(P, 1, 2))
+        return post
+
+    # -- the optimal-control step -------------------------------------------------------
+    def _forecast(self, xi: Array) -> Array:
+        """E[d_j | ξ₀] for j < H, shape (N, H)."""
+        return (np.outer(xi, self._dlin) + np.outer(xi * xi, self._dsq)
+                + self._dconst[None, :])
+
+    def _gradient(self, X: Array, U: Array, G: Array, xi_H: Array) -> Array:
+        """∇J at (X̄, Ū): Gᵀ ∂J/∂X + ∂J/∂U; X (N, H, n), U (N, H·k), G (N|·, H, n, H·k)."""
+        dX = 2.0 * (X @ self._Qx + self._qx)
+        dX[:, -1] += 2.0 * ((X[:, -1] - self._x_star) @ self._Pxx
+                            + np.outer(xi_H, self._Pxxi) - self._lam_x)
+        if G.ndim == 3:
+            gx = np.einsum("bjn,jni->bi", dX, G)
+        else:
+            gx = np.einsum("bjn,bjni->bi", dX, G)
+        Nb = U.shape[0]
+        gu = 2.0 * (U.reshape(Nb, self.horizon, self.k) @ self._Ha + self._g).reshape(Nb, -1)
+        return gx + gu
+
+    def _rollout(self, x0: Array, U: Array, D: Array) -> tuple[Array, Array]:
+        """Nonlinear rollout and its sensitivities G (N, H, n, H·k)."""
+        N, n, k, Hh = x0.shape[0], self.task.n, self.k, self.horizon
+        X = np.zeros((N, Hh, n))
+        G = np.zeros((N, Hh, n, Hh * k))
+        x = x0
+        Gp = np.zeros((N, n, Hh * k))
+        for j in range(Hh):
+            x, A, B = step_sensitivities(self.task, x, U[:, j * k:(j + 1) * k], D[:, j])
+            Gp = np.matmul(A, Gp)
+            Gp[:, :, j * k:(j + 1) * k] += B
+            X[:, j], G[:, j] = x, Gp
+        return X, G
+
+    def _control(self, x0: Array, xi: Array, starts: NDArray[np.bool_]) -> Array:
+        N, k, Hh = x0.shape[0], self.k, self.horizon
+        D = self._forecast(xi)
+        xi_H = self._rhoH * xi
+        if self._U is None or self._U.shape[0] != N:
+            self._U = np.zeros((N, Hh * k))
+            starts = np.ones(N, dtype=bool)
+        U = self._U
+        U[starts] = np.tile(self._a_star, Hh)
+        for _ in range(self.iterations if not self.linear else 1):
+            if self.linear:
+                X = (np.einsum("jnm,bm->bjn", self._Phi, x0)
+                     + np.einsum("jnh,bh->bjn", self._Psi, D)
+                     + np.einsum("jni,bi->bjn", self._G, U))
+                G = self._G
+                grad = self._gradient(X, U, G, xi_H)
+                dU = -grad @ self._Hc_inv  # symmetric
+                Hc = None
+            else:
+                X, G = self._rollout(x0, U, D)
+                grad = self._gradient(X, U, G, xi_H)
+                Hc = np.einsum("bjni,jnm,bjmk->bik", G, self._Qb, G) + self._Rb
+                dU = -np.linalg.solve(Hc, grad[:, :, None])[:, :, 0]
+            Unew = U + dU
+            bad = np.abs(Unew).max(axis=1) > 1.0
+            if self._ell.shape[0]:  # growing modes along the plan: (N, H, modes)
+                if G.ndim == 3:
+                    Gm = np.einsum("ln,jni->jli", self._ell, G)
+                    mnew_d = np.einsum("jli,bi->bjl", Gm, dU)
+                else:
+                    Gm = np.einsum("ln,bjni->bjli", self._ell, G)
+                    mnew_d = np.einsum("bjli,bi->bjl", Gm, dU)
+                mbar = np.einsum("ln,bjn->bjl", self._ell, X)
+                bad |= (np.abs(mbar + mnew_d) > self.viability * self._mode_limit).any(axis=(1, 2))
+            self.stats["unconstrained"] += int((~bad).sum())
+            for i in np.nonzero(bad)[0]:
+                Hi = self._Hc if Hc is None else 0.5 * (Hc[i] + Hc[i].T)
+                if self._ell.shape[0]:
+                    Mi = (Gm if G.ndim == 3 else Gm[i]).reshape(-1, U.shape[1])
+                    Unew[i] = U[i] + self._solve_qp(Hi, grad[i], U[i], dU[i],
+                                                    Mi, mbar[i].reshape(-1))
+                else:
+                    Unew[i] = U[i] + self._solve_qp(Hi, grad[i], U[i], dU[i])
+            U = Unew
+        self._U = np.concatenate([U[:, k:], U[:, -k:]], axis=1)  # shift: next warm start
+        return U[:, :k]
+
+    def _solve_qp(self, Hc: Array, grad: Array, U: Array, dU: Array,
+                  M: Array | None = None, mbar: Array | None = None) -> Array:
+        """min ½ΔᵀHcΔ + gradᵀΔ, −1 ≤ U + Δ ≤ 1 (qpOASES); falls back visibly.
+
+        With the viability rows (M, m̄: the growing modes' amplitudes along the
+        plan, m = m̄ + MΔ): |m| ≤ c + s, s ≥ 0, the slack s charged
+        VIABILITY_PENALTY·(s + s²) relative to the Hessian's scale."""
+        lo, hi = -1.0 - U, 1.0 - U
+        x0 = np.clip(dU, lo, hi)
+        self.stats["qp_solves"] += 1
+        if M is None:
+            with quiet_stdout():
+                sol = self._qp(h=Hc, g=grad, lbx=lo, ubx=hi, x0=x0)
+            st = self._qp.stats()
+        else:
+            nv = Hc.shape[0]
+            c = np.tile(self.viability * self._mode_limit, self.horizon)
+            rho = VIABILITY_PENALTY * float(np.abs(np.diag(Hc)).max())
+            Hs = np.zeros((nv + 1, nv + 1))
+            Hs[:nv, :nv] = Hc
+            Hs[nv, nv] = rho
+            gs = np.concatenate([grad, [rho]])
+            A = np.block([[M, -np.ones((M.shape[0], 1))], [M, np.ones((M.shape[0], 1))]])
+            lba = np.concatenate([np.full(M.shape[0], -_BIG), -c - mbar])
+            uba = np.concatenate([c - mbar, np.full(M.shape[0], _BIG)])
+            s0 = max(0.0, float(np.abs(mbar + M @ x0).max() - c.min()))
+            with quiet_stdout():
+                sol = self._qp_v(h=Hs, g=gs, a=A, lba=lba, uba=uba,
+                                 lbx=np.concatenate([lo, [0.0]]),
+                                 ubx=np.concatenate([hi, [_BIG]]),
+                                 x0=np.concatenate([x0, [s0]]))
+            st = self._qp_v.stats()
+        self.stats["qp_iterations"] += int(st.get("iter_count", 0) or 0)
+        out = np.asarray(sol["x"]).ravel()[:U.size]
+        if not st.get("success", False) or not np.all(np.isfinite(out)):
+            self.stats["fallbacks"] += 1
+            self.fallback_reason = f"qpOASES: {st.get('return_status', 'unknown')}"
+            return x0
+        return np.clip(out, lo, hi)
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        t0 = time.perf_counter()
+        xhat, xi, new_state = self._estimate(obs, state, starts)
+        a = np.clip(self._control(xhat, xi, starts), -1.0, 1.0)
+        n = self.task.n
+        new_state[:, n:n + self.k] = a
+        self.stats["steps"] += 1
+        self.stats["decisions"] += obs.shape[0]
+        self.stats["seconds"] += time.perf_counter() - t0
+        return a, new_state
+
+    def report(self) -> dict[str, Any]:
+        """Counts of the run so far: decisions, QP solves, fallbacks (with the reason)."""
+        s = dict(self.stats)
+        s["fallback_reason"] = self.fallback_reason
+        s["horizon"], s["iterations"] = self.horizon, self.iterations
+        s["shape_weight"], s["estimator"] = self.shape_weight, self.estimator
+        return s
+
+
+#: Penalty on the viability slack, relative to the largest diagonal entry of the QP's
+#: Hessian (large: the rows act as constraints unless they cannot be met).
+VIABILITY_PENALTY = 1e4
+#: "No bound" for qpOASES (an IEEE inf in a constraint row made it report infeasible).
+_BIG = 1e20
+
+#: Shape weights the comparison tunes on training seeds (also ``compare.SHAPE_WEIGHTS``).
+SHAPE_WEIGHTS = (1e2, 3e2, 1e3, 3e3, 1e4)
+
+
+def tuned_shape_weight(task: TaskDynamics, seeds: Sequence[int] | None = None) -> float:
+    """The LQR shape weight with the lowest cost on training seeds (the comparison's rule)."""
+    from .controllers import LQR
+    from .scoring import TRAIN_SEEDS, tune
+
+    w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, task.scene,
+                seeds=TRAIN_SEEDS if seeds is None else seeds)
+    return w
