@@ -176,6 +176,10 @@ def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
     return xn, A, Bm
 
 
+def _task_is_linear(task: TaskDynamics) -> bool:
+    return task.step_matrix_T is not None
+
+
 # -- the expert -------------------------------------------------------------------------
 class Expert(Controller):
     """Receding-horizon optimal control on the env's own model (see the module docstring).
@@ -189,9 +193,10 @@ class Expert(Controller):
         training seeds (:func:`tuned_shape_weight`), as the comparison does.
     estimator : {"auto", "kalman", "ekf", "privileged"}
         "auto": Kalman in linear mode, EKF in nonlinear mode.
-    iterations : int
-        Gauss–Newton (SQP) iterations per env step (1: real-time iteration).
-        Linear mode: one is exact.
+    iterations : int or None
+        Gauss–Newton (SQP) iterations per env step, each with a line search
+        (1: real-time iteration). Linear mode: one is exact. None: 1 in linear
+        mode, 2 in nonlinear mode (``./eel bench expert``).
     viability : float or None
         Off by default (measured: it did not help, docs/expert.md). Growing
         modes of the base (|μ| > 1 in the linear step) are kept within
@@ -207,10 +212,12 @@ class Expert(Controller):
 
     def __init__(self, env_or_task: Any, horizon: int = 20,
                  shape_weight: float | str = "tuned", estimator: str = "auto",
-                 iterations: int = 1, viability: float | None = None) -> None:
+                 iterations: int | None = None, viability: float | None = None) -> None:
         super().__init__(env_or_task)
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        if iterations is None:  # measured: 1 lost 62 % of nonlinear default episodes, 2 none
+            iterations = 1 if _task_is_linear(self.task) else 2
         if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
                 or iterations < 1):
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
@@ -299,8 +306,9 @@ class Expert(Controller):
         Qb[-1] += 2.0 * self._Pxx
         self._Qb = Qb
         self._Rb = np.kron(np.eye(Hh), 2.0 * Ha)
-        if self.linear:
-            E, B, gf = _linear_parts(t)
+        if True:  # the condensed linear model (exact in linear mode; the start of the
+            # nonlinear mode's iterations, about the base)
+            E, B, gf = m.E, m.B, m.g_flow
             G = np.zeros((Hh, n, Hh * k))
             Phi = np.zeros((Hh, n, n))
             Psi = np.zeros((Hh, n, Hh))
@@ -313,33 +321,36 @@ class Expert(Controller):
                 Pp[:, jj] += gf
                 G[jj], Phi[jj], Psi[jj] = Gp, Fp, Pp
             self._G, self._Phi, self._Psi = G, Phi, Psi
-            Hc = np.einsum("jni,jnm,jmk->ik", G, Qb, G) + self._Rb
+            Gr = G.reshape(-1, G.shape[-1])
+            Hc = Gr.T @ np.matmul(Qb, G).reshape(-1, G.shape[-1]) + self._Rb
             self._Hc = 0.5 * (Hc + Hc.T)
             self._Hc_inv = np.linalg.inv(self._Hc)
 
-    def _setup_viability(self) -> None:
-        """Left eigenvectors ℓ of the growing modes of the linear step (|μ| > 1) and the
-        largest |ℓ·δθ| = Σ|ℓ·B_i| / (|μ| − 1) from which saturated actuators can
-        still bring the mode back in still water: beyond it the posture is lost
-        whatever the controller does. Only real modes (the spectrum here is real)."""
+    def _setup_rows(self) -> None:
+        """The soft state rows |ℓ_r·δθ_j| ≤ c_r (+ one slack) of the QP (``viability``):
+        left eigenvectors ℓ of the growing modes of the linear step (|μ| > 1),
+        c = viability·Σ|ℓ·B_i|/(|μ| − 1), the largest amplitude from which saturated
+        actuators can still bring the mode back in still water. (The same rows on
+        the shape itself, the held range at every third node, made qrqp take seconds
+        a QP at H = 20: not kept.)"""
         E, B = self.model.E, self.model.B
-        if self.viability is None:
-            self._ell, self._mode_limit = np.zeros((0, E.shape[0])), np.zeros(0)
-            return
-        mu, V = np.linalg.eig(E.T)
-        rows, limits = [], []
-        for i in np.nonzero((np.abs(mu) > 1.0) & (np.abs(mu.imag) < 1e-12))[0]:
-            ell = np.real(V[:, i])
-            ell /= np.abs(ell).max()
-            rows.append(ell)
-            limits.append(np.abs(ell @ B).sum() / (abs(mu[i].real) - 1.0))
-        self._ell = np.array(rows).reshape(len(rows), E.shape[0])
-        self._mode_limit = np.array(limits)
+        n = E.shape[0]
+        rows: list[Array] = []
+        limits: list[float] = []
+        if self.viability is not None:
+            mu, V = np.linalg.eig(E.T)
+            for i in np.nonzero((np.abs(mu) > 1.0) & (np.abs(mu.imag) < 1e-12))[0]:
+                ell = np.real(V[:, i])
+                ell /= np.abs(ell).max()
+                rows.append(ell)
+                limits.append(self.viability * np.abs(ell @ B).sum() / (abs(mu[i].real) - 1.0))
+        self._ell = np.array(rows).reshape(len(rows), n)
+        self._row_limit = np.array(limits)
 
     def _setup_qp(self) -> None:
         import casadi as ca
 
-        self._setup_viability()
+        self._setup_rows()
         nv = self.horizon * self.k
         opts = {"printLevel": "none", "print_time": False, "error_on_fail": False,
                 "sparse": False}
@@ -355,7 +366,7 @@ class Expert(Controller):
                                    "a": ca.Sparsity.dense(nc, nv + 1)},
                                   {"print_iter": False, "print_header": False,
                                    "print_info": False, "error_on_fail": False,
-                                   "print_time": False})
+                                   "print_time": False, "max_iter": 200})
 
     # -- information ----------------------------------------------------------------------
     def bind_env(self, env: Any) -> None:
@@ -427,7 +438,8 @@ class Expert(Controller):
         if G.ndim == 3:
             gx = np.einsum("bjn,jni->bi", dX, G)
         else:
-            gx = np.einsum("bjn,bjni->bi", dX, G)
+            gx = np.matmul(dX.reshape(dX.shape[0], 1, -1),
+                           G.reshape(G.shape[0], -1, G.shape[-1]))[:, 0]
         Nb = U.shape[0]
         gu = 2.0 * (U.reshape(Nb, self.horizon, self.k) @ self._Ha + self._g).reshape(Nb, -1)
         return gx + gu
@@ -455,8 +467,20 @@ class Expert(Controller):
             starts = np.ones(N, dtype=bool)
         U = self._U
         U[starts] = np.tile(self._a_star, Hh)
-        for _ in range(self.iterations if not self.linear else 1):
-            if self.linear:
+        if not self.linear and starts.any():
+            # a new episode: start the iterations from the plan of the linear model about
+            # the base (single shooting from zero action diverges on the unstable base)
+            U[starts] = self._solve(x0[starts], U[starts], D[starts], xi_H[starts], True)
+        U = self._solve(x0, U, D, xi_H, self.linear)
+        self._U = np.concatenate([U[:, k:], U[:, -k:]], axis=1)  # shift: next warm start
+        return U[:, :k]
+
+    def _solve(self, x0: Array, U: Array, D: Array, xi_H: Array, linear: bool) -> Array:
+        """The plan: one QP on the condensed linear model (``linear``), else
+        ``iterations`` Gauss–Newton steps on the env's nonlinear step, each with a
+        backtracking line search on the nonlinear cost (RTI without it oscillated)."""
+        for _ in range(1 if linear else self.iterations):
+            if linear:
                 X = (np.einsum("jnm,bm->bjn", self._Phi, x0)
                      + np.einsum("jnh,bh->bjn", self._Psi, D)
                      + np.einsum("jni,bi->bjn", self._G, U))
@@ -467,31 +491,77 @@ class Expert(Controller):
             else:
                 X, G = self._rollout(x0, U, D)
                 grad = self._gradient(X, U, G, xi_H)
-                Hc = np.einsum("bjni,jnm,bjmk->bik", G, self._Qb, G) + self._Rb
+                Nb = G.shape[0]
+                QG = np.matmul(self._Qb[None], G).reshape(Nb, -1, G.shape[-1])
+                Hc = np.matmul(np.swapaxes(G.reshape(Nb, -1, G.shape[-1]), 1, 2), QG) + self._Rb
                 dU = -np.linalg.solve(Hc, grad[:, :, None])[:, :, 0]
-            Unew = U + dU
-            bad = np.abs(Unew).max(axis=1) > 1.0
-            if self._ell.shape[0]:  # growing modes along the plan: (N, H, modes)
-                if G.ndim == 3:
-                    Gm = np.einsum("ln,jni->jli", self._ell, G)
-                    mnew_d = np.einsum("jli,bi->bjl", Gm, dU)
-                else:
-                    Gm = np.einsum("ln,bjni->bjli", self._ell, G)
-                    mnew_d = np.einsum("bjli,bi->bjl", Gm, dU)
-                mbar = np.einsum("ln,bjn->bjl", self._ell, X)
-                bad |= (np.abs(mbar + mnew_d) > self.viability * self._mode_limit).any(axis=(1, 2))
-            self.stats["unconstrained"] += int((~bad).sum())
-            for i in np.nonzero(bad)[0]:
-                Hi = self._Hc if Hc is None else 0.5 * (Hc[i] + Hc[i].T)
-                if self._ell.shape[0]:
-                    Mi = (Gm if G.ndim == 3 else Gm[i]).reshape(-1, U.shape[1])
-                    Unew[i] = U[i] + self._solve_qp(Hi, grad[i], U[i], dU[i],
-                                                    Mi, mbar[i].reshape(-1))
-                else:
-                    Unew[i] = U[i] + self._solve_qp(Hi, grad[i], U[i], dU[i])
+            Unew = self._bounded(U + dU, U, dU, X, G, grad, Hc)
+            if not linear:
+                Unew = self._line_search(x0, U, Unew, X, D, xi_H)
             U = Unew
-        self._U = np.concatenate([U[:, k:], U[:, -k:]], axis=1)  # shift: next warm start
-        return U[:, :k]
+        return U
+
+    def _cost(self, X: Array, U: Array, xi_H: Array) -> Array:
+        """The plan's objective per copy (constant c₀ terms left out)."""
+        Nb = U.shape[0]
+        A = U.reshape(Nb, self.horizon, self.k)
+        J = (np.einsum("bjn,nm,bjm->b", X, self._Qx, X) + 2 * (X @ self._qx).sum(axis=1)
+             + np.einsum("bjk,kl,bjl->b", A, self._Ha, A) + 2 * (A @ self._g).sum(axis=1))
+        xt = X[:, -1] - self._x_star
+        return J + (np.einsum("bn,nm,bm->b", xt, self._Pxx, xt)
+                    + 2 * (xt @ self._Pxxi) * xi_H - 2 * X[:, -1] @ self._lam_x)
+
+    def _plain_rollout(self, x0: Array, U: Array, D: Array) -> Array:
+        p = self.task.propagator
+        assert p is not None
+        X = np.zeros((x0.shape[0], self.horizon, self.task.n))
+        x, k = x0, self.k
+        for j in range(self.horizon):
+            x = p.step(x, U[:, j * k:(j + 1) * k] @ self.task.actuators.T, D[:, j])
+            X[:, j] = x
+        return X
+
+    def _line_search(self, x0: Array, U: Array, Unew: Array, X: Array, D: Array,
+                     xi_H: Array) -> Array:
+        J0 = self._cost(X, U, xi_H)
+        out = U.copy()
+        todo = np.ones(U.shape[0], dtype=bool)
+        for alpha in (1.0, 0.5, 0.25, 0.125):
+            Ua = U[todo] + alpha * (Unew[todo] - U[todo])
+            Ja = self._cost(self._plain_rollout(x0[todo], Ua, D[todo]), Ua, xi_H[todo])
+            ok = Ja < J0[todo]
+            idx = np.nonzero(todo)[0]
+            out[idx[ok]] = Ua[ok]
+            todo[idx[ok]] = False
+            if not todo.any():
+                break
+        self.stats["line_search_rejects"] = self.stats.get("line_search_rejects", 0) + int(
+            todo.sum())
+        return out
+
+    def _bounded(self, Unew: Array, U: Array, dU: Array, X: Array, G: Array, grad: Array,
+                 Hc: Array | None) -> Array:
+        """Where the Newton plan breaks |a| ≤ 1 (or a soft row), the QP instead."""
+        bad = np.abs(Unew).max(axis=1) > 1.0
+        if self._ell.shape[0]:  # the soft rows along the plan: (N, H, rows)
+            if G.ndim == 3:
+                Gm = np.einsum("ln,jni->jli", self._ell, G)
+                mnew_d = np.einsum("jli,bi->bjl", Gm, dU)
+            else:
+                Gm = np.einsum("ln,bjni->bjli", self._ell, G)
+                mnew_d = np.einsum("bjli,bi->bjl", Gm, dU)
+            mbar = np.einsum("ln,bjn->bjl", self._ell, X)
+            bad |= (np.abs(mbar + mnew_d) > self._row_limit).any(axis=(1, 2))
+        self.stats["unconstrained"] += int((~bad).sum())
+        for i in np.nonzero(bad)[0]:
+            Hi = self._Hc if Hc is None else 0.5 * (Hc[i] + Hc[i].T)
+            if self._ell.shape[0]:
+                Mi = (Gm if G.ndim == 3 else Gm[i]).reshape(-1, U.shape[1])
+                Unew[i] = U[i] + self._solve_qp(Hi, grad[i], U[i], dU[i], Mi,
+                                                mbar[i].reshape(-1))
+            else:
+                Unew[i] = U[i] + self._solve_qp(Hi, grad[i], U[i], dU[i])
+        return Unew
 
     def _solve_qp(self, Hc: Array, grad: Array, U: Array, dU: Array,
                   M: Array | None = None, mbar: Array | None = None) -> Array:
@@ -509,7 +579,7 @@ class Expert(Controller):
             st = self._qp.stats()
         else:
             nv = Hc.shape[0]
-            c = np.tile(self.viability * self._mode_limit, self.horizon)
+            c = np.tile(self._row_limit, self.horizon)
             rho = VIABILITY_PENALTY * float(np.abs(np.diag(Hc)).max())
             Hs = np.zeros((nv + 1, nv + 1))
             Hs[:nv, :nv] = Hc

@@ -34,7 +34,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return compare_main(args.rest)
 
 
-BENCHES = ("equilibrium", "stepping", "control", "env")
+BENCHES = ("equilibrium", "stepping", "control", "env", "expert")
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

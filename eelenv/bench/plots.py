@@ -98,3 +98,24 @@ def control(rep: dict[str, Any], path: Path) -> Path:
         a.legend(fontsize=6)
     fig.tight_layout()
     return save(fig, rep, path)
+
+
+def expert(rep: dict[str, Any], path: Path) -> Path:
+    """Score against time per step: horizon sweeps, iterations, resolution."""
+    from ..plotting import plt, save
+
+    pyplot = plt()
+    blocks = [(k, v) for k, v in rep.items() if isinstance(v, dict) and "rows" in v]
+    fig, ax = _fig(pyplot, len(blocks))
+    for a, (name, block) in zip(ax[0], blocks):
+        rows = block["rows"]
+        a.semilogx([r["step_median_ms"] for r in rows], [r["score"] for r in rows], "o", ms=5)
+        for r in rows:
+            a.annotate(f"H{r['horizon']} it{r.get('iterations', 1)} n{r['n']}",
+                       (r["step_median_ms"], r["score"]), fontsize=6)
+        a.axvline(10.0, color="k", ls=":", lw=0.8)
+        a.set_xlabel("median time per step, one copy [ms]")
+        a.set_ylabel("score (passive 0, reference 1)")
+        a.set_title(name, fontsize=8)
+    fig.tight_layout()
+    return save(fig, rep, path)
