@@ -186,8 +186,13 @@ class Expert(Controller):
 
     Parameters
     ----------
-    horizon : int
-        H, in env steps (≥ 1).
+    horizon : int or None
+        H, in env steps (≥ 1). None: 5 in linear mode (with the Riccati terminal
+        cost H = 3 … 20 score alike where no bound binds, and where bounds bind or
+        the current overwhelms the actuators the shorter certainty-equivalent plan
+        did as well or better: it relies less on saturating later), 20 in
+        nonlinear mode (H = 5 lost half the default episodes that H = 20 holds);
+        ``./eel bench expert``.
     shape_weight : float or "tuned"
         β of the design term β∫δθ² (≥ 0); "tuned" picks the LQR's weight on
         training seeds (:func:`tuned_shape_weight`), as the comparison does.
@@ -210,10 +215,12 @@ class Expert(Controller):
 
     name = "expert"
 
-    def __init__(self, env_or_task: Any, horizon: int = 20,
+    def __init__(self, env_or_task: Any, horizon: int | None = None,
                  shape_weight: float | str = "tuned", estimator: str = "auto",
                  iterations: int | None = None, viability: float | None = None) -> None:
         super().__init__(env_or_task)
+        if horizon is None:
+            horizon = 5 if _task_is_linear(self.task) else 20
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if iterations is None:  # measured: 1 lost 62 % of nonlinear default episodes, 2 none

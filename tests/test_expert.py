@@ -82,7 +82,7 @@ WEAK = dict(actuator_scale=0.5, flow_amplitude=0.03)
 
 
 def test_expert_beats_clipped_lqr_where_the_bounds_bind():
-    """Measured on these 8 seeds: cost 7.74 (expert, 1174 QPs) vs 8.37 (clipped LQR)."""
+    """Measured on these 8 seeds: cost 7.73 (expert, 1194 QPs) vs 8.37 (clipped LQR)."""
     scene = Scene(**WEAK)
     task = build_task(scene)
     lqr = evaluate(LQR(task, shape_weight=1000.0), scene, seeds=SEEDS, kicks=0,
@@ -175,3 +175,19 @@ def test_evaluate_alone_fills_the_score_or_says_why():
     s2 = evaluate(LQR(task, shape_weight=100.0), scene, seeds=SEEDS[:4], kicks=0,
                   normalise_score=False)
     assert math.isnan(s2.score) and "not normalised" in s2.note
+
+
+@pytest.mark.slow
+def test_nonlinear_expert_holds_the_default_scene():
+    """Nonlinear mode, default current: the Gauss–Newton expert (2 iterations with a
+    line search) holds every episode, as LQR does, at no higher cost; one iteration
+    from the shifted plan loses episodes (measured 3.19 vs 1.05 on 8 seeds)."""
+    scene = Scene(dynamics="nonlinear")
+    task = build_task(scene)
+    lqr = evaluate(LQR(task, shape_weight=3000.0), scene, seeds=SEEDS[:4], kicks=0,
+                   normalise_score=False)
+    ctrl = Expert(task, shape_weight=3000.0)
+    assert ctrl.iterations == 2 and ctrl.estimator == "ekf"
+    ex = evaluate(ctrl, scene, seeds=SEEDS[:4], kicks=0, normalise_score=False)
+    assert ex.survival == lqr.survival == 1.0
+    assert ex.cost_rate <= lqr.cost_rate * 1.01
