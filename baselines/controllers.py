@@ -291,12 +291,16 @@ class MPC(LQR):
     Parameters
     ----------
     horizon : int
-        H, in env steps.
+        H, in env steps. Default 5: with weak actuators (actuators=2,
+        actuator_scale=5) H = 20 lost the posture sooner than clipped LQR (cost
+        9.19 vs 8.67 on 16 held-out seeds) and H = 2 … 5 matched it (8.70): the
+        longer certainty-equivalent plan expects the current to relax to its mean
+        and schedules saturated effort later instead of now (docs/expert.md).
     """
 
     name = "mpc"
 
-    def __init__(self, env_or_task: Any, horizon: int = 20, shape_weight: float = 0.0,
+    def __init__(self, env_or_task: Any, horizon: int = 5, shape_weight: float = 0.0,
                  **observer: float) -> None:
         super().__init__(env_or_task, shape_weight=shape_weight, **observer)
         if not isinstance(horizon, int) or horizon < 1:

@@ -316,6 +316,8 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         episode_costs=[float(c) for c in cost], extra=extra)
     if extra.get("fallbacks"):
         out.note = f"{extra['fallbacks']} solver fallbacks ({extra.get('fallback_reason', '')})"
+    if extra.get("table_note"):
+        out.note = (out.note + "; " if out.note else "") + extra["table_note"]
     if normalise_score:
         refs = _references(scene, tuple(int(s) for s in seeds))
         if isinstance(refs, str):
