@@ -36,7 +36,7 @@ EXTRAS: dict[str, tuple[str, str]] = {
     "hypothesis": ("hypothesis", "dev"),
 }
 
-BENCHES = ("equilibrium", "stepping", "control", "env")
+BENCHES = ("equilibrium", "stepping", "control", "env", "expert")
 
 
 def format_eigenvalues(values: Any) -> str:
