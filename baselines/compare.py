@@ -7,7 +7,7 @@ controller on the same held-out seeds, normalise (passive 0, expert 1), print a
 table, and write ``compare.json`` and ``compare.png`` (base and controlled
 postures, cost and deviation over time) atomically.
 
-Scenes: ``default`` (the optimal reclining posture at Λ_D = 300, GardenEel-v0's
+Scenes: ``default`` (the optimal reclining posture at Λ_D = 300, GardenEel-v1's
 default) and ``forward`` (the same on the forward-leaning branch).
 """
 

@@ -1,4 +1,4 @@
-"""Baseline controllers for ``GardenEel-v0`` with a stable-baselines3-like ``predict``.
+"""Baseline controllers for ``GardenEel-v1`` with a stable-baselines3-like ``predict``.
 
 Every controller has ``predict(obs, state=None, episode_start=None,
 deterministic=True) -> (action, state)`` and accepts one observation (shape

@@ -1,6 +1,6 @@
 """Scoring: every controller on the same held-out seeded episodes (SPEC §5).
 
-An episode is one run of ``GardenEel-v0`` from ``reset(seed=s)`` to termination
+An episode is one run of ``GardenEel-v1`` from ``reset(seed=s)`` to termination
 (posture lost) or the horizon. All episodes of a controller run as one batch on
 the native batched env, whose copy i reproduces the single env seeded with
 ``seeds[i]``, so every controller sees exactly the same starts and the same flow.
