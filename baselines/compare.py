@@ -338,3 +338,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\nwrote {args.out}/compare.json, compare.txt, compare.png "
           f"({rep['seconds']:.0f} s)")
     return 0
+
+
+def comparison_controllers(scene: Scene, *, quick: bool = False) -> dict[str, Any]:
+    """The comparison's controllers of ``scene`` by label ("passive", "proprioceptive",
+    "lqr", "mpc", "expert", "expert-static"), tuned on the training seeds exactly as
+    :func:`compare` tunes them; a controller that does not apply or fails to build is
+    left out (``compare`` reports why). For the datasets and the animation."""
+    ctrls, _, _ = _controllers(scene, quick=quick, extra=())
+    return dict(ctrls)

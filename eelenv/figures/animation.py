@@ -25,7 +25,7 @@ import numpy as np
 __all__ = ["EXPERT", "PANELS", "SHIPPED", "animate", "frame_steps"]
 
 #: The controller the comparison normalises on (score 1): by its label in compare.
-EXPERT = "mpc"
+EXPERT = "expert"
 #: Label of the PPO policy shipped for the scene.
 SHIPPED = "ppo (shipped)"
 #: The panels, left to right.
@@ -50,13 +50,13 @@ def frame_steps(steps: int, slow: int = 40, stride: int = 5) -> list[int]:
 
 def _controllers(scene_name: str, labels: Sequence[str]) -> list[tuple[str, Any]]:
     """The labelled controllers, as ``eelenv compare`` builds and tunes them."""
-    from eelenv.baselines.compare import _controllers as compared
+    from eelenv.baselines.compare import comparison_controllers
     from eelenv.tasks import scene_of
 
     scene = scene_of(scene_name)  # unknown name: ValueError
     built: dict[str, Any] = {}
     if any(label != SHIPPED for label in labels):
-        built = dict(compared(scene, quick=False, extra=())[0])
+        built = comparison_controllers(scene)
     out = []
     for label in labels:
         if label == SHIPPED:
