@@ -149,7 +149,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         if episodes < 2:
             raise ValueError(f"episodes must be at least 2, got {episodes!r}")
         seeds = tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + episodes))
-    from tqdm.auto import tqdm
+    from eelenv.progress import progress as progress_bar
 
     report: dict[str, Any] = {"seeds": [int(s) for s in seeds], "scenes": {}}
     t0 = time.perf_counter()
@@ -162,8 +162,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             if shipped is not None:
                 extra.append(("ppo (shipped)", shipped))
         ctrls, tuned, rows = _controllers(scene, quick=quick, extra=extra)
-        bar = tqdm(ctrls, desc=f"compare {name}", unit="ctrl", disable=not progress,
-                   leave=False)
+        bar = progress_bar(ctrls, desc=f"compare {name}", unit="ctrl", enabled=progress,
+                           leave=False)
         for label, ctrl in bar:
             bar.set_postfix_str(label)
             try:
@@ -294,7 +294,9 @@ def _figure(report: dict[str, Any], path: Path) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="eelenv compare", description=__doc__)
+    from eelenv.progress import terminal_text
+
+    ap = argparse.ArgumentParser(prog="eelenv compare", description=terminal_text(__doc__))
     ap.add_argument("--scenes", nargs="+", default=["default", "forward"],
                     help=f"scenes to compare: {list(SCENES)}")
     ap.add_argument("--episodes", type=int, default=32, help="held-out episodes per scene")

@@ -74,8 +74,8 @@ def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int]
     scene = scene_of(task)
     s = evaluate(model, scene, seeds=seeds, kicks=0, growth_rate=False, name=algo)
     return {"algo": algo, "task": task, "seed": seed, "steps": int(steps),
-            "train_seconds": seconds, "cost_rate": s.cost_rate, "survival": s.survival,
-            "return": _ret(s, scene)}
+            "episodes": len(seeds), "train_seconds": seconds, "cost_rate": s.cost_rate,
+            "survival": s.survival, "return": _ret(s, scene)}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -104,7 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     rows = []
     for task in args.tasks:
-        ref_path = out / f"references-{task}.json"
+        ref_path = out / f"references-{task}-{args.episodes}.json"
         if ref_path.exists():
             refs = json.loads(ref_path.read_text())
         else:
@@ -113,9 +113,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         for algo in args.algos:
             for seed in args.seeds:
                 path = out / f"{algo}-{task}-{seed}.json"
-                if path.exists():
-                    r = json.loads(path.read_text())
-                else:
+                r = json.loads(path.read_text()) if path.exists() else None
+                if r is not None and (r.get("steps"), r.get("episodes")) != (
+                        int(args.steps), args.episodes):
+                    print(f"{path}: made with other settings, running it again")
+                    r = None
+                if r is None:
                     print(f"training {algo} on {task}, seed {seed}, {args.steps:g} steps …",
                           flush=True)
                     r = run_one(algo, task, seed, int(args.steps), seeds)

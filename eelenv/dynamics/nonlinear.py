@@ -35,6 +35,7 @@ near the base, where the correction is tiny, a step costs one reduction more.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -56,7 +57,7 @@ _STIFFNESS_PER_SUBSTEP = 6.0
 #: A tolerance on the largest ETD2RK correction per sub-step (rad) for large motions,
 #: and the most halvings of the sub-step: against the collocation reference
 #: (:mod:`eelenv.dynamics.reference`) a 3-rad transient stays within 5e-3 rad at 5e-3
-#: (within 7.9e-3 at 1e-2, 2.1e-3 at 3e-3; 0.29 rad with 2 fixed sub-steps).
+#: (within 7.9e-3 at 1e-2, 2.1e-3 at 2e-3; 0.29 rad with 2 fixed sub-steps).
 DEFAULT_TOL = 5e-3
 MAX_LEVEL = 6
 
@@ -133,9 +134,20 @@ class NonlinearPropagator:
         if err is None:
             return
         level = 0
-        while level < self.max_level:
+        while True:
             bad = np.nonzero(~(err <= self.tol))[0]  # NaN: refine too (then give up)
             if bad.size == 0:
+                return
+            if level == self.max_level:  # accepted above the tolerance: counted, visible
+                self._counts[1] += bad.size
+                if not self._counts[2]:
+                    self._counts[2] = 1
+                    warnings.warn(f"ETD2RK error control: {bad.size} column(s) stepped with "
+                                  f"{self.substeps * 2**level} sub-steps still exceed "
+                                  f"tol={self.tol:g} (largest correction "
+                                  f"{float(np.nanmax(err[bad])):.2g}); accepted (see "
+                                  f"NonlinearPropagator.unresolved)", RuntimeWarning,
+                                  stacklevel=3)
                 return
             level += 1
             self._counts[0] += bad.size
@@ -151,9 +163,14 @@ class NonlinearPropagator:
         """Columns stepped again with finer sub-steps since the propagator was built."""
         return self._counts[0]
 
+    @property
+    def unresolved(self) -> int:
+        """Columns accepted at the finest level above the tolerance (warned once)."""
+        return self._counts[1]
+
     @cached_property
     def _counts(self) -> list[int]:
-        return [0]
+        return [0, 0, 0]  # refinements, unresolved, warned
 
     def _advance_level(self, x: Array, QdM: Array, d: Array, out: Array,
                        level: int) -> Array | None:
@@ -175,7 +192,9 @@ class NonlinearPropagator:
         """
         m = self.n + 1
         N = x.shape[1]
-        Z, Z2, c = self._workspace(N)
+        # Cached for the batch sizes the envs step (level 0); a refinement's subset has
+        # sizes that vary step to step, so its buffers are not kept.
+        Z, Z2, c = self._workspace(N) if level == 0 else self._new_workspace(N)
         _, c1, c2 = self._cos
         shift = self._theta0_col - QdM  # θ = φ + shift
         # c₂(1 + d): (N,), broadcast along the rows; one copy: a scalar (cheaper).
@@ -238,11 +257,14 @@ class NonlinearPropagator:
         Z2 = [a; r; g(a) − g(φ)] and scratch."""
         ws = self._buffers.get(N)
         if ws is None:
-            m = self.n + 1
-            Z = np.zeros((2 * m + 2, N))
-            Z[2 * m] = 1.0
-            ws = self._buffers[N] = (Z, np.zeros((3 * m, N)), np.empty((m, N)))
+            ws = self._buffers[N] = self._new_workspace(N)
         return ws
+
+    def _new_workspace(self, N: int) -> tuple[Array, Array, Array]:
+        m = self.n + 1
+        Z = np.zeros((2 * m + 2, N))
+        Z[2 * m] = 1.0
+        return Z, np.zeros((3 * m, N)), np.empty((m, N))
 
     @cached_property
     def _buffers(self) -> dict[int, tuple[Array, Array, Array]]:

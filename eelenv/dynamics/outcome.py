@@ -26,9 +26,10 @@ benchmark's cost rate, with a lost posture charged at the clip rate.
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
-__all__ = ["SCALAR", "StepOutcome", "cost_rate_of_return", "drag_factor"]
+__all__ = ["SCALAR", "StepOutcome", "cost_rate_of_return", "drag_factor", "finite_or_zero"]
 
 
 class _ScalarOps:
@@ -47,6 +48,16 @@ SCALAR = _ScalarOps()
 def drag_factor(xi: Any) -> Any:
     """d = δΛ_D/Λ_D = (v/v₀)² − 1 = ξ(2 + ξ) for a flow speed deviation ξ = v/v₀ − 1."""
     return xi * (2.0 + xi)
+
+
+def finite_or_zero(*values: Any) -> tuple[Any, ...]:
+    """The values with NaN and ±inf replaced by 0: what both envs report in ``info``
+    for the cost parts and the head angle of a non-finite (lost) state, whose step
+    is terminated with reward 0."""
+    import numpy as np
+
+    return tuple(np.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0) if np.ndim(v)
+                 else (v if math.isfinite(v) else 0.0) for v in values)
 
 
 def cost_rate_of_return(ret: Any, horizon: int, reward_clip: float) -> Any:

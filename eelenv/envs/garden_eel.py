@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..dynamics import noise
-from ..dynamics.outcome import SCALAR, drag_factor
+from ..dynamics.outcome import SCALAR, drag_factor, finite_or_zero
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
 
@@ -395,6 +395,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = not held
         if terminated and not (math.isfinite(dev) and math.isfinite(cost)):
             np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
+            cost, cost_act, cost_angle, head = finite_or_zero(cost, cost_act, cost_angle, head)
         self._t = step = step + 1
         truncated = step >= horizon and not terminated
         if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:

@@ -29,7 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..dynamics import noise
-from ..dynamics.outcome import drag_factor
+from ..dynamics.outcome import drag_factor, finite_or_zero
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
 from .garden_eel import _clip, check_action_dtype, check_reset_options, check_seed
@@ -252,7 +252,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # reaches the observation or the next start.
         if not dev.max() < 1e100:
             np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-            cost = np.nan_to_num(cost, nan=0.0, posinf=0.0, neginf=0.0)
+            cost, cost_act, cost_angle, head = finite_or_zero(cost, cost_act, cost_angle, head)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
         _clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
         obs = obs_rows.T.astype(np.float32, order="C")

@@ -43,8 +43,8 @@ def test_reward_and_costs_away_from_the_base_match_the_definition(dynamics):
     rng = np.random.default_rng(0)
     C = env.scene.reward_clip
     c_ref = env.task.cost_ref
-    for _ in range(5):
-        a = rng.uniform(-0.05, 0.05, 4)
+    # small actions, then one beyond [−1, 1] (the env clips it; so does the reference)
+    for a in [*rng.uniform(-0.05, 0.05, (4, 4)), np.array([0.02, -1.7, 0.03, 1.2])]:
         _, r, term, _, info = env.step(a)
         act, ang, head = _cost_from_the_shape(env, a)
         assert info["cost_actuation"] == pytest.approx(act, rel=1e-9)
@@ -183,3 +183,20 @@ def test_largest_allowed_fields_give_finite_rewards_in_both_envs():
     _, rv, *_ = venv.step(np.tile(a, (2, 1)))
     assert 0.0 <= r <= 1.0 and np.all((rv >= 0.0) & (rv <= 1.0))
     assert r == rv[0]
+
+
+@pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
+def test_a_non_finite_state_reports_the_same_in_both_envs(dynamics):
+    """A diverged state: terminated, reward 0, finite observation, and the same info
+    (cost parts and head angle reported as 0 where non-finite) in both envs."""
+    kw = {"dynamics": dynamics, "max_deviation": 10.0}
+    env, venv = GardenEelEnv(**kw), GardenEelVectorEnv(num_envs=1, **kw)
+    big = np.full(env.task.n, 1e300)
+    env.reset(seed=0, options={"dtheta": big})
+    venv.reset(seed=0, options={"dtheta": big})
+    obs, r, term, _, info = env.step(np.zeros(4))
+    vobs, vr, vterm, _, vinfo = venv.step(np.zeros((1, 4)))
+    assert term and vterm[0] and r == 0.0 and vr[0] == 0.0
+    assert np.isfinite(obs).all() and np.isfinite(vobs).all()
+    for k in ("cost", "cost_actuation", "cost_angle", "head_angle"):
+        assert math.isfinite(info[k]) and info[k] == vinfo[k][0], k

@@ -1,0 +1,56 @@
+"""Error-controlled sub-steps: what is refined, what is given up on (visibly), and
+that refinement keeps no per-subset buffers."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from eelenv.dynamics.nonlinear import nonlinear_propagator
+from eelenv.posture import passive, spectral
+from eelenv.posture.model import Load
+
+N = 24
+
+
+@pytest.fixture(scope="module")
+def base():
+    return passive(300.0).at(spectral.nodes(N)).theta, Load(drag=300.0)
+
+
+def _kick(P, steps=3, amp=-0.8):
+    x = amp * np.sin(0.5 * np.pi * spectral.nodes(N)[1:])[None]
+    for _ in range(steps):
+        x = P.step(x, np.zeros((1, N + 1)), np.array([0.0]))
+    return x
+
+
+def test_a_tolerance_out_of_reach_is_counted_and_warned_once(base):
+    theta0, load = base
+    P = replace(nonlinear_propagator(theta0, load, 0.005, 1, tol=1e-9), max_level=1)
+    with pytest.warns(RuntimeWarning, match="exceed tol=1e-09"):
+        _kick(P)
+    assert P.unresolved >= 1 and P.refinements >= 1
+    with np.testing.assert_no_warnings():  # once per propagator
+        _kick(P, steps=1)
+
+
+def test_a_reachable_tolerance_leaves_nothing_unresolved(base):
+    theta0, load = base
+    P = nonlinear_propagator(theta0, load, 0.005, 1, tol=5e-3)
+    with np.testing.assert_no_warnings():
+        _kick(P, steps=10)
+    assert P.refinements > 0 and P.unresolved == 0
+
+
+def test_refinement_keeps_buffers_only_for_the_stepped_batch_size(base):
+    theta0, load = base
+    P = nonlinear_propagator(theta0, load, 0.005, 1, tol=5e-3)
+    s = spectral.nodes(N)[1:]
+    rng = np.random.default_rng(0)
+    for _ in range(20):  # each step refines a different number of columns
+        amps = rng.uniform(-0.9, 0.9, 16)
+        x = amps[:, None] * np.sin(0.5 * np.pi * s)[None]
+        P.step(x, np.zeros((16, N + 1)), np.zeros(16))
+    assert P.refinements > 0
+    assert sorted(P._buffers) == [16]
