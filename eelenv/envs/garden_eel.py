@@ -195,7 +195,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Reference policies
 
     On the 32 held-out seeds (``python -m eelenv.training.defaults_check``): the zero
-    action loses the default posture in about 8 steps (return 5.2, cost rate 9.87,
+    action loses the default posture in 7 steps on average (return 5.2, cost rate 9.87,
     survival 0) and holds the forward task in 12 % of episodes (return 158.3, cost
     6.04); uniform random actions lose both at once (return 0.0 and 34.1). SB3's
     PPO with library defaults, 1e5 steps, beats the zero action on both.
