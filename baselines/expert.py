@@ -201,7 +201,8 @@ class Expert(Controller):
     iterations : int or None
         Gauss–Newton (SQP) iterations per env step, each with a line search
         (1: real-time iteration). Linear mode: one is exact. None: 1 in linear
-        mode, 2 in nonlinear mode (``./eel bench expert``).
+        mode, 4 in nonlinear mode (``./eel bench expert``: fewer lost episodes
+        of the nonlinear default scene).
     viability : float or None
         Off by default (measured: it did not help, docs/expert.md). Growing
         modes of the base (|μ| > 1 in the linear step) are kept within
@@ -223,8 +224,9 @@ class Expert(Controller):
             horizon = 5 if _task_is_linear(self.task) else 20
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
-        if iterations is None:  # measured: 1 lost 62 % of nonlinear default episodes, 2 none
-            iterations = 1 if _task_is_linear(self.task) else 2
+        if iterations is None:  # nonlinear default scene, 8 held-out seeds (bench expert):
+            # survival 0 / 0.88 / 0.88 / 1.0 at 1 / 2 / 3 / 4 iterations
+            iterations = 1 if _task_is_linear(self.task) else 4
         if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
                 or iterations < 1):
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")

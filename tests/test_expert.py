@@ -179,15 +179,15 @@ def test_evaluate_alone_fills_the_score_or_says_why():
 
 @pytest.mark.slow
 def test_nonlinear_expert_holds_the_default_scene():
-    """Nonlinear mode, default current: the Gauss–Newton expert (2 iterations with a
+    """Nonlinear mode, default current: the Gauss–Newton expert (4 iterations with a
     line search) holds every episode, as LQR does, at no higher cost; one iteration
-    from the shifted plan loses episodes (measured 3.19 vs 1.05 on 8 seeds)."""
+    from the shifted plan loses episodes (bench expert: survival 0 on 8 seeds)."""
     scene = Scene(dynamics="nonlinear")
     task = build_task(scene)
     lqr = evaluate(LQR(task, shape_weight=3000.0), scene, seeds=SEEDS[:4], kicks=0,
                    normalise_score=False)
     ctrl = Expert(task, shape_weight=3000.0)
-    assert ctrl.iterations == 2 and ctrl.estimator == "ekf"
+    assert ctrl.iterations == 4 and ctrl.estimator == "ekf"
     ex = evaluate(ctrl, scene, seeds=SEEDS[:4], kicks=0, normalise_score=False)
     assert ex.survival == lqr.survival == 1.0
     assert ex.cost_rate <= lqr.cost_rate * 1.01
