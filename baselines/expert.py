@@ -61,10 +61,9 @@ ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
 def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
     """(H, g, e) of the env's cost after a step, read off its read-out matrix:
     actuation c₀ + 2g·a + aᵀHa, head angle h₀ + e·δθ₊ (exact in both modes)."""
-    n, k = task.n, task.k
-    R = task.readout_T  # Y = [δθ₊, a, d, f] @ readout_T
-    H = np.array(R[n:n + k, task.ha_slice].T)
-    g = np.array(R[n:n + k, task.ga_index])
+    n = task.n
+    ls = task.linear_step()
+    H, g = ls.H, ls.g
     e = np.zeros(n)
     e[n - 1] = 1.0  # δθ₊(1): the last node (the env's head row)
     return 0.5 * (H + H.T), g, e
@@ -72,10 +71,9 @@ def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
 
 def _linear_parts(task: TaskDynamics) -> tuple[Array, Array, Array]:
     """(E, B, g_flow) of the linear step δθ₊ = E δθ + B a + g_flow d (linear mode)."""
-    T = task.step_matrix_T
-    assert T is not None
-    n, k = task.n, task.k
-    return np.array(T[:n, :n].T), np.array(T[n:n + k, :n].T), np.array(T[n + k, :n])
+    assert task.step_matrix_T is not None
+    ls = task.linear_step()
+    return ls.E, ls.B, ls.f
 
 
 def casadi_step(task: TaskDynamics) -> Any:

@@ -120,21 +120,10 @@ def linear_model(task: TaskDynamics, shape_weight: float = 0.0) -> LinearModel:
     """
     n, k = task.n, task.k
     sc = task.scene
-    if task.step_matrix_T is not None:
-        T = task.step_matrix_T  # Y = W @ T, W = [δθ, a, d, f]
-        E = np.array(T[:n, :n].T)
-        B = np.array(T[n:n + k, :n].T)
-        g_flow = np.array(T[n + k, :n])
-    else:  # nonlinear mode: the linearisation the linear mode would use
-        from eelenv.dynamics.task import _cached_linear
-
-        E, G_moment, g_flow = _cached_linear(sc.replace(dynamics="linear"), task.theta0)
-        B = G_moment @ task.actuators
-    R_out = task.readout_T  # Y = [δθ₊, a, d, f] @ readout_T
-    obs = task.obs_slice
-    C = np.array(R_out[:n, obs][:, :-1].T)
-    H = np.array(R_out[n:n + k, task.ha_slice].T)
-    g = np.array(R_out[n:n + k, task.ga_index])
+    # The step's linear model and read-out, named by the task (the linearisation the
+    # linear mode steps, in nonlinear mode too).
+    ls = task.linear_step()
+    E, B, g_flow, C, H, g = ls.E, ls.B, ls.f, ls.C, ls.H, ls.g
     w = sc.angle_weight
     h0 = task.head0
     # z = (δθ, ξ); d ≈ 2ξ.
