@@ -399,7 +399,7 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     mean = var = None
     eps, clip, algo = 1e-8, 10.0, "ppo"
     if side.exists():
-        z = read_npz(side, require_hash=False)  # sidecars before hashes are plain npz
+        z = read_npz(side)
         try:
             algo = str(z["algo"])
             eps, clip = float(z["epsilon"]), float(z["clip_obs"])

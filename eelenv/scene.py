@@ -309,8 +309,7 @@ class BasePosture:
         """Read a stored base posture.
 
         Raises ``ValueError`` naming the file if it is unreadable, fails its SHA-256
-        (``require_hash=False`` accepts a file written without one, as the shipped
-        file may be), has inconsistent or non-finite arrays, or is for another key.
+        (``require_hash=False`` accepts a file written without one), has inconsistent or non-finite arrays, or is for another key.
         """
         from .io import read_npz
 
@@ -396,7 +395,7 @@ def base_posture(scene: Scene, *, use_cache: bool = True) -> BasePosture:
     key = scene.base_key()
     if use_cache and DEFAULT_BASE_FILE.exists() and key == Scene().base_key():
         try:
-            return BasePosture.load(DEFAULT_BASE_FILE, key, require_hash=False)
+            return BasePosture.load(DEFAULT_BASE_FILE, key)
         except ValueError as e:
             warnings.warn(f"shipped base posture not used, solving instead: {e}",
                           RuntimeWarning, stacklevel=2)

@@ -16,14 +16,13 @@ Writes, next to this script,
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from eelenv.dynamics.linear import linear_propagator
 from eelenv.dynamics.task import DEFAULT_PROPAGATOR_FILE, _propagator_key
+from eelenv.io import atomic_write_npz
 from eelenv.scene import DEFAULT_BASE_FILE, Scene, solve_base_posture
 
 
@@ -35,12 +34,9 @@ def main() -> None:
     theta0 = base.resample(scene.n)[0]
     P = linear_propagator(theta0, scene.load, scene.dt)
     path = Path(DEFAULT_PROPAGATOR_FILE)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "wb") as fh:
-        np.savez(fh, key=np.array(_propagator_key(scene)), E=P.E, G_moment=P.G_moment,
-                 g_flow=P.g_flow)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
+    # checked .npz (SHA-256 in the zip comment), as the loader requires
+    atomic_write_npz(path, {"key": np.array(_propagator_key(scene)), "E": P.E,
+                            "G_moment": P.G_moment, "g_flow": P.g_flow})
     print(f"wrote {DEFAULT_BASE_FILE} and {path}")
 
 

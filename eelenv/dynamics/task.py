@@ -77,7 +77,7 @@ def _cached_linear(scene: Scene, theta0: Array) -> tuple[Array, Array, Array]:
     (:func:`eelenv.io.atomic_write_npz`); one that fails the hash (edited, even under
     its own key, or damaged), has no hash, another key, other shapes or non-finite
     entries is reported with a :class:`RuntimeWarning` and rebuilt. The shipped
-    file of the default scene may predate hashes and is checked for key and shape.
+    file of the default scene is checked the same way (hash, key, shapes).
     """
     import warnings
 
@@ -90,7 +90,7 @@ def _cached_linear(scene: Scene, theta0: Array) -> tuple[Array, Array, Array]:
         if not path.exists():
             continue
         try:
-            z = read_npz(path, require_hash=not shipped)
+            z = read_npz(path)
             if str(z.get("key")) != key:
                 if shipped:
                     continue  # the shipped file is for the default scene only
