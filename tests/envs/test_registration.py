@@ -109,3 +109,12 @@ def test_human_render_without_a_display_warns_once(monkeypatch):
     other.close()
     assert rendering.has_display("TkAgg") and rendering.has_display("qtagg")
     assert not rendering.has_display("Agg") and not rendering.has_display("svg")
+
+
+def test_gym_make_still_has_the_locals_the_entry_point_reads():
+    """make_env reads max_episode_steps (and the spec's default) from gym.make's
+    frame, because gym.make never passes it to the env. If a Gymnasium release
+    renames those locals this fails, instead of the horizon silently staying 400."""
+    from gymnasium.envs import registration as reg
+
+    assert {"max_episode_steps", "env_spec"} <= set(reg.make.__code__.co_varnames)
