@@ -511,7 +511,9 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     seeds = DEFAULT_SEEDS[:cfg.eval_episodes] if cfg.eval_episodes <= len(DEFAULT_SEEDS) \
         else tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + cfg.eval_episodes))
     ref_path = out / "references.json"
-    if ref_path.exists():
+    # Reused only by a resumed run, whose config (scene, seeds) was checked equal; a
+    # new run in a folder left by a run killed before its first checkpoint recomputes.
+    if ck is not None and ref_path.exists():
         refs = json.loads(ref_path.read_text())
     else:
         refs = references(scene, seeds)
