@@ -13,7 +13,7 @@ from eelenv.dynamics.linear import expm_stiff
 from eelenv.dynamics.noise import key_from_seed, normals
 from eelenv.dynamics.nonlinear import auto_substeps
 from eelenv.posture import passive, proprioceptive, spectral, stability
-from eelenv.posture.model import Load, linearised_system
+from eelenv.posture.model import Load, integral_operators
 
 N = 24
 DT = 0.005
@@ -41,21 +41,34 @@ def radau_iia(L: np.ndarray, c: np.ndarray, y0: np.ndarray, T: float, steps: int
     return y
 
 
-def test_linear_propagator_matches_fine_step_reference(passive300):
+@pytest.mark.parametrize("buoyancy", [0.0, 20.0])
+def test_linear_propagator_matches_fine_step_reference(passive300, buoyancy):
     """Several steps with a changing moment and flow: the exact ZOH step (with the
-    jump of φ = δθ + ∫δM at each step boundary) against Radau IIA at dt/100."""
-    _, theta0, load = passive300
+    jump of φ = δθ + ∫δM at each step boundary) against Radau IIA at dt/100; with
+    buoyancy too, so both terms of q are checked."""
+    if buoyancy:
+        load = Load(drag=300.0, buoyancy=buoyancy)
+        theta0 = passive(300.0, buoyancy).at(spectral.nodes(N)).theta
+    else:
+        _, theta0, load = passive300
     s = spectral.nodes(N)
     P = linear_propagator(theta0, load, DT)
-    system = linearised_system(theta0, load, N)
-    L, B = system.nodal_generator()
+    # The reference generator is assembled here from the equation, not from
+    # Load.linear_coefficient: q = −∂F/∂θ(θ₀) = Λ_B sin θ₀ + Λ_D sin 2θ₀ and
+    # f = ∂F/∂Λ_D δΛ_D = −sin²θ₀ δΛ_D (docs/model.md §3), with the relaxation
+    # K ∂_t v = (−I − diag(q) K) v + forcing and δθ = K v (model.integral_operators).
+    q = load.buoyancy * np.sin(theta0) + load.drag * np.sin(2 * theta0)
+    K = integral_operators(N, "free")[0]
+    A = -np.eye(N + 1) - q[:, None] * K
+    L = np.linalg.solve(K[1:, 1:].T, A[1:, 1:].T).T
+    B = np.column_stack([A[1:, 0] - L @ K[1:, 0], np.eye(N)])
     Q = spectral.integration_matrix(N)
     x = x_ref = 0.05 * np.sin(0.5 * np.pi * s[1:])
     for j, (amp, d) in enumerate([(3.0, 0.2), (-2.0, -0.1), (1.0, 0.05)]):
         dM = amp * np.exp(-((s - 0.3 - 0.2 * j) ** 2) / 0.04)
         x = P.step(x, dM, d)
         QdM = Q @ dM
-        h = system.q * QdM + load.drag * Load.dforce_dparam(theta0, "drag") * d
+        h = q * QdM - load.drag * np.sin(theta0) ** 2 * d
         x_ref = radau_iia(L, B @ h, x_ref + QdM[1:], DT, 100) - QdM[1:]
         assert np.max(np.abs(x - x_ref)) < 1e-10
         assert np.max(np.abs(x)) > 1e-2  # the comparison is not between zeros
@@ -69,6 +82,45 @@ def test_expm_stiff_known_answers():
     Z = np.array([[-1.0, 1.0], [0.0, -1e6]])
     exact = np.array([[math.exp(-1.0), (math.exp(-1.0) - 0.0) / (1e6 - 1.0)], [0.0, 0.0]])
     assert np.allclose(expm_stiff(Z), exact, rtol=1e-12, atol=1e-300)
+
+
+def _stiff_nonnormal(seed=1):
+    """Z = S diag(λ) S⁻¹ with slow and stiff λ and a non-orthogonal S: e^Z = S e^Λ S⁻¹
+    exactly, and its Schur form couples the two parts (‖T₁₂‖ ~ 1e4)."""
+    rng = np.random.default_rng(seed)
+    lam = np.array([0.3, -0.5, -2.0, -5.0, -50.0, -200.0, -1e3, -1e4])
+    S = (np.linalg.qr(rng.standard_normal((8, 8)))[0]
+         @ (np.eye(8) + 0.5 * np.triu(rng.standard_normal((8, 8)), 1)))
+    Si = np.linalg.inv(S)
+    return S @ np.diag(lam) @ Si, S @ np.diag(np.exp(lam)) @ Si
+
+
+def test_expm_stiff_schur_path_against_the_eigen_decomposition():
+    """Four eigenvalues above the stiff cut and four below: the Schur path with the
+    Sylvester off-diagonal block X. Reference e^Z = S e^Λ S⁻¹ (independent of both
+    expm_stiff and scipy); 2.7e-13 relative measured (scipy.linalg.expm: 4.0e-13)."""
+    from eelenv.dynamics.linear import STIFF_CUT
+
+    Z, exact = _stiff_nonnormal()
+    _, _, k = sla.schur(Z, output="real", sort=lambda re, im: re > STIFF_CUT)
+    assert k == 4  # the split path, not the plain-expm shortcut
+    F = expm_stiff(Z)
+    scale = np.abs(exact).max()
+    assert np.abs(F - exact).max() < 3e-12 * scale
+    assert np.abs(F - sla.expm(Z)).max() < 3e-12 * scale
+    # Identities of the exponential: e^{Z/2} e^{Z/2} = e^Z and Z e^Z = e^Z Z
+    # (8e-14 and 1e-15 relative measured), d/dt e^{tZ} = Z e^{tZ} at t = 1.
+    H = expm_stiff(Z / 2)
+    assert np.abs(H @ H - F).max() < 1e-12 * scale
+    assert np.abs(Z @ F - F @ Z).max() < 1e-12 * np.abs(Z).max() * scale
+    # The split is exact for any cut, also where e^{T₂₂} is not negligible (there the
+    # −T₁₂ e^{T₂₂} term of the Sylvester right-hand side matters).
+    for cut in (-3.0, 0.0):
+        assert np.abs(expm_stiff(Z, cut=cut) - exact).max() < 3e-12 * scale
+    h = 1e-4
+    dF = (expm_stiff((1 + h) * Z) - expm_stiff((1 - h) * Z)) / (2 * h)
+    slow = np.abs(Z @ F).max()
+    assert np.abs(dF - Z @ F).max() < 1e-6 * slow
 
 
 def test_propagator_is_a_semigroup(passive300):

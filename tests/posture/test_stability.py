@@ -80,7 +80,8 @@ def test_energy_identity_holds_for_each_mode():
     s = spectral.nodes(n)
     w = spectral.quadrature_weights(n)
     D = spectral.differentiation_matrix(n)
-    q = Load(drag=300.0).linear_coefficient(p.at(s).theta)
+    # q written from the equation (docs/model.md §3), not Load.linear_coefficient.
+    q = 300.0 * np.sin(2 * p.at(s).theta)
     for k in range(4):
         phi = sp.modes[:, k]
         lhs = sp.eigenvalues[k].real * (w @ np.abs(phi) ** 2)
