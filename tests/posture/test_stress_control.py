@@ -1,7 +1,8 @@
 """Fast stress suite for optimal control: extreme α, loads and bounds.
 
-Every solve either succeeds with finite arrays and a consistent cost split, or
-fails with Ipopt's status and a message — never a NaN posture marked success.
+Each case has a known outcome: a success whose cost, recomputed from its fields,
+matches (and, where the answer is known in closed form, equals it), or a failure
+with Ipopt's status and a message — never a NaN posture marked success.
 """
 
 import math
@@ -14,23 +15,50 @@ pytest.importorskip("casadi")
 from eelenv.posture.control import MAX_DRAG, optimal, optimal_sweep  # noqa: E402
 
 
-def _check(p):
+def _check(p, eps=0.01, alpha=math.inf, target=math.pi):
+    """A success has finite fields and a cost recomputed here from them: the running
+    cost ∫(M² + ε u²) dσ by the trapezoid rule on the output grid (1.8e-5 relative
+    measured), the terminal cost α (θ(1) − θ*)², and y(1) = ∫ sin θ dσ. A failure
+    carries Ipopt's status and a message."""
     if p.success:
         for a in (p.theta, p.kappa, p.x, p.y, p.moment, p.control):
             assert np.all(np.isfinite(a))
-        assert math.isfinite(p.cost)
-        assert p.cost == pytest.approx(p.running_cost + p.terminal_cost, rel=1e-9, abs=1e-12)
+        running = np.trapezoid(p.moment ** 2 + eps * p.control ** 2, p.sigma)
+        assert p.running_cost == pytest.approx(running, rel=5e-5, abs=1e-9)
+        terminal = 0.0 if math.isinf(alpha) else alpha * (p.head_angle - target) ** 2
+        assert p.terminal_cost == pytest.approx(terminal, rel=1e-9, abs=1e-12)
+        assert p.head_height == pytest.approx(np.trapezoid(np.sin(p.theta), p.sigma),
+                                              abs=5e-5)  # 1.8e-5 measured
     else:
         assert p.status and p.message
 
 
-@pytest.mark.parametrize("alpha", [1e-2, 1.0, 1e3, 1e6])
+@pytest.mark.parametrize("alpha", [1e-2, 1.0])
 def test_alpha_range(alpha):
     p = optimal(300.0, alpha=alpha, guess="reclining")
-    _check(p)
+    _check(p, alpha=alpha)
     assert p.success, p.message
-    if alpha >= 1e3:  # a stiff penalty all but imposes θ(1) = θ*
-        assert abs(p.head_angle - math.pi) < 1e-1
+
+
+def test_soft_angle_converges_to_the_hard_constraint_as_one_over_alpha():
+    """Penalty asymptotics: with λ = dJ/dθ* of the hard problem, the soft optimum
+    misses by Δ = θ(1) − θ* ≈ λ/(2α), and J_∞ − J_α ≈ α Δ² (= λ²/(4α)). Measured at
+    α = 1e3 / 1e6: Δ = 3.49e-2 / 3.49e-5, αΔ = 34.907 / 34.856, and
+    (J_∞ − J_α)/(αΔ²) − 1 = 6e-4 / 8e-6."""
+    hard = optimal(300.0, guess="reclining")
+    _check(hard)
+    assert hard.success and hard.head_angle == pytest.approx(math.pi, abs=1e-9)
+    miss = {}
+    for alpha in (1e3, 1e6):
+        p = optimal(300.0, alpha=alpha, guess="reclining")
+        _check(p, alpha=alpha)
+        assert p.success, p.message
+        d = p.head_angle - math.pi
+        miss[alpha] = alpha * d
+        assert hard.cost - p.cost == pytest.approx(alpha * d * d, rel=2e-3 if alpha < 1e6
+                                                   else 1e-4)
+    assert 0 < miss[1e6] * 1e-6 < 4e-5
+    assert miss[1e3] == pytest.approx(miss[1e6], rel=3e-3)
 
 
 @pytest.mark.parametrize("kw", [dict(curvature_bound=0.5), dict(moment_bound=1e-3)])
@@ -38,14 +66,36 @@ def test_tight_bounds_fail_with_a_status(kw):
     # Bent at most 0.5 rad per length, or (nearly) passive: θ(1) = π is out of reach.
     p = optimal(300.0, guess="reclining", **kw)
     _check(p)
-    assert not p.success
+    assert not p.success and p.status
 
 
 @pytest.mark.parametrize("drag,buoyancy", [
     pytest.param(1e4, 0.0, marks=pytest.mark.slow),  # 400 warm landing steps, ~30 s
-    (300.0, 100.0), (300.0, -100.0), (0.0, 0.0)])
+    (300.0, 100.0), (300.0, -100.0)])
 def test_extreme_loads_report_their_outcome(drag, buoyancy):
-    _check(optimal(drag, buoyancy, guess="forward"))
+    p = optimal(drag, buoyancy, guess="forward")
+    _check(p)
+    assert p.success, p.message
+    assert p.head_angle == pytest.approx(math.pi, abs=1e-9)
+
+
+def test_buoyancy_lifts_the_head():
+    # Same drag and held head angle: the buoyant body (Λ_B = 100) stands higher than
+    # the neutral one, the heavy one (Λ_B = −100) lower (0.370 / 0.225 / −0.196).
+    y = [optimal(300.0, b, guess="forward").head_height for b in (-100.0, 0.0, 100.0)]
+    assert y[0] < 0 < y[1] < y[2]
+
+
+def test_unloaded_optimum_is_the_constant_moment():
+    """Λ = 0: no load means κ + M = 0, so θ(1) − π/2 = −∫M; the least ∫(M² + εM''²)
+    holding θ(1) = π is M = −π/2 (u = 0): cost π²/4, θ = π/2 + πσ/2, y(1) = 2/π."""
+    p = optimal(0.0, 0.0, guess="forward")
+    _check(p)
+    assert p.success, p.message
+    assert p.cost == pytest.approx(math.pi ** 2 / 4, rel=1e-9)
+    assert np.abs(p.moment + math.pi / 2).max() < 1e-10  # 3.3e-12 measured
+    assert np.abs(p.theta - (math.pi / 2 + math.pi * p.sigma / 2)).max() < 1e-10
+    assert p.head_height == pytest.approx(2 / math.pi, rel=1e-9)
 
 
 def test_nearly_zero_control_bound_is_still_feasible():

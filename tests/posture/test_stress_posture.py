@@ -14,14 +14,31 @@ from hypothesis import strategies as st
 from eelenv.posture import continuation, passive, proprioceptive, stability
 from eelenv.posture.continuation import MAX_LOAD
 
+S = np.linspace(0.0, 1.0, 4001)
 
-def _check(p):
-    arrays = [p.theta, p.kappa, p.x, p.y]
+
+def _tail(f):
+    """∫_σ^1 f on the uniform grid S (trapezoid rule): independent of the solvers'
+    spectral operators."""
+    return np.r_[np.cumsum(((f[1:] + f[:-1]) / 2 * np.diff(S))[::-1])[::-1], 0.0]
+
+
+def _check(p, drag, buoyancy):
+    """A success solves (E): θ‴ = F(θ) = Λ_B cos θ − Λ_D sin²θ with θ″(1) = 0
+    integrates twice to κ(σ) − κ(1) = ∫_σ^1 ∫_t^1 F, written here from the equation
+    (trapezoid rule on 4001 points; 3.8e-6 of max|κ| measured at Λ_D = 1e4), and
+    y(1) = ∫ sin θ, l*/l = ∫ sin²θ. A failure says so and why."""
     if p.success:
-        assert all(np.all(np.isfinite(a)) for a in arrays)
+        assert all(np.all(np.isfinite(a)) for a in (p.theta, p.kappa, p.x, p.y))
         assert p.spectral.tail <= 1e-10
-        assert math.isfinite(p.effective_length) and 0 <= p.effective_length <= 1 + 1e-12
-        assert p.head_angle == p.theta[-1]
+        smp = p.at(S)
+        assert smp.theta[0] == pytest.approx(math.pi / 2, abs=1e-12)
+        F = buoyancy * np.cos(smp.theta) - drag * np.sin(smp.theta) ** 2
+        k = smp.kappa
+        assert np.abs(k - k[-1] - _tail(_tail(F))).max() <= 1e-5 * max(np.abs(k).max(), 1.0)
+        assert p.head_height == pytest.approx(_tail(np.sin(smp.theta))[0],
+                                              abs=1e-7 * max(abs(k[-1]), 1.0))
+        assert p.effective_length == pytest.approx(_tail(np.sin(smp.theta) ** 2)[0], abs=1e-6)
     else:
         assert p.status == "failed" and p.message
         assert not p.message.startswith("converged")
@@ -30,20 +47,30 @@ def _check(p):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(drag=st.floats(0, 1e4), buoyancy=st.floats(-100, 100))
 def test_passive_random_loads(drag, buoyancy):
-    _check(passive(drag, buoyancy))
+    p = passive(drag, buoyancy)
+    _check(p, drag, buoyancy)
+    # A light or neutral filament always solves; a heavy one (Λ_B < 0) may stall in
+    # the homotopy at a fold (9 of 21 sampled loads with Λ_B < 0) and must say so.
+    assert p.success or buoyancy < 0, p.message
+    if p.success:
+        assert abs(p.at(1.0).kappa) < 1e-8  # free head: no moment
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(drag=st.floats(0, 400), buoyancy=st.floats(-20, 20))
 def test_proprioceptive_random_loads(drag, buoyancy):
-    _check(proprioceptive(drag, buoyancy))
+    p = proprioceptive(drag, buoyancy)
+    _check(p, drag, buoyancy)
+    if p.success:
+        assert p.head_angle == pytest.approx(math.pi, abs=1e-12)  # the held tip angle
 
 
 @pytest.mark.parametrize("drag,buoyancy", [(1e4, 100.0), (1e4, -100.0), (0.0, -100.0),
                                            (1e-12, 0.0), (5e3, 0.0)])
 def test_extreme_corners(drag, buoyancy):
     p = passive(drag, buoyancy)
-    _check(p)
+    _check(p, drag, buoyancy)
+    assert p.success or buoyancy < 0, p.message
     if p.success:
         sp = stability(p, count=4)
         assert np.all(np.isfinite(sp.eigenvalues))
@@ -63,7 +90,7 @@ def test_unresolved_solution_is_not_reported_as_a_success():
     # θ(1) = 1000 rad winds the body ~160 times: Newton converged at the nodes
     # (n = 384) while the equation residual between them was ~45.
     p = proprioceptive(40.0, tip_angle=1000.0)
-    _check(p)
+    _check(p, 40.0, 0.0)
     assert not p.success and "between" in p.message
 
 
