@@ -43,9 +43,8 @@ def test_registration_is_idempotent_and_string_id_works():
             "print(type(env.unwrapped).__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT)
-    # Works once eelenv/__init__ registers on import (the lead's one-line change).
-    if out.returncode == 0:
-        assert out.stdout.strip() == "GardenEelEnv"
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "GardenEelEnv"
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"dynamics": "nonlinear"},
@@ -110,14 +109,16 @@ def test_base_posture_known_answers():
     env.reset(seed=0)
     obs, r, term, trunc, info = env.step(np.zeros(4, np.float32))
     base = env.task.base
-    assert info["cost_actuation"] == pytest.approx(base.params["cost"], rel=1e-3)
+    # 1.1e-5 measured: the env's n = 16 quadrature of the base stored at n = 64.
+    assert info["cost_actuation"] == pytest.approx(base.params["cost"], rel=5e-5)
     assert info["cost_angle"] == pytest.approx(0.0, abs=1e-8)
     assert r == pytest.approx(1.0 - 1.0 / 10.0, abs=1e-12)
-    assert info["head_angle"] == pytest.approx(math.pi, abs=1e-6)
+    assert info["head_angle"] == pytest.approx(math.pi, abs=1e-10)  # 1.2e-14 measured
     from eelenv.posture import spectral
 
     w = spectral.quadrature_weights(base.sigma.size - 1)
-    assert info["drag_force"] == pytest.approx(300.0 * w @ np.sin(base.theta) ** 2, rel=1e-6)
+    assert info["drag_force"] == pytest.approx(300.0 * w @ np.sin(base.theta) ** 2,
+                                               rel=3e-7)  # 3.5e-8 measured
     assert info["deviation"] == 0.0 and not term and not trunc
     assert np.all(obs == 0.0)
 
@@ -174,22 +175,37 @@ def test_growth_at_the_leading_eigenvalue_of_the_default_base():
         norms.append(np.linalg.norm(env.dtheta))
     rate = math.log(norms[79] / norms[39]) / (40 * env.scene.dt)
     assert lam.real > 0 and m > 0
-    assert rate == pytest.approx(lam.real, rel=1e-3)
+    assert rate == pytest.approx(lam.real, rel=2e-5)  # 2.7e-6 measured
 
 
 def test_rgb_render_and_nothing_rendered_without_mode():
+    """Frames show the state: the eel (tab:brown) over the base posture's ghost (0.75
+    grey), which a perturbation uncovers; equal states give equal frames."""
     env = gym.make("GardenEel-v1")
     env.reset(seed=0)
     env.step(np.zeros(4, np.float32))
-    assert env.unwrapped._renderer is None
+    with pytest.warns(UserWarning, match="without a render_mode"):
+        assert env.render() is None  # no render mode: nothing is drawn
     pytest.importorskip("matplotlib")
-    env = gym.make("GardenEel-v1", render_mode="rgb_array")
-    env.reset(seed=0)
-    env.step(np.zeros(4, np.float32))
-    frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
-    assert frame.std() > 0
-    env.close()
+    frames = []
+    for dtheta in (0.0, 0.0, 0.4):
+        env = gym.make("GardenEel-v1", render_mode="rgb_array", **QUIET)
+        n = env.unwrapped.task.n
+        env.reset(seed=0, options={"dtheta": np.full(n, dtheta), "flow": 0.0})
+        frames.append(env.render())
+        env.close()
+    base, again, bent = frames
+    assert base.dtype == np.uint8 and base.shape == (280, 480, 3)
+    np.testing.assert_array_equal(base, again)
+
+    def count(frame, rgb):
+        return int((np.abs(frame.astype(int) - rgb).max(axis=2) <= 8).sum())
+
+    brown, grey = (140, 86, 75), (191, 191, 191)
+    assert count(base, brown) > 500 and count(bent, brown) > 500
+    # At the base the eel covers its ghost but for the rim of the wider ghost line and
+    # the legend's sample (584 grey pixels); bent by 0.4 rad, the ghost shows (1962).
+    assert count(bent, grey) > 2 * count(base, grey) > 0
 
 
 def test_invalid_arguments_raise_value_error_naming_the_field():
@@ -255,15 +271,22 @@ def test_a_copied_env_continues_like_the_original(dynamics):
 
 
 def test_bad_reset_options_are_refused_before_anything_changes():
-    env = GardenEelEnv()
-    env.reset(seed=1)
-    for _ in range(3):
-        env.step(np.zeros(4, np.float32))
-    x, t, ep = env.dtheta, env._t, env._episode
+    """A refused reset changes nothing a user sees: the env goes on exactly as a twin
+    that never received it (state, time, episode count and noise stream)."""
+    env, twin = GardenEelEnv(), GardenEelEnv()
+    for e in (env, twin):
+        e.reset(seed=1)
+        for _ in range(3):
+            e.step(np.zeros(4, np.float32))
     n = env.task.n
     for options in ({"kick": 1.0}, {"dtheta": np.full(n, np.nan)}, {"dtheta": np.zeros(n + 1)},
                     {"flow": float("inf")}):
         with pytest.raises(ValueError, match="option"):
             env.reset(options=options)
-        assert env._t == t and env._episode == ep
-        np.testing.assert_array_equal(env.dtheta, x)
+    a = np.full(4, 0.3, np.float32)
+    for _ in range(5):
+        got, want = env.step(a), twin.step(a)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:4] == want[1:4] and got[4] == want[4]
+    # The next episode (seeded from the episode counter) is the same too.
+    np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])

@@ -104,7 +104,6 @@ def test_human_render_without_a_display_warns_once(monkeypatch):
         other = gym.make("GardenEel-v1", render_mode="human")  # once per process
         other.reset(seed=0)
         assert env.render() is None
-    assert not env.unwrapped._renderer.display
     env.close()
     other.close()
     assert rendering.has_display("TkAgg") and rendering.has_display("qtagg")

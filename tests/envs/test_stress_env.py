@@ -99,6 +99,7 @@ def test_growing_mode_drive_terminates_cleanly():
 
 def test_float32_observations_have_no_subnormals_or_overflow():
     env = gym.make("GardenEel-v1")
+    env.action_space.seed(1)  # reproducible: a failure names the actions that caused it
     obs, _ = env.reset(seed=1)
     tiny = np.finfo(np.float32).tiny
     for _ in range(200):

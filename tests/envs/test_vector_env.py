@@ -258,17 +258,22 @@ def test_episode_starts_match_the_single_env_across_many_ring_top_ups():
 
 
 def test_bad_reset_options_leave_the_batch_as_it_was():
-    venv = GardenEelVectorEnv(num_envs=3)
-    venv.reset(seed=0)
-    for _ in range(3):
-        venv.step(np.zeros((3, 4), np.float32))
-    x, t, ep, xi = venv.dtheta, venv._t.copy(), venv._episode.copy(), venv._xi.copy()
+    """A refused reset changes nothing a user sees: the batch goes on exactly as a
+    twin that never received it (states, times, episode counts, noise streams)."""
+    venv, twin = GardenEelVectorEnv(num_envs=3), GardenEelVectorEnv(num_envs=3)
+    for v in (venv, twin):
+        v.reset(seed=0)
+        for _ in range(3):
+            v.step(np.zeros((3, 4), np.float32))
     n = venv.task.n
     for options in ({"kick": 1.0}, {"dtheta": np.zeros(n), "flow": np.nan},
                     {"dtheta": np.zeros(n + 2)}):
         with pytest.raises(ValueError, match="option"):
             venv.reset(seed=5, options=options)
-        np.testing.assert_array_equal(venv.dtheta, x)
-        np.testing.assert_array_equal(venv._t, t)
-        np.testing.assert_array_equal(venv._episode, ep)
-        np.testing.assert_array_equal(venv._xi, xi)
+    a = np.full((3, 4), 0.3, np.float32)
+    for _ in range(5):
+        got, want = venv.step(a), twin.step(a)
+        for g, w in zip(got[:4], want[:4]):
+            np.testing.assert_array_equal(g, w)
+        for key in want[4]:
+            np.testing.assert_array_equal(got[4][key], want[4][key])
