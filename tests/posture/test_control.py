@@ -90,7 +90,9 @@ def test_result_layout_quadrature_and_interpolant(branches: dict[str, Posture]) 
     # weights @ f ≈ ∫ f: the running cost from the reported arrays.
     assert w @ (p.moment ** 2 + 0.01 * p.control ** 2) == pytest.approx(p.running_cost,
                                                                         rel=1e-12)
-    assert p.cost == pytest.approx(p.running_cost + p.terminal_cost, rel=1e-14)
+    # α = ∞ (θ(1) = θ* is a constraint): no terminal cost, and θ(1) is θ* itself.
+    assert p.terminal_cost == 0.0 and p.cost == pytest.approx(p.running_cost, rel=1e-14)
+    assert p.theta[-1] == pytest.approx(math.pi, abs=1e-9)
     # at() reproduces the nodes and is a polynomial (not linear) interpolant:
     smp = p.at(p.sigma)
     np.testing.assert_allclose(smp.theta, p.theta, atol=1e-9)
@@ -305,7 +307,8 @@ def test_ipopt_failure_is_never_success() -> None:
     with pytest.raises(SolverError) as err:
         optimal(300.0, guess="reclining", ipopt_options={"max_iter": 2},
                 raise_on_failure=True)
-    assert err.value.result is not None and not err.value.result.success
+    r = err.value.result
+    assert not r.success and r.status == "Maximum_Iterations_Exceeded"
 
 
 @pytest.mark.parametrize(("kwargs", "name"), [

@@ -105,7 +105,10 @@ def test_evaluation_between_nodes_is_spectrally_accurate():
 def test_derived_quantities_consistent():
     p = passive(50.0, 5.0)
     assert p.drag_force == pytest.approx(50.0 * p.effective_length)
-    assert p.head_height == p.y[-1] and p.head_angle == p.theta[-1]
+    # y(1) = ∫ sin θ dσ and θ(1) from the interpolant at σ = 1 (not the arrays' ends).
+    s = np.linspace(0.0, 1.0, 4001)
+    assert p.head_height == pytest.approx(np.trapezoid(np.sin(p.at(s).theta), s), abs=1e-10)
+    assert p.head_angle == pytest.approx(p.at(np.array([1.0])).theta[0], abs=1e-12)
     # x' = cos θ, y' = sin θ: the head is at distance ≤ 1 from the base.
     assert math.hypot(p.head_x, p.head_height) <= 1.0 + 1e-14
     assert p.solve_time > 0 and p.iterations > 0 and p.message

@@ -70,7 +70,9 @@ def test_shipped_yaml_parses_into_valid_sb3_kwargs(algo):
     else:
         kw.update(buffer_size=100)
     model = Algo(spec.policy, env, device="cpu", **kw)
-    assert model.policy is not None
+    # The YAML's values reach the model (not SB3's defaults).
+    assert model.gamma == spec.kwargs["gamma"] and model.n_envs == 2
+    assert model.learning_rate == spec.kwargs["learning_rate"]
     env.close()
 
 
