@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import math
 import json
 import shutil
 import signal
@@ -850,3 +851,33 @@ def test_summarize_reads_the_runs_it_is_given(reference_run, tmp_path, capsys):
     assert "scene 'default'" in out and f"{summary['final']['score']:.4g}" in out
     assert main([str(tmp_path)]) == 1
     assert "no summary.json" in capsys.readouterr().out
+
+
+def test_summarize_table_on_hand_made_runs(tmp_path, capsys):
+    """Two hand-written runs of one scene: the normalised scores, the mean ± std row
+    and the missing time-to-target are the numbers worked out here by hand."""
+    from eelenv.io import atomic_write_json
+    from eelenv.training.summarize import collect, main
+
+    refs = {"passive": {"cost_rate": 2.0}, "mpc": {"cost_rate": 1.0},
+            "lqr": {"cost_rate": 1.25}, "proprioceptive": {"cost_rate": 1.5}}
+    for seed, score, reached in ((0, 0.5, {"step": 100, "seconds": 3.0}), (1, 0.9, None)):
+        atomic_write_json(tmp_path / f"ppo-default-{seed}" / "summary.json", {
+            "config": {"scene": "default", "seed": seed}, "steps": 1000,
+            "train_seconds": 10.0 + seed, "references": refs, "reached_target": reached,
+            "final": {"cost_rate": 2.0 - score, "survival": 1.0, "score": score},
+            "best_eval": {"score": score + 0.05}, "best_on_validation": None,
+            "target_score": 0.8})
+    rows = collect(tmp_path)["default"]
+    assert [r["seed"] for r in rows] == [0, 1]
+    # (c_passive − c) / (c_passive − c_mpc): LQR (2 − 1.25)/1 = 0.75, proprio 0.5.
+    assert rows[0]["lqr"] == 0.75 and rows[0]["proprioceptive"] == 0.5
+    assert rows[0]["steps_to_target"] == 100 and math.isnan(rows[1]["steps_to_target"])
+    assert math.isnan(rows[0]["chosen"])
+    assert main([str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "LQR 1.250 (score 0.750)" in out and "proprioceptive 1.500 (score 0.500)" in out
+    mean = next(line for line in out.splitlines() if "mean±std" in line).split()
+    # score: mean 0.7, std (population) 0.2; steps_to_target: one finite value of two.
+    assert mean[1:3] == ["0.7±0.2", "(2/2)"]
+    assert "100±0" in mean and "(1/2)" in mean
