@@ -277,3 +277,40 @@ def test_bad_reset_options_leave_the_batch_as_it_was():
             np.testing.assert_array_equal(g, w)
         for key in want[4]:
             np.testing.assert_array_equal(got[4][key], want[4][key])
+
+
+def test_same_step_final_obs_is_the_last_observation_of_the_episode():
+    """SameStep autoreset: ``final_obs[i]`` is what the single env seeded s + i
+    observes at the end of its episode, the returned obs is its next episode's
+    first observation, and copies that did not end get None. Copy 1 is kicked
+    hard so it terminates at once; the others run on."""
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    horizon, seed = 6, 40
+    venv = GardenEelVectorEnv(num_envs=3, horizon=horizon, autoreset_mode="SameStep")
+    venv.reset(seed=seed)
+    acts = np.zeros((horizon, 3, 4), np.float32)
+    acts[:, 1] = 1.0  # full actuation drives copy 1 off the base
+    single = [GardenEelEnv(horizon=horizon) for _ in range(3)]
+    first = [e.reset(seed=seed + i)[0] for i, e in enumerate(single)]
+    ended_at = {}
+    for t in range(horizon):
+        obs, r, term, trunc, info = venv.step(acts[t])
+        for i, e in enumerate(single):
+            if i in ended_at:
+                continue
+            o, ri, te, tr, _ = e.step(acts[t, i])
+            assert r[i] == pytest.approx(ri, abs=1e-6) and (te, tr) == (term[i], trunc[i])
+            if te or tr:
+                ended_at[i] = t
+                assert info["_final_obs"][i]
+                np.testing.assert_allclose(info["final_obs"][i], o, rtol=0, atol=1e-6)
+                np.testing.assert_allclose(obs[i], e.reset()[0], rtol=0, atol=1e-6)
+                assert not np.allclose(obs[i], first[i])  # a new episode, new start
+        if "final_obs" in info:
+            for i in range(3):
+                if not (term[i] or trunc[i]):
+                    assert info["final_obs"][i] is None and not info["_final_obs"][i]
+    # Copy 0 is truncated at the horizon; copies 1 (kicked) and 2 (the unstable base,
+    # seed 42) terminate at steps 0 and 1.
+    assert ended_at == {0: horizon - 1, 1: 0, 2: 1}

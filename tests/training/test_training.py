@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import inspect
-import math
 import json
+import math
 import shutil
 import signal
 import subprocess
@@ -856,8 +856,9 @@ def test_summarize_reads_the_runs_it_is_given(reference_run, tmp_path, capsys):
 def test_summarize_table_on_hand_made_runs(tmp_path, capsys):
     """Two hand-written runs of one scene: the normalised scores, the mean ± std row
     and the missing time-to-target are the numbers worked out here by hand."""
-    from eelenv.io import atomic_write_json
     from eelenv.training.summarize import collect, main
+
+    from eelenv.io import atomic_write_json
 
     refs = {"passive": {"cost_rate": 2.0}, "mpc": {"cost_rate": 1.0},
             "lqr": {"cost_rate": 1.25}, "proprioceptive": {"cost_rate": 1.5}}
