@@ -387,3 +387,53 @@ def test_error_control_is_decided_per_copy():
     assert venv.task.propagator.refinements > 0
     assert singles[0].task.propagator.refinements == venv.task.propagator.refinements
     assert singles[1].task.propagator.refinements == 0  # the small one never refines
+
+
+# -- task matrices written from their formulas (mutation-testing survivors) ----------
+def test_start_shapes_are_the_documented_sine_modes(named_scene, task_of):
+    """init_shapes[j−1] = sin((j − ½)πσ)/j · A/√Σ1/j² on σ_1 … σ_n: each meets the
+    linearised boundary conditions δθ(0) = 0 and δθ'(1) = 0."""
+    task = task_of(named_scene("default"))
+    s = spectral.nodes(task.n)
+    j = np.arange(1, task.scene.init_modes + 1)
+    amp = task.scene.init_amplitude / math.sqrt(np.sum(1.0 / j ** 2))
+    want = np.array([np.sin((k - 0.5) * np.pi * s[1:]) / k * amp for k in j])
+    np.testing.assert_allclose(task.init_shapes, want, rtol=1e-12, atol=1e-15)
+    D = spectral.differentiation_matrix(task.n)
+    for shape in task.init_shapes:
+        full = np.r_[0.0, shape]
+        assert abs((D @ full)[-1]) < 1e-6 * np.abs(D @ full).max()
+
+
+@pytest.mark.parametrize("d", [0.0, 0.3])
+def test_nonlinear_drag_force_is_the_quadrature_of_sin_squared(named_scene, task_of, d):
+    """Nonlinear mode: Λ_D(1 + d) ∫ sin²θ dσ, here by Clenshaw–Curtis on the task's
+    nodes with θ(0) = π/2, at the base and for a perturbed shape."""
+    task = task_of(named_scene("default", dynamics="nonlinear"))
+    w = spectral.quadrature_weights(task.n)
+    for x in (np.zeros(task.n), 0.2 * np.sin(0.5 * np.pi * spectral.nodes(task.n)[1:])):
+        theta = task.theta0 + np.r_[0.0, x]
+        want = 300.0 * (1 + d) * (w @ np.sin(theta) ** 2)
+        assert float(task.drag_force(x, d)) == pytest.approx(want, rel=1e-12)
+
+
+def test_a_cached_propagator_is_reused_without_a_warning(tmp_path, monkeypatch):
+    """A second build of a non-default scene reads the cache file the first wrote:
+    no RuntimeWarning (a valid file must not be reported as corrupt) and equal
+    matrices."""
+    import warnings
+
+    from eelenv.dynamics.task import build_task
+    from eelenv.scene import Scene
+
+    monkeypatch.setenv("EELENV_CACHE", str(tmp_path))
+    scene = Scene(base="passive", dt=0.02)
+    first = build_task(scene)
+    files = sorted(tmp_path.glob("linear-*.npz"))
+    assert len(files) == 1
+    stamp = files[0].stat().st_mtime_ns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        again = build_task(scene)
+    assert files[0].stat().st_mtime_ns == stamp  # read, not rewritten
+    np.testing.assert_array_equal(first.step_matrix_T, again.step_matrix_T)

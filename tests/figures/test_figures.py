@@ -37,3 +37,90 @@ def test_feasibility_figure_quick(tmp_path, monkeypatch):
     c = d["counts"]["x=0"]
     assert c["B1"] >= c["B4"]
     assert (tmp_path / "results" / "quick" / "feasibility.jsonl").exists()
+
+
+def test_proprioceptive_and_buoyancy_figures_quick(tmp_path):
+    """fig2a and passive_buoyancy: the data carry known answers."""
+    import math
+
+    import numpy as np
+
+    assert main(["--quick", "--out", str(tmp_path), "fig2a", "passive_buoyancy"]) == 0
+    for name in ("fig2a", "passive_buoyancy"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    a = json.loads((tmp_path / "fig2a.json").read_text())
+    b = a["branch"]
+    # Λ̄_D = 0 with θ(1) = π held: θ''' = 0 and θ''(1) = 0 make θ linear, π/2 → π, so
+    # x(1) = −2/π, y(1) = 2/π and l*/l = ∫ sin²θ = 1/2.
+    assert b["drag"][0] == 0.0
+    assert b["head_x"][0] == pytest.approx(-2 / math.pi, abs=1e-12)
+    assert b["head_height"][0] == pytest.approx(2 / math.pi, abs=1e-12)
+    assert b["effective_length"][0] == pytest.approx(0.5, abs=1e-12)
+    assert np.allclose(b["head_angle"], math.pi, atol=1e-12)  # held along the branch
+    assert np.allclose(b["drag_force"], np.multiply(b["drag"], b["effective_length"]),
+                       rtol=1e-12)
+    # Through a fold pair the branch turns back and forth: two folds below the stop,
+    # the parameter reverses between them, and the head crosses x = 0 (forward → reclining).
+    assert len(a["folds"]) == 2 and all(0 < f < 150 for f in a["folds"])
+    assert "2 fold(s)" in a["message"] and max(b["drag"]) == pytest.approx(150.0)
+    assert np.any(np.diff(b["drag"]) < 0)
+    assert min(b["head_x"]) < 0 < max(b["head_x"])
+    p = json.loads((tmp_path / "passive_buoyancy.json").read_text())
+    assert p["success"] == [True] * len(p["buoyancy"])
+    # A lighter body stands more upright: head angle, height and l*/l grow with Λ_B,
+    # and the head angle stays below π/2 (bent downstream by Λ_D = 10).
+    for key in ("head_angle", "head_height", "effective_length"):
+        assert np.all(np.diff(p[key]) > 0), key
+    assert max(p["head_angle"]) < math.pi / 2
+
+
+@pytest.mark.slow  # ~45 s under load: four optimal-control sweeps
+def test_optimal_figures_quick(tmp_path, monkeypatch):
+    """fig3, alpha_sweep, buoyancy_sweep, moment_bound_sweep: known answers in the data."""
+    import math
+
+    import numpy as np
+
+    pytest.importorskip("casadi")
+    monkeypatch.chdir(tmp_path)
+    names = ["fig3", "alpha_sweep", "buoyancy_sweep", "moment_bound_sweep"]
+    assert main(["--quick", "--out", str(tmp_path / "f"), *names]) == 0
+    d = {n: json.loads((tmp_path / "f" / f"{n}.json").read_text()) for n in names}
+    f3 = d["fig3"]
+    for side, branch in (("up", "forward"), ("down", "reclining")):
+        c = f3[side]
+        ok = [i for i, s in enumerate(c["success"]) if s and c["branch"][i] == branch]
+        assert len(ok) >= 5, side
+        # α = ∞: no terminal cost, θ(1) = π; the cost grows with Λ_D along a branch.
+        assert all(c["terminal_cost"][i] == 0.0 for i in ok)
+        assert np.allclose([c["head_angle"][i] for i in ok], math.pi, atol=1e-9)
+        v, J = np.array(c["value"])[ok], np.array(c["cost"])[ok]
+        assert np.all(np.diff(J[np.argsort(v)]) > 0), side
+    (jump,) = f3["branches_jumps"]["branches/down"]
+    assert jump["from"] == "reclining" and jump["to"] == "forward"
+    lo, hi = jump["interval"]
+    assert lo <= jump["location"] <= hi and jump["cost_after"] < jump["cost_before"]
+    # α sweep: J_T = α (θ(1) − π)², and α·Δ tends to a constant (λ/2 ≈ 34.9, see
+    # tests/posture/test_stress_control.py) while Δ → 0.
+    ln = d["alpha_sweep"]["lines"]["alpha/down"]
+    a, th, JT = (np.array(ln[k], dtype=float) for k in ("value", "head_angle", "terminal_cost"))
+    assert np.allclose(JT, a * (th - math.pi) ** 2, rtol=1e-9, atol=1e-12)
+    big = a >= 1e3
+    assert np.allclose(a[big] * (th[big] - math.pi), 34.9, rtol=0.01)
+    # Buoyancy: holding the head upstream against a lift costs more (forward branch);
+    # the crossover lies inside its bracket.
+    fu = d["buoyancy_sweep"]["lines"]["buoyancy/forward-up"]
+    assert np.all(np.diff(fu["cost"]) > 0) and fu["value"] == sorted(fu["value"])
+    for c in d["buoyancy_sweep"]["crossovers"]:
+        assert c["between"][0] <= c["value"] <= c["between"][1]
+    # Moment bound: the forward optimum (max|M| = 9.015) is unchanged while the bound
+    # is looser than that, and dearer once it binds.
+    mf = d["moment_bound_sweep"]["lines"]["moment-bound/forward"]
+    free = mf["cost"][mf["value"].index(math.inf)] if math.inf in mf["value"] else None
+    costs = dict(zip(mf["value"], mf["cost"]))
+    free = costs[max(mf["value"])] if free is None else free
+    for bound, cost in costs.items():
+        if bound > 9.1:
+            assert cost == pytest.approx(free, rel=1e-7), bound
+        else:
+            assert cost > free, bound
