@@ -1,5 +1,7 @@
 """Continuation: reach large drag, report folds, follow them with arclength."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -19,9 +21,11 @@ def test_passive_reaches_large_drag_from_zero():
     assert all(p.head_x > 0 for p in b.postures[1:])
 
 
-def test_downward_sweep_and_buoyancy_parameter():
-    b = continuation("passive", "buoyancy", -5.0, drag=50.0)
-    assert b.success and b.values[-1] == -5.0
+@pytest.mark.parametrize("method", ["natural", "arclength"])
+def test_downward_sweep_and_buoyancy_parameter(method):
+    # Pseudo-arclength needs ∂F/∂Λ_B = cos θ for its tangent.
+    b = continuation("passive", "buoyancy", -5.0, drag=50.0, method=method)
+    assert b.success and b.values[-1] == -5.0, b.message
     direct = passive(50.0, -5.0)
     assert abs(b[-1].head_x - direct.head_x) < 1e-9
 
@@ -113,6 +117,11 @@ def test_walk_bisects_a_jump_to_the_requested_width():
     assert b.success and len(b.jumps) == 1
     j = b.jumps[0]
     assert j.a < flip <= j.b and j.b - j.a <= 0.5 and j.step == 20.0
+    # The located value is the bracket's midpoint (geometric on a log sweep): within
+    # half the bracket of the true flip.
+    assert abs(j.location - flip) <= 0.25 and j.record()["location"] == j.location
+    assert j.location == pytest.approx(0.5 * (j.a + j.b), rel=1e-15)
+    assert replace(j, a=10.0, b=1000.0, log=True).location == pytest.approx(100.0, rel=1e-15)
     assert (j.before.branch, j.after.branch, j.continuous) == ("forward", "reclining", False)
     # Bisection points are in solve order, before the point that revealed the jump,
     # and each is warm-started from the last point on the old branch.

@@ -139,3 +139,11 @@ def test_sweep_values_must_be_numbers_not_a_string():
         optimal_sweep("drag", "300")
     with pytest.raises(ValueError, match=r"^values\[1\] "):
         optimal_sweep("drag", [10.0, "x"])
+
+
+def test_a_head_target_beyond_the_body_is_refused_before_ipopt():
+    # |(x*, y*)| = √(0.8² + 0.7²) = 1.063 > 1: no body of length 1 reaches it; each
+    # coordinate alone (0.8, 0.7) would be within reach.
+    p = optimal(10.0, head_x=0.8, head_y=0.7)
+    assert not p.success and p.status == "Infeasible_Bounds"
+    assert "Ipopt not run" in p.message and "1.063" in p.message
