@@ -225,7 +225,8 @@ def probe() -> dict:
         rec = [obs]
         for _ in range(60):
             obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
-            rec.append(np.r_[obs, r, term, trunc])
+            rec.append(np.r_[obs, r, term, trunc, [info[k] for k in sorted(info)
+                                                   if np.isscalar(info[k])]])
             if term or trunc:
                 obs, _ = env.reset()
         put(f"env.{dyn}", np.concatenate(rec))
@@ -235,6 +236,8 @@ def probe() -> dict:
         for _ in range(60):
             obs, r, term, trunc, info = venv.step(rng.uniform(-2, 2, (3, 4)).astype(np.float32))
             rec.append(np.r_[obs.ravel(), r, term, trunc])
+            rec.extend(np.asarray(info[k], dtype=float).ravel() for k in sorted(info)
+                       if not k.startswith("_") and k != "final_obs")
             if "final_obs" in info:
                 rec.append(np.asarray([x for x in info["final_obs"] if x is not None],
                                       dtype=float).ravel())
@@ -400,7 +403,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--journal", default="mutation-journal.json")
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds per mutant's tests")
     ap.add_argument("--budget", type=float, default=540.0, help="stop after this many seconds")
-    ap.add_argument("--only", help="run only mutants whose id contains this")
+    ap.add_argument("--only", help="run only the mutants whose id contains one of these "
+                    "comma-separated strings (e.g. to re-check survivors after adding tests)")
     ap.add_argument("--report", action="store_true", help="print the journal's summary")
     ap.add_argument("--probe-run", nargs=2, metavar=("TARGET", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -417,12 +421,15 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"journal {jpath} has seed {journal['seed']}, not {args.seed}")
     else:
         journal = {"seed": args.seed, "population": len(population), "mutants": {}}
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                          capture_output=True).stdout.strip()
     if args.report:
         print(report(journal))
         return 0
     sample = random.Random(args.seed).sample(population, min(args.count, len(population)))
     if args.only:
-        sample = [s for s in population if args.only in mutant_id(s)]
+        wanted = args.only.split(",")
+        sample = [s for s in population if any(w in mutant_id(s) for w in wanted)]
     todo = [s for s in sample if mutant_id(s) not in journal["mutants"]]
     print(f"{len(todo)} of {len(sample)} sampled mutants to run", flush=True)
     start = time.time()
@@ -457,6 +464,7 @@ def main(argv: list[str] | None = None) -> int:
                 print("budget spent; rerun to continue", flush=True)
                 break
             rec = run_mutant(s, copy, work, seed_cache, baseline, args.timeout)
+            rec["commit"] = head  # the tests it ran against (plus uncommitted edits)
             journal["mutants"][rec["id"]] = rec
             tmpj = jpath.with_suffix(".tmp")
             tmpj.write_text(json.dumps(journal, indent=1))
