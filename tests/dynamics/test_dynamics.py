@@ -437,3 +437,35 @@ def test_a_cached_propagator_is_reused_without_a_warning(tmp_path, monkeypatch):
         again = build_task(scene)
     assert files[0].stat().st_mtime_ns == stamp  # read, not rewritten
     np.testing.assert_array_equal(first.step_matrix_T, again.step_matrix_T)
+
+
+def test_actuated_step_matches_the_collocation_reference():
+    """One nonlinear step with the actuators on (a = ±0.5) against the independent
+    collocation/Radau reference of eelenv.dynamics.reference, which writes the
+    actuator moments and their derivatives from their formula. The ETD2RK error
+    falls with the sub-steps: 0.030 / 4.6e-4 / 3.8e-5 rad for 1 / 8 / 64 measured
+    (1 is what ``auto_substeps`` picks here; ``substep_tol`` is the remedy)."""
+    from eelenv.dynamics.reference import CollocationReference
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    kw = dict(base="passive", drag=300.0, dynamics="nonlinear", flow_amplitude=0.0,
+              init_amplitude=0.0, max_deviation=10.0)
+    a = np.array([0.5, -0.5, 0.5, -0.5], np.float32)
+    err = {}
+    for substeps in (1, 8, 64):
+        env = GardenEelEnv(substeps=substeps, **kw)
+        n, sc, base = env.task.n, env.scene, env.task.base
+        env.reset(seed=0, options={"dtheta": np.zeros(n), "flow": 0.0})
+        env.step(a)
+        if substeps == 1:
+            mb = base.sigma.size - 1
+            ref = CollocationReference(
+                lambda q, mb=mb, th=base.theta: spectral.interpolation_matrix(mb, q) @ th,
+                sc.load,
+                (np.arange(sc.actuators) + 0.5) / sc.actuators, sc.actuator_width,
+                sc.actuator_scale, sc.dt, m=48)
+            want = ref.to_env(ref.advance(ref.from_env(np.zeros(n)), a.astype(float), 0.0), n)
+            assert np.abs(want).max() > 0.3  # the actuators moved the body
+        err[substeps] = np.abs(env.dtheta - want).max()
+    assert err[64] < 1.5e-4 and err[8] < 1.5e-3 and err[1] < 0.06
+    assert err[1] > 20 * err[8] > 5 * err[64]
