@@ -469,3 +469,25 @@ def test_actuated_step_matches_the_collocation_reference():
         err[substeps] = np.abs(env.dtheta - want).max()
     assert err[64] < 1.5e-4 and err[8] < 1.5e-3 and err[1] < 0.06
     assert err[1] > 20 * err[8] > 5 * err[64]
+
+
+def test_start_shapes_are_clipped_to_nine_tenths_of_the_termination_bound(named_scene,
+                                                                           task_of):
+    """δθ₀ = Σ zᵢ shapeᵢ, scaled down to max|δθ₀| = 0.9 max_deviation where larger, so
+    no episode starts terminated; smaller starts are left as they are."""
+    task = task_of(named_scene("default", init_amplitude=0.2))
+    j = task.flow_offset
+    z = np.zeros((3, j + 4))
+    z[0, 1:j] = [0.1, -0.2, 0.05]  # small: unchanged
+    z[1, 1:j] = [5.0, 3.0, -2.0]   # far beyond the limit: clipped
+    z[2, 1:j] = [-4.0, 0.0, 1.0]
+    x, xi, rest = task.initial_from_normals(z)
+    want = z[:, 1:j] @ task.init_shapes
+    limit = 0.9 * task.scene.max_deviation
+    assert np.abs(want[1:]).max(axis=1).min() > limit
+    np.testing.assert_allclose(x[0], want[0], rtol=1e-15)
+    for i in (1, 2):
+        assert np.abs(x[i]).max() == pytest.approx(limit, rel=1e-12)
+        np.testing.assert_allclose(x[i] / np.abs(x[i]).max(),
+                                   want[i] / np.abs(want[i]).max(), rtol=1e-12)
+    assert rest.shape == (3, 4)

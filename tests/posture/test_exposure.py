@@ -62,7 +62,8 @@ def test_buoyancy_changes_the_tradeoff():
 
 
 @pytest.mark.parametrize("kw,name", [
-    (dict(speeds=[-0.1]), "speeds"), (dict(speeds=[0.1], total_length=0.0), "total_length"),
+    (dict(speeds=[-0.1]), "speeds"), (dict(speeds=[0.0]), "speeds"),
+    (dict(speeds=[0.1], total_length=0.0), "total_length"),
     (dict(speeds=[0.1], drag_ceiling=math.nan), "drag_ceiling"),
     (dict(speeds=[0.1], gain=-1), "gain"), (dict(speeds=[0.1], samples=2), "samples"),
 ])
