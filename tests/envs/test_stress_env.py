@@ -48,8 +48,15 @@ def _check_step(env, obs, r, term, trunc, info):
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert np.all(np.isfinite(obs))
     assert math.isfinite(r) and 0.0 <= r <= 1.0
+    task = env.unwrapped.task
+    C = env.unwrapped.scene.reward_clip
     if term:
-        assert r == 0.0
+        assert r == 0.0 and info["deviation"] > env.unwrapped.scene.max_deviation
+    else:
+        # r = 1 − min(c/c_ref, C)/C while held (docs/model.md §4), c = c_M + c_θ.
+        assert info["cost"] == pytest.approx(info["cost_actuation"] + info["cost_angle"],
+                                             rel=1e-6)
+        assert r == pytest.approx(1.0 - min(info["cost"] / task.cost_ref, C) / C, abs=1e-6)
     assert not (term and trunc)
     for k in ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force",
               "deviation", "flow_speed"):
