@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import hashlib
 import io
 import json
 import os
@@ -438,7 +439,10 @@ def main(argv: list[str] | None = None) -> int:
         copy = work / "src"
         scratch_copy(copy)
         seed_cache = Path(os.environ.get("EELENV_CACHE", Path.home() / ".cache" / "eelenv"))
-        base_file = jpath.with_suffix(".baseline.json")
+        # The reference numbers belong to this version of the probe: a changed probe
+        # (or tool) gets its own baseline file instead of being compared with old numbers.
+        tag = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
+        base_file = jpath.with_suffix(f".baseline-{tag}.json")
         if base_file.exists():
             baseline = json.loads(base_file.read_text())
         else:
