@@ -491,3 +491,29 @@ def test_start_shapes_are_clipped_to_nine_tenths_of_the_termination_bound(named_
         np.testing.assert_allclose(x[i] / np.abs(x[i]).max(),
                                    want[i] / np.abs(want[i]).max(), rtol=1e-12)
     assert rest.shape == (3, 4)
+
+
+def test_linear_step_model_reproduces_the_env_step():
+    """TaskDynamics.linear_step (the model LQR and MPC design on) against the linear
+    env's own step from a perturbed state with an action and no flow:
+    δθ₊ = E δθ + B a, the actuation cost c_M0 + 2 g·a + a·(H a), θ₊(1) − θ* =
+    head0 + δθ₊(1), and the sensors C δθ₊."""
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(flow_amplitude=0.0, init_amplitude=0.0)
+    task = env.task
+    m = task.linear_step()
+    n, k = task.n, task.k
+    assert m.E.shape == (n, n) and m.B.shape == (n, k) and m.H.shape == (k, k)
+    x0 = 0.05 * np.sin(0.5 * np.pi * spectral.nodes(n)[1:])
+    a = np.array([0.3, -0.2, 0.1, 0.4], np.float32)
+    env.reset(seed=0, options={"dtheta": x0, "flow": 0.0})
+    obs, _, _, _, info = env.step(a)
+    a = a.astype(float)
+    x1 = m.E @ x0 + m.B @ a
+    np.testing.assert_allclose(env.dtheta, x1, rtol=0, atol=1e-12)
+    assert info["cost_actuation"] == pytest.approx(task.cost_moment0 + 2 * m.g @ a
+                                                   + a @ m.H @ a, rel=1e-9)
+    assert info["head_angle"] - task.scene.target_angle == pytest.approx(
+        task.head0 + x1[-1], abs=1e-12)
+    np.testing.assert_allclose(obs[:m.C.shape[0]], m.C @ x1, rtol=1e-5, atol=1e-6)
