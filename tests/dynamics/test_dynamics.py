@@ -13,7 +13,7 @@ from eelenv.dynamics.linear import expm_stiff
 from eelenv.dynamics.noise import key_from_seed, normals
 from eelenv.dynamics.nonlinear import auto_substeps
 from eelenv.posture import passive, proprioceptive, spectral, stability
-from eelenv.posture.model import Load, linearised_system
+from eelenv.posture.model import Load, integral_operators
 
 N = 24
 DT = 0.005
@@ -41,21 +41,34 @@ def radau_iia(L: np.ndarray, c: np.ndarray, y0: np.ndarray, T: float, steps: int
     return y
 
 
-def test_linear_propagator_matches_fine_step_reference(passive300):
+@pytest.mark.parametrize("buoyancy", [0.0, 20.0])
+def test_linear_propagator_matches_fine_step_reference(passive300, buoyancy):
     """Several steps with a changing moment and flow: the exact ZOH step (with the
-    jump of φ = δθ + ∫δM at each step boundary) against Radau IIA at dt/100."""
-    _, theta0, load = passive300
+    jump of φ = δθ + ∫δM at each step boundary) against Radau IIA at dt/100; with
+    buoyancy too, so both terms of q are checked."""
+    if buoyancy:
+        load = Load(drag=300.0, buoyancy=buoyancy)
+        theta0 = passive(300.0, buoyancy).at(spectral.nodes(N)).theta
+    else:
+        _, theta0, load = passive300
     s = spectral.nodes(N)
     P = linear_propagator(theta0, load, DT)
-    system = linearised_system(theta0, load, N)
-    L, B = system.nodal_generator()
+    # The reference generator is assembled here from the equation, not from
+    # Load.linear_coefficient: q = −∂F/∂θ(θ₀) = Λ_B sin θ₀ + Λ_D sin 2θ₀ and
+    # f = ∂F/∂Λ_D δΛ_D = −sin²θ₀ δΛ_D (docs/model.md §3), with the relaxation
+    # K ∂_t v = (−I − diag(q) K) v + forcing and δθ = K v (model.integral_operators).
+    q = load.buoyancy * np.sin(theta0) + load.drag * np.sin(2 * theta0)
+    K = integral_operators(N, "free")[0]
+    A = -np.eye(N + 1) - q[:, None] * K
+    L = np.linalg.solve(K[1:, 1:].T, A[1:, 1:].T).T
+    B = np.column_stack([A[1:, 0] - L @ K[1:, 0], np.eye(N)])
     Q = spectral.integration_matrix(N)
     x = x_ref = 0.05 * np.sin(0.5 * np.pi * s[1:])
     for j, (amp, d) in enumerate([(3.0, 0.2), (-2.0, -0.1), (1.0, 0.05)]):
         dM = amp * np.exp(-((s - 0.3 - 0.2 * j) ** 2) / 0.04)
         x = P.step(x, dM, d)
         QdM = Q @ dM
-        h = system.q * QdM + load.drag * Load.dforce_dparam(theta0, "drag") * d
+        h = q * QdM - load.drag * np.sin(theta0) ** 2 * d
         x_ref = radau_iia(L, B @ h, x_ref + QdM[1:], DT, 100) - QdM[1:]
         assert np.max(np.abs(x - x_ref)) < 1e-10
         assert np.max(np.abs(x)) > 1e-2  # the comparison is not between zeros
@@ -69,6 +82,45 @@ def test_expm_stiff_known_answers():
     Z = np.array([[-1.0, 1.0], [0.0, -1e6]])
     exact = np.array([[math.exp(-1.0), (math.exp(-1.0) - 0.0) / (1e6 - 1.0)], [0.0, 0.0]])
     assert np.allclose(expm_stiff(Z), exact, rtol=1e-12, atol=1e-300)
+
+
+def _stiff_nonnormal(seed=1):
+    """Z = S diag(λ) S⁻¹ with slow and stiff λ and a non-orthogonal S: e^Z = S e^Λ S⁻¹
+    exactly, and its Schur form couples the two parts (‖T₁₂‖ ~ 1e4)."""
+    rng = np.random.default_rng(seed)
+    lam = np.array([0.3, -0.5, -2.0, -5.0, -50.0, -200.0, -1e3, -1e4])
+    S = (np.linalg.qr(rng.standard_normal((8, 8)))[0]
+         @ (np.eye(8) + 0.5 * np.triu(rng.standard_normal((8, 8)), 1)))
+    Si = np.linalg.inv(S)
+    return S @ np.diag(lam) @ Si, S @ np.diag(np.exp(lam)) @ Si
+
+
+def test_expm_stiff_schur_path_against_the_eigen_decomposition():
+    """Four eigenvalues above the stiff cut and four below: the Schur path with the
+    Sylvester off-diagonal block X. Reference e^Z = S e^Λ S⁻¹ (independent of both
+    expm_stiff and scipy); 2.7e-13 relative measured (scipy.linalg.expm: 4.0e-13)."""
+    from eelenv.dynamics.linear import STIFF_CUT
+
+    Z, exact = _stiff_nonnormal()
+    _, _, k = sla.schur(Z, output="real", sort=lambda re, im: re > STIFF_CUT)
+    assert k == 4  # the split path, not the plain-expm shortcut
+    F = expm_stiff(Z)
+    scale = np.abs(exact).max()
+    assert np.abs(F - exact).max() < 3e-12 * scale
+    assert np.abs(F - sla.expm(Z)).max() < 3e-12 * scale
+    # Identities of the exponential: e^{Z/2} e^{Z/2} = e^Z and Z e^Z = e^Z Z
+    # (8e-14 and 1e-15 relative measured), d/dt e^{tZ} = Z e^{tZ} at t = 1.
+    H = expm_stiff(Z / 2)
+    assert np.abs(H @ H - F).max() < 1e-12 * scale
+    assert np.abs(Z @ F - F @ Z).max() < 1e-12 * np.abs(Z).max() * scale
+    # The split is exact for any cut, also where e^{T₂₂} is not negligible (there the
+    # −T₁₂ e^{T₂₂} term of the Sylvester right-hand side matters).
+    for cut in (-3.0, 0.0):
+        assert np.abs(expm_stiff(Z, cut=cut) - exact).max() < 3e-12 * scale
+    h = 1e-4
+    dF = (expm_stiff((1 + h) * Z) - expm_stiff((1 - h) * Z)) / (2 * h)
+    slow = np.abs(Z @ F).max()
+    assert np.abs(dF - Z @ F).max() < 1e-6 * slow
 
 
 def test_propagator_is_a_semigroup(passive300):
@@ -335,3 +387,133 @@ def test_error_control_is_decided_per_copy():
     assert venv.task.propagator.refinements > 0
     assert singles[0].task.propagator.refinements == venv.task.propagator.refinements
     assert singles[1].task.propagator.refinements == 0  # the small one never refines
+
+
+# -- task matrices written from their formulas (mutation-testing survivors) ----------
+def test_start_shapes_are_the_documented_sine_modes(named_scene, task_of):
+    """init_shapes[j−1] = sin((j − ½)πσ)/j · A/√Σ1/j² on σ_1 … σ_n: each meets the
+    linearised boundary conditions δθ(0) = 0 and δθ'(1) = 0."""
+    task = task_of(named_scene("default"))
+    s = spectral.nodes(task.n)
+    j = np.arange(1, task.scene.init_modes + 1)
+    amp = task.scene.init_amplitude / math.sqrt(np.sum(1.0 / j ** 2))
+    want = np.array([np.sin((k - 0.5) * np.pi * s[1:]) / k * amp for k in j])
+    np.testing.assert_allclose(task.init_shapes, want, rtol=1e-12, atol=1e-15)
+    D = spectral.differentiation_matrix(task.n)
+    for shape in task.init_shapes:
+        full = np.r_[0.0, shape]
+        assert abs((D @ full)[-1]) < 1e-6 * np.abs(D @ full).max()
+
+
+@pytest.mark.parametrize("d", [0.0, 0.3])
+def test_nonlinear_drag_force_is_the_quadrature_of_sin_squared(named_scene, task_of, d):
+    """Nonlinear mode: Λ_D(1 + d) ∫ sin²θ dσ, here by Clenshaw–Curtis on the task's
+    nodes with θ(0) = π/2, at the base and for a perturbed shape."""
+    task = task_of(named_scene("default", dynamics="nonlinear"))
+    w = spectral.quadrature_weights(task.n)
+    for x in (np.zeros(task.n), 0.2 * np.sin(0.5 * np.pi * spectral.nodes(task.n)[1:])):
+        theta = task.theta0 + np.r_[0.0, x]
+        want = 300.0 * (1 + d) * (w @ np.sin(theta) ** 2)
+        assert float(task.drag_force(x, d)) == pytest.approx(want, rel=1e-12)
+
+
+def test_a_cached_propagator_is_reused_without_a_warning(tmp_path, monkeypatch):
+    """A second build of a non-default scene reads the cache file the first wrote:
+    no RuntimeWarning (a valid file must not be reported as corrupt) and equal
+    matrices."""
+    import warnings
+
+    from eelenv.dynamics.task import build_task
+    from eelenv.scene import Scene
+
+    monkeypatch.setenv("EELENV_CACHE", str(tmp_path))
+    scene = Scene(base="passive", dt=0.02)
+    first = build_task(scene)
+    files = sorted(tmp_path.glob("linear-*.npz"))
+    assert len(files) == 1
+    stamp = files[0].stat().st_mtime_ns
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        again = build_task(scene)
+    assert files[0].stat().st_mtime_ns == stamp  # read, not rewritten
+    np.testing.assert_array_equal(first.step_matrix_T, again.step_matrix_T)
+
+
+def test_actuated_step_matches_the_collocation_reference():
+    """One nonlinear step with the actuators on (a = ±0.5) against the independent
+    collocation/Radau reference of eelenv.dynamics.reference, which writes the
+    actuator moments and their derivatives from their formula. The ETD2RK error
+    falls with the sub-steps: 0.030 / 4.6e-4 / 3.8e-5 rad for 1 / 8 / 64 measured
+    (1 is what ``auto_substeps`` picks here; ``substep_tol`` is the remedy)."""
+    from eelenv.dynamics.reference import CollocationReference
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    kw = dict(base="passive", drag=300.0, dynamics="nonlinear", flow_amplitude=0.0,
+              init_amplitude=0.0, max_deviation=10.0)
+    a = np.array([0.5, -0.5, 0.5, -0.5], np.float32)
+    err = {}
+    for substeps in (1, 8, 64):
+        env = GardenEelEnv(substeps=substeps, **kw)
+        n, sc, base = env.task.n, env.scene, env.task.base
+        env.reset(seed=0, options={"dtheta": np.zeros(n), "flow": 0.0})
+        env.step(a)
+        if substeps == 1:
+            mb = base.sigma.size - 1
+            ref = CollocationReference(
+                lambda q, mb=mb, th=base.theta: spectral.interpolation_matrix(mb, q) @ th,
+                sc.load,
+                (np.arange(sc.actuators) + 0.5) / sc.actuators, sc.actuator_width,
+                sc.actuator_scale, sc.dt, m=48)
+            want = ref.to_env(ref.advance(ref.from_env(np.zeros(n)), a.astype(float), 0.0), n)
+            assert np.abs(want).max() > 0.3  # the actuators moved the body
+        err[substeps] = np.abs(env.dtheta - want).max()
+    assert err[64] < 1.5e-4 and err[8] < 1.5e-3 and err[1] < 0.06
+    assert err[1] > 20 * err[8] > 5 * err[64]
+
+
+def test_start_shapes_are_clipped_to_nine_tenths_of_the_termination_bound(named_scene,
+                                                                           task_of):
+    """δθ₀ = Σ zᵢ shapeᵢ, scaled down to max|δθ₀| = 0.9 max_deviation where larger, so
+    no episode starts terminated; smaller starts are left as they are."""
+    task = task_of(named_scene("default", init_amplitude=0.2))
+    j = task.flow_offset
+    z = np.zeros((3, j + 4))
+    z[0, 1:j] = [0.1, -0.2, 0.05]  # small: unchanged
+    z[1, 1:j] = [5.0, 3.0, -2.0]   # far beyond the limit: clipped
+    z[2, 1:j] = [-4.0, 0.0, 1.0]
+    x, xi, rest = task.initial_from_normals(z)
+    want = z[:, 1:j] @ task.init_shapes
+    limit = 0.9 * task.scene.max_deviation
+    assert np.abs(want[1:]).max(axis=1).min() > limit
+    np.testing.assert_allclose(x[0], want[0], rtol=1e-15)
+    for i in (1, 2):
+        assert np.abs(x[i]).max() == pytest.approx(limit, rel=1e-12)
+        np.testing.assert_allclose(x[i] / np.abs(x[i]).max(),
+                                   want[i] / np.abs(want[i]).max(), rtol=1e-12)
+    assert rest.shape == (3, 4)
+
+
+def test_linear_step_model_reproduces_the_env_step():
+    """TaskDynamics.linear_step (the model LQR and MPC design on) against the linear
+    env's own step from a perturbed state with an action and no flow:
+    δθ₊ = E δθ + B a, the actuation cost c_M0 + 2 g·a + a·(H a), θ₊(1) − θ* =
+    head0 + δθ₊(1), and the sensors C δθ₊."""
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(flow_amplitude=0.0, init_amplitude=0.0)
+    task = env.task
+    m = task.linear_step()
+    n, k = task.n, task.k
+    assert m.E.shape == (n, n) and m.B.shape == (n, k) and m.H.shape == (k, k)
+    x0 = 0.05 * np.sin(0.5 * np.pi * spectral.nodes(n)[1:])
+    a = np.array([0.3, -0.2, 0.1, 0.4], np.float32)
+    env.reset(seed=0, options={"dtheta": x0, "flow": 0.0})
+    obs, _, _, _, info = env.step(a)
+    a = a.astype(float)
+    x1 = m.E @ x0 + m.B @ a
+    np.testing.assert_allclose(env.dtheta, x1, rtol=0, atol=1e-12)
+    assert info["cost_actuation"] == pytest.approx(task.cost_moment0 + 2 * m.g @ a
+                                                   + a @ m.H @ a, rel=1e-9)
+    assert info["head_angle"] - task.scene.target_angle == pytest.approx(
+        task.head0 + x1[-1], abs=1e-12)
+    np.testing.assert_allclose(obs[:m.C.shape[0]], m.C @ x1, rtol=1e-5, atol=1e-6)

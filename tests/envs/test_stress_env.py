@@ -48,8 +48,15 @@ def _check_step(env, obs, r, term, trunc, info):
     assert obs.dtype == np.float32 and env.observation_space.contains(obs)
     assert np.all(np.isfinite(obs))
     assert math.isfinite(r) and 0.0 <= r <= 1.0
+    task = env.unwrapped.task
+    C = env.unwrapped.scene.reward_clip
     if term:
-        assert r == 0.0
+        assert r == 0.0 and info["deviation"] > env.unwrapped.scene.max_deviation
+    else:
+        # r = 1 − min(c/c_ref, C)/C while held (docs/model.md §4), c = c_M + c_θ.
+        assert info["cost"] == pytest.approx(info["cost_actuation"] + info["cost_angle"],
+                                             rel=1e-6)
+        assert r == pytest.approx(1.0 - min(info["cost"] / task.cost_ref, C) / C, abs=1e-6)
     assert not (term and trunc)
     for k in ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force",
               "deviation", "flow_speed"):
@@ -99,6 +106,7 @@ def test_growing_mode_drive_terminates_cleanly():
 
 def test_float32_observations_have_no_subnormals_or_overflow():
     env = gym.make("GardenEel-v1")
+    env.action_space.seed(1)  # reproducible: a failure names the actions that caused it
     obs, _ = env.reset(seed=1)
     tiny = np.finfo(np.float32).tiny
     for _ in range(200):
