@@ -309,7 +309,8 @@ class BasePosture:
         """Read a stored base posture.
 
         Raises ``ValueError`` naming the file if it is unreadable, fails its SHA-256
-        (``require_hash=False`` accepts a file written without one), has inconsistent or non-finite arrays, or is for another key.
+        (``require_hash=False`` accepts a file written without one), has inconsistent
+        or non-finite arrays, or is for another key.
         """
         from .io import read_npz
 
