@@ -247,7 +247,7 @@ def test_animate_writes_a_small_gif_of_the_three_panels(tmp_path):
                 "--stride", "2", "--scale", "0.5")
     assert r.returncode == 0, r.stderr
     assert f"wrote {gif}: 6 frames, 720×175" in r.stdout
-    assert "passive" in r.stdout and "mpc" in r.stdout and "ppo (shipped)" in r.stdout
+    assert "passive" in r.stdout and "expert" in r.stdout and "ppo (shipped)" in r.stdout
     assert gif.stat().st_size < 2e6
     with Image.open(gif) as im:
         assert im.n_frames == 6 and im.size == (720, 175)
