@@ -1,4 +1,4 @@
-"""Baseline controllers for GardenEel-v1 and the scoring harness (SPEC §5).
+"""Baseline controllers for GardenEel-v1 and the scoring harness (docs/model.md §5).
 
 ``from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert,
 evaluate, compare``. casadi is imported only by MPC, Expert and QuasiStaticExpert.

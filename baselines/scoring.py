@@ -1,4 +1,4 @@
-"""Scoring: every controller on the same held-out seeded episodes (SPEC §5).
+"""Scoring: every controller on the same held-out seeded episodes (docs/model.md §5).
 
 An episode is one run of ``GardenEel-v1`` from ``reset(seed=s)`` to termination
 (posture lost) or the horizon. All episodes of a controller run as one batch on

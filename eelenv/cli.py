@@ -218,7 +218,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
 
     s = add("solve", "solve one equilibrium or optimal posture and its linear stability",
             "Solve one posture of the filament θ''' + M'' = Λ_B cos θ − Λ_D sin²θ\n"
-            "(SPEC §2) and print its summary and leading eigenvalues (SPEC §3).\n\n"
+            "(docs/model.md §2) and print its summary and leading eigenvalues\n"
+            "(docs/model.md §3).\n\n"
             "  passive         M = 0, free tip\n"
             "  proprioceptive  head held at θ(1) = π; --drag and --buoyancy are the\n"
             "                  rescaled Λ̄_D, Λ̄_B = Λ B_p/(B_p + B_a)\n"

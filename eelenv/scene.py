@@ -1,4 +1,4 @@
-"""The :class:`Scene`: everything that defines a ``GardenEel-v1`` task (SPEC §4).
+"""The :class:`Scene`: everything that defines a ``GardenEel-v1`` task (docs/model.md §4).
 
 A scene is a frozen, keyword-only, validated dataclass; every keyword argument
 of ``gym.make("GardenEel-v1", ...)`` is one of its fields. An invalid value
@@ -92,8 +92,8 @@ class Scene:
 
     Load
         drag : Λ_D ≥ 0 (300). buoyancy : Λ_B (0).
-    Base posture (SPEC §2)
-        base : ``"optimal"`` (least cost J, SPEC §2.3), ``"proprioceptive"``
+    Base posture (docs/model.md §2)
+        base : ``"optimal"`` (least cost J, docs/model.md §2.3), ``"proprioceptive"``
         (forward-facing shape at Λ̄ = Λ, held by the constant moment
         M₀ = −κ₀(1) that makes it an equilibrium of the free-tip relaxation) or
         ``"passive"`` (M₀ = 0). branch : ``"reclining"`` or ``"forward"`` (the
@@ -266,7 +266,7 @@ class BasePosture:
     sigma, theta, kappa, moment, control : ndarray, shape (m,)
         σ, θ₀, κ₀, M₀ and u₀ = M₀''.
     kind, branch : str
-        Base kind and branch label (sign of x(1), SPEC §2.3).
+        Base kind and branch label (sign of x(1), docs/model.md §2.3).
     params : dict
         The scene's base fields it was solved for, plus ``key``.
     message : str

@@ -1,4 +1,4 @@
-"""Physical units: the one place where metres and m/s become Λ_D and Λ_B (SPEC §1).
+"""Physical units: the one place where metres and m/s become Λ_D and Λ_B (docs/model.md §1).
 
     Λ_D = l³ ρ C_D R v² / B_p,      Λ_B = l³ Δρ g π R² / B_p,   Δρ = ρ − ρ_eel.
 """
@@ -17,7 +17,7 @@ __all__ = ["Physical", "PHYSICAL"]
 class Physical:
     """Physical constants of a garden eel in sea water (SI units).
 
-    Defaults are SPEC §1's values; ``drag_coefficient`` may be 0.5 … 1.
+    Defaults are docs/model.md §1's values; ``drag_coefficient`` may be 0.5 … 1.
     """
 
     water_density: float = 1028.0
@@ -68,5 +68,5 @@ class Physical:
         return math.sqrt(drag / c)
 
 
-#: SPEC §1 values.
+#: docs/model.md §1 values.
 PHYSICAL = Physical()

@@ -1,4 +1,4 @@
-"""Time stepping of the eel (SPEC §3–4): exact ZOH propagator of the linearised
+"""Time stepping of the eel (docs/model.md §3–4): exact ZOH propagator of the linearised
 relaxation, exponential integrator of the full one, counter-based noise, and the
 per-scene step matrices. Never imports gymnasium.
 """

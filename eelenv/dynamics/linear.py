@@ -1,4 +1,4 @@
-"""Exact zero-order-hold propagator of the linearised relaxation (SPEC §3, §4).
+"""Exact zero-order-hold propagator of the linearised relaxation (docs/model.md §3, §4).
 
 About a base posture (θ₀, M₀) with an active moment perturbation δM and a drag
 perturbation δΛ_D, the linearised relaxation reads::

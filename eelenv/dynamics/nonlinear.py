@@ -1,4 +1,4 @@
-"""Exponential integrator of the full (nonlinear) relaxation (SPEC §3).
+"""Exponential integrator of the full (nonlinear) relaxation (docs/model.md §3).
 
 The full relaxation ∂_t θ = −[(κ + M)'' − F(θ; Λ)] with θ = θ₀ + δθ,
 M = M₀ + δM and Λ_D(t) = Λ_D (1 + d(t)), written about the base equilibrium

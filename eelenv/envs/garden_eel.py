@@ -105,7 +105,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Description
 
     A garden eel anchored upright in its burrow (σ = 0) holds a posture in a current
-    whose speed fluctuates (SPEC §4). Its shape is the tangent angle θ(σ) along
+    whose speed fluctuates (docs/model.md §4). Its shape is the tangent angle θ(σ) along
     the exposed body; it relaxes overdamped under bending, drag Λ_D sin²θ and
     buoyancy Λ_B cos θ, and the eel acts through an active moment M(σ):
 
@@ -146,7 +146,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Rewards
 
-    From the paper's cost rate of the instantaneous posture (SPEC §2.3), normalised
+    From the paper's cost rate of the instantaneous posture (docs/model.md §2.3), normalised
     by that of the base posture itself (:class:`eelenv.dynamics.outcome.StepOutcome`)::
 
         c = ∫₀¹ (M² + ε u²) dσ + angle_weight·(θ(1) − θ*)²,   M = M₀ + δM, u = M'',

@@ -1,4 +1,4 @@
-"""The paper's sweep data (SPEC §6): optimal postures along Λ_D, α, Λ_B, ℳ and the
+"""The paper's sweep data (docs/model.md §6): optimal postures along Λ_D, α, Λ_B, ℳ and the
 feasibility diagram, as resumable parallel sweeps.
 
 One module per job:

@@ -79,7 +79,7 @@ def _print_summary(s: Mapping[str, Any]) -> None:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="eelenv sweep",
-        description="Regenerate the paper's sweep data (SPEC §6) as resumable journals, "
+        description="Regenerate the paper's sweep data (docs/model.md §6) as resumable journals, "
                     "and print and write a summary of the located jumps and crossovers.")
     ap.add_argument("name", help=f"the experiment: one of {sorted(EXPERIMENTS)}, or 'all'")
     ap.add_argument("--quick", action="store_true",

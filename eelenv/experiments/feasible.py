@@ -1,4 +1,4 @@
-"""The feasibility strategy (SPEC §2.4): which bound sets admit a solution along Λ_D.
+"""The feasibility strategy (docs/model.md §2.4): which bound sets admit a solution along Λ_D.
 
 At each Λ_D of a line the bound sets are solved from the tightest to the loosest,
 each warm-started from its own solution at the previous Λ_D and from the solutions
@@ -39,7 +39,7 @@ def feasibility_line(drags: Sequence[float], buoyancy: float, target_angle: floa
                      head_x: float, head_y: float, fixed: Mapping[str, Any], *,
                      bound_sets: Mapping[str, Mapping[str, float]] | None = None,
                      arrays: bool = False) -> dict[str, Any]:
-    """Feasibility (Ipopt success) and cost along Λ_D for each bound set (SPEC §2.4).
+    """Feasibility (Ipopt success) and cost along Λ_D for each bound set (docs/model.md §2.4).
 
     θ(0) = π/2, θ(1) = ``target_angle``, x(1) = ``head_x``, y(1) = ``head_y``, all hard.
     At each Λ_D the sets are solved from the tightest (𝓑₄) to the loosest (𝓑₁). Each

@@ -2,7 +2,7 @@
 
 A line is a warm-started :func:`~eelenv.posture.stepper.walk` of
 :func:`eelenv.posture.control.optimal` through given values. It labels every point
-by the sign of x(1) (SPEC §2.3). Where two consecutive successful points differ in
+by the sign of x(1) (docs/model.md §2.3). Where two consecutive successful points differ in
 label, or their shapes differ by more than ``jump_angle`` radians (max over σ of
 |Δθ|), the step is bisected — warm-starting from the last point before the change,
 so the refinement follows the old branch as far as it goes — until the interval is
@@ -10,7 +10,7 @@ shorter than ``refine``, and the interval ``[last on the old branch, first on th
 new one]`` is reported. If the shapes on both sides of the final interval still
 differ by more than ``jump_angle`` it is a jump; otherwise the change was steep but
 continuous (``"continuous": true``). Where the jump happens depends on the path and
-step (SPEC §7), so each reported jump carries the step it was found with.
+step (docs/model.md §7), so each reported jump carries the step it was found with.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The paper's sweeps (SPEC §6): their settings, grids and lines, and how to run them.
+"""The paper's sweeps (docs/model.md §6): their settings, grids and lines, and how to run them.
 
 Every experiment is a list of independent *lines* (:class:`eelenv.sweeps.Line`,
 one line = one :func:`~eelenv.experiments.lines.optimal_line` or
@@ -25,10 +25,10 @@ __all__ = ["BOUND_SETS", "EXPERIMENTS", "PAPER", "alpha", "alpha_lines", "branch
            "branches_lines", "buoyancy", "buoyancy_lines", "default_out", "feasibility",
            "feasibility_lines", "moment_bound", "moment_bound_lines"]
 
-#: Paper settings of the optimal-control problem (SPEC §2.3).
+#: Paper settings of the optimal-control problem (docs/model.md §2.3).
 PAPER: dict[str, Any] = {"eps": 0.01, "curvature_bound": 28.0, "moment_bound": math.inf,
                          "control_bound": 600.0, "intervals": 100, "degree": 3}
-#: Bound sets of the feasibility diagram (SPEC §2.4): ℳ_b = 35, 𝒦_b = 13.
+#: Bound sets of the feasibility diagram (docs/model.md §2.4): ℳ_b = 35, 𝒦_b = 13.
 BOUND_SETS: dict[str, dict[str, float]] = {
     "B1": {"moment_bound": math.inf, "curvature_bound": math.inf},
     "B2": {"moment_bound": math.inf, "curvature_bound": 13.0},
@@ -95,7 +95,7 @@ def branches_lines(*, quick: bool = False, drag_min: float = 5.0, drag_max: floa
 def branches(*, quick: bool = False, out: str | os.PathLike[str] | None = None,
              scheduler: Any = None, workers: int | None = None, progress: bool = True,
              **kw: Any) -> dict[str, Any]:
-    """Both branches vs Λ_D at the paper settings (SPEC §2.3, Fig. 3a–c).
+    """Both branches vs Λ_D at the paper settings (docs/model.md §2.3, Fig. 3a–c).
 
     The upward sweep starts forward at small Λ_D, the downward one reclining at
     ``drag_max`` (400); each is warm-started and labels every point. Keyword
@@ -150,7 +150,7 @@ def alpha_lines(*, quick: bool = False, drag: float = 300.0, alpha_min: float = 
 def alpha(*, quick: bool = False, out: str | os.PathLike[str] | None = None,
           scheduler: Any = None, workers: int | None = None, progress: bool = True,
           **kw: Any) -> dict[str, Any]:
-    """The α sweep at Λ_D = 300, θ* = π (SPEC §6, Fig. 3d): J, J_R, J_T and θ(1) vs α.
+    """The α sweep at Λ_D = 300, θ* = π (docs/model.md §6, Fig. 3d): J, J_R, J_T and θ(1) vs α.
 
     Returns
     -------
@@ -248,7 +248,7 @@ def moment_bound_lines(*, quick: bool = False, drag: float = 300.0,
 def moment_bound(*, quick: bool = False, out: str | os.PathLike[str] | None = None,
                  scheduler: Any = None, workers: int | None = None, progress: bool = True,
                  **kw: Any) -> dict[str, Any]:
-    """The moment bound ℳ varied at Λ_D = 300 (SPEC §6): J(ℳ), shapes, M, u, κ.
+    """The moment bound ℳ varied at Λ_D = 300 (docs/model.md §6): J(ℳ), shapes, M, u, κ.
 
     Returns
     -------

@@ -4,7 +4,7 @@ A point record is the JSON-able dict the journal stores for one optimal posture:
 J, J_R, J_T, x(1), y(1), θ(1), branch label, admissibility, max|M|, max|κ|, max|u|,
 Ipopt status, iterations and time, the start (``guess``, ``warm_start``), the
 constraint violation, the bounds, flags of the line (``refine``, ``retried``), the
-spectral abscissa of the linearised operator (SPEC §3) and, when asked for, the
+spectral abscissa of the linearised operator (docs/model.md §3) and, when asked for, the
 fields on the collocation nodes (``ARRAYS``), so figures can be drawn from the
 journal alone.
 """
@@ -59,7 +59,7 @@ def point_record(p: Any, parameter: str, value: float, *, arrays: bool, spectrum
 
 
 def spectrum_record(p: Any) -> dict[str, Any]:
-    """Spectral abscissa of the linearised operator about p (SPEC §3), M held fixed.
+    """Spectral abscissa of the linearised operator about p (docs/model.md §3), M held fixed.
 
     The base shape of a collocation solution is piecewise polynomial, so the
     eigenvalues converge algebraically in the Chebyshev resolution: they are

@@ -1,4 +1,4 @@
-"""The paper's figures (SPEC §6), one module per figure, with their data.
+"""The paper's figures (docs/model.md §6), one module per figure, with their data.
 
 ``eelenv figures [--quick] [--out DIR] [NAME ...]`` regenerates them; each writes
 ``NAME.png`` and ``NAME.json`` (the plotted data) atomically. matplotlib is

@@ -1,10 +1,10 @@
 """Equilibrium figures: Fig. 2a/2b and the supplementary passive-filament figures.
 
-Parameters used (SPEC §6):
+Parameters used (docs/model.md §6):
 
 * ``fig2a`` — proprioceptive forward-facing shapes (θ(1) = π) against Λ̄_D ∈ [0, 300]
   (quick: [0, 150]), followed by pseudo-arclength continuation through its folds;
-  dashed where not admissible (SPEC §2.5).
+  dashed where not admissible (docs/model.md §2.5).
 * ``fig2b`` — exposed length against flow speed, total length 1 m, ceiling
   Λ̄_D ∫ sin²θ ≤ 25, C_D = 0.5, B_a = 0, drag only; fitted power law and local slopes.
 * ``passive_drag`` — passive shapes against Λ_D (Λ_B = 0), and l*/l, h/l and the

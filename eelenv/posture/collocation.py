@@ -1,4 +1,4 @@
-"""Legendre collocation of the optimal-control state on a uniform mesh (SPEC §7).
+"""Legendre collocation of the optimal-control state on a uniform mesh (docs/model.md §7).
 
 ``intervals`` equal intervals of width h, each carrying a degree-``degree``
 polynomial of the state through its start point τ₀ = 0 and the Legendre (Gauss)

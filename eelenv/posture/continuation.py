@@ -11,7 +11,7 @@ Steps grow after easy corrections and shrink after hard ones or when θ moves by
 more than ``max_angle_step`` radians, so a step never hops silently to another
 branch (the step rule of :mod:`eelenv.posture.stepper`; natural continuation is
 its :func:`~eelenv.posture.stepper.adaptive` loop). Every point carries its
-branch label (x(1) sign, SPEC §2.3) and its admissibility flag (SPEC §2.5); the
+branch label (x(1) sign, docs/model.md §2.3) and its admissibility flag (docs/model.md §2.5); the
 :class:`Branch` says where either changes.
 """
 

@@ -1,4 +1,4 @@
-"""Optimal posture control by direct collocation (SPEC §2.3–2.4).
+"""Optimal posture control by direct collocation (docs/model.md §2.3–2.4).
 
 The eel chooses its active moment M(σ) to hold a posture at least cost. With
 state X = (x, y, θ, κ, κ', M, M') and control u = M'' the shape equation (E)
@@ -16,13 +16,13 @@ and the problem is
 
 with j_R = M² + εu² (``"effort"``, the paper's), M² (``"moment"``) or the
 work-like Mκ (``"work"``). α = ∞ is the hard constraint θ(1) = θ*; ``head_x`` /
-``head_y`` prescribe x(1), y(1) exactly (SPEC §2.4) or, with ``terminal_weights``,
+``head_y`` prescribe x(1), y(1) exactly (docs/model.md §2.4) or, with ``terminal_weights``,
 through the soft terms in brackets.
 
 The solver is four modules, each one job:
 
 * :mod:`.collocation` — the Legendre collocation mesh (one control value per
-  collocation point; SPEC §7: this converges much faster under mesh refinement
+  collocation point; docs/model.md §7: this converges much faster under mesh refinement
   than a piecewise-constant control);
 * :mod:`.ocp` — the problem's data (:class:`~.ocp.ControlProblem`), the NLP built
   and cached once per structure, and one Ipopt solve from a given start;
@@ -129,7 +129,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
             terminal_weights: Mapping[str, float] | None = None, load: Any = None,
             ipopt_options: Mapping[str, Any] | None = None,
             raise_on_failure: bool = False) -> Posture:
-    """Least-cost posture: minimise J[u] = ∫ j_R dσ + α (θ(1) − θ*)² (SPEC §2.3).
+    """Least-cost posture: minimise J[u] = ∫ j_R dσ + α (θ(1) − θ*)² (docs/model.md §2.3).
 
     Parameters
     ----------
@@ -156,7 +156,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         on the paper's 100 × 3 mesh along a fixed path and is interpolated from
         there, so which solution it finds depends neither on the mesh nor on the
         linear algebra: "forward" follows Λ_D up from 25 in warm steps of ≤ 25
-        (the forward branch of SPEC §2.3, reached by sweeping Λ_D upward);
+        (the forward branch of docs/model.md §2.3, reached by sweeping Λ_D upward);
         "reclining" is solved cold from the question mark and, if that lands
         elsewhere, reached with θ(1) = θ* held and α released in warm steps (finite
         α) or followed down from Λ_D = 300 (smaller Λ_D). The path taken is in
@@ -164,7 +164,7 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         downward sweep in steps of 10 jumps to the forward branch between
         Λ_D = 50 and 40, so small-Λ_D reclining guesses end forward).
     running_cost : {"effort", "moment", "work"}
-        j_R = M² + εu², M², or M κ (SPEC §2.4).
+        j_R = M² + εu², M², or M κ (docs/model.md §2.4).
     head_x, head_y : float, optional
         Prescribed x(1), y(1): hard constraints, or soft targets when
         ``terminal_weights`` gives them a weight.
@@ -230,7 +230,7 @@ def optimal_sweep(parameter: str, values: Sequence[float], *,
     """Solve :func:`optimal` along ``values`` of one parameter, warm-starting each step.
 
     Each solve starts from the previous accepted posture (same structure: primal
-    and dual warm start with a small barrier, SPEC §7), so the sweep follows one
+    and dual warm start with a small barrier, docs/model.md §7), so the sweep follows one
     branch: a :func:`~eelenv.posture.stepper.walk`. Every point carries its label
     ``posture.branch``; where two consecutive accepted points differ in label (a
     jump to the other branch, e.g. past a fold) the change is in ``jumps``.

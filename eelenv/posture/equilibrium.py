@@ -6,9 +6,9 @@ Both solve the shape equation (E) of :mod:`eelenv.posture.model`,
 
 closed at the tip by either
 
-* ``"free"`` — θ'(1) = 0, no tip moment (passive filament, SPEC §2.1), or
+* ``"free"`` — θ'(1) = 0, no tip moment (passive filament, docs/model.md §2.1), or
 * ``"angle"`` — θ(1) = θ_tip, the head held at an angle (the proprioceptive
-  "forward-facing" conditions with θ_tip = π, SPEC §2.2, where Λ is the rescaled
+  "forward-facing" conditions with θ_tip = π, docs/model.md §2.2, where Λ is the rescaled
   Λ̄ = Λ B_p/(B_p + B_a)).
 
 Default method (``"spectral"``): the unknown is w = θ''' on n + 1 Chebyshev nodes,
@@ -490,7 +490,7 @@ def _solve_bvp(load: Load, tip: Tip, tip_angle: float, *, tol: float, guess: obj
 def passive(drag: float, buoyancy: float = 0.0, *, n: int | None = None,
             tol: float = DEFAULT_TOL, guess: object = None, method: Method = "spectral",
             raise_on_failure: bool = False) -> Posture:
-    """Passive filament (M = 0, SPEC §2.1): θ''' = Λ_B cos θ − Λ_D sin²θ,
+    """Passive filament (M = 0, docs/model.md §2.1): θ''' = Λ_B cos θ − Λ_D sin²θ,
     θ(0) = π/2, θ'(1) = 0, θ''(1) = 0.
 
     Parameters
@@ -522,7 +522,7 @@ def proprioceptive(drag: float, buoyancy: float = 0.0, *, gain: float | None = N
                    tip_angle: float = math.pi, n: int | None = None,
                    tol: float = DEFAULT_TOL, guess: object = None,
                    method: Method = "spectral", raise_on_failure: bool = False) -> Posture:
-    """Proprioceptive feedback M = B_a κ (SPEC §2.2) with forward-facing BCs.
+    """Proprioceptive feedback M = B_a κ (docs/model.md §2.2) with forward-facing BCs.
 
     The law only rescales the load, so this solves (E) for the *rescaled*
     parameters Λ̄ = Λ B_p/(B_p + B_a) — ``drag`` and ``buoyancy`` are Λ̄_D and

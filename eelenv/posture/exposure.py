@@ -1,4 +1,4 @@
-"""The exposed-length trade-off of SPEC §2.2.
+"""The exposed-length trade-off of docs/model.md §2.2.
 
 An eel of total length L in a flow v chooses how much of itself, l ∈ [0, L], to
 expose. Holding the proprioceptive forward-facing posture (θ(1) = π) at the
@@ -70,7 +70,7 @@ class ExposureTradeoff:
         """Least-squares slope of log l against log v over ``window`` (m/s).
 
         The default window is the speeds where the ceiling binds. Returns
-        (slope, window used). Report it with :func:`local_slopes` (SPEC §7).
+        (slope, window used). Report it with :func:`local_slopes` (docs/model.md §7).
         """
         y = getattr(self, which)
         v = self.speed
@@ -97,7 +97,7 @@ def exposure_tradeoff(speeds: Sequence[float] | Array, *, total_length: float = 
                       buoyancy: bool = False, physical: Physical = PHYSICAL,
                       samples: int = 48, xtol: float = 1e-10,
                       progress: bool = False) -> ExposureTradeoff:
-    """Optimal exposed length against flow speed (SPEC §2.2).
+    """Optimal exposed length against flow speed (docs/model.md §2.2).
 
     Parameters
     ----------

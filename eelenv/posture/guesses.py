@@ -11,7 +11,7 @@ named guess:
 Several local optima exist at large Λ_D, and where Ipopt lands from a rough shape
 depends on the mesh and even on the sparse pivoting order. A named guess
 therefore lands on the paper's 100 × 3 mesh along a fixed path (:func:`landing`:
-forward, warm steps up in Λ_D from 25, the branch an upward sweep follows, SPEC
+forward, warm steps up in Λ_D from 25, the branch an upward sweep follows, docs/model.md
 §2.3; reclining, a cold solve from the question mark, with fallbacks) and other
 meshes are interpolated from that landing (:func:`solve_named`). Every path is a
 :func:`~eelenv.posture.stepper.walk`.
@@ -222,7 +222,7 @@ def landing(problem: ControlProblem, guess: str) -> tuple[Posture, str]:
 
     Cold solves from a rough shape at large Λ_D land on one of several local
     optima depending on details (mesh, pivoting order); continuation is what
-    defines the branches (SPEC §2.3), so it is used where it matters:
+    defines the branches (docs/model.md §2.3), so it is used where it matters:
 
     * forward (Λ_D > 25, built-in load): cold at Λ_D = 25, then warm steps of ≤ 25
       in Λ_D up to Λ_D;

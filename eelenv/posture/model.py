@@ -1,4 +1,4 @@
-"""The model: the one definition of the physics (SPEC §2–3).
+"""The model: the one definition of the physics (docs/model.md §2–3).
 
 Every solver, the environment, the baselines and the benchmarks take the load, its
 derivatives and the linearised operator from here; nothing else writes them down.
@@ -146,7 +146,7 @@ def integral_operators(n: int, tip: Literal["free", "angle"]) -> tuple[Array, Ar
 
 @dataclass(frozen=True)
 class LinearisedSystem:
-    """The linearised operator of SPEC §3 discretised at resolution n.
+    """The linearised operator of docs/model.md §3 discretised at resolution n.
 
     With δθ = K v (v = δθ''' on the nodes; K = Q R R carries δθ(0) = 0,
     δθ'(1) = 0, δθ''(1) = 0), the relaxation ∂_t δθ = −δθ''' − q δθ reads::

@@ -1,4 +1,4 @@
-"""The optimal-control NLP (SPEC §2.3–2.4): its data, its compiled solver, one solve.
+"""The optimal-control NLP (docs/model.md §2.3–2.4): its data, its compiled solver, one solve.
 
 With state X = (x, y, θ, κ, κ', M, M') and control u = M'' the shape equation (E)
 is the first-order system
@@ -16,7 +16,7 @@ function, Ipopt options) — and cached; everything else is data: Λ_D, Λ_B, θ
 values and hard terminal values are variable bounds (an infinite bound is no
 bound to Ipopt). A re-solve therefore changes only p, the bounds and x0. A warm
 start (same structure) reuses the primal and dual solution with a small initial
-barrier parameter (SPEC §7: a large restart barrier makes warm continuation jump
+barrier parameter (docs/model.md §7: a large restart barrier makes warm continuation jump
 branches early near a fold).
 
 :class:`ControlProblem` is the validated data of one problem; :func:`solve` runs
@@ -74,7 +74,7 @@ _IPOPT_BASE: dict[str, Any] = {
     # KKT system than MUMPS' automatic choice (measured on 400 × 3).
     "mumps_pivot_order": 0,
 }
-#: Extra options of the warm solver (SPEC §7: start with a small barrier).
+#: Extra options of the warm solver (docs/model.md §7: start with a small barrier).
 _IPOPT_WARM: dict[str, Any] = {
     "warm_start_init_point": "yes",
     "mu_init": 1e-5,

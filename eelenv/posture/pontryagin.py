@@ -2,7 +2,7 @@
 
 An independent check of :func:`eelenv.posture.control.optimal` when no path
 bound is active (𝒦 = ℳ = 𝒰 = ∞), the head position is free and j_R = M² + εu²
-with ε > 0 (SPEC §2.3). With the Hamiltonian
+with ε > 0 (docs/model.md §2.3). With the Hamiltonian
 
     H = M² + εu² + p_x cos θ + p_y sin θ + p_θ κ + p_κ κ' + p_κ' (F(θ) − u)
         + p_M M' + p_M' u,

@@ -36,12 +36,12 @@ class PostureSample(NamedTuple):
 
 
 def branch_label(head_x: float) -> str:
-    """SPEC §2.3: forward-leaning when x(1) < 0, reclining when x(1) > 0."""
+    """docs/model.md §2.3: forward-leaning when x(1) < 0, reclining when x(1) > 0."""
     return "forward" if head_x < 0 else "reclining"
 
 
 def is_admissible(theta: Array, y: Array, tol: float = 1e-9) -> tuple[bool, str]:
-    """SPEC §2.5: no part below the seabed and no loop. Returns (flag, reason)."""
+    """docs/model.md §2.5: no part below the seabed and no loop. Returns (flag, reason)."""
     reasons = []
     if np.min(y) < -tol:
         reasons.append(f"part of the body below the seabed (min y = {np.min(y):.3g})")
@@ -191,7 +191,7 @@ class Posture:
                 a.setflags(write=False)
                 object.__setattr__(self, name, a)
 
-    # -- derived quantities (SPEC §2.1) ----------------------------------------------
+    # -- derived quantities (docs/model.md §2.1) ----------------------------------------------
     @property
     def drag(self) -> float:
         return float(self.params.get("drag", 0.0))
@@ -227,12 +227,12 @@ class Posture:
 
     @property
     def branch(self) -> str:
-        """``"forward"`` (x(1) < 0) or ``"reclining"`` (x(1) > 0), SPEC §2.3."""
+        """``"forward"`` (x(1) < 0) or ``"reclining"`` (x(1) > 0), docs/model.md §2.3."""
         return branch_label(self.head_x)
 
     @property
     def admissible(self) -> bool:
-        """False when part of the body is below the seabed or looped (SPEC §2.5)."""
+        """False when part of the body is below the seabed or looped (docs/model.md §2.5)."""
         return is_admissible(self.theta, self.y)[0]
 
     @property

@@ -11,7 +11,7 @@ Nodes are the Chebyshev–Lobatto points mapped to [0, 1] and ordered from the b
 The solvers work in an *integral* formulation: they take the highest derivative as
 unknown and integrate it with :func:`integration_matrix`, which is exact for
 polynomials of degree ≤ n and far better conditioned than differentiating three
-times (SPEC §7).
+times (docs/model.md §7).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Linear stability of a posture (SPEC §3).
+"""Linear stability of a posture (docs/model.md §3).
 
 The linearised relaxation about (θ₀, M₀) with M held fixed is
 
@@ -170,7 +170,7 @@ def stability(posture: Posture, *, count: int = 8, rtol: float = 1e-9, n: int = 
     ----------
     posture : Posture
         Base posture; its ``drag`` and ``buoyancy`` parameters define q(σ). The
-        moment is held fixed (SPEC §3), so only θ₀ enters.
+        moment is held fixed (docs/model.md §3), so only θ₀ enters.
     count : int
         Number of leading eigenvalues that must agree between two grids.
     rtol : float

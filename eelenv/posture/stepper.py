@@ -8,7 +8,7 @@ two loops defined here:
 * :func:`walk` — steps through *given* parameter values v₀, v₁, …; each solve is
   warm-started from the last accepted point, a rejected point may be retried from
   a fallback guess, and where consecutive accepted points differ in branch label
-  (x(1) sign, SPEC §2.3) or in shape by more than a threshold the step is bisected
+  (x(1) sign, docs/model.md §2.3) or in shape by more than a threshold the step is bisected
   (:func:`bisect_jump`) to locate the jump. Returns a :class:`Branch`.
 * :func:`adaptive` — chooses the values itself: a :class:`StepRule` proposes the
   next value, grows the step after easy accepted steps, shrinks it after rejected

@@ -1,4 +1,5 @@
-"""Time stepping: exact propagator, exponential integrator, stability verdicts (SPEC §3)."""
+"""Time stepping: exact propagator, exponential integrator, stability verdicts
+(docs/model.md §3)."""
 
 from __future__ import annotations
 

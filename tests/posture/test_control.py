@@ -1,4 +1,4 @@
-"""Tests of the direct-collocation optimal-control solver (SPEC §2.3–2.4)."""
+"""Tests of the direct-collocation optimal-control solver (docs/model.md §2.3–2.4)."""
 
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def test_both_branches_at_paper_settings(branches: dict[str, Posture]) -> None:
 
 def test_forward_guess_is_the_upward_continuation_branch(
         branches: dict[str, Posture]) -> None:
-    """SPEC §2.3: the forward branch is what an upward sweep in Λ_D from small
+    """docs/model.md §2.3: the forward branch is what an upward sweep in Λ_D from small
     values follows; an independent sweep (steps of 20 from Λ_D = 0) ends on it."""
     ps = optimal_sweep("drag", np.arange(0.0, 301.0, 20.0), guess="forward")
     assert all(p.success and p.branch == "forward" for p in ps)

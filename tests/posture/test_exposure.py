@@ -1,4 +1,4 @@
-"""Exposed-length trade-off (SPEC §2.2) and the unit conversion."""
+"""Exposed-length trade-off (docs/model.md §2.2) and the unit conversion."""
 
 import math
 
@@ -14,7 +14,7 @@ def test_units_round_trip_and_spec_ranges():
     d = PHYSICAL.drag(0.5, 0.2)
     assert PHYSICAL.length_for_drag(d, 0.2) == pytest.approx(0.5)
     assert PHYSICAL.speed_for_drag(d, 0.5) == pytest.approx(0.2)
-    # SPEC §1: Λ_B ≈ 2 … 45 for l = 0.24 … 0.68 m.
+    # docs/model.md §1: Λ_B ≈ 2 … 45 for l = 0.24 … 0.68 m.
     assert PHYSICAL.buoyancy(0.24) == pytest.approx(2.0, abs=0.1)
     assert PHYSICAL.buoyancy(0.68) == pytest.approx(45.0, abs=0.5)
     with pytest.raises(ValueError, match="speed"):
