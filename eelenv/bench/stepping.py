@@ -178,12 +178,9 @@ def _transient(quick: bool) -> dict[str, Any]:
     kw = {"base": "passive", "drag": 300.0, "dynamics": "nonlinear", "flow_amplitude": 0.0,
           "init_amplitude": 0.0, "max_deviation": 10.0}
     env = GardenEelEnv(**kw)
-    n, sc, base = env.task.n, env.scene, env.task.base
+    n, sc = env.task.n, env.scene
     x0 = -0.8 * np.sin(0.5 * np.pi * spectral.nodes(n)[1:])
-    mb = base.sigma.size - 1
-    ref = CollocationReference(lambda q: spectral.interpolation_matrix(mb, q) @ base.theta,
-                               sc.load, (np.arange(sc.actuators) + 0.5) / sc.actuators,
-                               sc.actuator_width, sc.actuator_scale, sc.dt, m=32)
+    ref = CollocationReference.for_task(env.task, m=32)
     y, want = ref.from_env(x0), []
     for _ in range(steps):
         y = ref.advance(y, np.zeros(sc.actuators), 0.0)

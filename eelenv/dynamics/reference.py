@@ -104,6 +104,17 @@ class CollocationReference:
         self._bp = self.actuator_scale * (-z / w) * b
         self._bpp = self.actuator_scale * (z * z - 1.0) / w**2 * b
 
+    @classmethod
+    def for_task(cls, task: object, m: int = 48, **kw: float) -> CollocationReference:
+        """The reference for a :class:`~eelenv.dynamics.task.TaskDynamics`: its base
+        posture (interpolated from the stored grid), load, actuators and Δt."""
+        base, sc = task.base, task.scene  # type: ignore[attr-defined]
+        mb = base.sigma.size - 1
+        theta = np.asarray(base.theta)
+        return cls(lambda q: spectral.interpolation_matrix(mb, q) @ theta, sc.load,
+                   (np.arange(sc.actuators) + 0.5) / sc.actuators, sc.actuator_width,
+                   sc.actuator_scale, sc.dt, m=m, **kw)
+
     def _offset(self, tip_data: Array) -> Array:
         """c: θ(0) = π/2, zero interior, tip values meeting the boundary rows."""
         c = np.zeros(self.m + 1)

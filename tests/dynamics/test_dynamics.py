@@ -329,12 +329,8 @@ def _kick_run(substep_tol, substeps=None, steps=30, amp=-0.8):
     for _ in range(steps):
         env.step(np.zeros(env.task.k))
         got.append(env.dtheta)
-    base = env.task.base
-    mb = base.sigma.size - 1
     sc = env.scene
-    ref = CollocationReference(lambda q: spectral.interpolation_matrix(mb, q) @ base.theta,
-                               sc.load, (np.arange(sc.actuators) + 0.5) / sc.actuators,
-                               sc.actuator_width, sc.actuator_scale, sc.dt, m=32)
+    ref = CollocationReference.for_task(env.task, m=32)
     y, want = ref.from_env(x0), []
     for _ in range(steps):
         y = ref.advance(y, np.zeros(sc.actuators), 0.0)
@@ -455,16 +451,11 @@ def test_actuated_step_matches_the_collocation_reference():
     err = {}
     for substeps in (1, 8, 64):
         env = GardenEelEnv(substeps=substeps, **kw)
-        n, sc, base = env.task.n, env.scene, env.task.base
+        n = env.task.n
         env.reset(seed=0, options={"dtheta": np.zeros(n), "flow": 0.0})
         env.step(a)
         if substeps == 1:
-            mb = base.sigma.size - 1
-            ref = CollocationReference(
-                lambda q, mb=mb, th=base.theta: spectral.interpolation_matrix(mb, q) @ th,
-                sc.load,
-                (np.arange(sc.actuators) + 0.5) / sc.actuators, sc.actuator_width,
-                sc.actuator_scale, sc.dt, m=48)
+            ref = CollocationReference.for_task(env.task, m=48)
             want = ref.to_env(ref.advance(ref.from_env(np.zeros(n)), a.astype(float), 0.0), n)
             assert np.abs(want).max() > 0.3  # the actuators moved the body
         err[substeps] = np.abs(env.dtheta - want).max()
