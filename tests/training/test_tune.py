@@ -60,6 +60,7 @@ def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     a = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     b = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    c = None
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
@@ -70,11 +71,19 @@ def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(
         else:
             pytest.fail("the two workers never ran trials side by side")
         os.kill(b.pid, signal.SIGKILL)
+        killed_at = time.monotonic()
         b.wait(timeout=30)
         assert a.wait(timeout=600) == 0
+        # Whether the survivor noticed the missing heartbeat depends on whether it
+        # started another trial after the grace period (3 s); a worker that joins
+        # later always does, before its first trial: fail, retry, run the retry.
+        time.sleep(max(0.0, killed_at + 4.0 - time.monotonic()))
+        c = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+        assert c.wait(timeout=600) == 0
     finally:
-        for p in (a, b):
-            if p.poll() is None:
+        for p in (a, b, c):
+            if p is not None and p.poll() is None:
                 p.kill()
     trials = _states(url, "s")
     by_state = {}
