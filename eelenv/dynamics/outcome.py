@@ -114,11 +114,11 @@ class StepOutcome(NamedTuple):
             NaN), its negation the termination; ``reward`` as in the module
             docstring, finite whatever the state.
         """
-        cost_act = self.cost_moment0 + 2.0 * ga + aha
-        head = self.head0 + head_dev
-        cost_angle = self.angle_weight * head * head
+        c0, h0, w, c_ref, clip, max_dev = self  # one unpack: this runs every step
+        cost_act = c0 + 2.0 * ga + aha
+        head = h0 + head_dev
+        cost_angle = w * head * head
         cost = cost_act + cost_angle
-        held = dev <= self.max_deviation
-        clip = self.reward_clip
-        reward = (1.0 - xp.fmin(cost / self.cost_ref, clip) / clip) * held
+        held = dev <= max_dev
+        reward = (1.0 - xp.fmin(cost / c_ref, clip) / clip) * held
         return cost, cost_act, cost_angle, head, held, reward
