@@ -191,6 +191,19 @@ class Observer:
         return prior + np.einsum("bij,bj->bi", self.gains[idx], innov)
 
 
+def unpack_estimator_state(state: Any, starts: NDArray[np.bool_], N: int, n: int, k: int
+                           ) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """The estimator state rows [x̂ (n), a (k), ξ, t] of N copies (a fresh start where
+    there is none or its shape is off), the step count t of this call and the
+    episode starts. One definition for every estimating controller."""
+    if state is None or np.shape(state) != (N, n + k + 2):
+        state = np.zeros((N, n + k + 2))
+        starts = np.ones(N, dtype=bool)
+    st = np.array(state, dtype=np.float64)
+    t = np.where(starts, 0, st[:, -1] + 1).astype(int)
+    return st, t, starts
+
+
 class _Estimating(Controller):
     """A controller on the Kalman estimate; state rows = [x̂ (n), a (k), ξ, t]."""
 
@@ -206,11 +219,7 @@ class _Estimating(Controller):
                   ) -> tuple[Array, Array, Array]:
         n, k = self.model.n, self.k
         N = obs.shape[0]
-        if state is None or np.shape(state) != (N, n + k + 2):
-            state = np.zeros((N, n + k + 2))
-            starts = np.ones(N, dtype=bool)
-        st = np.array(state, dtype=np.float64)
-        t = np.where(starts, 0, st[:, -1] + 1).astype(int)
+        st, t, starts = unpack_estimator_state(state, starts, N, n, k)
         xhat = self.observer.update(st[:, :n], st[:, n:n + k], st[:, n + k],
                                     obs[:, :self.p], t, starts)
         xi = self.flow(obs)

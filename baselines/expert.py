@@ -47,7 +47,7 @@ from numpy.typing import NDArray
 
 from eelenv.dynamics.task import TaskDynamics
 
-from .controllers import Controller, Observer, quiet_stdout
+from .controllers import Controller, Observer, quiet_stdout, unpack_estimator_state
 from .model import LinearModel, linear_model
 
 Array = NDArray[np.float64]
@@ -384,11 +384,7 @@ class Expert(Controller):
                   ) -> tuple[Array, Array, Array]:
         n, k = self.task.n, self.k
         N = obs.shape[0]
-        if state is None or np.shape(state) != (N, n + k + 2):
-            state = np.zeros((N, n + k + 2))
-            starts = np.ones(N, dtype=bool)
-        st = np.array(state, dtype=np.float64)
-        t = np.where(starts, 0, st[:, -1] + 1).astype(int)
+        st, t, starts = unpack_estimator_state(state, starts, N, n, k)
         xi = self.flow(obs)
         y = obs[:, :self.p]
         if self.estimator == "privileged":

@@ -283,16 +283,21 @@ def test_kill_9_of_the_sweep_leaves_no_process_behind(tmp_path: Path) -> None:
         assert len(_calls(calls)) == 2, "the workers never started"
         children = _session(sid) - {proc.pid}
         assert len(children) >= 3, children  # two workers + forkserver (+ tracker)
-        proc.send_signal(signal.SIGKILL)  # the parent only
-        proc.wait(timeout=10)
-        deadline = time.monotonic() + 20
-        while _session(sid) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        left = _session(sid)
-        assert not left, f"still running after the sweep was killed: {sorted(left)}"
+        _kill_parent_and_expect_nothing_left(proc, sid)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(sid, signal.SIGKILL)  # the session we started, if anything is left
+
+
+def _kill_parent_and_expect_nothing_left(proc: subprocess.Popen, sid: int) -> None:
+    """SIGKILL the sweep's parent only; within 20 s nothing of its session is left."""
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 20
+    while _session(sid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    left = _session(sid)
+    assert not left, f"still running after the sweep was killed: {sorted(left)}"
 
 
 @pytest.mark.slow
@@ -314,13 +319,7 @@ def test_kill_9_of_eelenv_sweep_leaves_no_process_behind(tmp_path: Path) -> None
             time.sleep(0.2)
         time.sleep(3.0)  # the workers are now solving
         assert len(_session(sid) - {proc.pid}) >= 3
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
-        deadline = time.monotonic() + 20
-        while _session(sid) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        left = _session(sid)
-        assert not left, f"still running after the sweep was killed: {sorted(left)}"
+        _kill_parent_and_expect_nothing_left(proc, sid)
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(sid, signal.SIGKILL)
