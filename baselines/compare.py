@@ -23,12 +23,13 @@ from typing import Any
 import numpy as np
 
 from eelenv.scene import Scene
-from eelenv.tasks import SCENES, scene_of
+from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 
 from .expert import SHAPE_WEIGHTS
-from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, evaluate, normalise, tune
+from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise, tune
 
-__all__ = ["GAINS", "SHAPE_WEIGHTS", "base_stability", "compare", "main"]
+__all__ = ["GAINS", "LABELS", "SHAPE_WEIGHTS", "base_stability", "compare",
+           "comparison_controllers", "main"]
 
 #: Candidate values tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -53,44 +54,86 @@ def base_stability(scene: Scene) -> dict[str, Any]:
             "converged": sp.success, "message": sp.message}
 
 
-def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
-                 ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
-    """The controllers of a scene, tuned on training seeds. A controller that does not
-    apply (``NotApplicable``) or fails to build is a row saying so (third value), not
-    an abort."""
+#: The comparison's own controllers, in table order.
+LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
+#: The row of the PPO policy shipped for a scene.
+SHIPPED = "ppo (shipped)"
+
+
+def _tune(scene: Scene, *, quick: bool) -> tuple[dict[str, Any], dict[str, Score]]:
+    """The tuned parameters of a scene's controllers (on training seeds) and the rows
+    of those that do not apply or fail to build (a row saying why, not an abort)."""
     from eelenv.dynamics.task import build_task
 
-    from .controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive, QuasiStaticExpert
-    from .expert import Expert
+    from .controllers import LQR, NotApplicable, Proprioceptive
 
     task = build_task(scene)
     seeds = TRAIN_SEEDS[:8] if quick else TRAIN_SEEDS
     rows: dict[str, Score] = {}
     tuned: dict[str, Any] = {}
+    try:
+        Proprioceptive(task)
+    except NotApplicable as exc:
+        rows["proprioceptive"] = Score.unavailable("proprioceptive", "n/a", str(exc))
+    except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
+        rows["proprioceptive"] = Score.unavailable("proprioceptive", "failed",
+                                                   f"{type(exc).__name__}: {exc}")
+    else:
+        g, g_table = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=seeds)
+        tuned.update(proprioceptive_gain=g, gain_table=g_table)
+    w, w_table = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=seeds)
+    tuned.update(lqr_shape_weight=w, shape_weight_table=w_table)
+    return tuned, rows
 
-    def build(label: str, make: Any) -> Any:
+
+def _build(scene: Scene, label: str, tuned: dict[str, Any], name: str | None = None) -> Any:
+    """The controller ``label`` of ``scene`` with its tuned parameters (the same object in
+    any process: a worker rebuilds it from these arguments). ``SHIPPED`` is the PPO policy
+    shipped for the scene named ``name``; another label is a policy file path
+    (:func:`~eelenv.baselines.scoring.as_policy`). Raises ``NotApplicable`` or the
+    build's own error."""
+    from eelenv.dynamics.task import build_task
+
+    from .controllers import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert
+    from .expert import Expert
+    from .scoring import as_policy
+
+    task = build_task(scene)
+    w = tuned.get("lqr_shape_weight", 0.0)
+    makers = {"passive": lambda: Passive(task),
+              "proprioceptive": lambda: Proprioceptive(task, gain=tuned["proprioceptive_gain"]),
+              "lqr": lambda: LQR(task, shape_weight=w),
+              "mpc": lambda: MPC(task, shape_weight=w),
+              "expert": lambda: Expert(task, shape_weight=w),
+              "expert-static": lambda: QuasiStaticExpert(task)}
+    if label in makers:
+        return makers[label]()
+    if label == SHIPPED:
+        pol = _shipped_policy(name) if name is not None else None
+        if pol is None:
+            raise RuntimeError(f"no shipped policy for scene {name!r}")
+        return pol
+    return as_policy(label)
+
+
+def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
+                 ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
+    """The controllers of a scene, tuned on training seeds. A controller that does not
+    apply (``NotApplicable``) or fails to build is a row saying so (third value), not
+    an abort."""
+    from .controllers import NotApplicable
+
+    tuned, rows = _tune(scene, quick=quick)
+    ctrls: list[tuple[str, Any]] = []
+    for label in LABELS:
+        if label in rows:
+            continue
         try:
-            return make()
+            ctrls.append((label, _build(scene, label, tuned)))
         except NotApplicable as exc:
             rows[label] = Score.unavailable(label, "n/a", str(exc))
         except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
             rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
-        return None
-
-    ctrls: list[tuple[str, Any]] = [("passive", Passive(task))]
-    if build("proprioceptive", lambda: Proprioceptive(task)) is not None:
-        g, g_table = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=seeds)
-        tuned.update(proprioceptive_gain=g, gain_table=g_table)
-        ctrls.append(("proprioceptive", Proprioceptive(task, gain=g)))
-    w, w_table = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=seeds)
-    tuned.update(lqr_shape_weight=w, shape_weight_table=w_table)
-    for label, make in (("lqr", lambda: LQR(task, shape_weight=w)),
-                        ("mpc", lambda: MPC(task, shape_weight=w)),
-                        ("expert", lambda: Expert(task, shape_weight=w)),
-                        ("expert-static", lambda: QuasiStaticExpert(task))):
-        c = build(label, make)
-        if c is not None:
-            ctrls.append((label, c))
     ctrls.extend(extra)
     return ctrls, tuned, rows
 
@@ -105,9 +148,90 @@ def _shipped_policy(scene: str) -> Any:
     if not path.exists():
         return None
     try:
-        return load_policy(path, name="ppo (shipped)")
+        return load_policy(path, name=SHIPPED)
     except ImportError:
         return None
+
+
+def _has_shipped(scene: str) -> bool:
+    """A PPO policy ships for ``scene`` and stable-baselines3 is installed (without
+    importing it here)."""
+    import importlib.util
+
+    from eelenv.policies import shipped_policy_path
+
+    return (shipped_policy_path(scene).exists()
+            and importlib.util.find_spec("stable_baselines3") is not None)
+
+
+#: Steps of the probe that times every controller before the evaluation.
+PROBE_STEPS = 3
+#: Aimed-at length (s) of one job of the evaluation; longer runs are split by seeds.
+CHUNK_SECONDS = 4.0
+
+
+def _probe(policy: Any, scene: Scene, copies: int) -> float:
+    """Seconds per step of ``policy`` and the batched env with ``copies`` copies (the
+    median of PROBE_STEPS steps after the first, which builds caches)."""
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    env = GardenEelVectorEnv(num_envs=copies, scene=scene)
+    if hasattr(policy, "bind_env"):
+        policy.bind_env(env)
+    try:
+        obs, _ = env.reset(seed=list(range(copies)))
+        state, start, times = None, np.ones(copies, dtype=bool), []
+        for _ in range(PROBE_STEPS + 1):
+            t0 = time.perf_counter()
+            a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
+            start = np.zeros(copies, dtype=bool)
+            obs, *_ = env.step(np.asarray(a, dtype=np.float64).reshape(copies, -1))
+            times.append(time.perf_counter() - t0)
+    finally:
+        env.close()
+    return float(np.median(times[1:]))
+
+
+def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
+             labels: Sequence[str]) -> dict[str, Any]:
+    """Phase 1 of a scene (one job): its stability, the tuning, which controllers
+    apply and the expected seconds of each one's evaluation (from a probe)."""
+    stab = base_stability(scene)
+    ctrls, tuned, rows = _controllers(scene, quick=quick, extra=())
+    built = dict(ctrls)
+    for label in labels:
+        try:
+            built[label] = _build(scene, label, tuned, name)
+        except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
+            rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
+    expected = {}
+    for label, ctrl in built.items():
+        try:
+            per_step = _probe(ctrl, scene, copies)
+        except Exception as exc:  # noqa: BLE001 - the evaluation will report it
+            per_step = math.nan
+            rows.setdefault(label, Score.unavailable(label, "failed",
+                                                     f"{type(exc).__name__}: {exc}"))
+        # the episodes plus the kick test (2 copies per kick, in still water)
+        expected[label] = per_step * scene.horizon * (1.0 + 2.0 * kicks / copies)
+    return {"stability": stab, "tuned": tuned, "rows": rows,
+            "expected": {k: v for k, v in expected.items() if k not in rows}}
+
+
+def _run_chunk(name: str, scene: Scene, label: str, tuned: dict[str, Any],
+               seeds: Sequence[int], kick_seeds: Sequence[int], first: bool,
+               policy: Any = None) -> dict[str, Any]:
+    """Phase 2 (one job): one controller on a chunk of the held-out seeds, rebuilt in
+    this process from its tuned parameters unless given. The first chunk also runs
+    the kick test, the growth rate and the trace of the figure."""
+    from .scoring import episode_metrics, growth_rate_of
+
+    ctrl = policy if policy is not None else _build(scene, label, tuned, name)
+    out: dict[str, Any] = {"metrics": episode_metrics(ctrl, scene, seeds, kick_seeds=kick_seeds)}
+    if first:
+        out["growth"] = growth_rate_of(ctrl, scene.dt)
+        out["trace"] = _trace(ctrl, scene, int(seeds[0]))
+    return out
 
 
 def _trace(policy: Any, scene: Scene, seed: int) -> dict[str, Any]:
@@ -136,54 +260,143 @@ def _trace(policy: Any, scene: Scene, seed: int) -> dict[str, Any]:
 def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[int] | None = None,
             episodes: int = 32, quick: bool = False, policies: Sequence[tuple[str, Any]] = (),
             out: str | Path | None = "results/compare", progress: bool = True,
-            include_shipped: bool = True, **scene_kwargs: Any) -> dict[str, Any]:
+            include_shipped: bool = True, workers: int | None = None, scheduler: Any = None,
+            **scene_kwargs: Any) -> dict[str, Any]:
     """Score every controller on every scene; returns the report (also written).
+
+    Two phases, each parallel (processes, or the Dask cluster ``scheduler``, as the
+    sweeps: :func:`eelenv.sweeps.executor`): (1) per scene, its stability, the
+    tuning on training seeds and a probe timing every controller; the expected time
+    of (2) is printed; (2) per controller and chunk of the held-out seeds, the
+    episodes (each chunk rebuilds its controller from the tuned parameters; the
+    per-episode results are joined in seed order, so the scores do not depend on
+    the chunking). ``workers=1`` runs everything in this process.
 
     The PPO policy shipped for a scene (``eelenv/data/ppo_<scene>.zip``, trained on
     that unmodified scene) joins it when present and torch/stable-baselines3 import.
+    ``policies`` are (label, policy) pairs: a policy given as a file path runs in the
+    workers, any other object in this process.
     """
+    import concurrent.futures as cf
+
+    # The episodes need the env extra (gymnasium) and the expert the control extra
+    # (casadi): import them here so a missing one fails in this process, naming it,
+    # and not as a failed row from every worker.
+    import eelenv.envs.vector  # noqa: F401
+    from eelenv.progress import progress as progress_bar
+    from eelenv.sweeps import executor
+
+    from .scoring import merge_metrics, summarise
+
     unknown = [s for s in scenes if s not in SCENES]
     if unknown:
         raise ValueError(f"unknown scene(s) {unknown}; choose from {list(SCENES)}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
     if seeds is None:
         if episodes < 2:
             raise ValueError(f"episodes must be at least 2, got {episodes!r}")
         seeds = tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + episodes))
-    from eelenv.progress import progress as progress_bar
+    seeds = tuple(int(s) for s in seeds)
+    kicks = 4 if quick else 8
+    paths = [(lab, str(p)) for lab, p in policies if isinstance(p, (str, Path))]
+    objects = [(lab, p) for lab, p in policies if not isinstance(p, (str, Path))]
+    say = print if progress else (lambda *a, **k: None)
+    built = {name: scene_of(name, **scene_kwargs) for name in scenes}  # bad fields: ValueError
 
-    report: dict[str, Any] = {"seeds": [int(s) for s in seeds], "scenes": {}}
+    report: dict[str, Any] = {"seeds": list(seeds), "scenes": {}}
     t0 = time.perf_counter()
-    for name in scenes:
-        scene = scene_of(name, **scene_kwargs)  # unknown fields: ValueError
-        stab = base_stability(scene)
-        extra = list(policies)
-        if include_shipped and not scene_kwargs:  # trained on the unmodified scene only
-            shipped = _shipped_policy(name)
-            if shipped is not None:
-                extra.append(("ppo (shipped)", shipped))
-        ctrls, tuned, rows = _controllers(scene, quick=quick, extra=extra)
-        bar = progress_bar(ctrls, desc=f"compare {name}", unit="ctrl", enabled=progress,
-                           leave=False)
-        for label, ctrl in bar:
-            bar.set_postfix_str(label)
+    with executor(scheduler, workers) as (ex, slots):
+        # -- phase 1: stability, tuning, probes (one job per scene) ------------------
+        say(f"compare: tuning {len(scenes)} scene(s) on {slots} worker(s)…", flush=True)
+        prep_jobs = {}
+        for name in scenes:
+            labels = [path for _, path in paths]
+            if include_shipped and not scene_kwargs and _has_shipped(name):
+                labels.append(SHIPPED)  # trained on the unmodified scene only
+            prep_jobs[name] = ex.submit(_prepare, name, built[name], quick=quick,
+                                        copies=len(seeds), kicks=kicks, labels=labels)
+        bar = progress_bar(total=len(prep_jobs), desc="compare: tuning", unit="scene",
+                           enabled=progress, leave=False)
+        for fut in cf.as_completed(prep_jobs.values()):
+            bar.update(1)
+            fut.result()
+        bar.close()
+        prep = {name: fut.result() for name, fut in prep_jobs.items()}
+        label_of = {path: lab for lab, path in paths}
+
+        # -- phase 2: the episodes (one job per controller and chunk of seeds) -------
+        jobs: list[tuple[str, str, int, Any]] = []
+        total = 0.0
+        for name in scenes:
+            for label, secs in prep[name]["expected"].items():
+                chunks = 1
+                if math.isfinite(secs):
+                    total += secs
+                    chunks = max(1, min(slots, math.ceil(secs / CHUNK_SECONDS),
+                                        len(seeds) // 2))
+                parts = np.array_split(np.asarray(seeds), chunks)
+                for i, part in enumerate(parts):
+                    fut = ex.submit(_run_chunk, name, built[name], label, prep[name]["tuned"],
+                                    tuple(int(s) for s in part),
+                                    seeds[:kicks] if i == 0 else (), i == 0)
+                    jobs.append((name, label, i, fut))
+        say(f"compare: expected time of the evaluation ≈ {total / slots:.0f} s on {slots} "
+            f"worker(s) ({len(jobs)} jobs, from a {PROBE_STEPS}-step probe of every "
+            "controller; lost episodes end early, so it is an upper bound)", flush=True)
+        results: dict[tuple[str, str], dict[int, Any]] = {}
+        for name in scenes:  # in-process policies run while the workers work
+            for label, pol in objects:
+                try:
+                    results.setdefault((name, label), {})[0] = _run_chunk(
+                        name, built[name], label, {}, seeds, seeds[:kicks], True, policy=pol)
+                except Exception as exc:  # noqa: BLE001 - the row says so
+                    results.setdefault((name, label), {})[0] = exc
+        bar = progress_bar(total=len(jobs), desc="compare: episodes", unit="job",
+                           enabled=progress, leave=False)
+        index = {fut: (name, label, i) for name, label, i, fut in jobs}
+        for fut in cf.as_completed(index):
+            name, label, i = index[fut]
             try:
-                rows[label] = evaluate(ctrl, scene, seeds=seeds, name=label,
-                                       kicks=4 if quick else 8, normalise_score=False)
+                res = fut.result()
             except Exception as exc:  # noqa: BLE001 - the row says so; the others run
-                rows[label] = Score.unavailable(label, "failed",
-                                                f"{type(exc).__name__}: {exc}", len(seeds))
-        order = ["passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static"]
-        scores = {k: rows[k] for k in order if k in rows}
+                res = exc
+            results.setdefault((name, label), {})[i] = res
+            bar.update(1)
+            bar.set_postfix_str(f"{name}: {label_of.get(label, label)}")
+        bar.close()
+
+    for name in scenes:
+        scene, p = built[name], prep[name]
+        rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
+        traces = {}
+        for (sc_name, label), parts in results.items():
+            if sc_name != name:
+                continue
+            shown = label_of.get(label, label)
+            errors = [r for r in parts.values() if isinstance(r, Exception)]
+            if errors:
+                e = errors[0]
+                rows[shown] = Score.unavailable(shown, "failed", f"{type(e).__name__}: {e}",
+                                                len(seeds))
+                continue
+            ordered = [parts[i] for i in sorted(parts)]
+            rows[shown] = summarise(shown, scene,
+                                    merge_metrics([r["metrics"] for r in ordered]),
+                                    growth_rate=ordered[0]["growth"])
+            traces[shown] = ordered[0]["trace"]
+        scores = {k: rows[k] for k in LABELS if k in rows}
         scores.update({k: v for k, v in rows.items() if k not in scores})
         normalise(scores, passive="passive", expert="expert")
-        ok = [(label, c) for label, c in ctrls if scores[label].status == "ok"]
-        traces = {label: _trace(ctrl, scene, int(seeds[0])) for label, ctrl in ok}
         report["scenes"][name] = {
             "scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
                       for k, v in scene.__dict__.items()},
-            "stability": stab, "tuned": tuned,
-            "scores": {k: v.as_dict() for k, v in scores.items()}, "traces": traces}
+            "stability": p["stability"], "tuned": p["tuned"],
+            "scores": {k: v.as_dict() for k, v in scores.items()},
+            "traces": {k: traces[k] for k in scores if k in traces}}
     report["seconds"] = time.perf_counter() - t0
+    report["workers"] = slots
     if out is not None:
         _write(report, Path(out))
     return report
@@ -297,8 +510,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from eelenv.progress import terminal_text
 
     ap = argparse.ArgumentParser(prog="eelenv compare", description=terminal_text(__doc__))
-    ap.add_argument("--scenes", nargs="+", default=["default", "forward"],
-                    help=f"scenes to compare: {list(SCENES)}")
+    ap.add_argument("--scenes", nargs="+", default=None,
+                    help=f"scenes to compare: {list(SCENES)} (default: default forward)")
+    ap.add_argument("--tasks", nargs="+", default=None, metavar="TASK",
+                    help="ladder rungs to compare, by id or scene name, or 'ladder' for the "
+                         "whole ladder: " + ", ".join(r.id for r in LADDER))
     ap.add_argument("--episodes", type=int, default=32, help="held-out episodes per scene")
     ap.add_argument("--first-seed", type=int, default=DEFAULT_SEEDS[0],
                     help="episodes use seeds first-seed … first-seed + episodes − 1")
@@ -309,16 +525,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--policy", action="append", default=[],
                     help="extra policy to score: NAME=path/to/model.zip (repeatable)")
     ap.add_argument("--out", default="results/compare", help="output folder")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="worker processes (default: one per core; 1: this process only)")
+    ap.add_argument("--scheduler", default=None,
+                    help="a Dask scheduler address: run the jobs on that cluster")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
     args = ap.parse_args(argv)
+    if args.scenes is not None and args.tasks is not None:
+        ap.error("give --scenes or --tasks, not both")
+    if args.tasks is not None:
+        keys = ladder_scenes() if args.tasks == ["ladder"] else args.tasks
+        try:
+            scenes = [rung_of(k).scene for k in keys]
+        except ValueError as exc:
+            ap.error(f"--tasks: {exc}")
+    else:
+        scenes = args.scenes or ["default", "forward"]
     extra = []
     for spec in args.policy:
         label, _, path = spec.partition("=")
         if not path:
             raise ValueError(f"--policy must be NAME=PATH, got {spec!r}")
-        from .scoring import as_policy
-
-        extra.append((label, as_policy(path)))
+        if not Path(path).exists():
+            raise ValueError(f"--policy {spec!r}: no file {path!r}")
+        extra.append((label, path))  # loaded by the workers
     overrides: dict[str, Any] = {}
     for spec in args.set:
         field, _, value = spec.partition("=")
@@ -334,8 +564,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if set(seeds) & set(TRAIN_SEEDS):
         raise ValueError("evaluation seeds must not overlap the tuning seeds "
                          f"{TRAIN_SEEDS[0]}…{TRAIN_SEEDS[-1]}")
-    rep = compare(args.scenes, seeds=seeds, quick=args.quick, policies=extra,
-                  out=args.out, progress=args.progress, **overrides)
+    rep = compare(scenes, seeds=seeds, quick=args.quick, policies=extra, out=args.out,
+                  progress=args.progress, workers=args.workers, scheduler=args.scheduler,
+                  **overrides)
     print(table(rep))
     print(f"\nwrote {args.out}/compare.json, compare.txt, compare.png "
           f"({rep['seconds']:.0f} s)")

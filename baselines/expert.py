@@ -620,6 +620,7 @@ class Expert(Controller):
     def report(self) -> dict[str, Any]:
         """Counts of the run so far: decisions, QP solves, fallbacks (with the reason)."""
         s = dict(self.stats)
+        s["counters"] = sorted(self.stats)  # summed when chunks of episodes are merged
         s["fallback_reason"] = self.fallback_reason
         s["horizon"], s["iterations"] = self.horizon, self.iterations
         s["shape_weight"], s["estimator"] = self.shape_weight, self.estimator

@@ -48,8 +48,9 @@ from eelenv.scene import Scene
 
 Array = NDArray[np.float64]
 
-__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "bootstrap_ci", "evaluate",
-           "normalise", "tune"]
+__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "bootstrap_ci",
+           "episode_metrics", "evaluate", "growth_rate_of", "merge_metrics", "normalise",
+           "summarise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
 DEFAULT_SEEDS = tuple(range(1_000_000, 1_000_032))
@@ -266,6 +267,91 @@ def kick_shape(scene: Scene, n: int) -> Array:
     return 0.3 * scene.max_deviation * np.sin(0.5 * np.pi * s)
 
 
+def episode_metrics(policy: Any, scene: Scene, seeds: Sequence[int], *,
+                    kick_seeds: Sequence[int] = ()) -> dict[str, Any]:
+    """The per-episode measurements of ``policy`` on ``scene``: what :func:`summarise`
+    turns into a :class:`Score`.
+
+    Every array has one entry per seed (``recovery``: one per kick, on
+    ``kick_seeds``), so the measurements of disjoint seed chunks run in separate
+    processes concatenate (:func:`merge_metrics`) into those of one run. Also holds
+    the controller's ``report()`` (failure counts, summed by :func:`merge_metrics`)
+    and the closed loop's growth rate for linear controllers.
+    """
+    if len(seeds) == 0:
+        raise ValueError("seeds must not be empty")
+    t0 = time.perf_counter()
+    r = _rollout(policy, scene, seeds)
+    r["recovery"] = (_kick_rollout(policy, scene, kick_seeds) if len(kick_seeds)
+                     else np.zeros(0))
+    r["report"] = dict(policy.report()) if hasattr(policy, "report") else {}
+    r["seconds"] = time.perf_counter() - t0
+    return r
+
+
+def merge_metrics(parts: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`episode_metrics` of consecutive seed chunks as one: arrays concatenated
+    in order, seconds summed, and in the controllers' reports the keys a report lists
+    under ``"counters"`` summed (the others are taken from the first chunk)."""
+    if not parts:
+        raise ValueError("parts must not be empty")
+    out: dict[str, Any] = {}
+    for key in parts[0]:
+        if key == "report":
+            rep = dict(parts[0]["report"])
+            for k in rep:
+                if not rep[k]:  # e.g. a fallback reason that only a later chunk met
+                    rep[k] = next((p["report"][k] for p in parts if p["report"].get(k)),
+                                  rep[k])
+            for k in rep.get("counters", ()):
+                rep[k] = sum(p["report"].get(k, 0) for p in parts)
+            out[key] = rep
+        elif key == "seconds":
+            out[key] = sum(p[key] for p in parts)
+        else:
+            out[key] = np.concatenate([np.asarray(p[key]) for p in parts])
+    return out
+
+
+def growth_rate_of(policy: Any, dt: float) -> float | None:
+    """log(spectral radius)/Δt of a linear controller's closed loop (None otherwise)."""
+    if not hasattr(policy, "closed_loop"):
+        return None
+    M = policy.closed_loop()
+    if M is None:
+        return None
+    return float(np.log(max(np.abs(np.linalg.eigvals(M)).max(), 1e-300)) / dt)
+
+
+def summarise(label: str, scene: Scene, r: dict[str, Any], *,
+              growth_rate: float | None = None) -> Score:
+    """The :class:`Score` of per-episode measurements ``r`` (:func:`episode_metrics`),
+    not normalised (``score`` NaN: see :func:`normalise`)."""
+    rec_t = r["recovery"] if len(r["recovery"]) else np.array([math.nan])
+    cost = cost_rate_of_return(r["return"], scene.horizon, scene.reward_clip)
+    failed = np.asarray(r["failed"], dtype=bool)
+    n = len(cost)
+    ttf = (float(np.mean(r["steps"][failed] * scene.dt)) if failed.any() else math.nan)
+    extra = dict(r["report"])
+    out = Score(
+        name=label, episodes=n, cost_rate=float(cost.mean()),
+        cost_rate_std=float(cost.std(ddof=1)) if n > 1 else 0.0,
+        cost_actuation=float(np.mean(r["cost_actuation"])),
+        cost_angle=float(np.mean(r["cost_angle"])),
+        head_angle_error=float(np.mean(r["head_err"])),
+        drag_force=float(np.mean(r["drag_force"])),
+        survival=float(1.0 - failed.mean()), time_to_failure=ttf,
+        recovery_time=float(np.nanmean(rec_t)) if np.isfinite(rec_t).any() else math.nan,
+        recovered=float(np.isfinite(rec_t).mean()), growth_rate=growth_rate,
+        seconds=float(r["seconds"]), cost_rate_ci=bootstrap_ci(cost),
+        episode_costs=[float(c) for c in cost], extra=extra)
+    if extra.get("fallbacks"):
+        out.note = f"{extra['fallbacks']} solver fallbacks ({extra.get('fallback_reason', '')})"
+    if extra.get("table_note"):
+        out.note = (out.note + "; " if out.note else "") + extra["table_note"]
+    return out
+
+
 def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = DEFAULT_SEEDS,
              kicks: int = 8, name: str | None = None, growth_rate: bool = True,
              normalise_score: bool = True) -> Score:
@@ -290,36 +376,9 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         raise ValueError("seeds must not be empty")
     pol = as_policy(policy, name)
     label = name or getattr(pol, "name", type(pol).__name__)
-    t0 = time.perf_counter()
-    r = _rollout(pol, scene, seeds)
-    rec_t = np.array([math.nan])
-    if kicks:
-        rec_t = _kick_rollout(pol, scene, seeds[:kicks])
-    cost = cost_rate_of_return(r["return"], scene.horizon, scene.reward_clip)
-    failed = r["failed"]
-    ttf = (float(np.mean(r["steps"][failed] * scene.dt)) if failed.any() else math.nan)
-    g = None
-    if growth_rate and hasattr(pol, "closed_loop"):
-        M = pol.closed_loop()
-        if M is not None:
-            g = float(np.log(max(np.abs(np.linalg.eigvals(M)).max(), 1e-300)) / scene.dt)
-    extra = dict(pol.report()) if hasattr(pol, "report") else {}
-    out = Score(
-        name=label, episodes=len(seeds), cost_rate=float(cost.mean()),
-        cost_rate_std=float(cost.std(ddof=1)) if len(seeds) > 1 else 0.0,
-        cost_actuation=float(np.mean(r["cost_actuation"])),
-        cost_angle=float(np.mean(r["cost_angle"])),
-        head_angle_error=float(np.mean(r["head_err"])),
-        drag_force=float(np.mean(r["drag_force"])),
-        survival=float(1.0 - failed.mean()), time_to_failure=ttf,
-        recovery_time=float(np.nanmean(rec_t)) if np.isfinite(rec_t).any() else math.nan,
-        recovered=float(np.isfinite(rec_t).mean()), growth_rate=g,
-        seconds=time.perf_counter() - t0, cost_rate_ci=bootstrap_ci(cost),
-        episode_costs=[float(c) for c in cost], extra=extra)
-    if extra.get("fallbacks"):
-        out.note = f"{extra['fallbacks']} solver fallbacks ({extra.get('fallback_reason', '')})"
-    if extra.get("table_note"):
-        out.note = (out.note + "; " if out.note else "") + extra["table_note"]
+    r = episode_metrics(pol, scene, seeds, kick_seeds=seeds[:kicks])
+    out = summarise(label, scene, r,
+                    growth_rate=growth_rate_of(pol, scene.dt) if growth_rate else None)
     if normalise_score:
         refs = _references(scene, tuple(int(s) for s in seeds))
         if isinstance(refs, str):

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Line", "SweepResult", "load_records", "run_sweep", "to_jsonable"]
+__all__ = ["Line", "SweepResult", "executor", "load_records", "run_sweep", "to_jsonable"]
 
 
 # ----------------------------------------------------------------------------------
@@ -308,7 +308,7 @@ def _cpu_count() -> int:
 
 
 @contextlib.contextmanager
-def _executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor, int]]:
+def executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor, int]]:
     """Yield (executor, slots): the local pool or a Dask client's executor."""
     if scheduler is None:
         n = _cpu_count() if workers is None else workers
@@ -541,7 +541,7 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
                                desc=desc or path.name)
         try:
             if todo:
-                with _executor(scheduler, workers) as (ex, slots):
+                with executor(scheduler, workers) as (ex, slots):
                     for rec in _stream(ex, todo, window=2 * slots):
                         journal.append(rec)
                         records[rec["key"]] = rec

@@ -1,0 +1,81 @@
+"""The comparison in parallel: chunks of episodes join into the run of one process."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gymnasium")
+
+from eelenv.baselines.compare import compare, main  # noqa: E402
+from eelenv.baselines.controllers import LQR  # noqa: E402
+from eelenv.baselines.expert import Expert  # noqa: E402
+from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics, merge_metrics, summarise  # noqa: E402
+
+from eelenv.dynamics.task import build_task  # noqa: E402
+from eelenv.tasks import scene_of  # noqa: E402
+
+SEEDS = DEFAULT_SEEDS[:6]
+
+
+@pytest.mark.parametrize("make", [lambda t: LQR(t, shape_weight=3000.0), Expert],
+                         ids=["lqr", "expert"])
+def test_chunks_of_episodes_merge_into_the_one_batch_run(make):
+    scene = scene_of("weak", horizon=120)  # bounds bind: the expert solves QPs
+    task = build_task(scene)
+    whole = episode_metrics(make(task), scene, SEEDS, kick_seeds=SEEDS[:2])
+    parts = [episode_metrics(make(task), scene, SEEDS[:2], kick_seeds=SEEDS[:2]),
+             episode_metrics(make(task), scene, SEEDS[2:])]
+    merged = merge_metrics(parts)
+    for key in ("return", "steps", "failed", "cost_actuation", "cost_angle", "recovery"):
+        assert np.allclose(merged[key], whole[key], rtol=1e-12, atol=1e-12, equal_nan=True), key
+    rep, rep1 = merged["report"], whole["report"]
+    for key in rep1.get("counters", ()):
+        if key not in ("seconds", "steps"):  # steps: one per batch step, per chunk
+            assert rep[key] == rep1[key], key
+    a, b = summarise("x", scene, merged), summarise("x", scene, whole)
+    assert a.cost_rate == pytest.approx(b.cost_rate, rel=1e-12)
+    assert a.survival == b.survival and a.episode_costs == pytest.approx(b.episode_costs)
+
+
+def test_merge_needs_parts():
+    with pytest.raises(ValueError, match="parts"):
+        merge_metrics([])
+
+
+def test_two_workers_give_the_scores_of_one_process(monkeypatch):
+    """Every controller split into two chunks of seeds run by two processes."""
+    import importlib
+
+    compare_module = importlib.import_module("eelenv.baselines.compare")
+
+    kw = dict(seeds=DEFAULT_SEEDS[:6], quick=True, out=None, progress=False,
+              include_shipped=False, horizon=80)
+    one = compare(["weak"], workers=1, **kw)
+    monkeypatch.setattr(compare_module, "CHUNK_SECONDS", 1e-9)  # split every run
+    two = compare(["weak"], workers=2, **kw)
+    assert two["workers"] == 2 and one["workers"] == 1
+    s1, s2 = one["scenes"]["weak"]["scores"], two["scenes"]["weak"]["scores"]
+    assert list(s1) == list(s2)
+    for label in s1:
+        assert s1[label]["status"] == s2[label]["status"], label
+        if s1[label]["status"] != "ok":
+            continue
+        for key in ("score", "cost_rate", "survival", "cost_actuation"):
+            x, y = s1[label][key], s2[label][key]
+            assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, rel=1e-9), \
+                (label, key)
+    assert one["scenes"]["weak"]["traces"].keys() == two["scenes"]["weak"]["traces"].keys()
+
+
+def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        compare(["default"], workers=0, out=None)
+    with pytest.raises(SystemExit):
+        main(["--tasks", "GardenEelNope-v0"])
+    assert "--tasks: no ladder rung 'GardenEelNope-v0'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["--tasks", "ladder", "--scenes", "default"])
+    assert "not both" in capsys.readouterr().err
