@@ -1,20 +1,28 @@
-"""Named tasks: the scenes the comparison, training and the tests refer to by name.
+"""Named tasks: the scenes and the task ladder that everything refers to by name.
 
-One definition of what "default" or "forward" means; everything that takes a scene
-name (``eelenv compare --scenes``, ``training.train --scene``, the shipped policies)
-looks it up here. A task is a :class:`~eelenv.scene.Scene` preset: its fields are
-overrides of the ``Scene`` defaults.
+One definition of what "default", "forward" or "gusts" means; everything that takes
+a scene name (``eelenv compare --scenes``, ``--tasks ladder``, ``training.train
+--scene``, the shipped policies, the registered Gymnasium ids) looks it up here. A
+scene is a :class:`~eelenv.scene.Scene` preset: its fields are overrides of the
+``Scene`` defaults.
+
+The **ladder** (:data:`LADDER`) is the benchmark's named set of tasks of rising
+difficulty, each a registered Gymnasium id backed by one scene preset (the env
+card, ``eelenv.envs.garden_eel``, has a paragraph per rung and docs/ladder.md the
+measured leaderboard). ``gym.make(rung.id)`` is ``GardenEelEnv(**SCENES[rung.scene])``;
+keyword arguments given to ``gym.make`` override the preset's fields.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
 from .scene import Scene, make_scene
 
-__all__ = ["SCENES", "scene_of"]
+__all__ = ["LADDER", "Rung", "SCENES", "ladder_scenes", "rung_of", "scene_of"]
 
 #: Named scenes: Scene field overrides (read-only).
 SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
@@ -23,7 +31,66 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the same on the forward-leaning branch (stable); its expert needs moments 15x
     # smaller (max |δM| 0.67 against 8), hence the actuator scale 1 (GardenEel-v1)
     "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
+    # the unstable hold in nonlinear dynamics and a strong, fast current: gusts push
+    # the body out of the linear range (held range 1 rad), where the nonlinear expert
+    # keeps it and linear feedback does not; substep_tol keeps the large motions
+    # within 1e-2 rad of the converged reference (docs/ladder.md)
+    "gusts": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.3,
+                               "max_deviation": 1.0, "substep_tol": 5e-3}),
+    # the unstable hold with actuators 2.5x weaker than GardenEel-v1's: the bounds
+    # |a| ≤ 1 bind at every gust, so constrained optimal control beats clipped
+    # linear feedback
+    "weak": MappingProxyType({"actuator_scale": 4.0}),
+    # the unstable hold seen through two angle sensors only (no curvature)
+    "sparse": MappingProxyType({"sense": "angle", "sensors": 2}),
 })
+
+
+@dataclass(frozen=True)
+class Rung:
+    """One task of the ladder.
+
+    Attributes
+    ----------
+    id : str
+        The registered Gymnasium id.
+    scene : str
+        Its preset, a key of :data:`SCENES`.
+    title : str
+        A few words: what the task is.
+    hard : bool
+        A hard rung must discriminate: the best of passive, proprioceptive and LQR
+        scores at most 0.8 on it (passive 0, expert 1), measured in docs/ladder.md.
+    """
+
+    id: str
+    scene: str
+    title: str
+    hard: bool
+
+
+#: The task ladder, easy to hard.
+LADDER: tuple[Rung, ...] = (
+    Rung("GardenEelForward-v0", "forward", "stable hold (forward-leaning optimum)", False),
+    Rung("GardenEel-v1", "default", "unstable hold (reclining optimum)", False),
+    Rung("GardenEelGusts-v0", "gusts", "gusts: nonlinear dynamics, strong current", True),
+    Rung("GardenEelWeak-v0", "weak", "weak actuators: the bounds bind", True),
+    Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", True),
+)
+
+
+def rung_of(key: str) -> Rung:
+    """The rung whose id or scene name is ``key``; ``ValueError`` naming it otherwise."""
+    for r in LADDER:
+        if key in (r.id, r.scene):
+            return r
+    raise ValueError(f"no ladder rung {key!r}; the ladder is "
+                     f"{[r.id for r in LADDER]} (scenes {[r.scene for r in LADDER]})")
+
+
+def ladder_scenes() -> list[str]:
+    """The scene names of the ladder's rungs, easy to hard."""
+    return [r.scene for r in LADDER]
 
 
 def scene_of(name: str, **overrides: Any) -> Scene:

@@ -1,4 +1,10 @@
-"""Register ``GardenEel-v1`` with Gymnasium (idempotent).
+"""Register ``GardenEel-v1`` and the task ladder's ids with Gymnasium (idempotent).
+
+Every rung of :data:`eelenv.tasks.LADDER` is an id whose spec names its scene preset
+(``gym.spec("GardenEelGusts-v0").kwargs == {"task": "gusts"}``): ``gym.make(id)``
+builds that scene, keyword arguments override its fields
+(``gym.make("GardenEelGusts-v0", flow_amplitude=0.2)``), and a ``scene=`` given to
+``gym.make`` replaces the preset (fields given with it still override).
 
 The episode length is the scene's ``horizon``, enforced by the env itself (and
 natively by the batched env), so ``gym.make`` adds no TimeLimit wrapper and its
@@ -12,7 +18,8 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-__all__ = ["ENV_ID", "horizon_kwargs", "make_env", "make_vector_env", "register_envs"]
+__all__ = ["ENV_ID", "horizon_kwargs", "make_env", "make_vector_env",
+           "register_envs"]
 
 ENV_ID = "GardenEel-v1"
 
@@ -74,6 +81,20 @@ def _max_episode_steps_of_make() -> Any:
     return steps
 
 
+def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` with the registered ``task`` (a scene name of :data:`eelenv.tasks.SCENES`)
+    turned into its ``scene``, unless a scene is given."""
+    if "task" not in kwargs:
+        return kwargs
+    from ..tasks import scene_of
+
+    kwargs = dict(kwargs)
+    task = kwargs.pop("task")
+    if kwargs.get("scene") is None:
+        kwargs["scene"] = scene_of(task)  # unknown name: ValueError naming it
+    return kwargs
+
+
 def make_env(**kwargs: Any) -> Any:
     """``GardenEel-v1``'s entry point: the single env, horizon = ``max_episode_steps``.
 
@@ -82,7 +103,7 @@ def make_env(**kwargs: Any) -> Any:
     """
     from .garden_eel import GardenEelEnv
 
-    return GardenEelEnv(**horizon_kwargs(kwargs, _max_episode_steps_of_make()))
+    return GardenEelEnv(**horizon_kwargs(_task_kwargs(kwargs), _max_episode_steps_of_make()))
 
 
 def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
@@ -90,11 +111,13 @@ def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
     """``GardenEel-v1``'s vector entry point: the native batched env (``gym.make_vec``)."""
     from .vector import GardenEelVectorEnv
 
-    return GardenEelVectorEnv(num_envs=num_envs, **horizon_kwargs(kwargs, max_episode_steps))
+    return GardenEelVectorEnv(num_envs=num_envs,
+                              **horizon_kwargs(_task_kwargs(kwargs), max_episode_steps))
 
 
 def register_envs() -> None:
-    """Register ``GardenEel-v1`` (single and native batched entry points) once.
+    """Register ``GardenEel-v1`` and every ladder rung (single and native batched
+    entry points), each once.
 
     Safe to call any number of times; gymnasium is imported only here, and
     without gymnasium installed (it is the optional ``env`` extra) this does nothing.
@@ -104,13 +127,17 @@ def register_envs() -> None:
     except ImportError:
         return
 
-    if ENV_ID in gym.registry:
-        return
-    gym.register(
-        id=ENV_ID,
-        entry_point="eelenv.envs.registration:make_env",
-        vector_entry_point="eelenv.envs.registration:make_vector_env",
-        max_episode_steps=None,  # the env truncates itself at Scene.horizon (no TimeLimit)
-        # Scenes differ widely in cost scale; no single threshold makes sense.
-        reward_threshold=None,
-    )
+    from ..tasks import LADDER
+
+    for rung in LADDER:
+        if rung.id in gym.registry:
+            continue
+        gym.register(
+            id=rung.id,
+            entry_point="eelenv.envs.registration:make_env",
+            vector_entry_point="eelenv.envs.registration:make_vector_env",
+            max_episode_steps=None,  # the env truncates itself at Scene.horizon (no TimeLimit)
+            # Scenes differ widely in cost scale; no single threshold makes sense.
+            reward_threshold=None,
+            kwargs={"task": rung.scene},
+        )
