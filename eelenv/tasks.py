@@ -31,17 +31,18 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the same on the forward-leaning branch (stable); its expert needs moments 15x
     # smaller (max |δM| 0.67 against 8), hence the actuator scale 1 (GardenEel-v1)
     "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
-    # the unstable hold in nonlinear dynamics and a strong, fast current: gusts push
-    # the body out of the linear range (held range 1 rad), where the nonlinear expert
-    # keeps it and linear feedback does not; substep_tol keeps the large motions
-    # within 1e-2 rad of the converged reference (docs/ladder.md)
-    "gusts": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.3,
+    # the unstable hold in nonlinear dynamics and a current twice as gusty: gusts push
+    # the body out of the linear range (held range 1 rad, twice GardenEel-v1's), where
+    # the nonlinear expert holds it longest; substep_tol keeps every step within
+    # 1e-2 rad of the converged reference (docs/ladder.md)
+    "gusts": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.2,
                                "max_deviation": 1.0, "substep_tol": 5e-3}),
     # the unstable hold with actuators 2.5x weaker than GardenEel-v1's: the bounds
     # |a| ≤ 1 bind at every gust, so constrained optimal control beats clipped
     # linear feedback
     "weak": MappingProxyType({"actuator_scale": 4.0}),
-    # the unstable hold seen through two angle sensors only (no curvature)
+    # the unstable hold seen through two angle sensors only (no curvature): a policy
+    # must estimate the shape from them (a Kalman filter does so exactly, docs/ladder.md)
     "sparse": MappingProxyType({"sense": "angle", "sensors": 2}),
 })
 
@@ -75,7 +76,10 @@ LADDER: tuple[Rung, ...] = (
     Rung("GardenEel-v1", "default", "unstable hold (reclining optimum)", False),
     Rung("GardenEelGusts-v0", "gusts", "gusts: nonlinear dynamics, strong current", True),
     Rung("GardenEelWeak-v0", "weak", "weak actuators: the bounds bind", True),
-    Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", True),
+    # Not hard for LQR: it acts on a Kalman estimate, which two exact angle sensors make
+    # exact (LQG; the separation principle), so LQR scores 0.9998 here as on
+    # GardenEel-v1. Hard for policies without memory (docs/ladder.md).
+    Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", False),
 )
 
 

@@ -1,4 +1,5 @@
-"""Speed of ``GardenEel-v1``, as ratios against references measured in the same run.
+"""Speed of ``GardenEel-v1`` and of every rung of the task ladder, as ratios against
+references measured in the same run.
 
     python -m eelenv.bench.env [--quick]
 
@@ -158,6 +159,66 @@ def measure(quick: bool = False) -> dict[str, float]:
     return res
 
 
+def measure_ladder(quick: bool = False) -> dict[str, float]:
+    """Each rung of the task ladder (:data:`eelenv.tasks.LADDER`) against the same
+    references in one run: its single env against ``CartPole-v1`` and against the
+    linear ``GardenEel-v1`` (the nonlinear rungs' goal: within 5×), and its batched
+    env (1024 copies) against the raw 64×64 product. Small random actions, as above."""
+    import gymnasium as gym
+
+    from ..envs import register_envs
+    from ..tasks import LADDER
+
+    register_envs()
+    rounds = 6 if quick else 20
+    per = (20_000 if quick else 100_000) // rounds
+    cart = gym.make("CartPole-v1")
+    cart_actions = np.random.default_rng(0).integers(0, 2, 1024)
+    base = gym.make("GardenEel-v1")
+    envs = {r.scene: gym.make(r.id) for r in LADDER}
+    acts = {name: _small_actions(e.action_space.shape[0]) for name, e in envs.items()}
+    count = {name: per // 4 if e.unwrapped.scene.dynamics == "nonlinear" else per
+             for name, e in envs.items()}
+    rates: dict[str, list[float]] = {k: [] for k in ("cartpole", "base", *envs)}
+    for r in range(rounds):
+        seed = 0 if r == 0 else None
+        rates["cartpole"].append(_rate(cart, cart_actions, per, seed=seed))
+        rates["base"].append(_rate(base, acts["default"], per, seed=seed))
+        for name, env in envs.items():
+            rates[name].append(_rate(env, acts[name], count[name], seed=seed))
+
+    def ratio(num: str, den: str) -> float:
+        return float(np.median(np.asarray(rates[num]) / np.asarray(rates[den])))
+
+    res: dict[str, float] = {}
+    N = 1024
+    A64 = np.random.default_rng(0).standard_normal((64, 64))
+    B64 = np.random.default_rng(1).standard_normal((64, N))
+    out = np.empty((64, N))
+    for rung in LADDER:
+        name = rung.scene
+        res[f"rung_{name}_single_vs_cartpole"] = ratio(name, "cartpole")
+        res[f"rung_{name}_slowdown_vs_linear"] = ratio("base", name)
+        venv = gym.make_vec(rung.id, num_envs=N)
+        venv.reset(seed=0)
+        k = venv.unwrapped.task.k
+        bacts = (0.01 * np.random.default_rng(2).uniform(-1, 1, (8, N, k))).astype(np.float32)
+        bsteps = max((40 if quick else 200) // (4 if count[name] < per else 1), 5)
+        b, m = [], []
+        for _ in range(3 if quick else 5):
+            t0 = time.perf_counter()
+            for i in range(bsteps):
+                venv.step(bacts[i % 8])
+            b.append(N * bsteps / (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            for _ in range(bsteps):
+                np.dot(A64, B64, out=out)
+            m.append(N * bsteps / (time.perf_counter() - t0))
+        res[f"rung_{name}_batched_vs_matmul64"] = float(np.median(np.asarray(b) / np.asarray(m)))
+        venv.close()
+    return res
+
+
 def main(quick: bool = False) -> dict[str, float]:
     """Print the measurements and the goals met; returns them."""
     import os
@@ -166,6 +227,7 @@ def main(quick: bool = False) -> dict[str, float]:
     print(f"OPENBLAS_NUM_THREADS={threads} (on a shared machine, 1 is faster for the "
           "small products here); load average {:.2f}".format(os.getloadavg()[0]))
     res = measure(quick)
+    res.update(measure_ladder(quick))
     goals = {
         "ratio_eel_vs_cartpole": ("≥", 1.0),
         "ratio_eel_steady_vs_cartpole": ("≥", 1.0),
@@ -174,8 +236,15 @@ def main(quick: bool = False) -> dict[str, float]:
         "make_default_fresh_ms": ("<", 50.0),
         "ratio_nonlinear_vs_linear": ("≤", 5.0),
     }
+    from ..tasks import LADDER
+
+    for rung in LADDER:  # the speed goals of GardenEel-v1, per rung
+        if rung.scene != "default":
+            goals[f"rung_{rung.scene}_single_vs_cartpole"] = ("≥", 1.0)
+            goals[f"rung_{rung.scene}_batched_vs_matmul64"] = ("≥", 0.5)
+        goals[f"rung_{rung.scene}_slowdown_vs_linear"] = ("≤", 5.0)
     for k, v in res.items():
-        line = f"{k:32s} {v:14.4g}"
+        line = f"{k:40s} {v:14.4g}"
         if k in goals:
             op, target = goals[k]
             ok = v >= target if op == "≥" else v < target if op == "<" else v <= target

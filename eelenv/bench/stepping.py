@@ -206,6 +206,51 @@ def _transient(quick: bool) -> dict[str, Any]:
     return {"steps": steps, "max_dtheta": float(np.abs(R).max()), "rows": rows}
 
 
+def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps: int = 100,
+                     m: int = 40) -> dict[str, Any]:
+    """The nonlinear mode's error along one controlled episode of ``scene``.
+
+    At every step the collocation/Radau reference (:mod:`eelenv.dynamics.reference`,
+    resolution ``m``) is advanced from the env's own state with the same action and
+    drag d, and compared with the env's state after the step: the error of one
+    step, max over the episode (up to ``steps`` steps or the loss). This is the
+    integrator's error along the motion the task produces; a replay of the actions
+    from one start would instead measure the instability of the open loop (the
+    default base grows like e^{11.4 t}), not the integration.
+
+    Returns ``{"error", "max_dtheta", "steps", "ms_per_step"}`` (the env's own time
+    per step, without the policy and the reference).
+    """
+    import time
+
+    from ..dynamics.reference import CollocationReference
+    from ..envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(scene=scene)
+    n = env.task.n
+    ref = CollocationReference.for_task(env.task, m=m)
+    obs, _ = env.reset(seed=seed)
+    state, start, err, dev, t_env, done = None, True, 0.0, 0.0, 0.0, 0
+    for _ in range(steps):
+        a, state = policy.predict(obs[None], state, episode_start=np.array([start]),
+                                  deterministic=True)
+        start = False
+        a = np.asarray(a, dtype=float).reshape(-1)
+        x = env.dtheta.copy()
+        t0 = time.perf_counter()
+        obs, _, term, trunc, info = env.step(a)
+        t_env += time.perf_counter() - t0
+        done += 1
+        if term:  # the state that ended the episode is not part of the task
+            break
+        want = ref.to_env(ref.advance(ref.from_env(x), a, info["flow_speed"] ** 2 - 1.0), n)
+        err = max(err, float(np.abs(env.dtheta - want).max()))
+        dev = max(dev, float(info["deviation"]))
+        if trunc:
+            break
+    return {"error": err, "max_dtheta": dev, "steps": done, "ms_per_step": 1e3 * t_env / done}
+
+
 def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -> dict:
     rep = run(quick=quick)
     print(f"Time stepping to T = {rep['T']:g}: error vs the exact solution "

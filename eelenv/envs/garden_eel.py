@@ -192,6 +192,36 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     Randomness is counter-based per seed (:mod:`eelenv.dynamics.noise`): a copy of
     the batched env (``gym.make_vec``) seeded with s reproduces this env seeded with s.
 
+    ## Tasks (the ladder)
+
+    Registered ids, easy to hard, each a scene preset of :data:`eelenv.tasks.LADDER`
+    (``gym.make(id)``; keywords override the preset's fields). The scores below are
+    of ``eelenv compare --tasks ladder`` (passive 0, expert 1; docs/ladder.md has
+    the leaderboard with intervals).
+
+    * ``GardenEelForward-v0`` — **stable hold**: the least-cost forward-leaning
+      posture (stable with M held fixed, leading eigenvalue −5.6), actuator scale 1.
+      Easy: a passive body already holds 12 % of episodes, linear feedback all.
+    * ``GardenEel-v1`` — **unstable hold**: the least-cost reclining posture (head
+      upstream, growing mode +11.4). Lost in 8 steps without control; LQR, MPC
+      and the expert hold every episode.
+    * ``GardenEelGusts-v0`` — **gusts**: nonlinear dynamics, a current fluctuating by
+      20 % (twice GardenEel-v1's) and a held range of 1 rad. Gusts push the body
+      beyond the linear range, where linear feedback acts on a wrong model; the
+      expert (Gauss–Newton nonlinear MPC on the env's own step) holds longest,
+      but the actuators' authority is exceeded in most episodes by every
+      controller (a longer horizon and the privileged expert do no better).
+      Error control (``substep_tol`` 5e-3) keeps every step within 1e-2 rad of
+      the converged reference.
+    * ``GardenEelWeak-v0`` — **weak actuators**: GardenEel-v1 with actuator scale 4
+      (2.5× weaker): the bounds |a| ≤ 1 bind at every gust, so planning under the
+      bounds (the expert, MPC) beats clipped linear feedback (LQR).
+    * ``GardenEelSparse-v0`` — **sparse sensing**: GardenEel-v1 seen through two
+      angle sensors (σ = ½, 1) and the flow, no curvature. The proprioceptive law
+      does not apply; a policy without memory cannot recover the shape from two
+      angles, a Kalman filter can (exactly: the sensors are noise-free), so LQR on
+      its estimate matches the expert (the separation principle).
+
     ## Reference policies
 
     On the 32 held-out seeds (``python -m eelenv.training.defaults_check``): the zero

@@ -19,7 +19,8 @@ IDS = [r.id for r in LADDER]
 def test_the_ladder_is_a_list_of_distinct_registered_ids_with_presets():
     assert len(set(IDS)) == len(IDS) and len(set(ladder_scenes())) == len(IDS)
     assert IDS[:2] == ["GardenEelForward-v0", "GardenEel-v1"]  # the two hold rungs first
-    assert [r.hard for r in LADDER[:2]] == [False, False] and all(r.hard for r in LADDER[2:])
+    assert [r.hard for r in LADDER[:2]] == [False, False]
+    assert {r.scene for r in LADDER if r.hard} >= {"gusts", "weak"}
     for r in LADDER:
         assert r.scene in SCENES
         assert gym.spec(r.id).kwargs == {"task": r.scene}
