@@ -66,7 +66,8 @@ class Controller:
     def __init__(self, env_or_task: Any) -> None:
         self.task = _task_of(env_or_task)
         self.k = self.task.k
-        self.p = self.task.obs_dim - 1  # sensor entries; the last one is the flow
+        # sensor entries, then the flow (then the reach rung's two target entries)
+        self.p = self.task.readout_dim - 1
 
     def predict(self, obs: Array, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[Array, Any]:
@@ -92,9 +93,9 @@ class Controller:
         raise NotImplementedError
 
     def flow(self, obs: Array) -> Array:
-        """ξ = v/v₀ − 1 from the observation's last entry."""
+        """ξ = v/v₀ − 1 from the observation's flow entry (after the sensors)."""
         scale = self.task.flow_scale
-        return obs[:, -1] / scale if scale > 0 else np.zeros(obs.shape[0])
+        return obs[:, self.p] / scale if scale > 0 else np.zeros(obs.shape[0])
 
     def closed_loop(self) -> Array | None:
         """Discrete closed-loop matrix on δθ for linear controllers (None otherwise)."""

@@ -132,6 +132,15 @@ class Scene:
         max_deviation : the posture is lost when max_σ |δθ| exceeds it (0.5 rad).
         reward_clip : C, the largest cost per step in units of the base cost (10; at
         most 1e6); the reward is 1 − min(c/c_ref, C)/C.
+    Reach (rung 7; docs/ladder-reach.md)
+        reach_radius : R of the target region (0: no target, every other task). Each
+        episode draws a head target r* = (x*, y*) uniformly from the disc of radius R
+        whose outer edge touches the base posture's head r₀(1), centred at
+        c = r₀(1)(1 − R/|r₀(1)|), so no target is farther from the burrow than the
+        base's head; it must stay above the seabed (c_y − R ≥ 0.05, checked when the
+        task is built). The observation gains (r* − c)/R (two entries, after the flow).
+        reach_weight : w_r of the distance term w_r |r(1) − r*|² added to the cost
+        rate, r(1) = (∫cos θ, ∫sin θ) the head position (100; at most 1e8).
     """
 
     drag: float = 300.0
@@ -162,6 +171,9 @@ class Scene:
     angle_weight: float = 100.0
     max_deviation: float = 0.5
     reward_clip: float = 10.0
+    # -- reach rung --
+    reach_radius: float = 0.0
+    reach_weight: float = 100.0
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -204,6 +216,8 @@ class Scene:
                                           lo_open=True, hi=10.0))
         set_(self, "reward_clip", _real(self.reward_clip, "reward_clip", lo=0.0, lo_open=True,
                                         hi=1e6))
+        set_(self, "reach_radius", _real(self.reach_radius, "reach_radius", lo=0.0, hi=0.5))
+        set_(self, "reach_weight", _real(self.reach_weight, "reach_weight", lo=0.0, hi=1e8))
         if self.init_amplitude >= self.max_deviation:
             raise ValueError(f"init_amplitude must be below max_deviation "
                              f"({self.max_deviation!r}), got {self.init_amplitude!r}")

@@ -9,8 +9,13 @@ From the read-out of a step (:class:`eelenv.dynamics.task.StepLayout`) — the
 actuation terms g·a and a·(H a) and the head-angle deviation δθ₊(1) — the cost
 rate of the posture after the step is (docs/model.md §2.3, §4)::
 
-    c = ∫₀¹ (M² + ε u²) dσ + w_θ (θ(1) − θ*)²
-      = c_M0 + 2 g·a + a·(H a) + w_θ (θ₀(1) − θ* + δθ₊(1))²,     M = M₀ + δM, u = M''
+    c = ∫₀¹ (M² + ε u²) dσ + w_θ (θ(1) − θ*)² + w_r |r(1) − r*|²
+      = c_M0 + 2 g·a + a·(H a) + w_θ (θ₀(1) − θ* + δθ₊(1))² + w_r |r(1) − r*|²,
+
+with M = M₀ + δM, u = M'', and the last term only on the reach rung (``reach_radius``
+> 0: r(1) = (∫cos θ, ∫sin θ) the head position after the step, from
+:meth:`eelenv.dynamics.task.TaskDynamics.head_position`, r* the episode's target;
+w_r = 0 otherwise),
 
 and the reward (version 1 of the task, see the env card)::
 
@@ -84,6 +89,8 @@ class StepOutcome(NamedTuple):
         C, the largest cost rate charged per step.
     max_deviation : float
         The held range: the posture is lost when max|δθ| exceeds it.
+    reach_weight : float
+        w_r of the reach rung's distance term (0: no target).
     """
 
     cost_moment0: float
@@ -92,9 +99,10 @@ class StepOutcome(NamedTuple):
     cost_ref: float
     reward_clip: float
     max_deviation: float
+    reach_weight: float = 0.0
 
     def __call__(self, ga: Any, aha: Any, head_dev: Any, dev: Any,
-                 xp: Any) -> tuple[Any, Any, Any, Any, Any, Any]:
+                 xp: Any, reach: Any = 0.0) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
         """The outcome of a step from its read-out.
 
         Parameters
@@ -106,19 +114,28 @@ class StepOutcome(NamedTuple):
         dev : float or ndarray (N,)
             max|δθ₊| (NaN or inf for a non-finite state).
         xp : :data:`SCALAR` or numpy
+        reach : float or ndarray (N,)
+            |r(1) − r*|², the head's squared distance from the target after the step
+            (reach rung; ignored when ``reach_weight`` is 0).
 
         Returns
         -------
-        cost, cost_actuation, cost_angle, head, held, reward
-            ``head`` is θ(1) − θ*; ``held`` is max|δθ₊| ≤ max_deviation (False for
+        cost, cost_actuation, cost_angle, cost_reach, head, held, reward
+            ``cost_reach`` is w_r |r(1) − r*|² (0 without a target); ``head`` is
+            θ(1) − θ*; ``held`` is max|δθ₊| ≤ max_deviation (False for
             NaN), its negation the termination; ``reward`` as in the module
             docstring, finite whatever the state.
         """
-        c0, h0, w, c_ref, clip, max_dev = self  # one unpack: this runs every step
+        c0, h0, w, c_ref, clip, max_dev, w_r = self  # one unpack: this runs every step
         cost_act = c0 + 2.0 * ga + aha
         head = h0 + head_dev
         cost_angle = w * head * head
         cost = cost_act + cost_angle
+        if w_r:
+            cost_reach = w_r * reach
+            cost = cost + cost_reach
+        else:
+            cost_reach = 0.0
         held = dev <= max_dev
         reward = (1.0 - xp.fmin(cost / c_ref, clip) / clip) * held
-        return cost, cost_act, cost_angle, head, held, reward
+        return cost, cost_act, cost_angle, cost_reach, head, held, reward

@@ -37,7 +37,7 @@ from .linear import linear_propagator
 from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
 from .outcome import StepOutcome
 
-__all__ = ["CHUNK", "OBS_BOUND", "LinearStep", "StepLayout", "TaskDynamics", "actuator_shapes",
+__all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "LinearStep", "StepLayout", "TaskDynamics", "actuator_shapes",
            "build_task"]
 
 Array = NDArray[np.float64]
@@ -47,6 +47,10 @@ Array = NDArray[np.float64]
 CHUNK = 32
 #: Observations are clipped to [−OBS_BOUND, OBS_BOUND].
 OBS_BOUND = 10.0
+#: Noise domain of the reach rung's head targets (domain 0: start and flow).
+REACH_DOMAIN = 1
+#: Least height of the reach rung's target disc above the seabed, c_y − R.
+REACH_SEABED_MARGIN = 0.05
 
 DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
 
@@ -122,7 +126,8 @@ class TaskDynamics:
     ----------
     scene : Scene
     n, k, obs_dim : int
-        Resolution, number of actuators, observation size.
+        Resolution, number of actuators, observation size (with the reach rung's
+        two target entries, when it has them).
     sigma : ndarray, shape (n + 1,)
         Chebyshev nodes.
     theta0, moment0, control0 : ndarray, shape (n + 1,)
@@ -149,6 +154,15 @@ class TaskDynamics:
     outcome : StepOutcome
         Cost parts, reward and termination of a step from its read-out (the one
         definition both envs call).
+    readout_dim : int
+        Observation entries the read-out rows make (sensors and flow; obs_dim
+        without the target entries).
+    head_base : ndarray, shape (2,)
+        r₀(1) = (∫cos θ₀, ∫sin θ₀), the base posture's head position.
+    head_jacobian : ndarray, shape (2, n)
+        ∂r(1)/∂δθ at the base: (−w ∘ sin θ₀, w ∘ cos θ₀) on σ_1 … σ_n.
+    reach_center : ndarray, shape (2,) or None
+        Centre c of the reach rung's target disc (None without a target).
     """
 
     scene: Scene
@@ -174,6 +188,10 @@ class TaskDynamics:
     ou_kick: float
     flow_scale: float
     outcome: StepOutcome
+    readout_dim: int = -1
+    head_base: Array | None = None
+    head_jacobian: Array | None = None
+    reach_center: Array | None = None
 
     # -- layout of W and Y ----------------------------------------------------------
     @property
@@ -182,16 +200,16 @@ class TaskDynamics:
 
     @property
     def obs_slice(self) -> slice:
-        return slice(2 * self.n, 2 * self.n + self.obs_dim)
+        return slice(2 * self.n, 2 * self.n + self.readout_dim)
 
     @property
     def ha_slice(self) -> slice:
-        s = 2 * self.n + self.obs_dim
+        s = 2 * self.n + self.readout_dim
         return slice(s, s + self.k)
 
     @property
     def ga_index(self) -> int:
-        return 2 * self.n + self.obs_dim + self.k
+        return 2 * self.n + self.readout_dim + self.k
 
     @property
     def drag_index(self) -> int:
@@ -248,7 +266,7 @@ class TaskDynamics:
         return self._layout(neg_state=False, obs_blocks=1)
 
     def _layout(self, neg_state: bool, obs_blocks: int, head_row: bool = False) -> StepLayout:
-        n, k, p = self.n, self.k, self.obs_dim
+        n, k, p = self.n, self.k, self.readout_dim
         M = (self.step_matrix_T if self.step_matrix_T is not None else self.readout_T).T
         obs = M[2 * n:2 * n + p]
         parts = [M[n:2 * n]] if neg_state else []
@@ -261,14 +279,58 @@ class TaskDynamics:
                           obs_dim=p, neg_state=neg_state, obs_blocks=obs_blocks,
                           linear=self.step_matrix_T is not None, head_row=head_row)
 
-    def observation(self, x: Array, xi: Array) -> NDArray[np.float32]:
+    def observation(self, x: Array, xi: Array, targets: Array | None = None
+                    ) -> NDArray[np.float32]:
         """Observations (rows, clipped, float32) of shapes ``x`` (rows of δθ on
         σ_1 … σ_n) and flow deviations ``xi``: the read-out the step matrices apply,
-        for episode starts, which no step produces."""
-        obs = np.dot(x, self._obs_of_state)
-        np.multiply(xi, self.flow_scale, out=obs[:, -1])
+        for episode starts, which no step produces. On the reach rung ``targets``
+        (rows of r*) give the last two entries (:meth:`target_observation`)."""
+        p = self.readout_dim
+        if self.reach_center is None:
+            obs = np.dot(x, self._obs_of_state)
+        else:
+            if targets is None:
+                raise ValueError("targets are required on the reach rung (reach_radius > 0)")
+            obs = np.empty((x.shape[0], self.obs_dim))
+            obs[:, :p] = np.dot(x, self._obs_of_state)
+            obs[:, p:] = self.target_observation(targets)
+        np.multiply(xi, self.flow_scale, out=obs[:, p - 1])
         np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
         return obs.astype(np.float32)
+
+    # -- the reach rung's head target -----------------------------------------------
+    def head_position(self, x: Array) -> Array:
+        """r(1) = (∫cos θ, ∫sin θ) after a step, from δθ₊ (rows ``x`` on σ_1 … σ_n):
+        shape (..., 2). Linear mode: linearised in δθ, r₀(1) + J δθ (consistent with
+        the linear dynamics, as :meth:`drag_force`); nonlinear mode: exact
+        (Clenshaw–Curtis, θ(0) = π/2)."""
+        assert self.head_base is not None and self.head_jacobian is not None
+        if self.step_matrix_T is not None:
+            return self.head_base + np.dot(x, self.head_jacobian.T)
+        th = np.add(x, self._theta0_inner)
+        w = self.weights[1:]
+        # (the burrow node σ = 0 adds (0, w₀): cos(π/2) = 0, sin(π/2) = 1)
+        return np.stack([np.dot(np.cos(th), w), np.dot(np.sin(th), w) + self.weights[0]],
+                        axis=-1)
+
+    def targets(self, key: Array, episode: Array) -> Array:
+        """The head targets r* of episodes (key, episode), shape (N, 2): uniform on the
+        disc of radius R = ``reach_radius`` about :attr:`reach_center`, from the two
+        first normals (z₁, z₂) of the stream (key, episode, :data:`REACH_DOMAIN`):
+        exp(−|z|²/2) is uniform on (0, 1) and z/|z| uniform on the circle, so
+        r* = c + R √(exp(−|z|²/2)) z/|z|. A copy of the batched env seeded s draws
+        what the single env seeded s draws."""
+        if self.reach_center is None:
+            raise ValueError("this task has no head target (reach_radius = 0)")
+        z = noise.normals(np.atleast_1d(key), np.atleast_1d(episode), REACH_DOMAIN, 0, 2)
+        r2 = np.einsum("ij,ij->i", z, z)
+        scale = self.scene.reach_radius * np.exp(-0.25 * r2) / np.sqrt(np.maximum(r2, 1e-300))
+        return self.reach_center + z * scale[:, None]
+
+    def target_observation(self, targets: Array) -> Array:
+        """The observation's target entries (r* − c)/R (in the unit disc)."""
+        assert self.reach_center is not None
+        return (np.asarray(targets) - self.reach_center) / self.scene.reach_radius
 
     def linear_step(self) -> LinearStep:
         """The step's linear model and read-out as named matrices (for LQ design and
@@ -529,6 +591,26 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
     shapes = np.sin((j[:, None] - 0.5) * np.pi * s[None, 1:]) / j[:, None]
     shapes *= scene.init_amplitude / math.sqrt(float(np.sum(1.0 / j**2)))
 
+    # The head position r(1) = ∫(cos θ, sin θ) of the base, its derivative in δθ and
+    # the reach rung's target disc (docs/model.md §2.4: x(1), y(1)).
+    head_base = np.array([w @ np.cos(theta0), w @ np.sin(theta0)])
+    head_jac = np.vstack([-w[1:] * np.sin(theta0[1:]), w[1:] * np.cos(theta0[1:])])
+    center = None
+    readout_dim = obs_dim
+    R_reach = scene.reach_radius
+    if R_reach > 0:
+        rho = float(np.hypot(*head_base))
+        if not R_reach < rho:
+            raise ValueError(f"reach_radius must be below the base head's distance from the "
+                             f"burrow ({rho:.4g}), got {R_reach!r}")
+        center = head_base * (1.0 - R_reach / rho)
+        if center[1] - R_reach < REACH_SEABED_MARGIN:
+            raise ValueError(f"reach_radius {R_reach!r} puts targets below y = "
+                             f"{REACH_SEABED_MARGIN} (the disc's centre is at height "
+                             f"{center[1]:.4g}): choose reach_radius ≤ "
+                             f"{(head_base[1] - REACH_SEABED_MARGIN) / (1 + head_base[1] / rho):.4g}")
+        obs_dim += 2
+
     a = math.exp(-scene.dt / scene.flow_time)
     return TaskDynamics(
         scene=scene, base=base, n=n, k=k, obs_dim=obs_dim, sigma=np.array(s), theta0=theta0,
@@ -538,6 +620,9 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         weights=np.array(w), ou_decay=a,
         outcome=StepOutcome(cost_moment0=cost_moment0, head0=head0,
                             angle_weight=scene.angle_weight, cost_ref=cost_ref,
-                            reward_clip=scene.reward_clip, max_deviation=scene.max_deviation),
+                            reward_clip=scene.reward_clip, max_deviation=scene.max_deviation,
+                            reach_weight=scene.reach_weight if R_reach > 0 else 0.0),
+        readout_dim=readout_dim, head_base=head_base, head_jacobian=head_jac,
+        reach_center=center,
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
         flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))

@@ -29,10 +29,12 @@ _MAX_BLOCK = 256
 
 class _StartBlock(NamedTuple):
     """Start states of episodes first … first + len(starts) − 1 of one seed, each
-    (δθ₀, ξ₀, flow normals of its first CHUNK steps, observation, deviation)."""
+    (δθ₀, ξ₀, flow normals of its first CHUNK steps, observation, deviation), and
+    the reach rung's head targets (rows; None without a target)."""
 
     first: int
     starts: list[tuple[np.ndarray, float, list[float], np.ndarray, float]]
+    targets: np.ndarray | None = None
 
 
 def check_reset_options(options: dict[str, Any], n: int, copies: int
@@ -253,6 +255,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._flow_end = 0
         self._renderer: Any = None
         self._last_flow = 1.0
+        # The reach rung: the episode's head target r* and its observation entries.
+        self._reach = t.reach_center is not None
+        self._target = np.zeros(2)
+        self._target_obs = np.zeros(2, np.float32)
 
     def _build_views(self) -> None:
         """The views of the two buffers that a step reads and writes."""
@@ -297,10 +303,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         size = self._block_size
         assert self._key is not None
         eps = np.arange(self._episode, self._episode + size, dtype=np.uint64)
-        x0, xi0, z = t.initial(np.repeat(self._key, size), eps)
+        keys = np.repeat(self._key, size)
+        x0, xi0, z = t.initial(keys, eps)
+        targets = t.targets(keys, eps) if self._reach else None
         self._block = _StartBlock(self._episode, list(zip(
-            x0, xi0.tolist(), z.tolist(), self.task.observation(x0, xi0),
-            np.abs(x0).max(axis=1).tolist())))
+            x0, xi0.tolist(), z.tolist(), self.task.observation(x0, xi0, targets),
+            np.abs(x0).max(axis=1).tolist())), targets)
         self._block_size = min(2 * size, _MAX_BLOCK)
 
     def _next_flow(self, step: int) -> None:
@@ -337,10 +345,15 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         x0, xi, self._flow, obs, dev = blk.starts[i]  # each start is handed out once
         self._t = 0
         self._flow_start, self._flow_end = 0, CHUNK
+        if self._reach:
+            assert blk.targets is not None
+            self._target = blk.targets[i].copy()
+            self._target_obs = obs[-2:].copy()
         if options:
             x0 = x0 if x_opt is None else x_opt[0]
             xi = xi if xi_opt is None else float(xi_opt[0])
-            obs = self.task.observation(x0[None, :], np.array([xi]))[0]
+            obs = self.task.observation(x0[None, :], np.array([xi]),
+                                        self._target[None, :] if self._reach else None)[0]
             dev = float(np.abs(x0).max())
         self._bufs[self._cur][2][:] = x0
         self._xi = xi
@@ -389,25 +402,35 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             # exact: Λ_D(t)∫sin²θ of the nonlinear shape
             drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
+        reach = 0.0
+        if self._reach:  # |r(1) − r*|² of the posture after the step
+            head_xy = self.task.head_position(self._bufs[1 - cur][2]) - self._target
+            reach = float(head_xy @ head_xy)
         # a·(H a) from the tail's first k entries (zip stops at the action's end)
-        cost, cost_act, cost_angle, head, held, reward = outcome(
-            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], dev, SCALAR)
+        cost, cost_act, cost_angle, cost_reach, head, held, reward = outcome(
+            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], dev, SCALAR, reach)
         terminated = not held
         if terminated and not (math.isfinite(dev) and math.isfinite(cost)):
             np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-            cost, cost_act, cost_angle, head = finite_or_zero(cost, cost_act, cost_angle, head)
+            cost, cost_act, cost_angle, cost_reach, head, reach = finite_or_zero(
+                cost, cost_act, cost_angle, cost_reach, head, reach)
         self._t = step = step + 1
         truncated = step >= horizon and not terminated
         if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
             obs = obs_rows.astype(_F32)
         else:
             obs = _clip(obs_rows, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        if self._reach:
+            obs = np.concatenate([obs, self._target_obs])
         self._cur = 1 - cur
         self._xi = xi_new
         self._last_flow = flow = 1.0 + xi
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
                 "head_angle": head + target, "drag_force": drag_force,
                 "deviation": dev, "flow_speed": flow}
+        if self._reach:
+            info["cost_reach"] = cost_reach
+            info["distance"] = math.sqrt(reach)
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
@@ -433,7 +456,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.task, self.render_mode)
-        return self._renderer.draw(self._bufs[self._cur][2].copy(), self._last_flow)
+        return self._renderer.draw(self._bufs[self._cur][2].copy(), self._last_flow,
+                                   self._target if self._reach else None)
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -444,3 +468,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     def dtheta(self) -> np.ndarray:
         """Current δθ on σ_1 … σ_n (a copy)."""
         return self._bufs[self._cur][2].copy()
+
+    @property
+    def target(self) -> np.ndarray | None:
+        """The episode's head target r* = (x*, y*) (reach rung; None otherwise)."""
+        return self._target.copy() if self._reach else None

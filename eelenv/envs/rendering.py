@@ -88,6 +88,15 @@ class Renderer:
         self.ax.set_xticks([])
         self.ax.set_yticks([])
         self.arrow: Any = None
+        # The reach rung: the target disc and the episode's head target.
+        self.target_mark: Any = None
+        if task.reach_center is not None:
+            from matplotlib.patches import Circle
+
+            self.ax.add_patch(Circle(tuple(task.reach_center), task.scene.reach_radius,
+                                     fill=False, ls="--", color="tab:green", lw=1))
+            (self.target_mark,) = self.ax.plot([], [], "*", ms=14, color="tab:red",
+                                               label="head target")
         self.text = self.ax.text(-1.0, 1.0, "", fontsize=10, va="top")
         self.ax.legend(loc="upper right", fontsize=9)
 
@@ -97,9 +106,13 @@ class Renderer:
         y = np.concatenate([[0.0], np.cumsum(0.5 * (np.sin(th[1:]) + np.sin(th[:-1])))]) * 0.01
         return x, y
 
-    def draw(self, dtheta: np.ndarray, flow: float) -> np.ndarray | None:
+    def draw(self, dtheta: np.ndarray, flow: float,
+             target: np.ndarray | None = None) -> np.ndarray | None:
+        """A frame of the shape δθ in the flow v/v₀ (with the head target, if any)."""
         if not self.display:
             return None
+        if self.target_mark is not None and target is not None:
+            self.target_mark.set_data([target[0]], [target[1]])
         theta = self.task.theta0.copy()
         theta[1:] += dtheta
         x, y = self._centreline(theta)

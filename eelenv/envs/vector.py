@@ -41,6 +41,8 @@ _POOL_ROWS = 8192
 
 _INFO_KEYS = ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force",
               "deviation", "flow_speed")
+#: The reach rung's info entries (w_r|r(1) − r*|² and |r(1) − r*|).
+_REACH_INFO_KEYS = ("cost_reach", "distance")
 
 
 class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -113,6 +115,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._seeded = False
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
+        # The reach rung: each copy's head target r* (N, 2) and its observation entries,
+        # functions of (key, episode) (recomputed by set_state, not stored in it).
+        self._reach = t.reach_center is not None
+        self._target = np.zeros((N, 2))
+        self._target_obs = np.zeros((N, 2), np.float32)
         # The product skips the zero slot rows: δθ₊ rows, then the read-out rows.
         self._M_state, self._M_read = lay.state_rows, lay.readout_rows
 
@@ -141,7 +148,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._t[idx] = 0
         self._xi[idx] = self._pool_xi0.reshape(-1).take(flat)
         self._state()[:, idx] = x0.T
-        return self._pool_obs.reshape(Q * N, -1).take(flat, axis=0)
+        obs = self._pool_obs.reshape(Q * N, -1).take(flat, axis=0)
+        if self._reach:
+            self._target[idx] = self.task.targets(self._key[idx], ep)
+            self._target_obs[idx] = obs[:, -2:]
+        return obs
 
     def _top_up(self, nxt: np.ndarray) -> None:
         """Fill every copy's ring with episodes up to nxt + Q − 1 (nxt: the next
@@ -159,7 +170,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pool_x0[slot, rows] = x0
         self._pool_xi0[slot, rows] = xi0
         self._pool_seed[slot, rows] = seed
-        self._pool_obs[slot, rows] = self.task.observation(x0, xi0)
+        targets = t.targets(self._key[rows], eps) if self._reach else None
+        self._pool_obs[slot, rows] = self.task.observation(x0, xi0, targets)
         self._pool_end[:] = nxt + Q
 
     # -- VectorEnv API ------------------------------------------------------------------
@@ -200,7 +212,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if xi_opt is not None:
             self._xi[:] = xi_opt
         if options:
-            obs = self.task.observation(self._state().T, self._xi)
+            obs = self.task.observation(self._state().T, self._xi,
+                                        self._target if self._reach else None)
         return obs, {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -242,9 +255,13 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs_rows = Yn[lay.obs_slice]
         tail = Yn[lay.tail_slice]
         dev = np.abs(x_new).max(axis=0)
-        cost, cost_act, cost_angle, head, held, reward = t.outcome(
+        reach = 0.0
+        if self._reach:  # |r(1) − r*|² of the posture after the step
+            head_xy = t.head_position(x_new.T) - self._target
+            reach = np.einsum("ij,ij->i", head_xy, head_xy)
+        cost, cost_act, cost_angle, cost_reach, head, held, reward = t.outcome(
             tail[lay.tail_ga], np.einsum("ij,ij->j", Wa, tail[lay.tail_ha]), x_new[n - 1],
-            dev, np)
+            dev, np, reach)
         terminated = ~held
         steps += 1
         # A non-finite state makes dev NaN or inf (every δθ row enters the max): not
@@ -252,10 +269,16 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # reaches the observation or the next start.
         if not dev.max() < 1e100:
             np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-            cost, cost_act, cost_angle, head = finite_or_zero(cost, cost_act, cost_angle, head)
+            cost, cost_act, cost_angle, cost_reach, head, reach = finite_or_zero(
+                cost, cost_act, cost_angle, cost_reach, head, reach)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
         _clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
-        obs = obs_rows.T.astype(np.float32, order="C")
+        if self._reach:
+            obs = np.empty((N, t.obs_dim), np.float32)
+            obs[:, :t.readout_dim] = obs_rows.T
+            obs[:, t.readout_dim:] = self._target_obs
+        else:
+            obs = obs_rows.T.astype(np.float32, order="C")
         self._cur = 1 - cur
         flow = 1.0 + xi
         self._xi = xi_new
@@ -266,6 +289,10 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
                 "head_angle": head + sc.target_angle, "drag_force": drag,
                 "deviation": dev, "flow_speed": flow}
+        keys = _INFO_KEYS
+        if self._reach:
+            info["cost_reach"], info["distance"] = cost_reach, np.sqrt(reach)
+            keys = _INFO_KEYS + _REACH_INFO_KEYS
 
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             prev = np.nonzero(self._done)[0]
@@ -279,12 +306,12 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             else:
                 mask = self._ones
             self._done = terminated | truncated
-            for key in _INFO_KEYS:
+            for key in keys:
                 info["_" + key] = mask
         else:  # SAME_STEP
             ended = terminated | truncated
             done = np.nonzero(ended)[0]
-            for key in _INFO_KEYS:
+            for key in keys:
                 info["_" + key] = self._ones
             if done.size:
                 final = np.zeros(self.num_envs, dtype=object)
@@ -313,6 +340,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Current δθ of every copy on σ_1 … σ_n, shape (num_envs, n) (a copy)."""
         return self._state().T.copy()
 
+    @property
+    def target(self) -> np.ndarray | None:
+        """Every copy's head target r*, shape (num_envs, 2) (reach rung; None otherwise)."""
+        return self._target.copy() if self._reach else None
+
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
@@ -320,7 +352,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.task, "rgb_array")
-        return self._renderer.draw(self._state()[:, 0].copy(), 1.0 + float(self._xi[0]))
+        return self._renderer.draw(self._state()[:, 0].copy(), 1.0 + float(self._xi[0]),
+                                   self._target[0].copy() if self._reach else None)
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderer = None
@@ -364,3 +397,6 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 setattr(self, attr, np.array(state.arrays[name], copy=True))
         self._cur, self._seeded = cur, bool(state.arrays["seeded"])
         self._np_random = gen
+        if self._reach:  # the targets of the restored episodes (functions of key, episode)
+            self._target = self.task.targets(self._key, self._episode)
+            self._target_obs = self.task.target_observation(self._target).astype(np.float32)
