@@ -128,6 +128,8 @@ class Proprioceptive(Controller):
 
     def __init__(self, env_or_task: Any, gain: float = 1.0) -> None:
         super().__init__(env_or_task)
+        if self.task.reach_center is not None:
+            raise NotApplicable("the proprioceptive law has no head target in it (reach rung)")
         sc = self.task.scene
         if sc.sense not in ("curvature", "both"):
             raise NotApplicable(f"the proprioceptive law needs curvature sensors; scene.sense is "
@@ -246,9 +248,38 @@ class LQR(_Estimating):
         super().__init__(env_or_task, shape_weight=shape_weight, **observer)
         self.K = self.model.lqr.K
         self.z_star, self.a_star = self.model.target
+        # The reach rung: the LQ servo toward each copy's target (set at its episode
+        # start from the observed head target, LinearModel.steady_for).
+        self.reach = self.task.reach_center is not None
+        self._zs: Array | None = None
+        self._as: Array | None = None
+
+    def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
+        if self.reach:
+            N = obs.shape[0]
+            if self._zs is None or self._zs.shape[0] != N:
+                self._zs = np.tile(self.z_star, (N, 1))
+                self._as = np.tile(self.a_star, (N, 1))
+                starts = np.ones(N, dtype=bool)
+            idx = np.nonzero(starts)[0]
+            if idx.size:
+                from .reach import observed_targets
+
+                assert self._as is not None
+                self._zs[idx], self._as[idx] = self.model.steady_for(
+                    observed_targets(self.task, obs[idx]))
+        return super()._act(obs, state, starts)
+
+    def _servo_target(self) -> tuple[Array, Array]:
+        """(z*, a*): the scene's steady target, or per copy on the reach rung."""
+        if self.reach:
+            assert self._zs is not None and self._as is not None
+            return self._zs, self._as
+        return self.z_star, self.a_star
 
     def _control(self, z: Array) -> Array:
-        return self.a_star - (z - self.z_star) @ self.K.T
+        z_star, a_star = self._servo_target()
+        return a_star - (z - z_star) @ self.K.T
 
     def closed_loop(self) -> Array:
         m = self.model
@@ -355,30 +386,37 @@ class MPC(LQR):
         self.unconstrained = 0
 
     def _control(self, z: Array) -> Array:
-        zt = z - self.z_star
+        z_star, a_star = self._servo_target()
+        zt = z - z_star
+        a_star = np.broadcast_to(a_star, (z.shape[0], self.k))
         out = np.empty((z.shape[0], self.k))
         k = self.k
         G = zt @ self._F.T
         U = -G @ self._Hinv  # unconstrained optima (the QP's answer when feasible)
         for i in range(z.shape[0]):
             g = G[i]
-            if np.all(U[i] >= self._lo) and np.all(U[i] <= self._hi):
+            if self.reach:  # the bounds about this copy's own target
+                lo, hi = -1.0 - np.tile(a_star[i], self.horizon), 1.0 - np.tile(a_star[i],
+                                                                                self.horizon)
+            else:
+                lo, hi = self._lo, self._hi
+            if np.all(U[i] >= lo) and np.all(U[i] <= hi):
                 self._warm[i] = np.concatenate([U[i, k:], U[i, -k:]])
-                out[i] = self.a_star + U[i, :k]
+                out[i] = a_star[i] + U[i, :k]
                 self.unconstrained += 1
                 continue
             x0 = self._warm.get(i)
             if x0 is None:
-                x0 = np.clip(U[i], self._lo, self._hi)
+                x0 = np.clip(U[i], lo, hi)
             self.qp_solves += 1
             with quiet_stdout():
-                sol = self._qp(h=self._H, g=g, lbx=self._lo, ubx=self._hi, x0=x0)
+                sol = self._qp(h=self._H, g=g, lbx=lo, ubx=hi, x0=x0)
             u = np.asarray(sol["x"]).ravel()
             if not np.all(np.isfinite(u)):
                 self.failures += 1
-                u = np.clip(U[i], self._lo, self._hi)
+                u = np.clip(U[i], lo, hi)
             self._warm[i] = np.concatenate([u[k:], u[-k:]])  # shift by one step
-            out[i] = self.a_star + u[:k]
+            out[i] = a_star[i] + u[:k]
         return out
 
     def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
@@ -401,6 +439,9 @@ class QuasiStaticExpert(Controller):
 
     def __init__(self, env_or_task: Any, points: int = 9) -> None:
         super().__init__(env_or_task)
+        if self.task.reach_center is not None:
+            raise NotApplicable("the quasi-static table holds the base posture, blind to the "
+                                "head target (reach rung)")
         self.d_grid, self.table = self._table(points)
 
     def _table(self, points: int) -> tuple[Array, Array]:

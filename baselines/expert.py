@@ -263,8 +263,14 @@ class Expert(Controller):
         self._env: Any = None
         self._U: Array | None = None  # warm start (N, H·k)
         self._P: Array | None = None  # EKF covariances (N, n, n)
+        # reach rung: per-copy static optima toward the targets (x_s (N, n), a_s (N, k))
+        self._reach_xs: Array | None = None
+        self._reach_as: Array | None = None
         self.stats = {"steps": 0, "decisions": 0, "qp_solves": 0, "unconstrained": 0,
                       "fallbacks": 0, "qp_iterations": 0, "seconds": 0.0}
+        if self.reach:
+            self.stats.update(static_solves=0, static_failures=0)
+        self.static_status = ""
         self.fallback_reason = ""
 
     # -- set-up ---------------------------------------------------------------------------
@@ -276,7 +282,8 @@ class Expert(Controller):
         Wq = np.diag(t.weights[1:])
         from .model import STATE_REGULARISATION
 
-        self._Qx = w * np.outer(e, e) + (self.shape_weight + STATE_REGULARISATION) * Wq
+        self._Wshape = (self.shape_weight + STATE_REGULARISATION) * Wq
+        self._Qx = w * np.outer(e, e) + self._Wshape
         self._qx = w * t.head0 * e
         self._Ha, self._g = Ha, g
         z_star, a_star = m.target
@@ -298,6 +305,12 @@ class Expert(Controller):
             # λ of the target: its stationarity condition (the telescoping term of V).
             lam = np.linalg.lstsq((np.eye(n + 1) - m.A).T,
                                   -(m.Q @ z_star + m.N @ a_star + m.q), rcond=None)[0]
+        self.reach = t.reach_center is not None
+        self._w_r = t.scene.reach_weight if self.reach else 0.0
+        if self.reach:
+            # The reach rung: per-copy terminal targets (the static optimum toward the
+            # episode's head target, baselines/reach.py), no telescoping term.
+            lam = np.zeros(n + 1)
         self._Pxx, self._Pxxi = P[:n, :n], P[:n, n]
         self._lam_x = lam[:n]
         # forecast of d: E[d_j | ξ₀] = 2ρ^j ξ₀ + ρ^{2j} ξ₀² + a²(1 − ρ^{2j})
@@ -312,6 +325,10 @@ class Expert(Controller):
         Qb[:] = 2.0 * self._Qx
         Qb[-1] += 2.0 * self._Pxx
         self._Qb = Qb
+        if self.reach:  # the linear head residual's (constant) curvature, about the base
+            # (the condensed linear problem; the nonlinear iterations add it at the rollout)
+            Jh = t.head_jacobian
+            Qb = Qb + 2.0 * self._w_r * (Jh.T @ Jh)[None]
         self._Rb = np.kron(np.eye(Hh), 2.0 * Ha)
         if True:  # the condensed linear model (exact in linear mode; the start of the
             # nonlinear mode's iterations, about the base)
@@ -433,11 +450,21 @@ class Expert(Controller):
         return (np.outer(xi, self._dlin) + np.outer(xi * xi, self._dsq)
                 + self._dconst[None, :])
 
-    def _gradient(self, X: Array, U: Array, G: Array, xi_H: Array) -> Array:
-        """∇J at (X̄, Ū): Gᵀ ∂J/∂X + ∂J/∂U; X (N, H, n), U (N, H·k), G (N|·, H, n, H·k)."""
+    def _gradient(self, X: Array, U: Array, G: Array, xi_H: Array,
+                  ctx: tuple[Array, ...] | None = None) -> Array:
+        """∇J at (X̄, Ū): Gᵀ ∂J/∂X + ∂J/∂U; X (N, H, n), U (N, H·k), G (N|·, H, n, H·k).
+        ``ctx``: the reach rung's (targets r*, x_s, a_s) of these copies."""
         dX = 2.0 * (X @ self._Qx + self._qx)
-        dX[:, -1] += 2.0 * ((X[:, -1] - self._x_star) @ self._Pxx
+        xs = self._x_star if ctx is None else ctx[1]
+        dX[:, -1] += 2.0 * ((X[:, -1] - xs) @ self._Pxx
                             + np.outer(xi_H, self._Pxxi) - self._lam_x)
+        if ctx is not None:  # 2 w_r Jᵀρ of the head residual ρ = r(x_j) − r*
+            from .reach import head_residual
+
+            rho, J = head_residual(self.task, X, ctx[0])
+            dX += 2.0 * self._w_r * np.einsum("bjcn,bjc->bjn", J, rho)
+            # the design term β∫(δθ − x_s)² about the copy's static optimum, not the base
+            dX -= 2.0 * (ctx[1] @ self._Wshape)[:, None, :]
         if G.ndim == 3:
             gx = np.einsum("bjn,jni->bi", dX, G)
         else:
@@ -461,7 +488,8 @@ class Expert(Controller):
             X[:, j], G[:, j] = x, Gp
         return X, G
 
-    def _control(self, x0: Array, xi: Array, starts: NDArray[np.bool_]) -> Array:
+    def _control(self, x0: Array, xi: Array, starts: NDArray[np.bool_],
+                 ctx: tuple[Array, ...] | None = None) -> Array:
         N, k, Hh = x0.shape[0], self.k, self.horizon
         D = self._forecast(xi)
         xi_H = self._rhoH * xi
@@ -469,16 +497,18 @@ class Expert(Controller):
             self._U = np.zeros((N, Hh * k))
             starts = np.ones(N, dtype=bool)
         U = self._U
-        U[starts] = np.tile(self._a_star, Hh)
+        U[starts] = np.tile(self._a_star if ctx is None else ctx[2][starts], Hh)
         if not self.linear and starts.any():
             # a new episode: start the iterations from the plan of the linear model about
             # the base (single shooting from zero action diverges on the unstable base)
-            U[starts] = self._solve(x0[starts], U[starts], D[starts], xi_H[starts], True)
-        U = self._solve(x0, U, D, xi_H, self.linear)
+            sub = None if ctx is None else tuple(c[starts] for c in ctx)
+            U[starts] = self._solve(x0[starts], U[starts], D[starts], xi_H[starts], True, sub)
+        U = self._solve(x0, U, D, xi_H, self.linear, ctx)
         self._U = np.concatenate([U[:, k:], U[:, -k:]], axis=1)  # shift: next warm start
         return U[:, :k]
 
-    def _solve(self, x0: Array, U: Array, D: Array, xi_H: Array, linear: bool) -> Array:
+    def _solve(self, x0: Array, U: Array, D: Array, xi_H: Array, linear: bool,
+               ctx: tuple[Array, ...] | None = None) -> Array:
         """The plan: one QP on the condensed linear model (``linear``), else
         ``iterations`` Gauss–Newton steps on the env's nonlinear step, each with a
         backtracking line search on the nonlinear cost (RTI without it oscillated)."""
@@ -488,29 +518,41 @@ class Expert(Controller):
                      + np.einsum("jnh,bh->bjn", self._Psi, D)
                      + np.einsum("jni,bi->bjn", self._G, U))
                 G = self._G
-                grad = self._gradient(X, U, G, xi_H)
+                grad = self._gradient(X, U, G, xi_H, ctx)
                 dU = -grad @ self._Hc_inv  # symmetric
                 Hc = None
             else:
                 X, G = self._rollout(x0, U, D)
-                grad = self._gradient(X, U, G, xi_H)
+                grad = self._gradient(X, U, G, xi_H, ctx)
                 Nb = G.shape[0]
                 QG = np.matmul(self._Qb[None], G).reshape(Nb, -1, G.shape[-1])
                 Hc = np.matmul(np.swapaxes(G.reshape(Nb, -1, G.shape[-1]), 1, 2), QG) + self._Rb
+                if ctx is not None:  # Gauss–Newton: 2 w_r (J G)ᵀ(J G), J at the rollout
+                    from .reach import head_residual
+
+                    JG = np.einsum("bjcn,bjni->bjci", head_residual(self.task, X, ctx[0])[1], G)
+                    Hc += 2.0 * self._w_r * np.einsum("bjci,bjcl->bil", JG, JG)
                 dU = -np.linalg.solve(Hc, grad[:, :, None])[:, :, 0]
             Unew = self._bounded(U + dU, U, dU, X, G, grad, Hc)
             if not linear:
-                Unew = self._line_search(x0, U, Unew, X, D, xi_H)
+                Unew = self._line_search(x0, U, Unew, X, D, xi_H, ctx)
             U = Unew
         return U
 
-    def _cost(self, X: Array, U: Array, xi_H: Array) -> Array:
+    def _cost(self, X: Array, U: Array, xi_H: Array,
+              ctx: tuple[Array, ...] | None = None) -> Array:
         """The plan's objective per copy (constant c₀ terms left out)."""
         Nb = U.shape[0]
         A = U.reshape(Nb, self.horizon, self.k)
         J = (np.einsum("bjn,nm,bjm->b", X, self._Qx, X) + 2 * (X @ self._qx).sum(axis=1)
              + np.einsum("bjk,kl,bjl->b", A, self._Ha, A) + 2 * (A @ self._g).sum(axis=1))
-        xt = X[:, -1] - self._x_star
+        if ctx is not None:  # w_r Σ_j |r(x_j) − r*|²
+            from .reach import head_residual
+
+            rho = head_residual(self.task, X, ctx[0], jacobian=False)[0]
+            J = (J + self._w_r * np.einsum("bjc,bjc->b", rho, rho)
+                 - 2.0 * np.einsum("bjn,bn->b", X, ctx[1] @ self._Wshape))
+        xt = X[:, -1] - (self._x_star if ctx is None else ctx[1])
         return J + (np.einsum("bn,nm,bm->b", xt, self._Pxx, xt)
                     + 2 * (xt @ self._Pxxi) * xi_H - 2 * X[:, -1] @ self._lam_x)
 
@@ -525,13 +567,14 @@ class Expert(Controller):
         return X
 
     def _line_search(self, x0: Array, U: Array, Unew: Array, X: Array, D: Array,
-                     xi_H: Array) -> Array:
-        J0 = self._cost(X, U, xi_H)
+                     xi_H: Array, ctx: tuple[Array, ...] | None = None) -> Array:
+        J0 = self._cost(X, U, xi_H, ctx)
         out = U.copy()
         todo = np.ones(U.shape[0], dtype=bool)
         for alpha in (1.0, 0.5, 0.25, 0.125):
             Ua = U[todo] + alpha * (Unew[todo] - U[todo])
-            Ja = self._cost(self._plain_rollout(x0[todo], Ua, D[todo]), Ua, xi_H[todo])
+            sub = None if ctx is None else tuple(c[todo] for c in ctx)
+            Ja = self._cost(self._plain_rollout(x0[todo], Ua, D[todo]), Ua, xi_H[todo], sub)
             ok = Ja < J0[todo]
             idx = np.nonzero(todo)[0]
             out[idx[ok]] = Ua[ok]
@@ -609,7 +652,8 @@ class Expert(Controller):
     def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
         t0 = time.perf_counter()
         xhat, xi, new_state = self._estimate(obs, state, starts)
-        a = np.clip(self._control(xhat, xi, starts), -1.0, 1.0)
+        ctx = self._reach_context(obs, starts) if self.reach else None
+        a = np.clip(self._control(xhat, xi, starts, ctx), -1.0, 1.0)
         n = self.task.n
         new_state[:, n:n + self.k] = a
         self.stats["steps"] += 1
@@ -617,9 +661,34 @@ class Expert(Controller):
         self.stats["seconds"] += time.perf_counter() - t0
         return a, new_state
 
+    def _reach_context(self, obs: Array, starts: NDArray[np.bool_]) -> tuple[Array, ...]:
+        """The reach rung: every copy's target r* (from its observation) and the static
+        optimum toward it (x_s, a_s), solved at its episode start. A static solve
+        that fails is counted (``static_failures``) and its copy aims at the base."""
+        from .reach import observed_targets, static_optimum
+
+        N, n, k = obs.shape[0], self.task.n, self.k
+        targets = observed_targets(self.task, obs)
+        if self._reach_xs is None or self._reach_xs.shape[0] != N:
+            self._reach_xs, self._reach_as = np.zeros((N, n)), np.zeros((N, k))
+            starts = np.ones(N, dtype=bool)
+        assert self._reach_as is not None
+        idx = np.nonzero(starts)[0]
+        if idx.size:
+            xs, a_s, ok, status = static_optimum(self.task, targets[idx])
+            self.stats["static_solves"] += int(idx.size)
+            if not ok.all():
+                self.stats["static_failures"] += int((~ok).sum())
+                self.static_status = status[int(np.nonzero(~ok)[0][0])]
+            self._reach_xs[idx] = np.where(ok[:, None], xs, 0.0)
+            self._reach_as[idx] = np.where(ok[:, None], a_s, 0.0)
+        return targets, self._reach_xs, self._reach_as
+
     def report(self) -> dict[str, Any]:
         """Counts of the run so far: decisions, QP solves, fallbacks (with the reason)."""
         s = dict(self.stats)
+        if self.reach:
+            s["static_status"] = self.static_status
         s["fallback_reason"] = self.fallback_reason
         s["horizon"], s["iterations"] = self.horizon, self.iterations
         s["shape_weight"], s["estimator"] = self.shape_weight, self.estimator

@@ -96,6 +96,27 @@ class LinearModel:
                              x_bound=TARGET_DEVIATION * md, x_rows=self.n,
                              u_bound=TARGET_ACTION)
 
+    def steady_for(self, targets: Array) -> tuple[Array, Array]:
+        """The reach rung's LQ servo targets (z*, a*) per head target, shapes (N, n + 1)
+        and (N, k): the best steady state of the linearised model for the cost with
+        the linearised distance term w_r |r₀(1) + J δθ₊ − r*|², whose affine part
+        w_r (r₀(1) − r*)ᵀJ δθ₊ is added to q and r; bounded as :attr:`target`."""
+        task = self.task
+        if task.reach_center is None:
+            raise ValueError("steady_for needs a reach task (reach_radius > 0)")
+        n = self.n
+        Fx, Bx = self.A[:n, :], self.Bz[:n, :]
+        md = task.scene.max_deviation
+        T = np.atleast_2d(np.asarray(targets, dtype=float))
+        Z, U = np.zeros((T.shape[0], n + 1)), np.zeros((T.shape[0], self.k))
+        for i, t in enumerate(T):
+            v = task.scene.reach_weight * task.head_jacobian.T @ (task.head_base - t)
+            Z[i], U[i] = steady_target(self.A, self.Bz, self.Q, self.R, self.N,
+                                       self.q + Fx.T @ v, self.r + Bx.T @ v,
+                                       x_bound=TARGET_DEVIATION * md, x_rows=n,
+                                       u_bound=TARGET_ACTION)
+        return Z, U
+
     def growth_rate(self, closed_loop: Array) -> float:
         """Continuous-time growth rate log(ρ)/Δt of a discrete closed-loop matrix."""
         rho = float(np.abs(np.linalg.eigvals(closed_loop)).max())
@@ -147,6 +168,14 @@ def linear_model(task: TaskDynamics, shape_weight: float = 0.0) -> LinearModel:
     Q = Q + shape_weight * Fx.T @ Wq @ Fx
     Rm = Rm + shape_weight * Bx.T @ Wq @ Bx
     N = N + shape_weight * Fx.T @ Wq @ Bx
+    if task.reach_center is not None:
+        # The reach rung: w_r |r(1) − r*|² with the head linearised about the base,
+        # r(1) ≈ r₀(1) + J δθ₊; its quadratic part here, its affine part (which
+        # depends on the episode's target) in LinearModel.steady_for.
+        JJ = sc.reach_weight * task.head_jacobian.T @ task.head_jacobian
+        Q = Q + Fx.T @ JJ @ Fx
+        Rm = Rm + Bx.T @ JJ @ Bx
+        N = N + Fx.T @ JJ @ Bx
     Q[:n, :n] += STATE_REGULARISATION * Wq
     S0 = task.init_shapes.T @ task.init_shapes
     return LinearModel(task=task, E=E, B=B, g_flow=np.asarray(g_flow), A=A, Bz=Bz, C=C,

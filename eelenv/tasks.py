@@ -23,6 +23,15 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the same on the forward-leaning branch (stable); its expert needs moments 15x
     # smaller (max |δM| 0.67 against 8), hence the actuator scale 1 (GardenEel-v1)
     "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
+    # rung 7, reach: a head target per episode in the disc of radius 0.12 inside the
+    # forward base's head (docs/ladder-reach.md); nonlinear dynamics with a held range
+    # that allows the large motions (max_deviation 2), cost = actuation + distance
+    # (angle_weight 0), a clip that the far targets do not reach (their static optimum
+    # costs up to ~17 c_ref, passive up to ~90 c_ref)
+    "reach": MappingProxyType({"branch": "forward", "reach_radius": 0.12,
+                               "reach_weight": 3e4, "angle_weight": 0.0,
+                               "dynamics": "nonlinear", "max_deviation": 2.0,
+                               "reward_clip": 100.0}),
 })
 
 
