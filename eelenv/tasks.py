@@ -25,13 +25,15 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
     # rung 7, reach: a head target per episode in the disc of radius 0.12 inside the
     # forward base's head (docs/ladder-reach.md); nonlinear dynamics with a held range
-    # that allows the large motions (max_deviation 2), cost = actuation + distance
+    # that allows the large motions (max_deviation 2) and error control loose enough to
+    # stay within 5x of linear yet keep a full-scale step within 1e-2 rad of the
+    # collocation reference (tools/reach_rung.py accuracy), cost = actuation + distance
     # (angle_weight 0), a clip that the far targets do not reach (their static optimum
     # costs up to ~17 c_ref, passive up to ~90 c_ref)
     "reach": MappingProxyType({"branch": "forward", "reach_radius": 0.12,
                                "reach_weight": 3e4, "angle_weight": 0.0,
-                               "dynamics": "nonlinear", "max_deviation": 2.0,
-                               "reward_clip": 100.0}),
+                               "dynamics": "nonlinear", "substep_tol": 0.05,
+                               "max_deviation": 2.0, "reward_clip": 100.0}),
 })
 
 

@@ -151,6 +151,16 @@ class CollocationReference:
             raise RuntimeError(f"reference integration failed: {sol.message}")
         return c + T @ sol.y[:, -1] - self._th0
 
+    def replay(self, dtheta0: Array, actions: Array, ds: Array, n: int) -> Array:
+        """δθ at the env's σ_1 … σ_n after each step of a recorded episode: the start
+        ``dtheta0`` (env nodes), then every step's action (steps, k) and d (steps,)
+        held over it. Returns shape (steps, n), to compare with the env's states."""
+        y, out = self.from_env(dtheta0), []
+        for a, d in zip(np.asarray(actions, dtype=float), np.asarray(ds, dtype=float)):
+            y = self.advance(y, a, float(d))
+            out.append(self.to_env(y, n))
+        return np.array(out)
+
     # -- to and from the env's nodes -------------------------------------------------
     def from_env(self, x: Array) -> Array:
         """δθ given on the env's σ_1 … σ_n (δθ(0) = 0) onto this grid."""
