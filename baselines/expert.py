@@ -200,7 +200,7 @@ class Expert(Controller):
         Gauss–Newton (SQP) iterations per env step, each with a line search
         (1: real-time iteration). Linear mode: one is exact. None: 1 in linear
         mode, 4 in nonlinear mode (``./eel bench expert``: fewer lost episodes
-        of the nonlinear default scene).
+        of the nonlinear default scene), 6 on the reach rung.
     viability : float or None
         Off by default (measured: it did not help, docs/expert.md). Growing
         modes of the base (|μ| > 1 in the linear step) are kept within
@@ -223,8 +223,11 @@ class Expert(Controller):
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if iterations is None:  # nonlinear default scene, 8 held-out seeds (bench expert):
-            # survival 0 / 0.88 / 0.88 / 1.0 at 1 / 2 / 3 / 4 iterations
-            iterations = 1 if _task_is_linear(self.task) else 4
+            # survival 0 / 0.88 / 0.88 / 1.0 at 1 / 2 / 3 / 4 iterations; the reach rung
+            # (a saturated plan toward far targets) lost held-out seed 1000012 at 4 and
+            # held it at 5, 6 and 8 (docs/ladder-reach.md)
+            iterations = (1 if _task_is_linear(self.task)
+                          else 6 if self.task.reach_center is not None else 4)
         if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
                 or iterations < 1):
             raise ValueError(f"iterations must be a positive integer, got {iterations!r}")

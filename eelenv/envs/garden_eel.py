@@ -143,8 +143,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     | angles | δθ(σⱼ)/max_deviation | sense = "angle" or "both" |
     | curvatures | δκ(σⱼ)/(2 max_deviation) | sense = "curvature" or "both" |
     | flow | (v/v₀ − 1)/flow_amplitude for the next step (0 if no noise) | always |
+    | target | (r* − c)/reach_radius: the episode's head target in its disc (2 entries) | reach_radius > 0 |
 
-    obs_dim = sensors·(2 if sense == "both" else 1) + 1 (17 by default).
+    obs_dim = sensors·(2 if sense == "both" else 1) + 1 (17 by default), + 2 with a
+    head target (the reach rung: ``Scene.reach_radius``, docs/ladder-reach.md).
 
     ## Rewards
 
@@ -189,7 +191,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     ``cost_actuation``, ``cost_angle``, ``head_angle`` (θ(1)), ``drag_force``
     (Λ_D(t)∫sin²θ: linearised in δθ in linear mode, exact in nonlinear mode),
     ``deviation`` (max|δθ|) and
-    ``flow_speed`` (v/v₀ during the step).
+    ``flow_speed`` (v/v₀ during the step); with a head target also ``cost_reach``
+    (w_r|r(1) − r*|², part of ``cost``) and ``distance`` (|r(1) − r*|), and
+    ``env.target`` is r*.
 
     Randomness is counter-based per seed (:mod:`eelenv.dynamics.noise`): a copy of
     the batched env (``gym.make_vec``) seeded with s reproduces this env seeded with s.
