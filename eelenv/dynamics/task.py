@@ -37,8 +37,8 @@ from .linear import linear_propagator
 from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
 from .outcome import StepOutcome
 
-__all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "LinearStep", "StepLayout", "TaskDynamics", "actuator_shapes",
-           "build_task"]
+__all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "LinearStep", "StepLayout", "TaskDynamics",
+           "actuator_shapes", "build_task"]
 
 Array = NDArray[np.float64]
 
@@ -605,10 +605,10 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
                              f"burrow ({rho:.4g}), got {R_reach!r}")
         center = head_base * (1.0 - R_reach / rho)
         if center[1] - R_reach < REACH_SEABED_MARGIN:
+            largest = (head_base[1] - REACH_SEABED_MARGIN) / (1 + head_base[1] / rho)
             raise ValueError(f"reach_radius {R_reach!r} puts targets below y = "
                              f"{REACH_SEABED_MARGIN} (the disc's centre is at height "
-                             f"{center[1]:.4g}): choose reach_radius ≤ "
-                             f"{(head_base[1] - REACH_SEABED_MARGIN) / (1 + head_base[1] / rho):.4g}")
+                             f"{center[1]:.4g}): choose reach_radius ≤ {largest:.4g}")
         obs_dim += 2
 
     a = math.exp(-scene.dt / scene.flow_time)

@@ -143,7 +143,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     | angles | δθ(σⱼ)/max_deviation | sense = "angle" or "both" |
     | curvatures | δκ(σⱼ)/(2 max_deviation) | sense = "curvature" or "both" |
     | flow | (v/v₀ − 1)/flow_amplitude for the next step (0 if no noise) | always |
-    | target | (r* − c)/reach_radius: the episode's head target in its disc (2 entries) | reach_radius > 0 |
+    | target | (r* − c)/reach_radius: the episode's head target (2 entries) | reach_radius > 0 |
 
     obs_dim = sensors·(2 if sense == "both" else 1) + 1 (17 by default), + 2 with a
     head target (the reach rung: ``Scene.reach_radius``, docs/ladder-reach.md).

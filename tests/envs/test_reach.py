@@ -228,6 +228,7 @@ def test_nonlinear_accuracy_during_the_expert_transient(reach):
     bound (measured 2.5e-3: tools/reach_rung.py accuracy)."""
     from eelenv.baselines.reach import rung_expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS
+
     from eelenv.dynamics.reference import CollocationReference
 
     env = GardenEelEnv(scene=reach)
