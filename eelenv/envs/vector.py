@@ -115,11 +115,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._seeded = False
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
-        # The reach rung: each copy's head target r* (N, 2) and its observation entries,
-        # functions of (key, episode) (recomputed by set_state, not stored in it).
+        # The reach rung: each copy's head target r* is a function of (key, episode),
+        # drawn where it is needed (TaskDynamics.targets), so no state holds it.
         self._reach = t.reach_center is not None
-        self._target = np.zeros((N, 2))
-        self._target_obs = np.zeros((N, 2), np.float32)
         # The product skips the zero slot rows: δθ₊ rows, then the read-out rows.
         self._M_state, self._M_read = lay.state_rows, lay.readout_rows
 
@@ -148,11 +146,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._t[idx] = 0
         self._xi[idx] = self._pool_xi0.reshape(-1).take(flat)
         self._state()[:, idx] = x0.T
-        obs = self._pool_obs.reshape(Q * N, -1).take(flat, axis=0)
-        if self._reach:
-            self._target[idx] = self.task.targets(self._key[idx], ep)
-            self._target_obs[idx] = obs[:, -2:]
-        return obs
+        return self._pool_obs.reshape(Q * N, -1).take(flat, axis=0)
 
     def _top_up(self, nxt: np.ndarray) -> None:
         """Fill every copy's ring with episodes up to nxt + Q − 1 (nxt: the next
@@ -213,7 +207,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._xi[:] = xi_opt
         if options:
             obs = self.task.observation(self._state().T, self._xi,
-                                        self._target if self._reach else None)
+                                        self._targets() if self._reach else None)
         return obs, {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -257,7 +251,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         dev = np.abs(x_new).max(axis=0)
         reach = 0.0
         if self._reach:  # |r(1) − r*|² of the posture after the step
-            head_xy = t.head_position(x_new.T) - self._target
+            targets = self._targets()
+            head_xy = t.head_position(x_new.T) - targets
             reach = np.einsum("ij,ij->i", head_xy, head_xy)
         cost, cost_act, cost_angle, cost_reach, head, held, reward = t.outcome(
             tail[lay.tail_ga], np.einsum("ij,ij->j", Wa, tail[lay.tail_ha]), x_new[n - 1],
@@ -276,7 +271,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._reach:
             obs = np.empty((N, t.obs_dim), np.float32)
             obs[:, :t.readout_dim] = obs_rows.T
-            obs[:, t.readout_dim:] = self._target_obs
+            obs[:, t.readout_dim:] = t.target_observation(targets)
         else:
             obs = obs_rows.T.astype(np.float32, order="C")
         self._cur = 1 - cur
@@ -340,10 +335,14 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Current δθ of every copy on σ_1 … σ_n, shape (num_envs, n) (a copy)."""
         return self._state().T.copy()
 
+    def _targets(self) -> np.ndarray:
+        """Every copy's head target r* for its current episode, (N, 2)."""
+        return self.task.targets(self._key, self._episode)
+
     @property
     def target(self) -> np.ndarray | None:
         """Every copy's head target r*, shape (num_envs, 2) (reach rung; None otherwise)."""
-        return self._target.copy() if self._reach else None
+        return self._targets() if self._reach else None
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
@@ -353,7 +352,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
             self._renderer = Renderer(self.task, "rgb_array")
         return self._renderer.draw(self._state()[:, 0].copy(), 1.0 + float(self._xi[0]),
-                                   self._target[0].copy() if self._reach else None)
+                                   self._targets()[0] if self._reach else None)
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderer = None
@@ -397,6 +396,3 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 setattr(self, attr, np.array(state.arrays[name], copy=True))
         self._cur, self._seeded = cur, bool(state.arrays["seeded"])
         self._np_random = gen
-        if self._reach:  # the targets of the restored episodes (functions of key, episode)
-            self._target = self.task.targets(self._key, self._episode)
-            self._target_obs = self.task.target_observation(self._target).astype(np.float32)
