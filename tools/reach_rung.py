@@ -123,26 +123,34 @@ def accuracy(steps: int = 60, m: int = 48) -> dict[str, Any]:
         out[label] = {"max_error": float(err.max()), "step_of_max": int(err.argmax()),
                       "max_motion": float(np.abs(want).max()),
                       "error_first_10": float(err[:10].max())}
-    out["time_ratio_to_linear"] = step_time_ratio(base)
+    out["time_ratio_to_linear (random small actions)"] = step_time_ratio(base, 2000)
+    _, _, (acts, _), _ = _expert_episode(base, seed, 400)
+    out["time_ratio_to_linear (the expert's actions)"] = step_time_ratio(
+        base, actions=acts, seed=seed, repeats=5)
     return out
 
 
-def step_time_ratio(sc: Any, steps: int = 400) -> float:
-    """Env step time of the preset over the same scene in linear mode (one run, random
-    small actions, same seed): noisy, a ratio within one run."""
+def step_time_ratio(sc: Any, steps: int = 400, actions: Any = None, seed: int = 1,
+                    repeats: int = 1) -> float:
+    """Env step time of the preset over the same scene in linear mode (one run, same
+    seed): random small actions (which lose the posture every ~30 steps: large
+    motions, refined steps) or the given ``actions`` (e.g. an expert episode's),
+    replayed ``repeats`` times. Noisy: a ratio within one run."""
     from eelenv.envs.garden_eel import GardenEelEnv
 
     rng = np.random.default_rng(0)
     times = {}
     for mode in ("nonlinear", "linear"):
         env = GardenEelEnv(scene=sc.replace(dynamics=mode))
-        env.reset(seed=1)
-        A = (0.05 * rng.standard_normal((steps, env.task.k))).astype(np.float32)
+        A = (np.asarray(actions, dtype=np.float32) if actions is not None else
+             (0.05 * rng.standard_normal((steps, env.task.k))).astype(np.float32))
         t0 = time.perf_counter()
-        for a in A:
-            _, _, term, trunc, _ = env.step(a)
-            if term or trunc:
-                env.reset()
+        for _ in range(repeats):
+            env.reset(seed=seed)
+            for a in A:
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    env.reset()
         times[mode] = time.perf_counter() - t0
     return times["nonlinear"] / times["linear"]
 
