@@ -75,7 +75,7 @@ def _expert_episode(sc: Any, seed: int, steps: int) -> tuple[Any, Any, Any, Any]
     from eelenv.envs.garden_eel import GardenEelEnv
 
     env = GardenEelEnv(scene=sc)
-    ctrl = rung_expert(env.task, shape_weight=1000.0)
+    ctrl = rung_expert(env.task, shape_weight=3000.0)
     obs, _ = env.reset(seed=seed)
     x0 = env.dtheta
     acts, ds, got = [], [], []

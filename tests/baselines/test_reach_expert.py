@@ -133,7 +133,7 @@ def test_expert_gradient_with_the_head_residual_matches_finite_differences(named
     from eelenv.baselines.expert import Expert
 
     t = task_of(named_scene("reach", substep_tol=None))
-    ex = Expert(t, shape_weight=1000.0)
+    ex = Expert(t, shape_weight=3000.0)
     rng = np.random.default_rng(1)
     N, Hh, k = 2, ex.horizon, ex.k
     x0 = 0.05 * rng.standard_normal((N, t.n))
@@ -201,8 +201,8 @@ def test_expert_reaches_the_targets_and_beats_the_servo_lqr(named_scene):
     returns, final = {}, {}
     for name in ("expert", "lqr"):
         env = GardenEelVectorEnv(num_envs=len(seeds), scene=sc)
-        ctrl = (rung_expert(env.task, shape_weight=1000.0) if name == "expert"
-                else LQR(env.task, shape_weight=1000.0))
+        ctrl = (rung_expert(env.task, shape_weight=3000.0) if name == "expert"
+                else LQR(env.task, shape_weight=3000.0))
         obs, _ = env.reset(seed=seeds)
         targets = env.target
         state, start, ret = None, np.ones(len(seeds), bool), np.zeros(len(seeds))

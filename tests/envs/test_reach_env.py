@@ -236,7 +236,7 @@ def test_nonlinear_accuracy_during_the_expert_transient(reach):
     keys = key_from_seed(np.array(DEFAULT_SEEDS))
     T = t.targets(keys, np.zeros(len(DEFAULT_SEEDS), np.uint64))
     seed = int(DEFAULT_SEEDS[int(np.argmax(np.hypot(*(T - t.head_base).T)))])
-    ctrl = rung_expert(t, shape_weight=1000.0)
+    ctrl = rung_expert(t, shape_weight=3000.0)
     obs, _ = env.reset(seed=seed)
     x0, acts, ds, got = env.dtheta, [], [], []
     state = None
