@@ -29,7 +29,7 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # stay within 5x of linear yet keep a full-scale step within 1e-2 rad of the
     # collocation reference (tools/reach_rung.py accuracy), cost = actuation + distance
     # (angle_weight 0), a clip that the far targets do not reach (their static optimum
-    # costs up to ~17 c_ref, passive up to ~90 c_ref), and a current fluctuating by
+    # costs up to ~14 c_ref, passive up to ~90 c_ref), and a current fluctuating by
     # 15 % (at 10 % the servo LQR scored 0.79, at 15 % 0.70: docs/ladder-reach.md)
     "reach": MappingProxyType({"branch": "forward", "flow_amplitude": 0.15,
                                "reach_radius": 0.11,

@@ -186,8 +186,9 @@ def test_bad_targets_raise(reach_task):
 @pytest.mark.slow
 def test_expert_reaches_the_targets_and_beats_the_servo_lqr(named_scene):
     """On 4 held-out seeds (horizon 120): the expert holds every episode and ends
-    within 0.015 of its static optimum's head position (measured 0.011 at most: the
-    static optimum is for the mean flow, the current fluctuates by 10 %), which is
+    within 0.015 of its static optimum's head position (measured 0.011 at most with
+    a 10 % current: the static optimum is for the mean flow, the current fluctuates),
+    which is
     within 0.06 of the target (w_r is finite); the LQ servo toward the linearised
     steady state earns less reward. Scores on 32 seeds: docs/ladder-reach.md."""
     from eelenv.baselines.controllers import LQR

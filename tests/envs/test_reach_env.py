@@ -136,7 +136,7 @@ def test_batched_copy_equals_single_env(reach, autoreset):
             assert R[i] == pytest.approx(r, abs=1e-12)
             assert info["cost_reach"][i] == pytest.approx(inf["cost_reach"], rel=1e-10)
             assert (T[i], Tr[i]) == (te, tr)
-    assert Tr.all()
+    assert (T | Tr).all()  # every copy's episode ended at this step (horizon or loss)
     if autoreset == "SameStep":  # reset at once: the next episode's target is observed
         for i, e in enumerate(singles):
             o, _ = e.reset()
@@ -224,8 +224,8 @@ def test_nonlinear_accuracy_during_the_expert_transient(reach):
     """The preset's nonlinear step (error control at substep_tol) against the
     independent collocation/Radau reference, replaying the expert's actions and the
     flow of the held-out episode with the farthest target: every step of the large
-    transient (the body moves by ~0.85 rad) within 1e-2 rad, and far better than the
-    bound (measured 2.5e-3: tools/reach_rung.py accuracy)."""
+    transient (the body moves by ~0.8 rad) within 1e-2 rad (measured 1.2e-3:
+    tools/reach_rung.py accuracy)."""
     from eelenv.baselines.reach import rung_expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS
 
