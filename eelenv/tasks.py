@@ -44,6 +44,19 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the unstable hold seen through two angle sensors only (no curvature): a policy
     # must estimate the shape from them (a Kalman filter does so exactly, docs/ladder.md)
     "sparse": MappingProxyType({"sense": "angle", "sensors": 2}),
+    # rung 7, reach: a head target per episode in the disc of radius 0.11 inside the
+    # forward base's head (docs/ladder-reach.md); nonlinear dynamics with a held range
+    # that allows the large motions (max_deviation 2) and error control loose enough to
+    # stay within 5x of linear yet keep a full-scale step within 1e-2 rad of the
+    # collocation reference (tools/reach_rung.py accuracy), cost = actuation + distance
+    # (angle_weight 0), a clip that the far targets do not reach (their static optimum
+    # costs up to ~14 c_ref, passive up to ~90 c_ref), and a current fluctuating by
+    # 15 % (at 10 % the servo LQR scored 0.79, at 15 % 0.70: docs/ladder-reach.md)
+    "reach": MappingProxyType({"branch": "forward", "flow_amplitude": 0.15,
+                               "reach_radius": 0.11,
+                               "reach_weight": 3e4, "angle_weight": 0.0,
+                               "dynamics": "nonlinear", "substep_tol": 0.05,
+                               "max_deviation": 2.0, "reward_clip": 100.0}),
 })
 
 
@@ -80,6 +93,7 @@ LADDER: tuple[Rung, ...] = (
     # exact (LQG; the separation principle), so LQR scores 0.9998 here as on
     # GardenEel-v1. Hard for policies without memory (docs/ladder.md).
     Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", False),
+    Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True),
 )
 
 

@@ -41,6 +41,8 @@ _POOL_ROWS = 8192
 
 _INFO_KEYS = ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force",
               "deviation", "flow_speed")
+#: The reach rung's info entries (w_r|r(1) − r*|² and |r(1) − r*|).
+_REACH_INFO_KEYS = ("cost_reach", "distance")
 
 
 class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -113,6 +115,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._seeded = False
         self._ones = np.ones(N, bool)
         self._renderer: Any = None
+        # The reach rung: each copy's head target r* is a function of (key, episode),
+        # drawn where it is needed (TaskDynamics.targets), so no state holds it.
+        self._reach = t.reach_center is not None
         # The product skips the zero slot rows: δθ₊ rows, then the read-out rows.
         self._M_state, self._M_read = lay.state_rows, lay.readout_rows
 
@@ -159,7 +164,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pool_x0[slot, rows] = x0
         self._pool_xi0[slot, rows] = xi0
         self._pool_seed[slot, rows] = seed
-        self._pool_obs[slot, rows] = self.task.observation(x0, xi0)
+        targets = t.targets(self._key[rows], eps) if self._reach else None
+        self._pool_obs[slot, rows] = self.task.observation(x0, xi0, targets)
         self._pool_end[:] = nxt + Q
 
     # -- VectorEnv API ------------------------------------------------------------------
@@ -200,7 +206,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if xi_opt is not None:
             self._xi[:] = xi_opt
         if options:
-            obs = self.task.observation(self._state().T, self._xi)
+            obs = self.task.observation(self._state().T, self._xi,
+                                        self._targets() if self._reach else None)
         return obs, {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -242,9 +249,14 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs_rows = Yn[lay.obs_slice]
         tail = Yn[lay.tail_slice]
         dev = np.abs(x_new).max(axis=0)
-        cost, cost_act, cost_angle, head, held, reward = t.outcome(
+        reach = 0.0
+        if self._reach:  # |r(1) − r*|² of the posture after the step
+            targets = self._targets()
+            head_xy = t.head_position(x_new.T) - targets
+            reach = np.einsum("ij,ij->i", head_xy, head_xy)
+        cost, cost_act, cost_angle, cost_reach, head, held, reward = t.outcome(
             tail[lay.tail_ga], np.einsum("ij,ij->j", Wa, tail[lay.tail_ha]), x_new[n - 1],
-            dev, np)
+            dev, np, reach)
         terminated = ~held
         steps += 1
         # A non-finite state makes dev NaN or inf (every δθ row enters the max): not
@@ -252,10 +264,16 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # reaches the observation or the next start.
         if not dev.max() < 1e100:
             np.nan_to_num(Yn, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)
-            cost, cost_act, cost_angle, head = finite_or_zero(cost, cost_act, cost_angle, head)
+            cost, cost_act, cost_angle, cost_reach, head, reach = finite_or_zero(
+                cost, cost_act, cost_angle, cost_reach, head, reach)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
         _clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
-        obs = obs_rows.T.astype(np.float32, order="C")
+        if self._reach:
+            obs = np.empty((N, t.obs_dim), np.float32)
+            obs[:, :t.readout_dim] = obs_rows.T
+            obs[:, t.readout_dim:] = t.target_observation(targets)
+        else:
+            obs = obs_rows.T.astype(np.float32, order="C")
         self._cur = 1 - cur
         flow = 1.0 + xi
         self._xi = xi_new
@@ -266,6 +284,10 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info = {"cost": cost, "cost_actuation": cost_act, "cost_angle": cost_angle,
                 "head_angle": head + sc.target_angle, "drag_force": drag,
                 "deviation": dev, "flow_speed": flow}
+        keys = _INFO_KEYS
+        if self._reach:
+            info["cost_reach"], info["distance"] = cost_reach, np.sqrt(reach)
+            keys = _INFO_KEYS + _REACH_INFO_KEYS
 
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             prev = np.nonzero(self._done)[0]
@@ -279,12 +301,12 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             else:
                 mask = self._ones
             self._done = terminated | truncated
-            for key in _INFO_KEYS:
+            for key in keys:
                 info["_" + key] = mask
         else:  # SAME_STEP
             ended = terminated | truncated
             done = np.nonzero(ended)[0]
-            for key in _INFO_KEYS:
+            for key in keys:
                 info["_" + key] = self._ones
             if done.size:
                 final = np.zeros(self.num_envs, dtype=object)
@@ -313,6 +335,15 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Current δθ of every copy on σ_1 … σ_n, shape (num_envs, n) (a copy)."""
         return self._state().T.copy()
 
+    def _targets(self) -> np.ndarray:
+        """Every copy's head target r* for its current episode, (N, 2)."""
+        return self.task.targets(self._key, self._episode)
+
+    @property
+    def target(self) -> np.ndarray | None:
+        """Every copy's head target r*, shape (num_envs, 2) (reach rung; None otherwise)."""
+        return self._targets() if self._reach else None
+
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
@@ -320,7 +351,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             from .rendering import Renderer
 
             self._renderer = Renderer(self.task, "rgb_array")
-        return self._renderer.draw(self._state()[:, 0].copy(), 1.0 + float(self._xi[0]))
+        return self._renderer.draw(self._state()[:, 0].copy(), 1.0 + float(self._xi[0]),
+                                   self._targets()[0] if self._reach else None)
 
     def close_extras(self, **kwargs: Any) -> None:
         self._renderer = None
