@@ -132,6 +132,13 @@ class Scene:
         max_deviation : the posture is lost when max_σ |δθ| exceeds it (0.5 rad).
         reward_clip : C, the largest cost per step in units of the base cost (10; at
         most 1e6); the reward is 1 − min(c/c_ref, C)/C.
+    Switch rung (issue 13, rung 6)
+        termination : ``"deviation"`` (default: the posture is lost when max|δθ| >
+        max_deviation) or ``"admissible"`` (only an inadmissible shape ends an
+        episode: part of the body below the seabed, y(σᵢ) = ∫₀^σᵢ sin θ < 0 at a
+        node σᵢ > 0, or the node polyline crossing itself; see
+        :meth:`eelenv.dynamics.task.TaskDynamics.inadmissibility`). With
+        "admissible", max_deviation only scales the observation and the start.
     """
 
     drag: float = 300.0
@@ -162,6 +169,8 @@ class Scene:
     angle_weight: float = 100.0
     max_deviation: float = 0.5
     reward_clip: float = 10.0
+    # -- switch rung --
+    termination: Literal["deviation", "admissible"] = "deviation"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -204,6 +213,8 @@ class Scene:
                                           lo_open=True, hi=10.0))
         set_(self, "reward_clip", _real(self.reward_clip, "reward_clip", lo=0.0, lo_open=True,
                                         hi=1e6))
+        set_(self, "termination", _choice(self.termination, "termination",
+                                          ("deviation", "admissible")))
         if self.init_amplitude >= self.max_deviation:
             raise ValueError(f"init_amplitude must be below max_deviation "
                              f"({self.max_deviation!r}), got {self.init_amplitude!r}")

@@ -23,6 +23,16 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the same on the forward-leaning branch (stable); its expert needs moments 15x
     # smaller (max |δM| 0.67 against 8), hence the actuator scale 1 (GardenEel-v1)
     "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
+    # rung 6, Switch (docs/ladder-switch.md): start on the costly reclining optimum,
+    # reach the cheap forward branch. Nonlinear; only an inadmissible shape ends an
+    # episode. 8 wide actuators at scale 30 make the forward equilibrium cost 0.22 of
+    # the reclining one (4: 0.45; width 0.15: no cheap equilibrium found), and the
+    # transition feasible within |a| ≤ 1 (baselines/switch.py's plan). The clip 3
+    # charges a grounded body 3× the reclining cost a step (see the rung's note).
+    "switch": MappingProxyType({
+        "dynamics": "nonlinear", "termination": "admissible", "actuators": 8,
+        "actuator_width": 0.25, "actuator_scale": 30.0, "max_deviation": 1.0,
+        "reward_clip": 3.0, "substep_tol": 5e-3}),
 })
 
 

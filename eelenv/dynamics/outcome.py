@@ -83,7 +83,10 @@ class StepOutcome(NamedTuple):
     reward_clip : float
         C, the largest cost rate charged per step.
     max_deviation : float
-        The held range: the posture is lost when max|δθ| exceeds it.
+        The held range: the posture is lost when max|δθ| exceeds it. With
+        ``termination="admissible"`` it is 0 and the envs pass, as ``dev``, the
+        shape's inadmissibility (> 0 below the seabed or crossed:
+        :meth:`eelenv.dynamics.task.TaskDynamics.inadmissibility`).
     """
 
     cost_moment0: float
@@ -104,7 +107,8 @@ class StepOutcome(NamedTuple):
         head_dev : float or ndarray (N,)
             δθ₊(1), the head's deviation after the step.
         dev : float or ndarray (N,)
-            max|δθ₊| (NaN or inf for a non-finite state).
+            The loss measure: max|δθ₊| (NaN or inf for a non-finite state), or
+            the inadmissibility with ``termination="admissible"``.
         xp : :data:`SCALAR` or numpy
 
         Returns

@@ -291,6 +291,102 @@ class TaskDynamics:
         """Observation per unit δθ, (n, obs_dim); its flow column is zero."""
         return np.ascontiguousarray(self.readout_T[:self.n, self.obs_slice])
 
+    # -- admissibility (termination="admissible", the Switch rung) --------------------
+    def inadmissibility(self, x: Array) -> Array:
+        """How inadmissible the shapes θ = θ₀ + δθ are: > 0 iff part of the body is
+        below the seabed or the body crosses itself (NaN for a non-finite shape).
+
+        ``x``: rows of δθ on σ_1 … σ_n, shape (N, n). On the Chebyshev nodes, with
+        y(σ) = ∫₀^σ sin θ and x(σ) = ∫₀^σ cos θ (θ(0) = π/2)::
+
+            m = −min_{i ≥ 1} y(σᵢ)               (the seabed: m > 0 iff some yᵢ < 0),
+            m = max(m, 1)   if two non-adjacent segments of the node polyline cross.
+
+        The crossing test runs only on rows whose angle range max θ − min θ is at
+        least π: a curve whose tangent angles lie in an open interval shorter than π
+        is a graph over one direction and cannot cross itself.
+        """
+        X = np.atleast_2d(x)
+        th = X + self._theta0_inner
+        Qs, q0 = self._position_rows
+        ys = np.sin(th) @ Qs.T + q0  # y(σ_1 … σ_n), (N, n)
+        m = -ys.min(axis=1)
+        half = 0.5 * math.pi  # θ(0)
+        rng = np.maximum(th.max(axis=1), half) - np.minimum(th.min(axis=1), half)
+        wide = np.nonzero(~(rng < math.pi))[0]  # NaN: checked too (and stays NaN)
+        if wide.size:
+            cross = self._crosses(th[wide], ys[wide])
+            m[wide[cross]] = np.maximum(m[wide[cross]], 1.0)
+        return m
+
+    @cached_property
+    def _position_rows(self) -> tuple[Array, Array]:
+        """(Q[1:, 1:], Q[1:, 0]): ∫₀^σᵢ f for f on σ_1 … σ_n, and f(0) = 1's share
+        (sin θ(0) = 1; cos θ(0) = 0)."""
+        Q = spectral.integration_matrix(self.n)
+        return np.ascontiguousarray(Q[1:, 1:]), np.ascontiguousarray(Q[1:, 0])
+
+    def _crosses(self, th: Array, ys: Array) -> NDArray[np.bool_]:
+        """Whether the polyline through the nodes pᵢ = (x, y)(σᵢ), i = 0 … n, of each
+        row crosses itself.
+
+        Segments i and j ≥ i + 2 (aᵢ → aᵢ + uᵢ) cross properly when each one's end
+        points lie strictly on opposite sides of the other's line::
+
+            sᵢⱼ = uᵢ × (aⱼ − aᵢ),  tᵢⱼ = sᵢⱼ + uᵢ × uⱼ = uᵢ × (aⱼ + uⱼ − aᵢ),
+            cross ⇔ sᵢⱼ tᵢⱼ < 0 and sⱼᵢ tⱼᵢ < 0,
+
+        with u × w = u_x w_y − u_y w_x. Two necessary conditions keep the pairs
+        tested few (none for the optimal postures):
+
+        * the loop closed at a crossing turns by at least 2π (Fenchel), of which the
+          corner at the crossing gives less than π, so the turning between the
+          segments, Tᵢⱼ = Σ_{i ≤ m < j} |∠(u_m, u_{m+1})|, is at least π;
+        * the later segment j "folds": its lower end is below an earlier point,
+          min(y_j, y_{j+1}) < max(y₀ … y_{j−1}) (else it lies above every earlier
+          segment).
+
+        Element-wise (no matrix product across rows), so a row's answer does not
+        depend on its batch.
+        """
+        Qs, _ = self._position_rows
+        N, n = th.shape
+        px = np.zeros((N, n + 1))
+        px[:, 1:] = np.cos(th) @ Qs.T
+        py = np.zeros((N, n + 1))
+        py[:, 1:] = ys
+        ux, uy = np.diff(px, axis=1), np.diff(py, axis=1)
+        turn = np.abs(np.arctan2(ux[:, :-1] * uy[:, 1:] - uy[:, :-1] * ux[:, 1:],
+                                 ux[:, :-1] * ux[:, 1:] + uy[:, :-1] * uy[:, 1:]))
+        C = np.zeros((N, n))
+        np.cumsum(turn, axis=1, out=C[:, 1:])  # turning from segment 0 to segment j
+        low = np.minimum(py[:, 2:-1], py[:, 3:])  # segments j = 2 … n − 1
+        earlier = np.maximum.accumulate(py[:, :-2], axis=1)[:, 1:]  # max(y₀ … y_{j−1})
+        later = (low < earlier) & (C[:, 2:] >= math.pi)
+        out = np.zeros(N, dtype=bool)
+        some = np.nonzero(later.any(axis=1))[0]
+        if some.size == 0:
+            return out
+        I, J = self._far_pairs
+        Cs = C[some]
+        rows, cols = np.nonzero(later[some][:, J - 2] & (Cs[:, J] - Cs[:, I] >= math.pi))
+        rows = some[rows]
+        i, j = I[cols], J[cols]
+        axi, ayi, uxi, uyi = px[rows, i], py[rows, i], ux[rows, i], uy[rows, i]
+        dx, dy = px[rows, j] - axi, py[rows, j] - ayi
+        uxj, uyj = ux[rows, j], uy[rows, j]
+        uu = uxi * uyj - uyi * uxj  # uᵢ × uⱼ
+        s_ij = uxi * dy - uyi * dx
+        s_ji = uyj * dx - uxj * dy  # uⱼ × (aᵢ − aⱼ)
+        hit = (s_ij * (s_ij + uu) < 0) & (s_ji * (s_ji - uu) < 0)
+        out[rows[hit]] = True
+        return out
+
+    @cached_property
+    def _far_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Segment pairs (i, j), j ≥ i + 2 (adjacent segments share an end point)."""
+        return np.triu_indices(self.n, k=2)
+
     # -- randomness -----------------------------------------------------------------
     def initial(self, key: Array, episode: Array,
                 flow_steps: int = CHUNK) -> tuple[Array, Array, Array]:
@@ -538,6 +634,10 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         weights=np.array(w), ou_decay=a,
         outcome=StepOutcome(cost_moment0=cost_moment0, head0=head0,
                             angle_weight=scene.angle_weight, cost_ref=cost_ref,
-                            reward_clip=scene.reward_clip, max_deviation=scene.max_deviation),
+                            reward_clip=scene.reward_clip,
+                            # admissible: the envs pass inadmissibility() as the
+                            # loss measure, lost when > 0
+                            max_deviation=(scene.max_deviation
+                                           if scene.termination == "deviation" else 0.0)),
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
         flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))

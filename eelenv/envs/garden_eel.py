@@ -171,7 +171,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Episode End
 
     * Termination: the posture is lost, max_σ |δθ| > max_deviation (or the state
-      is not finite).
+      is not finite). With ``termination="admissible"`` (the Switch task) only an
+      inadmissible shape ends an episode: part of the body below the seabed or the
+      body crossing itself (:meth:`eelenv.dynamics.task.TaskDynamics.inadmissibility`).
     * Truncation: ``horizon`` steps (the env truncates itself; no TimeLimit wrapper).
       ``gym.make("GardenEel-v1", max_episode_steps=N)`` (and ``gym.make_vec``) sets
       ``horizon = N``; an explicit ``horizon`` that differs from N raises ValueError.
@@ -241,7 +243,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._shape = (k,)
         # Constants of the step, unpacked at once there.
         self._const = (t.outcome, lay.tail_ga, lay.tail_drag, lay.tail_head, sc.horizon,
-                       t.ou_decay, t.ou_kick, t.flow_scale, t.linear_drag, sc.target_angle)
+                       t.ou_decay, t.ou_kick, t.flow_scale, t.linear_drag, sc.target_angle,
+                       t.inadmissibility if sc.termination == "admissible" else None)
         self._key: np.ndarray | None = None
         self._episode = 0
         self._block: _StartBlock | None = None
@@ -363,7 +366,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         if total - total != 0.0:  # NaN or ±inf somewhere (or an overflowing sum)
             _check_finite_action(al, a)
         (outcome, i_ga, i_drag, i_head, horizon, decay, kick, fscale, linear_drag,
-         target) = self._const
+         target, inadmissibility) = self._const
         cur = self._cur
         W, Wa, Wdf, Y, dev_rows, obs_rows, obs_pm, tail_rows = self._io[cur]
         if -1.0 <= min(al) and max(al) <= 1.0:
@@ -389,9 +392,13 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             # exact: Λ_D(t)∫sin²θ of the nonlinear shape
             drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
+        # the loss measure: max|δθ₊| or, with termination="admissible", how
+        # inadmissible the shape is (StepOutcome's threshold is then 0)
+        loss = dev if inadmissibility is None else \
+            inadmissibility(self._bufs[1 - cur][2][None, :]).item()
         # a·(H a) from the tail's first k entries (zip stops at the action's end)
         cost, cost_act, cost_angle, head, held, reward = outcome(
-            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], dev, SCALAR)
+            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], loss, SCALAR)
         terminated = not held
         if terminated and not (math.isfinite(dev) and math.isfinite(cost)):
             np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)

@@ -242,9 +242,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs_rows = Yn[lay.obs_slice]
         tail = Yn[lay.tail_slice]
         dev = np.abs(x_new).max(axis=0)
+        # the loss measure: max|δθ₊|, or how inadmissible the shape is (threshold 0)
+        loss = dev if sc.termination == "deviation" else t.inadmissibility(x_new.T)
         cost, cost_act, cost_angle, head, held, reward = t.outcome(
             tail[lay.tail_ga], np.einsum("ij,ij->j", Wa, tail[lay.tail_ha]), x_new[n - 1],
-            dev, np)
+            loss, np)
         terminated = ~held
         steps += 1
         # A non-finite state makes dev NaN or inf (every δθ row enters the max): not
