@@ -84,9 +84,14 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
         ctrls.append(("proprioceptive", Proprioceptive(task, gain=g)))
     w, w_table = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=seeds)
     tuned.update(lqr_shape_weight=w, shape_weight_table=w_table)
+    make_expert = lambda: Expert(task, shape_weight=w)  # noqa: E731
+    if scene.termination == "admissible":  # the Switch rung: its own expert
+        from .switch import rung_expert
+
+        make_expert = lambda: rung_expert(task, w)  # noqa: E731
     for label, make in (("lqr", lambda: LQR(task, shape_weight=w)),
                         ("mpc", lambda: MPC(task, shape_weight=w)),
-                        ("expert", lambda: Expert(task, shape_weight=w)),
+                        ("expert", make_expert),
                         ("expert-static", lambda: QuasiStaticExpert(task))):
         c = build(label, make)
         if c is not None:

@@ -26,13 +26,14 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # rung 6, Switch (docs/ladder-switch.md): start on the costly reclining optimum,
     # reach the cheap forward branch. Nonlinear; only an inadmissible shape ends an
     # episode. 8 wide actuators at scale 30 make the forward equilibrium cost 0.22 of
-    # the reclining one (4: 0.45; width 0.15: no cheap equilibrium found), and the
-    # transition feasible within |a| ≤ 1 (baselines/switch.py's plan). The clip 3
-    # charges a grounded body 3× the reclining cost a step (see the rung's note).
+    # the reclining one (4: 0.45; width 0.15: none cheap found) and the transition
+    # feasible within |a| ≤ 1 (baselines/switch.py's plan). A current fluctuating by
+    # 5 % (10 %: the expert loses a quarter of the episodes on the seabed); the clip
+    # 3 charges a grounded body 3× the reclining cost a step.
     "switch": MappingProxyType({
         "dynamics": "nonlinear", "termination": "admissible", "actuators": 8,
         "actuator_width": 0.25, "actuator_scale": 30.0, "max_deviation": 1.0,
-        "reward_clip": 3.0, "substep_tol": 5e-3}),
+        "flow_amplitude": 0.05, "reward_clip": 3.0, "substep_tol": 5e-3}),
 })
 
 

@@ -78,7 +78,19 @@ class Renderer:
         # box; the figure's aspect is close to it, so the axes fill the frame.
         self.ax = self.fig.add_axes((0.01, 0.01, 0.98, 0.98))
         bx, by = self._centreline(task.theta0)
-        self.ax.plot(bx, by, color="0.75", lw=6, solid_capstyle="round", label="base posture")
+        switch = task.scene.termination == "admissible"
+        self.ax.plot(bx, by, color="0.75", lw=6, solid_capstyle="round",
+                     label="reclining branch (start)" if switch else "base posture")
+        if switch:  # the Switch rung: the branch to reach, and the seabed that ends it
+            from ..scene import base_posture
+
+            other = "forward" if task.scene.branch == "reclining" else "reclining"
+            n = task.n
+            th = base_posture(task.scene.replace(branch=other)).resample(n)[0]
+            fx, fy = self._centreline(th)
+            self.ax.plot(fx, fy, color="tab:green", lw=3, ls="--",
+                         label=f"{other} branch (target)")
+            self.ax.axhspan(-0.1, 0.0, color="tab:olive", alpha=0.3, lw=0)
         (self.line,) = self.ax.plot(bx, by, color="tab:brown", lw=4, solid_capstyle="round",
                                     label="eel")
         self.ax.axhline(0.0, color="k", lw=1)

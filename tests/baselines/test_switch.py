@@ -1,0 +1,78 @@
+"""The Switch rung's expert: the transition plan (feasibility) and its tracking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from eelenv.baselines.switch import SwitchExpert, _plan_task, transition_plan
+
+
+@pytest.fixture(scope="module")
+def switch(named_scene):
+    return named_scene("switch")
+
+
+@pytest.fixture(scope="module")
+def task(switch, task_of):
+    return task_of(switch)
+
+
+@pytest.fixture(scope="module")
+def plan(task):
+    """The plan (an Ipopt solve of 1–5 minutes unless cached in $EELENV_CACHE)."""
+    return transition_plan(task)
+
+
+def test_bad_arguments_raise_value_errors_naming_them(task, task_of, named_scene):
+    with pytest.raises(ValueError, match="steps"):
+        transition_plan(task, steps=1)
+    with pytest.raises(ValueError, match="action_weight"):
+        SwitchExpert(task, action_weight=-1.0)
+    with pytest.raises(ValueError, match="dynamics"):
+        SwitchExpert(task_of(named_scene("switch", dynamics="linear")))
+
+
+@pytest.mark.slow
+def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
+    """The optimal-control solution in time: Ipopt converged, |a| ≤ 1, every state
+    admissible (above the seabed, no crossing), each step the env's ETD2RK step (the
+    plan's sub-steps), the end at rest, and the switch pays: the plan's end costs
+    about a fifth of the reclining base (c/c_ref = 1) and its mean over the plan is
+    below holding the base."""
+    assert plan.success, plan.status
+    assert np.abs(plan.A).max() <= 1.0
+    assert (task.inadmissibility(plan.X[1:]) < 0).all()
+    fine = _plan_task(task)
+    dM = plan.A @ fine.actuators.T
+    nxt = fine.propagator.step(plan.X[:-1], dM, np.full(plan.steps, plan.d))
+    assert np.abs(nxt - plan.X[1:]).max() < 1e-6
+    rest = fine.propagator.step(plan.X[-1:], dM[-1:], np.array([plan.d]))[0]
+    assert np.abs(rest - plan.X[-1]).max() < 1e-6
+    # it reaches the other branch: the head ends upstream of the root (x(1) < 0)
+    Qs, _ = task._position_rows
+    th = task.theta0[1:] + plan.X[-1]
+    assert (Qs @ np.cos(th))[-1] < 0 < (Qs @ np.cos(task.theta0[1:]))[-1]
+    assert 0.15 < plan.cost[-1] < 0.3
+    assert plan.cost.mean() < 0.5
+
+
+@pytest.mark.slow
+def test_expert_switches_where_passive_and_lqr_are_lost(switch, task, plan):
+    """On 8 held-out seeds: the expert reaches the forward branch (head upstream of
+    the root) in most episodes and costs far less than passive and LQR, which lose
+    the body on the seabed in every episode."""
+    from eelenv.baselines.controllers import LQR, Passive
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+
+    seeds = DEFAULT_SEEDS[:8]
+    expert = SwitchExpert(task, plan=plan)
+    e = evaluate(expert, switch, seeds=seeds, kicks=0, normalise_score=False)
+    p = evaluate(Passive(task), switch, seeds=seeds, kicks=0, normalise_score=False)
+    q = evaluate(LQR(task, shape_weight=1e3), switch, seeds=seeds, kicks=0,
+                 normalise_score=False)
+    assert p.survival == 0.0 and q.survival == 0.0
+    assert e.survival >= 0.75
+    assert e.cost_rate < 0.5 * min(p.cost_rate, q.cost_rate)
+    rep = expert.report()
+    assert rep["plan_success"] and rep["plan_status"] == "Solve_Succeeded"
+    assert rep["decisions"] >= 8 * 10 and rep["saturated"] < rep["decisions"]
