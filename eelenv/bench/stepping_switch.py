@@ -9,8 +9,9 @@ independent collocation/Radau reference (:mod:`eelenv.dynamics.reference`, which
 shares no code with the env's integrator), fed the same flow. The shape error is
 max_k max_σ |δθ_env − δθ_ref| over the steps, during the transition (first
 ``TRANSIENT`` steps) and over the run; the time is per env step (the expert's
-time excluded). The loop is closed on both sides because the reclining start is
-linearly unstable: an open-loop replay amplifies any difference e^{11 t}.
+time excluded), also as a ratio to the same preset in linear mode. The loop is
+closed on both sides because the reclining start is linearly unstable: an
+open-loop replay amplifies any difference e^{11 t}.
 """
 
 from __future__ import annotations
@@ -92,6 +93,14 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
         y = ref.advance(y, a, runs[0]["flow"][k] ** 2 - 1.0)
         want.append(ref.to_env(y, n))
     R = np.array(want)
+    # the time ratio's denominator: the same preset in linear mode (exact ZOH step)
+    lin = GardenEelEnv(scene=scene.replace(dynamics="linear"))
+    lin.reset(seed=seed)
+    zero = np.zeros(task.k, np.float32)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        lin.step(zero)
+    linear_time = (time.perf_counter() - t0) / steps
     rows = []
     for (_, tol), r in zip(settings, runs):
         err = np.abs(r["x"] - R).max(axis=1)
@@ -100,20 +109,24 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
                      "time_per_step": r["time"], "refinements": r["refinements"],
                      "terminated": r["terminated"]})
     return {"steps": steps, "transient": min(TRANSIENT, steps),
-            "max_dtheta": float(np.abs(R).max()), "rows": rows}
+            "max_dtheta": float(np.abs(R).max()), "linear_time_per_step": linear_time,
+            "rows": rows}
 
 
 def run(quick: bool = False) -> str:
     """The trade-off table for ``./eel bench stepping`` (quick: 20 steps, else 60)."""
     rep = switching_errors(steps=20 if quick else 60)
+    lin = rep["linear_time_per_step"]
     lines = [f"Switching episode (switch preset, {rep['steps']} steps, max|δθ| "
              f"{rep['max_dtheta']:.2f} rad) vs the collocation/Radau reference, closed loop:",
-             f"  {'setting':<18}{'ms/step':>9}{'refined':>9}{'err (first ' + str(rep['transient'])}"
-             f" steps){'':>2}{'err (run)':>11}"]
+             f"  {'setting':<20}{'ms/step':>9}{'× linear':>10}{'refined':>9}"
+             f"{'err, first ' + str(rep['transient']):>16}{'err, run':>11}",
+             f"  {'linear (time only)':<20}{1e3 * lin:9.3f}{1.0:10.1f}"]
     for r in rep["rows"]:
         label = (f"{r['substeps']} fixed" if r["fixed"]
                  else f"tol {r['tol']:g} (base {r['substeps']})")
-        lines.append(f"  {label:<18}{1e3 * r['time_per_step']:9.3f}{r['refinements']:9d}"
-                     f"{r['error_transient']:22.2e}{r['error']:11.2e}"
+        lines.append(f"  {label:<20}{1e3 * r['time_per_step']:9.3f}"
+                     f"{r['time_per_step'] / lin:10.1f}{r['refinements']:9d}"
+                     f"{r['error_transient']:16.2e}{r['error']:11.2e}"
                      + ("  (terminated)" if r["terminated"] else ""))
     return "\n".join(lines)

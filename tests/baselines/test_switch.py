@@ -76,3 +76,19 @@ def test_expert_switches_where_passive_and_lqr_are_lost(switch, task, plan):
     rep = expert.report()
     assert rep["plan_success"] and rep["plan_status"] == "Solve_Succeeded"
     assert rep["decisions"] >= 8 * 10 and rep["saturated"] < rep["decisions"]
+
+
+@pytest.mark.slow
+def test_nonlinear_error_during_the_switch_is_within_1e_2(plan):
+    """Ladder item 6: at the preset's settings (error control tol 5e-3) the env's shape
+    stays within 1e-2 rad of the independent collocation/Radau reference DURING the
+    3.4-rad switch (the first 20 steps, closed loop on both); the stability rule's 2
+    fixed sub-steps alone are off by ~0.36 rad (measured 3.3e-3 and 0.36)."""
+    from eelenv.bench.stepping_switch import switching_errors
+
+    rep = switching_errors(steps=20, settings=((None, 5e-3), (2, None)))
+    assert rep["max_dtheta"] > 3.0  # the body really switches branch in these steps
+    tol_row, fixed_row = rep["rows"]
+    assert not tol_row["terminated"] and tol_row["refinements"] > 0
+    assert tol_row["error_transient"] < 6e-3
+    assert fixed_row["error_transient"] > 0.1
