@@ -1,6 +1,8 @@
 """Discrimination on the Switch rung (issue 13, rung 6): scores on the held-out seeds.
 
     .venv/bin/python tools/switch_scores.py [--episodes 32] [--kicks 0]
+    .venv/bin/python tools/switch_scores.py --actuators   # the actuator study
+    .venv/bin/python tools/switch_scores.py --flow 0.1    # the expert at another current
 
 Scores passive, proprioceptive, LQR, linear MPC (LQR's shape weight tuned on the
 training seeds, as the comparison does), the receding-horizon nonlinear
@@ -69,9 +71,77 @@ def main(episodes: int = 32, kicks: int = 0) -> dict:
     return {"scores": {k: v.as_dict() for k, v in scores.items()}, "expert": rep, "best": best}
 
 
+def actuator_study() -> list[tuple[int, float, float, float]]:
+    """The cheapest equilibrium the actuators can hold (the choice of the preset's
+    actuators): min c/c_ref over (x, a) with x = f(x, a, 0) and |a| ≤ 1 (Ipopt on the
+    env's step, started at the forward optimum), per (count, scale, width)."""
+    import casadi as ca
+    from eelenv.baselines.controllers import quiet_stdout
+    from eelenv.baselines.expert import casadi_step, cost_terms
+
+    from eelenv.dynamics.task import build_task
+    from eelenv.scene import base_posture
+    from eelenv.tasks import scene_of
+
+    rows = []
+    for k, scale, width in [(4, 30, 0.25), (6, 30, 0.25), (8, 30, 0.15), (8, 30, 0.25),
+                            (8, 60, 0.25), (12, 30, 0.2), (16, 30, 0.15)]:
+        sc = scene_of("switch", actuators=k, actuator_scale=float(scale),
+                      actuator_width=width, substeps=2, substep_tol=None)
+        t = build_task(sc)
+        n = t.n
+        thf = base_posture(sc.replace(branch="forward")).resample(n)[0]
+        Ha, g, _ = cost_terms(t)
+        F = casadi_step(t)
+        opti = ca.Opti()
+        x, a = opti.variable(n), opti.variable(k)
+        opti.subject_to(x == F(x, a, 0))
+        opti.subject_to(opti.bounded(-1, a, 1))
+        c = (t.cost_moment0 + 2 * ca.dot(ca.DM(g), a) + ca.bilin(ca.DM(Ha), a, a)
+             + sc.angle_weight * (t.head0 + x[n - 1]) ** 2) / t.cost_ref
+        opti.minimize(c)
+        opti.set_initial(x, (thf - t.theta0)[1:])
+        opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
+        with quiet_stdout():
+            try:
+                opti.solve()
+            except RuntimeError:
+                pass
+        rows.append((k, float(scale), width, float(opti.debug.value(c))))
+        print(f"  actuators {k:2d}  scale {scale:4.0f}  width {width:.2f}:  cheapest held "
+              f"equilibrium c/c_ref = {rows[-1][3]:.3f} "
+              f"({'converged' if opti.stats()['success'] else opti.stats()['return_status']})")
+    return rows
+
+
+def expert_at_flow(flow: float, episodes: int = 32) -> None:
+    """The rung's expert and passive on the preset with another flow amplitude (its
+    own plan: a solve of a few minutes unless cached)."""
+    from eelenv.baselines.controllers import Passive
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+    from eelenv.baselines.switch import SwitchExpert
+
+    from eelenv.dynamics.task import build_task
+    from eelenv.tasks import scene_of
+
+    scene = scene_of("switch", flow_amplitude=flow)
+    task = build_task(scene)
+    for label, c in (("passive", Passive(task)), ("expert", SwitchExpert(task))):
+        s = evaluate(c, scene, seeds=DEFAULT_SEEDS[:episodes], kicks=0, normalise_score=False)
+        print(f"  flow amplitude {flow:g}: {label:<8} cost rate {s.cost_rate:.3f}  "
+              f"survival {s.survival:.2f}")
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=32)
     ap.add_argument("--kicks", type=int, default=0)
+    ap.add_argument("--actuators", action="store_true", help="the actuator study only")
+    ap.add_argument("--flow", type=float, default=None, help="expert at this flow amplitude")
     a = ap.parse_args()
-    main(a.episodes, a.kicks)
+    if a.actuators:
+        actuator_study()
+    elif a.flow is not None:
+        expert_at_flow(a.flow, a.episodes)
+    else:
+        main(a.episodes, a.kicks)

@@ -751,7 +751,7 @@ def _cli(args: list[str], capsys) -> tuple[int, str]:
 @pytest.mark.parametrize("args, flag", [
     (["--timesteps", "0"], "--timesteps: timesteps must be a positive integer"),
     (["--timesteps", "1.5"], "argument --timesteps: expected a whole number"),
-    (["--scene", "defualt"], "--scene: scene must be one of ['default', 'forward']"),
+    (["--scene", "defualt"], "--scene: scene must be one of ['default', 'forward'"),  # + rungs
     (["--scene-kwargs", '{"flow_amplitud": 0.05}'], "--scene-kwargs: unknown scene field"),
     (["--scene-kwargs", '{"flow_amplitude": -1}'], "--scene-kwargs: flow_amplitude must be"),
     (["--scene-kwargs", "[1]"], "argument --scene-kwargs: expected a JSON object"),
