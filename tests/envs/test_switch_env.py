@@ -155,3 +155,24 @@ def test_gymnasium_and_sb3_check_env(switch):
     check_env(GardenEelEnv(scene=switch), skip_render_check=True)
     sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
     sb3.check_env(GardenEelEnv(scene=switch), warn=True)
+
+
+def test_frames_show_the_branch_to_reach_and_the_seabed(switch):
+    """rgb_array frames of the Switch preset draw the forward branch (green, dashed)
+    and the seabed band; the default scene's frames have neither."""
+    pytest.importorskip("matplotlib")
+
+    def count(frame, rgb):
+        return int((np.abs(frame.astype(int) - rgb).max(axis=2) <= 8).sum())
+
+    green = (44, 160, 44)
+    frames = {}
+    for name, scene in (("switch", switch), ("default", Scene())):
+        env = GardenEelEnv(scene=scene, render_mode="rgb_array")
+        env.reset(seed=0)
+        frames[name] = env.render()
+        env.close()
+    assert frames["switch"].shape == frames["default"].shape == (280, 480, 3)
+    assert count(frames["switch"], green) > 300 and count(frames["default"], green) == 0
+    sand = (235, 235, 189)  # the seabed band: tab:olive at alpha 0.3 on white
+    assert count(frames["switch"], sand) > 2000 and count(frames["default"], sand) == 0
