@@ -1,6 +1,6 @@
 """Discrimination on the Switch rung (issue 13, rung 6): scores on the held-out seeds.
 
-    .venv/bin/python tools/switch_scores.py [--episodes 32] [--kicks 0]
+    .venv/bin/python tools/switch_scores.py [--episodes 32] [--kicks 0] [--no-hold]
     .venv/bin/python tools/switch_scores.py --actuators   # the actuator study
     .venv/bin/python tools/switch_scores.py --flow 0.1    # the expert at another current
 
@@ -20,7 +20,7 @@ import math
 import time
 
 
-def main(episodes: int = 32, kicks: int = 0) -> dict:
+def main(episodes: int = 32, kicks: int = 0, hold: bool = True) -> dict:
     from eelenv.baselines.compare import SHAPE_WEIGHTS
     from eelenv.baselines.controllers import LQR, MPC, Passive, Proprioceptive
     from eelenv.baselines.expert import Expert
@@ -45,7 +45,9 @@ def main(episodes: int = 32, kicks: int = 0) -> dict:
     expert = rung_expert(task, w)
     ctrls = [("passive", Passive(task)), ("proprioceptive", Proprioceptive(task, gain=g)),
              ("lqr", LQR(task, shape_weight=w)), ("mpc", MPC(task, shape_weight=w)),
-             ("expert (hold)", Expert(task, shape_weight=w)), ("expert", expert)]
+             ("expert", expert)]
+    if hold:  # slow: a dense QP per copy and iteration while it tries to hold the base
+        ctrls.insert(4, ("expert (hold)", Expert(task, shape_weight=w)))
     scores = {}
     for label, c in ctrls:
         scores[label] = evaluate(c, scene, seeds=seeds, name=label, kicks=kicks,
@@ -137,6 +139,8 @@ if __name__ == "__main__":
     ap.add_argument("--episodes", type=int, default=32)
     ap.add_argument("--kicks", type=int, default=0)
     ap.add_argument("--actuators", action="store_true", help="the actuator study only")
+    ap.add_argument("--no-hold", action="store_true",
+                    help="leave out the receding-horizon Expert holding the base (slow)")
     ap.add_argument("--flow", type=float, default=None, help="expert at this flow amplitude")
     a = ap.parse_args()
     if a.actuators:
@@ -144,4 +148,4 @@ if __name__ == "__main__":
     elif a.flow is not None:
         expert_at_flow(a.flow, a.episodes)
     else:
-        main(a.episodes, a.kicks)
+        main(a.episodes, a.kicks, hold=not a.no_hold)

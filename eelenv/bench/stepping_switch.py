@@ -54,12 +54,14 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
         ctrl = SwitchExpert(env, estimator="privileged", plan=plan)
         ctrl.bind_env(env)
         obs, _ = env.reset(seed=seed)
-        xs, flows, fobs, state, start, spent, term = [], [], [], None, True, 0.0, False
+        xs, flows, fobs, acts = [], [], [], []
+        state, start, spent, term = None, True, 0.0, False
         before = env.task.propagator.refinements  # type: ignore[union-attr]
         for _ in range(steps):
             a, state = ctrl.predict(obs, state, np.array([start]))
             start = False
             fobs.append(float(obs[-1]))
+            acts.append(a)
             t0 = time.perf_counter()
             obs, _, terminated, _, info = env.step(a)
             spent += time.perf_counter() - t0
@@ -67,6 +69,7 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
             xs.append(env.dtheta)
             flows.append(float(info["flow_speed"]))
         return {"x": np.array(xs), "flow": flows, "flow_obs": fobs, "time": spent / steps,
+                "actions": acts,
                 "substeps": env.task.propagator.substeps,  # type: ignore[union-attr]
                 "refinements": env.task.propagator.refinements - before,  # type: ignore[union-attr]
                 "terminated": term, "task": env.task}
@@ -93,13 +96,13 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
         y = ref.advance(y, a, runs[0]["flow"][k] ** 2 - 1.0)
         want.append(ref.to_env(y, n))
     R = np.array(want)
-    # the time ratio's denominator: the same preset in linear mode (exact ZOH step)
+    # the time ratio's denominator: the same preset in linear mode (exact ZOH step),
+    # stepped with the first run's actions
     lin = GardenEelEnv(scene=scene.replace(dynamics="linear"))
     lin.reset(seed=seed)
-    zero = np.zeros(task.k, np.float32)
     t0 = time.perf_counter()
-    for _ in range(steps):
-        lin.step(zero)
+    for a in runs[0]["actions"]:
+        lin.step(a)
     linear_time = (time.perf_counter() - t0) / steps
     rows = []
     for (_, tol), r in zip(settings, runs):
