@@ -95,7 +95,6 @@ def _build(scene: Scene, label: str, tuned: dict[str, Any], name: str | None = N
     from eelenv.dynamics.task import build_task
 
     from .controllers import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert
-    from .expert import Expert
     from .scoring import as_policy
 
     task = build_task(scene)
@@ -104,7 +103,7 @@ def _build(scene: Scene, label: str, tuned: dict[str, Any], name: str | None = N
               "proprioceptive": lambda: Proprioceptive(task, gain=tuned["proprioceptive_gain"]),
               "lqr": lambda: LQR(task, shape_weight=w),
               "mpc": lambda: MPC(task, shape_weight=w),
-              "expert": lambda: Expert(task, shape_weight=w),
+              "expert": lambda: _expert(task, w),
               "expert-static": lambda: QuasiStaticExpert(task)}
     if label in makers:
         return makers[label]()
@@ -114,6 +113,19 @@ def _build(scene: Scene, label: str, tuned: dict[str, Any], name: str | None = N
             raise RuntimeError(f"no shipped policy for scene {name!r}")
         return pol
     return as_policy(label)
+
+
+def _expert(task: Any, shape_weight: float) -> Any:
+    """The expert of a task: the Switch rung's (termination "admissible") follows its
+    transition plan (:mod:`eelenv.baselines.switch`); every other task's is the
+    receding-horizon :class:`~eelenv.baselines.expert.Expert`."""
+    if task.scene.termination == "admissible":
+        from .switch import rung_expert
+
+        return rung_expert(task, shape_weight)
+    from .expert import Expert
+
+    return Expert(task, shape_weight=shape_weight)
 
 
 def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]

@@ -141,6 +141,13 @@ class Scene:
         task is built). The observation gains (r* − c)/R (two entries, after the flow).
         reach_weight : w_r of the distance term w_r |r(1) − r*|² added to the cost
         rate, r(1) = (∫cos θ, ∫sin θ) the head position (100; at most 1e8).
+    Switch rung (issue 13, rung 6)
+        termination : ``"deviation"`` (default: the posture is lost when max|δθ| >
+        max_deviation) or ``"admissible"`` (only an inadmissible shape ends an
+        episode: part of the body below the seabed, y(σᵢ) = ∫₀^σᵢ sin θ < 0 at a
+        node σᵢ > 0, or the node polyline crossing itself; see
+        :meth:`eelenv.dynamics.task.TaskDynamics.inadmissibility`). With
+        "admissible", max_deviation only scales the observation and the start.
     """
 
     drag: float = 300.0
@@ -174,6 +181,8 @@ class Scene:
     # -- reach rung --
     reach_radius: float = 0.0
     reach_weight: float = 100.0
+    # -- switch rung --
+    termination: Literal["deviation", "admissible"] = "deviation"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -218,6 +227,8 @@ class Scene:
                                         hi=1e6))
         set_(self, "reach_radius", _real(self.reach_radius, "reach_radius", lo=0.0, hi=0.5))
         set_(self, "reach_weight", _real(self.reach_weight, "reach_weight", lo=0.0, hi=1e8))
+        set_(self, "termination", _choice(self.termination, "termination",
+                                          ("deviation", "admissible")))
         if self.init_amplitude >= self.max_deviation:
             raise ValueError(f"init_amplitude must be below max_deviation "
                              f"({self.max_deviation!r}), got {self.init_amplitude!r}")

@@ -57,6 +57,17 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
                                "reach_weight": 3e4, "angle_weight": 0.0,
                                "dynamics": "nonlinear", "substep_tol": 0.05,
                                "max_deviation": 2.0, "reward_clip": 100.0}),
+    # rung 6, Switch (docs/ladder-switch.md): start on the costly reclining optimum,
+    # reach the cheap forward branch. Nonlinear; only an inadmissible shape ends an
+    # episode. 8 wide actuators at scale 30 make the forward equilibrium cost 0.22 of
+    # the reclining one (4: 0.45; width 0.15: none cheap found) and the transition
+    # feasible within |a| ≤ 1 (baselines/switch.py's plan). A current fluctuating by
+    # 5 % (10 %: the expert loses a quarter of the episodes on the seabed); the clip
+    # 3 charges a grounded body 3× the reclining cost a step.
+    "switch": MappingProxyType({
+        "dynamics": "nonlinear", "termination": "admissible", "actuators": 8,
+        "actuator_width": 0.25, "actuator_scale": 30.0, "max_deviation": 1.0,
+        "flow_amplitude": 0.05, "reward_clip": 3.0, "substep_tol": 5e-3}),
 })
 
 
@@ -93,6 +104,7 @@ LADDER: tuple[Rung, ...] = (
     # exact (LQG; the separation principle), so LQR scores 0.9998 here as on
     # GardenEel-v1. Hard for policies without memory (docs/ladder.md).
     Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", False),
+    Rung("GardenEelSwitch-v0", "switch", "switch: reclining to the cheaper forward branch", True),
     Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True),
 )
 

@@ -277,8 +277,37 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
     print("\nResolution of the exact propagator (build + one step) vs n = 64:")
     for r in rep["resolution"]:
         print(f"  n {r['n']:3d}  {1e3 * r['build_time']:9.3f} ms  error {r['error']:.2e}")
+    if quick:  # the rungs' episodes need the Radau reference at every step (minutes)
+        print("\n(--quick: the Gusts and Switch episodes against the collocation "
+              "reference are skipped; run without --quick)")
+    else:
+        rep["gusts"] = _gusts()
+        print("\nGusts rung (GardenEelGusts-v0), LQR episode, one-step error against the "
+              "collocation reference:")
+        for r in rep["gusts"]:
+            print(f"  {r['setting']:<22} {r['ms_per_step']:8.3f} ms/step  max|δθ| "
+                  f"{r['max_dtheta']:.2f}  max error {r['error']:.2e}")
+        from . import stepping_switch
+
+        print("\n" + stepping_switch.run(quick))
     write_report(out, rep)
     return rep
+
+
+def _gusts() -> list[dict[str, Any]]:
+    """:func:`episode_accuracy` of the Gusts preset with and without its error control."""
+    from ..baselines.controllers import LQR
+    from ..dynamics.task import build_task
+    from ..tasks import scene_of
+
+    rows = []
+    for label, kw in (("preset (tol 5e-3)", {}), ("auto sub-steps", {"substep_tol": None}),
+                      ("1 sub-step", {"substep_tol": None, "substeps": 1})):
+        sc = scene_of("gusts", **kw)
+        got = episode_accuracy(sc, LQR(build_task(sc), shape_weight=3000.0),
+                               steps=60, m=32)
+        rows.append({"setting": label, **got})
+    return rows
 
 
 if __name__ == "__main__":
