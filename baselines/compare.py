@@ -29,7 +29,7 @@ from .expert import SHAPE_WEIGHTS
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise, tune
 
 __all__ = ["GAINS", "LABELS", "SHAPE_WEIGHTS", "base_stability", "compare",
-           "comparison_controllers", "main"]
+           "comparison_controllers", "leaderboard", "main"]
 
 #: Candidate values tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -182,9 +182,10 @@ PROBE_STEPS = 3
 CHUNK_SECONDS = 4.0
 
 
-def _probe(policy: Any, scene: Scene, copies: int) -> float:
-    """Seconds per step of ``policy`` and the batched env with ``copies`` copies (the
-    median of PROBE_STEPS steps after the first, which builds caches)."""
+def _probe(policy: Any, scene: Scene, copies: int) -> tuple[float, float]:
+    """Seconds of the first step (where a controller does its per-episode set-up, e.g.
+    a static optimum) and per later step (the median of PROBE_STEPS) of ``policy`` and
+    the batched env with ``copies`` copies."""
     from eelenv.envs.vector import GardenEelVectorEnv
 
     env = GardenEelVectorEnv(num_envs=copies, scene=scene)
@@ -201,7 +202,7 @@ def _probe(policy: Any, scene: Scene, copies: int) -> float:
             times.append(time.perf_counter() - t0)
     finally:
         env.close()
-    return float(np.median(times[1:]))
+    return float(times[0]), float(np.median(times[1:]))
 
 
 def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
@@ -219,13 +220,14 @@ def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
     expected = {}
     for label, ctrl in built.items():
         try:
-            per_step = _probe(ctrl, scene, copies)
+            first, per_step = _probe(ctrl, scene, copies)
         except Exception as exc:  # noqa: BLE001 - the evaluation will report it
-            per_step = math.nan
+            first = per_step = math.nan
             rows.setdefault(label, Score.unavailable(label, "failed",
                                                      f"{type(exc).__name__}: {exc}"))
         # the episodes plus the kick test (2 copies per kick, in still water)
-        expected[label] = per_step * scene.horizon * (1.0 + 2.0 * kicks / copies)
+        expected[label] = ((first + per_step * (scene.horizon - 1))
+                           * (1.0 + 2.0 * kicks / copies))
     return {"stability": stab, "tuned": tuned, "rows": rows,
             "expected": {k: v for k, v in expected.items() if k not in rows}}
 
@@ -355,8 +357,10 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
                                     seeds[:kicks] if i == 0 else (), i == 0)
                     jobs.append((name, label, i, fut))
         say(f"compare: expected time of the evaluation ≈ {total / slots:.0f} s on {slots} "
-            f"worker(s) ({len(jobs)} jobs, from a {PROBE_STEPS}-step probe of every "
-            "controller; lost episodes end early, so it is an upper bound)", flush=True)
+            f"worker(s) ({len(jobs)} jobs; from the first {PROBE_STEPS + 1} steps of every "
+            "controller: lost episodes end sooner, nonlinear motions that grow later "
+            "take longer)", flush=True)
+        t_eval = time.perf_counter()
         results: dict[tuple[str, str], dict[int, Any]] = {}
         for name in scenes:  # in-process policies run while the workers work
             for label, pol in objects:
@@ -378,6 +382,10 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             bar.update(1)
             bar.set_postfix_str(f"{name}: {label_of.get(label, label)}")
         bar.close()
+        report["expected_seconds"] = total / slots
+        report["evaluation_seconds"] = time.perf_counter() - t_eval
+        say(f"compare: the evaluation took {report['evaluation_seconds']:.0f} s "
+            f"(expected {report['expected_seconds']:.0f} s)", flush=True)
 
     for name in scenes:
         scene, p = built[name], prep[name]
@@ -394,9 +402,14 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
                                                 len(seeds))
                 continue
             ordered = [parts[i] for i in sorted(parts)]
-            rows[shown] = summarise(shown, scene,
-                                    merge_metrics([r["metrics"] for r in ordered]),
-                                    growth_rate=ordered[0]["growth"])
+            try:
+                rows[shown] = summarise(shown, scene,
+                                        merge_metrics([r["metrics"] for r in ordered]),
+                                        growth_rate=ordered[0]["growth"])
+            except Exception as exc:  # noqa: BLE001 - the row says so; the others stand
+                rows[shown] = Score.unavailable(shown, "failed",
+                                                f"{type(exc).__name__}: {exc}", len(seeds))
+                continue
             traces[shown] = ordered[0]["trace"]
         scores = {k: rows[k] for k in LABELS if k in rows}
         scores.update({k: v for k, v in rows.items() if k not in scores})
@@ -462,6 +475,35 @@ def table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def leaderboard(report: dict[str, Any]) -> str:
+    """The comparison as one markdown table, a row per scene (its ladder id where it is
+    a rung): each controller's score [95 % CI] and survival."""
+    from eelenv.tasks import LADDER
+
+    ids = {r.scene: r.id for r in LADDER}
+    labels = [lab for lab in (*LABELS, SHIPPED)
+              if any(lab in b["scores"] for b in report["scenes"].values())]
+    lines = ["| task | " + " | ".join(labels) + " |",
+             "|---|" + "---|" * len(labels)]
+    for name, block in report["scenes"].items():
+        cells = []
+        for lab in labels:
+            s = block["scores"].get(lab)
+            if s is None:
+                cells.append("—")
+            elif s.get("status", "ok") != "ok":
+                cells.append(s["status"])
+            else:
+                lo, hi = s["score_ci"]
+                sc = s["score"]
+                cells.append("—" if sc is None or not math.isfinite(sc) else
+                             f"{sc:.4g} [{lo:.4g}, {hi:.4g}], {s['survival']:.2g}"
+                             if lab not in ("passive", "expert") else
+                             f"{sc:.4g}, {s['survival']:.2g}")
+        lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _write(report: dict[str, Any], out: Path) -> None:
     from eelenv.io import atomic_write_bytes
 
@@ -469,6 +511,7 @@ def _write(report: dict[str, Any], out: Path) -> None:
     slim = json.loads(json.dumps(report, default=float))
     atomic_write_bytes(out / "compare.json", json.dumps(slim, indent=1).encode())
     atomic_write_bytes(out / "compare.txt", table(report).encode())
+    atomic_write_bytes(out / "leaderboard.md", (leaderboard(report) + "\n").encode())
     try:
         _figure(report, out / "compare.png")
     except ImportError:  # matplotlib is optional
@@ -580,7 +623,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                   progress=args.progress, workers=args.workers, scheduler=args.scheduler,
                   **overrides)
     print(table(rep))
-    print(f"\nwrote {args.out}/compare.json, compare.txt, compare.png "
+    print("\nleaderboard (score [95 % CI], survival):\n" + leaderboard(rep))
+    print(f"\nwrote {args.out}/compare.json, compare.txt, leaderboard.md, compare.png "
           f"({rep['seconds']:.0f} s)")
     return 0
 

@@ -304,7 +304,9 @@ def merge_metrics(parts: Sequence[dict[str, Any]]) -> dict[str, Any]:
                     rep[k] = next((p["report"][k] for p in parts if p["report"].get(k)),
                                   rep[k])
             for k in rep.get("counters", ()):
-                rep[k] = sum(p["report"].get(k, 0) for p in parts)
+                vals = [p["report"].get(k, 0) for p in parts]
+                if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+                    rep[k] = sum(vals)  # a count; anything else (a status) stays the first
             out[key] = rep
         elif key == "seconds":
             out[key] = sum(p[key] for p in parts)

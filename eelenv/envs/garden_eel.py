@@ -229,6 +229,29 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
       does not apply; a policy without memory cannot recover the shape from two
       angles, a Kalman filter can (exactly: the sensors are noise-free), so LQR on
       its estimate matches the expert (the separation principle).
+    * ``GardenEelSwitch-v0`` — **switch**: the eel starts on the reclining optimum
+      (c_ref = 415.6, its own cost rate) and must reach the forward-leaning branch,
+      whose cheapest posture the preset's 8 wide actuators (scale 30) can hold costs
+      0.22 of the start's. Nonlinear dynamics; only an inadmissible shape ends an
+      episode (``termination="admissible"``: part of the body below the seabed, or
+      the body crossing itself); C = 3; flow 5 %. Hard: the start is unstable and
+      close to the seabed, passive and LQR ground it within a few steps, linear MPC
+      holds the start but never switches. The expert is an Ipopt optimal-control
+      solution in time on the env's own step, which proves the switch feasible within
+      |a| ≤ 1 (about ten steps of large, partly saturated moments within 0.18σ of
+      the seabed), tracked by time-varying LQR on the EKF estimate.
+    * ``GardenEelReach-v0`` — **reach**: each episode draws a head target r*
+      uniformly from a disc of radius 0.11 touching the forward posture's head from
+      inside, given as the observation's last two entries; the cost is the
+      actuation plus 3·10⁴ |r(1) − r*|² (r(1) = (∫cos θ, ∫sin θ) the head position,
+      no head-angle term), clip 100, nonlinear dynamics with error control, flow
+      15 %, held range 2 rad. Hard: far targets need shape changes up to 0.9 rad
+      and, on the lower edge, an actuator at its bound; the forward posture's basin
+      is small in the nonlinear dynamics (the passive body loses every episode),
+      and the LQ servo designed on the linearisation misjudges both the head
+      position and the dynamics. The expert solves the static optimum toward the
+      observed target at each episode start (Ipopt on the env's step) and drives the
+      body there by receding-horizon Gauss–Newton with the exact head residual.
 
     ## Reference policies
 

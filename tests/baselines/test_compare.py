@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("gymnasium")
 
-from eelenv.baselines.compare import compare, main  # noqa: E402
+from eelenv.baselines.compare import compare, leaderboard, main  # noqa: E402
 from eelenv.baselines.controllers import LQR  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics, merge_metrics, summarise  # noqa: E402
@@ -40,6 +40,17 @@ def test_chunks_of_episodes_merge_into_the_one_batch_run(make):
     assert a.survival == b.survival and a.episode_costs == pytest.approx(b.episode_costs)
 
 
+def test_merge_sums_counts_and_keeps_statuses():
+    part = {"return": np.ones(2), "seconds": 1.0,
+            "report": {"counters": ["n", "ok", "status"], "n": 3, "ok": True, "status": "done",
+                       "reason": ""}}
+    later = {**part, "report": {**part["report"], "reason": "QP failed"}}
+    m = merge_metrics([part, later])
+    assert m["report"]["n"] == 6 and m["report"]["ok"] is True and m["report"]["status"] == "done"
+    assert m["report"]["reason"] == "QP failed"  # a reason only a later chunk met
+    assert m["seconds"] == 2.0 and m["return"].tolist() == [1.0] * 4
+
+
 def test_merge_needs_parts():
     with pytest.raises(ValueError, match="parts"):
         merge_metrics([])
@@ -68,6 +79,12 @@ def test_two_workers_give_the_scores_of_one_process(monkeypatch):
             assert (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, rel=1e-9), \
                 (label, key)
     assert one["scenes"]["weak"]["traces"].keys() == two["scenes"]["weak"]["traces"].keys()
+    # the leaderboard: one row per task, named by its ladder id, each cell a row's score
+    board = leaderboard(one).splitlines()
+    assert board[0].startswith("| task | passive | proprioceptive | lqr | mpc | expert")
+    row = board[2].split(" | ")
+    assert row[0] == "| `GardenEelWeak-v0`" and row[1] == f"0, {s1['passive']['survival']:.2g}"
+    assert row[3].startswith(f"{s1['lqr']['score']:.4g} [")
 
 
 def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
