@@ -33,10 +33,11 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "forward": MappingProxyType({"branch": "forward", "actuator_scale": 1.0}),
     # the unstable hold in nonlinear dynamics and a current twice as gusty: gusts push
     # the body out of the linear range (held range 1 rad, twice GardenEel-v1's), where
-    # the nonlinear expert holds it longest; substep_tol keeps every step within
-    # 1e-2 rad of the converged reference (docs/ladder.md)
+    # the nonlinear expert holds it longest. The automatic sub-steps (3) keep every
+    # step of the motion within 2.7e-3 rad of the converged reference (docs/ladder.md);
+    # error control (substep_tol 5e-3) would cost 3x for no need (15.9x linear vs 4.7x)
     "gusts": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.2,
-                               "max_deviation": 1.0, "substep_tol": 5e-3}),
+                               "max_deviation": 1.0}),
     # the unstable hold with actuators 2.5x weaker than GardenEel-v1's: the bounds
     # |a| ≤ 1 bind at every gust, so constrained optimal control beats clipped
     # linear feedback

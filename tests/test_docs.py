@@ -135,6 +135,24 @@ def test_the_comparison_table_is_the_same_in_readme_and_results():
     assert readme[0] == results[0]
 
 
+def _leaderboard(text):
+    """The markdown table whose header starts with "| task | passive"."""
+    lines = text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| task | passive"))
+    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")),
+               len(lines))
+    return lines[start:end]
+
+
+def test_the_ladder_leaderboard_is_the_same_in_readme_and_ladder_doc():
+    from eelenv.tasks import LADDER
+
+    readme = _leaderboard((ROOT / "README.md").read_text(encoding="utf-8"))
+    ladder = _leaderboard((ROOT / "docs" / "ladder.md").read_text(encoding="utf-8"))
+    assert readme == ladder
+    assert [row.split(" | ")[0] for row in readme[2:]] == [f"| `{r.id}`" for r in LADDER]
+
+
 @pytest.mark.parametrize("path", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
 def test_relative_links_and_images_exist(path):
     text = path.read_text(encoding="utf-8")

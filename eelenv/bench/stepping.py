@@ -301,8 +301,8 @@ def _gusts() -> list[dict[str, Any]]:
     from ..tasks import scene_of
 
     rows = []
-    for label, kw in (("preset (tol 5e-3)", {}), ("auto sub-steps", {"substep_tol": None}),
-                      ("1 sub-step", {"substep_tol": None, "substeps": 1})):
+    for label, kw in (("preset (auto sub-steps)", {}), ("tol 5e-3", {"substep_tol": 5e-3}),
+                      ("1 sub-step", {"substeps": 1})):
         sc = scene_of("gusts", **kw)
         got = episode_accuracy(sc, LQR(build_task(sc), shape_weight=3000.0),
                                steps=60, m=32)

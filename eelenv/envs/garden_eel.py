@@ -219,8 +219,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
       expert (Gauss–Newton nonlinear MPC on the env's own step) holds longest,
       but the actuators' authority is exceeded in most episodes by every
       controller (a longer horizon and the privileged expert do no better).
-      Error control (``substep_tol`` 5e-3) keeps every step within 1e-2 rad of
-      the converged reference.
+      The automatic sub-steps (3) keep every step within 3e-3 rad of the
+      converged reference along the task's motions.
     * ``GardenEelWeak-v0`` — **weak actuators**: GardenEel-v1 with actuator scale 4
       (2.5× weaker): the bounds |a| ≤ 1 bind at every gust, so planning under the
       bounds (the expert, MPC) beats clipped linear feedback (LQR).
