@@ -236,13 +236,15 @@ def main(quick: bool = False) -> dict[str, float]:
         "make_default_fresh_ms": ("<", 50.0),
         "ratio_nonlinear_vs_linear": ("≤", 5.0),
     }
-    from ..tasks import LADDER
+    from ..tasks import LADDER, scene_of
 
-    for rung in LADDER:  # the speed goals of GardenEel-v1, per rung
-        if rung.scene != "default":
-            goals[f"rung_{rung.scene}_single_vs_cartpole"] = ("≥", 1.0)
-            goals[f"rung_{rung.scene}_batched_vs_matmul64"] = ("≥", 0.5)
-        goals[f"rung_{rung.scene}_slowdown_vs_linear"] = ("≤", 5.0)
+    for rung in LADDER:  # linear rungs: GardenEel-v1's goals; nonlinear: within 5x of it
+        if scene_of(rung.scene).dynamics == "linear":
+            if rung.scene != "default":  # (GardenEel-v1 itself: the lines above)
+                goals[f"rung_{rung.scene}_single_vs_cartpole"] = ("≥", 1.0)
+                goals[f"rung_{rung.scene}_batched_vs_matmul64"] = ("≥", 0.5)
+        else:
+            goals[f"rung_{rung.scene}_slowdown_vs_linear"] = ("≤", 5.0)
     for k, v in res.items():
         line = f"{k:40s} {v:14.4g}"
         if k in goals:
