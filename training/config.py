@@ -28,15 +28,16 @@ from typing import Any, Literal
 from eelenv.policies import ACTIVATIONS, parse_literal
 
 __all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig",
-           "load_hyperparams", "parse_literal", "parse_zoo"]
+           "hyperparams_key", "load_hyperparams", "parse_literal", "parse_zoo"]
 
 from eelenv.envs.registration import ENV_ID  # the one definition of the id
 
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
-ALGOS = ("ppo", "sac")
+from .algos import ALGOS, default_policy  # noqa: E402 - after the id
+
 #: Zoo keys that are not keyword arguments of the algorithm.
 _ZOO_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_wrapper", "callback",
-             "vec_env_wrapper", "frame_stack")
+             "vec_env_wrapper", "frame_stack", "noise_type", "noise_std")
 #: Zoo schedule keys ("lin_<value>" strings become linear schedules).
 _SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
 #: ``VecNormalize`` keyword arguments a ``normalize`` literal may set, and their types.
@@ -85,7 +86,10 @@ class AlgoSpec:
     """A parsed hyperparameter entry: what the Zoo would build.
 
     ``kwargs`` go straight to ``PPO(policy, env, **kwargs)`` (or SAC);
-    ``normalize`` is None (no ``VecNormalize``) or its keyword arguments.
+    ``normalize`` is None (no ``VecNormalize``) or its keyword arguments;
+    ``action_noise`` is None or the Zoo's ``noise_type``/``noise_std`` (TD3, TQC:
+    ``{"type": "normal", "std": σ}``, built as ``NormalActionNoise(0, σ)``);
+    ``key`` the YAML entry it came from.
     """
 
     algo: str
@@ -94,6 +98,8 @@ class AlgoSpec:
     n_timesteps: int
     normalize: dict[str, Any] | None
     kwargs: dict[str, Any]
+    action_noise: dict[str, Any] | None = None
+    key: str = ENV_ID
 
 
 def load_hyperparams(algo: str, env_id: str = ENV_ID, path: str | Path | None = None
@@ -135,9 +141,18 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
             raise ValueError(f"hyperparameter {key!r} is not supported here")
     n_envs = hp.pop("n_envs", 1)
     n_timesteps = hp.pop("n_timesteps", 1_000_000)
-    policy = hp.pop("policy", "MlpPolicy")
-    if policy != "MlpPolicy":  # what the loaders rebuild (the observations are a Box)
-        raise ValueError(f"policy must be 'MlpPolicy', got {policy!r}")
+    want = default_policy(algo) if algo in ALGOS else "MlpPolicy"
+    policy = hp.pop("policy", want)
+    if policy != want:  # what the loaders rebuild (the observations are a Box)
+        raise ValueError(f"policy must be {want!r} for {algo}, got {policy!r}")
+    noise = None
+    if "noise_type" in hp or "noise_std" in hp:  # the Zoo's action noise (TD3, TQC, SAC)
+        kind, std = hp.pop("noise_type", "normal"), hp.pop("noise_std", 0.1)
+        if kind != "normal":
+            raise ValueError(f"noise_type: only 'normal', got {kind!r}")
+        if isinstance(std, bool) or not isinstance(std, (int, float)) or not std > 0:
+            raise ValueError(f"noise_std must be a positive number, got {std!r}")
+        noise = {"type": kind, "std": float(std)}
     for key, value in (("n_envs", n_envs), ("n_timesteps", n_timesteps)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 1 \
                 or not float(value).is_integer():
@@ -176,7 +191,29 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
             raise ValueError(f"{key} must be a number, got the string {value!r} "
                              f"(YAML reads 3e-4 as a string: write !!float 3e-4)")
     return AlgoSpec(algo=algo, policy=str(policy), n_envs=int(n_envs),
-                    n_timesteps=int(n_timesteps), normalize=norm, kwargs=hp)
+                    n_timesteps=int(n_timesteps), normalize=norm, kwargs=hp,
+                    action_noise=noise)
+
+
+def hyperparams_key(algo: str, scene: str, path: str | Path | None = None) -> str:
+    """The YAML entry a run on ``scene`` reads: its ladder rung's id
+    (:func:`eelenv.tasks.rung_of`) when the file has that entry, else the base
+    entry :data:`ENV_ID` (a file written for GardenEel-v1 only). The key used is
+    in the run's ``summary.json`` (``hyperparams_key``)."""
+    import yaml
+
+    from eelenv.tasks import LADDER
+
+    ids = [r.id for r in LADDER if r.scene == scene]
+    if not ids:
+        return ENV_ID
+    p = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yml"
+    try:
+        with open(p) as f:
+            doc = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError):
+        return ENV_ID  # load_hyperparams reports the file's error
+    return ids[0] if isinstance(doc, dict) and ids[0] in doc else ENV_ID
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -185,9 +222,10 @@ class TrainConfig:
 
     Parameters
     ----------
-    algo : {"ppo", "sac"}
+    algo : {"ppo", "sac", "td3", "tqc", "recurrentppo"}
     scene : str
-        A scene of ``eelenv.tasks.SCENES`` ("default", "forward").
+        A scene of ``eelenv.tasks.SCENES`` ("default", "forward", ...) or a ladder id
+        ("GardenEelForward-v0"; stored as its scene name).
     scene_kwargs : dict
         Scene field overrides (e.g. a calmer flow for a curriculum).
     seed : int
@@ -218,7 +256,7 @@ class TrainConfig:
         A progress bar.
     """
 
-    algo: Literal["ppo", "sac"] = "ppo"
+    algo: Literal["ppo", "sac", "td3", "tqc", "recurrentppo"] = "ppo"
     scene: str = "default"
     scene_kwargs: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
@@ -237,6 +275,13 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+        from eelenv.tasks import SCENES, rung_of
+
+        if isinstance(self.scene, str) and self.scene not in SCENES:
+            try:
+                object.__setattr__(self, "scene", rung_of(self.scene).scene)
+            except ValueError:
+                pass  # scene_of names the bad scene when the run is checked
         for name in ("timesteps", "n_envs"):
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
@@ -269,8 +314,10 @@ class TrainConfig:
 
     def spec(self) -> AlgoSpec:
         """The parsed hyperparameters, with this config's overrides applied."""
-        spec = parse_zoo(load_hyperparams(self.algo, path=self.hyperparams), self.algo)
+        key = hyperparams_key(self.algo, self.scene, self.hyperparams)
+        spec = parse_zoo(load_hyperparams(self.algo, key, path=self.hyperparams), self.algo)
         return AlgoSpec(algo=spec.algo, policy=spec.policy,
                         n_envs=self.n_envs or spec.n_envs,
                         n_timesteps=self.timesteps or spec.n_timesteps,
-                        normalize=spec.normalize, kwargs=spec.kwargs)
+                        normalize=spec.normalize, kwargs=spec.kwargs,
+                        action_noise=spec.action_noise, key=key)

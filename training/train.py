@@ -1,8 +1,13 @@
-"""Train PPO or SAC on the native batched ``GardenEel-v1`` (one command per run).
+"""Train PPO, SAC, TD3, TQC or RecurrentPPO on the native batched env (one command per run).
 
     python -m eelenv.training.train --algo ppo --scene default --seed 0 --timesteps 5e6 \\
         --out runs/ppo-default-0
     python -m eelenv.training.train --out runs/ppo-default-0 --resume   # after a kill
+    python -m eelenv.training.train --algo td3 --scene GardenEelForward-v0 --out runs/td3-f-0
+
+``--scene`` takes a scene name or a ladder id; the hyperparameters are the YAML
+entry of that rung's id (else of ``GardenEel-v1``). TD3 is stable-baselines3's,
+TQC and RecurrentPPO sb3-contrib's (:mod:`eelenv.training.algos`).
 
 The run folder holds ``config.json`` (the :class:`~eelenv.training.config.TrainConfig`),
 ``checkpoint.npz`` (written atomically at rollout boundaries; the one before it is
@@ -202,6 +207,11 @@ def _rollout_arrays(model: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         v = getattr(model, name, None)
         if v is not None:
             arrays[f"model/{name}"] = np.asarray(v)
+    lstm = getattr(model, "_last_lstm_states", None)  # RecurrentPPO (not in its zip)
+    if lstm is not None:
+        for part, pair in zip(("pi", "vf"), lstm):
+            for i, t in enumerate(pair):
+                arrays[f"model/_last_lstm_states.{part}.{i}"] = t.detach().cpu().numpy()
     meta: dict[str, Any] = {}
     for name in ("ep_info_buffer", "ep_success_buffer"):
         buf = list(getattr(model, name) or [])
@@ -347,14 +357,17 @@ def _restore_model(ck: dict[str, Any], Algo: Any, venv: Any, spec: Any, algo: st
     """The SB3 model of checkpoint ``ck`` on ``venv``, without unpickling: the
     pickled entries of SB3's zip are given from this run (spaces, the YAML's
     schedules and classes) and from the checkpoint's arrays (rollout state)."""
-    from eelenv.policies import load_model
+    from .algos import load_model
 
     defaults = {k: p.default for k, p in inspect.signature(Algo.__init__).parameters.items()}
     replace: dict[str, Any] = {"observation_space": venv.observation_space,
                                "action_space": venv.action_space, **_restored_rollout(ck)}
-    for key in ("learning_rate", "clip_range", "clip_range_vf", "train_freq"):
+    for key in ("learning_rate", "clip_range", "clip_range_vf", "train_freq",
+                "target_entropy"):
         if key in defaults:
             replace[key] = spec.kwargs.get(key, defaults[key])
+    if "action_noise" in defaults:
+        replace["action_noise"] = _action_noise(spec, venv)
     replace["lr_schedule"] = replace["learning_rate"]  # rebuilt by SB3's _setup_model
     if spec.kwargs.get("policy_kwargs") is not None:
         replace["policy_kwargs"] = dict(spec.kwargs["policy_kwargs"])
@@ -425,9 +438,38 @@ def _export(model: Any, vn: Any, path: Path, algo: str) -> None:
 
 
 def _algo(name: str) -> Any:
-    from stable_baselines3 import PPO, SAC
+    from .algos import algo_class
 
-    return {"ppo": PPO, "sac": SAC}[name]
+    return algo_class(name)
+
+
+def _action_noise(spec: Any, venv: Any) -> Any:
+    """The YAML's ``noise_type``/``noise_std`` as SB3's NormalActionNoise (or None)."""
+    if spec.action_noise is None:
+        return None
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    n = int(np.prod(venv.action_space.shape))
+    return NormalActionNoise(np.zeros(n), spec.action_noise["std"] * np.ones(n))
+
+
+def _set_lstm_states(model: Any, arrays: dict[str, np.ndarray], path: Path) -> None:
+    """Restore RecurrentPPO's last LSTM states from a checkpoint's arrays."""
+    import torch
+    from sb3_contrib.common.recurrent.type_aliases import RNNStates
+
+    old = model._last_lstm_states
+    parts = []
+    for part, pair in zip(("pi", "vf"), old):
+        got = []
+        for i, t in enumerate(pair):
+            a = arrays.get(f"model/_last_lstm_states.{part}.{i}")
+            if a is None or a.shape != tuple(t.shape):
+                raise ValueError(f"{path}: LSTM state {part}.{i} missing or of shape "
+                                 f"{None if a is None else a.shape}, expected {tuple(t.shape)}")
+            got.append(torch.as_tensor(a.copy(), dtype=t.dtype))
+        parts.append(tuple(got))
+    model._last_lstm_states = RNNStates(*parts)
 
 
 def _resolve(cfg: TrainConfig, resume: bool) -> TrainConfig:
@@ -491,8 +533,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
 
     from eelenv.io import atomic_write_bytes
-    from eelenv.policies import load_policy
 
+    from .algos import load_policy
     from .callbacks import (
         VALIDATION_SEEDS,
         Checkpointer,
@@ -523,8 +565,9 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     venv = _build_env(cfg, spec, scene)
     Algo = _algo(cfg.algo)
     if ck is None:
+        noise = {"action_noise": _action_noise(spec, venv)} if spec.action_noise else {}
         model = Algo(spec.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
-                     **spec.kwargs)
+                     **spec.kwargs, **noise)
         clock = Clock()
     else:
         model = _restore_model(ck, Algo, venv, spec, cfg.algo)
@@ -532,6 +575,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
                              if k.startswith(("env/", "vecmonitor/", "vecnormalize/"))})
         if getattr(model, "replay_buffer", None) is not None:
             _set_replay(model, ck["arrays"], ck["path"])
+        if getattr(model, "_last_lstm_states", None) is not None:
+            _set_lstm_states(model, ck["arrays"], ck["path"])
         try:
             _set_rng_state(ck["state"]["rng"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
@@ -578,7 +623,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
         best = {**b.as_dict(), "score": normalised(b.cost_rate, refs),
                 **json.loads((out / "best" / "step.json").read_text())}
     summary = {
-        "config": cfg.to_dict(), "steps": int(model.num_timesteps),
+        "config": cfg.to_dict(), "hyperparams_key": spec.key,
+        "steps": int(model.num_timesteps),
         "train_seconds": train_seconds,
         "final": {**s.as_dict(), "score": normalised(s.cost_rate, refs)},
         "best_on_validation": best,
@@ -595,7 +641,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
 
 
 _DESCRIPTION = """\
-Train PPO or SAC on the native batched GardenEel-v1 (one command per run).
+Train PPO, SAC, TD3, TQC or RecurrentPPO on the native batched env (one command
+per run); --scene takes a scene name or a ladder id (GardenEelForward-v0, ...).
 
 The run folder (--out) gets config.json, checkpoint.npz (+ checkpoint.prev.npz),
 progress.csv, eval.csv, references.json, best/ and final/model.zip, summary.json.
@@ -657,11 +704,13 @@ def _parser() -> argparse.ArgumentParser:
         ap.add_argument(flag, dest=field, default=None, help=f"{what} (default: {shown})",
                         **kw)
 
-    from eelenv.tasks import SCENES
+    from eelenv.tasks import LADDER, SCENES
 
-    add("--algo", "algo", "the algorithm", choices=("ppo", "sac"))
-    add("--scene", "scene", f"a named scene of eelenv.tasks.SCENES: {', '.join(SCENES)}",
-        metavar="NAME")
+    from .algos import ALGOS
+
+    add("--algo", "algo", "the algorithm", choices=ALGOS)
+    add("--scene", "scene", f"a named scene of eelenv.tasks.SCENES: {', '.join(SCENES)}; "
+        f"or a ladder id: {', '.join(r.id for r in LADDER)}", metavar="NAME")
     ap.add_argument("--scene-kwargs", dest="scene_kwargs", type=_json_object, default=None,
                     metavar="JSON", help='Scene field overrides as a JSON object, e.g. '
                     '\'{"flow_amplitude": 0.05}\' (default: none)')

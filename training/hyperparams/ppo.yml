@@ -15,7 +15,10 @@
 #   then wandered (0.83-0.99); a decaying rate settles the end of the run.
 # * rewards are normalised too (tuned on v0, whose termination step charged up to -4000;
 #   v1's reward is in [0, 1] and is not retuned yet).
-GardenEel-v1:
+# One entry per ladder rung (train.py --scene <id>); rungs without one read GardenEel-v1.
+# GardenEelForward-v0: the same values (the repository's measured settings above; the
+# shipped ppo_forward.zip was trained with them), through a YAML anchor.
+GardenEel-v1: &hold
   n_envs: 64
   n_timesteps: !!float 1e7
   policy: 'MlpPolicy'
@@ -31,3 +34,4 @@ GardenEel-v1:
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[], vf=[64, 64]))"
+GardenEelForward-v0: *hold

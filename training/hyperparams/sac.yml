@@ -9,7 +9,10 @@
 # qf=[256, 256], lr 1e-4 and no reward normalisation. Untuned: use PPO.
 #   python -m eelenv.training.train --algo sac --scene forward --seed 0
 #   python -m rl_zoo3.train --algo sac --env GardenEel-v1 --gym-packages eelenv
-GardenEel-v1:
+# Measured since, on v1's reward: on GardenEelForward-v0 these values reach score 0.99
+# at 2e4 steps (seed 0; docs/learning.md). GardenEelForward-v0 takes the same values
+# (a YAML anchor); rungs without an entry read GardenEel-v1.
+GardenEel-v1: &hold
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
@@ -24,3 +27,4 @@ GardenEel-v1:
   gradient_steps: 4
   ent_coef: 'auto'
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
+GardenEelForward-v0: *hold
