@@ -1,0 +1,125 @@
+"""rliable aggregation of training runs: known scores give known IQM, gaps and times."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+
+from eelenv.training.aggregate import aggregate, collect, first_reach, main  # noqa: E402
+
+
+def _run(root: Path, algo: str, scene: str, seed: int, score: float,
+         curve: list[tuple[float, float, float]] = ()) -> Path:
+    """A run folder as train.py leaves it (the fields aggregate reads)."""
+    d = root / algo / scene / f"seed{seed}"
+    d.mkdir(parents=True)
+    summary = {"config": {"algo": algo, "scene": scene, "seed": seed}, "steps": 1000,
+               "train_seconds": 12.5, "final": {"score": score, "survival": 1.0}}
+    (d / "summary.json").write_text(json.dumps(summary))
+    if curve:
+        rows = ["step,seconds,cost_rate,survival,score,eval_seconds"] + [
+            f"{s},{t},1.0,1.0,{v},0.1" for s, t, v in curve]
+        (d / "eval.csv").write_text("\n".join(rows) + "\n")
+    return d
+
+
+def test_known_scores_give_the_known_iqm_gap_and_times(tmp_path):
+    # 8 seeds 0.1..0.8 (shuffled): IQM = mean of the middle four = 0.45; optimality gap
+    # at γ = 1: mean(1 − s) = 0.55.
+    vals = [0.5, 0.1, 0.8, 0.3, 0.7, 0.2, 0.6, 0.4]
+    for seed, v in enumerate(vals):
+        curve = [(100, 1.0, 0.2), (200, 2.0 + seed, 0.95 if seed < 2 else 0.5)]
+        _run(tmp_path, "ppo", "forward", seed, v, curve)
+    # A second group: scores above the expert leave no gap; 1.2 and 0.9 → gap 0.05.
+    for seed, v in enumerate([1.2, 0.9]):
+        _run(tmp_path, "sac", "default", seed, v)
+    runs = collect([tmp_path])
+    res = aggregate(runs, reps=200)
+    g = {(r["algo"], r["rung"]): r for r in res["groups"]}
+    ppo = g[("ppo", "GardenEelForward-v0")]
+    assert ppo["seeds"] == list(range(8)) and ppo["scores"] == vals
+    assert ppo["iqm"] == pytest.approx(0.45)
+    assert ppo["mean"] == pytest.approx(0.45)
+    assert ppo["optimality_gap"] == pytest.approx(0.55)
+    lo, hi = ppo["iqm_ci"]
+    assert 0.1 < lo < 0.45 < hi < 0.8
+    assert ppo["reached"] == 2 and ppo["steps_to_threshold"][:2] == [200.0, 200.0]
+    assert ppo["steps_to_threshold"][2] is None
+    assert ppo["median_seconds_to_threshold"] == pytest.approx(2.5)  # seeds 0, 1: 2 s, 3 s
+    sac = g[("sac", "GardenEel-v1")]
+    assert sac["optimality_gap"] == pytest.approx(0.05)
+    assert sac["iqm"] == pytest.approx(1.05)
+    assert sac["reached"] == 0 and sac["median_steps_to_threshold"] is None
+    # Per algorithm over rungs (one rung each here) and the profile: at τ just below 0.45
+    # 4/8 of PPO's runs are above... 0.5, 0.8, 0.7, 0.6 → 0.5.
+    taus = np.array(res["taus"])
+    i = int(np.argmin(np.abs(taus - 0.45)))
+    assert res["profiles"]["ppo"]["fraction_above"][i] == pytest.approx(
+        np.mean(np.array(vals) > taus[i]))
+    assert res["algorithms"]["ppo"]["iqm"] == pytest.approx(0.45)
+
+
+def test_identical_scores_have_a_zero_width_interval(tmp_path):
+    for seed in range(3):
+        _run(tmp_path, "td3", "forward", seed, 0.7)
+    (g,) = aggregate(collect([tmp_path]), reps=50)["groups"]
+    assert g["iqm_ci"] == pytest.approx([0.7, 0.7]) and g["optimality_gap"] == \
+        pytest.approx(0.3)
+
+
+def test_first_reach():
+    c = [{"step": 1.0, "seconds": 0.5, "score": 0.1},
+         {"step": 2.0, "seconds": 1.5, "score": 0.9}, {"step": 3.0, "seconds": 2.0,
+                                                       "score": 0.2}]
+    assert first_reach(c) == {"step": 2.0, "seconds": 1.5}
+    assert np.isnan(first_reach(c, 0.95)["step"])
+
+
+def test_command_writes_json_table_and_pngs(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    for seed, v in enumerate([0.2, 0.6, 0.9]):
+        _run(tmp_path / "runs", "ppo", "forward", seed, v,
+             [(100, 1.0, 0.1 * seed), (200, 2.0, v)])
+        _run(tmp_path / "runs", "sac", "forward", seed, v + 0.05, [(100, 1.5, 0.3)])
+    out = tmp_path / "agg"
+    assert main([str(tmp_path / "runs"), "--out", str(out), "--reps", "100"]) == 0
+    res = json.loads((out / "aggregate.json").read_text())
+    assert {(g["algo"], g["n_runs"]) for g in res["groups"]} == {("ppo", 3), ("sac", 3)}
+    assert len(res["runs"]) == 6
+    md = (out / "aggregate.md").read_text()
+    assert "| ppo | GardenEelForward-v0 | 3 | 0.567 [" in md
+    for name in ("performance_profile", "learning_curves_steps", "learning_curves_seconds"):
+        assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+    assert "aggregate.md" in capsys.readouterr().out
+
+
+def test_bad_input_names_the_argument(tmp_path, capsys):
+    with pytest.raises(ValueError, match="RUN_DIRS: .* is not a folder"):
+        collect([tmp_path / "nope"])
+    with pytest.raises(ValueError, match="RUN_DIRS: no summary.json"):
+        collect([tmp_path])
+    with pytest.raises(ValueError, match="RUN_DIRS: give at least one"):
+        collect([])
+    d = _run(tmp_path / "a", "ppo", "forward", 0, 0.5)
+    _run(tmp_path / "b", "ppo", "forward", 0, 0.6)
+    with pytest.raises(ValueError, match=r"RUN_DIRS: \('ppo', 'GardenEelForward-v0', 0\) twice"):
+        collect([tmp_path / "a", tmp_path / "b"])
+    with pytest.raises(ValueError, match="reps must be"):
+        aggregate(collect([tmp_path / "a"]), reps=0)
+    (d / "summary.json").write_text('{"config": {}}')
+    with pytest.raises(ValueError, match="summary.json: not a summary.json of train.py"):
+        collect([tmp_path / "a"])
+    (d / "summary.json").write_text(json.dumps(
+        {"config": {"algo": "ppo", "scene": "forward", "seed": 0}, "steps": 1,
+         "train_seconds": 1.0, "final": {"score": 0.5, "survival": 1.0}}))
+    (d / "eval.csv").write_text("step,seconds\n1,2\n")
+    with pytest.raises(ValueError, match="eval.csv: not an eval.csv"):
+        collect([tmp_path / "a"])
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "b"), "--out", str(tmp_path / "o"), "--reps", "1"])
+    assert "--reps must be" in capsys.readouterr().err

@@ -1,0 +1,340 @@
+"""Score training runs the way RL papers report them (rliable), per (algorithm, rung).
+
+    python -m eelenv.training.aggregate runs/ladder --out results/aggregate
+
+Reads every run folder given (a folder holding ``summary.json``, or any folder
+below which run folders lie) written by :mod:`eelenv.training.train`: the final
+model's expert-normalised score on the held-out seeds (``summary.json``,
+``final.score``: passive 0, MPC expert 1) and the evaluations during training
+(``eval.csv``: ``step``, ``seconds``, ``score``). Runs are grouped by (algorithm,
+ladder rung) over their training seeds; for each group, with rliable (Agarwal et
+al. 2021, "Deep RL at the edge of the statistical precipice"):
+
+* the interquartile mean IQM (the mean of the middle 50 % of the runs' scores,
+  ``scipy.stats.trim_mean(s, 0.25)``) and the mean;
+* the optimality gap at γ = 1, ``mean(max(1 − s, 0))``: how far below the expert;
+* 95 % stratified-bootstrap confidence intervals of both (``--reps`` resamples of
+  the runs within each rung, percentile method);
+* steps and wall seconds to 0.9 of the expert: the first evaluation in
+  ``eval.csv`` with score ≥ 0.9 (per run; wall time includes the evaluations);
+  the median over the runs that reach it and how many did.
+
+Per algorithm over all its rungs (when every rung has the same number of runs,
+rliable's runs × tasks matrix): IQM, optimality gap and the performance profile
+(fraction of runs with score > τ) with bootstrap bands.
+
+Writes ``aggregate.json``, ``aggregate.md`` (the table) and the PNGs
+``performance_profile.png``, ``learning_curves_steps.png`` and
+``learning_curves_seconds.png`` (score against env steps and against wall seconds,
+one panel per rung, each training seed a thin line, their mean over seeds a thick
+one on the steps axis).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import sys
+import warnings
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["THRESHOLD", "aggregate", "collect", "first_reach", "main", "markdown"]
+
+#: The fraction of the expert reported as "steps and seconds to".
+THRESHOLD = 0.9
+#: The optimality gap's γ on the expert-normalised score (the expert is 1).
+GAMMA = 1.0
+#: τ grid of the performance profiles.
+TAUS = np.linspace(-0.25, 1.25, 61)
+
+
+def _label(scene: str) -> str:
+    """A run's rung: the ladder id of its scene (else the scene name)."""
+    from eelenv.tasks import LADDER
+
+    return next((r.id for r in LADDER if r.scene == scene), scene)
+
+
+def _read_eval(path: Path) -> list[dict[str, float]]:
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    try:
+        return [{k: float(r[k]) for k in ("step", "seconds", "score")} for r in rows]
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{path}: not an eval.csv of train.py ({e!r})") from None
+
+
+def first_reach(curve: Sequence[dict[str, float]], threshold: float = THRESHOLD
+                ) -> dict[str, float]:
+    """Step and seconds of the first evaluation with score ≥ ``threshold`` (NaN: never)."""
+    for r in curve:
+        if r["score"] >= threshold:
+            return {"step": r["step"], "seconds": r["seconds"]}
+    return {"step": math.nan, "seconds": math.nan}
+
+
+def _run(summary: Path) -> dict[str, Any]:
+    try:
+        s = json.loads(summary.read_text())
+        cfg = s["config"]
+        run = {"path": str(summary.parent), "algo": str(cfg["algo"]),
+               "rung": _label(str(cfg["scene"])), "seed": int(cfg["seed"]),
+               "steps": int(s["steps"]), "train_seconds": float(s["train_seconds"]),
+               "score": float(s["final"]["score"]),
+               "survival": float(s["final"]["survival"])}
+    except (OSError, KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
+    if not math.isfinite(run["score"]):
+        raise ValueError(f"{summary}: final score {run['score']} is not finite")
+    run["curve"] = _read_eval(summary.parent / "eval.csv")
+    run["to_threshold"] = first_reach(run["curve"])
+    return run
+
+
+def collect(run_dirs: Sequence[str | Path]) -> list[dict[str, Any]]:
+    """Every run below ``run_dirs``; ``ValueError`` naming RUN_DIRS for a missing
+    folder, one without runs, or the same (algorithm, rung, seed) twice."""
+    if not run_dirs:
+        raise ValueError("RUN_DIRS: give at least one run folder")
+    runs: list[dict[str, Any]] = []
+    for d in run_dirs:
+        d = Path(d)
+        if not d.is_dir():
+            raise ValueError(f"RUN_DIRS: {d} is not a folder")
+        found = sorted(d.glob("**/summary.json"))
+        if not found:
+            raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {d}")
+        runs.extend(_run(p) for p in found)
+    seen: dict[tuple[str, str, int], str] = {}
+    for r in runs:
+        key = (r["algo"], r["rung"], r["seed"])
+        if key in seen:
+            raise ValueError(f"RUN_DIRS: {key} twice, in {seen[key]} and {r['path']}")
+        seen[key] = r["path"]
+    return runs
+
+
+def _interval(scores: dict[str, np.ndarray], func: Any, reps: int, seed: int
+              ) -> tuple[dict[str, float], dict[str, list[float]]]:
+    """rliable's stratified-bootstrap point estimates and 95 % intervals."""
+    from rliable import library as rly
+
+    with warnings.catch_warnings():  # arch's note on its own RandomState argument
+        warnings.simplefilter("ignore", FutureWarning)
+        point, ci = rly.get_interval_estimates(scores, func, reps=reps,
+                                               random_state=np.random.RandomState(seed))
+    return ({k: float(np.squeeze(v)) for k, v in point.items()},
+            {k: [float(x) for x in np.ravel(v)] for k, v in ci.items()})
+
+
+def _metrics(scores: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, Any]:
+    """IQM, mean and optimality gap (γ = 1) with intervals, for runs × tasks matrices."""
+    from rliable import metrics
+
+    out: dict[str, Any] = {k: {} for k in scores}
+    funcs = {"iqm": metrics.aggregate_iqm, "mean": metrics.aggregate_mean,
+             "optimality_gap": lambda s: metrics.aggregate_optimality_gap(s, GAMMA)}
+    for name, f in funcs.items():
+        point, ci = _interval(scores, lambda s, f=f: np.array([f(s)]), reps, seed)
+        for k in scores:
+            out[k][name] = point[k]
+            out[k][f"{name}_ci"] = ci[k]
+    return out
+
+
+def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
+              ) -> dict[str, Any]:
+    """Groups (algorithm, rung) and per-algorithm results; see the module docstring."""
+    if isinstance(reps, bool) or not isinstance(reps, int) or reps < 10:
+        raise ValueError(f"reps must be an integer ≥ 10, got {reps!r}")
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        groups[(r["algo"], r["rung"])].append(r)
+    mats = {f"{a}|{g}": np.array([[r["score"]] for r in rs]) for (a, g), rs in groups.items()}
+    per = _metrics(mats, reps, seed)
+    rows = []
+    for (a, g), rs in sorted(groups.items()):
+        rs = sorted(rs, key=lambda r: r["seed"])
+        st = np.array([r["to_threshold"]["step"] for r in rs])
+        se = np.array([r["to_threshold"]["seconds"] for r in rs])
+        hit = np.isfinite(st)
+        rows.append({"algo": a, "rung": g, "n_runs": len(rs), "seeds": [r["seed"] for r in rs],
+                     "scores": [r["score"] for r in rs],
+                     "survival": [r["survival"] for r in rs],
+                     "steps": [r["steps"] for r in rs],
+                     "train_seconds": [r["train_seconds"] for r in rs],
+                     **per[f"{a}|{g}"],
+                     "reached": int(hit.sum()),
+                     "steps_to_threshold": [None if not h else float(v) for h, v in zip(hit, st)],
+                     "seconds_to_threshold": [None if not h else float(v)
+                                              for h, v in zip(hit, se)],
+                     "median_steps_to_threshold": float(np.median(st[hit])) if hit.any()
+                     else None,
+                     "median_seconds_to_threshold": float(np.median(se[hit])) if hit.any()
+                     else None,
+                     "paths": [r["path"] for r in rs]})
+    # Per algorithm: a runs × rungs matrix, when every rung has as many runs.
+    algos: dict[str, dict[str, list[float]]] = defaultdict(dict)
+    for (a, g), rs in groups.items():
+        algos[a][g] = [r["score"] for r in sorted(rs, key=lambda r: r["seed"])]
+    rect = {a: np.array(list(d.values())).T for a, d in algos.items()
+            if len({len(v) for v in d.values()}) == 1}
+    overall = _metrics(rect, reps, seed) if rect else {}
+    profiles: dict[str, Any] = {}
+    if rect:
+        from rliable import library as rly
+
+        np.random.seed(seed)  # noqa: NPY002 - rliable's profile bootstrap draws from it
+        prof, prof_ci = rly.create_performance_profile(rect, TAUS, reps=reps)
+        profiles = {a: {"fraction_above": [float(x) for x in prof[a]],
+                        "ci_low": [float(x) for x in prof_ci[a][0]],
+                        "ci_high": [float(x) for x in prof_ci[a][1]]} for a in rect}
+    skipped = sorted(set(algos) - set(rect))
+    return {"threshold": THRESHOLD, "gamma": GAMMA, "reps": reps, "bootstrap_seed": seed,
+            "confidence": 0.95, "groups": rows,
+            "algorithms": {a: {"rungs": sorted(algos[a]), **overall[a]} for a in rect},
+            "algorithms_not_aggregated": {a: "unequal numbers of runs per rung"
+                                          for a in skipped},
+            "taus": [float(t) for t in TAUS], "profiles": profiles}
+
+
+def _fmt(x: float | None, ci: Sequence[float] | None = None) -> str:
+    if x is None:
+        return "—"
+    return f"{x:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]" if ci is not None else f"{x:.3g}"
+
+
+def markdown(res: dict[str, Any]) -> str:
+    """The table of :func:`aggregate`: one row per (algorithm, rung)."""
+    t = res["threshold"]
+    lines = [f"| algorithm | rung | runs | IQM [95 % CI] | mean [95 % CI] | optimality gap "
+             f"(γ = {res['gamma']:g}) [95 % CI] | scores (by seed) | reached {t:g} | "
+             f"median steps to {t:g} | median seconds to {t:g} | steps per run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for g in res["groups"]:
+        lines.append(
+            f"| {g['algo']} | {g['rung']} | {g['n_runs']} | {_fmt(g['iqm'], g['iqm_ci'])} | "
+            f"{_fmt(g['mean'], g['mean_ci'])} | "
+            f"{_fmt(g['optimality_gap'], g['optimality_gap_ci'])} | "
+            f"{', '.join(f'{s:.3f}' for s in g['scores'])} | {g['reached']}/{g['n_runs']} | "
+            f"{_fmt(g['median_steps_to_threshold'])} | "
+            f"{_fmt(g['median_seconds_to_threshold'])} | "
+            f"{', '.join(str(s) for s in sorted(set(g['steps'])))} |")
+    lines.append("")
+    lines.append(f"Score: the final model's expert-normalised score on the held-out seeds "
+                 f"(passive 0, MPC expert 1). Intervals: 95 % stratified bootstrap over "
+                 f"the runs (rliable, {res['reps']} resamples). Steps/seconds to {t:g}: first "
+                 f"evaluation during training at or above it (wall seconds include the "
+                 f"evaluations).")
+    if res["algorithms"]:
+        lines += ["", "| algorithm | rungs | IQM [95 % CI] | optimality gap [95 % CI] |",
+                  "|---|---|---|---|"]
+        for a, m in sorted(res["algorithms"].items()):
+            lines.append(f"| {a} | {', '.join(m['rungs'])} | {_fmt(m['iqm'], m['iqm_ci'])} | "
+                         f"{_fmt(m['optimality_gap'], m['optimality_gap_ci'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def _png(fig: Any, path: Path) -> None:
+    from eelenv.io import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> list[Path]:
+    """The performance profile and the learning curves (steps, wall seconds) as PNGs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    colors = {a: f"C{i}" for i, a in enumerate(sorted({r["algo"] for r in runs}))}
+    if res["profiles"]:
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for a, p in sorted(res["profiles"].items()):
+            ax.plot(res["taus"], p["fraction_above"], color=colors[a], label=a)
+            ax.fill_between(res["taus"], p["ci_low"], p["ci_high"], color=colors[a],
+                            alpha=0.2)
+        ax.set_xlabel("expert-normalised score τ")
+        ax.set_ylabel("fraction of runs with score > τ")
+        ax.axvline(1.0, color="k", lw=0.5)
+        ax.legend()
+        ax.set_title("performance profile (95 % bootstrap bands)")
+        _png(fig, out / "performance_profile.png")
+        plt.close(fig)
+        written.append(out / "performance_profile.png")
+    rungs = sorted({r["rung"] for r in runs})
+    for axis, xlabel in (("step", "env steps"), ("seconds", "wall seconds (incl. evaluations)")):
+        fig, axes = plt.subplots(1, len(rungs), figsize=(5 * len(rungs), 3.5), squeeze=False)
+        for ax, rung in zip(axes[0], rungs):
+            for a in sorted(colors):
+                rs = [r for r in runs if r["rung"] == rung and r["algo"] == a and r["curve"]]
+                for i, r in enumerate(rs):
+                    x = [c[axis] for c in r["curve"]]
+                    ax.plot(x, [c["score"] for c in r["curve"]], color=colors[a], lw=0.7,
+                            alpha=0.5, label=None if i or axis == "step" else a)
+                steps = {tuple(c["step"] for c in r["curve"]) for r in rs}
+                if axis == "step" and len(steps) == 1 and rs:  # same evaluation steps
+                    mean = np.mean([[c["score"] for c in r["curve"]] for r in rs], axis=0)
+                    ax.plot(next(iter(steps)), mean, color=colors[a], lw=2,
+                            label=f"{a} (mean of {len(rs)})")
+            ax.axhline(THRESHOLD, color="k", lw=0.5, ls=":")
+            ax.set_ylim(-0.2, 1.1)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel("held-out score (expert 1)")
+            ax.set_title(rung)
+            ax.legend(fontsize=8)
+        path = out / f"learning_curves_{'steps' if axis == 'step' else 'seconds'}.png"
+        _png(fig, path)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.aggregate",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("run_dirs", nargs="+", metavar="RUN_DIRS",
+                    help="run folders, or folders below which they lie")
+    ap.add_argument("--out", required=True, metavar="DIR", help="where the results go")
+    ap.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (2000)")
+    ap.add_argument("--no-figures", action="store_true", help="JSON and markdown only")
+    args = ap.parse_args(argv)
+    from eelenv.io import atomic_write_bytes
+
+    try:
+        runs = collect(args.run_dirs)
+        res = aggregate(runs, reps=args.reps)
+    except ValueError as e:
+        msg = str(e)
+        ap.exit(2, f"{ap.prog}: error: {'--' + msg if msg.startswith('reps') else msg}\n")
+    out = Path(args.out)
+    res["runs"] = [{**{k: v for k, v in r.items() if k not in ("curve", "to_threshold")},
+                    **{f"{k}_to_threshold": (None if math.isnan(v) else v)
+                       for k, v in r["to_threshold"].items()}} for r in runs]
+    atomic_write_bytes(out / "aggregate.json",
+                       json.dumps(res, indent=1, allow_nan=False, default=float).encode())
+    table = markdown(res)
+    atomic_write_bytes(out / "aggregate.md", table.encode())
+    pngs = [] if args.no_figures else figures(runs, res, out)
+    print(table)
+    print(f"wrote {out / 'aggregate.json'}, {out / 'aggregate.md'}"
+          + "".join(f", {p}" for p in pngs))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
