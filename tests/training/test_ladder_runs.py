@@ -1,0 +1,99 @@
+"""The resumable plan runner: skip finished runs, resume checkpointed ones, aggregate."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from eelenv.training.ladder_runs import main, plan, run_dir, status  # noqa: E402
+from eelenv.training.train import CHECKPOINT  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = """
+GardenEelForward-v0:
+  n_envs: 4
+  n_timesteps: 256
+  policy: 'MlpPolicy'
+  normalize: "dict(norm_obs=True, norm_reward=True)"
+  n_steps: 16
+  batch_size: 32
+  n_epochs: 2
+  learning_rate: lin_3e-4
+  policy_kwargs: "dict(log_std_init=-4.0, net_arch=[16, 16])"
+"""
+
+
+def test_plan_and_status_decide_what_runs(tmp_path, capsys):
+    todo = plan(["ppo", "td3"], ["forward", "GardenEel-v1"], [0, 1])
+    assert len(todo) == 8 and todo[0] == ("ppo", "GardenEelForward-v0", 0)
+    done = run_dir(tmp_path, "ppo", "GardenEelForward-v0", 0)
+    done.mkdir(parents=True)
+    (done / "summary.json").write_text(json.dumps({"steps": 1000}))
+    half = run_dir(tmp_path, "ppo", "GardenEelForward-v0", 1)
+    half.mkdir(parents=True)
+    (half / CHECKPOINT).write_bytes(b"x")
+    assert status(done, 1000) == "done" and status(done, None) == "done"
+    assert status(done, 2000) == "new"  # a larger budget extends it (no checkpoint here)
+    assert status(half, 1000) == "resume"
+    assert status(tmp_path / "nothing", 1000) == "new"
+    assert main(["--algos", "ppo", "--rungs", "forward", "--seeds", "0", "1", "2",
+                 "--timesteps", "1000", "--out", str(tmp_path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "seed 0: finished, skipped" in out and "seed 1: resuming" in out
+    assert "seed 2: starting" in out and out.count("--resume") == 1
+    assert "1 already finished, 1 resumed, 1 started, 0 failed" in out
+    for args, msg in ((["--algos", "dqn"], "--algos: 'dqn'"),
+                      (["--algos", "ppo", "--rungs", "nope"], "--rungs: no ladder rung"),
+                      (["--algos", "ppo", "ppo"], "--algos: give each value once")):
+        argv = [*args, "--out", str(tmp_path), "--dry-run"]
+        if "--rungs" not in args:
+            argv += ["--rungs", "forward"]
+        with pytest.raises(SystemExit):
+            main(argv)
+        assert msg in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_killed_plan_resumes_and_aggregates(tmp_path):
+    """SIGKILL the plan during its first run (after a checkpoint); the re-run resumes
+    that run, starts the other, skips nothing twice and aggregates both."""
+    hp = tmp_path / "hp"
+    hp.mkdir()
+    (hp / "ppo.yml").write_text(TINY.replace("n_timesteps: 256", "n_timesteps: 640"))
+    out = tmp_path / "plan"
+    cmd = [sys.executable, "-m", "eelenv.training.ladder_runs", "--algos", "ppo",
+           "--rungs", "forward", "--seeds", "0", "1", "--eval-freq", "128",
+           "--eval-episodes", "2", "--checkpoint-freq", "64", "--hyperparams-dir", str(hp),
+           "--out", str(out)]
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first = run_dir(out, "ppo", "GardenEelForward-v0", 0)
+    deadline = time.monotonic() + 300
+    while not (first / CHECKPOINT).exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)  # the plan and its train.py child
+    proc.wait()
+    assert status(first, 640) == "resume"
+    again = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=600)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
+    assert "0 already finished, 1 resumed, 1 started, 0 failed" in again.stdout
+    for seed in (0, 1):
+        s = json.loads((run_dir(out, "ppo", "GardenEelForward-v0", seed) /
+                        "summary.json").read_text())
+        assert s["steps"] == 640
+    res = json.loads((out / "aggregate" / "aggregate.json").read_text())
+    assert [(g["algo"], g["n_runs"]) for g in res["groups"]] == [("ppo", 2)]
+    third = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=600)
+    assert "2 already finished, 0 resumed, 0 started" in third.stdout

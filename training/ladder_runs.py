@@ -1,0 +1,157 @@
+"""Run a plan of (algorithm, rung, seed) training runs, resumably, then aggregate them.
+
+    python -m eelenv.training.ladder_runs --algos ppo sac td3 --rungs GardenEelForward-v0 \\
+        --seeds 0 1 2 --timesteps 1e5 --eval-freq 5e3 --out runs/ladder-small
+
+Each run is its own ``python -m eelenv.training.train`` process, one at a time, in
+``OUT/<algo>/<rung>/seed<k>``. A run whose ``summary.json`` reports at least the
+plan's steps is skipped; one with a checkpoint is continued with ``--resume``
+(a killed plan, re-run with the same arguments, loses at most the current run's
+steps since its last checkpoint); a larger ``--timesteps`` extends finished runs.
+A run that fails is reported (its exit status) and the plan goes on; the command
+exits 1 if any failed. At the end :mod:`eelenv.training.aggregate` scores the
+plan's finished runs into ``OUT/aggregate`` (``--no-aggregate``: not).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["main", "plan", "run_dir", "status"]
+
+
+def run_dir(out: str | Path, algo: str, rung: str, seed: int) -> Path:
+    """The folder of one run of the plan."""
+    return Path(out) / algo / rung / f"seed{seed}"
+
+
+def status(run: Path, timesteps: int | None) -> str:
+    """"done" (summary with ≥ ``timesteps`` steps), "resume" (a checkpoint) or "new"."""
+    from .train import CHECKPOINT, PREVIOUS
+
+    summary = run / "summary.json"
+    if summary.exists():
+        try:
+            steps = int(json.loads(summary.read_text())["steps"])
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
+        if timesteps is None or steps >= timesteps:
+            return "done"
+    if (run / CHECKPOINT).exists() or (run / PREVIOUS).exists():
+        return "resume"
+    return "new"
+
+
+def plan(algos: Sequence[str], rungs: Sequence[str], seeds: Sequence[int]
+         ) -> list[tuple[str, str, int]]:
+    """Every (algorithm, rung id, seed), checked: ``ValueError`` naming the flag."""
+    from eelenv.tasks import rung_of
+
+    from .algos import ALGOS
+
+    for a in algos:
+        if a not in ALGOS:
+            raise ValueError(f"--algos: {a!r} is not one of {ALGOS}")
+    ids = []
+    for r in rungs:
+        try:
+            ids.append(rung_of(r).id)
+        except ValueError as e:
+            raise ValueError(f"--rungs: {e}") from None
+    if any(s < 0 for s in seeds):
+        raise ValueError(f"--seeds: seeds must be non-negative, got {list(seeds)}")
+    for flag, v in (("--algos", algos), ("--rungs", ids), ("--seeds", seeds)):
+        if not v or len(set(v)) != len(v):
+            raise ValueError(f"{flag}: give each value once, got {list(v)}")
+    return [(a, r, s) for a in algos for r in ids for s in seeds]
+
+
+def _command(args: argparse.Namespace, algo: str, rung: str, seed: int, run: Path,
+             resume: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "eelenv.training.train", "--algo", algo, "--scene", rung,
+           "--seed", str(seed), "--out", str(run), "--no-progress",
+           "--threads", str(args.threads)]
+    for flag, v in (("--timesteps", args.timesteps), ("--eval-freq", args.eval_freq),
+                    ("--eval-episodes", args.eval_episodes),
+                    ("--checkpoint-freq", args.checkpoint_freq)):
+        if v is not None:
+            cmd += [flag, str(v)]
+    if args.hyperparams_dir is not None:
+        cmd += ["--hyperparams", str(Path(args.hyperparams_dir) / f"{algo}.yml")]
+    return cmd + (["--resume"] if resume else [])
+
+
+def _whole(text: str) -> int:
+    v = float(text)
+    if not v.is_integer() or v < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number such as 1e5, got {text!r}")
+    return int(v)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.ladder_runs",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--algos", nargs="+", required=True, metavar="ALGO")
+    ap.add_argument("--rungs", nargs="+", required=True, metavar="RUNG",
+                    help="ladder ids or scene names")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], metavar="SEED")
+    ap.add_argument("--out", required=True, metavar="DIR")
+    ap.add_argument("--timesteps", type=_whole, default=None, metavar="N",
+                    help="env steps per run (default: each YAML's n_timesteps)")
+    ap.add_argument("--eval-freq", type=_whole, default=None, metavar="N")
+    ap.add_argument("--eval-episodes", type=int, default=None, metavar="N")
+    ap.add_argument("--checkpoint-freq", type=_whole, default=None, metavar="N")
+    ap.add_argument("--hyperparams-dir", default=None, metavar="DIR",
+                    help="a folder of <algo>.yml files (default: training/hyperparams)")
+    ap.add_argument("--threads", type=int, default=1, metavar="N")
+    ap.add_argument("--dry-run", action="store_true", help="print what would run")
+    ap.add_argument("--no-aggregate", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        todo = plan(args.algos, args.rungs, args.seeds)
+    except ValueError as e:
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
+    counts: dict[str, int] = {"done": 0, "resume": 0, "new": 0, "failed": 0}
+    failed: list[str] = []
+    t0 = time.perf_counter()
+    for i, (algo, rung, seed) in enumerate(todo, 1):
+        run = run_dir(args.out, algo, rung, seed)
+        st = status(run, args.timesteps)
+        counts[st] += 1
+        head = f"[{i}/{len(todo)}] {algo} {rung} seed {seed}"
+        if st == "done":
+            print(f"{head}: finished, skipped", flush=True)
+            continue
+        cmd = _command(args, algo, rung, seed, run, st == "resume")
+        print(f"{head}: {'resuming' if st == 'resume' else 'starting'}: {' '.join(cmd)}",
+              flush=True)
+        if args.dry_run:
+            continue
+        rc = subprocess.run(cmd, check=False).returncode
+        if rc != 0:
+            counts["failed"] += 1
+            failed.append(f"{run} (exit {rc})")
+            print(f"{head}: FAILED with exit status {rc}", flush=True)
+    print(f"plan: {len(todo)} runs; {counts['done']} already finished, {counts['resume']} "
+          f"resumed, {counts['new']} started, {counts['failed']} failed "
+          f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    for f in failed:
+        print(f"  failed: {f}")
+    if not args.dry_run and not args.no_aggregate:
+        finished = [run_dir(args.out, a, r, s) for a, r, s in todo
+                    if status(run_dir(args.out, a, r, s), args.timesteps) == "done"]
+        if finished:
+            from .aggregate import main as aggregate
+
+            aggregate([*map(str, finished), "--out", str(Path(args.out) / "aggregate")])
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
