@@ -292,7 +292,8 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
                     ax.plot(next(iter(steps)), mean, color=colors[a], lw=2,
                             label=f"{a} (mean of {len(rs)})")
             ax.axhline(THRESHOLD, color="k", lw=0.5, ls=":")
-            ax.set_ylim(-0.2, 1.1)
+            lows = [c["score"] for r in runs if r["rung"] == rung for c in r["curve"]]
+            ax.set_ylim(min([-0.2, *lows]) - 0.05, 1.1)  # nothing clipped
             ax.set_xlabel(xlabel)
             ax.set_ylabel("held-out score (expert 1)")
             ax.set_title(rung)
