@@ -9,9 +9,10 @@
 # qf=[256, 256], lr 1e-4 and no reward normalisation. Untuned: use PPO.
 #   python -m eelenv.training.train --algo sac --scene forward --seed 0
 #   python -m rl_zoo3.train --algo sac --env GardenEel-v1 --gym-packages eelenv
-# Measured since, on v1's reward: on GardenEelForward-v0 these values reach score 0.99
-# at 2e4 steps (seed 0; docs/learning.md). GardenEelForward-v0 takes the same values
-# (a YAML anchor); rungs without an entry read GardenEel-v1.
+# Measured since, on v1's reward (the above was v0's): on GardenEelForward-v0 these
+# values reach 0.9 of the expert by 1.5e4 steps and end at 0.95-0.97 after 1e5 steps
+# (3 seeds; docs/learning.md, runs/ladder-small). GardenEelForward-v0 takes the same
+# values (a YAML anchor); rungs without an entry read GardenEel-v1 (untested on it since).
 GardenEel-v1: &hold
   n_envs: 16
   n_timesteps: !!float 1e6
