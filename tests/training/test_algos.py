@@ -187,3 +187,25 @@ def test_scene_takes_a_ladder_id_and_a_bad_one_is_named(tmp_path, capsys):
         parse_zoo({"policy": "MlpPolicy"}, "recurrentppo")
     with pytest.raises(ValueError, match="algo must be one of"):
         algo_class("dqn")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo,zoo", [("td3", "td3"), ("tqc", "tqc"),
+                                      ("recurrentppo", "ppo_lstm")])
+def test_rl_zoo3_trains_the_new_algorithms_with_our_yaml(tmp_path, algo, zoo):
+    """RL Zoo's own train script reads td3/tqc/recurrentppo.yml on a ladder id."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("rl_zoo3")
+    yml = HYPERPARAMS_DIR / f"{algo}.yml"
+    env_id = "GardenEelForward-v0"
+    hp = ["n_envs:2", "learning_starts:64"] if algo != "recurrentppo" else \
+        ["n_envs:2", "n_steps:32", "batch_size:64"]
+    out = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", "--algo", zoo, "--env", env_id,
+         "--gym-packages", "eelenv", "-conf", str(yml), "-n", "256", "--eval-freq", "-1",
+         "-f", str(tmp_path), "-params", *hp], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    cfg = next(tmp_path.glob(f"{zoo}/{env_id}_*/{env_id}/config.yml")).read_text()
+    assert "net_arch" in cfg and "policy_kwargs" in cfg  # ours, not the Zoo's defaults
