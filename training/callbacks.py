@@ -42,7 +42,9 @@ class Clock:
 def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
     """Cost rates of the baselines on ``seeds``, tuned as ``eelenv compare`` tunes them.
 
-    The proprioceptive gain and the LQR shape weight are picked on ``TRAIN_SEEDS``
+    Where the proprioceptive law does not apply (angle sensors only) its entry has a
+    NaN cost and a ``note`` saying why. The proprioceptive gain and the LQR shape
+    weight are picked on ``TRAIN_SEEDS``
     from ``baselines.compare.GAINS`` and ``SHAPE_WEIGHTS``; MPC (the expert of the
     normalised score) uses the LQR's weight.
     """
@@ -52,14 +54,25 @@ def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
 
     from eelenv.dynamics.task import build_task
 
+    from eelenv.baselines.controllers import NotApplicable
+
     task = build_task(scene)
-    g, _ = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=TRAIN_SEEDS)
+    try:  # the proprioceptive law needs curvature sensors (not on the Sparse rung)
+        Proprioceptive(task)
+        g, _ = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=TRAIN_SEEDS)
+        na = None
+    except NotApplicable as e:
+        g, na = None, f"n/a: {e}"
     w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=TRAIN_SEEDS)
-    ctrls = {"passive": Passive(task), "proprioceptive": Proprioceptive(task, gain=g),
+    ctrls = {"passive": Passive(task),
+             "proprioceptive": None if na else Proprioceptive(task, gain=g),
              "lqr": LQR(task, shape_weight=w), "mpc": MPC(task, shape_weight=w)}
     out: dict[str, Any] = {"proprioceptive_gain": g, "lqr_shape_weight": w,
                            "seeds": [int(s) for s in seeds]}
     for name, c in ctrls.items():
+        if c is None:  # a row saying why, its cost NaN (never a made-up number)
+            out[name] = {"cost_rate": math.nan, "survival": math.nan, "note": na}
+            continue
         s = evaluate(c, scene, seeds=seeds, kicks=0, growth_rate=False, name=name)
         out[name] = {"cost_rate": s.cost_rate, "survival": s.survival}
     return out

@@ -209,3 +209,19 @@ def test_rl_zoo3_trains_the_new_algorithms_with_our_yaml(tmp_path, algo, zoo):
     assert out.returncode == 0, out.stderr[-2000:]
     cfg = next(tmp_path.glob(f"{zoo}/{env_id}_*/{env_id}/config.yml")).read_text()
     assert "net_arch" in cfg and "policy_kwargs" in cfg  # ours, not the Zoo's defaults
+
+
+def test_references_on_the_sparse_rung_say_the_proprioceptive_law_does_not_apply():
+    """train.py's baselines on a rung with angle sensors only: LQR and MPC are scored,
+    the proprioceptive entry is NaN with the reason (it used to abort the run)."""
+    import math
+
+    from eelenv.tasks import scene_of
+    from eelenv.training.callbacks import normalised, references
+
+    refs = references(scene_of("sparse"), (1_000_000, 1_000_001))
+    assert math.isnan(refs["proprioceptive"]["cost_rate"])
+    assert "curvature sensors" in refs["proprioceptive"]["note"]
+    assert refs["proprioceptive_gain"] is None
+    assert refs["passive"]["cost_rate"] > refs["mpc"]["cost_rate"]
+    assert normalised(refs["mpc"]["cost_rate"], refs) == 1.0
