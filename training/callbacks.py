@@ -49,12 +49,10 @@ def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
     normalised score) uses the LQR's weight.
     """
     from eelenv.baselines.compare import GAINS, SHAPE_WEIGHTS
-    from eelenv.baselines.controllers import LQR, MPC, Passive, Proprioceptive
+    from eelenv.baselines.controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive
     from eelenv.baselines.scoring import TRAIN_SEEDS, evaluate, tune
 
     from eelenv.dynamics.task import build_task
-
-    from eelenv.baselines.controllers import NotApplicable
 
     task = build_task(scene)
     try:  # the proprioceptive law needs curvature sensors (not on the Sparse rung)

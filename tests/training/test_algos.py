@@ -216,8 +216,9 @@ def test_references_on_the_sparse_rung_say_the_proprioceptive_law_does_not_apply
     the proprioceptive entry is NaN with the reason (it used to abort the run)."""
     import math
 
-    from eelenv.tasks import scene_of
     from eelenv.training.callbacks import normalised, references
+
+    from eelenv.tasks import scene_of
 
     refs = references(scene_of("sparse"), (1_000_000, 1_000_001))
     assert math.isnan(refs["proprioceptive"]["cost_rate"])
