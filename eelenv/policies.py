@@ -31,8 +31,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ACTIVATIONS", "NormalizedPolicy", "export_policy", "load_model", "load_policy",
-           "parse_literal", "shipped_policy_path", "sidecar_path"]
+__all__ = ["ACTIVATIONS", "ALGOS", "NormalizedPolicy", "RECURRENT", "default_policy",
+           "export_policy", "load_model", "load_policy", "parse_literal",
+           "shipped_policy_path", "sidecar_path"]
 
 #: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
 ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus",
@@ -197,7 +198,15 @@ def _rebuilt(key: str, entry: Mapping[str, Any], Algo: Any, label: str) -> Any:
     from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
     if key == "policy_class":
-        return _entry_class(entry, Algo.policy_aliases["MlpPolicy"], key, label)
+        alias = "MlpLstmPolicy" if "MlpLstmPolicy" in Algo.policy_aliases else "MlpPolicy"
+        return _entry_class(entry, Algo.policy_aliases[alias], key, label)
+    if key == "target_entropy":
+        # TQC stores it only as a pickle. A prediction never uses it; a resumed run
+        # passes its YAML's value in ``replace``. "auto" (−dim a, TQC's default) is
+        # resolved in load_model, which knows the action space.
+        return "auto"
+    if key == "action_noise":
+        return None  # a prediction needs no exploration noise; training passes its own
     if key == "rollout_buffer_class":
         return _entry_class(entry, RolloutBuffer, key, label)
     if key == "replay_buffer_class":
@@ -275,6 +284,8 @@ def load_model(source: str | Path | bytes, algo: str, *, env: Any = None,
         if isinstance(entry, dict) and ":serialized:" in entry:
             custom[key] = given[key] if key in given else _rebuilt(key, entry, Algo, label)
     custom.update({k: v for k, v in given.items() if k in entries})
+    if custom.get("target_entropy") == "auto":  # TQC computes it from the env it may lack
+        custom["target_entropy"] = -float(np.prod(custom["action_space"].shape))
     return Algo.load(io.BytesIO(data), env=env, device=device, custom_objects=custom,
                      **kwargs)
 
@@ -332,14 +343,32 @@ class NormalizedPolicy:
                                   episode_start=episode_start, deterministic=deterministic)
 
 
-def _algo_class(algo: str) -> Any:
-    from stable_baselines3 import PPO, SAC
+#: Every algorithm a policy file may hold: stable-baselines3's PPO, SAC, TD3 and
+#: sb3-contrib's TQC and RecurrentPPO (an LSTM policy).
+ALGOS = ("ppo", "sac", "td3", "tqc", "recurrentppo")
+#: Algorithms whose policy carries a state between steps (an LSTM).
+RECURRENT = ("recurrentppo",)
 
-    classes = {"ppo": PPO, "sac": SAC}
-    if algo not in classes:
-        raise ValueError(f"unknown algo {algo!r} in the model's sidecar; "
-                         f"expected one of {list(classes)}")
-    return classes[algo]
+
+def _algo_class(algo: str) -> Any:
+    """The SB3 / sb3-contrib class of ``algo`` (one of :data:`ALGOS`)."""
+    if algo not in ALGOS:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    if algo in ("ppo", "sac", "td3"):
+        import stable_baselines3 as sb3
+
+        return getattr(sb3, algo.upper())
+    try:
+        import sb3_contrib
+    except ImportError:
+        raise ValueError(f"algo {algo!r} needs sb3-contrib (pip install 'eelenv[rl]')"
+                         ) from None
+    return {"tqc": sb3_contrib.TQC, "recurrentppo": sb3_contrib.RecurrentPPO}[algo]
+
+
+def default_policy(algo: str) -> str:
+    """The policy alias of ``algo`` (an MLP; an LSTM for RecurrentPPO)."""
+    return "MlpLstmPolicy" if algo in RECURRENT else "MlpPolicy"
 
 
 def export_policy(model: Any, obs_rms: Any, path: str | Path, algo: str,
