@@ -28,8 +28,8 @@ from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 from .expert import SHAPE_WEIGHTS
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise, tune
 
-__all__ = ["GAINS", "LABELS", "SHAPE_WEIGHTS", "base_stability", "compare",
-           "comparison_controllers", "leaderboard", "main"]
+__all__ = ["GAINS", "LABELS", "SHAPE_WEIGHTS", "base_stability", "build_controller",
+           "compare", "comparison_controllers", "leaderboard", "main"]
 
 #: Candidate values tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -86,7 +86,8 @@ def _tune(scene: Scene, *, quick: bool) -> tuple[dict[str, Any], dict[str, Score
     return tuned, rows
 
 
-def _build(scene: Scene, label: str, tuned: dict[str, Any], name: str | None = None) -> Any:
+def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
+                     name: str | None = None) -> Any:
     """The controller ``label`` of ``scene`` with its tuned parameters (the same object in
     any process: a worker rebuilds it from these arguments). ``SHIPPED`` is the PPO policy
     shipped for the scene named ``name``; another label is a policy file path
@@ -141,7 +142,7 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
         if label in rows:
             continue
         try:
-            ctrls.append((label, _build(scene, label, tuned)))
+            ctrls.append((label, build_controller(scene, label, tuned)))
         except NotApplicable as exc:
             rows[label] = Score.unavailable(label, "n/a", str(exc))
         except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
@@ -214,7 +215,7 @@ def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
     built = dict(ctrls)
     for label in labels:
         try:
-            built[label] = _build(scene, label, tuned, name)
+            built[label] = build_controller(scene, label, tuned, name)
         except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
             rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
     expected = {}
@@ -240,7 +241,7 @@ def _run_chunk(name: str, scene: Scene, label: str, tuned: dict[str, Any],
     the kick test, the growth rate and the trace of the figure."""
     from .scoring import episode_metrics, growth_rate_of
 
-    ctrl = policy if policy is not None else _build(scene, label, tuned, name)
+    ctrl = policy if policy is not None else build_controller(scene, label, tuned, name)
     out: dict[str, Any] = {"metrics": episode_metrics(ctrl, scene, seeds, kick_seeds=kick_seeds)}
     if first:
         out["growth"] = growth_rate_of(ctrl, scene.dt)
@@ -453,10 +454,7 @@ def table(report: dict[str, Any]) -> str:
             if s.get("status", "ok") != "ok":
                 lines.append(f"  {label:<16}{s['status']:>22}  {s['note']}")
                 continue
-            lo, hi = s.get("score_ci", (math.nan, math.nan))
-            sc = s["score"]
-            cell = ("—" if sc is None or not math.isfinite(sc)
-                    else f"{sc:.4g} [{lo:.4g}, {hi:.4g}]" if math.isfinite(lo) else f"{sc:.4g}")
+            cell = _score_text(s)
             row = [s[c] for c in cols[1:]]
             cells = "".join(f"{'—':>9}" if v is None or (isinstance(v, float) and
                                                          math.isnan(v))
@@ -473,6 +471,15 @@ def table(report: dict[str, Any]) -> str:
                  "horizon; t_fail, t_rec in env time units; growth = closed-loop "
                  "log(spectral radius)/Δt for linear controllers.")
     return "\n".join(lines)
+
+
+def _score_text(s: dict[str, Any], interval: bool = True) -> str:
+    """A row's score as printed: "0.7168 [0.5521, 0.8794]" (— when undefined)."""
+    sc = s["score"]
+    if sc is None or not math.isfinite(sc):
+        return "—"
+    lo, hi = s.get("score_ci", (math.nan, math.nan))
+    return f"{sc:.4g} [{lo:.4g}, {hi:.4g}]" if interval and math.isfinite(lo) else f"{sc:.4g}"
 
 
 def leaderboard(report: dict[str, Any]) -> str:
@@ -493,13 +500,9 @@ def leaderboard(report: dict[str, Any]) -> str:
                 cells.append("—")
             elif s.get("status", "ok") != "ok":
                 cells.append(s["status"])
-            else:
-                lo, hi = s["score_ci"]
-                sc = s["score"]
-                cells.append("—" if sc is None or not math.isfinite(sc) else
-                             f"{sc:.4g} [{lo:.4g}, {hi:.4g}], {s['survival']:.2g}"
-                             if lab not in ("passive", "expert") else
-                             f"{sc:.4g}, {s['survival']:.2g}")
+            else:  # passive and the expert are 0 and 1 by definition: no interval
+                cells.append(f"{_score_text(s, interval=lab not in ('passive', 'expert'))}, "
+                             f"{s['survival']:.2g}")
         lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -26,7 +26,7 @@ __all__ = ["ladder_figure"]
 
 def _episode(rung: Any, steps: int | None, seed: int) -> tuple[np.ndarray, np.ndarray, str]:
     """(first frame, last frame, what happened) of one episode under the rung's expert."""
-    from eelenv.baselines.compare import _build
+    from eelenv.baselines.compare import build_controller
     from eelenv.baselines.expert import tuned_shape_weight
     from eelenv.dynamics.task import build_task
     from eelenv.envs.garden_eel import GardenEelEnv
@@ -34,7 +34,7 @@ def _episode(rung: Any, steps: int | None, seed: int) -> tuple[np.ndarray, np.nd
 
     scene = scene_of(rung.scene)
     w = tuned_shape_weight(build_task(scene))
-    ctrl = _build(scene, "expert", {"lqr_shape_weight": w}, rung.scene)
+    ctrl = build_controller(scene, "expert", {"lqr_shape_weight": w}, rung.scene)
     env = GardenEelEnv(scene=scene, render_mode="rgb_array")
     horizon = scene.horizon if steps is None else min(steps, scene.horizon)
     try:
