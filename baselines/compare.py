@@ -26,13 +26,12 @@ from eelenv.scene import Scene
 from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 
 from .expert import SHAPE_WEIGHTS
-from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise, tune
+from .references import GAINS, expert_controller, tuned_parameters
+from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
 __all__ = ["GAINS", "LABELS", "SHAPE_WEIGHTS", "base_stability", "build_controller",
            "compare", "comparison_controllers", "leaderboard", "main"]
 
-#: Candidate values tuned on TRAIN_SEEDS.
-GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
 
 
 def base_stability(scene: Scene) -> dict[str, Any]:
@@ -60,32 +59,6 @@ LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
 SHIPPED = "ppo (shipped)"
 
 
-def _tune(scene: Scene, *, quick: bool) -> tuple[dict[str, Any], dict[str, Score]]:
-    """The tuned parameters of a scene's controllers (on training seeds) and the rows
-    of those that do not apply or fail to build (a row saying why, not an abort)."""
-    from eelenv.dynamics.task import build_task
-
-    from .controllers import LQR, NotApplicable, Proprioceptive
-
-    task = build_task(scene)
-    seeds = TRAIN_SEEDS[:8] if quick else TRAIN_SEEDS
-    rows: dict[str, Score] = {}
-    tuned: dict[str, Any] = {}
-    try:
-        Proprioceptive(task)
-    except NotApplicable as exc:
-        rows["proprioceptive"] = Score.unavailable("proprioceptive", "n/a", str(exc))
-    except Exception as exc:  # noqa: BLE001 - a row with the message, not an abort
-        rows["proprioceptive"] = Score.unavailable("proprioceptive", "failed",
-                                                   f"{type(exc).__name__}: {exc}")
-    else:
-        g, g_table = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=seeds)
-        tuned.update(proprioceptive_gain=g, gain_table=g_table)
-    w, w_table = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=seeds)
-    tuned.update(lqr_shape_weight=w, shape_weight_table=w_table)
-    return tuned, rows
-
-
 def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
                      name: str | None = None) -> Any:
     """The controller ``label`` of ``scene`` with its tuned parameters (the same object in
@@ -104,7 +77,7 @@ def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
               "proprioceptive": lambda: Proprioceptive(task, gain=tuned["proprioceptive_gain"]),
               "lqr": lambda: LQR(task, shape_weight=w),
               "mpc": lambda: MPC(task, shape_weight=w),
-              "expert": lambda: _expert(task, w),
+              "expert": lambda: expert_controller(task, w),
               "expert-static": lambda: QuasiStaticExpert(task)}
     if label in makers:
         return makers[label]()
@@ -116,19 +89,6 @@ def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
     return as_policy(label)
 
 
-def _expert(task: Any, shape_weight: float) -> Any:
-    """The expert of a task: the Switch rung's (termination "admissible") follows its
-    transition plan (:mod:`eelenv.baselines.switch`); every other task's is the
-    receding-horizon :class:`~eelenv.baselines.expert.Expert`."""
-    if task.scene.termination == "admissible":
-        from .switch import rung_expert
-
-        return rung_expert(task, shape_weight)
-    from .expert import Expert
-
-    return Expert(task, shape_weight=shape_weight)
-
-
 def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
                  ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
     """The controllers of a scene, tuned on training seeds. A controller that does not
@@ -136,7 +96,7 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
     an abort."""
     from .controllers import NotApplicable
 
-    tuned, rows = _tune(scene, quick=quick)
+    tuned, rows = tuned_parameters(scene, quick=quick)
     ctrls: list[tuple[str, Any]] = []
     for label in LABELS:
         if label in rows:

@@ -368,10 +368,11 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
     kicks : int
         Episodes of the recovery test (first ``kicks`` seeds); 0 skips it.
     normalise_score : bool
-        Fill ``score`` (passive 0, expert 1) by also running the passive body and
-        the default :class:`~eelenv.baselines.expert.Expert` on the same seeds
-        (memoised per scene and seeds in this process). When False, or when the
-        expert cannot be built or run, ``score`` is NaN and ``note`` says why.
+        Fill ``score`` (passive 0, expert 1) with the passive body's and the task's
+        expert's costs on the same seeds
+        (:func:`eelenv.baselines.references.reference_scores`: the comparison's
+        expert and tuning, kept on disk). When False, or when the expert cannot be
+        built or run, ``score`` is NaN and ``note`` says why.
     """
     scene = scene or Scene()
     if len(seeds) == 0:
@@ -382,40 +383,17 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
     out = summarise(label, scene, r,
                     growth_rate=growth_rate_of(pol, scene.dt) if growth_rate else None)
     if normalise_score:
-        refs = _references(scene, tuple(int(s) for s in seeds))
+        from .references import reference_scores
+
+        refs = reference_scores(scene, seeds)
         if isinstance(refs, str):
             out.note = (out.note + "; " if out.note else "") + refs
         else:
-            normalise({"passive": refs[0], "expert": refs[1], "_": out}, expert="expert")
+            normalise({"passive": refs["passive"], "expert": refs["expert"], "_": out},
+                      expert="expert")
     else:
         out.note = out.note or "score not normalised (normalise_score=False): see compare()"
     return out
-
-
-#: (scene, seeds) -> (passive, expert) scores, or the reason the expert is unavailable.
-_REFERENCES: dict[tuple[Scene, tuple[int, ...]], tuple[Score, Score] | str] = {}
-
-
-def _references(scene: Scene, seeds: tuple[int, ...]) -> tuple[Score, Score] | str:
-    """Passive and expert scores on ``seeds`` (memoised), or why the score cannot be filled."""
-    key = (scene, seeds)
-    if key not in _REFERENCES:
-        from eelenv.dynamics.task import build_task
-
-        from .controllers import Passive
-        from .expert import Expert
-
-        task = build_task(scene)
-        p = evaluate(Passive(task), scene, seeds=seeds, kicks=0, growth_rate=False,
-                     normalise_score=False)
-        try:
-            e = evaluate(Expert(task), scene, seeds=seeds, kicks=0, growth_rate=False,
-                         normalise_score=False)
-            _REFERENCES[key] = (p, e)
-        except Exception as exc:  # noqa: BLE001 - reported in the score's note
-            _REFERENCES[key] = (f"score unavailable: the expert failed on this scene "
-                                f"({type(exc).__name__}: {exc})")
-    return _REFERENCES[key]
 
 
 def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "expert"

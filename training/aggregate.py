@@ -5,7 +5,8 @@
 Reads every run folder given (a folder holding ``summary.json``, or any folder
 below which run folders lie) written by :mod:`eelenv.training.train`: the final
 model's expert-normalised score on the held-out seeds (``summary.json``,
-``final.score``: passive 0, MPC expert 1) and the evaluations during training
+``final.score``: passive 0, the task's expert 1, as on the leaderboard) and the
+evaluations during training
 (``eval.csv``: ``step``, ``seconds``, ``score``). Runs are grouped by (algorithm,
 ladder rung) over their training seeds; for each group, with rliable (Agarwal et
 al. 2021, "Deep RL at the edge of the statistical precipice"):
@@ -232,7 +233,8 @@ def markdown(res: dict[str, Any]) -> str:
             f"{', '.join(str(s) for s in sorted(set(g['steps'])))} |")
     lines.append("")
     lines.append(f"Score: the final model's expert-normalised score on the held-out seeds "
-                 f"(passive 0, MPC expert 1). Intervals: 95 % stratified bootstrap over "
+                 f"(passive 0, the task's expert 1, as on the leaderboard). Intervals: 95 % "
+                 f"stratified bootstrap over "
                  f"the runs (rliable, {res['reps']} resamples). Steps/seconds to {t:g}: first "
                  f"evaluation during training at or above it (wall seconds include the "
                  f"evaluations).")

@@ -40,45 +40,50 @@ class Clock:
 
 
 def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
-    """Cost rates of the baselines on ``seeds``, tuned as ``eelenv compare`` tunes them.
+    """Cost rates of the baselines on ``seeds``, tuned and scored as ``eelenv compare``
+    does (:mod:`eelenv.baselines.references`): passive, proprioceptive, LQR, MPC and the
+    task's expert, whose cost is the score's 1 (the passive body's is its 0).
 
     Where the proprioceptive law does not apply (angle sensors only) its entry has a
-    NaN cost and a ``note`` saying why. The proprioceptive gain and the LQR shape
-    weight are picked on ``TRAIN_SEEDS``
-    from ``baselines.compare.GAINS`` and ``SHAPE_WEIGHTS``; MPC (the expert of the
-    normalised score) uses the LQR's weight.
+    NaN cost and a ``note`` saying why. Raises ``RuntimeError`` when the expert cannot
+    be run on the scene (a score without its reference would be made up).
     """
-    from eelenv.baselines.compare import GAINS, SHAPE_WEIGHTS
-    from eelenv.baselines.controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive
-    from eelenv.baselines.scoring import TRAIN_SEEDS, evaluate, tune
+    from eelenv.baselines.controllers import LQR, MPC, Proprioceptive
+    from eelenv.baselines.references import reference_scores
+    from eelenv.baselines.scoring import evaluate
 
     from eelenv.dynamics.task import build_task
 
+    refs = reference_scores(scene, seeds)
+    if isinstance(refs, str):
+        raise RuntimeError(refs)
+    tuned = refs["tuned"]
     task = build_task(scene)
-    try:  # the proprioceptive law needs curvature sensors (not on the Sparse rung)
-        Proprioceptive(task)
-        g, _ = tune(lambda v: Proprioceptive(task, gain=v), GAINS, scene, seeds=TRAIN_SEEDS)
-        na = None
-    except NotApplicable as e:
-        g, na = None, f"n/a: {e}"
-    w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, scene, seeds=TRAIN_SEEDS)
-    ctrls = {"passive": Passive(task),
-             "proprioceptive": None if na else Proprioceptive(task, gain=g),
-             "lqr": LQR(task, shape_weight=w), "mpc": MPC(task, shape_weight=w)}
+    g, w = tuned.get("proprioceptive_gain"), tuned["lqr_shape_weight"]
     out: dict[str, Any] = {"proprioceptive_gain": g, "lqr_shape_weight": w,
                            "seeds": [int(s) for s in seeds]}
+    for name in ("passive", "expert"):
+        out[name] = {"cost_rate": refs[name].cost_rate, "survival": refs[name].survival}
+    ctrls = {"proprioceptive": None if g is None else Proprioceptive(task, gain=g),
+             "lqr": LQR(task, shape_weight=w), "mpc": MPC(task, shape_weight=w)}
     for name, c in ctrls.items():
         if c is None:  # a row saying why, its cost NaN (never a made-up number)
-            out[name] = {"cost_rate": math.nan, "survival": math.nan, "note": na}
+            out[name] = {"cost_rate": math.nan, "survival": math.nan,
+                         "note": refs["notes"].get(name, "n/a")}
             continue
-        s = evaluate(c, scene, seeds=seeds, kicks=0, growth_rate=False, name=name)
+        s = evaluate(c, scene, seeds=seeds, kicks=0, growth_rate=False, name=name,
+                     normalise_score=False)
         out[name] = {"cost_rate": s.cost_rate, "survival": s.survival}
     return out
 
 
 def normalised(cost: float, refs: dict[str, Any]) -> float:
-    """(c_passive − c)/(c_passive − c_mpc): passive 0, MPC expert 1."""
-    cp, ce = refs["passive"]["cost_rate"], refs["mpc"]["cost_rate"]
+    """(c_passive − c)/(c_passive − c_expert): passive 0, the task's expert 1 (the
+    leaderboard's score; ``refs`` from :func:`references`)."""
+    if "expert" not in refs:
+        raise ValueError("references without the expert's cost (written before the "
+                         "score was the expert's): train again or rescore the run")
+    cp, ce = refs["passive"]["cost_rate"], refs["expert"]["cost_rate"]
     return (cp - cost) / (cp - ce) if cp != ce else math.nan
 
 

@@ -2,7 +2,7 @@
 
 Reads every ``*/summary.json`` below the folder and prints, per scene, one row per
 training seed and the mean ± std: PPO's held-out cost, survival and
-expert-normalised score (passive 0, MPC 1), the step and wall time at which the
+expert-normalised score (passive 0, the task's expert 1), the step and wall time at which the
 evaluation first reached the target score, and the same normalised score of the
 LQR and the proprioceptive law on the same held-out seeds.
 """
@@ -19,12 +19,9 @@ from typing import Any
 
 import numpy as np
 
+from .callbacks import normalised
+
 __all__ = ["collect", "main", "table"]
-
-
-def _norm(cost: float, refs: dict[str, Any]) -> float:
-    cp, ce = refs["passive"]["cost_rate"], refs["mpc"]["cost_rate"]
-    return (cp - cost) / (cp - ce) if cp != ce else math.nan
 
 
 def collect(root: str | Path) -> dict[str, list[dict[str, Any]]]:
@@ -42,9 +39,9 @@ def collect(root: str | Path) -> dict[str, list[dict[str, Any]]]:
             "target": s["target_score"],
             "steps_to_target": reached["step"] if reached else math.nan,
             "seconds_to_target": reached["seconds"] if reached else math.nan,
-            "lqr": _norm(refs["lqr"]["cost_rate"], refs),
-            "proprioceptive": _norm(refs["proprioceptive"]["cost_rate"], refs),
-            "lqr_cost": refs["lqr"]["cost_rate"], "mpc_cost": refs["mpc"]["cost_rate"],
+            "lqr": normalised(refs["lqr"]["cost_rate"], refs),
+            "proprioceptive": normalised(refs["proprioceptive"]["cost_rate"], refs),
+            "lqr_cost": refs["lqr"]["cost_rate"], "expert_cost": refs["expert"]["cost_rate"],
             "passive_cost": refs["passive"]["cost_rate"],
             "proprioceptive_cost": refs["proprioceptive"]["cost_rate"]})
     return dict(runs)
@@ -60,7 +57,7 @@ def table(runs: dict[str, list[dict[str, Any]]]) -> str:
         lines.append(f"\nscene {scene!r}: references on the held-out seeds — cost passive "
                      f"{r0['passive_cost']:.3f}, proprioceptive {r0['proprioceptive_cost']:.3f} "
                      f"(score {r0['proprioceptive']:.3f}), LQR {r0['lqr_cost']:.3f} (score "
-                     f"{r0['lqr']:.3f}), MPC expert {r0['mpc_cost']:.3f} (score 1)")
+                     f"{r0['lqr']:.3f}), expert {r0['expert_cost']:.3f} (score 1)")
         lines.append("  " + "".join(f"{c:>{w}}" for c in cols))
         for r in rows:
             lines.append("  " + "".join(f"{r[c]:>{w}.4g}" if isinstance(r[c], float)
@@ -73,7 +70,7 @@ def table(runs: dict[str, list[dict[str, Any]]]) -> str:
                         else "—")
         lines.append("  " + "".join(f"{m:>{w}}" for m in mean))
     lines.append("\nscore, cost, survival: the final model on the held-out seeds (score: "
-                 "expert-normalised, passive 0, MPC 1); chosen: held-out score of the model "
+                 "expert-normalised, passive 0, expert 1); chosen: held-out score of the model "
                  "picked on validation seeds (best/); max_eval: best held-out evaluation "
                  "during training (reported, never used to choose); *_to_target: first "
                  "evaluation at or above the target score (wall time includes "

@@ -555,9 +555,8 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     ref_path = out / "references.json"
     # Reused only by a resumed run, whose config (scene, seeds) was checked equal; a
     # new run in a folder left by a run killed before its first checkpoint recomputes.
-    if ck is not None and ref_path.exists():
-        refs = json.loads(ref_path.read_text())
-    else:
+    refs = json.loads(ref_path.read_text()) if ck is not None and ref_path.exists() else None
+    if refs is None or "expert" not in refs:  # (older runs were scored on MPC)
         refs = references(scene, seeds)
         atomic_write_bytes(ref_path, json.dumps(refs, indent=1).encode())
     atomic_write_bytes(out / "config.json", json.dumps(cfg.to_dict(), indent=1).encode())
@@ -630,7 +629,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
         "best_on_validation": best,
         "references": refs,
         "score_vs": {k: refs[k]["cost_rate"] for k in ("passive", "proprioceptive", "lqr",
-                                                        "mpc")},
+                                                        "mpc", "expert")},
         "target_score": cfg.target_score, "reached_target": evaluator.reached,
         "best_eval": max(evaluator.history, key=lambda r: r["score"]),
     }

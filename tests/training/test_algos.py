@@ -225,4 +225,5 @@ def test_references_on_the_sparse_rung_say_the_proprioceptive_law_does_not_apply
     assert "curvature sensors" in refs["proprioceptive"]["note"]
     assert refs["proprioceptive_gain"] is None
     assert refs["passive"]["cost_rate"] > refs["mpc"]["cost_rate"]
-    assert normalised(refs["mpc"]["cost_rate"], refs) == 1.0
+    assert normalised(refs["expert"]["cost_rate"], refs) == 1.0
+    assert normalised(refs["passive"]["cost_rate"], refs) == 0.0

@@ -844,7 +844,7 @@ def test_summarize_reads_the_runs_it_is_given(reference_run, tmp_path, capsys):
     assert row["seed"] == 3 and row["steps"] == 256
     assert row["score"] == summary["final"]["score"]
     refs = summary["references"]
-    cp, ce = refs["passive"]["cost_rate"], refs["mpc"]["cost_rate"]
+    cp, ce = refs["passive"]["cost_rate"], refs["expert"]["cost_rate"]
     assert row["lqr"] == pytest.approx((cp - refs["lqr"]["cost_rate"]) / (cp - ce), rel=1e-12)
     assert main([str(Path(cfg.out).parent)]) == 0
     out = capsys.readouterr().out
@@ -860,7 +860,7 @@ def test_summarize_table_on_hand_made_runs(tmp_path, capsys):
 
     from eelenv.io import atomic_write_json
 
-    refs = {"passive": {"cost_rate": 2.0}, "mpc": {"cost_rate": 1.0},
+    refs = {"passive": {"cost_rate": 2.0}, "expert": {"cost_rate": 1.0},
             "lqr": {"cost_rate": 1.25}, "proprioceptive": {"cost_rate": 1.5}}
     for seed, score, reached in ((0, 0.5, {"step": 100, "seconds": 3.0}), (1, 0.9, None)):
         atomic_write_json(tmp_path / f"ppo-default-{seed}" / "summary.json", {
@@ -871,7 +871,7 @@ def test_summarize_table_on_hand_made_runs(tmp_path, capsys):
             "target_score": 0.8})
     rows = collect(tmp_path)["default"]
     assert [r["seed"] for r in rows] == [0, 1]
-    # (c_passive − c) / (c_passive − c_mpc): LQR (2 − 1.25)/1 = 0.75, proprio 0.5.
+    # (c_passive − c) / (c_passive − c_expert): LQR (2 − 1.25)/1 = 0.75, proprio 0.5.
     assert rows[0]["lqr"] == 0.75 and rows[0]["proprioceptive"] == 0.5
     assert rows[0]["steps_to_target"] == 100 and math.isnan(rows[1]["steps_to_target"])
     assert math.isnan(rows[0]["chosen"])
