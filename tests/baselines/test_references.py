@@ -46,6 +46,7 @@ def test_the_references_are_the_comparisons_passive_and_expert_rows(cache, scene
     lqr = rows["lqr"]
     assert math.isfinite(lqr["score"]) and lqr["score"] != 1.0
     from eelenv.baselines.controllers import LQR
+
     from eelenv.dynamics.task import build_task
 
     s = evaluate(LQR(build_task(scene), shape_weight=refs["tuned"]["lqr_shape_weight"]),
