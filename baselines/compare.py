@@ -29,8 +29,9 @@ from .expert import SHAPE_WEIGHTS
 from .references import GAINS, expert_controller, tuned_parameters
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
-__all__ = ["GAINS", "LABELS", "SHAPE_WEIGHTS", "base_stability", "build_controller",
-           "compare", "comparison_controllers", "leaderboard", "main"]
+__all__ = ["GAINS", "LABELS", "LEARNED", "SHAPE_WEIGHTS", "SHIPPED_SUFFIX", "base_stability",
+           "build_controller", "compare", "comparison_controllers", "leaderboard", "main",
+           "shipped_label"]
 
 
 
@@ -55,15 +56,17 @@ def base_stability(scene: Scene) -> dict[str, Any]:
 
 #: The comparison's own controllers, in table order.
 LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
-#: The row of the PPO policy shipped for a scene.
-SHIPPED = "ppo (shipped)"
+#: The row of the learned policy shipped for a scene ends so: "<algo> (shipped)".
+SHIPPED_SUFFIX = " (shipped)"
+#: The leaderboard's column of the shipped learned policies, whatever their algorithm.
+LEARNED = "learned" + SHIPPED_SUFFIX
 
 
 def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
                      name: str | None = None) -> Any:
     """The controller ``label`` of ``scene`` with its tuned parameters (the same object in
-    any process: a worker rebuilds it from these arguments). ``SHIPPED`` is the PPO policy
-    shipped for the scene named ``name``; another label is a policy file path
+    any process: a worker rebuilds it from these arguments). ``"<algo> (shipped)"`` is the
+    learned policy shipped for the scene named ``name``; another label is a policy file path
     (:func:`~eelenv.baselines.scoring.as_policy`). Raises ``NotApplicable`` or the
     build's own error."""
     from eelenv.dynamics.task import build_task
@@ -81,8 +84,8 @@ def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
               "expert-static": lambda: QuasiStaticExpert(task)}
     if label in makers:
         return makers[label]()
-    if label == SHIPPED:
-        pol = _shipped_policy(name) if name is not None else None
+    if label.endswith(SHIPPED_SUFFIX):
+        pol = _shipped_policy(name, label) if name is not None else None
         if pol is None:
             raise RuntimeError(f"no shipped policy for scene {name!r}")
         return pol
@@ -111,8 +114,9 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
     return ctrls, tuned, rows
 
 
-def _shipped_policy(scene: str) -> Any:
-    """The PPO policy shipped for ``scene``, or None when absent or torch/SB3 are missing."""
+def _shipped_policy(scene: str, label: str) -> Any:
+    """The learned policy shipped for ``scene``, or None when absent or torch/SB3 are
+    missing."""
     try:
         from eelenv.policies import load_policy, shipped_policy_path
     except ImportError:
@@ -121,13 +125,20 @@ def _shipped_policy(scene: str) -> Any:
     if not path.exists():
         return None
     try:
-        return load_policy(path, name=SHIPPED)
+        return load_policy(path, name=label)
     except ImportError:
         return None
 
 
+def shipped_label(scene: str) -> str:
+    """The row label of the policy shipped for ``scene``: ``"<algo> (shipped)"``."""
+    from eelenv.policies import shipped_algo, shipped_policy_path
+
+    return shipped_algo(shipped_policy_path(scene)) + SHIPPED_SUFFIX
+
+
 def _has_shipped(scene: str) -> bool:
-    """A PPO policy ships for ``scene`` and stable-baselines3 is installed (without
+    """A policy ships for ``scene`` and stable-baselines3 is installed (without
     importing it here)."""
     import importlib.util
 
@@ -289,7 +300,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         for name in scenes:
             labels = [path for _, path in paths]
             if include_shipped and not scene_kwargs and _has_shipped(name):
-                labels.append(SHIPPED)  # trained on the unmodified scene only
+                labels.append(shipped_label(name))  # trained on the unmodified scene only
             prep_jobs[name] = ex.submit(_prepare, name, built[name], quick=quick,
                                         copies=len(seeds), kicks=kicks, labels=labels)
         bar = progress_bar(total=len(prep_jobs), desc="compare: tuning", unit="scene",
@@ -448,21 +459,29 @@ def leaderboard(report: dict[str, Any]) -> str:
     from eelenv.tasks import LADDER
 
     ids = {r.scene: r.id for r in LADDER}
-    labels = [lab for lab in (*LABELS, SHIPPED)
+    def learned(scores: dict[str, Any]) -> str | None:
+        return next((k for k in scores if k.endswith(SHIPPED_SUFFIX)), None)
+
+    labels = [lab for lab in LABELS
               if any(lab in b["scores"] for b in report["scenes"].values())]
+    if any(learned(b["scores"]) for b in report["scenes"].values()):
+        labels.append(LEARNED)
     lines = ["| task | " + " | ".join(labels) + " |",
              "|---|" + "---|" * len(labels)]
     for name, block in report["scenes"].items():
         cells = []
         for lab in labels:
-            s = block["scores"].get(lab)
+            key = learned(block["scores"]) if lab == LEARNED else lab
+            s = block["scores"].get(key) if key is not None else None
             if s is None:
                 cells.append("—")
             elif s.get("status", "ok") != "ok":
                 cells.append(s["status"])
             else:  # passive and the expert are 0 and 1 by definition: no interval
                 cells.append(f"{_score_text(s, interval=lab not in ('passive', 'expert'))}, "
-                             f"{s['survival']:.2g}")
+                             f"{s['survival']:.2g}"
+                             + (f" ({key.removesuffix(SHIPPED_SUFFIX)})" if lab == LEARNED
+                                else ""))
         lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

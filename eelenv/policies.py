@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ACTIVATIONS", "ALGOS", "NormalizedPolicy", "RECURRENT", "default_policy",
-           "export_policy", "load_model", "load_policy", "parse_literal",
+           "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
+           "load_model", "load_policy", "parse_literal", "shipped_algo",
            "shipped_policy_path", "sidecar_path"]
 
 #: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
@@ -290,16 +291,31 @@ def load_model(source: str | Path | bytes, algo: str, *, env: Any = None,
                      **kwargs)
 
 def shipped_policy_path(scene: str = "default") -> Path:
-    """Path of the PPO policy shipped for ``scene``: ``eelenv/data/ppo_<scene>.zip``.
+    """Path of the learned policy shipped for ``scene`` (a scene name of
+    :mod:`eelenv.tasks`): ``eelenv/data/<algo>_<scene>.zip``, at most one algorithm
+    per scene (two is a ``ValueError``).
 
-    Shipped: "default" and "forward", each trained on its own scene only (a base
-    posture is a different task: the default-scene policy loses the forward
-    posture). ``ppo_<scene>.command.txt`` beside it holds the command that made it.
-    The path is returned whether or not it exists (check ``.exists()``).
+    Each was trained on its own scene only (a base posture is a different task: the
+    default-scene policy loses the forward posture). ``<algo>_<scene>.command.txt``
+    beside it holds the commands that made it and its scores. Without one, the PPO
+    path is returned, which does not exist (check ``.exists()``).
     """
     import eelenv
 
-    return Path(eelenv.__file__).resolve().parent / "data" / f"ppo_{scene}.zip"
+    data = Path(eelenv.__file__).resolve().parent / "data"
+    found = [data / f"{a}_{scene}.zip" for a in ALGOS if (data / f"{a}_{scene}.zip").exists()]
+    if len(found) > 1:
+        raise ValueError(f"more than one policy ships for scene {scene!r}: "
+                         f"{[p.name for p in found]}")
+    return found[0] if found else data / f"ppo_{scene}.zip"
+
+
+def shipped_algo(path: str | Path) -> str:
+    """The algorithm of a policy file, from its sidecar (PPO without one)."""
+    from eelenv.io import read_npz
+
+    side = sidecar_path(path)
+    return str(read_npz(side)["algo"]) if side.exists() else "ppo"
 
 
 def sidecar_path(model_path: str | Path) -> Path:
@@ -442,3 +458,118 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     model = load_model(data, algo, device=device, label=str(path))
     return NormalizedPolicy(model, mean, var, epsilon=eps, clip_obs=clip,
                             name=name or path.stem)
+
+
+# -- the observation normalisation folded into the network ---------------------------
+def _first_linear(seq: Any) -> Any:
+    """The first ``nn.Linear`` of a ``nn.Sequential`` (None when it has none)."""
+    import torch.nn as nn
+
+    return next((m for m in seq if isinstance(m, nn.Linear)), None)
+
+
+def input_layers(model: Any, algo: str) -> list[Any]:
+    """The layers of ``model`` that read the observation: ``nn.Linear`` (the
+    observation is their first ``obs_dim`` inputs; a critic's next inputs are the
+    action) or ``nn.LSTM``. Every feature extractor must be SB3's
+    ``FlattenExtractor`` (the observation passed on unchanged), else ``ValueError``."""
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    p = model.policy
+    for name, m in p.named_modules():
+        if name.endswith("features_extractor") and not isinstance(m, FlattenExtractor):
+            raise ValueError(f"{name} is {type(m).__name__}; only FlattenExtractor "
+                             f"policies can have their normalisation folded")
+    if algo == "ppo":
+        ex = p.mlp_extractor
+        return [_first_linear(ex.policy_net) or p.action_net,
+                _first_linear(ex.value_net) or p.value_net]
+    if algo == "recurrentppo":
+        return [m for m in (p.lstm_actor, p.lstm_critic, p.critic) if m is not None]
+    if algo in ("sac", "tqc"):
+        a = p.actor
+        first = _first_linear(a.latent_pi)
+        layers = [first] if first is not None else [a.mu, a.log_std]
+    elif algo == "td3":
+        layers = [_first_linear(p.actor.mu), _first_linear(p.actor_target.mu)]
+    else:
+        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    for critic in (p.critic, p.critic_target):
+        layers += [_first_linear(q) for q in critic.q_networks]
+    return layers
+
+
+def fold_normalization(model: Any, algo: str, mean: np.ndarray, var: np.ndarray,
+                       epsilon: float = 1e-8) -> None:
+    """Fold VecNormalize's ``z = (obs − μ)/σ``, σ = sqrt(var + ε), into the layers that
+    read the observation (:func:`input_layers`), in place: for each, on its first
+    ``obs_dim`` input columns, ``W ← W/σ`` and ``b ← b − W μ/σ`` (an LSTM's input
+    weights and input bias alike). The model then acts on raw observations as it
+    acted on normalised ones, except where VecNormalize's clip (|z| ≤ clip_obs)
+    would have bound, which folding cannot reproduce (count those steps).
+    """
+    import torch
+
+    mean = np.asarray(mean, dtype=np.float64)
+    std = np.sqrt(np.asarray(var, dtype=np.float64) + epsilon)
+    d = mean.shape[0]
+    if mean.shape != (d,) or std.shape != (d,) or not (np.isfinite(mean).all()
+                                                       and np.isfinite(std).all()):
+        raise ValueError(f"mean and var must be finite arrays of one shape, got "
+                         f"{mean.shape} and {std.shape}")
+    with torch.no_grad():
+        for layer in input_layers(model, algo):
+            pairs = ([(layer.weight_ih_l0, layer.bias_ih_l0)] if isinstance(
+                layer, torch.nn.LSTM) else [(layer.weight, layer.bias)])
+            for W, b in pairs:
+                if W.shape[1] < d:
+                    raise ValueError(f"a layer with {W.shape[1]} inputs cannot read a "
+                                     f"{d}-dimensional observation")
+                s = torch.as_tensor(std, dtype=W.dtype)
+                m = torch.as_tensor(mean, dtype=W.dtype)
+                Wo = W[:, :d] / s
+                b -= Wo @ m
+                W[:, :d] = Wo
+
+
+def fold_policy_file(src: str | Path, dst: str | Path) -> Path:
+    """Write ``dst``: the policy ``src`` (with its sidecar, :func:`export_policy`) with
+    the observation normalisation folded into its weights, so that stock SB3 loads it
+    and acts on the env's raw observations (``PPO.load(dst)``, ``SAC.load(dst)``, …).
+
+    Only ``policy.pth`` in the zip is rewritten; every other entry is copied byte for
+    byte. The new sidecar names the algorithm, holds the zip's SHA-256, no statistics
+    (nothing left to apply) and ``folded_clip_obs``, the clip that no longer applies.
+    """
+    import torch
+
+    from eelenv.io import atomic_write_bytes, atomic_write_npz, read_npz, sha256_hex
+
+    src, dst = Path(src), Path(dst)
+    if dst.suffix != ".zip":
+        raise ValueError(f"dst must end in .zip, got {dst}")
+    pol = load_policy(src)
+    if pol.mean is None:
+        raise ValueError(f"{src}: its sidecar holds no observation statistics to fold")
+    side = read_npz(sidecar_path(src))
+    algo = str(side["algo"])
+    fold_normalization(pol.model, algo, pol.mean, np.asarray(side["var"]),
+                       float(side["epsilon"]))
+    buf = io.BytesIO()
+    torch.save(pol.model.policy.state_dict(), buf)
+    with zipfile.ZipFile(src) as z:
+        entries = {info.filename: z.read(info) for info in z.infolist()}
+    if "policy.pth" not in entries:
+        raise ValueError(f"{src}: no policy.pth in the zip")
+    entries["policy.pth"] = buf.getvalue()
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, payload in entries.items():
+            z.writestr(name, payload)
+    payload = out.getvalue()
+    atomic_write_bytes(dst, payload)
+    atomic_write_npz(sidecar_path(dst), {
+        "algo": np.array(algo), "epsilon": np.array(float(side["epsilon"])),
+        "clip_obs": np.array(math.inf), "folded_clip_obs": np.array(float(side["clip_obs"])),
+        "sha256": np.array(sha256_hex(payload))})
+    return dst

@@ -134,15 +134,16 @@ class ScoreEval(BaseCallback):
         from eelenv.baselines.scoring import evaluate
 
         t0 = time.perf_counter()
+        # normalise_score=False: the score is normalised() on the run's references
         s = evaluate(live_policy(self.model), self.scene, seeds=self.seeds, kicks=0,
-                     growth_rate=False, name="live")
+                     growth_rate=False, name="live", normalise_score=False)
         row = {"step": float(self.model.num_timesteps), "seconds": self.clock.elapsed(),
                "cost_rate": s.cost_rate, "survival": s.survival,
                "score": normalised(s.cost_rate, self.refs),
                "eval_seconds": time.perf_counter() - t0}
         if self.val_seeds:
             v = evaluate(live_policy(self.model), self.scene, seeds=self.val_seeds, kicks=0,
-                         growth_rate=False, name="live")
+                         growth_rate=False, name="live", normalise_score=False)
             row["val_cost_rate"] = v.cost_rate
             if v.cost_rate < self.best_val:
                 self.best_val = v.cost_rate

@@ -614,11 +614,11 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     _write_checkpoint(out, model, cfg, named, clock)
 
     _export(model, model.get_vec_normalize_env(), out / "final" / "model.zip", cfg.algo)
-    s = evaluate(live_policy(model), scene, seeds=seeds, name=cfg.algo)
+    s = evaluate(live_policy(model), scene, seeds=seeds, name=cfg.algo, normalise_score=False)
     best: dict[str, Any] | None = None
     if (out / "best" / "model.zip").exists():
         b = evaluate(load_policy(out / "best" / "model.zip"), scene, seeds=seeds,
-                     name=f"{cfg.algo}-best")
+                     name=f"{cfg.algo}-best", normalise_score=False)
         best = {**b.as_dict(), "score": normalised(b.cost_rate, refs),
                 **json.loads((out / "best" / "step.json").read_text())}
     summary = {

@@ -882,3 +882,53 @@ def test_summarize_table_on_hand_made_runs(tmp_path, capsys):
     # score: mean 0.7, std (population) 0.2; steps_to_target: one finite value of two.
     assert mean[1:3] == ["0.7±0.2", "(2/2)"]
     assert "100±0" in mean and "(1/2)" in mean
+
+
+def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_run, tmp_path,
+                                                                      capsys):
+    """Two runs of one scene: the one with the lower validation cost ships, folded, and
+    stock ``PPO.load`` on raw observations acts as the unfolded policy does."""
+    from stable_baselines3 import PPO
+
+    from eelenv.policies import load_policy, shipped_algo
+    from eelenv.training.ship import choose, main
+
+    tmp, cfg, summary = reference_run
+    a = Path(cfg.out)
+    b = tmp_path / "b"
+    shutil.copytree(a, b)
+    rows = (b / "eval.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    i = head.index("best_val_cost_rate")
+    last = rows[-1].split(",")
+    last[i] = repr(float(last[i]) / 2)  # b now validates better
+    (b / "eval.csv").write_text("\n".join([*rows[:-1], ",".join(last)]) + "\n")
+    best, cands = choose([a, b])
+    assert best["run"] == b and len(cands) == 2
+    (tmp_path / "data").mkdir()
+    (tmp_path / "data" / "sac_default.zip").write_bytes(b"old")  # another algorithm's file
+    assert main([str(a), str(b), "--data", str(tmp_path / "data")]) == 0
+    out = capsys.readouterr().out
+    assert "replacing the sac policy" in out and "<- chosen" in out
+    dst = tmp_path / "data" / "ppo_default.zip"
+    assert not (tmp_path / "data" / "sac_default.zip").exists() and shipped_algo(dst) == "ppo"
+    text = (tmp_path / "data" / "ppo_default.command.txt").read_text()
+    assert "folded (this file)" in text and "unfolded" in text
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    from eelenv.tasks import scene_of
+
+    env = GardenEelEnv(scene=scene_of("default"))
+    obs, _ = env.reset(seed=1_000_000)
+    ref = load_policy(b / "best" / "model.zip")
+    stock = PPO.load(dst, device="cpu")
+    for _ in range(20):
+        a_ref, _ = ref.predict(obs, deterministic=True)
+        a_st, _ = stock.predict(obs, deterministic=True)
+        np.testing.assert_allclose(a_st, a_ref, rtol=1e-4, atol=1e-5)
+        obs, _, term, trunc, _ = env.step(a_ref)
+        if term or trunc:
+            break
+    with pytest.raises(SystemExit):
+        main([str(a), str(tmp_path)])  # not a run folder: an error naming it
+    assert "not a finished train.py run" in capsys.readouterr().err

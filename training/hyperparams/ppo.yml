@@ -16,8 +16,13 @@
 # * rewards are normalised too (tuned on v0, whose termination step charged up to -4000;
 #   v1's reward is in [0, 1] and is not retuned yet).
 # One entry per ladder rung (train.py --scene <id>); rungs without one read GardenEel-v1.
-# GardenEelForward-v0: the same values (the repository's measured settings above; the
-# shipped ppo_forward.zip was trained with them), through a YAML anchor.
+# GardenEelForward-v0: the same values but a wider exploration and 1e6 steps. Its
+# actuator scale is 1 (v1), so v1's sigma of 0.037 moves the moment 10x less than on
+# GardenEel-v1 and PPO crawled: held-out score 0.026 after 1e5 steps and 0.51 after 1e6
+# (3 seeds). With log_std_init -1 (sigma 0.37) one seed reached 0.9 of the expert by
+# 1e5 steps and ended at 0.994 after 1e6; -2 gave 2e5 and 0.996 (runs/ppofwd, session 5;
+# python -m eelenv.training.train --algo ppo --scene GardenEelForward-v0 --seed 0
+# --timesteps 1e6 --eval-freq 1e5 --hyperparams <this file with the value>).
 GardenEel-v1: &hold
   n_envs: 64
   n_timesteps: !!float 1e7
@@ -34,4 +39,7 @@ GardenEel-v1: &hold
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[], vf=[64, 64]))"
-GardenEelForward-v0: *hold
+GardenEelForward-v0:
+  <<: *hold
+  n_timesteps: !!float 1e6
+  policy_kwargs: "dict(log_std_init=-1.0, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[], vf=[64, 64]))"

@@ -23,5 +23,8 @@ GardenEel-v1: &hold
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, net_arch=dict(pi=[], vf=[64]))"
-GardenEelForward-v0: *hold
+# GardenEelForward-v0: actuator scale 1, so a wider exploration (as ppo.yml's entry).
+GardenEelForward-v0:
+  <<: *hold
+  policy_kwargs: "dict(log_std_init=-1.0, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, net_arch=dict(pi=[], vf=[64]))"
 GardenEelSparse-v0: *hold

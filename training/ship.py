@@ -1,0 +1,175 @@
+"""Ship a trained policy for a scene: pick it among runs, fold its normalisation, score it.
+
+    python -m eelenv.training.ship runs/ladder/*/GardenEelWeak-v0/seed* [--dry-run]
+
+The runs (``train.py`` folders, one scene) compete on their **validation** cost: the
+lowest ``best_val_cost_rate`` of ``eval.csv``, the cost of the model kept in
+``best/`` on the validation seeds (``callbacks.VALIDATION_SEEDS``). The held-out
+seeds only report, so the choice does not look at the leaderboard's episodes.
+
+The chosen ``best/model.zip`` is written to ``eelenv/data/<algo>_<scene>.zip`` with
+its observation normalisation folded into the weights
+(:func:`eelenv.policies.fold_policy_file`): stock ``SAC.load(path)`` (or PPO, TD3,
+TQC, RecurrentPPO) acts on the env's raw observations. A policy of another
+algorithm shipped for the same scene is replaced (said so). Both the unfolded and
+the folded policy are scored on the held-out seeds the leaderboard's way
+(:func:`eelenv.baselines.scoring.evaluate`: passive 0, the task's expert 1); they
+differ only where VecNormalize's clip would have bound. ``<algo>_<scene>.command.txt``
+records the runs, the choice, the commands and both scores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import subprocess
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["choose", "main"]
+
+
+def _candidate(run: Path) -> dict[str, Any]:
+    cfg_path, csv_path = run / "config.json", run / "eval.csv"
+    model = run / "best" / "model.zip"
+    for p in (cfg_path, csv_path, model):
+        if not p.exists():
+            raise ValueError(f"{run}: no {p.relative_to(run)} (not a finished train.py run)")
+    cfg = json.loads(cfg_path.read_text())
+    with csv_path.open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows or "best_val_cost_rate" not in rows[-1]:
+        raise ValueError(f"{csv_path}: no validation costs (best_val_cost_rate)")
+    val = float(rows[-1]["best_val_cost_rate"])
+    if not math.isfinite(val):
+        raise ValueError(f"{csv_path}: validation cost {val} is not finite")
+    return {"run": run, "algo": cfg["algo"], "scene": cfg["scene"], "seed": cfg["seed"],
+            "scene_kwargs": cfg.get("scene_kwargs") or {}, "val_cost": val, "model": model,
+            "config": cfg}
+
+
+def choose(runs: Sequence[str | Path]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The run with the lowest validation cost, and every candidate (``ValueError``
+    for runs of several scenes, of a modified scene, or unfinished)."""
+    cands = [_candidate(Path(r)) for r in runs]
+    if not cands:
+        raise ValueError("give at least one run folder")
+    scenes = {c["scene"] for c in cands}
+    if len(scenes) != 1:
+        raise ValueError(f"the runs are of several scenes: {sorted(scenes)}")
+    if any(c["scene_kwargs"] for c in cands):
+        raise ValueError("a run of a modified scene (scene_kwargs) is not the named task")
+    return min(cands, key=lambda c: c["val_cost"]), cands
+
+
+def _git_commit() -> str:
+    try:
+        r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                           text=True, check=False, cwd=Path(__file__).resolve().parent)
+        return r.stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"
+
+
+def _score_line(s: Any) -> str:
+    lo, hi = s.score_ci
+    return (f"score {s.score:.4g} [{lo:.4g}, {hi:.4g}], survival {s.survival:.2g}, "
+            f"cost rate {s.cost_rate:.4g}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.ship",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", metavar="RUN", help="train.py run folders, one scene")
+    ap.add_argument("--data", default=None, metavar="DIR",
+                    help="where to write (default: the package's eelenv/data)")
+    ap.add_argument("--dry-run", action="store_true", help="choose and print only")
+    args = ap.parse_args(argv)
+    try:
+        best, cands = choose(args.runs)
+    except ValueError as e:
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
+    for c in sorted(cands, key=lambda c: c["val_cost"]):
+        mark = "*" if c is best else " "
+        print(f"{mark} {c['algo']:>12} seed {c['seed']}: validation cost {c['val_cost']:.5g}"
+              f"  ({c['run']})")
+    if args.dry_run:
+        return 0
+
+    import eelenv
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+    from eelenv.policies import ALGOS, fold_policy_file, load_policy, sidecar_path
+    from eelenv.tasks import scene_of
+
+    scene_name, algo = best["scene"], best["algo"]
+    data = Path(args.data) if args.data else Path(eelenv.__file__).resolve().parent / "data"
+    for other in ALGOS:
+        old = data / f"{other}_{scene_name}.zip"
+        if other != algo and old.exists():
+            print(f"replacing the {other} policy shipped for {scene_name!r} ({old.name})")
+            for p in (old, sidecar_path(old), old.with_suffix(".command.txt")):
+                p.unlink(missing_ok=True)
+    dst = fold_policy_file(best["model"], data / f"{algo}_{scene_name}.zip")
+    scene = scene_of(scene_name)
+    raw = evaluate(load_policy(best["model"]), scene, seeds=DEFAULT_SEEDS, kicks=0,
+                   growth_rate=False, name="unfolded")
+    folded = evaluate(load_policy(dst), scene, seeds=DEFAULT_SEEDS, kicks=0,
+                      growth_rate=False, name="folded")
+    summary = json.loads((best["run"] / "summary.json").read_text()) \
+        if (best["run"] / "summary.json").exists() else {}
+    step = json.loads((best["run"] / "best" / "step.json").read_text())
+    cfg = best["config"]
+    train_cmd = f"python -m eelenv.training.train --algo {algo} --scene {scene_name}"
+    for flag, key in (("--seed", "seed"), ("--timesteps", "timesteps"),
+                      ("--eval-freq", "eval_freq"), ("--hyperparams", "hyperparams"),
+                      ("--out", "out")):
+        if cfg.get(key) is not None:
+            v = cfg[key]
+            train_cmd += f" {flag} {v:g}" if isinstance(v, (int, float)) else f" {flag} {v}"
+    lines = [
+        f"{dst.name}: {algo} (stable-baselines3 / sb3-contrib) on the scene {scene_name!r}, "
+        f"eelenv commit {_git_commit()}.",
+        "",
+        "Trained by (one of the runs below; hyperparameters: the YAML named, or "
+        "training/hyperparams/<algo>.yml's entry for the rung):",
+        "",
+        f"    {train_cmd}",
+        "",
+        f"best/ saved at step {step.get('step')} of {summary.get('steps', '?')} "
+        f"({summary.get('train_seconds', math.nan):.0f} s of training incl. evaluations).",
+        "Chosen among these runs by the validation cost of their best/ model "
+        "(seeds 2000000-2000031; never the held-out ones):",
+        "",
+        *[f"    {c['algo']} seed {c['seed']}: {c['val_cost']:.5g}"
+          + ("  <- chosen" if c is best else "") for c in sorted(cands, key=lambda c: c["val_cost"])],
+        "",
+        "Shipped with the observation normalisation folded into the weights by",
+        "",
+        f"    python -m eelenv.training.ship {' '.join(str(c['run']) for c in cands)}",
+        "",
+        f"Held-out seeds ({DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}), the leaderboard's score "
+        "(passive 0, the task's expert 1):",
+        f"    unfolded (VecNormalize with its clip): {_score_line(raw)}",
+        f"    folded (this file):                    {_score_line(folded)}",
+        "",
+        "Load it with stock SB3 on the plain env, e.g.",
+        "",
+        f"    model = {algo.upper() if algo != 'recurrentppo' else 'RecurrentPPO'}"
+        f".load('{dst.name}')",
+        "",
+        "or with eelenv.policies.load_policy(path) (no unpickling; checks the sidecar's "
+        "SHA-256).",
+    ]
+    text = "\n".join(lines) + "\n"
+    from eelenv.io import atomic_write_bytes
+
+    atomic_write_bytes(dst.with_suffix(".command.txt"), text.encode())
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
