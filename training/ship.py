@@ -99,8 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         return 0
 
-    import eelenv
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+
+    import eelenv
     from eelenv.policies import ALGOS, fold_policy_file, load_policy, sidecar_path
     from eelenv.tasks import scene_of
 

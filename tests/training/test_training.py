@@ -888,10 +888,10 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
                                                                       capsys):
     """Two runs of one scene: the one with the lower validation cost ships, folded, and
     stock ``PPO.load`` on raw observations acts as the unfolded policy does."""
+    from eelenv.training.ship import choose, main
     from stable_baselines3 import PPO
 
     from eelenv.policies import load_policy, shipped_algo
-    from eelenv.training.ship import choose, main
 
     tmp, cfg, summary = reference_run
     a = Path(cfg.out)
@@ -915,7 +915,6 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
     text = (tmp_path / "data" / "ppo_default.command.txt").read_text()
     assert "folded (this file)" in text and "unfolded" in text
     from eelenv.envs.garden_eel import GardenEelEnv
-
     from eelenv.tasks import scene_of
 
     env = GardenEelEnv(scene=scene_of("default"))
