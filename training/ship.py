@@ -130,6 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if cfg.get(key) is not None:
             v = cfg[key]
             train_cmd += f" {flag} {v:g}" if isinstance(v, (int, float)) else f" {flag} {v}"
+    ranked = sorted(cands, key=lambda c: c["val_cost"])
     lines = [
         f"{dst.name}: {algo} (stable-baselines3 / sb3-contrib) on the scene {scene_name!r}, "
         f"eelenv commit {_git_commit()}.",
@@ -145,7 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(seeds 2000000-2000031; never the held-out ones):",
         "",
         *[f"    {c['algo']} seed {c['seed']}: {c['val_cost']:.5g}"
-          + ("  <- chosen" if c is best else "") for c in sorted(cands, key=lambda c: c["val_cost"])],
+          + ("  <- chosen" if c is best else "") for c in ranked],
         "",
         "Shipped with the observation normalisation folded into the weights by",
         "",
