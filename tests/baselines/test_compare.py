@@ -96,3 +96,22 @@ def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
     with pytest.raises(SystemExit):
         main(["--tasks", "ladder", "--scenes", "default"])
     assert "not both" in capsys.readouterr().err
+
+
+def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
+    """A scene's "<algo> (shipped)" row, whatever the algorithm, is the one "learned
+    (shipped)" column, its algorithm named; a scene without one shows a dash."""
+    def row(score, surv):
+        return {"score": score, "score_ci": (score - 0.1, score + 0.05), "survival": surv,
+                "status": "ok"}
+
+    base = {"passive": row(0.0, 0.0), "expert": row(1.0, 1.0)}
+    report = {"scenes": {
+        "weak": {"scores": {**base, "sac (shipped)": row(0.93, 0.5)}},
+        "default": {"scores": {**base, "ppo (shipped)": row(0.99, 1.0)}},
+        "gusts": {"scores": dict(base)}}}
+    lines = leaderboard(report).splitlines()
+    assert lines[0] == "| task | passive | expert | learned (shipped) |"
+    assert lines[2].endswith("| 0.93 [0.83, 0.98], 0.5 (sac) |")
+    assert lines[3].endswith("| 0.99 [0.89, 1.04], 1 (ppo) |")
+    assert lines[4].startswith("| `GardenEelGusts-v0` |") and lines[4].endswith("| — |")
