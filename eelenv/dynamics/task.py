@@ -376,8 +376,9 @@ class TaskDynamics:
         half = 0.5 * math.pi  # θ(0)
         rng = np.maximum(th.max(axis=1), half) - np.minimum(th.min(axis=1), half)
         wide = np.nonzero(~(rng < math.pi))[0]  # NaN: checked too (and stays NaN)
-        if wide.size:
-            cross = self._crosses(th[wide], ys[wide])
+        if wide.size:  # (all rows: no copies, the single env's case on Switch)
+            cross = self._crosses(th, ys) if wide.size == th.shape[0] else \
+                self._crosses(th[wide], ys[wide])
             m[wide[cross]] = np.maximum(m[wide[cross]], 1.0)
         return m
 
@@ -398,42 +399,38 @@ class TaskDynamics:
             sᵢⱼ = uᵢ × (aⱼ − aᵢ),  tᵢⱼ = sᵢⱼ + uᵢ × uⱼ = uᵢ × (aⱼ + uⱼ − aᵢ),
             cross ⇔ sᵢⱼ tᵢⱼ < 0 and sⱼᵢ tⱼᵢ < 0,
 
-        with u × w = u_x w_y − u_y w_x. Two necessary conditions keep the pairs
-        tested few (none for the optimal postures):
+        with u × w = u_x w_y − u_y w_x. Only pairs whose bounding boxes overlap are
+        tested (a proper crossing lies inside both closed boxes)::
 
-        * the loop closed at a crossing turns by at least 2π (Fenchel), of which the
-          corner at the crossing gives less than π, so the turning between the
-          segments, Tᵢⱼ = Σ_{i ≤ m < j} |∠(u_m, u_{m+1})|, is at least π;
-        * the later segment j "folds": its lower end is below an earlier point,
-          min(y_j, y_{j+1}) < max(y₀ … y_{j−1}) (else it lies above every earlier
-          segment).
+            hiⱼ − loᵢ ≥ 0 and hiᵢ − loⱼ ≥ 0 in x and in y,
 
-        Element-wise (no matrix product across rows), so a row's answer does not
-        depend on its batch.
+        with lo, hi a segment's smallest and largest end coordinate (exact: min and
+        max round nothing). On the Switch rung's drooping, S-shaped bodies no pair
+        survives (3000 states of random-action episodes: none), so a row costs a
+        dozen array operations. Element-wise (no matrix product across rows), so a
+        row's answer does not depend on its batch.
         """
         Qs, _ = self._position_rows
         N, n = th.shape
-        px = np.zeros((N, n + 1))
-        px[:, 1:] = np.cos(th) @ Qs.T
-        py = np.zeros((N, n + 1))
-        py[:, 1:] = ys
-        ux, uy = np.diff(px, axis=1), np.diff(py, axis=1)
-        turn = np.abs(np.arctan2(ux[:, :-1] * uy[:, 1:] - uy[:, :-1] * ux[:, 1:],
-                                 ux[:, :-1] * ux[:, 1:] + uy[:, :-1] * uy[:, 1:]))
-        C = np.zeros((N, n))
-        np.cumsum(turn, axis=1, out=C[:, 1:])  # turning from segment 0 to segment j
-        low = np.minimum(py[:, 2:-1], py[:, 3:])  # segments j = 2 … n − 1
-        earlier = np.maximum.accumulate(py[:, :-2], axis=1)[:, 1:]  # max(y₀ … y_{j−1})
-        later = (low < earlier) & (C[:, 2:] >= math.pi)
+        P = np.zeros((N, 2, n + 1))  # node coordinates (x, y), p₀ = 0
+        P[:, 0, 1:] = np.cos(th) @ Qs.T
+        P[:, 1, 1:] = ys
+        # per segment (x block, then y block): hi and −lo, shape (N, 2n)
+        hi = np.maximum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
+        neg_lo = np.minimum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
+        np.negative(neg_lo, out=neg_lo)
+        first, second = self._box_pairs
+        gap = np.take(hi, first, axis=1)
+        gap += np.take(neg_lo, second, axis=1)  # (N, 4, pairs): the four gaps hi − lo
+        # the smallest gap ≥ 0: the boxes overlap (NaN: no overlap, and stays NaN)
+        rows, cols = np.nonzero(gap.reshape(N, 4, -1).min(axis=1) >= 0.0)
         out = np.zeros(N, dtype=bool)
-        some = np.nonzero(later.any(axis=1))[0]
-        if some.size == 0:
+        if rows.size == 0:
             return out
         I, J = self._far_pairs
-        Cs = C[some]
-        rows, cols = np.nonzero(later[some][:, J - 2] & (Cs[:, J] - Cs[:, I] >= math.pi))
-        rows = some[rows]
         i, j = I[cols], J[cols]
+        px, py = P[:, 0], P[:, 1]
+        ux, uy = np.diff(px, axis=1), np.diff(py, axis=1)
         axi, ayi, uxi, uyi = px[rows, i], py[rows, i], ux[rows, i], uy[rows, i]
         dx, dy = px[rows, j] - axi, py[rows, j] - ayi
         uxj, uyj = ux[rows, j], uy[rows, j]
@@ -443,6 +440,14 @@ class TaskDynamics:
         hit = (s_ij * (s_ij + uu) < 0) & (s_ji * (s_ji - uu) < 0)
         out[rows[hit]] = True
         return out
+
+    @cached_property
+    def _box_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Indices into the (x block, y block) rows of the box test: hiⱼ − loᵢ and
+        hiᵢ − loⱼ in x, then in y, for the far pairs (i, j)."""
+        I, J = self._far_pairs
+        n = self.n
+        return np.concatenate([J, I, J + n, I + n]), np.concatenate([I, J, I + n, J + n])
 
     @cached_property
     def _far_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
