@@ -216,20 +216,22 @@ class NonlinearPropagator:
             np.multiply(res, c, out=res)
 
         S1, S2, count = self._level(level)
-        measure = self.tol is not None
-        err = np.zeros(N) if measure else None
-        for _ in range(count):
+        # the corrections φ₊ − a of every sub-step, reduced once after the loop (one
+        # operation a sub-step instead of four: the max of |·| is exact in any order)
+        corr = np.empty((count, m, N)) if self.tol is not None else None
+        for i in range(count):
             g(phi, gphi)
             np.dot(S1, Z, out=ar)
-            g(ar[:m], ga)
+            g(a, ga)
             np.subtract(ga, gphi, out=ga)
             np.dot(S2, Z2, out=phi)
-            if measure:  # the correction φ₊ − a of this sub-step
-                np.subtract(phi, a, out=c)
-                np.abs(c, out=c)
-                np.maximum(err, c.max(axis=0), out=err)
+            if corr is not None:
+                np.subtract(phi, a, out=corr[i])
         np.subtract(phi[1:], QdM[1:], out=out)
-        return err
+        if corr is None:
+            return None
+        np.abs(corr, out=corr)
+        return corr.reshape(count * m, N).max(axis=0)
 
     def _level(self, level: int) -> tuple[Array, Array, int]:
         """(S1, S2, sub-steps) for sub-steps of dt/(substeps·2^level)."""
