@@ -308,10 +308,16 @@ class TaskDynamics:
         if self.step_matrix_T is not None:
             return self.head_base + np.dot(x, self.head_jacobian.T)
         th = np.add(x, self._theta0_inner)
-        w = self.weights[1:]
+        w = self._inner_weights
         # (the burrow node σ = 0 adds (0, w₀): cos(π/2) = 0, sin(π/2) = 1)
+        if th.ndim == 1:  # one copy (every single-env step): no np.stack
+            return np.array((np.dot(np.cos(th), w), np.dot(np.sin(th), w) + self.weights[0]))
         return np.stack([np.dot(np.cos(th), w), np.dot(np.sin(th), w) + self.weights[0]],
                         axis=-1)
+
+    @cached_property
+    def _inner_weights(self) -> Array:
+        return np.ascontiguousarray(self.weights[1:])
 
     def targets(self, key: Array, episode: Array) -> Array:
         """The head targets r* of episodes (key, episode), shape (N, 2): uniform on the
