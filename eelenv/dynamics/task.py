@@ -51,6 +51,7 @@ OBS_BOUND = 10.0
 REACH_DOMAIN = 1
 #: Least height of the reach rung's target disc above the seabed, c_y − R.
 REACH_SEABED_MARGIN = 0.05
+_HALF_PI = 0.5 * math.pi  # θ(0)
 
 DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
 
@@ -372,21 +373,33 @@ class TaskDynamics:
 
         The crossing test runs only on rows whose angle range max θ − min θ is at
         least π: a curve whose tangent angles lie in an open interval shorter than π
-        is a graph over one direction and cannot cross itself.
+        is a graph over one direction and cannot cross itself. Where the base itself
+        spans π or more (Switch's reclining start: 3.39 rad), shapes near it all pass,
+        so the range is not computed and every row is tested (the same answers: the
+        crossing test is exact on its own, the range only skips it).
         """
         X = np.atleast_2d(x)
         th = X + self._theta0_inner
         Qs, q0 = self._position_rows
         ys = np.sin(th) @ Qs.T + q0  # y(σ_1 … σ_n), (N, n)
         m = -ys.min(axis=1)
-        half = 0.5 * math.pi  # θ(0)
-        rng = np.maximum(th.max(axis=1), half) - np.minimum(th.min(axis=1), half)
+        if self._base_is_wide:
+            cross = self._crosses(th, ys)
+            if cross.any():
+                m[cross] = np.maximum(m[cross], 1.0)
+            return m
+        rng = np.maximum(th.max(axis=1), _HALF_PI) - np.minimum(th.min(axis=1), _HALF_PI)
         wide = np.nonzero(~(rng < math.pi))[0]  # NaN: checked too (and stays NaN)
-        if wide.size:  # (all rows: no copies, the single env's case on Switch)
-            cross = self._crosses(th, ys) if wide.size == th.shape[0] else \
-                self._crosses(th[wide], ys[wide])
+        if wide.size:
+            cross = self._crosses(th[wide], ys[wide])
             m[wide[cross]] = np.maximum(m[wide[cross]], 1.0)
         return m
+
+    @cached_property
+    def _base_is_wide(self) -> bool:
+        """Whether θ₀'s range with θ(0) = π/2 is at least π (:meth:`inadmissibility`)."""
+        th = self.theta0
+        return bool(max(th.max(), _HALF_PI) - min(th.min(), _HALF_PI) >= math.pi)
 
     @cached_property
     def _position_rows(self) -> tuple[Array, Array]:
