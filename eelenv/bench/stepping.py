@@ -290,6 +290,12 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
         from . import stepping_switch
 
         print("\n" + stepping_switch.run(quick))
+        # the same trade-off on the env benchmark's random actions (issue 13's speed)
+        rep["random_action"] = []
+        for rung in ("switch", "reach"):
+            tr = stepping_switch.random_action_tradeoff(rung)
+            rep["random_action"].append(tr)
+            print("\n" + stepping_switch.format_tradeoff(tr))
     write_report(out, rep)
     return rep
 

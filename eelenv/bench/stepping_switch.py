@@ -12,6 +12,12 @@ max_k max_σ |δθ_env − δθ_ref| over the steps, during the transition (firs
 time excluded), also as a ratio to the same preset in linear mode. The loop is
 closed on both sides because the reclining start is linearly unstable: an
 open-loop replay amplifies any difference e^{11 t}.
+
+:func:`random_action_tradeoff` measures the same trade-off on the workload of the
+env benchmark (:func:`eelenv.bench.env.measure_ladder`: small random actions, under
+which the reclining start falls to the seabed in ~45 steps, the rung's most violent
+motion): the one-step error against the reference from the states of such
+episodes, and the time per step as a ratio to the linear ``GardenEel-v1``.
 """
 
 from __future__ import annotations
@@ -25,6 +31,10 @@ import numpy as np
 TRANSIENT = 20
 SETTINGS: tuple[tuple[int | None, float | None], ...] = (
     (2, None), (4, None), (8, None), (32, None), (None, 1e-2), (None, 5e-3), (None, 2e-3))
+#: Settings of :func:`random_action_tradeoff`: fixed sub-steps, then tolerances.
+RANDOM_SETTINGS: tuple[tuple[int | None, float | None], ...] = (
+    (2, None), (4, None), (8, None), (None, 5e-2), (None, 2e-2), (None, 1e-2), (None, 5e-3),
+    (None, 2e-3))
 
 
 class _Holder:
@@ -114,6 +124,89 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
     return {"steps": steps, "transient": min(TRANSIENT, steps),
             "max_dtheta": float(np.abs(R).max()), "linear_time_per_step": linear_time,
             "rows": rows}
+
+
+def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0,
+                           m: int = 32, rounds: int = 6, steps_per_round: int = 500,
+                           settings: tuple[tuple[int | None, float | None], ...]
+                           = RANDOM_SETTINGS) -> dict[str, Any]:
+    """Error against time of each setting on the env benchmark's random actions.
+
+    The preset env of ``rung`` is stepped under :func:`eelenv.bench.env._small_actions`
+    from ``seed`` (restarting when an episode ends) for ``states`` steps. From each
+    state x (with its flow ξ and action a) every setting's env makes one step
+    (``reset(options={"dtheta": x, "flow": ξ})``), and the collocation/Radau
+    reference (resolution ``m``) makes the same step: the error is max over states
+    of max_σ |δθ_setting − δθ_ref|, the error of one step along the violent motion.
+    The time: ``rounds`` rounds, each timing the linear ``GardenEel-v1`` and every
+    setting for ``steps_per_round`` steps of that workload back to back; the ratio
+    is the median over rounds of linear rate / setting rate (as the env benchmark).
+
+    Returns {"rung", "states", "max_dtheta", "rows": [{substeps, tol, error, ratio,
+    refinements_per_step}]}.
+    """
+    from ..dynamics.reference import CollocationReference
+    from ..envs.garden_eel import GardenEelEnv
+    from ..tasks import scene_of
+    from .env import _rate, _small_actions
+
+    scene = scene_of(rung)
+    env = GardenEelEnv(scene=scene)
+    task = env.task
+    acts = _small_actions(task.k)
+    env.reset(seed=seed)
+    rec = []  # (x, ξ, a) of each state
+    for i in range(states):
+        a = acts[i % len(acts)]
+        x = env.dtheta
+        _, _, term, trunc, info = env.step(a)
+        rec.append((x, info["flow_speed"] - 1.0, a))  # ξ: the flow held over the step
+        if term or trunc:
+            env.reset()
+    ref = CollocationReference.for_task(task, m=m)
+    want = [ref.to_env(ref.advance(ref.from_env(x), np.asarray(a, dtype=float),
+                                   xi * (2.0 + xi)), task.n) for x, xi, a in rec]
+    envs = [GardenEelEnv(scene=scene.replace(substeps=sub, substep_tol=tol))
+            for sub, tol in settings]
+    rows = []
+    for (sub, tol), e in zip(settings, envs):
+        err = 0.0
+        for (x, xi, a), w in zip(rec, want):
+            e.reset(seed=seed, options={"dtheta": x, "flow": xi})
+            e.step(a)
+            err = max(err, float(np.abs(e.dtheta - w).max()))
+        rows.append({"substeps": e.task.propagator.substeps,  # type: ignore[union-attr]
+                     "tol": tol, "error": err})
+    base = GardenEelEnv()
+    base_acts = _small_actions(base.task.k)
+    ratios: list[list[float]] = [[] for _ in envs]
+    counts = [0] * len(envs)
+    for r in range(rounds):
+        s0 = seed if r == 0 else None
+        lin = _rate(base, base_acts, 4 * steps_per_round, seed=s0)
+        for j, e in enumerate(envs):
+            before = e.task.propagator.refinements  # type: ignore[union-attr]
+            ratios[j].append(lin / _rate(e, acts, steps_per_round, seed=s0))
+            counts[j] += e.task.propagator.refinements - before  # type: ignore[union-attr]
+    for row, rr, c in zip(rows, ratios, counts):
+        row["ratio"] = float(np.median(rr))
+        row["refinements_per_step"] = c / (rounds * steps_per_round)
+    return {"rung": rung, "states": states,
+            "max_dtheta": float(max(np.abs(x).max() for x, _, _ in rec)), "rows": rows}
+
+
+def format_tradeoff(rep: dict[str, Any]) -> str:
+    """The table of :func:`random_action_tradeoff`."""
+    lines = [f"{rep['rung']} preset, env benchmark's random actions ({rep['states']} states, "
+             f"max|δθ| {rep['max_dtheta']:.2f} rad): one-step error vs the collocation/Radau "
+             "reference, time as the env benchmark's ratio to linear GardenEel-v1:",
+             f"  {'setting':<22}{'× linear':>9}{'refined/step':>14}{'max error':>11}"]
+    for r in rep["rows"]:
+        label = (f"{r['substeps']} fixed" if r["tol"] is None
+                 else f"tol {r['tol']:g} (base {r['substeps']})")
+        lines.append(f"  {label:<22}{r['ratio']:9.1f}{r['refinements_per_step']:14.2f}"
+                     f"{r['error']:11.2e}")
+    return "\n".join(lines)
 
 
 def run(quick: bool = False) -> str:

@@ -54,3 +54,21 @@ def test_refinement_keeps_buffers_only_for_the_stepped_batch_size(base):
         P.step(x, np.zeros((16, N + 1)), np.zeros(16))
     assert P.refinements > 0
     assert sorted(P._buffers) == [16]
+
+
+@pytest.mark.slow  # ~9 s: a Radau reference step per state
+def test_error_control_bounds_the_error_of_the_env_benchmark_s_violent_switch_steps():
+    """The env benchmark's workload on Switch (small random actions: the reclining start
+    falls to the seabed): from its states, one step at the preset's tolerance is within
+    1e-2 rad of the collocation/Radau reference and closer than the 2 sub-steps the
+    stability rule picks, which it re-steps (measured 1.3e-3 against 1.8e-2)."""
+    pytest.importorskip("gymnasium")
+    from eelenv.bench.stepping_switch import random_action_tradeoff
+
+    rep = random_action_tradeoff("switch", states=8, rounds=1, steps_per_round=20,
+                                 settings=((2, None), (None, 5e-3)))
+    fixed, ctl = rep["rows"]
+    assert rep["max_dtheta"] > 0.4  # beyond the linear range within the first steps
+    assert ctl["substeps"] == fixed["substeps"] == 2
+    assert ctl["error"] <= 1e-2 and ctl["error"] < 0.5 * fixed["error"]
+    assert fixed["refinements_per_step"] == 0 and ctl["refinements_per_step"] > 0
