@@ -169,7 +169,7 @@ def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0
     envs = [GardenEelEnv(scene=scene.replace(substeps=sub, substep_tol=tol))
             for sub, tol in settings]
     rows = []
-    for (sub, tol), e in zip(settings, envs):
+    for (_, tol), e in zip(settings, envs):
         err = 0.0
         for (x, xi, a), w in zip(rec, want):
             e.reset(seed=seed, options={"dtheta": x, "flow": xi})
