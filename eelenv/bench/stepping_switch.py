@@ -137,7 +137,9 @@ def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0
     state x (with its flow ξ and action a) every setting's env makes one step
     (``reset(options={"dtheta": x, "flow": ξ})``), and the collocation/Radau
     reference (resolution ``m``) makes the same step: the error is max over states
-    of max_σ |δθ_setting − δθ_ref|, the error of one step along the violent motion.
+    of max_σ |δθ_setting − δθ_ref|, the error of one step along the violent motion
+    (steps that end an episode are left out, as in
+    :func:`eelenv.bench.stepping.episode_accuracy`: the state they reach is lost).
     The time: ``rounds`` rounds, each timing the linear ``GardenEel-v1`` and every
     setting for ``steps_per_round`` steps of that workload back to back; the ratio
     is the median over rounds of linear rate / setting rate (as the env benchmark).
@@ -156,11 +158,12 @@ def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0
     acts = _small_actions(task.k)
     env.reset(seed=seed)
     rec = []  # (x, ξ, a) of each state
-    for i in range(states):
-        a = acts[i % len(acts)]
+    while len(rec) < states:
+        a = acts[len(rec) % len(acts)]
         x = env.dtheta
         _, _, term, trunc, info = env.step(a)
-        rec.append((x, info["flow_speed"] - 1.0, a))  # ξ: the flow held over the step
+        if not term:  # as episode_accuracy: the step that ends an episode is not the task's
+            rec.append((x, info["flow_speed"] - 1.0, a))  # ξ: the flow held over the step
         if term or trunc:
             env.reset()
     ref = CollocationReference.for_task(task, m=m)

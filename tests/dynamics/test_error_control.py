@@ -61,7 +61,7 @@ def test_error_control_bounds_the_error_of_the_env_benchmark_s_violent_switch_st
     """The env benchmark's workload on Switch (small random actions: the reclining start
     falls to the seabed): from its states, one step at the preset's tolerance is within
     1e-2 rad of the collocation/Radau reference and closer than the 2 sub-steps the
-    stability rule picks, which it re-steps (measured 1.3e-3 against 1.8e-2)."""
+    stability rule picks, which it re-steps (measured 8.9e-4 against 2.7e-3)."""
     pytest.importorskip("gymnasium")
     from eelenv.bench.stepping_switch import random_action_tradeoff
 
