@@ -52,6 +52,9 @@ REACH_DOMAIN = 1
 #: Least height of the reach rung's target disc above the seabed, c_y − R.
 REACH_SEABED_MARGIN = 0.05
 _HALF_PI = 0.5 * math.pi  # θ(0)
+#: From this many rows on, the crossing test's box filter takes the y gaps first
+#: (one row: fewer operations with all four gaps at once; 1024 rows: half the time).
+_BOX_SPLIT = 16
 
 DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
 
@@ -421,9 +424,10 @@ class TaskDynamics:
         with u × w = u_x w_y − u_y w_x. Only pairs whose bounding boxes overlap are
         tested (a proper crossing lies inside both closed boxes)::
 
-            hiⱼ − loᵢ ≥ 0 and hiᵢ − loⱼ ≥ 0 in x and in y,
+            hiⱼ − loᵢ ≥ 0 and hiᵢ − loⱼ ≥ 0 in x and in y
 
-        with lo, hi a segment's smallest and largest end coordinate (exact: min and
+        (all four at once for a few rows, the y gaps first for a batch: the same
+        pairs), with lo, hi a segment's smallest and largest end coordinate (exact: min and
         max round nothing). On the Switch rung's drooping, S-shaped bodies no pair
         survives (3000 states of random-action episodes: none), so a row costs a
         dozen array operations. Element-wise (no matrix product across rows), so a
@@ -439,10 +443,20 @@ class TaskDynamics:
         neg_lo = np.minimum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
         np.negative(neg_lo, out=neg_lo)
         first, second = self._box_pairs
-        gap = np.take(hi, first, axis=1)
-        gap += np.take(neg_lo, second, axis=1)  # (N, 4, pairs): the four gaps hi − lo
-        # the smallest gap ≥ 0: the boxes overlap (NaN: no overlap, and stays NaN)
-        rows, cols = np.nonzero(gap.reshape(N, 4, -1).min(axis=1) >= 0.0)
+        # (NaN: no overlap, and the row stays NaN)
+        if N < _BOX_SPLIT:  # a few rows: the four gaps of every pair at once
+            gap = np.take(hi, first, axis=1)
+            gap += np.take(neg_lo, second, axis=1)  # (N, 4 · pairs)
+            rows, cols = np.nonzero(gap.reshape(N, 4, -1).min(axis=1) >= 0.0)
+        else:  # a batch: the y gaps first, the x gaps of the pairs overlapping in y
+            m = first.size // 4
+            gap = np.take(hi, first[2 * m:], axis=1)
+            gap += np.take(neg_lo, second[2 * m:], axis=1)  # (N, 2 · pairs)
+            rows, cols = np.nonzero(np.minimum(gap[:, :m], gap[:, m:]) >= 0.0)
+            i, j = first[m + cols], first[cols]  # (first = [J, I, J + n, I + n])
+            gx = np.minimum(hi[rows, j] + neg_lo[rows, i], hi[rows, i] + neg_lo[rows, j])
+            keep = gx >= 0.0
+            rows, cols = rows[keep], cols[keep]
         out = np.zeros(N, dtype=bool)
         if rows.size == 0:
             return out
