@@ -51,6 +51,10 @@ OBS_BOUND = 10.0
 REACH_DOMAIN = 1
 #: Least height of the reach rung's target disc above the seabed, c_y − R.
 REACH_SEABED_MARGIN = 0.05
+_HALF_PI = 0.5 * math.pi  # θ(0)
+#: From this many rows on, the crossing test's box filter takes the y gaps first
+#: (one row: fewer operations with all four gaps at once; 1024 rows: half the time).
+_BOX_SPLIT = 16
 
 DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
 
@@ -308,10 +312,16 @@ class TaskDynamics:
         if self.step_matrix_T is not None:
             return self.head_base + np.dot(x, self.head_jacobian.T)
         th = np.add(x, self._theta0_inner)
-        w = self.weights[1:]
+        w = self._inner_weights
         # (the burrow node σ = 0 adds (0, w₀): cos(π/2) = 0, sin(π/2) = 1)
+        if th.ndim == 1:  # one copy (every single-env step): no np.stack
+            return np.array((np.dot(np.cos(th), w), np.dot(np.sin(th), w) + self.weights[0]))
         return np.stack([np.dot(np.cos(th), w), np.dot(np.sin(th), w) + self.weights[0]],
                         axis=-1)
+
+    @cached_property
+    def _inner_weights(self) -> Array:
+        return np.ascontiguousarray(self.weights[1:])
 
     def targets(self, key: Array, episode: Array) -> Array:
         """The head targets r* of episodes (key, episode), shape (N, 2): uniform on the
@@ -366,20 +376,33 @@ class TaskDynamics:
 
         The crossing test runs only on rows whose angle range max θ − min θ is at
         least π: a curve whose tangent angles lie in an open interval shorter than π
-        is a graph over one direction and cannot cross itself.
+        is a graph over one direction and cannot cross itself. Where the base itself
+        spans π or more (Switch's reclining start: 3.39 rad), shapes near it all pass,
+        so the range is not computed and every row is tested (the same answers: the
+        crossing test is exact on its own, the range only skips it).
         """
         X = np.atleast_2d(x)
         th = X + self._theta0_inner
         Qs, q0 = self._position_rows
         ys = np.sin(th) @ Qs.T + q0  # y(σ_1 … σ_n), (N, n)
         m = -ys.min(axis=1)
-        half = 0.5 * math.pi  # θ(0)
-        rng = np.maximum(th.max(axis=1), half) - np.minimum(th.min(axis=1), half)
+        if self._base_is_wide:
+            cross = self._crosses(th, ys)
+            if cross.any():
+                m[cross] = np.maximum(m[cross], 1.0)
+            return m
+        rng = np.maximum(th.max(axis=1), _HALF_PI) - np.minimum(th.min(axis=1), _HALF_PI)
         wide = np.nonzero(~(rng < math.pi))[0]  # NaN: checked too (and stays NaN)
         if wide.size:
             cross = self._crosses(th[wide], ys[wide])
             m[wide[cross]] = np.maximum(m[wide[cross]], 1.0)
         return m
+
+    @cached_property
+    def _base_is_wide(self) -> bool:
+        """Whether θ₀'s range with θ(0) = π/2 is at least π (:meth:`inadmissibility`)."""
+        th = self.theta0
+        return bool(max(th.max(), _HALF_PI) - min(th.min(), _HALF_PI) >= math.pi)
 
     @cached_property
     def _position_rows(self) -> tuple[Array, Array]:
@@ -398,42 +421,49 @@ class TaskDynamics:
             sᵢⱼ = uᵢ × (aⱼ − aᵢ),  tᵢⱼ = sᵢⱼ + uᵢ × uⱼ = uᵢ × (aⱼ + uⱼ − aᵢ),
             cross ⇔ sᵢⱼ tᵢⱼ < 0 and sⱼᵢ tⱼᵢ < 0,
 
-        with u × w = u_x w_y − u_y w_x. Two necessary conditions keep the pairs
-        tested few (none for the optimal postures):
+        with u × w = u_x w_y − u_y w_x. Only pairs whose bounding boxes overlap are
+        tested (a proper crossing lies inside both closed boxes)::
 
-        * the loop closed at a crossing turns by at least 2π (Fenchel), of which the
-          corner at the crossing gives less than π, so the turning between the
-          segments, Tᵢⱼ = Σ_{i ≤ m < j} |∠(u_m, u_{m+1})|, is at least π;
-        * the later segment j "folds": its lower end is below an earlier point,
-          min(y_j, y_{j+1}) < max(y₀ … y_{j−1}) (else it lies above every earlier
-          segment).
+            hiⱼ − loᵢ ≥ 0 and hiᵢ − loⱼ ≥ 0 in x and in y
 
-        Element-wise (no matrix product across rows), so a row's answer does not
-        depend on its batch.
+        (all four at once for a few rows, the y gaps first for a batch: the same
+        pairs), with lo, hi a segment's smallest and largest end coordinate (exact: min and
+        max round nothing). On the Switch rung's drooping, S-shaped bodies no pair
+        survives (3000 states of random-action episodes: none), so a row costs a
+        dozen array operations. Element-wise (no matrix product across rows), so a
+        row's answer does not depend on its batch.
         """
         Qs, _ = self._position_rows
         N, n = th.shape
-        px = np.zeros((N, n + 1))
-        px[:, 1:] = np.cos(th) @ Qs.T
-        py = np.zeros((N, n + 1))
-        py[:, 1:] = ys
-        ux, uy = np.diff(px, axis=1), np.diff(py, axis=1)
-        turn = np.abs(np.arctan2(ux[:, :-1] * uy[:, 1:] - uy[:, :-1] * ux[:, 1:],
-                                 ux[:, :-1] * ux[:, 1:] + uy[:, :-1] * uy[:, 1:]))
-        C = np.zeros((N, n))
-        np.cumsum(turn, axis=1, out=C[:, 1:])  # turning from segment 0 to segment j
-        low = np.minimum(py[:, 2:-1], py[:, 3:])  # segments j = 2 … n − 1
-        earlier = np.maximum.accumulate(py[:, :-2], axis=1)[:, 1:]  # max(y₀ … y_{j−1})
-        later = (low < earlier) & (C[:, 2:] >= math.pi)
+        P = np.zeros((N, 2, n + 1))  # node coordinates (x, y), p₀ = 0
+        P[:, 0, 1:] = np.cos(th) @ Qs.T
+        P[:, 1, 1:] = ys
+        # per segment (x block, then y block): hi and −lo, shape (N, 2n)
+        hi = np.maximum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
+        neg_lo = np.minimum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
+        np.negative(neg_lo, out=neg_lo)
+        first, second = self._box_pairs
+        # (NaN: no overlap, and the row stays NaN)
+        if N < _BOX_SPLIT:  # a few rows: the four gaps of every pair at once
+            gap = np.take(hi, first, axis=1)
+            gap += np.take(neg_lo, second, axis=1)  # (N, 4 · pairs)
+            rows, cols = np.nonzero(gap.reshape(N, 4, -1).min(axis=1) >= 0.0)
+        else:  # a batch: the y gaps first, the x gaps of the pairs overlapping in y
+            m = first.size // 4
+            gap = np.take(hi, first[2 * m:], axis=1)
+            gap += np.take(neg_lo, second[2 * m:], axis=1)  # (N, 2 · pairs)
+            rows, cols = np.nonzero(np.minimum(gap[:, :m], gap[:, m:]) >= 0.0)
+            i, j = first[m + cols], first[cols]  # (first = [J, I, J + n, I + n])
+            gx = np.minimum(hi[rows, j] + neg_lo[rows, i], hi[rows, i] + neg_lo[rows, j])
+            keep = gx >= 0.0
+            rows, cols = rows[keep], cols[keep]
         out = np.zeros(N, dtype=bool)
-        some = np.nonzero(later.any(axis=1))[0]
-        if some.size == 0:
+        if rows.size == 0:
             return out
         I, J = self._far_pairs
-        Cs = C[some]
-        rows, cols = np.nonzero(later[some][:, J - 2] & (Cs[:, J] - Cs[:, I] >= math.pi))
-        rows = some[rows]
         i, j = I[cols], J[cols]
+        px, py = P[:, 0], P[:, 1]
+        ux, uy = np.diff(px, axis=1), np.diff(py, axis=1)
         axi, ayi, uxi, uyi = px[rows, i], py[rows, i], ux[rows, i], uy[rows, i]
         dx, dy = px[rows, j] - axi, py[rows, j] - ayi
         uxj, uyj = ux[rows, j], uy[rows, j]
@@ -443,6 +473,14 @@ class TaskDynamics:
         hit = (s_ij * (s_ij + uu) < 0) & (s_ji * (s_ji - uu) < 0)
         out[rows[hit]] = True
         return out
+
+    @cached_property
+    def _box_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """Indices into the (x block, y block) rows of the box test: hiⱼ − loᵢ and
+        hiᵢ − loⱼ in x, then in y, for the far pairs (i, j)."""
+        I, J = self._far_pairs
+        n = self.n
+        return np.concatenate([J, I, J + n, I + n]), np.concatenate([I, J, I + n, J + n])
 
     @cached_property
     def _far_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
