@@ -1,129 +1,291 @@
-"""Minari datasets of controller rollouts, for offline RL and imitation.
+"""Minari datasets of controller rollouts on the task ladder, for offline RL and imitation.
 
-    python -m eelenv.training.datasets                  # every task × policy, 32 episodes
-    python -m eelenv.training.datasets --task forward --policy proprioceptive --episodes 64
+    python -m eelenv.training.datasets --tasks ladder                # every rung × policy
+    python -m eelenv.training.datasets --tasks GardenEelWeak-v0 --policies expert --episodes 8
 
-One dataset per (task, policy): ``eelenv/<task>/<policy>-v0`` in Minari's dataset
-folder (``MINARI_DATASETS_PATH``, or ``--root``). Episode i starts from
-``reset(seed=first_seed + i)`` of the task's own env (``GardenEel-v1`` with the
-task's scene), so every episode can be replayed exactly; the seeds, the scene, the
-controller's settings and the code version (eelenv's version and git commit) are
-recorded in the dataset's description as JSON after the line ``provenance:`` and
-read back by :func:`provenance`. The default first seed, 3 000 000, is disjoint
-from the training, validation and held-out seeds.
+One dataset per (rung, policy): ``eelenv/<scene>/<policy>-v0`` in Minari's dataset
+folder (``MINARI_DATASETS_PATH``, or ``--root``), ``<scene>`` the rung's preset name
+(:data:`eelenv.tasks.LADDER`; a rung is named by its Gymnasium id or its preset).
+Episode i starts from ``reset(seed=first_seed + i)`` of the rung's own registered env,
+``gym.make(rung.id)``, which is also the env the dataset records (so
+``dataset.recover_environment()`` rebuilds it), and every episode replays exactly: its
+recorded actions, stepped in that env from its seed, give its observations and rewards
+bit for bit (:func:`replay`). The default first seed, 3 000 000, is disjoint from the
+tuning, validation and held-out seeds.
 
-Policies: ``expert`` (the comparison's expert, the receding-horizon optimum on the
-env's own model) and ``proprioceptive`` (the law δM = g δκ with the gain tuned on
-the training seeds, as the comparison does).
+Policies, each the comparison's own controller of the rung (one definition:
+:func:`eelenv.baselines.compare.build_controller`, with the parameters compare tunes on
+the training seeds):
+
+* ``expert``: the rung's expert (the receding-horizon optimum on the env's model; on
+  the Switch rung the transition plan's TVLQR);
+* ``proprioceptive``: the law δM = g δκ at the tuned gain. It needs curvature sensors
+  and a hold base, so it does not apply on the Sparse and Reach rungs: those datasets
+  are skipped with the reason printed and counted, never a silent gap.
+
+The dataset's description holds, after the line ``provenance:``, a JSON record read
+back by :func:`provenance`: the rung id, the scene's fields, the seeds, the tuned
+parameters, the controller's settings, the recording's seconds and the code version
+(eelenv's version, the git commit and whether the tree had uncommitted changes).
+
+The episodes of one dataset run in lock-step: one ``gym.make(rung.id)`` per episode,
+their observations stacked into one call of the (batched) controller, so that the slow
+experts solve their optimal-control problems for all episodes at once. Each env still
+steps alone, with exactly the action recorded.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
+import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["FIRST_SEED", "POLICIES", "dataset_id", "main", "make_dataset", "provenance",
-           "replay"]
+__all__ = ["FIRST_SEED", "POLICIES", "dataset_id", "load", "main", "make_dataset",
+           "provenance", "record", "replay", "rungs", "tuned_parameters"]
 
 FIRST_SEED = 3_000_000
 POLICIES = ("expert", "proprioceptive")
+#: Steps timed before the expected duration of a recording is printed.
+PROBE_STEPS = 4
+
+
+def rungs(keys: Sequence[str]) -> list[Any]:
+    """The ladder rungs named by ``keys`` (ids or preset names; ``["ladder"]``: all)."""
+    from eelenv.tasks import LADDER, rung_of
+
+    keys = list(keys)
+    if keys == ["ladder"]:
+        return list(LADDER)
+    return [rung_of(k) for k in keys]
 
 
 def dataset_id(task: str, policy: str) -> str:
-    return f"eelenv/{task}/{policy}-v0"
-
-
-def _controller(task_name: str, policy: str) -> tuple[Any, dict[str, Any]]:
-    """The comparison's controller named ``policy`` (tuned as ``compare`` tunes it) and
-    its settings (for the provenance)."""
-    from eelenv.baselines.compare import comparison_controllers
-
-    from eelenv.tasks import scene_of
+    """``eelenv/<scene>/<policy>-v0`` of the rung ``task`` (its id or preset name)."""
+    from eelenv.tasks import rung_of
 
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
-    ctrl = comparison_controllers(scene_of(task_name)).get(policy)
-    if ctrl is None:
-        raise ValueError(f"the {policy} controller does not apply to task {task_name!r}")
+    return f"eelenv/{rung_of(task).scene}/{policy}-v0"
+
+
+def tuned_parameters(task: str) -> dict[str, Any]:
+    """The parameters ``eelenv compare`` tunes for the rung ``task`` on the training
+    seeds (its ``_tune``: proprioceptive gain, LQR shape weight, also the expert's),
+    plus ``"not_applicable"``: for each controller that does not apply there (or failed
+    to build in the tuning) the reason."""
+    from eelenv.baselines.compare import _tune
+
+    from eelenv.tasks import rung_of, scene_of
+
+    tuned, rows = _tune(scene_of(rung_of(task).scene), quick=False)
+    return {**tuned, "not_applicable": {label: f"{s.status}: {s.note}"
+                                        for label, s in rows.items()}}
+
+
+def _controller(task: str, policy: str, tuned: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """The comparison's controller ``policy`` of the rung (``build_controller``; raises
+    ``NotApplicable`` where it does not apply) and its settings, for the provenance."""
+    from eelenv.baselines.compare import build_controller
+    from eelenv.baselines.controllers import NotApplicable
+
+    from eelenv.tasks import rung_of, scene_of
+
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
+    why = tuned.get("not_applicable", {}).get(policy)
+    if why is not None:  # compare's tuning found it does not apply (no gain was tuned)
+        raise NotApplicable(why)
+    ctrl = build_controller(scene_of(rung_of(task).scene), policy, tuned)
     settings = {k: v for k, v in vars(ctrl).items()
                 if isinstance(v, (int, float, str, bool)) and not k.startswith("_")}
-    return ctrl, {"class": type(ctrl).__name__, **settings}
+    return ctrl, {"class": type(ctrl).__name__, "name": getattr(ctrl, "name", ""),
+                  **settings}
 
 
-def _commit() -> str:
+def _git(*args: str) -> str | None:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+        out = subprocess.run(["git", *args], capture_output=True, text=True,
                              cwd=Path(__file__).resolve().parent, timeout=10)
-        return out.stdout.strip() if out.returncode == 0 else "unknown"
     except (OSError, subprocess.SubprocessError):
-        return "unknown"
+        return None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+def _code_version() -> dict[str, Any]:
+    import eelenv
+
+    status = _git("status", "--porcelain", "--untracked-files=no")
+    return {"eelenv_version": eelenv.__version__, "commit": _git("rev-parse", "HEAD") or
+            "unknown", "dirty": None if status is None else bool(status)}
+
+
+def record(ctrl: Any, env_id: str, seeds: Sequence[int], *, progress: bool = True,
+           say: Any = print, label: str = "") -> tuple[list[dict[str, Any]], float]:
+    """Run ``ctrl`` on one ``gym.make(env_id)`` per seed, in lock-step.
+
+    Every step stacks the observations of the episodes still running (a finished one
+    keeps its last observation, its action unused) into one ``ctrl.predict`` call, then
+    steps each env with its own row of the actions (float32, as recorded). After
+    ``PROBE_STEPS`` steps the expected duration is printed (from their mean time).
+
+    Returns
+    -------
+    episodes : list of dict
+        Per seed: ``seed``, ``observations`` (T+1 rows), ``actions``, ``rewards``,
+        ``terminations``, ``truncations`` (T rows each).
+    seconds : float
+    """
+    import gymnasium as gym
+
+    from eelenv.progress import progress as bar_of
+
+    envs = [gym.make(env_id) for _ in seeds]
+    t0 = time.perf_counter()
+    try:
+        first = [env.reset(seed=int(s))[0] for env, s in zip(envs, seeds)]
+        eps = [{"seed": int(s), "observations": [o], "actions": [], "rewards": [],
+                "terminations": [], "truncations": []} for s, o in zip(seeds, first)]
+        N = len(envs)
+        live = np.ones(N, dtype=bool)
+        obs = np.stack(first)
+        start = np.ones(N, dtype=bool)
+        state = None
+        horizon = envs[0].unwrapped.scene.horizon
+        shape = envs[0].action_space.shape
+        bar = bar_of(total=horizon, desc=f"{label or env_id}", unit="step",
+                     enabled=progress, leave=False)
+        step = 0
+        while live.any():
+            a, state = ctrl.predict(obs, state, episode_start=start, deterministic=True)
+            start = np.zeros(N, dtype=bool)
+            a = np.asarray(a, dtype=np.float32).reshape(N, *shape)
+            for i in np.flatnonzero(live):
+                o, r, term, trunc, _ = envs[i].step(a[i])
+                e = eps[i]
+                e["observations"].append(o)
+                e["actions"].append(a[i])
+                e["rewards"].append(float(r))
+                e["terminations"].append(bool(term))
+                e["truncations"].append(bool(trunc))
+                obs[i] = o
+                live[i] = not (term or trunc)
+            step += 1
+            bar.update(1)
+            if step == PROBE_STEPS and live.any():
+                per = (time.perf_counter() - t0) / PROBE_STEPS
+                say(f"  {label or env_id}: expected ≈ {per * horizon:.0f} s for {N} "
+                    f"episodes ({per:.2g} s per step of the {PROBE_STEPS} first; lost "
+                    "episodes end sooner)", flush=True)
+        bar.close()
+    finally:
+        for env in envs:
+            env.close()
+    return eps, time.perf_counter() - t0
 
 
 def make_dataset(task: str, policy: str, episodes: int = 32, first_seed: int = FIRST_SEED,
-                 root: str | None = None) -> Any:
-    """Record ``episodes`` episodes of ``policy`` on ``task`` as a Minari dataset.
+                 root: str | None = None, *, tuned: dict[str, Any] | None = None,
+                 progress: bool = True, say: Any = print) -> Any:
+    """Record ``episodes`` episodes of ``policy`` on the rung ``task`` as a Minari dataset.
 
-    The episodes are written as Minari ``EpisodeBuffer``s (observations, actions,
-    rewards, terminations, truncations and the reset seed of each), the env as
-    ``gym.make(ENV_ID, **SCENES[task])`` so that ``dataset.recover_environment()``
-    rebuilds it.
+    Parameters
+    ----------
+    task : str
+        A ladder rung, by id (``"GardenEelWeak-v0"``) or preset name (``"weak"``).
+    policy : {"expert", "proprioceptive"}
+    episodes : int
+        Episode i starts from ``reset(seed=first_seed + i)``.
+    root : str, optional
+        Minari's dataset folder (sets ``MINARI_DATASETS_PATH``).
+    tuned : dict, optional
+        The compare tuning of the rung (:func:`tuned_parameters`); tuned here if None.
+
+    Raises
+    ------
+    ValueError
+        Unknown rung or policy, or ``episodes`` not a positive integer.
+    eelenv.baselines.controllers.NotApplicable
+        The policy does not apply to the rung (a ``ValueError`` too).
     """
     import gymnasium as gym
     import minari
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
-    import eelenv
-    from eelenv.envs.registration import ENV_ID
-    from eelenv.tasks import SCENES
+    from eelenv.tasks import rung_of, scene_of
 
-    if task not in SCENES:
-        raise ValueError(f"task must be one of {list(SCENES)}, got {task!r}")
+    rung = rung_of(task)
+    if policy not in POLICIES:
+        raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     _set_root(root)
-    ctrl, settings = _controller(task, policy)
-    env = gym.make(ENV_ID, **SCENES[task])
-    buffers = []
-    for i in range(episodes):
-        obs, _ = env.reset(seed=first_seed + i)
-        O, A, R, Te, Tr = [obs], [], [], [], []
-        state, start = None, True
-        while True:
-            a, state = ctrl.predict(obs, state, episode_start=start, deterministic=True)
-            start = False
-            a = np.asarray(a, dtype=np.float32).reshape(env.action_space.shape)
-            obs, r, term, trunc, _ = env.step(a)
-            O.append(obs)
-            A.append(a)
-            R.append(r)
-            Te.append(term)
-            Tr.append(trunc)
-            if term or trunc:
-                break
-        buffers.append(EpisodeBuffer(id=i, seed=first_seed + i, observations=O, actions=A,
-                                     rewards=R, terminations=Te, truncations=Tr, infos={}))
-    prov = {"task": task, "policy": policy, "episodes": episodes, "first_seed": first_seed,
-            "scene_overrides": dict(SCENES[task]), "controller": settings,
-            "eelenv_version": eelenv.__version__, "commit": _commit(), "env_id": ENV_ID}
-    description = (f"{policy} rollouts on the eelenv task {task!r} ({ENV_ID}); episode i "
-                   f"starts from reset(seed={first_seed} + i).\nprovenance: "
-                   + json.dumps(prov, sort_keys=True))
-    import warnings
-
-    with warnings.catch_warnings():  # Minari asks for a contact e-mail; there is none
-        warnings.filterwarnings("ignore", message=".*author_email", category=UserWarning)
-        ds = minari.create_dataset_from_buffers(
-            dataset_id=dataset_id(task, policy), buffer=buffers, env=env, eval_env=env.spec,
-            algorithm_name=policy, description=description, author="eelenv",
-            code_permalink="eelenv.training.datasets")
-    env.close()
+    if tuned is None:
+        tuned = tuned_parameters(rung.id)
+    ctrl, settings = _controller(rung.id, policy, tuned)
+    seeds = [first_seed + i for i in range(episodes)]
+    eps, seconds = record(ctrl, rung.id, seeds, progress=progress, say=say,
+                          label=f"{policy} on {rung.id}")
+    buffers = [EpisodeBuffer(id=i, seed=e["seed"], observations=e["observations"],
+                             actions=e["actions"], rewards=e["rewards"],
+                             terminations=e["terminations"], truncations=e["truncations"],
+                             infos={}) for i, e in enumerate(eps)]
+    scene = scene_of(rung.scene)
+    prov = {"rung": rung.id, "task": rung.scene, "policy": policy, "episodes": episodes,
+            "first_seed": first_seed, "seeds": seeds,
+            "scene_overrides": dict(_plain(dict(_scene_overrides(rung.scene)))),
+            "scene": _plain(dict(scene.__dict__)), "tuned": _plain(tuned),
+            "controller": settings, "report": _plain(_report(ctrl)),
+            "record_seconds": seconds, **_code_version()}
+    description = (f"{policy} rollouts on the eelenv ladder rung {rung.id} "
+                   f"({rung.title}); episode i starts from reset(seed={first_seed} + i)."
+                   "\nprovenance: " + json.dumps(prov, sort_keys=True))
+    env = gym.make(rung.id)
+    try:
+        with warnings.catch_warnings():  # Minari asks for a contact e-mail; there is none
+            warnings.filterwarnings("ignore", message=".*author_email", category=UserWarning)
+            ds = minari.create_dataset_from_buffers(
+                dataset_id=dataset_id(rung.id, policy), buffer=buffers, env=env,
+                eval_env=env.spec, algorithm_name=policy, description=description,
+                author="eelenv", code_permalink="eelenv.training.datasets")
+    finally:
+        env.close()
     return ds
+
+
+def _scene_overrides(name: str) -> Any:
+    from eelenv.tasks import SCENES
+
+    return SCENES[name]
+
+
+def _report(ctrl: Any) -> dict[str, Any]:
+    return dict(ctrl.report()) if hasattr(ctrl, "report") else {}
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` as JSON values: tuples as lists, ±inf and NaN as strings."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else str(v)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    return str(obj)
 
 
 def _set_root(root: str | None) -> None:
@@ -131,6 +293,18 @@ def _set_root(root: str | None) -> None:
         import os
 
         os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
+
+
+def load(task: str, policy: str, root: str | None = None) -> Any:
+    """The dataset of ``policy`` on the rung ``task`` (``FileNotFoundError`` if absent)."""
+    import minari
+
+    _set_root(root)
+    did = dataset_id(task, policy)
+    if did not in minari.list_local_datasets():
+        raise FileNotFoundError(f"no local dataset {did!r}: make it with python -m "
+                                f"eelenv.training.datasets --tasks {task} --policies {policy}")
+    return minari.load_dataset(did)
 
 
 def provenance(dataset: Any) -> dict[str, Any]:
@@ -146,8 +320,7 @@ def replay(dataset: Any, episode: int) -> tuple[np.ndarray, np.ndarray]:
     """Step the dataset's own env (``recover_environment``) with episode ``episode``'s
     actions from its recorded seed; returns the observations and rewards it gives."""
     ep = next(iter(dataset.iterate_episodes([episode])))
-    seed = dataset.storage.get_episode_metadata([episode])
-    seed = next(iter(seed))["seed"]
+    seed = next(iter(dataset.storage.get_episode_metadata([episode])))["seed"]
     env = dataset.recover_environment()
     obs, _ = env.reset(seed=int(seed))
     observations, rewards = [obs], []
@@ -160,32 +333,99 @@ def replay(dataset: Any, episode: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from eelenv.tasks import SCENES
+    from eelenv.baselines.controllers import NotApplicable
+
+    from eelenv.io import atomic_write_json
+    from eelenv.tasks import LADDER
 
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.datasets",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", choices=[*SCENES, "all"], default="all",
-                    help="named task (default: %(default)s)")
-    ap.add_argument("--policy", choices=[*POLICIES, "all"], default="all",
-                    help="the controller recorded (default: %(default)s)")
+    ap.add_argument("--tasks", nargs="+", default=["ladder"], metavar="TASK",
+                    help="ladder rungs by id or preset name, or 'ladder' (default): "
+                         + ", ".join(r.id for r in LADDER))
+    ap.add_argument("--policies", nargs="+", choices=POLICIES, default=list(POLICIES),
+                    help="the controllers recorded (default: both)")
     ap.add_argument("--episodes", type=int, default=32,
-                    help="episodes (default: %(default)s)")
+                    help="episodes per dataset (default: %(default)s)")
     ap.add_argument("--first-seed", type=int, default=FIRST_SEED,
                     help="episode i starts from reset(seed=FIRST_SEED + i) "
                          "(default: %(default)s)")
     ap.add_argument("--root", default=None,
                     help="Minari dataset folder (default: MINARI_DATASETS_PATH or ~/.minari)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="remake datasets that exist (default: keep one made with the same "
+                         "episodes and first seed, refuse another)")
+    ap.add_argument("--report", default="results/datasets/datasets.json",
+                    help="JSON of what was made, kept or skipped, with the seconds "
+                         "(default: %(default)s)")
+    ap.add_argument("--no-progress", dest="progress", action="store_false")
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be at least 1")
-    tasks = list(SCENES) if args.task == "all" else [args.task]
-    policies = list(POLICIES) if args.policy == "all" else [args.policy]
-    for task in tasks:
-        for policy in policies:
-            ds = make_dataset(task, policy, args.episodes, args.first_seed, args.root)
-            print(f"wrote {ds.spec.dataset_id}: {ds.total_episodes} episodes, "
-                  f"{ds.total_steps} steps")
-    return 0
+    try:
+        chosen = rungs(args.tasks)
+    except ValueError as exc:
+        ap.error(f"--tasks: {exc}")
+    import minari
+
+    _set_root(args.root)
+    rows: list[dict[str, Any]] = []
+    counts = {"made": 0, "kept": 0, "n/a": 0, "failed": 0}
+    for rung in chosen:
+        tuned: dict[str, Any] | None = None
+        for policy in args.policies:
+            did = dataset_id(rung.id, policy)
+            row: dict[str, Any] = {"rung": rung.id, "policy": policy, "dataset": did}
+            if did in minari.list_local_datasets():
+                prov = provenance(minari.load_dataset(did))
+                same = (prov.get("episodes"), prov.get("first_seed")) == (
+                    args.episodes, args.first_seed)
+                if same and not args.overwrite:
+                    print(f"kept {did}: made with the same episodes and seeds "
+                          f"({prov.get('record_seconds', math.nan):.0f} s then)")
+                    counts["kept"] += 1
+                    rows.append({**row, "status": "kept",
+                                 "seconds": prov.get("record_seconds")})
+                    continue
+                if not args.overwrite:
+                    ap.error(f"{did} exists with {prov.get('episodes')} episodes from seed "
+                             f"{prov.get('first_seed')}: give --overwrite to remake it")
+                minari.delete_dataset(did)
+            try:
+                if tuned is None:
+                    t0 = time.perf_counter()
+                    print(f"{rung.id}: tuning on the training seeds as compare does …",
+                          flush=True)
+                    tuned = tuned_parameters(rung.id)
+                    print(f"  tuned in {time.perf_counter() - t0:.0f} s", flush=True)
+                ds = make_dataset(rung.id, policy, args.episodes, args.first_seed,
+                                  tuned=tuned, progress=args.progress)
+            except NotApplicable as exc:
+                print(f"skipped {did}: the {policy} controller does not apply to "
+                      f"{rung.id} ({exc})")
+                counts["n/a"] += 1
+                rows.append({**row, "status": "n/a", "note": str(exc)})
+                continue
+            except Exception as exc:  # noqa: BLE001 - counted and reported, the rest runs
+                print(f"FAILED {did}: {type(exc).__name__}: {exc}")
+                counts["failed"] += 1
+                rows.append({**row, "status": "failed", "note": f"{type(exc).__name__}: {exc}"})
+                continue
+            prov = provenance(ds)
+            lost = sum(1 for ep in ds.iterate_episodes() if ep.terminations[-1])
+            print(f"wrote {did}: {ds.total_episodes} episodes, {ds.total_steps} steps "
+                  f"({lost} lost before the horizon), {prov['record_seconds']:.1f} s")
+            counts["made"] += 1
+            rows.append({**row, "status": "made", "episodes": ds.total_episodes,
+                         "steps": ds.total_steps, "lost": lost,
+                         "seconds": prov["record_seconds"]})
+    print(f"datasets: {counts['made']} made, {counts['kept']} kept, {counts['n/a']} skipped "
+          f"(policy does not apply), {counts['failed']} failed")
+    if args.report:
+        atomic_write_json(Path(args.report), {"counts": counts, "rows": rows,
+                                              "episodes": args.episodes,
+                                              "first_seed": args.first_seed})
+    return 1 if counts["failed"] else 0
 
 
 if __name__ == "__main__":
