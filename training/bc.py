@@ -1,26 +1,39 @@
-"""Behaviour cloning: an MLP fitted (torch) to a Minari dataset's actions.
+"""Behaviour cloning: an MLP fitted (torch) to a Minari dataset's actions, scored on the ladder.
 
-    python -m eelenv.training.bc --task default --policy expert --out runs/bc-default
+    python -m eelenv.training.bc --task GardenEelWeak-v0        # one rung
+    python -m eelenv.training.bc --task ladder --out results/bc  # every rung, one table
 
-The dataset (``eelenv.training.datasets``; made here if it is missing) gives pairs
+The rung's dataset (``eelenv.training.datasets``, the expert's by default; made here
+with ``--episodes`` episodes if it is missing) gives pairs
 (observation, action); the network a = tanh-free MLP(z), z = (obs − μ)/σ with μ, σ
 the dataset's observation statistics, is fitted by mean-squared error with Adam
 (full-batch epochs over shuffled minibatches, seeded). The result is a
 :class:`BCPolicy`: inference in NumPy, weights in a checked ``.npz`` (no pickle),
 SB3's ``predict`` signature, actions clipped to [−1, 1], so
 :func:`eelenv.baselines.scoring.evaluate` scores it like any controller.
+
+Scored the ladder's way (``eelenv compare --tasks ladder``): on the 32 held-out seeds
+(``baselines.scoring.DEFAULT_SEEDS``), score = (c_passive − c)/(c_passive − c_expert)
+with a 95 % paired bootstrap interval (``scoring.normalise``), passive and the rung's
+expert built by :func:`eelenv.baselines.compare.build_controller` with the tuning
+recorded in the dataset (compare's) and evaluated on the same seeds
+(:func:`ladder_references`). Per rung ``<out>/<scene>/`` gets ``bc.npz`` and
+``score.json``; ``<out>/bc.md`` is the table of every rung scored there (rung, BC score
+[95 % CI], survival, expert dataset size, fit seconds).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["BCPolicy", "fit", "main"]
+__all__ = ["BCPolicy", "fit", "ladder_references", "main", "score_rung", "table"]
 
 
 class BCPolicy:
@@ -132,51 +145,176 @@ def _pairs(dataset: Any) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(obs), np.concatenate(act)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from eelenv.tasks import SCENES
+def ladder_references(task: str, tuned: dict[str, Any], seeds: Sequence[int]
+                      ) -> tuple[Any, Any]:
+    """Passive and the rung's expert on ``seeds``: the controllers ``eelenv compare``
+    builds (``build_controller`` with its ``tuned`` parameters), scored by
+    :func:`~eelenv.baselines.scoring.evaluate` as compare's rows are (no kicks: the
+    score is on the episodes' cost rate only)."""
+    from eelenv.baselines.compare import build_controller
+    from eelenv.baselines.scoring import evaluate
 
-    from .datasets import POLICIES, dataset_id, make_dataset
+    from eelenv.tasks import rung_of, scene_of
+
+    scene = scene_of(rung_of(task).scene)
+    return tuple(evaluate(build_controller(scene, label, tuned), scene, seeds=seeds, kicks=0,
+                          growth_rate=False, name=label, normalise_score=False)
+                 for label in ("passive", "expert"))
+
+
+def _score_of(d: dict[str, Any]) -> Any:
+    from eelenv.baselines.scoring import Score
+
+    return Score(**{**d, "score_ci": tuple(d["score_ci"]),
+                    "cost_rate_ci": tuple(d["cost_rate_ci"])})
+
+
+def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 32,
+               hidden: Sequence[int] = (64, 64), epochs: int = 200, seed: int = 0,
+               seeds: Sequence[int] | None = None, progress: bool = True) -> dict[str, Any]:
+    """Fit BC on the rung's ``policy`` dataset and score it the ladder's way.
+
+    The references (passive, expert) are cached in ``<out>/<scene>/references.json``
+    and reused when made on the same seeds with the same tuning. Returns the record
+    written to ``<out>/<scene>/score.json``.
+    """
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate, normalise
+
+    from eelenv.io import atomic_write_json
+    from eelenv.tasks import rung_of, scene_of
+
+    from .datasets import dataset_id, load, make_dataset, provenance
+
+    rung = rung_of(task)
+    seeds = tuple(int(s) for s in (DEFAULT_SEEDS if seeds is None else seeds))
+    folder = Path(out) / rung.scene
+    try:
+        ds = load(rung.id, policy)
+    except FileNotFoundError:
+        print(f"{rung.id}: no {policy} dataset yet, making it ({episodes} episodes)",
+              flush=True)
+        ds = make_dataset(rung.id, policy, episodes, progress=progress)
+    prov = provenance(ds)
+    X, Y = _pairs(ds)
+    t0 = time.perf_counter()
+    pol = fit(X, Y, hidden=hidden, epochs=epochs, seed=seed, name=f"bc ({policy})")
+    fit_seconds = time.perf_counter() - t0
+    pol.save(folder / "bc.npz")
+    scene = scene_of(rung.scene)
+    t0 = time.perf_counter()
+    s = evaluate(pol, scene, seeds=seeds, kicks=0, growth_rate=False, name="bc",
+                 normalise_score=False)
+    ref_path = folder / "references.json"
+    refs = None
+    if ref_path.exists():
+        cached = json.loads(ref_path.read_text())
+        if cached.get("seeds") == list(seeds) and cached.get("tuned") == prov["tuned"]:
+            refs = (_score_of(cached["passive"]), _score_of(cached["expert"]))
+    if refs is None:
+        print(f"{rung.id}: scoring passive and the expert on {len(seeds)} held-out seeds …",
+              flush=True)
+        refs = ladder_references(rung.id, prov["tuned"], seeds)
+        atomic_write_json(ref_path, {"seeds": list(seeds), "tuned": prov["tuned"],
+                                     "passive": _jsonable(refs[0].as_dict()),
+                                     "expert": _jsonable(refs[1].as_dict())})
+    rows = normalise({"passive": refs[0], "expert": refs[1], "bc": s})
+    bc = rows["bc"]
+    rec = {"rung": rung.id, "task": rung.scene, "policy": policy,
+           "dataset": dataset_id(rung.id, policy), "dataset_episodes": ds.total_episodes,
+           "dataset_steps": ds.total_steps, "dataset_commit": prov.get("commit"),
+           "hidden": list(hidden), "epochs": epochs, "seed": seed,
+           "fit_seconds": fit_seconds, "eval_seconds": time.perf_counter() - t0,
+           "seeds": list(seeds), "score": bc.score, "score_ci": list(bc.score_ci),
+           "survival": bc.survival, "cost_rate": bc.cost_rate,
+           "passive_cost_rate": refs[0].cost_rate, "expert_cost_rate": refs[1].cost_rate,
+           "expert_survival": refs[1].survival}
+    atomic_write_json(folder / "score.json", _jsonable(rec))
+    return rec
+
+
+def _jsonable(obj: Any) -> Any:
+    from .datasets import _plain
+
+    return _plain(obj)
+
+
+def table(records: Sequence[dict[str, Any]]) -> str:
+    """The BC rows as one markdown table, ladder order."""
+    lines = ["| rung | BC score [95 % CI] | survival | expert survival | expert dataset "
+             "(episodes, pairs) | fit seconds |", "|---|---|---|---|---|---|"]
+    for r in records:
+        lo, hi = r["score_ci"]
+        sc = (f"{r['score']:.4g} [{lo:.4g}, {hi:.4g}]"
+              if isinstance(r["score"], float) else str(r["score"]))
+        lines.append(f"| `{r['rung']}` | {sc} | {r['survival']:.2g} | "
+                     f"{r['expert_survival']:.2g} | {r['dataset_episodes']}, "
+                     f"{r['dataset_steps']} | {r['fit_seconds']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from eelenv.io import atomic_write_bytes
+    from eelenv.tasks import LADDER
+
+    from .datasets import POLICIES, rungs
 
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.bc",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", choices=list(SCENES), default="default",
-                    help="named task (default: %(default)s)")
+    ap.add_argument("--task", nargs="+", default=["ladder"], metavar="TASK",
+                    help="ladder rungs by id or preset name, or 'ladder' (default): "
+                         + ", ".join(r.id for r in LADDER))
     ap.add_argument("--policy", choices=POLICIES, default="expert",
                     help="whose rollouts to clone (default: %(default)s)")
-    ap.add_argument("--episodes", type=int, default=64,
+    ap.add_argument("--episodes", type=int, default=32,
                     help="dataset episodes when the dataset is made here (default: "
                          "%(default)s)")
     ap.add_argument("--hidden", type=int, nargs="*", default=[64, 64],
                     help="hidden layer sizes; none: a linear law (default: 64 64)")
     ap.add_argument("--epochs", type=int, default=200, help="(default: %(default)s)")
     ap.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
-    ap.add_argument("--out", required=True, help="folder for bc.npz and score.json")
+    ap.add_argument("--root", default=None,
+                    help="Minari dataset folder (default: MINARI_DATASETS_PATH or ~/.minari)")
+    ap.add_argument("--out", default="results/bc",
+                    help="folder of <scene>/bc.npz, score.json and bc.md (default: "
+                         "%(default)s)")
+    ap.add_argument("--no-progress", dest="progress", action="store_false")
     args = ap.parse_args(argv)
-    import json
-
-    import minari
-    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
-
-    from eelenv.io import atomic_write_json
-    from eelenv.tasks import scene_of
-
-    did = dataset_id(args.task, args.policy)
+    if args.episodes < 1 or args.epochs < 1:
+        ap.error("--episodes and --epochs must be at least 1")
     try:
-        ds = minari.load_dataset(did)
-    except (FileNotFoundError, ValueError):
-        ds = make_dataset(args.task, args.policy, args.episodes)
-    X, Y = _pairs(ds)
-    pol = fit(X, Y, hidden=args.hidden, epochs=args.epochs, seed=args.seed,
-              name=f"bc ({args.policy})")
+        chosen = rungs(args.task)
+    except ValueError as exc:
+        ap.error(f"--task: {exc}")
+    from .datasets import _set_root
+
+    _set_root(args.root)
     out = Path(args.out)
-    pol.save(out / "bc.npz")
-    s = evaluate(pol, scene_of(args.task), seeds=DEFAULT_SEEDS, kicks=0, growth_rate=False,
-                 name=pol.name)
-    rep = {"task": args.task, "policy": args.policy, "dataset": did, "pairs": len(X),
-           "cost_rate": s.cost_rate, "survival": s.survival}
-    atomic_write_json(out / "score.json", rep)
-    print(json.dumps(rep))
-    return 0
+    failed = 0
+    for rung in chosen:
+        t0 = time.perf_counter()
+        try:
+            rec = score_rung(rung.id, out, policy=args.policy, episodes=args.episodes,
+                             hidden=args.hidden, epochs=args.epochs, seed=args.seed,
+                             progress=args.progress)
+        except Exception as exc:  # noqa: BLE001 - reported and counted; the others run
+            print(f"FAILED {rung.id}: {type(exc).__name__}: {exc}", flush=True)
+            failed += 1
+            continue
+        print(f"{rung.id}: BC score {rec['score']:.4g} [{rec['score_ci'][0]:.4g}, "
+              f"{rec['score_ci'][1]:.4g}], survival {rec['survival']:.2g} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    # the table of every rung scored in this folder (earlier runs included), ladder order
+    records = []
+    for r in LADDER:
+        p = out / r.scene / "score.json"
+        if p.exists():
+            rec = json.loads(p.read_text())
+            if rec.get("policy") == args.policy:
+                records.append(rec)
+    text = table(records)
+    atomic_write_bytes(out / "bc.md", (text + "\n").encode())
+    print(text)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":

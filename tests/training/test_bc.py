@@ -1,5 +1,6 @@
 """Behaviour cloning: a linear BC fitted to the proprioceptive law's rollouts recovers
-the law (a linear map of the observation), and the saved policy is plain arrays."""
+the law (a linear map of the observation), the saved policy is plain arrays, and a
+rung's BC score is the one the ladder comparison gives the same policy."""
 
 import numpy as np
 import pytest
@@ -13,9 +14,11 @@ from eelenv.training.bc import BCPolicy, _pairs, fit  # noqa: E402
 
 def test_linear_bc_recovers_the_proprioceptive_law(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    ds = datasets.make_dataset("forward", "proprioceptive", episodes=3, first_seed=5)
+    tuned = datasets.tuned_parameters("forward")
+    ds = datasets.make_dataset("forward", "proprioceptive", episodes=3, first_seed=5,
+                               tuned=tuned, progress=False, say=lambda *a, **k: None)
     X, Y = _pairs(ds)
-    law, _ = datasets._controller("forward", "proprioceptive")
+    law, _ = datasets._controller("forward", "proprioceptive", tuned)
     # the law is linear in the observation: clipping aside, a = K obs exactly
     assert np.abs(Y).max() < 1.0
     pol = fit(X, Y, hidden=(), epochs=300, lr=1e-2, batch_size=256)
@@ -38,3 +41,35 @@ def test_fit_names_bad_input():
         fit(np.full((5, 3), np.nan), np.zeros((5, 2)))
     with pytest.raises(ValueError, match="epochs"):
         fit(np.zeros((5, 3)), np.zeros((5, 2)), epochs=0)
+
+
+def test_a_rungs_bc_score_is_the_ladder_comparisons(tmp_path, monkeypatch):
+    """score_rung's score of the clone equals the score ``compare`` gives the same policy
+    file on the same seeds (its passive and expert rows, its normalisation), and the
+    record's fields obey score = (c_passive − c)/(c_passive − c_expert)."""
+    from eelenv.baselines.compare import compare
+    from eelenv.training.bc import score_rung, table
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    datasets.make_dataset("GardenEelForward-v0", "expert", episodes=3, first_seed=7,
+                          progress=False, say=lambda *a, **k: None)
+    seeds = tuple(range(1_000_000, 1_000_004))
+    rec = score_rung("GardenEelForward-v0", tmp_path / "bc", hidden=(16,), epochs=30,
+                     seeds=seeds, progress=False)
+    assert rec["dataset_episodes"] == 3 and rec["dataset_steps"] == 1200
+    cp, ce, c = rec["passive_cost_rate"], rec["expert_cost_rate"], rec["cost_rate"]
+    assert rec["score"] == pytest.approx((cp - c) / (cp - ce), rel=1e-12)
+    assert rec["score_ci"][0] <= rec["score"] <= rec["score_ci"][1]
+    pol = BCPolicy.load(tmp_path / "bc" / "forward" / "bc.npz", name="bc")
+    rep = compare(["forward"], seeds=seeds, workers=1, out=None, progress=False,
+                  include_shipped=False, policies=[("bc", pol)])
+    rows = rep["scenes"]["forward"]["scores"]
+    assert rows["passive"]["cost_rate"] == cp and rows["expert"]["cost_rate"] == ce
+    assert rows["bc"]["cost_rate"] == c
+    assert rows["bc"]["score"] == pytest.approx(rec["score"], rel=1e-12)
+    assert list(rows["bc"]["score_ci"]) == pytest.approx(rec["score_ci"], rel=1e-12)
+    # the cached references are reused: the same record again
+    again = score_rung("GardenEelForward-v0", tmp_path / "bc", hidden=(16,), epochs=30,
+                       seeds=seeds, progress=False)
+    assert again["score"] == rec["score"]
+    assert "`GardenEelForward-v0`" in table([rec])
