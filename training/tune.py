@@ -28,55 +28,95 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["main", "objective", "sample_hyperparams", "study_storage", "summary"]
+__all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
 
 #: Seconds between a worker's heartbeats, and how long a missing one is tolerated.
 HEARTBEAT = 10
 GRACE = 60
 
 
+#: The algorithms with a sampler: every one of :data:`eelenv.policies.ALGOS`.
+ALGOS = ("ppo", "sac", "td3", "tqc", "recurrentppo")
+
+
+def _ppo_family(trial: Any, n_envs: Sequence[int], extra_pk: str = "") -> dict[str, Any]:
+    """PPO's space (RecurrentPPO's too: the same on-policy update, an LSTM extra)."""
+    log_std = trial.suggest_float("log_std_init", -5.0, 0.0)
+    n_steps = trial.suggest_categorical("n_steps", [16, 32, 64, 128, 256])
+    envs = trial.suggest_categorical("n_envs", list(n_envs))
+    batch = trial.suggest_categorical("batch_size", [64, 256, 1024])
+    actor = trial.suggest_categorical("actor", ["linear", "64x64"])
+    pi = "[]" if actor == "linear" else "[64, 64]"
+    return {
+        "n_envs": envs, "normalize": "dict(norm_obs=True, norm_reward=True)",
+        "n_steps": n_steps, "batch_size": min(batch, n_steps * envs),
+        "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
+        "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+        "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
+        "ent_coef": trial.suggest_float("ent_coef", 1e-8, 1e-2, log=True),
+        "vf_coef": 0.5, "max_grad_norm": 0.5,
+        "policy_kwargs": (f"dict(log_std_init={log_std:.4f}, "
+                          f"ortho_init=True, activation_fn=nn.Tanh, "
+                          f"net_arch=dict(pi={pi}, vf=[64, 64]){extra_pk})"),
+    }
+
+
+def _off_policy(trial: Any) -> dict[str, Any]:
+    """The replay-buffer entries SAC, TQC and TD3 share (sac.yml's keys)."""
+    return {
+        "n_envs": trial.suggest_categorical("n_envs", [4, 16]),
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "buffer_size": 1_000_000,
+        "batch_size": trial.suggest_categorical("batch_size", [64, 256, 1024]),
+        "learning_starts": trial.suggest_categorical("learning_starts", [100, 1000, 10000]),
+        "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+        "tau": trial.suggest_categorical("tau", [0.005, 0.02]),
+        "train_freq": 1,
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
+    }
+
+
 def sample_hyperparams(trial: Any, algo: str) -> dict[str, Any]:
-    """An RL Zoo entry for ``algo`` with values drawn by ``trial`` (Optuna)."""
+    """An RL Zoo entry for ``algo`` (one of :data:`ALGOS`) with values drawn by ``trial``.
+
+    PPO and RecurrentPPO share one space (RecurrentPPO adds the LSTM's hidden size);
+    SAC, TQC and TD3 share the replay-buffer entries, TQC adds its critic's quantiles
+    to SAC's, TD3 replaces the entropy by Gaussian action noise (its scale drawn small:
+    an exploration step above ~0.03 loses the unstable posture, ppo.yml) and its
+    target-smoothing noise.
+    """
     if algo == "ppo":
-        log_std = trial.suggest_float("log_std_init", -5.0, 0.0)
-        n_steps = trial.suggest_categorical("n_steps", [16, 32, 64, 128, 256])
-        n_envs = trial.suggest_categorical("n_envs", [16, 64])
-        batch = trial.suggest_categorical("batch_size", [64, 256, 1024])
-        actor = trial.suggest_categorical("actor", ["linear", "64x64"])
-        pi = "[]" if actor == "linear" else "[64, 64]"
-        return {
-            "n_envs": n_envs, "policy": "MlpPolicy",
-            "normalize": "dict(norm_obs=True, norm_reward=True)",
-            "n_steps": n_steps, "batch_size": min(batch, n_steps * n_envs),
-            "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
-            "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
-            "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
-            "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
-            "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
-            "ent_coef": trial.suggest_float("ent_coef", 1e-8, 1e-2, log=True),
-            "vf_coef": 0.5, "max_grad_norm": 0.5,
-            "policy_kwargs": (f"dict(log_std_init={log_std:.4f}, "
-                              f"ortho_init=True, activation_fn=nn.Tanh, "
-                              f"net_arch=dict(pi={pi}, vf=[64, 64]))"),
-        }
-    if algo == "sac":
+        return {**_ppo_family(trial, [16, 64]), "policy": "MlpPolicy"}
+    if algo == "recurrentppo":
+        hidden = trial.suggest_categorical("lstm_hidden_size", [16, 32, 64])
+        return {**_ppo_family(trial, [16, 64], f", lstm_hidden_size={hidden}"),
+                "policy": "MlpLstmPolicy"}
+    if algo in ("sac", "tqc"):
         log_std = trial.suggest_float("log_std_init", -4.0, 0.0)
         arch = trial.suggest_categorical("net_arch", ["[64, 64]", "[256, 256]"])
-        return {
-            "n_envs": trial.suggest_categorical("n_envs", [4, 16]), "policy": "MlpPolicy",
-            "normalize": "dict(norm_obs=True, norm_reward=False)",
-            "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
-            "buffer_size": 1_000_000,
-            "batch_size": trial.suggest_categorical("batch_size", [64, 256, 1024]),
-            "learning_starts": trial.suggest_categorical("learning_starts", [100, 1000, 10000]),
-            "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
-            "tau": trial.suggest_categorical("tau", [0.005, 0.02]),
-            "train_freq": 1,
-            "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
-            "ent_coef": "auto",
-            "policy_kwargs": f"dict(log_std_init={log_std:.4f}, net_arch={arch})",
-        }
-    raise ValueError(f"algo must be 'ppo' or 'sac', got {algo!r}")
+        entry = {**_off_policy(trial), "policy": "MlpPolicy",
+                 "normalize": "dict(norm_obs=True, norm_reward=False)", "ent_coef": "auto"}
+        pk = f"log_std_init={log_std:.4f}, net_arch={arch}"
+        if algo == "tqc":
+            q = trial.suggest_categorical("n_quantiles", [10, 25, 50])
+            entry["top_quantiles_to_drop_per_net"] = trial.suggest_categorical(
+                "top_quantiles_to_drop_per_net", [0, 2, 5])
+            pk += f", n_quantiles={q}, n_critics=2"
+        return {**entry, "policy_kwargs": f"dict({pk})"}
+    if algo == "td3":
+        arch = trial.suggest_categorical("net_arch", ["[64, 64]", "[256, 256]"])
+        return {**_off_policy(trial), "policy": "MlpPolicy",
+                "normalize": "dict(norm_obs=True, norm_reward=True)",
+                "noise_type": "normal",
+                "noise_std": trial.suggest_float("noise_std", 1e-3, 0.1, log=True),
+                "policy_delay": trial.suggest_categorical("policy_delay", [1, 2]),
+                "target_policy_noise": trial.suggest_categorical("target_policy_noise",
+                                                                 [0.05, 0.1, 0.2]),
+                "target_noise_clip": 0.5,
+                "policy_kwargs": f"dict(net_arch={arch})"}
+    raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
 
 
 def _write_yaml(path: Path, env_id: str, entry: dict[str, Any], timesteps: int) -> None:
@@ -95,12 +135,14 @@ def objective(trial: Any, args: argparse.Namespace) -> float:
     from eelenv.training.config import TrainConfig
     from eelenv.training.train import train
 
-    from eelenv.envs.registration import ENV_ID
+    from eelenv.tasks import rung_of
 
     out = Path(args.out) / f"trial-{trial.number}"
     out.mkdir(parents=True, exist_ok=True)
     yml = out / "hyperparams.yml"
-    _write_yaml(yml, ENV_ID, sample_hyperparams(trial, args.algo), args.timesteps)
+    # keyed by the rung's id: the entry drops into training/hyperparams/<algo>.yml as is
+    _write_yaml(yml, rung_of(args.task).id, sample_hyperparams(trial, args.algo),
+                args.timesteps)
     cfg = TrainConfig(algo=args.algo, scene=args.task, seed=args.seed, timesteps=args.timesteps,
                       out=str(out / "run"), hyperparams=str(yml), eval_freq=args.eval_freq,
                       eval_episodes=args.eval_episodes, checkpoint_freq=args.timesteps,
@@ -150,10 +192,10 @@ def _parser() -> argparse.ArgumentParser:
                                  description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[1:3]))
-    ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo",
+    ap.add_argument("--algo", choices=ALGOS, default="ppo",
                     help="the algorithm (default: %(default)s)")
     ap.add_argument("--task", default="default",
-                    help="a named task of eelenv.tasks (default: %(default)s)")
+                    help="a ladder rung, by id or preset name (default: %(default)s)")
     ap.add_argument("--trials", type=int, default=20,
                     help="finished trials the study should reach (default: %(default)s)")
     ap.add_argument("--timesteps", type=float, default=2e5,
@@ -184,10 +226,12 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = _parser()
     args = ap.parse_args(argv)
-    from eelenv.tasks import SCENES
+    from eelenv.tasks import rung_of
 
-    if args.task not in SCENES:
-        ap.error(f"--task must be one of {list(SCENES)}, got {args.task!r}")
+    try:
+        rung_of(args.task)
+    except ValueError as exc:
+        ap.error(f"--task: {exc}")
     for flag in ("trials", "timesteps", "eval_episodes", "workers", "heartbeat", "grace"):
         if getattr(args, flag) < 1:
             ap.error(f"--{flag.replace('_', '-')} must be at least 1")

@@ -1,5 +1,6 @@
-"""Hyperparameter search (eelenv.training.tune): the sampled entries are valid RL Zoo
-entries, and a study in SQLite is shared by two worker processes, one killed."""
+"""Hyperparameter search (eelenv.training.tune): the sampled entries of all five
+algorithms are valid RL Zoo entries, a TD3 trial runs, and a study in SQLite is shared
+by two worker processes, one killed."""
 
 import os
 import signal
@@ -13,13 +14,16 @@ optuna = pytest.importorskip("optuna")
 pytest.importorskip("stable_baselines3")
 
 from eelenv.training.config import parse_zoo  # noqa: E402
-from eelenv.training.tune import sample_hyperparams, study_storage  # noqa: E402
+from eelenv.training.tune import ALGOS, sample_hyperparams, study_storage  # noqa: E402
 
 
-@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("algo", ALGOS)
 def test_every_sampled_entry_parses_as_an_rl_zoo_entry(algo):
-    """Extremes of every distribution (the first and last choices) parse, and the
+    """Every algorithm's draws parse as RL Zoo entries of that algorithm, and the
     sampled values arrive where SB3 reads them."""
+    from eelenv.policies import ALGOS as LOADABLE
+
+    assert set(ALGOS) == set(LOADABLE)  # a sampler for every algorithm a run may use
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
     for _ in range(12):
         trial = study.ask()
@@ -27,15 +31,63 @@ def test_every_sampled_entry_parses_as_an_rl_zoo_entry(algo):
         spec = parse_zoo({**entry, "n_timesteps": 1000.0}, algo)
         assert spec.n_envs == entry["n_envs"] and spec.n_timesteps == 1000
         pk = spec.kwargs["policy_kwargs"]
-        assert pk["log_std_init"] == pytest.approx(trial.params["log_std_init"], abs=1e-4)
         assert spec.kwargs["learning_rate"] == trial.params["learning_rate"]
-        if algo == "ppo":
+        if algo == "td3":  # deterministic actor: Gaussian action noise, no log_std
+            assert spec.action_noise == {"type": "normal",
+                                         "std": trial.params["noise_std"]}
+            assert spec.kwargs["policy_delay"] == trial.params["policy_delay"]
+            assert "log_std_init" not in pk
+        else:
+            assert pk["log_std_init"] == pytest.approx(trial.params["log_std_init"],
+                                                       abs=1e-4)
+        if algo in ("ppo", "recurrentppo"):
             assert spec.kwargs["batch_size"] <= spec.kwargs["n_steps"] * spec.n_envs
             assert pk["net_arch"]["pi"] == ([] if trial.params["actor"] == "linear"
                                             else [64, 64])
+        if algo == "recurrentppo":
+            assert entry["policy"] == "MlpLstmPolicy"
+            assert pk["lstm_hidden_size"] == trial.params["lstm_hidden_size"]
+        if algo == "tqc":
+            assert pk["n_quantiles"] == trial.params["n_quantiles"]
+            assert (spec.kwargs["top_quantiles_to_drop_per_net"]
+                    == trial.params["top_quantiles_to_drop_per_net"])
         study.tell(trial, 0.0)
     with pytest.raises(ValueError, match="algo"):
-        sample_hyperparams(study.ask(), "td3")
+        sample_hyperparams(study.ask(), "ddpg")
+
+
+def test_a_td3_trial_runs_at_a_tiny_budget(tmp_path):
+    """tune's main runs one TD3 trial on a ladder rung in its SQLite study: the trial's
+    YAML is keyed by the rung's id and is what the run trained with (its action noise),
+    and the trial completes with the run's best validation cost as its value."""
+    import yaml
+    from eelenv.training.tune import main, summary
+
+    out = tmp_path / "tune"
+    url = f"sqlite:///{out / 'optuna.db'}"
+    out.mkdir()
+    # pin the draws that make 256 steps train at all (updates from step 100 on)
+    study = optuna.create_study(study_name="td3-forward", storage=study_storage(url),
+                                direction="minimize")
+    study.enqueue_trial({"n_envs": 4, "learning_starts": 100, "gradient_steps": 1,
+                         "batch_size": 64, "net_arch": "[64, 64]", "noise_std": 0.01},
+                        skip_if_exists=False)
+    code = main(["--algo", "td3", "--task", "GardenEelForward-v0", "--trials", "1",
+                 "--timesteps", "256", "--eval-freq", "256", "--eval-episodes", "2",
+                 "--out", str(out), "--storage", url, "--study", "td3-forward"])
+    assert code == 0
+    rep = summary(url, "td3-forward")
+    assert rep["states"] == {"COMPLETE": 1}
+    assert rep["best"]["params"]["noise_std"] == 0.01
+    doc = yaml.safe_load((out / "trial-0" / "hyperparams.yml").read_text())
+    assert list(doc) == ["GardenEelForward-v0"]
+    assert doc["GardenEelForward-v0"]["noise_std"] == 0.01
+    run = out / "trial-0" / "run"
+    import csv
+
+    with open(run / "eval.csv", newline="") as f:
+        vals = [float(r["val_cost_rate"]) for r in csv.DictReader(f) if r["val_cost_rate"]]
+    assert rep["best"]["value"] == min(vals)
 
 
 def _states(storage, name):
