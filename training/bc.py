@@ -211,8 +211,11 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
         if cached.get("seeds") == list(seeds) and cached.get("tuned") == prov["tuned"]:
             refs = (_score_of(cached["passive"]), _score_of(cached["expert"]))
     if refs is None:
-        print(f"{rung.id}: scoring passive and the expert on {len(seeds)} held-out seeds …",
-              flush=True)
+        rec_s = prov.get("record_seconds")
+        hint = (f" (the expert's {prov['episodes']}-episode dataset took {rec_s:.0f} s: "
+                "expect about as long)" if isinstance(rec_s, (int, float)) else "")
+        print(f"{rung.id}: scoring passive and the expert on {len(seeds)} held-out seeds"
+              f"{hint} …", flush=True)
         refs = ladder_references(rung.id, prov["tuned"], seeds)
         atomic_write_json(ref_path, {"seeds": list(seeds), "tuned": prov["tuned"],
                                      "passive": _jsonable(refs[0].as_dict()),

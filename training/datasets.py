@@ -134,7 +134,9 @@ def record(ctrl: Any, env_id: str, seeds: Sequence[int], *, progress: bool = Tru
     Every step stacks the observations of the episodes still running (a finished one
     keeps its last observation, its action unused) into one ``ctrl.predict`` call, then
     steps each env with its own row of the actions (float32, as recorded). After
-    ``PROBE_STEPS`` steps the expected duration is printed (from their mean time).
+    ``PROBE_STEPS + 1`` steps the expected duration is printed: the first step's time
+(where a controller does its per-episode set-up) plus the median of the next
+``PROBE_STEPS`` for each later step, as ``eelenv compare``'s probe.
 
     Returns
     -------
@@ -162,8 +164,9 @@ def record(ctrl: Any, env_id: str, seeds: Sequence[int], *, progress: bool = Tru
         shape = envs[0].action_space.shape
         bar = bar_of(total=horizon, desc=f"{label or env_id}", unit="step",
                      enabled=progress, leave=False)
-        step = 0
+        step, times = 0, []
         while live.any():
+            t_step = time.perf_counter()
             a, state = ctrl.predict(obs, state, episode_start=start, deterministic=True)
             start = np.zeros(N, dtype=bool)
             a = np.asarray(a, dtype=np.float32).reshape(N, *shape)
@@ -179,11 +182,15 @@ def record(ctrl: Any, env_id: str, seeds: Sequence[int], *, progress: bool = Tru
                 live[i] = not (term or trunc)
             step += 1
             bar.update(1)
-            if step == PROBE_STEPS and live.any():
-                per = (time.perf_counter() - t0) / PROBE_STEPS
-                say(f"  {label or env_id}: expected ≈ {per * horizon:.0f} s for {N} "
-                    f"episodes ({per:.2g} s per step of the {PROBE_STEPS} first; lost "
-                    "episodes end sooner)", flush=True)
+            times.append(time.perf_counter() - t_step)
+            if step == PROBE_STEPS + 1 and live.any():
+                # the first step holds the per-episode set-up (e.g. Reach's static
+                # optimum), the later ones the steady cost: as compare's probe
+                per = float(np.median(times[1:]))
+                say(f"  {label or env_id}: expected ≈ {times[0] + per * (horizon - 1):.0f} s "
+                    f"for {N} episodes (first step {times[0]:.2g} s, then {per:.2g} s per "
+                    f"step over the next {PROBE_STEPS}; lost episodes end sooner)",
+                    flush=True)
         bar.close()
     finally:
         for env in envs:
