@@ -2,6 +2,7 @@
 
     python -m eelenv.training.bc --task GardenEelWeak-v0        # one rung
     python -m eelenv.training.bc --task ladder --out results/bc  # every rung, one table
+    python -m eelenv.training.bc --task sparse --history 8 --out results/bc-h8  # a window
 
 The rung's dataset (``eelenv.training.datasets``, the expert's by default; made here
 with ``--episodes`` episodes if it is missing) gives pairs
@@ -39,20 +40,32 @@ __all__ = ["BCPolicy", "fit", "ladder_references", "main", "score_rung", "table"
 class BCPolicy:
     """A cloned policy: ``a = clip(W_L … tanh(W_1 z + b_1) … + b_L, ±1)``.
 
+    The input is the last ``history`` observations, newest first,
+    h_t = (o_t, o_{t−1}, …, o_{t−k+1}) with o_j = o_0 for j < 0 (the episode's first
+    observation repeated), standardised: z = (h_t − mean)/std. With ``history`` 1 the
+    policy is memoryless; otherwise ``predict`` carries the window as its state (SB3's
+    ``state``/``episode_start``), as :func:`eelenv.baselines.scoring.evaluate` passes it.
+
     Parameters
     ----------
-    mean, std : ndarray (obs_dim,)
-        Observation statistics (z = (obs − mean)/std).
+    mean, std : ndarray (history · obs_dim,)
+        Statistics of the stacked input.
     weights, biases : lists of ndarray
         Layer ℓ maps R^{d_ℓ} → R^{d_{ℓ+1}} as ``x @ weights[ℓ] + biases[ℓ]``; tanh
         between layers (none after the last; no hidden layer: a linear law).
     name : str
+    history : int
+        Observations in the input window (≥ 1).
     """
 
     def __init__(self, mean: np.ndarray, std: np.ndarray, weights: list[np.ndarray],
-                 biases: list[np.ndarray], name: str = "bc") -> None:
+                 biases: list[np.ndarray], name: str = "bc", history: int = 1) -> None:
         if len(weights) != len(biases) or not weights:
             raise ValueError("weights and biases must be non-empty lists of equal length")
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) \
+                or history < 1:
+            raise ValueError(f"history must be a positive integer, got {history!r}")
+        self.history = int(history)
         self.mean = np.asarray(mean, dtype=np.float64)
         self.std = np.asarray(std, dtype=np.float64)
         self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
@@ -69,13 +82,28 @@ class BCPolicy:
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        a = self.act(obs)
-        return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), None
+        """SB3's signature; ``state`` is the (N, history, obs_dim) window, reset to the
+        current observation where ``episode_start`` is True (or ``state`` is None)."""
+        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        if self.history == 1:
+            a = self.act(o)
+            return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), None
+        N = o.shape[0]
+        starts = (np.ones(N, dtype=bool) if state is None or episode_start is None
+                  else np.broadcast_to(np.asarray(episode_start, dtype=bool), (N,)))
+        if state is None:
+            window = np.repeat(o[:, None, :], self.history, axis=1)
+        else:
+            window = np.concatenate([o[:, None, :], np.asarray(state)[:, :-1]], axis=1)
+            window[starts] = o[starts, None, :]
+        a = self.act(window.reshape(N, -1))
+        return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), window
 
     def save(self, path: str | Path) -> Path:
         from eelenv.io import atomic_write_npz
 
-        arrays = {"mean": self.mean, "std": self.std, "layers": np.array(len(self.weights))}
+        arrays = {"mean": self.mean, "std": self.std, "layers": np.array(len(self.weights)),
+                  "history": np.array(self.history)}
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             arrays[f"w{i}"], arrays[f"b{i}"] = w, b
         atomic_write_npz(Path(path), arrays)
@@ -89,13 +117,15 @@ class BCPolicy:
         z = read_npz(Path(path))
         layers = int(z["layers"])
         return cls(z["mean"], z["std"], [z[f"w{i}"] for i in range(layers)],
-                   [z[f"b{i}"] for i in range(layers)], name=name or Path(path).stem)
+                   [z[f"b{i}"] for i in range(layers)], name=name or Path(path).stem,
+                   history=int(z["history"]) if "history" in z else 1)
 
 
 def fit(observations: np.ndarray, actions: np.ndarray, *, hidden: Sequence[int] = (64, 64),
         epochs: int = 200, batch_size: int = 512, lr: float = 1e-3, seed: int = 0,
-        name: str = "bc") -> BCPolicy:
-    """Fit a :class:`BCPolicy` to (observation, action) pairs by mean-squared error."""
+        name: str = "bc", history: int = 1) -> BCPolicy:
+    """Fit a :class:`BCPolicy` to (input, action) pairs by mean-squared error; the
+    inputs are observation windows of ``history`` observations (:func:`_pairs`)."""
     import torch
 
     X = np.asarray(observations, dtype=np.float64)
@@ -133,14 +163,20 @@ def fit(observations: np.ndarray, actions: np.ndarray, *, hidden: Sequence[int] 
             opt.step()
     lin = [m for m in net if isinstance(m, torch.nn.Linear)]
     return BCPolicy(mean, std, [m.weight.detach().numpy().T.copy() for m in lin],
-                    [m.bias.detach().numpy().copy() for m in lin], name=name)
+                    [m.bias.detach().numpy().copy() for m in lin], name=name,
+                    history=history)
 
 
-def _pairs(dataset: Any) -> tuple[np.ndarray, np.ndarray]:
-    """(observation, action) of every step: the observation before each action."""
+def _pairs(dataset: Any, history: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(input, action) of every step: the window of the ``history`` observations up to
+    the one before the action, newest first, the first observation repeated before the
+    episode's start (:class:`BCPolicy`'s input)."""
     obs, act = [], []
     for ep in dataset.iterate_episodes():
-        obs.append(np.asarray(ep.observations)[:-1])
+        o = np.asarray(ep.observations)[:-1]
+        T = o.shape[0]
+        lag = np.maximum(np.arange(T)[:, None] - np.arange(history)[None, :], 0)
+        obs.append(o[lag].reshape(T, -1))
         act.append(np.asarray(ep.actions))
     return np.concatenate(obs), np.concatenate(act)
 
@@ -171,6 +207,7 @@ def _score_of(d: dict[str, Any]) -> Any:
 
 def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 32,
                hidden: Sequence[int] = (64, 64), epochs: int = 200, seed: int = 0,
+               history: int = 1,
                seeds: Sequence[int] | None = None, progress: bool = True) -> dict[str, Any]:
     """Fit BC on the rung's ``policy`` dataset and score it the ladder's way.
 
@@ -195,9 +232,10 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
               flush=True)
         ds = make_dataset(rung.id, policy, episodes, progress=progress)
     prov = provenance(ds)
-    X, Y = _pairs(ds)
+    X, Y = _pairs(ds, history)
     t0 = time.perf_counter()
-    pol = fit(X, Y, hidden=hidden, epochs=epochs, seed=seed, name=f"bc ({policy})")
+    pol = fit(X, Y, hidden=hidden, epochs=epochs, seed=seed, name=f"bc ({policy})",
+              history=history)
     fit_seconds = time.perf_counter() - t0
     pol.save(folder / "bc.npz")
     scene = scene_of(rung.scene)
@@ -225,7 +263,7 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
     rec = {"rung": rung.id, "task": rung.scene, "policy": policy,
            "dataset": dataset_id(rung.id, policy), "dataset_episodes": ds.total_episodes,
            "dataset_steps": ds.total_steps, "dataset_commit": prov.get("commit"),
-           "hidden": list(hidden), "epochs": epochs, "seed": seed,
+           "hidden": list(hidden), "epochs": epochs, "seed": seed, "history": history,
            "fit_seconds": fit_seconds, "eval_seconds": time.perf_counter() - t0,
            "seeds": list(seeds), "score": bc.score, "score_ci": list(bc.score_ci),
            "survival": bc.survival, "cost_rate": bc.cost_rate,
@@ -243,13 +281,13 @@ def _jsonable(obj: Any) -> Any:
 
 def table(records: Sequence[dict[str, Any]]) -> str:
     """The BC rows as one markdown table, ladder order."""
-    lines = ["| rung | BC score [95 % CI] | survival | expert survival | expert dataset "
-             "(episodes, pairs) | fit seconds |", "|---|---|---|---|---|---|"]
+    lines = ["| rung | history | BC score [95 % CI] | survival | expert survival | expert "
+             "dataset (episodes, pairs) | fit seconds |", "|---|---|---|---|---|---|---|"]
     for r in records:
         lo, hi = r["score_ci"]
         sc = (f"{r['score']:.4g} [{lo:.4g}, {hi:.4g}]"
               if isinstance(r["score"], float) else str(r["score"]))
-        lines.append(f"| `{r['rung']}` | {sc} | {r['survival']:.2g} | "
+        lines.append(f"| `{r['rung']}` | {r.get('history', 1)} | {sc} | {r['survival']:.2g} | "
                      f"{r['expert_survival']:.2g} | {r['dataset_episodes']}, "
                      f"{r['dataset_steps']} | {r['fit_seconds']:.1f} |")
     return "\n".join(lines)
@@ -274,6 +312,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--hidden", type=int, nargs="*", default=[64, 64],
                     help="hidden layer sizes; none: a linear law (default: 64 64)")
     ap.add_argument("--epochs", type=int, default=200, help="(default: %(default)s)")
+    ap.add_argument("--history", type=int, default=1,
+                    help="observations in the clone's input window, newest first "
+                         "(default: %(default)s: memoryless)")
     ap.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
     ap.add_argument("--root", default=None,
                     help="Minari dataset folder (default: MINARI_DATASETS_PATH or ~/.minari)")
@@ -282,8 +323,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                          "%(default)s)")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
     args = ap.parse_args(argv)
-    if args.episodes < 1 or args.epochs < 1:
-        ap.error("--episodes and --epochs must be at least 1")
+    if args.episodes < 1 or args.epochs < 1 or args.history < 1:
+        ap.error("--episodes, --epochs and --history must be at least 1")
     try:
         chosen = rungs(args.task)
     except ValueError as exc:
@@ -298,6 +339,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             rec = score_rung(rung.id, out, policy=args.policy, episodes=args.episodes,
                              hidden=args.hidden, epochs=args.epochs, seed=args.seed,
+                             history=args.history,
                              progress=args.progress)
         except Exception as exc:  # noqa: BLE001 - reported and counted; the others run
             print(f"FAILED {rung.id}: {type(exc).__name__}: {exc}", flush=True)
@@ -312,7 +354,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p = out / r.scene / "score.json"
         if p.exists():
             rec = json.loads(p.read_text())
-            if rec.get("policy") == args.policy:
+            if (rec.get("policy"), rec.get("history", 1)) == (args.policy, args.history):
                 records.append(rec)
     text = table(records)
     atomic_write_bytes(out / "bc.md", (text + "\n").encode())

@@ -73,3 +73,41 @@ def test_a_rungs_bc_score_is_the_ladder_comparisons(tmp_path, monkeypatch):
                        seeds=seeds, progress=False)
     assert again["score"] == rec["score"]
     assert "`GardenEelForward-v0`" in table([rec])
+
+
+def test_a_windowed_clone_sees_what_it_was_fitted_on(tmp_path, monkeypatch):
+    """With history k the fitted inputs (_pairs) are the windows predict builds step by
+    step: newest first, the first observation repeated before the start, reset per copy
+    at episode_start; saved and loaded with its window length."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    ds = datasets.make_dataset("sparse", "expert", episodes=2, first_seed=3,
+                               progress=False, say=lambda *a, **k: None)
+    k = 3
+    X, Y = _pairs(ds, history=k)
+    X1, _ = _pairs(ds)
+    d = X1.shape[1]
+    assert X.shape == (len(Y), k * d)
+    np.testing.assert_array_equal(X[:, :d], X1)  # the newest entry is the observation
+    ep = next(iter(ds.iterate_episodes([0])))
+    o = np.asarray(ep.observations, dtype=np.float64)
+    np.testing.assert_array_equal(X[0], np.tile(o[0], k))  # o_0 repeated at the start
+    np.testing.assert_array_equal(X[5], np.concatenate([o[5], o[4], o[3]]))
+    rng = np.random.default_rng(0)
+    pol = BCPolicy(np.zeros(k * d), np.ones(k * d), [rng.normal(size=(k * d, 4)) * 0.1],
+                   [np.zeros(4)], history=k)
+    # two copies: copy 0 runs episode 0 from its start; copy 1 restarts at step 4
+    state, got, got1 = None, [], []
+    for t in range(8):
+        obs = np.stack([o[t], o[t]])
+        a, state = pol.predict(obs, state, episode_start=np.array([t == 0, t in (0, 4)]))
+        got.append(a[0])
+        got1.append(a[1])
+    want = pol.act(X[:8]).astype(np.float32)
+    np.testing.assert_array_equal(np.array(got), want)
+    restarted = np.stack([np.tile(o[4], k), np.concatenate([o[5], o[4], o[4]])])
+    np.testing.assert_array_equal(np.array(got1[4:6]), pol.act(restarted).astype(np.float32))
+    pol.save(tmp_path / "h.npz")
+    back = BCPolicy.load(tmp_path / "h.npz")
+    assert back.history == k
+    with pytest.raises(ValueError, match="history"):
+        BCPolicy(np.zeros(d), np.ones(d), [np.zeros((d, 4))], [np.zeros(4)], history=0)
