@@ -1,45 +1,71 @@
-"""Behaviour cloning: an MLP fitted (torch) to a Minari dataset's actions.
+"""Behaviour cloning: an MLP fitted (torch) to a Minari dataset's actions, scored on the ladder.
 
-    python -m eelenv.training.bc --task default --policy expert --out runs/bc-default
+    python -m eelenv.training.bc --task GardenEelWeak-v0        # one rung
+    python -m eelenv.training.bc --task ladder --out results/bc  # every rung, one table
+    python -m eelenv.training.bc --task sparse --history 8 --out results/bc-h8  # a window
 
-The dataset (``eelenv.training.datasets``; made here if it is missing) gives pairs
+The rung's dataset (``eelenv.training.datasets``, the expert's by default; made here
+with ``--episodes`` episodes if it is missing) gives pairs
 (observation, action); the network a = tanh-free MLP(z), z = (obs − μ)/σ with μ, σ
 the dataset's observation statistics, is fitted by mean-squared error with Adam
 (full-batch epochs over shuffled minibatches, seeded). The result is a
 :class:`BCPolicy`: inference in NumPy, weights in a checked ``.npz`` (no pickle),
 SB3's ``predict`` signature, actions clipped to [−1, 1], so
 :func:`eelenv.baselines.scoring.evaluate` scores it like any controller.
+
+Scored the ladder's way (``eelenv compare --tasks ladder``): on the 32 held-out seeds
+(``baselines.scoring.DEFAULT_SEEDS``), score = (c_passive − c)/(c_passive − c_expert)
+with a 95 % paired bootstrap interval (``scoring.normalise``), passive and the rung's
+expert built by :func:`eelenv.baselines.compare.build_controller` with the tuning
+recorded in the dataset (compare's) and evaluated on the same seeds
+(:func:`ladder_references`). Per rung ``<out>/<scene>/`` gets ``bc.npz`` and
+``score.json``; ``<out>/bc.md`` is the table of every rung scored there (rung, BC score
+[95 % CI], survival, expert dataset size, fit seconds).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["BCPolicy", "fit", "main"]
+__all__ = ["BCPolicy", "fit", "ladder_references", "main", "score_rung", "table"]
 
 
 class BCPolicy:
     """A cloned policy: ``a = clip(W_L … tanh(W_1 z + b_1) … + b_L, ±1)``.
 
+    The input is the last ``history`` observations, newest first,
+    h_t = (o_t, o_{t−1}, …, o_{t−k+1}) with o_j = o_0 for j < 0 (the episode's first
+    observation repeated), standardised: z = (h_t − mean)/std. With ``history`` 1 the
+    policy is memoryless; otherwise ``predict`` carries the window as its state (SB3's
+    ``state``/``episode_start``), as :func:`eelenv.baselines.scoring.evaluate` passes it.
+
     Parameters
     ----------
-    mean, std : ndarray (obs_dim,)
-        Observation statistics (z = (obs − mean)/std).
+    mean, std : ndarray (history · obs_dim,)
+        Statistics of the stacked input.
     weights, biases : lists of ndarray
         Layer ℓ maps R^{d_ℓ} → R^{d_{ℓ+1}} as ``x @ weights[ℓ] + biases[ℓ]``; tanh
         between layers (none after the last; no hidden layer: a linear law).
     name : str
+    history : int
+        Observations in the input window (≥ 1).
     """
 
     def __init__(self, mean: np.ndarray, std: np.ndarray, weights: list[np.ndarray],
-                 biases: list[np.ndarray], name: str = "bc") -> None:
+                 biases: list[np.ndarray], name: str = "bc", history: int = 1) -> None:
         if len(weights) != len(biases) or not weights:
             raise ValueError("weights and biases must be non-empty lists of equal length")
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) \
+                or history < 1:
+            raise ValueError(f"history must be a positive integer, got {history!r}")
+        self.history = int(history)
         self.mean = np.asarray(mean, dtype=np.float64)
         self.std = np.asarray(std, dtype=np.float64)
         self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
@@ -56,13 +82,28 @@ class BCPolicy:
 
     def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
-        a = self.act(obs)
-        return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), None
+        """SB3's signature; ``state`` is the (N, history, obs_dim) window, reset to the
+        current observation where ``episode_start`` is True (or ``state`` is None)."""
+        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        if self.history == 1:
+            a = self.act(o)
+            return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), None
+        N = o.shape[0]
+        starts = (np.ones(N, dtype=bool) if state is None or episode_start is None
+                  else np.broadcast_to(np.asarray(episode_start, dtype=bool), (N,)))
+        if state is None:
+            window = np.repeat(o[:, None, :], self.history, axis=1)
+        else:
+            window = np.concatenate([o[:, None, :], np.asarray(state)[:, :-1]], axis=1)
+            window[starts] = o[starts, None, :]
+        a = self.act(window.reshape(N, -1))
+        return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), window
 
     def save(self, path: str | Path) -> Path:
         from eelenv.io import atomic_write_npz
 
-        arrays = {"mean": self.mean, "std": self.std, "layers": np.array(len(self.weights))}
+        arrays = {"mean": self.mean, "std": self.std, "layers": np.array(len(self.weights)),
+                  "history": np.array(self.history)}
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
             arrays[f"w{i}"], arrays[f"b{i}"] = w, b
         atomic_write_npz(Path(path), arrays)
@@ -76,13 +117,15 @@ class BCPolicy:
         z = read_npz(Path(path))
         layers = int(z["layers"])
         return cls(z["mean"], z["std"], [z[f"w{i}"] for i in range(layers)],
-                   [z[f"b{i}"] for i in range(layers)], name=name or Path(path).stem)
+                   [z[f"b{i}"] for i in range(layers)], name=name or Path(path).stem,
+                   history=int(z["history"]) if "history" in z else 1)
 
 
 def fit(observations: np.ndarray, actions: np.ndarray, *, hidden: Sequence[int] = (64, 64),
         epochs: int = 200, batch_size: int = 512, lr: float = 1e-3, seed: int = 0,
-        name: str = "bc") -> BCPolicy:
-    """Fit a :class:`BCPolicy` to (observation, action) pairs by mean-squared error."""
+        name: str = "bc", history: int = 1) -> BCPolicy:
+    """Fit a :class:`BCPolicy` to (input, action) pairs by mean-squared error; the
+    inputs are observation windows of ``history`` observations (:func:`_pairs`)."""
     import torch
 
     X = np.asarray(observations, dtype=np.float64)
@@ -120,63 +163,203 @@ def fit(observations: np.ndarray, actions: np.ndarray, *, hidden: Sequence[int] 
             opt.step()
     lin = [m for m in net if isinstance(m, torch.nn.Linear)]
     return BCPolicy(mean, std, [m.weight.detach().numpy().T.copy() for m in lin],
-                    [m.bias.detach().numpy().copy() for m in lin], name=name)
+                    [m.bias.detach().numpy().copy() for m in lin], name=name,
+                    history=history)
 
 
-def _pairs(dataset: Any) -> tuple[np.ndarray, np.ndarray]:
-    """(observation, action) of every step: the observation before each action."""
+def _pairs(dataset: Any, history: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """(input, action) of every step: the window of the ``history`` observations up to
+    the one before the action, newest first, the first observation repeated before the
+    episode's start (:class:`BCPolicy`'s input)."""
     obs, act = [], []
     for ep in dataset.iterate_episodes():
-        obs.append(np.asarray(ep.observations)[:-1])
+        o = np.asarray(ep.observations)[:-1]
+        T = o.shape[0]
+        lag = np.maximum(np.arange(T)[:, None] - np.arange(history)[None, :], 0)
+        obs.append(o[lag].reshape(T, -1))
         act.append(np.asarray(ep.actions))
     return np.concatenate(obs), np.concatenate(act)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from eelenv.tasks import SCENES
+def ladder_references(task: str, tuned: dict[str, Any], seeds: Sequence[int]
+                      ) -> tuple[Any, Any]:
+    """Passive and the rung's expert on ``seeds``: the controllers ``eelenv compare``
+    builds (``build_controller`` with its ``tuned`` parameters), scored by
+    :func:`~eelenv.baselines.scoring.evaluate` as compare's rows are (no kicks: the
+    score is on the episodes' cost rate only)."""
+    from eelenv.baselines.compare import build_controller
+    from eelenv.baselines.scoring import evaluate
 
-    from .datasets import POLICIES, dataset_id, make_dataset
+    from eelenv.tasks import rung_of, scene_of
+
+    scene = scene_of(rung_of(task).scene)
+    return tuple(evaluate(build_controller(scene, label, tuned), scene, seeds=seeds, kicks=0,
+                          growth_rate=False, name=label, normalise_score=False)
+                 for label in ("passive", "expert"))
+
+
+def _score_of(d: dict[str, Any]) -> Any:
+    from eelenv.baselines.scoring import Score
+
+    return Score(**{**d, "score_ci": tuple(d["score_ci"]),
+                    "cost_rate_ci": tuple(d["cost_rate_ci"])})
+
+
+def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 32,
+               hidden: Sequence[int] = (64, 64), epochs: int = 200, seed: int = 0,
+               history: int = 1,
+               seeds: Sequence[int] | None = None, progress: bool = True) -> dict[str, Any]:
+    """Fit BC on the rung's ``policy`` dataset and score it the ladder's way.
+
+    The references (passive, expert) are cached in ``<out>/<scene>/references.json``
+    and reused when made on the same seeds with the same tuning. Returns the record
+    written to ``<out>/<scene>/score.json``.
+    """
+    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate, normalise
+
+    from eelenv.io import atomic_write_json
+    from eelenv.tasks import rung_of, scene_of
+
+    from .datasets import dataset_id, load, make_dataset, provenance
+
+    rung = rung_of(task)
+    seeds = tuple(int(s) for s in (DEFAULT_SEEDS if seeds is None else seeds))
+    folder = Path(out) / rung.scene
+    try:
+        ds = load(rung.id, policy)
+    except FileNotFoundError:
+        print(f"{rung.id}: no {policy} dataset yet, making it ({episodes} episodes)",
+              flush=True)
+        ds = make_dataset(rung.id, policy, episodes, progress=progress)
+    prov = provenance(ds)
+    X, Y = _pairs(ds, history)
+    t0 = time.perf_counter()
+    pol = fit(X, Y, hidden=hidden, epochs=epochs, seed=seed, name=f"bc ({policy})",
+              history=history)
+    fit_seconds = time.perf_counter() - t0
+    pol.save(folder / "bc.npz")
+    scene = scene_of(rung.scene)
+    t0 = time.perf_counter()
+    s = evaluate(pol, scene, seeds=seeds, kicks=0, growth_rate=False, name="bc",
+                 normalise_score=False)
+    ref_path = folder / "references.json"
+    refs = None
+    if ref_path.exists():
+        cached = json.loads(ref_path.read_text())
+        if cached.get("seeds") == list(seeds) and cached.get("tuned") == prov["tuned"]:
+            refs = (_score_of(cached["passive"]), _score_of(cached["expert"]))
+    if refs is None:
+        rec_s = prov.get("record_seconds")
+        hint = (f" (the expert's {prov['episodes']}-episode dataset took {rec_s:.0f} s: "
+                "expect about as long)" if isinstance(rec_s, (int, float)) else "")
+        print(f"{rung.id}: scoring passive and the expert on {len(seeds)} held-out seeds"
+              f"{hint} …", flush=True)
+        refs = ladder_references(rung.id, prov["tuned"], seeds)
+        atomic_write_json(ref_path, {"seeds": list(seeds), "tuned": prov["tuned"],
+                                     "passive": _jsonable(refs[0].as_dict()),
+                                     "expert": _jsonable(refs[1].as_dict())})
+    rows = normalise({"passive": refs[0], "expert": refs[1], "bc": s})
+    bc = rows["bc"]
+    rec = {"rung": rung.id, "task": rung.scene, "policy": policy,
+           "dataset": dataset_id(rung.id, policy), "dataset_episodes": ds.total_episodes,
+           "dataset_steps": ds.total_steps, "dataset_commit": prov.get("commit"),
+           "hidden": list(hidden), "epochs": epochs, "seed": seed, "history": history,
+           "fit_seconds": fit_seconds, "eval_seconds": time.perf_counter() - t0,
+           "seeds": list(seeds), "score": bc.score, "score_ci": list(bc.score_ci),
+           "survival": bc.survival, "cost_rate": bc.cost_rate,
+           "passive_cost_rate": refs[0].cost_rate, "expert_cost_rate": refs[1].cost_rate,
+           "expert_survival": refs[1].survival}
+    atomic_write_json(folder / "score.json", _jsonable(rec))
+    return rec
+
+
+def _jsonable(obj: Any) -> Any:
+    from .datasets import _plain
+
+    return _plain(obj)
+
+
+def table(records: Sequence[dict[str, Any]]) -> str:
+    """The BC rows as one markdown table, ladder order."""
+    lines = ["| rung | history | BC score [95 % CI] | survival | expert survival | expert "
+             "dataset (episodes, pairs) | fit seconds |", "|---|---|---|---|---|---|---|"]
+    for r in records:
+        lo, hi = r["score_ci"]
+        sc = (f"{r['score']:.4g} [{lo:.4g}, {hi:.4g}]"
+              if isinstance(r["score"], float) else str(r["score"]))
+        lines.append(f"| `{r['rung']}` | {r.get('history', 1)} | {sc} | {r['survival']:.2g} | "
+                     f"{r['expert_survival']:.2g} | {r['dataset_episodes']}, "
+                     f"{r['dataset_steps']} | {r['fit_seconds']:.1f} |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from eelenv.io import atomic_write_bytes
+    from eelenv.tasks import LADDER
+
+    from .datasets import POLICIES, rungs
 
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.bc",
                                  description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", choices=list(SCENES), default="default",
-                    help="named task (default: %(default)s)")
+    ap.add_argument("--task", nargs="+", default=["ladder"], metavar="TASK",
+                    help="ladder rungs by id or preset name, or 'ladder' (default): "
+                         + ", ".join(r.id for r in LADDER))
     ap.add_argument("--policy", choices=POLICIES, default="expert",
                     help="whose rollouts to clone (default: %(default)s)")
-    ap.add_argument("--episodes", type=int, default=64,
+    ap.add_argument("--episodes", type=int, default=32,
                     help="dataset episodes when the dataset is made here (default: "
                          "%(default)s)")
     ap.add_argument("--hidden", type=int, nargs="*", default=[64, 64],
                     help="hidden layer sizes; none: a linear law (default: 64 64)")
     ap.add_argument("--epochs", type=int, default=200, help="(default: %(default)s)")
+    ap.add_argument("--history", type=int, default=1,
+                    help="observations in the clone's input window, newest first "
+                         "(default: %(default)s: memoryless)")
     ap.add_argument("--seed", type=int, default=0, help="(default: %(default)s)")
-    ap.add_argument("--out", required=True, help="folder for bc.npz and score.json")
+    ap.add_argument("--root", default=None,
+                    help="Minari dataset folder (default: MINARI_DATASETS_PATH or ~/.minari)")
+    ap.add_argument("--out", default="results/bc",
+                    help="folder of <scene>/bc.npz, score.json and bc.md (default: "
+                         "%(default)s)")
+    ap.add_argument("--no-progress", dest="progress", action="store_false")
     args = ap.parse_args(argv)
-    import json
-
-    import minari
-    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
-
-    from eelenv.io import atomic_write_json
-    from eelenv.tasks import scene_of
-
-    did = dataset_id(args.task, args.policy)
+    if args.episodes < 1 or args.epochs < 1 or args.history < 1:
+        ap.error("--episodes, --epochs and --history must be at least 1")
     try:
-        ds = minari.load_dataset(did)
-    except (FileNotFoundError, ValueError):
-        ds = make_dataset(args.task, args.policy, args.episodes)
-    X, Y = _pairs(ds)
-    pol = fit(X, Y, hidden=args.hidden, epochs=args.epochs, seed=args.seed,
-              name=f"bc ({args.policy})")
+        chosen = rungs(args.task)
+    except ValueError as exc:
+        ap.error(f"--task: {exc}")
+    from .datasets import _set_root
+
+    _set_root(args.root)
     out = Path(args.out)
-    pol.save(out / "bc.npz")
-    s = evaluate(pol, scene_of(args.task), seeds=DEFAULT_SEEDS, kicks=0, growth_rate=False,
-                 name=pol.name)
-    rep = {"task": args.task, "policy": args.policy, "dataset": did, "pairs": len(X),
-           "cost_rate": s.cost_rate, "survival": s.survival}
-    atomic_write_json(out / "score.json", rep)
-    print(json.dumps(rep))
-    return 0
+    failed = 0
+    for rung in chosen:
+        t0 = time.perf_counter()
+        try:
+            rec = score_rung(rung.id, out, policy=args.policy, episodes=args.episodes,
+                             hidden=args.hidden, epochs=args.epochs, seed=args.seed,
+                             history=args.history,
+                             progress=args.progress)
+        except Exception as exc:  # noqa: BLE001 - reported and counted; the others run
+            print(f"FAILED {rung.id}: {type(exc).__name__}: {exc}", flush=True)
+            failed += 1
+            continue
+        print(f"{rung.id}: BC score {rec['score']:.4g} [{rec['score_ci'][0]:.4g}, "
+              f"{rec['score_ci'][1]:.4g}], survival {rec['survival']:.2g} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    # the table of every rung scored in this folder (earlier runs included), ladder order
+    records = []
+    for r in LADDER:
+        p = out / r.scene / "score.json"
+        if p.exists():
+            rec = json.loads(p.read_text())
+            if (rec.get("policy"), rec.get("history", 1)) == (args.policy, args.history):
+                records.append(rec)
+    text = table(records)
+    atomic_write_bytes(out / "bc.md", (text + "\n").encode())
+    print(text)
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
