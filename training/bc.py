@@ -16,11 +16,10 @@ SB3's ``predict`` signature, actions clipped to [−1, 1], so
 Scored the ladder's way (``eelenv compare --tasks ladder``): on the 32 held-out seeds
 (``baselines.scoring.DEFAULT_SEEDS``), score = (c_passive − c)/(c_passive − c_expert)
 with a 95 % paired bootstrap interval (``scoring.normalise``), passive and the rung's
-expert built by :func:`eelenv.baselines.compare.build_controller` with the tuning
-recorded in the dataset (compare's) and evaluated on the same seeds
-(:func:`ladder_references`). Per rung ``<out>/<scene>/`` gets ``bc.npz`` and
-``score.json``; ``<out>/bc.md`` is the table of every rung scored there (rung, BC score
-[95 % CI], survival, expert dataset size, fit seconds).
+expert those of the leaderboard on the same seeds
+(:func:`eelenv.baselines.references.reference_scores`). Per rung ``<out>/<scene>/``
+gets ``bc.npz`` and ``score.json``; ``<out>/bc.md`` is the table of every rung scored
+there (rung, BC score [95 % CI], survival, expert dataset size, fit seconds).
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BCPolicy", "fit", "ladder_references", "main", "score_rung", "table"]
+__all__ = ["BCPolicy", "fit", "main", "score_rung", "table"]
 
 
 class BCPolicy:
@@ -181,39 +180,15 @@ def _pairs(dataset: Any, history: int = 1) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(obs), np.concatenate(act)
 
 
-def ladder_references(task: str, tuned: dict[str, Any], seeds: Sequence[int]
-                      ) -> tuple[Any, Any]:
-    """Passive and the rung's expert on ``seeds``: the controllers ``eelenv compare``
-    builds (``build_controller`` with its ``tuned`` parameters), scored by
-    :func:`~eelenv.baselines.scoring.evaluate` as compare's rows are (no kicks: the
-    score is on the episodes' cost rate only)."""
-    from eelenv.baselines.compare import build_controller
-    from eelenv.baselines.scoring import evaluate
-
-    from eelenv.tasks import rung_of, scene_of
-
-    scene = scene_of(rung_of(task).scene)
-    return tuple(evaluate(build_controller(scene, label, tuned), scene, seeds=seeds, kicks=0,
-                          growth_rate=False, name=label, normalise_score=False)
-                 for label in ("passive", "expert"))
-
-
-def _score_of(d: dict[str, Any]) -> Any:
-    from eelenv.baselines.scoring import Score
-
-    return Score(**{**d, "score_ci": tuple(d["score_ci"]),
-                    "cost_rate_ci": tuple(d["cost_rate_ci"])})
-
-
 def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 32,
                hidden: Sequence[int] = (64, 64), epochs: int = 200, seed: int = 0,
                history: int = 1,
                seeds: Sequence[int] | None = None, progress: bool = True) -> dict[str, Any]:
     """Fit BC on the rung's ``policy`` dataset and score it the ladder's way.
 
-    The references (passive, expert) are cached in ``<out>/<scene>/references.json``
-    and reused when made on the same seeds with the same tuning. Returns the record
-    written to ``<out>/<scene>/score.json``.
+    The references (passive, the rung's expert) are the leaderboard's
+    (:func:`eelenv.baselines.references.reference_scores`, kept on disk). Returns the
+    record written to ``<out>/<scene>/score.json``.
     """
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate, normalise
 
@@ -242,22 +217,14 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
     t0 = time.perf_counter()
     s = evaluate(pol, scene, seeds=seeds, kicks=0, growth_rate=False, name="bc",
                  normalise_score=False)
-    ref_path = folder / "references.json"
-    refs = None
-    if ref_path.exists():
-        cached = json.loads(ref_path.read_text())
-        if cached.get("seeds") == list(seeds) and cached.get("tuned") == prov["tuned"]:
-            refs = (_score_of(cached["passive"]), _score_of(cached["expert"]))
-    if refs is None:
-        rec_s = prov.get("record_seconds")
-        hint = (f" (the expert's {prov['episodes']}-episode dataset took {rec_s:.0f} s: "
-                "expect about as long)" if isinstance(rec_s, (int, float)) else "")
-        print(f"{rung.id}: scoring passive and the expert on {len(seeds)} held-out seeds"
-              f"{hint} …", flush=True)
-        refs = ladder_references(rung.id, prov["tuned"], seeds)
-        atomic_write_json(ref_path, {"seeds": list(seeds), "tuned": prov["tuned"],
-                                     "passive": _jsonable(refs[0].as_dict()),
-                                     "expert": _jsonable(refs[1].as_dict())})
+    from eelenv.baselines.references import reference_scores
+
+    print(f"{rung.id}: the references (passive, the rung's expert) on {len(seeds)} held-out "
+          f"seeds: computed once per code version and kept on disk …", flush=True)
+    got = reference_scores(scene, seeds)
+    if isinstance(got, str):
+        raise RuntimeError(f"{rung.id}: {got}")
+    refs = (got["passive"], got["expert"])
     rows = normalise({"passive": refs[0], "expert": refs[1], "bc": s})
     bc = rows["bc"]
     rec = {"rung": rung.id, "task": rung.scene, "policy": policy,

@@ -78,14 +78,14 @@ def dataset_id(task: str, policy: str) -> str:
 
 def tuned_parameters(task: str) -> dict[str, Any]:
     """The parameters ``eelenv compare`` tunes for the rung ``task`` on the training
-    seeds (its ``_tune``: proprioceptive gain, LQR shape weight, also the expert's),
-    plus ``"not_applicable"``: for each controller that does not apply there (or failed
-    to build in the tuning) the reason."""
-    from eelenv.baselines.compare import _tune
+    seeds (:func:`eelenv.baselines.references.tuned_parameters`: proprioceptive gain,
+    LQR shape weight, also the expert's), plus ``"not_applicable"``: for each
+    controller that does not apply there (or failed to build in the tuning) the reason."""
+    from eelenv.baselines.references import tuned_parameters as tune
 
     from eelenv.tasks import rung_of, scene_of
 
-    tuned, rows = _tune(scene_of(rung_of(task).scene), quick=False)
+    tuned, rows = tune(scene_of(rung_of(task).scene), quick=False)
     return {**tuned, "not_applicable": {label: f"{s.status}: {s.note}"
                                         for label, s in rows.items()}}
 
