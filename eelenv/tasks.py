@@ -47,16 +47,17 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "sparse": MappingProxyType({"sense": "angle", "sensors": 2}),
     # rung 7, reach: a head target per episode in the disc of radius 0.11 inside the
     # forward base's head (docs/ladder-reach.md); nonlinear dynamics with a held range
-    # that allows the large motions (max_deviation 2) and error control loose enough to
-    # stay within 5x of linear yet keep a full-scale step within 1e-2 rad of the
-    # collocation reference (tools/reach_rung.py accuracy), cost = actuation + distance
+    # that allows the large motions (max_deviation 2) and error control (tol 0.02) that
+    # keeps a step within 1e-2 rad of the collocation reference under full-scale and
+    # random actions too (0.05 left 1.5e-2 on random-action states for 6 % less time:
+    # docs/numerics.md; the 5x goal is not met either way), cost = actuation + distance
     # (angle_weight 0), a clip that the far targets do not reach (their static optimum
     # costs up to ~14 c_ref, passive up to ~90 c_ref), and a current fluctuating by
     # 15 % (at 10 % the servo LQR scored 0.79, at 15 % 0.70: docs/ladder-reach.md)
     "reach": MappingProxyType({"branch": "forward", "flow_amplitude": 0.15,
                                "reach_radius": 0.11,
                                "reach_weight": 3e4, "angle_weight": 0.0,
-                               "dynamics": "nonlinear", "substep_tol": 0.05,
+                               "dynamics": "nonlinear", "substep_tol": 0.02,
                                "max_deviation": 2.0, "reward_clip": 100.0}),
     # rung 6, Switch (docs/ladder-switch.md): start on the costly reclining optimum,
     # reach the cheap forward branch. Nonlinear; only an inadmissible shape ends an
