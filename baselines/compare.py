@@ -29,7 +29,7 @@ from .expert import SHAPE_WEIGHTS
 from .references import GAINS, expert_controller, tuned_parameters
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
-__all__ = ["GAINS", "LABELS", "LEARNED", "SHAPE_WEIGHTS", "SHIPPED_SUFFIX", "base_stability",
+__all__ = ["CLONE", "GAINS", "LABELS", "LEARNED", "SHAPE_WEIGHTS", "SHIPPED_SUFFIX", "base_stability",
            "build_controller", "compare", "comparison_controllers", "leaderboard", "main",
            "shipped_label"]
 
@@ -60,6 +60,9 @@ LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
 SHIPPED_SUFFIX = " (shipped)"
 #: The leaderboard's column of the shipped learned policies, whatever their algorithm.
 LEARNED = "learned" + SHIPPED_SUFFIX
+#: The row of the behaviour clone of the expert shipped for a scene
+#: (``eelenv/data/bc_<scene>.npz``, fitted by ``eelenv.training.bc``).
+CLONE = "bc (expert clone)"
 
 
 def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
@@ -84,6 +87,10 @@ def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
               "expert-static": lambda: QuasiStaticExpert(task)}
     if label in makers:
         return makers[label]()
+    if label == CLONE:
+        from eelenv.policies import BCPolicy
+
+        return BCPolicy.load(_clone_path(name), name=CLONE)
     if label.endswith(SHIPPED_SUFFIX):
         pol = _shipped_policy(name, label) if name is not None else None
         if pol is None:
@@ -128,6 +135,15 @@ def _shipped_policy(scene: str, label: str) -> Any:
         return load_policy(path, name=label)
     except ImportError:
         return None
+
+
+def _clone_path(scene: str | None) -> Path:
+    """``eelenv/data/bc_<scene>.npz``: the expert's behaviour clone shipped for a scene."""
+    import eelenv
+
+    if scene is None:
+        raise RuntimeError("the behaviour clone needs the scene's name")
+    return Path(eelenv.__file__).resolve().parent / "data" / f"bc_{scene}.npz"
 
 
 def shipped_label(scene: str) -> str:
@@ -301,6 +317,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             labels = [path for _, path in paths]
             if include_shipped and not scene_kwargs and _has_shipped(name):
                 labels.append(shipped_label(name))  # trained on the unmodified scene only
+            if include_shipped and not scene_kwargs and _clone_path(name).exists():
+                labels.append(CLONE)
             prep_jobs[name] = ex.submit(_prepare, name, built[name], quick=quick,
                                         copies=len(seeds), kicks=kicks, labels=labels)
         bar = progress_bar(total=len(prep_jobs), desc="compare: tuning", unit="scene",
@@ -466,6 +484,8 @@ def leaderboard(report: dict[str, Any]) -> str:
               if any(lab in b["scores"] for b in report["scenes"].values())]
     if any(learned(b["scores"]) for b in report["scenes"].values()):
         labels.append(LEARNED)
+    if any(CLONE in b["scores"] for b in report["scenes"].values()):
+        labels.append(CLONE)
     lines = ["| task | " + " | ".join(labels) + " |",
              "|---|" + "---|" * len(labels)]
     for name, block in report["scenes"].items():

@@ -152,11 +152,16 @@ class _CallablePolicy:
 
 
 def as_policy(policy: Any, name: str | None = None) -> Any:
-    """A baselines controller, an SB3 model (object or ``.zip`` path) or a callable."""
+    """A baselines controller, an SB3 model (object or ``.zip`` path), a behaviour clone
+    (``.npz`` path, :class:`eelenv.policies.BCPolicy`) or a callable."""
     if isinstance(policy, (str, Path)):
         path = Path(policy)
         if not path.exists():
             raise ValueError(f"policy file {path} does not exist")
+        if path.suffix == ".npz":  # a behaviour clone (NumPy only)
+            from eelenv.policies import BCPolicy
+
+            return BCPolicy.load(path, name=name)
         from eelenv.policies import load_policy  # torch and SB3 only here
 
         return load_policy(path)

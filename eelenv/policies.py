@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ACTIVATIONS", "ALGOS", "NormalizedPolicy", "RECURRENT", "default_policy",
+__all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "NormalizedPolicy", "RECURRENT", "default_policy",
            "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
            "load_model", "load_policy", "parse_literal", "shipped_algo",
            "shipped_policy_path", "sidecar_path"]
@@ -573,3 +573,88 @@ def fold_policy_file(src: str | Path, dst: str | Path) -> Path:
         "clip_obs": np.array(math.inf), "folded_clip_obs": np.array(float(side["clip_obs"])),
         "sha256": np.array(sha256_hex(payload))})
     return dst
+
+
+# -- behaviour cloning (NumPy inference; fitted by eelenv.training.bc) ---------------
+class BCPolicy:
+    """A cloned policy: ``a = clip(W_L … tanh(W_1 z + b_1) … + b_L, ±1)``.
+
+    The input is the last ``history`` observations, newest first,
+    h_t = (o_t, o_{t−1}, …, o_{t−k+1}) with o_j = o_0 for j < 0 (the episode's first
+    observation repeated), standardised: z = (h_t − mean)/std. With ``history`` 1 the
+    policy is memoryless; otherwise ``predict`` carries the window as its state (SB3's
+    ``state``/``episode_start``), as :func:`eelenv.baselines.scoring.evaluate` passes it.
+
+    Parameters
+    ----------
+    mean, std : ndarray (history · obs_dim,)
+        Statistics of the stacked input.
+    weights, biases : lists of ndarray
+        Layer ℓ maps R^{d_ℓ} → R^{d_{ℓ+1}} as ``x @ weights[ℓ] + biases[ℓ]``; tanh
+        between layers (none after the last; no hidden layer: a linear law).
+    name : str
+    history : int
+        Observations in the input window (≥ 1).
+    """
+
+    def __init__(self, mean: np.ndarray, std: np.ndarray, weights: list[np.ndarray],
+                 biases: list[np.ndarray], name: str = "bc", history: int = 1) -> None:
+        if len(weights) != len(biases) or not weights:
+            raise ValueError("weights and biases must be non-empty lists of equal length")
+        if isinstance(history, bool) or not isinstance(history, (int, np.integer)) \
+                or history < 1:
+            raise ValueError(f"history must be a positive integer, got {history!r}")
+        self.history = int(history)
+        self.mean = np.asarray(mean, dtype=np.float64)
+        self.std = np.asarray(std, dtype=np.float64)
+        self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
+        self.biases = [np.asarray(b, dtype=np.float64) for b in biases]
+        self.name = name
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = (np.atleast_2d(np.asarray(obs, dtype=np.float64)) - self.mean) / self.std
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            x = x @ w + b
+            if i < len(self.weights) - 1:
+                x = np.tanh(x)
+        return np.clip(x, -1.0, 1.0)
+
+    def predict(self, obs: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """SB3's signature; ``state`` is the (N, history, obs_dim) window, reset to the
+        current observation where ``episode_start`` is True (or ``state`` is None)."""
+        o = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        if self.history == 1:
+            a = self.act(o)
+            return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), None
+        N = o.shape[0]
+        starts = (np.ones(N, dtype=bool) if state is None or episode_start is None
+                  else np.broadcast_to(np.asarray(episode_start, dtype=bool), (N,)))
+        if state is None:
+            window = np.repeat(o[:, None, :], self.history, axis=1)
+        else:
+            window = np.concatenate([o[:, None, :], np.asarray(state)[:, :-1]], axis=1)
+            window[starts] = o[starts, None, :]
+        a = self.act(window.reshape(N, -1))
+        return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), window
+
+    def save(self, path: str | Path) -> Path:
+        from eelenv.io import atomic_write_npz
+
+        arrays = {"mean": self.mean, "std": self.std, "layers": np.array(len(self.weights)),
+                  "history": np.array(self.history)}
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            arrays[f"w{i}"], arrays[f"b{i}"] = w, b
+        atomic_write_npz(Path(path), arrays)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | Path, name: str | None = None) -> BCPolicy:
+        """Read a policy written by :meth:`save` (hash checked; plain arrays only)."""
+        from eelenv.io import read_npz
+
+        z = read_npz(Path(path))
+        layers = int(z["layers"])
+        return cls(z["mean"], z["std"], [z[f"w{i}"] for i in range(layers)],
+                   [z[f"b{i}"] for i in range(layers)], name=name or Path(path).stem,
+                   history=int(z["history"]) if "history" in z else 1)

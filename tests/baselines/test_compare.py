@@ -115,3 +115,32 @@ def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
     assert lines[2].endswith("| 0.93 [0.83, 0.98], 0.5 (sac) |")
     assert lines[3].endswith("| 0.99 [0.89, 1.04], 1 (ppo) |")
     assert lines[4].startswith("| `GardenEelGusts-v0` |") and lines[4].endswith("| — |")
+
+
+def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_path, monkeypatch):
+    """``eelenv/data/bc_<scene>.npz`` joins the comparison as "bc (expert clone)" and the
+    leaderboard as its own column; its score is evaluate()'s of the same file."""
+    import importlib
+
+    from eelenv.baselines.scoring import evaluate
+
+    from eelenv.policies import BCPolicy
+
+    cm = importlib.import_module("eelenv.baselines.compare")
+    rng = np.random.default_rng(0)
+    scene = scene_of("weak")  # the named task itself: shipped files are for it only
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    env = GardenEelVectorEnv(num_envs=1, scene=scene)
+    d, k = env.observation_space.shape[-1], env.action_space.shape[-1]
+    env.close()
+    pol = BCPolicy(np.zeros(d), np.ones(d), [0.01 * rng.standard_normal((d, k))], [np.zeros(k)])
+    path = pol.save(tmp_path / "bc_weak.npz")
+    monkeypatch.setattr(cm, "_clone_path", lambda name: tmp_path / f"bc_{name}.npz")
+    rep = compare(["weak"], seeds=SEEDS[:2], out=None, progress=False, workers=1,
+                  include_shipped=True)
+    row = rep["scenes"]["weak"]["scores"][cm.CLONE]
+    direct = evaluate(str(path), scene, seeds=SEEDS[:2], kicks=0)
+    assert row["cost_rate"] == pytest.approx(direct.cost_rate, rel=1e-12)
+    assert row["score"] == pytest.approx(direct.score, rel=1e-9)
+    assert leaderboard(rep).splitlines()[0].endswith("| bc (expert clone) |")
