@@ -30,8 +30,8 @@ from .references import GAINS, expert_controller, tuned_parameters
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
 __all__ = ["CLONE", "GAINS", "LABELS", "LEARNED", "SHAPE_WEIGHTS", "SHIPPED_SUFFIX",
-           "base_stability", "build_controller", "compare", "comparison_controllers", "leaderboard", "main",
-           "shipped_label"]
+           "base_stability", "build_controller", "compare", "comparison_controllers",
+           "leaderboard", "main", "shipped_label"]
 
 
 

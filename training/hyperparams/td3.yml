@@ -8,8 +8,10 @@
 # * noise_type normal, noise_std 0.1, learning_starts 10000, learning_rate 1e-3,
 #   gamma 0.99, tau 0.005, policy_delay 2, target noise 0.2/0.5: the RL Zoo's and
 #   SB3's TD3 defaults (RL Zoo hyperparams/td3.yml for the MuJoCo tasks).
-# GardenEel-v1 (the unstable hold) shares them: an action noise of 0.1 may lose that
-# posture (ppo.yml: above ~0.03 it is lost in one or two steps); untested there.
+# GardenEel-v1 (the unstable hold): the same with action noise 0.05. With 0.1 the three
+# seeds reached 0.9 of the expert by 2e4-2.5e4 steps and then fell back to 0.66, 0.75 and
+# 0.46 at 1e5 (held-out survival 0.38, 0.62, 0.09); with 0.05 seed 0 ended at 0.997
+# (session 5, /work/runs/td3tune; docs/learning.md has the three-seed numbers).
 GardenEelForward-v0: &hold
   n_envs: 16
   n_timesteps: !!float 1e6
@@ -29,4 +31,6 @@ GardenEelForward-v0: &hold
   target_policy_noise: 0.2
   target_noise_clip: 0.5
   policy_kwargs: "dict(net_arch=[64, 64])"
-GardenEel-v1: *hold
+GardenEel-v1:
+  <<: *hold
+  noise_std: 0.05
