@@ -264,7 +264,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
                     help="named scene, as for compare (default: %(default)s)")
     an.add_argument("--panels", nargs="+", metavar="LABEL",
                     help="controllers left to right, by their labels in compare (passive, "
-                         "proprioceptive, lqr, mpc, expert-static) or 'ppo (shipped)' "
+                         "proprioceptive, lqr, mpc, expert-static) or 'learned (shipped)' "
                          "(default: passive, the expert compare normalises on, and the "
                          "shipped policy)")
     an.add_argument("--seed", type=int, help="episode seed, the same for every panel "

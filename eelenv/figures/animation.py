@@ -9,8 +9,8 @@ frame and says when. The first ``slow`` steps are shown one by one (the passive
 eel is lost within them), then every ``stride``-th step.
 
 Controllers are picked by their labels in ``eelenv compare`` and built, tuned on
-the training seeds, exactly as the comparison builds them; ``"ppo (shipped)"`` is
-the policy in ``eelenv/data/ppo_<scene>.zip``. The GIF is written atomically.
+the training seeds, exactly as the comparison builds them; ``"learned (shipped)"``
+is the policy in ``eelenv/data/<algo>_<scene>.zip``. The GIF is written atomically.
 """
 
 from __future__ import annotations
@@ -26,8 +26,9 @@ __all__ = ["EXPERT", "PANELS", "SHIPPED", "animate", "frame_steps"]
 
 #: The controller the comparison normalises on (score 1): by its label in compare.
 EXPERT = "expert"
-#: Label of the PPO policy shipped for the scene.
-SHIPPED = "ppo (shipped)"
+#: Label of the learned policy shipped for the scene (whatever its algorithm; the
+#: panel is titled with the comparison's row label, e.g. "ppo (shipped)").
+SHIPPED = "learned (shipped)"
 #: The panels, left to right.
 PANELS = ("passive", EXPERT, SHIPPED)
 
@@ -55,17 +56,19 @@ def _controllers(scene_name: str, labels: Sequence[str]) -> list[tuple[str, Any]
 
     scene = scene_of(scene_name)  # unknown name: ValueError
     built: dict[str, Any] = {}
-    if any(label != SHIPPED for label in labels):
+    if any(not label.endswith(" (shipped)") for label in labels):
         built = comparison_controllers(scene)
     out = []
     for label in labels:
-        if label == SHIPPED:
+        if label.endswith(" (shipped)"):  # "learned (shipped)" or the row's "ppo (shipped)"
+            from eelenv.baselines.compare import shipped_label
             from eelenv.policies import load_policy, shipped_policy_path
 
             path = shipped_policy_path(scene_name)
             if not path.exists():
                 raise ValueError(f"no shipped policy for scene {scene_name!r} ({path})")
-            out.append((label, load_policy(path, name=label)))
+            title = shipped_label(scene_name)
+            out.append((title, load_policy(path, name=title)))
         elif label in built:
             out.append((label, built[label]))
         else:
@@ -114,7 +117,7 @@ def animate(out: str | Path, *, scene: str = "default", panels: Sequence[str] = 
         A named scene of :mod:`eelenv.tasks`.
     panels : sequence of str
         Controller labels of ``eelenv compare`` (``"passive"``, ``"mpc"``, …) or
-        ``"ppo (shipped)"``, left to right.
+        ``"learned (shipped)"``, left to right.
     seed : int, optional
         Episode seed, the same for every panel (default: the comparison's first
         held-out seed).
