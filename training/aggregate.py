@@ -251,6 +251,7 @@ def _png(fig: Any, path: Path) -> None:
     from eelenv.io import atomic_write_bytes
 
     buf = io.BytesIO()
+    fig.tight_layout()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
     atomic_write_bytes(path, buf.getvalue())
 
@@ -279,9 +280,13 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
         plt.close(fig)
         written.append(out / "performance_profile.png")
     rungs = sorted({r["rung"] for r in runs})
+    cols = min(len(rungs), 3)  # a grid of rungs, three a row
+    nrows = -(-len(rungs) // cols)
     for axis, xlabel in (("step", "env steps"), ("seconds", "wall seconds (incl. evaluations)")):
-        fig, axes = plt.subplots(1, len(rungs), figsize=(5 * len(rungs), 3.5), squeeze=False)
-        for ax, rung in zip(axes[0], rungs):
+        fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, 3.8 * nrows), squeeze=False)
+        for ax in axes.flat[len(rungs):]:
+            ax.set_visible(False)
+        for ax, rung in zip(axes.flat, rungs):
             for a in sorted(colors):
                 rs = [r for r in runs if r["rung"] == rung and r["algo"] == a and r["curve"]]
                 for i, r in enumerate(rs):
@@ -296,7 +301,9 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
             ax.axhline(THRESHOLD, color="k", lw=0.5, ls=":")
             lows = [c["score"] for r in runs if r["rung"] == rung for c in r["curve"]]
             ax.set_ylim(min([-0.2, *lows]) - 0.05, 1.1)  # nothing clipped
-            ax.set_xlabel(xlabel)
+            # log x: off-policy runs of 1e5 steps beside on-policy runs of 1e6-1e7
+            ax.set_xscale("log")
+            ax.set_xlabel(xlabel + " (log)")
             ax.set_ylabel("held-out score (expert 1)")
             ax.set_title(rung)
             ax.legend(fontsize=8)
