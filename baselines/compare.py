@@ -92,6 +92,9 @@ def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
 
         return BCPolicy.load(_clone_path(name), name=CLONE)
     if label.endswith(SHIPPED_SUFFIX):
+        if name is not None and label not in (LEARNED, shipped_label(name)):
+            raise ValueError(f"{label!r}: the policy shipped for {name!r} is "
+                             f"{shipped_label(name)!r}")
         pol = _shipped_policy(name, label) if name is not None else None
         if pol is None:
             raise RuntimeError(f"no shipped policy for scene {name!r}")

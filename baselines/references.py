@@ -38,8 +38,8 @@ from eelenv.scene import Scene
 
 from .scoring import TRAIN_SEEDS, Score, evaluate, tune
 
-__all__ = ["GAINS", "REFERENCE_FORMAT", "expert_controller", "reference_scores",
-           "tuned_parameters"]
+__all__ = ["GAINS", "REFERENCE_FORMAT", "expert_controller", "normalised",
+           "reference_scores", "tuned_parameters"]
 
 #: Candidate proprioceptive gains tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -87,6 +87,18 @@ def expert_controller(task: Any, shape_weight: float) -> Any:
     from .expert import Expert
 
     return Expert(task, shape_weight=shape_weight)
+
+
+def normalised(cost: float, refs: dict[str, Any]) -> float:
+    """(c_passive − c)/(c_passive − c_expert) from a record of cost rates
+    (``refs["passive"]["cost_rate"]``, ``refs["expert"]["cost_rate"]``, as a training
+    run's ``references.json``): passive 0, the task's expert 1. ``ValueError`` when the
+    record has no expert (runs scored on MPC before the ladder's score)."""
+    if "expert" not in refs:
+        raise ValueError("references without the expert's cost (written before the "
+                         "score was the expert's): train again or rescore the run")
+    cp, ce = refs["passive"]["cost_rate"], refs["expert"]["cost_rate"]
+    return (cp - cost) / (cp - ce) if cp != ce else math.nan
 
 
 @cache
@@ -142,7 +154,7 @@ def _read(path: Path, key: str) -> dict[str, Any] | None:
         return None
 
 
-#: In-process memo: (scene, seeds) -> the references, or why they are unavailable.
+#: In-process memo: (scene, seeds) -> the references (failures are not kept).
 _MEMO: dict[tuple[Scene, tuple[int, ...]], dict[str, Any] | str] = {}
 
 
@@ -157,7 +169,8 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
         (``tuned``: as :func:`tuned_parameters`, the expert's shape weight among
         them; ``notes``: why a tuned controller does not apply), or, when the
         expert cannot be built or run, a sentence saying why (never a made-up cost).
-        The expert's failures are not cached.
+        The expert's failures are kept neither on disk nor in the process's memo;
+        ``use_cache=False`` reads and writes neither.
     """
     from eelenv.io import atomic_write_json
     from eelenv.scene import cache_dir
@@ -166,7 +179,7 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
     if not seeds:
         raise ValueError("seeds must not be empty")
     memo = (scene, seeds)
-    if memo in _MEMO:
+    if use_cache and memo in _MEMO:
         return _MEMO[memo]
     key = _key(scene, seeds)
     path = cache_dir() / f"references-{key}.json"
@@ -185,14 +198,10 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
                               seeds=seeds, kicks=0, growth_rate=False,
                               normalise_score=False, name="expert")
         except Exception as exc:  # noqa: BLE001 - the reason is the result
-            why = (f"score unavailable: the expert failed on this scene "
-                   f"({type(exc).__name__}: {exc})")
-            _MEMO[memo] = why
-            return why
+            return (f"score unavailable: the expert failed on this scene "
+                    f"({type(exc).__name__}: {exc})")  # not memoised: may be transient
         if expert.status != "ok" or not math.isfinite(expert.cost_rate):
-            why = f"score unavailable: the expert's cost is {expert.cost_rate} ({expert.note})"
-            _MEMO[memo] = why
-            return why
+            return f"score unavailable: the expert's cost is {expert.cost_rate} ({expert.note})"
         notes = {k: f"{r.status}: {r.note}" for k, r in rows.items()}
         got = {"passive": passive, "expert": expert, "tuned": tuned, "notes": notes}
         if use_cache:
@@ -202,5 +211,6 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
                 atomic_write_json(path, {"body": body, "sha256": _digest(body)})
             except OSError:
                 pass  # a read-only cache is not an error; the references are not reused
-    _MEMO[memo] = got
+    if use_cache:
+        _MEMO[memo] = got
     return got

@@ -33,7 +33,7 @@ import numpy as np
 
 __all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "NormalizedPolicy", "RECURRENT", "default_policy",
            "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
-           "load_model", "load_policy", "parse_literal", "shipped_algo",
+           "load_model", "load_policy", "parse_literal", "replace_policy_state", "shipped_algo",
            "shipped_policy_path", "sidecar_path"]
 
 #: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
@@ -473,6 +473,7 @@ def input_layers(model: Any, algo: str) -> list[Any]:
     observation is their first ``obs_dim`` inputs; a critic's next inputs are the
     action) or ``nn.LSTM``. Every feature extractor must be SB3's
     ``FlattenExtractor`` (the observation passed on unchanged), else ``ValueError``."""
+    import torch
     from stable_baselines3.common.torch_layers import FlattenExtractor
 
     p = model.policy
@@ -486,10 +487,17 @@ def input_layers(model: Any, algo: str) -> list[Any]:
                 _first_linear(ex.value_net) or p.value_net]
     if algo == "recurrentppo":
         return [m for m in (p.lstm_actor, p.lstm_critic, p.critic) if m is not None]
+    sde = getattr(p, "use_sde", False) or getattr(getattr(p, "actor", None), "use_sde", False)
+    if sde and algo in ("ppo", "sac", "tqc") and not (
+            _first_linear(p.mlp_extractor.policy_net) if algo == "ppo"
+            else _first_linear(p.actor.latent_pi)):
+        raise ValueError(f"a {algo} policy with gSDE and no hidden actor layer: its noise "
+                         f"features are the observation itself, which folding would change")
     if algo in ("sac", "tqc"):
         a = p.actor
         first = _first_linear(a.latent_pi)
-        layers = [first] if first is not None else [a.mu, a.log_std]
+        layers = [first] if first is not None else [_first_linear(a.mu) if isinstance(
+            a.mu, torch.nn.Sequential) else a.mu, a.log_std]
     elif algo == "td3":
         layers = [_first_linear(p.actor.mu), _first_linear(p.actor_target.mu)]
     else:
@@ -517,19 +525,42 @@ def fold_normalization(model: Any, algo: str, mean: np.ndarray, var: np.ndarray,
                                                        and np.isfinite(std).all()):
         raise ValueError(f"mean and var must be finite arrays of one shape, got "
                          f"{mean.shape} and {std.shape}")
+    k = int(np.prod(model.action_space.shape))
     with torch.no_grad():
         for layer in input_layers(model, algo):
             pairs = ([(layer.weight_ih_l0, layer.bias_ih_l0)] if isinstance(
                 layer, torch.nn.LSTM) else [(layer.weight, layer.bias)])
             for W, b in pairs:
-                if W.shape[1] < d:
-                    raise ValueError(f"a layer with {W.shape[1]} inputs cannot read a "
-                                     f"{d}-dimensional observation")
+                if W.shape[1] not in (d, d + k):  # an actor's or a critic's (obs, action)
+                    raise ValueError(f"mean: {d} statistics, but a layer reading the "
+                                     f"observation has {W.shape[1]} inputs (observation "
+                                     f"{d}, or {d + k} with the action)")
                 s = torch.as_tensor(std, dtype=W.dtype)
                 m = torch.as_tensor(mean, dtype=W.dtype)
                 Wo = W[:, :d] / s
                 b -= Wo @ m
                 W[:, :d] = Wo
+
+
+def replace_policy_state(zip_bytes: bytes, state_dict: Mapping[str, Any],
+                         label: str = "model") -> bytes:
+    """An SB3 zip with its ``policy.pth`` replaced by ``state_dict`` (``torch.save``);
+    every other entry, SB3's ``data`` included, copied byte for byte, so stock
+    ``Algo.load`` still reads it."""
+    import torch
+
+    with zipfile.ZipFile(io.BytesIO(zip_bytes)) as z:
+        entries = {info.filename: z.read(info) for info in z.infolist()}
+    if "policy.pth" not in entries:
+        raise ValueError(f"{label}: no policy.pth in the zip")
+    buf = io.BytesIO()
+    torch.save(dict(state_dict), buf)
+    entries["policy.pth"] = buf.getvalue()
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, payload in entries.items():
+            z.writestr(name, payload)
+    return out.getvalue()
 
 
 def fold_policy_file(src: str | Path, dst: str | Path) -> Path:
@@ -541,7 +572,6 @@ def fold_policy_file(src: str | Path, dst: str | Path) -> Path:
     byte. The new sidecar names the algorithm, holds the zip's SHA-256, no statistics
     (nothing left to apply) and ``folded_clip_obs``, the clip that no longer applies.
     """
-    import torch
 
     from eelenv.io import atomic_write_bytes, atomic_write_npz, read_npz, sha256_hex
 
@@ -555,18 +585,8 @@ def fold_policy_file(src: str | Path, dst: str | Path) -> Path:
     algo = str(side["algo"])
     fold_normalization(pol.model, algo, pol.mean, np.asarray(side["var"]),
                        float(side["epsilon"]))
-    buf = io.BytesIO()
-    torch.save(pol.model.policy.state_dict(), buf)
-    with zipfile.ZipFile(src) as z:
-        entries = {info.filename: z.read(info) for info in z.infolist()}
-    if "policy.pth" not in entries:
-        raise ValueError(f"{src}: no policy.pth in the zip")
-    entries["policy.pth"] = buf.getvalue()
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, payload in entries.items():
-            z.writestr(name, payload)
-    payload = out.getvalue()
+    payload = replace_policy_state(src.read_bytes(), pol.model.policy.state_dict(),
+                                   label=str(src))
     atomic_write_bytes(dst, payload)
     atomic_write_npz(sidecar_path(dst), {
         "algo": np.array(algo), "epsilon": np.array(float(side["epsilon"])),
@@ -628,7 +648,9 @@ class BCPolicy:
             a = self.act(o)
             return (a[0] if np.ndim(obs) == 1 else a).astype(np.float32), None
         N = o.shape[0]
-        starts = (np.ones(N, dtype=bool) if state is None or episode_start is None
+        # SB3's convention: episode_start None means no copy starts (only state None resets)
+        starts = (np.ones(N, dtype=bool) if state is None
+                  else np.zeros(N, dtype=bool) if episode_start is None
                   else np.broadcast_to(np.asarray(episode_start, dtype=bool), (N,)))
         if state is None:
             window = np.repeat(o[:, None, :], self.history, axis=1)

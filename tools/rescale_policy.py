@@ -37,24 +37,17 @@ def main() -> int:
     import torch
 
     from eelenv.io import atomic_write_bytes, atomic_write_npz, read_npz, sha256_hex
-    from eelenv.policies import sidecar_path
+    from eelenv.policies import replace_policy_state, sidecar_path
 
     c = args.old_scale / args.new_scale
-    with zipfile.ZipFile(args.src) as z:
-        entries = {info.filename: z.read(info) for info in z.infolist()}
-    sd = torch.load(io.BytesIO(entries["policy.pth"]), weights_only=True)
+    src_bytes = args.src.read_bytes()
+    with zipfile.ZipFile(io.BytesIO(src_bytes)) as z:
+        sd = torch.load(io.BytesIO(z.read("policy.pth")), weights_only=True)
     sd["action_net.weight"] = sd["action_net.weight"] * c
     sd["action_net.bias"] = sd["action_net.bias"] * c
     if "log_std" in sd:
         sd["log_std"] = sd["log_std"] + math.log(c)
-    buf = io.BytesIO()
-    torch.save(sd, buf)
-    entries["policy.pth"] = buf.getvalue()
-    out = io.BytesIO()
-    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, payload in entries.items():
-            z.writestr(name, payload)
-    payload = out.getvalue()
+    payload = replace_policy_state(src_bytes, sd, label=str(args.src))
     atomic_write_bytes(args.dst, payload)
     side = dict(read_npz(sidecar_path(args.src), require_hash=False))
     side["sha256"] = np.array(sha256_hex(payload))

@@ -95,6 +95,9 @@ def _run(summary: Path) -> dict[str, Any]:
                "survival": float(s["final"]["survival"])}
     except (OSError, KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
+    if "expert" not in s.get("references", {}):  # scored on MPC before the ladder's score
+        raise ValueError(f"{summary}: scored against MPC (a run from before the score was the "
+                         f"task's expert's); its scores do not mix with the others: rerun it")
     if not math.isfinite(run["score"]):
         raise ValueError(f"{summary}: final score {run['score']} is not finite")
     run["curve"] = _read_eval(summary.parent / "eval.csv")

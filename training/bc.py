@@ -113,7 +113,7 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
     from eelenv.io import atomic_write_json
     from eelenv.tasks import rung_of, scene_of
 
-    from .datasets import dataset_id, load, make_dataset, provenance
+    from .datasets import dataset_id, load, make_dataset, provenance, stale_scene
 
     rung = rung_of(task)
     seeds = tuple(int(s) for s in (DEFAULT_SEEDS if seeds is None else seeds))
@@ -125,6 +125,10 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
               flush=True)
         ds = make_dataset(rung.id, policy, episodes, progress=progress)
     prov = provenance(ds)
+    stale = stale_scene(rung.id, prov)
+    if stale is not None:
+        raise ValueError(f"{dataset_id(rung.id, policy)} was recorded on {stale}: remake it "
+                         f"(python -m eelenv.training.datasets --tasks {rung.id} --overwrite)")
     X, Y = _pairs(ds, history)
     t0 = time.perf_counter()
     pol = fit(X, Y, hidden=hidden, epochs=epochs, seed=seed, name=f"bc ({policy})",

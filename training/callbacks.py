@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from eelenv.baselines.references import normalised
 from stable_baselines3.common.callbacks import BaseCallback
 
 from eelenv.policies import NormalizedPolicy
@@ -75,16 +76,6 @@ def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
                      normalise_score=False)
         out[name] = {"cost_rate": s.cost_rate, "survival": s.survival}
     return out
-
-
-def normalised(cost: float, refs: dict[str, Any]) -> float:
-    """(c_passive − c)/(c_passive − c_expert): passive 0, the task's expert 1 (the
-    leaderboard's score; ``refs`` from :func:`references`)."""
-    if "expert" not in refs:
-        raise ValueError("references without the expert's cost (written before the "
-                         "score was the expert's): train again or rescore the run")
-    cp, ce = refs["passive"]["cost_rate"], refs["expert"]["cost_rate"]
-    return (cp - cost) / (cp - ce) if cp != ce else math.nan
 
 
 def live_policy(model: Any) -> NormalizedPolicy:

@@ -314,6 +314,21 @@ def load(task: str, policy: str, root: str | None = None) -> Any:
     return minari.load_dataset(did)
 
 
+def stale_scene(task: str, prov: dict[str, Any]) -> str | None:
+    """Why a dataset's recorded scene is not the rung's preset now (None: it is): a
+    preset changed since (e.g. an integrator tolerance), the episodes are another task's."""
+    from eelenv.tasks import rung_of, scene_of
+
+    now = _plain(dict(scene_of(rung_of(task).scene).__dict__))
+    then = prov.get("scene")
+    if then == now:
+        return None
+    if not isinstance(then, dict):
+        return "no recorded scene"
+    diff = sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
+    return f"a scene that differs from the preset now in {diff}"
+
+
 def provenance(dataset: Any) -> dict[str, Any]:
     """The provenance JSON recorded in a dataset's description."""
     text = dataset.storage.metadata.get("description") or ""
@@ -386,7 +401,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if did in minari.list_local_datasets():
                 prov = provenance(minari.load_dataset(did))
                 same = (prov.get("episodes"), prov.get("first_seed")) == (
-                    args.episodes, args.first_seed)
+                    args.episodes, args.first_seed) and stale_scene(rung.id, prov) is None
                 if same and not args.overwrite:
                     print(f"kept {did}: made with the same episodes and seeds "
                           f"({prov.get('record_seconds', math.nan):.0f} s then)")
@@ -395,8 +410,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  "seconds": prov.get("record_seconds")})
                     continue
                 if not args.overwrite:
-                    ap.error(f"{did} exists with {prov.get('episodes')} episodes from seed "
-                             f"{prov.get('first_seed')}: give --overwrite to remake it")
+                    why = stale_scene(rung.id, prov) or (
+                        f"{prov.get('episodes')} episodes from seed {prov.get('first_seed')}")
+                    ap.error(f"{did} exists with {why}: give --overwrite to remake it")
                 minari.delete_dataset(did)
             try:
                 if tuned is None:

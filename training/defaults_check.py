@@ -49,7 +49,8 @@ def references(task: str, seeds: Sequence[int]) -> dict[str, Any]:
 
     out = {}
     for name, pol in (("zero", Passive(build_task(scene))), ("random", random_policy)):
-        s = evaluate(pol, scene, seeds=seeds, kicks=0, growth_rate=False, name=name)
+        s = evaluate(pol, scene, seeds=seeds, kicks=0, growth_rate=False, name=name,
+                     normalise_score=False)
         out[name] = {"cost_rate": s.cost_rate, "survival": s.survival,
                      "return": _ret(s, scene)}
     return out
@@ -72,7 +73,8 @@ def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int]
     model.learn(int(steps))
     seconds = time.perf_counter() - t0
     scene = scene_of(task)
-    s = evaluate(model, scene, seeds=seeds, kicks=0, growth_rate=False, name=algo)
+    s = evaluate(model, scene, seeds=seeds, kicks=0, growth_rate=False, name=algo,
+                 normalise_score=False)
     return {"algo": algo, "task": task, "seed": seed, "steps": int(steps),
             "episodes": len(seeds), "train_seconds": seconds, "cost_rate": s.cost_rate,
             "survival": s.survival, "return": _ret(s, scene)}

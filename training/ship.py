@@ -35,7 +35,7 @@ __all__ = ["choose", "main"]
 def _candidate(run: Path) -> dict[str, Any]:
     cfg_path, csv_path = run / "config.json", run / "eval.csv"
     model = run / "best" / "model.zip"
-    for p in (cfg_path, csv_path, model):
+    for p in (cfg_path, csv_path, model, run / "best" / "step.json"):
         if not p.exists():
             raise ValueError(f"{run}: no {p.relative_to(run)} (not a finished train.py run)")
     cfg = json.loads(cfg_path.read_text())
@@ -66,12 +66,45 @@ def choose(runs: Sequence[str | Path]) -> tuple[dict[str, Any], list[dict[str, A
 
 
 def _git_commit() -> str:
+    """This checkout's commit, "+dirty" with uncommitted changes ("unknown" outside git)."""
+    here = Path(__file__).resolve().parent
     try:
         r = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                           text=True, check=False, cwd=Path(__file__).resolve().parent)
-        return r.stdout.strip() or "unknown"
+                           text=True, check=False, cwd=here)
+        d = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                           capture_output=True, text=True, check=False, cwd=here)
     except OSError:
         return "unknown"
+    return (r.stdout.strip() or "unknown") + ("+dirty" if d.stdout.strip() else "")
+
+
+def clip_binding(policy: Any, scene: Any, seeds: Sequence[int]) -> tuple[int, int]:
+    """(steps where VecNormalize's clip binds, live steps) of ``policy`` (a
+    :class:`~eelenv.policies.NormalizedPolicy` with statistics) on the episodes of
+    ``seeds``: the steps on which the folded policy may act differently."""
+    import numpy as np
+
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    env = GardenEelVectorEnv(num_envs=len(seeds), scene=scene)
+    try:
+        obs, _ = env.reset(seed=list(seeds))
+        live = np.ones(len(seeds), dtype=bool)
+        state, start, bound, total = None, np.ones(len(seeds), dtype=bool), 0, 0
+        for _ in range(scene.horizon):
+            z = np.abs((np.asarray(obs, dtype=np.float64) - policy.mean) / policy.std)
+            bound += int((z.max(axis=1) > policy.clip_obs)[live].sum())
+            total += int(live.sum())
+            a, state = policy.predict(obs, state=state, episode_start=start,
+                                      deterministic=True)
+            start = np.zeros(len(seeds), dtype=bool)
+            obs, _, term, trunc, _ = env.step(np.asarray(a, dtype=np.float64))
+            live &= ~(np.asarray(term) | np.asarray(trunc))
+            if not live.any():
+                break
+    finally:
+        env.close()
+    return bound, total
 
 
 def _score_line(s: Any) -> str:
@@ -99,7 +132,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         return 0
 
+    import os
+    import tempfile
+
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+    from eelenv.training.callbacks import VALIDATION_SEEDS
 
     import eelenv
     from eelenv.policies import ALGOS, fold_policy_file, load_policy, sidecar_path
@@ -107,33 +144,43 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     scene_name, algo = best["scene"], best["algo"]
     data = Path(args.data) if args.data else Path(eelenv.__file__).resolve().parent / "data"
+    scene = scene_of(scene_name)
+    unfolded = load_policy(best["model"])
+    # fold and score in a temporary folder; the shipped files change only once all worked
+    with tempfile.TemporaryDirectory(dir=data, prefix=".ship-") as tmp:
+        staged = fold_policy_file(best["model"], Path(tmp) / f"{algo}_{scene_name}.zip")
+        raw = evaluate(unfolded, scene, seeds=DEFAULT_SEEDS, kicks=0, growth_rate=False,
+                       name="unfolded")
+        folded = evaluate(load_policy(staged), scene, seeds=DEFAULT_SEEDS, kicks=0,
+                          growth_rate=False, name="folded")
+        bound, live = clip_binding(unfolded, scene, DEFAULT_SEEDS)
+        dst = data / staged.name
+        for p in (staged, sidecar_path(staged)):
+            os.replace(p, data / p.name)
     for other in ALGOS:
         old = data / f"{other}_{scene_name}.zip"
         if other != algo and old.exists():
-            print(f"replacing the {other} policy shipped for {scene_name!r} ({old.name})")
+            print(f"replaced the {other} policy shipped for {scene_name!r} ({old.name})")
             for p in (old, sidecar_path(old), old.with_suffix(".command.txt")):
                 p.unlink(missing_ok=True)
-    dst = fold_policy_file(best["model"], data / f"{algo}_{scene_name}.zip")
-    scene = scene_of(scene_name)
-    raw = evaluate(load_policy(best["model"]), scene, seeds=DEFAULT_SEEDS, kicks=0,
-                   growth_rate=False, name="unfolded")
-    folded = evaluate(load_policy(dst), scene, seeds=DEFAULT_SEEDS, kicks=0,
-                      growth_rate=False, name="folded")
     summary = json.loads((best["run"] / "summary.json").read_text()) \
         if (best["run"] / "summary.json").exists() else {}
     step = json.loads((best["run"] / "best" / "step.json").read_text())
     cfg = best["config"]
     train_cmd = f"python -m eelenv.training.train --algo {algo} --scene {scene_name}"
     for flag, key in (("--seed", "seed"), ("--timesteps", "timesteps"),
-                      ("--eval-freq", "eval_freq"), ("--hyperparams", "hyperparams"),
-                      ("--out", "out")):
+                      ("--n-envs", "n_envs"), ("--eval-freq", "eval_freq"),
+                      ("--eval-episodes", "eval_episodes"),
+                      ("--checkpoint-freq", "checkpoint_freq"),
+                      ("--hyperparams", "hyperparams"), ("--out", "out")):
         if cfg.get(key) is not None:
             v = cfg[key]
             train_cmd += f" {flag} {v:g}" if isinstance(v, (int, float)) else f" {flag} {v}"
+    val = f"{VALIDATION_SEEDS[0]}-{VALIDATION_SEEDS[-1]}"
     ranked = sorted(cands, key=lambda c: c["val_cost"])
     lines = [
-        f"{dst.name}: {algo} (stable-baselines3 / sb3-contrib) on the scene {scene_name!r}, "
-        f"eelenv commit {_git_commit()}.",
+        f"{dst.name}: {algo} (stable-baselines3 / sb3-contrib) on the scene {scene_name!r}; "
+        f"shipped at eelenv commit {_git_commit()}.",
         "",
         "Trained by (one of the runs below; hyperparameters: the YAML named, or "
         "training/hyperparams/<algo>.yml's entry for the rung):",
@@ -142,8 +189,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         f"best/ saved at step {step.get('step')} of {summary.get('steps', '?')} "
         f"({summary.get('train_seconds', math.nan):.0f} s of training incl. evaluations).",
-        "Chosen among these runs by the validation cost of their best/ model "
-        "(seeds 2000000-2000031; never the held-out ones):",
+        f"Chosen among these runs by the validation cost of their best/ model "
+        f"(seeds {val}; never the held-out ones):",
         "",
         *[f"    {c['algo']} seed {c['seed']}: {c['val_cost']:.5g}"
           + ("  <- chosen" if c is best else "") for c in ranked],
@@ -156,6 +203,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "(passive 0, the task's expert 1):",
         f"    unfolded (VecNormalize with its clip): {_score_line(raw)}",
         f"    folded (this file):                    {_score_line(folded)}",
+        f"VecNormalize's clip (|z| <= {unfolded.clip_obs:g}), which the folded policy no "
+        f"longer applies, binds on {bound} of {live} held-out steps of the unfolded policy.",
         "",
         "Load it with stock SB3 on the plain env, e.g.",
         "",

@@ -18,8 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from .callbacks import normalised
+from eelenv.baselines.references import normalised
 
 __all__ = ["collect", "main", "table"]
 
@@ -30,6 +29,10 @@ def collect(root: str | Path) -> dict[str, list[dict[str, Any]]]:
     for p in sorted(Path(root).glob("**/summary.json")):
         s = json.loads(p.read_text())
         refs, reached = s["references"], s["reached_target"]
+        if "expert" not in refs:  # scored on MPC, before the ladder's score: not mixed in
+            print(f"skipped {p.parent}: scored against MPC (before the score was the "
+                  f"task's expert's)", file=sys.stderr)
+            continue
         runs[s["config"]["scene"]].append({
             "run": p.parent.name, "seed": s["config"]["seed"], "steps": s["steps"],
             "seconds": s["train_seconds"], "cost": s["final"]["cost_rate"],

@@ -556,7 +556,11 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     # Reused only by a resumed run, whose config (scene, seeds) was checked equal; a
     # new run in a folder left by a run killed before its first checkpoint recomputes.
     refs = json.loads(ref_path.read_text()) if ck is not None and ref_path.exists() else None
-    if refs is None or "expert" not in refs:  # (older runs were scored on MPC)
+    if refs is not None and "expert" not in refs:
+        raise ValueError(f"{out}: this run was scored against MPC (before the score was the "
+                         f"task's expert's); its evaluation history cannot be continued in "
+                         f"the new score: start it again in a new folder")
+    if refs is None:
         refs = references(scene, seeds)
         atomic_write_bytes(ref_path, json.dumps(refs, indent=1).encode())
     atomic_write_bytes(out / "config.json", json.dumps(cfg.to_dict(), indent=1).encode())

@@ -28,15 +28,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from eelenv.policies import ALGOS  # the algorithms with a sampler: every one
+
 __all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
 
 #: Seconds between a worker's heartbeats, and how long a missing one is tolerated.
 HEARTBEAT = 10
 GRACE = 60
-
-
-#: The algorithms with a sampler: every one of :data:`eelenv.policies.ALGOS`.
-ALGOS = ("ppo", "sac", "td3", "tqc", "recurrentppo")
 
 
 def _ppo_family(trial: Any, n_envs: Sequence[int], extra_pk: str = "") -> dict[str, Any]:

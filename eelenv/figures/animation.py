@@ -22,13 +22,17 @@ from typing import Any
 
 import numpy as np
 
+from eelenv.baselines.compare import LEARNED as SHIPPED
+from eelenv.baselines.compare import SHIPPED_SUFFIX
+
 __all__ = ["EXPERT", "PANELS", "SHIPPED", "animate", "frame_steps"]
 
 #: The controller the comparison normalises on (score 1): by its label in compare.
 EXPERT = "expert"
-#: Label of the learned policy shipped for the scene (whatever its algorithm; the
-#: panel is titled with the comparison's row label, e.g. "ppo (shipped)").
-SHIPPED = "learned (shipped)"
+#: SHIPPED: the label of the learned policy shipped for the scene, whatever its
+#: algorithm ("learned (shipped)"; the panel is titled with the comparison's row
+#: label, e.g. "ppo (shipped)").
+
 #: The panels, left to right.
 PANELS = ("passive", EXPERT, SHIPPED)
 
@@ -56,11 +60,11 @@ def _controllers(scene_name: str, labels: Sequence[str]) -> list[tuple[str, Any]
 
     scene = scene_of(scene_name)  # unknown name: ValueError
     built: dict[str, Any] = {}
-    if any(not label.endswith(" (shipped)") for label in labels):
+    if any(not label.endswith(SHIPPED_SUFFIX) for label in labels):
         built = comparison_controllers(scene)
     out = []
     for label in labels:
-        if label.endswith(" (shipped)"):  # "learned (shipped)" or the row's "ppo (shipped)"
+        if label.endswith(SHIPPED_SUFFIX):  # "learned (shipped)" or the row's label
             from eelenv.baselines.compare import shipped_label
             from eelenv.policies import load_policy, shipped_policy_path
 
@@ -68,6 +72,9 @@ def _controllers(scene_name: str, labels: Sequence[str]) -> list[tuple[str, Any]
             if not path.exists():
                 raise ValueError(f"no shipped policy for scene {scene_name!r} ({path})")
             title = shipped_label(scene_name)
+            if label not in (SHIPPED, title):
+                raise ValueError(f"panel {label!r}: the policy shipped for {scene_name!r} "
+                                 f"is {title!r}")
             out.append((title, load_policy(path, name=title)))
         elif label in built:
             out.append((label, built[label]))

@@ -19,7 +19,8 @@ def _run(root: Path, algo: str, scene: str, seed: int, score: float,
     d = root / algo / scene / f"seed{seed}"
     d.mkdir(parents=True)
     summary = {"config": {"algo": algo, "scene": scene, "seed": seed}, "steps": 1000,
-               "train_seconds": 12.5, "final": {"score": score, "survival": 1.0}}
+               "train_seconds": 12.5, "final": {"score": score, "survival": 1.0},
+               "references": {"passive": {"cost_rate": 10.0}, "expert": {"cost_rate": 1.0}}}
     (d / "summary.json").write_text(json.dumps(summary))
     if curve:
         rows = ["step,seconds,cost_rate,survival,score,eval_seconds"] + [
@@ -114,9 +115,14 @@ def test_bad_input_names_the_argument(tmp_path, capsys):
     (d / "summary.json").write_text('{"config": {}}')
     with pytest.raises(ValueError, match="summary.json: not a summary.json of train.py"):
         collect([tmp_path / "a"])
-    (d / "summary.json").write_text(json.dumps(
-        {"config": {"algo": "ppo", "scene": "forward", "seed": 0}, "steps": 1,
-         "train_seconds": 1.0, "final": {"score": 0.5, "survival": 1.0}}))
+    old = {"config": {"algo": "ppo", "scene": "forward", "seed": 0}, "steps": 1,
+           "train_seconds": 1.0, "final": {"score": 0.5, "survival": 1.0},
+           "references": {"passive": {"cost_rate": 10.0}, "mpc": {"cost_rate": 1.0}}}
+    (d / "summary.json").write_text(json.dumps(old))
+    with pytest.raises(ValueError, match="scored against MPC"):  # not mixed in
+        collect([tmp_path / "a"])
+    old["references"]["expert"] = {"cost_rate": 1.0}
+    (d / "summary.json").write_text(json.dumps(old))
     (d / "eval.csv").write_text("step,seconds\n1,2\n")
     with pytest.raises(ValueError, match="eval.csv: not an eval.csv"):
         collect([tmp_path / "a"])

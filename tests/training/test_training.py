@@ -909,7 +909,7 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
     (tmp_path / "data" / "sac_default.zip").write_bytes(b"old")  # another algorithm's file
     assert main([str(a), str(b), "--data", str(tmp_path / "data")]) == 0
     out = capsys.readouterr().out
-    assert "replacing the sac policy" in out and "<- chosen" in out
+    assert "replaced the sac policy" in out and "<- chosen" in out
     dst = tmp_path / "data" / "ppo_default.zip"
     assert not (tmp_path / "data" / "sac_default.zip").exists() and shipped_algo(dst) == "ppo"
     text = (tmp_path / "data" / "ppo_default.command.txt").read_text()
