@@ -275,6 +275,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         library defaults beats the zero action on both hold tasks after 1e5 steps
         (``python -m eelenv.training.defaults_check``).
     * v0: initial version.
+
+    The ladder's ids (``GardenEelForward-v0`` …) keep their own versions. One change
+    since their release, not a version bump because the task (model, reward, actions,
+    observations) is the same: ``GardenEelReach-v0``'s error tolerance went from 0.05
+    to 0.02 (the nonlinear step's error on random-action states from 1.5e-2 to
+    6.9e-3 rad against the collocation reference, for about 6 % more time).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
