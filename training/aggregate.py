@@ -84,6 +84,10 @@ def first_reach(curve: Sequence[dict[str, float]], threshold: float = THRESHOLD
     return {"step": math.nan, "seconds": math.nan}
 
 
+def _finite_or_none(v: Any) -> float | None:
+    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+
 def _run(summary: Path) -> dict[str, Any]:
     try:
         s = json.loads(summary.read_text())
@@ -92,7 +96,9 @@ def _run(summary: Path) -> dict[str, Any]:
                "rung": _label(str(cfg["scene"])), "seed": int(cfg["seed"]),
                "steps": int(s["steps"]), "train_seconds": float(s["train_seconds"]),
                "score": float(s["final"]["score"]),
-               "survival": float(s["final"]["survival"])}
+               "survival": float(s["final"]["survival"]),
+               # best/: the model chosen on the validation seeds, scored on the held-out
+               "chosen": _finite_or_none((s.get("best_on_validation") or {}).get("score"))}
     except (OSError, KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
     if "expert" not in s.get("references", {}):  # scored on MPC before the ladder's score
@@ -174,6 +180,8 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
         hit = np.isfinite(st)
         rows.append({"algo": a, "rung": g, "n_runs": len(rs), "seeds": [r["seed"] for r in rs],
                      "scores": [r["score"] for r in rs],
+                     "chosen_scores": [None if r.get("chosen") is None else float(r["chosen"])
+                                       for r in rs],
                      "survival": [r["survival"] for r in rs],
                      "steps": [r["steps"] for r in rs],
                      "train_seconds": [r["train_seconds"] for r in rs],
@@ -222,20 +230,25 @@ def markdown(res: dict[str, Any]) -> str:
     """The table of :func:`aggregate`: one row per (algorithm, rung)."""
     t = res["threshold"]
     lines = [f"| algorithm | rung | runs | IQM [95 % CI] | mean [95 % CI] | optimality gap "
-             f"(γ = {res['gamma']:g}) [95 % CI] | scores (by seed) | reached {t:g} | "
-             f"median steps to {t:g} | median seconds to {t:g} | steps per run |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"(γ = {res['gamma']:g}) [95 % CI] | scores (by seed) | best/ (by seed) | "
+             f"reached {t:g} | median steps to {t:g} | median seconds to {t:g} | "
+             f"steps per run |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in res["groups"]:
         lines.append(
             f"| {g['algo']} | {g['rung']} | {g['n_runs']} | {_fmt(g['iqm'], g['iqm_ci'])} | "
             f"{_fmt(g['mean'], g['mean_ci'])} | "
             f"{_fmt(g['optimality_gap'], g['optimality_gap_ci'])} | "
-            f"{', '.join(f'{s:.3f}' for s in g['scores'])} | {g['reached']}/{g['n_runs']} | "
+            f"{', '.join(f'{s:.3f}' for s in g['scores'])} | "
+            f"{', '.join('—' if s is None else f'{s:.3f}' for s in g.get('chosen_scores', ()))} | "
+            f"{g['reached']}/{g['n_runs']} | "
             f"{_fmt(g['median_steps_to_threshold'])} | "
             f"{_fmt(g['median_seconds_to_threshold'])} | "
             f"{', '.join(str(s) for s in sorted(set(g['steps'])))} |")
     lines.append("")
     lines.append(f"Score: the final model's expert-normalised score on the held-out seeds "
+                 f"(best/: the model each run kept on the validation seeds, scored on the "
+                 f"held-out ones; the statistics are the final models') "
                  f"(passive 0, the task's expert 1, as on the leaderboard). Intervals: 95 % "
                  f"stratified bootstrap over "
                  f"the runs (rliable, {res['reps']} resamples). Steps/seconds to {t:g}: first "
