@@ -35,7 +35,7 @@ __all__ = ["choose", "main"]
 def _candidate(run: Path) -> dict[str, Any]:
     cfg_path, csv_path = run / "config.json", run / "eval.csv"
     model = run / "best" / "model.zip"
-    for p in (cfg_path, csv_path, model, run / "best" / "step.json"):
+    for p in (cfg_path, csv_path, model, run / "best" / "step.json", run / "summary.json"):
         if not p.exists():
             raise ValueError(f"{run}: no {p.relative_to(run)} (not a finished train.py run)")
     cfg = json.loads(cfg_path.read_text())
@@ -163,8 +163,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"replaced the {other} policy shipped for {scene_name!r} ({old.name})")
             for p in (old, sidecar_path(old), old.with_suffix(".command.txt")):
                 p.unlink(missing_ok=True)
-    summary = json.loads((best["run"] / "summary.json").read_text()) \
-        if (best["run"] / "summary.json").exists() else {}
+    summary = json.loads((best["run"] / "summary.json").read_text())
     step = json.loads((best["run"] / "best" / "step.json").read_text())
     cfg = best["config"]
     train_cmd = f"python -m eelenv.training.train --algo {algo} --scene {scene_name}"
