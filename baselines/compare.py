@@ -316,12 +316,14 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         # -- phase 1: stability, tuning, probes (one job per scene) ------------------
         say(f"compare: tuning {len(scenes)} scene(s) on {slots} worker(s)…", flush=True)
         prep_jobs = {}
+        asked: dict[str, list[str]] = {}  # the extra rows of each scene, in table order
         for name in scenes:
             labels = [path for _, path in paths]
             if include_shipped and not scene_kwargs and _has_shipped(name):
                 labels.append(shipped_label(name))  # trained on the unmodified scene only
             if include_shipped and not scene_kwargs and _clone_path(name).exists():
                 labels.append(CLONE)
+            asked[name] = labels
             prep_jobs[name] = ex.submit(_prepare, name, built[name], quick=quick,
                                         copies=len(seeds), kicks=kicks, labels=labels)
         bar = progress_bar(total=len(prep_jobs), desc="compare: tuning", unit="scene",
@@ -404,7 +406,10 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
                                                 f"{type(exc).__name__}: {exc}", len(seeds))
                 continue
             traces[shown] = ordered[0]["trace"]
-        scores = {k: rows[k] for k in LABELS if k in rows}
+        # table order: the comparison's own, then the extra rows as asked (not as the
+        # jobs happened to finish)
+        order = [*LABELS, *(label_of.get(k, k) for k in asked[name])]
+        scores = {k: rows[k] for k in order if k in rows}
         scores.update({k: v for k, v in rows.items() if k not in scores})
         normalise(scores, passive="passive", expert="expert")
         report["scenes"][name] = {

@@ -316,7 +316,7 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
                             label=f"{a} (mean of {len(rs)})")
             ax.axhline(THRESHOLD, color="k", lw=0.5, ls=":")
             lows = [c["score"] for r in runs if r["rung"] == rung for c in r["curve"]]
-            ax.set_ylim(min([-0.2, *lows]) - 0.05, 1.1)  # nothing clipped
+            ax.set_ylim(min([-0.2, *lows]) - 0.05, max([1.05, *lows]) + 0.05)  # none clipped
             # log x: off-policy runs of 1e5 steps beside on-policy runs of 1e6-1e7
             ax.set_xscale("log")
             ax.set_xlabel(xlabel + " (log)")
