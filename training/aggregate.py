@@ -260,6 +260,9 @@ def markdown(res: dict[str, Any]) -> str:
         for a, m in sorted(res["algorithms"].items()):
             lines.append(f"| {a} | {', '.join(m['rungs'])} | {_fmt(m['iqm'], m['iqm_ci'])} | "
                          f"{_fmt(m['optimality_gap'], m['optimality_gap_ci'])} |")
+    for a, why in sorted(res.get("algorithms_not_aggregated", {}).items()):
+        lines.append(f"\n{a}: not aggregated over its rungs ({why}; rliable needs a runs × "
+                     f"rungs matrix)")
     return "\n".join(lines) + "\n"
 
 

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("rliable")
 
-from eelenv.training.aggregate import aggregate, collect, first_reach, main  # noqa: E402
+from eelenv.training.aggregate import aggregate, collect, first_reach, main, markdown  # noqa: E402
 
 
 def _run(root: Path, algo: str, scene: str, seed: int, score: float,
@@ -129,3 +129,13 @@ def test_bad_input_names_the_argument(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(tmp_path / "b"), "--out", str(tmp_path / "o"), "--reps", "1"])
     assert "--reps must be" in capsys.readouterr().err
+
+
+def test_an_algorithm_with_unequal_runs_per_rung_is_named_not_dropped(tmp_path):
+    for seed in (0, 1):
+        _run(tmp_path, "sac", "GardenEel-v1", seed, 0.9 + 0.01 * seed)
+    _run(tmp_path, "sac", "GardenEelWeak-v0", 0, 0.8)
+    res = aggregate(collect([tmp_path]), reps=50)
+    assert res["algorithms"] == {} and "sac" in res["algorithms_not_aggregated"]
+    assert "sac: not aggregated over its rungs (unequal numbers of runs per rung" in \
+        markdown(res)

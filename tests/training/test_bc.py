@@ -68,10 +68,19 @@ def test_a_rungs_bc_score_is_the_ladder_comparisons(tmp_path, monkeypatch):
     assert rows["bc"]["cost_rate"] == c
     assert rows["bc"]["score"] == pytest.approx(rec["score"], rel=1e-12)
     assert list(rows["bc"]["score_ci"]) == pytest.approx(rec["score_ci"], rel=1e-12)
-    # the cached references are reused: the same record again
+    # a second fit reads the references back (the leaderboard's, kept on disk): nothing
+    # of the passive body or the expert is evaluated again
+    from eelenv.baselines import references as R
+
+    monkeypatch.setattr(R, "_MEMO", {})
+
+    def no_evaluation(*a, **k):
+        raise AssertionError("the references were evaluated again")
+
+    monkeypatch.setattr(R, "evaluate", no_evaluation)
     again = score_rung("GardenEelForward-v0", tmp_path / "bc", hidden=(16,), epochs=30,
                        seeds=seeds, progress=False)
-    assert again["score"] == rec["score"]
+    assert again["expert_cost_rate"] == ce and again["score"] == rec["score"]
     assert "`GardenEelForward-v0`" in table([rec])
 
 
