@@ -65,17 +65,13 @@ def _controllers(scene_name: str, labels: Sequence[str]) -> list[tuple[str, Any]
     out = []
     for label in labels:
         if label.endswith(SHIPPED_SUFFIX):  # "learned (shipped)" or the row's label
-            from eelenv.baselines.compare import shipped_label
-            from eelenv.policies import load_policy, shipped_policy_path
+            from eelenv.baselines.compare import build_controller, shipped_label
 
-            path = shipped_policy_path(scene_name)
-            if not path.exists():
-                raise ValueError(f"no shipped policy for scene {scene_name!r} ({path})")
-            title = shipped_label(scene_name)
-            if label not in (SHIPPED, title):
-                raise ValueError(f"panel {label!r}: the policy shipped for {scene_name!r} "
-                                 f"is {title!r}")
-            out.append((title, load_policy(path, name=title)))
+            title = shipped_label(scene_name)  # the panel is titled with its algorithm
+            try:  # compare's own loading and label check
+                out.append((title, build_controller(scene, label, {}, scene_name)))
+            except RuntimeError as e:  # no policy ships for the scene
+                raise ValueError(str(e)) from None
         elif label in built:
             out.append((label, built[label]))
         else:
