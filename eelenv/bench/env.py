@@ -226,6 +226,11 @@ def main(quick: bool = False) -> dict[str, float]:
     threads = os.environ.get("OPENBLAS_NUM_THREADS", "unset")
     print(f"OPENBLAS_NUM_THREADS={threads} (on a shared machine, 1 is faster for the "
           "small products here); load average {:.2f}".format(os.getloadavg()[0]))
+    from ..dynamics.nonlinear import kernels
+
+    k = kernels()
+    print("nonlinear mode, a few columns: " + (f"compiled kernels (numba {k.NUMBA_VERSION})"
+          if k is not None else "NumPy (numba not installed)"))
     res = measure(quick)
     res.update(measure_ladder(quick))
     goals = {

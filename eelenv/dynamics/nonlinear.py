@@ -30,6 +30,16 @@ every sub-step; a column whose largest correction exceeds ``tol`` is stepped aga
 from its start with twice the sub-steps, up to 2^max_level times the base count.
 Each column decides alone (a copy of the batch is stepped exactly as alone), and
 near the base, where the correction is tiny, a step costs one reduction more.
+
+Backends. The NumPy form below is the definition. For a few columns (a single env's
+step: one), NumPy's cost is its per-call overhead, a dozen array operations per
+sub-step on arrays of 25 numbers, so with ``backend="numba"`` batches of at most
+:data:`KERNEL_COLUMNS` columns are stepped by a compiled kernel
+(:mod:`eelenv.dynamics._kernels`) that does the same arithmetic column by column;
+larger batches keep the matrix products (BLAS is faster there). The two agree to
+rounding (tests/dynamics/test_kernels.py). ``backend="auto"`` (the default) is
+"numba" when numba is installed (the ``env`` extra installs it) and "numpy"
+otherwise; the propagator's ``backend`` says which was taken.
 """
 
 from __future__ import annotations
@@ -46,7 +56,8 @@ from ..posture import spectral
 from ..posture.model import Load, linearised_system
 from .linear import augmented_exponential, flush_tiny
 
-__all__ = ["DEFAULT_TOL", "NonlinearPropagator", "auto_substeps", "nonlinear_propagator"]
+__all__ = ["BACKENDS", "DEFAULT_TOL", "KERNEL_COLUMNS", "NonlinearPropagator", "auto_substeps",
+           "kernels", "nonlinear_propagator"]
 
 Array = NDArray[np.float64]
 
@@ -60,6 +71,30 @@ _STIFFNESS_PER_SUBSTEP = 6.0
 #: (within 7.9e-3 at 1e-2, 2.1e-3 at 2e-3; 0.29 rad with 2 fixed sub-steps).
 DEFAULT_TOL = 5e-3
 MAX_LEVEL = 6
+#: Batches of at most this many columns go to the compiled kernel (backend "numba").
+#: Measured (``python -m eelenv.bench.stepping --kernel``): the kernel is faster than
+#: the matrix products up to about this batch size.
+KERNEL_COLUMNS = 8
+BACKENDS = ("auto", "numba", "numpy")
+_NO_ERR = np.empty(0)
+
+
+def kernels():  # noqa: ANN201 (the module, or None)
+    """The compiled kernels (:mod:`eelenv.dynamics._kernels`), or None when numba is
+    not installed. Imported on first call only (numba's import costs ~0.2 s)."""
+    if not _KERNELS:
+        try:
+            from . import _kernels
+        except ImportError as e:
+            if getattr(e, "name", None) not in ("numba", "llvmlite"):
+                raise
+            _KERNELS.append(None)
+        else:
+            _KERNELS.append(_kernels)
+    return _KERNELS[0]
+
+
+_KERNELS: list = []
 
 
 def auto_substeps(load: Load, dt: float, flow_amplitude: float = 0.0) -> int:
@@ -92,6 +127,8 @@ class NonlinearPropagator:
         Error control (module docstring); None steps ``substeps`` always.
     max_level : int
         At most ``substeps·2^max_level`` sub-steps.
+    backend : {"numba", "numpy"}
+        Who steps batches of at most :data:`KERNEL_COLUMNS` columns (module docstring).
     """
 
     n: int
@@ -109,6 +146,12 @@ class NonlinearPropagator:
     B: Array | None = None
     tol: float | None = None
     max_level: int = MAX_LEVEL
+    backend: str = "numpy"
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("numba", "numpy"):
+            raise ValueError(f"backend must be 'numba' or 'numpy' (resolved), got "
+                             f"{self.backend!r}")
 
     def step(self, dtheta: Array, dmoment: Array, d: Array) -> Array:
         """Advance δθ on σ_1 … σ_n, shape (batch, n), by one step.
@@ -131,7 +174,7 @@ class NonlinearPropagator:
         :attr:`refinements` counts the columns stepped again.
         """
         err = self._advance_level(x, QdM, d, out, 0)
-        if err is None:
+        if err is None or (err.shape[0] == 1 and err.item() <= self.tol):  # one column
             return
         level = 0
         while True:
@@ -145,7 +188,7 @@ class NonlinearPropagator:
                     warnings.warn(f"ETD2RK error control: {bad.size} column(s) stepped with "
                                   f"{self.substeps * 2**level} sub-steps still exceed "
                                   f"tol={self.tol:g} (largest correction "
-                                  f"{float(np.nanmax(err[bad])):.2g}); accepted (see "
+                                  f"{float(np.fmax.reduce(err[bad])):.2g}); accepted (see "
                                   f"NonlinearPropagator.unresolved)", RuntimeWarning,
                                   stacklevel=3)
                 return
@@ -192,6 +235,12 @@ class NonlinearPropagator:
         """
         m = self.n + 1
         N = x.shape[1]
+        if self.backend == "numba" and N <= KERNEL_COLUMNS:
+            S1T, S2T, count = self._level_T(level)
+            err = np.empty(N) if self.tol is not None else _NO_ERR
+            _, c1, c2 = self._cos
+            _KERNELS[0].etd2rk(x, QdM, d, self.theta0, S1T, S2T, count, c1, c2, out, err)
+            return err if self.tol is not None else None
         # Cached for the batch sizes the envs step (level 0); a refinement's subset has
         # sizes that vary step to step, so its buffers are not kept.
         Z, Z2, c = self._workspace(N) if level == 0 else self._new_workspace(N)
@@ -254,6 +303,19 @@ class NonlinearPropagator:
     def _levels(self) -> dict[int, tuple[Array, Array, int]]:
         return {}
 
+    def _level_T(self, level: int) -> tuple[Array, Array, int]:
+        """:meth:`_level`'s matrices transposed (C order), for the kernel."""
+        got = self._levels_T.get(level)
+        if got is None:
+            S1, S2, count = self._level(level)
+            got = self._levels_T[level] = (np.ascontiguousarray(S1.T),
+                                           np.ascontiguousarray(S2.T), count)
+        return got
+
+    @cached_property
+    def _levels_T(self) -> dict[int, tuple[Array, Array, int]]:
+        return {}
+
     def _workspace(self, N: int) -> tuple[Array, Array, Array]:
         """Buffers for a batch of N, kept per N: Z = [φ; g; 1; d] (φ(0) = 0),
         Z2 = [a; r; g(a) − g(φ)] and scratch."""
@@ -311,9 +373,20 @@ class NonlinearPropagator:
 
 
 def nonlinear_propagator(theta0: Array, load: Load, dt: float, substeps: int,
-                         tol: float | None = None) -> NonlinearPropagator:
+                         tol: float | None = None, backend: str = "auto"
+                         ) -> NonlinearPropagator:
     """Build the ETD2RK matrices about θ₀ (given on ``spectral.nodes(n)``); ``tol``
-    turns on error control (module docstring)."""
+    turns on error control, ``backend`` picks who steps a few columns (module
+    docstring: "auto", "numba" or "numpy"; "numba" without numba is an error)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend != "numpy" and kernels() is None:
+        if backend == "numba":
+            raise ValueError("backend='numba' needs numba (pip install 'eelenv[env]' or "
+                             "numba itself); backend='auto' uses NumPy without it")
+        backend = "numpy"
+    elif backend == "auto":
+        backend = "numba"
     theta0 = np.asarray(theta0, dtype=float)
     n = theta0.shape[0] - 1
     system = linearised_system(theta0, load, n)
@@ -327,4 +400,4 @@ def nonlinear_propagator(theta0: Array, load: Load, dt: float, substeps: int,
         n=n, dt=float(dt), substeps=int(substeps), load=load, theta0=theta0,
         q=np.asarray(system.q, dtype=float), force0=np.asarray(load.force(theta0), dtype=float),
         E=flush_tiny(E), P1=flush_tiny(P1), P2=flush_tiny(P2), Q=Q,
-        L=np.asarray(L), B=np.asarray(B), tol=tol)
+        L=np.asarray(L), B=np.asarray(B), tol=tol, backend=backend)

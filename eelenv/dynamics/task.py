@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,7 +34,13 @@ from ..posture.model import Load
 from ..scene import BasePosture, Scene, cache_dir
 from . import noise
 from .linear import linear_propagator
-from .nonlinear import NonlinearPropagator, auto_substeps, nonlinear_propagator
+from .nonlinear import (
+    KERNEL_COLUMNS,
+    NonlinearPropagator,
+    auto_substeps,
+    kernels,
+    nonlinear_propagator,
+)
 from .outcome import StepOutcome
 
 __all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "LinearStep", "StepLayout", "TaskDynamics",
@@ -244,6 +250,33 @@ class TaskDynamics:
         sums = np.dot(s, s) if s.ndim == 1 else np.einsum("...i,...i->...", s, s)
         return drag * (sums + self.weights[0])
 
+    def shape_measures(self, x: Array, d: float) -> tuple[float, tuple[float, float], float]:
+        """What a nonlinear step reads off one shape δθ₊ ``x`` (n,): the drag force
+        (:meth:`drag_force`), the head position (:meth:`head_position`, as two floats)
+        and, with ``termination="admissible"``, the inadmissibility
+        (:meth:`inadmissibility`; else 0.0). One compiled call with the numba backend,
+        these three methods otherwise (the definitions; tests/dynamics/test_kernels.py)."""
+        if self._use_kernels:
+            out = self._measures_out
+            kernels().measures(x, *self._measures_args, out)  # type: ignore[union-attr]
+            drag_sum, hx, hy, m = out.tolist()
+            return self.scene.drag * (1.0 + d) * drag_sum, (hx, hy), m
+        admissible = self.scene.termination == "admissible"
+        m = float(self.inadmissibility(x[None, :])[0]) if admissible else 0.0
+        hx, hy = self.head_position(x).tolist()
+        return float(self.drag_force(x, d)), (hx, hy), m
+
+    @cached_property
+    def _measures_args(self) -> tuple[Any, ...]:
+        """The fixed arguments of the compiled :meth:`shape_measures`."""
+        Qs, q0 = self._position_rows
+        return (self._theta0_inner, self._inner_weights, float(self.weights[0]), Qs, q0,
+                self.scene.termination == "admissible", self._base_is_wide)
+
+    @cached_property
+    def _measures_out(self) -> Array:
+        return np.empty(4)
+
     def linear_drag(self, d: Array | float, lin: Array | float) -> Array | float:
         """Λ_D(1 + d)(∫sin²θ₀ + s·δθ₊): the drag force linearised in δθ (linear mode),
         from the read-out row ``lin`` = s·δθ₊ (s = w ∘ sin 2θ₀)."""
@@ -380,8 +413,18 @@ class TaskDynamics:
         spans π or more (Switch's reclining start: 3.39 rad), shapes near it all pass,
         so the range is not computed and every row is tested (the same answers: the
         crossing test is exact on its own, the range only skips it).
+
+        With the propagator's backend "numba", up to ``KERNEL_COLUMNS`` rows (a single
+        env's step) are tested by a compiled kernel doing the same, row by row
+        (:mod:`eelenv.dynamics._kernels`; equal to rounding in y, the same crossings).
         """
         X = np.atleast_2d(x)
+        if X.shape[0] <= KERNEL_COLUMNS and self._use_kernels:
+            out = np.empty(X.shape[0])  # the same test, compiled (dynamics._kernels)
+            Qs, q0 = self._position_rows
+            kernels().inadmissibility(X, self._theta0_inner, Qs, q0,  # type: ignore[union-attr]
+                                      self._base_is_wide, out)
+            return out
         th = X + self._theta0_inner
         Qs, q0 = self._position_rows
         ys = np.sin(th) @ Qs.T + q0  # y(σ_1 … σ_n), (N, n)
@@ -397,6 +440,11 @@ class TaskDynamics:
             cross = self._crosses(th[wide], ys[wide])
             m[wide[cross]] = np.maximum(m[wide[cross]], 1.0)
         return m
+
+    @cached_property
+    def _use_kernels(self) -> bool:
+        """Whether a few rows go to the compiled kernels: the propagator's backend."""
+        return self.propagator is not None and self.propagator.backend == "numba"
 
     @cached_property
     def _base_is_wide(self) -> bool:

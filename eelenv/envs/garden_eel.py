@@ -324,6 +324,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         # The reach rung: the episode's head target r* and its observation entries.
         self._reach = t.reach_center is not None
         self._target = np.zeros(2)
+        self._target_xy = (0.0, 0.0)
         self._target_obs = np.zeros(2, np.float32)
 
     def _build_views(self) -> None:
@@ -414,6 +415,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._reach:
             assert blk.targets is not None
             self._target = blk.targets[i].copy()
+            self._target_xy = tuple(self._target.tolist())
             self._target_obs = obs[-2:].copy()
         if options:
             x0 = x0 if x_opt is None else x_opt[0]
@@ -458,24 +460,27 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         xi_new = decay * xi + kick * self._flow[step - self._flow_start]
         Wdf[0] = d
         Wdf[1] = xi_new * fscale
+        x_new = self._bufs[1 - cur][2]
         if self._linear:
             _dot(self._M, W, Y)
             tail = tail_rows.tolist()
             drag_force = linear_drag(d, tail[i_drag])
+            head_now = self.task.head_position(x_new).tolist() if self._reach else None
+            inadm = inadmissibility(x_new[None, :]).item() if inadmissibility else 0.0
         else:
             self._nonlinear(W, Y)
             tail = tail_rows.tolist()
-            # exact: Λ_D(t)∫sin²θ of the nonlinear shape
-            drag_force = float(self.task.drag_force(self._bufs[1 - cur][2], d))
+            # exact: Λ_D(t)∫sin²θ, r(1) and admissibility of the nonlinear shape
+            drag_force, head_now, inadm = self.task.shape_measures(x_new, d)
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
         reach = 0.0
         if self._reach:  # |r(1) − r*|² of the posture after the step
-            head_xy = self.task.head_position(self._bufs[1 - cur][2]) - self._target
-            reach = float(head_xy @ head_xy)
+            tx, ty = self._target_xy
+            hx, hy = head_now
+            reach = (hx - tx) ** 2 + (hy - ty) ** 2
         # the loss measure: max|δθ₊| or, with termination="admissible", how
         # inadmissible the shape is (StepOutcome's threshold is then 0)
-        loss = dev if inadmissibility is None else \
-            inadmissibility(self._bufs[1 - cur][2][None, :]).item()
+        loss = dev if inadmissibility is None else inadm
         # a·(H a) from the tail's first k entries (zip stops at the action's end)
         cost, cost_act, cost_angle, cost_reach, head, held, reward = outcome(
             tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], loss, SCALAR, reach)

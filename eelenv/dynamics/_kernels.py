@@ -1,0 +1,197 @@
+"""Compiled (numba) kernels of the nonlinear mode's per-step work, column by column.
+
+The NumPy forms in :mod:`eelenv.dynamics.nonlinear` (the ETD2RK step) and
+:meth:`eelenv.dynamics.task.Task.inadmissibility` (the seabed and crossing test) are
+the definitions; these kernels compute the same things for a few columns at a time,
+where NumPy's cost is its per-call overhead (a dozen array operations per sub-step
+on arrays of 25 numbers) rather than arithmetic. Each column is computed alone, so a
+column's result does not depend on its batch; the products are summed in another
+order than BLAS sums them, so results agree with the NumPy forms to rounding
+(tests/dynamics/test_kernels.py), not bit for bit.
+
+This module imports numba; :func:`eelenv.dynamics.nonlinear.kernels` imports it only
+when a kernel is asked for and returns None when numba is not installed (the NumPy
+forms are then used, and the propagator's ``backend`` says so). The kernels are
+compiled on first use and cached on disk by numba (its own cache, next to this file
+or in the user's cache folder).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["etd2rk", "inadmissibility", "NUMBA_VERSION"]
+
+NUMBA_VERSION = numba.__version__
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def etd2rk(x, QdM, d, theta0, S1T, S2T, count, c1, c2, out, err):  # pragma: no cover
+    """One step of ``count`` ETD2RK sub-steps per column (NonlinearPropagator's
+    ``_advance_level``): δθ ``x`` (n, N), ∫₀^σ δM ``QdM`` (n + 1, N), ``d`` (N,) or
+    (1,), θ₀ (n + 1,), S1ᵀ (2m + 2, 2m) and S2ᵀ (3m, m) with m = n + 1 (transposed:
+    the products run as sums of columns, which vectorise without reordering a sum);
+    writes δθ₊ into ``out`` (n, N) and, if ``err`` has N entries, the largest
+    |φ₊ − a| per column (NaN if any is NaN, as NumPy's max)."""
+    n, N = x.shape
+    m = n + 1
+    nd = d.shape[0]
+    Z = np.zeros(2 * m + 2)
+    Z2 = np.zeros(3 * m)
+    shift = np.zeros(m)
+    want = err.shape[0] == N
+    for c in range(N):
+        dc = d[c] if nd > 1 else d[0]
+        c2d = c2 * (1.0 + dc)
+        for i in range(m):
+            shift[i] = theta0[i] - QdM[i, c]
+        Z[0] = 0.0
+        for i in range(1, m):
+            Z[i] = x[i - 1, c] + QdM[i, c]
+        Z[2 * m] = 1.0
+        Z[2 * m + 1] = dc
+        emax = 0.0
+        for _ in range(count):
+            for i in range(m):  # g(φ)
+                cs = math.cos(Z[i] + shift[i])
+                Z[m + i] = (cs * c2d + c1) * cs
+            for r in range(2 * m):  # [a; r] = S1 Z
+                Z2[r] = 0.0
+            for j in range(2 * m + 2):
+                zj = Z[j]
+                for r in range(2 * m):
+                    Z2[r] += S1T[j, r] * zj
+            for i in range(m):  # g(a) − g(φ)
+                cs = math.cos(Z2[i] + shift[i])
+                Z2[2 * m + i] = (cs * c2d + c1) * cs - Z[m + i]
+            for r in range(m):  # φ₊ = S2 [a; r; g(a) − g(φ)]
+                Z[r] = 0.0
+            for j in range(3 * m):
+                zj = Z2[j]
+                for r in range(m):
+                    Z[r] += S2T[j, r] * zj
+            if want:
+                for r in range(m):
+                    e = abs(Z[r] - Z2[r])
+                    if e > emax or e != e:
+                        emax = e
+                        if e != e:
+                            break
+        for i in range(n):
+            out[i, c] = Z[i + 1] - QdM[i + 1, c]
+        if want:
+            err[c] = emax
+
+
+@_jit
+def inadmissibility(X, theta0_inner, Qs, q0, base_wide, out):  # pragma: no cover
+    """Task.inadmissibility by rows: ``X`` (N, n) rows of δθ; writes m per row into
+    ``out`` (N,): −min yᵢ, raised to at least 1 if two non-adjacent segments of the
+    node polyline cross properly (tested when the base is wide, or the row's angle
+    range with θ(0) = π/2 is at least π, or is NaN); NaN for a non-finite shape."""
+    N, n = X.shape
+    half_pi = 0.5 * math.pi
+    th = np.zeros(n)
+    sn = np.zeros(n)
+    cn = np.zeros(n)
+    px = np.zeros(n + 1)
+    py = np.zeros(n + 1)
+    for r in range(N):
+        lo = half_pi
+        hi = half_pi
+        nan = False
+        for i in range(n):
+            t = X[r, i] + theta0_inner[i]
+            th[i] = t
+            sn[i] = math.sin(t)
+            cn[i] = math.cos(t)
+            if t != t:
+                nan = True
+            elif t < lo:
+                lo = t
+            elif t > hi:
+                hi = t
+        px[0] = 0.0
+        py[0] = 0.0
+        ymin = math.inf
+        for i in range(n):
+            sy = q0[i]
+            sx = 0.0
+            for j in range(n):
+                sy += Qs[i, j] * sn[j]
+                sx += Qs[i, j] * cn[j]
+            px[i + 1] = sx
+            py[i + 1] = sy
+            if sy < ymin or sy != sy:
+                ymin = sy
+        m = -ymin
+        if nan or m != m:
+            out[r] = math.nan
+            continue
+        if base_wide or not (hi - lo < math.pi):
+            if _crosses(px, py, n):
+                m = max(m, 1.0)
+        out[r] = m
+
+
+@_jit
+def _crosses(px, py, n):  # pragma: no cover
+    """Whether segments i and j ≥ i + 2 of the polyline p₀ … pₙ cross properly
+    (Task._crosses: the bounding boxes first, then the four orientations)."""
+    for i in range(n - 2):
+        ax, ay = px[i], py[i]
+        uxi, uyi = px[i + 1] - ax, py[i + 1] - ay
+        xlo_i, xhi_i = min(ax, px[i + 1]), max(ax, px[i + 1])
+        ylo_i, yhi_i = min(ay, py[i + 1]), max(ay, py[i + 1])
+        for j in range(i + 2, n):
+            bx, by = px[j], py[j]
+            if max(by, py[j + 1]) - ylo_i < 0.0 or yhi_i - min(by, py[j + 1]) < 0.0:
+                continue
+            if max(bx, px[j + 1]) - xlo_i < 0.0 or xhi_i - min(bx, px[j + 1]) < 0.0:
+                continue
+            uxj, uyj = px[j + 1] - bx, py[j + 1] - by
+            dx, dy = bx - ax, by - ay
+            uu = uxi * uyj - uyi * uxj
+            s_ij = uxi * dy - uyi * dx
+            s_ji = uyj * dx - uxj * dy
+            if s_ij * (s_ij + uu) < 0.0 and s_ji * (s_ji - uu) < 0.0:
+                return True
+    return False
+
+
+@_jit
+def measures(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out):  # pragma: no cover
+    """What a nonlinear step reads off one shape δθ₊ ``x`` (n,), into ``out`` (4,):
+    Σ wᵢ sin²θᵢ (∫sin²θ, the drag force's integral), the head r(1) = (Σ wᵢ cos θᵢ,
+    Σ wᵢ sin θᵢ) (both with the burrow node's w₀: cos(π/2) = 0, sin(π/2) = 1) and, if
+    ``admissible``, the inadmissibility (:func:`inadmissibility`; else 0)."""
+    n = x.shape[0]
+    sn = np.empty(n)
+    cn = np.empty(n)
+    ssq = w0
+    hx = 0.0
+    hy = w0
+    for i in range(n):
+        t = x[i] + theta0_inner[i]
+        s = math.sin(t)
+        c = math.cos(t)
+        sn[i] = s
+        cn[i] = c
+        ssq += w_inner[i] * s * s
+        hx += w_inner[i] * c
+        hy += w_inner[i] * s
+    out[0] = ssq
+    out[1] = hx
+    out[2] = hy
+    out[3] = 0.0
+    if admissible:
+        row = np.empty((1, n))
+        for i in range(n):
+            row[0, i] = x[i]
+        res = np.empty(1)
+        inadmissibility(row, theta0_inner, Qs, q0, base_wide, res)
+        out[3] = res[0]

@@ -1,0 +1,193 @@
+"""The compiled kernels (numba backend) against the NumPy forms, which define them.
+
+Each kernel does the NumPy form's arithmetic column by column with sums in another
+order, so the two agree to rounding, not bit for bit; a kernel that dropped a term,
+a sub-step or a crossing would differ by far more than the tolerances here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from eelenv.dynamics import nonlinear
+from eelenv.dynamics.task import build_task
+from eelenv.tasks import scene_of
+
+pytest.importorskip("numba")
+
+
+@pytest.fixture(scope="module")
+def switch_task():
+    return build_task(scene_of("switch"))
+
+
+def _numpy_task(task):
+    """The same task with the NumPy backend (and no cached results)."""
+    return replace(task, propagator=replace(task.propagator, backend="numpy"))
+
+
+def _wiggles(task, count, seed, amp=(0.2, 2.5)):
+    """δθ of random wiggly shapes about the base (some cross themselves)."""
+    rng = np.random.default_rng(seed)
+    s = task.sigma[1:]
+    th = np.array([math.pi / 2 + sum(rng.normal() * rng.uniform(*amp)
+                                     * np.sin((m + 0.5) * math.pi * s) for m in range(6))
+                   for _ in range(count)])
+    return th - task.theta0[1:]
+
+
+def test_auto_takes_numba_when_installed_and_numpy_is_asked_by_name(switch_task):
+    P = switch_task.propagator
+    assert P.backend == "numba"
+    Pn = nonlinear.nonlinear_propagator(P.theta0, P.load, P.dt, P.substeps, backend="numpy")
+    assert Pn.backend == "numpy"
+    with pytest.raises(ValueError, match="backend"):
+        nonlinear.nonlinear_propagator(P.theta0, P.load, P.dt, P.substeps, backend="fast")
+
+
+@pytest.mark.parametrize("N", [1, 3, nonlinear.KERNEL_COLUMNS])
+@pytest.mark.parametrize("level", [0, 2])
+def test_etd2rk_kernel_equals_the_matrix_products(switch_task, N, level):
+    """Large random states (0.5 rad), a random flow per column and a scalar one; the
+    level-2 matrices (4× the sub-steps) too; the corrections as well as the states."""
+    P = switch_task.propagator
+    Pn = replace(P, backend="numpy")
+    rng = np.random.default_rng(N + 10 * level)
+    n = P.n
+    x = 0.5 * rng.standard_normal((n, N))
+    QdM = 0.2 * rng.standard_normal((n + 1, N))
+    for d in (0.3 * rng.standard_normal(N), np.array([0.25])):
+        a, b = np.empty((n, N)), np.empty((n, N))
+        ea = P._advance_level(x, QdM, d, a, level)
+        eb = Pn._advance_level(x, QdM, d, b, level)
+        assert np.abs(a - x).max() > 1e-2  # the step moved the state
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ea, eb, rtol=1e-9, atol=1e-15)
+
+
+def test_error_control_refines_the_same_columns_with_either_backend(switch_task):
+    """A violent kick (up to 2 rad) needs refinement: the same refined columns, the
+    same states after five steps."""
+    P = replace(switch_task.propagator)  # fresh counters
+    Pn = replace(P, backend="numpy")
+    n, N = P.n, 4
+    rng = np.random.default_rng(3)
+    x0 = 2.0 * rng.uniform(-1, 1, (n, N)) * np.sin(0.5 * math.pi * switch_task.sigma[1:])[:, None]
+    QdM = np.zeros((n + 1, N))
+    d = np.zeros(N)
+    xa, xb = x0.copy(), x0.copy()
+    for _ in range(5):
+        ya, yb = np.empty_like(xa), np.empty_like(xb)
+        P.advance(xa, QdM, d, ya)
+        Pn.advance(xb, QdM, d, yb)
+        xa, xb = ya, yb
+    assert P.refinements > 0 and P.refinements == Pn.refinements
+    np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-10)
+
+
+def test_a_nan_column_stays_nan_and_is_refined_as_in_numpy(switch_task):
+    P = replace(switch_task.propagator)
+    n = P.n
+    x = np.zeros((n, 2))
+    x[3, 1] = np.nan
+    out = np.empty((n, 2))
+    with pytest.warns(RuntimeWarning, match="still exceed"):
+        P.advance(x, np.zeros((n + 1, 2)), np.zeros(2), out)
+    assert np.isnan(out[:, 1]).all() and np.isfinite(out[:, 0]).all()
+    assert P.unresolved == 1
+
+
+def test_inadmissibility_kernel_equals_the_numpy_test_row_by_row(switch_task):
+    """Wiggly shapes (most cross themselves, tests/dynamics/test_admissibility.py),
+    shapes below the seabed and non-finite ones: the same crossings and measure."""
+    t = switch_task
+    tn = _numpy_task(t)
+    X = _wiggles(t, 120, seed=7)
+    X[:5] = 0.0  # the base itself (admissible)
+    X[5] = math.pi / 2 + 2.0 - t.theta0[1:]  # θ = π/2 + 2 throughout: into the seabed
+    X[6, 4], X[7, 10] = np.nan, np.inf
+    ref = tn.inadmissibility(X)  # the batch: NumPy
+    got = np.array([t.inadmissibility(X[i:i + 1])[0] for i in range(len(X))])
+    crossing = ref >= 1.0
+    assert 20 < crossing.sum() < 110 and (ref[:5] <= 0).all() and ref[5] > 0
+    assert np.isnan(ref[6]) and np.isnan(ref[7])
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+    np.testing.assert_array_equal(got >= 1.0, crossing)
+    ok = np.isfinite(ref)
+    np.testing.assert_allclose(got[ok], ref[ok], rtol=1e-12, atol=1e-14)
+    # a few rows at once take the kernel too
+    np.testing.assert_allclose(t.inadmissibility(X[8:8 + nonlinear.KERNEL_COLUMNS]),
+                               ref[8:8 + nonlinear.KERNEL_COLUMNS], rtol=1e-12, atol=1e-14)
+
+
+def test_narrow_base_skips_no_crossing_the_kernel_must_find():
+    """On a base whose angle range is under π (the stable hold's, made nonlinear and
+    admissible), the range filter decides which rows are tested in both forms."""
+    t = build_task(scene_of("forward").replace(dynamics="nonlinear", termination="admissible"))
+    assert not t._base_is_wide and t.propagator.backend == "numba"
+    tn = _numpy_task(t)
+    X = _wiggles(t, 80, seed=11, amp=(0.1, 3.0))
+    ref = tn.inadmissibility(X)
+    got = np.array([t.inadmissibility(X[i:i + 1])[0] for i in range(len(X))])
+    assert (ref >= 1.0).sum() > 5 and (ref < 1.0).sum() > 5
+    np.testing.assert_array_equal(got >= 1.0, ref >= 1.0)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("scene", ["switch", "reach", "gusts"])
+def test_shape_measures_equal_the_three_numpy_methods(scene):
+    t = build_task(scene_of(scene))
+    tn = _numpy_task(t)
+    for x in _wiggles(t, 6, seed=2, amp=(0.05, 1.0)):
+        drag, head, m = t.shape_measures(x, 0.2)
+        drag_n, head_n, m_n = tn.shape_measures(x, 0.2)
+        assert drag == pytest.approx(float(tn.drag_force(x, 0.2)), rel=1e-13)
+        assert drag_n == pytest.approx(float(tn.drag_force(x, 0.2)), rel=0)
+        np.testing.assert_allclose(head, tn.head_position(x), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(head_n, tn.head_position(x), rtol=0)
+        if t.scene.termination == "admissible":
+            assert m == pytest.approx(float(tn.inadmissibility(x[None])[0]), rel=1e-12,
+                                      abs=1e-14)
+        else:
+            assert m == 0.0 == m_n
+
+
+@pytest.mark.parametrize("rung", ["GardenEelSwitch-v0", "GardenEelReach-v0",
+                                  "GardenEelGusts-v0"])
+def test_an_episode_without_numba_is_the_same_episode(rung, monkeypatch):
+    """The env built as if numba were absent (the NumPy forms) runs the same episode
+    under the same random actions, to rounding."""
+    import gymnasium as gym
+
+    from eelenv.envs import register_envs
+
+    register_envs()
+
+    def episode():
+        """40 steps under small random actions, resetting when an episode ends (these
+        rungs lose their posture quickly under random actions)."""
+        env = gym.make(rung)
+        obs, _ = env.reset(seed=5)
+        acts = np.random.default_rng(1).uniform(-0.05, 0.05, (40, env.action_space.shape[0]))
+        rows = [obs]
+        costs = []
+        for a in acts:
+            obs, r, term, trunc, info = env.step(a.astype(np.float32))
+            rows.append(obs)
+            costs.append((r, info["cost"], info["drag_force"], term))
+            if term or trunc:
+                obs, _ = env.reset()
+                rows.append(obs)
+        return env.unwrapped.task.propagator.backend, np.array(rows), np.array(costs)
+
+    b1, o1, c1 = episode()
+    monkeypatch.setattr(nonlinear, "_KERNELS", [None])
+    b2, o2, c2 = episode()
+    assert (b1, b2) == ("numba", "numpy")
+    assert o1.shape == o2.shape and len(o1) > 40
+    np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-6)  # float32 observations
+    np.testing.assert_allclose(c1, c2, rtol=1e-9, atol=1e-12)
