@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["etd2rk", "inadmissibility", "NUMBA_VERSION"]
+__all__ = ["NUMBA_VERSION", "etd2rk", "etd2rk_controlled", "inadmissibility", "measures"]
 
 NUMBA_VERSION = numba.__version__
 _jit = numba.njit(cache=True, nogil=True)
@@ -39,52 +39,85 @@ def etd2rk(x, QdM, d, theta0, S1T, S2T, count, c1, c2, out, err):  # pragma: no 
     |φ₊ − a| per column (NaN if any is NaN, as NumPy's max)."""
     n, N = x.shape
     m = n + 1
-    nd = d.shape[0]
-    Z = np.zeros(2 * m + 2)
-    Z2 = np.zeros(3 * m)
-    shift = np.zeros(m)
+    Z, Z2, shift = np.zeros(2 * m + 2), np.zeros(3 * m), np.zeros(m)
     want = err.shape[0] == N
     for c in range(N):
-        dc = d[c] if nd > 1 else d[0]
-        c2d = c2 * (1.0 + dc)
-        for i in range(m):
-            shift[i] = theta0[i] - QdM[i, c]
-        Z[0] = 0.0
-        for i in range(1, m):
-            Z[i] = x[i - 1, c] + QdM[i, c]
-        Z[2 * m] = 1.0
-        Z[2 * m + 1] = dc
-        emax = 0.0
-        for _ in range(count):
-            for i in range(m):  # g(φ)
-                cs = math.cos(Z[i] + shift[i])
-                Z[m + i] = (cs * c2d + c1) * cs
-            for r in range(2 * m):  # [a; r] = S1 Z
-                Z2[r] = 0.0
-            for j in range(2 * m + 2):
-                zj = Z[j]
-                for r in range(2 * m):
-                    Z2[r] += S1T[j, r] * zj
-            for i in range(m):  # g(a) − g(φ)
-                cs = math.cos(Z2[i] + shift[i])
-                Z2[2 * m + i] = (cs * c2d + c1) * cs - Z[m + i]
-            for r in range(m):  # φ₊ = S2 [a; r; g(a) − g(φ)]
-                Z[r] = 0.0
-            for j in range(3 * m):
-                zj = Z2[j]
-                for r in range(m):
-                    Z[r] += S2T[j, r] * zj
-            if want:
-                for r in range(m):
-                    e = abs(Z[r] - Z2[r])
-                    if e > emax or e != e:
-                        emax = e
-                        if e != e:
-                            break
-        for i in range(n):
-            out[i, c] = Z[i + 1] - QdM[i + 1, c]
+        dc = d[c] if d.shape[0] > 1 else d[0]
+        e = _column(x, QdM, c, dc, theta0, S1T, S2T, count, c1, c2, want, Z, Z2, shift, out)
         if want:
-            err[c] = emax
+            err[c] = e
+
+
+@_jit
+def etd2rk_controlled(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, err,
+                      levels):  # pragma: no cover
+    """:func:`etd2rk` with the error control of NonlinearPropagator.advance: each
+    column is stepped with level 0's ``counts[0]`` sub-steps and, while its largest
+    correction exceeds ``tol`` (or is NaN), again from its start with the next level's
+    (S1Ts[l], S2Ts[l], counts[l]), up to the last level. Writes δθ₊, the accepted
+    level's largest correction ``err`` (N,) and the level ``levels`` (N,) per column."""
+    n, N = x.shape
+    m = n + 1
+    Z, Z2, shift = np.zeros(2 * m + 2), np.zeros(3 * m), np.zeros(m)
+    top = counts.shape[0] - 1
+    for c in range(N):
+        dc = d[c] if d.shape[0] > 1 else d[0]
+        lev = 0
+        while True:
+            e = _column(x, QdM, c, dc, theta0, S1Ts[lev], S2Ts[lev], counts[lev], c1, c2,
+                        True, Z, Z2, shift, out)
+            if e <= tol or lev == top:
+                break
+            lev += 1
+        err[c] = e
+        levels[c] = lev
+
+
+@_jit
+def _column(x, QdM, c, dc, theta0, S1T, S2T, count, c1, c2, want, Z, Z2, shift,
+            out):  # pragma: no cover
+    """Column ``c`` of :func:`etd2rk` into ``out[:, c]``; returns its largest
+    correction (0 unless ``want``). Z, Z2, shift: scratch of 2m + 2, 3m and m."""
+    n = x.shape[0]
+    m = n + 1
+    c2d = c2 * (1.0 + dc)
+    for i in range(m):
+        shift[i] = theta0[i] - QdM[i, c]
+    Z[0] = 0.0
+    for i in range(1, m):
+        Z[i] = x[i - 1, c] + QdM[i, c]
+    Z[2 * m] = 1.0
+    Z[2 * m + 1] = dc
+    emax = 0.0
+    for _ in range(count):
+        for i in range(m):  # g(φ)
+            cs = math.cos(Z[i] + shift[i])
+            Z[m + i] = (cs * c2d + c1) * cs
+        for r in range(2 * m):  # [a; r] = S1 Z
+            Z2[r] = 0.0
+        for j in range(2 * m + 2):
+            zj = Z[j]
+            for r in range(2 * m):
+                Z2[r] += S1T[j, r] * zj
+        for i in range(m):  # g(a) − g(φ)
+            cs = math.cos(Z2[i] + shift[i])
+            Z2[2 * m + i] = (cs * c2d + c1) * cs - Z[m + i]
+        for r in range(m):  # φ₊ = S2 [a; r; g(a) − g(φ)]
+            Z[r] = 0.0
+        for j in range(3 * m):
+            zj = Z2[j]
+            for r in range(m):
+                Z[r] += S2T[j, r] * zj
+        if want and emax == emax:  # (NaN stays NaN, as NumPy's max)
+            for r in range(m):
+                e = abs(Z[r] - Z2[r])
+                if e > emax or e != e:
+                    emax = e
+                    if e != e:
+                        break
+    for i in range(n):
+        out[i, c] = Z[i + 1] - QdM[i + 1, c]
+    return emax
 
 
 @_jit

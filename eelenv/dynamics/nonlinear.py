@@ -173,6 +173,26 @@ class NonlinearPropagator:
         again, alone, with twice the sub-steps (see the module docstring);
         :attr:`refinements` counts the columns stepped again.
         """
+        if self.tol is not None and self.backend == "numba" and x.shape[1] <= KERNEL_COLUMNS:
+            # the same control per column, inside the compiled kernel
+            S1Ts, S2Ts, counts = self._stacked_levels
+            N = x.shape[1]
+            err, levels = np.empty(N), np.empty(N, dtype=np.int64)
+            _, c1, c2 = self._cos
+            _KERNELS[0].etd2rk_controlled(x, QdM, d, self.theta0, S1Ts, S2Ts, counts,
+                                          self.tol, c1, c2, out, err, levels)
+            if N == 1:
+                lev = levels.item()
+                if lev:
+                    self._counts[0] += lev
+                    if lev == self.max_level and not err.item() <= self.tol:
+                        self._unresolved(err)
+                return
+            self._counts[0] += int(levels.sum())
+            bad = np.nonzero((levels == self.max_level) & ~(err <= self.tol))[0]
+            if bad.size:
+                self._unresolved(err[bad])
+            return
         err = self._advance_level(x, QdM, d, out, 0)
         if err is None or (err.shape[0] == 1 and err.item() <= self.tol):  # one column
             return
@@ -182,15 +202,7 @@ class NonlinearPropagator:
             if bad.size == 0:
                 return
             if level == self.max_level:  # accepted above the tolerance: counted, visible
-                self._counts[1] += bad.size
-                if not self._counts[2]:
-                    self._counts[2] = 1
-                    warnings.warn(f"ETD2RK error control: {bad.size} column(s) stepped with "
-                                  f"{self.substeps * 2**level} sub-steps still exceed "
-                                  f"tol={self.tol:g} (largest correction "
-                                  f"{float(np.fmax.reduce(err[bad])):.2g}); accepted (see "
-                                  f"NonlinearPropagator.unresolved)", RuntimeWarning,
-                                  stacklevel=3)
+                self._unresolved(err[bad])
                 return
             level += 1
             self._counts[0] += bad.size
@@ -200,6 +212,26 @@ class NonlinearPropagator:
             out[:, bad] = sub_out
             err = np.zeros(err.shape)
             err[bad] = err_sub
+
+    def _unresolved(self, err: Array) -> None:
+        """Count the columns accepted at the finest level above the tolerance (their
+        corrections ``err``) and warn the first time."""
+        self._counts[1] += err.size
+        if not self._counts[2]:
+            self._counts[2] = 1
+            warnings.warn(f"ETD2RK error control: {err.size} column(s) stepped with "
+                          f"{self.substeps * 2**self.max_level} sub-steps still exceed "
+                          f"tol={self.tol:g} (largest correction "
+                          f"{float(np.fmax.reduce(err)):.2g}); accepted (see "
+                          f"NonlinearPropagator.unresolved)", RuntimeWarning, stacklevel=4)
+
+    @cached_property
+    def _stacked_levels(self) -> tuple[Array, Array, NDArray[np.int64]]:
+        """Every level's transposed matrices, stacked, and sub-step counts (the
+        controlled kernel's; all levels are built on its first call)."""
+        got = [self._level_T(level) for level in range(self.max_level + 1)]
+        return (np.stack([g[0] for g in got]), np.stack([g[1] for g in got]),
+                np.array([g[2] for g in got], dtype=np.int64))
 
     @property
     def refinements(self) -> int:
