@@ -26,7 +26,25 @@ import numpy as np
 __all__ = ["NUMBA_VERSION", "etd2rk", "etd2rk_controlled", "inadmissibility", "measures"]
 
 NUMBA_VERSION = numba.__version__
-_jit = numba.njit(cache=True, nogil=True)
+
+
+def _jit(fn):  # noqa: ANN001, ANN202
+    """Compiled, cached on disk where numba finds a writable place; compiled in each
+    process where it does not (a read-only install without a user cache folder)."""
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return numba.njit(nogil=True)(fn)
+
+
+@_jit
+def _check(x, QdM, d, out):  # pragma: no cover
+    """Shapes the kernels rely on (they index without bounds checks)."""
+    n, N = x.shape
+    if QdM.shape[0] != n + 1 or QdM.shape[1] != N or out.shape[0] != n or out.shape[1] != N:
+        raise ValueError("shapes: x (n, N), QdM (n + 1, N) and out (n, N) must agree")
+    if d.shape[0] != N and d.shape[0] != 1:
+        raise ValueError("d must have N entries or one")
 
 
 @_jit
@@ -37,6 +55,7 @@ def etd2rk(x, QdM, d, theta0, S1T, S2T, count, c1, c2, out, err):  # pragma: no 
     the products run as sums of columns, which vectorise without reordering a sum);
     writes δθ₊ into ``out`` (n, N) and, if ``err`` has N entries, the largest
     |φ₊ − a| per column (NaN if any is NaN, as NumPy's max)."""
+    _check(x, QdM, d, out)
     n, N = x.shape
     m = n + 1
     Z, Z2, shift = np.zeros(2 * m + 2), np.zeros(3 * m), np.zeros(m)
@@ -56,6 +75,9 @@ def etd2rk_controlled(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, e
     correction exceeds ``tol`` (or is NaN), again from its start with the next level's
     (S1Ts[l], S2Ts[l], counts[l]), up to the last level. Writes δθ₊, the accepted
     level's largest correction ``err`` (N,) and the level ``levels`` (N,) per column."""
+    _check(x, QdM, d, out)
+    if err.shape[0] != x.shape[1] or levels.shape[0] != x.shape[1]:
+        raise ValueError("err and levels must have N entries")
     n, N = x.shape
     m = n + 1
     Z, Z2, shift = np.zeros(2 * m + 2), np.zeros(3 * m), np.zeros(m)
@@ -127,6 +149,8 @@ def inadmissibility(X, theta0_inner, Qs, q0, base_wide, out):  # pragma: no cove
     node polyline cross properly (tested when the base is wide, or the row's angle
     range with θ(0) = π/2 is at least π, or is NaN); NaN for a non-finite shape."""
     N, n = X.shape
+    if theta0_inner.shape[0] != n or out.shape[0] != N:
+        raise ValueError("shapes: X (N, n), theta0_inner (n,) and out (N,) must agree")
     half_pi = 0.5 * math.pi
     th = np.zeros(n)
     sn = np.zeros(n)
@@ -203,6 +227,8 @@ def measures(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out): 
     Σ wᵢ sin θᵢ) (both with the burrow node's w₀: cos(π/2) = 0, sin(π/2) = 1) and, if
     ``admissible``, the inadmissibility (:func:`inadmissibility`; else 0)."""
     n = x.shape[0]
+    if theta0_inner.shape[0] != n or out.shape[0] != 4:
+        raise ValueError("shapes: x (n,) as theta0_inner (n,); out (4,)")
     sn = np.empty(n)
     cn = np.empty(n)
     ssq = w0

@@ -37,7 +37,9 @@ sub-step on arrays of 25 numbers, so with ``backend="numba"`` batches of at most
 :data:`KERNEL_COLUMNS` columns are stepped by a compiled kernel
 (:mod:`eelenv.dynamics._kernels`) that does the same arithmetic column by column;
 larger batches keep the matrix products (BLAS is faster there). The two agree to
-rounding (tests/dynamics/test_kernels.py). ``backend="auto"`` (the default) is
+rounding (tests/dynamics/test_kernels.py). A column's result is therefore exact across batch
+sizes on one side of :data:`KERNEL_COLUMNS` and equal to rounding across it. The
+backend is chosen here, not by the env's keywords. ``backend="auto"`` (the default) is
 "numba" when numba is installed (the ``env`` extra installs it) and "numpy"
 otherwise; the propagator's ``backend`` says which was taken.
 """
@@ -57,7 +59,7 @@ from ..posture.model import Load, linearised_system
 from .linear import augmented_exponential, flush_tiny
 
 __all__ = ["BACKENDS", "DEFAULT_TOL", "KERNEL_COLUMNS", "NonlinearPropagator", "auto_substeps",
-           "kernels", "nonlinear_propagator"]
+           "compiled_kernels", "kernels", "nonlinear_propagator"]
 
 Array = NDArray[np.float64]
 
@@ -72,8 +74,9 @@ _STIFFNESS_PER_SUBSTEP = 6.0
 DEFAULT_TOL = 5e-3
 MAX_LEVEL = 6
 #: Batches of at most this many columns go to the compiled kernel (backend "numba").
-#: Measured (``python -m eelenv.bench.stepping --kernel``): the kernel is faster than
-#: the matrix products up to about this batch size.
+#: Measured on Switch's propagator (one step, 2 sub-steps, a loaded machine): the
+#: kernel took 3.9 / 20 / 70 µs for 1 / 4 / 16 columns, the matrix products 18 / 58 /
+#: 50 µs; the kernel's cost grows with the columns, the products' barely.
 KERNEL_COLUMNS = 8
 BACKENDS = ("auto", "numba", "numpy")
 _NO_ERR = np.empty(0)
@@ -81,17 +84,31 @@ _NO_ERR = np.empty(0)
 
 def kernels():  # noqa: ANN201 (the module, or None)
     """The compiled kernels (:mod:`eelenv.dynamics._kernels`), or None when numba is
-    not installed. Imported on first call only (numba's import costs ~0.2 s)."""
+    not installed. Imported on first call only (numba's import costs ~0.2 s). A numba
+    that is installed but fails to import (a NumPy it does not support, say) is
+    warned about once and treated as absent."""
     if not _KERNELS:
         try:
             from . import _kernels
         except ImportError as e:
             if getattr(e, "name", None) not in ("numba", "llvmlite"):
-                raise
+                warnings.warn(f"numba is installed but cannot be used ({e}); the nonlinear "
+                              "mode steps with the NumPy forms", RuntimeWarning, stacklevel=2)
             _KERNELS.append(None)
         else:
             _KERNELS.append(_kernels)
     return _KERNELS[0]
+
+
+def compiled_kernels():  # noqa: ANN201
+    """The kernels for a propagator whose backend is "numba" (also one unpickled in a
+    process that has not imported them yet); an error naming the fix without numba."""
+    k = _KERNELS[0] if _KERNELS else kernels()
+    if k is None:
+        raise RuntimeError("this propagator was built with backend='numba', but numba "
+                           "cannot be imported here; rebuild it (or the env) with "
+                           "backend='numpy' or install numba")
+    return k
 
 
 _KERNELS: list = []
@@ -175,18 +192,19 @@ class NonlinearPropagator:
         """
         if self.tol is not None and self.backend == "numba" and x.shape[1] <= KERNEL_COLUMNS:
             # the same control per column, inside the compiled kernel
+            if type(d) is not np.ndarray or d.ndim != 1:
+                d = np.atleast_1d(np.asarray(d, dtype=float))
             S1Ts, S2Ts, counts = self._stacked_levels
             N = x.shape[1]
             err, levels = np.empty(N), np.empty(N, dtype=np.int64)
             _, c1, c2 = self._cos
-            _KERNELS[0].etd2rk_controlled(x, QdM, d, self.theta0, S1Ts, S2Ts, counts,
+            compiled_kernels().etd2rk_controlled(x, QdM, d, self.theta0, S1Ts, S2Ts, counts,
                                           self.tol, c1, c2, out, err, levels)
             if N == 1:
                 lev = levels.item()
-                if lev:
-                    self._counts[0] += lev
-                    if lev == self.max_level and not err.item() <= self.tol:
-                        self._unresolved(err)
+                self._counts[0] += lev
+                if lev == self.max_level and not err.item() <= self.tol:
+                    self._unresolved(err)
                 return
             self._counts[0] += int(levels.sum())
             bad = np.nonzero((levels == self.max_level) & ~(err <= self.tol))[0]
@@ -268,10 +286,12 @@ class NonlinearPropagator:
         m = self.n + 1
         N = x.shape[1]
         if self.backend == "numba" and N <= KERNEL_COLUMNS:
+            if type(d) is not np.ndarray or d.ndim != 1:
+                d = np.atleast_1d(np.asarray(d, dtype=float))
             S1T, S2T, count = self._level_T(level)
             err = np.empty(N) if self.tol is not None else _NO_ERR
             _, c1, c2 = self._cos
-            _KERNELS[0].etd2rk(x, QdM, d, self.theta0, S1T, S2T, count, c1, c2, out, err)
+            compiled_kernels().etd2rk(x, QdM, d, self.theta0, S1T, S2T, count, c1, c2, out, err)
             return err if self.tol is not None else None
         # Cached for the batch sizes the envs step (level 0); a refinement's subset has
         # sizes that vary step to step, so its buffers are not kept.

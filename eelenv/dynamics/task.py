@@ -38,7 +38,7 @@ from .nonlinear import (
     KERNEL_COLUMNS,
     NonlinearPropagator,
     auto_substeps,
-    kernels,
+    compiled_kernels,
     nonlinear_propagator,
 )
 from .outcome import StepOutcome
@@ -258,7 +258,7 @@ class TaskDynamics:
         these three methods otherwise (the definitions; tests/dynamics/test_kernels.py)."""
         if self._use_kernels:
             out = self._measures_out
-            kernels().measures(x, *self._measures_args, out)  # type: ignore[union-attr]
+            compiled_kernels().measures(x, *self._measures_args, out)
             drag_sum, hx, hy, m = out.tolist()
             return self.scene.drag * (1.0 + d) * drag_sum, (hx, hy), m
         admissible = self.scene.termination == "admissible"
@@ -422,7 +422,7 @@ class TaskDynamics:
         if X.shape[0] <= KERNEL_COLUMNS and self._use_kernels:
             out = np.empty(X.shape[0])  # the same test, compiled (dynamics._kernels)
             Qs, q0 = self._position_rows
-            kernels().inadmissibility(X, self._theta0_inner, Qs, q0,  # type: ignore[union-attr]
+            compiled_kernels().inadmissibility(X, self._theta0_inner, Qs, q0,
                                       self._base_is_wide, out)
             return out
         th = X + self._theta0_inner

@@ -70,15 +70,16 @@ def test_etd2rk_kernel_equals_the_matrix_products(switch_task, N, level):
 
 
 def test_error_control_refines_the_same_columns_with_either_backend(switch_task):
-    """A violent kick (up to 2 rad) needs refinement: the same refined columns, the
-    same states after five steps."""
+    """A violent kick (up to 2 rad) with a different flow and moment per column needs
+    refinement: the same total re-steps and the same states after five steps (a
+    column accepted at another level would differ by ~1e-3, not 1e-10)."""
     P = replace(switch_task.propagator)  # fresh counters
     Pn = replace(P, backend="numpy")
     n, N = P.n, 4
     rng = np.random.default_rng(3)
     x0 = 2.0 * rng.uniform(-1, 1, (n, N)) * np.sin(0.5 * math.pi * switch_task.sigma[1:])[:, None]
-    QdM = np.zeros((n + 1, N))
-    d = np.zeros(N)
+    QdM = 0.3 * rng.standard_normal((n + 1, N))
+    d = 0.4 * rng.uniform(-1, 1, N)
     xa, xb = x0.copy(), x0.copy()
     for _ in range(5):
         ya, yb = np.empty_like(xa), np.empty_like(xb)
@@ -87,18 +88,115 @@ def test_error_control_refines_the_same_columns_with_either_backend(switch_task)
         xa, xb = ya, yb
     assert P.refinements > 0 and P.refinements == Pn.refinements
     np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-10)
+    # one column at a time (a single env's path) gives the same columns
+    P1 = replace(P)
+    for c in range(N):
+        xc = x0[:, c:c + 1].copy()
+        for _ in range(5):
+            yc = np.empty_like(xc)
+            P1.advance(xc, QdM[:, c:c + 1], d[c:c + 1], yc)
+            xc = yc
+        np.testing.assert_allclose(xc[:, 0], xb[:, c], rtol=0, atol=1e-10)
+    assert P1.refinements == Pn.refinements
 
 
-def test_a_nan_column_stays_nan_and_is_refined_as_in_numpy(switch_task):
+def test_buoyancy_enters_the_kernel_as_in_numpy(switch_task):
+    """The ladder's scenes have no buoyancy; the remainder's cos θ term is checked on a
+    propagator with Λ_B = ±50 about the same base (any θ₀ will do for the comparison)."""
+    P0 = switch_task.propagator
+    rng = np.random.default_rng(4)
+    n, N = P0.n, 3
+    x = 0.5 * rng.standard_normal((n, N))
+    QdM = 0.2 * rng.standard_normal((n + 1, N))
+    d = 0.2 * rng.standard_normal(N)
+    for buoyancy in (50.0, -50.0):
+        load = type(P0.load)(drag=P0.load.drag, buoyancy=buoyancy)
+        P = nonlinear.nonlinear_propagator(P0.theta0, load, P0.dt, P0.substeps, tol=P0.tol)
+        Pn = replace(P, backend="numpy")
+        assert P._cos[1] != 0.0
+        a, b = np.empty((n, N)), np.empty((n, N))
+        P.advance(x, QdM, d, a)
+        Pn.advance(x, QdM, d, b)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+
+
+def test_a_scalar_flow_and_wrong_shapes(switch_task):
+    """advance takes d as a 0-d or (1,) array in both backends; shapes that do not
+    agree are a ValueError from the kernel, never a read past an array."""
     P = replace(switch_task.propagator)
+    Pn = replace(P, backend="numpy")
     n = P.n
-    x = np.zeros((n, 2))
-    x[3, 1] = np.nan
-    out = np.empty((n, 2))
-    with pytest.warns(RuntimeWarning, match="still exceed"):
-        P.advance(x, np.zeros((n + 1, 2)), np.zeros(2), out)
-    assert np.isnan(out[:, 1]).all() and np.isfinite(out[:, 0]).all()
-    assert P.unresolved == 1
+    x = 0.1 * np.ones((n, 1))
+    QdM = np.zeros((n + 1, 1))
+    for d in (np.float64(0.2), np.array(0.2), np.array([0.2])):
+        a, b = np.empty((n, 1)), np.empty((n, 1))
+        P.advance(x, QdM, d, a)
+        Pn.advance(x, QdM, np.atleast_1d(d), b)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="shapes"):
+        P.advance(x, QdM, np.zeros(1), np.empty((n, 2)))
+    with pytest.raises(ValueError, match="d must"):
+        P.advance(np.zeros((n, 2)), np.zeros((n + 1, 2)), np.zeros(3), np.empty((n, 2)))
+    with pytest.raises(ValueError, match="shapes"):
+        switch_task.shape_measures(np.zeros(n - 1), 0.0)
+
+
+@pytest.mark.parametrize("N", [1, 2])
+def test_a_nan_column_stays_nan_and_is_refined_as_in_numpy(switch_task, N):
+    for backend in ("numba", "numpy"):
+        P = replace(switch_task.propagator, backend=backend)
+        n = P.n
+        x = np.zeros((n, N))
+        x[3, N - 1] = np.nan
+        out = np.empty((n, N))
+        with pytest.warns(RuntimeWarning, match="still exceed"):
+            P.advance(x, np.zeros((n + 1, N)), np.zeros(N), out)
+        assert np.isnan(out[:, N - 1]).all() and np.isfinite(out[:, :N - 1]).all()
+        assert P.unresolved == 1 and P.refinements == P.max_level
+
+
+@pytest.mark.parametrize("N", [1, 3])
+def test_no_refinement_allowed_counts_the_columns_over_the_tolerance(switch_task, N):
+    """max_level 0: a column over the tolerance is accepted, counted and warned, with
+    either backend (also one column: the single env's path)."""
+    got = []
+    for backend in ("numba", "numpy"):
+        P = replace(switch_task.propagator, max_level=0, backend=backend)
+        n = P.n
+        x = 2.0 * np.ones((n, N))
+        out = np.empty((n, N))
+        with pytest.warns(RuntimeWarning, match="still exceed"):
+            P.advance(x, np.zeros((n + 1, N)), np.zeros(N), out)
+        got.append((P.unresolved, P.refinements, out))
+    assert got[0][0] == got[1][0] == N and got[0][1] == got[1][1] == 0
+    np.testing.assert_allclose(got[0][2], got[1][2], rtol=0, atol=1e-12)
+
+
+def test_a_pickled_env_steps_in_a_fresh_process(tmp_path):
+    """A pickled nonlinear env (as SubprocVecEnv ships it) steps in a new interpreter
+    that has not loaded the kernels, and gives the parent's step."""
+    import pickle
+    import subprocess
+    import sys
+
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(scene=scene_of("switch"))
+    env.reset(seed=3)
+    a = np.full(env.action_space.shape, 0.1, np.float32)
+    path = tmp_path / "env.pkl"
+    path.write_bytes(pickle.dumps(env))
+    want, *_ = env.step(a)
+    code = ("import pickle, sys, numpy as np\n"
+            f"env = pickle.loads(open({str(path)!r}, 'rb').read())\n"
+            f"obs, *_ = env.step(np.full({env.action_space.shape}, 0.1, np.float32))\n"
+            "print(env.task.propagator.backend); np.save(sys.argv[1], obs)")
+    out = tmp_path / "obs.npy"
+    run = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True,
+                         text=True, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split()[-1] == "numba"
+    np.testing.assert_array_equal(np.load(out), want)
 
 
 def test_inadmissibility_kernel_equals_the_numpy_test_row_by_row(switch_task):
