@@ -7,6 +7,14 @@
 # (the task's state is 4-8 angles: the memory needed is an estimator's, and 256 units
 # cost ~8x the time per step). GardenEelSparse-v0, two angle sensors, is the rung
 # where memory matters (docs/ladder.md).
+# GardenEel-v1 (the unstable hold): the critic is an MLP on the observation
+# (enable_critic_lstm=False, vf [64, 64], as ppo.yml's), which halves the time per step,
+# and a run needs 6e6 steps. Session 6, seed 0, final held-out score:
+#   critic LSTM, 3e6 steps:               0.585 (23 min)
+#   MLP critic, 2e6 steps:                0.523 (11 min); with lr lin_1e-3: 0.38
+#   MLP critic, 6e6 steps (kept):         see docs/learning.md (0.999 at 5.2e6)
+# (ladder_runs --algos recurrentppo --rungs GardenEel-v1 --timesteps 6e6 --eval-freq 2e5
+# --hyperparams-dir <a folder with this file>).
 GardenEel-v1: &hold
   n_envs: 64
   n_timesteps: !!float 1e7
@@ -22,9 +30,13 @@ GardenEel-v1: &hold
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
-  policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, net_arch=dict(pi=[], vf=[64]))"
+  policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, enable_critic_lstm=False, net_arch=dict(pi=[], vf=[64, 64]))"
 # GardenEelForward-v0: actuator scale 1, so a wider exploration (as ppo.yml's entry).
 GardenEelForward-v0:
   <<: *hold
   policy_kwargs: "dict(log_std_init=-1.0, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, net_arch=dict(pi=[], vf=[64]))"
-GardenEelSparse-v0: *hold
+# GardenEelSparse-v0: the critic keeps its own LSTM (two angle sensors: the value needs the
+# memory too); not run in session 6.
+GardenEelSparse-v0:
+  <<: *hold
+  policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, net_arch=dict(pi=[], vf=[64]))"
