@@ -74,10 +74,14 @@ _STIFFNESS_PER_SUBSTEP = 6.0
 DEFAULT_TOL = 5e-3
 MAX_LEVEL = 6
 #: Batches of at most this many columns go to the compiled kernel (backend "numba").
-#: Measured on Switch's propagator (one step, 2 sub-steps, a loaded machine): the
-#: kernel took 3.9 / 20 / 70 µs for 1 / 4 / 16 columns, the matrix products 18 / 58 /
-#: 50 µs; the kernel's cost grows with the columns, the products' barely.
-KERNEL_COLUMNS = 8
+#: Its cost grows with the columns and the products' barely (Switch's step, 2
+#: sub-steps, loaded machine: the kernel 3.9 / 20 / 70 µs for 1 / 4 / 16 columns, the
+#: products 18 / 58 / 50 µs), but 64 covers every batch the benchmark evaluates (32
+#: seeds, the expert's rollouts of them) and the training envs' copies, so each of
+#: those results comes from one path and does not depend on how episodes are batched
+#: (with 8, Reach's expert lost a held-out episode in one batching and held it in
+#: another). Batches of more (the 1024-copy benchmark) take the products.
+KERNEL_COLUMNS = 64
 BACKENDS = ("auto", "numba", "numpy")
 _NO_ERR = np.empty(0)
 

@@ -44,8 +44,9 @@ def test_a_reachable_tolerance_leaves_nothing_unresolved(base):
 
 
 def test_refinement_keeps_buffers_only_for_the_stepped_batch_size(base):
+    """The NumPy path's workspace (the kernel keeps none)."""
     theta0, load = base
-    P = nonlinear_propagator(theta0, load, 0.005, 1, tol=5e-3)
+    P = nonlinear_propagator(theta0, load, 0.005, 1, tol=5e-3, backend="numpy")
     s = spectral.nodes(N)[1:]
     rng = np.random.default_rng(0)
     for _ in range(20):  # each step refines a different number of columns

@@ -289,3 +289,26 @@ def test_an_episode_without_numba_is_the_same_episode(rung, monkeypatch):
     assert o1.shape == o2.shape and len(o1) > 40
     np.testing.assert_allclose(o1, o2, rtol=0, atol=1e-6)  # float32 observations
     np.testing.assert_allclose(c1, c2, rtol=1e-9, atol=1e-12)
+
+
+def test_a_column_does_not_depend_on_its_batch_up_to_the_kernel_limit(switch_task):
+    """Every batch the benchmark evaluates (32 seeds) takes the kernel, so a column's
+    step is bit for bit the same alone and in the batch, refinements included."""
+    P = replace(switch_task.propagator)
+    n, N = P.n, 32
+    assert N <= nonlinear.KERNEL_COLUMNS
+    rng = np.random.default_rng(9)
+    x = 1.5 * rng.uniform(-1, 1, (n, N)) * np.sin(0.5 * math.pi * switch_task.sigma[1:])[:, None]
+    QdM = 0.3 * rng.standard_normal((n + 1, N))
+    d = 0.3 * rng.uniform(-1, 1, N)
+    batch = np.empty((n, N))
+    P.advance(x, QdM, d, batch)
+    assert P.refinements > 0
+    for c in range(N):
+        alone = np.empty((n, 1))
+        P.advance(x[:, c:c + 1], QdM[:, c:c + 1], d[c:c + 1], alone)
+        np.testing.assert_array_equal(alone[:, 0], batch[:, c])
+    rows = _wiggles(switch_task, N, seed=5)
+    m = switch_task.inadmissibility(rows)
+    np.testing.assert_array_equal(
+        m, [switch_task.inadmissibility(rows[i:i + 1])[0] for i in range(N)])
