@@ -227,13 +227,11 @@ def main(quick: bool = False) -> dict[str, float]:
     print(f"OPENBLAS_NUM_THREADS={threads} (on a shared machine, 1 is faster for the "
           "small products here); load average {:.2f}".format(os.getloadavg()[0]))
     from ..dynamics.nonlinear import kernels
-    from ..dynamics.task import build_task
-    from ..tasks import scene_of
 
-    backend = build_task(scene_of("gusts")).propagator.backend  # type: ignore[union-attr]
-    k = kernels()
-    print(f"nonlinear mode, a few columns: backend {backend!r}" +
-          (f" (numba {k.NUMBA_VERSION})" if k is not None else " (numba not installed)"))
+    k = kernels()  # what backend="auto", the envs' default, resolves to
+    print("nonlinear mode, batches up to KERNEL_COLUMNS: backend " +
+          (f"'numba' (numba {k.NUMBA_VERSION})" if k is not None
+           else "'numpy' (numba not installed)"))
     res = measure(quick)
     res.update(measure_ladder(quick))
     goals = {

@@ -151,48 +151,56 @@ def inadmissibility(X, theta0_inner, Qs, q0, base_wide, out):  # pragma: no cove
     N, n = X.shape
     if theta0_inner.shape[0] != n or out.shape[0] != N:
         raise ValueError("shapes: X (N, n), theta0_inner (n,) and out (N,) must agree")
-    half_pi = 0.5 * math.pi
-    th = np.zeros(n)
-    sn = np.zeros(n)
-    cn = np.zeros(n)
-    px = np.zeros(n + 1)
-    py = np.zeros(n + 1)
+    sn, cn = np.empty(n), np.empty(n)
+    px, py = np.zeros(n + 1), np.zeros(n + 1)
     for r in range(N):
-        lo = half_pi
-        hi = half_pi
-        nan = False
-        for i in range(n):
-            t = X[r, i] + theta0_inner[i]
-            th[i] = t
-            sn[i] = math.sin(t)
-            cn[i] = math.cos(t)
-            if t != t:
-                nan = True
-            elif t < lo:
-                lo = t
-            elif t > hi:
-                hi = t
-        px[0] = 0.0
-        py[0] = 0.0
-        ymin = math.inf
-        for i in range(n):
-            sy = q0[i]
-            sx = 0.0
-            for j in range(n):
-                sy += Qs[i, j] * sn[j]
-                sx += Qs[i, j] * cn[j]
-            px[i + 1] = sx
-            py[i + 1] = sy
-            if sy < ymin or sy != sy:
-                ymin = sy
-        m = -ymin
-        if nan or m != m:
-            out[r] = math.nan
-            continue
-        if base_wide or not (hi - lo < math.pi):
-            if _crosses(px, py, n):
-                m = max(m, 1.0)
-        out[r] = m
+        lo, hi, nan = _trig(X[r], theta0_inner, sn, cn)
+        out[r] = _row_inadmissibility(sn, cn, lo, hi, nan, Qs, q0, base_wide, px, py)
+
+
+@_jit
+def _trig(x, theta0_inner, sn, cn):  # pragma: no cover
+    """sin θ and cos θ of θ = θ₀ + δθ on σ_1 … σ_n into ``sn``, ``cn``; returns the
+    angle range (lo, hi) with θ(0) = π/2 included, and whether some θ is NaN."""
+    lo = hi = 0.5 * math.pi
+    nan = False
+    for i in range(x.shape[0]):
+        t = x[i] + theta0_inner[i]
+        sn[i] = math.sin(t)
+        cn[i] = math.cos(t)
+        if t != t:
+            nan = True
+        elif t < lo:
+            lo = t
+        elif t > hi:
+            hi = t
+    return lo, hi, nan
+
+
+@_jit
+def _row_inadmissibility(sn, cn, lo, hi, nan, Qs, q0, base_wide, px, py):  # pragma: no cover
+    """One row of :func:`inadmissibility` from its :func:`_trig`; px, py: scratch of
+    n + 1 (the node polyline, p₀ = 0)."""
+    n = sn.shape[0]
+    px[0] = 0.0
+    py[0] = 0.0
+    ymin = math.inf
+    for i in range(n):
+        sy = q0[i]
+        sx = 0.0
+        for j in range(n):
+            sy += Qs[i, j] * sn[j]
+            sx += Qs[i, j] * cn[j]
+        px[i + 1] = sx
+        py[i + 1] = sy
+        if sy < ymin or sy != sy:
+            ymin = sy
+    m = -ymin
+    if nan or m != m:
+        return math.nan
+    if (base_wide or not (hi - lo < math.pi)) and _crosses(px, py, n):
+        m = max(m, 1.0)
+    return m
 
 
 @_jit
@@ -229,28 +237,19 @@ def measures(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out): 
     n = x.shape[0]
     if theta0_inner.shape[0] != n or out.shape[0] != 4:
         raise ValueError("shapes: x (n,) as theta0_inner (n,); out (4,)")
-    sn = np.empty(n)
-    cn = np.empty(n)
+    sn, cn = np.empty(n), np.empty(n)
+    lo, hi, nan = _trig(x, theta0_inner, sn, cn)
     ssq = w0
     hx = 0.0
     hy = w0
     for i in range(n):
-        t = x[i] + theta0_inner[i]
-        s = math.sin(t)
-        c = math.cos(t)
-        sn[i] = s
-        cn[i] = c
-        ssq += w_inner[i] * s * s
-        hx += w_inner[i] * c
-        hy += w_inner[i] * s
+        ssq += w_inner[i] * sn[i] * sn[i]
+        hx += w_inner[i] * cn[i]
+        hy += w_inner[i] * sn[i]
     out[0] = ssq
     out[1] = hx
     out[2] = hy
     out[3] = 0.0
-    if admissible:
-        row = np.empty((1, n))
-        for i in range(n):
-            row[0, i] = x[i]
-        res = np.empty(1)
-        inadmissibility(row, theta0_inner, Qs, q0, base_wide, res)
-        out[3] = res[0]
+    if admissible:  # the same sines and cosines: computed once
+        out[3] = _row_inadmissibility(sn, cn, lo, hi, nan, Qs, q0, base_wide,
+                                      np.zeros(n + 1), np.zeros(n + 1))

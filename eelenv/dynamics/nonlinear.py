@@ -118,6 +118,13 @@ def compiled_kernels():  # noqa: ANN201
 _KERNELS: list = []
 
 
+def _flow_vector(d: Array | float) -> Array:
+    """``d`` as the 1-d array the kernels take (a 0-d or scalar flow: one entry)."""
+    if type(d) is np.ndarray and d.ndim == 1:
+        return d
+    return np.atleast_1d(np.asarray(d, dtype=float))
+
+
 def auto_substeps(load: Load, dt: float, flow_amplitude: float = 0.0) -> int:
     """Sub-steps per step so that h·(2|Λ_B| + 4Λ_D(1 + 3a)²) ≤ 6 (2 by default)."""
     lip = 2 * abs(load.buoyancy) + 4 * load.drag * (1 + 3 * flow_amplitude) ** 2
@@ -196,8 +203,7 @@ class NonlinearPropagator:
         """
         if self.tol is not None and self.backend == "numba" and x.shape[1] <= KERNEL_COLUMNS:
             # the same control per column, inside the compiled kernel
-            if type(d) is not np.ndarray or d.ndim != 1:
-                d = np.atleast_1d(np.asarray(d, dtype=float))
+            d = _flow_vector(d)
             S1Ts, S2Ts, counts = self._stacked_levels
             N = x.shape[1]
             err, levels = np.empty(N), np.empty(N, dtype=np.int64)
@@ -290,8 +296,7 @@ class NonlinearPropagator:
         m = self.n + 1
         N = x.shape[1]
         if self.backend == "numba" and N <= KERNEL_COLUMNS:
-            if type(d) is not np.ndarray or d.ndim != 1:
-                d = np.atleast_1d(np.asarray(d, dtype=float))
+            d = _flow_vector(d)
             S1T, S2T, count = self._level_T(level)
             err = np.empty(N) if self.tol is not None else _NO_ERR
             _, c1, c2 = self._cos
