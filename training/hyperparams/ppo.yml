@@ -23,6 +23,10 @@
 # 1e5 steps and ended at 0.994 after 1e6; -2 gave 2e5 and 0.996 (runs/ppofwd, session 5;
 # python -m eelenv.training.train --algo ppo --scene GardenEelForward-v0 --seed 0
 # --timesteps 1e6 --eval-freq 1e5 --hyperparams <this file with the value>).
+# GardenEelWeak-v0: the same values with the exploration scaled to the same moments.
+# Its actuator scale is 4 (v1: 10), so v1's sigma of 0.037 moves the moment 2.5x less
+# and PPO crawled (seed 0, 1e6 steps: held-out score 0.033); log_std_init -2.4 (sigma
+# 0.091) is v1's -3.3 plus ln 2.5.
 GardenEel-v1: &hold
   n_envs: 64
   n_timesteps: !!float 1e7
@@ -43,3 +47,6 @@ GardenEelForward-v0:
   <<: *hold
   n_timesteps: !!float 1e6
   policy_kwargs: "dict(log_std_init=-1.0, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[], vf=[64, 64]))"
+GardenEelWeak-v0:
+  <<: *hold
+  policy_kwargs: "dict(log_std_init=-2.4, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[], vf=[64, 64]))"

@@ -40,3 +40,8 @@ GardenEelForward-v0:
 GardenEelSparse-v0:
   <<: *hold
   policy_kwargs: "dict(log_std_init=-3.3, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, net_arch=dict(pi=[], vf=[64]))"
+# GardenEelWeak-v0: v1's entry with the exploration scaled to the same moments (the
+# actuator scale is 4, v1's 10: log_std_init -3.3 + ln 2.5), as in ppo.yml.
+GardenEelWeak-v0:
+  <<: *hold
+  policy_kwargs: "dict(log_std_init=-2.4, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, enable_critic_lstm=False, net_arch=dict(pi=[], vf=[64, 64]))"
