@@ -3,7 +3,8 @@
     python -m eelenv.training.aggregate runs/ladder --out results/aggregate
 
 Reads every run folder given (a folder holding ``summary.json``, or any folder
-below which run folders lie) written by :mod:`eelenv.training.train`: the final
+below which run folders lie, such as an archive of
+:mod:`eelenv.training.archive`) written by :mod:`eelenv.training.train`: the final
 model's expert-normalised score on the held-out seeds (``summary.json``,
 ``final.score``: passive 0, the task's expert 1, as on the leaderboard) and the
 evaluations during training
@@ -19,6 +20,11 @@ al. 2021, "Deep RL at the edge of the statistical precipice"):
 * steps and wall seconds to 0.9 of the expert: the first evaluation in
   ``eval.csv`` with score ≥ 0.9 (per run; wall time includes the evaluations);
   the median over the runs that reach it and how many did.
+
+A ``scores.csv`` found below RUN_DIRS (:data:`eelenv.training.archive.TRANSCRIBED`)
+adds runs whose folders are gone, with the scores written down of them: they
+count in the statistics; their rows have no learning curve, wall time or
+steps-to-0.9 ("n/a": not recorded, which is not "never reached").
 
 Per algorithm over all its rungs (when every rung has the same number of runs,
 rliable's runs × tasks matrix): IQM, optimality gap and the performance profile
@@ -41,13 +47,14 @@ import math
 import sys
 import warnings
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "aggregate", "collect", "first_reach", "main", "markdown"]
+__all__ = ["THRESHOLD", "aggregate", "collect", "first_reach", "main", "markdown", "select"]
 
 #: The fraction of the expert reported as "steps and seconds to".
 THRESHOLD = 0.9
@@ -111,9 +118,38 @@ def _run(summary: Path) -> dict[str, Any]:
     return run
 
 
+#: The columns of a transcribed ``scores.csv`` (``chosen``: the best/ model's score or
+#: empty; ``source``: where the numbers were read).
+TRANSCRIBED_COLUMNS = ("algo", "rung", "seed", "steps", "score", "chosen", "source")
+
+
+def _transcribed(path: Path) -> list[dict[str, Any]]:
+    """The runs of a ``scores.csv``: scores without a curve (see the module docstring)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(line for line in f if not line.startswith("#")))
+    runs = []
+    for i, r in enumerate(rows, 1):
+        try:
+            if set(r) != set(TRANSCRIBED_COLUMNS) or not r["source"].strip():
+                raise ValueError(f"columns must be {TRANSCRIBED_COLUMNS}, source non-empty")
+            run = {"path": f"{path}#{i}", "algo": r["algo"], "rung": _label(r["rung"]),
+                   "seed": int(r["seed"]), "steps": int(float(r["steps"])),
+                   "train_seconds": None, "score": float(r["score"]), "survival": None,
+                   "chosen": float(r["chosen"]) if r["chosen"].strip() else None,
+                   "source": r["source"], "curve": None,
+                   "to_threshold": {"step": math.nan, "seconds": math.nan}}
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise ValueError(f"{path}, record {i}: not a transcribed run record ({e})") from None
+        if not math.isfinite(run["score"]):
+            raise ValueError(f"{path}, record {i}: score {run['score']} is not finite")
+        runs.append(run)
+    return runs
+
+
 def collect(run_dirs: Sequence[str | Path]) -> list[dict[str, Any]]:
-    """Every run below ``run_dirs``; ``ValueError`` naming RUN_DIRS for a missing
-    folder, one without runs, or the same (algorithm, rung, seed) twice."""
+    """Every run below ``run_dirs`` (run folders and transcribed ``scores.csv``);
+    ``ValueError`` naming RUN_DIRS for a missing folder, one without runs, or the
+    same (algorithm, rung, seed) twice."""
     if not run_dirs:
         raise ValueError("RUN_DIRS: give at least one run folder")
     runs: list[dict[str, Any]] = []
@@ -122,9 +158,12 @@ def collect(run_dirs: Sequence[str | Path]) -> list[dict[str, Any]]:
         if not d.is_dir():
             raise ValueError(f"RUN_DIRS: {d} is not a folder")
         found = sorted(d.glob("**/summary.json"))
-        if not found:
+        written = sorted(d.glob("**/scores.csv"))
+        if not found and not written:
             raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {d}")
         runs.extend(_run(p) for p in found)
+        for p in written:
+            runs.extend(_transcribed(p))
     seen: dict[tuple[str, str, int], str] = {}
     for r in runs:
         key = (r["algo"], r["rung"], r["seed"])
@@ -134,12 +173,52 @@ def collect(run_dirs: Sequence[str | Path]) -> list[dict[str, Any]]:
     return runs
 
 
+@contextmanager
+def _global_seed(seed: int) -> Iterator[None]:
+    """Seed NumPy's global RNG for a block and put its state back afterwards.
+
+    rliable 1.2 draws its bootstrap resamples from the global RNG
+    (``StratifiedBootstrap.update_indices`` calls ``np.random.choice``) and ignores
+    the ``random_state`` it is given, so without this the intervals depend on
+    whatever drew from it before (two calls in one process differed).
+    """
+    state = np.random.get_state()  # noqa: NPY002 - the RNG rliable draws from
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+def select(runs: Sequence[dict[str, Any]], *, rungs: Sequence[str] | None = None,
+           algos: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """The runs of the given rungs (ids or scene names) and algorithms (``None``: all);
+    ``ValueError`` naming ``--rungs``/``--algos`` for an unknown rung or a selection
+    that leaves no run."""
+    from eelenv.tasks import rung_of
+
+    out = list(runs)
+    if rungs is not None:
+        try:
+            ids = {rung_of(r).id for r in rungs}
+        except ValueError as e:
+            raise ValueError(f"--rungs: {e}") from None
+        out = [r for r in out if r["rung"] in ids]
+    if algos is not None:
+        out = [r for r in out if r["algo"] in set(algos)]
+    if not out:
+        raise ValueError(f"--rungs/--algos: no run of {rungs or 'any rung'} by "
+                         f"{algos or 'any algorithm'} below RUN_DIRS")
+    return out
+
+
 def _interval(scores: dict[str, np.ndarray], func: Any, reps: int, seed: int
               ) -> tuple[dict[str, float], dict[str, list[float]]]:
     """rliable's stratified-bootstrap point estimates and 95 % intervals."""
     from rliable import library as rly
 
-    with warnings.catch_warnings():  # arch's note on its own RandomState argument
+    with warnings.catch_warnings(), _global_seed(seed):
+        # arch's note on its own RandomState argument
         warnings.simplefilter("ignore", FutureWarning)
         point, ci = rly.get_interval_estimates(scores, func, reps=reps,
                                                random_state=np.random.RandomState(seed))
@@ -178,7 +257,10 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
         st = np.array([r["to_threshold"]["step"] for r in rs])
         se = np.array([r["to_threshold"]["seconds"] for r in rs])
         hit = np.isfinite(st)
+        # transcribed runs have no curve: steps-to-threshold is not recorded ("n/a")
+        recorded = all(r["curve"] is not None for r in rs)
         rows.append({"algo": a, "rung": g, "n_runs": len(rs), "seeds": [r["seed"] for r in rs],
+                     "curves_recorded": recorded,
                      "scores": [r["score"] for r in rs],
                      "chosen_scores": [None if r.get("chosen") is None else float(r["chosen"])
                                        for r in rs],
@@ -186,14 +268,14 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
                      "steps": [r["steps"] for r in rs],
                      "train_seconds": [r["train_seconds"] for r in rs],
                      **per[f"{a}|{g}"],
-                     "reached": int(hit.sum()),
+                     "reached": int(hit.sum()) if recorded else None,
                      "steps_to_threshold": [None if not h else float(v) for h, v in zip(hit, st)],
                      "seconds_to_threshold": [None if not h else float(v)
                                               for h, v in zip(hit, se)],
-                     "median_steps_to_threshold": float(np.median(st[hit])) if hit.any()
-                     else None,
-                     "median_seconds_to_threshold": float(np.median(se[hit])) if hit.any()
-                     else None,
+                     "median_steps_to_threshold": float(np.median(st[hit]))
+                     if recorded and hit.any() else None,
+                     "median_seconds_to_threshold": float(np.median(se[hit]))
+                     if recorded and hit.any() else None,
                      "paths": [r["path"] for r in rs]})
     # Per algorithm: a runs × rungs matrix, when every rung has as many runs.
     algos: dict[str, dict[str, list[float]]] = defaultdict(dict)
@@ -206,8 +288,8 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
     if rect:
         from rliable import library as rly
 
-        np.random.seed(seed)  # noqa: NPY002 - rliable's profile bootstrap draws from it
-        prof, prof_ci = rly.create_performance_profile(rect, TAUS, reps=reps)
+        with _global_seed(seed):  # rliable's profile bootstrap draws from it
+            prof, prof_ci = rly.create_performance_profile(rect, TAUS, reps=reps)
         profiles = {a: {"fraction_above": [float(x) for x in prof[a]],
                         "ci_low": [float(x) for x in prof_ci[a][0]],
                         "ci_high": [float(x) for x in prof_ci[a][1]]} for a in rect}
@@ -235,15 +317,17 @@ def markdown(res: dict[str, Any]) -> str:
              f"steps per run |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in res["groups"]:
+        na = not g.get("curves_recorded", True)
         lines.append(
             f"| {g['algo']} | {g['rung']} | {g['n_runs']} | {_fmt(g['iqm'], g['iqm_ci'])} | "
             f"{_fmt(g['mean'], g['mean_ci'])} | "
             f"{_fmt(g['optimality_gap'], g['optimality_gap_ci'])} | "
             f"{', '.join(f'{s:.3f}' for s in g['scores'])} | "
             f"{', '.join('—' if s is None else f'{s:.3f}' for s in g.get('chosen_scores', ()))} | "
-            f"{g['reached']}/{g['n_runs']} | "
-            f"{_fmt(g['median_steps_to_threshold'])} | "
-            f"{_fmt(g['median_seconds_to_threshold'])} | "
+            + ("n/a | n/a | n/a | " if na else
+               f"{g['reached']}/{g['n_runs']} | "
+               f"{_fmt(g['median_steps_to_threshold'])} | "
+               f"{_fmt(g['median_seconds_to_threshold'])} | ") +
             f"{', '.join(str(s) for s in sorted(set(g['steps'])))} |")
     lines.append("")
     lines.append(f"Score: the final model's expert-normalised score on the held-out seeds "
@@ -254,6 +338,10 @@ def markdown(res: dict[str, Any]) -> str:
                  f"the runs (rliable, {res['reps']} resamples). Steps/seconds to {t:g}: first "
                  f"evaluation during training at or above it (wall seconds include the "
                  f"evaluations).")
+    if any(not g.get("curves_recorded", True) for g in res["groups"]):
+        lines.append("")
+        lines.append("n/a: the group has transcribed runs (scores.csv: their folders are "
+                     "gone), whose learning curves and times were not recorded.")
     if res["algorithms"]:
         lines += ["", "| algorithm | rungs | IQM [95 % CI] | optimality gap [95 % CI] |",
                   "|---|---|---|---|"]
@@ -308,6 +396,8 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
         for ax, rung in zip(axes.flat, rungs):
             for a in sorted(colors):
                 rs = [r for r in runs if r["rung"] == rung and r["algo"] == a and r["curve"]]
+                if not rs:
+                    continue
                 for i, r in enumerate(rs):
                     x = [c[axis] for c in r["curve"]]
                     ax.plot(x, [c["score"] for c in r["curve"]], color=colors[a], lw=0.7,
@@ -318,14 +408,15 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
                     ax.plot(next(iter(steps)), mean, color=colors[a], lw=2,
                             label=f"{a} (mean of {len(rs)})")
             ax.axhline(THRESHOLD, color="k", lw=0.5, ls=":")
-            lows = [c["score"] for r in runs if r["rung"] == rung for c in r["curve"]]
+            lows = [c["score"] for r in runs if r["rung"] == rung for c in r["curve"] or ()]
             ax.set_ylim(min([-0.2, *lows]) - 0.05, max([1.05, *lows]) + 0.05)  # none clipped
             # log x: off-policy runs of 1e5 steps beside on-policy runs of 1e6-1e7
             ax.set_xscale("log")
             ax.set_xlabel(xlabel + " (log)")
             ax.set_ylabel("held-out score (expert 1)")
             ax.set_title(rung)
-            ax.legend(fontsize=8)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=8)
         path = out / f"learning_curves_{'steps' if axis == 'step' else 'seconds'}.png"
         _png(fig, path)
         plt.close(fig)
@@ -340,12 +431,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="run folders, or folders below which they lie")
     ap.add_argument("--out", required=True, metavar="DIR", help="where the results go")
     ap.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (2000)")
+    ap.add_argument("--rungs", nargs="+", default=None, metavar="RUNG",
+                    help="only these rungs (ladder ids or scene names)")
+    ap.add_argument("--algos", nargs="+", default=None, metavar="ALGO",
+                    help="only these algorithms")
     ap.add_argument("--no-figures", action="store_true", help="JSON and markdown only")
     args = ap.parse_args(argv)
     from eelenv.io import atomic_write_bytes
 
     try:
-        runs = collect(args.run_dirs)
+        runs = select(collect(args.run_dirs), rungs=args.rungs, algos=args.algos)
         res = aggregate(runs, reps=args.reps)
     except ValueError as e:
         msg = str(e)

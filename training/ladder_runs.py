@@ -9,8 +9,11 @@ plan's steps is skipped; one with a checkpoint is continued with ``--resume``
 (a killed plan, re-run with the same arguments, loses at most the current run's
 steps since its last checkpoint); a larger ``--timesteps`` extends finished runs.
 A run that fails is reported (its exit status) and the plan goes on; the command
-exits 1 if any failed. At the end :mod:`eelenv.training.aggregate` scores the
-plan's finished runs into ``OUT/aggregate`` (``--no-aggregate``: not).
+exits 1 if any failed. ``--archive DIR`` copies each finished run's record
+(``summary.json``, ``eval.csv``: :mod:`eelenv.training.archive`) into ``DIR`` as
+soon as it finishes, so the plan's results outlive the run folders. At the end
+:mod:`eelenv.training.aggregate` scores the plan's finished runs into
+``OUT/aggregate`` (``--no-aggregate``: not).
 """
 
 from __future__ import annotations
@@ -87,6 +90,20 @@ def _command(args: argparse.Namespace, algo: str, rung: str, seed: int, run: Pat
     return cmd + (["--resume"] if resume else [])
 
 
+def _archive(run: Path, into: str, head: str) -> str | None:
+    """Archive one finished run; a refusal (a different record there) is returned."""
+    from .archive import archive
+
+    try:
+        done = archive([run], into)
+    except ValueError as e:
+        print(f"{head}: NOT ARCHIVED: {e}", flush=True)
+        return f"{run} (not archived: {e})"
+    if done["written"]:
+        print(f"{head}: archived into {done['written'][0]}", flush=True)
+    return None
+
+
 def _whole(text: str) -> int:
     v = float(text)
     if not v.is_integer() or v < 0:
@@ -110,6 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--hyperparams-dir", default=None, metavar="DIR",
                     help="a folder of <algo>.yml files (default: training/hyperparams)")
     ap.add_argument("--threads", type=int, default=1, metavar="N")
+    ap.add_argument("--archive", default=None, metavar="DIR",
+                    help="copy each finished run's record into DIR (e.g. docs/runs/ladder)")
     ap.add_argument("--dry-run", action="store_true", help="print what would run")
     ap.add_argument("--no-aggregate", action="store_true")
     args = ap.parse_args(argv)
@@ -127,6 +146,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         head = f"[{i}/{len(todo)}] {algo} {rung} seed {seed}"
         if st == "done":
             print(f"{head}: finished, skipped", flush=True)
+            if args.archive is not None and not args.dry_run:
+                refused = _archive(run, args.archive, head)
+                if refused:
+                    counts["failed"] += 1
+                    failed.append(refused)
             continue
         cmd = _command(args, algo, rung, seed, run, st == "resume")
         print(f"{head}: {'resuming' if st == 'resume' else 'starting'}: {' '.join(cmd)}",
@@ -138,6 +162,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             counts["failed"] += 1
             failed.append(f"{run} (exit {rc})")
             print(f"{head}: FAILED with exit status {rc}", flush=True)
+        elif args.archive is not None:
+            refused = _archive(run, args.archive, head)
+            if refused:
+                counts["failed"] += 1
+                failed.append(refused)
     print(f"plan: {len(todo)} runs; {counts['done']} already finished, {counts['resume']} "
           f"resumed, {counts['new']} started, {counts['failed']} failed "
           f"({time.perf_counter() - t0:.0f} s)", flush=True)

@@ -139,3 +139,43 @@ def test_an_algorithm_with_unequal_runs_per_rung_is_named_not_dropped(tmp_path):
     assert res["algorithms"] == {} and "sac" in res["algorithms_not_aggregated"]
     assert "sac: not aggregated over its rungs (unequal numbers of runs per rung" in \
         markdown(res)
+
+
+def test_the_intervals_do_not_depend_on_numpy_s_global_rng(tmp_path):
+    # rliable draws its resamples from np.random and ignores the random_state it is
+    # given: the aggregate seeds (and restores) the global RNG itself.
+    for seed, v in enumerate([0.3, 0.6, 0.9]):
+        _run(tmp_path, "ppo", "forward", seed, v)
+        _run(tmp_path, "ppo", "default", seed, v / 2)
+    runs = collect([tmp_path])
+    first = aggregate(runs, reps=100)
+    np.random.seed(12345)  # noqa: NPY002
+    before = np.random.get_state()[1].copy()  # noqa: NPY002
+    again = aggregate(runs, reps=100)
+    assert again == first
+    assert (np.random.get_state()[1] == before).all()  # noqa: NPY002 - left as it was
+    assert aggregate(runs, reps=100, seed=1) != first  # the seed is what decides
+
+
+def test_select_keeps_the_named_rungs_and_algorithms(tmp_path, capsys):
+    from eelenv.training.aggregate import select
+
+    for seed in range(2):
+        _run(tmp_path, "ppo", "forward", seed, 0.5)
+        _run(tmp_path, "sac", "weak", seed, 0.6)
+        _run(tmp_path, "sac", "default", seed, 0.7)
+    runs = collect([tmp_path])
+    got = select(runs, rungs=["GardenEelForward-v0", "weak"])
+    assert sorted({(r["algo"], r["rung"]) for r in got}) == [
+        ("ppo", "GardenEelForward-v0"), ("sac", "GardenEelWeak-v0")]
+    assert {r["rung"] for r in select(runs, algos=["sac"])} == {"GardenEel-v1",
+                                                               "GardenEelWeak-v0"}
+    with pytest.raises(ValueError, match="--rungs: "):
+        select(runs, rungs=["nope"])
+    with pytest.raises(ValueError, match="--rungs/--algos: no run"):
+        select(runs, rungs=["weak"], algos=["ppo"])
+    out = tmp_path / "o"
+    assert main([str(tmp_path), "--out", str(out), "--reps", "20", "--algos", "ppo",
+                 "--no-figures"]) == 0
+    assert {g["algo"] for g in json.loads((out / "aggregate.json").read_text())["groups"]} \
+        == {"ppo"}

@@ -62,6 +62,29 @@ def test_plan_and_status_decide_what_runs(tmp_path, capsys):
         assert msg in capsys.readouterr().err
 
 
+def test_archive_keeps_each_finished_run_s_record(tmp_path, capsys):
+    pytest.importorskip("rliable")
+    from test_aggregate import _run  # pytest puts this folder on sys.path
+
+    out, arch = tmp_path / "runs", tmp_path / "arch"
+    for seed in (0, 1):
+        _run(out, "ppo", "GardenEelForward-v0", seed, 0.5 + seed / 10, [(100, 1.0, 0.5)])
+    argv = ["--algos", "ppo", "--rungs", "forward", "--seeds", "0", "1", "--timesteps",
+            "1000", "--out", str(out), "--archive", str(arch), "--no-aggregate"]
+    assert main(argv) == 0
+    assert "seed 1: archived into" in capsys.readouterr().out
+    rec = arch / "ppo" / "GardenEelForward-v0" / "seed1"
+    assert (rec / "summary.json").read_bytes() == \
+        (out / "ppo" / "GardenEelForward-v0" / "seed1" / "summary.json").read_bytes()
+    assert main(argv) == 0 and "archived" not in capsys.readouterr().out  # already there
+    # A rerun that differs from the archived record is not written over: reported, exit 1.
+    (out / "ppo" / "GardenEelForward-v0" / "seed0" / "eval.csv").write_text(
+        "step,seconds,score\n100,1.0,0.9\n")
+    assert main(argv) == 1
+    got = capsys.readouterr().out
+    assert "seed 0: NOT ARCHIVED" in got and "pass --replace" in got and "1 failed" in got
+
+
 @pytest.mark.slow
 def test_a_killed_plan_resumes_and_aggregates(tmp_path):
     """SIGKILL the plan during its first run (after a checkpoint); the re-run resumes

@@ -1,0 +1,123 @@
+"""Keep the record of finished training runs where it outlives the machine.
+
+    python -m eelenv.training.archive runs/ladder --into docs/runs/ladder
+
+A run folder of :mod:`eelenv.training.train` holds checkpoints and models of
+megabytes, and lives where the run was made. What the aggregate
+(:mod:`eelenv.training.aggregate`) reads of it is small: ``summary.json`` (config,
+steps, wall seconds, the final and the validation-chosen model's held-out scores,
+the references) and ``eval.csv`` (the held-out score over training). This command
+copies those two files of every finished run below RUN_DIRS to
+``INTO/<algo>/<rung id>/seed<k>/``, a folder the aggregate reads like any run
+folder, so that the tables and figures in docs/ can be recomputed from the
+repository alone. (Session 6's 66 run folders were lost with their machine; only
+their final scores survived, in docs/learning.md: see ``TRANSCRIBED``.)
+
+Each file is written atomically. A record already archived is left alone when its
+files are the same bytes, and refused (naming both) when they differ, unless
+``--replace``: a rerun of the same (algorithm, rung, seed) must be a decision.
+
+``TRANSCRIBED`` (``scores.csv`` in an archive folder) is the other kind of record:
+one line per run whose folder is gone, with what was written down of it (final
+and ``best/`` held-out scores, steps, where the numbers were read). The aggregate
+uses those scores for the statistics; such a run has no learning curve, no wall
+time and no steps-to-0.9, and the tables say so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["FILES", "TRANSCRIBED", "archive", "main"]
+
+#: The files of a run folder that make its record.
+FILES = ("summary.json", "eval.csv")
+#: The file of transcribed records (runs whose folders are gone).
+TRANSCRIBED = "scores.csv"
+
+
+def _key(summary: Path) -> tuple[str, str, int]:
+    from .aggregate import _label
+
+    try:
+        cfg = json.loads(summary.read_text())["config"]
+        return str(cfg["algo"]), _label(str(cfg["scene"])), int(cfg["seed"])
+    except (OSError, KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
+
+
+def archive(run_dirs: Sequence[str | Path], into: str | Path, *, replace: bool = False
+            ) -> dict[str, list[str]]:
+    """Copy the record of every finished run below ``run_dirs`` into ``into``.
+
+    Returns ``{"written": [...], "same": [...]}`` (the records' folders). Raises
+    ``ValueError`` naming RUN_DIRS for a folder without finished runs, and naming
+    both folders for a record that differs from the one archived (unless
+    ``replace``) or for two runs of the same (algorithm, rung, seed).
+    """
+    from eelenv.io import atomic_write_bytes
+
+    if not run_dirs:
+        raise ValueError("RUN_DIRS: give at least one run folder")
+    into = Path(into)
+    found: dict[tuple[str, str, int], Path] = {}
+    for d in map(Path, run_dirs):
+        if not d.is_dir():
+            raise ValueError(f"RUN_DIRS: {d} is not a folder")
+        summaries = [p for p in sorted(d.glob("**/summary.json"))
+                     if into.resolve() not in p.resolve().parents]
+        if not summaries:
+            raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {d}")
+        for s in summaries:
+            k = _key(s)
+            if k in found and found[k] != s.parent:
+                raise ValueError(f"RUN_DIRS: {k} twice, in {found[k]} and {s.parent}")
+            found[k] = s.parent
+    plans = []
+    for (algo, rung, seed), run in sorted(found.items()):
+        dest = into / algo / rung / f"seed{seed}"
+        files = {name: (run / name).read_bytes() for name in FILES if (run / name).exists()}
+        old = {name: (dest / name).read_bytes() for name in FILES if (dest / name).exists()}
+        if old and old != files and not replace:
+            raise ValueError(f"{dest}: an archived record of ({algo}, {rung}, seed {seed}) "
+                             f"differs from {run}'s; pass --replace to overwrite it")
+        plans.append((dest, files, old == files))
+    done: dict[str, list[str]] = {"written": [], "same": []}
+    for dest, files, same in plans:  # checked all first: a refusal writes nothing
+        if same:
+            done["same"].append(str(dest))
+            continue
+        for name in FILES:
+            if name not in files and (dest / name).exists():
+                (dest / name).unlink()  # replaced by a run that has no such file
+        for name, payload in files.items():
+            atomic_write_bytes(dest / name, payload)
+        done["written"].append(str(dest))
+    return done
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.archive",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("run_dirs", nargs="+", metavar="RUN_DIRS",
+                    help="run folders, or folders below which they lie")
+    ap.add_argument("--into", required=True, metavar="DIR",
+                    help="the archive (e.g. docs/runs/ladder)")
+    ap.add_argument("--replace", action="store_true",
+                    help="overwrite archived records that differ")
+    args = ap.parse_args(argv)
+    try:
+        done = archive(args.run_dirs, args.into, replace=args.replace)
+    except ValueError as e:
+        ap.exit(2, f"{ap.prog}: error: {e}\n")
+    print(f"archived {len(done['written'])} run records into {args.into} "
+          f"({len(done['same'])} already there)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
