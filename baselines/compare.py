@@ -482,9 +482,10 @@ def _score_text(s: dict[str, Any], interval: bool = True) -> str:
 def leaderboard(report: dict[str, Any]) -> str:
     """The comparison as one markdown table, a row per scene (its ladder id where it is
     a rung): each controller's score [95 % CI] and survival."""
-    from eelenv.tasks import LADDER
+    from eelenv.tasks import LADDER, REACHED
 
     ids = {r.scene: r.id for r in LADDER}
+
     def learned(scores: dict[str, Any]) -> str | None:
         return next((k for k in scores if k.endswith(SHIPPED_SUFFIX)), None)
 
@@ -511,6 +512,16 @@ def leaderboard(report: dict[str, Any]) -> str:
                              + (f" ({key.removesuffix(SHIPPED_SUFFIX)})" if lab == LEARNED
                                 else ""))
         lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
+    below = []  # the goal the leaderboard reports on: a learned policy at 0.9 of the expert
+    for name, block in report["scenes"].items():
+        key = learned(block["scores"])
+        s = block["scores"].get(key) if key is not None else None
+        if s is not None and s.get("status", "ok") == "ok" and s["score"] is not None \
+                and math.isfinite(s["score"]) and s["score"] < REACHED:
+            below.append(f"`{ids.get(name, name)}` ({s['score']:.3g})")
+    if below:
+        lines += ["", f"No shipped learned policy reaches {REACHED:g} of the expert on "
+                      f"{', '.join(below)}."]
     return "\n".join(lines)
 
 

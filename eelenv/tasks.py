@@ -22,7 +22,7 @@ from typing import Any
 
 from .scene import Scene, make_scene
 
-__all__ = ["LADDER", "Rung", "SCENES", "ladder_scenes", "rung_of", "scene_of"]
+__all__ = ["LADDER", "REACHED", "Rung", "SCENES", "ladder_scenes", "rung_of", "scene_of"]
 
 #: Named scenes: Scene field overrides (read-only).
 SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
@@ -109,6 +109,12 @@ LADDER: tuple[Rung, ...] = (
     Rung("GardenEelSwitch-v0", "switch", "switch: reclining to the cheaper forward branch", True),
     Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True),
 )
+
+
+#: The fraction of the rung's expert at which a learned policy has "reached" a rung:
+#: the training aggregate's steps and seconds to it, and the leaderboard's note of the
+#: rungs whose shipped policy stays below it.
+REACHED = 0.9
 
 
 def rung_of(key: str) -> Rung:

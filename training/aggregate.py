@@ -56,8 +56,10 @@ import numpy as np
 
 __all__ = ["THRESHOLD", "aggregate", "collect", "first_reach", "main", "markdown", "select"]
 
-#: The fraction of the expert reported as "steps and seconds to".
-THRESHOLD = 0.9
+from eelenv.tasks import REACHED
+
+#: The fraction of the expert reported as "steps and seconds to" (the ladder's).
+THRESHOLD = REACHED
 #: The optimality gap's γ on the expert-normalised score (the expert is 1).
 GAMMA = 1.0
 #: τ grid of the performance profiles.

@@ -115,6 +115,13 @@ def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
     assert lines[2].endswith("| 0.93 [0.83, 0.98], 0.5 (sac) |")
     assert lines[3].endswith("| 0.99 [0.89, 1.04], 1 (ppo) |")
     assert lines[4].startswith("| `GardenEelGusts-v0` |") and lines[4].endswith("| — |")
+    # Below 0.9 of the expert: said under the table (Weak's 0.93 is not; 0.89 is).
+    assert len(lines) == 5
+    report["scenes"]["weak"]["scores"]["sac (shipped)"] = row(0.89, 0.5)
+    report["scenes"]["gusts"]["scores"]["td3 (shipped)"] = row(-0.2, 0.0)
+    assert leaderboard(report).splitlines()[5:] == [
+        "", "No shipped learned policy reaches 0.9 of the expert on `GardenEelWeak-v0` (0.89), "
+            "`GardenEelGusts-v0` (-0.2)."]
 
 
 def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_path, monkeypatch):
