@@ -16,6 +16,11 @@ the folded policy are scored on the held-out seeds the leaderboard's way
 (:func:`eelenv.baselines.scoring.evaluate`: passive 0, the task's expert 1); they
 differ only where VecNormalize's clip would have bound. ``<algo>_<scene>.command.txt``
 records the runs, the choice, the commands and both scores.
+
+The policy already shipped for the scene (any algorithm) competes too: it is
+evaluated on the same validation seeds, and when none of the runs beats its cost
+nothing is written (``--no-incumbent``: the runs alone). So shipping from the runs
+of one session cannot replace a better policy trained in an earlier one.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["choose", "main"]
+__all__ = ["choose", "incumbent", "main"]
 
 
 def _candidate(run: Path) -> dict[str, Any]:
@@ -63,6 +68,31 @@ def choose(runs: Sequence[str | Path]) -> tuple[dict[str, Any], list[dict[str, A
     if any(c["scene_kwargs"] for c in cands):
         raise ValueError("a run of a modified scene (scene_kwargs) is not the named task")
     return min(cands, key=lambda c: c["val_cost"]), cands
+
+
+def incumbent(scene_name: str, data: Path) -> dict[str, Any] | None:
+    """The policy shipped for ``scene_name`` in ``data`` with its validation cost, or
+    None when there is none. Evaluated as train.py's validation evaluates a run."""
+    from eelenv.baselines.scoring import evaluate
+    from eelenv.training.callbacks import VALIDATION_SEEDS
+
+    from eelenv.policies import ALGOS, load_policy
+    from eelenv.tasks import scene_of
+
+    found = [(a, data / f"{a}_{scene_name}.zip") for a in ALGOS
+             if (data / f"{a}_{scene_name}.zip").exists()]
+    if not found:
+        return None
+    if len(found) > 1:
+        raise ValueError(f"{data}: several policies shipped for {scene_name!r}: "
+                         f"{[p.name for _, p in found]}")
+    algo, path = found[0]
+    v = evaluate(load_policy(path), scene_of(scene_name), seeds=VALIDATION_SEEDS, kicks=0,
+                 growth_rate=False, name=f"{algo} (shipped)", normalise_score=False)
+    if v.status != "ok" or not math.isfinite(v.cost_rate):
+        raise ValueError(f"{path}: the shipped policy's validation cost is {v.cost_rate} "
+                         f"({v.status}: {v.note})")
+    return {"algo": algo, "path": path, "val_cost": float(v.cost_rate)}
 
 
 def _git_commit() -> str:
@@ -119,16 +149,29 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("runs", nargs="+", metavar="RUN", help="train.py run folders, one scene")
     ap.add_argument("--data", default=None, metavar="DIR",
                     help="where to write (default: the package's eelenv/data)")
+    ap.add_argument("--no-incumbent", action="store_true",
+                    help="do not let the policy already shipped for the scene compete")
     ap.add_argument("--dry-run", action="store_true", help="choose and print only")
     args = ap.parse_args(argv)
+    import eelenv
+
+    data = Path(args.data) if args.data else Path(eelenv.__file__).resolve().parent / "data"
     try:
         best, cands = choose(args.runs)
+        held = None if args.no_incumbent else incumbent(best["scene"], data)
     except ValueError as e:
         ap.exit(2, f"{ap.prog}: error: {e}\n")
     for c in sorted(cands, key=lambda c: c["val_cost"]):
         mark = "*" if c is best else " "
         print(f"{mark} {c['algo']:>12} seed {c['seed']}: validation cost {c['val_cost']:.5g}"
               f"  ({c['run']})")
+    if held is not None:
+        print(f"  {held['algo']:>12} shipped: validation cost {held['val_cost']:.5g}"
+              f"  ({held['path']})")
+        if held["val_cost"] <= best["val_cost"]:
+            print(f"the shipped {held['path'].name} is as good or better on the validation "
+                  f"seeds than every run given: it stays, nothing written")
+            return 0
     if args.dry_run:
         return 0
 
@@ -138,12 +181,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
     from eelenv.training.callbacks import VALIDATION_SEEDS
 
-    import eelenv
     from eelenv.policies import ALGOS, fold_policy_file, load_policy, sidecar_path
     from eelenv.tasks import scene_of
 
     scene_name, algo = best["scene"], best["algo"]
-    data = Path(args.data) if args.data else Path(eelenv.__file__).resolve().parent / "data"
     scene = scene_of(scene_name)
     unfolded = load_policy(best["model"])
     # fold and score in a temporary folder; the shipped files change only once all worked
@@ -193,6 +234,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         *[f"    {c['algo']} seed {c['seed']}: {c['val_cost']:.5g}"
           + ("  <- chosen" if c is best else "") for c in ranked],
+        *([] if held is None else
+          [f"    the policy shipped before ({held['path'].name}): {held['val_cost']:.5g}"]),
         "",
         "Shipped with the observation normalisation folded into the weights by",
         "",

@@ -907,7 +907,7 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
     assert best["run"] == b and len(cands) == 2
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "sac_default.zip").write_bytes(b"old")  # another algorithm's file
-    assert main([str(a), str(b), "--data", str(tmp_path / "data")]) == 0
+    assert main([str(a), str(b), "--data", str(tmp_path / "data"), "--no-incumbent"]) == 0
     out = capsys.readouterr().out
     assert "replaced the sac policy" in out and "<- chosen" in out
     dst = tmp_path / "data" / "ppo_default.zip"
@@ -931,3 +931,19 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
     with pytest.raises(SystemExit):
         main([str(a), str(tmp_path)])  # not a run folder: an error naming it
     assert "not a finished train.py run" in capsys.readouterr().err
+    # The shipped policy competes: a run validating worse than it writes nothing; the
+    # shipped file's validation cost is the same model's as b's true one (a's).
+    worse = tmp_path / "worse"
+    shutil.copytree(a, worse)
+    last = rows[-1].split(",")
+    last[i] = repr(float(last[i]) * 1.5)
+    (worse / "eval.csv").write_text("\n".join([*rows[:-1], ",".join(last)]) + "\n")
+    before = (tmp_path / "data" / "ppo_default.command.txt").read_text()
+    assert main([str(worse), "--data", str(tmp_path / "data")]) == 0
+    out = capsys.readouterr().out
+    assert "ppo shipped: validation cost" in out and "it stays, nothing written" in out
+    assert (tmp_path / "data" / "ppo_default.command.txt").read_text() == before
+    # ... and b, whose recorded cost is half that, replaces it and says what it beat.
+    assert main([str(b), "--data", str(tmp_path / "data")]) == 0
+    assert "the policy shipped before (ppo_default.zip)" in \
+        (tmp_path / "data" / "ppo_default.command.txt").read_text()
