@@ -185,6 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from eelenv.tasks import scene_of
 
     scene_name, algo = best["scene"], best["algo"]
+    commit = _git_commit()  # before this command changes eelenv/data (not "+dirty" for that)
     scene = scene_of(scene_name)
     unfolded = load_policy(best["model"])
     # fold and score in a temporary folder; the shipped files change only once all worked
@@ -220,7 +221,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ranked = sorted(cands, key=lambda c: c["val_cost"])
     lines = [
         f"{dst.name}: {algo} (stable-baselines3 / sb3-contrib) on the scene {scene_name!r}; "
-        f"shipped at eelenv commit {_git_commit()}.",
+        f"shipped at eelenv commit {commit}.",
         "",
         "Trained by (one of the runs below; hyperparameters: the YAML named, or "
         "training/hyperparams/<algo>.yml's entry for the rung):",
