@@ -388,7 +388,9 @@ def figures(runs: Sequence[dict[str, Any]], res: dict[str, Any], out: Path) -> l
         _png(fig, out / "performance_profile.png")
         plt.close(fig)
         written.append(out / "performance_profile.png")
-    rungs = sorted({r["rung"] for r in runs})
+    rungs = sorted({r["rung"] for r in runs if r["curve"]})  # transcribed runs: no curve
+    if not rungs:
+        return written
     cols = min(len(rungs), 3)  # a grid of rungs, three a row
     nrows = -(-len(rungs) // cols)
     for axis, xlabel in (("step", "env steps"), ("seconds", "wall seconds (incl. evaluations)")):
