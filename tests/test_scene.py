@@ -121,7 +121,10 @@ def test_shipped_default_propagator_matches_a_fresh_build():
         E, G = z["E"], z["G_moment"]
     theta0 = BasePosture.load(DEFAULT_BASE_FILE).resample(s.n)[0]
     P = linear_propagator(theta0, s.load, s.dt)
-    assert np.allclose(P.E, E, rtol=0, atol=1e-12)
+    # Rounding differs between machines (BLAS kernels chosen for the CPU): a fresh build
+    # on another machine differed from the file by 1.3e-11 in E (|E| <= 0.2) and 1.9e-11
+    # in G (|G| <= 0.053); a stale file (another base or scene) differs by far more.
+    assert np.allclose(P.E, E, rtol=0, atol=1e-10)
     assert np.allclose(P.G_moment, G, rtol=0, atol=1e-10)
 
 
