@@ -149,4 +149,7 @@ def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(
 
     retried = [t for t in trials if Retry.retried_trial_number(t) == failed[0].number]
     assert retried and retried[0].state.name == "COMPLETE"
-    assert retried[0].params == failed[0].params  # the same hyperparameters, run again
+    # The same hyperparameters, run again: the retry fixes every value the killed trial
+    # had sampled. The kill can land before the sampler has drawn them all (seen: only
+    # log_std_init), and then the retry draws the rest.
+    assert failed[0].params and failed[0].params.items() <= retried[0].params.items()
