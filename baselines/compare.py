@@ -497,6 +497,7 @@ def leaderboard(report: dict[str, Any]) -> str:
         labels.append(CLONE)
     lines = ["| task | " + " | ".join(labels) + " |",
              "|---|" + "---|" * len(labels)]
+    below: list[str] = []  # rungs whose shipped learned policy stays below REACHED
     for name, block in report["scenes"].items():
         cells = []
         for lab in labels:
@@ -507,18 +508,14 @@ def leaderboard(report: dict[str, Any]) -> str:
             elif s.get("status", "ok") != "ok":
                 cells.append(s["status"])
             else:  # passive and the expert are 0 and 1 by definition: no interval
+                if lab == LEARNED and s["score"] is not None and math.isfinite(s["score"]) \
+                        and s["score"] < REACHED:  # the goal the leaderboard reports on
+                    below.append(f"`{ids.get(name, name)}` ({s['score']:.3g})")
                 cells.append(f"{_score_text(s, interval=lab not in ('passive', 'expert'))}, "
                              f"{s['survival']:.2g}"
                              + (f" ({key.removesuffix(SHIPPED_SUFFIX)})" if lab == LEARNED
                                 else ""))
         lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
-    below = []  # the goal the leaderboard reports on: a learned policy at 0.9 of the expert
-    for name, block in report["scenes"].items():
-        key = learned(block["scores"])
-        s = block["scores"].get(key) if key is not None else None
-        if s is not None and s.get("status", "ok") == "ok" and s["score"] is not None \
-                and math.isfinite(s["score"]) and s["score"] < REACHED:
-            below.append(f"`{ids.get(name, name)}` ({s['score']:.3g})")
     if below:
         lines += ["", f"No shipped learned policy reaches {REACHED:g} of the expert on "
                       f"{', '.join(below)}."]

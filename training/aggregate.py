@@ -21,7 +21,7 @@ al. 2021, "Deep RL at the edge of the statistical precipice"):
   ``eval.csv`` with score ≥ 0.9 (per run; wall time includes the evaluations);
   the median over the runs that reach it and how many did.
 
-A ``scores.csv`` found below RUN_DIRS (:data:`eelenv.training.archive.TRANSCRIBED`)
+A ``scores.csv`` found below RUN_DIRS (:data:`TRANSCRIBED`)
 adds runs whose folders are gone, with the scores written down of them: they
 count in the statistics; their rows have no learning curve, wall time or
 steps-to-0.9 ("n/a": not recorded, which is not "never reached").
@@ -54,7 +54,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["THRESHOLD", "aggregate", "collect", "first_reach", "main", "markdown", "select"]
+__all__ = ["THRESHOLD", "TRANSCRIBED", "aggregate", "collect", "first_reach", "main", "markdown",
+           "select"]
 
 from eelenv.tasks import REACHED
 
@@ -120,6 +121,8 @@ def _run(summary: Path) -> dict[str, Any]:
     return run
 
 
+#: The file of transcribed run records (runs whose folders are gone).
+TRANSCRIBED = "scores.csv"
 #: The columns of a transcribed ``scores.csv`` (``chosen``: the best/ model's score or
 #: empty; ``source``: where the numbers were read).
 TRANSCRIBED_COLUMNS = ("algo", "rung", "seed", "steps", "score", "chosen", "source")
@@ -160,7 +163,7 @@ def collect(run_dirs: Sequence[str | Path]) -> list[dict[str, Any]]:
         if not d.is_dir():
             raise ValueError(f"RUN_DIRS: {d} is not a folder")
         found = sorted(d.glob("**/summary.json"))
-        written = sorted(d.glob("**/scores.csv"))
+        written = sorted(d.glob(f"**/{TRANSCRIBED}"))
         if not found and not written:
             raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {d}")
         runs.extend(_run(p) for p in found)

@@ -27,56 +27,38 @@ time and no steps-to-0.9, and the tables say so.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+
+from .aggregate import TRANSCRIBED
 
 __all__ = ["FILES", "TRANSCRIBED", "archive", "main"]
 
 #: The files of a run folder that make its record.
 FILES = ("summary.json", "eval.csv")
-#: The file of transcribed records (runs whose folders are gone).
-TRANSCRIBED = "scores.csv"
-
-
-def _key(summary: Path) -> tuple[str, str, int]:
-    from .aggregate import _label
-
-    try:
-        cfg = json.loads(summary.read_text())["config"]
-        return str(cfg["algo"]), _label(str(cfg["scene"])), int(cfg["seed"])
-    except (OSError, KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
 
 
 def archive(run_dirs: Sequence[str | Path], into: str | Path, *, replace: bool = False
             ) -> dict[str, list[str]]:
     """Copy the record of every finished run below ``run_dirs`` into ``into``.
 
-    Returns ``{"written": [...], "same": [...]}`` (the records' folders). Raises
+    Returns ``{"written": [...], "same": [...]}`` (the records' folders). The runs are
+    read as the aggregate reads them (:func:`eelenv.training.aggregate.collect`: a
+    summary it would refuse is refused here, and so are two runs of the same
+    (algorithm, rung, seed)); transcribed runs have no folder and are skipped. Raises
     ``ValueError`` naming RUN_DIRS for a folder without finished runs, and naming
-    both folders for a record that differs from the one archived (unless
-    ``replace``) or for two runs of the same (algorithm, rung, seed).
+    both folders for a record that differs from the one archived (unless ``replace``).
     """
     from eelenv.io import atomic_write_bytes
 
-    if not run_dirs:
-        raise ValueError("RUN_DIRS: give at least one run folder")
+    from .aggregate import collect
+
     into = Path(into)
-    found: dict[tuple[str, str, int], Path] = {}
-    for d in map(Path, run_dirs):
-        if not d.is_dir():
-            raise ValueError(f"RUN_DIRS: {d} is not a folder")
-        summaries = [p for p in sorted(d.glob("**/summary.json"))
-                     if into.resolve() not in p.resolve().parents]
-        if not summaries:
-            raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {d}")
-        for s in summaries:
-            k = _key(s)
-            if k in found and found[k] != s.parent:
-                raise ValueError(f"RUN_DIRS: {k} twice, in {found[k]} and {s.parent}")
-            found[k] = s.parent
+    found = {(r["algo"], r["rung"], r["seed"]): Path(r["path"])
+             for r in collect(run_dirs) if r["curve"] is not None}
+    if not found:
+        raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {list(run_dirs)}")
     plans = []
     for (algo, rung, seed), run in sorted(found.items()):
         dest = into / algo / rung / f"seed{seed}"

@@ -146,23 +146,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         head = f"[{i}/{len(todo)}] {algo} {rung} seed {seed}"
         if st == "done":
             print(f"{head}: finished, skipped", flush=True)
-            if args.archive is not None and not args.dry_run:
-                refused = _archive(run, args.archive, head)
-                if refused:
-                    counts["failed"] += 1
-                    failed.append(refused)
-            continue
-        cmd = _command(args, algo, rung, seed, run, st == "resume")
-        print(f"{head}: {'resuming' if st == 'resume' else 'starting'}: {' '.join(cmd)}",
-              flush=True)
-        if args.dry_run:
-            continue
-        rc = subprocess.run(cmd, check=False).returncode
-        if rc != 0:
-            counts["failed"] += 1
-            failed.append(f"{run} (exit {rc})")
-            print(f"{head}: FAILED with exit status {rc}", flush=True)
-        elif args.archive is not None:
+        else:
+            cmd = _command(args, algo, rung, seed, run, st == "resume")
+            print(f"{head}: {'resuming' if st == 'resume' else 'starting'}: {' '.join(cmd)}",
+                  flush=True)
+            if args.dry_run:
+                continue
+            rc = subprocess.run(cmd, check=False).returncode
+            if rc != 0:
+                counts["failed"] += 1
+                failed.append(f"{run} (exit {rc})")
+                print(f"{head}: FAILED with exit status {rc}", flush=True)
+                continue
+        if args.archive is not None and not args.dry_run:
             refused = _archive(run, args.archive, head)
             if refused:
                 counts["failed"] += 1
