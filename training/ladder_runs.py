@@ -4,7 +4,8 @@
         --seeds 0 1 2 --timesteps 1e5 --eval-freq 5e3 --out runs/ladder-small
 
 Each run is its own ``python -m eelenv.training.train`` process, one at a time, in
-``OUT/<algo>/<rung>/seed<k>``. A run whose ``summary.json`` reports at least the
+``OUT/<algo>/<rung>/seed<k>``; it ends when the plan does, even by ``kill -9`` (as the
+sweeps' workers do). A run whose ``summary.json`` reports at least the
 plan's steps is skipped; one with a checkpoint is continued with ``--resume``
 (a killed plan, re-run with the same arguments, loses at most the current run's
 steps since its last checkpoint); a larger ``--timesteps`` extends finished runs.
@@ -19,12 +20,16 @@ soon as it finishes, so the plan's results outlive the run folders. At the end
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import os
 import subprocess
 import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+
+from eelenv.sweeps import _worker_init
 
 __all__ = ["main", "plan", "run_dir", "status"]
 
@@ -152,7 +157,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                   flush=True)
             if args.dry_run:
                 continue
-            rc = subprocess.run(cmd, check=False).returncode
+            # the run dies with the plan (kill -9 too): no orphan holds its folder's lock
+            rc = subprocess.run(cmd, check=False,
+                                preexec_fn=functools.partial(_worker_init, os.getpid())
+                                ).returncode
             if rc != 0:
                 counts["failed"] += 1
                 failed.append(f"{run} (exit {rc})")

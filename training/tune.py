@@ -15,13 +15,16 @@ spreads trials over machines). Workers send a heartbeat: a worker killed mid-tri
 leaves its trial RUNNING only until another worker notices the missing heartbeat,
 which marks it FAIL and enqueues it again (``RetryHeartbeatStaleTrialCallback``), so no
 trial is lost. Re-running the same command continues the study (``load_if_exists``)
-up to ``--trials`` finished trials.
+up to ``--trials`` finished trials. The worker processes of ``--workers N`` end when
+the command does, even by ``kill -9``.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
+import os
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -29,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from eelenv.policies import ALGOS  # the algorithms with a sampler: every one
+from eelenv.sweeps import _worker_init
 
 __all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
 
@@ -249,7 +253,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     optuna.create_study(study_name=args.study, storage=study_storage(args.storage),
                         direction="minimize", load_if_exists=True)
-    procs = [subprocess.Popen(cmd) for _ in range(args.workers)]
+    # The workers die with this process (kill -9 too), as the sweeps' workers do.
+    procs = [subprocess.Popen(cmd, preexec_fn=functools.partial(_worker_init, os.getpid()))
+             for _ in range(args.workers)]
     codes = [p.wait() for p in procs]
     return max(codes)
 

@@ -120,3 +120,66 @@ def test_a_killed_plan_resumes_and_aggregates(tmp_path):
     third = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
                            timeout=600)
     assert "2 already finished, 0 resumed, 0 started" in third.stdout
+
+
+def _processes():
+    """(pid, parent pid, command line) of every live process, from /proc (zombies, which
+    are dead and only wait to be reaped, left out)."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:  # ended meanwhile
+            continue
+        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
+        if state not in ("Z", "X"):
+            found.append((int(d.name), int(ppid), cmd))
+    return found
+
+
+def kill_parent_leaves_no_child(cmd, marker, children, cwd):
+    """Start ``cmd``; once ``children`` processes whose command line holds ``marker``
+    run under it, SIGKILL it (no cleanup of its own runs) and wait up to 10 s for every
+    process whose command line holds ``marker`` to end. Returns those still left."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            kids = [p for p, pp, c in _processes() if pp == proc.pid and marker in c]
+            if len(kids) >= children:
+                break
+            assert proc.poll() is None, f"{cmd} ended (exit {proc.returncode}) early"
+            assert time.monotonic() < deadline, f"no child of {cmd} came up"
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 10
+        while True:
+            left = [(p, c) for p, _, c in _processes() if marker in c]
+            if not left or time.monotonic() > deadline:
+                return left
+            time.sleep(0.05)
+    finally:  # whatever the outcome: the orphans are in this process group
+        import contextlib
+
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_a_killed_plan_leaves_no_training_process(tmp_path):
+    """kill -9 of the plan takes its train.py child with it (before: the child ran on
+    under PID 1 and its lock refused the next run of the plan)."""
+    hp = tmp_path / "hp"
+    hp.mkdir()
+    (hp / "ppo.yml").write_text(TINY)
+    out = tmp_path / "plan"
+    cmd = [sys.executable, "-m", "eelenv.training.ladder_runs", "--algos", "ppo",
+           "--rungs", "forward", "--seeds", "0", "--timesteps", "1e7",
+           "--hyperparams-dir", str(hp), "--out", str(out)]
+    assert kill_parent_leaves_no_child(cmd, str(out / "ppo"), 1, ROOT) == []

@@ -153,3 +153,17 @@ def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(
     # had sampled. The kill can land before the sampler has drawn them all (seen: only
     # log_std_init), and then the retry draws the rest.
     assert failed[0].params and failed[0].params.items() <= retried[0].params.items()
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs /proc")
+def test_killing_the_parent_of_two_workers_ends_both(tmp_path):
+    """kill -9 of ``tune --workers 2`` takes both worker processes with it (before: they
+    ran on under PID 1, training, holding their run folders' locks)."""
+    from test_ladder_runs import kill_parent_leaves_no_child  # this folder is on sys.path
+
+    out = tmp_path / "tune"
+    cmd = [sys.executable, "-m", "eelenv.training.tune", "--algo", "ppo", "--task", "forward",
+           "--trials", "4", "--timesteps", "1e7", "--eval-freq", "1e7", "--out", str(out),
+           "--workers", "2"]
+    # the workers' command lines name the study's file; the parent's does not
+    assert kill_parent_leaves_no_child(cmd, str(out / "optuna.db"), 2, tmp_path) == []
