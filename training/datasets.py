@@ -23,6 +23,14 @@ the training seeds):
   and a hold base, so it does not apply on the Sparse and Reach rungs: those datasets
   are skipped with the reason printed and counted, never a silent gap.
 
+A dataset is read as data only (:func:`load`, the one reader; ``main``, :func:`replay`
+and the behaviour cloning go through it): its ``data/metadata.json`` must record the
+rung's registered env spec (id, entry points, kwargs; no wrappers) and the rung's
+observation and action spaces, checked before Minari reads the file, since Minari
+builds the env of a recorded spec (to rebuild a missing space, or in
+``recover_environment``). A dataset that is not the rung's is a ``ValueError`` naming
+the file and the entry; :func:`replay` steps ``gym.make(rung.id)`` itself.
+
 The dataset's description holds, after the line ``provenance:``, a JSON record read
 back by :func:`provenance`: the rung id, the scene's fields, the seeds, the tuned
 parameters, the controller's settings, the recording's seconds and the code version
@@ -48,8 +56,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FIRST_SEED", "POLICIES", "dataset_id", "load", "main", "make_dataset",
-           "provenance", "record", "replay", "rungs", "tuned_parameters"]
+__all__ = ["FIRST_SEED", "POLICIES", "check_metadata", "dataset_id", "load", "main",
+           "make_dataset", "provenance", "record", "replay", "rungs", "tuned_parameters"]
 
 FIRST_SEED = 3_000_000
 POLICIES = ("expert", "proprioceptive")
@@ -303,15 +311,130 @@ def _set_root(root: str | None) -> None:
 
 
 def load(task: str, policy: str, root: str | None = None) -> Any:
-    """The dataset of ``policy`` on the rung ``task`` (``FileNotFoundError`` if absent)."""
+    """The dataset of ``policy`` on the rung ``task`` (``FileNotFoundError`` if absent).
+
+    The one reader of the datasets here (``main``, :func:`replay` and the behaviour
+    cloning read through it): the dataset's ``data/metadata.json`` is checked
+    (:func:`check_metadata`) before Minari reads it, so a file cannot make Minari build
+    another env (it rebuilds the env from the recorded spec when a space is missing,
+    and ``recover_environment`` builds it always). ``ValueError`` naming the file and
+    the entry for a dataset that is not the rung's.
+    """
     import minari
 
+    from eelenv.tasks import rung_of
+
     _set_root(root)
-    did = dataset_id(task, policy)
-    if did not in minari.list_local_datasets():
+    rung = rung_of(task)
+    did = dataset_id(rung.id, policy)
+    if not _data_path(did).is_dir():
         raise FileNotFoundError(f"no local dataset {did!r}: make it with python -m "
                                 f"eelenv.training.datasets --tasks {task} --policies {policy}")
+    meta_path = _data_path(did) / "metadata.json"
+    meta = check_metadata(meta_path, rung.id)
+    if meta.get("dataset_id") != did:
+        raise ValueError(f"{meta_path}: dataset_id {meta.get('dataset_id')!r} is not {did!r}")
     return minari.load_dataset(did)
+
+
+def _data_path(did: str) -> Path:
+    """The ``data`` folder of the dataset ``did`` in Minari's dataset folder."""
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    return Path(get_dataset_path(did)) / "data"
+
+
+def _registered_spec(env_id: str) -> Any:
+    import gymnasium as gym
+
+    from eelenv.envs import register_envs
+
+    register_envs()
+    return gym.spec(env_id)
+
+
+def _check_spec(where: str, text: Any, rung_id: str) -> None:
+    """``text`` (the JSON of an env spec in a dataset's metadata) is the rung's registered
+    spec in every field that decides what is built; ``ValueError`` naming ``where``."""
+    from eelenv.tasks import LADDER
+
+    try:
+        spec = json.loads(text) if isinstance(text, str) else None
+    except json.JSONDecodeError:
+        spec = None
+    if not isinstance(spec, dict):
+        raise ValueError(f"{where}: not the JSON of an env spec")
+    ids = [r.id for r in LADDER]  # every id eelenv registers (register_envs)
+    env_id = spec.get("id")
+    if env_id not in ids:
+        raise ValueError(f"{where}: id {env_id!r} is not one of eelenv's registered ids "
+                         f"{ids}")
+    if env_id != rung_id:
+        raise ValueError(f"{where}: id {env_id!r} is not the rung's ({rung_id!r})")
+    want = _registered_spec(rung_id)
+    if spec.get("entry_point") != want.entry_point:
+        raise ValueError(f"{where}: entry point {spec.get('entry_point')!r} is not eelenv's "
+                         f"{want.entry_point!r}")
+    if spec.get("vector_entry_point") not in (None, want.vector_entry_point):
+        raise ValueError(f"{where}: vector entry point {spec.get('vector_entry_point')!r} "
+                         f"is not eelenv's {want.vector_entry_point!r}")
+    if spec.get("kwargs") != want.kwargs:
+        raise ValueError(f"{where}: kwargs {spec.get('kwargs')!r} are not the registered "
+                         f"{want.kwargs!r}")
+    if spec.get("additional_wrappers") not in (None, []):
+        raise ValueError(f"{where}: additional_wrappers {spec.get('additional_wrappers')!r}: "
+                         "a dataset of the rung records its env without wrappers")
+    if spec.get("max_episode_steps") != want.max_episode_steps:
+        raise ValueError(f"{where}: max_episode_steps {spec.get('max_episode_steps')!r} is "
+                         f"not the registered {want.max_episode_steps!r}")
+
+
+def check_metadata(path: str | Path, rung_id: str) -> dict[str, Any]:
+    """Check a dataset's ``data/metadata.json`` as data, before Minari reads it.
+
+    Its ``env_spec`` (and ``eval_env_spec``, if any) must be the rung's registered spec
+    in each field that decides what ``gym.make`` builds (id, entry points, kwargs,
+    ``max_episode_steps``, no wrappers), and its ``observation_space`` and ``action_space`` must
+    be present and the rung's (a missing one is refused, never rebuilt from the spec).
+    Nothing in the file is built or imported. Returns the parsed metadata.
+
+    Raises
+    ------
+    ValueError
+        Naming ``path`` and the entry.
+    """
+    import gymnasium as gym
+    from minari.serialization import serialize_space
+
+    path = Path(path)
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not JSON ({type(e).__name__}: {e})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: not a JSON object")
+    if "env_spec" not in meta:
+        raise ValueError(f"{path}: no env_spec (the rung's env is recorded with its data)")
+    for key in ("env_spec", "eval_env_spec"):
+        if key in meta:
+            _check_spec(f"{path}: {key}", meta[key], rung_id)
+    env = gym.make(_registered_spec(rung_id).id)
+    try:
+        for key, want in (("observation_space", env.observation_space),
+                          ("action_space", env.action_space)):
+            if key not in meta:
+                raise ValueError(f"{path}: no {key} (the rung's is recorded with its data; "
+                                 "it is not rebuilt)")
+            try:
+                got = json.loads(meta[key]) if isinstance(meta[key], str) else None
+            except json.JSONDecodeError:
+                got = None
+            if got != json.loads(serialize_space(want)):
+                shown = meta[key] if len(str(meta[key])) < 200 else f"{str(meta[key])[:200]}…"
+                raise ValueError(f"{path}: {key} {shown} is not the rung's ({want})")
+    finally:
+        env.close()
+    return meta
 
 
 def stale_scene(task: str, prov: dict[str, Any]) -> str | None:
@@ -338,19 +461,37 @@ def provenance(dataset: Any) -> dict[str, Any]:
     return json.loads(text.split(marker, 1)[1])
 
 
+def _rung_of_dataset(dataset: Any) -> Any:
+    """The rung whose dataset ``dataset`` is, by its id ``eelenv/<scene>/<policy>-v0``."""
+    from eelenv.tasks import rung_of
+
+    did = str(dataset.spec.dataset_id)
+    parts = did.split("/")
+    if len(parts) != 3 or parts[0] != "eelenv" or parts[2] not in {f"{p}-v0" for p in POLICIES}:
+        raise ValueError(f"dataset {did!r} is not one of eelenv's (eelenv/<scene>/<policy>-v0)")
+    return rung_of(parts[1])
+
+
 def replay(dataset: Any, episode: int) -> tuple[np.ndarray, np.ndarray]:
-    """Step the dataset's own env (``recover_environment``) with episode ``episode``'s
-    actions from its recorded seed; returns the observations and rewards it gives."""
+    """Step the rung's registered env (the one the dataset records: its metadata is
+    checked first, :func:`check_metadata`) with episode ``episode``'s actions from its
+    recorded seed; returns the observations and rewards it gives."""
+    import gymnasium as gym
+
+    rung = _rung_of_dataset(dataset)
+    check_metadata(Path(dataset.storage.data_path) / "metadata.json", rung.id)
     ep = next(iter(dataset.iterate_episodes([episode])))
     seed = next(iter(dataset.storage.get_episode_metadata([episode])))["seed"]
-    env = dataset.recover_environment()
-    obs, _ = env.reset(seed=int(seed))
-    observations, rewards = [obs], []
-    for a in ep.actions:
-        obs, r, *_ = env.step(a)
-        observations.append(obs)
-        rewards.append(r)
-    env.close()
+    env = gym.make(rung.id)
+    try:
+        obs, _ = env.reset(seed=int(seed))
+        observations, rewards = [obs], []
+        for a in ep.actions:
+            obs, r, *_ = env.step(a)
+            observations.append(obs)
+            rewards.append(r)
+    finally:
+        env.close()
     return np.array(observations), np.array(rewards)
 
 
@@ -398,8 +539,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         for policy in args.policies:
             did = dataset_id(rung.id, policy)
             row: dict[str, Any] = {"rung": rung.id, "policy": policy, "dataset": did}
-            if did in minari.list_local_datasets():
-                prov = provenance(minari.load_dataset(did))
+            if _data_path(did).is_dir():
+                try:
+                    prov = provenance(load(rung.id, policy))
+                except ValueError as exc:  # not the rung's dataset: never remade over
+                    ap.error(f"{did}: {exc}")
                 same = (prov.get("episodes"), prov.get("first_seed")) == (
                     args.episodes, args.first_seed) and stale_scene(rung.id, prov) is None
                 if same and not args.overwrite:

@@ -88,3 +88,154 @@ def test_bad_arguments_are_named(tmp_path, monkeypatch):
                                                               "GardenEel-v1"]
     with pytest.raises(FileNotFoundError, match="no local dataset"):
         datasets.load("reach", "expert")
+
+
+# -- a dataset is data: nothing in its files runs, its env and spaces are the rung's -------
+def _tiny(root, task="weak", policy="expert", seeds=(5, 6), steps=3):
+    """A small dataset written as make_dataset writes one (the rung's registered env, its
+    spec as the env and the evaluation env), of a few zero-action steps: fast."""
+    import gymnasium as gym
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    from eelenv.tasks import rung_of
+
+    rung = rung_of(task)
+    env = gym.make(rung.id)
+    buffers = []
+    for i, seed in enumerate(seeds):
+        obs = [env.reset(seed=seed)[0]]
+        acts, rews = [], []
+        for _ in range(steps):
+            a = np.zeros(env.action_space.shape, np.float32)
+            o, r, *_ = env.step(a)
+            obs.append(o)
+            acts.append(a)
+            rews.append(float(r))
+        buffers.append(EpisodeBuffer(id=i, seed=seed, observations=obs, actions=acts,
+                                     rewards=rews, terminations=[False] * steps,
+                                     truncations=[False] * (steps - 1) + [True], infos={}))
+    with pytest.MonkeyPatch.context() as m:
+        m.setenv("MINARI_DATASETS_PATH", str(root))
+        minari.create_dataset_from_buffers(
+            dataset_id=datasets.dataset_id(rung.id, policy), buffer=buffers, env=env,
+            eval_env=env.spec, algorithm_name=policy, description="tiny",
+            author="eelenv", author_email="-", code_permalink="tests")
+    env.close()
+    return root / datasets.dataset_id(rung.id, policy) / "data" / "metadata.json"
+
+
+def _craft(meta, *, drop=(), field="env_spec", **spec):
+    """Edit ``meta`` (a dataset's data/metadata.json) as an attacker would: drop entries,
+    replace fields of its env spec ``field``."""
+    m = json.loads(meta.read_text())
+    for k in drop:
+        del m[k]
+    if spec:
+        s = json.loads(m[field])
+        s.update(spec)
+        m[field] = json.dumps(s)
+    meta.write_text(json.dumps(m))
+
+
+def _code(marker):
+    """An env spec whose entry point, built, runs a shell command that makes ``marker``."""
+    return {"entry_point": "subprocess:getoutput", "kwargs": {"cmd": f"touch {marker}"}}
+
+
+def test_a_tiny_dataset_loads_and_replays_in_the_rungs_env(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    _tiny(tmp_path)
+    ds = datasets.load("weak", "expert")
+    assert ds.total_episodes == 2 and ds.total_steps == 6
+    for k in (0, 1):
+        ep = next(iter(ds.iterate_episodes([k])))
+        obs, rew = datasets.replay(ds, k)
+        np.testing.assert_array_equal(obs, ep.observations)
+        np.testing.assert_array_equal(rew, ep.rewards)
+
+
+@pytest.mark.parametrize("reader", ["load", "main", "replay"])
+def test_a_crafted_env_spec_runs_nothing_and_is_refused(tmp_path, monkeypatch, reader,
+                                                        capsys):
+    """issue 25.1: no observation space and an entry point ``subprocess:getoutput``:
+    Minari would build that "env" (run the command) to get the space. Every reader
+    refuses the dataset, naming the file and the entry, and nothing runs."""
+    root, marker = tmp_path / "root", tmp_path / "pwned"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    meta = _tiny(root)
+    if reader == "replay":  # spaces intact: Minari loads it; replay would build the spec
+        _craft(meta, **_code(marker))
+        ds = minari.load_dataset("eelenv/weak/expert-v0")
+        call = lambda: datasets.replay(ds, 0)  # noqa: E731
+    else:
+        _craft(meta, drop=("observation_space",), **_code(marker))
+        call = {"load": lambda: datasets.load("weak", "expert"),
+                "main": lambda: datasets.main(["--tasks", "weak", "--policies", "expert",
+                                               "--report", "", "--no-progress"])}[reader]
+    if reader == "main":
+        with pytest.raises(SystemExit):
+            call()
+        err = capsys.readouterr().err
+    else:
+        with pytest.raises(ValueError) as e:
+            call()
+        err = str(e.value)
+    assert not marker.exists()
+    assert str(meta) in err and "env_spec" in err and "subprocess:getoutput" in err
+
+
+def test_the_evaluation_env_spec_is_checked_too(tmp_path, monkeypatch):
+    root, marker = tmp_path / "root", tmp_path / "pwned"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    _craft(_tiny(root), field="eval_env_spec", **_code(marker))
+    with pytest.raises(ValueError, match=r"metadata.json: eval_env_spec: entry point "
+                                         r"'subprocess:getoutput'"):
+        datasets.load("weak", "expert")
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("edit, match", [
+    (dict(id="CartPole-v1", entry_point="gymnasium.envs.classic_control.cartpole:CartPoleEnv",
+          kwargs={}), r"env_spec: id 'CartPole-v1' is not one of eelenv's registered ids"),
+    (dict(id="GardenEelForward-v0", kwargs={"task": "forward"}),
+     r"env_spec: id 'GardenEelForward-v0' is not the rung's \('GardenEelWeak-v0'\)"),
+    (dict(kwargs={"task": "weak", "actuator_scale": 1.0}),
+     r"env_spec: kwargs \{'task': 'weak', 'actuator_scale': 1.0\} are not the registered "
+     r"\{'task': 'weak'\}"),
+    (dict(additional_wrappers=[{"name": "W", "entry_point": "os:system", "kwargs": {}}]),
+     "env_spec: additional_wrappers"),
+    (dict(vector_entry_point="os:system"), "env_spec: vector entry point 'os:system'"),
+])
+def test_an_env_spec_that_is_not_the_registered_ones_is_refused(tmp_path, monkeypatch,
+                                                                 edit, match):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    meta = _tiny(tmp_path)
+    _craft(meta, **edit)
+    with pytest.raises(ValueError, match=match) as e:
+        datasets.load("weak", "expert")
+    assert str(meta) in str(e.value)
+
+
+@pytest.mark.parametrize("entry", ["observation_space", "action_space"])
+def test_spaces_are_the_rungs_and_a_missing_one_is_refused_not_rebuilt(tmp_path,
+                                                                       monkeypatch, entry):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    meta = _tiny(tmp_path)
+    good = meta.read_text()
+    _craft(meta, drop=(entry,))
+    with pytest.raises(ValueError, match=f"metadata.json: no {entry}"):
+        datasets.load("weak", "expert")
+    m = json.loads(good)
+    space = json.loads(m[entry])
+    space["high"] = [2 * h for h in space["high"]]
+    m[entry] = json.dumps(space)
+    meta.write_text(json.dumps(m))
+    with pytest.raises(ValueError, match=f"metadata.json: {entry} .* is not the rung's"):
+        datasets.load("weak", "expert")
+    m[entry] = "not json"
+    meta.write_text(json.dumps(m))
+    with pytest.raises(ValueError, match=f"metadata.json: {entry}"):
+        datasets.load("weak", "expert")
+    meta.write_text("{not json")
+    with pytest.raises(ValueError, match="metadata.json: not JSON"):
+        datasets.load("weak", "expert")
