@@ -335,7 +335,7 @@ def summarise(label: str, scene: Scene, r: dict[str, Any], *,
     """The :class:`Score` of per-episode measurements ``r`` (:func:`episode_metrics`),
     not normalised (``score`` NaN: see :func:`normalise`)."""
     rec_t = r["recovery"] if len(r["recovery"]) else np.array([math.nan])
-    cost = cost_rate_of_return(r["return"], scene.horizon, scene.reward_clip)
+    cost = cost_rate_of_return(r["return"], scene.horizon, scene.reward_clip, scene.reward)
     failed = np.asarray(r["failed"], dtype=bool)
     n = len(cost)
     ttf = (float(np.mean(r["steps"][failed] * scene.dt)) if failed.any() else math.nan)

@@ -40,6 +40,9 @@ from .posture import spectral
 from .posture.model import Load
 from .validation import check_finite
 
+#: The reward's forms, ``Scene.reward`` (:mod:`eelenv.dynamics.outcome` defines them).
+REWARD_FORMS = ("bounded", "cost")
+
 __all__ = [
     "BASE_FIELDS",
     "BasePosture",
@@ -131,7 +134,12 @@ class Scene:
         angle_weight : weight of (θ(1) − θ*)² in the cost rate (100; at most 1e8).
         max_deviation : the posture is lost when max_σ |δθ| exceeds it (0.5 rad).
         reward_clip : C, the largest cost per step in units of the base cost (10; at
-        most 1e6); the reward is 1 − min(c/c_ref, C)/C.
+        most 1e6).
+        reward : ``"bounded"`` (r = 1 − min(c/c_ref, C)/C while held, 0 on the step
+        that loses the posture: every id but one) or ``"cost"`` (r = −min(c/c_ref, C),
+        and −C·(horizon − t + 1) on the losing step t: ``GardenEel-v0`` as published).
+        Both returns give the same scored cost rate
+        (:func:`eelenv.dynamics.outcome.cost_rate_of_return`).
     Reach (rung 7; docs/ladder-reach.md)
         reach_radius : R of the target region (0: no target, every other task). Each
         episode draws a head target r* = (x*, y*) uniformly from the disc of radius R
@@ -178,6 +186,7 @@ class Scene:
     angle_weight: float = 100.0
     max_deviation: float = 0.5
     reward_clip: float = 10.0
+    reward: Literal["bounded", "cost"] = "bounded"
     # -- reach rung --
     reach_radius: float = 0.0
     reach_weight: float = 100.0
@@ -225,6 +234,7 @@ class Scene:
                                           lo_open=True, hi=10.0))
         set_(self, "reward_clip", _real(self.reward_clip, "reward_clip", lo=0.0, lo_open=True,
                                         hi=1e6))
+        set_(self, "reward", _choice(self.reward, "reward", REWARD_FORMS))
         set_(self, "reach_radius", _real(self.reach_radius, "reach_radius", lo=0.0, hi=0.5))
         set_(self, "reach_weight", _real(self.reach_weight, "reach_weight", lo=0.0, hi=1e8))
         set_(self, "termination", _choice(self.termination, "termination",

@@ -22,7 +22,8 @@ from typing import Any
 
 from .scene import Scene, make_scene
 
-__all__ = ["LADDER", "REACHED", "Rung", "SCENES", "ladder_scenes", "rung_of", "scene_of"]
+__all__ = ["LADDER", "REACHED", "Rung", "SCENES", "SUPERSEDED", "Superseded", "ladder_scenes",
+           "published_ids", "rung_of", "scene_of", "superseded_of"]
 
 #: Named scenes: Scene field overrides (read-only).
 SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
@@ -59,6 +60,10 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
                                "reach_weight": 3e4, "angle_weight": 0.0,
                                "dynamics": "nonlinear", "substep_tol": 0.02,
                                "max_deviation": 2.0, "reward_clip": 100.0}),
+    # GardenEel-v0 as published (superseded by GardenEel-v1, kept makeable): the
+    # unstable hold with the "cost" reward (−min(c/c_ref, C) a step, −C·(H − t + 1) on
+    # the step that loses the posture) and actions twice v1's moment
+    "default-v0": MappingProxyType({"actuator_scale": 20.0, "reward": "cost"}),
     # rung 6, Switch (docs/ladder-switch.md): start on the costly reclining optimum,
     # reach the cheap forward branch. Nonlinear; only an inadmissible shape ends an
     # episode. 8 wide actuators at scale 30 make the forward equilibrium cost 0.22 of
@@ -109,6 +114,48 @@ LADDER: tuple[Rung, ...] = (
     Rung("GardenEelSwitch-v0", "switch", "switch: reclining to the cheaper forward branch", True),
     Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True),
 )
+
+
+@dataclass(frozen=True)
+class Superseded:
+    """A published id that a newer version replaces, kept makeable as it was published
+    (Gymnasium's convention: ``CartPole-v0`` stays beside ``-v1``), so that results
+    published on it can be reproduced.
+
+    Attributes
+    ----------
+    id : str
+        The registered Gymnasium id.
+    scene : str
+        Its preset, a key of :data:`SCENES`.
+    successor : str
+        The id that replaces it.
+    why : str
+        What the successor changes, in one clause (the warning ``gym.make`` gives).
+    """
+
+    id: str
+    scene: str
+    successor: str
+    why: str
+
+
+#: Published ids outside the ladder, superseded but kept (the env card's version table).
+SUPERSEDED: tuple[Superseded, ...] = (
+    Superseded("GardenEel-v0", "default-v0", "GardenEel-v1",
+               "its reward lies in [0, 1] (v0 charges a lost posture up to -4000 on one "
+               "step, which swamps value learning) and an action means half v0's moment"),
+)
+
+
+def published_ids() -> tuple[str, ...]:
+    """Every id eelenv has published: the ladder's, then the superseded ones."""
+    return tuple(r.id for r in LADDER) + tuple(s.id for s in SUPERSEDED)
+
+
+def superseded_of(scene: str) -> Superseded | None:
+    """The superseded id whose preset is ``scene``, or None."""
+    return next((s for s in SUPERSEDED if s.scene == scene), None)
 
 
 #: The fraction of the rung's expert at which a learned policy has "reached" a rung:

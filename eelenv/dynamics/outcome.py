@@ -17,16 +17,24 @@ with M = M₀ + δM, u = M'', and the last term only on the reach rung (``reach_
 :meth:`eelenv.dynamics.task.TaskDynamics.head_position`, r* the episode's target;
 w_r = 0 otherwise),
 
-and the reward (version 1 of the task, see the env card)::
+and the reward, in one of two forms (``Scene.reward``; the env card's version
+table says which id uses which). ``"bounded"`` (``GardenEel-v1`` and the ladder)::
 
     r = 1 − min(c / c_ref, C) / C   while the posture is held (max|δθ₊| ≤ max_deviation),
     r = 0                           on the step that loses it (termination),
 
-with C = ``reward_clip`` and c_ref = max(c_base, 1). So 0 ≤ r ≤ 1, a non-finite
-cost gives r = 0, and an episode's return R over a horizon H gives the score's
-cost rate exactly: ĉ = C (1 − R/H) = [Σ_held min(c/c_ref, C) + C·(steps not held)]/H
-(:func:`cost_rate_of_return`), so maximising the return is minimising the
-benchmark's cost rate, with a lost posture charged at the clip rate.
+and ``"cost"`` (``GardenEel-v0``, kept as published)::
+
+    r = −min(c / c_ref, C)          while the posture is held,
+    r = −C·(H − t + 1)              on the step t (1 … H) that loses it: that step
+                                    and the rest of the episode charged at the clip,
+
+with C = ``reward_clip``, c_ref = max(c_base, 1) and H the horizon. Bounded: 0 ≤ r ≤ 1;
+cost: −C·H ≤ r ≤ 0; a non-finite cost is charged the clip in both. An episode's
+return R gives the score's cost rate exactly, ĉ = [Σ_held min(c/c_ref, C) +
+C·(steps not held)]/H: ĉ = C (1 − R/H) for "bounded", ĉ = −R/H for "cost"
+(:func:`cost_rate_of_return`), so in both forms maximising the return is minimising
+the benchmark's cost rate, with a lost posture charged at the clip rate.
 """
 
 from __future__ import annotations
@@ -34,7 +42,11 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-__all__ = ["SCALAR", "StepOutcome", "cost_rate_of_return", "drag_factor", "finite_or_zero"]
+from ..scene import REWARD_FORMS
+
+__all__ = ["REWARD_FORMS", "SCALAR", "StepOutcome", "cost_rate_of_return", "drag_factor",
+           "finite_or_zero"]
+
 
 
 class _ScalarOps:
@@ -65,10 +77,16 @@ def finite_or_zero(*values: Any) -> tuple[Any, ...]:
                  else (v if math.isfinite(v) else 0.0) for v in values)
 
 
-def cost_rate_of_return(ret: Any, horizon: int, reward_clip: float) -> Any:
-    """The benchmark's cost rate ĉ = C (1 − R/H) of episode returns R (see the module
-    docstring): the mean of min(c/c_ref, C) over the horizon, C after a loss."""
-    return reward_clip * (1.0 - ret / horizon)
+def cost_rate_of_return(ret: Any, horizon: int, reward_clip: float,
+                        reward: str = "bounded") -> Any:
+    """The benchmark's cost rate of episode returns R (see the module docstring): the
+    mean of min(c/c_ref, C) over the horizon, C after a loss; ĉ = C (1 − R/H) for the
+    ``"bounded"`` reward, ĉ = −R/H for ``"cost"``."""
+    if reward == "bounded":
+        return reward_clip * (1.0 - ret / horizon)
+    if reward == "cost":
+        return -ret / horizon
+    raise ValueError(f"reward must be one of {REWARD_FORMS}, got {reward!r}")
 
 
 class StepOutcome(NamedTuple):
@@ -94,6 +112,8 @@ class StepOutcome(NamedTuple):
         :meth:`eelenv.dynamics.task.TaskDynamics.inadmissibility`).
     reach_weight : float
         w_r of the reach rung's distance term (0: no target).
+    cost_reward : bool
+        The ``"cost"`` form of the reward (``GardenEel-v0``) instead of ``"bounded"``.
     """
 
     cost_moment0: float
@@ -103,9 +123,11 @@ class StepOutcome(NamedTuple):
     reward_clip: float
     max_deviation: float
     reach_weight: float = 0.0
+    cost_reward: bool = False
 
     def __call__(self, ga: Any, aha: Any, head_dev: Any, dev: Any,
-                 xp: Any, reach: Any = 0.0) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
+                 xp: Any, reach: Any = 0.0, steps_left: Any = 0
+                 ) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
         """The outcome of a step from its read-out.
 
         Parameters
@@ -121,6 +143,9 @@ class StepOutcome(NamedTuple):
         reach : float or ndarray (N,)
             |r(1) − r*|², the head's squared distance from the target after the step
             (reach rung; ignored when ``reach_weight`` is 0).
+        steps_left : int or ndarray (N,)
+            H − t, the steps of the episode after this one (t = 1 … H): the ``"cost"``
+            reward charges them on a loss; ignored by the ``"bounded"`` one.
 
         Returns
         -------
@@ -130,7 +155,7 @@ class StepOutcome(NamedTuple):
             NaN), its negation the termination; ``reward`` as in the module
             docstring, finite whatever the state.
         """
-        c0, h0, w, c_ref, clip, max_dev, w_r = self  # one unpack: this runs every step
+        c0, h0, w, c_ref, clip, max_dev, w_r, cost_reward = self  # one unpack: every step
         cost_act = c0 + 2.0 * ga + aha
         head = h0 + head_dev
         cost_angle = w * head * head
@@ -141,5 +166,9 @@ class StepOutcome(NamedTuple):
         else:
             cost_reach = 0.0
         held = dev <= max_dev
-        reward = (1.0 - xp.fmin(cost / c_ref, clip) / clip) * held
+        if cost_reward:
+            reward = -xp.fmin(cost / c_ref, clip) * held - clip * (1.0 + steps_left) * (
+                1.0 - held)
+        else:
+            reward = (1.0 - xp.fmin(cost / c_ref, clip) / clip) * held
         return cost, cost_act, cost_angle, cost_reach, head, held, reward

@@ -807,7 +807,8 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
                             # loss measure, lost when > 0
                             max_deviation=(scene.max_deviation
                                            if scene.termination == "deviation" else 0.0),
-                            reach_weight=scene.reach_weight if R_reach > 0 else 0.0),
+                            reach_weight=scene.reach_weight if R_reach > 0 else 0.0,
+                            cost_reward=scene.reward == "cost"),
         readout_dim=readout_dim, head_base=head_base, head_jacobian=head_jac,
         reach_center=center,
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),

@@ -253,6 +253,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
       observed target at each episode start (Ipopt on the env's step) and drives the
       body there by receding-horizon Gauss–Newton with the exact head residual.
 
+    Superseded, kept as published (:data:`eelenv.tasks.SUPERSEDED`): ``GardenEel-v0``,
+    the unstable hold with v0's reward and action scale (the version table below);
+    ``gym.make`` warns once that ``GardenEel-v1`` is recommended, and it works.
+
     ## Reference policies
 
     On the 32 held-out seeds (``python -m eelenv.training.defaults_check``): the zero
@@ -263,24 +267,34 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v1: conditioned for learning (the physics, observations, cost parts in
-      ``info`` and the scored cost rate are unchanged):
+    Every id eelenv has published stays makeable (:func:`eelenv.tasks.published_ids`);
+    a change to a task's model, reward, actions or observations is a new version, and
+    the old one is kept as it was (Gymnasium's convention). Releases: CHANGELOG.md.
 
-      - reward r = 1 − min(c/c_ref, C)/C in [0, 1] while held, 0 on the step that
-        loses the posture (v0: r = −min(c/c_ref, C), and −C·(horizon − t + 1), up
-        to −4000, on that step, which swamped value learning);
-      - the default ``actuator_scale`` 10 (v0: 20), so an action means half the
-        moment; the named task "forward" uses 1. An action noise of SB3's default
-        size (σ = 1) now costs the stable task nothing at once, and PPO with
-        library defaults beats the zero action on both hold tasks after 1e5 steps
-        (``python -m eelenv.training.defaults_check``).
-    * v0: initial version.
+    | id | changed from the version before | since |
+    |---|---|---|
+    | `GardenEel-v0` | initial (superseded by v1; kept, warns once) | 0.1.0 |
+    | `GardenEel-v1` | reward in [0, 1]; actuator scale 20 → 10 | 0.1.0 |
+    | `GardenEelForward-v0` | initial | 0.1.0 |
+    | `GardenEelGusts-v0` | initial | 0.1.0 |
+    | `GardenEelWeak-v0` | initial | 0.1.0 |
+    | `GardenEelSparse-v0` | initial | 0.1.0 |
+    | `GardenEelSwitch-v0` | initial | 0.1.0 |
+    | `GardenEelReach-v0` | initial (error tolerance 0.05 → 0.02: same task) | 0.1.0 |
 
-    The ladder's ids (``GardenEelForward-v0`` …) keep their own versions. One change
-    since their release, not a version bump because the task (model, reward, actions,
-    observations) is the same: ``GardenEelReach-v0``'s error tolerance went from 0.05
-    to 0.02 (the nonlinear step's error on random-action states from 1.5e-2 to
-    6.9e-3 rad against the collocation reference, for about 6 % more time).
+    v0: r = −min(c/c_ref, C) while held and −C·(horizon − t + 1) (up to −4000) on the
+    step t that loses the posture; actuator scale 20. v1 keeps the physics, the
+    observations, ``info`` and the scored cost rate, and conditions the task for
+    learning: r = 1 − min(c/c_ref, C)/C in [0, 1] while held and 0 on the losing step
+    (v0's penalty dwarfed every other reward and swamped value learning), and an
+    action means half v0's moment, so an action noise of SB3's default size (σ = 1)
+    costs the stable task nothing at once; PPO with library defaults beats the zero
+    action on both hold tasks after 1e5 steps (``python -m
+    eelenv.training.defaults_check``). Both rewards give the same cost rate from an
+    episode's return (:func:`eelenv.dynamics.outcome.cost_rate_of_return`). Reach's
+    error tolerance went from 0.05 to 0.02 (the step's error on random-action states
+    from 1.5e-2 to 6.9e-3 rad against the collocation reference, about 6 % more
+    time), not a new version: the model, reward, actions and observations are the same.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
@@ -483,7 +497,8 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         loss = dev if inadmissibility is None else inadm
         # a·(H a) from the tail's first k entries (zip stops at the action's end)
         cost, cost_act, cost_angle, cost_reach, head, held, reward = outcome(
-            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], loss, SCALAR, reach)
+            tail[i_ga], sum(map(_mul, al, tail)), tail[i_head], loss, SCALAR, reach,
+            horizon - step - 1)
         terminated = not held
         if terminated and not (math.isfinite(dev) and math.isfinite(cost)):
             np.nan_to_num(Y, copy=False, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND)

@@ -1,4 +1,5 @@
-"""Register ``GardenEel-v1`` and the task ladder's ids with Gymnasium (idempotent).
+"""Register ``GardenEel-v1``, the task ladder's ids and the superseded ``GardenEel-v0``
+with Gymnasium (idempotent).
 
 Every rung of :data:`eelenv.tasks.LADDER` is an id whose spec names its scene preset
 (``gym.spec("GardenEelGusts-v0").kwargs == {"task": "gusts"}``): ``gym.make(id)``
@@ -81,6 +82,26 @@ def _max_episode_steps_of_make() -> Any:
     return steps
 
 
+#: Superseded ids already warned about in this process (each warns once).
+_WARNED: set[str] = set()
+
+
+def _warn_superseded(task: str) -> None:
+    """Gymnasium's deprecation warning, once per process, when ``task`` is the preset of
+    a superseded id (:data:`eelenv.tasks.SUPERSEDED`): it works, and says why the
+    successor is recommended."""
+    from ..tasks import superseded_of
+
+    old = superseded_of(task)
+    if old is None or old.id in _WARNED:
+        return
+    from gymnasium import logger
+
+    _WARNED.add(old.id)
+    logger.deprecation(f"{old.id} is kept as published for reproducing results on it; "
+                       f"{old.successor} is recommended: {old.why}.")
+
+
 def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
     """``kwargs`` with the registered ``task`` (a scene name of :data:`eelenv.tasks.SCENES`)
     turned into its ``scene``, unless a scene is given."""
@@ -90,6 +111,7 @@ def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
 
     kwargs = dict(kwargs)
     task = kwargs.pop("task")
+    _warn_superseded(task)
     if kwargs.get("scene") is None:
         kwargs["scene"] = scene_of(task)  # unknown name: ValueError naming it
     return kwargs
@@ -116,8 +138,9 @@ def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
 
 
 def register_envs() -> None:
-    """Register ``GardenEel-v1`` and every ladder rung (single and native batched
-    entry points), each once.
+    """Register ``GardenEel-v1``, every ladder rung and every superseded id
+    (``GardenEel-v0``: :data:`eelenv.tasks.SUPERSEDED`), single and native batched
+    entry points, each once.
 
     Safe to call any number of times; gymnasium is imported only here, and
     without gymnasium installed (it is the optional ``env`` extra) this does nothing.
@@ -127,9 +150,9 @@ def register_envs() -> None:
     except ImportError:
         return
 
-    from ..tasks import LADDER
+    from ..tasks import LADDER, SUPERSEDED
 
-    for rung in LADDER:
+    for rung in LADDER + SUPERSEDED:
         if rung.id in gym.registry:
             continue
         gym.register(

@@ -256,9 +256,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             reach = np.einsum("ij,ij->i", head_xy, head_xy)
         # the loss measure: max|δθ₊|, or how inadmissible the shape is (threshold 0)
         loss = dev if sc.termination == "deviation" else t.inadmissibility(x_new.T)
+        # steps after this one: what the "cost" reward (GardenEel-v0) charges on a loss
+        left = sc.horizon - 1 - steps if t.outcome.cost_reward else 0
         cost, cost_act, cost_angle, cost_reach, head, held, reward = t.outcome(
             tail[lay.tail_ga], np.einsum("ij,ij->j", Wa, tail[lay.tail_ha]), x_new[n - 1],
-            loss, np, reach)
+            loss, np, reach, left)
         terminated = ~held
         steps += 1
         # A non-finite state makes dev NaN or inf (every δθ row enters the max): not

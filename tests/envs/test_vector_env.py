@@ -38,8 +38,11 @@ def test_make_vec_uses_the_native_entry_point():
     assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
 
 
-@pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
-def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
+@pytest.mark.parametrize("env_id, dynamics", [
+    ("GardenEel-v1", "linear"), ("GardenEel-v1", "nonlinear"),
+    ("GardenEel-v0", "linear"),  # the superseded id, its "cost" reward and penalty
+])
+def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(env_id, dynamics):
     """Per-copy seeding with autoreset (NEXT_STEP): copy i of a batch seeded s is the
     single env seeded s + i, episode after episode, observations, rewards and every
     info entry (same arithmetic up to BLAS summation order; the single env orders
@@ -47,10 +50,10 @@ def test_copy_i_reproduces_the_single_env_seeded_s_plus_i(dynamics):
     steps = 150
     acts = np.random.default_rng(0).uniform(-0.3, 0.3, (steps, 4, 4)).astype(np.float32)
     infos = []
-    O, R, T, U = batched_rollout(gym.make_vec("GardenEel-v1", num_envs=4, dynamics=dynamics),
+    O, R, T, U = batched_rollout(gym.make_vec(env_id, num_envs=4, dynamics=dynamics),
                                  100, acts, infos)
     assert (T | U)[:, 2].sum() >= 2  # several episodes in the comparison
-    env = gym.make("GardenEel-v1", dynamics=dynamics)
+    env = gym.make(env_id, dynamics=dynamics)
     obs, _ = env.reset(seed=102)
     so, sr = [obs], []
     done = False
