@@ -1,13 +1,26 @@
 """Argument checks shared by every layer: a bad value raises ``ValueError`` naming
-the argument and the value."""
+the argument and the value.
+
+* :func:`check_finite`: a finite real number (optionally non-negative);
+* :func:`check_int`: a whole number (an integer, or a real with no fraction such as
+  ``2e5``), optionally bounded; :func:`int_arg` is the same check as an argparse
+  ``type`` for command-line text (the error then names the flag);
+* :func:`check_out_dir`: an output folder that can be created and written, checked
+  before the work that fills it.
+"""
 
 from __future__ import annotations
 
+import argparse
 import math
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_finite"]
+__all__ = ["check_finite", "check_int", "check_out_dir", "int_arg"]
 
 
 def check_finite(value: object, name: str, *, nonnegative: bool = False,
@@ -24,3 +37,76 @@ def check_finite(value: object, name: str, *, nonnegative: bool = False,
     if nonnegative and v < 0:
         raise ValueError(f"{name} must be non-negative, got {value!r}")
     return v
+
+
+def _as_int(value: object, lo: int | None, hi: int | None) -> tuple[int | None, str]:
+    """(the int, "") or (None, what is wrong): the one rule of :func:`check_int` and
+    :func:`int_arg`."""
+    if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
+        v = int(value)
+    else:
+        f = math.nan
+        if not isinstance(value, (str, bytes, bool, np.bool_, complex, np.complexfloating)):
+            try:
+                f = float(value)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                pass
+        if not (math.isfinite(f) and f.is_integer()):
+            return None, "must be a whole number"
+        v = int(f)
+    if lo is not None and v < lo:
+        return None, f"must be at least {lo}"
+    if hi is not None and v > hi:
+        return None, f"must be at most {hi}"
+    return v, ""
+
+
+def check_int(value: object, name: str, lo: int | None = None, hi: int | None = None) -> int:
+    """``value`` as an ``int``, or ``ValueError`` naming ``name``.
+
+    An integer (Python's or NumPy's) is taken exactly; a real number only when it is
+    finite and whole (``2e5``, not ``1.5``, NaN or ±inf). Bools, strings and
+    complex numbers are refused. ``lo`` / ``hi``: inclusive bounds, where given.
+    """
+    v, why = _as_int(value, lo, hi)
+    if v is None:
+        raise ValueError(f"{name} {why}, got {value!r}")
+    return v
+
+
+def int_arg(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: command-line text as a whole number by the rule of
+    :func:`check_int` ("200000" read exactly, "2e5" as a real). A bad value is
+    argparse's usage error ``argument --FLAG: must be ..., got 'TEXT'`` (exit 2)."""
+
+    def whole_number(text: str) -> int:
+        value: object = text
+        for read in (int, float):
+            try:
+                value = read(text)
+                break
+            except ValueError:
+                continue
+        v, why = _as_int(value, lo, hi)
+        if v is None:
+            raise argparse.ArgumentTypeError(f"{why}, got {text!r}")
+        return v
+
+    return whole_number
+
+
+def check_out_dir(path: str | os.PathLike[str], name: str) -> Path:
+    """The output folder ``path``, created if missing, once a file could be written in
+    it; else ``ValueError`` naming ``name`` (the flag, e.g. ``--out``). Call it before
+    the work whose results go there, so a bad folder costs nothing."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise ValueError(f"{name}: {p} is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=p):  # unnamed where it can be: leaves nothing
+            pass
+    except OSError as e:
+        raise ValueError(f"{name}: cannot create or write the folder {p} "
+                         f"({e.strerror or type(e).__name__})") from None
+    return p

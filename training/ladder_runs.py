@@ -30,8 +30,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from eelenv.sweeps import _worker_init
+from eelenv.validation import int_arg
 
 __all__ = ["main", "plan", "run_dir", "status"]
+
+#: A step count on the command line: a whole number ≥ 0 (1e5 or 100000).
+_WHOLE = int_arg(lo=0)
 
 
 def run_dir(out: str | Path, algo: str, rung: str, seed: int) -> Path:
@@ -109,13 +113,6 @@ def _archive(run: Path, into: str, head: str) -> str | None:
     return None
 
 
-def _whole(text: str) -> int:
-    v = float(text)
-    if not v.is_integer() or v < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number such as 1e5, got {text!r}")
-    return int(v)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.ladder_runs",
                                  description=__doc__.split("\n\n")[0])
@@ -124,11 +121,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="ladder ids or scene names")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], metavar="SEED")
     ap.add_argument("--out", required=True, metavar="DIR")
-    ap.add_argument("--timesteps", type=_whole, default=None, metavar="N",
+    ap.add_argument("--timesteps", type=_WHOLE, default=None, metavar="N",
                     help="env steps per run (default: each YAML's n_timesteps)")
-    ap.add_argument("--eval-freq", type=_whole, default=None, metavar="N")
+    ap.add_argument("--eval-freq", type=_WHOLE, default=None, metavar="N")
     ap.add_argument("--eval-episodes", type=int, default=None, metavar="N")
-    ap.add_argument("--checkpoint-freq", type=_whole, default=None, metavar="N")
+    ap.add_argument("--checkpoint-freq", type=_WHOLE, default=None, metavar="N")
     ap.add_argument("--hyperparams-dir", default=None, metavar="DIR",
                     help="a folder of <algo>.yml files (default: training/hyperparams)")
     ap.add_argument("--threads", type=int, default=1, metavar="N")
