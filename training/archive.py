@@ -13,6 +13,12 @@ folder, so that the tables and figures in docs/ can be recomputed from the
 repository alone. (Session 6's 66 run folders were lost with their machine; only
 their final scores survived, in docs/learning.md: see ``TRANSCRIBED``.)
 
+The names in a record that make its folder (``config.algo``, the rung of
+``config.scene``) must be known ones (:func:`eelenv.training.config.record_name`: an
+algorithm of :data:`eelenv.training.algos.ALGOS`, a ladder rung), and the folder,
+resolved, must lie inside INTO: a record that would lead elsewhere is a ``ValueError``
+naming it and the field, before anything is written or replaced.
+
 Each file is written atomically. A record already archived is left alone when its
 files are the same bytes, and refused (naming both) when they differ, unless
 ``--replace``: a rerun of the same (algorithm, rung, seed) must be a decision.
@@ -53,6 +59,7 @@ def archive(run_dirs: Sequence[str | Path], into: str | Path, *, replace: bool =
     from eelenv.io import atomic_write_bytes
 
     from .aggregate import collect
+    from .config import inside, record_name
 
     into = Path(into)
     found = {(r["algo"], r["rung"], r["seed"]): Path(r["path"])
@@ -61,7 +68,12 @@ def archive(run_dirs: Sequence[str | Path], into: str | Path, *, replace: bool =
         raise ValueError(f"RUN_DIRS: no summary.json of a finished run below {list(run_dirs)}")
     plans = []
     for (algo, rung, seed), run in sorted(found.items()):
-        dest = into / algo / rung / f"seed{seed}"
+        # the names make the record's path: each a known one, the path inside INTO
+        record = run / "summary.json"
+        record_name(algo, "algo", record=record, field="config.algo")
+        record_name(rung, "rung", record=record, field="config.scene")
+        dest = inside(into, algo, rung, f"seed{seed}", record=record,
+                      field="config.algo, config.scene, config.seed")
         files = {name: (run / name).read_bytes() for name in FILES if (run / name).exists()}
         old = {name: (dest / name).read_bytes() for name in FILES if (dest / name).exists()}
         if old and old != files and not replace:

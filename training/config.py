@@ -28,7 +28,8 @@ from typing import Any, Literal
 from eelenv.policies import ACTIVATIONS, parse_literal
 
 __all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig",
-           "hyperparams_key", "load_hyperparams", "parse_literal", "parse_zoo"]
+           "hyperparams_key", "inside", "load_hyperparams", "parse_literal", "parse_zoo",
+           "record_name"]
 
 from eelenv.envs.registration import ENV_ID  # the one definition of the id
 
@@ -321,3 +322,49 @@ class TrainConfig:
                         n_timesteps=self.timesteps or spec.n_timesteps,
                         normalize=spec.normalize, kwargs=spec.kwargs,
                         action_noise=spec.action_noise, key=key)
+
+
+def record_name(value: Any, kind: Literal["algo", "scene", "rung"], *, record: str | Path,
+                field: str) -> str:
+    """A name read from a record (a run's ``config.json`` or ``summary.json``: a file
+    anyone may have edited) before it becomes part of a path.
+
+    Parameters
+    ----------
+    value : object
+        The name as read.
+    kind : {"algo", "scene", "rung"}
+        ``"algo"``: one of :data:`ALGOS`; ``"scene"``: a scene name of
+        :data:`eelenv.tasks.SCENES`; ``"rung"``: a ladder id of :data:`eelenv.tasks.LADDER`.
+    record, field : str
+        The file and its entry, for the error (e.g. ``config.algo``).
+
+    Returns
+    -------
+    str
+        ``value``, one of the known names (so no separator, ``..`` or absolute path).
+
+    Raises
+    ------
+    ValueError
+        Naming ``record`` and ``field``.
+    """
+    from eelenv.tasks import LADDER, SCENES
+
+    known = {"algo": tuple(ALGOS), "scene": tuple(SCENES),
+             "rung": tuple(r.id for r in LADDER)}[kind]
+    if not isinstance(value, str) or value not in known:
+        raise ValueError(f"{record}: {field} {value!r} is not a known {kind} "
+                         f"(one of {list(known)})")
+    return value
+
+
+def inside(root: str | Path, *parts: str, record: str | Path, field: str) -> Path:
+    """``root / parts``, resolved (symbolic links followed), checked to lie inside
+    ``root`` resolved; ``ValueError`` naming ``record`` and ``field`` (the entry the
+    parts were made of) otherwise."""
+    base = Path(root).resolve()
+    path = Path(base, *parts).resolve()
+    if not path.is_relative_to(base):
+        raise ValueError(f"{record}: {field}: the path {path} lies outside {base}")
+    return path

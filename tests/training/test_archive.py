@@ -127,3 +127,56 @@ def test_the_shipped_transcription_is_the_session_6_table():
     assert len(cells) == 22
     assert all(sorted(r["seed"] for r in transcribed if (r["algo"], r["rung"]) == c)
                == [0, 1, 2] for c in cells)
+
+
+def _summary(run: Path, **config) -> Path:
+    """A finished run's summary.json (as test_aggregate's ``_run``) with ``config`` set."""
+    run.mkdir(parents=True)
+    cfg = {"algo": "ppo", "scene": "weak", "seed": 0, **config}
+    (run / "summary.json").write_text(json.dumps({
+        "config": cfg, "steps": 1000, "train_seconds": 12.5,
+        "final": {"score": 0.5, "survival": 1.0},
+        "references": {"passive": {"cost_rate": 10.0}, "expert": {"cost_rate": 1.0}}}))
+    return run / "summary.json"
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.mark.parametrize("config, field", [
+    ({"algo": "../../escaped"}, "config.algo"),
+    ({"algo": "/abs"}, "config.algo"),
+    ({"algo": "ppo/x"}, "config.algo"),
+    ({"scene": "ABSOLUTE"}, "config.scene"),
+    ({"scene": "../../../escaped"}, "config.scene"),
+])
+def test_names_read_from_a_summary_never_write_outside_into(tmp_path, config, field):
+    """issue 25.2: config.algo "../../escaped" (or an absolute scene) made archive write
+    (and --replace delete) outside --into. Now a ValueError naming the record and the
+    field, before anything is written."""
+    config = {k: str(tmp_path / "abs") if v == "ABSOLUTE" else v for k, v in config.items()}
+    summary = _summary(tmp_path / "runs" / "bad", **config)
+    _run(tmp_path / "runs" / "good", "sac", "weak", 0, 0.5)
+    before = _tree(tmp_path)
+    for replace in (False, True):
+        with pytest.raises(ValueError, match=rf"{summary}: {field} .* is not a known"):
+            archive([tmp_path / "runs"], tmp_path / "a" / "b" / "into", replace=replace)
+        assert _tree(tmp_path) == before and not (tmp_path / "a").exists()
+
+
+def test_an_archive_folder_that_leads_outside_into_is_refused(tmp_path):
+    """A symbolic link inside --into that points elsewhere: the resolved destination lies
+    outside, refused (naming the record), and the files it points at stay as they were."""
+    _run(tmp_path / "runs", "ppo", "weak", 0, 0.5)
+    out = tmp_path / "elsewhere"
+    (out / "GardenEelWeak-v0" / "seed0").mkdir(parents=True)
+    (out / "GardenEelWeak-v0" / "seed0" / "summary.json").write_text("mine")
+    (tmp_path / "into").mkdir()
+    (tmp_path / "into" / "ppo").symlink_to(out)
+    for replace in (False, True):
+        with pytest.raises(ValueError, match=r"summary.json: config.algo, config.scene, "
+                                             r"config.seed: the path .* lies outside"):
+            archive([tmp_path / "runs"], tmp_path / "into", replace=replace)
+        assert (out / "GardenEelWeak-v0" / "seed0" / "summary.json").read_text() == "mine"
