@@ -40,6 +40,13 @@ from .posture import spectral
 from .posture.model import Load
 from .validation import check_finite
 
+#: The most ETD2RK sub-steps of one step, however they are chosen (``substeps``, the
+#: automatic count or error control's refinements): beyond it a step would take
+#: seconds to minutes (26.7 M sub-steps at drag 1e5, dt 1).
+MAX_SUBSTEPS = 10_000
+#: The longest episode (``horizon``, ``max_episode_steps``).
+MAX_HORIZON = 10**9
+
 #: The reward's forms, ``Scene.reward`` (:mod:`eelenv.dynamics.outcome` defines them).
 REWARD_FORMS = ("bounded", "cost")
 
@@ -222,10 +229,10 @@ class Scene:
         if self.n > 128:
             raise ValueError(f"n must be at most 128 for the env, got {self.n!r}")
         set_(self, "dt", _real(self.dt, "dt", lo=0.0, lo_open=True, hi=1.0))
-        set_(self, "horizon", _integer(self.horizon, "horizon", 1, 10**9))
+        set_(self, "horizon", _integer(self.horizon, "horizon", 1, MAX_HORIZON))
         set_(self, "dynamics", _choice(self.dynamics, "dynamics", ("linear", "nonlinear")))
         if self.substeps is not None:
-            set_(self, "substeps", _integer(self.substeps, "substeps", 1, 10_000))
+            set_(self, "substeps", _integer(self.substeps, "substeps", 1, MAX_SUBSTEPS))
         if self.substep_tol is not None:
             set_(self, "substep_tol", _real(self.substep_tol, "substep_tol", lo=1e-12,
                                             hi=1.0))

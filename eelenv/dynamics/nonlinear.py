@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from ..posture import spectral
 from ..posture.model import Load, linearised_system
+from ..scene import MAX_SUBSTEPS
 from .linear import augmented_exponential, flush_tiny
 
 __all__ = ["BACKENDS", "DEFAULT_TOL", "KERNEL_COLUMNS", "NonlinearPropagator", "auto_substeps",
@@ -457,8 +458,11 @@ def nonlinear_propagator(theta0: Array, load: Load, dt: float, substeps: int,
     Q = np.array(spectral.integration_matrix(n))
     if tol is not None and not (math.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number or None, got {tol!r}")
+    # error control refines up to 2^max_level times, within MAX_SUBSTEPS sub-steps a
+    # step; a copy still above tol there is counted and warned (unresolved)
+    max_level = max(0, min(MAX_LEVEL, int(math.floor(math.log2(MAX_SUBSTEPS / substeps)))))
     return NonlinearPropagator(
-        n=n, dt=float(dt), substeps=int(substeps), load=load, theta0=theta0,
+        n=n, dt=float(dt), substeps=int(substeps), load=load, theta0=theta0, max_level=max_level,
         q=np.asarray(system.q, dtype=float), force0=np.asarray(load.force(theta0), dtype=float),
         E=flush_tiny(E), P1=flush_tiny(P1), P2=flush_tiny(P2), Q=Q,
         L=np.asarray(L), B=np.asarray(B), tol=tol, backend=backend)

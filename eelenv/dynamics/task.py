@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from ..posture import spectral
 from ..posture.model import Load
-from ..scene import BasePosture, Scene, cache_dir
+from ..scene import MAX_SUBSTEPS, BasePosture, Scene, cache_dir
 from . import noise
 from .linear import linear_propagator
 from .nonlinear import (
@@ -766,6 +766,12 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         step_T[np.abs(step_T) < 1e-300] = 0.0  # no subnormals in the product
     else:
         sub = scene.substeps or auto_substeps(load, scene.dt, scene.flow_amplitude)
+        if sub > MAX_SUBSTEPS:
+            raise ValueError(
+                f"the automatic sub-step count {sub} (from dt={scene.dt!r}, "
+                f"drag={scene.drag!r}, buoyancy={scene.buoyancy!r}, flow_amplitude="
+                f"{scene.flow_amplitude!r}) exceeds {MAX_SUBSTEPS}: lower dt or the load, "
+                f"or give substeps (at most {MAX_SUBSTEPS}) explicitly")
         prop = nonlinear_propagator(theta0, load, scene.dt, sub, tol=scene.substep_tol)
 
     # Start shapes: sin((j − ½)πσ)/j, normalised so the expected size is init_amplitude.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import operator
+from collections.abc import Mapping
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -37,19 +38,42 @@ class _StartBlock(NamedTuple):
     targets: np.ndarray | None = None
 
 
-def check_reset_options(options: dict[str, Any], n: int, copies: int
+def _option_array(options: Mapping[str, Any], key: str) -> np.ndarray:
+    """``options[key]`` as a float array: real numbers only (a complex, string, object
+    or nested-mapping value is a ``ValueError`` naming ``options[key]``, never a
+    silently dropped imaginary part or numpy's own message)."""
+    value = options[key]
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nesting
+        raise ValueError(f"options[{key!r}] must be an array of real numbers, got "
+                         f"{value!r} ({exc})") from None
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"options[{key!r}] must be real numbers, got {value!r} "
+                         f"(dtype {arr.dtype})")
+    return arr.astype(float)
+
+
+def check_reset_options(options: object, n: int, copies: int
                         ) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The reset options of both envs, checked before a reset changes anything:
     ``"dtheta"`` (δθ on σ_1 … σ_n, shape (n,) or (copies, n)) and ``"flow"``
     (v/v₀ − 1, a scalar or (copies,)) replace the random start; any other key is an
-    error. Returns them broadcast to (copies, n) and (copies,), or None."""
-    unknown = set(options) - {"dtheta", "flow"}
+    error. ``options`` must be a mapping (or None). Returns them broadcast to
+    (copies, n) and (copies,), or None. Every bad value is a ``ValueError`` naming
+    ``options`` and the key."""
+    if options is None:
+        return None, None
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options must be a dict (keys 'dtheta', 'flow') or None, got "
+                         f"{type(options).__name__} {options!r}")
+    unknown = {k for k in options if k not in ("dtheta", "flow")}
     if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
+        raise ValueError(f"unknown reset option(s) {sorted(map(repr, unknown))} in options; "
                          "expected 'dtheta' and/or 'flow'")
     x = xi = None
     if "dtheta" in options:
-        x = np.asarray(options["dtheta"], dtype=float)
+        x = _option_array(options, "dtheta")
         try:
             x = np.broadcast_to(x, (copies, n))
         except ValueError:
@@ -58,7 +82,7 @@ def check_reset_options(options: dict[str, Any], n: int, copies: int
         if not np.isfinite(x).all():
             raise ValueError("options['dtheta'] must be finite")
     if "flow" in options:
-        xi = np.asarray(options["flow"], dtype=float)
+        xi = _option_array(options, "flow")
         try:
             xi = np.broadcast_to(xi, (copies,))
         except ValueError:
@@ -406,8 +430,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         """Start an episode. ``options``: ``"dtheta"`` (δθ on σ_1 … σ_n) and
         ``"flow"`` (v/v₀ − 1) override the random start; other keys are an error."""
         seed = check_seed(seed)
-        if options:
-            x_opt, xi_opt = check_reset_options(options, self.task.n, 1)
+        x_opt, xi_opt = check_reset_options(options, self.task.n, 1)
         if seed is not None:  # (gym.Env.reset does nothing else)
             super().reset(seed=seed)
             self._key, self._episode = noise.key_from_seed(seed), 0

@@ -45,15 +45,17 @@ def horizon_kwargs(kwargs: dict[str, Any], max_episode_steps: Any) -> dict[str, 
     Raises
     ------
     ValueError
-        ``max_episode_steps`` not a positive integer, or an explicit ``horizon``
+        ``max_episode_steps`` not an integer in [1, 10⁹], or an explicit ``horizon``
         that differs from it.
     """
     if max_episode_steps is None or max_episode_steps == -1:
         return kwargs
+    from ..scene import MAX_HORIZON
+
     if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) \
-            or max_episode_steps < 1:
-        raise ValueError(f"max_episode_steps must be a positive integer (or None), "
-                         f"got {max_episode_steps!r}")
+            or not 1 <= max_episode_steps <= MAX_HORIZON:
+        raise ValueError(f"max_episode_steps must be an integer in [1, {MAX_HORIZON}] (or "
+                         f"None), got {max_episode_steps!r}")
     horizon = kwargs.get("horizon")
     if horizon is not None and horizon != max_episode_steps:
         raise ValueError(f"max_episode_steps={max_episode_steps!r} disagrees with "

@@ -33,6 +33,7 @@ from ..dynamics.outcome import drag_factor, finite_or_zero
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
 from .garden_eel import _clip, check_action_dtype, check_reset_options, check_seed
+from .registration import horizon_kwargs
 
 __all__ = ["GardenEelVectorEnv"]
 
@@ -43,6 +44,10 @@ _INFO_KEYS = ("cost", "cost_actuation", "cost_angle", "head_angle", "drag_force"
               "deviation", "flow_speed")
 #: The reach rung's info entries (w_r|r(1) − r*|² and |r(1) − r*|).
 _REACH_INFO_KEYS = ("cost_reach", "distance")
+
+
+#: The most copies of one batch (2²⁰: about 1 GB of buffers at the default size).
+MAX_ENVS = 2**20
 
 
 class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -69,10 +74,10 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                  scene: Scene | None = None, max_episode_steps: int | None = None,
                  **kwargs: Any) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+                or not 1 <= num_envs <= MAX_ENVS:
+            raise ValueError(f"num_envs must be an integer in [1, {MAX_ENVS}], got {num_envs!r}")
         if max_episode_steps is not None:
-            kwargs.setdefault("horizon", max_episode_steps)
+            kwargs.update(horizon_kwargs(kwargs, max_episode_steps))
         mode = AutoresetMode(autoreset_mode)
         if mode == AutoresetMode.DISABLED:
             raise ValueError("autoreset_mode must be NEXT_STEP or SAME_STEP, got DISABLED")
@@ -172,8 +177,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | list[int | None] | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         N = self.num_envs
-        x_opt, xi_opt = (check_reset_options(options, self.task.n, N) if options
-                         else (None, None))
+        x_opt, xi_opt = check_reset_options(options, self.task.n, N)
         if seed is not None:
             if isinstance(seed, (list, tuple, np.ndarray)):
                 seeds = [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]

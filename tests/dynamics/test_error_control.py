@@ -73,3 +73,34 @@ def test_error_control_bounds_the_error_of_the_env_benchmark_s_violent_switch_st
     assert ctl["substeps"] == fixed["substeps"] == 2
     assert ctl["error"] <= 1e-2 and ctl["error"] < 0.5 * fixed["error"]
     assert fixed["refinements_per_step"] == 0 and ctl["refinements_per_step"] > 0
+
+
+@pytest.mark.parametrize("substeps", [1, 2, 100, 157, 2000, 5001, 10_000])
+def test_error_control_never_takes_more_than_the_explicit_sub_step_cap(base, substeps):
+    """Refinement stops at MAX_SUBSTEPS sub-steps a step, the bound an explicit
+    ``substeps`` has (one step once took over a minute: 26.7 M sub-steps); the
+    default counts keep all six levels (2·2⁶ = 128)."""
+    from eelenv.dynamics.nonlinear import MAX_LEVEL
+    from eelenv.scene import MAX_SUBSTEPS
+
+    theta0, load = base
+    P = nonlinear_propagator(theta0, load, 0.005, substeps, tol=1e-12)
+    assert substeps * 2**P.max_level <= MAX_SUBSTEPS
+    assert P.max_level == MAX_LEVEL or substeps * 2 ** (P.max_level + 1) > MAX_SUBSTEPS
+
+
+def test_a_capped_step_counts_and_warns_what_it_could_not_resolve(base):
+    theta0, load = base
+    P = nonlinear_propagator(theta0, load, 0.005, 6000, tol=1e-15)
+    assert P.max_level == 0
+    with pytest.warns(RuntimeWarning, match="6000 sub-steps still exceed"):
+        _kick(P, steps=1)
+    assert P.unresolved >= 1
+
+
+def test_an_automatic_count_above_the_cap_names_dt_and_substeps():
+    from eelenv.envs.garden_eel import GardenEelEnv
+
+    with pytest.raises(ValueError, match=r"automatic sub-step count 416667.*dt=1\.0.*substeps"):
+        GardenEelEnv(base="passive", drag=1e5, dynamics="nonlinear", dt=1.0,
+                     flow_amplitude=0.5, substep_tol=1e-12)

@@ -290,3 +290,37 @@ def test_bad_reset_options_are_refused_before_anything_changes():
         assert got[1:4] == want[1:4] and got[4] == want[4]
     # The next episode (seeded from the episode counter) is the same too.
     np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])
+
+
+#: Reset options a careless or hostile caller passes (issue 25.10): each a ValueError
+#: naming ``options`` (and the key), never a TypeError, numpy's message, or a value
+#: taken with its imaginary part dropped.
+BAD_OPTIONS = [
+    5, ["dtheta"], "dtheta", {"dtheta": {}}, {"dtheta": "abc"}, {"flow": 0.1 + 5j},
+    {"dtheta": np.full(24, 0.01 + 0.01j)}, {"flow": [[0.1, 0.2], [0.3]]}, {3: 0.1},
+]
+
+
+@pytest.fixture(scope="module")
+def every_id_env():
+    from eelenv.tasks import published_ids
+
+    return {i: (gym.make(i).unwrapped, gym.make_vec(i, num_envs=2).unwrapped)
+            for i in published_ids()}
+
+
+@pytest.mark.parametrize("options", BAD_OPTIONS, ids=repr)
+def test_bad_reset_options_name_options_for_every_id(every_id_env, options):
+    for env_id, (env, venv) in every_id_env.items():
+        for e in (env, venv):
+            with pytest.raises(ValueError, match="options") as err:
+                e.reset(seed=0, options=options)
+            if isinstance(options, dict) and isinstance(next(iter(options)), str):
+                assert repr(next(iter(options))) in str(err.value), (env_id, err.value)
+
+
+def test_empty_or_none_options_are_the_random_start():
+    env = GardenEelEnv()
+    a = env.reset(seed=4)[0]
+    for options in (None, {}):
+        np.testing.assert_array_equal(env.reset(seed=4, options=options)[0], a)

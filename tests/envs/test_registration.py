@@ -65,7 +65,7 @@ def test_max_episode_steps_minus_one_is_no_time_limit():
 def test_disagreeing_horizon_and_max_episode_steps_raise(make):
     with pytest.raises(ValueError, match=r"max_episode_steps=1000 disagrees with horizon=400"):
         make(horizon=400, max_episode_steps=1000)
-    with pytest.raises(ValueError, match=r"max_episode_steps must be a positive integer.*0"):
+    with pytest.raises(ValueError, match=r"max_episode_steps must be an integer in \[1, .*got 0"):
         make(max_episode_steps=0)
     make(horizon=300, max_episode_steps=300).close()  # agreeing is fine
 
@@ -117,3 +117,16 @@ def test_gym_make_still_has_the_locals_the_entry_point_reads():
     from gymnasium.envs import registration as reg
 
     assert {"max_episode_steps", "env_spec"} <= set(reg.make.__code__.co_varnames)
+
+
+def test_an_episode_length_too_long_names_max_episode_steps():
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        gym.make("GardenEel-v1", max_episode_steps=10**12)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        gym.make_vec("GardenEel-v1", num_envs=2, max_episode_steps=10**12)
+
+
+@pytest.mark.parametrize("num_envs", [2**63, 2**21, 0, 2.0, True])
+def test_a_batch_size_out_of_range_names_num_envs(num_envs):
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec("GardenEel-v1", num_envs=num_envs)
