@@ -33,6 +33,7 @@ from typing import Any
 
 from eelenv.policies import ALGOS  # the algorithms with a sampler: every one
 from eelenv.sweeps import _worker_init
+from eelenv.validation import check_out_dir, int_arg
 
 __all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
 
@@ -163,19 +164,41 @@ def objective(trial: Any, args: argparse.Namespace) -> float:
 
 def study_storage(url: str, heartbeat: int = HEARTBEAT, grace: int = GRACE) -> Any:
     """The study's storage with worker heartbeats and retry of failed trials."""
+    import warnings
+
+    from optuna.exceptions import ExperimentalWarning
     from optuna.storages import RDBStorage, RetryHeartbeatStaleTrialCallback
 
     # SQLite: wait for the other worker's write lock instead of failing at once.
     engine = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None
-    return RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace,
-                      heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(max_retry=3),
-                      engine_kwargs=engine)
+    with warnings.catch_warnings():  # heartbeats and the retry are used on purpose
+        warnings.simplefilter("ignore", ExperimentalWarning)
+        return RDBStorage(url, heartbeat_interval=heartbeat, grace_period=grace,
+                          heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
+                              max_retry=3),
+                          engine_kwargs=engine)
 
 
-def _worker(args: argparse.Namespace) -> int:
+def _open_storage(ap: argparse.ArgumentParser, args: argparse.Namespace) -> Any:
+    """The study's storage, opened (and its tables made) before any trial; a URL that
+    does not parse, names an unknown database or a driver that is not installed, or
+    cannot be opened is one line naming ``--storage`` (exit status 2)."""
+    from sqlalchemy.exc import SQLAlchemyError
+
+    try:
+        return study_storage(args.storage, args.heartbeat, args.grace)
+    except (ImportError, ValueError, SQLAlchemyError) as exc:
+        why = " ".join(str(exc).split("\n")[0].split())  # SQLAlchemy adds a help link below
+        cause = exc.__cause__
+        if isinstance(exc, ImportError) and cause is not None:
+            why += f" ({cause})"  # optuna's message does not name the missing module
+        ap.exit(2, f"{ap.prog}: error: --storage {args.storage!r}: cannot open the study's "
+                   f"storage: {why}\n")
+
+
+def _worker(args: argparse.Namespace, storage: Any) -> int:
     import optuna
 
-    storage = study_storage(args.storage, args.heartbeat, args.grace)
     study = optuna.create_study(study_name=args.study, storage=storage, direction="minimize",
                                 sampler=optuna.samplers.TPESampler(seed=args.seed),
                                 load_if_exists=True)
@@ -200,15 +223,17 @@ def _parser() -> argparse.ArgumentParser:
                     help="a ladder rung, by id or preset name (default: %(default)s)")
     ap.add_argument("--trials", type=int, default=20,
                     help="finished trials the study should reach (default: %(default)s)")
-    ap.add_argument("--timesteps", type=float, default=2e5,
-                    help="env steps per trial (default: %(default)g)")
-    ap.add_argument("--eval-freq", type=float, default=5e4,
+    ap.add_argument("--timesteps", type=int_arg(lo=1), default=200_000,
+                    help="env steps per trial, a whole number such as 2e5 "
+                         "(default: %(default)g)")
+    ap.add_argument("--eval-freq", type=int_arg(lo=1), default=50_000,
                     help="env steps between evaluations (default: %(default)g)")
-    ap.add_argument("--eval-episodes", type=int, default=8,
+    ap.add_argument("--eval-episodes", type=int_arg(lo=2), default=8,
                     help="held-out episodes per evaluation, reported only (default: "
                          "%(default)s)")
-    ap.add_argument("--seed", type=int, default=0,
-                    help="the runs' seed and the sampler's (default: %(default)s)")
+    ap.add_argument("--seed", type=int_arg(lo=0, hi=2**32 - 1), default=0,
+                    help="the runs' seed and the sampler's, below 2**32 (default: "
+                         "%(default)s)")
     ap.add_argument("--out", required=True, help="folder of the trials' runs (required)")
     ap.add_argument("--storage", default=None,
                     help="Optuna storage URL (default: sqlite:///<out>/optuna.db)")
@@ -234,25 +259,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         rung_of(args.task)
     except ValueError as exc:
         ap.error(f"--task: {exc}")
-    for flag in ("trials", "timesteps", "eval_episodes", "workers", "heartbeat", "grace"):
+    for flag in ("trials", "workers", "heartbeat", "grace"):
         if getattr(args, flag) < 1:
             ap.error(f"--{flag.replace('_', '-')} must be at least 1")
     if args.grace <= args.heartbeat:
         ap.error("--grace must exceed --heartbeat")
-    args.timesteps, args.eval_freq = int(args.timesteps), int(args.eval_freq)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
+    try:
+        check_out_dir(args.out, "--out")
+    except ValueError as exc:
+        ap.exit(2, f"{ap.prog}: error: {exc}\n")
     args.storage = args.storage or f"sqlite:///{Path(args.out).resolve() / 'optuna.db'}"
     args.study = args.study or f"{args.algo}-{args.task}"
+    storage = _open_storage(ap, args)
     if args.worker or args.workers == 1:
-        return _worker(args)
+        return _worker(args, storage)
     argv = list(argv if argv is not None else sys.argv[1:])
     cmd = [sys.executable, "-m", "eelenv.training.tune", *argv, "--worker",
            "--storage", args.storage, "--study", args.study]
     # Create the study once, before the workers race to it.
     import optuna
 
-    optuna.create_study(study_name=args.study, storage=study_storage(args.storage),
-                        direction="minimize", load_if_exists=True)
+    optuna.create_study(study_name=args.study, storage=storage, direction="minimize",
+                        load_if_exists=True)
     # The workers die with this process (kill -9 too), as the sweeps' workers do.
     procs = [subprocess.Popen(cmd, preexec_fn=functools.partial(_worker_init, os.getpid()))
              for _ in range(args.workers)]

@@ -167,3 +167,56 @@ def test_killing_the_parent_of_two_workers_ends_both(tmp_path):
            "--workers", "2"]
     # the workers' command lines name the study's file; the parent's does not
     assert kill_parent_leaves_no_child(cmd, str(out / "optuna.db"), 2, tmp_path) == []
+
+
+@pytest.mark.parametrize("flag, text", [("--timesteps", "nan"), ("--timesteps", "inf"),
+                                        ("--timesteps", "1.5"), ("--timesteps", "0"),
+                                        ("--eval-freq", "nan"), ("--eval-freq", "2.5"),
+                                        ("--eval-episodes", "1"), ("--seed", "-1"),
+                                        ("--seed", str(2**32))])
+def test_a_step_count_that_is_not_a_whole_number_is_argparse_s_error(tmp_path, capsys, flag,
+                                                                      text):
+    """Before: nan and inf were tracebacks, 1.5 a 1-step trial recorded in the study."""
+    from eelenv.training.tune import main
+
+    out = tmp_path / "tune"
+    with pytest.raises(SystemExit) as e:
+        main(["--algo", "ppo", "--task", "forward", "--trials", "1", "--timesteps", "256",
+              "--out", str(out), flag, text])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"argument {flag}: " in err and repr(text) in err, err
+    assert not out.exists()  # refused before anything was written
+
+
+@pytest.mark.parametrize("url, why", [
+    ("nonsense", "Could not parse"), ("nosuchdb://x/y", "nosuchdb"),
+    ("postgresql+nosuchdriver://localhost/db", "nosuchdriver"),
+    ("sqlite:////proc/nope/study.db", "unable to open")])
+def test_a_bad_storage_url_or_a_missing_driver_is_one_line_naming_storage(tmp_path, capfd,
+                                                                          url, why):
+    """Before: a traceback from SQLAlchemy or Optuna."""
+    code = subprocess.run([sys.executable, "-m", "eelenv.training.tune", "--task", "forward",
+                           "--out", str(tmp_path / "tune"), "--storage", url],
+                          capture_output=True, text=True, timeout=120)
+    assert code.returncode == 2, code.stderr
+    assert "Traceback" not in code.stderr
+    lines = code.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--storage" in lines[0] and why in lines[0], code.stderr
+
+
+def test_a_driver_that_is_not_installed_is_named(tmp_path, capsys):
+    """A PostgreSQL URL without its driver (psycopg2) says so in the one line, naming
+    the missing module (Optuna's own message does not)."""
+    import importlib.util
+
+    from eelenv.training.tune import main
+
+    if importlib.util.find_spec("psycopg2") is not None:
+        pytest.skip("psycopg2 is installed here")
+    with pytest.raises(SystemExit) as e:
+        main(["--task", "forward", "--out", str(tmp_path / "tune"),
+              "--storage", "postgresql+psycopg2://localhost/db"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--storage" in err[0] and "psycopg2" in err[0], err
