@@ -17,6 +17,14 @@ the folded policy are scored on the held-out seeds the leaderboard's way
 differ only where VecNormalize's clip would have bound. ``<algo>_<scene>.command.txt``
 records the runs, the choice, the commands and both scores.
 
+The names that make the shipped files' names, ``algo`` and ``scene`` of the run's
+``config.json``, must be known ones (:func:`eelenv.training.config.record_name`, as the
+archive checks its records), so nothing is written outside DIR; a name that is not is
+a ``ValueError`` naming the file and the field. The shipped files change together, once
+the fold, both scores and the command file are done: the files replaced or removed are
+kept until the last step has worked and put back if one fails, so a failed ship leaves
+them the bytes they were.
+
 The policy already shipped for the scene (any algorithm) competes too: it is
 evaluated on the same validation seeds, and when none of the runs beats its cost
 nothing is written (``--no-incumbent``: the runs alone). So shipping from the runs
@@ -43,7 +51,17 @@ def _candidate(run: Path) -> dict[str, Any]:
     for p in (cfg_path, csv_path, model, run / "best" / "step.json", run / "summary.json"):
         if not p.exists():
             raise ValueError(f"{run}: no {p.relative_to(run)} (not a finished train.py run)")
-    cfg = json.loads(cfg_path.read_text())
+    from .config import record_name
+
+    try:
+        cfg = json.loads(cfg_path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{cfg_path}: not JSON ({e})") from None
+    if not isinstance(cfg, dict):
+        raise ValueError(f"{cfg_path}: not a JSON object")
+    # names that make the shipped files' names: known ones only (no path in them)
+    algo = record_name(cfg.get("algo"), "algo", record=cfg_path, field="algo")
+    scene = record_name(cfg.get("scene"), "scene", record=cfg_path, field="scene")
     with csv_path.open() as f:
         rows = list(csv.DictReader(f))
     if not rows or "best_val_cost_rate" not in rows[-1]:
@@ -51,7 +69,7 @@ def _candidate(run: Path) -> dict[str, Any]:
     val = float(rows[-1]["best_val_cost_rate"])
     if not math.isfinite(val):
         raise ValueError(f"{csv_path}: validation cost {val} is not finite")
-    return {"run": run, "algo": cfg["algo"], "scene": cfg["scene"], "seed": cfg["seed"],
+    return {"run": run, "algo": algo, "scene": scene, "seed": cfg.get("seed"),
             "scene_kwargs": cfg.get("scene_kwargs") or {}, "val_cost": val, "model": model,
             "config": cfg}
 
@@ -137,6 +155,55 @@ def clip_binding(policy: Any, scene: Any, seeds: Sequence[int]) -> tuple[int, in
     return bound, total
 
 
+def _record(run: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The run's ``summary.json`` and ``best/step.json``, with the entries the command
+    file states checked (``ValueError`` naming the file and the entry)."""
+    out = []
+    for path, keys in ((run / "summary.json", ("steps", "train_seconds")),
+                       (run / "best" / "step.json", ("step",))):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: not JSON ({e})") from None
+        if not isinstance(rec, dict):
+            raise ValueError(f"{path}: not a JSON object")
+        for k in keys:
+            v = rec.get(k)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{path}: {k} {v!r} is not a finite number")
+        out.append(rec)
+    return out[0], out[1]
+
+
+def _install(staged: Sequence[Path], data: Path, remove: Sequence[Path], keep: Path) -> None:
+    """Move the ``staged`` files into ``data`` and delete ``remove``, all or nothing.
+
+    Every file replaced or deleted is first copied into ``keep`` (a folder in ``data``);
+    if a step fails, each is put back and the files that were new are removed, so the
+    shipped files are the bytes they were, and the error is raised."""
+    import os
+    import shutil
+
+    targets = [data / p.name for p in staged] + [p for p in remove
+                                                 if p not in {data / q.name for q in staged}]
+    saved: dict[Path, Path] = {}
+    for i, dst in enumerate(targets):
+        if dst.exists():
+            saved[dst] = Path(shutil.copy2(dst, keep / f"{i}-{dst.name}"))
+    try:
+        for p in staged:
+            os.replace(p, data / p.name)
+        for p in remove:
+            p.unlink(missing_ok=True)
+    except BaseException:
+        for dst in targets:
+            if dst in saved:
+                os.replace(saved[dst], dst)
+            else:
+                dst.unlink(missing_ok=True)
+        raise
+
+
 def _score_line(s: Any) -> str:
     lo, hi = s.score_ci
     return (f"score {s.score:.4g} [{lo:.4g}, {hi:.4g}], survival {s.survival:.2g}, "
@@ -158,6 +225,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     data = Path(args.data) if args.data else Path(eelenv.__file__).resolve().parent / "data"
     try:
         best, cands = choose(args.runs)
+        summary, step = _record(best["run"])
         held = None if args.no_incumbent else incumbent(best["scene"], data)
     except ValueError as e:
         ap.exit(2, f"{ap.prog}: error: {e}\n")
@@ -175,38 +243,63 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         return 0
 
-    import os
     import tempfile
 
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
     from eelenv.training.callbacks import VALIDATION_SEEDS
 
+    from eelenv.io import atomic_write_bytes
     from eelenv.policies import ALGOS, fold_policy_file, load_policy, sidecar_path
     from eelenv.tasks import scene_of
 
+    from .config import inside
+
     scene_name, algo = best["scene"], best["algo"]
+    record = best["run"] / "config.json"
+    dst = inside(data, f"{algo}_{scene_name}.zip", record=record, field="algo, scene")
+    replaced = [other for other in ALGOS
+                if other != algo and (data / f"{other}_{scene_name}.zip").exists()]
+    remove = [inside(data, p.name, record=record, field="scene")
+              for other in replaced
+              for p in (data / f"{other}_{scene_name}.zip",
+                        sidecar_path(data / f"{other}_{scene_name}.zip"),
+                        data / f"{other}_{scene_name}.command.txt")]
     commit = _git_commit()  # before this command changes eelenv/data (not "+dirty" for that)
     scene = scene_of(scene_name)
     unfolded = load_policy(best["model"])
-    # fold and score in a temporary folder; the shipped files change only once all worked
+    # fold, score and write the command file in a temporary folder; the shipped files
+    # change only once all of it worked, and all together (_install)
     with tempfile.TemporaryDirectory(dir=data, prefix=".ship-") as tmp:
-        staged = fold_policy_file(best["model"], Path(tmp) / f"{algo}_{scene_name}.zip")
+        staged = fold_policy_file(best["model"], Path(tmp) / dst.name)
         raw = evaluate(unfolded, scene, seeds=DEFAULT_SEEDS, kicks=0, growth_rate=False,
                        name="unfolded")
         folded = evaluate(load_policy(staged), scene, seeds=DEFAULT_SEEDS, kicks=0,
                           growth_rate=False, name="folded")
         bound, live = clip_binding(unfolded, scene, DEFAULT_SEEDS)
-        dst = data / staged.name
-        for p in (staged, sidecar_path(staged)):
-            os.replace(p, data / p.name)
-    for other in ALGOS:
-        old = data / f"{other}_{scene_name}.zip"
-        if other != algo and old.exists():
-            print(f"replaced the {other} policy shipped for {scene_name!r} ({old.name})")
-            for p in (old, sidecar_path(old), old.with_suffix(".command.txt")):
-                p.unlink(missing_ok=True)
-    summary = json.loads((best["run"] / "summary.json").read_text())
-    step = json.loads((best["run"] / "best" / "step.json").read_text())
+        text = _command_text(best, cands, held, summary, step, commit=commit, dst=dst,
+                             raw=raw, folded=folded, bound=bound, live=live,
+                             clip_obs=unfolded.clip_obs, validation=VALIDATION_SEEDS,
+                             held_out=DEFAULT_SEEDS)
+        command = Path(tmp) / dst.with_suffix(".command.txt").name
+        atomic_write_bytes(command, text.encode())
+        keep = Path(tmp) / "replaced"
+        keep.mkdir()
+        _install([staged, sidecar_path(staged), command], data, remove, keep)
+    for other in replaced:
+        print(f"replaced the {other} policy shipped for {scene_name!r} "
+              f"({other}_{scene_name}.zip)")
+    print(text)
+    return 0
+
+
+def _command_text(best: dict[str, Any], cands: Sequence[dict[str, Any]],
+                  held: dict[str, Any] | None, summary: dict[str, Any],
+                  step: dict[str, Any], *, commit: str, dst: Path, raw: Any, folded: Any,
+                  bound: int, live: int, clip_obs: float, validation: Sequence[int],
+                  held_out: Sequence[int]) -> str:
+    """The ``<algo>_<scene>.command.txt`` of a ship: the runs, the choice, the commands
+    and both scores."""
+    scene_name, algo = best["scene"], best["algo"]
     cfg = best["config"]
     train_cmd = f"python -m eelenv.training.train --algo {algo} --scene {scene_name}"
     for flag, key in (("--seed", "seed"), ("--timesteps", "timesteps"),
@@ -217,7 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if cfg.get(key) is not None:
             v = cfg[key]
             train_cmd += f" {flag} {v:g}" if isinstance(v, (int, float)) else f" {flag} {v}"
-    val = f"{VALIDATION_SEEDS[0]}-{VALIDATION_SEEDS[-1]}"
+    val = f"{validation[0]}-{validation[-1]}"
     ranked = sorted(cands, key=lambda c: c["val_cost"])
     lines = [
         f"{dst.name}: {algo} (stable-baselines3 / sb3-contrib) on the scene {scene_name!r}; "
@@ -228,8 +321,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         f"    {train_cmd}",
         "",
-        f"best/ saved at step {step.get('step')} of {summary.get('steps', '?')} "
-        f"({summary.get('train_seconds', math.nan):.0f} s of training incl. evaluations).",
+        f"best/ saved at step {step['step']} of {summary['steps']} "
+        f"({summary['train_seconds']:.0f} s of training incl. evaluations).",
         f"Chosen among these runs by the validation cost of their best/ model "
         f"(seeds {val}; never the held-out ones):",
         "",
@@ -242,11 +335,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "",
         f"    python -m eelenv.training.ship {' '.join(str(c['run']) for c in cands)}",
         "",
-        f"Held-out seeds ({DEFAULT_SEEDS[0]}-{DEFAULT_SEEDS[-1]}), the leaderboard's score "
+        f"Held-out seeds ({held_out[0]}-{held_out[-1]}), the leaderboard's score "
         "(passive 0, the task's expert 1):",
         f"    unfolded (VecNormalize with its clip): {_score_line(raw)}",
         f"    folded (this file):                    {_score_line(folded)}",
-        f"VecNormalize's clip (|z| <= {unfolded.clip_obs:g}), which the folded policy no "
+        f"VecNormalize's clip (|z| <= {clip_obs:g}), which the folded policy no "
         f"longer applies, binds on {bound} of {live} held-out steps of the unfolded policy.",
         "",
         "Load it with stock SB3 on the plain env, e.g.",
@@ -257,12 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "or with eelenv.policies.load_policy(path) (no unpickling; checks the sidecar's "
         "SHA-256).",
     ]
-    text = "\n".join(lines) + "\n"
-    from eelenv.io import atomic_write_bytes
-
-    atomic_write_bytes(dst.with_suffix(".command.txt"), text.encode())
-    print(text)
-    return 0
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
