@@ -15,6 +15,10 @@ trailing record (the process was killed mid-write) is skipped, never a crash, an
 next append starts on a fresh line. Lines that raised are journalled with status
 ``"error"`` and their traceback, and are retried on the next run.
 
+The journal is written only where it is named: ``out`` must be a new (or empty) file or
+a journal (its first non-empty line a record); a symbolic link, a folder or another
+file (notes, a CSV) is a ``ValueError`` naming it, before any line runs.
+
 Every record carries a ``sha256`` of its own canonical JSON: a record edited or
 damaged after it was written (a changed result, ``"result": null``) fails the check,
 is skipped with a :class:`RuntimeWarning` and its line is recomputed. Worker
@@ -49,6 +53,7 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import select
 import signal
 import socket
@@ -254,15 +259,64 @@ def load_records(path: str | os.PathLike[str]) -> dict[str, dict[str, Any]]:
     return records
 
 
+#: How a journal record's line starts (``_dumps`` of a record: ``key`` first); a first
+#: record cut off by a kill is recognised by it.
+_RECORD_START = re.compile(rb'^\{\s*"key"\s*:')
+
+
+def _is_record(line: bytes) -> bool:
+    """Whether ``line`` (stripped) is a journal record: a JSON object with a string
+    ``key`` and a ``fingerprint`` (its hash is checked when the journal is read)."""
+    try:
+        rec = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return False
+    return isinstance(rec, dict) and isinstance(rec.get("key"), str) and "fingerprint" in rec
+
+
+def _check_journal(path: Path) -> None:
+    """Refuse an ``out`` that is not a journal to append to, before any work.
+
+    A symbolic link (followed, it would write where the link leads), anything but a
+    regular file, or an existing file whose first non-empty line is not a journal
+    record (:func:`_is_record`; the file's only line may be one cut off by a kill,
+    recognised by its start) is a ``ValueError`` naming the path. A missing or empty
+    file is a new journal.
+    """
+    if path.is_symlink():
+        raise ValueError(f"out={str(path)!r} is a symbolic link: a journal is written "
+                         "where it is named; give the file itself")
+    if not path.exists():
+        return
+    if not path.is_file():
+        raise ValueError(f"out={str(path)!r} is not a file")
+    with open(path, "rb") as f:
+        for raw in f:
+            line = raw.strip()
+            if not line:
+                continue
+            cut = not raw.endswith(b"\n") and _RECORD_START.match(line) is not None
+            if _is_record(line) or cut:
+                return
+            raise ValueError(f"out={str(path)!r} is not a sweep journal (its first line is "
+                             "not a record of one): give a new file or a journal")
+
+
 class _Journal:
-    """Append-only JSON Lines file, locked against a second writer."""
+    """Append-only JSON Lines file, locked against a second writer; the path must be a
+    journal or new (:func:`_check_journal`)."""
 
     def __init__(self, path: Path) -> None:
         from .io import open_locked
 
         self.path = path
+        _check_journal(path)
         self.fd = open_locked(path, f"out={str(path)!r} is being written by another sweep",
                               append=True)
+        if not os.path.samestat(os.fstat(self.fd), os.lstat(path)):  # replaced meanwhile
+            os.close(self.fd)
+            raise ValueError(f"out={str(path)!r} is a symbolic link: a journal is written "
+                             "where it is named; give the file itself")
         # A killed writer may have left a partial last line: start a fresh one so
         # the next record is not glued to the garbage.
         size = os.fstat(self.fd).st_size
@@ -504,7 +558,8 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
     Raises
     ------
     ValueError
-        Bad arguments, duplicate keys, or the journal locked by another sweep.
+        Bad arguments, duplicate keys, ``out`` not a journal (a symbolic link, a folder,
+        a file of something else), or the journal locked by another sweep.
     """
     if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
                                 or workers < 1):

@@ -323,3 +323,52 @@ def test_kill_9_of_eelenv_sweep_leaves_no_process_behind(tmp_path: Path) -> None
     finally:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(sid, signal.SIGKILL)
+
+
+# -- the journal's path ------------------------------------------------------------------
+@pytest.mark.parametrize("text", [
+    "# notes\n\nsome prose\n",
+    "\n\n[1, 2, 3]\n",
+    '{"not": "a journal record"}\n',
+    "key,fingerprint\n",
+])
+def test_an_existing_file_that_is_not_a_journal_is_refused(tmp_path: Path, text: str) -> None:
+    """issue 25.6: an existing notes.md got two JSON lines appended. A file whose first
+    non-empty line is not a journal record is refused, naming it, before any line runs."""
+    out, calls = tmp_path / "notes.md", tmp_path / "calls.txt"
+    out.write_text(text)
+    with pytest.raises(ValueError, match=rf"out={str(out)!r}.* is not a sweep journal"):
+        run_sweep(_lines(2, calls=str(calls)), out=out, workers=1, progress=False)
+    assert out.read_text() == text and not calls.exists()
+
+
+def test_a_symlink_or_a_folder_is_refused_as_a_journal(tmp_path: Path) -> None:
+    calls = tmp_path / "calls.txt"
+    target = tmp_path / "elsewhere.jsonl"
+    run_sweep(_lines(1), out=target, workers=1, progress=False)  # a journal, even
+    before = target.read_bytes()
+    link = tmp_path / "link.jsonl"
+    link.symlink_to(target)
+    with pytest.raises(ValueError, match=rf"out={str(link)!r} is a symbolic link"):
+        run_sweep(_lines(2, calls=str(calls)), out=link, workers=1, progress=False)
+    dangling = tmp_path / "dangling.jsonl"
+    dangling.symlink_to(tmp_path / "nowhere.jsonl")
+    with pytest.raises(ValueError, match="is a symbolic link"):
+        run_sweep(_lines(2, calls=str(calls)), out=dangling, workers=1, progress=False)
+    assert not (tmp_path / "nowhere.jsonl").exists()
+    with pytest.raises(ValueError, match=rf"out={str(tmp_path)!r} is not a file"):
+        run_sweep(_lines(2, calls=str(calls)), out=tmp_path, workers=1, progress=False)
+    assert target.read_bytes() == before and not calls.exists()
+
+
+def test_journals_are_still_accepted(tmp_path: Path) -> None:
+    """An empty file, a journal, and one whose only record was cut off by a kill."""
+    out = tmp_path / "a.jsonl"
+    out.write_text("")
+    assert run_sweep(_lines(2), out=out, workers=1, progress=False).ok
+    assert run_sweep(_lines(3), out=out, workers=1, progress=False).computed == ["sq/2"]
+    cut = tmp_path / "cut.jsonl"
+    cut.write_bytes(b'\n{"key":"sq/0","fingerprint":"0123","status":"ok","resu')
+    with pytest.warns(RuntimeWarning, match="corrupt"):
+        res = run_sweep(_lines(2), out=cut, workers=1, progress=False)
+    assert sorted(res.computed) == ["sq/0", "sq/1"]
