@@ -418,7 +418,8 @@ def check_metadata(path: str | Path, rung_id: str) -> dict[str, Any]:
     for key in ("env_spec", "eval_env_spec"):
         if key in meta:
             _check_spec(f"{path}: {key}", meta[key], rung_id)
-    env = gym.make(_registered_spec(rung_id).id)
+    _registered_spec(rung_id)  # registered, then built: our own env, for its spaces
+    env = gym.make(rung_id)
     try:
         for key, want in (("observation_space", env.observation_space),
                           ("action_space", env.action_space)):
