@@ -356,7 +356,7 @@ def _registered_spec(env_id: str) -> Any:
 def _check_spec(where: str, text: Any, rung_id: str) -> None:
     """``text`` (the JSON of an env spec in a dataset's metadata) is the rung's registered
     spec in every field that decides what is built; ``ValueError`` naming ``where``."""
-    from eelenv.tasks import LADDER
+    from eelenv.tasks import published_ids
 
     try:
         spec = json.loads(text) if isinstance(text, str) else None
@@ -364,7 +364,7 @@ def _check_spec(where: str, text: Any, rung_id: str) -> None:
         spec = None
     if not isinstance(spec, dict):
         raise ValueError(f"{where}: not the JSON of an env spec")
-    ids = [r.id for r in LADDER]  # every id eelenv registers (register_envs)
+    ids = list(published_ids())  # every id eelenv registers (register_envs)
     env_id = spec.get("id")
     if env_id not in ids:
         raise ValueError(f"{where}: id {env_id!r} is not one of eelenv's registered ids "

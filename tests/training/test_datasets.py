@@ -239,3 +239,12 @@ def test_spaces_are_the_rungs_and_a_missing_one_is_refused_not_rebuilt(tmp_path,
     meta.write_text("{not json")
     with pytest.raises(ValueError, match="metadata.json: not JSON"):
         datasets.load("weak", "expert")
+
+
+def test_another_id_eelenv_registers_is_still_not_the_rungs(tmp_path, monkeypatch):
+    """GardenEel-v0 (superseded, registered) with its own kwargs: eelenv's, not the rung's."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    _craft(_tiny(tmp_path, "default"), id="GardenEel-v0", kwargs={"task": "default-v0"})
+    with pytest.raises(ValueError, match=r"env_spec: id 'GardenEel-v0' is not the rung's "
+                                         r"\('GardenEel-v1'\)"):
+        datasets.load("default", "expert")
