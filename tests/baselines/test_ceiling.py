@@ -1,0 +1,346 @@
+"""The hindsight ceiling (baselines/ceiling.py): the env's own episode, an independent
+LQ optimum, an independent NLP solver, every controller at or below it, its files."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("clarabel")
+pytest.importorskip("gymnasium")
+
+from eelenv.baselines import ceiling as cm  # noqa: E402
+from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics  # noqa: E402
+
+from eelenv.dynamics.task import build_task  # noqa: E402
+from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
+from eelenv.tasks import scene_of  # noqa: E402
+
+#: Held-out seeds of Weak with losses: 1000003 (lost at 9), 1000017 (146), and a held one.
+WEAK_SEEDS = (1_000_000, 1_000_003, 1_000_017)
+DEFAULT_FEW = DEFAULT_SEEDS[:3]
+
+
+class OpenLoop:
+    """Plays a fixed action sequence per copy (the step count travels in ``state``)."""
+
+    def __init__(self, actions):
+        self.actions = np.asarray(actions)  # (copies, H, k)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        t = 0 if state is None else state
+        return self.actions[:, t], t + 1
+
+
+class Tracking(OpenLoop):
+    """Tracks the ceiling's plan on the env's true state (privileged: ``bind_env``)."""
+
+    def __init__(self, ceilings, gain):
+        super().__init__([c.actions for c in ceilings])
+        self.states = [c.states for c in ceilings]
+        self.gain = gain
+
+    def bind_env(self, env):
+        self.env = env
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        t = 0 if state is None else state
+        x = np.atleast_2d(self.env.dtheta)
+        a = self.actions[:, t].copy()
+        for i, S in enumerate(self.states):
+            if t < S.shape[0]:
+                a[i] -= self.gain @ (x[i] - S[t])
+        return np.clip(a, -1.0, 1.0), t + 1
+
+
+# -- the episode is the env's ---------------------------------------------------------------
+@pytest.mark.parametrize("name", ["default", "weak"])
+def test_episode_flow_is_the_envs_episode(name):
+    scene = scene_of(name, horizon=40)
+    task = build_task(scene)
+    env = GardenEelEnv(scene=scene)
+    for seed in (1_000_000, 1_000_005):
+        ep = cm.episode_flow(task, seed)
+        env.reset(seed=seed)
+        assert np.array_equal(env.dtheta, ep.x0)
+        for t in range(40):  # the flow during each step, bit for bit
+            _, _, term, _, info = env.step(np.zeros(task.k))
+            assert info["flow_speed"] == 1.0 + ep.xi[t]
+            if term:
+                break
+
+
+def test_sparse_has_the_default_episodes_dynamics_and_ceiling():
+    d, s = build_task(scene_of("default")), build_task(scene_of("sparse"))
+    a, b = d.linear_step(), s.linear_step()
+    for name in ("E", "B", "f", "H", "g"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert d.outcome == s.outcome
+    for seed in DEFAULT_SEEDS[:4]:
+        e1, e2 = cm.episode_flow(d, seed), cm.episode_flow(s, seed)
+        assert np.array_equal(e1.x0, e2.x0) and np.array_equal(e1.xi, e2.xi)
+    c1 = cm.ceiling(scene_of("default", horizon=30), DEFAULT_SEEDS[0])
+    c2 = cm.ceiling(scene_of("sparse", horizon=30), DEFAULT_SEEDS[0])
+    assert c1.episode_return == c2.episode_return
+
+
+def test_ceiling_actions_replayed_in_the_env_get_its_return():
+    # short horizons: open loop, the unstable mode grows rounding only 1.06^60-fold
+    for name, seeds in (("weak", WEAK_SEEDS[:2]), ("default", DEFAULT_FEW[:1])):
+        scene = scene_of(name, horizon=60)
+        cs = [cm.ceiling(scene, s) for s in seeds]
+        r = episode_metrics(OpenLoop([c.actions for c in cs]), scene, seeds)
+        np.testing.assert_allclose(r["return"], [c.episode_return for c in cs], rtol=0,
+                                   atol=1e-9)
+        assert list(r["steps"] - r["failed"]) == [c.held_steps for c in cs]
+        for c in cs:
+            assert c.label == "optimal" and 0 <= c.duality_gap <= cm.GAP_TOL
+
+
+# -- an independent optimum -----------------------------------------------------------------
+def _riccati_optimum(task, ep, T):
+    """The finite-horizon LQ optimum with the known disturbance f d_t (no bounds):
+    backward Riccati recursion with feed-forward, then the forward pass; Σ c_t."""
+    ls = task.linear_step()
+    E, B, f, H, g = ls.E, ls.B, ls.f, ls.H, ls.g
+    o = task.outcome
+    w, h0, n = o.angle_weight, o.head0, task.n
+    e = np.zeros(n)
+    e[-1] = 1.0
+    P, p = np.zeros((n, n)), np.zeros(n)
+    gains = []
+    for t in reversed(range(T)):
+        c = f * ep.d[t]
+        Pt, pt = P + w * np.outer(e, e), p + w * h0 * e
+        S = H + B.T @ Pt @ B
+        K = np.linalg.solve(S, B.T @ Pt @ E)
+        u = np.linalg.solve(S, g + B.T @ Pt @ c + B.T @ pt)
+        Acl, r = E - B @ K, c - B @ u
+        P = Acl.T @ Pt @ Acl + K.T @ H @ K
+        p = K.T @ H @ u - K.T @ g + Acl.T @ (Pt @ r + pt)
+        gains.append((K, u))
+    gains.reverse()
+    x, total, xs, acts = ep.x0.copy(), 0.0, [], []
+    for t, (K, u) in enumerate(gains):
+        a = -K @ x - u
+        x = E @ x + B @ a + f * ep.d[t]
+        total += o.cost_moment0 + 2 * g @ a + a @ H @ a + w * (h0 + x[-1]) ** 2
+        xs.append(x)
+        acts.append(a)
+    return total, np.array(xs), np.array(acts)
+
+
+@pytest.mark.parametrize("name,held_range", [("default", 10.0), ("forward", 2.0)])
+def test_qp_optimum_equals_the_riccati_lq_optimum_where_no_bound_binds(name, held_range):
+    # The head angle is the only shape cost, so the unbounded optimum bends the body
+    # beyond the held range within a few steps (1.2 rad in 5 on default): a wider held
+    # range (and a clip of 100, which keeps the clip bound below 1) leaves no bound active.
+    T = 20
+    scene = scene_of(name, horizon=T, max_deviation=held_range, reward_clip=100.0)
+    task = build_task(scene)
+    o = task.outcome
+    for seed in DEFAULT_SEEDS[:2]:
+        ep = cm.episode_flow(task, seed)
+        total, xs, acts = _riccati_optimum(task, ep, T)
+        # no bound binds at the unbounded optimum, so it is the bounded one too
+        assert np.abs(xs).max() < 0.95 * scene.max_deviation and np.abs(acts).max() < 0.95
+        c = cm.ceiling(scene, seed)
+        lq_return = T - total / (o.reward_clip * o.cost_ref)
+        assert c.held_steps == T
+        assert c.episode_return == pytest.approx(lq_return, rel=1e-8)
+        assert c.upper_bound == pytest.approx(lq_return, rel=1e-8)
+        assert c.upper_bound >= lq_return - 1e-9
+
+
+def test_ipopt_on_the_same_problem_where_bounds_bind():
+    ca = pytest.importorskip("casadi")
+    T = 30
+    scene = scene_of("weak", horizon=T)
+    task = build_task(scene)
+    ls, o = task.linear_step(), task.outcome
+    seed = 1_000_000
+    ep = cm.episode_flow(task, seed)
+    U = ca.MX.sym("U", task.k, T)
+    x, J, G = ca.DM(ep.x0), 0, []
+    for t in range(T):
+        a = U[:, t]
+        x = ca.mtimes(ca.DM(ls.E), x) + ca.mtimes(ca.DM(ls.B), a) + ca.DM(ls.f) * ep.d[t]
+        J += (o.cost_moment0 + 2 * ca.dot(ca.DM(ls.g), a) + ca.dot(a, ca.mtimes(ca.DM(ls.H), a))
+              + o.angle_weight * (o.head0 + x[-1]) ** 2)
+        G.append(x)
+    s = o.reward_clip * o.cost_ref
+    solver = ca.nlpsol("s", "ipopt", {"x": ca.vec(U), "f": J / s, "g": ca.vertcat(*G)},
+                       {"ipopt.tol": 1e-12, "ipopt.print_level": 0, "print_time": False})
+    m = scene.max_deviation
+    sol = solver(x0=0, lbx=-1, ubx=1, lbg=-m, ubg=m)
+    assert solver.stats()["success"]
+    ipopt_return = T - float(sol["f"])
+    c = cm.ceiling(scene, seed)
+    assert np.isclose(np.abs(c.states).max(), m, atol=1e-6)  # the held range binds
+    assert c.episode_return == pytest.approx(ipopt_return, abs=1e-6)
+    assert ipopt_return <= c.upper_bound + 1e-8  # no feasible point beats the bound
+
+
+def test_prefix_bounds_bound_every_shorter_prefix():
+    scene = scene_of("weak", horizon=40)
+    prob = cm.LinearCeiling(build_task(scene))
+    ep = cm.episode_flow(prob.task, 1_000_017)
+    full = prob.solve(40, ep)
+    bounds = prob.prefix_bounds(40, ep, full.y)
+    assert bounds[-1] == pytest.approx(full.achieved, abs=1e-6)
+    for T in (5, 17, 39):
+        s = prob.solve(T, ep)  # W(T) = Σ_{t<T} r_t of its optimum: s.primal
+        assert s.primal <= bounds[T - 1] + 1e-9
+        assert s.primal <= s.upper + 1e-9 and s.upper - s.primal < 1e-6
+
+
+# -- nobody beats it -------------------------------------------------------------------------
+def _controllers(task):
+    from eelenv.baselines import LQR, MPC, Expert, Passive
+
+    return {"passive": Passive(task), "lqr": LQR(task), "mpc": MPC(task),
+            "expert": Expert(task, shape_weight=0.0),
+            "expert (privileged)": Expert(task, shape_weight=0.0, estimator="privileged")}
+
+
+@pytest.mark.parametrize("name,seeds", [("weak", WEAK_SEEDS), ("default", DEFAULT_FEW)])
+def test_no_controller_beats_the_shipped_ceiling(name, seeds):
+    pytest.importorskip("casadi")
+    scene = scene_of(name)
+    ceil = cm.load_ceilings(name, seeds, compute_missing=False)
+    bound = np.array([ceil[s]["upper_bound"] for s in seeds])
+    best = np.full(len(seeds), -np.inf)
+    for label, ctrl in _controllers(build_task(scene)).items():
+        r = episode_metrics(ctrl, scene, seeds)
+        assert (r["return"] <= bound + 1e-7).all(), (label, r["return"] - bound)
+        best = np.maximum(best, r["return"])
+    assert (best <= np.array([ceil[s]["return"] for s in seeds]) + 1e-7).all()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["weak", "default", "forward"])
+def test_shipped_ceilings_recomputed_and_replayed_in_the_env(name):
+    """A few seeds recomputed equal the shipped file; the plan tracked on the env's true
+    state gets the ceiling's return in the env (open loop over 400 steps the unstable
+    mode would grow the rounding 7e9-fold); the tuned comparison controllers and the
+    shipped learned policy stay below it."""
+    from eelenv.baselines.compare import LEARNED, build_controller
+    from eelenv.baselines.references import tuned_parameters
+
+    seeds = WEAK_SEEDS if name == "weak" else DEFAULT_SEEDS[:3]
+    scene = scene_of(name)
+    shipped = cm.load_ceilings(name, seeds, compute_missing=False)
+    cs = [cm.ceiling(scene, s) for s in seeds]
+    for c in cs:
+        rec = shipped[c.seed]
+        assert c.episode_return == pytest.approx(rec["return"], abs=1e-6)
+        assert c.held_steps == rec["held_steps"] and c.label == "optimal"
+    prob = cm.LinearCeiling(build_task(scene))
+    r = episode_metrics(Tracking(cs, prob.gain), scene, seeds)
+    np.testing.assert_allclose(r["return"], [c.episode_return for c in cs], atol=1e-7)
+    tuned, _ = tuned_parameters(scene, quick=True)
+    labels = ["lqr", "mpc", "expert"]
+    try:
+        import stable_baselines3  # noqa: F401
+
+        labels.append(LEARNED)
+    except ImportError:
+        pass
+    bound = np.array([c.upper_bound for c in cs])
+    for label in labels:
+        try:
+            pol = build_controller(scene, label, tuned, name=name)
+        except RuntimeError:  # no shipped policy for the scene
+            continue
+        ret = episode_metrics(pol, scene, seeds)["return"]
+        assert (ret <= bound + 1e-7).all(), (label, ret - bound)
+
+
+# -- mutations: a ceiling of a wrong flow is caught ------------------------------------------
+def test_a_ceiling_of_a_wrong_flow_is_beaten_or_caught_by_the_replay():
+    scene = scene_of("weak", horizon=60)
+    prob = cm.LinearCeiling(build_task(scene))
+    seed = 1_000_000
+    ep = cm.episode_flow(prob.task, seed)
+    right = prob.solve(60, ep)
+    # the classic off-by-one: the drag factor of the flow after the step
+    shifted = cm.EpisodeFlow(seed=seed, x0=ep.x0, xi=ep.xi, d=cm.drag_factor(ep.xi[1:]))
+    wrong = prob.solve(60, shifted)
+    assert abs(wrong.upper - right.upper) > 1e-3
+    # its plan, played in the env's real episode, does not get what it claims
+    r = episode_metrics(OpenLoop([wrong.actions]), scene, [seed])
+    assert abs(r["return"][0] - wrong.achieved) > 1e-3
+    # a bound computed with a wrong flow is not a bound: the right plan beats it, or the
+    # wrong one is above the truth (here: whichever it is, they differ)
+    r = episode_metrics(OpenLoop([right.actions]), scene, [seed])
+    assert r["return"][0] == pytest.approx(right.achieved, abs=1e-9)
+
+
+def test_a_wrong_infeasibility_certificate_is_refused():
+    scene = scene_of("weak", horizon=12)
+    prob = cm.LinearCeiling(build_task(scene))
+    ep = cm.episode_flow(prob.task, 1_000_003)  # lost at step 9 whatever is done
+    s = prob.solve(10, ep)
+    assert s.feasible is False and s.certified
+    rng = np.random.default_rng(0)
+    assert not prob._farkas(10, ep, rng.standard_normal(prob.n * 10))
+    c = cm.ceiling(scene, 1_000_003)
+    assert c.held_steps == 9 and c.label == "optimal" and c.loss_times[-1] == 9
+
+
+def test_clip_bound_is_below_one_on_the_linear_rungs_and_above_on_a_strong_one():
+    for name, want in (("default", 0.855), ("weak", 0.250), ("forward", 0.386)):
+        assert cm.clip_bound(build_task(scene_of(name))) == pytest.approx(want, abs=1e-3)
+    strong = scene_of("default", actuator_scale=40.0)
+    assert cm.clip_bound(build_task(strong)) > 1
+    with pytest.raises(ValueError, match="scene"):
+        cm.ceiling(strong.replace(horizon=5), 1)
+
+
+# -- bad input and files ---------------------------------------------------------------------
+@pytest.mark.parametrize("scene,seed,word", [
+    ("gusts", 1, "scene"), ("reach", 1, "scene"), ("switch", 1, "scene"),
+    ("no-such-scene", 1, "scene"), (3, 1, "scene"), ("default", -1, "seed"),
+    ("default", 1.5, "seed"), ("default", True, "seed"), ("default", 2**64, "seed")])
+def test_bad_input_names_the_argument(scene, seed, word):
+    with pytest.raises(ValueError, match=word):
+        cm.ceiling(scene, seed)
+
+
+def test_files_are_keyed_and_checked(tmp_path):
+    scene = scene_of("weak", horizon=20)
+    path = cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
+    got = cm.load_ceilings(scene, path=path, compute_missing=False)
+    assert sorted(got) == [5, 6] and got[5]["return"] == cm.ceiling(scene, 5).episode_return
+    doc = json.loads(path.read_text())
+    assert doc["summary"]["episodes"] == 2 and doc["key"] == cm.ceiling_key(scene)
+    with pytest.raises(ValueError, match="another scene"):
+        cm.load_ceilings(scene.replace(horizon=21), path=path)
+    with pytest.raises(ValueError, match="seeds"):
+        cm.load_ceilings(scene, [5, 7], path=path, compute_missing=False)
+    assert sorted(cm.load_ceilings(scene, [5, 7], path=path, show=False)) == [5, 7]
+    doc["ceilings"][0]["return"] += 1.0
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="corrupt"):
+        cm.load_ceilings(scene, path=path)
+
+
+def test_shipped_files_cover_the_held_out_seeds():
+    for name in ("default", "weak", "forward", "sparse"):
+        recs = cm.load_ceilings(name, DEFAULT_SEEDS, compute_missing=False)
+        assert all(r["label"] == "optimal" for r in recs.values())
+        assert max(r["duality_gap"] for r in recs.values()) <= cm.GAP_TOL
+        assert all(math.isfinite(r["upper_bound"]) for r in recs.values())
+
+
+def test_command_line_writes_one_file_per_task(tmp_path, capsys):
+    assert cm._parse_seeds(["3-5", "7,9"]) == [3, 4, 5, 7, 9]
+    assert cm.main(["--tasks", "GardenEelWeak-v0", "--seeds", "1000000", "--out",
+                    str(tmp_path), "--no-progress"]) == 0
+    doc = json.loads((tmp_path / "ceiling_weak.json").read_text())
+    assert doc["seeds"] == [1_000_000] and doc["rung"] == "GardenEelWeak-v0"
+    assert doc["ceilings"][0]["held_steps"] == 400
+    assert "GardenEelWeak-v0: mean return" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="--seeds"):
+        cm.main(["--tasks", "weak", "--seeds", "9-3", "--out", str(tmp_path)])
