@@ -9,12 +9,18 @@ postures, cost and deviation over time) atomically.
 
 Scenes: ``default`` (the optimal reclining posture at Λ_D = 300, GardenEel-v1's
 default) and ``forward`` (the same on the forward-leaning branch).
+
+Bad flags (seeds outside the env's range [0, 2**64), an ``--out`` folder that
+cannot be created or written) are refused before any work (exit status 2). A run
+in which a row failed or a score could not be normalised exits 1, its last line
+naming those rows.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,7 +37,7 @@ from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
 __all__ = ["CLONE", "GAINS", "LABELS", "LEARNED", "SHAPE_WEIGHTS", "SHIPPED_SUFFIX",
            "base_stability", "build_controller", "compare", "comparison_controllers",
-           "leaderboard", "main", "shipped_label"]
+           "leaderboard", "main", "shipped_label", "unscored"]
 
 
 
@@ -281,6 +287,10 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     that unmodified scene) joins it when present and torch/stable-baselines3 import.
     ``policies`` are (label, policy) pairs: a policy given as a file path runs in the
     workers, any other object in this process.
+
+    ``seeds`` (or ``episodes``) and ``out`` are checked before the work: a seed the env
+    would refuse, or a folder that cannot be created and written, is a ``ValueError``
+    naming it.
     """
     import concurrent.futures as cf
 
@@ -288,8 +298,10 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     # (casadi): import them here so a missing one fails in this process, naming it,
     # and not as a failed row from every worker.
     import eelenv.envs.vector  # noqa: F401
+    from eelenv.envs.garden_eel import check_seed
     from eelenv.progress import progress as progress_bar
     from eelenv.sweeps import executor
+    from eelenv.validation import check_int, check_out_dir
 
     from .scoring import merge_metrics, summarise
 
@@ -300,15 +312,24 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
                                 or workers < 1):
         raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
     if seeds is None:
-        if episodes < 2:
-            raise ValueError(f"episodes must be at least 2, got {episodes!r}")
+        episodes = check_int(episodes, "episodes", lo=2)
         seeds = tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + episodes))
-    seeds = tuple(int(s) for s in seeds)
+    if len(seeds) == 0:
+        raise ValueError("seeds must not be empty")
+    checked = []
+    for i, s in enumerate(seeds):  # the env's own rule: a seed it refuses fails every row
+        seed = check_seed(s, f"seeds[{i}]")
+        if seed is None:
+            raise ValueError(f"seeds[{i}] must be a non-negative integer, got None")
+        checked.append(seed)
+    seeds = tuple(checked)
     kicks = 4 if quick else 8
     paths = [(lab, str(p)) for lab, p in policies if isinstance(p, (str, Path))]
     objects = [(lab, p) for lab, p in policies if not isinstance(p, (str, Path))]
     say = print if progress else (lambda *a, **k: None)
     built = {name: scene_of(name, **scene_kwargs) for name in scenes}  # bad fields: ValueError
+    if out is not None:  # before the work, not after it
+        check_out_dir(out, "out")
 
     report: dict[str, Any] = {"seeds": list(seeds), "scenes": {}}
     t0 = time.perf_counter()
@@ -633,18 +654,52 @@ def main(argv: Sequence[str] | None = None) -> int:
             overrides[field] = value  # a string field, e.g. dynamics=nonlinear
     if args.episodes < 2:
         raise ValueError(f"--episodes must be at least 2, got {args.episodes!r}")
+    # Every seed within the env's range (2**64 − 1 used to fail every row, exit 0).
+    from eelenv.envs.garden_eel import check_seed
+
+    check_seed(args.first_seed, "--first-seed")
+    check_seed(args.first_seed + args.episodes - 1,
+               "--first-seed + --episodes - 1 (the last episode's seed)")
     seeds = tuple(range(args.first_seed, args.first_seed + args.episodes))
     if set(seeds) & set(TRAIN_SEEDS):
         raise ValueError("evaluation seeds must not overlap the tuning seeds "
                          f"{TRAIN_SEEDS[0]}…{TRAIN_SEEDS[-1]}")
+    from eelenv.validation import check_out_dir
+
+    check_out_dir(args.out, "--out")  # before the work, not after it
     rep = compare(scenes, seeds=seeds, quick=args.quick, policies=extra, out=args.out,
                   progress=args.progress, workers=args.workers, scheduler=args.scheduler,
                   **overrides)
     print(table(rep))
     print("\nleaderboard (score [95 % CI], survival):\n" + leaderboard(rep))
     print(f"\nwrote {args.out}/compare.json, compare.txt, leaderboard.md, compare.png "
-          f"({rep['seconds']:.0f} s)")
+          f"({rep['seconds']:.0f} s)", flush=True)
+    bad = unscored(rep)
+    if bad:
+        n = sum(map(len, bad.values()))
+        rows = "; ".join(f"{name}: " + ", ".join(f"{label} ({why})" for label, why in got)
+                         for name, got in bad.items())
+        print(f"eelenv compare: {n} row{'s' if n != 1 else ''} failed or could not be "
+              f"normalised: {rows}", file=sys.stderr)
+        return 1
     return 0
+
+
+def unscored(report: dict[str, Any]) -> dict[str, list[tuple[str, str]]]:
+    """The rows of a :func:`compare` report without a score, by scene: ``(label,
+    "failed")`` for a row that failed to build or run, ``(label, "not normalised")`` for
+    one that ran but whose score is undefined (passive or the expert did not run, or
+    cost what the other costs). A row that does not apply ("n/a") is not among them.
+    ``eelenv compare`` exits 1 when there is any."""
+    bad: dict[str, list[tuple[str, str]]] = {}
+    for name, block in report["scenes"].items():
+        for label, s in block["scores"].items():
+            status = s.get("status", "ok")
+            if status == "failed":
+                bad.setdefault(name, []).append((label, "failed"))
+            elif status == "ok" and (s["score"] is None or not math.isfinite(s["score"])):
+                bad.setdefault(name, []).append((label, "not normalised"))
+    return bad
 
 
 def comparison_controllers(scene: Scene, *, quick: bool = False) -> dict[str, Any]:

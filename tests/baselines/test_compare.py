@@ -151,3 +151,117 @@ def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_pat
     assert row["cost_rate"] == pytest.approx(direct.cost_rate, rel=1e-12)
     assert row["score"] == pytest.approx(direct.score, rel=1e-9)
     assert leaderboard(rep).splitlines()[0].endswith("| bc (expert clone) |")
+
+
+def _no_work(monkeypatch):
+    """Make the first piece of a comparison's work fail loudly (in this process:
+    ``workers=1``), so a test sees whether a check came before it."""
+    import importlib
+
+    cm = importlib.import_module("eelenv.baselines.compare")
+
+    def work(*a, **k):
+        raise AssertionError("the comparison started its work")
+
+    monkeypatch.setattr(cm, "base_stability", work)
+    return cm
+
+
+@pytest.mark.parametrize("where", ["/proc/nope", "/proc/self/nope/deeper", "a file"])
+def test_an_out_folder_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys,
+                                                                        monkeypatch, where):
+    """Before: everything was computed, then a traceback from the write."""
+    from eelenv.cli import main as cli_main
+
+    _no_work(monkeypatch)
+    if where == "a file":
+        where = tmp_path / "notes.md"
+        where.write_text("mine")
+    argv = ["--scenes", "weak", "--episodes", "2", "--quick", "--workers", "1",
+            "--no-progress", "--out", str(where)]
+    assert cli_main(["compare", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("eelenv compare: error: --out: "), err
+    with pytest.raises(ValueError, match="^out: "):
+        compare(["weak"], seeds=SEEDS[:2], out=where, progress=False, workers=1)
+    if isinstance(where, type(tmp_path)):
+        assert where.read_text() == "mine"
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--first-seed", str(2**64 - 1)], "--first-seed + --episodes - 1"),
+    (["--first-seed", str(2**64)], "--first-seed"),
+    (["--first-seed", "-1"], "--first-seed"),
+    (["--first-seed", str(2**64 - 31), "--episodes", "32"], "--first-seed + --episodes - 1"),
+    (["--episodes", "1"], "--episodes"), (["--episodes", "-5"], "--episodes")])
+def test_seeds_beyond_the_env_s_range_are_refused_up_front(tmp_path, capsys, monkeypatch, argv,
+                                                          flag):
+    """Before: --first-seed 2**64 − 1 ran every controller, marked every row failed (the
+    env refused the seeds) and exited 0. The env's own rule: seeds in [0, 2**64)."""
+    from eelenv.cli import main as cli_main
+
+    _no_work(monkeypatch)
+    out = tmp_path / "out"
+    assert cli_main(["compare", "--scenes", "weak", "--workers", "1", "--no-progress",
+                     "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"eelenv compare: error: {flag} "), err
+    assert not out.exists()
+
+
+def test_compare_refuses_bad_seeds_and_episodes_naming_them(monkeypatch):
+    _no_work(monkeypatch)
+    for kw, name in ((dict(seeds=[100, 2**64]), r"seeds\[1\]"), (dict(seeds=[100, -1]),
+                     r"seeds\[1\]"), (dict(seeds=[1.0, 2]), r"seeds\[0\]"),
+                     (dict(seeds=[None, 2]), r"seeds\[0\]"), (dict(seeds=[]), "seeds"),
+                     (dict(episodes=1.5), "episodes"), (dict(episodes=1), "episodes")):
+        with pytest.raises(ValueError, match=f"^{name} "):
+            compare(["weak"], out=None, progress=False, workers=1, **kw)
+
+
+TINY_RUN = ["--scenes", "weak", "--set", "horizon=4", "--episodes", "2", "--quick",
+            "--workers", "1", "--no-progress"]
+
+
+def test_a_run_with_a_failed_row_exits_1_naming_it_in_the_last_line(tmp_path, capsys):
+    """Before: a row that failed (here a --policy file that is not a policy) still gave
+    exit status 0. The table and the files are written all the same; the seeds at the
+    top of the env's range run."""
+    junk = tmp_path / "junk.zip"
+    junk.write_bytes(b"not a zip")
+    out = tmp_path / "out"
+    # the last two seeds the env takes: accepted, and every other row scores
+    assert main([*TINY_RUN, "--out", str(out), "--policy", f"junk={junk}",
+                 "--first-seed", str(2**64 - 2)]) == 1
+    got = capsys.readouterr()
+    last = got.err.strip().splitlines()[-1]
+    assert last == "eelenv compare: 1 row failed or could not be normalised: weak: junk " \
+                   "(failed)", last
+    assert "junk" in got.out and (out / "compare.json").exists()
+    import json
+
+    scores = json.loads((out / "compare.json").read_text())["scenes"]["weak"]["scores"]
+    assert scores["junk"]["status"] == "failed" and scores["lqr"]["score"] > 0.5
+
+
+def test_a_run_whose_scores_cannot_be_normalised_exits_1_naming_the_rows(tmp_path, capsys,
+                                                                         monkeypatch):
+    """No row failed, but the expert does not apply (made so here), so no score can be
+    normalised: exit status 1, the unscored rows named (the expert's own row is n/a)."""
+    import importlib
+
+    from eelenv.baselines.controllers import NotApplicable
+
+    cm = importlib.import_module("eelenv.baselines.compare")
+
+    def no_expert(*a, **k):
+        raise NotApplicable("made inapplicable by the test")
+
+    monkeypatch.setattr(cm, "expert_controller", no_expert)
+    assert main([*TINY_RUN, "--out", str(tmp_path / "out")]) == 1
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    head, _, rows = last.partition(": weak: ")
+    assert head.startswith("eelenv compare: ") and "could not be normalised" in head, last
+    named = dict(r.rsplit(" (", 1) for r in rows.split(", "))
+    assert named.get("passive") == "not normalised)" and named.get("lqr") == "not normalised)"
+    assert "expert" not in named  # n/a: it does not apply, which is not a failure
