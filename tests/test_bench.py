@@ -118,3 +118,28 @@ def test_bench_control(tmp_path):
         assert d3[0] > 1e2 * d3[2], (key, d3)
         assert np.isfinite([r["cost"] for r in rows]).all()
     assert rep["reclining"]["reference"]["cost"] > rep["forward"]["reference"]["cost"]
+
+
+@pytest.mark.parametrize("name", ["equilibrium", "stepping"])
+@pytest.mark.parametrize("where", ["/proc/nope", "a file"])
+def test_an_out_folder_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys,
+                                                                        monkeypatch, name,
+                                                                        where):
+    """Before: ``bench equilibrium --out /proc/nope`` ran the whole benchmark, then died
+    with a traceback from the write."""
+    import importlib
+
+    mod = importlib.import_module(f"eelenv.bench.{name}")
+
+    def work(*a, **k):
+        raise AssertionError("the benchmark started its work")
+
+    monkeypatch.setattr(mod, "run", work)
+    if where == "a file":
+        where = tmp_path / "notes.md"
+        where.write_text("mine")
+    assert cli_main(["bench", "--quick", "--out", str(where), name]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("eelenv bench: error: --out: "), err
+    if not isinstance(where, str):
+        assert where.read_text() == "mine"

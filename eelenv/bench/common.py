@@ -1,14 +1,17 @@
-"""Shared by the benchmarks: median wall time and writing the report."""
+"""Shared by the benchmarks: median wall time, checking where the report goes (before
+the work) and writing it."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..io import atomic_write_json
+from ..validation import check_out_dir
 
 
 def median_time(fn: Callable[[], Any], repeats: int = 3) -> tuple[float, Any]:
@@ -27,3 +30,11 @@ def write_report(out: str | None, report: Any) -> None:
     if out:
         atomic_write_json(out, report)
         print(f"\nwrote {out}")
+
+
+def check_report_path(out: str | None) -> None:
+    """Before the work: the folder of the report ``out`` (the command's ``--out``) can
+    be created and written, else ``ValueError`` naming ``--out`` (``out`` None: nothing
+    is written, nothing to check)."""
+    if out:
+        check_out_dir(Path(out).parent, "--out")

@@ -19,7 +19,7 @@ import numpy as np
 from ..posture import passive, spectral, stability
 from ..posture.model import Load
 from ..posture.stability import _raw_spectrum
-from .common import median_time, write_report
+from .common import check_report_path, median_time, write_report
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -67,6 +67,7 @@ def _fastest(rows: list[dict[str, Any]], method: str, target: float) -> dict[str
 
 
 def main(quick: bool = False, out: str | None = "results/bench_equilibrium.json") -> dict:
+    check_report_path(out)  # before the work, not after it
     report = run(quick=quick)
     print("Equilibrium: run time against error (max |θ − θ_ref|, θ_ref = spectral n=256)")
     for drag, block in report["equilibrium"].items():

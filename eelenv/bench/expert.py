@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .common import write_report
+from .common import check_report_path, write_report
 
 #: Seeds of the benchmark (held out: the DEFAULT_SEEDS range).
 SEEDS = tuple(range(1_000_000, 1_000_016))
@@ -124,6 +124,7 @@ def _goal(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def main(quick: bool = False, out: str | None = None) -> dict[str, Any]:
     """Run the benchmark and print one table per sweep."""
+    check_report_path(out)  # before the work, not after it
     t0 = time.perf_counter()
     rep = run(quick=quick)
     for name, block in rep.items():

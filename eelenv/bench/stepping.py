@@ -33,7 +33,7 @@ from ..dynamics.nonlinear import nonlinear_propagator
 from ..posture import spectral
 from ..posture.model import Load, linearised_system
 from ..scene import Scene, base_posture
-from .common import median_time, write_report
+from .common import check_report_path, median_time, write_report
 
 T_END = 0.05
 
@@ -252,6 +252,7 @@ def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps:
 
 
 def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -> dict:
+    check_report_path(out)  # before the work, not after it
     rep = run(quick=quick)
     print(f"Time stepping to T = {rep['T']:g}: error vs the exact solution "
           "(default scene base, linearised)")
