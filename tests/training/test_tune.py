@@ -116,7 +116,9 @@ def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
-            running = [t for t in _states(url, "s") if t.state.name == "RUNNING"]
+            # running, and past the first draw: a kill before it leaves no values for
+            # the retry to keep (seen on a loaded machine)
+            running = [t for t in _states(url, "s") if t.state.name == "RUNNING" and t.params]
             if len(running) >= 2:
                 break
             time.sleep(0.2)
