@@ -42,10 +42,17 @@ is R = Σ_{t<τ} r_t. What is proven, and how:
    R ≥ W(T) (rewards are ≥ 0). So the optimum is max_{T ≤ T_max} W(T), T_max the
    longest holdable prefix. Holding T steps is a convex feasibility problem and is
    monotone in T (a prefix of a held sequence is held), so T_max is found by
-   bisection; if T = H is feasible, T_max = H. Each W(T) is a convex QP. The
-   T < T_max are bounded by W(T) ≤ T·r_max, r_max = 1 − min_box(actuation)/(C c_ref)
-   (the head term is ≥ 0): W(T) is solved for T = T_max, T_max − 1, … until
-   T·r_max is at most the best return found, so no untried T can do better.
+   bisection; if T = H is feasible, T_max = H. Each W(T) is a convex QP. Every
+   T < T_max has two certified bounds without a solve: W(T) ≤ T·r_max, r_max =
+   1 − min_box(actuation)/(C c_ref) (the head term is ≥ 0), and the prefix bound
+   (:meth:`LinearCeiling.prefix_bounds`: the Lagrangian dual function of W(T) at the
+   first T blocks of W(T_max)'s multipliers, in closed form). W(T) is solved, largest
+   bound first, only while some untried T's bound exceeds the best return found
+   (each solve's multipliers tighten the bounds of the shorter prefixes), so no
+   untried T can do better; the upper bound reported is the largest of the solved
+   W(T)'s bounds and the untried T's. On the 96 held-out episodes of the three
+   linear rungs the prefix bounds left nothing to solve: one QP per held episode,
+   the bisection's for a lost one.
 3. **Certified values, independent of the solver's tolerances.** Each QP is solved
    by Clarabel (interior point, sparse, in the states and actions) with the held
    range tightened by :data:`MARGIN` so that its actions, replayed through the
