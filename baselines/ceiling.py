@@ -593,6 +593,12 @@ def ceiling(scene: Scene | str, seed: int) -> Ceiling:
     sc, _ = _scene_of(scene)
     _check_supported(sc)
     seed = _check_seed(seed)
+    return _METHODS[sc.dynamics](sc, seed)
+
+
+def _linear_ceiling(sc: Scene, seed: int) -> Ceiling:
+    """:func:`ceiling` of a linear scene (checked): bisection for T_max, the loss time's
+    bounds, the certificates (module docstring)."""
     t0 = time.perf_counter()
     prob = _problem(sc)
     if not prob.clip_bound < 1.0:
@@ -669,6 +675,12 @@ def ceiling(scene: Scene | str, seed: int) -> Ceiling:
                    duality_gap=float(gap), label=label, max_clip_ratio=float(worst),
                    clip_bound=float(prob.clip_bound), loss_times=tuple(tried),
                    kkt_residual=float(residual), seconds=time.perf_counter() - t0)
+
+
+#: How each kind of dynamics is solved (:func:`_check_supported` refuses the others). A
+#: nonlinear method returns the same :class:`Ceiling`, labelled "best known", with its
+#: KKT residual and NaN as its upper bound.
+_METHODS = {"linear": _linear_ceiling}
 
 
 # -- files ----------------------------------------------------------------------------------
@@ -774,6 +786,8 @@ def load_ceilings(scene: Scene | str, seeds: Sequence[int] | None = None, *,
         have = {int(r["seed"]): r for r in doc["ceilings"]}
     elif path is not None:
         raise ValueError(f"{p}: no such ceiling file")
+    if seeds is None and not have:
+        raise ValueError(f"seeds: no ceiling file {p} to take them from; name the seeds")
     want = list(have) if seeds is None else [_check_seed(s) for s in seeds]
     missing = [s for s in want if s not in have]
     if missing:

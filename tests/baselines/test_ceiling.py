@@ -289,6 +289,18 @@ def test_a_wrong_infeasibility_certificate_is_refused():
     assert c.held_steps == 9 and c.label == "optimal" and c.loss_times[-1] == 9
 
 
+def test_the_loss_time_is_the_best_of_every_prefix():
+    # brute force over every loss time T of a lost episode: max_T W(T) is the ceiling
+    scene = scene_of("weak", horizon=12)
+    prob = cm.LinearCeiling(build_task(scene))
+    ep = cm.episode_flow(prob.task, 1_000_003)
+    W = [prob.solve(T, ep) for T in range(1, 10)]
+    assert all(s.feasible for s in W) and prob.solve(10, ep).feasible is False
+    c = cm.ceiling(scene, 1_000_003)
+    assert c.episode_return == pytest.approx(max(s.primal for s in W), abs=1e-7)
+    assert c.upper_bound >= max(s.upper for s in W) - 1e-12
+
+
 def test_clip_bound_is_below_one_on_the_linear_rungs_and_above_on_a_strong_one():
     for name, want in (("default", 0.855), ("weak", 0.250), ("forward", 0.386)):
         assert cm.clip_bound(build_task(scene_of(name))) == pytest.approx(want, abs=1e-3)
@@ -319,6 +331,8 @@ def test_files_are_keyed_and_checked(tmp_path):
         cm.load_ceilings(scene.replace(horizon=21), path=path)
     with pytest.raises(ValueError, match="seeds"):
         cm.load_ceilings(scene, [5, 7], path=path, compute_missing=False)
+    with pytest.raises(ValueError, match="seeds"):  # no shipped file for a custom scene
+        cm.load_ceilings(scene)
     assert sorted(cm.load_ceilings(scene, [5, 7], path=path, show=False)) == [5, 7]
     doc["ceilings"][0]["return"] += 1.0
     path.write_text(json.dumps(doc))
