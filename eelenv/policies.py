@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "NormalizedPolicy", "RECURRENT", "default_policy",
+__all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "MAX_LAYERS", "MAX_LAYER_UNITS",
+           "NormalizedPolicy", "RECURRENT", "check_policy_kwargs", "default_policy",
            "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
            "load_model", "load_policy", "parse_literal", "replace_policy_state", "shipped_algo",
            "shipped_policy_path", "sidecar_path"]
@@ -40,6 +41,52 @@ __all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "NormalizedPolicy", "RECURRENT", 
 ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus",
                "Identity")
 _MAX_LITERAL = 10_000  # characters: a hyperparameter literal is a line, not a program
+#: The largest hidden layer a policy file or a hyperparameter file may ask for (units;
+#: also an LSTM's hidden size and TQC's quantiles), and the most hidden layers (also
+#: LSTM layers and critics). The project's networks have at most 256 units and three
+#: layers; these bounds keep a crafted ``net_arch`` (``[200000, 200000]``: 160 GB) from
+#: being allocated before anything else is checked.
+MAX_LAYER_UNITS = 4096
+MAX_LAYERS = 16
+
+
+def _check_layers(value: Any, name: str) -> None:
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"{name}: a list of layer sizes, got {value!r}")
+    if len(value) > MAX_LAYERS:
+        raise ValueError(f"{name}: at most {MAX_LAYERS} hidden layers, got {len(value)}")
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_LAYER_UNITS:
+            raise ValueError(f"{name}: each layer has 1 to at most {MAX_LAYER_UNITS} units "
+                             f"(a whole number), got {v!r}")
+
+
+def check_policy_kwargs(pk: Mapping[str, Any], name: str = "policy_kwargs") -> None:
+    """The sizes in a policy's ``policy_kwargs`` are bounded: ``net_arch`` a list of
+    layer sizes or a mapping ``pi``/``vf``/``qf`` of such lists, each layer 1 to
+    :data:`MAX_LAYER_UNITS` units and at most :data:`MAX_LAYERS` layers;
+    ``lstm_hidden_size`` and ``n_quantiles`` at most :data:`MAX_LAYER_UNITS`,
+    ``n_lstm_layers`` and ``n_critics`` at most :data:`MAX_LAYERS` (all at least 1).
+    ``ValueError`` naming ``name.<key>`` otherwise."""
+    from .validation import check_int
+
+    if not isinstance(pk, Mapping):
+        raise ValueError(f"{name}: a mapping, got {pk!r}")
+    arch = pk.get("net_arch")
+    if isinstance(arch, Mapping):
+        for k, v in arch.items():
+            if k not in ("pi", "vf", "qf"):
+                raise ValueError(f"{name}.net_arch: keys are 'pi', 'vf' and 'qf', got {k!r}")
+            _check_layers(v, f"{name}.net_arch.{k}")
+    elif arch is not None:
+        _check_layers(arch, f"{name}.net_arch")
+    for key, hi in (("lstm_hidden_size", MAX_LAYER_UNITS), ("n_quantiles", MAX_LAYER_UNITS),
+                    ("n_lstm_layers", MAX_LAYERS), ("n_critics", MAX_LAYERS)):
+        if key in pk:
+            v = pk[key]
+            if isinstance(v, float):  # an int in a model file; 2.0 is not a size
+                raise ValueError(f"{name}.{key} must be a whole number, got {v!r}")
+            check_int(v, f"{name}.{key}", 1, hi)
 
 
 # -- restricted literals ----------------------------------------------------------------
@@ -287,8 +334,41 @@ def load_model(source: str | Path | bytes, algo: str, *, env: Any = None,
     custom.update({k: v for k, v in given.items() if k in entries})
     if custom.get("target_entropy") == "auto":  # TQC computes it from the env it may lack
         custom["target_entropy"] = -float(np.prod(custom["action_space"].shape))
-    return Algo.load(io.BytesIO(data), env=env, device=device, custom_objects=custom,
-                     **kwargs)
+    pk = custom["policy_kwargs"] if "policy_kwargs" in custom else entries.get("policy_kwargs")
+    if pk is not None:  # plain JSON or rebuilt: checked before SB3 allocates the network
+        try:
+            check_policy_kwargs(pk)
+        except ValueError as e:
+            raise ValueError(f"{label}: {e}") from None
+    _check_tensors(data, label)
+    try:
+        return Algo.load(io.BytesIO(data), env=env, device=device, custom_objects=custom,
+                         **kwargs)
+    except RuntimeError as e:  # torch: weights that do not fit the policy the file names
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise ValueError(f"{label}: its weights do not fit its policy ({first})") from None
+
+
+def _check_tensors(data: bytes, label: str) -> None:
+    """Every ``.pth`` entry of an SB3 zip reads as plain tensors
+    (``torch.load(weights_only=True)``, as SB3 reads them), else ``ValueError`` naming
+    the entry. A file holding pickled objects is refused, never loaded with
+    ``weights_only=False``."""
+    import pickle
+
+    import torch
+
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        for name in z.namelist():
+            if not name.endswith(".pth"):
+                continue
+            try:
+                torch.load(io.BytesIO(z.read(name)), map_location="cpu", weights_only=True)
+            except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, KeyError,
+                    AttributeError, zipfile.BadZipFile) as e:
+                raise ValueError(f"{label}: {name} is not plain tensors (a weights-only read "
+                                 f"refused it: {type(e).__name__}); this loader never "
+                                 f"unpickles objects, refusing the file") from None
 
 def shipped_policy_path(scene: str = "default") -> Path:
     """Path of the learned policy shipped for ``scene`` (a scene name of
@@ -426,13 +506,23 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     path : str or Path
         An SB3 ``.zip``; its sidecar ``<stem>.vecnormalize.npz`` (written by
         :func:`export_policy`) names the algorithm, holds the statistics and the
-        zip's SHA-256, checked here. Without a sidecar the model is loaded as PPO
-        with raw observations.
+        zip's SHA-256. The sidecar and its hash are required (every shipped policy
+        has them): a zip without them is refused, not loaded unchecked.
+
+    The sidecar's entries are checked before they are used: ``algo`` one of
+    :data:`ALGOS`; ``epsilon`` positive and finite; ``clip_obs`` positive (``inf``:
+    no clip, as in a folded policy); ``mean`` and ``var`` together or not at all,
+    finite, of the model's observation shape, ``var`` ≥ 0. In the zip, every
+    ``.pth`` entry must read as plain tensors, and the network's sizes are bounded
+    (:func:`check_policy_kwargs`: at most :data:`MAX_LAYERS` hidden layers of at most
+    :data:`MAX_LAYER_UNITS` units) before anything is allocated.
 
     Raises
     ------
     ValueError
-        Naming the file: missing, damaged (hash), or not a model this loads.
+        Naming the file and the entry: missing, no sidecar or no hash, damaged (the
+        hash differs), an entry out of its range or of the wrong shape, pickled
+        weights, a network larger than the bounds, or not a model this loads.
     """
     from eelenv.io import read_npz, sha256_hex
 
@@ -441,23 +531,64 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
         raise ValueError(f"policy file {path} does not exist")
     data = path.read_bytes()
     side = sidecar_path(path)
-    mean = var = None
-    eps, clip, algo = 1e-8, 10.0, "ppo"
-    if side.exists():
-        z = read_npz(side)
-        try:
-            algo = str(z["algo"])
-            eps, clip = float(z["epsilon"]), float(z["clip_obs"])
-            if "mean" in z:
-                mean, var = z["mean"], z["var"]
-        except (KeyError, ValueError, TypeError) as e:
-            raise ValueError(f"{side}: not a policy sidecar ({e!r})") from None
-        if "sha256" in z and str(z["sha256"]) != sha256_hex(data):
-            raise ValueError(f"{path}: its SHA-256 differs from the one in {side.name} "
-                             f"(damaged, or not the file exported with it)")
+    if not side.exists():
+        raise ValueError(f"{path}: no sidecar {side.name} beside it (it names the algorithm "
+                         f"and holds the zip's SHA-256, which is required; write both with "
+                         f"eelenv.policies.export_policy)")
+    z = read_npz(side)
+    algo = _side_text(z, "algo", side)
+    if algo not in ALGOS:
+        raise ValueError(f"{side}: algo must be one of {ALGOS}, got {algo!r}")
+    if "sha256" not in z:
+        raise ValueError(f"{side}: no entry 'sha256' (the SHA-256 of {path.name}, required: "
+                         f"an unchecked zip is not loaded)")
+    if _side_text(z, "sha256", side) != sha256_hex(data):
+        raise ValueError(f"{path}: its SHA-256 differs from the one in {side.name} "
+                         f"(damaged, or not the file exported with it)")
+    eps = _side_real(z, "epsilon", side)
+    clip = _side_real(z, "clip_obs", side)
+    if not (math.isfinite(eps) and eps > 0):
+        raise ValueError(f"{side}: epsilon must be a positive finite number, got {eps!r}")
+    if not clip > 0:  # +inf: nothing clipped (a folded policy)
+        raise ValueError(f"{side}: clip_obs must be positive (or inf), got {clip!r}")
+    if ("mean" in z) != ("var" in z):
+        raise ValueError(f"{side}: mean and var come together, got only "
+                         f"{'mean' if 'mean' in z else 'var'}")
     model = load_model(data, algo, device=device, label=str(path))
+    mean = var = None
+    if "mean" in z:
+        shape = tuple(model.observation_space.shape)
+        mean, var = z["mean"], z["var"]
+        for key, a in (("mean", mean), ("var", var)):
+            if a.dtype.kind not in "fiu" or a.shape != shape:
+                raise ValueError(f"{side}: {key} must be numbers of the model's observation "
+                                 f"shape {shape}, got {a.dtype} of shape {a.shape}")
+            if not np.isfinite(a).all():
+                raise ValueError(f"{side}: {key} holds NaN or infinite values")
+        if (var < 0).any():
+            raise ValueError(f"{side}: var must be non-negative, got {var.min()!r}")
     return NormalizedPolicy(model, mean, var, epsilon=eps, clip_obs=clip,
                             name=name or path.stem)
+
+
+def _side_text(z: Mapping[str, np.ndarray], key: str, side: Path) -> str:
+    """A sidecar's text entry (a 0-d string array)."""
+    if key not in z:
+        raise ValueError(f"{side}: no entry {key!r}")
+    a = z[key]
+    if a.shape != () or a.dtype.kind != "U":
+        raise ValueError(f"{side}: {key} must be a text, got {a.dtype} of shape {a.shape}")
+    return str(a)
+
+
+def _side_real(z: Mapping[str, np.ndarray], key: str, side: Path) -> float:
+    """A sidecar's number (a 0-d numeric array; NaN is refused)."""
+    if key not in z:
+        raise ValueError(f"{side}: no entry {key!r}")
+    a = z[key]
+    if a.shape != () or a.dtype.kind not in "fiu" or math.isnan(float(a)):
+        raise ValueError(f"{side}: {key} must be a number, got {a!r}")
+    return float(a)
 
 
 # -- the observation normalisation folded into the network ---------------------------
