@@ -755,6 +755,10 @@ class BCPolicy:
         if isinstance(history, bool) or not isinstance(history, (int, np.integer)) \
                 or history < 1:
             raise ValueError(f"history must be a positive integer, got {history!r}")
+        _check_bc({"mean": mean, "std": std,
+                   **{f"weights[{i}]": w for i, w in enumerate(weights)},
+                   **{f"biases[{i}]": b for i, b in enumerate(biases)}},
+                  len(weights), int(history), "", w="weights[{}]", b="biases[{}]")
         self.history = int(history)
         self.mean = np.asarray(mean, dtype=np.float64)
         self.std = np.asarray(std, dtype=np.float64)
@@ -806,8 +810,77 @@ class BCPolicy:
         """Read a policy written by :meth:`save` (hash checked; plain arrays only)."""
         from eelenv.io import read_npz
 
+        from .validation import check_int
+
         z = read_npz(Path(path))
-        layers = int(z["layers"])
+        where = f"{path}: "
+        for key in ("layers", "mean", "std"):
+            if key not in z:
+                raise ValueError(f"{where}{key} missing (not a BC policy file)")
+        counts = {}
+        for key in ("layers", "history"):
+            a = z.get(key, np.array(1))
+            if a.shape != () or a.dtype.kind not in "iu":
+                raise ValueError(f"{where}{key} must be a whole number, got {a!r}")
+            counts[key] = check_int(a.item(), f"{where}{key}", 1,
+                                    MAX_LAYERS + 1 if key == "layers" else None)
+        layers = counts["layers"]
+        for key in sorted(z):
+            m = re.fullmatch(r"[wb](\d+)", key)
+            if key not in ("layers", "history", "mean", "std") and (
+                    m is None or int(m.group(1)) >= layers):
+                raise ValueError(f"{where}layers is {layers}, but the file holds {key!r}")
+        for i in range(layers):
+            for key in (f"w{i}", f"b{i}"):
+                if key not in z:
+                    raise ValueError(f"{where}layers is {layers}, but {key} is missing")
+        _check_bc(z, layers, counts["history"], where)
         return cls(z["mean"], z["std"], [z[f"w{i}"] for i in range(layers)],
                    [z[f"b{i}"] for i in range(layers)], name=name or Path(path).stem,
-                   history=int(z["history"]) if "history" in z else 1)
+                   history=counts["history"])
+
+
+def _check_bc(arrays: Mapping[str, Any], layers: int, history: int, where: str, *,
+              w: str = "w{}", b: str = "b{}") -> None:
+    """A BC policy's arrays (named ``mean``, ``std``, ``w.format(i)``, ``b.format(i)``)
+    are finite numbers that chain: mean and std (d,), std > 0, layer i's weights
+    (d_i, d_i+1) and bias (d_i+1,), d_0 = d a multiple of ``history``, each layer at
+    most :data:`MAX_LAYER_UNITS` wide; ``ValueError`` naming ``where`` and the entry."""
+    names = ["mean", "std", *(n.format(i) for i in range(layers) for n in (w, b))]
+    got = {}
+    for key in names:
+        try:
+            a = np.asarray(arrays[key])
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}{key} must be an array of numbers") from None
+        if a.dtype.kind not in "fiu":
+            raise ValueError(f"{where}{key} must be numbers, got {a.dtype}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{where}{key} holds NaN or infinite values")
+        got[key] = a
+    w0 = got[w.format(0)]
+    if w0.ndim != 2:
+        raise ValueError(f"{where}{w.format(0)} must be a 2-D array, got shape {w0.shape}")
+    d = w0.shape[0]
+    for key in ("mean", "std"):
+        if got[key].shape != (d,):
+            raise ValueError(f"{where}{key} has shape {got[key].shape}, but "
+                             f"{w.format(0)} reads {d} inputs")
+    if (got["std"] <= 0).any():
+        raise ValueError(f"{where}std must be positive (it divides the input), got "
+                         f"{got['std'].min()!r}")
+    if d % history:
+        raise ValueError(f"{where}history {history} does not divide the input size {d}")
+    rows = d
+    for i in range(layers):
+        wi, bi = got[w.format(i)], got[b.format(i)]
+        if wi.ndim != 2 or wi.shape[0] != rows:
+            raise ValueError(f"{where}{w.format(i)} has shape {wi.shape}, expected "
+                             f"({rows}, n): layer {i} reads {rows} inputs")
+        if wi.shape[1] > MAX_LAYER_UNITS or wi.shape[1] < 1:
+            raise ValueError(f"{where}{w.format(i)}: each layer has 1 to at most "
+                             f"{MAX_LAYER_UNITS} units, got {wi.shape[1]}")
+        if bi.shape != (wi.shape[1],):
+            raise ValueError(f"{where}{b.format(i)} has shape {bi.shape}, expected "
+                             f"({wi.shape[1]},)")
+        rows = wi.shape[1]

@@ -138,3 +138,52 @@ def test_bc_reads_its_dataset_through_the_checked_loader(tmp_path, capsys):
     out = capsys.readouterr().out
     assert f"FAILED GardenEel-v1: ValueError: {meta}: env_spec: entry point " \
            "'subprocess:getoutput'" in out
+
+
+def _bc_file(tmp_path, **edit):
+    """A saved two-layer BC policy whose arrays are edited by ``edit`` (None deletes an
+    entry) and written back with a recomputed hash: content a hash cannot vouch for."""
+    from eelenv.io import atomic_write_npz, read_npz
+
+    rng = np.random.default_rng(0)
+    pol = BCPolicy(rng.normal(size=6), rng.uniform(0.5, 2.0, 6),
+                   [rng.normal(size=(6, 4)), rng.normal(size=(4, 2))],
+                   [rng.normal(size=4), rng.normal(size=2)], history=2)
+    path = pol.save(tmp_path / "bc.npz")
+    arrays = dict(read_npz(path))
+    for k, v in edit.items():
+        if v is None:
+            arrays.pop(k)
+        else:
+            arrays[k] = np.asarray(v)
+    atomic_write_npz(path, arrays)
+    return path
+
+
+def test_a_good_bc_file_reads_back(tmp_path):
+    pol = BCPolicy.load(_bc_file(tmp_path))
+    assert pol.history == 2 and len(pol.weights) == 2
+    assert np.isfinite(pol.predict(np.zeros(3))[0]).all()
+
+
+@pytest.mark.parametrize("entry, value", [
+    ("std", np.zeros(6)), ("std", np.full(6, np.nan)), ("std", -np.ones(6)),
+    ("mean", np.full(6, np.inf)), ("mean", np.zeros(5)), ("std", np.ones(7)),
+    ("w0", np.full((6, 4), np.nan)), ("b1", np.array([0.0, np.nan])),
+    ("w1", np.zeros((5, 2))), ("b0", np.zeros(3)), ("w0", np.zeros(6)),
+    ("layers", 3), ("layers", 1), ("layers", 0), ("layers", 1.5), ("layers", "x"),
+    ("layers", None), ("history", 0), ("history", 4), ("history", "x"),
+    ("w0", np.array(["a"] * 24).reshape(6, 4)),
+])
+def test_bc_file_content_is_checked_naming_the_entry(tmp_path, entry, value):
+    path = _bc_file(tmp_path, **{entry: value})
+    with pytest.raises(ValueError, match=rf"{path}: {entry}"):
+        BCPolicy.load(path)
+
+
+def test_bc_policy_refuses_arrays_that_do_not_chain():
+    with pytest.raises(ValueError, match="std"):
+        BCPolicy(np.zeros(3), np.zeros(3), [np.ones((3, 2))], [np.zeros(2)])
+    with pytest.raises(ValueError, match="weights"):
+        BCPolicy(np.zeros(3), np.ones(3), [np.ones((3, 2)), np.ones((3, 1))],
+                 [np.zeros(2), np.zeros(1)])
