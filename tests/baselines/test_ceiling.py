@@ -219,18 +219,19 @@ def test_no_controller_beats_the_shipped_ceiling(name, seeds):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["weak", "default", "forward"])
-def test_shipped_ceilings_recomputed_and_replayed_in_the_env(name):
-    """A few seeds recomputed equal the shipped file; the plan tracked on the env's true
-    state gets the ceiling's return in the env (open loop over 400 steps the unstable
-    mode would grow the rounding 7e9-fold); the tuned comparison controllers and the
-    shipped learned policy stay below it."""
-    from eelenv.baselines.compare import LEARNED, build_controller
-    from eelenv.baselines.references import tuned_parameters
+@pytest.mark.parametrize("name", ["weak", "default", "forward", "sparse"])
+def test_shipped_ceilings_recomputed_and_no_shipped_controller_beats_them(name):
+    """A few seeds recomputed equal the shipped file, and their plan tracked on the env's
+    true state gets the ceiling's return in the env (open loop over 400 steps the
+    unstable mode would grow the rounding 7e9-fold). Then every controller of the
+    comparison (tuned as ``compare --quick`` tunes them), the shipped expert clone and
+    the shipped learned policy, on all 32 held-out seeds: none above its episode's
+    ceiling."""
+    from eelenv.baselines.compare import CLONE, LEARNED, build_controller, comparison_controllers
 
-    seeds = WEAK_SEEDS if name == "weak" else DEFAULT_SEEDS[:3]
+    seeds = WEAK_SEEDS if name == "weak" else DEFAULT_SEEDS[:2]
     scene = scene_of(name)
-    shipped = cm.load_ceilings(name, seeds, compute_missing=False)
+    shipped = cm.load_ceilings(name, DEFAULT_SEEDS, compute_missing=False)
     cs = [cm.ceiling(scene, s) for s in seeds]
     for c in cs:
         rec = shipped[c.seed]
@@ -239,22 +240,17 @@ def test_shipped_ceilings_recomputed_and_replayed_in_the_env(name):
     prob = cm.LinearCeiling(build_task(scene))
     r = episode_metrics(Tracking(cs, prob.gain), scene, seeds)
     np.testing.assert_allclose(r["return"], [c.episode_return for c in cs], atol=1e-7)
-    tuned, _ = tuned_parameters(scene, quick=True)
-    labels = ["lqr", "mpc", "expert"]
-    try:
-        import stable_baselines3  # noqa: F401
-
-        labels.append(LEARNED)
-    except ImportError:
-        pass
-    bound = np.array([c.upper_bound for c in cs])
-    for label in labels:
+    ctrls = comparison_controllers(scene, quick=True)
+    for label in (CLONE, LEARNED):
         try:
-            pol = build_controller(scene, label, tuned, name=name)
-        except RuntimeError:  # no shipped policy for the scene
-            continue
-        ret = episode_metrics(pol, scene, seeds)["return"]
-        assert (ret <= bound + 1e-7).all(), (label, ret - bound)
+            ctrls[label] = build_controller(scene, label, {}, name=name)
+        except (RuntimeError, ValueError, ImportError):  # none shipped, or no torch
+            pass
+    assert {"passive", "lqr", "mpc", "expert"} <= set(ctrls)
+    bound = np.array([shipped[s]["upper_bound"] for s in DEFAULT_SEEDS])
+    for label, pol in ctrls.items():
+        ret = episode_metrics(pol, scene, DEFAULT_SEEDS)["return"]
+        assert (ret <= bound + 1e-7).all(), (label, float(np.max(ret - bound)))
 
 
 # -- mutations: a ceiling of a wrong flow is caught ------------------------------------------
