@@ -25,11 +25,12 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal
 
-from eelenv.policies import ACTIVATIONS, parse_literal
+from eelenv.policies import ACTIVATIONS, check_policy_kwargs, parse_literal
+from eelenv.validation import check_finite, check_int
 
-__all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "AlgoSpec", "TrainConfig",
-           "hyperparams_key", "inside", "load_hyperparams", "parse_literal", "parse_zoo",
-           "record_name"]
+__all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_YAML_BYTES",
+           "MAX_YAML_NODES", "AlgoSpec", "TrainConfig", "check_hyperparams", "hyperparams_key",
+           "inside", "load_hyperparams", "parse_literal", "parse_zoo", "record_name"]
 
 from eelenv.envs.registration import ENV_ID  # the one definition of the id
 
@@ -45,6 +46,75 @@ _SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf")
 _NORMALIZE_KEYS: dict[str, tuple[type, ...]] = {
     "norm_obs": (bool,), "norm_reward": (bool,), "clip_obs": (int, float),
     "clip_reward": (int, float), "gamma": (int, float), "epsilon": (int, float)}
+
+
+#: A hyperparameter file is a few kilobytes: larger ones are refused unread.
+MAX_YAML_BYTES = 1_000_000
+#: Values a hyperparameter file may hold once its aliases are expanded (a
+#: "billion laughs" of nested aliases is a few hundred bytes and 10⁸ values).
+MAX_YAML_NODES = 100_000
+#: The most env copies a run may ask for.
+MAX_N_ENVS = 4096
+#: Keyword arguments of the algorithms that the run sets itself.
+_SET_BY_RUN = {"policy": "the Zoo key policy", "env": "the scene (--scene)",
+               "seed": "--seed", "device": "training runs on the CPU",
+               "verbose": "the run's logger", "tensorboard_log": "the run folder",
+               "_init_setup_model": "the run", "action_noise": "noise_type/noise_std"}
+
+
+def _expanded(node: Any, path: Path, memo: dict[int, int], busy: set[int]) -> int:
+    """Values under a composed YAML node with every alias expanded (shared nodes are
+    counted at each reference, computed once); more than :data:`MAX_YAML_NODES` or a
+    node that contains itself is a ``ValueError`` naming the file."""
+    key = id(node)
+    if key in memo:
+        return memo[key]
+    if key in busy:
+        raise ValueError(f"{path}: an alias refers to a value that contains it; refusing "
+                         f"the file")
+    busy.add(key)
+    n = 1
+    if isinstance(node.value, list):
+        for child in node.value:
+            for c in (child if isinstance(child, tuple) else (child,)):
+                n += _expanded(c, path, memo, busy)
+                if n > MAX_YAML_NODES:
+                    raise ValueError(f"{path}: it holds, with its aliases expanded, more "
+                                     f"than {MAX_YAML_NODES} values (a hyperparameter "
+                                     f"file holds a few hundred); refusing it")
+    busy.discard(key)
+    memo[key] = n
+    return n
+
+
+def _read_yaml(path: Path) -> Any:
+    """The document of the YAML file ``path``: plain YAML types only (``safe_load``'s
+    constructor: no tags that build objects), at most :data:`MAX_YAML_BYTES` bytes and
+    :data:`MAX_YAML_NODES` values with the aliases expanded, checked on the composed
+    nodes before any value is built; ``ValueError`` naming the file otherwise."""
+    import yaml
+
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(MAX_YAML_BYTES + 1)
+    except OSError as e:
+        raise ValueError(f"cannot read {path} ({e.strerror})") from None
+    if len(raw) > MAX_YAML_BYTES:
+        raise ValueError(f"{path}: larger than {MAX_YAML_BYTES} bytes (a hyperparameter "
+                         f"file is a few kilobytes); refusing it")
+    loader = yaml.SafeLoader(raw)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded(node, path, {}, set())
+        return loader.construct_document(node)
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path} is not valid YAML ({' '.join(str(e).split())})") from None
+    except RecursionError:
+        raise ValueError(f"{path}: nested too deeply; refusing it") from None
+    finally:
+        loader.dispose()
 
 
 def _parse_normalize(value: Any) -> dict[str, Any] | None:
@@ -65,7 +135,118 @@ def _parse_normalize(value: Any) -> dict[str, Any] | None:
         if not isinstance(v, types) or (bool not in types and isinstance(v, bool)):
             raise ValueError(f"normalize: {k} must be {' or '.join(t.__name__ for t in types)}"
                              f", got {v!r}")
+        if k == "gamma":
+            _check_real(v, "normalize: gamma", 0, 1)
+        elif k in ("clip_obs", "clip_reward", "epsilon"):
+            _check_real(v, f"normalize: {k}", 0, open_lo=True)
     return norm
+
+
+def _check_real(value: Any, key: str, lo: float | None = None, hi: float | None = None,
+                *, open_lo: bool = False) -> float:
+    """A finite real number in [lo, hi] (lo excluded when ``open_lo``)."""
+    v = check_finite(value, key)
+    if (lo is not None and (v < lo or (open_lo and v == lo))) or (hi is not None and v > hi):
+        rng = f"{'(' if open_lo else '['}{lo if lo is not None else '-inf'}, " \
+              f"{hi if hi is not None else 'inf'}{')' if hi is None else ']'}"
+        raise ValueError(f"{key} must be in {rng}, got {value!r}")
+    return v
+
+
+#: Ranges of the algorithms' numeric keyword arguments: (lo, hi, lo excluded) for
+#: reals; ``int`` entries (lo, hi) for whole numbers.
+_REALS: dict[str, tuple[float | None, float | None, bool]] = {
+    "learning_rate": (0, None, True), "gamma": (0, 1, False), "gae_lambda": (0, 1, False),
+    "tau": (0, 1, False), "clip_range": (0, None, True), "clip_range_vf": (0, None, True),
+    "ent_coef": (0, None, False), "vf_coef": (0, None, False),
+    "max_grad_norm": (0, None, True), "target_kl": (0, None, True),
+    "target_policy_noise": (0, None, False), "target_noise_clip": (0, None, False)}
+_INTS: dict[str, tuple[int | None, int | None]] = {
+    "n_steps": (1, None), "batch_size": (1, None), "n_epochs": (1, None),
+    "buffer_size": (1, None), "learning_starts": (0, None), "gradient_steps": (-1, None),
+    "policy_delay": (1, None), "target_update_interval": (1, None),
+    "sde_sample_freq": (-1, None), "stats_window_size": (1, None),
+    "top_quantiles_to_drop_per_net": (0, None)}
+_BOOLS = ("normalize_advantage", "use_sde", "use_sde_at_warmup", "optimize_memory_usage")
+
+
+def _check_value(key: str, value: Any) -> None:
+    """One algorithm keyword argument of a YAML entry, before schedules are built."""
+    if key in _SCHEDULES and isinstance(value, str):
+        value = float(value.partition("_")[2]) if value.startswith("lin_") else value
+    if key == "ent_coef" and isinstance(value, str):
+        head, _, tail = value.partition("_")
+        if head == "auto" and (not tail or _check_real(tail, "ent_coef", 0, open_lo=True)):
+            return
+        raise ValueError(f"ent_coef must be a number >= 0, 'auto' or 'auto_<initial>', "
+                         f"got {value!r}")
+    if key == "target_entropy" and value == "auto":
+        return
+    if key in _REALS:
+        if value is None and key in ("clip_range_vf", "target_kl"):
+            return
+        lo, hi, open_lo = _REALS[key]
+        _check_real(value, key, lo, hi, open_lo=open_lo)
+    elif key in _INTS:
+        check_int(value, key, *_INTS[key])
+    elif key in _BOOLS and not isinstance(value, bool):
+        raise ValueError(f"{key} must be true or false, got {value!r}")
+    elif key == "train_freq":
+        if isinstance(value, (list, tuple)) and len(value) == 2 \
+                and value[1] in ("step", "episode"):
+            check_int(value[0], "train_freq", 1)
+        else:
+            check_int(value, "train_freq", 1)
+    elif key == "target_entropy":
+        check_finite(value, key)
+
+
+def check_hyperparams(spec: AlgoSpec) -> None:
+    """Every keyword argument of ``spec`` is one the algorithm's class accepts (its
+    ``__init__`` signature, SB3's or sb3-contrib's) and not one the run sets itself
+    (``env``, ``seed``, ``device``, ...); every ``policy_kwargs`` key one its policy
+    class accepts, no class named by a string (only ``activation_fn``, as
+    ``nn.<name>``), and the network's sizes bounded
+    (:func:`eelenv.policies.check_policy_kwargs`). ``ValueError`` naming the key."""
+    import inspect
+
+    from .algos import algo_class
+
+    Algo = algo_class(spec.algo)
+    accepted = set(inspect.signature(Algo.__init__).parameters) - {"self"}
+    for key in spec.kwargs:
+        if key in _SET_BY_RUN:
+            raise ValueError(f"{key}: set by the run ({_SET_BY_RUN[key]}), not by the "
+                             f"hyperparameter file")
+        if key not in accepted:
+            raise ValueError(f"{key}: not a keyword argument of {Algo.__name__} (it takes "
+                             f"{sorted(accepted - set(_SET_BY_RUN))})")
+        if key.endswith("_class"):
+            raise ValueError(f"{key}: a class cannot be named in a hyperparameter file "
+                             f"(nothing in it is imported)")
+    pk = spec.kwargs.get("policy_kwargs")
+    if pk is None:
+        return
+    policy = Algo.policy_aliases[spec.policy]
+    takes = set(inspect.signature(policy.__init__).parameters) - {
+        "self", "observation_space", "action_space", "lr_schedule"}
+    for key, value in pk.items():
+        name = f"policy_kwargs.{key}"
+        if key not in takes:
+            raise ValueError(f"{name}: not a keyword argument of {policy.__name__} (it takes "
+                             f"{sorted(takes)})")
+        if key.endswith("_class"):
+            raise ValueError(f"{name}: a class cannot be named in a hyperparameter file "
+                             f"(only activation_fn, as nn.<{'|'.join(ACTIVATIONS)}>)")
+        if key == "activation_fn" and not isinstance(value, type):
+            raise ValueError(f"{name} must be nn.<{'|'.join(ACTIVATIONS)}>, got {value!r}")
+        if key == "log_std_init":
+            check_finite(value, name)
+        if key in ("ortho_init", "use_sde", "full_std", "use_expln", "squash_output",
+                   "share_features_extractor", "normalize_images", "shared_lstm",
+                   "enable_critic_lstm") and not isinstance(value, bool):
+            raise ValueError(f"{name} must be true or false, got {value!r}")
+    check_policy_kwargs(pk)
 
 
 def _check_plain(value: Any, key: str) -> None:
@@ -106,21 +287,17 @@ class AlgoSpec:
 def load_hyperparams(algo: str, env_id: str = ENV_ID, path: str | Path | None = None
                      ) -> dict[str, Any]:
     """The raw YAML entry ``env_id`` of ``hyperparams/{algo}.yml`` (or ``path``)."""
-    import yaml
-
     if algo not in ALGOS:
         raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
     p = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yml"
-    try:
-        with open(p) as f:
-            doc = yaml.safe_load(f)  # plain YAML types only: no tags that build objects
-    except OSError as e:
-        raise ValueError(f"cannot read {p} ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p} is not valid YAML ({' '.join(str(e).split())})") from None
+    doc = _read_yaml(p)
     if not isinstance(doc, dict) or env_id not in doc:
         raise ValueError(f"{p} has no entry {env_id!r}")
-    return dict(doc[env_id])
+    entry = doc[env_id]
+    if not isinstance(entry, dict) or not all(isinstance(k, str) for k in entry):
+        raise ValueError(f"{p}: the entry {env_id!r} must be a mapping of hyperparameter "
+                         f"names to values, got {type(entry).__name__} {str(entry)[:80]!r}")
+    return dict(entry)
 
 
 def _linear(initial: float) -> Any:
@@ -133,8 +310,11 @@ def _linear(initial: float) -> Any:
 def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
     """Preprocess a Zoo entry as ``rl_zoo3.exp_manager`` does.
 
-    Raises ``ValueError`` for keys this project does not support (Zoo wrappers and
-    callbacks) and for values of the wrong type, naming the key.
+    Raises ``ValueError`` naming the key for keys this project does not support (Zoo
+    wrappers and callbacks), keys the algorithm does not take or the run sets itself
+    (:func:`check_hyperparams`), and values of the wrong type or out of range (``n_steps``
+    ≥ 1, ``gamma`` in [0, 1], a positive learning rate, VecNormalize's ``epsilon`` and
+    ``clip_obs`` > 0, ...), so that a run is refused before anything is written.
     """
     hp = dict(raw)
     for key in ("env_wrapper", "callback", "vec_env_wrapper", "frame_stack"):
@@ -151,13 +331,16 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
         kind, std = hp.pop("noise_type", "normal"), hp.pop("noise_std", 0.1)
         if kind != "normal":
             raise ValueError(f"noise_type: only 'normal', got {kind!r}")
-        if isinstance(std, bool) or not isinstance(std, (int, float)) or not std > 0:
+        if isinstance(std, bool) or not isinstance(std, (int, float)) or not std > 0 \
+                or not math.isfinite(std):
             raise ValueError(f"noise_std must be a positive number, got {std!r}")
         noise = {"type": kind, "std": float(std)}
     for key, value in (("n_envs", n_envs), ("n_timesteps", n_timesteps)):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < 1 \
                 or not float(value).is_integer():
             raise ValueError(f"{key} must be a positive integer, got {value!r}")
+    if n_envs > MAX_N_ENVS:
+        raise ValueError(f"n_envs must be at most {MAX_N_ENVS}, got {n_envs!r}")
     norm = _parse_normalize(hp.pop("normalize", False))
     if norm is not None and "gamma" in hp:
         norm["gamma"] = hp["gamma"]  # the Zoo discounts normalised returns with gamma
@@ -172,6 +355,7 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
             raise ValueError(f"policy_kwargs must be a dict literal, got {pk!r}")
         if not isinstance(raw.get("policy_kwargs"), str):
             _check_plain(pk, "policy_kwargs")
+    given = dict(hp)  # the values as written (schedules as "lin_<value>")
     for key in _SCHEDULES:
         value = hp.get(key)
         if isinstance(value, str):
@@ -191,9 +375,13 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
         if isinstance(value, str) and key not in _SCHEDULES and value != "auto":
             raise ValueError(f"{key} must be a number, got the string {value!r} "
                              f"(YAML reads 3e-4 as a string: write !!float 3e-4)")
-    return AlgoSpec(algo=algo, policy=str(policy), n_envs=int(n_envs),
+    spec = AlgoSpec(algo=algo, policy=str(policy), n_envs=int(n_envs),
                     n_timesteps=int(n_timesteps), normalize=norm, kwargs=hp,
                     action_noise=noise)
+    check_hyperparams(spec)
+    for key, value in given.items():
+        _check_value(key, value)
+    return spec
 
 
 def hyperparams_key(algo: str, scene: str, path: str | Path | None = None) -> str:
@@ -201,8 +389,6 @@ def hyperparams_key(algo: str, scene: str, path: str | Path | None = None) -> st
     (:func:`eelenv.tasks.rung_of`) when the file has that entry, else the base
     entry :data:`ENV_ID` (a file written for GardenEel-v1 only). The key used is
     in the run's ``summary.json`` (``hyperparams_key``)."""
-    import yaml
-
     from eelenv.tasks import LADDER
 
     ids = [r.id for r in LADDER if r.scene == scene]
@@ -210,9 +396,8 @@ def hyperparams_key(algo: str, scene: str, path: str | Path | None = None) -> st
         return ENV_ID
     p = Path(path) if path is not None else HYPERPARAMS_DIR / f"{algo}.yml"
     try:
-        with open(p) as f:
-            doc = yaml.safe_load(f)
-    except (OSError, yaml.YAMLError):
+        doc = _read_yaml(p)
+    except ValueError:
         return ENV_ID  # load_hyperparams reports the file's error
     return ids[0] if isinstance(doc, dict) and ids[0] in doc else ENV_ID
 

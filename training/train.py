@@ -518,9 +518,12 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
     """Run (or resume) one training run; returns the summary (also ``summary.json``).
 
     The run folder is locked for the whole run: a second ``train`` on it (another
-    ``--resume``, say) raises ``ValueError`` instead of interleaving the logs.
+    ``--resume``, say) raises ``ValueError`` instead of interleaving the logs. Bad
+    hyperparameters (:func:`~eelenv.training.config.parse_zoo`) are a ``ValueError``
+    naming the key before the folder is created.
     """
     out = Path(cfg.out)
+    cfg.spec()  # the hyperparameters are checked before the folder (and its lock) is made
     lock = _lock(out)
     try:
         return _train(cfg, resume)

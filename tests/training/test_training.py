@@ -5,6 +5,7 @@ from __future__ import annotations
 import inspect
 import json
 import math
+import re
 import shutil
 import signal
 import subprocess
@@ -947,3 +948,111 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
     assert main([str(b), "--data", str(tmp_path / "data")]) == 0
     assert "the policy shipped before (ppo_default.zip)" in \
         (tmp_path / "data" / "ppo_default.command.txt").read_text()
+
+
+# -- hostile hyperparameter files (issue 25, items 8 and 9) ---------------------------
+def _alias_bomb(levels: int = 9) -> str:
+    """The "billion laughs" in YAML: each level a list of nine aliases of the last
+    (9**9 ≈ 387 M leaves in a few hundred bytes)."""
+    names = "abcdefghij"
+    lines = ['a: &a ["lol"]']
+    for prev, name in zip(names, names[1:levels + 1]):
+        lines.append(f"{name}: &{name} [" + ",".join([f"*{prev}"] * 9) + "]")
+    return "\n".join(lines) + f"\nGardenEel-v1:\n  gamma: *{names[levels]}\n"
+
+
+def test_a_yaml_alias_bomb_is_refused_and_a_real_file_still_loads(tmp_path):
+    from eelenv.training.config import MAX_YAML_BYTES, MAX_YAML_NODES
+
+    p = tmp_path / "bomb.yml"
+    p.write_text(_alias_bomb())
+    assert p.stat().st_size < 400
+    with pytest.raises(ValueError, match=rf"{p}: .*aliases.*more than {MAX_YAML_NODES}"):
+        load_hyperparams("ppo", path=p)
+    with pytest.raises(ValueError, match=rf"{p}: .*more than {MAX_YAML_NODES}"):
+        TrainConfig(hyperparams=str(p)).spec()  # the entry key is looked up too
+    big = tmp_path / "big.yml"
+    big.write_text(TINY + "#" * MAX_YAML_BYTES)
+    with pytest.raises(ValueError, match=rf"{big}: .*larger than {MAX_YAML_BYTES} bytes"):
+        load_hyperparams("ppo", path=big)
+    ok = tmp_path / "tiny.yml"
+    ok.write_text(TINY + "\nanchor: &x 16\nOther-v0:\n  n_steps: *x\n")
+    assert load_hyperparams("ppo", path=ok)["n_steps"] == 16
+    assert load_hyperparams("ppo", "Other-v0", path=ok) == {"n_steps": 16}
+    for algo in ("ppo", "sac", "td3", "tqc", "recurrentppo"):
+        assert load_hyperparams(algo)["n_envs"] >= 1  # the shipped files
+
+
+_BAD_HYPERPARAMS = [
+    ({"bogus_kw": 1}, "bogus_kw: not a keyword argument of PPO"),
+    ({"device": "cuda"}, "device: set by the run"),
+    ({"seed": 5}, "seed: set by the run"),
+    ({"env": "x"}, "env: set by the run"),
+    ({"verbose": 1}, "verbose: set by the run"),
+    ({"policy_kwargs": "dict(optimizer_class='torch.optim.Adam')"},
+     "policy_kwargs.optimizer_class: a class cannot be named"),
+    ({"policy_kwargs": "dict(features_extractor_class='x.y')"},
+     "policy_kwargs.features_extractor_class: a class cannot be named"),
+    ({"policy_kwargs": "dict(bogus=1)"}, "policy_kwargs.bogus: not a keyword argument"),
+    ({"policy_kwargs": "dict(net_arch=[0])"}, "policy_kwargs.net_arch"),
+    ({"policy_kwargs": "dict(net_arch=[200000, 200000])"}, "policy_kwargs.net_arch"),
+    ({"n_steps": 0}, "n_steps must be at least 1"),
+    ({"n_steps": 1.5}, "n_steps must be a whole number"),
+    ({"batch_size": -2}, "batch_size must be at least 1"),
+    ({"n_epochs": "x"}, "n_epochs must be a whole number"),
+    ({"gamma": math.inf}, "gamma must be"),
+    ({"gamma": 1.5}, "gamma must be"),
+    ({"gae_lambda": -0.1}, "gae_lambda must be"),
+    ({"learning_rate": math.nan}, "learning_rate must be"),
+    ({"learning_rate": -1e-3}, "learning_rate must be"),
+    ({"learning_rate": "lin_-3e-4"}, "learning_rate must be"),
+    ({"clip_range": 0}, "clip_range must be"),
+    ({"ent_coef": -0.1}, "ent_coef must be"),
+    ({"max_grad_norm": math.inf}, "max_grad_norm must be"),
+    ({"normalize": "dict(norm_obs=True, epsilon=-1e-8)"}, "normalize: epsilon must be"),
+    ({"normalize": "dict(norm_obs=True, clip_obs=-10.0)"}, "normalize: clip_obs must be"),
+    ({"normalize": "dict(norm_obs=True, gamma=2.0)"}, "normalize: gamma must be"),
+    ({"n_envs": 10 ** 6}, "n_envs must be at most"),
+    ({"use_sde": "yes"}, "use_sde must be"),
+    ({"target_kl": -1.0}, "target_kl must be"),
+]
+
+
+@pytest.mark.parametrize("entry, says", _BAD_HYPERPARAMS)
+def test_bad_hyperparameters_are_refused_before_the_run_folder_is_made(tmp_path, entry,
+                                                                      says):
+    import yaml
+
+    doc = yaml.safe_load(TINY)
+    doc[ENV_ID].update(entry)
+    hp = tmp_path / "bad.yml"
+    hp.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    cfg = TrainConfig(out=str(out), hyperparams=str(hp), eval_episodes=2, progress=False)
+    with pytest.raises(ValueError, match=f"^{re.escape(says)}"):
+        train(cfg)
+    assert not out.exists()
+
+
+def test_a_yaml_entry_that_is_not_a_mapping_is_refused(tmp_path):
+    hp = tmp_path / "bad.yml"
+    out = tmp_path / "run"
+    for text in ("GardenEel-v1: [1, 2]", "GardenEel-v1: 5", "GardenEel-v1: abc",
+                 "GardenEel-v1:\n  - [n_steps, 8]"):
+        hp.write_text(text)
+        with pytest.raises(ValueError, match=rf"{hp}: the entry 'GardenEel-v1' must be a "
+                                             rf"mapping"):
+            train(TrainConfig(out=str(out), hyperparams=str(hp), progress=False))
+        assert not out.exists()
+
+
+def test_the_hyperparameter_check_accepts_every_shipped_entry():
+    import yaml
+    from eelenv.training.config import check_hyperparams
+
+    for algo in ("ppo", "sac", "td3", "tqc", "recurrentppo"):
+        doc = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+        for key in doc:
+            spec = parse_zoo(load_hyperparams(algo, key), algo)
+            check_hyperparams(spec)  # no error
+
