@@ -4,7 +4,8 @@ Evaluations and checkpoints run at rollout boundaries (``_on_rollout_start``),
 after the previous update and before the next rollout, so a checkpoint holds the
 learner exactly between two iterations and a resumed run repeats nothing.
 Each callback's state is a plain dict (``state_dict``/``load_state_dict``) saved
-in the checkpoint.
+in the checkpoint; ``check_state`` checks such a dict read from a file (any file can
+be edited and its hash recomputed) before it is loaded.
 """
 
 from __future__ import annotations
@@ -38,6 +39,23 @@ class Clock:
 
     def elapsed(self) -> float:
         return self.offset + time.perf_counter() - self.t0
+
+
+def _number(value: Any, name: str, *, inf: bool = False) -> float:
+    """A real number (not a bool; ``inf`` allows +inf, e.g. "never"), else
+    ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value) \
+            or (math.isinf(value) and not (inf and value > 0)):
+        raise ValueError(f"{name} must be a {'number or inf' if inf else 'finite number'}, "
+                         f"got {value!r}")
+    return float(value)
+
+
+def _keys(d: Any, name: str, keys: Sequence[str]) -> dict[str, Any]:
+    if not isinstance(d, dict) or sorted(d) != sorted(keys):
+        got = sorted(d) if isinstance(d, dict) else type(d).__name__
+        raise ValueError(f"{name} must be a mapping of {sorted(keys)}, got {got}")
+    return d
 
 
 def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
@@ -117,9 +135,33 @@ class ScoreEval(BaseCallback):
                 "reached": self.reached, "best_val": self.best_val}
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.check_state(d)
         self.history, self.next_eval, self.reached = list(d["history"]), d["next_eval"], \
             d["reached"]
         self.best_val = d["best_val"]
+
+    @staticmethod
+    def check_state(d: Any, name: str = "eval") -> None:
+        """A :meth:`state_dict` as read from a file: ``history`` a list of rows of
+        finite numbers (each with ``step``), ``next_eval`` and ``best_val`` numbers
+        (inf: none yet), ``reached`` None or ``{step, seconds}``; ``ValueError``
+        naming ``name`` and the entry."""
+        _keys(d, name, ("history", "next_eval", "reached", "best_val"))
+        if not isinstance(d["history"], list):
+            raise ValueError(f"{name}.history must be a list of evaluation rows, got "
+                             f"{type(d['history']).__name__}")
+        for i, row in enumerate(d["history"]):
+            if not isinstance(row, dict) or "step" not in row:
+                raise ValueError(f"{name}.history[{i}] must be a row with a step, got "
+                                 f"{str(row)[:80]}")
+            for k, v in row.items():
+                _number(v, f"{name}.history[{i}].{k}", inf=k.endswith("cost_rate"))
+        _number(d["next_eval"], f"{name}.next_eval", inf=True)
+        _number(d["best_val"], f"{name}.best_val", inf=True)
+        if d["reached"] is not None:
+            r = _keys(d["reached"], f"{name}.reached", ("step", "seconds"))
+            for k, v in r.items():
+                _number(v, f"{name}.reached.{k}")
 
     def evaluate(self) -> dict[str, float]:
         from eelenv.baselines.scoring import evaluate
@@ -183,7 +225,15 @@ class Checkpointer(BaseCallback):
         return {"next_save": self.next_save}
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.check_state(d)
         self.next_save = d["next_save"]
+
+    @staticmethod
+    def check_state(d: Any, name: str = "checkpoint") -> None:
+        """A :meth:`state_dict` as read from a file: ``next_save`` a number (inf:
+        never); ``ValueError`` naming ``name`` and the entry."""
+        _keys(d, name, ("next_save",))
+        _number(d["next_save"], f"{name}.next_save", inf=True)
 
     def _on_rollout_start(self) -> None:
         n = self.model.num_timesteps

@@ -298,8 +298,119 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
                if k not in state]
     if missing:
         raise ValueError(f"{path}: checkpoint lacks {missing}")
+    _check_content(state, arrays, path)
     return {"state": state, "model": model, "arrays": arrays, "step": int(state["step"]),
             "path": path}
+
+
+def _check_content(state: dict[str, Any], arrays: dict[str, np.ndarray], path: Path) -> None:
+    """What a recomputed hash cannot vouch for: the checkpoint's entries have the
+    types, ranges and cross-references the resume relies on. ``ValueError`` naming
+    the file and the entry (``callbacks.eval.next_eval``, ``env/xi``, ...)."""
+    from eelenv.validation import check_finite, check_int
+
+    from .callbacks import Checkpointer, ScoreEval
+
+    where = f"{path}: "
+    check_int(state["step"], f"{where}step", 0)
+    check_finite(state["elapsed"], f"{where}elapsed", nonnegative=True)
+    if not isinstance(state["config"], dict):
+        raise ValueError(f"{where}config must be a run config (a mapping), got "
+                         f"{type(state['config']).__name__}")
+    try:
+        TrainConfig.from_dict(state["config"])
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{where}config is not a run config ({e})") from None
+    cbs = state["callbacks"]
+    if not isinstance(cbs, dict) or sorted(cbs) != ["checkpoint", "eval"]:
+        raise ValueError(f"{where}callbacks must hold the states of 'eval' and "
+                         f"'checkpoint', got {sorted(cbs) if isinstance(cbs, dict) else cbs!r}")
+    try:
+        ScoreEval.check_state(cbs["eval"], "callbacks.eval")
+        Checkpointer.check_state(cbs["checkpoint"], "callbacks.checkpoint")
+    except ValueError as e:
+        raise ValueError(f"{where}{e}") from None
+    rollout = state["rollout"]
+    names = ("ep_info_buffer", "ep_success_buffer")
+    if not isinstance(rollout, dict) or sorted(rollout) != sorted(names):
+        raise ValueError(f"{where}rollout must describe {list(names)}, got "
+                         f"{sorted(rollout) if isinstance(rollout, dict) else rollout!r}")
+    for name in names:
+        m, at = rollout[name], f"{where}rollout.{name}"
+        if not isinstance(m, dict) or sorted(m) != ["keys", "maxlen"]:
+            raise ValueError(f"{at} must be a mapping of keys and maxlen, got {m!r}")
+        maxlen = m["maxlen"]
+        if maxlen is not None:
+            if isinstance(maxlen, float):  # json gives an int for a length
+                raise ValueError(f"{at}.maxlen must be a whole number, got {maxlen!r}")
+            check_int(maxlen, f"{at}.maxlen", 1)
+        keys = m["keys"]
+        if keys is not None and not (isinstance(keys, list) and keys and all(
+                isinstance(k, str) for k in keys) and len(set(keys)) == len(keys)):
+            raise ValueError(f"{at}.keys must be None or a list of distinct names, got "
+                             f"{keys!r}")
+        cols = [f"model/{name}"] if keys is None else [f"model/{name}.{k}" for k in keys]
+        lengths = set()
+        for col in cols:
+            if col not in arrays:
+                raise ValueError(f"{at}: {col} is missing (keys {keys!r})")
+            if arrays[col].ndim != 1:
+                raise ValueError(f"{at}: {col} must be 1-D, got shape {arrays[col].shape}")
+            lengths.add(len(arrays[col]))
+        if len(lengths) > 1 or (maxlen is not None and max(lengths) > maxlen):
+            raise ValueError(f"{at}: columns of lengths {sorted(lengths)} (maxlen {maxlen})")
+    _check_rng(state["rng"], where)
+    for key, a in arrays.items():
+        if a.dtype.kind == "f" and not np.isfinite(a).all():
+            raise ValueError(f"{where}{key} holds NaN or infinite values")
+    for key in ("vecnormalize/obs_rms.var", "vecnormalize/ret_rms.var",
+                "vecnormalize/obs_rms.count", "vecnormalize/ret_rms.count"):
+        if key in arrays and (arrays[key] < 0).any():
+            raise ValueError(f"{where}{key} must be non-negative")
+
+
+def _check_rng(d: Any, where: str) -> None:
+    """The RNG states read back (set on scratch generators, so nothing global changes)."""
+    import binascii
+
+    import torch
+
+    try:
+        raw = np.frombuffer(base64.b64decode(d["torch"], validate=True), np.uint8).copy()
+        torch.Generator().set_state(torch.from_numpy(raw))
+        n = d["numpy"]
+        np.random.RandomState().set_state((n["name"], np.array(n["keys"], np.uint32),  # noqa: NPY002
+                                           n["pos"], n["has_gauss"], n["gauss"]))
+        r = d["random"]
+        random.Random().setstate((r["version"], tuple(r["internal"]), r["gauss_next"]))
+    except (KeyError, TypeError, ValueError, RuntimeError, OverflowError, binascii.Error) as e:
+        raise ValueError(f"{where}rng does not read back ({type(e).__name__}: {e})") from None
+
+
+def _check_fits(ck: dict[str, Any], venv: Any) -> None:
+    """A checkpoint's arrays fit this run's env (what the file alone cannot say): the
+    last observations (n, *obs) and episode starts (n,) of its n copies, and the env
+    and wrapper state's names, shapes and dtypes. ``ValueError`` naming the file and
+    the entry."""
+    a, where = ck["arrays"], f"{ck['path']}: "
+    n, obs = venv.num_envs, tuple(venv.observation_space.shape)
+    for key, shape, kind in (("model/_last_obs", (n, *obs), "f"),
+                             ("model/_last_original_obs", (n, *obs), "f"),
+                             ("model/_last_episode_starts", (n,), "b")):
+        if key in a and (a[key].shape != shape or a[key].dtype.kind != kind):
+            raise ValueError(f"{where}{key} is {a[key].dtype} of shape {a[key].shape}; this "
+                             f"run's env needs shape {shape}")
+
+    def layout(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
+        return {k: (v.shape, v.dtype.kind if v.dtype.kind == "U" else v.dtype.str)
+                for k, v in arrays.items() if k.startswith("env/")}
+
+    have, want = layout(a), layout(env_state(venv))
+    if have != want:
+        diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
+        raise ValueError(f"{where}{diff[0]} does not fit this run's env (checkpoint "
+                         f"{have.get(diff[0])}, env {want.get(diff[0])}; {len(diff)} "
+                         f"entries differ)")
 
 
 def _candidates(out: Path) -> list[Path]:
@@ -308,9 +419,10 @@ def _candidates(out: Path) -> list[Path]:
     return [p for p in (out / CHECKPOINT, out / PREVIOUS, *kept) if p.exists()]
 
 
-def latest_checkpoint(out: str | Path) -> dict[str, Any]:
-    """The newest checkpoint of ``out`` that reads back; each damaged one is reported
-    with a :class:`RuntimeWarning` naming it and the next older one is tried.
+def latest_checkpoint(out: str | Path, venv: Any = None) -> dict[str, Any]:
+    """The newest checkpoint of ``out`` that reads back (and, given the run's
+    ``venv``, fits its env: :func:`_check_fits`); each damaged one is reported with a
+    :class:`RuntimeWarning` naming it and the next older one is tried.
 
     Raises ``ValueError`` when there is none, or none that reads.
     """
@@ -319,6 +431,8 @@ def latest_checkpoint(out: str | Path) -> dict[str, Any]:
     for path in _candidates(out):
         try:
             ck = load_checkpoint(path)
+            if venv is not None:
+                _check_fits(ck, venv)
         except ValueError as e:
             errors.append(str(e))
             warnings.warn(f"checkpoint not used: {e}; trying the previous one",
@@ -552,7 +666,12 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     cfg, spec, scene = prepare(cfg, resume)
     out = Path(cfg.out)
-    ck = latest_checkpoint(out) if resume else None
+    venv = _build_env(cfg, spec, scene)
+    try:
+        ck = latest_checkpoint(out, venv) if resume else None
+    except ValueError:
+        venv.close()
+        raise
     seeds = DEFAULT_SEEDS[:cfg.eval_episodes] if cfg.eval_episodes <= len(DEFAULT_SEEDS) \
         else tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + cfg.eval_episodes))
     ref_path = out / "references.json"
@@ -568,7 +687,6 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
         atomic_write_bytes(ref_path, json.dumps(refs, indent=1).encode())
     atomic_write_bytes(out / "config.json", json.dumps(cfg.to_dict(), indent=1).encode())
 
-    venv = _build_env(cfg, spec, scene)
     Algo = _algo(cfg.algo)
     if ck is None:
         noise = {"action_noise": _action_noise(spec, venv)} if spec.action_noise else {}

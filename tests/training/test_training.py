@@ -1056,3 +1056,93 @@ def test_the_hyperparameter_check_accepts_every_shipped_entry():
             spec = parse_zoo(load_hyperparams(algo, key), algo)
             check_hyperparams(spec)  # no error
 
+
+
+# -- checkpoints whose hash was recomputed over wrong content (issue 25, item 15) -----
+def _edited_checkpoint(src: Path, dst: Path, state=None, **arrays) -> Path:
+    """``src`` with its JSON part edited by ``state`` and arrays replaced (None deletes
+    one), written with a correct hash, as anyone can."""
+    from eelenv.io import npz_bytes, read_npz
+
+    a = dict(read_npz(src))
+    if state is not None:
+        s = json.loads(a["state.json"].tobytes().decode())
+        state(s)
+        a["state.json"] = np.frombuffer(json.dumps(s).encode(), np.uint8)
+    for k, v in arrays.items():
+        k = k.replace("__", "/")
+        if v is None:
+            a.pop(k)
+        else:
+            a[k] = v
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_bytes(npz_bytes(a))
+    return dst
+
+
+def _set(path: str, value):
+    def edit(s):
+        *head, last = path.split(".")
+        d = s
+        for k in head:
+            d = d[k]
+        d[last] = value
+    return edit
+
+
+_BAD_CONTENT = [
+    (dict(state=_set("callbacks", {})), "callbacks"),
+    (dict(state=_set("callbacks", [])), "callbacks"),
+    (dict(state=_set("callbacks.eval", {"history": []})), "callbacks.eval"),
+    (dict(state=_set("callbacks.eval.history", "x")), "callbacks.eval.history"),
+    (dict(state=_set("callbacks.eval.next_eval", "x")), "callbacks.eval.next_eval"),
+    (dict(state=_set("callbacks.eval.best_val", None)), "callbacks.eval.best_val"),
+    (dict(state=_set("callbacks.eval.reached", 5)), "callbacks.eval.reached"),
+    (dict(state=_set("callbacks.checkpoint.next_save", "x")), "callbacks.checkpoint"),
+    (dict(state=_set("rollout.ep_info_buffer.maxlen", "x")), "rollout.ep_info_buffer.maxlen"),
+    (dict(state=_set("rollout.ep_info_buffer.maxlen", 0)), "rollout.ep_info_buffer.maxlen"),
+    (dict(state=_set("rollout.ep_info_buffer.keys", ["l", "zz"])),
+     "rollout.ep_info_buffer"),
+    (dict(state=_set("rollout.ep_info_buffer.keys", 5)), "rollout.ep_info_buffer.keys"),
+    (dict(state=_set("rollout", {})), "rollout"),
+    (dict(state=_set("elapsed", "abc")), "elapsed"),
+    (dict(state=_set("elapsed", -1.0)), "elapsed"),
+    (dict(state=_set("step", "abc")), "step"),
+    (dict(state=_set("step", -64)), "step"),
+    (dict(state=_set("config", "x")), "config"),
+    (dict(env__xi=np.full(4, np.nan)), "env/xi"),
+    (dict(vecnormalize__obs_rms__var=-np.ones(17)), "vecnormalize/obs_rms.var"),
+    (dict(model___last_obs=np.full((4, 17), np.nan, np.float32)), "model/_last_obs"),
+]
+
+
+@pytest.mark.parametrize("edit, entry", _BAD_CONTENT)
+def test_checkpoint_content_is_checked_after_the_hash(reference_run, tmp_path, edit, entry):
+    tmp, cfg, _ = reference_run
+    src = Path(cfg.out) / "checkpoints" / f"step_{128:010d}.npz"
+    edit = {k.replace("vecnormalize__obs_rms__var", "vecnormalize/obs_rms.var"): v
+            for k, v in edit.items()}
+    path = _edited_checkpoint(src, tmp_path / CHECKPOINT, **edit)
+    with pytest.raises(ValueError, match=rf"^{re.escape(str(path))}: {re.escape(entry)}"):
+        load_checkpoint(path)
+
+
+def test_a_checkpoint_that_does_not_fit_the_run_falls_back_to_the_previous(reference_run,
+                                                                           tmp_path):
+    """Content the file alone cannot judge (a last observation of another shape) is
+    checked against the run's env; the newest such is skipped with a warning and the
+    run resumes from the previous one, reaching the uninterrupted model."""
+    from eelenv.training.train import PREVIOUS
+
+    tmp, cfg, _ = reference_run
+    a = Path(cfg.out)
+    b = tmp_path / "b"
+    _share_references(a, b)
+    cfg_b = TrainConfig.from_dict({**cfg.to_dict(), "out": str(b), "keep_checkpoints": False})
+    (b / "config.json").write_text(json.dumps(cfg_b.to_dict()))
+    shutil.copy(a / "checkpoints" / f"step_{128:010d}.npz", b / PREVIOUS)
+    _edited_checkpoint(a / "checkpoints" / f"step_{192:010d}.npz", b / CHECKPOINT,
+                       model___last_obs=np.zeros((4, 5), np.float32))
+    with pytest.warns(RuntimeWarning, match=rf"{b / CHECKPOINT}: model/_last_obs"):
+        train(cfg_b, resume=True)
+    _assert_same(_final_state(a), _final_state(b))
