@@ -27,7 +27,9 @@ episode starts, episode-info buffer), SAC's replay buffer, and as JSON the
 config, the callbacks' state and the RNG states of torch, NumPy and Python. No
 part of it is a pickle, so a checkpoint from elsewhere cannot run code on
 ``--resume``; a damaged one (truncated, emptied, bytes changed) is refused naming
-the file, and ``--resume`` falls back to the previous checkpoint.
+the file, and ``--resume`` falls back to the previous checkpoint. So is one whose hash
+matches content that is wrong (entries of the wrong type or range, non-finite arrays,
+rollout state or env state that does not fit the run's env), naming the entry.
 
 ``--resume`` continues from the newest good checkpoint and reaches the same final
 model as an uninterrupted run (same machine, one thread): nothing is redone or lost.
