@@ -566,7 +566,7 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
             if not np.isfinite(a).all():
                 raise ValueError(f"{side}: {key} holds NaN or infinite values")
         if (var < 0).any():
-            raise ValueError(f"{side}: var must be non-negative, got {var.min()!r}")
+            raise ValueError(f"{side}: var must be non-negative, got {float(var.min())!r}")
     return NormalizedPolicy(model, mean, var, epsilon=eps, clip_obs=clip,
                             name=name or path.stem)
 
@@ -587,7 +587,8 @@ def _side_real(z: Mapping[str, np.ndarray], key: str, side: Path) -> float:
         raise ValueError(f"{side}: no entry {key!r}")
     a = z[key]
     if a.shape != () or a.dtype.kind not in "fiu" or math.isnan(float(a)):
-        raise ValueError(f"{side}: {key} must be a number, got {a!r}")
+        got = repr(a.item()) if a.size == 1 else f"an array of shape {a.shape}"
+        raise ValueError(f"{side}: {key} must be a number, got {got}")
     return float(a)
 
 
@@ -868,7 +869,7 @@ def _check_bc(arrays: Mapping[str, Any], layers: int, history: int, where: str, 
                              f"{w.format(0)} reads {d} inputs")
     if (got["std"] <= 0).any():
         raise ValueError(f"{where}std must be positive (it divides the input), got "
-                         f"{got['std'].min()!r}")
+                         f"{float(got['std'].min())!r}")
     if d % history:
         raise ValueError(f"{where}history {history} does not divide the input size {d}")
     rows = d

@@ -56,7 +56,7 @@ MAX_YAML_NODES = 100_000
 #: The most env copies a run may ask for.
 MAX_N_ENVS = 4096
 #: Keyword arguments of the algorithms that the run sets itself.
-_SET_BY_RUN = {"policy": "the Zoo key policy", "env": "the scene (--scene)",
+_SET_BY_RUN = {"policy": "the Zoo key policy", "env": "--scene",
                "seed": "--seed", "device": "training runs on the CPU",
                "verbose": "the run's logger", "tensorboard_log": "the run folder",
                "_init_setup_model": "the run", "action_noise": "noise_type/noise_std"}
@@ -219,8 +219,9 @@ def check_hyperparams(spec: AlgoSpec) -> None:
             raise ValueError(f"{key}: set by the run ({_SET_BY_RUN[key]}), not by the "
                              f"hyperparameter file")
         if key not in accepted:
+            takes = sorted(k for k in accepted - set(_SET_BY_RUN) if not k.endswith("_class"))
             raise ValueError(f"{key}: not a keyword argument of {Algo.__name__} (it takes "
-                             f"{sorted(accepted - set(_SET_BY_RUN))})")
+                             f"{takes})")
         if key.endswith("_class"):
             raise ValueError(f"{key}: a class cannot be named in a hyperparameter file "
                              f"(nothing in it is imported)")
@@ -234,7 +235,7 @@ def check_hyperparams(spec: AlgoSpec) -> None:
         name = f"policy_kwargs.{key}"
         if key not in takes:
             raise ValueError(f"{name}: not a keyword argument of {policy.__name__} (it takes "
-                             f"{sorted(takes)})")
+                             f"{sorted(k for k in takes if not k.endswith('_class'))})")
         if key.endswith("_class"):
             raise ValueError(f"{name}: a class cannot be named in a hyperparameter file "
                              f"(only activation_fn, as nn.<{'|'.join(ACTIVATIONS)}>)")
