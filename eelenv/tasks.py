@@ -39,6 +39,13 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # error control (substep_tol 5e-3) would cost 3x for no need (15.9x linear vs 4.7x)
     "gusts": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.2,
                                "max_deviation": 1.0}),
+    # GardenEelGusts-v1: the same task with error control (issue 24). The 3 fixed
+    # sub-steps err by 2.7e-2 rad over a 5-step transient from 0.6 rad to 1.1 rad and
+    # by up to 0.16 rad in one step of a random-action swing to the held range; with
+    # substep_tol 5e-3 every step of those motions is within 4.1e-3 rad of the
+    # collocation reference (0.01: 7e-3, 0.02: 1.8e-2; docs/ladder.md)
+    "gusts-v1": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.2,
+                                  "max_deviation": 1.0, "substep_tol": 5e-3}),
     # the unstable hold with actuators 2.5x weaker than GardenEel-v1's: the bounds
     # |a| ≤ 1 bind at every gust, so constrained optimal control beats clipped
     # linear feedback
@@ -106,6 +113,8 @@ LADDER: tuple[Rung, ...] = (
     Rung("GardenEelForward-v0", "forward", "stable hold (forward-leaning optimum)", False),
     Rung("GardenEel-v1", "default", "unstable hold (reclining optimum)", False),
     Rung("GardenEelGusts-v0", "gusts", "gusts: nonlinear dynamics, strong current", True),
+    # v0 with error control: every step of a large motion within 1e-2 rad (issue 24)
+    Rung("GardenEelGusts-v1", "gusts-v1", "gusts, accurate: v0 with error control", True),
     Rung("GardenEelWeak-v0", "weak", "weak actuators: the bounds bind", True),
     # Not hard for LQR: it acts on a Kalman estimate, which two exact angle sensors make
     # exact (LQG; the separation principle), so LQR scores 0.9998 here as on

@@ -29,3 +29,5 @@ GardenEel-v1: &hold
   ent_coef: 'auto'
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=[64, 64])"
 GardenEelForward-v0: *hold
+# GardenEelGusts-v1: the values GardenEelGusts-v0's runs read (this base entry)
+GardenEelGusts-v1: *hold

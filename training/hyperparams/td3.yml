@@ -39,3 +39,7 @@ GardenEelForward-v0: &hold
 GardenEel-v1:
   <<: *hold
   noise_std: 0.02
+# GardenEelGusts-v1: the values GardenEelGusts-v0's runs read (GardenEel-v1's entry)
+GardenEelGusts-v1:
+  <<: *hold
+  noise_std: 0.02
