@@ -363,12 +363,30 @@ def _check_tensors(data: bytes, label: str) -> None:
             if not name.endswith(".pth"):
                 continue
             try:
-                torch.load(io.BytesIO(z.read(name)), map_location="cpu", weights_only=True)
+                obj = torch.load(io.BytesIO(z.read(name)), map_location="cpu",
+                                 weights_only=True)
             except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, KeyError,
                     AttributeError, zipfile.BadZipFile) as e:
                 raise ValueError(f"{label}: {name} is not plain tensors (a weights-only read "
                                  f"refused it: {type(e).__name__}); this loader never "
                                  f"unpickles objects, refusing the file") from None
+            for key, t in _tensors(obj, name):
+                if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+                    raise ValueError(f"{label}: {key} holds NaN or infinite values")
+
+
+def _tensors(obj: Any, name: str) -> Any:
+    """(name, tensor) of every tensor in a ``torch.load`` result (nested dicts/lists)."""
+    import torch
+
+    if isinstance(obj, torch.Tensor):
+        yield name, obj
+    elif isinstance(obj, Mapping):
+        for k, v in obj.items():
+            yield from _tensors(v, f"{name}[{k!r}]")
+    elif isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            yield from _tensors(v, f"{name}[{i}]")
 
 def shipped_policy_path(scene: str = "default") -> Path:
     """Path of the learned policy shipped for ``scene`` (a scene name of

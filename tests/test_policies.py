@@ -94,6 +94,18 @@ def test_a_pickled_policy_pth_is_refused_naming_the_entry(policy, tmp_path):
     assert "weights_only=False" not in str(e.value)
 
 
+def test_nan_weights_are_refused_naming_the_tensor(policy, tmp_path):
+    with zipfile.ZipFile(policy) as z:
+        state = torch.load(io.BytesIO(z.read("policy.pth")), weights_only=True)
+    key = next(k for k in state if k.endswith("weight"))
+    state[key] = torch.full_like(state[key], float("nan"))
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    path = _copy(policy, tmp_path / "p.zip", _zip_with(policy, "policy.pth", buf.getvalue()))
+    with pytest.raises(ValueError, match=rf"{path}: policy.pth\['{key}'\] holds NaN"):
+        load_policy(path)
+
+
 def test_the_hash_is_required(policy, tmp_path):
     path = _copy(policy, tmp_path / "p.zip", sha256=None)
     with pytest.raises(ValueError, match=rf"{sidecar_path(path)}: .*'sha256'"):
