@@ -99,8 +99,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     import importlib
 
     from .bench import plots
+    from .validation import check_out_dir
 
     out = Path(args.out)
+    try:  # before any benchmark runs, not after the first one's work
+        check_out_dir(out, "--out")
+    except ValueError as exc:
+        print(f"eelenv bench: error: {exc}", file=sys.stderr)
+        return 2
     for name in args.names or list(BENCHES):
         print(f"\n######## bench {name}")
         mod = importlib.import_module(f".bench.{name}", __package__)

@@ -66,7 +66,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Line", "SweepResult", "executor", "load_records", "run_sweep", "to_jsonable"]
+__all__ = ["Line", "SweepResult", "die_with_parent", "executor", "load_records", "run_sweep",
+           "to_jsonable"]
 
 
 # ----------------------------------------------------------------------------------
@@ -370,7 +371,7 @@ def executor(scheduler: Any, workers: int | None) -> Iterator[tuple[cf.Executor,
             yield _SerialExecutor(), 1
             return
         ctx = multiprocessing.get_context(_start_method())
-        ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
+        ex = cf.ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=die_with_parent,
                                     initargs=(os.getpid(),))
         try:
             yield ex, n
@@ -408,7 +409,7 @@ def _start_method() -> str:
     return "forkserver" if "forkserver" in methods else "spawn"
 
 
-def _worker_init(parent: int) -> None:
+def die_with_parent(parent: int) -> None:
     """Make a pool worker exit when the sweep process ``parent`` dies.
 
     A pool worker blocks on its call queue, whose write end it holds itself, so the

@@ -120,13 +120,14 @@ def test_bench_control(tmp_path):
     assert rep["reclining"]["reference"]["cost"] > rep["forward"]["reference"]["cost"]
 
 
-@pytest.mark.parametrize("name", ["equilibrium", "stepping"])
+@pytest.mark.parametrize("name", ["equilibrium", "stepping", "env", "control"])
 @pytest.mark.parametrize("where", ["/proc/nope", "a file"])
 def test_an_out_folder_that_cannot_be_written_is_refused_before_the_work(tmp_path, capsys,
                                                                         monkeypatch, name,
                                                                         where):
     """Before: ``bench equilibrium --out /proc/nope`` ran the whole benchmark, then died
-    with a traceback from the write."""
+    with a traceback from the write (``env`` and ``control``, which take no path of
+    their own, too)."""
     import importlib
 
     mod = importlib.import_module(f"eelenv.bench.{name}")
@@ -134,7 +135,7 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_the_work(tmp_pat
     def work(*a, **k):
         raise AssertionError("the benchmark started its work")
 
-    monkeypatch.setattr(mod, "run", work)
+    monkeypatch.setattr(mod, "run" if hasattr(mod, "run") else "main", work)
     if where == "a file":
         where = tmp_path / "notes.md"
         where.write_text("mine")

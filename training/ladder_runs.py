@@ -29,7 +29,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from eelenv.sweeps import _worker_init
+from eelenv.sweeps import die_with_parent
 from eelenv.validation import int_arg
 
 __all__ = ["main", "plan", "run_dir", "status"]
@@ -156,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 continue
             # the run dies with the plan (kill -9 too): no orphan holds its folder's lock
             rc = subprocess.run(cmd, check=False,
-                                preexec_fn=functools.partial(_worker_init, os.getpid())
+                                preexec_fn=functools.partial(die_with_parent, os.getpid())
                                 ).returncode
             if rc != 0:
                 counts["failed"] += 1

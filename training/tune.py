@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from eelenv.policies import ALGOS  # the algorithms with a sampler: every one
-from eelenv.sweeps import _worker_init
+from eelenv.sweeps import die_with_parent
 from eelenv.validation import check_out_dir, int_arg
 
 __all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
@@ -282,7 +282,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     optuna.create_study(study_name=args.study, storage=storage, direction="minimize",
                         load_if_exists=True)
     # The workers die with this process (kill -9 too), as the sweeps' workers do.
-    procs = [subprocess.Popen(cmd, preexec_fn=functools.partial(_worker_init, os.getpid()))
+    procs = [subprocess.Popen(cmd, preexec_fn=functools.partial(die_with_parent, os.getpid()))
              for _ in range(args.workers)]
     codes = [p.wait() for p in procs]
     return max(codes)
