@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.task import TaskDynamics
 
 from .controllers import Controller, Observer, quiet_stdout, unpack_estimator_state
@@ -432,7 +433,7 @@ class Expert(Controller):
         go = ~starts
         prior = np.zeros((N, n))
         if go.any():
-            d = xi_prev[go] * (2.0 + xi_prev[go])
+            d = drag_factor(xi_prev[go])
             xn, A, _ = step_sensitivities(self.task, xhat[go], a_prev[go], d)
             prior[go] = xn
             P[go] = np.matmul(np.matmul(A, P[go]), np.swapaxes(A, 1, 2)) + 1e-8 * np.eye(n)

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.task import TaskDynamics, build_task
 from eelenv.scene import cache_dir
 
@@ -345,7 +346,7 @@ class SwitchExpert(Expert):
         Aref = np.where(on[:, None], P.A[jc], P.A[-1])
         K = np.where(on[:, None, None], self._K[jc], self._Kf[None])
         Kd = np.where(on[:, None], self._Kd[jc], self._Kdf[None])
-        dd = xi * (2.0 + xi) - P.d
+        dd = drag_factor(xi) - P.d
         a = Aref - np.einsum("bkn,bn->bk", K, xhat - Xref) - Kd * dd[:, None]
         sat = np.abs(a) > 1.0
         a = np.clip(a, -1.0, 1.0)
