@@ -243,8 +243,11 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
       expert (Gauss–Newton nonlinear MPC on the env's own step) holds longest,
       but the actuators' authority is exceeded in most episodes by every
       controller (a longer horizon and the privileged expert do no better).
-      The automatic sub-steps (3) keep every step within 3e-3 rad of the
-      converged reference along the task's motions.
+      The automatic sub-steps (3) keep a step within 3e-3 rad of the converged
+      reference along controlled episodes, but not in the large swings to the
+      held range (2.6e-2 rad over a 5-step swing from 0.6 to 1.05 rad).
+      ``GardenEelGusts-v1`` is the same task with error control (``substep_tol``
+      5e-3), within 1e-2 rad along those too (docs/ladder.md); use it for new work.
     * ``GardenEelWeak-v0`` — **weak actuators**: GardenEel-v1 with actuator scale 4
       (2.5× weaker): the bounds |a| ≤ 1 bind at every gust, so planning under the
       bounds (the expert, MPC) beats clipped linear feedback (LQR).
@@ -301,6 +304,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     | `GardenEel-v1` | reward in [0, 1]; actuator scale 20 → 10 | 0.1.0 |
     | `GardenEelForward-v0` | initial | 0.1.0 |
     | `GardenEelGusts-v0` | initial | 0.1.0 |
+    | `GardenEelGusts-v1` | error control (`substep_tol` 5e-3): a step within 1e-2 rad | Unreleased |
     | `GardenEelWeak-v0` | initial | 0.1.0 |
     | `GardenEelSparse-v0` | initial | 0.1.0 |
     | `GardenEelSwitch-v0` | initial | 0.1.0 |

@@ -39,6 +39,23 @@ def test_make_builds_the_preset_and_keywords_override_it(rung):
     assert venv.unwrapped.scene == scene_of(rung.scene, horizon=50)
 
 
+def test_gusts_v1_is_gusts_v0_with_error_control_only_and_v0_is_as_published():
+    """GardenEelGusts-v1 (issue 24) follows v0 on the ladder and differs from it by the
+    error control alone; v0 keeps the fields it was published with (3 automatic
+    sub-steps, no error control)."""
+    i = IDS.index("GardenEelGusts-v0")
+    assert IDS[i + 1] == "GardenEelGusts-v1" and LADDER[i + 1].hard
+    v0 = gym.make("GardenEelGusts-v0").unwrapped.scene
+    v1 = gym.make("GardenEelGusts-v1").unwrapped.scene
+    assert v1.substep_tol is not None and v1 != v0
+    assert v1.replace(substep_tol=None) == v0
+    assert (v0.dynamics, v0.flow_amplitude, v0.max_deviation) == ("nonlinear", 0.2, 1.0)
+    assert v0.substep_tol is None and v0.substeps is None
+    env = gym.make("GardenEelGusts-v1")
+    env.reset(seed=0)
+    assert env.unwrapped.task.propagator.tol == v1.substep_tol  # the env steps with it
+
+
 def test_unknown_rungs_and_tasks_are_errors_naming_them():
     with pytest.raises(ValueError, match="no ladder rung 'GardenEelNope-v0'"):
         rung_of("GardenEelNope-v0")
