@@ -55,6 +55,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.dynamics.outcome import drag_factor
+
 from .controllers import NotApplicable, quiet_stdout
 from .expert import _BIG, Expert
 
@@ -252,8 +254,7 @@ class Hedge(Expert):
         if self.forecast == "mean" and not self.quantile:
             return self._forecast(xi), self._rhoH * xi
         X = self._forecast_xi(xi)
-        D = X[:, :-1] * (2.0 + X[:, :-1])
-        return D, X[:, -1]
+        return drag_factor(X[:, :-1]), X[:, -1]
 
     # -- the step -------------------------------------------------------------------------
     def _control(self, x0: Array, xi: Array, starts: NDArray[np.bool_],

@@ -174,7 +174,7 @@ def test_beats_the_expert_on_weak_training_seeds():
     seeds = TRAIN_SEEDS[:6]
     kw = dict(seeds=seeds, kicks=0, growth_rate=False, normalise_score=False)
     e = evaluate(Expert(task, shape_weight=BETA), scene, **kw)
-    h = evaluate(Hedge(task, shape_weight=BETA), scene, **kw)
+    h = evaluate(Hedge(task), scene, **kw)  # the rung's tuned settings
     assert h.cost_rate < e.cost_rate - 0.5, (h.cost_rate, e.cost_rate)
     assert h.survival > e.survival
 
@@ -185,7 +185,7 @@ def test_no_episode_beats_its_ceiling(name, seeds):
 
     scene = scene_of(name)
     ceil = load_ceilings(name, seeds, compute_missing=False)
-    r = episode_metrics(Hedge(build_task(scene), shape_weight=BETA), scene, seeds)
+    r = episode_metrics(Hedge(build_task(scene)), scene, seeds)
     bound = np.array([ceil[s]["upper_bound"] for s in seeds])
     assert (r["return"] <= bound + 1e-7).all(), r["return"] - bound
 
