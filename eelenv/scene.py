@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .posture import spectral
-from .posture.model import Load
+from .posture.model import Load, holding_moment
 from .validation import check_finite
 
 #: The most ETD2RK sub-steps of one step, however they are chosen (``substeps``, the
@@ -410,11 +410,8 @@ def solve_base_posture(scene: Scene) -> tuple[BasePosture, Any]:
         moment = np.asarray(smp.moment, dtype=float)
         control = np.interp(s, posture.sigma, posture.control)
     else:
-        # The equilibrium relation (κ₀ + M₀)'' = F(θ₀) with a free tip,
-        # (κ₀ + M₀)(1) = (κ₀ + M₀)'(1) = 0, gives M₀ = R R F(θ₀) − κ₀: 0 for a
-        # passive filament, −κ₀(1) for the forward-facing proprioceptive shape.
-        R = spectral.tail_integration_matrix(STORE_RESOLUTION)
-        moment = R @ (R @ np.asarray(scene.load.force(smp.theta))) - smp.kappa
+        # the moment that holds θ₀ at rest, M₀ = R R F(θ₀) − κ₀ (posture.model)
+        moment = holding_moment(scene.load.force(smp.theta), smp.kappa)
         if scene.base == "passive":
             moment = np.zeros_like(moment)  # the relation gives 0 to round-off
         control = np.zeros_like(moment)

@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 from . import spectral
 from .collocation import NX, Mesh
 from .equilibrium import proprioceptive
-from .model import BASE_ANGLE
+from .model import BASE_ANGLE, holding_moment
 from .ocp import ControlProblem, Start, compiled, solve
 from .result import Posture
 from .stepper import walk
@@ -60,7 +60,8 @@ def states_from_shape(theta: Callable[[Array], Array], force: Callable[[Array], 
 
     Any smooth θ satisfies the dynamics and the tip conditions exactly with
 
-        M'(σ) = −κ'(σ) − ∫_σ¹ F(θ) ds,   M(σ) = −κ(1) − ∫_σ¹ M' ds,   u = M'',
+        M = R R F(θ) − κ (:func:`~eelenv.posture.model.holding_moment`),
+        M'(σ) = −κ'(σ) − ∫_σ¹ F(θ) ds,   u = M'',
 
     so a shape alone makes a consistent initial guess. Computed on a Chebyshev
     grid (n = 64) and interpolated to ``sigma``.
@@ -73,8 +74,9 @@ def states_from_shape(theta: Callable[[Array], Array], force: Callable[[Array], 
     th = np.asarray(theta(s), dtype=float)
     ka = Dm @ th
     dka = Dm @ ka
-    dm = -dka - R @ np.asarray(force(th), dtype=float)
-    mo = -ka[-1] - R @ dm
+    F = np.asarray(force(th), dtype=float)
+    dm = -dka - R @ F
+    mo = holding_moment(F, ka)
     u = Dm @ dm
     table = np.column_stack([Q @ np.cos(th), Q @ np.sin(th), th, ka, dka, mo, dm, u])
     vals = spectral.interpolation_matrix(n, sigma) @ table

@@ -39,6 +39,7 @@ __all__ = [
     "BASE_ANGLE",
     "Load",
     "LinearisedSystem",
+    "holding_moment",
     "integral_operators",
     "linearised_system",
 ]
@@ -110,6 +111,23 @@ class Load:
     def scaled(self, factor: float) -> Load:
         """Both parameters times ``factor`` (e.g. B_p/(B_p + B_a) for proprioception)."""
         return Load(drag=self.drag * factor, buoyancy=self.buoyancy * factor)
+
+
+def holding_moment(force: Array, kappa: Array) -> Array:
+    """The moment M that holds a shape at rest, on the n + 1 Chebyshev nodes.
+
+    At rest (κ + M)'' = F(θ) with a free tip, (κ + M)(1) = (κ + M)'(1) = 0, so
+    κ + M = R R F and M = R R F(θ) − κ (R = ∫_σ¹, :func:`spectral.tail_integration_matrix`):
+    0 for a passive filament, −κ(1) for the forward-facing proprioceptive shape. ``force``
+    is F(θ) and ``kappa`` κ = θ' at ``spectral.nodes(n)``.
+    """
+    force = np.asarray(force, dtype=float)
+    kappa = np.asarray(kappa, dtype=float)
+    if force.ndim != 1 or force.shape != kappa.shape:
+        raise ValueError(f"force and kappa must be 1-d of one length (the n + 1 nodes), got "
+                         f"shapes {force.shape} and {kappa.shape}")
+    R = spectral.tail_integration_matrix(force.shape[0] - 1)
+    return R @ (R @ force) - kappa
 
 
 # ----------------------------------------------------------------------------------
