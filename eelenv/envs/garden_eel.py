@@ -304,7 +304,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     | `GardenEel-v1` | reward in [0, 1]; actuator scale 20 → 10 | 0.1.0 |
     | `GardenEelForward-v0` | initial | 0.1.0 |
     | `GardenEelGusts-v0` | initial | 0.1.0 |
-    | `GardenEelGusts-v1` | error control (`substep_tol` 5e-3): a step within 1e-2 rad | Unreleased |
+    | `GardenEelGusts-v1` | error control (`substep_tol` 5e-3): steps within 1e-2 rad | unreleased |
     | `GardenEelWeak-v0` | initial | 0.1.0 |
     | `GardenEelSparse-v0` | initial | 0.1.0 |
     | `GardenEelSwitch-v0` | initial | 0.1.0 |
