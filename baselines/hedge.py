@@ -38,10 +38,14 @@ counted in :meth:`Hedge.report` (``qp_failures``, ``fallbacks``, the reasons), a
 plan that neither solver returns falls back to the clipped unconstrained plan,
 counted as a ``fallback`` (the comparison row's note says so) and warned about.
 
-Settings (``HEDGE_SETTINGS``) were tuned on the training seeds
+Settings (:data:`TUNED`, per rung) were tuned on the training seeds
 (:data:`~eelenv.baselines.scoring.TRAIN_SEEDS`) against the benchmark's cost rate;
-``python -m eelenv.baselines.hedge tune`` reruns the sweep. The notes and the
-measured table are /work/notes/hedge.md (and the report of issue 23).
+``python -m eelenv.baselines.hedge [rung ...]`` reruns the final sweep (:data:`SWEEP`).
+Measured (issue 23): on Weak the quantile forecast with the soft range holds 0.56 of the
+held-out episodes (expert 0.31, shipped PPO 0.375), and without the soft range (penalty
+below the exact-penalty threshold) the same forecast loses nearly every episode; where no
+bound binds (default, forward, sparse) the tuned plan is the OU mean (certainty
+equivalence is the LQ optimum there) and the soft range never activates.
 """
 
 from __future__ import annotations
@@ -84,10 +88,10 @@ HEDGE_SETTINGS: dict[str, Any] = {
 #: tuned β (the expert's).
 TUNED: dict[str, dict[str, Any]] = {
     "weak": {"horizon": 8, "forecast": "quantile", "quantile": 0.9, "tube": 0.0,
-             "margin": 0.95, "penalty": 1e3, "shape_weight": 1e3},
-    "default": {**HEDGE_SETTINGS, "shape_weight": None},
+             "margin": 0.9, "penalty": 1e3, "shape_weight": 1e3},
+    "default": {**HEDGE_SETTINGS, "shape_weight": 1e3},
     "forward": {**HEDGE_SETTINGS, "shape_weight": None},
-    "sparse": {**HEDGE_SETTINGS, "shape_weight": None},
+    "sparse": {**HEDGE_SETTINGS, "shape_weight": 1e3},
 }
 
 
@@ -394,11 +398,18 @@ class Hedge(Expert):
         return s
 
 
+#: Cost rates within this relative distance of the lowest are ties (16 seeds cannot
+#: tell them apart: one episode lost more moves the mean by ~0.3).
+TIE_RTOL = 1e-3
+
+
 def tune_hedge(scene: Any, grid: Sequence[dict[str, Any]], *,
                seeds: Sequence[int] | None = None, shape_weight: float | str = "tuned"
                ) -> tuple[dict[str, Any], list[tuple[dict[str, Any], float]]]:
     """The setting of ``grid`` (dicts of :class:`Hedge` keyword arguments) with the lowest
-    cost rate on training seeds (never the held-out ones: :func:`scoring.tune`'s check)."""
+    cost rate on training seeds (never the held-out ones: :func:`scoring.tune`'s check);
+    settings within TIE_RTOL of the lowest are ties, won by the first in grid order (list
+    the simpler settings first). Also every (setting, cost rate)."""
     from eelenv.dynamics.task import build_task
 
     from .expert import tuned_shape_weight
@@ -418,15 +429,16 @@ def tune_hedge(scene: Any, grid: Sequence[dict[str, Any]], *,
         s = evaluate(Hedge(task, **kw), scene, seeds=seeds, kicks=0, growth_rate=False,
                      normalise_score=False)
         results.append((kw, s.cost_rate))
-    return min(results, key=lambda r: r[1])[0], results
+    low = min(c for _, c in results)
+    return next(kw for kw, c in results if c <= low * (1.0 + TIE_RTOL)), results
 
 
 #: The candidate settings of ``python -m eelenv.baselines.hedge`` (tune_hedge per rung;
 #: β None: the LQR's tuned weight).
 SWEEP: tuple[dict[str, Any], ...] = tuple(
     {"forecast": "mean" if q == 0 else "quantile", "quantile": q, "horizon": h,
-     "shape_weight": b, "margin": 0.9, "penalty": 1e3}
-    for q in (0.0, 0.5, 1.0, 1.25) for h in (5, 8) for b in (None, 1e3))
+     "shape_weight": b, "margin": m, "penalty": 1e3}
+    for q in (0.0, 0.9, 1.0) for h in (5, 8) for b in (None, 1e3) for m in (0.9, 0.95))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -205,3 +205,24 @@ def test_no_held_out_episode_beats_its_ceiling(name):
     assert (r["return"] <= bound + 1e-7).all(), r["return"] - bound
     assert h.stats["fallbacks"] == 0
 
+
+
+def test_tuning_refuses_held_out_seeds_and_an_empty_grid():
+    from eelenv.baselines.hedge import tune_hedge
+
+    with pytest.raises(ValueError, match="seeds"):
+        tune_hedge(scene_of("weak"), [{}], seeds=DEFAULT_SEEDS[:1], shape_weight=BETA)
+    with pytest.raises(ValueError, match="grid"):
+        tune_hedge(scene_of("weak"), [], shape_weight=BETA)
+
+
+def test_rungs_take_their_tuned_settings_and_other_scenes_the_generic_ones():
+    from eelenv.baselines.hedge import HEDGE_SETTINGS, TUNED
+
+    h = Hedge(build_task(scene_of("weak")))
+    assert (h.rung, h.forecast, h.quantile, h.horizon, h.shape_weight) == (
+        "weak", TUNED["weak"]["forecast"], TUNED["weak"]["quantile"], TUNED["weak"]["horizon"],
+        TUNED["weak"]["shape_weight"])
+    g = Hedge(build_task(scene_of("weak", flow_amplitude=0.05)), shape_weight=BETA)
+    assert g.rung is None and g.forecast == HEDGE_SETTINGS["forecast"]
+    assert Hedge(build_task(scene_of("weak")), quantile=0.3).quantile == 0.3
