@@ -16,7 +16,7 @@ read-out, the LQ relative value V, the Kalman observer); what is new is how the
 flow's law enters:
 
 * **forecast** d̂_j of the cost and of the nominal rows, from ξ_{j+1} = ρ ξ_j + k z_j
-  (ρ = ``TaskDynamics.ou_decay``, k = ``ou_kick``, d = ξ(2 + ξ)):
+  (ρ = ``TaskDynamics.ou_decay``, k = ``ou_kick``, d = ``drag_factor(ξ)`` = ξ(2 + ξ)):
   ``"mean"`` E[d_j | ξ₀] (the expert's), ``"persist"`` d_j = d₀ (the gust lasts), or
   ``"quantile"`` ξ_j = ρ^j ξ₀ + q σ_j sign(ξ₀) with σ_j² = k²(1 − ρ^{2j})/(1 − ρ²) the
   OU's conditional variance (q = ``quantile``: the gust grows to its q-quantile).
@@ -30,9 +30,12 @@ flow's law enters:
   always feasible.
 
 Solution. The unconstrained optimum of every copy of a batch is one batched linear
-solve; where it breaks |a| ≤ 1 or a row, the QP in (U, s) (H·k + H variables,
-2nH rows) is solved by CasADi's qpOASES (dense active set, hot-started from its last
-active set, the previous plan of the copy shifted by one step as the initial guess).
+solve; where it breaks |a| ≤ 1 or a row, CasADi's qpOASES (dense active set, hot-started
+from its last active set, the copy's previous plan shifted by one step as the initial
+guess) solves the box-only QP (the expert's), and, if that plan breaks a row, the QP in
+(U, s) (H·k + H variables) with the broken rows and those near their limit, adding rows
+until none is broken (constraint generation: the answer is the QP with all 2nH rows;
+at most two rounds a step measured on Weak).
 A qpOASES failure is re-solved with Clarabel (interior point, sparse); each failure is
 counted in :meth:`Hedge.report` (``qp_failures``, ``fallbacks``, the reasons), and a
 plan that neither solver returns falls back to the clipped unconstrained plan,

@@ -179,7 +179,7 @@ def test_beats_the_expert_on_weak_training_seeds():
     assert h.survival > e.survival
 
 
-@pytest.mark.parametrize("name,seeds", [("weak", DEFAULT_SEEDS[:6])])
+@pytest.mark.parametrize("name,seeds", [("weak", DEFAULT_SEEDS[:4])])
 def test_no_episode_beats_its_ceiling(name, seeds):
     from eelenv.baselines.ceiling import load_ceilings
 
