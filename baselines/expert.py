@@ -11,7 +11,8 @@ step (actuation ∫(M² + εu²) = c₀ + 2g·a + aᵀHa and the head-angle term
 the env's read-out matrix), plus the design weight β∫δθ² of the LQR (the held
 range, which the reward enforces only by termination). ``f`` is the env's step:
 in linear mode its exact ZOH matrix (the problem is a QP), in nonlinear mode its
-ETD2RK step (:class:`~eelenv.dynamics.nonlinear.NonlinearPropagator`, the same
+ETD2RK step (:mod:`eelenv.dynamics.step_model`: :func:`casadi_step`, and
+:func:`step_sensitivities` for x₊ and its Jacobians, with the propagator's
 matrices and sub-steps). The flow forecast is the Ornstein–Uhlenbeck conditional
 mean E[d_j | ξ_0] = 2ρ^j ξ_0 + ρ^{2j} ξ_0² + a²(1 − ρ^{2j}) (d = ξ(2 + ξ), ρ =
 e^{−Δt/τ_f}, a the flow amplitude): exact for the linear mode, whose step is affine
@@ -46,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
+from eelenv.dynamics.step_model import casadi_step, step_sensitivities
 from eelenv.dynamics.task import TaskDynamics
 
 from .controllers import Controller, Observer, quiet_stdout, unpack_estimator_state
@@ -53,6 +55,8 @@ from .model import LinearModel, linear_model
 
 Array = NDArray[np.float64]
 
+# casadi_step and step_sensitivities are the env's step model (eelenv.dynamics.step_model),
+# named here too for the callers that import them from the expert
 __all__ = ["ESTIMATORS", "Expert", "casadi_step", "cost_terms", "step_sensitivities"]
 
 ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
@@ -68,111 +72,6 @@ def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
     e = np.zeros(n)
     e[n - 1] = 1.0  # δθ₊(1): the last node (the env's head row)
     return 0.5 * (H + H.T), g, e
-
-
-def _linear_parts(task: TaskDynamics) -> tuple[Array, Array, Array]:
-    """(E, B, g_flow) of the linear step δθ₊ = E δθ + B a + g_flow d (linear mode)."""
-    assert task.step_matrix_T is not None
-    ls = task.linear_step()
-    return ls.E, ls.B, ls.f
-
-
-def casadi_step(task: TaskDynamics) -> Any:
-    """The env's step as a CasADi function ``f(x, a, d) -> x₊`` (SX, built from the
-    env's own matrices): the ZOH matrix in linear mode, the ETD2RK sub-steps of
-    ``task.propagator`` in nonlinear mode (see :mod:`eelenv.dynamics.nonlinear`)."""
-    import casadi as ca
-
-    n, k = task.n, task.k
-    x = ca.SX.sym("x", n)
-    a = ca.SX.sym("a", k)
-    d = ca.SX.sym("d")
-    if task.step_matrix_T is not None:
-        E, B, gf = _linear_parts(task)
-        return ca.Function("step", [x, a, d], [ca.mtimes(ca.DM(E), x) + ca.mtimes(ca.DM(B), a)
-                                               + ca.DM(gf) * d], ["x", "a", "d"], ["x_next"])
-    p = task.propagator
-    assert p is not None
-    c0, c1, c2 = p.load.cos_coefficients()
-    Qa = ca.DM(task.moment_integral)  # ∫₀^σ δM per unit action, (n + 1, k)
-    QdM = ca.mtimes(Qa, a)
-    shift = ca.DM(p.theta0) - QdM  # θ = φ + shift
-    q = ca.DM(p.q)
-    k0 = ca.DM(c0 - p.force0)
-    E, P1, P2 = ca.DM(p.E), ca.DM(p.P1), ca.DM(p.P2)
-
-    def h(phi: Any) -> Any:
-        th = phi + shift
-        return q * phi + ca.cos(th) * (c1 + c2 * (1 + d) * ca.cos(th)) + k0 + c0 * d
-
-    phi = ca.vertcat(0, x + QdM[1:])
-    for _ in range(p.substeps):
-        hp = h(phi)
-        av = ca.vertcat(0, ca.mtimes(E, phi[1:]) + ca.mtimes(P1, hp))
-        phi = av + ca.vertcat(0, ca.mtimes(P2, h(av) - hp))
-    return ca.Function("step", [x, a, d], [phi[1:] - QdM[1:]], ["x", "a", "d"], ["x_next"])
-
-
-def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
-                       ) -> tuple[Array, Array, Array]:
-    """The env's step and its Jacobians for a batch: (x₊, ∂x₊/∂x, ∂x₊/∂a).
-
-    ``x`` (N, n), ``a`` (N, k), ``d`` (N,). Linear mode: the ZOH matrices.
-    Nonlinear mode: forward tangents through the ETD2RK sub-steps of
-    ``task.propagator`` (the formula of :func:`casadi_step`, batched in NumPy: a
-    CasADi Jacobian per copy and horizon step was 10–100× too slow for a step
-    budget of milliseconds); x₊ is the env's own :meth:`advance`.
-    """
-    x = np.atleast_2d(np.asarray(x, dtype=float))
-    a = np.atleast_2d(np.asarray(a, dtype=float))
-    d = np.atleast_1d(np.asarray(d, dtype=float))
-    N, n = x.shape
-    k = a.shape[1]
-    if task.step_matrix_T is not None:
-        E, B, gf = _linear_parts(task)
-        xn = x @ E.T + a @ B.T + np.outer(d, gf)
-        return xn, np.broadcast_to(E, (N, n, n)), np.broadcast_to(B, (N, n, k))
-    p = task.propagator
-    assert p is not None
-    c0, c1, c2 = p.load.cos_coefficients()
-    m = n + 1
-    Qa = task.moment_integral
-    QdM = a @ Qa.T  # (N, m)
-    shift = p.theta0[None, :] - QdM
-    c2d = (c2 * (1.0 + d))[:, None]
-    # tangent directions: [δx (n) | δa (k)]
-    Tsh = np.zeros((N, m, n + k))
-    Tsh[:, :, n:] = -Qa[None]
-    T = np.zeros((N, m, n + k))
-    T[:, 1:, :n] = np.eye(n)
-    T[:, 1:, n:] = Qa[None, 1:]
-    phi = np.zeros((N, m))
-    phi[:, 1:] = x + QdM[:, 1:]
-    k0 = c0 - p.force0
-
-    def h_and_slope(y: Array) -> tuple[Array, Array]:
-        th = y + shift
-        c, s = np.cos(th), np.sin(th)
-        return (p.q * y + c * (c1 + c2d * c) + k0 + c0 * d[:, None],
-                -s * (c1 + 2.0 * c2d * c))
-
-    for _ in range(p.substeps):
-        hp, sp = h_and_slope(phi)
-        dhp = p.q[None, :, None] * T + sp[:, :, None] * (T + Tsh)
-        av = np.zeros((N, m))
-        av[:, 1:] = phi[:, 1:] @ p.E.T + hp @ p.P1.T
-        Ta = np.zeros_like(T)
-        Ta[:, 1:] = np.matmul(p.E, T[:, 1:]) + np.matmul(p.P1, dhp)
-        ha, sa = h_and_slope(av)
-        dha = p.q[None, :, None] * Ta + sa[:, :, None] * (Ta + Tsh)
-        phi = av.copy()
-        phi[:, 1:] += (ha - hp) @ p.P2.T
-        T = Ta
-        T[:, 1:] += np.matmul(p.P2, dha - dhp)
-    A = T[:, 1:, :n]
-    Bm = T[:, 1:, n:] - Qa[None, 1:]
-    xn = p.step(x, a @ task.actuators.T, d)
-    return xn, A, Bm
 
 
 def _task_is_linear(task: TaskDynamics) -> bool:

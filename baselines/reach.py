@@ -10,7 +10,7 @@ episode's target, given in the observation. Its expert is two CasADi optima:
        min_{x, a}  2g·a + aᵀHa + w_θ(h₀ + x_n)² + w_r |r(x) − r*|²
        s.t.        x = f(x, a, d̄),   |a| ≤ 1,
 
-   with f the env's step (:func:`~eelenv.baselines.expert.casadi_step`), d̄ = E[d] =
+   with f the env's step (:func:`~eelenv.dynamics.step_model.casadi_step`), d̄ = E[d] =
    a_f² the mean flow, r(x) exact in nonlinear mode (Ipopt); with ``hard=True`` the
    head is put on the target exactly, r(x) = r* (the reachability check:
    feasible within |a| ≤ 1 or not);
@@ -32,9 +32,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.dynamics.step_model import casadi_step
 from eelenv.dynamics.task import TaskDynamics
 
-from .expert import Expert, casadi_step, cost_terms
+from .expert import Expert, cost_terms
 
 Array = NDArray[np.float64]
 

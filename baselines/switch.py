@@ -4,7 +4,7 @@ The episode starts on the reclining optimum (the scene's base, c_ref = its cost
 rate) and the cheap forward branch must be reached. Two parts:
 
 1. :func:`transition_plan`, the feasibility proof: a time-dependent optimal-control
-   problem on the env's own nonlinear step (:func:`~eelenv.baselines.expert.casadi_step`,
+   problem on the env's own nonlinear step (:func:`~eelenv.dynamics.step_model.casadi_step`,
    ETD2RK), solved once per scene with Ipopt (multiple shooting)::
 
        min_{a_0 … a_{N−1}}  [Σ_{j<N} c(x_{j+1}, a_j) + (T − N) c(x_N, a_{N−1})] / (T c_ref)
@@ -20,7 +20,7 @@ rate) and the cheap forward branch must be reached. Two parts:
    never used silently.
 
 2. :class:`SwitchExpert`: the plan tracked by time-varying LQR on the env's step
-   linearised along it (:func:`~eelenv.baselines.expert.step_sensitivities`), with
+   linearised along it (:func:`~eelenv.dynamics.step_model.step_sensitivities`), with
    the observed flow fed forward, then LQR about the plan's end equilibrium; the
    state comes from the :class:`~eelenv.baselines.expert.Expert`'s EKF on the
    env's nonlinear step (it is an :class:`Expert` whose control law is replaced).
@@ -50,11 +50,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
+from eelenv.dynamics.step_model import casadi_step, step_sensitivities
 from eelenv.dynamics.task import TaskDynamics, build_task
 from eelenv.scene import cache_dir
 
 from .controllers import quiet_stdout
-from .expert import Expert, casadi_step, cost_terms, step_sensitivities
+from .expert import Expert, cost_terms
 
 Array = NDArray[np.float64]
 

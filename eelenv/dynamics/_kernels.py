@@ -1,8 +1,11 @@
 """Compiled (numba) kernels of the nonlinear mode's per-step work, column by column.
 
-The NumPy forms in :mod:`eelenv.dynamics.nonlinear` (the ETD2RK step) and
-:meth:`eelenv.dynamics.task.Task.inadmissibility` (the seabed and crossing test) are
-the definitions; these kernels compute the same things for a few columns at a time,
+The ETD2RK step's definition is :func:`eelenv.dynamics.step_model.etd2rk` (the NumPy
+products of :mod:`eelenv.dynamics.nonlinear` fold it into two matrices per sub-step, as
+:func:`etd2rk` here does; numba cannot run the shared source, so this is its compiled
+copy), and :meth:`eelenv.dynamics.task.TaskDynamics.inadmissibility` (the seabed and
+crossing test) defines :func:`inadmissibility`; these kernels compute the same things
+for a few columns at a time,
 where NumPy's cost is its per-call overhead (a dozen array operations per sub-step
 on arrays of 25 numbers) rather than arithmetic. Each column is computed alone, so a
 column's result does not depend on its batch; the products are summed in another

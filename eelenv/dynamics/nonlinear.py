@@ -31,9 +31,13 @@ from its start with twice the sub-steps, up to 2^max_level times the base count.
 Each column decides alone (a copy of the batch is stepped exactly as alone), and
 near the base, where the correction is tiny, a step costs one reduction more.
 
-Backends. The NumPy form below is the definition. For a few columns (a single env's
-step: one), NumPy's cost is its per-call overhead, a dozen array operations per
-sub-step on arrays of 25 numbers, so with ``backend="numba"`` batches of at most
+Backends. The step's definition is :func:`eelenv.dynamics.step_model.etd2rk`, written
+once for NumPy and CasADi (the expert plans with its CasADi instance); the NumPy
+products below fold its affine part into two matrices per sub-step
+(``_advance_level``), and tests hold them to it (tests/dynamics/test_step_model.py).
+For a few columns (a single env's step: one), NumPy's cost is its per-call overhead, a
+dozen array operations per sub-step on arrays of 25 numbers, so with
+``backend="numba"`` batches of at most
 :data:`KERNEL_COLUMNS` columns are stepped by a compiled kernel
 (:mod:`eelenv.dynamics._kernels`) that does the same arithmetic column by column;
 larger batches keep the matrix products (BLAS is faster there). The two agree to

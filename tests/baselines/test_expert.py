@@ -10,9 +10,11 @@ pytest.importorskip("casadi")
 
 from eelenv.baselines import LQR, Passive, evaluate  # noqa: E402
 from eelenv.baselines.compare import _controllers  # noqa: E402
-from eelenv.baselines.expert import Expert, casadi_step, step_sensitivities  # noqa: E402
+from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.scoring import Score, bootstrap_ci, normalise  # noqa: E402
 
+from eelenv.dynamics.outcome import drag_factor  # noqa: E402
+from eelenv.dynamics.step_model import casadi_step, step_sensitivities  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
 from eelenv.scene import Scene  # noqa: E402
@@ -32,7 +34,7 @@ def test_one_casadi_step_is_the_env_step(dynamics):
     for _ in range(3):
         x, xi = env.dtheta, env._xi
         a = rng.uniform(-1, 1, t.k).astype(np.float32)
-        d = xi * (2 + xi)
+        d = drag_factor(xi)
         env.step(a)
         want = env.dtheta
         got = np.array(f(x, a.astype(float), d)).ravel()

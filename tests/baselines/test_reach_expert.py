@@ -27,8 +27,9 @@ def _edge(task, points):
 
 
 def test_every_edge_target_is_held_within_the_actuator_bounds(reach_task):
-    from eelenv.baselines.expert import casadi_step
     from eelenv.baselines.reach import static_optimum
+
+    from eelenv.dynamics.step_model import casadi_step
 
     t = reach_task
     T = _edge(t, 16)

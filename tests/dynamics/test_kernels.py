@@ -1,4 +1,6 @@
-"""The compiled kernels (numba backend) against the NumPy forms, which define them.
+"""The compiled kernels (numba backend) against the NumPy forms, which define them: the
+ETD2RK step's definition is eelenv.dynamics.step_model.etd2rk (the propagator's NumPy
+products fold it into two matrices, as the kernel does).
 
 Each kernel does the NumPy form's arithmetic column by column with sums in another
 order, so the two agree to rounding, not bit for bit; a kernel that dropped a term,
@@ -13,7 +15,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from eelenv.dynamics import nonlinear
+from eelenv.dynamics import nonlinear, step_model
 from eelenv.dynamics.task import build_task
 from eelenv.tasks import scene_of
 
@@ -67,6 +69,10 @@ def test_etd2rk_kernel_equals_the_matrix_products(switch_task, N, level):
         assert np.abs(a - x).max() > 1e-2  # the step moved the state
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
         np.testing.assert_allclose(ea, eb, rtol=1e-9, atol=1e-15)
+        if level == 0:  # the shared form itself
+            dd = np.broadcast_to(d, (N,))[:, None]
+            want = step_model.etd2rk(x.T, QdM.T, dd, step_model.step_parts(P))
+            np.testing.assert_allclose(a, want.T, rtol=0, atol=1e-12)
 
 
 def test_error_control_refines_the_same_columns_with_either_backend(switch_task):
