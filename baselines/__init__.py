@@ -1,12 +1,13 @@
 """Baseline controllers for GardenEel-v1 and the scoring harness (docs/model.md §5).
 
 ``from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert,
-evaluate, compare``. casadi is imported only by MPC, Expert and QuasiStaticExpert.
+evaluate, compare``. casadi is imported only by MPC, Expert, Hedge and QuasiStaticExpert.
 """
 
 from .compare import compare
 from .controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive, QuasiStaticExpert
 from .expert import Expert
+from .hedge import Hedge
 from .scoring import (
            DEFAULT_SEEDS,
            TRAIN_SEEDS,
@@ -18,6 +19,6 @@ from .scoring import (
            tune,
 )
 
-__all__ = ["DEFAULT_SEEDS", "Expert", "LQR", "MPC", "NotApplicable", "Passive", "Proprioceptive",
+__all__ = ["DEFAULT_SEEDS", "Expert", "Hedge", "LQR", "MPC", "NotApplicable", "Passive", "Proprioceptive",
            "QuasiStaticExpert", "Score", "TRAIN_SEEDS", "as_policy", "bootstrap_ci", "compare",
            "evaluate", "normalise", "tune"]

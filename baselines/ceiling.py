@@ -105,6 +105,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+import eelenv
 from eelenv.dynamics import noise
 from eelenv.dynamics.outcome import SCALAR, cost_rate_of_return, drag_factor
 from eelenv.dynamics.task import TaskDynamics, build_task
@@ -114,12 +115,12 @@ Array = NDArray[np.float64]
 
 __all__ = ["DATA_DIR", "FORMAT", "GAP_TOL", "MARGIN", "Ceiling", "EpisodeFlow", "LinearCeiling",
            "ceiling", "ceiling_key", "clip_bound", "compute_ceilings", "episode_flow",
-           "load_ceilings", "main", "replay", "write_ceilings"]
+           "load_ceilings", "main", "replay", "why_unsupported", "write_ceilings"]
 
 #: Version of the ceiling files (bump when what a file means changes).
 FORMAT = 1
 #: The shipped ceiling files (one per rung).
-DATA_DIR = Path(__file__).resolve().parent.parent / "eelenv" / "data" / "ceiling"
+DATA_DIR = Path(eelenv.__file__).resolve().parent / "data" / "ceiling"
 #: The held range is tightened by this (rad) in the solves, so that the actions
 #: replayed through the env hold the steps planned (the solver's ~1e-10 violation
 #: of an active bound would lose them); the upper bound is on the exact range.
@@ -554,19 +555,33 @@ def _scene_of(scene: Scene | str) -> tuple[Scene, str]:
                      f"{type(scene).__name__}")
 
 
-def _check_supported(sc: Scene) -> None:
+def why_unsupported(scene: Scene) -> str | None:
+    """Why the ceiling is not defined for ``scene`` (None: it is): nonlinear dynamics
+    (not computed yet), a reach target, admissible termination, the "cost" reward, or a
+    clip that could bind on a held step (:func:`clip_bound` ≥ 1: the QP would not be
+    the exact problem)."""
+    sc = scene
     if sc.dynamics != "linear":
-        raise ValueError("scene: the ceiling of nonlinear rungs is not computed yet "
-                         f"(dynamics={sc.dynamics!r}); only linear scenes are supported")
+        return (f"the ceiling of nonlinear rungs is not computed yet (dynamics="
+                f"{sc.dynamics!r}); only linear scenes are supported")
     if sc.reach_radius > 0:
-        raise ValueError(f"scene: a reach target (reach_radius={sc.reach_radius!r}) is not "
-                         "supported by the ceiling")
+        return f"a reach target (reach_radius={sc.reach_radius!r}) is not supported"
     if sc.termination != "deviation":
-        raise ValueError(f"scene: termination={sc.termination!r} is not supported by the "
-                         "ceiling (only 'deviation')")
-    if getattr(sc, "reward", "bounded") != "bounded":
-        raise ValueError(f"scene: reward={sc.reward!r} is not supported by the ceiling "
-                         "(only 'bounded', the ladder's)")
+        return (f"termination={sc.termination!r} is not supported by the ceiling "
+                "(only 'deviation')")
+    if sc.reward != "bounded":
+        return f"reward={sc.reward!r} is not supported by the ceiling (only 'bounded')"
+    bound = _problem(sc).clip_bound
+    if not bound < 1.0:
+        return (f"the reward's clip can bind on a held step (clip bound {bound:.4g} ≥ 1), "
+                "which the ceiling's QP does not model")
+    return None
+
+
+def _check_supported(sc: Scene) -> None:
+    why = why_unsupported(sc)
+    if why is not None:
+        raise ValueError(f"scene: {why}")
 
 
 _PROBLEMS: dict[Scene, LinearCeiling] = {}
@@ -600,10 +615,7 @@ def _linear_ceiling(sc: Scene, seed: int) -> Ceiling:
     """:func:`ceiling` of a linear scene (checked): bisection for T_max, the loss time's
     bounds, the certificates (module docstring)."""
     t0 = time.perf_counter()
-    prob = _problem(sc)
-    if not prob.clip_bound < 1.0:
-        raise ValueError(f"scene: the reward's clip can bind on a held step (clip bound "
-                         f"{prob.clip_bound:.4g} ≥ 1), which the ceiling's QP does not model")
+    prob = _problem(sc)  # (supported: checked by the caller, clip bound included)
     ep = episode_flow(prob.task, seed)
     H = sc.horizon
     solves: dict[int, _Solve] = {}

@@ -432,11 +432,12 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         order = [*LABELS, *(label_of.get(k, k) for k in asked[name])]
         scores = {k: rows[k] for k in order if k in rows}
         scores.update({k: v for k, v in rows.items() if k not in scores})
-        normalise(scores, passive="passive", expert="expert")
+        references = _normalise_against_references(scene, seeds, scores, say,
+                                                   progress=progress)
         report["scenes"][name] = {
             "scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
                       for k, v in scene.__dict__.items()},
-            "stability": p["stability"], "tuned": p["tuned"],
+            "stability": p["stability"], "tuned": p["tuned"], "references": references,
             "scores": {k: v.as_dict() for k, v in scores.items()},
             "traces": {k: traces[k] for k in scores if k in traces}}
     report["seconds"] = time.perf_counter() - t0
@@ -446,13 +447,60 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     return report
 
 
+def _normalise_against_references(scene: Scene, seeds: Sequence[int],
+                                  scores: dict[str, Score], say: Any, *,
+                                  progress: bool) -> dict[str, Any]:
+    """Score the rows of one scene against its references: the shipped ones where they
+    cover the seeds (this run's passive and expert rows are then compared with them,
+    :func:`~eelenv.baselines.references.drift`, and scored like any row), else this
+    run's own passive and expert rows; and against the hindsight ceiling where one is
+    defined. Returns what the report says of the references."""
+    import warnings
+
+    from .references import ceiling_costs, drift, shipped_references
+
+    try:
+        refs = shipped_references(scene, seeds)
+        refused = ""
+    except ValueError as exc:
+        refs, refused = None, str(exc)
+        warnings.warn(f"shipped references not used, this run's are: {exc}",
+                      RuntimeWarning, stacklevel=2)
+    costs, ceiling_note = ceiling_costs(scene, seeds, show=progress)
+    out: dict[str, Any] = {"ceiling": ceiling_note}
+    if refs is None:
+        normalise(scores, passive="passive", expert="expert", ceiling=costs,
+                  ceiling_note=ceiling_note)
+        out["source"] = "this run" + (f" (shipped refused: {refused})" if refused else "")
+        return out
+    normalise(scores, refs=refs, ceiling=costs, ceiling_note=ceiling_note)
+    out.update(source=refs["source"], provenance=refs["provenance"], drift={})
+    for who in ("passive", "expert"):
+        row = scores.get(who)
+        if row is None or row.status != "ok":
+            continue
+        d = drift(row, refs[who], seeds)
+        out["drift"][who] = d
+        if d["episodes_moved"]:
+            flips = ", ".join(f"{f['seed']} {f['shipped']}→{f['now']}" for f in d["flipped"])
+            say(f"compare: this run's {who} differs from the shipped references on "
+                f"{len(d['episodes_moved'])} episode(s) (largest cost-rate difference "
+                f"{d['max_cost_rate_difference']:.3g}"
+                + (f"; flipped: {flips}" if flips else "") + "); the scores use the "
+                "shipped references", flush=True)
+    return out
+
+
 def table(report: dict[str, Any]) -> str:
     """The comparison as text, one block per scene."""
     lines = []
-    cols = ("score", "cost_rate", "cost_actuation", "cost_angle", "head_angle_error",
-            "drag_force", "survival", "time_to_failure", "recovery_time", "growth_rate")
-    heads = ("score", "cost", "J_act", "J_angle", "|Δθ(1)|", "drag", "surv", "t_fail",
-             "t_rec", "growth")
+    cols = ("score", "ceiling_fraction", "cost_rate", "cost_actuation", "cost_angle",
+            "head_angle_error", "drag_force", "survival", "time_to_failure", "recovery_time",
+            "growth_rate")
+    heads = ("score", "ceiling", "cost", "J_act", "J_angle", "|Δθ(1)|", "drag", "surv",
+             "t_fail", "t_rec", "growth")
+    # every label fits its column, however long (a policy file's name, the clone's)
+    width = max([16, *(len(k) + 2 for b in report["scenes"].values() for k in b["scores"])])
     for name, block in report["scenes"].items():
         st = block["stability"]
         verdict = "STABLE" if st["stable"] else "UNSTABLE"
@@ -465,44 +513,53 @@ def table(report: dict[str, Any]) -> str:
         lines.append("  tuned on training seeds: proprioceptive gain g = "
                      + (f"{g:g}" if g is not None else "n/a")
                      + f", LQR shape weight β = {tu['lqr_shape_weight']:g} (also the expert's)")
-        lines.append("  " + f"{'controller':<16}" + f"{'score [95% CI]':>22}"
+        refs = block.get("references", {})
+        if refs:
+            lines.append(f"  references: {refs.get('source', 'this run')}; ceiling: "
+                         f"{refs.get('ceiling', '—')}")
+        lines.append("  " + f"{'controller':<{width}}" + f"{'score [95% CI]':>28}"
                      + "".join(f"{h:>9}" for h in heads[1:]))
         notes = []
         for label, s in block["scores"].items():
             if s.get("status", "ok") != "ok":
-                lines.append(f"  {label:<16}{s['status']:>22}  {s['note']}")
+                lines.append(f"  {label:<{width}}{s['status']:>28}  {s['note']}")
                 continue
             cell = _score_text(s)
-            row = [s[c] for c in cols[1:]]
+            row = [s.get(c) for c in cols[1:]]
             cells = "".join(f"{'—':>9}" if v is None or (isinstance(v, float) and
                                                          math.isnan(v))
                             else f"{v:9.3g}" for v in row)
-            lines.append(f"  {label:<16}{cell:>22}{cells}")
+            lines.append(f"  {label:<{width}}{cell:>28}{cells}")
             if s.get("note") and "normalised" not in s["note"]:
                 notes.append(f"  ({label}: {s['note']})")
         lines.extend(notes)
     lines.append("\ncost = mean env cost per step (1 ≈ the base posture's own cost rate; a "
                  "lost posture is charged at the clip rate for the rest of the episode); "
                  "score: passive 0, expert 1 (receding-horizon optimal control on the env's "
-                 "model), with a 95 % paired bootstrap interval over episodes; surv = "
+                 "model), with a 95 % paired bootstrap interval over episodes; ceiling: "
+                 "the fraction of the hindsight ceiling (passive 0, the best return any "
+                 "controller could get knowing the episode's current in advance: 1); surv = "
                  "fraction of episodes held to the "
                  "horizon; t_fail, t_rec in env time units; growth = closed-loop "
                  "log(spectral radius)/Δt for linear controllers.")
     return "\n".join(lines)
 
 
-def _score_text(s: dict[str, Any], interval: bool = True) -> str:
-    """A row's score as printed: "0.7168 [0.5521, 0.8794]" (— when undefined)."""
-    sc = s["score"]
+def _score_text(s: dict[str, Any], interval: bool = True, key: str = "score") -> str:
+    """A row's score (or ``key``: "ceiling_fraction") as printed: "0.7168 [0.5521, 0.8794]"
+    (— when undefined)."""
+    sc = s.get(key)
     if sc is None or not math.isfinite(sc):
         return "—"
-    lo, hi = s.get("score_ci", (math.nan, math.nan))
+    lo, hi = s.get(key + "_ci", (math.nan, math.nan))
     return f"{sc:.4g} [{lo:.4g}, {hi:.4g}]" if interval and math.isfinite(lo) else f"{sc:.4g}"
 
 
 def leaderboard(report: dict[str, Any]) -> str:
-    """The comparison as one markdown table, a row per scene (its ladder id where it is
-    a rung): each controller's score [95 % CI] and survival."""
+    """The comparison as markdown tables, a row per scene (its ladder id where it is a
+    rung): each controller's score [95 % CI] and survival (passive 0, expert 1), then
+    each controller's fraction of the hindsight ceiling [95 % CI] (passive 0, ceiling
+    1) for the scenes that have one."""
     from eelenv.tasks import LADDER, REACHED
 
     ids = {r.scene: r.id for r in LADDER}
@@ -516,30 +573,46 @@ def leaderboard(report: dict[str, Any]) -> str:
         labels.append(LEARNED)
     if any(CLONE in b["scores"] for b in report["scenes"].values()):
         labels.append(CLONE)
-    lines = ["| task | " + " | ".join(labels) + " |",
-             "|---|" + "---|" * len(labels)]
-    below: list[str] = []  # rungs whose shipped learned policy stays below REACHED
-    for name, block in report["scenes"].items():
-        cells = []
-        for lab in labels:
-            key = learned(block["scores"]) if lab == LEARNED else lab
-            s = block["scores"].get(key) if key is not None else None
-            if s is None:
-                cells.append("—")
-            elif s.get("status", "ok") != "ok":
-                cells.append(s["status"])
-            else:  # passive and the expert are 0 and 1 by definition: no interval
-                if lab == LEARNED and s["score"] is not None and math.isfinite(s["score"]) \
-                        and s["score"] < REACHED:  # the goal the leaderboard reports on
-                    below.append(f"`{ids.get(name, name)}` ({s['score']:.3g})")
-                cells.append(f"{_score_text(s, interval=lab not in ('passive', 'expert'))}, "
-                             f"{s['survival']:.2g}"
-                             + (f" ({key.removesuffix(SHIPPED_SUFFIX)})" if lab == LEARNED
-                                else ""))
-        lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
+
+    def board(key: str, exact: tuple[str, ...], blocks: dict[str, Any]) -> list[str]:
+        lines = ["| task | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+        for name, block in blocks.items():
+            cells = []
+            for lab in labels:
+                k = learned(block["scores"]) if lab == LEARNED else lab
+                s = block["scores"].get(k) if k is not None else None
+                if s is None:
+                    cells.append("—")
+                elif s.get("status", "ok") != "ok":
+                    cells.append(s["status"])
+                else:  # a reference is its own value by definition: no interval
+                    cells.append(f"{_score_text(s, lab not in exact, key)}, "
+                                 f"{s['survival']:.2g}"
+                                 + (f" ({k.removesuffix(SHIPPED_SUFFIX)})" if lab == LEARNED
+                                    else ""))
+            lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
+        return lines
+
+    blocks = report["scenes"]
+    shipped = all(str(b.get("references", {}).get("source", "")).startswith("shipped")
+                  for b in blocks.values())
+    lines = board("score", () if shipped else ("passive", "expert"), blocks)
+    below = []  # rungs whose shipped learned policy stays below REACHED
+    for name, block in blocks.items():
+        k = learned(block["scores"])
+        s = block["scores"].get(k) if k else None
+        if s and s.get("status", "ok") == "ok" and s["score"] is not None \
+                and math.isfinite(s["score"]) and s["score"] < REACHED:
+            below.append(f"`{ids.get(name, name)}` ({s['score']:.3g})")
     if below:
         lines += ["", f"No shipped learned policy reaches {REACHED:g} of the expert on "
                       f"{', '.join(below)}."]
+    ceiled = {n: b for n, b in blocks.items()
+              if any(math.isfinite(s.get("ceiling_fraction") or math.nan)
+                     for s in b["scores"].values())}
+    if ceiled:
+        lines += ["", "Fraction of the hindsight ceiling [95 % CI], survival (passive 0, "
+                      "ceiling 1):", ""] + board("ceiling_fraction", (), ceiled)
     return "\n".join(lines)
 
 

@@ -1,4 +1,5 @@
-"""The two references of every score: the passive body (0) and the task's expert (1).
+"""The references of every score: the passive body (0), the task's expert (1) and the
+hindsight ceiling.
 
 One definition, used by the comparison (``eelenv compare``), by
 :func:`eelenv.baselines.scoring.evaluate` and by the training runs' held-out scores
@@ -10,16 +11,29 @@ One definition, used by the comparison (``eelenv compare``), by
 * :func:`expert_controller` — the expert of a task: the Switch rung's transition plan
   (termination ``"admissible"``) or the receding-horizon
   :class:`~eelenv.baselines.expert.Expert`;
-* :func:`reference_scores` — the passive and expert :class:`Score` on given seeds.
+* :func:`reference_scores` — the passive and expert :class:`Score` on given seeds;
+* :func:`ceiling_costs` — the hindsight ceiling's cost rate per episode
+  (:mod:`eelenv.baselines.ceiling`), where one is defined.
 
-The expert is the slowest controller of a hard rung (minutes for 32 Gusts
-episodes), so :func:`reference_scores` keeps its result on disk
-(``references-<key>.json`` in :func:`eelenv.scene.cache_dir`). The key hashes the
-scene's fields, the seeds, :data:`REFERENCE_FORMAT` and the source code of the
-physics and the controllers (every ``.py`` file of ``eelenv`` and of the baselines):
-any edit of either computes the references again. The file holds the SHA-256 of its
-content; one that fails it, or whose key differs, is reported with a
-:class:`RuntimeWarning` and recomputed.
+**Shipped references.** A benchmark's numbers must not move with the machine that
+recomputes them: an expert episode on a knife edge is held on one machine and lost on
+another, and every score normalised by it would move. So the passive body's and the
+expert's episodes of every rung on the 32 held-out seeds ship as data
+(``eelenv/data/references/references_<preset>.json``, D4RL's reference returns), with
+the per-episode metrics, the tuned parameters, the versions and commit that produced
+them, a key (:func:`shipped_key`: the task's fields, :data:`REFERENCE_FORMAT`,
+:data:`EXPERT_VERSIONS`) and a SHA-256 of the content. :func:`reference_scores` reads
+them first: a policy's score then depends on its own episodes only.
+``python -m eelenv.baselines.references --tasks ladder`` writes them again;
+``eelenv compare`` recomputes the passive and expert rows and reports their drift from
+the shipped ones (:func:`drift`, per seed, flipped episodes named) without changing the
+scores.
+
+Seeds or scenes that ship no references are computed and kept on disk
+(``references-<key>.json`` in :func:`eelenv.scene.cache_dir`), keyed by the scene's
+fields, the seeds, the format, the expert's version and the source code (every ``.py``
+file of ``eelenv`` and of the baselines). A file that fails its SHA-256, or whose key
+differs, is reported with a :class:`RuntimeWarning` and computed again.
 """
 
 from __future__ import annotations
@@ -34,17 +48,32 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+import eelenv
 from eelenv.scene import Scene
 
-from .scoring import TRAIN_SEEDS, Score, evaluate, tune
+from .scoring import TRAIN_SEEDS, Score, tune
 
-__all__ = ["GAINS", "REFERENCE_FORMAT", "expert_controller", "normalised",
-           "reference_scores", "tuned_parameters"]
+__all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "ceiling_costs",
+           "drift", "expert_controller", "expert_kind", "normalised", "reference_scores",
+           "shipped_key", "shipped_path", "shipped_references", "tuned_parameters",
+           "write_references"]
 
 #: Candidate proprioceptive gains tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
-#: Bump when what a reference means changes (invalidates the cached files).
-REFERENCE_FORMAT = 1
+#: Bump when what a references file means changes (invalidates cached and shipped files).
+REFERENCE_FORMAT = 2
+#: Names the expert of each kind (:func:`expert_kind`) the references were run with:
+#: change an entry with its expert (the shipped files of its rungs are then refused until
+#: ``python -m eelenv.baselines.references --tasks ...`` writes them again).
+EXPERT_VERSIONS = {
+    "hedge": "hedge-1: quantile forecast of the current, soft held range (Hedge)",
+    "switch": "expert-1: receding-horizon Gauss-Newton, Switch plan, Reach static target",
+    "nmpc": "expert-1: receding-horizon Gauss-Newton, Switch plan, Reach static target",
+}
+#: The shipped references: every rung's, on the held-out seeds.
+SHIPPED_DIR = Path(eelenv.__file__).resolve().parent / "data" / "references"
 
 
 def tuned_parameters(scene: Scene, *, quick: bool = False
@@ -76,14 +105,34 @@ def tuned_parameters(scene: Scene, *, quick: bool = False
     return tuned, rows
 
 
+def expert_kind(scene: Scene) -> str:
+    """Which expert a task has: ``"switch"`` (termination "admissible": the transition
+    plan), ``"hedge"`` (linear dynamics holding the base in its range, no head target:
+    :class:`~eelenv.baselines.hedge.Hedge`) or ``"nmpc"`` (the receding-horizon
+    Gauss–Newton :class:`~eelenv.baselines.expert.Expert`, nonlinear rungs and Reach)."""
+    if scene.termination == "admissible":
+        return "switch"
+    if scene.dynamics == "linear" and scene.reach_radius == 0:
+        return "hedge"
+    return "nmpc"
+
+
 def expert_controller(task: Any, shape_weight: float) -> Any:
-    """The expert of a task: the Switch rung's (termination "admissible") follows its
-    transition plan (:mod:`eelenv.baselines.switch`); every other task's is the
+    """The expert of a task (:func:`expert_kind`): the Switch rung's follows its
+    transition plan (:mod:`eelenv.baselines.switch`); a linear hold's is the hedging
+    :class:`~eelenv.baselines.hedge.Hedge` (with its rung's tuned settings, its β the
+    rung's tuned one where it has one, else ``shape_weight``); every other task's is the
     receding-horizon :class:`~eelenv.baselines.expert.Expert`."""
-    if task.scene.termination == "admissible":
+    kind = expert_kind(task.scene)
+    if kind == "switch":
         from .switch import rung_expert
 
         return rung_expert(task, shape_weight)
+    if kind == "hedge":
+        from .hedge import Hedge, tuned_settings
+
+        beta = tuned_settings(task)[1]["shape_weight"]
+        return Hedge(task, shape_weight=shape_weight if beta is None else beta)
     from .expert import Expert
 
     return Expert(task, shape_weight=shape_weight)
@@ -103,7 +152,9 @@ def normalised(cost: float, refs: dict[str, Any]) -> float:
 
 @cache
 def _code_fingerprint() -> str:
-    """SHA-256 of every ``.py`` file of the ``eelenv`` package and of the baselines."""
+    """SHA-256 of every ``.py`` file of the ``eelenv`` package and of the baselines: the
+    key of the *cached* references (a run-time cache follows the code; the shipped
+    references are constants, keyed by the task and :data:`EXPERT_VERSIONS` only)."""
     import eelenv
 
     roots = (Path(eelenv.__file__).resolve().parent, Path(__file__).resolve().parent)
@@ -115,102 +166,382 @@ def _code_fingerprint() -> str:
     return h.hexdigest()
 
 
-def _key(scene: Scene, seeds: tuple[int, ...]) -> str:
-    fields = {f.name: repr(getattr(scene, f.name)) for f in dataclasses.fields(scene)}
-    payload = {"format": REFERENCE_FORMAT, "scene": fields, "seeds": list(seeds),
-               "code": _code_fingerprint()}
+def _scene_fields(scene: Scene) -> dict[str, str]:
+    return {f.name: repr(getattr(scene, f.name)) for f in dataclasses.fields(scene)}
+
+
+def shipped_key(scene: Scene) -> str:
+    """The key of a scene's shipped references: its fields, :data:`REFERENCE_FORMAT` and
+    its expert's entry of :data:`EXPERT_VERSIONS` (not the seeds, which the file lists,
+    nor the code)."""
+    payload = {"format": REFERENCE_FORMAT, "scene": _scene_fields(scene),
+               "expert": EXPERT_VERSIONS[expert_kind(scene)]}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
 
 
-def _score_of(d: dict[str, Any]) -> Score:
-    names = {f.name for f in dataclasses.fields(Score)}
-    if set(d) != names:
-        raise ValueError(f"a Score has the fields {sorted(names)}, got {sorted(d)}")
-    d = dict(d)
-    for k in ("score_ci", "cost_rate_ci"):
-        d[k] = tuple(d[k])
-    return Score(**d)
+def _key(scene: Scene, seeds: tuple[int, ...]) -> str:
+    """The key of a cached (computed) references file: the scene, the seeds, the format,
+    the expert's version and the code."""
+    payload = {"format": REFERENCE_FORMAT, "scene": _scene_fields(scene), "seeds": list(seeds),
+               "expert": EXPERT_VERSIONS[expert_kind(scene)], "code": _code_fingerprint()}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
 
 
 def _digest(body: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=float).encode()).hexdigest()
 
 
-def _read(path: Path, key: str) -> dict[str, Any] | None:
-    if not path.exists():
-        return None
+def _scene_name(scene: Scene) -> str | None:
+    """The name of the preset that ``scene`` is (:data:`eelenv.tasks.SCENES`), or None."""
+    from eelenv.tasks import SCENES, scene_of
+
+    for name in SCENES:
+        try:
+            if scene_of(name) == scene:
+                return name
+        except ValueError:  # a preset that cannot be built here is not this scene
+            continue
+    return None
+
+
+def shipped_path(name: str) -> Path:
+    """``eelenv/data/references/references_<name>.json``: the shipped references of the
+    preset ``name``."""
+    return SHIPPED_DIR / f"references_{name}.json"
+
+
+#: The per-episode entries of a reference run (:func:`~eelenv.baselines.scoring.episode_metrics`
+#: without the kick test), each a list with one value per seed in the file.
+EPISODE_KEYS = ("return", "steps", "failed", "cost_actuation", "cost_angle", "head_err",
+                "drag_force")
+
+
+def _episodes_record(r: dict[str, Any]) -> dict[str, Any]:
+    """The JSON record of a run's per-episode metrics (floats exact: JSON keeps repr)."""
+    rec = {k: np.asarray(r[k]).tolist() for k in EPISODE_KEYS}
+    rec["report"] = json.loads(json.dumps(r.get("report", {}), default=str))
+    rec["seconds"] = float(r.get("seconds", 0.0))
+    return rec
+
+
+def _episodes_of(rec: dict[str, Any], where: str, index: Sequence[int]) -> dict[str, Any]:
+    """Per-episode metrics (arrays) of the episodes ``index`` of a record, checked:
+    every entry present, one finite value per seed."""
+    n = None
+    out: dict[str, Any] = {}
+    for k in EPISODE_KEYS:
+        if k not in rec:
+            raise ValueError(f"{where}: no {k!r}")
+        v = np.asarray(rec[k], dtype=bool if k == "failed" else float)
+        if v.ndim != 1 or (n is not None and v.size != n):
+            raise ValueError(f"{where}: {k!r} has the wrong shape {v.shape}")
+        if v.dtype != bool and not np.isfinite(v).all():
+            raise ValueError(f"{where}: {k!r} is not finite")
+        n = v.size
+        out[k] = v[list(index)]
+    out["steps"] = out["steps"].astype(int)
+    out["recovery"] = np.zeros(0)
+    out["report"] = dict(rec.get("report", {}))
+    total = float(rec.get("seconds", 0.0))
+    out["seconds"] = total * len(index) / n if n else 0.0
+    return out
+
+
+def _provenance() -> dict[str, Any]:
+    """What produced a references file: versions, the commit, the machine."""
+    import platform
+    import subprocess
+
+    import scipy
+
+    import eelenv
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).resolve().parent, timeout=10,
+                                check=True).stdout.strip() or None
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                    capture_output=True, text=True, timeout=10,
+                                    cwd=Path(__file__).resolve().parent).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = None, None
+    try:
+        import casadi
+
+        casadi_version = casadi.__version__
+    except ImportError:
+        casadi_version = None
+    return {"eelenv": eelenv.__version__, "commit": commit, "dirty": dirty,
+            "python": platform.python_version(), "numpy": np.__version__,
+            "scipy": scipy.__version__, "casadi": casadi_version,
+            "machine": platform.machine()}
+
+
+def _body(scene: Scene, key: str, seeds: Sequence[int], r_passive: dict[str, Any],
+          r_expert: dict[str, Any], tuned: dict[str, Any], notes: dict[str, str]
+          ) -> dict[str, Any]:
+    from eelenv.tasks import rung_of
+
+    name = _scene_name(scene)
+    try:
+        rung = rung_of(name).id if name else None
+    except ValueError:
+        rung = None
+    return {"format": REFERENCE_FORMAT, "key": key,
+            "expert_version": EXPERT_VERSIONS[expert_kind(scene)],
+            "scene_name": name, "rung": rung, "scene": _scene_fields(scene),
+            "seeds": [int(s) for s in seeds], "tuned": tuned, "notes": notes,
+            "passive": _episodes_record(r_passive), "expert": _episodes_record(r_expert),
+            "provenance": _provenance()}
+
+
+def _read_body(path: Path, key: str) -> dict[str, Any]:
+    """A references file's checked body; ``ValueError`` naming the file when it is
+    unreadable, fails its SHA-256, or is for another scene, expert or format."""
     try:
         doc = json.loads(path.read_text())
         body = doc["body"]
-        if doc.get("sha256") != _digest(body):
-            raise ValueError("its SHA-256 does not match its content")
-        if body.get("key") != key:
-            raise ValueError("it is for another scene, seeds or code")
-        return {"passive": _score_of(body["passive"]), "expert": _score_of(body["expert"]),
-                "tuned": dict(body["tuned"]), "notes": dict(body["notes"])}
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        warnings.warn(f"reference file {path} not used, computing again: {e}",
-                      RuntimeWarning, stacklevel=3)
+        ok = doc.get("sha256") == _digest(body)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not a readable references file ({exc})") from None
+    if not ok:
+        raise ValueError(f"{path}: its SHA-256 does not match its content")
+    if body.get("key") != key:
+        raise ValueError(f"{path}: the references of another scene, expert or format "
+                         f"(key {body.get('key')!r}, this one's {key!r})")
+    seeds = body.get("seeds")
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
+        raise ValueError(f"{path}: 'seeds' must be a non-empty list of integers")
+    for who in ("passive", "expert"):
+        if not isinstance(body.get(who), dict):
+            raise ValueError(f"{path}: no {who!r} record")
+        _episodes_of(body[who], f"{path}: {who}", range(len(seeds)))
+    if not isinstance(body.get("tuned"), dict) or not isinstance(body.get("notes"), dict):
+        raise ValueError(f"{path}: 'tuned' and 'notes' must be objects")
+    return body
+
+
+def _write_body(path: Path, body: dict[str, Any]) -> None:
+    from eelenv.io import atomic_write_json
+
+    atomic_write_json(path, {"body": body, "sha256": _digest(body)})
+
+
+def _from_body(scene: Scene, body: dict[str, Any], seeds: Sequence[int], where: str,
+               source: str) -> dict[str, Any]:
+    """The references of ``seeds`` (all in ``body["seeds"]``) as :class:`Score` rows."""
+    from .scoring import summarise
+
+    pos = {s: i for i, s in enumerate(body["seeds"])}
+    index = [pos[s] for s in seeds]
+    out = {who: summarise(who, scene, _episodes_of(body[who], f"{where}: {who}", index))
+           for who in ("passive", "expert")}
+    return {**out, "tuned": dict(body["tuned"]), "notes": dict(body["notes"]),
+            "source": source, "provenance": dict(body.get("provenance", {}))}
+
+
+def shipped_references(scene: Scene, seeds: Sequence[int]) -> dict[str, Any] | None:
+    """The shipped references of ``seeds`` on ``scene``, or None when none ship for it
+    (not a preset, no file, or a seed the file lacks).
+
+    Returns the :func:`reference_scores` record with ``"source"`` naming the file.
+    Raises ``ValueError`` naming the file when the preset's file is corrupt or keyed
+    for another definition of the task (a file is never used for another scene).
+    """
+    name = _scene_name(scene)
+    if name is None:
         return None
+    path = shipped_path(name)
+    if not path.exists():
+        return None
+    body = _read_body(path, shipped_key(scene))
+    if not set(seeds) <= set(body["seeds"]):
+        return None
+    return _from_body(scene, body, seeds, str(path), f"shipped ({path.name})")
+
+
+def _compute(scene: Scene, seeds: tuple[int, ...]) -> tuple[dict[str, Any], dict[str, Any],
+                                                           dict[str, Any], dict[str, str]]:
+    """Tune the scene's controllers, run the passive body and the expert on ``seeds``:
+    (passive metrics, expert metrics, tuned, notes). The expert's failure raises."""
+    from eelenv.dynamics.task import build_task
+
+    from .controllers import Passive
+    from .scoring import episode_metrics
+
+    task = build_task(scene)
+    tuned, rows = tuned_parameters(scene)
+    r_passive = episode_metrics(Passive(task), scene, seeds)
+    r_expert = episode_metrics(expert_controller(task, tuned["lqr_shape_weight"]), scene, seeds)
+    notes = {k: f"{r.status}: {r.note}" for k, r in rows.items()}
+    return r_passive, r_expert, tuned, notes
 
 
 #: In-process memo: (scene, seeds) -> the references (failures are not kept).
-_MEMO: dict[tuple[Scene, tuple[int, ...]], dict[str, Any] | str] = {}
+_MEMO: dict[tuple[Scene, tuple[int, ...], bool], dict[str, Any] | str] = {}
 
 
-def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = True
-                     ) -> dict[str, Any] | str:
+def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = True,
+                     use_shipped: bool = True) -> dict[str, Any] | str:
     """The passive body's and the expert's scores on ``seeds`` (``kicks=0``).
+
+    The shipped references (:func:`shipped_references`: every rung's, for the held-out
+    seeds) come first, so that a score depends only on the scored controller's own
+    episodes, the same on every machine; then the run-time cache; then a computation
+    (kept in the cache). A shipped file that cannot be used is a ``RuntimeWarning``
+    naming it, then the references are computed.
 
     Returns
     -------
     dict or str
-        ``{"passive": Score, "expert": Score, "tuned": dict, "notes": dict}``
-        (``tuned``: as :func:`tuned_parameters`, the expert's shape weight among
-        them; ``notes``: why a tuned controller does not apply), or, when the
-        expert cannot be built or run, a sentence saying why (never a made-up cost).
-        The expert's failures are kept neither on disk nor in the process's memo;
-        ``use_cache=False`` reads and writes neither.
+        ``{"passive": Score, "expert": Score, "tuned": dict, "notes": dict, "source":
+        str}`` (``tuned``: as :func:`tuned_parameters`, the expert's shape weight among
+        them; ``notes``: why a tuned controller does not apply; ``source``: "shipped
+        (file)", "cache" or "computed"), or, when the expert cannot be built or run,
+        a sentence saying why (never a made-up cost). The expert's failures are kept
+        neither on disk nor in the process's memo; ``use_cache=False`` reads and
+        writes neither the cache nor the memo.
     """
-    from eelenv.io import atomic_write_json
     from eelenv.scene import cache_dir
 
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("seeds must not be empty")
-    memo = (scene, seeds)
+    memo = (scene, seeds, use_shipped)
     if use_cache and memo in _MEMO:
         return _MEMO[memo]
+    got: dict[str, Any] | None = None
+    if use_shipped:
+        try:
+            got = shipped_references(scene, seeds)
+        except ValueError as exc:
+            warnings.warn(f"shipped references not used, computing them: {exc}",
+                          RuntimeWarning, stacklevel=2)
     key = _key(scene, seeds)
     path = cache_dir() / f"references-{key}.json"
-    got = _read(path, key) if use_cache else None
-    if got is None:
-        from eelenv.dynamics.task import build_task
-
-        from .controllers import Passive
-
-        task = build_task(scene)
-        tuned, rows = tuned_parameters(scene)
-        passive = evaluate(Passive(task), scene, seeds=seeds, kicks=0, growth_rate=False,
-                           normalise_score=False, name="passive")
+    if got is None and use_cache and path.exists():
         try:
-            expert = evaluate(expert_controller(task, tuned["lqr_shape_weight"]), scene,
-                              seeds=seeds, kicks=0, growth_rate=False,
-                              normalise_score=False, name="expert")
+            got = _from_body(scene, _read_body(path, key), seeds, str(path), "cache")
+        except ValueError as exc:
+            warnings.warn(f"reference file not used, computing again: {exc}",
+                          RuntimeWarning, stacklevel=2)
+    if got is None:
+        try:
+            r_passive, r_expert, tuned, notes = _compute(scene, seeds)
         except Exception as exc:  # noqa: BLE001 - the reason is the result
             return (f"score unavailable: the expert failed on this scene "
                     f"({type(exc).__name__}: {exc})")  # not memoised: may be transient
+        body = _body(scene, key, seeds, r_passive, r_expert, tuned, notes)
+        got = _from_body(scene, body, seeds, "computed", "computed")
+        expert = got["expert"]
         if expert.status != "ok" or not math.isfinite(expert.cost_rate):
             return f"score unavailable: the expert's cost is {expert.cost_rate} ({expert.note})"
-        notes = {k: f"{r.status}: {r.note}" for k, r in rows.items()}
-        got = {"passive": passive, "expert": expert, "tuned": tuned, "notes": notes}
         if use_cache:
-            body = {"key": key, "passive": passive.as_dict(), "expert": expert.as_dict(),
-                    "tuned": tuned, "notes": notes}
             try:
-                atomic_write_json(path, {"body": body, "sha256": _digest(body)})
+                _write_body(path, body)
             except OSError:
                 pass  # a read-only cache is not an error; the references are not reused
     if use_cache:
         _MEMO[memo] = got
     return got
+
+
+def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
+                  ) -> tuple[np.ndarray | None, str]:
+    """The hindsight ceiling's cost rate per episode of ``seeds`` and a note: the shipped
+    ceilings (:func:`eelenv.baselines.ceiling.load_ceilings`), any seed they lack
+    computed with a progress bar; ``(None, why)`` where no ceiling is defined (the
+    ceiling's own refusal: nonlinear dynamics, a reach target, ...), never a guess."""
+    from .ceiling import load_ceilings, why_unsupported
+
+    why = why_unsupported(scene)
+    if why is not None:
+        return None, f"no hindsight ceiling: {why}"
+    recs = load_ceilings(scene, seeds, show=show)
+    costs = np.array([recs[int(s)]["cost_rate"] for s in seeds], dtype=float)
+    labels = {recs[int(s)]["label"] for s in seeds}
+    return costs, ("certified optimal" if labels == {"optimal"}
+                   else f"ceiling labels: {sorted(labels)}")
+
+
+def drift(computed: Any, shipped: Any, seeds: Sequence[int], *, rtol: float = 1e-9
+          ) -> dict[str, Any]:
+    """How a reference row computed in this run differs from the shipped one, episode by
+    episode: the seeds whose cost rate differs by more than ``rtol`` (relative), the
+    largest difference, and the flipped episodes (held in one, lost in the other)."""
+    a, b = np.asarray(computed.episode_costs), np.asarray(shipped.episode_costs)
+    if a.shape != b.shape:
+        raise ValueError(f"drift: {a.size} episodes computed, {b.size} shipped")
+    diff = np.abs(a - b)
+    moved = np.nonzero(diff > rtol * np.maximum(np.abs(b), 1.0))[0]
+    ha, hb = np.asarray(computed.episode_held), np.asarray(shipped.episode_held)
+    flipped = [{"seed": int(seeds[i]), "shipped": "held" if hb[i] else "lost",
+                "now": "held" if ha[i] else "lost"} for i in np.nonzero(ha != hb)[0]]
+    return {"episodes_moved": [int(seeds[i]) for i in moved],
+            "max_cost_rate_difference": float(diff.max()) if diff.size else 0.0,
+            "flipped": flipped,
+            "cost_rate": {"computed": float(a.mean()), "shipped": float(b.mean())}}
+
+
+def write_references(names: Sequence[str], out: str | Path = SHIPPED_DIR, *,
+                     seeds: Sequence[int] | None = None, show: bool = True) -> list[Path]:
+    """Compute and write ``references_<name>.json`` for each preset (or ladder id) in
+    ``names`` on ``seeds`` (default: the held-out seeds), atomically: the per-episode
+    metrics of the passive body and the expert, the tuned parameters, the key
+    (:func:`shipped_key`) and the provenance (versions, commit, machine)."""
+    from eelenv.progress import progress
+    from eelenv.tasks import rung_of, scene_of
+
+    from .scoring import DEFAULT_SEEDS
+
+    seeds = tuple(int(s) for s in (DEFAULT_SEEDS if seeds is None else seeds))
+    if not seeds:
+        raise ValueError("seeds must not be empty")
+    resolved = []
+    for n in names:
+        try:
+            resolved.append(rung_of(n).scene)
+        except ValueError:
+            scene_of(n)  # ValueError naming it when it is no preset either
+            resolved.append(n)
+    out = Path(out)
+    paths = []
+    with progress(total=len(resolved), desc="references", unit="task", enabled=show) as bar:
+        for name in resolved:
+            scene = scene_of(name)
+            r_passive, r_expert, tuned, notes = _compute(scene, seeds)
+            body = _body(scene, shipped_key(scene), seeds, r_passive, r_expert, tuned, notes)
+            out.mkdir(parents=True, exist_ok=True)
+            path = out / f"references_{name}.json"
+            _write_body(path, body)
+            paths.append(path)
+            bar.update(1)
+            bar.set_postfix_str(name)
+    return paths
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m eelenv.baselines.references --tasks ladder [--out DIR]``: compute and
+    write the shipped references (default: into ``eelenv/data/references``)."""
+    import argparse
+
+    from eelenv.tasks import LADDER
+
+    ap = argparse.ArgumentParser(prog="python -m eelenv.baselines.references",
+                                 description=main.__doc__)
+    ap.add_argument("--tasks", nargs="+", required=True,
+                    help="presets or ladder ids ('ladder': every rung)")
+    ap.add_argument("--out", default=str(SHIPPED_DIR), help="folder of the files")
+    args = ap.parse_args(argv)
+    names = [r.scene for r in LADDER] if args.tasks == ["ladder"] else args.tasks
+    try:
+        paths = write_references(names, args.out)
+    except ValueError as exc:
+        ap.exit(2, f"{ap.prog}: error: {exc}\n")
+    for p in paths:
+        print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -21,6 +21,9 @@ Metrics (means over episodes unless said):
   ``recovered`` — the fraction of kicks recovered (lost or not: NaN).
 * ``growth_rate`` — for linear controllers, log(spectral radius)/Δt of the closed
   loop on δθ (< 0: stable), from the env's own matrices.
+* ``ceiling_fraction`` — the same against the hindsight ceiling (passive 0, the best
+  return any controller could get knowing the episode's current in advance: 1), with
+  ``ceiling_fraction_ci``; ``episode_held`` — per episode, held to the horizon.
 * ``score`` — expert-normalised: 0 for passive, 1 for the expert, by
   (c_passive − c) / (c_passive − c_expert) on ``cost_rate``; ``score_ci`` and
   ``cost_rate_ci`` are 95 % percentile-bootstrap intervals over episodes (for the
@@ -83,6 +86,9 @@ class Score:
     note: str = ""
     episode_costs: list[float] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
+    episode_held: list[bool] = field(default_factory=list)
+    ceiling_fraction: float = math.nan
+    ceiling_fraction_ci: tuple[float, float] = (math.nan, math.nan)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -173,8 +179,10 @@ def as_policy(policy: Any, name: str | None = None) -> Any:
                      f"{type(policy).__name__}")
 
 
-def _rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> dict[str, Array]:
-    """Run the first episode of every copy; per-episode arrays of the metrics."""
+def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
+             start_offset: Array | None = None) -> dict[str, Array]:
+    """Run the first episode of every copy; per-episode arrays of the metrics.
+    ``start_offset`` (N, n) is added to each episode's start δθ (its flow unchanged)."""
     from eelenv.envs.vector import GardenEelVectorEnv
 
     N = len(seeds)
@@ -183,6 +191,9 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> dict[str, Array
         policy.bind_env(env)
     try:
         obs, _ = env.reset(seed=list(seeds))
+        if start_offset is not None:  # the same episodes, seeded again, from moved starts
+            start = env.dtheta + np.asarray(start_offset, dtype=float)
+            obs, _ = env.reset(seed=list(seeds), options={"dtheta": start})
         H = scene.horizon
         active = np.ones(N, dtype=bool)
         ret = np.zeros(N)
@@ -273,7 +284,8 @@ def kick_shape(scene: Scene, n: int) -> Array:
 
 
 def episode_metrics(policy: Any, scene: Scene, seeds: Sequence[int], *,
-                    kick_seeds: Sequence[int] = ()) -> dict[str, Any]:
+                    kick_seeds: Sequence[int] = (), start_offset: Array | None = None
+                    ) -> dict[str, Any]:
     """The per-episode measurements of ``policy`` on ``scene``: what :func:`summarise`
     turns into a :class:`Score`.
 
@@ -286,7 +298,10 @@ def episode_metrics(policy: Any, scene: Scene, seeds: Sequence[int], *,
     if len(seeds) == 0:
         raise ValueError("seeds must not be empty")
     t0 = time.perf_counter()
-    r = _rollout(policy, scene, seeds)
+    if start_offset is not None and np.shape(start_offset)[0] != len(seeds):
+        raise ValueError(f"start_offset must have one row per seed ({len(seeds)}), got "
+                         f"shape {np.shape(start_offset)}")
+    r = _rollout(policy, scene, seeds, start_offset)
     r["recovery"] = (_kick_rollout(policy, scene, kick_seeds) if len(kick_seeds)
                      else np.zeros(0))
     r["report"] = dict(policy.report()) if hasattr(policy, "report") else {}
@@ -351,7 +366,8 @@ def summarise(label: str, scene: Scene, r: dict[str, Any], *,
         recovery_time=float(np.nanmean(rec_t)) if np.isfinite(rec_t).any() else math.nan,
         recovered=float(np.isfinite(rec_t).mean()), growth_rate=growth_rate,
         seconds=float(r["seconds"]), cost_rate_ci=bootstrap_ci(cost),
-        episode_costs=[float(c) for c in cost], extra=extra)
+        episode_costs=[float(c) for c in cost], extra=extra,
+        episode_held=[not bool(f) for f in failed])
     if extra.get("fallbacks"):
         out.note = f"{extra['fallbacks']} solver fallbacks ({extra.get('fallback_reason', '')})"
     if extra.get("table_note"):
@@ -361,7 +377,7 @@ def summarise(label: str, scene: Scene, r: dict[str, Any], *,
 
 def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = DEFAULT_SEEDS,
              kicks: int = 8, name: str | None = None, growth_rate: bool = True,
-             normalise_score: bool = True) -> Score:
+             normalise_score: bool = True, ceiling: bool = True) -> Score:
     """Score ``policy`` on ``scene`` over the episodes seeded by ``seeds``.
 
     Parameters
@@ -378,6 +394,11 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         (:func:`eelenv.baselines.references.reference_scores`: the comparison's
         expert and tuning, kept on disk). When False, or when the expert cannot be
         built or run, ``score`` is NaN and ``note`` says why.
+    ceiling : bool
+        With ``normalise_score``, also fill ``ceiling_fraction`` (passive 0, the
+        hindsight ceiling 1: :func:`eelenv.baselines.references.ceiling_costs`; shipped
+        for the held-out seeds of the linear rungs, computed with a progress bar for
+        other seeds; NaN with the reason in ``extra["ceiling"]`` where none is defined).
     """
     scene = scene or Scene()
     if len(seeds) == 0:
@@ -388,26 +409,39 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
     out = summarise(label, scene, r,
                     growth_rate=growth_rate_of(pol, scene.dt) if growth_rate else None)
     if normalise_score:
-        from .references import reference_scores
+        from .references import ceiling_costs, reference_scores
 
         refs = reference_scores(scene, seeds)
         if isinstance(refs, str):
             out.note = (out.note + "; " if out.note else "") + refs
         else:
-            normalise({"passive": refs["passive"], "expert": refs["expert"], "_": out},
-                      expert="expert")
+            costs, why = ceiling_costs(scene, seeds) if ceiling else (None, "")
+            normalise({out.name: out}, refs=refs, ceiling=costs, ceiling_note=why)
     else:
         out.note = out.note or "score not normalised (normalise_score=False): see compare()"
     return out
 
 
-def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "expert"
-              ) -> dict[str, Score]:
-    """Fill ``score`` = (c_passive − c)/(c_passive − c_expert): passive 0, expert 1,
-    and ``score_ci`` (paired bootstrap over episodes). Rows that are not "ok" keep NaN."""
-    if passive not in scores or expert not in scores:
-        raise ValueError(f"normalise needs {passive!r} and {expert!r} among {list(scores)}")
-    P, X = scores[passive], scores[expert]
+def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "expert",
+              *, refs: dict[str, Any] | None = None, ceiling: Sequence[float] | None = None,
+              ceiling_note: str = "") -> dict[str, Score]:
+    """Fill every "ok" row's ``score`` = (c_passive − c)/(c_passive − c_expert) (passive 0,
+    expert 1) and ``score_ci`` (paired bootstrap over episodes), and, given the
+    hindsight ceiling's per-episode cost rates ``ceiling``, ``ceiling_fraction`` =
+    (c_passive − c)/(c_passive − c_ceiling) with its interval (passive 0, the ceiling 1).
+
+    The references are the rows named ``passive`` and ``expert`` of ``scores`` (which
+    then score exactly 0 and 1), or, with ``refs`` (a :func:`reference_scores` record,
+    e.g. the shipped references), ``refs["passive"]`` and ``refs["expert"]``: every
+    row of ``scores`` is then scored against those, its own passive and expert rows
+    included (a drift from the shipped episodes shows in their scores). Rows that are
+    not "ok" keep NaN; without a usable reference every score is NaN with a note."""
+    if refs is None:
+        if passive not in scores or expert not in scores:
+            raise ValueError(f"normalise needs {passive!r} and {expert!r} among {list(scores)}")
+        P, X = scores[passive], scores[expert]
+    else:
+        P, X = refs["passive"], refs["expert"]
     if P.status != "ok" or X.status != "ok":
         why = f"cannot normalise: {passive} is {P.status}, {expert} is {X.status}"
         for s in scores.values():
@@ -417,14 +451,25 @@ def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = 
     cp, ce = P.cost_rate, X.cost_rate
     span = cp - ce
     cpe, cee = np.asarray(P.episode_costs), np.asarray(X.episode_costs)
+    cc = None if ceiling is None else np.asarray(ceiling, dtype=float)
+    if cc is not None and cc.shape != cpe.shape:
+        raise ValueError(f"ceiling has {cc.size} episodes, the references {cpe.size}")
     for s in scores.values():
         if s.status != "ok":
             continue
+        c = np.asarray(s.episode_costs)
         s.score = (cp - s.cost_rate) / span if span != 0 else math.nan
-        s.score_ci = _score_ci(np.asarray(s.episode_costs), cpe, cee)
+        s.score_ci = _score_ci(c, cpe, cee)
         if span == 0:
             s.note = s.note or "score undefined: the expert costs what passive costs"
-    P.score, X.score = 0.0, 1.0
+        if cc is not None:
+            top = cp - float(cc.mean())
+            s.ceiling_fraction = (cp - s.cost_rate) / top if top != 0 else math.nan
+            s.ceiling_fraction_ci = _score_ci(c, cpe, cc)
+        elif ceiling_note:
+            s.extra = {**s.extra, "ceiling": ceiling_note}
+    if refs is None:
+        P.score, X.score = 0.0, 1.0
     return scores
 
 

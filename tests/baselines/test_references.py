@@ -1,5 +1,5 @@
-"""The references of every score (passive 0, the task's expert 1): one definition, kept
-on disk, checked when read."""
+"""The references of every score (passive 0, the task's expert 1): one definition, shipped
+for the held-out seeds of every rung, kept on disk otherwise, checked when read."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from eelenv.baselines import references as R  # noqa: E402
 from eelenv.baselines.compare import compare  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate  # noqa: E402
 
-from eelenv.tasks import scene_of  # noqa: E402
+from eelenv.tasks import LADDER, scene_of  # noqa: E402
 
 SEEDS = DEFAULT_SEEDS[:3]
 
@@ -63,14 +63,14 @@ def test_the_cache_is_read_back_and_a_damaged_file_is_recomputed(cache, scene, m
         raise AssertionError("evaluated although the references were on disk")
 
     with monkeypatch.context() as m:
-        m.setattr(R, "evaluate", no_evaluation)
+        m.setattr(R, "_compute", no_evaluation)
         again = R.reference_scores(scene, SEEDS)
     assert again["expert"].cost_rate == first["expert"].cost_rate
     assert again["expert"].episode_costs == first["expert"].episode_costs
     assert again["tuned"]["lqr_shape_weight"] == first["tuned"]["lqr_shape_weight"]
 
     doc = json.loads(path.read_text())
-    doc["body"]["expert"]["cost_rate"] = 0.0  # an edited cost: the hash no longer matches
+    doc["body"]["expert"]["return"][0] = 0.0  # an edited episode: the hash no longer matches
     path.write_text(json.dumps(doc))
     R._MEMO.clear()
     with pytest.warns(RuntimeWarning, match="SHA-256"):
@@ -98,3 +98,116 @@ def test_an_expert_that_fails_is_a_reason_not_a_cost(cache, scene, monkeypatch):
     assert math.isnan(s.score) and "no solver" in s.note
     with pytest.raises(ValueError, match="seeds"):
         R.reference_scores(scene, ())
+
+
+# -- the shipped references ------------------------------------------------------------
+@pytest.fixture
+def no_compute(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("computed although the references ship")
+
+    monkeypatch.setattr(R, "_compute", refuse)
+
+
+@pytest.mark.parametrize("rung", [r.id for r in LADDER])
+def test_every_rung_ships_its_references_for_the_held_out_seeds(rung, cache, no_compute):
+    """Scores on the held-out seeds need no expert run: every rung's passive and expert
+    episodes ship, keyed by the task's definition, with their provenance."""
+    from eelenv.tasks import rung_of
+
+    sc = scene_of(rung_of(rung).scene)
+    refs = R.reference_scores(sc, DEFAULT_SEEDS)
+    assert refs["source"].startswith("shipped")
+    assert refs["passive"].episodes == refs["expert"].episodes == 32
+    assert refs["expert"].cost_rate < refs["passive"].cost_rate
+    assert refs["provenance"]["commit"] and refs["provenance"]["numpy"]
+    # a subset of the seeds is the same episodes
+    sub = R.reference_scores(sc, DEFAULT_SEEDS[5:9])
+    assert sub["expert"].episode_costs == refs["expert"].episode_costs[5:9]
+    assert sub["expert"].episode_held == refs["expert"].episode_held[5:9]
+
+
+def test_the_shipped_episodes_are_what_the_expert_does_here(cache):
+    """Recomputed on two held-out seeds of Weak (bounds binding, the expert's plan
+    active), the passive and expert episodes equal the shipped ones to rounding."""
+    sc = scene_of("weak")
+    seeds = DEFAULT_SEEDS[:2]
+    shipped = R.shipped_references(sc, seeds)
+    now = R.reference_scores(sc, seeds, use_shipped=False, use_cache=False)
+    for who in ("passive", "expert"):
+        d = R.drift(now[who], shipped[who], seeds)
+        assert d["flipped"] == [] and d["max_cost_rate_difference"] < 1e-9, (who, d)
+
+
+def test_a_shipped_file_for_another_task_is_refused(cache, tmp_path, monkeypatch):
+    """A file copied to another preset's name (or edited) is refused, naming it; the
+    references are then computed, visibly."""
+    src = R.shipped_path("weak")
+    monkeypatch.setattr(R, "SHIPPED_DIR", tmp_path / "shipped")
+    (tmp_path / "shipped").mkdir()
+    R.shipped_path("default").write_bytes(src.read_bytes())
+    default = scene_of("default", horizon=400)
+    with pytest.raises(ValueError, match=r"references_default\.json.*another scene"):
+        R.shipped_references(default, SEEDS)
+    edited = src.read_bytes().replace(b'"return": [', b'"return": [0.5, ', 1)
+    R.shipped_path("weak").write_bytes(edited)
+    with pytest.raises(ValueError, match=r"references_weak\.json.*SHA-256"):
+        R.shipped_references(scene_of("weak"), SEEDS)
+    with pytest.warns(RuntimeWarning, match="shipped references not used"):
+        got = R.reference_scores(scene_of("weak", horizon=400), SEEDS[:1])
+    assert got["source"] == "computed"
+
+
+def test_scores_use_the_shipped_references_and_compare_reports_their_drift(cache, tmp_path,
+                                                                          monkeypatch):
+    """A score depends on the scored controller's episodes only: with the shipped expert
+    episode of one seed marked lost at a higher cost (a machine where it flipped), every
+    score moves by the same shipped numbers, and compare names the flipped episode
+    instead of letting its own expert row renormalise the table."""
+    src = R.shipped_path("weak")
+    doc = json.loads(src.read_text())
+    body = doc["body"]
+    i = body["expert"]["failed"].index(False)  # an episode the shipped expert holds
+    seeds = tuple(body["seeds"][max(i - 1, 0):max(i - 1, 0) + 3])
+    assert seeds[1 if i else 0] == body["seeds"][i]
+    body["expert"]["failed"][i] = True
+    body["expert"]["return"][i] = body["expert"]["return"][i] / 2
+    monkeypatch.setattr(R, "SHIPPED_DIR", tmp_path)
+    R.shipped_path("weak").write_text(json.dumps({"body": body, "sha256": R._digest(body)}))
+    rep = compare(["weak"], seeds=seeds, out=None, progress=False, workers=1,
+                  include_shipped=False)
+    block = rep["scenes"]["weak"]
+    refs = block["references"]
+    assert refs["source"].startswith("shipped")
+    assert refs["drift"]["expert"]["flipped"] == [{"seed": body["seeds"][i],
+                                                   "shipped": "lost", "now": "held"}]
+    assert refs["drift"]["passive"]["episodes_moved"] == []
+    shipped = R.shipped_references(scene_of("weak"), seeds)
+    cp, ce = shipped["passive"].cost_rate, shipped["expert"].cost_rate
+    for row in block["scores"].values():
+        if row["status"] == "ok":
+            assert row["score"] == pytest.approx((cp - row["cost_rate"]) / (cp - ce),
+                                                 rel=1e-12)
+    assert block["scores"]["expert"]["score"] > 1  # this run's expert beats the shipped one
+
+
+def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):
+    """ceiling_fraction = (c_passive − c)/(c_passive − c_ceiling) with the shipped
+    certified ceilings; no controller exceeds 1 (the ceiling is a bound)."""
+    from eelenv.baselines.ceiling import load_ceilings
+    from eelenv.baselines.controllers import LQR
+
+    from eelenv.dynamics.task import build_task
+
+    sc = scene_of("weak")
+    seeds = DEFAULT_SEEDS[:4]
+    s = evaluate(LQR(build_task(sc), shape_weight=3000.0), sc, seeds=seeds, kicks=0)
+    refs = R.reference_scores(sc, seeds)
+    ceil = [load_ceilings(sc, seeds)[x]["cost_rate"] for x in seeds]
+    cp = refs["passive"].cost_rate
+    assert s.ceiling_fraction == pytest.approx((cp - s.cost_rate) / (cp - sum(ceil) / 4),
+                                               rel=1e-12)
+    assert 0 < s.ceiling_fraction < 1 and s.ceiling_fraction_ci[1] <= 1
+    gusts = evaluate(lambda obs: 0 * obs[..., :4], scene_of("gusts", horizon=5),
+                     seeds=seeds[:2], kicks=0)
+    assert math.isnan(gusts.ceiling_fraction) and "nonlinear" in gusts.extra["ceiling"]

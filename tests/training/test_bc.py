@@ -77,7 +77,7 @@ def test_a_rungs_bc_score_is_the_ladder_comparisons(tmp_path, monkeypatch):
     def no_evaluation(*a, **k):
         raise AssertionError("the references were evaluated again")
 
-    monkeypatch.setattr(R, "evaluate", no_evaluation)
+    monkeypatch.setattr(R, "_compute", no_evaluation)
     again = score_rung("GardenEelForward-v0", tmp_path / "bc", hidden=(16,), epochs=30,
                        seeds=seeds, progress=False)
     assert again["expert_cost_rate"] == ce and again["score"] == rec["score"]
