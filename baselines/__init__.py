@@ -19,6 +19,6 @@ from .scoring import (
            tune,
 )
 
-__all__ = ["DEFAULT_SEEDS", "Expert", "Hedge", "LQR", "MPC", "NotApplicable", "Passive", "Proprioceptive",
-           "QuasiStaticExpert", "Score", "TRAIN_SEEDS", "as_policy", "bootstrap_ci", "compare",
+__all__ = ["DEFAULT_SEEDS", "Expert", "Hedge", "LQR", "MPC", "NotApplicable", "Passive",
+           "Proprioceptive", "QuasiStaticExpert", "Score", "TRAIN_SEEDS", "as_policy", "bootstrap_ci", "compare",
            "evaluate", "normalise", "tune"]
