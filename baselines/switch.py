@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
-from eelenv.dynamics.step_model import casadi_step, step_sensitivities
+from eelenv.dynamics.step_model import casadi_namespace, casadi_step, step_sensitivities
 from eelenv.dynamics.task import TaskDynamics, build_task
 from eelenv.scene import cache_dir
 
@@ -206,10 +206,8 @@ def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan
     opti.subject_to(opti.bounded(-1.0, ca.vec(A), 1.0))
     # above the seabed with a margin: y(σᵢ) ≥ m σᵢ at the nodes (the env ends an
     # episode at y(σᵢ) < 0; the margin leaves the feedback room)
-    Qs, q0 = task._position_rows
-    th = ca.DM(task.theta0[1:]) + X[:, 1:]
-    ys = ca.mtimes(ca.DM(Qs), ca.sin(th)) + ca.repmat(ca.DM(q0), 1, N)
-    opti.subject_to(ca.vec(ys - ca.repmat(ca.DM(SEABED_MARGIN * task.sigma[1:]), 1, N)) >= 0)
+    clearance = task.seabed_clearance(X[:, 1:], SEABED_MARGIN, casadi_namespace())
+    opti.subject_to(ca.vec(clearance) >= 0)
     Hm, gm = ca.DM(Ha), ca.DM(g)
     head = task.head0 + X[n - 1, 1:]
     act = (N * task.cost_moment0 + 2.0 * ca.sum2(ca.mtimes(gm.T, A))

@@ -39,8 +39,8 @@ if TYPE_CHECKING:
     from .nonlinear import NonlinearPropagator
     from .task import TaskDynamics
 
-__all__ = ["NUMPY", "StepParts", "casadi_step", "etd2rk", "etd2rk_jvp", "linear_parts",
-           "step_parts", "step_sensitivities"]
+__all__ = ["NUMPY", "StepParts", "casadi_namespace", "casadi_step", "etd2rk", "etd2rk_jvp",
+           "linear_parts", "step_parts", "step_sensitivities"]
 
 Array = NDArray[np.float64]
 
@@ -101,6 +101,11 @@ class _NumpyRows:
         out[:, 1:] = v
         return out
 
+    @staticmethod
+    def per_node(v: Array, like: Array) -> Array:
+        """A value per node ``v``, to add to every row of ``like``."""
+        return v
+
 
 #: The NumPy namespace of :func:`etd2rk` (a batch as rows).
 NUMPY = _NumpyRows()
@@ -127,6 +132,17 @@ class _CasadiColumn:
 
     def with_base(self, v: Any) -> Any:
         return self.ca.vertcat(0, v)
+
+    def per_node(self, v: Any, like: Any) -> Any:
+        return self.ca.repmat(self.ca.DM(v), 1, like.shape[1])
+
+
+def casadi_namespace() -> Any:
+    """The CasADi namespace of :func:`etd2rk` and
+    :meth:`~eelenv.dynamics.task.TaskDynamics.seabed_clearance` (imports CasADi)."""
+    import casadi as ca
+
+    return _CasadiColumn(ca)
 
 
 def etd2rk(x: Any, QdM: Any, d: Any, parts: StepParts, xp: Any = NUMPY,
@@ -224,7 +240,7 @@ def casadi_step(task: TaskDynamics) -> Any:
     if p is None:
         raise ValueError("casadi_step: the task has neither a ZOH matrix nor a propagator")
     QdM = ca.mtimes(ca.DM(task.moment_integral), a)  # ∫₀^σ δM per unit action, (n + 1, k)
-    x_next = etd2rk(x, QdM, d, step_parts(p), _CasadiColumn(ca))
+    x_next = etd2rk(x, QdM, d, step_parts(p), casadi_namespace())
     return ca.Function("step", [x, a, d], [x_next], ["x", "a", "d"], ["x_next"])
 
 

@@ -42,6 +42,7 @@ from .nonlinear import (
     nonlinear_propagator,
 )
 from .outcome import StepOutcome
+from .step_model import NUMPY
 
 __all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "LinearStep", "StepLayout", "TaskDynamics",
            "actuator_shapes", "build_task"]
@@ -397,6 +398,19 @@ class TaskDynamics:
         return np.ascontiguousarray(self.readout_T[:self.n, self.obs_slice])
 
     # -- admissibility (termination="admissible", the Switch rung) --------------------
+    def seabed_clearance(self, x: Any, margin: float = 0.0, xp: Any = NUMPY) -> Any:
+        """y(σᵢ) − margin·σᵢ at σ_1 … σ_n of the shapes θ = θ₀ + δθ (y = ∫₀^σ sin θ):
+        the seabed half of :meth:`inadmissibility` (margin 0) and, with a margin, the
+        Switch planner's constraint (docs/model.md §2.5). NumPy (the default): rows
+        ``x`` (N, n) → (N, n); CasADi (``xp=step_model.casadi_namespace()``): columns
+        (n, N) → (n, N)."""
+        Qs, q0 = self._position_rows
+        th = xp.const(self._theta0_inner) + x
+        ys = xp.apply(xp.const(Qs), xp.sin(th)) + xp.per_node(q0, th)
+        if margin:
+            ys = ys - xp.per_node(margin * self.sigma[1:], th)
+        return ys
+
     def inadmissibility(self, x: Array) -> Array:
         """How inadmissible the shapes θ = θ₀ + δθ are: > 0 iff part of the body is
         below the seabed or the body crosses itself (NaN for a non-finite shape).
@@ -426,8 +440,7 @@ class TaskDynamics:
                                       self._base_is_wide, out)
             return out
         th = X + self._theta0_inner
-        Qs, q0 = self._position_rows
-        ys = np.sin(th) @ Qs.T + q0  # y(σ_1 … σ_n), (N, n)
+        ys = self.seabed_clearance(X)  # y(σ_1 … σ_n), (N, n)
         m = -ys.min(axis=1)
         if self._base_is_wide:
             cross = self._crosses(th, ys)
