@@ -20,5 +20,5 @@ from .scoring import (
 )
 
 __all__ = ["DEFAULT_SEEDS", "Expert", "Hedge", "LQR", "MPC", "NotApplicable", "Passive",
-           "Proprioceptive", "QuasiStaticExpert", "Score", "TRAIN_SEEDS", "as_policy", "bootstrap_ci", "compare",
-           "evaluate", "normalise", "tune"]
+           "Proprioceptive", "QuasiStaticExpert", "Score", "TRAIN_SEEDS", "as_policy",
+           "bootstrap_ci", "compare", "evaluate", "normalise", "tune"]

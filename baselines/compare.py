@@ -512,7 +512,7 @@ def table(report: dict[str, Any]) -> str:
         g = tu.get("proprioceptive_gain")
         lines.append("  tuned on training seeds: proprioceptive gain g = "
                      + (f"{g:g}" if g is not None else "n/a")
-                     + f", LQR shape weight β = {tu['lqr_shape_weight']:g} (also the expert's)")
+                     + f", LQR shape weight β = {tu['lqr_shape_weight']:g} (also MPC's)")
         refs = block.get("references", {})
         if refs:
             lines.append(f"  references: {refs.get('source', 'this run')}; ceiling: "
