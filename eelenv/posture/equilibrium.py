@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..validation import check_finite
+from ..validation import check_finite, check_int
 from . import spectral
 from .model import BASE_ANGLE, Load
 from .model import integral_operators as _operators
@@ -269,6 +269,11 @@ def _initial_unknown(problem: _Problem, guess: object) -> Array | None:
     return np.asarray(u, dtype=np.float64)
 
 
+#: Initial mesh of :func:`scipy.integrate.solve_bvp` (``bvp_nodes``): at least 3 points
+#: (2 end points and one inside), at most 10⁵ (the collocation system grows with it).
+MIN_BVP_NODES, MAX_BVP_NODES = 3, 100_000
+
+
 def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
                 n: int | None = None, tol: float = DEFAULT_TOL, guess: object = None,
                 method: Method = "spectral", kind: str = "equilibrium",
@@ -295,12 +300,27 @@ def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
         Starting shape. Without one, Newton starts from the exact zero-load
         solution and, if that fails, follows the load up from zero (homotopy).
     method : {"spectral", "solve_bvp"}
+    gain : float, optional
+        B_a/B_p ≥ 0 of a proprioceptive moment (``moment`` = gain·κ), as
+        :func:`proprioceptive` takes it.
+    bvp_nodes : int
+        The initial mesh of ``method="solve_bvp"`` (:data:`MIN_BVP_NODES` …
+        :data:`MAX_BVP_NODES`).
     raise_on_failure : bool
         Raise :class:`SolverError` instead of returning ``success=False``.
+
+    Every bad argument is a ``ValueError`` naming it (a load that is not a
+    :class:`Load`, a negative gain, a mesh too small or too large).
     """
+    if not isinstance(load, Load):
+        raise ValueError(f"load must be a Load (eelenv.posture.model.Load(drag=..., "
+                         f"buoyancy=...)), got {type(load).__name__} {load!r}")
     tip = _check_tip(tip)
     tip_angle = check_finite(tip_angle, "tip_angle")
     tol = check_tol(tol)
+    if gain is not None:
+        gain = check_finite(gain, "gain", nonnegative=True)
+    bvp_nodes = check_int(bvp_nodes, "bvp_nodes", lo=MIN_BVP_NODES, hi=MAX_BVP_NODES)
     if method not in ("spectral", "solve_bvp"):
         raise ValueError(f"method must be 'spectral' or 'solve_bvp', got {method!r}")
     if n is not None:

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 
 from eelenv.posture import continuation, passive, proprioceptive, stability
 from eelenv.posture.continuation import MAX_LOAD
+from eelenv.posture.model import Load
 
 S = np.linspace(0.0, 1.0, 4001)
 
@@ -137,3 +138,29 @@ def test_continuation_reaches_its_documented_load_bound_without_folds():
 def test_bad_arguments_name_themselves(call, name):
     with pytest.raises(ValueError, match=rf"^{name} "):
         call()
+
+
+@pytest.mark.parametrize("args, kwargs, name", [
+    ((None,), {}, "load"), ((100.0,), {}, "load"),
+    ((Load(drag=1.0),), {"method": "solve_bvp", "bvp_nodes": 0}, "bvp_nodes"),
+    ((Load(drag=1.0),), {"method": "solve_bvp", "bvp_nodes": 1}, "bvp_nodes"),
+    ((Load(drag=1.0),), {"method": "solve_bvp", "bvp_nodes": 10**7}, "bvp_nodes"),
+    ((Load(drag=1.0),), {"bvp_nodes": 2.5}, "bvp_nodes"),
+    ((Load(drag=1.0),), {"gain": -1.0}, "gain"),
+])
+def test_equilibrium_names_a_bad_argument(args, kwargs, name):
+    """equilibrium() (exported) checked nothing of these: None or a float load were
+    AttributeErrors, bvp_nodes 0/1 an IndexError, 10**7 hung, a negative gain (which
+    proprioceptive() refuses) was accepted."""
+    from eelenv.posture.equilibrium import equilibrium
+
+    with pytest.raises(ValueError, match=name):
+        equilibrium(*args, **kwargs)
+
+
+def test_the_smallest_bvp_mesh_still_solves():
+    from eelenv.posture.equilibrium import MIN_BVP_NODES, equilibrium
+
+    p = equilibrium(Load(drag=10.0), method="solve_bvp", bvp_nodes=MIN_BVP_NODES)
+    q = equilibrium(Load(drag=10.0))
+    assert p.success and abs(p.head_angle - q.head_angle) < 1e-6
