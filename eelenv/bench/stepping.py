@@ -206,8 +206,26 @@ def _transient(quick: bool) -> dict[str, Any]:
     return {"steps": steps, "max_dtheta": float(np.abs(R).max()), "rows": rows}
 
 
+class UniformActions:
+    """Small random actions for :func:`episode_accuracy`: every actuator uniform in
+    [−scale, scale], from a generator seeded once (``predict`` ignores the observation,
+    so a replay of the episode's actions is also its closed loop)."""
+
+    def __init__(self, k: int, scale: float, seed: int = 0) -> None:
+        if not (np.isfinite(scale) and 0.0 < scale <= 1.0):
+            raise ValueError(f"scale must be in (0, 1], got {scale!r}")
+        self.k, self.scale = int(k), float(scale)
+        self._rng = np.random.default_rng(seed)
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        return self.scale * self._rng.uniform(-1.0, 1.0, (1, self.k)), state
+
+
 def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps: int = 100,
-                     m: int = 40) -> dict[str, Any]:
+                     m: int = 40, options: dict[str, Any] | None = None,
+                     terminal: bool = False, trajectory: bool = False,
+                     window: int | None = None) -> dict[str, Any]:
     """The nonlinear mode's error along one controlled episode of ``scene``.
 
     At every step the collocation/Radau reference (:mod:`eelenv.dynamics.reference`,
@@ -218,19 +236,34 @@ def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps:
     from one start would instead measure the instability of the open loop (the
     default base grows like e^{11.4 t}), not the integration.
 
-    Returns ``{"error", "max_dtheta", "steps", "ms_per_step"}`` (the env's own time
-    per step, without the policy and the reference).
+    ``options`` are the reset's (a given start ``{"dtheta": ..., "flow": ...}``).
+    ``terminal``: count the step that ends the episode too (its state decides the
+    termination; by default it is not part of the task). ``trajectory``: also the
+    trajectory error, the env's states against the reference's replay of the
+    episode's actions and drags (:meth:`~eelenv.dynamics.reference.CollocationReference.replay`)
+    from its start, or with ``window`` from the env's state ``window`` steps before
+    the end (the last swing of a long episode, whose open loop over all of it would
+    measure the instability, as above).
+
+    Returns ``{"error", "max_dtheta", "steps", "ms_per_step", "errors"}`` (the env's
+    own time per step, without the policy and the reference; the one-step error of
+    each step counted), with ``trajectory`` also ``"trajectory_error"`` and
+    ``"trajectory_errors"`` (of the steps replayed).
     """
     import time
 
     from ..dynamics.reference import CollocationReference
     from ..envs.garden_eel import GardenEelEnv
 
+    if window is not None and window < 1:
+        raise ValueError(f"window must be a positive number of steps or None, got {window!r}")
     env = GardenEelEnv(scene=scene)
     n = env.task.n
     ref = CollocationReference.for_task(env.task, m=m)
-    obs, _ = env.reset(seed=seed)
-    state, start, err, dev, t_env, done = None, True, 0.0, 0.0, 0.0, 0
+    obs, _ = env.reset(seed=seed, options=options)
+    state, start, dev, t_env, done = None, True, 0.0, 0.0, 0
+    errs: list[float] = []
+    before, after, acts, ds = [], [], [], []
     for _ in range(steps):
         a, state = policy.predict(obs[None], state, episode_start=np.array([start]),
                                   deterministic=True)
@@ -241,14 +274,136 @@ def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps:
         obs, _, term, trunc, info = env.step(a)
         t_env += time.perf_counter() - t0
         done += 1
-        if term:  # the state that ended the episode is not part of the task
+        if term and not terminal:  # the state that ended the episode is not part of the task
             break
-        want = ref.to_env(ref.advance(ref.from_env(x), a, info["flow_speed"] ** 2 - 1.0), n)
-        err = max(err, float(np.abs(env.dtheta - want).max()))
+        d = info["flow_speed"] ** 2 - 1.0
+        want = ref.to_env(ref.advance(ref.from_env(x), a, d), n)
+        errs.append(float(np.abs(env.dtheta - want).max()))
         dev = max(dev, float(info["deviation"]))
-        if trunc:
+        before.append(x)
+        after.append(env.dtheta.copy())
+        acts.append(a)
+        ds.append(d)
+        if term or trunc:
             break
-    return {"error": err, "max_dtheta": dev, "steps": done, "ms_per_step": 1e3 * t_env / done}
+    out = {"error": max(errs, default=0.0), "max_dtheta": dev, "steps": done,
+           "ms_per_step": 1e3 * t_env / done, "errors": errs}
+    if trajectory:
+        j = 0 if window is None else max(len(acts) - window, 0)
+        terrs = []
+        if acts:
+            R = ref.replay(before[j], np.array(acts[j:]), np.array(ds[j:]), n)
+            terrs = [float(v) for v in np.abs(np.array(after[j:]) - R).max(axis=1)]
+        out.update(trajectory_error=max(terrs, default=0.0), trajectory_errors=terrs)
+    return out
+
+
+#: The large-motion episodes of the Gusts rung (issue 24), the same for every setting:
+#: the transient (zero action from a start of max |δθ| 0.6 rad, δθ ∝ σ(1.2 − σ), and
+#: flow +21 %, reset seed 0: v0 reaches 1.05 rad in 5 steps, the step that loses it),
+#: small random actions (uniform, 0.03 of full scale, seeded as the episode) on
+#: held-out seeds whose episode lasts 6 to 18 steps and swings beyond 0.6 rad, and the
+#: expert's (its shape weight 3000, the Gusts references' tuned one) on held-out seeds
+#: where it loses the posture (at steps 147 and 22: a swing from under 0.5 rad to
+#: beyond the held range in the last steps).
+TRANSIENT_FLOW = 0.21
+RANDOM_SCALE = 0.03
+RANDOM_SEEDS = (1_000_001, 1_000_002, 1_000_004, 1_000_007)
+EXPERT_SEEDS = (1_000_000, 1_000_001)
+EXPERT_SHAPE_WEIGHT = 3000.0
+
+
+def gusts_transient_start(n: int) -> np.ndarray:
+    """The transient's start on σ_1 … σ_n: δθ ∝ σ(1.2 − σ), max |δθ| 0.6 rad."""
+    s = spectral.nodes(n)[1:]
+    x = s * (1.2 - s)
+    return 0.6 * x / np.abs(x).max()
+
+
+def large_motion_accuracy(scene: Scene, *, m: int = 24, episodes: tuple[str, ...] = (
+        "transient", "random", "expert"), random_seeds: tuple[int, ...] = RANDOM_SEEDS,
+        expert_seeds: tuple[int, ...] = EXPERT_SEEDS, expert_steps: int = 400,
+        expert_window: int = 5) -> list[dict[str, Any]]:
+    """:func:`episode_accuracy` (one-step and trajectory error, the step that loses the
+    posture counted) of ``scene`` along the Gusts rung's large-motion episodes (above):
+    one row per episode, ``{"episode", "error", "trajectory_error", "max_dtheta",
+    "steps", "ms_per_step"}``. The expert's trajectory is the replay on the
+    reference over the last ``expert_window`` steps (its swing to the loss); the others'
+    from the start."""
+    from ..baselines.controllers import Passive
+    from ..baselines.references import expert_controller
+    from ..dynamics.task import build_task
+
+    task = build_task(scene)
+    rows = []
+
+    def row(label: str, got: dict[str, Any]) -> None:
+        rows.append({"episode": label, **{k: got[k] for k in (
+            "error", "trajectory_error", "max_dtheta", "steps", "ms_per_step")}})
+
+    kw = {"m": m, "terminal": True, "trajectory": True}
+    if "transient" in episodes:
+        opts = {"dtheta": gusts_transient_start(task.n), "flow": TRANSIENT_FLOW}
+        row("transient", episode_accuracy(scene, Passive(task), seed=0, steps=5,
+                                          options=opts, **kw))
+    if "random" in episodes:
+        for s in random_seeds:
+            row(f"random {s}", episode_accuracy(
+                scene, UniformActions(scene.actuators, RANDOM_SCALE, seed=s), seed=s,
+                steps=scene.horizon, **kw))
+    if "expert" in episodes:
+        for s in expert_seeds:
+            row(f"expert {s}", episode_accuracy(
+                scene, expert_controller(task, EXPERT_SHAPE_WEIGHT), seed=s,
+                steps=expert_steps, window=expert_window, **kw))
+    return rows
+
+
+def speed_ratio(scene: Scene, *, rounds: int = 6, steps: int = 1000) -> float:
+    """``scene``'s single env step against the linear GardenEel-v1's, as ``bench env``
+    measures it (small random actions, interleaved rounds, the median ratio)."""
+    from ..envs.garden_eel import GardenEelEnv
+    from ..tasks import scene_of
+    from .env import _rate, _small_actions
+
+    base, env = GardenEelEnv(scene=scene_of("default")), GardenEelEnv(scene=scene)
+    acts = _small_actions(scene.actuators)
+    ratios = []
+    for r in range(rounds):
+        seed = 0 if r == 0 else None
+        lin = _rate(base, acts, 4 * steps, seed=seed)
+        ratios.append(lin / _rate(env, acts, steps, seed=seed))
+    return float(np.median(ratios))
+
+
+def gusts_tolerance_table(tols: tuple[float | None, ...] = (None, 0.05, 0.02, 0.01, 5e-3),
+                          m: int = 24, **kw: Any) -> list[dict[str, Any]]:
+    """The Gusts rung at each ``substep_tol`` (None: v0's 3 fixed sub-steps): the max
+    one-step and trajectory error over :func:`large_motion_accuracy`'s episodes and the
+    step's time against the linear GardenEel-v1 (:func:`speed_ratio`)."""
+    from ..tasks import scene_of
+
+    out = []
+    for tol in tols:
+        sc = scene_of("gusts", substep_tol=tol)
+        rows = large_motion_accuracy(sc, m=m, **kw)
+        out.append({"tol": tol, "error": max(r["error"] for r in rows),
+                    "trajectory_error": max(r["trajectory_error"] for r in rows),
+                    "ratio_vs_linear": speed_ratio(sc), "episodes": rows})
+    return out
+
+
+def format_tolerance_table(table: list[dict[str, Any]]) -> str:
+    lines = ["Gusts large motions vs the collocation/Radau reference (max over the episodes):",
+             f"  {'substep_tol':<14}{'one-step':>10}{'trajectory':>12}{'vs linear':>11}"]
+    for r in table:
+        label = "None (v0)" if r["tol"] is None else f"{r['tol']:g}"
+        lines.append(f"  {label:<14}{r['error']:10.2e}{r['trajectory_error']:12.2e}"
+                     f"{r['ratio_vs_linear']:10.2f}x")
+        for e in r["episodes"]:
+            lines.append(f"      {e['episode']:<18}{e['error']:10.2e}{e['trajectory_error']:12.2e}"
+                         f"  steps {e['steps']:3d}  max|δθ| {e['max_dtheta']:.2f}")
+    return "\n".join(lines)
 
 
 def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -> dict:
