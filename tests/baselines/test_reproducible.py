@@ -1,0 +1,67 @@
+"""The published leaderboard reproduces: the shipped learned policies' scores on the linear
+rungs, recomputed against the shipped references, equal the README's cells to the
+printed digits, with one BLAS thread and with two (which sum the batched products in
+another order)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: The linear rungs: their episodes are exact linear algebra, so rounding is all that a
+#: machine or a thread count can change.
+LINEAR = ("GardenEelForward-v0", "GardenEel-v1", "GardenEelWeak-v0", "GardenEelSparse-v0")
+
+_SCORE = """
+import json, sys
+from eelenv.baselines.compare import _score_text, build_controller, shipped_label
+from eelenv.baselines.references import reference_scores
+from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+from eelenv.tasks import rung_of, scene_of
+out = {}
+for rung in sys.argv[1:]:
+    name = rung_of(rung).scene
+    label = shipped_label(name)
+    pol = build_controller(scene_of(name), label, {}, name)
+    s = evaluate(pol, scene_of(name), seeds=DEFAULT_SEEDS, kicks=0, growth_rate=False)
+    out[rung] = f"{_score_text(s.as_dict())}, {s.survival:.2g} ({label.split()[0]})"
+print(json.dumps(out))
+"""
+
+
+def _published() -> dict[str, str]:
+    """The README leaderboard's learned-policy cell of every rung."""
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| task | passive"))
+    head = [c.strip() for c in lines[start].strip("|").split("|")]
+    col = head.index("learned (shipped)")
+    cells = {}
+    for line in lines[start + 2:]:
+        if not line.startswith("|"):
+            break
+        row = [c.strip() for c in line.strip("|").split("|")]
+        cells[row[0].strip("`")] = row[col]
+    return cells
+
+
+@pytest.mark.slow  # 4 rungs × 32 episodes of each shipped policy, twice
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_the_shipped_policies_scores_on_the_linear_rungs_reproduce_to_the_printed_digits(
+        threads):
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+    out = subprocess.run([sys.executable, "-c", _SCORE, *LINEAR], capture_output=True,
+                         text=True, env=env, cwd=ROOT, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    published = _published()
+    for rung in LINEAR:
+        assert got[rung] == published[rung], (rung, threads)
