@@ -43,7 +43,8 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # sub-steps err by 2.7e-2 rad over a 5-step transient from 0.6 rad to 1.1 rad and
     # by up to 0.16 rad in one step of a random-action swing to the held range; with
     # substep_tol 5e-3 every step of those motions is within 4.1e-3 rad of the
-    # collocation reference (0.01: 7e-3, 0.02: 1.8e-2; docs/ladder.md)
+    # collocation reference and their trajectories within 3.9e-3 (0.01: 7e-3 a step
+    # but 1.1e-2 along one; 0.02: 1.8e-2 a step), at 1.3-1.9x v0's step (docs/ladder.md)
     "gusts-v1": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.2,
                                   "max_deviation": 1.0, "substep_tol": 5e-3}),
     # the unstable hold with actuators 2.5x weaker than GardenEel-v1's: the bounds
