@@ -31,7 +31,7 @@ def test_a_weak_rung_expert_episode_replays_bit_for_bit(tmp_path, monkeypatch):
     assert prov["seeds"] == [17, 18, 19] and prov["first_seed"] == 17
     assert prov["scene_overrides"] == dict(SCENES["weak"])
     assert prov["scene"]["actuator_scale"] == 4.0
-    assert prov["controller"]["class"] == "Expert"
+    assert prov["controller"]["class"] == "Hedge"  # the linear holds' expert (expert_kind)
     assert prov["commit"] and prov["eelenv_version"] and prov["record_seconds"] > 0
     lengths = []
     for k in range(3):
