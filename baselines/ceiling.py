@@ -531,16 +531,10 @@ class LinearCeiling:
 # -- the ceiling of an episode --------------------------------------------------------------
 def _scene_of(scene: Scene | str) -> tuple[Scene, str]:
     """A Scene and its name from a Scene, a scene name or a rung id."""
-    from eelenv.tasks import SCENES, rung_of, scene_of
+    from eelenv.tasks import preset_name, rung_of, scene_of
 
     if isinstance(scene, Scene):
-        for name in SCENES:
-            try:
-                if scene_of(name) == scene:
-                    return scene, name
-            except ValueError:
-                continue
-        return scene, "custom"
+        return scene, preset_name(scene) or "custom"
     if isinstance(scene, str):
         try:
             name = rung_of(scene).scene

@@ -52,6 +52,7 @@ import numpy as np
 
 import eelenv
 from eelenv.scene import Scene
+from eelenv.tasks import preset_name
 
 from .scoring import TRAIN_SEEDS, Score, tune
 
@@ -191,19 +192,6 @@ def _digest(body: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=float).encode()).hexdigest()
 
 
-def _scene_name(scene: Scene) -> str | None:
-    """The name of the preset that ``scene`` is (:data:`eelenv.tasks.SCENES`), or None."""
-    from eelenv.tasks import SCENES, scene_of
-
-    for name in SCENES:
-        try:
-            if scene_of(name) == scene:
-                return name
-        except ValueError:  # a preset that cannot be built here is not this scene
-            continue
-    return None
-
-
 def shipped_path(name: str) -> Path:
     """``eelenv/data/references/references_<name>.json``: the shipped references of the
     preset ``name``."""
@@ -282,7 +270,7 @@ def _body(scene: Scene, key: str, seeds: Sequence[int], r_passive: dict[str, Any
           ) -> dict[str, Any]:
     from eelenv.tasks import rung_of
 
-    name = _scene_name(scene)
+    name = preset_name(scene)
     try:
         rung = rung_of(name).id if name else None
     except ValueError:
@@ -348,7 +336,7 @@ def shipped_references(scene: Scene, seeds: Sequence[int]) -> dict[str, Any] | N
     Raises ``ValueError`` naming the file when the preset's file is corrupt or keyed
     for another definition of the task (a file is never used for another scene).
     """
-    name = _scene_name(scene)
+    name = preset_name(scene)
     if name is None:
         return None
     path = shipped_path(name)

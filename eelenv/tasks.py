@@ -23,7 +23,7 @@ from typing import Any
 from .scene import Scene, make_scene
 
 __all__ = ["LADDER", "REACHED", "Rung", "SCENES", "SUPERSEDED", "Superseded", "ladder_scenes",
-           "published_ids", "rung_of", "scene_of", "superseded_of"]
+           "preset_name", "published_ids", "rung_of", "scene_of", "superseded_of"]
 
 #: Named scenes: Scene field overrides (read-only).
 SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
@@ -186,6 +186,17 @@ def rung_of(key: str) -> Rung:
 def ladder_scenes() -> list[str]:
     """The scene names of the ladder's rungs, easy to hard."""
     return [r.scene for r in LADDER]
+
+
+def preset_name(scene: Scene) -> str | None:
+    """The name of the preset of :data:`SCENES` that ``scene`` is, or None."""
+    for name in SCENES:
+        try:
+            if scene_of(name) == scene:
+                return name
+        except ValueError:  # a preset that cannot be built here is not this scene
+            continue
+    return None
 
 
 def scene_of(name: str, **overrides: Any) -> Scene:
