@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from .io import source_root
 from .progress import terminal_text
 
 #: Top-level module of an optional dependency -> (what to name, the extra providing it).
@@ -74,6 +75,12 @@ def _cmd_compare(argv: list[str]) -> int:
     from eelenv.baselines.compare import main as compare_main
 
     return int(compare_main(argv))
+
+
+def _cmd_tables(argv: list[str]) -> int:
+    from .tables import main as tables_main
+
+    return int(tables_main(argv))
 
 
 def _cmd_sweep(argv: list[str]) -> int:
@@ -144,21 +151,6 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     return 0
 
 
-def source_root() -> Path:
-    """The source checkout this package runs from (where ``tests/`` and ``tools/`` are).
-
-    Raises
-    ------
-    ValueError
-        The package is installed without its repository (the tests are not shipped).
-    """
-    root = Path(__file__).resolve().parent.parent
-    if not ((root / "tests").is_dir() and (root / "pyproject.toml").is_file()):
-        raise ValueError(f"needs a source checkout (no tests/ next to {Path(__file__).parent}): "
-                         "clone the repository and run ./eel there")
-    return root
-
-
 def _require(module: str) -> None:
     """Raise ModuleNotFoundError (reported with its extra) when ``module`` is missing."""
     import importlib.util
@@ -187,9 +179,36 @@ def _cmd_lint(args: argparse.Namespace) -> int:
     return subprocess.call([sys.executable, "tools/check_layers.py"], cwd=root)
 
 
+#: The training tools, each ``eelenv NAME`` as well as ``python -m eelenv.training.MODULE``:
+#: command name -> (module, help).
+TRAINING_COMMANDS: dict[str, tuple[str, str]] = {
+    "train": ("train", "train an SB3 / sb3-contrib policy on a task (resumable)"),
+    "ladder-runs": ("ladder_runs", "a resumable plan of (algorithm, rung, seed) runs"),
+    "tune": ("tune", "Optuna hyperparameter search (a study in a database)"),
+    "aggregate": ("aggregate", "rliable aggregates of run folders (IQM, optimality gap)"),
+    "ship": ("ship", "ship the best run per rung into eelenv/data"),
+    "archive": ("archive", "archive run records (configs, curves, scores)"),
+    "datasets": ("datasets", "record Minari datasets of controller rollouts"),
+    "bc": ("bc", "behaviour cloning of the expert datasets"),
+    "defaults-check": ("defaults_check", "SB3 with its library defaults on the holds"),
+    "summarize": ("summarize", "summarise a folder of training runs"),
+}
+
+
+def _training_command(module: str) -> Callable[[list[str]], int]:
+    def run(argv: list[str]) -> int:
+        import importlib
+
+        return int(importlib.import_module(f"eelenv.training.{module}").main(argv))
+
+    return run
+
+
 #: Commands with their own argument parsers: everything after the name is theirs.
 _DELEGATED: dict[str, Callable[[list[str]], int]] = {
     "compare": _cmd_compare, "sweep": _cmd_sweep, "figures": _cmd_figures,
+    "tables": _cmd_tables,
+    **{name: _training_command(mod) for name, (mod, _) in TRAINING_COMMANDS.items()},
 }
 
 
@@ -250,6 +269,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
     add("sweep", "rerun the paper's sweeps (resumable; local processes or Dask)",
         add_help=False)
     add("figures", "regenerate the paper's figures (PNG + JSON data)", add_help=False)
+    add("tables", "rewrite the published tables from their JSON (--run: rerun their "
+        "commands first)", add_help=False)
+    for name, (_, text) in TRAINING_COMMANDS.items():
+        add(name, text, add_help=False)
 
     b = add("bench", "time against error of the solvers and the env (JSON + PNG)",
             "Run time-against-error benchmarks and write bench_NAME.json and\n"
@@ -316,9 +339,40 @@ def _missing_extra(command: str, e: ModuleNotFoundError) -> str | None:
             f"pip install 'eelenv[{extra}]'")
 
 
+#: The top-level options (everything else before a command is a mistake).
+_TOP_OPTIONS = ("-h", "--help", "--version")
+
+
+def _misspelt(argv: list[str]) -> str | None:
+    """The error for an unknown command or top-level option, naming it and the nearest
+    known one (``eelenv comapre``: did you mean compare?); None if ``argv`` starts
+    well."""
+    import difflib
+
+    if not argv:
+        return None
+    first = argv[0]
+    if first.startswith("-"):
+        if first in _TOP_OPTIONS:
+            return None
+        kind, known = "option", _TOP_OPTIONS
+    else:
+        _, subs = build_parser()
+        if first in subs:
+            return None
+        kind, known = "command", tuple(subs)
+    near = difflib.get_close_matches(first, known, n=1, cutoff=0.6)
+    hint = f"; did you mean {near[0]!r}?" if near else f"; choose from {', '.join(known)}"
+    return f"eelenv: unknown {kind} {first!r}{hint}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; returns the exit status (2: bad usage or a missing extra)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    wrong = _misspelt(argv)
+    if wrong:
+        print(wrong + " (eelenv --help lists the commands)", file=sys.stderr)
+        return 2
     if argv[:1] == ["test"] and argv[1:2] not in (["-h"], ["--help"]):
         # pytest's options are not ours: passed on unparsed
         command, ns = "test", argparse.Namespace(pytest_args=argv[1:])

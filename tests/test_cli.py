@@ -40,12 +40,33 @@ def test_version(capsys):
     assert rc == 0 and out.strip() == f"eelenv {eelenv.__version__}"
 
 
+@pytest.mark.parametrize(("argv", "message"), [
+    (["comapre"], "unknown command 'comapre'; did you mean 'compare'?"),
+    (["ladder_runs"], "unknown command 'ladder_runs'; did you mean 'ladder-runs'?"),
+    (["--verison"], "unknown option '--verison'; did you mean '--version'?"),
+    (["xyzzy"], "unknown command 'xyzzy'; choose from solve, compare"),
+])
+def test_a_misspelt_command_or_option_names_the_nearest(capsys, argv, message):
+    rc, out, err = run_main(capsys, *argv)
+    assert rc == 2 and out == "" and message in err
+
+
+@pytest.mark.parametrize("name", list(cli.TRAINING_COMMANDS))
+def test_every_training_tool_is_an_eelenv_command(capsys, name):
+    """``eelenv NAME --help`` is the module's own parser (python -m eelenv.training.MODULE)."""
+    module = cli.TRAINING_COMMANDS[name][0]
+    with pytest.raises(SystemExit) as exc:
+        cli.main([name, "--help"])
+    assert exc.value.code == 0
+    assert f"python -m eelenv.training.{module}" in capsys.readouterr().out
+
+
 def test_top_level_help_lists_every_command_without_rest_markup(capsys):
     rc, out, _ = run_main(capsys, "--help")
     assert rc == 0
-    listed = re.findall(r"^    (\w+)\s", out, flags=re.MULTILINE)
-    assert listed == ["solve", "compare", "sweep", "figures", "bench", "animate", "test",
-                      "lint"]
+    listed = re.findall(r"^    ([\w-]+)", out, flags=re.MULTILINE)
+    assert listed == ["solve", "compare", "sweep", "figures", "tables",
+                      *cli.TRAINING_COMMANDS, "bench", "animate", "test", "lint"]
     assert not RST.search(out), out
 
 

@@ -82,8 +82,14 @@ def table(runs: dict[str, list[dict[str, Any]]]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    root = args[0] if args else "runs/bench"
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m eelenv.training.summarize",
+                                 description="The table of a folder of training runs "
+                                             "(their summary.json files).")
+    ap.add_argument("root", nargs="?", default="runs/bench",
+                    help="the folder of run folders (default: %(default)s)")
+    root = ap.parse_args(argv).root
     runs = collect(root)
     if not runs:
         print(f"no summary.json under {root}")
