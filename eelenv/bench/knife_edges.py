@@ -81,20 +81,48 @@ def _in_two_threads(name: str, controller: str, seeds: Sequence[int]) -> list[bo
     return [bool(v) for v in json.loads(out.stdout.strip().splitlines()[-1])]
 
 
+def _resumed(out: Path | None, seeds: Sequence[int]) -> dict[str, Any]:
+    """The rungs already measured in a report at ``out`` with these seeds and this
+    perturbation (a run killed part-way resumes from them); empty otherwise."""
+    if out is None or not out.is_file():
+        return {}
+    try:
+        old = json.loads(out.read_text())
+    except (OSError, ValueError):
+        return {}
+    if (not isinstance(old, dict) or old.get("seeds") != list(seeds)
+            or old.get("perturbation") != PERTURBATION
+            or not isinstance(old.get("rungs"), dict)):
+        return {}
+    return {k: v for k, v in old["rungs"].items()
+            if isinstance(v, dict) and set(v) == set(CONTROLLERS)}
+
+
 def run(names: Sequence[str], seeds: Sequence[int] | None = None, *,
-        show: bool = True) -> dict[str, Any]:
-    """The flips of every reference controller on every preset in ``names``."""
+        show: bool = True, out: Path | None = None) -> dict[str, Any]:
+    """The flips of every reference controller on every preset in ``names``.
+
+    With ``out``, the report is written there (atomically) after each rung, and the
+    rungs a previous run with the same seeds already wrote there are kept, not rerun.
+    """
     from eelenv.baselines.references import shipped_references
     from eelenv.baselines.scoring import DEFAULT_SEEDS
+    from eelenv.io import atomic_write_json
     from eelenv.progress import progress
     from eelenv.tasks import rung_of, scene_of
 
     seeds = tuple(DEFAULT_SEEDS if seeds is None else seeds)
+    done = _resumed(out, seeds)
     report: dict[str, Any] = {"seeds": list(seeds), "perturbation": PERTURBATION,
                               "rungs": {}}
     with progress(total=len(names) * len(CONTROLLERS), desc="knife edges", unit="run",
                   enabled=show) as bar:
         for name in names:
+            rid = rung_of(name).id
+            if rid in done:
+                report["rungs"][rid] = done[rid]
+                bar.update(len(CONTROLLERS))
+                continue
             shipped = shipped_references(scene_of(name), seeds)
             if shipped is None:
                 raise ValueError(f"tasks: no shipped references for {name!r} on these seeds "
@@ -110,7 +138,9 @@ def run(names: Sequence[str], seeds: Sequence[int] | None = None, *,
                            "chaotic": sorted(set(moved) | set(threads) | set(here))}
                 bar.update(1)
                 bar.set_postfix_str(f"{name}: {c}")
-            report["rungs"][rung_of(name).id] = rows
+            report["rungs"][rid] = rows
+            if out is not None:
+                atomic_write_json(out, report)
     return report
 
 
@@ -153,7 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_out_dir(out.parent, "--out")
     except ValueError as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
-    rep = run(names)
+    rep = run(names, out=out)
     atomic_write_json(out, rep)
     atomic_write_bytes(out.with_suffix(".md"), (table(rep) + "\n").encode())
     print(table(rep))
