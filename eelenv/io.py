@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "npz_bytes",
-           "open_locked", "read_npz", "sha256_hex"]
+           "open_locked", "read_npz", "sha256_hex", "source_root"]
 
 _TAG = b"sha256="
 _TRAILER = len(_TAG) + 64
@@ -157,3 +157,18 @@ def open_locked(path: str | os.PathLike[str], busy: str, *, append: bool = False
         os.close(fd)
         raise ValueError(busy) from None
     return fd
+
+
+def source_root() -> Path:
+    """The source checkout this package runs from (where ``tests/`` and ``tools/`` are).
+
+    Raises
+    ------
+    ValueError
+        The package is installed without its repository (the tests are not shipped).
+    """
+    root = Path(__file__).resolve().parent.parent
+    if not ((root / "tests").is_dir() and (root / "pyproject.toml").is_file()):
+        raise ValueError(f"needs a source checkout (no tests/ next to {Path(__file__).parent}): "
+                         "clone the repository and run ./eel there")
+    return root
