@@ -6,6 +6,7 @@ Gymnasium's registry only (no casadi, torch, stable_baselines3 or matplotlib).
 """
 
 from .envs.registration import ENV_ID, register_envs
+from .policies import shipped_model, shipped_model_path
 from .posture import (
     Branch,
     Load,
@@ -41,5 +42,7 @@ __all__ = [
     "passive",
     "proprioceptive",
     "register_envs",
+    "shipped_model",
+    "shipped_model_path",
     "stability",
 ]

@@ -35,7 +35,7 @@ __all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "MAX_LAYERS", "MAX_LAYER_UNITS",
            "NormalizedPolicy", "RECURRENT", "check_policy_kwargs", "default_policy",
            "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
            "load_model", "load_policy", "parse_literal", "replace_policy_state", "shipped_algo",
-           "shipped_policy_path", "sidecar_path"]
+           "shipped_model", "shipped_model_path", "shipped_policy_path", "sidecar_path"]
 
 #: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
 ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus",
@@ -406,6 +406,36 @@ def shipped_policy_path(scene: str = "default") -> Path:
         raise ValueError(f"more than one policy ships for scene {scene!r}: "
                          f"{[p.name for p in found]}")
     return found[0] if found else data / f"ppo_{scene}.zip"
+
+
+def shipped_model_path(task: str) -> Path:
+    """The file of the learned policy shipped for ``task``, a ladder id
+    (``"GardenEelGusts-v0"``) or a scene name (``"gusts"``), wherever it is installed;
+    ``ValueError`` naming the task when none ships for it."""
+    from eelenv.tasks import LADDER, SCENES, rung_of
+
+    if not isinstance(task, str):
+        raise ValueError(f"task must be a ladder id or a scene name, got {task!r}")
+    scene = task if task in SCENES else rung_of(task).scene
+    path = shipped_policy_path(scene)
+    if not path.exists():
+        shipped = [r.id for r in LADDER if shipped_policy_path(r.scene).exists()]
+        raise ValueError(f"task: no learned policy ships for {task!r}; tasks with one: "
+                         f"{shipped}")
+    return path
+
+
+def shipped_model(task: str, *, device: str = "cpu") -> Any:
+    """The learned policy shipped for ``task`` (a ladder id or a scene name) as its SB3
+    model (PPO, SAC, TD3, TQC or RecurrentPPO), acting on the raw observations of
+    ``gym.make(task)`` (its normalisation is folded into the weights), ready for
+    ``model.predict`` and ``stable_baselines3.common.evaluation.evaluate_policy``.
+
+    Loaded by :func:`load_model`: nothing in the file is unpickled. The file itself is
+    :func:`shipped_model_path`.
+    """
+    path = shipped_model_path(task)
+    return load_model(path, shipped_algo(path), device=device, label=path.name)
 
 
 def shipped_algo(path: str | Path) -> str:

@@ -166,3 +166,40 @@ def test_the_160_gb_net_arch_is_refused_before_it_is_built(policy, tmp_path):
     path = _copy(policy, tmp_path / "p.zip", _zip_with(policy, "", data_edit=edit))
     with pytest.raises(ValueError, match=rf"at most {MAX_LAYER_UNITS} units"):
         load_policy(path)
+
+
+def test_a_shipped_policy_loads_by_task_name_from_anywhere(tmp_path, monkeypatch):
+    """``eelenv.shipped_model(id)`` is the shipped file's SB3 model, whatever the working
+    folder, and acts as the benchmark's controller does (load_policy, which applies the
+    sidecar): the same actions on the env's raw observations, and SB3's
+    evaluate_policy runs on it."""
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    import eelenv
+    from eelenv.policies import load_policy
+
+    monkeypatch.chdir(tmp_path)  # not the repository's root
+    model = eelenv.shipped_model("GardenEelGusts-v0")
+    assert isinstance(model, SAC)
+    assert eelenv.shipped_model_path("gusts") == eelenv.shipped_model_path("GardenEelGusts-v0")
+    env = gym.make("GardenEelGusts-v0")
+    obs, _ = env.reset(seed=5)
+    ref = load_policy(eelenv.shipped_model_path("GardenEelGusts-v0"))
+    for _ in range(5):
+        a, _ = model.predict(obs, deterministic=True)
+        b, _ = ref.predict(obs, deterministic=True)
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+        obs, *_ = env.step(a)
+    mean, _ = evaluate_policy(model, gym.make("GardenEelGusts-v0"), n_eval_episodes=1)
+    assert np.isfinite(mean)
+
+
+def test_a_task_without_a_shipped_policy_is_named():
+    import eelenv
+
+    with pytest.raises(ValueError, match="no learned policy ships for 'GardenEelGusts-v1'"):
+        eelenv.shipped_model("GardenEelGusts-v1")
+    with pytest.raises(ValueError, match="no ladder rung 'nosuch'"):
+        eelenv.shipped_model_path("nosuch")
