@@ -68,6 +68,18 @@ def test_base_key_depends_on_base_fields_only():
     assert p.base_key() == Scene(base="passive", control_bound=5.0).base_key()
 
 
+def test_the_cache_folder_follows_eelenv_cache_then_xdg(tmp_path, monkeypatch):
+    from eelenv.scene import cache_dir
+
+    monkeypatch.delenv("EELENV_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "xdg" / "eelenv"
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/dir")  # not absolute: ignored
+    assert cache_dir() == Path.home() / ".cache" / "eelenv"
+    monkeypatch.setenv("EELENV_CACHE", str(tmp_path / "mine"))
+    assert cache_dir() == tmp_path / "mine"
+
+
 def test_disk_cache_written_atomically_reused_and_corruption_recomputed(tmp_path, monkeypatch):
     monkeypatch.setenv("EELENV_CACHE", str(tmp_path))
     s = Scene(base="passive", drag=123.0)
