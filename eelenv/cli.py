@@ -23,12 +23,17 @@ from .progress import terminal_text
 #: tests/test_cli.py checks every extra named here against the package's metadata.
 EXTRAS: dict[str, tuple[str, str]] = {
     "casadi": ("casadi", "control"),
+    "clarabel": ("clarabel", "control"),
     "gymnasium": ("gymnasium", "env"),
     "matplotlib": ("matplotlib", "figures"),
     "stable_baselines3": ("stable-baselines3", "rl"),
     "torch": ("torch", "rl"),
     "yaml": ("pyyaml", "rl"),
     "tensorboard": ("tensorboard", "rl"),
+    "sb3_contrib": ("sb3-contrib", "rl"),
+    "optuna": ("optuna", "rl"),
+    "rliable": ("rliable", "rl"),
+    "minari": ("minari", "offline"),
     "dask": ("dask", "sweeps"),
     "distributed": ("dask[distributed]", "sweeps"),
     "pytest": ("pytest", "dev"),
@@ -202,6 +207,25 @@ def _training_command(module: str) -> Callable[[list[str]], int]:
         return int(importlib.import_module(f"eelenv.training.{module}").main(argv))
 
     return run
+
+
+#: What each command needs beyond the core install, checked before it starts (a missing
+#: one is the one-line hint naming its extra, exit status 2, not a failure half-way):
+#: the comparison and everything that scores against the expert needs CasADi (its QPs)
+#: and Clarabel (the ceiling, the hedging expert's fallback); training needs SB3 and torch.
+_SCORING = ("casadi", "clarabel")
+_TRAINING = ("torch", "stable_baselines3", "sb3_contrib", "yaml", *_SCORING)
+REQUIRES: dict[str, tuple[str, ...]] = {
+    "compare": _SCORING,
+    "train": _TRAINING,
+    "ladder-runs": (*_TRAINING, "rliable"),
+    "tune": (*_TRAINING, "optuna"),
+    "aggregate": ("rliable",),
+    "ship": _TRAINING,
+    "datasets": ("minari", *_SCORING),
+    "bc": ("torch", "minari", *_SCORING),
+    "defaults-check": _TRAINING,
+}
 
 
 #: Commands with their own argument parsers: everything after the name is theirs.
@@ -383,6 +407,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         command, rest = argv[0], argv[1:]
 
         def run() -> int:
+            if not {"-h", "--help"} & set(rest):  # help needs nothing
+                for module in REQUIRES.get(command, ()):
+                    _require(module)
             return _DELEGATED[command](rest)
     else:
         ap, subs = build_parser()

@@ -140,6 +140,15 @@ def test_eigenvalues_print_as_real_numbers_when_real(capsys):
      "pip install 'eelenv[figures]'"),
     (["compare", "--quick", "--episodes", "2"], "gymnasium",
      "eelenv compare needs the optional dependency gymnasium: pip install 'eelenv[env]'"),
+    # checked before any work: the comparison's expert needs CasADi ([rl] brings it)
+    (["compare", "--quick", "--episodes", "2"], "casadi",
+     "eelenv compare needs the optional dependency casadi: pip install 'eelenv[control]'"),
+    (["train", "--scene", "default"], "stable_baselines3",
+     "eelenv train needs the optional dependency stable-baselines3: pip install 'eelenv[rl]'"),
+    (["datasets", "--tasks", "ladder"], "minari",
+     "eelenv datasets needs the optional dependency minari: pip install 'eelenv[offline]'"),
+    (["aggregate", "runs"], "rliable",
+     "eelenv aggregate needs the optional dependency rliable: pip install 'eelenv[rl]'"),
 ])
 def test_a_missing_extra_is_one_line_naming_it(argv, blocked, hint, tmp_path):
     """As after ``pip install .`` without extras: the import fails (a None entry in
