@@ -7,7 +7,10 @@ For every (algorithm, task, seed): ``ALGO("MlpPolicy", make_vec_env(ENV_ID, n_en
 env_kwargs=task)).learn(steps)`` with no hyperparameter of ours, then the
 deterministic policy scored by :func:`eelenv.baselines.scoring.evaluate` on the
 held-out seeds, beside the zero action (the passive controller) and uniformly
-random actions. Each run writes ``<algo>-<task>-<seed>.json`` atomically and is
+random actions. torch runs on ``--threads`` threads (1 by default, as the training runs
+do: SB3's small networks on a 2-core machine train 8-10x slower with torch's default
+thread count; write ``torch.set_num_threads(1)`` before copying the line above). Each
+run writes ``<algo>-<task>-<seed>.json`` atomically and is
 skipped when that file exists, so a killed check resumes where it stopped. The
 table prints cost rate, survival and the mean return H(1 − ĉ/C) (the env's return,
 :func:`eelenv.dynamics.outcome.cost_rate_of_return`).
@@ -56,9 +59,11 @@ def references(task: str, seeds: Sequence[int]) -> dict[str, Any]:
     return out
 
 
-def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int]
-            ) -> dict[str, Any]:
-    """Train ``algo`` with SB3's defaults on ``task`` and score it (deterministic)."""
+def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int],
+            threads: int = 1) -> dict[str, Any]:
+    """Train ``algo`` with SB3's defaults on ``task`` and score it (deterministic), with
+    torch on ``threads`` threads."""
+    import torch
     from eelenv.baselines import evaluate
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
@@ -66,6 +71,7 @@ def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int]
     from eelenv.envs.registration import ENV_ID
     from eelenv.tasks import SCENES, scene_of
 
+    torch.set_num_threads(threads)
     cls = {"ppo": PPO, "sac": SAC}[algo]
     venv = make_vec_env(ENV_ID, n_envs=4, seed=seed, env_kwargs=dict(SCENES[task]))
     t0 = time.perf_counter()
@@ -76,7 +82,8 @@ def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int]
     s = evaluate(model, scene, seeds=seeds, kicks=0, growth_rate=False, name=algo,
                  normalise_score=False)
     return {"algo": algo, "task": task, "seed": seed, "steps": int(steps),
-            "episodes": len(seeds), "train_seconds": seconds, "cost_rate": s.cost_rate,
+            "episodes": len(seeds), "threads": threads, "train_seconds": seconds,
+            "cost_rate": s.cost_rate,
             "survival": s.survival, "return": _ret(s, scene)}
 
 
@@ -93,11 +100,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="env steps per run (default: %(default)g)")
     ap.add_argument("--episodes", type=int, default=32,
                     help="held-out evaluation episodes (default: %(default)s)")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch threads (default: %(default)s; torch's own default is "
+                         "several times slower for these networks)")
     ap.add_argument("--out", default="results/sb3_defaults",
                     help="folder of the per-run JSON (default: %(default)s)")
     args = ap.parse_args(argv)
-    if args.steps < 1 or args.episodes < 1:
-        ap.error("--steps and --episodes must be positive")
+    if args.steps < 1 or args.episodes < 1 or args.threads < 1:
+        ap.error("--steps, --episodes and --threads must be positive")
     from eelenv.baselines.scoring import DEFAULT_SEEDS
 
     from eelenv.io import atomic_write_json
@@ -123,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if r is None:
                     print(f"training {algo} on {task}, seed {seed}, {args.steps:g} steps …",
                           flush=True)
-                    r = run_one(algo, task, seed, int(args.steps), seeds)
+                    r = run_one(algo, task, seed, int(args.steps), seeds, args.threads)
                     atomic_write_json(path, r)
                 rows.append((task, algo, seed, r, refs))
     print(f"\n{'task':8} {'policy':10} {'seed':>4} {'cost':>7} {'surv':>6} {'return':>8}"

@@ -1146,3 +1146,23 @@ def test_a_checkpoint_that_does_not_fit_the_run_falls_back_to_the_previous(refer
     with pytest.warns(RuntimeWarning, match=rf"{b / CHECKPOINT}: model/_last_obs"):
         train(cfg_b, resume=True)
     _assert_same(_final_state(a), _final_state(b))
+
+
+def test_defaults_check_trains_on_the_threads_it_is_given(monkeypatch):
+    """SB3 with library defaults runs on one torch thread unless told otherwise (torch's
+    own default is 8-10x slower for these networks on a 2-core machine)."""
+    import torch
+
+    from eelenv.baselines.scoring import DEFAULT_SEEDS
+    from eelenv.training.defaults_check import run_one
+
+    seen = []
+    real = torch.set_num_threads
+    monkeypatch.setattr(torch, "set_num_threads", lambda n: (seen.append(n), real(n)))
+    before = torch.get_num_threads()
+    try:
+        r = run_one("sac", "forward", 0, 8, DEFAULT_SEEDS[:2])
+    finally:
+        real(before)
+    assert seen == [1] and r["threads"] == 1 and r["steps"] == 8
+    assert 0.0 <= r["survival"] <= 1.0 and np.isfinite(r["cost_rate"])
