@@ -491,8 +491,9 @@ def _normalise_against_references(scene: Scene, seeds: Sequence[int],
     return out
 
 
-def table(report: dict[str, Any]) -> str:
-    """The comparison as text, one block per scene."""
+def table(report: dict[str, Any], *, legend: bool = True) -> str:
+    """The comparison as text, one block per scene, then (``legend``) what the columns
+    are."""
     lines = []
     cols = ("score", "ceiling_fraction", "cost_rate", "cost_actuation", "cost_angle",
             "head_angle_error", "drag_force", "survival", "time_to_failure", "recovery_time",
@@ -533,6 +534,8 @@ def table(report: dict[str, Any]) -> str:
             if s.get("note") and "normalised" not in s["note"]:
                 notes.append(f"  ({label}: {s['note']})")
         lines.extend(notes)
+    if not legend:
+        return "\n".join(lines).lstrip("\n")
     lines.append("\ncost = mean env cost per step (1 ≈ the base posture's own cost rate; a "
                  "lost posture is charged at the clip rate for the rest of the episode); "
                  "score: passive 0, expert 1 (receding-horizon optimal control on the env's "
@@ -555,13 +558,20 @@ def _score_text(s: dict[str, Any], interval: bool = True, key: str = "score") ->
     return f"{sc:.4g} [{lo:.4g}, {hi:.4g}]" if interval and math.isfinite(lo) else f"{sc:.4g}"
 
 
-def leaderboard(report: dict[str, Any]) -> str:
+#: The parts of :func:`leaderboard`.
+LEADERBOARD_PARTS = ("all", "score", "ceiling")
+
+
+def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     """The comparison as markdown tables, a row per scene (its ladder id where it is a
     rung): each controller's score [95 % CI] and survival (passive 0, expert 1), then
     each controller's fraction of the hindsight ceiling [95 % CI] (passive 0, ceiling
-    1) for the scenes that have one."""
+    1) for the scenes that have one. ``part`` "score" or "ceiling": that table alone
+    (the score table with its line on the rungs below REACHED)."""
     from eelenv.tasks import LADDER, REACHED
 
+    if part not in LEADERBOARD_PARTS:
+        raise ValueError(f"part must be one of {LEADERBOARD_PARTS}, got {part!r}")
     ids = {r.scene: r.id for r in LADDER}
 
     def learned(scores: dict[str, Any]) -> str | None:
@@ -596,6 +606,11 @@ def leaderboard(report: dict[str, Any]) -> str:
     blocks = report["scenes"]
     shipped = all(str(b.get("references", {}).get("source", "")).startswith("shipped")
                   for b in blocks.values())
+    ceiled = {n: b for n, b in blocks.items()
+              if any(math.isfinite(s.get("ceiling_fraction") or math.nan)
+                     for s in b["scores"].values())}
+    if part == "ceiling":
+        return "\n".join(board("ceiling_fraction", (), ceiled)) if ceiled else ""
     lines = board("score", () if shipped else ("passive", "expert"), blocks)
     below = []  # rungs whose shipped learned policy stays below REACHED
     for name, block in blocks.items():
@@ -607,10 +622,7 @@ def leaderboard(report: dict[str, Any]) -> str:
     if below:
         lines += ["", f"No shipped learned policy reaches {REACHED:g} of the expert on "
                       f"{', '.join(below)}."]
-    ceiled = {n: b for n, b in blocks.items()
-              if any(math.isfinite(s.get("ceiling_fraction") or math.nan)
-                     for s in b["scores"].values())}
-    if ceiled:
+    if ceiled and part == "all":
         lines += ["", "Fraction of the hindsight ceiling [95 % CI], survival (passive 0, "
                       "ceiling 1):", ""] + board("ceiling_fraction", (), ceiled)
     return "\n".join(lines)

@@ -34,6 +34,7 @@ EXTRAS: dict[str, tuple[str, str]] = {
     "optuna": ("optuna", "rl"),
     "rliable": ("rliable", "rl"),
     "minari": ("minari", "offline"),
+    "moviepy": ("moviepy", "video"),
     "dask": ("dask", "sweeps"),
     "distributed": ("dask[distributed]", "sweeps"),
     "pytest": ("pytest", "dev"),

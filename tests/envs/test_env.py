@@ -324,3 +324,27 @@ def test_empty_or_none_options_are_the_random_start():
     a = env.reset(seed=4)[0]
     for options in (None, {}):
         np.testing.assert_array_equal(env.reset(seed=4, options=options)[0], a)
+
+
+def test_an_episode_records_as_video(tmp_path):
+    """gymnasium's RecordVideo on the env's rgb_array frames (the `video` extra brings
+    moviepy): one mp4 per episode with a frame per step and the reset frame."""
+    pytest.importorskip("moviepy")
+    from gymnasium.wrappers import RecordVideo
+    from moviepy import VideoFileClip
+
+    env = RecordVideo(gym.make("GardenEel-v1", render_mode="rgb_array", max_episode_steps=12),
+                      str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape, np.float32))
+        done, steps = term or trunc, steps + 1
+    env.close()
+    (video,) = tmp_path.glob("*.mp4")
+    clip = VideoFileClip(str(video))
+    try:
+        assert round(clip.duration * clip.fps) == steps + 1
+        assert tuple(clip.size) == env.unwrapped.render().shape[1::-1]
+    finally:
+        clip.close()
