@@ -1152,7 +1152,6 @@ def test_defaults_check_trains_on_the_threads_it_is_given(monkeypatch):
     """SB3 with library defaults runs on one torch thread unless told otherwise (torch's
     own default is 8-10x slower for these networks on a 2-core machine)."""
     import torch
-
     from eelenv.baselines.scoring import DEFAULT_SEEDS
     from eelenv.training.defaults_check import run_one
 
