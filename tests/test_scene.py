@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import importlib.util
 import dataclasses
 import math
 import subprocess
@@ -122,6 +123,29 @@ def test_shipped_default_base_matches_a_fresh_solve():
     assert np.allclose(shipped.theta, fresh.theta, rtol=0, atol=1e-6)
     assert np.allclose(shipped.moment, fresh.moment, rtol=0, atol=1e-4)
     assert shipped.params["cost"] == pytest.approx(posture.cost, rel=1e-6)
+
+
+def test_every_published_base_ships_and_matches_a_fresh_solve():
+    """Every published id's base posture is shipped (gym.make needs no casadi and no
+    cache for any of them), is the one base_posture returns, and equals a fresh solve."""
+    from eelenv.data.make_base_posture import other_bases
+    from eelenv.scene import SHIPPED_BASES
+    from eelenv.tasks import LADDER, SUPERSEDED, scene_of
+
+    keys = {scene_of(r.scene).base_key() for r in (*LADDER, *SUPERSEDED)}
+    others = other_bases()
+    assert keys == {Scene().base_key(), *others} and others
+    for key, sc in others.items():
+        path = SHIPPED_BASES / f"base-{key}.npz"
+        shipped = BasePosture.load(path, key)
+        got = base_posture(sc)
+        assert np.array_equal(got.theta, shipped.theta)  # the shipped file is used
+        if importlib.util.find_spec("casadi") is None:
+            continue
+        fresh, posture = scene_mod.solve_base_posture(sc)
+        assert posture.branch == shipped.branch
+        assert np.allclose(shipped.theta, fresh.theta, rtol=0, atol=1e-6)
+        assert shipped.params["cost"] == pytest.approx(posture.cost, rel=1e-6)
 
 
 def test_shipped_default_propagator_matches_a_fresh_build():

@@ -9,7 +9,10 @@ Writes, next to this script,
   ``eelenv.scene.STORE_RESOLUTION``: σ, θ₀, κ₀, M₀, u₀ and its parameters;
 * ``default_propagator.npz`` — the exact linear propagator of the default scene
   (E, G_moment, g_flow at the default n and dt), so that ``gym.make`` of the
-  default scene imports neither casadi nor scipy.
+  default scene imports neither casadi nor scipy;
+* ``bases/base-<key>.npz`` — the base posture of every other published task whose
+  base differs from the default one (the forward branch), so that ``gym.make`` of
+  any published id needs no casadi.
 
 ``tests/test_scene.py`` checks both against a fresh solve and build.
 """
@@ -23,10 +26,28 @@ import numpy as np
 from eelenv.dynamics.linear import linear_propagator
 from eelenv.dynamics.task import DEFAULT_PROPAGATOR_FILE, _propagator_key
 from eelenv.io import atomic_write_npz
-from eelenv.scene import DEFAULT_BASE_FILE, Scene, solve_base_posture
+from eelenv.scene import DEFAULT_BASE_FILE, SHIPPED_BASES, Scene, solve_base_posture
+
+
+def other_bases() -> dict[str, Scene]:
+    """base key -> a published task's scene, for every base other than the default."""
+    from eelenv.tasks import LADDER, SUPERSEDED, scene_of
+
+    out: dict[str, Scene] = {}
+    for r in (*LADDER, *SUPERSEDED):
+        sc = scene_of(r.scene)
+        if sc.base_key() != Scene().base_key():
+            out.setdefault(sc.base_key(), sc)
+    return out
 
 
 def main() -> None:
+    for key, sc in other_bases().items():
+        base, posture = solve_base_posture(sc)
+        print(posture.summary())
+        SHIPPED_BASES.mkdir(exist_ok=True)
+        base.save(SHIPPED_BASES / f"base-{key}.npz")
+        print(f"wrote {SHIPPED_BASES / f'base-{key}.npz'}")
     scene = Scene()
     base, posture = solve_base_posture(scene)
     print(posture.summary())
