@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import ast
-import importlib.util
 import dataclasses
+import importlib.util
 import math
 import subprocess
 import sys
