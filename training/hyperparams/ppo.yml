@@ -1,6 +1,7 @@
 # PPO on GardenEel-v1, RL Zoo format:
 #   python -m eelenv.training.train --algo ppo --scene default --seed 0
-#   python -m rl_zoo3.train --algo ppo --env GardenEel-v1 --gym-packages eelenv
+#   python -m rl_zoo3.train --algo ppo --env GardenEel-v1 --gym-packages eelenv \
+#       -conf training/hyperparams/ppo.yml   # without -conf the Zoo uses its own defaults
 # Why these values:
 # * log_std_init -3.3 (σ ≈ 0.037; -4 at v0's actuator scale 20, the same moments at v1's
 #   10): an action noise of 0.2 (δM ≈ 2) loses the default posture within one or two

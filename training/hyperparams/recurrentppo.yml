@@ -1,6 +1,7 @@
 # RecurrentPPO (sb3-contrib, an LSTM policy), RL Zoo format, one entry per ladder rung:
 #   python -m eelenv.training.train --algo recurrentppo --scene GardenEelSparse-v0 --seed 0
-#   python -m rl_zoo3.train --algo ppo_lstm --env GardenEelSparse-v0 --gym-packages eelenv
+#   python -m rl_zoo3.train --algo ppo_lstm --env GardenEelSparse-v0 --gym-packages eelenv \
+#       -conf training/hyperparams/recurrentppo.yml   # without -conf the Zoo uses its own defaults
 # Not tuned here. The PPO values are ppo.yml's (measured on GardenEel-v1: tiny
 # exploration, log_std_init -3.3; n_steps 32; lin_3e-4), with sb3-contrib's LSTM
 # defaults (one layer, a critic LSTM of its own) at a hidden size of 32 instead of 256

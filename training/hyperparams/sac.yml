@@ -8,7 +8,8 @@
 # ent_coef 1e-6 and learning_starts 256; the same with a linear actor (pi=[]),
 # qf=[256, 256], lr 1e-4 and no reward normalisation. Untuned: use PPO.
 #   python -m eelenv.training.train --algo sac --scene forward --seed 0
-#   python -m rl_zoo3.train --algo sac --env GardenEel-v1 --gym-packages eelenv
+#   python -m rl_zoo3.train --algo sac --env GardenEel-v1 --gym-packages eelenv \
+#       -conf training/hyperparams/sac.yml   # without -conf the Zoo uses its own defaults
 # Measured since, on v1's reward (the above was v0's): on GardenEelForward-v0 these
 # values reach 0.9 of the expert by 1.5e4 steps and end at 0.95-0.97 after 1e5 steps
 # (3 seeds; docs/learning.md, runs/ladder-small). GardenEelForward-v0 takes the same

@@ -1,6 +1,7 @@
 # TD3 (stable-baselines3), RL Zoo format, one entry per ladder rung:
 #   python -m eelenv.training.train --algo td3 --scene GardenEelForward-v0 --seed 0
-#   python -m rl_zoo3.train --algo td3 --env GardenEel-v1 --gym-packages eelenv
+#   python -m rl_zoo3.train --algo td3 --env GardenEel-v1 --gym-packages eelenv \
+#       -conf training/hyperparams/td3.yml   # without -conf the Zoo uses its own defaults
 # Not tuned here. Where the values come from:
 # * n_envs 16, normalize, batch_size 256, gradient_steps 4, net_arch [64, 64]: sac.yml's
 #   (the repository's off-policy settings on the batched env; 4 gradient steps per

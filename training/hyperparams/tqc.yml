@@ -1,6 +1,7 @@
 # TQC (sb3-contrib), RL Zoo format, one entry per ladder rung:
 #   python -m eelenv.training.train --algo tqc --scene GardenEelForward-v0 --seed 0
-#   python -m rl_zoo3.train --algo tqc --env GardenEel-v1 --gym-packages eelenv
+#   python -m rl_zoo3.train --algo tqc --env GardenEel-v1 --gym-packages eelenv \
+#       -conf training/hyperparams/tqc.yml   # without -conf the Zoo uses its own defaults
 # Not tuned here. TQC is SAC with a distributional critic: the SAC values of sac.yml
 # (the repository's, measured on GardenEelForward-v0 there) and sb3-contrib's TQC
 # defaults for the critic (n_quantiles 25, n_critics 2, top_quantiles_to_drop_per_net 2).
