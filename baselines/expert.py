@@ -1,6 +1,6 @@
 """The expert: receding-horizon optimal control on the env's own model (issue 12).
 
-Every env step the expert solves, from its estimate x̂ of δθ and the observed flow,
+Every env step the expert solves, from its estimate x̂ of δθ and the observed flow, ::
 
     min_U  Σ_{j<H} [ c₀ + 2g·a_j + a_jᵀH a_j + w (h₀ + δθ_{j+1}(1))² + β ∫δθ_{j+1}² ]
            + V(z_H)

@@ -557,6 +557,8 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
         zip's SHA-256. The sidecar and its hash are required (every shipped policy
         has them): a zip without them is refused, not loaded unchecked.
 
+    Notes
+    -----
     The sidecar's entries are checked before they are used: ``algo`` one of
     :data:`ALGOS`; ``epsilon`` positive and finite; ``clip_obs`` positive (``inf``:
     no clip, as in a folded policy); ``mean`` and ``var`` together or not at all,

@@ -309,6 +309,8 @@ def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
     raise_on_failure : bool
         Raise :class:`SolverError` instead of returning ``success=False``.
 
+    Notes
+    -----
     Every bad argument is a ``ValueError`` naming it (a load that is not a
     :class:`Load`, a negative gain, a mesh too small or too large).
     """
