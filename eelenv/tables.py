@@ -40,10 +40,11 @@ class Source:
     """A JSON file of measured numbers and the command that writes it.
 
     ``command`` is the module whose ``main(argv)`` runs it (``eelenv.baselines.compare``
-    is ``eelenv compare``), ``argv`` its arguments, with ``{out}`` for the folder it
-    writes into; ``report`` names the file it writes there; ``slim`` lists the keys of
-    each scene's block dropped before the report is kept (bulky per-step traces that
-    no table shows).
+    is ``eelenv compare``), ``argv`` its arguments, with ``{out}`` for a fresh folder it
+    writes into (its ``report`` file there is then kept, without the keys ``slim`` of
+    each scene's block: bulky per-step traces that no table shows), or ``{results}``
+    for ``docs/results`` itself, where a command that resumes writes its report in
+    place (a rerun after a kill keeps what it measured).
     """
 
     file: str
@@ -94,8 +95,8 @@ SOURCES: dict[str, Source] = {
                           ("--tasks", "ladder", "--out", "{out}", "--no-progress"),
                           "compare.json", slim=("traces",)),
     "knife_edges.json": Source("knife_edges.json", "eelenv.bench.knife_edges",
-                               ("--tasks", "ladder", "--out", "{out}/knife_edges.json"),
-                               "knife_edges.json"),
+                               ("--tasks", "ladder", "--out", "{results}/knife_edges.json",
+                                "--no-markdown"), "knife_edges.json"),
 }
 
 #: Every published table.
@@ -226,15 +227,17 @@ def run_sources(root: Path, names: Sequence[str] | None = None) -> None:
         src = SOURCES[n]
         tmp = Path(tempfile.mkdtemp(prefix="eelenv-tables-"))
         try:
-            argv = [a.replace("{out}", str(tmp)) for a in src.argv]
+            argv = [a.replace("{out}", str(tmp)).replace("{results}", str(root / RESULTS))
+                    for a in src.argv]
             shown = f"python -m {src.command} {' '.join(argv)}"
             print(f"tables: {shown}", flush=True)
             rc = importlib.import_module(src.command).main(argv)
             if rc != 0:
                 raise RuntimeError(f"tables: `{shown}` exited {rc}; {RESULTS / n} is "
                                    "left as it was")
-            report = json.loads((tmp / src.report).read_text(encoding="utf-8"))
-            atomic_write_json(root / RESULTS / n, _slimmed(report, src.slim))
+            if any("{out}" in a for a in src.argv):
+                report = json.loads((tmp / src.report).read_text(encoding="utf-8"))
+                atomic_write_json(root / RESULTS / n, _slimmed(report, src.slim))
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
 

@@ -16,8 +16,9 @@ Each is compared with the shipped episodes (held ↔ lost: a flip), beside the p
 recomputation in this process (1 thread), whose flips are the machine's own drift. A
 seed whose outcome flips under either is marked chaotic for that controller.
 
-``python -m eelenv.bench.knife_edges --tasks ladder --out docs/bench/knife_edges.json``
-writes the JSON and, beside it, the table docs/ladder.md shows (``knife_edges.md``).
+``python -m eelenv.bench.knife_edges --tasks ladder --out results/knife_edges.json``
+writes the JSON and, beside it, the table docs/ladder.md shows (``knife_edges.md``;
+``--no-markdown``: the JSON only, as ``eelenv tables --run`` writes it).
 """
 
 from __future__ import annotations
@@ -170,6 +171,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="presets or ladder ids ('ladder': every rung)")
     ap.add_argument("--out", default="results/knife_edges.json",
                     help="the JSON report (the markdown table beside it)")
+    ap.add_argument("--no-markdown", dest="markdown", action="store_false",
+                    help="write the JSON only (docs/results: eelenv tables renders the "
+                         "table in docs/ladder.md)")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:  # a child of _in_two_threads: print the held flags as JSON
@@ -185,9 +189,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
     rep = run(names, out=out)
     atomic_write_json(out, rep)
-    atomic_write_bytes(out.with_suffix(".md"), (table(rep) + "\n").encode())
+    if args.markdown:
+        atomic_write_bytes(out.with_suffix(".md"), (table(rep) + "\n").encode())
     print(table(rep))
-    print(f"\nwrote {out} and {out.with_suffix('.md')}")
+    print(f"\nwrote {out}" + (f" and {out.with_suffix('.md')}" if args.markdown else ""))
     return 0
 
 
