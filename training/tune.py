@@ -271,8 +271,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.storage = args.storage or f"sqlite:///{Path(args.out).resolve() / 'optuna.db'}"
     args.study = args.study or f"{args.algo}-{args.task}"
     storage = _open_storage(ap, args)
-    if args.worker or args.workers == 1:
+    if args.worker:
         return _worker(args, storage)
+    if args.workers == 1:
+        rc = _worker(args, storage)
+        print(report(summary(storage, args.study), args.out))
+        return rc
     argv = list(argv if argv is not None else sys.argv[1:])
     cmd = [sys.executable, "-m", "eelenv.training.tune", *argv, "--worker",
            "--storage", args.storage, "--study", args.study]
@@ -285,6 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     procs = [subprocess.Popen(cmd, preexec_fn=functools.partial(die_with_parent, os.getpid()))
              for _ in range(args.workers)]
     codes = [p.wait() for p in procs]
+    print(report(summary(storage, args.study), args.out))
     return max(codes)
 
 
@@ -299,6 +304,20 @@ def summary(storage: str, study: str) -> dict[str, Any]:
     best = st.best_trial if any(t.state.name == "COMPLETE" for t in st.trials) else None
     return {"states": states, "best": None if best is None else
             {"number": best.number, "value": best.value, "params": best.params}}
+
+
+def report(rep: dict[str, Any], out: str | Path) -> str:
+    """What a finished study prints: its trials by state and the best trial, its value,
+    parameters and the YAML that reproduces it."""
+    states = ", ".join(f"{n} {k.lower()}" for k, n in sorted(rep["states"].items()))
+    best = rep["best"]
+    if best is None:
+        return f"tune: no trial completed ({states or 'no trials'})"
+    params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                       for k, v in best["params"].items())
+    yml = Path(out) / f"trial-{best['number']}" / "hyperparams.yml"
+    return (f"tune: {states}; best trial {best['number']}: cost rate {best['value']:.4g} "
+            f"on the validation seeds\n  {params}\n  its YAML: {yml}")
 
 
 if __name__ == "__main__":

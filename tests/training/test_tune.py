@@ -56,7 +56,7 @@ def test_every_sampled_entry_parses_as_an_rl_zoo_entry(algo):
         sample_hyperparams(study.ask(), "ddpg")
 
 
-def test_a_td3_trial_runs_at_a_tiny_budget(tmp_path):
+def test_a_td3_trial_runs_at_a_tiny_budget(tmp_path, capsys):
     """tune's main runs one TD3 trial on a ladder rung in its SQLite study: the trial's
     YAML is keyed by the rung's id and is what the run trained with (its action noise),
     and the trial completes with the run's best validation cost as its value."""
@@ -77,6 +77,9 @@ def test_a_td3_trial_runs_at_a_tiny_budget(tmp_path):
                  "--out", str(out), "--storage", url, "--study", "td3-forward"])
     assert code == 0
     rep = summary(url, "td3-forward")
+    printed = capsys.readouterr().out  # the end of the run names the best trial
+    assert f"best trial 0: cost rate {rep['best']['value']:.4g}" in printed
+    assert "noise_std=0.01" in printed and str(out / "trial-0" / "hyperparams.yml") in printed
     assert rep["states"] == {"COMPLETE": 1}
     assert rep["best"]["params"]["noise_std"] == 0.01
     doc = yaml.safe_load((out / "trial-0" / "hyperparams.yml").read_text())
