@@ -1,8 +1,10 @@
 """The paper's figures (docs/model.md §6), one module per figure, with their data.
 
 ``eelenv figures [--quick] [--out DIR] [NAME ...]`` regenerates them; each writes
-``NAME.png`` and ``NAME.json`` (the plotted data) atomically. matplotlib is
-imported only here, with the Agg backend.
+``NAME.png`` and ``NAME.json`` (the plotted data) atomically, and the figures drawn
+from sweeps keep the sweeps' journals in ``DIR/sweeps`` (a rerun resumes them):
+nothing is written outside ``DIR``. matplotlib is imported only here, with the Agg
+backend.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from typing import Any
 from ..progress import progress, terminal_text
 from . import equilibria, optimal
 
-#: name -> (function(quick) -> (figure, data), description)
+#: name -> (function(quick, journals) -> (figure, data), description); ``journals``: the
+#: folder of the sweep journals a figure drawn from sweeps keeps (the others draw none)
 FIGURES: dict[str, tuple[Callable[[bool], tuple[Any, dict]], str]] = {
     **equilibria.FIGURES,
     **optimal.FIGURES,
@@ -41,7 +44,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     bar = progress(names, desc="figures", unit="fig")
     for name in bar:
         t0 = time.perf_counter()
-        fig, data = FIGURES[name][0](args.quick)
+        fig, data = FIGURES[name][0](args.quick, journals=out / "sweeps")
         data["_seconds"] = time.perf_counter() - t0
         data["_quick"] = args.quick
         png = save(fig, data, out / name)

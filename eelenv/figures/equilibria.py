@@ -11,10 +11,14 @@ Parameters used (docs/model.md §6):
   drag force Λ_D l*/l against Λ_D ∈ [0.1, 1e4] with local slopes and a fit over
   Λ_D ∈ [1e3, 1e4].
 * ``passive_buoyancy`` — passive shapes against Λ_B at Λ_D = 10.
+
+They solve their shapes directly and keep no sweep journal (their ``journals`` argument,
+the figures' common signature, is unused).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,7 +50,7 @@ def _shape_panel(ax: Any, postures: list, values: list[float], label: str,
     cb.set_label(f"log10 {label}" if log else label)
 
 
-def fig2a(quick: bool) -> tuple[Any, dict]:
+def fig2a(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
     stop = 150.0 if quick else 300.0
     b = continuation("proprioceptive", "drag", stop, method="arclength", scale=30.0,
                      max_step=0.5)
@@ -73,7 +77,7 @@ def fig2a(quick: bool) -> tuple[Any, dict]:
     return fig, data
 
 
-def fig2b(quick: bool) -> tuple[Any, dict]:
+def fig2b(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
     v = np.geomspace(0.02, 0.3, 8 if quick else 30)
     r = exposure_tradeoff(v, total_length=1.0, drag_ceiling=25.0, progress=False)
     slope_l, win = r.power_law("longest")
@@ -98,7 +102,7 @@ def fig2b(quick: bool) -> tuple[Any, dict]:
     return fig, data
 
 
-def passive_drag(quick: bool) -> tuple[Any, dict]:
+def passive_drag(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
     b = continuation("passive", "drag", 1e4)
     values = [0, 1, 10, 30, 100, 300, 1000, 1e4]
     shapes = [passive(d) for d in values]
@@ -137,7 +141,7 @@ def passive_drag(quick: bool) -> tuple[Any, dict]:
     return fig, data
 
 
-def passive_buoyancy(quick: bool) -> tuple[Any, dict]:
+def passive_buoyancy(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
     values = [-6.0, -3.0, 0.0, 3.0, 10.0, 20.0, 45.0]
     shapes = [passive(10.0, b) for b in values]
     pyplot = plt()

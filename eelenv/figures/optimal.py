@@ -17,6 +17,7 @@ in ``results[/quick]/`` is reused, not recomputed). Parameters (docs/model.md §
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,10 +25,12 @@ import numpy as np
 from ..plotting import plt
 
 
-def _run(name: str, quick: bool) -> dict[str, Any]:
+def _run(name: str, quick: bool, journals: Path | None) -> dict[str, Any]:
+    """The sweep ``name``'s data, its journal in ``journals`` (resumed from there)."""
     from .. import experiments
 
-    return experiments.run(name, quick=quick, progress=False)[name]
+    out = None if journals is None else journals / f"{name}.jsonl"
+    return experiments.run(name, quick=quick, out=out, progress=False)[name]
 
 
 def _solved(points: list[dict]) -> list[dict]:
@@ -69,9 +72,9 @@ def _shapes(ax: Any, pts: list[dict], key: str, label: str, cmap: str,
     cb.set_label(f"log10 {label}" if logv else label)
 
 
-def fig3(quick: bool) -> tuple[Any, dict]:
-    br = _run("branches", quick)
-    al = _run("alpha", quick)
+def fig3(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
+    br = _run("branches", quick, journals)
+    al = _run("alpha", quick, journals)
     pyplot = plt()
     fig, ax = pyplot.subplots(2, 4, figsize=(16, 7))
     up, down = br["points"].get("branches/up", []), br["points"].get("branches/down", [])
@@ -127,8 +130,8 @@ def _columns(points: list[dict]) -> dict[str, list]:
     return {k: [p.get(k) for p in points] for k in keys}
 
 
-def alpha_sweep(quick: bool) -> tuple[Any, dict]:
-    al = _run("alpha", quick)
+def alpha_sweep(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
+    al = _run("alpha", quick, journals)
     pyplot = plt()
     fig, (a1, a2) = pyplot.subplots(1, 2, figsize=(10, 3.8))
     for key, pts in al["points"].items():
@@ -150,8 +153,8 @@ def alpha_sweep(quick: bool) -> tuple[Any, dict]:
                  "lines": {k: _columns(v) for k, v in al["points"].items()}}
 
 
-def buoyancy_sweep(quick: bool) -> tuple[Any, dict]:
-    bu = _run("buoyancy", quick)
+def buoyancy_sweep(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
+    bu = _run("buoyancy", quick, journals)
     pyplot = plt()
     fig, ax = pyplot.subplots(figsize=(5.5, 3.8))
     for key, pts in bu["points"].items():
@@ -169,8 +172,8 @@ def buoyancy_sweep(quick: bool) -> tuple[Any, dict]:
                  "lines": {k: _columns(v) for k, v in bu["points"].items()}}
 
 
-def moment_bound_sweep(quick: bool) -> tuple[Any, dict]:
-    mb = _run("moment-bound", quick)
+def moment_bound_sweep(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
+    mb = _run("moment-bound", quick, journals)
     pyplot = plt()
     fig, (a1, a2) = pyplot.subplots(1, 2, figsize=(10, 3.8))
     for key, pts in mb["points"].items():
@@ -188,10 +191,10 @@ def moment_bound_sweep(quick: bool) -> tuple[Any, dict]:
                  "lines": {k: _columns(v) for k, v in mb["points"].items()}}
 
 
-def fig4(quick: bool) -> tuple[Any, dict]:
+def fig4(quick: bool, journals: Path | None = None) -> tuple[Any, dict]:
     import matplotlib as mpl
 
-    fe = _run("feasibility", quick)
+    fe = _run("feasibility", quick, journals)
     pts = fe["points"]
     sets = sorted({p["set"] for p in pts})
     hx = sorted({p["head_x_target"] for p in pts})

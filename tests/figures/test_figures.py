@@ -30,13 +30,15 @@ def test_unknown_figure_name():
 
 def test_feasibility_figure_quick(tmp_path, monkeypatch):
     pytest.importorskip("casadi")
-    monkeypatch.chdir(tmp_path)  # the sweep journal goes to ./results/quick/
+    monkeypatch.chdir(tmp_path)  # nothing may land here, outside --out
     assert main(["--quick", "--out", str(tmp_path / "figs"), "fig4"]) == 0
     d = json.loads((tmp_path / "figs" / "fig4.json").read_text())
     assert d["violations"] == []  # feasible under a tighter set ⇒ under a looser one
     c = d["counts"]["x=0"]
     assert c["B1"] >= c["B4"]
-    assert (tmp_path / "results" / "quick" / "feasibility.jsonl").exists()
+    # the sweep's journal is kept under --out, and nothing is written outside it
+    assert (tmp_path / "figs" / "sweeps" / "feasibility.jsonl").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figs"]
 
 
 def test_proprioceptive_and_buoyancy_figures_quick(tmp_path):
