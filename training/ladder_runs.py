@@ -3,10 +3,14 @@
     python -m eelenv.training.ladder_runs --algos ppo sac td3 --rungs GardenEelForward-v0 \\
         --seeds 0 1 2 --timesteps 1e5 --eval-freq 5e3 --out runs/ladder-small
 
-Each run is its own ``python -m eelenv.training.train`` process, one at a time, in
-``OUT/<algo>/<rung>/seed<k>``; it ends when the plan does, even by ``kill -9`` (as the
-sweeps' workers do). A run whose ``summary.json`` reports at least the
-plan's steps is skipped; one with a checkpoint is continued with ``--resume``
+Each run is its own ``python -m eelenv.training.train`` process in
+``OUT/<algo>/<rung>/seed<k>``: one at a time by default, ``--workers N`` at a time, or
+each as a task on a Dask cluster (``--scheduler ADDRESS``, the sweeps' executor:
+:func:`eelenv.sweeps.executor`), so a cluster runs the plan in the time of its longest
+run. A run ends when the process that started it does, even by ``kill -9`` (the plan,
+a local worker or a Dask worker); a task whose Dask worker dies is run again by
+another worker, and resumes from the run's checkpoint. A run whose ``summary.json``
+reports at least the plan's steps is skipped; one with a checkpoint is continued with ``--resume``
 (a killed plan, re-run with the same arguments, loses at most the current run's
 steps since its last checkpoint); a larger ``--timesteps`` extends finished runs.
 A run that fails is reported (its exit status) and the plan goes on; the command
@@ -32,7 +36,7 @@ from pathlib import Path
 from eelenv.sweeps import die_with_parent
 from eelenv.validation import int_arg
 
-__all__ = ["main", "plan", "run_dir", "status"]
+__all__ = ["execute", "main", "plan", "run_dir", "status"]
 
 #: A step count on the command line: a whole number ≥ 0 (1e5 or 100000).
 _WHOLE = int_arg(lo=0)
@@ -84,8 +88,9 @@ def plan(algos: Sequence[str], rungs: Sequence[str], seeds: Sequence[int]
     return [(a, r, s) for a in algos for r in ids for s in seeds]
 
 
-def _command(args: argparse.Namespace, algo: str, rung: str, seed: int, run: Path,
-             resume: bool) -> list[str]:
+def _command(args: argparse.Namespace, algo: str, rung: str, seed: int, run: Path
+             ) -> list[str]:
+    """The train command of one run (``--resume`` is added when it starts: :func:`execute`)."""
     cmd = [sys.executable, "-m", "eelenv.training.train", "--algo", algo, "--scene", rung,
            "--seed", str(seed), "--out", str(run), "--no-progress",
            "--threads", str(args.threads)]
@@ -96,7 +101,20 @@ def _command(args: argparse.Namespace, algo: str, rung: str, seed: int, run: Pat
             cmd += [flag, str(v)]
     if args.hyperparams_dir is not None:
         cmd += ["--hyperparams", str(Path(args.hyperparams_dir) / f"{algo}.yml")]
-    return cmd + (["--resume"] if resume else [])
+    return cmd
+
+
+def execute(cmd: Sequence[str], run: str, timesteps: int | None) -> int:
+    """Run one training run to its end: its exit status. Whether it resumes is decided
+    here, when it starts (a task run again after its worker died finds the checkpoint
+    the killed run left). The train process dies with the process running this."""
+    st = status(Path(run), timesteps)
+    if st == "done":
+        return 0
+    full = [*cmd, *(["--resume"] if st == "resume" else [])]
+    return subprocess.run(full, check=False,
+                          preexec_fn=functools.partial(die_with_parent, os.getpid())
+                          ).returncode
 
 
 def _archive(run: Path, into: str, head: str) -> str | None:
@@ -128,7 +146,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--checkpoint-freq", type=_WHOLE, default=None, metavar="N")
     ap.add_argument("--hyperparams-dir", default=None, metavar="DIR",
                     help="a folder of <algo>.yml files (default: training/hyperparams)")
-    ap.add_argument("--threads", type=int, default=1, metavar="N")
+    ap.add_argument("--threads", type=int, default=1, metavar="N",
+                    help="torch threads of each run (default: %(default)s)")
+    ap.add_argument("--workers", type=int, default=1, metavar="N",
+                    help="runs at a time on this machine (default: %(default)s)")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a Dask scheduler: run each run as a task on that cluster")
     ap.add_argument("--archive", default=None, metavar="DIR",
                     help="copy each finished run's record into DIR (e.g. docs/runs/ladder)")
     ap.add_argument("--dry-run", action="store_true", help="print what would run")
@@ -138,9 +161,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         todo = plan(args.algos, args.rungs, args.seeds)
     except ValueError as e:
         ap.exit(2, f"{ap.prog}: error: {e}\n")
+    if args.workers < 1 or args.threads < 1:
+        ap.exit(2, f"{ap.prog}: error: --workers and --threads must be at least 1\n")
     counts: dict[str, int] = {"done": 0, "resume": 0, "new": 0, "failed": 0}
     failed: list[str] = []
     t0 = time.perf_counter()
+    jobs = []  # (head, run, command) of every run to start or resume
     for i, (algo, rung, seed) in enumerate(todo, 1):
         run = run_dir(args.out, algo, rung, seed)
         st = status(run, args.timesteps)
@@ -148,26 +174,43 @@ def main(argv: Sequence[str] | None = None) -> int:
         head = f"[{i}/{len(todo)}] {algo} {rung} seed {seed}"
         if st == "done":
             print(f"{head}: finished, skipped", flush=True)
-        else:
-            cmd = _command(args, algo, rung, seed, run, st == "resume")
-            print(f"{head}: {'resuming' if st == 'resume' else 'starting'}: {' '.join(cmd)}",
-                  flush=True)
-            if args.dry_run:
-                continue
-            # the run dies with the plan (kill -9 too): no orphan holds its folder's lock
-            rc = subprocess.run(cmd, check=False,
-                                preexec_fn=functools.partial(die_with_parent, os.getpid())
-                                ).returncode
-            if rc != 0:
-                counts["failed"] += 1
-                failed.append(f"{run} (exit {rc})")
-                print(f"{head}: FAILED with exit status {rc}", flush=True)
-                continue
-        if args.archive is not None and not args.dry_run:
-            refused = _archive(run, args.archive, head)
-            if refused:
-                counts["failed"] += 1
-                failed.append(refused)
+            if args.archive is not None and not args.dry_run:
+                refused = _archive(run, args.archive, head)
+                if refused:
+                    counts["failed"] += 1
+                    failed.append(refused)
+            continue
+        cmd = _command(args, algo, rung, seed, run)
+        print(f"{head}: {'resuming' if st == 'resume' else 'starting'}: {' '.join(cmd)}"
+              + (" --resume" if st == "resume" else ""), flush=True)
+        jobs.append((head, run, cmd))
+    if jobs and not args.dry_run:
+        import concurrent.futures as cf
+
+        from eelenv.sweeps import executor
+
+        with executor(args.scheduler, args.workers) as (ex, _):
+            futures = {ex.submit(execute, cmd, str(run), args.timesteps): (head, run)
+                       for head, run, cmd in jobs}
+            for fut in cf.as_completed(futures):
+                head, run = futures[fut]
+                try:
+                    rc = fut.result()
+                except Exception as exc:  # the task itself failed (not the run)
+                    rc, why = -1, f"{type(exc).__name__}: {exc}"
+                else:
+                    why = f"exit {rc}"
+                if rc != 0:
+                    counts["failed"] += 1
+                    failed.append(f"{run} ({why})")
+                    print(f"{head}: FAILED ({why})", flush=True)
+                    continue
+                print(f"{head}: finished", flush=True)
+                if args.archive is not None:
+                    refused = _archive(run, args.archive, head)
+                    if refused:
+                        counts["failed"] += 1
+                        failed.append(refused)
     print(f"plan: {len(todo)} runs; {counts['done']} already finished, {counts['resume']} "
           f"resumed, {counts['new']} started, {counts['failed']} failed "
           f"({time.perf_counter() - t0:.0f} s)", flush=True)

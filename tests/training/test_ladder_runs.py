@@ -183,3 +183,47 @@ def test_a_killed_plan_leaves_no_training_process(tmp_path):
            "--rungs", "forward", "--seeds", "0", "--timesteps", "1e7",
            "--hyperparams-dir", str(hp), "--out", str(out)]
     assert kill_parent_leaves_no_child(cmd, str(out / "ppo"), 1, ROOT) == []
+
+
+@pytest.mark.slow
+def test_a_plan_on_a_dask_cluster_survives_a_killed_worker(tmp_path):
+    """--scheduler: each run is a task on the cluster (two workers, two runs at once).
+    SIGKILL the worker that runs seed 0 after its first checkpoint: its train process
+    dies with it, the scheduler gives the task to a worker again, and the run resumes
+    from the checkpoint; the plan ends with both runs finished."""
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    hp = tmp_path / "hp"
+    hp.mkdir()
+    (hp / "ppo.yml").write_text(TINY.replace("n_timesteps: 256", "n_timesteps: 640"))
+    out = tmp_path / "plan"
+    first = run_dir(out, "ppo", "GardenEelForward-v0", 0)
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        cmd = [sys.executable, "-m", "eelenv.training.ladder_runs", "--algos", "ppo",
+               "--rungs", "forward", "--seeds", "0", "1", "--eval-freq", "128",
+               "--eval-episodes", "2", "--checkpoint-freq", "64", "--hyperparams-dir",
+               str(hp), "--out", str(out), "--no-aggregate",
+               "--scheduler", cluster.scheduler_address]
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=env, start_new_session=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            deadline = time.monotonic() + 300
+            while not (first / CHECKPOINT).exists() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert (first / CHECKPOINT).exists(), "no checkpoint of seed 0 in 300 s"
+            (train_pid, worker_pid), = [(pid, ppid) for pid, ppid, c in _processes()
+                                        if "eelenv.training.train" in c and str(first) in c]
+            os.kill(worker_pid, signal.SIGKILL)
+            text, _ = proc.communicate(timeout=900)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, text[-3000:]
+    assert "2 started, 0 failed" in text
+    for seed in (0, 1):
+        assert status(run_dir(out, "ppo", "GardenEelForward-v0", seed), 640) == "done"
+    alive = {pid for pid, _, _ in _processes()}
+    assert train_pid not in alive and worker_pid not in alive
