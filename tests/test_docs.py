@@ -3,7 +3,7 @@
 * every section cited as "§n" in a ``.py`` or ``.md`` file is a heading of
   docs/model.md (which keeps the model's section numbers);
 * the README's quick start is exactly its two commands;
-* the comparison table in the README is the one in docs/results.md;
+* every published table is its JSON rendered (eelenv.tables), the README a front door;
 * relative links and images in the docs point at files that exist;
 * ``tools/cite_docs.py`` rewrites the old citations and nothing else.
 """
@@ -125,32 +125,107 @@ def test_readme_quick_start_is_exactly_the_two_commands():
     assert blocks[0] == "```bash\n./eel compare\n./eel test\n```"
 
 
-def test_the_comparison_table_is_the_same_in_readme_and_results():
-    heading = "## The comparison (`./eel compare`)"
-    readme = _fenced_blocks((ROOT / "README.md").read_text(encoding="utf-8"), heading)
-    results = _fenced_blocks((ROOT / "docs" / "results.md").read_text(encoding="utf-8"),
-                             heading)
-    assert readme and results
-    assert "scene 'default'" in readme[0] and "scene 'forward'" in readme[0]
-    assert readme[0] == results[0]
+def test_every_published_table_is_its_json_rendered():
+    """``eelenv tables --check``: every marked table is placed once and equals what its
+    JSON under docs/results renders (a hand-edited number fails here)."""
+    from eelenv import tables
+
+    assert tables.check(ROOT) == []
 
 
-def _leaderboard(text):
-    """The markdown table whose header starts with "| task | passive"."""
-    lines = text.splitlines()
-    start = next(i for i, line in enumerate(lines) if line.startswith("| task | passive"))
-    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")),
-               len(lines))
-    return lines[start:end]
+def _copy_docs(tmp_path):
+    from eelenv import tables
+
+    for t in tables.TABLES:
+        (tmp_path / t.doc).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / t.doc).write_text((ROOT / t.doc).read_text(encoding="utf-8"),
+                                      encoding="utf-8")
+    res = tmp_path / tables.RESULTS
+    res.mkdir(parents=True, exist_ok=True)
+    for src in tables.SOURCES:
+        (res / src).write_bytes((ROOT / tables.RESULTS / src).read_bytes())
+    return tables
 
 
-def test_the_ladder_leaderboard_is_the_same_in_readme_and_ladder_doc():
+def test_a_hand_edited_table_is_caught_and_rewritten(tmp_path):
+    tables = _copy_docs(tmp_path)
+    readme = tmp_path / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    cell = "| `GardenEel-v1` | 0 [0, 0], 0 |"
+    assert cell in text
+    readme.write_text(text.replace(cell, "| `GardenEel-v1` | 0.5 [0, 0], 0 |"),
+                      encoding="utf-8")
+    assert any("README.md" in p for p in tables.check(tmp_path))
+    assert tables.write(tmp_path) == ["README.md"]
+    assert readme.read_text(encoding="utf-8") == text and tables.check(tmp_path) == []
+
+
+def test_a_table_follows_its_json(tmp_path):
+    """The rendered leaderboard moves with the JSON's numbers (the table is the data's)."""
+    import json
+
+    tables = _copy_docs(tmp_path)
+    path = tmp_path / tables.RESULTS / "ladder.json"
+    rep = json.loads(path.read_text(encoding="utf-8"))
+    rep["scenes"]["default"]["scores"]["lqr"]["score"] = 0.123456
+    path.write_text(json.dumps(rep), encoding="utf-8")
+    assert tables.write(tmp_path) == ["README.md"]
+    assert "| `GardenEel-v1` | 0 [0, 0], 0 | " in (tmp_path / "README.md").read_text()
+    assert "0.1235 [" in (tmp_path / "README.md").read_text()
+
+
+def test_table_markers_are_checked(tmp_path):
+    tables = _copy_docs(tmp_path)
+    readme = tmp_path / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    readme.write_text(text.replace("<!-- /table:leaderboard -->", ""), encoding="utf-8")
+    with pytest.raises(ValueError, match="no closing"):
+        tables.render(tmp_path, "README.md")
+    readme.write_text(text.replace("table:leaderboard (", "table:nosuch ("), encoding="utf-8")
+    with pytest.raises(ValueError, match="no published table 'nosuch'"):
+        tables.render(tmp_path, "README.md")
+    readme.write_text(text.replace("table:leaderboard (", "table:knife-edges ("),
+                      encoding="utf-8")
+    with pytest.raises(ValueError, match="lives in docs/ladder.md"):
+        tables.render(tmp_path, "README.md")
+    readme.write_text(text, encoding="utf-8")
+    (tmp_path / tables.RESULTS / "ladder.json").unlink()
+    with pytest.raises(FileNotFoundError, match="tables --run"):
+        tables.render(tmp_path, "README.md")
+
+
+def test_the_leaderboard_has_every_rung_in_ladder_order():
     from eelenv.tasks import LADDER
 
-    readme = _leaderboard((ROOT / "README.md").read_text(encoding="utf-8"))
-    ladder = _leaderboard((ROOT / "docs" / "ladder.md").read_text(encoding="utf-8"))
-    assert readme == ladder
-    assert [row.split(" | ")[0] for row in readme[2:]] == [f"| `{r.id}`" for r in LADDER]
+    lines = (ROOT / "README.md").read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| task | passive"))
+    rows = [ln for ln in lines[start + 2:] if ln.startswith("|")]
+    rows = rows[:next((i for i, r in enumerate(rows) if not r.startswith("| `")), len(rows))]
+    assert [row.split(" | ")[0] for row in rows[:len(LADDER)]] == [f"| `{r.id}`" for r in LADDER]
+
+
+def test_the_readme_example_gives_the_leaderboards_lqr_cells():
+    """The README's example, run as written, scores LQR on GardenEel-v1 as the
+    leaderboard's JSON does (the same code path, the shipped references)."""
+    import json
+
+    block = _fenced_blocks((ROOT / "README.md").read_text(encoding="utf-8"), "## Example")
+    assert block and block[0].startswith("```python\n")
+    code = block[0].removeprefix("```python\n").removesuffix("```")
+    ns: dict = {}
+    exec(compile(code, "README.md", "exec"), ns)  # noqa: S102 (our own README)
+    rep = json.loads((ROOT / "docs" / "results" / "ladder.json").read_text(encoding="utf-8"))
+    cell = rep["scenes"]["default"]["scores"]["lqr"]
+    assert ns["score"].score == pytest.approx(cell["score"], rel=1e-9)
+    assert ns["score"].survival == cell["survival"]
+    assert ns["score"].ceiling_fraction == pytest.approx(cell["ceiling_fraction"], rel=1e-9)
+
+
+def test_readme_is_a_front_door():
+    """Under 8,000 characters, and no run history (that goes to CHANGELOG.md)."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text) <= 8000, len(text)
+    assert not re.search(r"\bsession", text, re.IGNORECASE)
 
 
 @pytest.mark.parametrize("path", DOCS, ids=lambda p: str(p.relative_to(ROOT)))
