@@ -1,8 +1,10 @@
 """Trained policies as controllers: load a model file, apply its observation normalisation.
 
-A model is an SB3 ``.zip`` with a sidecar ``<stem>.vecnormalize.npz`` beside it
-holding the algorithm name, the ``VecNormalize`` observation statistics (mean,
-var, epsilon, clip) and the SHA-256 of the zip — plain arrays, no pickle.
+A model is an SB3 ``.zip`` with a sidecar ``<stem>.sidecar.npz`` beside it holding
+the algorithm name, the ``VecNormalize`` observation statistics (mean, var, epsilon,
+clip) and the SHA-256 of the zip — a checked ``.npz`` of plain arrays, no pickle (not
+a file of SB3's ``VecNormalize.save``, which pickles; it was named
+``<stem>.vecnormalize.npz`` before, which is still read when the new name is absent).
 :func:`load_policy` returns an object with SB3's ``predict`` that normalises raw
 env observations exactly as training did, so ``baselines.scoring.evaluate`` can
 score it like any controller.
@@ -35,7 +37,8 @@ __all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "MAX_LAYERS", "MAX_LAYER_UNITS",
            "NormalizedPolicy", "RECURRENT", "check_policy_kwargs", "default_policy",
            "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
            "load_model", "load_policy", "parse_literal", "replace_policy_state", "shipped_algo",
-           "shipped_model", "shipped_model_path", "shipped_policy_path", "sidecar_path"]
+           "shipped_model", "shipped_model_path", "shipped_policy_path", "sidecar_path",
+           "existing_sidecar", "SIDECAR_SUFFIX", "LEGACY_SIDECAR_SUFFIX"]
 
 #: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
 ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus",
@@ -442,14 +445,29 @@ def shipped_algo(path: str | Path) -> str:
     """The algorithm of a policy file, from its sidecar (PPO without one)."""
     from eelenv.io import read_npz
 
-    side = sidecar_path(path)
+    side = existing_sidecar(path)
     return str(read_npz(side)["algo"]) if side.exists() else "ppo"
 
 
+#: The sidecar of ``<stem>.zip`` is ``<stem>`` + SIDECAR_SUFFIX; files written before
+#: the rename carry LEGACY_SIDECAR_SUFFIX (the same content), read when no new one is there.
+SIDECAR_SUFFIX = ".sidecar.npz"
+LEGACY_SIDECAR_SUFFIX = ".vecnormalize.npz"
+
+
 def sidecar_path(model_path: str | Path) -> Path:
-    """``<stem>.vecnormalize.npz`` next to ``<stem>.zip``."""
+    """``<stem>.sidecar.npz`` next to ``<stem>.zip``: where a sidecar is written."""
     p = Path(model_path)
-    return p.with_name(p.stem + ".vecnormalize.npz")
+    return p.with_name(p.stem + SIDECAR_SUFFIX)
+
+
+def existing_sidecar(model_path: str | Path) -> Path:
+    """The sidecar to read for ``<stem>.zip``: ``<stem>.sidecar.npz``, else a legacy
+    ``<stem>.vecnormalize.npz`` if only that exists, else the new path (absent)."""
+    new = sidecar_path(model_path)
+    p = Path(model_path)
+    old = p.with_name(p.stem + LEGACY_SIDECAR_SUFFIX)
+    return old if not new.exists() and old.exists() else new
 
 
 class NormalizedPolicy:
@@ -552,7 +570,7 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     Parameters
     ----------
     path : str or Path
-        An SB3 ``.zip``; its sidecar ``<stem>.vecnormalize.npz`` (written by
+        An SB3 ``.zip``; its sidecar ``<stem>.sidecar.npz`` (written by
         :func:`export_policy`) names the algorithm, holds the statistics and the
         zip's SHA-256. The sidecar and its hash are required (every shipped policy
         has them): a zip without them is refused, not loaded unchecked.
@@ -580,7 +598,7 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     if not path.exists():
         raise ValueError(f"policy file {path} does not exist")
     data = path.read_bytes()
-    side = sidecar_path(path)
+    side = existing_sidecar(path)
     if not side.exists():
         raise ValueError(f"{path}: no sidecar {side.name} beside it (it names the algorithm "
                          f"and holds the zip's SHA-256, which is required; write both with "
@@ -763,7 +781,7 @@ def fold_policy_file(src: str | Path, dst: str | Path) -> Path:
     pol = load_policy(src)
     if pol.mean is None:
         raise ValueError(f"{src}: its sidecar holds no observation statistics to fold")
-    side = read_npz(sidecar_path(src))
+    side = read_npz(existing_sidecar(src))
     algo = str(side["algo"])
     fold_normalization(pol.model, algo, pol.mean, np.asarray(side["var"]),
                        float(side["epsilon"]))

@@ -203,3 +203,35 @@ def test_a_task_without_a_shipped_policy_is_named():
         eelenv.shipped_model("GardenEelGusts-v1")
     with pytest.raises(ValueError, match="no ladder rung 'nosuch'"):
         eelenv.shipped_model_path("nosuch")
+
+
+def test_a_sidecar_under_its_old_name_is_still_read(policy, tmp_path):
+    """Policies exported before the rename carry <stem>.vecnormalize.npz (the same
+    content): they load as before; a new sidecar beside it wins."""
+    import shutil
+
+    from eelenv.policies import LEGACY_SIDECAR_SUFFIX, existing_sidecar, load_policy
+
+    path = tmp_path / "old.zip"
+    shutil.copy(policy, path)
+    legacy = path.with_name("old" + LEGACY_SIDECAR_SUFFIX)
+    shutil.copy(sidecar_path(policy), legacy)
+    assert existing_sidecar(path) == legacy and not sidecar_path(path).exists()
+    obs = np.zeros(load_policy(policy).model.observation_space.shape, np.float32)
+    a, _ = load_policy(path).predict(obs, deterministic=True)
+    b, _ = load_policy(policy).predict(obs, deterministic=True)
+    np.testing.assert_array_equal(a, b)
+    shutil.copy(sidecar_path(policy), sidecar_path(path))
+    assert existing_sidecar(path) == sidecar_path(path)
+
+
+def test_every_shipped_policy_has_a_sidecar_by_its_new_name():
+    from eelenv.policies import LEGACY_SIDECAR_SUFFIX, shipped_policy_path
+    from eelenv.tasks import LADDER
+
+    data = shipped_policy_path("default").parent
+    assert not list(data.glob("*" + LEGACY_SIDECAR_SUFFIX))
+    for r in LADDER:
+        p = shipped_policy_path(r.scene)
+        if p.exists():
+            assert sidecar_path(p).exists(), p

@@ -35,7 +35,7 @@ REQUIRED = (
     "eelenv/data/default_base.npz",
     "eelenv/data/default_propagator.npz",
     "eelenv/data/ppo_default.zip",
-    "eelenv/data/ppo_default.vecnormalize.npz",
+    "eelenv/data/ppo_default.sidecar.npz",
     "eelenv/data/sac_gusts.zip",
     "eelenv/data/bc_default.npz",
     "eelenv/data/references/references_default.json",

@@ -249,7 +249,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from eelenv.training.callbacks import VALIDATION_SEEDS
 
     from eelenv.io import atomic_write_bytes
-    from eelenv.policies import ALGOS, fold_policy_file, load_policy, sidecar_path
+    from eelenv.policies import (
+        ALGOS,
+        LEGACY_SIDECAR_SUFFIX,
+        fold_policy_file,
+        load_policy,
+        sidecar_path,
+    )
     from eelenv.tasks import scene_of
 
     from .config import inside
@@ -263,7 +269,11 @@ def main(argv: Sequence[str] | None = None) -> int:
               for other in replaced
               for p in (data / f"{other}_{scene_name}.zip",
                         sidecar_path(data / f"{other}_{scene_name}.zip"),
+                        data / f"{other}_{scene_name}{LEGACY_SIDECAR_SUFFIX}",
                         data / f"{other}_{scene_name}.command.txt")]
+    # the same algorithm's sidecar under its name from before the rename goes too
+    remove.append(inside(data, f"{algo}_{scene_name}{LEGACY_SIDECAR_SUFFIX}", record=record,
+                         field="algo, scene"))
     commit = _git_commit()  # before this command changes eelenv/data (not "+dirty" for that)
     scene = scene_of(scene_name)
     unfolded = load_policy(best["model"])

@@ -14,7 +14,7 @@ The run folder holds ``config.json`` (the :class:`~eelenv.training.config.TrainC
 kept as ``checkpoint.prev.npz``), ``progress.csv`` and TensorBoard events (if
 tensorboard is installed) from SB3's logger, ``eval.csv`` (expert-normalised score
 on held-out seeds over training), ``references.json`` (the baselines' costs on
-those seeds), ``final/model.zip`` with its ``model.vecnormalize.npz`` and
+those seeds), ``final/model.zip`` with its sidecar ``model.sidecar.npz`` and
 ``summary.json``. A run holds a lock on its folder (``.lock``): a second process
 on the same folder is refused.
 

@@ -64,9 +64,9 @@ def quick(monkeypatch):
 def _shipped(data: Path) -> None:
     """A data folder with the PPO policy shipped for 'default' and a SAC one beside it."""
     data.mkdir()
-    for name in ("ppo_default.zip", "ppo_default.vecnormalize.npz",
+    for name in ("ppo_default.zip", "ppo_default.sidecar.npz",
                  "ppo_default.command.txt", "sac_default.zip",
-                 "sac_default.vecnormalize.npz", "sac_default.command.txt"):
+                 "sac_default.sidecar.npz", "sac_default.command.txt"):
         (data / name).write_bytes(f"the shipped {name}".encode())
 
 
@@ -104,7 +104,7 @@ def test_a_ship_writes_the_policy_and_removes_the_other_algorithms(tmp_path, qui
     _shipped(data)
     assert ship.main([str(run), "--data", str(data), "--no-incumbent"]) == 0
     got = _tree(data)
-    assert sorted(got) == ["ppo_default.command.txt", "ppo_default.vecnormalize.npz",
+    assert sorted(got) == ["ppo_default.command.txt", "ppo_default.sidecar.npz",
                            "ppo_default.zip"]
     from eelenv.policies import load_policy
 
@@ -124,7 +124,7 @@ def test_a_ship_that_fails_midway_leaves_the_shipped_files_as_they_were(tmp_path
     failed = []
 
     def replace(src, dst, *a, **k):
-        if Path(dst) == data / "ppo_default.vecnormalize.npz" and not failed:
+        if Path(dst) == data / "ppo_default.sidecar.npz" and not failed:
             failed.append(dst)
             raise OSError(28, "No space left on device")
         return real(src, dst, *a, **k)

@@ -187,7 +187,7 @@ def test_run_writes_logs_checkpoint_and_final_model(reference_run):
     tmp, cfg, summary = reference_run
     out = Path(cfg.out)
     for f in ("config.json", CHECKPOINT, "progress.csv", "eval.csv", "references.json",
-              "summary.json", "final/model.zip", "final/model.vecnormalize.npz"):
+              "summary.json", "final/model.zip", "final/model.sidecar.npz"):
         assert (out / f).exists(), f
     assert summary["steps"] == 256
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
