@@ -18,8 +18,6 @@ from ..scene import Scene, make_scene
 
 __all__ = ["GardenEelEnv", "check_action_dtype", "check_reset_options", "check_seed"]
 
-# The clip ufunc itself: np.clip's Python wrapper costs more than the whole product.
-_clip = getattr(getattr(np, "_core", None), "umath", np).clip
 _copyto = np.copyto
 _F32 = np.float32
 _dot = np.dot
@@ -536,7 +534,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
             obs = obs_rows.astype(_F32)
         else:
-            obs = _clip(obs_rows, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+            obs = np.clip(obs_rows, -OBS_BOUND, OBS_BOUND).astype(np.float32)  # rare: no hot path
         if self._reach:
             obs = np.concatenate([obs, self._target_obs])
         self._cur = 1 - cur

@@ -32,7 +32,7 @@ from ..dynamics import noise
 from ..dynamics.outcome import drag_factor, finite_or_zero
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
-from .garden_eel import _clip, check_action_dtype, check_reset_options, check_seed
+from .garden_eel import check_action_dtype, check_reset_options, check_seed
 from .registration import horizon_kwargs
 
 __all__ = ["GardenEelVectorEnv"]
@@ -235,7 +235,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         Yc, Yn = self._Y[cur], self._Y[1 - cur]
         W = Yc[:m]
         Wa = W[n:n + k]
-        _clip(a.T, -1.0, 1.0, out=Wa)
+        np.clip(a.T, -1.0, 1.0, out=Wa)
         xi = self._xi
         d = W[n + k]
         np.copyto(d, drag_factor(xi))
@@ -275,7 +275,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             cost, cost_act, cost_angle, cost_reach, head, reach = finite_or_zero(
                 cost, cost_act, cost_angle, cost_reach, head, reach)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
-        _clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
+        np.clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
         if self._reach:
             obs = np.empty((N, t.obs_dim), np.float32)
             obs[:, :t.readout_dim] = obs_rows.T
