@@ -446,26 +446,19 @@ def base_posture(scene: Scene, *, use_cache: bool = True) -> BasePosture:
     key) is reported with a :class:`RuntimeWarning` naming it and recomputed.
     """
     key = scene.base_key()
-    if use_cache and DEFAULT_BASE_FILE.exists() and key == Scene().base_key():
-        try:
-            return BasePosture.load(DEFAULT_BASE_FILE, key)
-        except ValueError as e:
-            warnings.warn(f"shipped base posture not used, solving instead: {e}",
-                          RuntimeWarning, stacklevel=2)
-    shipped = SHIPPED_BASES / f"base-{key}.npz"
-    if use_cache and shipped.exists():
-        try:
-            return BasePosture.load(shipped, key)
-        except ValueError as e:
-            warnings.warn(f"shipped base posture not used, solving instead: {e}",
-                          RuntimeWarning, stacklevel=2)
     path = cache_dir() / f"base-{key}.npz"
-    if use_cache and path.exists():
-        try:
-            return BasePosture.load(path, key)
-        except ValueError as e:
-            warnings.warn(f"cached base posture not used, recomputing it: {e}",
-                          RuntimeWarning, stacklevel=2)
+    # shipped first (the default base, then the other published ones), then the cache
+    candidates = [(SHIPPED_BASES / f"base-{key}.npz", "shipped base posture not used, "
+                   "solving instead"), (path, "cached base posture not used, recomputing it")]
+    if key == Scene().base_key():
+        candidates.insert(0, (DEFAULT_BASE_FILE, "shipped base posture not used, solving "
+                              "instead"))
+    for file, why in candidates if use_cache else ():
+        if file.exists():
+            try:
+                return BasePosture.load(file, key)
+            except ValueError as e:
+                warnings.warn(f"{why}: {e}", RuntimeWarning, stacklevel=2)
     base, _ = solve_base_posture(scene)
     if use_cache:
         try:
