@@ -433,6 +433,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"eelenv {command}: error: {e}", file=sys.stderr)
         return 2
     except RuntimeError as e:  # a solver failure, reported with its reason
+        if command in TRAINING_COMMANDS:
+            raise  # from deep in torch or SB3: the traceback is the report
         print(f"eelenv {command}: failed: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -434,11 +434,14 @@ def shipped_model(task: str, *, device: str = "cpu") -> Any:
     ``gym.make(task)`` (its normalisation is folded into the weights), ready for
     ``model.predict`` and ``stable_baselines3.common.evaluation.evaluate_policy``.
 
-    Loaded by :func:`load_model`: nothing in the file is unpickled. The file itself is
-    :func:`shipped_model_path`.
+    Loaded by :func:`load_policy`: nothing in the file is unpickled, and the zip must
+    match the SHA-256 its sidecar holds. The file itself is :func:`shipped_model_path`.
     """
-    path = shipped_model_path(task)
-    return load_model(path, shipped_algo(path), device=device, label=path.name)
+    pol = load_policy(shipped_model_path(task), device=device)
+    if pol.mean is not None:  # every shipped policy has its normalisation folded in
+        raise ValueError(f"task: the policy shipped for {task!r} normalises its "
+                         "observations outside the model; load it with load_policy")
+    return pol.model
 
 
 def shipped_algo(path: str | Path) -> str:

@@ -448,11 +448,10 @@ def base_posture(scene: Scene, *, use_cache: bool = True) -> BasePosture:
     key = scene.base_key()
     path = cache_dir() / f"base-{key}.npz"
     # shipped first (the default base, then the other published ones), then the cache
-    candidates = [(SHIPPED_BASES / f"base-{key}.npz", "shipped base posture not used, "
-                   "solving instead"), (path, "cached base posture not used, recomputing it")]
+    candidates = [(SHIPPED_BASES / f"base-{key}.npz", "shipped base posture not used"),
+                  (path, "cached base posture not used, recomputing it")]
     if key == Scene().base_key():
-        candidates.insert(0, (DEFAULT_BASE_FILE, "shipped base posture not used, solving "
-                              "instead"))
+        candidates.insert(0, (DEFAULT_BASE_FILE, "shipped base posture not used"))
     for file, why in candidates if use_cache else ():
         if file.exists():
             try:

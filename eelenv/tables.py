@@ -96,7 +96,7 @@ SOURCES: dict[str, Source] = {
                           "compare.json", slim=("traces",)),
     "knife_edges.json": Source("knife_edges.json", "eelenv.bench.knife_edges",
                                ("--tasks", "ladder", "--out", "{results}/knife_edges.json",
-                                "--no-markdown"), "knife_edges.json"),
+                                "--no-markdown", "--fresh"), "knife_edges.json"),
 }
 
 #: Every published table.
@@ -124,7 +124,7 @@ def _load(root: Path, source: str) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise FileNotFoundError(f"tables: no {path} (eelenv tables --run writes it)") from None
+        raise ValueError(f"tables: no {path} (eelenv tables --run writes it)") from None
     except ValueError as exc:
         raise ValueError(f"tables: {path} is not JSON ({exc})") from None
     if not isinstance(data, dict):
@@ -223,6 +223,11 @@ def run_sources(root: Path, names: Sequence[str] | None = None) -> None:
     for n in names:
         if n not in SOURCES:
             raise ValueError(f"--run: no source {n!r}; sources are {sorted(SOURCES)}")
+    import importlib.util
+
+    for module in ("casadi", "clarabel"):  # the commands score against the experts
+        if importlib.util.find_spec(module) is None:
+            raise ModuleNotFoundError(f"No module named {module!r}", name=module)
     for n in names:
         src = SOURCES[n]
         tmp = Path(tempfile.mkdtemp(prefix="eelenv-tables-"))
@@ -233,8 +238,9 @@ def run_sources(root: Path, names: Sequence[str] | None = None) -> None:
             print(f"tables: {shown}", flush=True)
             rc = importlib.import_module(src.command).main(argv)
             if rc != 0:
-                raise RuntimeError(f"tables: `{shown}` exited {rc}; {RESULTS / n} is "
-                                   "left as it was")
+                kept = ("keeps the rungs measured so far" if "{results}" in " ".join(src.argv)
+                        else "is left as it was")
+                raise RuntimeError(f"tables: `{shown}` exited {rc}; {RESULTS / n} {kept}")
             if any("{out}" in a for a in src.argv):
                 report = json.loads((tmp / src.report).read_text(encoding="utf-8"))
                 atomic_write_json(root / RESULTS / n, _slimmed(report, src.slim))

@@ -144,3 +144,42 @@ def test_an_out_folder_that_cannot_be_written_is_refused_before_the_work(tmp_pat
     assert len(err) == 1 and err[0].startswith("eelenv bench: error: --out: "), err
     if not isinstance(where, str):
         assert where.read_text() == "mine"
+
+
+def test_knife_edges_resume_only_rungs_measured_against_the_same_references(tmp_path,
+                                                                             monkeypatch):
+    """A killed run resumes from the rungs in its report, but only those measured against
+    the references shipped now (their SHA-256): a rung from other references, or any
+    rung with fresh=True, is measured again; the table names rungs not measured yet."""
+    from eelenv.baselines.scoring import DEFAULT_SEEDS
+
+    from eelenv.bench import knife_edges as ke
+
+    row = {"held_shipped": 32, "flipped_here": [], "flipped_perturbed": [],
+           "flipped_two_threads": [], "chaotic": []}
+    out = tmp_path / "knife.json"
+    sha = ke._shipped_sha("default")
+    rep = {"seeds": list(DEFAULT_SEEDS), "perturbation": ke.PERTURBATION,
+           "rungs": {"GardenEel-v1": {"passive": row, "expert": row}},
+           "references": {"GardenEel-v1": sha}}
+    out.write_text(json.dumps(rep))
+    measured = []
+
+    def episodes(name, controller, seeds, offset=0.0):
+        measured.append((name, controller))
+        return [True] * len(seeds)
+
+    monkeypatch.setattr(ke, "_episodes", episodes)
+    monkeypatch.setattr(ke, "_in_two_threads", lambda n, c, s: [True] * len(s))
+    got = ke.run(["default"], out=out, show=False)
+    assert measured == [] and got["rungs"] == rep["rungs"]  # resumed, nothing rerun
+    rep["references"]["GardenEel-v1"] = "0" * 64  # measured against other references
+    out.write_text(json.dumps(rep))
+    ke.run(["default"], out=out, show=False)
+    assert ("default", "expert") in measured
+    measured.clear()
+    out.write_text(json.dumps({**rep, "references": {"GardenEel-v1": sha}}))
+    ke.run(["default"], out=out, show=False, fresh=True)
+    assert ("default", "passive") in measured
+    text = ke.table(json.loads(out.read_text()))
+    assert "Not measured yet: `GardenEelForward-v0`, `GardenEelGusts-v0`" in text

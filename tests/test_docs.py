@@ -190,7 +190,7 @@ def test_table_markers_are_checked(tmp_path):
         tables.render(tmp_path, "README.md")
     readme.write_text(text, encoding="utf-8")
     (tmp_path / tables.RESULTS / "ladder.json").unlink()
-    with pytest.raises(FileNotFoundError, match="tables --run"):
+    with pytest.raises(ValueError, match="tables --run"):
         tables.render(tmp_path, "README.md")
 
 

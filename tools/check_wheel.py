@@ -86,6 +86,7 @@ def check(work: Path) -> dict[str, float]:
     times = {}
     t0 = time.perf_counter()
     dist = work / "dist"
+    shutil.rmtree(dist, ignore_errors=True)  # --keep: a second run builds afresh
     _run([sys.executable, "-m", "build", "--outdir", str(dist), str(ROOT)])
     wheels, sdists = sorted(dist.glob("*.whl")), sorted(dist.glob("*.tar.gz"))
     if len(wheels) != 1 or len(sdists) != 1:
@@ -101,6 +102,7 @@ def check(work: Path) -> dict[str, float]:
         raise RuntimeError(f"the wheel lacks {missing}")
     t0 = time.perf_counter()
     venv = work / "venv"
+    shutil.rmtree(venv, ignore_errors=True)
     _run([sys.executable, "-m", "venv", str(venv)])
     py = venv / "bin" / "python"
     _run([str(py), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
@@ -108,7 +110,7 @@ def check(work: Path) -> dict[str, float]:
     times["pip install (core)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     empty = work / "elsewhere"
-    empty.mkdir()
+    empty.mkdir(exist_ok=True)
     out = _run([str(py), "-c", SMOKE], cwd=empty,
                env={"PATH": "/usr/bin:/bin", "HOME": str(work), "OPENBLAS_NUM_THREADS": "1"})
     print(out.stdout.strip().splitlines()[-1])

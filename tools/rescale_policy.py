@@ -37,7 +37,7 @@ def main() -> int:
     import torch
 
     from eelenv.io import atomic_write_bytes, atomic_write_npz, read_npz, sha256_hex
-    from eelenv.policies import replace_policy_state, sidecar_path
+    from eelenv.policies import existing_sidecar, replace_policy_state, sidecar_path
 
     c = args.old_scale / args.new_scale
     src_bytes = args.src.read_bytes()
@@ -49,7 +49,7 @@ def main() -> int:
         sd["log_std"] = sd["log_std"] + math.log(c)
     payload = replace_policy_state(src_bytes, sd, label=str(args.src))
     atomic_write_bytes(args.dst, payload)
-    side = dict(read_npz(sidecar_path(args.src), require_hash=False))
+    side = dict(read_npz(existing_sidecar(args.src), require_hash=False))
     side["sha256"] = np.array(sha256_hex(payload))
     atomic_write_npz(sidecar_path(args.dst), side)
     print(f"rescaled {args.src} → {args.dst}: action layer × {c:g}, log_std + {math.log(c):.4f}")

@@ -163,6 +163,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.exit(2, f"{ap.prog}: error: {e}\n")
     if args.workers < 1 or args.threads < 1:
         ap.exit(2, f"{ap.prog}: error: --workers and --threads must be at least 1\n")
+    # absolute: a Dask worker runs in a folder of its own (it needs this filesystem)
+    args.out = str(Path(args.out).resolve())
+    if args.hyperparams_dir is not None:
+        args.hyperparams_dir = str(Path(args.hyperparams_dir).resolve())
     counts: dict[str, int] = {"done": 0, "resume": 0, "new": 0, "failed": 0}
     failed: list[str] = []
     t0 = time.perf_counter()

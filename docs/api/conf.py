@@ -57,7 +57,10 @@ def _escape_bars(app, what, name, obj, options, lines):
             out += [indent + "   " + ln.strip() for ln in lines[i:j]] + [""]
             i = j
             continue
-        out.append(lines[i].replace("|", "\\|"))
+        # escape outside ``inline literals`` only (a literal shows its backslash)
+        parts = lines[i].split("``")
+        out.append("``".join(p if k % 2 else p.replace("|", "\\|")
+                             for k, p in enumerate(parts)))
         i += 1
     lines[:] = out
 

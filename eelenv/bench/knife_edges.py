@@ -82,9 +82,19 @@ def _in_two_threads(name: str, controller: str, seeds: Sequence[int]) -> list[bo
     return [bool(v) for v in json.loads(out.stdout.strip().splitlines()[-1])]
 
 
-def _resumed(out: Path | None, seeds: Sequence[int]) -> dict[str, Any]:
-    """The rungs already measured in a report at ``out`` with these seeds and this
-    perturbation (a run killed part-way resumes from them); empty otherwise."""
+def _shipped_sha(name: str) -> str:
+    """The SHA-256 of the references shipped for the preset ``name`` (what a rung's
+    flips are counted against: a rung measured against other references is stale)."""
+    from eelenv.baselines.references import shipped_path
+
+    return str(json.loads(shipped_path(name).read_text(encoding="utf-8")).get("sha256", ""))
+
+
+def _resumed(out: Path | None, seeds: Sequence[int],
+             shas: dict[str, str]) -> dict[str, Any]:
+    """The rungs already measured in a report at ``out`` with these seeds, this
+    perturbation and the same shipped references (``shas``: rung id -> SHA-256), which a
+    run killed part-way resumes from; empty otherwise."""
     if out is None or not out.is_file():
         return {}
     try:
@@ -95,16 +105,20 @@ def _resumed(out: Path | None, seeds: Sequence[int]) -> dict[str, Any]:
             or old.get("perturbation") != PERTURBATION
             or not isinstance(old.get("rungs"), dict)):
         return {}
+    measured = old.get("references") if isinstance(old.get("references"), dict) else {}
     return {k: v for k, v in old["rungs"].items()
-            if isinstance(v, dict) and set(v) == set(CONTROLLERS)}
+            if isinstance(v, dict) and set(v) == set(CONTROLLERS)
+            and k in shas and measured.get(k) == shas[k]}
 
 
 def run(names: Sequence[str], seeds: Sequence[int] | None = None, *,
-        show: bool = True, out: Path | None = None) -> dict[str, Any]:
+        show: bool = True, out: Path | None = None, fresh: bool = False) -> dict[str, Any]:
     """The flips of every reference controller on every preset in ``names``.
 
     With ``out``, the report is written there (atomically) after each rung, and the
-    rungs a previous run with the same seeds already wrote there are kept, not rerun.
+    rungs a previous run already measured there, with the same seeds and against the
+    same shipped references (their SHA-256, kept per rung in ``report["references"]``),
+    are kept, not rerun (``fresh``: every rung is measured again).
     """
     from eelenv.baselines.references import shipped_references
     from eelenv.baselines.scoring import DEFAULT_SEEDS
@@ -113,15 +127,17 @@ def run(names: Sequence[str], seeds: Sequence[int] | None = None, *,
     from eelenv.tasks import rung_of, scene_of
 
     seeds = tuple(DEFAULT_SEEDS if seeds is None else seeds)
-    done = _resumed(out, seeds)
+    shas = {rung_of(n).id: _shipped_sha(n) for n in names}
+    done = {} if fresh else _resumed(out, seeds, shas)
     report: dict[str, Any] = {"seeds": list(seeds), "perturbation": PERTURBATION,
-                              "rungs": {}}
+                              "rungs": {}, "references": {}}
     with progress(total=len(names) * len(CONTROLLERS), desc="knife edges", unit="run",
                   enabled=show) as bar:
         for name in names:
             rid = rung_of(name).id
             if rid in done:
                 report["rungs"][rid] = done[rid]
+                report["references"][rid] = shas[rid]
                 bar.update(len(CONTROLLERS))
                 continue
             shipped = shipped_references(scene_of(name), seeds)
@@ -140,13 +156,17 @@ def run(names: Sequence[str], seeds: Sequence[int] | None = None, *,
                 bar.update(1)
                 bar.set_postfix_str(f"{name}: {c}")
             report["rungs"][rid] = rows
+            report["references"][rid] = shas[rid]
             if out is not None:
                 atomic_write_json(out, report)
     return report
 
 
 def table(report: dict[str, Any]) -> str:
-    """The report as the markdown table docs/ladder.md shows."""
+    """The report as the markdown table docs/ladder.md shows, with a line naming the
+    ladder's rungs it does not cover yet (a run stopped part-way)."""
+    from eelenv.tasks import LADDER
+
     n = len(report["seeds"])
     lines = ["| task | controller | held (shipped) | flips here (1 thread) | flips, start "
              f"+{report['perturbation']:g} | flips, 2 BLAS threads | chaotic seeds |",
@@ -157,6 +177,11 @@ def table(report: dict[str, Any]) -> str:
                          f"{len(r['flipped_here'])} | {len(r['flipped_perturbed'])} | "
                          f"{len(r['flipped_two_threads'])} | "
                          f"{', '.join(map(str, r['chaotic'])) or '—'} |")
+    missing = [r.id for r in LADDER if r.id not in report["rungs"]]
+    if missing:
+        lines += ["", "Not measured yet: " + ", ".join(f"`{m}`" for m in missing)
+                  + " (`python -m eelenv.bench.knife_edges --tasks ladder --out "
+                  "docs/results/knife_edges.json --no-markdown` resumes the run)."]
     return "\n".join(lines)
 
 
@@ -174,6 +199,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-markdown", dest="markdown", action="store_false",
                     help="write the JSON only (docs/results: eelenv tables renders the "
                          "table in docs/ladder.md)")
+    ap.add_argument("--fresh", action="store_true",
+                    help="measure every rung again (default: resume the rungs already in "
+                         "--out, measured against the same shipped references)")
     ap.add_argument("--worker", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:  # a child of _in_two_threads: print the held flags as JSON
@@ -187,7 +215,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         check_out_dir(out.parent, "--out")
     except ValueError as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
-    rep = run(names, out=out)
+    rep = run(names, out=out, fresh=args.fresh)
     atomic_write_json(out, rep)
     if args.markdown:
         atomic_write_bytes(out.with_suffix(".md"), (table(rep) + "\n").encode())

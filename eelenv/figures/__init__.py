@@ -20,7 +20,7 @@ from . import equilibria, optimal
 
 #: name -> (function(quick, journals) -> (figure, data), description); ``journals``: the
 #: folder of the sweep journals a figure drawn from sweeps keeps (the others draw none)
-FIGURES: dict[str, tuple[Callable[[bool], tuple[Any, dict]], str]] = {
+FIGURES: dict[str, tuple[Callable[..., tuple[Any, dict]], str]] = {
     **equilibria.FIGURES,
     **optimal.FIGURES,
 }

@@ -1,7 +1,7 @@
 """Optimal-control figures: Fig. 3, Fig. 4 and the supplementary sweeps.
 
-The data come from :mod:`eelenv.experiments` (resumable sweeps; a finished sweep
-in ``results[/quick]/`` is reused, not recomputed). Parameters (docs/model.md §6):
+The data come from :mod:`eelenv.experiments` (resumable sweeps; a finished sweep's
+journal in ``--out``'s ``sweeps/`` folder is reused, not recomputed). Parameters (docs/model.md §6):
 
 * ``fig3`` — paper settings 𝒦 = 28, 𝒰 = 600, ℳ = ∞, ε = 0.01, θ(1) = π (hard):
   (a) shapes and (b) moments on the forward branch (upward sweep in Λ_D) and
