@@ -10,8 +10,8 @@ the references) and ``eval.csv`` (the held-out score over training). This comman
 copies those two files of every finished run below RUN_DIRS to
 ``INTO/<algo>/<rung id>/seed<k>/``, a folder the aggregate reads like any run
 folder, so that the tables and figures in docs/ can be recomputed from the
-repository alone. (Session 6's 66 run folders were lost with their machine; only
-their final scores survived, in docs/learning.md: see ``TRANSCRIBED``.)
+repository alone. (Runs whose folders are gone keep only their final scores, in
+the aggregate's ``scores.csv``: see ``TRANSCRIBED``.)
 
 The names in a record that make its folder (``config.algo``, the rung of
 ``config.scene``) must be known ones (:func:`eelenv.training.config.record_name`: an

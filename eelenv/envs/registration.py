@@ -97,11 +97,14 @@ def _warn_superseded(task: str) -> None:
     old = superseded_of(task)
     if old is None or old.id in _WARNED:
         return
-    from gymnasium import logger
+    import logging
 
     _WARNED.add(old.id)
-    logger.deprecation(f"{old.id} is kept as published for reproducing results on it; "
-                       f"{old.successor} is recommended: {old.why}.")
+    # a log record, not a DeprecationWarning: under -W error a warning would make a
+    # published id unmakeable, and an id is a promise
+    logging.getLogger("eelenv").warning(
+        f"{old.id} is kept as published for reproducing results on it; "
+        f"{old.successor} is recommended: {old.why}.")
 
 
 def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:

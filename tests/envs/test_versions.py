@@ -136,8 +136,8 @@ def test_cost_rate_of_return_names_a_bad_reward_form():
 
 
 def test_v0_warns_once_that_v1_is_recommended_and_why():
-    """Gymnasium's deprecation style (a DeprecationWarning), once per process however
-    often v0 is made, and it still works."""
+    """A warning log record of the "eelenv" logger, once per process however often v0
+    is made; v0 still works, also with every warning an error (python -W error)."""
     code = ("import warnings, gymnasium as gym, eelenv\n"
             "warnings.simplefilter('always')\n"
             "for _ in range(3):\n"
@@ -146,11 +146,10 @@ def test_v0_warns_once_that_v1_is_recommended_and_why():
             "    env.step(env.action_space.sample())\n"
             "gym.make_vec('GardenEel-v0', num_envs=2).reset(seed=0)\n"
             "gym.make('GardenEel-v1')\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=ROOT)
+    out = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
+                         text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    ours = [line for line in out.stderr.splitlines()
-            if "DeprecationWarning" in line and "kept as published" in line]
+    ours = [line for line in out.stderr.splitlines() if "kept as published" in line]
     assert len(ours) == 1, out.stderr
     assert "GardenEel-v1 is recommended" in ours[0]
     assert "[0, 1]" in ours[0]  # the why
