@@ -70,14 +70,33 @@ is R = Σ_{t<τ} r_t. What is proven, and how:
    return is reported per episode; the label is ``"optimal"`` when it is at most
    :data:`GAP_TOL` (and every step above is certified), else ``"best known"``.
 
-Nonlinear rungs (later)
------------------------
-:func:`ceiling` refuses them for now (ValueError naming ``scene``). Their step is
-not affine, so W(T) is not convex: the plan is the same loss-time logic with a
-multiple-shooting NLP (Ipopt on the env's ETD2RK step) from several starts (the
-expert's, the learned policy's and the passive episode), the best labelled
-``"best known"`` with its KKT residual (:attr:`Ceiling.kkt_residual`), and
-:class:`Ceiling` unchanged.
+Nonlinear rungs (``dynamics="nonlinear"``: Gusts-v0, Gusts-v1): "best known"
+----------------------------------------------------------------------------------
+The step is not affine, so W(T) is not convex and no certificate is claimed: the
+ceiling is the best return found, labelled ``"best known"``, a lower bound on the
+optimum that every controller and policy it starts from is below by construction
+(:func:`_nonlinear_ceilings`):
+
+1. **Starts**: the episode played by the passive body, by the rung's expert
+   (:func:`~eelenv.baselines.references.expert_controller`, its shipped tuned β) and
+   by the learned policy shipped for the rung (when one ships), each recording the
+   true states and the applied actions.
+2. **Refinement**: from the start that holds longest (then the best return), the
+   multiple-shooting NLP of :mod:`eelenv.baselines.shooting` (Ipopt on the env's
+   ETD2RK step, exact Hessian) for W(T_b) at its held length T_b.
+3. **Loss time**: with rewards ≥ 0 a later loss can only be better at equal cost, so
+   longer holds are tried: T = H first, then bisection between the longest hold
+   found and the shortest that failed, at most :data:`EXTEND_TRIES` solves, each
+   warm-started from the best plan so far. A failed solve proves nothing (it is
+   said so in ``status``); W(T) for T below the longest hold are not searched
+   (their optimum could in principle exceed W(T_max): on the linear rungs the prefix
+   bounds excluded every such T on all 96 episodes).
+4. **Return**: every plan is replayed through the env itself (tracking its states
+   with the LQR gain, as on the linear rungs), and the ceiling is the largest
+   replayed return among the starts and the plans; :attr:`Ceiling.kkt_residual` is
+   Ipopt's final residual of the chosen plan (NaN when a start won unrefined), and
+   the upper bound and duality gap are NaN. The clip is slack on held steps
+   (:func:`clip_bound` 0.873 on Gusts), so the NLP's objective is the return.
 
 Command line: ``python -m eelenv.baselines.ceiling --tasks default weak forward
 --seeds 1000000-1000031 --out DIR`` writes ``ceiling_<scene>.json`` per task
@@ -95,8 +114,9 @@ import hashlib
 import itertools
 import json
 import math
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -113,9 +133,11 @@ from eelenv.scene import Scene
 
 Array = NDArray[np.float64]
 
-__all__ = ["DATA_DIR", "FORMAT", "GAP_TOL", "MARGIN", "Ceiling", "EpisodeFlow", "LinearCeiling",
-           "ceiling", "ceiling_key", "clip_bound", "compute_ceilings", "episode_flow",
-           "load_ceilings", "main", "replay", "why_unsupported", "write_ceilings"]
+__all__ = ["DATA_DIR", "EXTEND_TRIES", "FORMAT", "GAP_TOL", "MARGIN", "NL_MARGIN",
+           "NL_RETRY_MARGIN", "Ceiling", "EpisodeFlow", "LinearCeiling", "ceiling",
+           "ceiling_costs", "ceiling_key", "clip_bound", "compute_ceilings", "episode_flow",
+           "load_ceilings", "main", "replay", "replay_nonlinear", "why_unsupported",
+           "write_ceilings"]
 
 #: Version of the ceiling files (bump when what a file means changes).
 FORMAT = 1
@@ -550,14 +572,13 @@ def _scene_of(scene: Scene | str) -> tuple[Scene, str]:
 
 
 def why_unsupported(scene: Scene) -> str | None:
-    """Why the ceiling is not defined for ``scene`` (None: it is): nonlinear dynamics
-    (not computed yet), a reach target, admissible termination, the "cost" reward, or a
+    """Why the ceiling is not defined for ``scene`` (None: it is): a reach target,
+    admissible termination, the "cost" reward, or a
     clip that could bind on a held step (:func:`clip_bound` ≥ 1: the QP would not be
     the exact problem)."""
     sc = scene
-    if sc.dynamics != "linear":
-        return (f"the ceiling of nonlinear rungs is not computed yet (dynamics="
-                f"{sc.dynamics!r}); only linear scenes are supported")
+    if sc.dynamics not in _METHODS:
+        return f"dynamics={sc.dynamics!r} is not supported by the ceiling"
     if sc.reach_radius > 0:
         return f"a reach target (reach_radius={sc.reach_radius!r}) is not supported"
     if sc.termination != "deviation":
@@ -565,7 +586,7 @@ def why_unsupported(scene: Scene) -> str | None:
                 "(only 'deviation')")
     if sc.reward != "bounded":
         return f"reward={sc.reward!r} is not supported by the ceiling (only 'bounded')"
-    bound = _problem(sc).clip_bound
+    bound = clip_bound(_task_of(sc))
     if not bound < 1.0:
         return (f"the reward's clip can bind on a held step (clip bound {bound:.4g} ≥ 1), "
                 "which the ceiling's QP does not model")
@@ -579,13 +600,22 @@ def _check_supported(sc: Scene) -> None:
 
 
 _PROBLEMS: dict[Scene, LinearCeiling] = {}
+_TASKS: dict[Scene, TaskDynamics] = {}
+
+
+def _task_of(sc: Scene) -> TaskDynamics:
+    """The scene's task, built once per process and scene."""
+    t = _TASKS.get(sc)
+    if t is None:
+        t = _TASKS[sc] = (_PROBLEMS[sc].task if sc in _PROBLEMS else build_task(sc))
+    return t
 
 
 def _problem(sc: Scene) -> LinearCeiling:
     """The scene's problem data, built once per process and scene."""
     p = _PROBLEMS.get(sc)
     if p is None:
-        p = _PROBLEMS[sc] = LinearCeiling(build_task(sc))
+        p = _PROBLEMS[sc] = LinearCeiling(_task_of(sc))
     return p
 
 
@@ -602,12 +632,12 @@ def ceiling(scene: Scene | str, seed: int) -> Ceiling:
     sc, _ = _scene_of(scene)
     _check_supported(sc)
     seed = _check_seed(seed)
-    return _METHODS[sc.dynamics](sc, seed)
+    return _METHODS[sc.dynamics](sc, [seed], False)[0]
 
 
 def _linear_ceiling(sc: Scene, seed: int) -> Ceiling:
     """:func:`ceiling` of a linear scene (checked): bisection for T_max, the loss time's
-    bounds, the certificates (module docstring)."""
+    bounds, the certificates (module docstring, linear rungs)."""
     t0 = time.perf_counter()
     prob = _problem(sc)  # (supported: checked by the caller, clip bound included)
     ep = episode_flow(prob.task, seed)
@@ -683,10 +713,243 @@ def _linear_ceiling(sc: Scene, seed: int) -> Ceiling:
                    kkt_residual=float(residual), seconds=time.perf_counter() - t0)
 
 
-#: How each kind of dynamics is solved (:func:`_check_supported` refuses the others). A
-#: nonlinear method returns the same :class:`Ceiling`, labelled "best known", with its
-#: KKT residual and NaN as its upper bound.
-_METHODS = {"linear": _linear_ceiling}
+def _linear_ceilings(sc: Scene, seeds: Sequence[int], show: bool,
+                     done: Callable[[Ceiling], None] | None = None) -> list[Ceiling]:
+    from eelenv.progress import progress
+
+    out = []
+    with progress(total=len(seeds), desc=f"ceiling {_scene_of(sc)[1]}", unit="episode",
+                  enabled=show) as bar:
+        for s in seeds:
+            out.append(_linear_ceiling(sc, s))
+            if done is not None:
+                done(out[-1])
+            bar.update(1)
+    return out
+
+
+# -- nonlinear rungs: best known --------------------------------------------------------
+#: The held range is tightened by this (rad) in the nonlinear plans (the replay
+#: through the env is what counts; a plan lost earlier in the replay is re-solved
+#: with :data:`NL_RETRY_MARGIN`).
+NL_MARGIN = 1e-6
+NL_RETRY_MARGIN = 2e-2
+#: Solves a nonlinear episode may spend trying to hold longer than its best start.
+EXTEND_TRIES = 3
+
+
+class _Recorder:
+    """A policy wrapper that records, per step and copy, the true state before the
+    action and the action the env applies (clipped to the box); the state after the
+    last step is left to the caller (row H of ``states``)."""
+
+    def __init__(self, policy: Any, N: int, H: int, n: int, k: int) -> None:
+        self.policy = policy
+        self.states = np.zeros((N, H + 1, n))
+        self.actions = np.zeros((N, H, k))
+        self._t = 0
+        self._env: Any = None
+
+    def bind_env(self, env: Any) -> None:
+        self._env = env
+        if hasattr(self.policy, "bind_env"):
+            self.policy.bind_env(env)
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[Array, Any]:
+        a, state = self.policy.predict(obs, state, episode_start=episode_start,
+                                       deterministic=deterministic)
+        t = self._t
+        a = np.clip(np.asarray(a, dtype=float).reshape(self.actions.shape[0], -1), -1.0, 1.0)
+        self.states[:, t] = self._env.dtheta
+        self.actions[:, t] = a
+        self._t += 1
+        return a, state
+
+
+def _start_policies(sc: Scene) -> dict[str, Any]:
+    """The policies whose episodes start the nonlinear search: passive, the rung's
+    expert (its shipped tuned β) and the learned policy shipped for the rung."""
+    from eelenv.policies import load_policy, shipped_algo, shipped_policy_path
+    from eelenv.tasks import preset_name
+
+    from .controllers import Passive
+    from .references import expert_controller, shipped_references, tuned_parameters
+    from .scoring import DEFAULT_SEEDS
+
+    task = _task_of(sc)
+    refs = shipped_references(sc, list(DEFAULT_SEEDS)[:1])
+    tuned = refs["tuned"] if refs is not None else tuned_parameters(sc)[0]
+    out: dict[str, Any] = {"passive": Passive(task),
+                           "expert": expert_controller(task, tuned["lqr_shape_weight"])}
+    name = preset_name(sc)
+    if name is not None:
+        path = shipped_policy_path(name)
+        if path.exists():
+            label = f"{shipped_algo(path)} (shipped)"
+            try:
+                out[label] = load_policy(path, name=label)
+            except ImportError as e:
+                raise RuntimeError(f"the ceiling of {name!r} starts from its shipped policy "
+                                   f"{path.name}, which needs the [rl] extra ({e})") from e
+    return out
+
+
+def _start_episodes(sc: Scene, seeds: Sequence[int]) -> dict[str, dict[str, Array]]:
+    """Per start policy: the replayed return, held steps, states and actions of each seed
+    (one batched rollout of the env per policy,
+    :func:`~eelenv.baselines.scoring.episode_metrics`)."""
+    from .scoring import episode_metrics
+
+    task = _task_of(sc)
+    N, H = len(seeds), sc.horizon
+    out = {}
+    for label, pol in _start_policies(sc).items():
+        rec = _Recorder(pol, N, H, task.n, task.k)
+        r = episode_metrics(rec, sc, seeds)
+        held = (r["steps"] - r["failed"]).astype(int)
+        out[label] = {"return": np.asarray(r["return"], dtype=float), "held": held,
+                      "states": rec.states, "actions": rec.actions}
+    return out
+
+
+def replay_nonlinear(sc: Scene, seed: int, actions: Array, states: Array | None = None,
+                     gain: Array | None = None) -> tuple[float, int, float, Array]:
+    """:func:`replay` on a nonlinear scene: the env itself (one copy of the vector env,
+    ``reset(seed=seed)``) plays ``actions`` (T ≤ H rows, zeros after), tracking the
+    planned ``states`` with ``gain`` when given. Returns (return, held steps, max
+    c/(C c_ref) over the held steps, actions applied)."""
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    task = _task_of(sc)
+    o = task.outcome
+    H, k = sc.horizon, task.k
+    plan = np.clip(np.asarray(actions, dtype=float), -1.0, 1.0)
+    applied = np.zeros((H, k))
+    scale = o.reward_clip * o.cost_ref
+    env = GardenEelVectorEnv(num_envs=1, scene=sc)
+    try:
+        env.reset(seed=[int(seed)])
+        ret, worst = 0.0, 0.0
+        for t in range(H):
+            a = plan[t] if t < plan.shape[0] else np.zeros(k)
+            if states is not None and gain is not None and t < states.shape[0]:
+                a = np.clip(a - gain @ (env.dtheta[0] - states[t]), -1.0, 1.0)
+            applied[t] = a
+            _, r, term, _, info = env.step(a[None, :])
+            if term[0]:
+                applied[t + 1:] = 0.0
+                return ret, t, worst, applied
+            ret += float(r[0])
+            worst = max(worst, float(info["cost"][0]) / scale)
+    finally:
+        env.close()
+    return ret, H, worst, applied
+
+
+def _nonlinear_episode(sc: Scene, seed: int, starts: dict[str, dict[str, Any]], nlp: Any,
+                       gain: Array, cb: float) -> Ceiling:
+    """The "best known" ceiling of one episode from its start episodes ``starts`` (label →
+    return, held steps, states, actions): refine the longest hold, then try longer
+    holds (module docstring, nonlinear rungs)."""
+    t0 = time.perf_counter()
+    task = _task_of(sc)
+    H, k = sc.horizon, task.k
+    ep = episode_flow(task, seed)
+    # candidates: (return, held, worst clip ratio, applied actions, states, what, kkt,
+    # planned return)
+    cands = []
+    for label, st in starts.items():
+        held = int(st["held"])
+        X = st["states"][:held + 1].copy()
+        if held >= H:  # the state after the last step (the recorder sees those before)
+            p = task.propagator
+            X[H] = p.step(X[H - 1:H], st["actions"][H - 1:H] @ task.actuators.T,
+                          ep.d[H - 1:H])[0]
+        cands.append((float(st["return"]), held, math.nan, st["actions"], X, label,
+                      math.nan, math.nan))
+    notes: list[str] = []
+    solved: list[int] = []
+
+    def attempt(T: int, A: Array, X: Array) -> bool:
+        A = np.vstack([A[:T], np.zeros((max(0, T - A.shape[0]), k))])
+        X = np.vstack([X[:T + 1], np.repeat(X[-1:], max(0, T + 1 - X.shape[0]), 0)])
+        for margin in (NL_MARGIN, NL_RETRY_MARGIN):
+            r = nlp.solve(T, ep.x0, ep.d, A, X, margin=margin)
+            solved.append(T)
+            if not r.success:
+                notes.append(f"T={T}: {r.status}")
+                return False
+            ret, held, worst, applied = replay_nonlinear(sc, seed, r.actions, r.states, gain)
+            cands.append((ret, held, worst, applied, r.states, f"NLP T={T}",
+                          r.kkt_residual, nlp.planned_return(r)))
+            if held >= T:
+                notes.append(f"T={T}: {r.status}, held in the replay")
+                return True
+        notes.append(f"T={T}: {r.status}, lost at {held} in the replay")
+        return False
+
+    first = max(cands, key=lambda c: (c[1], c[0]))
+    lo = first[1]  # the longest hold found
+    if lo > 0:
+        attempt(lo, first[3], first[4])
+    hi, tries = H + 1, 0  # hi: the shortest hold that failed
+    while tries < EXTEND_TRIES and lo < H and hi - lo > 1:
+        T = H if hi > H else (lo + hi) // 2
+        base = max(cands, key=lambda c: (min(c[1], T), c[0]))
+        tries += 1
+        if attempt(T, base[3], base[4]):
+            lo = T
+        else:
+            hi = T
+    ret, held, worst, acts, states, what, kkt, planned = max(cands, key=lambda c: c[0])
+    if math.isnan(worst):  # a start won: its clip ratio from a replay of its actions
+        _, _, worst, _ = replay_nonlinear(sc, seed, acts[:max(held, 0) + 1])
+    status = (("held" if held >= H else f"lost at {held}")
+              + f": best of {', '.join(starts)} and {len(solved)} NLP solve(s): {what}"
+              + "".join(f"; {n}" for n in notes))
+    return Ceiling(seed=int(seed), episode_return=float(ret), upper_bound=math.nan,
+                   cost_rate=float(cost_rate_of_return(ret, H, sc.reward_clip)),
+                   held_steps=int(held), actions=acts, states=states, status=status,
+                   primal_objective=float(planned), dual_objective=math.nan,
+                   duality_gap=math.nan, label="best known", max_clip_ratio=float(worst),
+                   clip_bound=float(cb), loss_times=tuple(sorted(set(solved))),
+                   kkt_residual=float(kkt), seconds=time.perf_counter() - t0)
+
+
+def _nonlinear_ceilings(sc: Scene, seeds: Sequence[int], show: bool,
+                        done: Callable[[Ceiling], None] | None = None) -> list[Ceiling]:
+    """The "best known" ceilings of a nonlinear scene (module docstring, nonlinear
+    rungs): the start episodes batched over the seeds, then each episode."""
+    from eelenv.progress import progress
+
+    from .model import linear_model
+    from .shooting import EpisodeNLP
+
+    task = _task_of(sc)
+    t0 = time.perf_counter()
+    starts = _start_episodes(sc, seeds)
+    per_start = (time.perf_counter() - t0) / len(seeds)
+    nlp = EpisodeNLP(task)
+    gain = np.array(linear_model(task).lqr.K[:, :task.n])
+    cb = clip_bound(task)
+    out = []
+    with progress(total=len(seeds), desc=f"ceiling {_scene_of(sc)[1]} (best known)",
+                  unit="episode", enabled=show) as bar:
+        for i, seed in enumerate(seeds):
+            mine = {label: {key: v[i] for key, v in st.items()} for label, st in starts.items()}
+            c = _nonlinear_episode(sc, seed, mine, nlp, gain, cb)
+            out.append(dataclasses.replace(c, seconds=c.seconds + per_start))
+            if done is not None:
+                done(out[-1])
+            bar.update(1)
+    return out
+
+
+#: How each kind of dynamics is solved, for a list of seeds (:func:`_check_supported`
+#: refuses the others): the linear rungs certified, the nonlinear ones best known. Each
+#: calls ``done`` with every episode's ceiling as soon as it has it (the journal).
+_METHODS = {"linear": _linear_ceilings, "nonlinear": _nonlinear_ceilings}
 
 
 # -- files ----------------------------------------------------------------------------------
@@ -705,10 +968,16 @@ def _summary(records: Sequence[dict[str, Any]], horizon: int) -> dict[str, Any]:
     return {"episodes": len(records), "mean_return": float(ret.mean()),
             "survival": float(np.mean([r["held_steps"] == horizon for r in records])),
             "mean_cost_rate": float(np.mean([r["cost_rate"] for r in records])),
-            "max_duality_gap": float(max(r["duality_gap"] for r in records)),
+            "max_duality_gap": _nanmax([r["duality_gap"] for r in records]),
             "optimal": int(sum(r["label"] == "optimal" for r in records)),
             "max_clip_ratio": float(max(r["max_clip_ratio"] for r in records)),
             "seconds_per_episode": float(np.mean([r["seconds"] for r in records]))}
+
+
+def _nanmax(values: Sequence[float]) -> float:
+    """The largest finite entry (NaN when none: the nonlinear rungs have no gap)."""
+    v = np.asarray(values, dtype=float)
+    return float(v[np.isfinite(v)].max()) if np.isfinite(v).any() else math.nan
 
 
 def _file_name(name: str) -> str:
@@ -716,18 +985,15 @@ def _file_name(name: str) -> str:
 
 
 def compute_ceilings(scene: Scene | str, seeds: Sequence[int], *, show: bool = True,
-                     desc: str | None = None) -> list[Ceiling]:
-    """:func:`ceiling` of every seed, with the project's progress bar."""
-    from eelenv.progress import progress
-
-    sc, name = _scene_of(scene)
-    out = []
-    with progress(total=len(seeds), desc=desc or f"ceiling {name}", unit="episode",
-                  enabled=show) as bar:
-        for s in seeds:
-            out.append(ceiling(sc, s))
-            bar.update(1)
-    return out
+                     desc: str | None = None,
+                     done: Callable[[Ceiling], None] | None = None) -> list[Ceiling]:
+    """:func:`ceiling` of every seed, with the project's progress bar (the nonlinear
+    rungs' start episodes batched over the seeds); ``done`` is called with each
+    episode's ceiling as soon as it is computed."""
+    sc, _ = _scene_of(scene)
+    _check_supported(sc)
+    seeds = [_check_seed(s) for s in seeds]
+    return _METHODS[sc.dynamics](sc, seeds, show, done)
 
 
 def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
@@ -735,8 +1001,14 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
     """Compute the ceilings of ``seeds`` on ``scene`` and write ``ceiling_<scene>.json`` in
     ``out`` (atomically): the scene's fields, its key (:func:`ceiling_key`), the
     per-seed records (:meth:`Ceiling.record`, no actions), a summary and a digest of
-    the whole body."""
-    import clarabel
+    the whole body.
+
+    Each episode's record is journalled as soon as it is computed (``ceiling_<scene>
+    .journal.jsonl`` in ``out``, one line a record with the scene's key and its own
+    digest), so a run killed part-way resumes with the seeds it lacks (a nonlinear
+    rung's episode takes minutes); the journal is removed once the file is written.
+    A journal of another scene or format is a ``ValueError`` naming it; a torn last
+    line is dropped."""
 
     from eelenv.io import atomic_write_json
     from eelenv.tasks import rung_of
@@ -746,21 +1018,76 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
     seeds = [_check_seed(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds must not be empty")
-    cs = compute_ceilings(sc, seeds, show=show, desc=f"ceiling {name}")
-    prob = _problem(sc)
+    key = ceiling_key(sc)
+    journal = Path(out) / (_file_name(name).removesuffix(".json") + ".journal.jsonl")
+    have = _read_journal(journal, key)
+    todo = [s for s in seeds if s not in have]
+
+    def done(c: Ceiling) -> None:
+        rec = c.record()
+        line = json.dumps({"key": key, "record": rec, "digest": _digest(rec)},
+                          default=float)
+        Path(out).mkdir(parents=True, exist_ok=True)
+        with open(journal, "a", encoding="utf-8") as f:
+            f.write(line + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        have[c.seed] = json.loads(json.dumps(rec, default=float))
+
+    if todo:
+        compute_ceilings(sc, todo, show=show, desc=f"ceiling {name}", done=done)
+    records = [have[s] for s in seeds]
+    task = _task_of(sc)
     try:
         rung = rung_of(name).id
     except ValueError:
         rung = None
-    records = [c.record() for c in cs]
-    body = {"format": FORMAT, "key": ceiling_key(sc), "scene_name": name, "rung": rung,
-            "scene": dataclasses.asdict(sc), "seeds": seeds, "r_max": prob.r_max,
-            "clip_bound": prob.clip_bound, "margin": MARGIN, "gap_tol": GAP_TOL,
-            "solver": f"clarabel {clarabel.__version__}",
-            "summary": _summary(records, sc.horizon), "ceilings": records}
+    lo, _ = _actuation_extremes(task)
+    o = task.outcome
+    if sc.dynamics == "linear":
+        import clarabel
+
+        solver, margin = f"clarabel {clarabel.__version__}", MARGIN
+    else:
+        import casadi
+
+        solver, margin = f"ipopt (casadi {casadi.__version__})", NL_MARGIN
+    body = {"format": FORMAT, "key": key, "scene_name": name, "rung": rung,
+            "scene": dataclasses.asdict(sc), "seeds": seeds,
+            "r_max": 1.0 - lo / (o.reward_clip * o.cost_ref),
+            "clip_bound": clip_bound(task), "margin": margin, "gap_tol": GAP_TOL,
+            "solver": solver, "summary": _summary(records, sc.horizon), "ceilings": records}
     path = Path(out) / _file_name(name)
     atomic_write_json(path, {**body, "digest": _digest(body)})
+    journal.unlink(missing_ok=True)
     return path
+
+
+def _read_journal(path: Path, key: str) -> dict[int, dict[str, Any]]:
+    """The records of a ceiling journal by seed (empty without one); see
+    :func:`write_ceilings`."""
+    if not path.exists():
+        return {}
+    out: dict[int, dict[str, Any]] = {}
+    lines = path.read_text(encoding="utf-8").split("\n")
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            entry = json.loads(line)
+            rec = entry["record"]
+            ok = entry["digest"] == _digest(rec)
+        except (ValueError, KeyError, TypeError):
+            ok = False
+        if not ok:
+            if i >= len(lines) - 2:  # the last line, torn by a kill: computed again
+                continue
+            raise ValueError(f"{path}: line {i + 1} is damaged (its digest does not match)")
+        if entry.get("key") != key:
+            raise ValueError(f"{path}: a journal of another scene or format (key "
+                             f"{entry.get('key')!r}, this scene's is {key!r})")
+        out[int(rec["seed"])] = rec
+    return out
 
 
 def load_ceilings(scene: Scene | str, seeds: Sequence[int] | None = None, *,
@@ -805,6 +1132,43 @@ def load_ceilings(scene: Scene | str, seeds: Sequence[int] | None = None, *,
     return {s: have[s] for s in want}
 
 
+def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
+                  ) -> tuple[np.ndarray | None, str]:
+    """The hindsight ceiling's cost rate per episode of ``seeds`` and a note, for scoring.
+
+    The shipped ceilings (:func:`load_ceilings`), any seed they lack computed with a
+    progress bar. ``(None, why)`` where no ceiling is defined (the ceiling's own
+    refusal: a reach target, admissible termination, ...) and, for a nonlinear scene,
+    where no ceiling file ships for it: its "best known" ceiling takes minutes an
+    episode (the start episodes, then Ipopt), which scoring does not start on its own;
+    ``python -m eelenv.baselines.ceiling --tasks NAME`` or :func:`load_ceilings` does.
+    Never a guess."""
+    why = why_unsupported(scene)
+    if why is not None:
+        return None, f"no hindsight ceiling: {why}"
+    sc, name = _scene_of(scene)
+    if sc.dynamics != "linear" and not _shipped_matches(sc, name):
+        return None, (f"no hindsight ceiling shipped for this nonlinear scene ({name}); "
+                      "its best-known ceiling is computed by python -m "
+                      "eelenv.baselines.ceiling --tasks NAME")
+    recs = load_ceilings(scene, seeds, show=show)
+    costs = np.array([recs[int(s)]["cost_rate"] for s in seeds], dtype=float)
+    labels = {recs[int(s)]["label"] for s in seeds}
+    return costs, ("certified optimal" if labels == {"optimal"}
+                   else f"ceiling labels: {sorted(labels)}")
+
+
+def _shipped_matches(sc: Scene, name: str) -> bool:
+    """Whether a ceiling file ships for ``sc`` itself (its key, not only its name)."""
+    p = DATA_DIR / _file_name(name)
+    if not p.exists():
+        return False
+    try:
+        return json.loads(p.read_text()).get("key") == ceiling_key(sc)
+    except (OSError, ValueError, AttributeError):
+        return True  # load_ceilings names the damaged file
+
+
 # -- command line ---------------------------------------------------------------------------
 def _parse_seeds(items: Sequence[str]) -> list[int]:
     """``1000000-1000031`` ranges and single seeds."""
@@ -839,7 +1203,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m eelenv.baselines.ceiling",
                                  description=terminal_text(__doc__).split("\n\n")[0])
     ap.add_argument("--tasks", nargs="+", default=["default", "weak", "forward", "sparse"],
-                    help="scene names or ladder ids (linear rungs)")
+                    help="scene names or ladder ids (the linear rungs by default; "
+                         "gusts and gusts-v1 take minutes an episode)")
     ap.add_argument("--seeds", nargs="+", default=None,
                     help="seeds or ranges a-b (default: the 32 held-out seeds)")
     ap.add_argument("--out", default=str(DATA_DIR), help="output folder")

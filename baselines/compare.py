@@ -457,7 +457,8 @@ def _normalise_against_references(scene: Scene, seeds: Sequence[int],
     defined. Returns what the report says of the references."""
     import warnings
 
-    from .references import ceiling_costs, drift, shipped_references
+    from .ceiling import ceiling_costs
+    from .references import drift, shipped_references
 
     try:
         refs = shipped_references(scene, seeds)
@@ -622,6 +623,20 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     if below:
         lines += ["", f"No shipped learned policy reaches {REACHED:g} of the expert on "
                       f"{', '.join(below)}."]
+    above = []  # rungs whose shipped learned policy beats the expert beyond its interval
+    for name, block in blocks.items():
+        k = learned(block["scores"])
+        s = block["scores"].get(k) if k else None
+        ci = s.get("score_ci") if s else None
+        if s and s.get("status", "ok") == "ok" and ci and ci[0] is not None \
+                and math.isfinite(ci[0]) and ci[0] > 1.0:
+            above.append(f"`{ids.get(name, name)}` ({k.removesuffix(SHIPPED_SUFFIX)}, "
+                         f"{s['score']:.4g} [{ci[0]:.4g}, {ci[1]:.4g}])")
+    if above:
+        lines += ["", "The shipped learned policy beats the expert on " + ", ".join(above)
+                  + ": no causal controller built here reaches it (docs/expert.md lists the "
+                    "attempts), so it is that rung's causal reference and the expert is not "
+                    "its optimum."]
     if ceiled and part == "all":
         lines += ["", "Fraction of the hindsight ceiling [95 % CI], survival (passive 0, "
                       "ceiling 1):", ""] + board("ceiling_fraction", (), ceiled)

@@ -12,8 +12,6 @@ One definition, used by the comparison (``eelenv compare``), by
   (termination ``"admissible"``) or the receding-horizon
   :class:`~eelenv.baselines.expert.Expert`;
 * :func:`reference_scores` — the passive and expert :class:`Score` on given seeds;
-* :func:`ceiling_costs` — the hindsight ceiling's cost rate per episode
-  (:mod:`eelenv.baselines.ceiling`), where one is defined.
 
 **Shipped references.** A benchmark's numbers must not move with the machine that
 recomputes them: an expert episode on a knife edge is held on one machine and lost on
@@ -56,10 +54,9 @@ from eelenv.tasks import preset_name
 
 from .scoring import TRAIN_SEEDS, Score, tune
 
-__all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "ceiling_costs",
-           "drift", "expert_controller", "expert_kind", "normalised", "reference_scores",
-           "shipped_key", "shipped_path", "shipped_references", "tuned_parameters",
-           "write_references"]
+__all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "drift",
+           "expert_controller", "expert_kind", "normalised", "reference_scores", "shipped_key",
+           "shipped_path", "shipped_references", "tuned_parameters", "write_references"]
 
 #: Candidate proprioceptive gains tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -432,24 +429,6 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
     if use_cache:
         _MEMO[memo] = got
     return got
-
-
-def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
-                  ) -> tuple[np.ndarray | None, str]:
-    """The hindsight ceiling's cost rate per episode of ``seeds`` and a note: the shipped
-    ceilings (:func:`eelenv.baselines.ceiling.load_ceilings`), any seed they lack
-    computed with a progress bar; ``(None, why)`` where no ceiling is defined (the
-    ceiling's own refusal: nonlinear dynamics, a reach target, ...), never a guess."""
-    from .ceiling import load_ceilings, why_unsupported
-
-    why = why_unsupported(scene)
-    if why is not None:
-        return None, f"no hindsight ceiling: {why}"
-    recs = load_ceilings(scene, seeds, show=show)
-    costs = np.array([recs[int(s)]["cost_rate"] for s in seeds], dtype=float)
-    labels = {recs[int(s)]["label"] for s in seeds}
-    return costs, ("certified optimal" if labels == {"optimal"}
-                   else f"ceiling labels: {sorted(labels)}")
 
 
 def drift(computed: Any, shipped: Any, seeds: Sequence[int], *, rtol: float = 1e-9

@@ -396,7 +396,7 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
         built or run, ``score`` is NaN and ``note`` says why.
     ceiling : bool
         With ``normalise_score``, also fill ``ceiling_fraction`` (passive 0, the
-        hindsight ceiling 1: :func:`eelenv.baselines.references.ceiling_costs`; shipped
+        hindsight ceiling 1: :func:`eelenv.baselines.ceiling.ceiling_costs`; shipped
         for the held-out seeds of the linear rungs, computed with a progress bar for
         other seeds; NaN with the reason in ``extra["ceiling"]`` where none is defined).
     """
@@ -409,7 +409,8 @@ def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = 
     out = summarise(label, scene, r,
                     growth_rate=growth_rate_of(pol, scene.dt) if growth_rate else None)
     if normalise_score:
-        from .references import ceiling_costs, reference_scores
+        from .ceiling import ceiling_costs
+        from .references import reference_scores
 
         refs = reference_scores(scene, seeds)
         if isinstance(refs, str):

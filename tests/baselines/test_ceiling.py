@@ -195,6 +195,56 @@ def test_prefix_bounds_bound_every_shorter_prefix():
         assert s.primal <= s.upper + 1e-9 and s.upper - s.primal < 1e-6
 
 
+def test_shooting_nlp_on_a_linear_scene_equals_the_certified_qp():
+    """Two methods on one problem: the multiple-shooting NLP of the nonlinear rungs
+    (baselines/shooting.py: Ipopt on ``casadi_step``, the ZOH matrix in linear mode)
+    and the certified QP agree on W(T) where the held range binds."""
+    pytest.importorskip("casadi")
+    from eelenv.baselines.shooting import EpisodeNLP
+
+    T, seed = 30, 1_000_000
+    scene = scene_of("weak", horizon=T)
+    task = build_task(scene)
+    c = cm.ceiling(scene, seed)
+    assert c.held_steps == T and np.isclose(np.abs(c.states).max(), scene.max_deviation,
+                                            atol=1e-6)
+    ep = cm.episode_flow(task, seed)
+    nlp = EpisodeNLP(task, tol=1e-10)
+    r = nlp.solve(T, ep.x0, ep.d, np.zeros((T, task.k)), np.repeat(ep.x0[None], T + 1, 0),
+                  margin=cm.MARGIN)
+    assert r.success and r.kkt_residual < 1e-8
+    assert nlp.planned_return(r) == pytest.approx(c.episode_return, abs=1e-6)
+    assert nlp.planned_return(r) <= c.upper_bound + 1e-8
+    with pytest.raises(ValueError, match="T"):
+        nlp.solve(0, ep.x0, ep.d, r.actions, r.states)
+    with pytest.raises(ValueError, match="margin"):
+        nlp.solve(T, ep.x0, ep.d, r.actions, r.states, margin=scene.max_deviation)
+
+
+def test_nonlinear_ceiling_is_best_known_and_no_controller_beats_it():
+    """Gusts (nonlinear, short horizon): the "best known" ceiling starts from the passive
+    and expert episodes and refines them; its applied actions replayed in the env get its
+    return, and neither those starts nor LQR and MPC (not among them) beat it."""
+    pytest.importorskip("casadi")
+    from eelenv.baselines import LQR, MPC
+
+    scene = scene_of("gusts", horizon=40)
+    seeds = (1_000_000, 1_000_009)
+    cs = cm.compute_ceilings(scene, seeds, show=False)
+    task = build_task(scene)
+    for c in cs:
+        assert c.label == "best known" and math.isnan(c.upper_bound) and c.loss_times
+        assert "best of passive, expert" in c.status
+        ret, held, _, _ = cm.replay_nonlinear(scene, c.seed, c.actions)
+        assert held == c.held_steps and ret == pytest.approx(c.episode_return, abs=1e-6)
+        assert c.cost_rate == pytest.approx(10.0 * (1 - c.episode_return / 40), rel=1e-12)
+    ceil = np.array([c.episode_return for c in cs])
+    for ctrl in (LQR(task, shape_weight=3000.0), MPC(task, shape_weight=3000.0),
+                 *cm._start_policies(scene).values()):
+        r = episode_metrics(ctrl, scene, seeds)
+        assert (r["return"] <= ceil + 1e-9).all(), (ctrl.name, r["return"] - ceil)
+
+
 # -- nobody beats it -------------------------------------------------------------------------
 def _controllers(task):
     from eelenv.baselines import LQR, MPC, Expert, Passive
@@ -308,7 +358,7 @@ def test_clip_bound_is_below_one_on_the_linear_rungs_and_above_on_a_strong_one()
 
 # -- bad input and files ---------------------------------------------------------------------
 @pytest.mark.parametrize("scene,seed,word", [
-    ("gusts", 1, "scene"), ("reach", 1, "scene"), ("switch", 1, "scene"),
+    ("reach", 1, "scene"), ("switch", 1, "scene"), ("gusts", -1, "seed"),
     ("no-such-scene", 1, "scene"), (3, 1, "scene"), ("default", -1, "seed"),
     ("default", 1.5, "seed"), ("default", True, "seed"), ("default", 2**64, "seed")])
 def test_bad_input_names_the_argument(scene, seed, word):
@@ -354,3 +404,60 @@ def test_command_line_writes_one_file_per_task(tmp_path, capsys):
     assert "GardenEelWeak-v0: mean return" in capsys.readouterr().out
     with pytest.raises(ValueError, match="--seeds"):
         cm.main(["--tasks", "weak", "--seeds", "9-3", "--out", str(tmp_path)])
+
+
+def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
+    """write_ceilings journals each episode as it is computed: a run killed after the
+    first seed computes only the second when run again, a torn last line is computed
+    again, a journal of another scene is refused, and the journal goes once the file
+    is written."""
+    scene = scene_of("weak", horizon=20)
+    journal = tmp_path / "ceiling_custom.journal.jsonl"
+    real = cm._linear_ceiling
+    calls = []
+
+    def dies_after_one(sc, seed):
+        if calls:
+            raise KeyboardInterrupt  # the kill
+        calls.append(seed)
+        return real(sc, seed)
+
+    monkeypatch.setattr(cm, "_linear_ceiling", dies_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
+    assert len(journal.read_text().splitlines()) == 1
+    with open(journal, "a") as f:
+        f.write('{"key": "torn')  # a kill while writing the next line
+    computed = []
+    monkeypatch.setattr(cm, "_linear_ceiling", lambda sc, seed: computed.append(seed)
+                        or real(sc, seed))
+    path = cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
+    assert computed == [6] and not journal.exists()
+    fresh = cm.write_ceilings(scene, [5, 6], tmp_path / "fresh", show=False)
+    def timeless(doc):  # the same file but for the timings
+        return [{k: v for k, v in r.items() if k != "seconds"} for r in doc["ceilings"]]
+
+    assert timeless(json.loads(path.read_text())) == timeless(json.loads(fresh.read_text()))
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / journal.name).write_text(json.dumps(
+        {"key": "x", "record": {"seed": 5}, "digest": cm._digest({"seed": 5})}) + "\n")
+    with pytest.raises(ValueError, match="another scene"):
+        cm.write_ceilings(scene, [5], other, show=False)
+
+
+def test_scoring_uses_a_nonlinear_ceiling_only_where_its_file_ships(tmp_path, monkeypatch):
+    """A nonlinear scene's best-known ceiling takes minutes an episode: scoring reads it
+    from its shipped file (keyed), and without one says so instead of computing it."""
+    pytest.importorskip("casadi")
+    scene, seeds = scene_of("gusts", horizon=20), [1_000_000, 1_000_001]
+    monkeypatch.setattr(cm, "DATA_DIR", tmp_path)
+    costs, why = cm.ceiling_costs(scene, seeds)
+    assert costs is None and "no hindsight ceiling shipped" in why
+    cm.write_ceilings(scene, seeds, tmp_path, show=False)  # "custom": the file it reads
+    costs, why = cm.ceiling_costs(scene, seeds)
+    recs = cm.load_ceilings(scene, seeds, compute_missing=False)
+    assert list(costs) == [recs[s]["cost_rate"] for s in seeds]
+    assert why == "ceiling labels: ['best known']"
+    costs, why = cm.ceiling_costs(scene.replace(horizon=21), seeds)  # another scene's file
+    assert costs is None and "shipped" in why

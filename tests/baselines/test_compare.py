@@ -122,6 +122,14 @@ def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
     assert leaderboard(report).splitlines()[5:] == [
         "", "No shipped learned policy reaches 0.9 of the expert on `GardenEelWeak-v0` (0.89), "
             "`GardenEelGusts-v0` (-0.2)."]
+    # Above the expert beyond its interval: the rung's causal reference, said so (an
+    # interval that reaches 1 is not enough)
+    report["scenes"]["gusts"]["scores"]["td3 (shipped)"] = row(1.3, 0.28)
+    report["scenes"]["default"]["scores"]["ppo (shipped)"] = row(1.05, 1.0)
+    tail = leaderboard(report).splitlines()[-1]
+    assert tail.startswith("The shipped learned policy beats the expert on "
+                           "`GardenEelGusts-v0` (td3, 1.3 [1.2, 1.35]): ")
+    assert "causal reference" in tail and "Default" not in tail
 
 
 def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_path, monkeypatch):
