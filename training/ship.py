@@ -27,8 +27,8 @@ them the bytes they were.
 
 The policy already shipped for the scene (any algorithm) competes too: it is
 evaluated on the same validation seeds, and when none of the runs beats its cost
-nothing is written (``--no-incumbent``: the runs alone). So shipping from the runs
-of one session cannot replace a better policy trained in an earlier one.
+nothing is written (``--no-incumbent``: the runs alone). So shipping from a new
+batch of runs cannot replace a better policy trained earlier.
 """
 
 from __future__ import annotations

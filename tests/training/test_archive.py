@@ -116,7 +116,7 @@ def test_a_bad_transcribed_record_is_refused_naming_file_and_record(tmp_path, li
     assert "scores.csv" in str(e.value)
 
 
-def test_the_shipped_transcription_is_the_session_6_table():
+def test_the_shipped_transcription_is_the_first_sweeps_table():
     """docs/runs/ladder/scores.csv: 66 runs, three seeds in each of 22 cells."""
     path = Path(__file__).parents[2] / "docs" / "runs" / "ladder" / "scores.csv"
     if not path.exists():
