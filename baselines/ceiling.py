@@ -625,7 +625,7 @@ def ceiling(scene: Scene | str, seed: int) -> Ceiling:
     what is proven.
 
     Raises ``ValueError`` naming ``scene`` for a scene the ceiling does not support
-    (nonlinear dynamics, a reach target, admissible termination, the cost reward, or
+    (a reach target, admissible termination, the cost reward, or
     one whose clip could bind: :func:`clip_bound` ≥ 1) and naming ``seed`` for a bad
     seed.
     """
@@ -985,7 +985,6 @@ def _file_name(name: str) -> str:
 
 
 def compute_ceilings(scene: Scene | str, seeds: Sequence[int], *, show: bool = True,
-                     desc: str | None = None,
                      done: Callable[[Ceiling], None] | None = None) -> list[Ceiling]:
     """:func:`ceiling` of every seed, with the project's progress bar (the nonlinear
     rungs' start episodes batched over the seeds); ``done`` is called with each
@@ -1035,7 +1034,7 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
         have[c.seed] = json.loads(json.dumps(rec, default=float))
 
     if todo:
-        compute_ceilings(sc, todo, show=show, desc=f"ceiling {name}", done=done)
+        compute_ceilings(sc, todo, show=show, done=done)
     records = [have[s] for s in seeds]
     task = _task_of(sc)
     try:
@@ -1127,7 +1126,7 @@ def load_ceilings(scene: Scene | str, seeds: Sequence[int] | None = None, *,
         if not compute_missing:
             raise ValueError(f"seeds {missing[:8]}{'…' if len(missing) > 8 else ''}: no "
                              f"ceiling in {p}")
-        for c in compute_ceilings(sc, missing, show=show, desc=f"ceiling {name} (not shipped)"):
+        for c in compute_ceilings(sc, missing, show=show):
             have[c.seed] = c.record()
     return {s: have[s] for s in want}
 
