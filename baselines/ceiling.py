@@ -110,7 +110,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import itertools
 import json
 import math
@@ -955,12 +954,15 @@ _METHODS = {"linear": _linear_ceilings, "nonlinear": _nonlinear_ceilings}
 # -- files ----------------------------------------------------------------------------------
 def ceiling_key(scene: Scene) -> str:
     """The key of a scene's ceiling file: a hash of every Scene field and :data:`FORMAT`."""
-    payload = {"scene": dataclasses.asdict(scene), "format": FORMAT}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    from eelenv.cache import key_of
+
+    return key_of({"scene": dataclasses.asdict(scene), "format": FORMAT})
 
 
 def _digest(body: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+    from eelenv.cache import body_digest
+
+    return body_digest(body)
 
 
 def _summary(records: Sequence[dict[str, Any]], horizon: int) -> dict[str, Any]:

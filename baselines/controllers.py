@@ -21,19 +21,16 @@ copy) and is reset where ``episode_start`` is True, as for SB3 recurrent policie
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import json
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.cache import cached, key_of
 from eelenv.dynamics.task import TaskDynamics, actuator_shapes
-from eelenv.scene import cache_dir
 
 from .model import LinearModel, linear_model
 
@@ -454,29 +451,20 @@ class QuasiStaticExpert(Controller):
         lo_xi, hi_xi = -4 * amp, 4 * amp
         d_lo = -1.0 if lo_xi <= -1.0 else lo_xi * (2 + lo_xi)
         d_grid = np.linspace(d_lo, hi_xi * (2 + hi_xi), points)
-        key = hashlib.sha256(json.dumps({"base": sc.base_key(), "d": d_grid.tolist(),
-                                         "k": self.k, "w": sc.actuator_width,
-                                         "s": sc.actuator_scale, "format": 2}).encode()
-                             ).hexdigest()[:20]
-        path = cache_dir() / f"expert-static-{key}.npz"
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                table = np.array(z["table"], dtype=float)
-                valid = np.array(z["valid"], dtype=bool)
-                note = str(z["note"])
-            if (table.shape == (points, self.k) and valid.shape == (points,)
-                    and np.isfinite(table).all()):
-                self.valid, self.note = valid, note
-                return d_grid, table
-        except Exception:  # noqa: BLE001 - missing or corrupt: recompute
-            pass
-        table, valid, note = self._solve_table(d_grid)
-        self.valid, self.note = valid, note
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, table=table, valid=valid, note=np.array(note))
-        os.replace(tmp, path)
+        key = key_of({"base": sc.base_key(), "d": d_grid.tolist(), "k": self.k,
+                      "w": sc.actuator_width, "s": sc.actuator_scale, "format": 2})
+
+        def decode(z: dict[str, Array]) -> tuple[Array, Array, str]:
+            table, valid = np.array(z["table"], dtype=float), np.array(z["valid"], dtype=bool)
+            if table.shape != (points, self.k) or valid.shape != (points,) or not (
+                    np.isfinite(table).all()):
+                raise ValueError(f"shapes {table.shape}, {valid.shape} or non-finite values")
+            return table, valid, str(z["note"])
+
+        table, self.valid, self.note = cached(
+            "expert-static", key, lambda: self._solve_table(d_grid), decode=decode,
+            encode=lambda v: {"table": v[0], "valid": v[1], "note": np.array(v[2])},
+            what="quasi-static expert table")
         return d_grid, table
 
     def report(self) -> dict[str, Any]:

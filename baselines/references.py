@@ -37,7 +37,6 @@ differs, is reported with a :class:`RuntimeWarning` and computed again.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import warnings
@@ -49,6 +48,7 @@ from typing import Any
 import numpy as np
 
 import eelenv
+from eelenv.cache import key_of
 from eelenv.scene import Scene
 from eelenv.tasks import preset_name
 
@@ -150,18 +150,15 @@ def normalised(cost: float, refs: dict[str, Any]) -> float:
 
 @cache
 def _code_fingerprint() -> str:
-    """SHA-256 of every ``.py`` file of the ``eelenv`` package and of the baselines: the
-    key of the *cached* references (a run-time cache follows the code; the shipped
-    references are constants, keyed by the task and :data:`EXPERT_VERSIONS` only)."""
+    """The code of the ``eelenv`` package and of the baselines, without docstrings and
+    comments (:func:`eelenv.cache.code_fingerprint`): the key of the *cached*
+    references (a run-time cache follows the code; the shipped references are
+    constants, keyed by the task and :data:`EXPERT_VERSIONS` only)."""
     import eelenv
+    from eelenv.cache import code_fingerprint
 
-    roots = (Path(eelenv.__file__).resolve().parent, Path(__file__).resolve().parent)
-    h = hashlib.sha256()
-    for root in roots:
-        for p in sorted(root.rglob("*.py")):
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
+    return code_fingerprint([Path(eelenv.__file__).resolve().parent,
+                             Path(__file__).resolve().parent])
 
 
 def _scene_fields(scene: Scene) -> dict[str, str]:
@@ -174,7 +171,7 @@ def shipped_key(scene: Scene) -> str:
     nor the code)."""
     payload = {"format": REFERENCE_FORMAT, "scene": _scene_fields(scene),
                "expert": EXPERT_VERSIONS[expert_kind(scene)]}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    return key_of(payload)
 
 
 def _key(scene: Scene, seeds: tuple[int, ...]) -> str:
@@ -182,11 +179,7 @@ def _key(scene: Scene, seeds: tuple[int, ...]) -> str:
     the expert's version and the code."""
     payload = {"format": REFERENCE_FORMAT, "scene": _scene_fields(scene), "seeds": list(seeds),
                "expert": EXPERT_VERSIONS[expert_kind(scene)], "code": _code_fingerprint()}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
-
-
-def _digest(body: dict[str, Any]) -> str:
-    return hashlib.sha256(json.dumps(body, sort_keys=True, default=float).encode()).hexdigest()
+    return key_of(payload)
 
 
 def shipped_path(name: str) -> Path:
@@ -281,35 +274,31 @@ def _body(scene: Scene, key: str, seeds: Sequence[int], r_passive: dict[str, Any
 
 
 def _read_body(path: Path, key: str) -> dict[str, Any]:
-    """A references file's checked body; ``ValueError`` naming the file when it is
-    unreadable, fails its SHA-256, or is for another scene, expert or format."""
-    try:
-        doc = json.loads(path.read_text())
-        body = doc["body"]
-        ok = doc.get("sha256") == _digest(body)
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: not a readable references file ({exc})") from None
-    if not ok:
-        raise ValueError(f"{path}: its SHA-256 does not match its content")
-    if body.get("key") != key:
-        raise ValueError(f"{path}: the references of another scene, expert or format "
-                         f"(key {body.get('key')!r}, this one's {key!r})")
+    """A references file's checked body (:func:`eelenv.cache.read_cached`); ``ValueError``
+    naming the file when it is unreadable, fails its SHA-256, or is for another scene,
+    expert or format."""
+    from eelenv.cache import read_cached
+
+    return read_cached(path, key, _check_body)
+
+
+def _check_body(body: dict[str, Any]) -> dict[str, Any]:
     seeds = body.get("seeds")
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
-        raise ValueError(f"{path}: 'seeds' must be a non-empty list of integers")
+        raise ValueError("'seeds' must be a non-empty list of integers")
     for who in ("passive", "expert"):
         if not isinstance(body.get(who), dict):
-            raise ValueError(f"{path}: no {who!r} record")
-        _episodes_of(body[who], f"{path}: {who}", range(len(seeds)))
+            raise ValueError(f"no {who!r} record")
+        _episodes_of(body[who], who, range(len(seeds)))
     if not isinstance(body.get("tuned"), dict) or not isinstance(body.get("notes"), dict):
-        raise ValueError(f"{path}: 'tuned' and 'notes' must be objects")
+        raise ValueError("'tuned' and 'notes' must be objects")
     return body
 
 
 def _write_body(path: Path, body: dict[str, Any]) -> None:
-    from eelenv.io import atomic_write_json
+    from eelenv.cache import write_cached
 
-    atomic_write_json(path, {"body": body, "sha256": _digest(body)})
+    write_cached(path, body["key"], body)
 
 
 def _from_body(scene: Scene, body: dict[str, Any], seeds: Sequence[int], where: str,
@@ -387,7 +376,7 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
         neither on disk nor in the process's memo; ``use_cache=False`` reads and
         writes neither the cache nor the memo.
     """
-    from eelenv.scene import cache_dir
+    from eelenv.cache import cache_file
 
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
@@ -403,7 +392,7 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
             warnings.warn(f"shipped references not used, computing them: {exc}",
                           RuntimeWarning, stacklevel=2)
     key = _key(scene, seeds)
-    path = cache_dir() / f"references-{key}.json"
+    path = cache_file("references", key, ".json")
     if got is None and use_cache and path.exists():
         try:
             got = _from_body(scene, _read_body(path, key), seeds, str(path), "cache")

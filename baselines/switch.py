@@ -39,8 +39,6 @@ Hessian (:data:`SHAPE_WEIGHT` β, :data:`ACTION_WEIGHT` ρ).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -49,10 +47,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eelenv.cache import key_of
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.step_model import casadi_namespace, casadi_step, step_sensitivities
 from eelenv.dynamics.task import TaskDynamics, build_task
-from eelenv.scene import cache_dir
 
 from .controllers import quiet_stdout
 from .expert import Expert, cost_terms
@@ -142,48 +140,42 @@ def _plan_key(task: TaskDynamics, steps: int) -> str:
     payload = {"format": _PLAN_FORMAT, "base": sc.base_key(), "steps": steps,
                "margin": SEABED_MARGIN,
                "substeps": PLAN_SUBSTEPS, **{f: repr(getattr(sc, f)) for f in fields}}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    return key_of(payload)
 
 
 def transition_plan(task: TaskDynamics, steps: int = PLAN_STEPS, *, use_cache: bool = True,
                     max_iter: int = 1000) -> TransitionPlan:
     """The optimal transition of ``steps`` steps from the base (module docstring).
 
-    Cached on disk by the fields that define it; a cached file that fails its hash
-    or has other shapes is re-solved with a :class:`RuntimeWarning`. A failed solve
-    is returned with ``success=False`` (and not cached).
+    Cached on disk by the fields that define it (:func:`eelenv.cache.cached`): a cached
+    file that fails its hash, is stored under another key (a plan of another scene
+    copied to this name) or has other shapes is re-solved with a
+    :class:`RuntimeWarning`. A failed solve is returned with ``success=False`` (and not
+    cached).
     """
-    import warnings
-
-    from eelenv.io import atomic_write_npz, read_npz
+    from eelenv.cache import cached
 
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 2:
         raise ValueError(f"steps must be an integer ≥ 2, got {steps!r}")
     steps = int(steps)
     n, k = task.n, task.k
-    path = cache_dir() / f"switch-plan-{_plan_key(task, steps)}.npz"
-    if use_cache and path.exists():
-        try:
-            z = read_npz(path)
-            X, A = np.array(z["X"], dtype=float), np.array(z["A"], dtype=float)
-            if X.shape != (steps + 1, n) or A.shape != (steps, k) or not (
-                    np.isfinite(X).all() and np.isfinite(A).all()):
-                raise ValueError(f"{path} has shapes {X.shape}, {A.shape} or non-finite values")
-            return TransitionPlan(X=X, A=A, cost=plan_cost(task, X, A), success=True,
-                                  status=str(z["status"]), iterations=int(z["iterations"]),
-                                  seconds=0.0, d=float(z["d"]))
-        except (ValueError, KeyError) as e:
-            warnings.warn(f"cached switch plan not used, solving again: {e}", RuntimeWarning,
-                          stacklevel=2)
-    plan = _solve_plan(task, steps, max_iter)
-    if use_cache and plan.success:
-        try:
-            atomic_write_npz(path, {"X": plan.X, "A": plan.A, "status": np.array(plan.status),
-                                    "iterations": np.array(plan.iterations),
-                                    "d": np.array(plan.d)})
-        except OSError:
-            pass  # a read-only cache is not an error; the plan is just not reused
-    return plan
+
+    def decode(z: dict[str, Array]) -> TransitionPlan:
+        X, A = np.array(z["X"], dtype=float), np.array(z["A"], dtype=float)
+        if X.shape != (steps + 1, n) or A.shape != (steps, k) or not (
+                np.isfinite(X).all() and np.isfinite(A).all()):
+            raise ValueError(f"shapes {X.shape}, {A.shape} or non-finite values")
+        return TransitionPlan(X=X, A=A, cost=plan_cost(task, X, A), success=True,
+                              status=str(z["status"]), iterations=int(z["iterations"]),
+                              seconds=0.0, d=float(z["d"]))
+
+    def encode(plan: TransitionPlan) -> dict[str, Any]:
+        return {"X": plan.X, "A": plan.A, "status": np.array(plan.status),
+                "iterations": np.array(plan.iterations), "d": np.array(plan.d)}
+
+    return cached("switch-plan", _plan_key(task, steps),
+                  lambda: _solve_plan(task, steps, max_iter), encode=encode, decode=decode,
+                  use_cache=use_cache, keep=lambda plan: plan.success, what="switch plan")
 
 
 def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan:

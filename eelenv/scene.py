@@ -27,11 +27,9 @@ This module never imports gymnasium.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
-import warnings
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -39,6 +37,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .cache import cache_dir, key_of
 from .posture import spectral
 from .posture.model import Load, holding_moment
 from .validation import check_finite
@@ -278,7 +277,7 @@ class Scene:
         """Hash of :meth:`base_fields` (and the storage format)."""
         payload = {"format": FORMAT_VERSION, "store_n": STORE_RESOLUTION,
                    "base": self.base, **{k: repr(v) for k, v in self.base_fields().items()}}
-        return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+        return key_of(payload)
 
 
 #: Which fields define the base posture of each kind.
@@ -343,55 +342,56 @@ class BasePosture:
 
     # -- storage --------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write atomically, with the file's SHA-256 (:func:`eelenv.io.atomic_write_npz`)."""
-        from .io import atomic_write_npz
+        """Write atomically under its key (``params["key"]``), with the file's SHA-256
+        (:func:`eelenv.cache.write_cached`)."""
+        from .cache import write_cached
 
-        atomic_write_npz(path, dict(
-            sigma=self.sigma, theta=self.theta, kappa=self.kappa, moment=self.moment,
-            control=self.control,
-            meta=np.array(json.dumps({"kind": self.kind, "branch": self.branch,
-                                      "params": self.params, "message": self.message}))))
+        write_cached(path, str(self.params.get("key", "")), self._arrays())
+
+    def _arrays(self) -> dict[str, Any]:
+        return dict(sigma=self.sigma, theta=self.theta, kappa=self.kappa, moment=self.moment,
+                    control=self.control,
+                    meta=np.array(json.dumps({"kind": self.kind, "branch": self.branch,
+                                              "params": self.params,
+                                              "message": self.message})))
 
     @classmethod
-    def load(cls, path: str | os.PathLike[str], key: str | None = None, *,
-             require_hash: bool = True) -> BasePosture:
-        """Read a stored base posture.
-
-        Raises ``ValueError`` naming the file if it is unreadable, fails its SHA-256
-        (``require_hash=False`` accepts a file written without one), has inconsistent
-        or non-finite arrays, or is for another key.
-        """
-        from .io import read_npz
-
-        z = read_npz(path, require_hash=require_hash)
+    def _decode(cls, z: dict[str, Any]) -> BasePosture:
+        """A base posture from a file's arrays; ``ValueError`` for content it cannot use."""
         try:
             arrays = {k: np.array(z[k], dtype=float)
                       for k in ("sigma", "theta", "kappa", "moment", "control")}
             meta = json.loads(str(z["meta"]))
             kind, branch, params = meta["kind"], meta["branch"], dict(meta["params"])
         except Exception as exc:  # any unreadable content is "corrupt"
-            raise ValueError(f"unreadable base posture file {path}: {exc!r}") from exc
+            raise ValueError(f"unreadable base posture ({exc!r})") from exc
         m = arrays["sigma"].shape
         if len(m) != 1 or m[0] < 9 or any(a.shape != m for a in arrays.values()):
-            raise ValueError(f"base posture file {path} has inconsistent shapes")
+            raise ValueError("inconsistent shapes in the base posture")
         if not all(np.isfinite(a).all() for a in arrays.values()):
-            raise ValueError(f"base posture file {path} has non-finite values")
-        if key is not None and params.get("key") != key:
-            raise ValueError(f"base posture file {path} is for another scene")
+            raise ValueError("non-finite values in the base posture")
+        if "key" in z and params.get("key") != str(z["key"]):
+            raise ValueError("the base posture's parameters name another key than its file")
         return cls(**arrays, kind=str(kind), branch=str(branch), params=params,
                    message=str(meta.get("message", "")))
 
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], key: str | None = None) -> BasePosture:
+        """Read a stored base posture.
 
-def cache_dir() -> Path:
-    """``$EELENV_CACHE``, else ``eelenv`` in ``$XDG_CACHE_HOME`` (the XDG base-directory
-    convention), else ``~/.cache/eelenv``. A relative ``$XDG_CACHE_HOME`` is ignored, as
-    the convention says."""
-    env = os.environ.get("EELENV_CACHE")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME", "")
-    base = Path(xdg) if xdg and Path(xdg).is_absolute() else Path.home() / ".cache"
-    return base / "eelenv"
+        Raises ``ValueError`` naming the file if it is unreadable, fails its SHA-256,
+        has inconsistent or non-finite arrays, or (``key`` given) is stored under
+        another key (:func:`eelenv.cache.read_cached`).
+        """
+        from .cache import read_cached
+        from .io import read_npz
+
+        if key is not None:
+            return read_cached(path, key, cls._decode)
+        try:
+            return cls._decode(read_npz(path))
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{path}: {e}") from None
 
 
 def solve_base_posture(scene: Scene) -> tuple[BasePosture, Any]:
@@ -443,25 +443,16 @@ def base_posture(scene: Scene, *, use_cache: bool = True) -> BasePosture:
     """The base posture of ``scene``: shipped, cached or solved (and then cached).
 
     A shipped or cached file that fails to load (corrupt, edited, no hash, another
-    key) is reported with a :class:`RuntimeWarning` naming it and recomputed.
+    key) is reported with a :class:`RuntimeWarning` naming it and recomputed
+    (:func:`eelenv.cache.cached`).
     """
+    from .cache import cached
+
     key = scene.base_key()
-    path = cache_dir() / f"base-{key}.npz"
     # shipped first (the default base, then the other published ones), then the cache
-    candidates = [(SHIPPED_BASES / f"base-{key}.npz", "shipped base posture not used"),
-                  (path, "cached base posture not used, recomputing it")]
+    shipped = [SHIPPED_BASES / f"base-{key}.npz"]
     if key == Scene().base_key():
-        candidates.insert(0, (DEFAULT_BASE_FILE, "shipped base posture not used"))
-    for file, why in candidates if use_cache else ():
-        if file.exists():
-            try:
-                return BasePosture.load(file, key)
-            except ValueError as e:
-                warnings.warn(f"{why}: {e}", RuntimeWarning, stacklevel=2)
-    base, _ = solve_base_posture(scene)
-    if use_cache:
-        try:
-            base.save(path)
-        except OSError:
-            pass  # a read-only home is not an error; the solve is just not reused
-    return base
+        shipped.insert(0, DEFAULT_BASE_FILE)
+    return cached("base", key, lambda: solve_base_posture(scene)[0],
+                  encode=BasePosture._arrays, decode=BasePosture._decode, shipped=shipped,
+                  use_cache=use_cache, what="base posture")

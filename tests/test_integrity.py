@@ -118,7 +118,7 @@ def test_a_cached_propagator_edited_under_its_key_is_rebuilt(tmp_path, monkeypat
     assert np.array_equal(build_task(s).step_matrix_T, good) and calls == []
     for damage, content in _damaged(path.read_bytes()).items():
         path.write_bytes(content)
-        with pytest.warns(RuntimeWarning, match="propagator file not used"):
+        with pytest.warns(RuntimeWarning, match="cached propagator not used"):
             got = build_task(s).step_matrix_T
         assert np.array_equal(got, good), damage
     edited = _edit_array(path, "E", 0.05)

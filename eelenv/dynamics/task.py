@@ -29,9 +29,10 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cache import key_of
 from ..posture import spectral
 from ..posture.model import Load
-from ..scene import MAX_SUBSTEPS, BasePosture, Scene, cache_dir
+from ..scene import MAX_SUBSTEPS, BasePosture, Scene
 from . import noise
 from .linear import linear_propagator
 from .nonlinear import (
@@ -78,55 +79,40 @@ def actuator_shapes(sigma: Array, count: int, width: float) -> tuple[Array, Arra
 
 
 def _propagator_key(scene: Scene) -> str:
-    import hashlib
-    import json
-
-    payload = {"base": scene.base_key(), "n": scene.n, "dt": repr(scene.dt), "format": 1}
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    return key_of({"base": scene.base_key(), "n": scene.n, "dt": repr(scene.dt), "format": 1})
 
 
 def _cached_linear(scene: Scene, theta0: Array) -> tuple[Array, Array, Array]:
     """(E, G_moment, g_flow) of the linear propagator: shipped, cached or built.
 
-    The cache file (``linear-<key>.npz``) is written with its SHA-256
-    (:func:`eelenv.io.atomic_write_npz`); one that fails the hash (edited, even under
-    its own key, or damaged), has no hash, another key, other shapes or non-finite
-    entries is reported with a :class:`RuntimeWarning` and rebuilt. The shipped
-    file of the default scene is checked the same way (hash, key, shapes).
+    Through :func:`eelenv.cache.cached` (``linear-<key>.npz``): a file that fails the
+    hash (edited, even under its own key, or damaged), has no hash, another key, other
+    shapes or non-finite entries is reported with a :class:`RuntimeWarning` and
+    rebuilt. The shipped file of the default scene is checked the same way.
     """
-    import warnings
-
-    from ..io import atomic_write_npz, read_npz
+    from ..cache import cached
 
     key = _propagator_key(scene)
     n = scene.n
-    cached = cache_dir() / f"linear-{key}.npz"
-    for path, shipped in ((DEFAULT_PROPAGATOR_FILE, True), (cached, False)):
-        if not path.exists():
-            continue
-        try:
-            z = read_npz(path)
-            if str(z.get("key")) != key:
-                if shipped:
-                    continue  # the shipped file is for the default scene only
-                raise ValueError(f"{path} is for another scene")
-            E, G, g = (np.array(z[k], dtype=float) for k in ("E", "G_moment", "g_flow"))
-            if not (E.shape == (n, n) and G.shape == (n, n + 1) and g.shape == (n,)):
-                raise ValueError(f"{path} has shapes {E.shape}, {G.shape}, {g.shape} "
-                                 f"for n = {n}")
-            if not (np.isfinite(E).all() and np.isfinite(G).all() and np.isfinite(g).all()):
-                raise ValueError(f"{path} has non-finite entries")
-            return E, G, g
-        except (ValueError, KeyError) as e:
-            warnings.warn(f"propagator file not used, rebuilding it: {e}", RuntimeWarning,
-                          stacklevel=3)
-    P = linear_propagator(theta0, Load(drag=scene.drag, buoyancy=scene.buoyancy), scene.dt)
-    try:
-        atomic_write_npz(cached, {"key": np.array(key), "E": P.E, "G_moment": P.G_moment,
-                                  "g_flow": P.g_flow})
-    except OSError:
-        pass  # a read-only cache is not an error; the propagator is just not reused
-    return P.E, P.G_moment, P.g_flow
+
+    def decode(z: dict[str, Array]) -> tuple[Array, Array, Array]:
+        E, G, g = (np.array(z[k], dtype=float) for k in ("E", "G_moment", "g_flow"))
+        if not (E.shape == (n, n) and G.shape == (n, n + 1) and g.shape == (n,)):
+            raise ValueError(f"shapes {E.shape}, {G.shape}, {g.shape} for n = {n}")
+        if not (np.isfinite(E).all() and np.isfinite(G).all() and np.isfinite(g).all()):
+            raise ValueError("non-finite entries")
+        return E, G, g
+
+    def build() -> tuple[Array, Array, Array]:
+        P = linear_propagator(theta0, Load(drag=scene.drag, buoyancy=scene.buoyancy),
+                              scene.dt)
+        return P.E, P.G_moment, P.g_flow
+
+    # the shipped file is the default scene's only
+    shipped = [DEFAULT_PROPAGATOR_FILE] if key == _propagator_key(Scene()) else []
+    return cached("linear", key, build, decode=decode, shipped=shipped,
+                  encode=lambda v: {"E": v[0], "G_moment": v[1], "g_flow": v[2]},
+                  what="propagator", stacklevel=3)
 
 
 @dataclass(frozen=True, eq=False)

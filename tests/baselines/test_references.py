@@ -14,6 +14,7 @@ from eelenv.baselines import references as R  # noqa: E402
 from eelenv.baselines.compare import compare  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate  # noqa: E402
 
+from eelenv.cache import body_digest  # noqa: E402
 from eelenv.tasks import LADDER, scene_of  # noqa: E402
 
 SEEDS = DEFAULT_SEEDS[:3]
@@ -173,7 +174,7 @@ def test_scores_use_the_shipped_references_and_compare_reports_their_drift(cache
     body["expert"]["failed"][i] = True
     body["expert"]["return"][i] = body["expert"]["return"][i] / 2
     monkeypatch.setattr(R, "SHIPPED_DIR", tmp_path)
-    R.shipped_path("weak").write_text(json.dumps({"body": body, "sha256": R._digest(body)}))
+    R.shipped_path("weak").write_text(json.dumps({"body": body, "sha256": body_digest(body)}))
     rep = compare(["weak"], seeds=seeds, out=None, progress=False, workers=1,
                   include_shipped=False)
     block = rep["scenes"]["weak"]
