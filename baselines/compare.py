@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from eelenv.policies import SHIPPED_SUFFIX, shipped_policy
 from eelenv.scene import Scene
 from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 
@@ -62,8 +63,6 @@ def base_stability(scene: Scene) -> dict[str, Any]:
 
 #: The comparison's own controllers, in table order.
 LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
-#: The row of the learned policy shipped for a scene ends so: "<algo> (shipped)".
-SHIPPED_SUFFIX = " (shipped)"
 #: The leaderboard's column of the shipped learned policies, whatever their algorithm.
 LEARNED = "learned" + SHIPPED_SUFFIX
 #: The row of the behaviour clone of the expert shipped for a scene
@@ -101,7 +100,7 @@ def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
         if name is not None and label not in (LEARNED, shipped_label(name)):
             raise ValueError(f"{label!r}: the policy shipped for {name!r} is "
                              f"{shipped_label(name)!r}")
-        pol = _shipped_policy(name, label) if name is not None else None
+        pol = shipped_policy(name, name=label) if name is not None else None
         if pol is None:
             raise RuntimeError(f"no shipped policy for scene {name!r}")
         return pol
@@ -128,22 +127,6 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
             rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
     ctrls.extend(extra)
     return ctrls, tuned, rows
-
-
-def _shipped_policy(scene: str, label: str) -> Any:
-    """The learned policy shipped for ``scene``, or None when absent or torch/SB3 are
-    missing."""
-    try:
-        from eelenv.policies import load_policy, shipped_policy_path
-    except ImportError:
-        return None
-    path = shipped_policy_path(scene)
-    if not path.exists():
-        return None
-    try:
-        return load_policy(path, name=label)
-    except ImportError:
-        return None
 
 
 def _clone_path(scene: str | None) -> Path:

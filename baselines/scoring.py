@@ -201,6 +201,7 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
         sums = {k: np.zeros(N) for k in ("cost_actuation", "cost_angle", "head_err",
                                          "drag_force")}
         failed = np.zeros(N, dtype=bool)
+        peak = np.zeros(N)  # the largest cost c of a held step
         state = None
         start = np.ones(N, dtype=bool)
         for _ in range(H):
@@ -216,6 +217,7 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
             sums["cost_angle"][ok] += info["cost_angle"][ok]
             sums["head_err"][ok] += np.abs(info["head_angle"][ok] - scene.target_angle)
             sums["drag_force"][ok] += info["drag_force"][ok]
+            peak[ok] = np.maximum(peak[ok], info["cost"][ok])
             failed |= live & term
             active = live & ~(term | trunc)
             if not active.any():
@@ -226,7 +228,8 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
     return {"return": ret, "steps": steps, "failed": failed,
             "cost_actuation": sums["cost_actuation"] / alive,
             "cost_angle": sums["cost_angle"] / alive,
-            "head_err": sums["head_err"] / alive, "drag_force": sums["drag_force"] / alive}
+            "head_err": sums["head_err"] / alive, "drag_force": sums["drag_force"] / alive,
+            "max_cost": peak}
 
 
 def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
@@ -290,7 +293,8 @@ def episode_metrics(policy: Any, scene: Scene, seeds: Sequence[int], *,
     turns into a :class:`Score`.
 
     Every array has one entry per seed (``recovery``: one per kick, on
-    ``kick_seeds``), so the measurements of disjoint seed chunks run in separate
+    ``kick_seeds``; ``max_cost``: the largest step cost c of a held step, which the
+    reward's clip C·c_ref bounds), so the measurements of disjoint seed chunks run in separate
     processes concatenate (:func:`merge_metrics`) into those of one run. Also holds
     the controller's ``report()`` (failure counts, summed by :func:`merge_metrics`)
     and the closed loop's growth rate for linear controllers.

@@ -37,7 +37,8 @@ __all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "MAX_LAYERS", "MAX_LAYER_UNITS",
            "NormalizedPolicy", "RECURRENT", "check_policy_kwargs", "default_policy",
            "export_policy", "fold_normalization", "fold_policy_file", "input_layers",
            "load_model", "load_policy", "parse_literal", "replace_policy_state", "shipped_algo",
-           "shipped_model", "shipped_model_path", "shipped_policy_path", "sidecar_path",
+           "shipped_model", "shipped_model_path", "shipped_policy", "shipped_policy_path",
+           "sidecar_path", "SHIPPED_SUFFIX",
            "existing_sidecar", "SIDECAR_SUFFIX", "LEGACY_SIDECAR_SUFFIX"]
 
 #: ``nn.<name>`` activations a ``policy_kwargs`` literal may name (``activation_fn``).
@@ -409,6 +410,29 @@ def shipped_policy_path(scene: str = "default") -> Path:
         raise ValueError(f"more than one policy ships for scene {scene!r}: "
                          f"{[p.name for p in found]}")
     return found[0] if found else data / f"ppo_{scene}.zip"
+
+
+#: The suffix of a shipped learned policy's name (``"sac (shipped)"``): the label of
+#: its comparison row.
+SHIPPED_SUFFIX = " (shipped)"
+
+
+def shipped_policy(scene: str, *, name: str | None = None, missing_ok: bool = True) -> Any:
+    """The learned policy shipped for the preset ``scene`` (:func:`load_policy`, named
+    ``name``, by default ``"<algo> (shipped)"``), or None when none ships for it.
+
+    Without torch or stable-baselines3 (the ``[rl]`` extra): None when ``missing_ok``,
+    else the ``ImportError``.
+    """
+    path = shipped_policy_path(scene)
+    if not path.exists():
+        return None
+    try:
+        return load_policy(path, name=name or shipped_algo(path) + SHIPPED_SUFFIX)
+    except ImportError:
+        if missing_ok:
+            return None
+        raise
 
 
 def shipped_model_path(task: str) -> Path:

@@ -1,4 +1,4 @@
-"""The hindsight ceiling (baselines/ceiling.py): the env's own episode, an independent
+"""The hindsight ceiling (eelenv.baselines.ceiling): the env's own episode, an independent
 LQ optimum, an independent NLP solver, every controller at or below it, its files."""
 
 import json
@@ -11,8 +11,11 @@ pytest.importorskip("clarabel")
 pytest.importorskip("gymnasium")
 
 from eelenv.baselines import ceiling as cm  # noqa: E402
+from eelenv.baselines.ceiling import linear as cl  # noqa: E402
+from eelenv.baselines.ceiling.nonlinear import start_policies  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics  # noqa: E402
 
+from eelenv.dynamics.outcome import drag_factor  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
 from eelenv.tasks import scene_of  # noqa: E402
@@ -240,7 +243,7 @@ def test_nonlinear_ceiling_is_best_known_and_no_controller_beats_it():
         assert c.cost_rate == pytest.approx(10.0 * (1 - c.episode_return / 40), rel=1e-12)
     ceil = np.array([c.episode_return for c in cs])
     for ctrl in (LQR(task, shape_weight=3000.0), MPC(task, shape_weight=3000.0),
-                 *cm._start_policies(scene).values()):
+                 *start_policies(scene).values()):
         r = episode_metrics(ctrl, scene, seeds)
         assert (r["return"] <= ceil + 1e-9).all(), (ctrl.name, r["return"] - ceil)
 
@@ -311,7 +314,7 @@ def test_a_ceiling_of_a_wrong_flow_is_beaten_or_caught_by_the_replay():
     ep = cm.episode_flow(prob.task, seed)
     right = prob.solve(60, ep)
     # the classic off-by-one: the drag factor of the flow after the step
-    shifted = cm.EpisodeFlow(seed=seed, x0=ep.x0, xi=ep.xi, d=cm.drag_factor(ep.xi[1:]))
+    shifted = cm.EpisodeFlow(seed=seed, x0=ep.x0, xi=ep.xi, d=drag_factor(ep.xi[1:]))
     wrong = prob.solve(60, shifted)
     assert abs(wrong.upper - right.upper) > 1e-3
     # its plan, played in the env's real episode, does not get what it claims
@@ -413,7 +416,7 @@ def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
     is written."""
     scene = scene_of("weak", horizon=20)
     journal = tmp_path / "ceiling_custom.journal.jsonl"
-    real = cm._linear_ceiling
+    real = cl.linear_ceiling
     calls = []
 
     def dies_after_one(sc, seed):
@@ -422,14 +425,14 @@ def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
         calls.append(seed)
         return real(sc, seed)
 
-    monkeypatch.setattr(cm, "_linear_ceiling", dies_after_one)
+    monkeypatch.setattr(cl, "linear_ceiling", dies_after_one)
     with pytest.raises(KeyboardInterrupt):
         cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
     assert len(journal.read_text().splitlines()) == 1
     with open(journal, "a") as f:
         f.write('{"key": "torn')  # a kill while writing the next line
     computed = []
-    monkeypatch.setattr(cm, "_linear_ceiling", lambda sc, seed: computed.append(seed)
+    monkeypatch.setattr(cl, "linear_ceiling", lambda sc, seed: computed.append(seed)
                         or real(sc, seed))
     path = cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
     assert computed == [6] and not journal.exists()

@@ -210,7 +210,7 @@ def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):
                                                rel=1e-12)
     assert 0 < s.ceiling_fraction < 1 and s.ceiling_fraction_ci[1] <= 1
     # a nonlinear scene without a shipped ceiling file: NaN and why, not a silent
-    # minutes-long computation (baselines/ceiling.py computes it on request)
+    # minutes-long computation (eelenv.baselines.ceiling computes it on request)
     gusts = evaluate(lambda obs: 0 * obs[..., :4], scene_of("gusts", horizon=5),
                      seeds=seeds[:2], kicks=0)
     assert math.isnan(gusts.ceiling_fraction) and "shipped" in gusts.extra["ceiling"]
