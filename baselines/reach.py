@@ -39,7 +39,7 @@ from .expert import Expert, cost_terms
 
 Array = NDArray[np.float64]
 
-__all__ = ["head_residual", "observed_targets", "rung_expert", "static_optimum"]
+__all__ = ["head_expr", "head_residual", "observed_targets", "rung_expert", "static_optimum"]
 
 
 def _check_reach(task: TaskDynamics) -> None:
@@ -49,7 +49,7 @@ def _check_reach(task: TaskDynamics) -> None:
         raise NotApplicable("the scene has no head target (reach_radius = 0)")
 
 
-def _head_expr(task: TaskDynamics, x: Any) -> Any:
+def head_expr(task: TaskDynamics, x: Any) -> Any:
     """r(1) of δθ ``x`` as a CasADi expression: exact in nonlinear mode, linearised
     about the base in linear mode (the env's :meth:`TaskDynamics.head_position`)."""
     import casadi as ca
@@ -77,7 +77,7 @@ class _StaticSolver:
         d = sc.flow_amplitude**2  # E[d] = E[ξ(2 + ξ)] = a_f² for the stationary flow
         H, g, e = cost_terms(task)
         head_angle = task.head0 + x[n - 1]
-        res = _head_expr(task, x) - rt
+        res = head_expr(task, x) - rt
         J = (2 * ca.dot(ca.DM(g), a) + ca.mtimes([a.T, ca.DM(H), a])
              + sc.angle_weight * head_angle**2)
         cons = [x - f(x, a, d)]

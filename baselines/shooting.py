@@ -4,7 +4,8 @@ The hindsight ceiling of a nonlinear rung (:mod:`eelenv.baselines.ceiling`) need
 best action sequence that holds the posture for T steps of a known episode. Its
 problem, written once here::
 
-    min   Σ_{t<T} [2 g·a_t + a_t·H a_t + w_θ (h₀ + x_{t+1}(1))²] / (C c_ref)
+    min   Σ_{t<T} [2 g·a_t + a_t·H a_t + w_θ (h₀ + x_{t+1}(1))² + w_r |r(x_{t+1}) − r*|²]
+          / (C c_ref)
     s.t.  x_{t+1} = F(x_t, a_t, d_t)      (the env's step)
           x_0 = the episode's start,  |a_t| ≤ 1,  |x_{t+1}(σ_i)| ≤ max_deviation − margin,
 
@@ -12,7 +13,11 @@ with F the env's own step (:func:`~eelenv.dynamics.step_model.step_sensitivities
 the env's x₊ and the forward tangents of the one ETD2RK formula), the states and
 actions of every step as variables (multiple shooting: the unstable base makes
 single shooting over hundreds of steps ill-conditioned) and the cost read off the
-env's read-out (:func:`~eelenv.baselines.expert.cost_terms`).
+env's read-out (:func:`~eelenv.baselines.expert.cost_terms`), with the reach rung's
+distance to the episode's head target r* (r(x) the head position, exact in
+nonlinear mode: :func:`~eelenv.baselines.reach.head_expr`). The reward's clip is left
+out: where it binds (a step costing more than C c_ref) the env's reward is larger
+than the NLP's, so a plan's return in the env is at least its planned one.
 
 **Solver: Ipopt** through CasADi: the step as CasADi's own expression of the one ETD2RK
 formula (:func:`~eelenv.dynamics.step_model.casadi_step`, mapped over the T steps),
@@ -87,6 +92,7 @@ class EpisodeNLP:
         self.const = (o.cost_moment0 + self.w * self.h0 ** 2) / self.scale
         self.Ha, self.g, _ = cost_terms(task)
         self.m = task.scene.max_deviation
+        self.reach_weight = task.scene.reach_weight if task.reach_center is not None else 0.0
         self._step = casadi_step(task)
         self._opts = {"print_time": False,
                       "ipopt": {"print_level": 0, "max_iter": int(max_iter),
@@ -95,7 +101,8 @@ class EpisodeNLP:
         self._solvers: dict[int, Any] = {}
 
     def _solver(self, T: int) -> Any:
-        """Ipopt on the NLP of horizon T, parameters (x₀, d₀ … d_{T−1})."""
+        """Ipopt on the NLP of horizon T, parameters (x₀, d₀ … d_{T−1}, r* on the reach
+        rung)."""
         S = self._solvers.get(T)
         if S is not None:
             return S
@@ -104,11 +111,20 @@ class EpisodeNLP:
         n, k = self.n, self.k
         X = ca.MX.sym("X", n, T + 1)
         U = ca.MX.sym("U", k, T)
-        P = ca.MX.sym("P", n + T)
-        dyn = X[:, 1:] - self._step.map(T)(X[:, :-1], U, P[n:].T)
+        reach = self.reach_weight > 0
+        P = ca.MX.sym("P", n + T + (2 if reach else 0))
+        dyn = X[:, 1:] - self._step.map(T)(X[:, :-1], U, P[n:n + T].T)
         act = 2.0 * ca.mtimes(ca.DM(self.g).T, U) + ca.sum1(U * ca.mtimes(ca.DM(self.Ha), U))
         head = self.w * (2.0 * self.h0 * X[n - 1, 1:] + X[n - 1, 1:] ** 2)
-        J = ca.sum2(act + head) / self.scale
+        stage = act + head
+        if reach:
+            from .reach import head_expr
+
+            x, r = ca.SX.sym("x", n), ca.SX.sym("r", 2)
+            res = head_expr(self.task, x) - r
+            dist = ca.Function("reach_cost", [x, r], [ca.dot(res, res)]).map(T)
+            stage = stage + self.reach_weight * dist(X[:, 1:], ca.repmat(P[n + T:], 1, T))
+        J = ca.sum2(stage) / self.scale
         g = ca.vertcat(X[:, 0] - P[:n], ca.vec(dyn))
         prob = {"x": ca.veccat(X, U), "f": J, "g": g, "p": P}
         with quiet_stdout():
@@ -121,10 +137,11 @@ class EpisodeNLP:
         return r.T * (1.0 - self.const) - r.objective
 
     def solve(self, T: int, x0: Array, d: Array, actions: Array, states: Array, *,
-              margin: float = 1e-6) -> NLPResult:
+              margin: float = 1e-6, target: Array | None = None) -> NLPResult:
         """The plan holding T steps from ``x0`` under the drag factors ``d`` (≥ T entries),
         warm-started from ``actions`` (≥ T rows, clipped to the box) and ``states``
-        (≥ T + 1 rows, clipped to the tightened range)."""
+        (≥ T + 1 rows, clipped to the tightened range); ``target`` is the head target r*
+        (required on the reach rung, refused elsewhere)."""
         if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
             raise ValueError(f"T must be a positive integer, got {T!r}")
         T = int(T)
@@ -136,6 +153,10 @@ class EpisodeNLP:
                              f"{d.shape[0]}, {actions.shape[0]}, {states.shape[0]} rows)")
         if not 0.0 <= margin < self.m:
             raise ValueError(f"margin must be in [0, max_deviation), got {margin!r}")
+        if (target is None) != (self.reach_weight == 0):
+            raise ValueError("target: the reach rung's head target r* (shape (2,)) is "
+                             + ("required" if target is None else "only for the reach rung"))
+        extra = np.zeros(0) if target is None else np.asarray(target, dtype=float).reshape(2)
         n, k = self.n, self.k
         lim = self.m - margin
         S = self._solver(T)
@@ -148,7 +169,7 @@ class EpisodeNLP:
         lbx[:n], ubx[:n] = -np.inf, np.inf  # x₀ is fixed by its equality row
         t0 = time.perf_counter()
         with quiet_stdout():
-            sol = S(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=np.r_[x0, d[:T]])
+            sol = S(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=np.r_[x0, d[:T], extra])
         st = S.stats()
         v = np.asarray(sol["x"]).ravel()
         it = st.get("iterations", {})

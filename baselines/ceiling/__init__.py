@@ -70,8 +70,8 @@ is R = Σ_{t<τ} r_t. What is proven, and how:
    return is reported per episode; the label is ``"optimal"`` when it is at most
    :data:`GAP_TOL` (and every step above is certified), else ``"best known"``.
 
-Nonlinear rungs (``dynamics="nonlinear"``: Gusts-v0, Gusts-v1): "best known"
-----------------------------------------------------------------------------------
+Nonlinear rungs (``dynamics="nonlinear"``: Gusts-v0, Gusts-v1, Reach): "best known"
+-----------------------------------------------------------------------------------------
 The step is not affine, so W(T) is not convex and no certificate is claimed: the
 ceiling is the best return found, labelled ``"best known"``, a lower bound on the
 optimum that every controller and policy it starts from is below by construction
@@ -95,8 +95,12 @@ optimum that every controller and policy it starts from is below by construction
    with the LQR gain, as on the linear rungs), and the ceiling is the largest
    replayed return among the starts and the plans; :attr:`Ceiling.kkt_residual` is
    Ipopt's final residual of the chosen plan (NaN when a start won unrefined), and
-   the upper bound and duality gap are NaN. The clip is slack on held steps
-   (:func:`clip_bound` 0.873 on Gusts), so the NLP's objective is the return.
+   the upper bound and duality gap are NaN. On Gusts the clip is slack on held steps
+   (:func:`clip_bound` 0.873), so the NLP's objective is the return. On Reach the
+   NLP's cost has the distance to the episode's head target (drawn as the env draws
+   it, :attr:`EpisodeFlow.target`) and the clip can bind (bound 1.44): the NLP leaves
+   it out, so a plan's return in the env is at least its planned one, and the
+   replay is what counts. Switch (admissible termination) is not supported.
 
 Command line: ``python -m eelenv.baselines.ceiling --tasks default weak forward
 --seeds 1000000-1000031 --out DIR`` writes ``ceiling_<scene>.json`` per task
@@ -157,20 +161,24 @@ DATA_DIR = Path(eelenv.__file__).resolve().parent / "data" / "ceiling"
 
 # -- the ceiling of an episode --------------------------------------------------------------
 def why_unsupported(scene: Scene) -> str | None:
-    """Why the ceiling is not defined for ``scene`` (None: it is): a reach target,
-    admissible termination, the "cost" reward, or a
-    clip that could bind on a held step (:func:`clip_bound` ≥ 1: the QP would not be
-    the exact problem)."""
+    """Why the ceiling is not defined for ``scene`` (None: it is): admissible
+    termination, the "cost" reward, or on a linear scene a reach target or a clip that
+    could bind on a held step (:func:`clip_bound` ≥ 1: the QP would not be the exact
+    problem). The nonlinear rungs' "best known" ceiling needs neither: every plan is
+    scored by its replay in the env, whose reward the clip only raises."""
     sc = scene
     if sc.dynamics not in _METHODS:
         return f"dynamics={sc.dynamics!r} is not supported by the ceiling"
-    if sc.reach_radius > 0:
-        return f"a reach target (reach_radius={sc.reach_radius!r}) is not supported"
     if sc.termination != "deviation":
         return (f"termination={sc.termination!r} is not supported by the ceiling "
                 "(only 'deviation')")
     if sc.reward != "bounded":
         return f"reward={sc.reward!r} is not supported by the ceiling (only 'bounded')"
+    if sc.dynamics != "linear":
+        return None
+    if sc.reach_radius > 0:
+        return (f"a reach target (reach_radius={sc.reach_radius!r}) is not supported by "
+                "the certified linear ceiling")
     bound = clip_bound(task_of(sc))
     if not bound < 1.0:
         return (f"the reward's clip can bind on a held step (clip bound {bound:.4g} ≥ 1), "
@@ -189,8 +197,8 @@ def ceiling(scene: Scene | str, seed: int) -> Ceiling:
     what is proven.
 
     Raises ``ValueError`` naming ``scene`` for a scene the ceiling does not support
-    (a reach target, admissible termination, the cost reward, or
-    one whose clip could bind: :func:`clip_bound` ≥ 1) and naming ``seed`` for a bad
+    (:func:`why_unsupported`: admissible termination, the cost reward, or a linear
+    scene with a reach target or a clip that could bind) and naming ``seed`` for a bad
     seed.
     """
     sc, _ = scene_and_name(scene)
@@ -391,7 +399,7 @@ def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
 
     The shipped ceilings (:func:`load_ceilings`), any seed they lack computed with a
     progress bar. ``(None, why)`` where no ceiling is defined (the ceiling's own
-    refusal: a reach target, admissible termination, ...) and, for a nonlinear scene,
+    refusal, :func:`why_unsupported`) and, for a nonlinear scene,
     where no ceiling file ships for it: its "best known" ceiling takes minutes an
     episode (the start episodes, then Ipopt), which scoring does not start on its own;
     ``python -m eelenv.baselines.ceiling --tasks NAME`` or :func:`load_ceilings` does.

@@ -40,12 +40,15 @@ class EpisodeFlow:
         ξ_t = v/v₀ − 1 during step t (ξ_H: after the last step).
     d : ndarray (H,)
         d_t = ξ_t (2 + ξ_t), the drag factor held over step t.
+    target : ndarray (2,) or None
+        The head target r* of the episode (reach rung; None without one).
     """
 
     seed: int
     x0: Array
     xi: Array
     d: Array
+    target: Array | None = None
 
 
 def check_seed(seed: object) -> int:
@@ -59,18 +62,22 @@ def check_seed(seed: object) -> int:
 def episode_flow(task: TaskDynamics, seed: int) -> EpisodeFlow:
     """The first episode of ``reset(seed=seed)``: the task's own start
     (:meth:`TaskDynamics.initial`) and flow normals, the flow stepped as the env
-    steps it (``ou_decay·ξ + ou_kick·z``, the same floating-point operations)."""
+    steps it (``ou_decay·ξ + ou_kick·z``, the same floating-point operations), and on
+    the reach rung the head target it draws (:meth:`TaskDynamics.targets`)."""
     seed = check_seed(seed)
     H = task.scene.horizon
-    x0, xi0, z = task.initial(noise.key_from_seed(seed), np.zeros(1, dtype=np.uint64),
-                              flow_steps=H)
+    key, episode = noise.key_from_seed(seed), np.zeros(1, dtype=np.uint64)
+    x0, xi0, z = task.initial(key, episode, flow_steps=H)
+    target = (None if task.reach_center is None
+              else np.array(task.targets(np.atleast_1d(key), episode)[0]))
     xi = np.empty(H + 1)
     xi[0] = float(xi0[0])
     decay, kick = task.ou_decay, task.ou_kick
     zs = z[0].tolist()
     for t in range(H):
         xi[t + 1] = decay * xi[t] + kick * zs[t]
-    return EpisodeFlow(seed=seed, x0=np.array(x0[0]), xi=xi, d=drag_factor(xi[:H]))
+    return EpisodeFlow(seed=seed, x0=np.array(x0[0]), xi=xi, d=drag_factor(xi[:H]),
+                       target=target)
 
 
 # -- the result -----------------------------------------------------------------------------

@@ -178,7 +178,7 @@ def nonlinear_episode(sc: Scene, seed: int, starts: dict[str, dict[str, Any]], n
         A = np.vstack([A[:T], np.zeros((max(0, T - A.shape[0]), k))])
         X = np.vstack([X[:T + 1], np.repeat(X[-1:], max(0, T + 1 - X.shape[0]), 0)])
         for margin in (NL_MARGIN, NL_RETRY_MARGIN):
-            r = nlp.solve(T, ep.x0, ep.d, A, X, margin=margin)
+            r = nlp.solve(T, ep.x0, ep.d, A, X, margin=margin, target=ep.target)
             solved.append(T)
             if not r.success:
                 notes.append(f"T={T}: {r.status}")

@@ -248,6 +248,37 @@ def test_nonlinear_ceiling_is_best_known_and_no_controller_beats_it():
         assert (r["return"] <= ceil + 1e-9).all(), (ctrl.name, r["return"] - ceil)
 
 
+def test_reach_episode_target_is_the_envs_and_its_ceiling_is_best_known():
+    """Reach (nonlinear, a head target per episode, a clip that can bind): the episode's
+    target is the one the env draws for the seed, bit for bit; the "best known" ceiling
+    refines the starts toward it (the NLP's distance term), its plans' returns in the
+    env are at least their planned ones (the clip, left out of the NLP, only raises the
+    reward), and neither the starts nor the LQ servo beat it."""
+    pytest.importorskip("casadi")
+    from eelenv.baselines import LQR
+
+    scene = scene_of("reach", horizon=30)
+    seeds = (1_000_000, 1_000_001)
+    task = build_task(scene)
+    env = GardenEelEnv(scene=scene)
+    for s in seeds:
+        ep = cm.episode_flow(task, s)
+        env.reset(seed=s)
+        assert np.array_equal(ep.target, env.target) and np.array_equal(ep.x0, env.dtheta)
+    assert cm.episode_flow(build_task(scene_of("gusts", horizon=5)), 1).target is None
+    cs = cm.compute_ceilings(scene, seeds, show=False)
+    for c in cs:
+        assert c.label == "best known" and "NLP T=" in c.status, c.status
+        ret, held, _, _ = cm.replay_nonlinear(scene, c.seed, c.actions)
+        assert held == c.held_steps and ret == pytest.approx(c.episode_return, abs=1e-6)
+        if math.isfinite(c.primal_objective):  # a plan won: the env pays at least the plan
+            assert c.episode_return >= c.primal_objective - 1e-6
+    ceil = np.array([c.episode_return for c in cs])
+    for ctrl in (LQR(task), *start_policies(scene).values()):
+        r = episode_metrics(ctrl, scene, seeds)
+        assert (r["return"] <= ceil + 1e-9).all(), (ctrl.name, r["return"] - ceil)
+
+
 # -- nobody beats it -------------------------------------------------------------------------
 def _controllers(task):
     from eelenv.baselines import LQR, MPC, Expert, Passive
@@ -361,10 +392,13 @@ def test_clip_bound_is_below_one_on_the_linear_rungs_and_above_on_a_strong_one()
 
 # -- bad input and files ---------------------------------------------------------------------
 @pytest.mark.parametrize("scene,seed,word", [
-    ("reach", 1, "scene"), ("switch", 1, "scene"), ("gusts", -1, "seed"),
+    ("switch", 1, "scene"), ("gusts", -1, "seed"), ("reach", 2**64, "seed"),
+    ("reach-linear", 1, "scene"),
     ("no-such-scene", 1, "scene"), (3, 1, "scene"), ("default", -1, "seed"),
     ("default", 1.5, "seed"), ("default", True, "seed"), ("default", 2**64, "seed")])
 def test_bad_input_names_the_argument(scene, seed, word):
+    if scene == "reach-linear":  # the certified ceiling does not model the target
+        scene = scene_of("reach", dynamics="linear", substep_tol=None)
     with pytest.raises(ValueError, match=word):
         cm.ceiling(scene, seed)
 
