@@ -32,3 +32,22 @@ def task_of():
         return cache[scene]
 
     return get
+
+
+def _damaged(data: bytes, seed: int = 0) -> dict[str, bytes]:
+    """The four damages of a file: truncated, empty, random, 64 flipped bytes."""
+    import random
+
+    rng = random.Random(seed)
+    flipped = bytearray(data)
+    for i in rng.sample(range(len(data)), 64):
+        flipped[i] ^= 0xFF
+    return {"truncated": data[:len(data) // 2], "empty": b"",
+            "random": rng.randbytes(len(data)), "64 flipped bytes": bytes(flipped)}
+
+
+@pytest.fixture(scope="session")
+def damaged():
+    """``damaged(data, seed=0)``: the four damages of a file's bytes, by name
+    (truncated, empty, random, 64 flipped bytes)."""
+    return _damaged

@@ -4,7 +4,6 @@ propagators edited under their own key or damaged are recomputed with a warning.
 from __future__ import annotations
 
 import io
-import random
 import warnings
 import zipfile
 
@@ -16,16 +15,6 @@ import eelenv.scene as scene_mod
 from eelenv.dynamics.task import build_task
 from eelenv.io import atomic_write_npz, npz_bytes, read_npz
 from eelenv.scene import Scene, base_posture
-
-
-def _damaged(data: bytes, seed: int = 0) -> dict[str, bytes]:
-    """The four damages of issue 15: truncated, empty, random, 64 flipped bytes."""
-    rng = random.Random(seed)
-    flipped = bytearray(data)
-    for i in rng.sample(range(len(data)), 64):
-        flipped[i] ^= 0xFF
-    return {"truncated": data[:len(data) // 2], "empty": b"",
-            "random": rng.randbytes(len(data)), "64 flipped bytes": bytes(flipped)}
 
 
 def test_checked_npz_round_trips_and_stays_a_plain_npz(tmp_path):
@@ -41,10 +30,10 @@ def test_checked_npz_round_trips_and_stays_a_plain_npz(tmp_path):
         npz_bytes({"o": np.array([{}], dtype=object)})
 
 
-def test_every_changed_byte_of_a_checked_npz_is_detected(tmp_path):
+def test_every_changed_byte_of_a_checked_npz_is_detected(tmp_path, damaged):
     data = npz_bytes({"a": np.linspace(0, 1, 50), "s": np.array("meta")})
     path = tmp_path / "x.npz"
-    for bad in _damaged(data).values():
+    for bad in damaged(data).values():
         with pytest.raises(ValueError, match=str(path)):
             read_npz(path, data=bad)
     undetected = []
@@ -109,14 +98,14 @@ def test_a_cached_base_posture_edited_under_its_key_is_recomputed(tmp_path, monk
         assert np.array_equal(read_npz(path)["theta"], good.theta)  # the cache healed
 
 
-def test_a_cached_propagator_edited_under_its_key_is_rebuilt(tmp_path, monkeypatch):
+def test_a_cached_propagator_edited_under_its_key_is_rebuilt(tmp_path, monkeypatch, damaged):
     monkeypatch.setenv("EELENV_CACHE", str(tmp_path))
     s = Scene(base="passive", drag=123.0, n=16)
     good = build_task(s).step_matrix_T
     [path] = tmp_path.glob("linear-*.npz")
     calls = _count_calls(monkeypatch, task_mod, "linear_propagator")
     assert np.array_equal(build_task(s).step_matrix_T, good) and calls == []
-    for damage, content in _damaged(path.read_bytes()).items():
+    for damage, content in damaged(path.read_bytes()).items():
         path.write_bytes(content)
         with pytest.warns(RuntimeWarning, match="cached propagator not used"):
             got = build_task(s).step_matrix_T

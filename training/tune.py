@@ -4,6 +4,7 @@
         --out runs/tune-ppo-default
     python -m eelenv.training.tune ... --workers 2                     # two processes, one study
     python -m eelenv.training.tune ... --storage postgresql://host/db  # trials over machines
+    python -m eelenv.training.tune ... --scheduler tcp://host:8786     # workers on a Dask cluster
 
 Every trial samples hyperparameters (an RL-Zoo-style sampler below), writes them as
 an RL Zoo YAML ``<out>/trial-<n>/hyperparams.yml`` and trains one run with
@@ -17,6 +18,13 @@ which marks it FAIL and enqueues it again (``RetryHeartbeatStaleTrialCallback``)
 trial is lost. Re-running the same command continues the study (``load_if_exists``)
 up to ``--trials`` finished trials. The worker processes of ``--workers N`` end when
 the command does, even by ``kill -9``.
+
+With ``--scheduler ADDRESS`` each worker is a task on that Dask cluster (``--workers``
+of them, by default one per slot of the cluster), as ``ladder_runs`` and the sweeps
+run theirs; a task whose Dask worker dies is run again by the scheduler, and its
+trial is retried through the heartbeat as above. The workers must reach the study's
+storage and ``--out``: the default SQLite file suits a ``LocalCluster`` or a shared
+filesystem without locking problems; a real cluster wants a database URL.
 """
 
 from __future__ import annotations
@@ -239,8 +247,11 @@ def _parser() -> argparse.ArgumentParser:
                     help="Optuna storage URL (default: sqlite:///<out>/optuna.db)")
     ap.add_argument("--study", default=None,
                     help="study name (default: <algo>-<task>)")
-    ap.add_argument("--workers", type=int, default=1,
-                    help="worker processes sharing the study (default: %(default)s)")
+    ap.add_argument("--workers", type=int, default=None,
+                    help="worker processes sharing the study (default: 1; with "
+                         "--scheduler, one per slot of the cluster)")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a Dask scheduler: run each worker as a task on that cluster")
     ap.add_argument("--heartbeat", type=int, default=HEARTBEAT,
                     help="seconds between a worker's heartbeats (default: %(default)s)")
     ap.add_argument("--grace", type=int, default=GRACE,
@@ -260,10 +271,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         ap.error(f"--task: {exc}")
     for flag in ("trials", "workers", "heartbeat", "grace"):
-        if getattr(args, flag) < 1:
+        if getattr(args, flag) is not None and getattr(args, flag) < 1:
             ap.error(f"--{flag.replace('_', '-')} must be at least 1")
     if args.grace <= args.heartbeat:
         ap.error("--grace must exceed --heartbeat")
+    if args.scheduler is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("distributed") is None:
+            ap.exit(2, f"{ap.prog}: error: --scheduler needs dask[distributed]: pip install "
+                       "'eelenv[sweeps]'\n")
     try:
         check_out_dir(args.out, "--out")
     except ValueError as exc:
@@ -273,24 +290,58 @@ def main(argv: Sequence[str] | None = None) -> int:
     storage = _open_storage(ap, args)
     if args.worker:
         return _worker(args, storage)
-    if args.workers == 1:
+    if args.scheduler is None and (args.workers or 1) == 1:
         rc = _worker(args, storage)
         print(report(summary(storage, args.study), args.out))
         return rc
     argv = list(argv if argv is not None else sys.argv[1:])
+    # absolute: a Dask worker runs in a folder of its own (the last --out wins)
     cmd = [sys.executable, "-m", "eelenv.training.tune", *argv, "--worker",
-           "--storage", args.storage, "--study", args.study]
+           "--storage", args.storage, "--study", args.study,
+           "--out", str(Path(args.out).resolve())]
     # Create the study once, before the workers race to it.
     import optuna
 
     optuna.create_study(study_name=args.study, storage=storage, direction="minimize",
                         load_if_exists=True)
-    # The workers die with this process (kill -9 too), as the sweeps' workers do.
-    procs = [subprocess.Popen(cmd, preexec_fn=functools.partial(die_with_parent, os.getpid()))
-             for _ in range(args.workers)]
-    codes = [p.wait() for p in procs]
+    if args.scheduler is not None:
+        codes = _on_cluster(args.scheduler, args.workers, cmd)
+    else:
+        # The workers die with this process (kill -9 too), as the sweeps' workers do.
+        procs = [subprocess.Popen(cmd,
+                                  preexec_fn=functools.partial(die_with_parent, os.getpid()))
+                 for _ in range(args.workers)]
+        codes = [p.wait() for p in procs]
     print(report(summary(storage, args.study), args.out))
     return max(codes)
+
+
+def worker_task(cmd: Sequence[str]) -> int:
+    """One study worker, run to its end (a Dask task): its exit status. The worker
+    process dies with the process running this."""
+    return subprocess.run(list(cmd), check=False,
+                          preexec_fn=functools.partial(die_with_parent, os.getpid())
+                          ).returncode
+
+
+def _on_cluster(scheduler: str, workers: int | None, cmd: Sequence[str]) -> list[int]:
+    """``workers`` (default: the cluster's slots) study workers as tasks on the Dask
+    cluster at ``scheduler``; their exit statuses (−1: the task itself failed)."""
+    import concurrent.futures as cf
+
+    from eelenv.sweeps import executor
+
+    with executor(scheduler, None) as (ex, slots):
+        futures = [ex.submit(worker_task, list(cmd)) for _ in range(workers or slots)]
+        codes = []
+        for fut in cf.as_completed(futures):
+            try:
+                codes.append(fut.result())
+            except Exception as exc:  # noqa: BLE001 - the task, not the study, failed
+                print(f"a study worker's task failed: {type(exc).__name__}: {exc}",
+                      file=sys.stderr, flush=True)
+                codes.append(-1)
+    return codes
 
 
 def summary(storage: str, study: str) -> dict[str, Any]:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,32 +12,16 @@ pytest.importorskip("rliable")
 from eelenv.training.aggregate import aggregate, collect, first_reach, main, markdown  # noqa: E402
 
 
-def _run(root: Path, algo: str, scene: str, seed: int, score: float,
-         curve: list[tuple[float, float, float]] = ()) -> Path:
-    """A run folder as train.py leaves it (the fields aggregate reads)."""
-    d = root / algo / scene / f"seed{seed}"
-    d.mkdir(parents=True)
-    summary = {"config": {"algo": algo, "scene": scene, "seed": seed}, "steps": 1000,
-               "train_seconds": 12.5, "final": {"score": score, "survival": 1.0},
-               "references": {"passive": {"cost_rate": 10.0}, "expert": {"cost_rate": 1.0}}}
-    (d / "summary.json").write_text(json.dumps(summary))
-    if curve:
-        rows = ["step,seconds,cost_rate,survival,score,eval_seconds"] + [
-            f"{s},{t},1.0,1.0,{v},0.1" for s, t, v in curve]
-        (d / "eval.csv").write_text("\n".join(rows) + "\n")
-    return d
-
-
-def test_known_scores_give_the_known_iqm_gap_and_times(tmp_path):
+def test_known_scores_give_the_known_iqm_gap_and_times(tmp_path, fake_run):
     # 8 seeds 0.1..0.8 (shuffled): IQM = mean of the middle four = 0.45; optimality gap
     # at γ = 1: mean(1 − s) = 0.55.
     vals = [0.5, 0.1, 0.8, 0.3, 0.7, 0.2, 0.6, 0.4]
     for seed, v in enumerate(vals):
         curve = [(100, 1.0, 0.2), (200, 2.0 + seed, 0.95 if seed < 2 else 0.5)]
-        _run(tmp_path, "ppo", "forward", seed, v, curve)
+        fake_run(tmp_path, "ppo", "forward", seed, v, curve)
     # A second group: scores above the expert leave no gap; 1.2 and 0.9 → gap 0.05.
     for seed, v in enumerate([1.2, 0.9]):
-        _run(tmp_path, "sac", "default", seed, v)
+        fake_run(tmp_path, "sac", "default", seed, v)
     runs = collect([tmp_path])
     res = aggregate(runs, reps=200)
     g = {(r["algo"], r["rung"]): r for r in res["groups"]}
@@ -65,9 +48,9 @@ def test_known_scores_give_the_known_iqm_gap_and_times(tmp_path):
     assert res["algorithms"]["ppo"]["iqm"] == pytest.approx(0.45)
 
 
-def test_identical_scores_have_a_zero_width_interval(tmp_path):
+def test_identical_scores_have_a_zero_width_interval(tmp_path, fake_run):
     for seed in range(3):
-        _run(tmp_path, "td3", "forward", seed, 0.7)
+        fake_run(tmp_path, "td3", "forward", seed, 0.7)
     (g,) = aggregate(collect([tmp_path]), reps=50)["groups"]
     assert g["iqm_ci"] == pytest.approx([0.7, 0.7]) and g["optimality_gap"] == \
         pytest.approx(0.3)
@@ -81,12 +64,12 @@ def test_first_reach():
     assert np.isnan(first_reach(c, 0.95)["step"])
 
 
-def test_command_writes_json_table_and_pngs(tmp_path, capsys):
+def test_command_writes_json_table_and_pngs(tmp_path, capsys, fake_run):
     pytest.importorskip("matplotlib")
     for seed, v in enumerate([0.2, 0.6, 0.9]):
-        _run(tmp_path / "runs", "ppo", "forward", seed, v,
+        fake_run(tmp_path / "runs", "ppo", "forward", seed, v,
              [(100, 1.0, 0.1 * seed), (200, 2.0, v)])
-        _run(tmp_path / "runs", "sac", "forward", seed, v + 0.05, [(100, 1.5, 0.3)])
+        fake_run(tmp_path / "runs", "sac", "forward", seed, v + 0.05, [(100, 1.5, 0.3)])
     out = tmp_path / "agg"
     assert main([str(tmp_path / "runs"), "--out", str(out), "--reps", "100"]) == 0
     res = json.loads((out / "aggregate.json").read_text())
@@ -99,15 +82,15 @@ def test_command_writes_json_table_and_pngs(tmp_path, capsys):
     assert "aggregate.md" in capsys.readouterr().out
 
 
-def test_bad_input_names_the_argument(tmp_path, capsys):
+def test_bad_input_names_the_argument(tmp_path, capsys, fake_run):
     with pytest.raises(ValueError, match="RUN_DIRS: .* is not a folder"):
         collect([tmp_path / "nope"])
     with pytest.raises(ValueError, match="RUN_DIRS: no summary.json"):
         collect([tmp_path])
     with pytest.raises(ValueError, match="RUN_DIRS: give at least one"):
         collect([])
-    d = _run(tmp_path / "a", "ppo", "forward", 0, 0.5)
-    _run(tmp_path / "b", "ppo", "forward", 0, 0.6)
+    d = fake_run(tmp_path / "a", "ppo", "forward", 0, 0.5)
+    fake_run(tmp_path / "b", "ppo", "forward", 0, 0.6)
     with pytest.raises(ValueError, match=r"RUN_DIRS: \('ppo', 'GardenEelForward-v0', 0\) twice"):
         collect([tmp_path / "a", tmp_path / "b"])
     with pytest.raises(ValueError, match="reps must be"):
@@ -131,22 +114,22 @@ def test_bad_input_names_the_argument(tmp_path, capsys):
     assert "--reps must be" in capsys.readouterr().err
 
 
-def test_an_algorithm_with_unequal_runs_per_rung_is_named_not_dropped(tmp_path):
+def test_an_algorithm_with_unequal_runs_per_rung_is_named_not_dropped(tmp_path, fake_run):
     for seed in (0, 1):
-        _run(tmp_path, "sac", "GardenEel-v1", seed, 0.9 + 0.01 * seed)
-    _run(tmp_path, "sac", "GardenEelWeak-v0", 0, 0.8)
+        fake_run(tmp_path, "sac", "GardenEel-v1", seed, 0.9 + 0.01 * seed)
+    fake_run(tmp_path, "sac", "GardenEelWeak-v0", 0, 0.8)
     res = aggregate(collect([tmp_path]), reps=50)
     assert res["algorithms"] == {} and "sac" in res["algorithms_not_aggregated"]
     assert "sac: not aggregated over its rungs (unequal numbers of runs per rung" in \
         markdown(res)
 
 
-def test_the_intervals_do_not_depend_on_numpy_s_global_rng(tmp_path):
+def test_the_intervals_do_not_depend_on_numpy_s_global_rng(tmp_path, fake_run):
     # rliable draws its resamples from np.random and ignores the random_state it is
     # given: the aggregate seeds (and restores) the global RNG itself.
     for seed, v in enumerate([0.3, 0.6, 0.9]):
-        _run(tmp_path, "ppo", "forward", seed, v)
-        _run(tmp_path, "ppo", "default", seed, v / 2)
+        fake_run(tmp_path, "ppo", "forward", seed, v)
+        fake_run(tmp_path, "ppo", "default", seed, v / 2)
     runs = collect([tmp_path])
     first = aggregate(runs, reps=100)
     np.random.seed(12345)  # noqa: NPY002
@@ -157,13 +140,13 @@ def test_the_intervals_do_not_depend_on_numpy_s_global_rng(tmp_path):
     assert aggregate(runs, reps=100, seed=1) != first  # the seed is what decides
 
 
-def test_select_keeps_the_named_rungs_and_algorithms(tmp_path, capsys):
+def test_select_keeps_the_named_rungs_and_algorithms(tmp_path, capsys, fake_run):
     from eelenv.training.aggregate import select
 
     for seed in range(2):
-        _run(tmp_path, "ppo", "forward", seed, 0.5)
-        _run(tmp_path, "sac", "weak", seed, 0.6)
-        _run(tmp_path, "sac", "default", seed, 0.7)
+        fake_run(tmp_path, "ppo", "forward", seed, 0.5)
+        fake_run(tmp_path, "sac", "weak", seed, 0.6)
+        fake_run(tmp_path, "sac", "default", seed, 0.7)
     runs = collect([tmp_path])
     got = select(runs, rungs=["GardenEelForward-v0", "weak"])
     assert sorted({(r["algo"], r["rung"]) for r in got}) == [

@@ -12,7 +12,6 @@ pytest.importorskip("rliable")
 from eelenv.training.aggregate import aggregate, collect, main, markdown  # noqa: E402
 from eelenv.training.archive import archive  # noqa: E402
 from eelenv.training.archive import main as archive_main  # noqa: E402
-from test_aggregate import _run  # noqa: E402  (pytest puts this folder on sys.path)
 
 HEADER = "algo,rung,seed,steps,score,chosen,source\n"
 
@@ -24,11 +23,11 @@ def _heavy(run: Path) -> None:
     (run / "checkpoint.npz").write_bytes(b"y" * 1000)
 
 
-def test_the_archive_aggregates_as_the_run_folders_do(tmp_path):
+def test_the_archive_aggregates_as_the_run_folders_do(tmp_path, fake_run):
     for seed, v in enumerate([0.3, 0.6, 0.9]):
-        _heavy(_run(tmp_path / "runs" / "x", "ppo", "weak", seed, v,
+        _heavy(fake_run(tmp_path / "runs" / "x", "ppo", "weak", seed, v,
                     [(100, 1.0, 0.1), (200, 2.0 + seed, v)]))
-        _run(tmp_path / "runs" / "y", "sac", "GardenEelWeak-v0", seed, v + 0.1)
+        fake_run(tmp_path / "runs" / "y", "sac", "GardenEelWeak-v0", seed, v + 0.1)
     done = archive([tmp_path / "runs"], tmp_path / "arch")
     assert len(done["written"]) == 6 and done["same"] == []
     rec = tmp_path / "arch" / "ppo" / "GardenEelWeak-v0" / "seed1"  # ladder id, not scene
@@ -52,13 +51,13 @@ def test_the_archive_aggregates_as_the_run_folders_do(tmp_path):
     assert json.loads((rec / "summary.json").read_text())["final"]["score"] == 0.0
 
 
-def test_archive_refuses_bad_input_naming_it(tmp_path, capsys):
+def test_archive_refuses_bad_input_naming_it(tmp_path, capsys, fake_run):
     with pytest.raises(ValueError, match="RUN_DIRS: .* is not a folder"):
         archive([tmp_path / "nope"], tmp_path / "a")
     with pytest.raises(ValueError, match="RUN_DIRS: no summary.json"):
         archive([tmp_path], tmp_path / "a")
-    _run(tmp_path / "r1", "td3", "forward", 0, 0.5)
-    _run(tmp_path / "r2", "td3", "GardenEelForward-v0", 0, 0.5)
+    fake_run(tmp_path / "r1", "td3", "forward", 0, 0.5)
+    fake_run(tmp_path / "r2", "td3", "GardenEelForward-v0", 0, 0.5)
     with pytest.raises(ValueError, match=r"\('td3', 'GardenEelForward-v0', 0\) twice"):
         archive([tmp_path / "r1", tmp_path / "r2"], tmp_path / "a")
     assert not (tmp_path / "a").exists()  # refused before anything was written
@@ -67,7 +66,7 @@ def test_archive_refuses_bad_input_naming_it(tmp_path, capsys):
     assert "RUN_DIRS: " in capsys.readouterr().err
 
 
-def test_transcribed_scores_count_in_the_statistics_without_curves(tmp_path):
+def test_transcribed_scores_count_in_the_statistics_without_curves(tmp_path, fake_run):
     (tmp_path / "old").mkdir()
     (tmp_path / "old" / "scores.csv").write_text(
         "# three runs whose folders are gone\n" + HEADER
@@ -75,7 +74,7 @@ def test_transcribed_scores_count_in_the_statistics_without_curves(tmp_path):
         + "tqc,gusts,1,50000,0.829,,table\n"
         + "tqc,GardenEelGusts-v0,2,50000,0.822,0.822,table\n")
     for seed, v in enumerate([0.5, 0.7, 0.9]):
-        _run(tmp_path / "new", "tqc", "sparse", seed, v, [(100, 1.0, v)])
+        fake_run(tmp_path / "new", "tqc", "sparse", seed, v, [(100, 1.0, v)])
     runs = collect([tmp_path / "old", tmp_path / "new"])
     res = aggregate(runs, reps=100)
     g = {r["rung"]: r for r in res["groups"]}
@@ -152,13 +151,13 @@ def _tree(root: Path) -> dict[str, bytes]:
     ({"scene": "ABSOLUTE"}, "config.scene"),
     ({"scene": "../../../escaped"}, "config.scene"),
 ])
-def test_names_read_from_a_summary_never_write_outside_into(tmp_path, config, field):
+def test_names_read_from_a_summary_never_write_outside_into(tmp_path, config, field, fake_run):
     """issue 25.2: config.algo "../../escaped" (or an absolute scene) made archive write
     (and --replace delete) outside --into. Now a ValueError naming the record and the
     field, before anything is written."""
     config = {k: str(tmp_path / "abs") if v == "ABSOLUTE" else v for k, v in config.items()}
     summary = _summary(tmp_path / "runs" / "bad", **config)
-    _run(tmp_path / "runs" / "good", "sac", "weak", 0, 0.5)
+    fake_run(tmp_path / "runs" / "good", "sac", "weak", 0, 0.5)
     before = _tree(tmp_path)
     for replace in (False, True):
         with pytest.raises(ValueError, match=rf"{summary}: {field} .* is not a known"):
@@ -166,10 +165,10 @@ def test_names_read_from_a_summary_never_write_outside_into(tmp_path, config, fi
         assert _tree(tmp_path) == before and not (tmp_path / "a").exists()
 
 
-def test_an_archive_folder_that_leads_outside_into_is_refused(tmp_path):
+def test_an_archive_folder_that_leads_outside_into_is_refused(tmp_path, fake_run):
     """A symbolic link inside --into that points elsewhere: the resolved destination lies
     outside, refused (naming the record), and the files it points at stay as they were."""
-    _run(tmp_path / "runs", "ppo", "weak", 0, 0.5)
+    fake_run(tmp_path / "runs", "ppo", "weak", 0, 0.5)
     out = tmp_path / "elsewhere"
     (out / "GardenEelWeak-v0" / "seed0").mkdir(parents=True)
     (out / "GardenEelWeak-v0" / "seed0" / "summary.json").write_text("mine")

@@ -122,16 +122,15 @@ def test_a_windowed_clone_sees_what_it_was_fitted_on(tmp_path, monkeypatch):
         BCPolicy(np.zeros(d), np.ones(d), [np.zeros((d, 4))], [np.zeros(4)], history=0)
 
 
-def test_bc_reads_its_dataset_through_the_checked_loader(tmp_path, capsys):
+def test_bc_reads_its_dataset_through_the_checked_loader(tmp_path, capsys, code_spec,
+                                                         craft_dataset, tiny_dataset):
     """issue 25.1: ``python -m eelenv.training.bc --task default`` on a dataset whose
     metadata names another entry point (and no observation space) runs nothing: the
     rung fails, naming the file and the entry."""
     from eelenv.training.bc import main
-    from test_datasets import _code, _craft, _tiny  # this folder's helpers
-
     root, marker = tmp_path / "root", tmp_path / "pwned"
-    meta = _tiny(root, "default")
-    _craft(meta, drop=("observation_space",), **_code(marker))
+    meta = tiny_dataset(root, "default")
+    craft_dataset(meta, drop=("observation_space",), **code_spec(marker))
     code = main(["--task", "default", "--root", str(root), "--out", str(tmp_path / "bc"),
                  "--no-progress"])
     assert code == 1 and not marker.exists()

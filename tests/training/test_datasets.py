@@ -91,60 +91,11 @@ def test_bad_arguments_are_named(tmp_path, monkeypatch):
 
 
 # -- a dataset is data: nothing in its files runs, its env and spaces are the rung's -------
-def _tiny(root, task="weak", policy="expert", seeds=(5, 6), steps=3):
-    """A small dataset written as make_dataset writes one (the rung's registered env, its
-    spec as the env and the evaluation env), of a few zero-action steps: fast."""
-    import gymnasium as gym
-    from minari.data_collector.episode_buffer import EpisodeBuffer
-
-    from eelenv.tasks import rung_of
-
-    rung = rung_of(task)
-    env = gym.make(rung.id)
-    buffers = []
-    for i, seed in enumerate(seeds):
-        obs = [env.reset(seed=seed)[0]]
-        acts, rews = [], []
-        for _ in range(steps):
-            a = np.zeros(env.action_space.shape, np.float32)
-            o, r, *_ = env.step(a)
-            obs.append(o)
-            acts.append(a)
-            rews.append(float(r))
-        buffers.append(EpisodeBuffer(id=i, seed=seed, observations=obs, actions=acts,
-                                     rewards=rews, terminations=[False] * steps,
-                                     truncations=[False] * (steps - 1) + [True], infos={}))
-    with pytest.MonkeyPatch.context() as m:
-        m.setenv("MINARI_DATASETS_PATH", str(root))
-        minari.create_dataset_from_buffers(
-            dataset_id=datasets.dataset_id(rung.id, policy), buffer=buffers, env=env,
-            eval_env=env.spec, algorithm_name=policy, description="tiny",
-            author="eelenv", author_email="-", code_permalink="tests")
-    env.close()
-    return root / datasets.dataset_id(rung.id, policy) / "data" / "metadata.json"
 
 
-def _craft(meta, *, drop=(), field="env_spec", **spec):
-    """Edit ``meta`` (a dataset's data/metadata.json) as an attacker would: drop entries,
-    replace fields of its env spec ``field``."""
-    m = json.loads(meta.read_text())
-    for k in drop:
-        del m[k]
-    if spec:
-        s = json.loads(m[field])
-        s.update(spec)
-        m[field] = json.dumps(s)
-    meta.write_text(json.dumps(m))
-
-
-def _code(marker):
-    """An env spec whose entry point, built, runs a shell command that makes ``marker``."""
-    return {"entry_point": "subprocess:getoutput", "kwargs": {"cmd": f"touch {marker}"}}
-
-
-def test_a_tiny_dataset_loads_and_replays_in_the_rungs_env(tmp_path, monkeypatch):
+def test_a_tiny_dataset_loads_and_replays_in_the_rungs_env(tmp_path, monkeypatch, tiny_dataset):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    _tiny(tmp_path)
+    tiny_dataset(tmp_path)
     ds = datasets.load("weak", "expert")
     assert ds.total_episodes == 2 and ds.total_steps == 6
     for k in (0, 1):
@@ -156,19 +107,20 @@ def test_a_tiny_dataset_loads_and_replays_in_the_rungs_env(tmp_path, monkeypatch
 
 @pytest.mark.parametrize("reader", ["load", "main", "replay"])
 def test_a_crafted_env_spec_runs_nothing_and_is_refused(tmp_path, monkeypatch, reader,
-                                                        capsys):
+                                                        capsys, code_spec, craft_dataset,
+                                                        tiny_dataset):
     """issue 25.1: no observation space and an entry point ``subprocess:getoutput``:
     Minari would build that "env" (run the command) to get the space. Every reader
     refuses the dataset, naming the file and the entry, and nothing runs."""
     root, marker = tmp_path / "root", tmp_path / "pwned"
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    meta = _tiny(root)
+    meta = tiny_dataset(root)
     if reader == "replay":  # spaces intact: Minari loads it; replay would build the spec
-        _craft(meta, **_code(marker))
+        craft_dataset(meta, **code_spec(marker))
         ds = minari.load_dataset("eelenv/weak/expert-v0")
         call = lambda: datasets.replay(ds, 0)  # noqa: E731
     else:
-        _craft(meta, drop=("observation_space",), **_code(marker))
+        craft_dataset(meta, drop=("observation_space",), **code_spec(marker))
         call = {"load": lambda: datasets.load("weak", "expert"),
                 "main": lambda: datasets.main(["--tasks", "weak", "--policies", "expert",
                                                "--report", "", "--no-progress"])}[reader]
@@ -184,10 +136,11 @@ def test_a_crafted_env_spec_runs_nothing_and_is_refused(tmp_path, monkeypatch, r
     assert str(meta) in err and "env_spec" in err and "subprocess:getoutput" in err
 
 
-def test_the_evaluation_env_spec_is_checked_too(tmp_path, monkeypatch):
+def test_the_evaluation_env_spec_is_checked_too(tmp_path, monkeypatch, code_spec, craft_dataset,
+                                                tiny_dataset):
     root, marker = tmp_path / "root", tmp_path / "pwned"
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
-    _craft(_tiny(root), field="eval_env_spec", **_code(marker))
+    craft_dataset(tiny_dataset(root), field="eval_env_spec", **code_spec(marker))
     with pytest.raises(ValueError, match=r"metadata.json: eval_env_spec: entry point "
                                          r"'subprocess:getoutput'"):
         datasets.load("weak", "expert")
@@ -207,10 +160,11 @@ def test_the_evaluation_env_spec_is_checked_too(tmp_path, monkeypatch):
     (dict(vector_entry_point="os:system"), "env_spec: vector entry point 'os:system'"),
 ])
 def test_an_env_spec_that_is_not_the_registered_ones_is_refused(tmp_path, monkeypatch,
-                                                                 edit, match):
+                                                                 edit, match, craft_dataset,
+                                                                 tiny_dataset):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    meta = _tiny(tmp_path)
-    _craft(meta, **edit)
+    meta = tiny_dataset(tmp_path)
+    craft_dataset(meta, **edit)
     with pytest.raises(ValueError, match=match) as e:
         datasets.load("weak", "expert")
     assert str(meta) in str(e.value)
@@ -218,11 +172,12 @@ def test_an_env_spec_that_is_not_the_registered_ones_is_refused(tmp_path, monkey
 
 @pytest.mark.parametrize("entry", ["observation_space", "action_space"])
 def test_spaces_are_the_rungs_and_a_missing_one_is_refused_not_rebuilt(tmp_path,
-                                                                       monkeypatch, entry):
+                                                                       monkeypatch, entry,
+                                                                       craft_dataset, tiny_dataset):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    meta = _tiny(tmp_path)
+    meta = tiny_dataset(tmp_path)
     good = meta.read_text()
-    _craft(meta, drop=(entry,))
+    craft_dataset(meta, drop=(entry,))
     with pytest.raises(ValueError, match=f"metadata.json: no {entry}"):
         datasets.load("weak", "expert")
     m = json.loads(good)
@@ -241,10 +196,12 @@ def test_spaces_are_the_rungs_and_a_missing_one_is_refused_not_rebuilt(tmp_path,
         datasets.load("weak", "expert")
 
 
-def test_another_id_eelenv_registers_is_still_not_the_rungs(tmp_path, monkeypatch):
+def test_another_id_eelenv_registers_is_still_not_the_rungs(tmp_path, monkeypatch, craft_dataset,
+                                                            tiny_dataset):
     """GardenEel-v0 (superseded, registered) with its own kwargs: eelenv's, not the rung's."""
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    _craft(_tiny(tmp_path, "default"), id="GardenEel-v0", kwargs={"task": "default-v0"})
+    craft_dataset(tiny_dataset(tmp_path, "default"), id="GardenEel-v0",
+                  kwargs={"task": "default-v0"})
     with pytest.raises(ValueError, match=r"env_spec: id 'GardenEel-v0' is not the rung's "
                                          r"\('GardenEel-v1'\)"):
         datasets.load("default", "expert")

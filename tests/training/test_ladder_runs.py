@@ -62,13 +62,11 @@ def test_plan_and_status_decide_what_runs(tmp_path, capsys):
         assert msg in capsys.readouterr().err
 
 
-def test_archive_keeps_each_finished_run_s_record(tmp_path, capsys):
+def test_archive_keeps_each_finished_run_s_record(tmp_path, capsys, fake_run):
     pytest.importorskip("rliable")
-    from test_aggregate import _run  # pytest puts this folder on sys.path
-
     out, arch = tmp_path / "runs", tmp_path / "arch"
     for seed in (0, 1):
-        _run(out, "ppo", "GardenEelForward-v0", seed, 0.5 + seed / 10, [(100, 1.0, 0.5)])
+        fake_run(out, "ppo", "GardenEelForward-v0", seed, 0.5 + seed / 10, [(100, 1.0, 0.5)])
     argv = ["--algos", "ppo", "--rungs", "forward", "--seeds", "0", "1", "--timesteps",
             "1000", "--out", str(out), "--archive", str(arch), "--no-aggregate"]
     assert main(argv) == 0
@@ -122,57 +120,8 @@ def test_a_killed_plan_resumes_and_aggregates(tmp_path):
     assert "2 already finished, 0 resumed, 0 started" in third.stdout
 
 
-def _processes():
-    """(pid, parent pid, command line) of every live process, from /proc (zombies, which
-    are dead and only wait to be reaped, left out)."""
-    found = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            stat = (d / "stat").read_text()
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:  # ended meanwhile
-            continue
-        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
-        if state not in ("Z", "X"):
-            found.append((int(d.name), int(ppid), cmd))
-    return found
-
-
-def kill_parent_leaves_no_child(cmd, marker, children, cwd):
-    """Start ``cmd``; once ``children`` processes whose command line holds ``marker``
-    run under it, SIGKILL it (no cleanup of its own runs) and wait up to 10 s for every
-    process whose command line holds ``marker`` to end. Returns those still left."""
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(cmd, cwd=cwd, env=env, start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            kids = [p for p, pp, c in _processes() if pp == proc.pid and marker in c]
-            if len(kids) >= children:
-                break
-            assert proc.poll() is None, f"{cmd} ended (exit {proc.returncode}) early"
-            assert time.monotonic() < deadline, f"no child of {cmd} came up"
-            time.sleep(0.05)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
-        deadline = time.monotonic() + 10
-        while True:
-            left = [(p, c) for p, _, c in _processes() if marker in c]
-            if not left or time.monotonic() > deadline:
-                return left
-            time.sleep(0.05)
-    finally:  # whatever the outcome: the orphans are in this process group
-        import contextlib
-
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
-def test_a_killed_plan_leaves_no_training_process(tmp_path):
+def test_a_killed_plan_leaves_no_training_process(tmp_path, kill_parent_leaves_no_child):
     """kill -9 of the plan takes its train.py child with it (before: the child ran on
     under PID 1 and its lock refused the next run of the plan)."""
     hp = tmp_path / "hp"
@@ -186,7 +135,7 @@ def test_a_killed_plan_leaves_no_training_process(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_plan_on_a_dask_cluster_survives_a_killed_worker(tmp_path):
+def test_a_plan_on_a_dask_cluster_survives_a_killed_worker(tmp_path, processes):
     """--scheduler: each run is a task on the cluster (two workers, two runs at once).
     SIGKILL the worker that runs seed 0 after its first checkpoint: its train process
     dies with it, the scheduler gives the task to a worker again, and the run resumes
@@ -214,7 +163,7 @@ def test_a_plan_on_a_dask_cluster_survives_a_killed_worker(tmp_path):
             while not (first / CHECKPOINT).exists() and time.monotonic() < deadline:
                 time.sleep(0.05)
             assert (first / CHECKPOINT).exists(), "no checkpoint of seed 0 in 300 s"
-            (train_pid, worker_pid), = [(pid, ppid) for pid, ppid, c in _processes()
+            (train_pid, worker_pid), = [(pid, ppid) for pid, ppid, c in processes()
                                         if "eelenv.training.train" in c and str(first) in c]
             os.kill(worker_pid, signal.SIGKILL)
             text, _ = proc.communicate(timeout=900)
@@ -225,5 +174,5 @@ def test_a_plan_on_a_dask_cluster_survives_a_killed_worker(tmp_path):
     assert "2 started, 0 failed" in text
     for seed in (0, 1):
         assert status(run_dir(out, "ppo", "GardenEelForward-v0", seed), 640) == "done"
-    alive = {pid for pid, _, _ in _processes()}
+    alive = {pid for pid, _, _ in processes()}
     assert train_pid not in alive and worker_pid not in alive

@@ -681,19 +681,14 @@ def test_policy_kwargs_accept_the_shipped_literals_and_nothing_else(tmp_path):
 
 
 # -- faults: damaged checkpoints, a second --resume ------------------------------------
-def _damages(data: bytes) -> dict[str, bytes]:
-    from test_integrity import _damaged  # the one list of damages
-
-    return _damaged(data, seed=15)
-
-
-def test_damaged_checkpoints_are_named_and_the_previous_one_is_used(reference_run, tmp_path):
+def test_damaged_checkpoints_are_named_and_the_previous_one_is_used(reference_run, tmp_path,
+                                                                  damaged):
     from eelenv.training.train import PREVIOUS, latest_checkpoint
 
     tmp, cfg, _ = reference_run
     a = Path(cfg.out)
     good = (a / "checkpoints" / f"step_{192:010d}.npz").read_bytes()
-    for name, bad in _damages(good).items():
+    for name, bad in damaged(good, seed=15).items():
         path = tmp_path / name.replace(" ", "_") / CHECKPOINT
         path.parent.mkdir()
         path.write_bytes(bad)
@@ -709,7 +704,7 @@ def test_damaged_checkpoints_are_named_and_the_previous_one_is_used(reference_ru
     cfg_b = TrainConfig.from_dict({**cfg.to_dict(), "out": str(b), "keep_checkpoints": False})
     (b / "config.json").write_text(json.dumps(cfg_b.to_dict()))
     shutil.copy(a / "checkpoints" / f"step_{128:010d}.npz", b / PREVIOUS)
-    (b / CHECKPOINT).write_bytes(_damages(good)["64 flipped bytes"])
+    (b / CHECKPOINT).write_bytes(damaged(good, seed=15)["64 flipped bytes"])
     with pytest.warns(RuntimeWarning, match=f"{b / CHECKPOINT}.*corrupt"):
         train(cfg_b, resume=True)
     _assert_same(_final_state(a), _final_state(b))

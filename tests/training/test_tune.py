@@ -161,11 +161,9 @@ def test_two_workers_share_a_sqlite_study_and_a_killed_workers_trial_is_retried(
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="needs /proc")
-def test_killing_the_parent_of_two_workers_ends_both(tmp_path):
+def test_killing_the_parent_of_two_workers_ends_both(tmp_path, kill_parent_leaves_no_child):
     """kill -9 of ``tune --workers 2`` takes both worker processes with it (before: they
     ran on under PID 1, training, holding their run folders' locks)."""
-    from test_ladder_runs import kill_parent_leaves_no_child  # this folder is on sys.path
-
     out = tmp_path / "tune"
     cmd = [sys.executable, "-m", "eelenv.training.tune", "--algo", "ppo", "--task", "forward",
            "--trials", "4", "--timesteps", "1e7", "--eval-freq", "1e7", "--out", str(out),
@@ -225,3 +223,52 @@ def test_a_driver_that_is_not_installed_is_named(tmp_path, capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--storage" in err[0] and "psycopg2" in err[0], err
+
+
+@pytest.mark.slow
+def test_workers_on_a_dask_cluster_share_the_study_and_a_killed_workers_trial_is_retried(
+        tmp_path, processes):
+    """--scheduler: each study worker is a task on the cluster (two Dask workers, two
+    study workers). SIGKILL the Dask worker running a trial: its study worker dies with
+    it, the scheduler runs the task again, the killed trial is marked FAIL by its missing
+    heartbeat and retried, and the study ends with its trials complete, none RUNNING;
+    the best trial is printed."""
+    pytest.importorskip("distributed")
+    from distributed import LocalCluster
+
+    out = tmp_path / "tune"
+    url = f"sqlite:///{out / 'optuna.db'}"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        cmd = [sys.executable, "-m", "eelenv.training.tune", "--algo", "ppo", "--task",
+               "forward", "--trials", "3", "--timesteps", "1024", "--eval-freq", "1024",
+               "--eval-episodes", "2", "--heartbeat", "1", "--grace", "3", "--out", str(out),
+               "--scheduler", cluster.scheduler_address]
+        proc = subprocess.Popen(cmd, env=env, start_new_session=True, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline:
+                if out.joinpath("optuna.db").exists() and [
+                        t for t in _states(url, "ppo-forward")
+                        if t.state.name == "RUNNING" and t.params]:
+                    break
+                time.sleep(0.2)
+            else:
+                pytest.fail("no trial ran on the cluster in 300 s")
+            workers = [(pid, ppid) for pid, ppid, c in processes()
+                       if "eelenv.training.tune" in c and "--worker" in c]
+            assert workers, "the study workers are not the cluster's children"
+            study_pid, dask_pid = workers[0]
+            os.kill(dask_pid, signal.SIGKILL)
+            text, _ = proc.communicate(timeout=900)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, text[-3000:]
+    trials = _states(url, "ppo-forward")
+    states = [t.state.name for t in trials]
+    assert "RUNNING" not in states and states.count("COMPLETE") >= 3, states
+    assert study_pid not in {pid for pid, _, _ in processes()}
+    assert "best" in text.lower()
