@@ -15,7 +15,11 @@ actions of every step as variables (multiple shooting: the unstable base makes
 single shooting over hundreds of steps ill-conditioned) and the cost read off the
 env's read-out (:func:`~eelenv.baselines.expert.cost_terms`), with the reach rung's
 distance to the episode's head target r* (r(x) the head position, exact in
-nonlinear mode: :func:`~eelenv.baselines.reach.head_expr`). The reward's clip is left
+nonlinear mode: :func:`~eelenv.baselines.reach.head_expr`). With
+``termination="admissible"`` (Switch) the held range is replaced by what ends such an
+episode: every node above the seabed, y(σ_i) ≥ margin·σ_i
+(:meth:`~eelenv.dynamics.task.TaskDynamics.seabed_clearance`; a self-crossing, the
+other half of admissibility, is left to the replay). The reward's clip is left
 out: where it binds (a step costing more than C c_ref) the env's reward is larger
 than the NLP's, so a plan's return in the env is at least its planned one.
 
@@ -93,6 +97,7 @@ class EpisodeNLP:
         self.Ha, self.g, _ = cost_terms(task)
         self.m = task.scene.max_deviation
         self.reach_weight = task.scene.reach_weight if task.reach_center is not None else 0.0
+        self.admissible = task.scene.termination == "admissible"
         self._step = casadi_step(task)
         self._opts = {"print_time": False,
                       "ipopt": {"print_level": 0, "max_iter": int(max_iter),
@@ -126,6 +131,11 @@ class EpisodeNLP:
             stage = stage + self.reach_weight * dist(X[:, 1:], ca.repmat(P[n + T:], 1, T))
         J = ca.sum2(stage) / self.scale
         g = ca.vertcat(X[:, 0] - P[:n], ca.vec(dyn))
+        if self.admissible:  # rows after the dynamics: y(σ_i) of x_1 … x_T
+            from eelenv.dynamics.step_model import casadi_namespace
+
+            g = ca.vertcat(g, ca.vec(self.task.seabed_clearance(X[:, 1:], 0.0,
+                                                                casadi_namespace())))
         prob = {"x": ca.veccat(X, U), "f": J, "g": g, "p": P}
         with quiet_stdout():
             S = ca.nlpsol(f"episode_{T}", "ipopt", prob, self._opts)
@@ -151,14 +161,15 @@ class EpisodeNLP:
         if d.shape[0] < T or actions.shape[0] < T or states.shape[0] < T + 1:
             raise ValueError(f"d, actions and states must cover T = {T} steps (got "
                              f"{d.shape[0]}, {actions.shape[0]}, {states.shape[0]} rows)")
-        if not 0.0 <= margin < self.m:
-            raise ValueError(f"margin must be in [0, max_deviation), got {margin!r}")
+        if not (0.0 <= margin < (1.0 if self.admissible else self.m)):
+            raise ValueError(f"margin must be in [0, {'1' if self.admissible else 'max_deviation'})"
+                             f", got {margin!r}")
         if (target is None) != (self.reach_weight == 0):
             raise ValueError("target: the reach rung's head target r* (shape (2,)) is "
                              + ("required" if target is None else "only for the reach rung"))
         extra = np.zeros(0) if target is None else np.asarray(target, dtype=float).reshape(2)
         n, k = self.n, self.k
-        lim = self.m - margin
+        lim = math.inf if self.admissible else self.m - margin
         S = self._solver(T)
         X0 = np.clip(states[:T + 1], -lim, lim)
         X0[0] = x0
@@ -167,9 +178,13 @@ class EpisodeNLP:
         lbx = np.concatenate([np.full((T + 1) * n, -lim), np.full(T * k, -1.0)])
         ubx = -lbx
         lbx[:n], ubx[:n] = -np.inf, np.inf  # x₀ is fixed by its equality row
+        lbg, ubg = np.zeros(n * (T + 1)), np.zeros(n * (T + 1))
+        if self.admissible:  # y(σ_i) ≥ margin·σ_i
+            lbg = np.r_[lbg, np.tile(margin * self.task.sigma[1:], T)]
+            ubg = np.r_[ubg, np.full(n * T, np.inf)]
         t0 = time.perf_counter()
         with quiet_stdout():
-            sol = S(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=np.r_[x0, d[:T], extra])
+            sol = S(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=np.r_[x0, d[:T], extra])
         st = S.stats()
         v = np.asarray(sol["x"]).ravel()
         it = st.get("iterations", {})

@@ -70,8 +70,8 @@ is R = Σ_{t<τ} r_t. What is proven, and how:
    return is reported per episode; the label is ``"optimal"`` when it is at most
    :data:`GAP_TOL` (and every step above is certified), else ``"best known"``.
 
-Nonlinear rungs (``dynamics="nonlinear"``: Gusts-v0, Gusts-v1, Reach): "best known"
------------------------------------------------------------------------------------------
+Nonlinear rungs (``dynamics="nonlinear"``: Gusts-v0, Gusts-v1, Switch, Reach): "best known"
+-------------------------------------------------------------------------------------------------
 The step is not affine, so W(T) is not convex and no certificate is claimed: the
 ceiling is the best return found, labelled ``"best known"``, a lower bound on the
 optimum that every controller and policy it starts from is below by construction
@@ -100,7 +100,10 @@ optimum that every controller and policy it starts from is below by construction
    NLP's cost has the distance to the episode's head target (drawn as the env draws
    it, :attr:`EpisodeFlow.target`) and the clip can bind (bound 1.44): the NLP leaves
    it out, so a plan's return in the env is at least its planned one, and the
-   replay is what counts. Switch (admissible termination) is not supported.
+   replay is what counts. On Switch (admissible termination) the NLP keeps every node
+   above the seabed instead of the held range (a self-crossing is left to the
+   replay), and a plan that the base's LQR gain cannot track there (the transition
+   leaves the base's neighbourhood) is also replayed open loop.
 
 Command line: ``python -m eelenv.baselines.ceiling --tasks default weak forward
 --seeds 1000000-1000031 --out DIR`` writes ``ceiling_<scene>.json`` per task
@@ -161,21 +164,21 @@ DATA_DIR = Path(eelenv.__file__).resolve().parent / "data" / "ceiling"
 
 # -- the ceiling of an episode --------------------------------------------------------------
 def why_unsupported(scene: Scene) -> str | None:
-    """Why the ceiling is not defined for ``scene`` (None: it is): admissible
-    termination, the "cost" reward, or on a linear scene a reach target or a clip that
-    could bind on a held step (:func:`clip_bound` ≥ 1: the QP would not be the exact
-    problem). The nonlinear rungs' "best known" ceiling needs neither: every plan is
-    scored by its replay in the env, whose reward the clip only raises."""
+    """Why the ceiling is not defined for ``scene`` (None: it is): the "cost" reward, or
+    on a linear scene admissible termination, a reach target or a clip that could bind
+    on a held step (:func:`clip_bound` ≥ 1: the QP would not be the exact problem). The
+    nonlinear rungs' "best known" ceiling needs none of these: every plan is scored by
+    its replay in the env, whose reward the clip only raises."""
     sc = scene
     if sc.dynamics not in _METHODS:
         return f"dynamics={sc.dynamics!r} is not supported by the ceiling"
-    if sc.termination != "deviation":
-        return (f"termination={sc.termination!r} is not supported by the ceiling "
-                "(only 'deviation')")
     if sc.reward != "bounded":
         return f"reward={sc.reward!r} is not supported by the ceiling (only 'bounded')"
     if sc.dynamics != "linear":
         return None
+    if sc.termination != "deviation":
+        return (f"termination={sc.termination!r} is not supported by the certified linear "
+                "ceiling (only 'deviation')")
     if sc.reach_radius > 0:
         return (f"a reach target (reach_radius={sc.reach_radius!r}) is not supported by "
                 "the certified linear ceiling")
@@ -197,8 +200,8 @@ def ceiling(scene: Scene | str, seed: int) -> Ceiling:
     what is proven.
 
     Raises ``ValueError`` naming ``scene`` for a scene the ceiling does not support
-    (:func:`why_unsupported`: admissible termination, the cost reward, or a linear
-    scene with a reach target or a clip that could bind) and naming ``seed`` for a bad
+    (:func:`why_unsupported`: the cost reward, or a linear scene with admissible
+    termination, a reach target or a clip that could bind) and naming ``seed`` for a bad
     seed.
     """
     sc, _ = scene_and_name(scene)

@@ -184,7 +184,12 @@ def nonlinear_episode(sc: Scene, seed: int, starts: dict[str, dict[str, Any]], n
                 notes.append(f"T={T}: {r.status}")
                 return False
             ret, held, worst, applied = replay_nonlinear(sc, seed, r.actions, r.states, gain)
-            cands.append((ret, held, worst, applied, r.states, f"NLP T={T}",
+            how = ""
+            if held < T:  # the base's gain may not track it far from the base: open loop
+                got = replay_nonlinear(sc, seed, r.actions)
+                if (got[1], got[0]) > (held, ret):
+                    (ret, held, worst, applied), how = got, " (open loop)"
+            cands.append((ret, held, worst, applied, r.states, f"NLP T={T}{how}",
                           r.kkt_residual, nlp.planned_return(r)))
             if held >= T:
                 notes.append(f"T={T}: {r.status}, held in the replay")

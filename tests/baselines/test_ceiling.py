@@ -279,6 +279,27 @@ def test_reach_episode_target_is_the_envs_and_its_ceiling_is_best_known():
         assert (r["return"] <= ceil + 1e-9).all(), (ctrl.name, r["return"] - ceil)
 
 
+@pytest.mark.slow  # the Switch expert's transition plan: minutes of Ipopt unless cached
+def test_switch_ceiling_keeps_the_body_above_the_seabed_and_is_best_known():
+    """Switch (admissible termination, a clip that can bind): the NLP keeps every node
+    above the seabed instead of a held range; the ceiling is at least the passive and
+    expert episodes and LQR, and its actions replayed in the env get its return."""
+    pytest.importorskip("casadi")
+    from eelenv.baselines import LQR
+
+    scene = scene_of("switch", horizon=60)
+    seeds = (1_000_000,)
+    (c,) = cm.compute_ceilings(scene, seeds, show=False)
+    assert c.label == "best known" and "best of passive, expert" in c.status
+    assert "T=60: Solve_Succeeded" in c.status, c.status
+    ret, held, _, _ = cm.replay_nonlinear(scene, c.seed, c.actions)
+    assert held == c.held_steps and ret == pytest.approx(c.episode_return, abs=1e-6)
+    task = build_task(scene)
+    for ctrl in (LQR(task), *start_policies(scene).values()):
+        r = episode_metrics(ctrl, scene, seeds)
+        assert r["return"][0] <= c.episode_return + 1e-9, ctrl.name
+
+
 # -- nobody beats it -------------------------------------------------------------------------
 def _controllers(task):
     from eelenv.baselines import LQR, MPC, Expert, Passive
@@ -392,13 +413,16 @@ def test_clip_bound_is_below_one_on_the_linear_rungs_and_above_on_a_strong_one()
 
 # -- bad input and files ---------------------------------------------------------------------
 @pytest.mark.parametrize("scene,seed,word", [
-    ("switch", 1, "scene"), ("gusts", -1, "seed"), ("reach", 2**64, "seed"),
+    ("default-v0", 1, "scene"), ("gusts", -1, "seed"), ("reach", 2**64, "seed"),
+    ("switch", -1, "seed"), ("switch-linear", 1, "scene"),
     ("reach-linear", 1, "scene"),
     ("no-such-scene", 1, "scene"), (3, 1, "scene"), ("default", -1, "seed"),
     ("default", 1.5, "seed"), ("default", True, "seed"), ("default", 2**64, "seed")])
 def test_bad_input_names_the_argument(scene, seed, word):
     if scene == "reach-linear":  # the certified ceiling does not model the target
         scene = scene_of("reach", dynamics="linear", substep_tol=None)
+    if scene == "switch-linear":  # nor admissible termination
+        scene = scene_of("default", termination="admissible")
     with pytest.raises(ValueError, match=word):
         cm.ceiling(scene, seed)
 

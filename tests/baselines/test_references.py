@@ -216,5 +216,5 @@ def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):
     assert math.isnan(gusts.ceiling_fraction) and "shipped" in gusts.extra["ceiling"]
     from eelenv.baselines.ceiling import ceiling_costs
 
-    costs, why = ceiling_costs(scene_of("switch"), seeds)
-    assert costs is None and "admissible" in why
+    costs, why = ceiling_costs(scene_of("default-v0"), seeds)  # the "cost" reward
+    assert costs is None and "reward='cost'" in why
