@@ -300,6 +300,69 @@ def test_switch_ceiling_keeps_the_body_above_the_seabed_and_is_best_known():
         assert r["return"][0] <= c.episode_return + 1e-9, ctrl.name
 
 
+# -- the nonlinear rungs' shipped "best known" ceilings --------------------------------------
+#: The nonlinear rungs whose best-known ceiling may ship (an episode takes minutes).
+NONLINEAR = ("gusts", "gusts-v1", "switch", "reach")
+
+
+def _shipped_nonlinear():
+    return [n for n in NONLINEAR if (cm.DATA_DIR / f"ceiling_{n}.json").exists()]
+
+
+def test_shipped_nonlinear_ceilings_are_best_known_and_above_their_starts():
+    """Every held-out seed of each shipped nonlinear file (Gusts-v0's at least) is
+    labelled "best known" with no bound, its KKT residual small where a plan won, and at
+    least the shipped references' expert and passive returns on every episode (they are
+    among its starts)."""
+    from eelenv.baselines.references import shipped_references
+
+    names = _shipped_nonlinear()
+    assert "gusts" in names
+    for name in names:
+        recs = cm.load_ceilings(name, DEFAULT_SEEDS, compute_missing=False)
+        assert {r["label"] for r in recs.values()} == {"best known"}
+        assert all(math.isnan(r["upper_bound"]) for r in recs.values())
+        refs = shipped_references(scene_of(name), list(DEFAULT_SEEDS))
+        for who in ("passive", "expert"):
+            for s, c in zip(DEFAULT_SEEDS, refs[who].episode_costs):
+                assert recs[s]["cost_rate"] <= c + 1e-9, (name, who, s)
+        for r in recs.values():
+            # "held: best of <starts> and N NLP solve(s): <the winner>; <each solve>"
+            if r["status"].split(": ", 2)[2].startswith("NLP"):
+                assert r["kkt_residual"] < 1e-6, r
+
+
+@pytest.mark.slow
+def test_shipped_nonlinear_ceilings_recomputed_and_no_controller_beats_them():
+    """A Gusts seed whose every solve converged, recomputed, equals the shipped file
+    (a solve stopped by Ipopt's CPU-time limit depends on the machine's speed, so only
+    such a seed reproduces everywhere); the proprioceptive law, LQR, MPC and the shipped
+    expert clone (not among the starts) are below the ceiling on all 32 held-out
+    episodes of every shipped nonlinear file."""
+    from eelenv.baselines.compare import CLONE, build_controller, comparison_controllers
+
+    shipped = cm.load_ceilings("gusts", DEFAULT_SEEDS, compute_missing=False)
+    exact = [s for s, r in shipped.items()
+             if "CpuTime" not in r["status"] and "NLP T=" in r["status"]]
+    assert exact
+    (c,) = cm.compute_ceilings(scene_of("gusts"), exact[:1], show=False)
+    assert c.episode_return == pytest.approx(shipped[c.seed]["return"], abs=1e-6)
+    assert c.held_steps == shipped[c.seed]["held_steps"]
+    for name in _shipped_nonlinear():
+        scene = scene_of(name)
+        recs = cm.load_ceilings(name, DEFAULT_SEEDS, compute_missing=False)
+        ctrls = {k: v for k, v in comparison_controllers(scene, quick=True).items()
+                 if k in ("proprioceptive", "lqr", "mpc")}
+        try:
+            ctrls[CLONE] = build_controller(scene, CLONE, {}, name=name)
+        except (RuntimeError, ValueError, ImportError):
+            pass
+        ceil = np.array([recs[s]["return"] for s in DEFAULT_SEEDS])
+        for label, pol in ctrls.items():
+            ret = episode_metrics(pol, scene, DEFAULT_SEEDS)["return"]
+            assert (ret <= ceil + 1e-9).all(), (name, label, float(np.max(ret - ceil)))
+
+
 # -- nobody beats it -------------------------------------------------------------------------
 def _controllers(task):
     from eelenv.baselines import LQR, MPC, Expert, Passive
