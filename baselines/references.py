@@ -28,10 +28,12 @@ the shipped ones (:func:`drift`, per seed, flipped episodes named) without chang
 scores.
 
 Seeds or scenes that ship no references are computed and kept on disk
-(``references-<key>.json`` in :func:`eelenv.scene.cache_dir`), keyed by the scene's
-fields, the seeds, the format, the expert's version and the source code (every ``.py``
-file of ``eelenv`` and of the baselines). A file that fails its SHA-256, or whose key
-differs, is reported with a :class:`RuntimeWarning` and computed again.
+(``references-<key>.json`` in :func:`eelenv.cache.cache_dir`, through
+:mod:`eelenv.cache`), keyed by the scene's fields, the seeds, the format, the expert's
+version and the source code (the code of every ``.py`` file of ``eelenv`` and of the
+baselines, docstrings and comments left out: :func:`eelenv.cache.code_fingerprint`).
+A file that fails its SHA-256, or whose stored key differs, is reported with a
+:class:`RuntimeWarning` and computed again.
 """
 
 from __future__ import annotations

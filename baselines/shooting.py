@@ -96,7 +96,9 @@ class EpisodeNLP:
         self.const = (o.cost_moment0 + self.w * self.h0 ** 2) / self.scale
         self.Ha, self.g, _ = cost_terms(task)
         self.m = task.scene.max_deviation
-        self.reach_weight = task.scene.reach_weight if task.reach_center is not None else 0.0
+        # the distance term wherever the task has a target (w_r = 0: a zero term)
+        self.reach = task.reach_center is not None
+        self.reach_weight = float(task.scene.reach_weight) if self.reach else 0.0
         self.admissible = task.scene.termination == "admissible"
         self._step = casadi_step(task)
         self._opts = {"print_time": False,
@@ -116,7 +118,7 @@ class EpisodeNLP:
         n, k = self.n, self.k
         X = ca.MX.sym("X", n, T + 1)
         U = ca.MX.sym("U", k, T)
-        reach = self.reach_weight > 0
+        reach = self.reach
         P = ca.MX.sym("P", n + T + (2 if reach else 0))
         dyn = X[:, 1:] - self._step.map(T)(X[:, :-1], U, P[n:n + T].T)
         act = 2.0 * ca.mtimes(ca.DM(self.g).T, U) + ca.sum1(U * ca.mtimes(ca.DM(self.Ha), U))
@@ -164,7 +166,7 @@ class EpisodeNLP:
         if not (0.0 <= margin < (1.0 if self.admissible else self.m)):
             raise ValueError(f"margin must be in [0, {'1' if self.admissible else 'max_deviation'})"
                              f", got {margin!r}")
-        if (target is None) != (self.reach_weight == 0):
+        if (target is None) == self.reach:
             raise ValueError("target: the reach rung's head target r* (shape (2,)) is "
                              + ("required" if target is None else "only for the reach rung"))
         extra = np.zeros(0) if target is None else np.asarray(target, dtype=float).reshape(2)

@@ -346,7 +346,11 @@ class BasePosture:
         (:func:`eelenv.cache.write_cached`)."""
         from .cache import write_cached
 
-        write_cached(path, str(self.params.get("key", "")), self._arrays())
+        key = self.params.get("key")
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"params['key'] must be the base posture's key (a non-empty "
+                             f"string), got {key!r}")
+        write_cached(path, key, self._arrays())
 
     def _arrays(self) -> dict[str, Any]:
         return dict(sigma=self.sigma, theta=self.theta, kappa=self.kappa, moment=self.moment,

@@ -55,9 +55,22 @@ def test_import_layers_contract_is_kept():
 
 def test_import_layers_contract_catches_an_upward_import(tmp_path):
     """The same check fails when a core module imports the baselines, or the core
-    imports gymnasium."""
+    imports gymnasium; the staged layout holds every package's modules (a sub-package
+    of a mapped folder, eelenv.baselines.ceiling, included)."""
+    import tomllib
+    from pathlib import Path
+
     tool = _layers_tool()
     staged = tool.stage(tmp_path)
+    root = Path(__file__).resolve().parent.parent
+    for pkg in tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+            "packages"]:
+        assert list((staged / pkg.replace(".", "/")).glob("*.py")), pkg
+    ceiling = staged / "eelenv" / "baselines" / "ceiling" / "linear.py"
+    ceiling.write_text(ceiling.read_text() + "\nimport eelenv.training.train\n")
+    r = tool.check(staged=staged)
+    assert r.returncode != 0 and "eelenv.baselines is not allowed to import" in r.stdout
+    ceiling.write_text(ceiling.read_text().replace("\nimport eelenv.training.train\n", ""))
     model = staged / "eelenv" / "posture" / "spectral.py"
     model.write_text(model.read_text() + "\nimport eelenv.baselines.scoring\n")
     r = tool.check(staged=staged)

@@ -103,6 +103,10 @@ def test_disk_cache_written_atomically_reused_and_corruption_recomputed(tmp_path
     assert BasePosture.load(files[0], s.base_key()).kind == "passive"
     with pytest.raises(ValueError, match="another scene"):
         BasePosture.load(files[0], "some-other-key")
+    keyless = dataclasses.replace(b1, params={k: v for k, v in b1.params.items()
+                                              if k != "key"})
+    with pytest.raises(ValueError, match=r"params\['key'\]"):
+        keyless.save(tmp_path / "keyless.npz")
 
 
 def test_passive_and_proprioceptive_base_moments():

@@ -21,12 +21,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def _source_dir(pkg: str, mapping: dict[str, str]) -> str:
+    """The folder of ``pkg`` as setuptools finds it: the longest ``package-dir`` prefix
+    (``eelenv.baselines.ceiling`` -> ``baselines/ceiling``), else its dotted path."""
+    parts = pkg.split(".")
+    for i in range(len(parts), 0, -1):
+        head = ".".join(parts[:i])
+        if head in mapping:
+            return "/".join([mapping[head], *parts[i:]])
+    return pkg.replace(".", "/")
+
+
 def stage(dest: Path, root: Path = ROOT) -> Path:
     """Copy the ``.py`` files of every package into ``dest`` as they install."""
     cfg = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
     mapping = cfg.get("package-dir", {})
     for pkg in cfg["packages"]:
-        src = root / mapping.get(pkg, pkg.replace(".", "/"))
+        src = root / _source_dir(pkg, mapping)
         out = dest / pkg.replace(".", "/")
         out.mkdir(parents=True, exist_ok=True)
         for f in src.glob("*.py"):

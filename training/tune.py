@@ -24,7 +24,9 @@ of them, by default one per slot of the cluster), as ``ladder_runs`` and the swe
 run theirs; a task whose Dask worker dies is run again by the scheduler, and its
 trial is retried through the heartbeat as above. The workers must reach the study's
 storage and ``--out``: the default SQLite file suits a ``LocalCluster`` or a shared
-filesystem without locking problems; a real cluster wants a database URL.
+filesystem without locking problems; a real cluster wants a database URL. Tasks on a
+cluster are the cluster's: a killed ``tune`` leaves them running to their end (the
+study stays consistent; rerunning the command continues it).
 """
 
 from __future__ import annotations
@@ -305,7 +307,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     optuna.create_study(study_name=args.study, storage=storage, direction="minimize",
                         load_if_exists=True)
     if args.scheduler is not None:
-        codes = _on_cluster(args.scheduler, args.workers, cmd)
+        try:
+            codes = _on_cluster(args.scheduler, args.workers, cmd)
+        except (OSError, TimeoutError) as exc:
+            ap.exit(2, f"{ap.prog}: error: --scheduler {args.scheduler!r}: cannot reach the "
+                       f"Dask scheduler ({type(exc).__name__}: {exc})\n")
     else:
         # The workers die with this process (kill -9 too), as the sweeps' workers do.
         procs = [subprocess.Popen(cmd,
@@ -313,7 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  for _ in range(args.workers)]
         codes = [p.wait() for p in procs]
     print(report(summary(storage, args.study), args.out))
-    return max(codes)
+    # any worker that failed (a signal is negative, a lost Dask task −1) fails the command
+    return next((1 if c < 0 else c for c in codes if c != 0), 0)
 
 
 def worker_task(cmd: Sequence[str]) -> int:

@@ -92,18 +92,21 @@ optimum that every controller and policy it starts from is below by construction
    (their optimum could in principle exceed W(T_max): on the linear rungs the prefix
    bounds excluded every such T on all 96 episodes).
 4. **Return**: every plan is replayed through the env itself (tracking its states
-   with the LQR gain, as on the linear rungs), and the ceiling is the largest
+   with the base's LQR gain, as on the linear rungs; a plan that this replay loses
+   before its planned length is also replayed open loop, which can hold where the
+   base's gain does not track, far from the base as in Switch's transition), and the
+   ceiling is the largest
    replayed return among the starts and the plans; :attr:`Ceiling.kkt_residual` is
    Ipopt's final residual of the chosen plan (NaN when a start won unrefined), and
    the upper bound and duality gap are NaN. On Gusts the clip is slack on held steps
    (:func:`clip_bound` 0.873), so the NLP's objective is the return. On Reach the
    NLP's cost has the distance to the episode's head target (drawn as the env draws
-   it, :attr:`EpisodeFlow.target`) and the clip can bind (bound 1.44): the NLP leaves
+   it, :attr:`EpisodeFlow.target`) and the clip can bind (far from the target a step
+   can cost more than C c_ref, so :func:`clip_bound` is ``inf`` there): the NLP leaves
    it out, so a plan's return in the env is at least its planned one, and the
    replay is what counts. On Switch (admissible termination) the NLP keeps every node
    above the seabed instead of the held range (a self-crossing is left to the
-   replay), and a plan that the base's LQR gain cannot track there (the transition
-   leaves the base's neighbourhood) is also replayed open loop.
+   replay).
 
 Command line: ``python -m eelenv.baselines.ceiling --tasks default weak forward
 --seeds 1000000-1000031 --out DIR`` writes ``ceiling_<scene>.json`` per task
@@ -400,13 +403,13 @@ def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
                   ) -> tuple[np.ndarray | None, str]:
     """The hindsight ceiling's cost rate per episode of ``seeds`` and a note, for scoring.
 
-    The shipped ceilings (:func:`load_ceilings`), any seed they lack computed with a
-    progress bar. ``(None, why)`` where no ceiling is defined (the ceiling's own
-    refusal, :func:`why_unsupported`) and, for a nonlinear scene,
-    where no ceiling file ships for it: its "best known" ceiling takes minutes an
-    episode (the start episodes, then Ipopt), which scoring does not start on its own;
-    ``python -m eelenv.baselines.ceiling --tasks NAME`` or :func:`load_ceilings` does.
-    Never a guess."""
+    The shipped ceilings (:func:`load_ceilings`); on a linear scene any seed they lack is
+    computed with a progress bar (seconds an episode). ``(None, why)`` where no ceiling
+    is defined (the ceiling's own refusal, :func:`why_unsupported`) and, for a
+    nonlinear scene, where no ceiling file ships for it or the file lacks a seed: its
+    "best known" ceiling takes minutes an episode (the start episodes, then Ipopt),
+    which scoring does not start on its own; ``python -m eelenv.baselines.ceiling
+    --tasks NAME`` or :func:`load_ceilings` does. Never a guess."""
     why = why_unsupported(scene)
     if why is not None:
         return None, f"no hindsight ceiling: {why}"
@@ -415,7 +418,16 @@ def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
         return None, (f"no hindsight ceiling shipped for this nonlinear scene ({name}); "
                       "its best-known ceiling is computed by python -m "
                       "eelenv.baselines.ceiling --tasks NAME")
-    recs = load_ceilings(scene, seeds, show=show)
+    if sc.dynamics != "linear":
+        have = load_ceilings(scene, None, show=False)
+        missing = [int(s) for s in seeds if int(s) not in have]
+        if missing:
+            return None, (f"the hindsight ceiling shipped for {name} lacks seeds "
+                          f"{missing[:8]}{'…' if len(missing) > 8 else ''}; python -m "
+                          "eelenv.baselines.ceiling --tasks NAME --seeds ... computes them")
+        recs = have
+    else:
+        recs = load_ceilings(scene, seeds, show=show)
     costs = np.array([recs[int(s)]["cost_rate"] for s in seeds], dtype=float)
     labels = {recs[int(s)]["label"] for s in seeds}
     return costs, ("certified optimal" if labels == {"optimal"}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -169,7 +170,12 @@ def actuation_extremes(task: TaskDynamics) -> tuple[float, float]:
 def clip_bound(task: TaskDynamics) -> float:
     """max c_t/(C c_ref) over every held step of every action sequence: the box's
     largest actuation cost (at a vertex) plus w_θ(|h₀| + max_deviation)², over C c_ref.
-    Below 1, the reward's clip never binds on a held step (module docstring, 1)."""
+    Below 1, the reward's clip never binds on a held step (module docstring, 1).
+
+    ``inf`` where that sum bounds nothing: a reach target (its distance term is not in
+    it) or admissible termination (max_deviation is not the held range there)."""
+    if task.reach_center is not None or task.scene.termination != "deviation":
+        return math.inf
     o = task.outcome
     _, hi = actuation_extremes(task)
     head = o.angle_weight * (abs(o.head0) + task.scene.max_deviation) ** 2

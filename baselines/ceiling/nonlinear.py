@@ -169,7 +169,11 @@ def nonlinear_episode(sc: Scene, seed: int, starts: dict[str, dict[str, Any]], n
             p = task.propagator
             X[H] = p.step(X[H - 1:H], st["actions"][H - 1:H] @ task.actuators.T,
                           ep.d[H - 1:H])[0]
-        cands.append((float(st["return"]), held, float(st["worst"]), st["actions"], X, label,
+        # the recorder keeps what the batched rollout asked of a copy after its loss (its
+        # next episode): the applied actions end at the loss, zeros after
+        A = st["actions"].copy()
+        A[held + 1:] = 0.0
+        cands.append((float(st["return"]), held, float(st["worst"]), A, X, label,
                       math.nan, math.nan))
     notes: list[str] = []
     solved: list[int] = []

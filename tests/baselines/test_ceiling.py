@@ -363,6 +363,20 @@ def test_shipped_nonlinear_ceilings_recomputed_and_no_controller_beats_them():
             assert (ret <= ceil + 1e-9).all(), (name, label, float(np.max(ret - ceil)))
 
 
+def test_scoring_never_computes_a_nonlinear_ceiling_and_the_clip_bound_is_honest():
+    """A seed the shipped Gusts file lacks gives (None, why) at once instead of minutes
+    of Ipopt; the seeds it has give the file's costs. The a priori clip bound does not
+    claim a bound where its formula bounds nothing (a reach target, admissible
+    termination)."""
+    shipped = cm.load_ceilings("gusts", DEFAULT_SEEDS[:3], compute_missing=False)
+    costs, why = cm.ceiling_costs(scene_of("gusts"), DEFAULT_SEEDS[:3])
+    assert list(costs) == [shipped[s]["cost_rate"] for s in DEFAULT_SEEDS[:3]]
+    costs, why = cm.ceiling_costs(scene_of("gusts"), [5, DEFAULT_SEEDS[0]])
+    assert costs is None and "lacks seeds [5]" in why
+    for name in ("reach", "switch"):
+        assert cm.clip_bound(build_task(scene_of(name))) == math.inf
+
+
 # -- nobody beats it -------------------------------------------------------------------------
 def _controllers(task):
     from eelenv.baselines import LQR, MPC, Expert, Passive

@@ -250,9 +250,11 @@ def test_workers_on_a_dask_cluster_share_the_study_and_a_killed_workers_trial_is
         try:
             deadline = time.monotonic() + 300
             while time.monotonic() < deadline:
-                if out.joinpath("optuna.db").exists() and [
+                # both study workers in a trial, past its first draw: whichever is
+                # killed, a trial dies with it
+                if out.joinpath("optuna.db").exists() and len([
                         t for t in _states(url, "ppo-forward")
-                        if t.state.name == "RUNNING" and t.params]:
+                        if t.state.name == "RUNNING" and t.params]) >= 2:
                     break
                 time.sleep(0.2)
             else:
@@ -270,5 +272,6 @@ def test_workers_on_a_dask_cluster_share_the_study_and_a_killed_workers_trial_is
     trials = _states(url, "ppo-forward")
     states = [t.state.name for t in trials]
     assert "RUNNING" not in states and states.count("COMPLETE") >= 3, states
+    assert "FAIL" in states, states  # the killed trial, failed by its missing heartbeat
     assert study_pid not in {pid for pid, _, _ in processes()}
     assert "best" in text.lower()
