@@ -251,10 +251,15 @@ def test_workers_on_a_dask_cluster_share_the_study_and_a_killed_workers_trial_is
             deadline = time.monotonic() + 300
             while time.monotonic() < deadline:
                 # both study workers in a trial, past its first draw: whichever is
-                # killed, a trial dies with it
-                if out.joinpath("optuna.db").exists() and len([
-                        t for t in _states(url, "ppo-forward")
-                        if t.state.name == "RUNNING" and t.params]) >= 2:
+                # killed, a trial dies with it. The study exists once a study worker
+                # runs (tune creates it first); reading the file before then would race
+                # tune's own creation of its tables.
+                if not [c for _, _, c in processes()
+                        if "eelenv.training.tune" in c and "--worker" in c]:
+                    time.sleep(0.2)
+                    continue
+                trials = _states(url, "ppo-forward")
+                if len([t for t in trials if t.state.name == "RUNNING" and t.params]) >= 2:
                     break
                 time.sleep(0.2)
             else:
