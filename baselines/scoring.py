@@ -217,7 +217,7 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
             sums["cost_angle"][ok] += info["cost_angle"][ok]
             sums["head_err"][ok] += np.abs(info["head_angle"][ok] - scene.target_angle)
             sums["drag_force"][ok] += info["drag_force"][ok]
-            peak[ok] = np.maximum(peak[ok], info["cost"][ok])
+            np.maximum(peak, np.where(ok, info["cost"], 0.0), out=peak)  # no index arrays
             failed |= live & term
             active = live & ~(term | trunc)
             if not active.any():
