@@ -14,7 +14,6 @@ episode_start, deterministic)``, which ``baselines.scoring.evaluate`` already us
 
 from __future__ import annotations
 
-from eelenv.policies import ALGOS, RECURRENT, default_policy, load_model, load_policy
-from eelenv.policies import _algo_class as algo_class
+from eelenv.policies import ALGOS, RECURRENT, algo_class, default_policy, load_model, load_policy
 
 __all__ = ["ALGOS", "RECURRENT", "algo_class", "default_policy", "load_model", "load_policy"]

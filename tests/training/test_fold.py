@@ -17,7 +17,7 @@ import torch  # noqa: E402
 from eelenv.envs import register_envs  # noqa: E402
 from eelenv.policies import (  # noqa: E402
     ALGOS,
-    _algo_class,
+    algo_class,
     default_policy,
     export_policy,
     fold_policy_file,
@@ -39,7 +39,7 @@ def _model(variant, env, **extra):
     kw = {"policy_kwargs": {**SMALL[variant], **extra}, "seed": 0, "device": "cpu"}
     if algo in ("sac", "td3", "tqc"):
         kw["buffer_size"] = 100
-    return _algo_class(algo)(default_policy(algo), env, **kw)
+    return algo_class(algo)(default_policy(algo), env, **kw)
 
 
 def _stats(d, seed=0):
@@ -61,7 +61,7 @@ def test_stock_load_of_the_folded_file_acts_as_the_normalised_policy(tmp_path, v
     src = export_policy(model, rms, tmp_path / "src.zip", algo)
     dst = fold_policy_file(src, tmp_path / "folded.zip")
     ref = load_policy(src)  # normalises each observation itself
-    folded = _algo_class(algo).load(dst, device="cpu")  # stock SB3, raw observations
+    folded = algo_class(algo).load(dst, device="cpu")  # stock SB3, raw observations
     assert load_policy(dst).mean is None  # nothing left to apply
     # raw observations within VecNormalize's clip (|z| < 10), a batch of 16 over 5 steps
     obs = (rms.mean + np.sqrt(rms.var) * np.random.default_rng(1).uniform(-3, 3, (5, 16, d))
@@ -133,7 +133,7 @@ def test_gsde_on_the_observation_itself_is_refused():
     would change the exploration, so it is refused, naming why."""
     register_envs()
     env = gym.make("GardenEel-v1")
-    model = _algo_class("sac")("MlpPolicy", env, use_sde=True, buffer_size=100, device="cpu",
+    model = algo_class("sac")("MlpPolicy", env, use_sde=True, buffer_size=100, device="cpu",
                                policy_kwargs=dict(net_arch=[]))
     with pytest.raises(ValueError, match="gSDE"):
         input_layers(model, "sac")
