@@ -209,7 +209,7 @@ def _row_inadmissibility(sn, cn, lo, hi, nan, Qs, q0, base_wide, px, py):  # pra
 @_jit
 def _crosses(px, py, n):  # pragma: no cover
     """Whether segments i and j ≥ i + 2 of the polyline p₀ … pₙ cross properly
-    (Task._crosses: the bounding boxes first, then the four orientations)."""
+    (Admissibility.crosses: the bounding boxes first, then the four orientations)."""
     for i in range(n - 2):
         ax, ay = px[i], py[i]
         uxi, uyi = px[i + 1] - ax, py[i + 1] - ay

@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,9 +34,10 @@ from ..posture import spectral
 from ..posture.model import Load
 from ..scene import MAX_SUBSTEPS, BasePosture, Scene
 from . import noise
+from .admissibility import Admissibility
+from .layout import LinearStep, StepLayout
 from .linear import linear_propagator
 from .nonlinear import (
-    KERNEL_COLUMNS,
     NonlinearPropagator,
     auto_substeps,
     compiled_kernels,
@@ -59,10 +60,6 @@ OBS_BOUND = 10.0
 REACH_DOMAIN = 1
 #: Least height of the reach rung's target disc above the seabed, c_y − R.
 REACH_SEABED_MARGIN = 0.05
-_HALF_PI = 0.5 * math.pi  # θ(0)
-#: From this many rows on, the crossing test's box filter takes the y gaps first
-#: (one row: fewer operations with all four gaps at once; 1024 rows: half the time).
-_BOX_SPLIT = 16
 
 DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
 
@@ -256,9 +253,10 @@ class TaskDynamics:
     @cached_property
     def _measures_args(self) -> tuple[Any, ...]:
         """The fixed arguments of the compiled :meth:`shape_measures`."""
-        Qs, q0 = self._position_rows
+        adm = self.admissibility
+        Qs, q0 = adm.position_rows
         return (self._theta0_inner, self._inner_weights, float(self.weights[0]), Qs, q0,
-                self.scene.termination == "admissible", self._base_is_wide)
+                self.scene.termination == "admissible", adm.base_is_wide)
 
     @cached_property
     def _measures_out(self) -> Array:
@@ -384,155 +382,26 @@ class TaskDynamics:
         return np.ascontiguousarray(self.readout_T[:self.n, self.obs_slice])
 
     # -- admissibility (termination="admissible", the Switch rung) --------------------
+    @cached_property
+    def admissibility(self) -> Admissibility:
+        """The seabed and self-crossing tests on this scene's base
+        (:class:`~eelenv.dynamics.admissibility.Admissibility`)."""
+        return Admissibility(self.theta0, self.sigma, use_kernels=self._use_kernels)
+
     def seabed_clearance(self, x: Any, margin: float = 0.0, xp: Any = NUMPY) -> Any:
-        """y(σᵢ) − margin·σᵢ at σ_1 … σ_n of the shapes θ = θ₀ + δθ (y = ∫₀^σ sin θ):
-        the seabed half of :meth:`inadmissibility` (margin 0) and, with a margin, the
-        Switch planner's constraint (docs/model.md §2.5). NumPy (the default): rows
-        ``x`` (N, n) → (N, n); CasADi (``xp=step_model.casadi_namespace()``): columns
-        (n, N) → (n, N)."""
-        Qs, q0 = self._position_rows
-        th = xp.const(self._theta0_inner) + x
-        ys = xp.apply(xp.const(Qs), xp.sin(th)) + xp.per_node(q0, th)
-        if margin:
-            ys = ys - xp.per_node(margin * self.sigma[1:], th)
-        return ys
+        """y(σᵢ) − margin·σᵢ of the shapes δθ
+        (:meth:`~eelenv.dynamics.admissibility.Admissibility.seabed_clearance`)."""
+        return self.admissibility.seabed_clearance(x, margin, xp)
 
     def inadmissibility(self, x: Array) -> Array:
-        """How inadmissible the shapes θ = θ₀ + δθ are: > 0 iff part of the body is
-        below the seabed or the body crosses itself (NaN for a non-finite shape).
-
-        ``x``: rows of δθ on σ_1 … σ_n, shape (N, n). On the Chebyshev nodes, with
-        y(σ) = ∫₀^σ sin θ and x(σ) = ∫₀^σ cos θ (θ(0) = π/2)::
-
-            m = −min_{i ≥ 1} y(σᵢ)               (the seabed: m > 0 iff some yᵢ < 0),
-            m = max(m, 1)   if two non-adjacent segments of the node polyline cross.
-
-        The crossing test runs only on rows whose angle range max θ − min θ is at
-        least π: a curve whose tangent angles lie in an open interval shorter than π
-        is a graph over one direction and cannot cross itself. Where the base itself
-        spans π or more (Switch's reclining start: 3.39 rad), shapes near it all pass,
-        so the range is not computed and every row is tested (the same answers: the
-        crossing test is exact on its own, the range only skips it).
-
-        With the propagator's backend "numba", up to ``KERNEL_COLUMNS`` rows (a single
-        env's step) are tested by a compiled kernel doing the same, row by row
-        (:mod:`eelenv.dynamics._kernels`; equal to rounding in y, the same crossings).
-        """
-        X = np.atleast_2d(x)
-        if X.shape[0] <= KERNEL_COLUMNS and self._use_kernels:
-            out = np.empty(X.shape[0])  # the same test, compiled (dynamics._kernels)
-            Qs, q0 = self._position_rows
-            compiled_kernels().inadmissibility(X, self._theta0_inner, Qs, q0,
-                                      self._base_is_wide, out)
-            return out
-        th = X + self._theta0_inner
-        ys = self.seabed_clearance(X)  # y(σ_1 … σ_n), (N, n)
-        m = -ys.min(axis=1)
-        if self._base_is_wide:
-            cross = self._crosses(th, ys)
-            if cross.any():
-                m[cross] = np.maximum(m[cross], 1.0)
-            return m
-        rng = np.maximum(th.max(axis=1), _HALF_PI) - np.minimum(th.min(axis=1), _HALF_PI)
-        wide = np.nonzero(~(rng < math.pi))[0]  # NaN: checked too (and stays NaN)
-        if wide.size:
-            cross = self._crosses(th[wide], ys[wide])
-            m[wide[cross]] = np.maximum(m[wide[cross]], 1.0)
-        return m
+        """> 0 iff a shape δθ is below the seabed or crosses itself
+        (:meth:`~eelenv.dynamics.admissibility.Admissibility.inadmissibility`)."""
+        return self.admissibility.inadmissibility(x)
 
     @cached_property
     def _use_kernels(self) -> bool:
         """Whether a few rows go to the compiled kernels: the propagator's backend."""
         return self.propagator is not None and self.propagator.backend == "numba"
-
-    @cached_property
-    def _base_is_wide(self) -> bool:
-        """Whether θ₀'s range with θ(0) = π/2 is at least π (:meth:`inadmissibility`)."""
-        th = self.theta0
-        return bool(max(th.max(), _HALF_PI) - min(th.min(), _HALF_PI) >= math.pi)
-
-    @cached_property
-    def _position_rows(self) -> tuple[Array, Array]:
-        """(Q[1:, 1:], Q[1:, 0]): ∫₀^σᵢ f for f on σ_1 … σ_n, and f(0) = 1's share
-        (sin θ(0) = 1; cos θ(0) = 0)."""
-        Q = spectral.integration_matrix(self.n)
-        return np.ascontiguousarray(Q[1:, 1:]), np.ascontiguousarray(Q[1:, 0])
-
-    def _crosses(self, th: Array, ys: Array) -> NDArray[np.bool_]:
-        """Whether the polyline through the nodes pᵢ = (x, y)(σᵢ), i = 0 … n, of each
-        row crosses itself.
-
-        Segments i and j ≥ i + 2 (aᵢ → aᵢ + uᵢ) cross properly when each one's end
-        points lie strictly on opposite sides of the other's line::
-
-            sᵢⱼ = uᵢ × (aⱼ − aᵢ),  tᵢⱼ = sᵢⱼ + uᵢ × uⱼ = uᵢ × (aⱼ + uⱼ − aᵢ),
-            cross ⇔ sᵢⱼ tᵢⱼ < 0 and sⱼᵢ tⱼᵢ < 0,
-
-        with u × w = u_x w_y − u_y w_x. Only pairs whose bounding boxes overlap are
-        tested (a proper crossing lies inside both closed boxes)::
-
-            hiⱼ − loᵢ ≥ 0 and hiᵢ − loⱼ ≥ 0 in x and in y
-
-        (all four at once for a few rows, the y gaps first for a batch: the same
-        pairs), with lo, hi a segment's smallest and largest end coordinate (exact: min and
-        max round nothing). On the Switch rung's drooping, S-shaped bodies no pair
-        survives (3000 states of random-action episodes: none), so a row costs a
-        dozen array operations. Element-wise (no matrix product across rows), so a
-        row's answer does not depend on its batch.
-        """
-        Qs, _ = self._position_rows
-        N, n = th.shape
-        P = np.zeros((N, 2, n + 1))  # node coordinates (x, y), p₀ = 0
-        P[:, 0, 1:] = np.cos(th) @ Qs.T
-        P[:, 1, 1:] = ys
-        # per segment (x block, then y block): hi and −lo, shape (N, 2n)
-        hi = np.maximum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
-        neg_lo = np.minimum(P[:, :, :-1], P[:, :, 1:]).reshape(N, 2 * n)
-        np.negative(neg_lo, out=neg_lo)
-        first, second = self._box_pairs
-        # (NaN: no overlap, and the row stays NaN)
-        if N < _BOX_SPLIT:  # a few rows: the four gaps of every pair at once
-            gap = np.take(hi, first, axis=1)
-            gap += np.take(neg_lo, second, axis=1)  # (N, 4 · pairs)
-            rows, cols = np.nonzero(gap.reshape(N, 4, -1).min(axis=1) >= 0.0)
-        else:  # a batch: the y gaps first, the x gaps of the pairs overlapping in y
-            m = first.size // 4
-            gap = np.take(hi, first[2 * m:], axis=1)
-            gap += np.take(neg_lo, second[2 * m:], axis=1)  # (N, 2 · pairs)
-            rows, cols = np.nonzero(np.minimum(gap[:, :m], gap[:, m:]) >= 0.0)
-            i, j = first[m + cols], first[cols]  # (first = [J, I, J + n, I + n])
-            gx = np.minimum(hi[rows, j] + neg_lo[rows, i], hi[rows, i] + neg_lo[rows, j])
-            keep = gx >= 0.0
-            rows, cols = rows[keep], cols[keep]
-        out = np.zeros(N, dtype=bool)
-        if rows.size == 0:
-            return out
-        I, J = self._far_pairs
-        i, j = I[cols], J[cols]
-        px, py = P[:, 0], P[:, 1]
-        ux, uy = np.diff(px, axis=1), np.diff(py, axis=1)
-        axi, ayi, uxi, uyi = px[rows, i], py[rows, i], ux[rows, i], uy[rows, i]
-        dx, dy = px[rows, j] - axi, py[rows, j] - ayi
-        uxj, uyj = ux[rows, j], uy[rows, j]
-        uu = uxi * uyj - uyi * uxj  # uᵢ × uⱼ
-        s_ij = uxi * dy - uyi * dx
-        s_ji = uyj * dx - uxj * dy  # uⱼ × (aᵢ − aⱼ)
-        hit = (s_ij * (s_ij + uu) < 0) & (s_ji * (s_ji - uu) < 0)
-        out[rows[hit]] = True
-        return out
-
-    @cached_property
-    def _box_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Indices into the (x block, y block) rows of the box test: hiⱼ − loᵢ and
-        hiᵢ − loⱼ in x, then in y, for the far pairs (i, j)."""
-        I, J = self._far_pairs
-        n = self.n
-        return np.concatenate([J, I, J + n, I + n]), np.concatenate([I, J, I + n, J + n])
-
-    @cached_property
-    def _far_pairs(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """Segment pairs (i, j), j ≥ i + 2 (adjacent segments share an end point)."""
-        return np.triu_indices(self.n, k=2)
 
     # -- randomness -----------------------------------------------------------------
     def initial(self, key: Array, episode: Array,
@@ -576,127 +445,6 @@ class TaskDynamics:
                    count: int = CHUNK) -> Array:
         """Flow normals of steps start … start + count − 1, shape (N, count)."""
         return noise.normals(key, episode, 0, np.asarray(start) + self.flow_offset, count)
-
-
-class LinearStep(NamedTuple):
-    """The linear model of one step and its read-out (:meth:`TaskDynamics.linear_step`)::
-
-        δθ₊ = E δθ + B a + f d,     y = C δθ (sensors),
-        ∫(M² + εu²) = c_M0 + 2 g·a + a·(H a),   θ₊(1) − θ* = head0 + δθ₊(1),
-
-    with δθ on σ_1 … σ_n, a the (clipped) action and d = δΛ_D/Λ_D held over the
-    step. In nonlinear mode it is the linearisation about the base that the linear
-    mode steps exactly.
-
-    Attributes
-    ----------
-    E : ndarray (n, n)
-    B : ndarray (n, k)
-    f : ndarray (n,)
-    C : ndarray (n_sensors, n)
-        Sensor rows of the observation (without the flow entry).
-    H : ndarray (k, k)
-    g : ndarray (k,)
-    """
-
-    E: Array
-    B: Array
-    f: Array
-    C: Array
-    H: Array
-    g: Array
-
-
-@dataclass(frozen=True, eq=False)
-class StepLayout:
-    """The step as ``Y = matrix @ W`` with rows ordered so that every read of it is
-    one contiguous view of ``Y`` (for one copy a vector, for a batch columns)::
-
-        Y = [(−δθ₊ (n), if neg_state) | δθ₊ (n) | a, d, f slots (k + 2, zero rows) |
-             obs (p) | (−obs (p), if obs_blocks = 2) | H a (k) | g·a (1) | s·δθ₊ (1) |
-             (δθ₊(1) again, for one read of every scalar of a single copy)]
-
-    The next step's input ``W = [δθ₊, a, d, f]`` is the view :attr:`w_slice` of
-    ``Y`` (the envs write a, d, f into the slots and alternate two buffers). With
-    ``neg_state``, ``max|δθ₊|`` is one reduction over ``Y[:2n]``; with two obs
-    blocks, ``max|obs|`` is one over the ±obs rows. Linear mode: ``matrix`` is
-    the whole step (propagator and read-out); nonlinear mode: only the read-out,
-    applied to ``[δθ₊, a, d, f]``. The rows are those of ``step_matrix_T`` /
-    ``readout_T``, rearranged.
-    """
-
-    matrix: Array
-    n: int
-    k: int
-    obs_dim: int
-    neg_state: bool
-    obs_blocks: int
-    linear: bool
-    head_row: bool = False
-
-    @property
-    def rows(self) -> int:
-        return self.matrix.shape[0]
-
-    @property
-    def state_start(self) -> int:
-        """Row of δθ₊(σ_1)."""
-        return self.n if self.neg_state else 0
-
-    @property
-    def w_slice(self) -> slice:
-        s = self.state_start
-        return slice(s, s + self.n + self.k + 2)
-
-    @property
-    def obs_slice(self) -> slice:
-        s = self.w_slice.stop
-        return slice(s, s + self.obs_dim)
-
-    @property
-    def obs_pm_slice(self) -> slice:
-        assert self.obs_blocks == 2
-        s = self.w_slice.stop
-        return slice(s, s + 2 * self.obs_dim)
-
-    @cached_property
-    def state_rows(self) -> Array:
-        """The δθ₊ rows of ``matrix`` (contiguous)."""
-        s = self.state_start
-        return np.ascontiguousarray(self.matrix[s:s + self.n])
-
-    @cached_property
-    def readout_rows(self) -> Array:
-        """The rows after W's slots (obs, cost terms): with :attr:`state_rows`, all
-        that a product must compute (the slot rows are zero)."""
-        return np.ascontiguousarray(self.matrix[self.w_slice.stop:])
-
-    @property
-    def tail_slice(self) -> slice:
-        """[H a (k), g·a, s·δθ₊ (, δθ₊(1))]: read by the offsets below."""
-        return slice(self.w_slice.stop + self.obs_blocks * self.obs_dim, self.rows)
-
-    @property
-    def tail_ha(self) -> slice:
-        """H a (k) within the tail."""
-        return slice(0, self.k)
-
-    @property
-    def tail_ga(self) -> int:
-        """g·a within the tail."""
-        return self.k
-
-    @property
-    def tail_drag(self) -> int:
-        """s·δθ₊ (the linearised drag's read-out) within the tail."""
-        return self.k + 1
-
-    @property
-    def tail_head(self) -> int:
-        """δθ₊(1) within the tail (layouts with ``head_row``)."""
-        if not self.head_row:
-            raise ValueError("this layout has no head row (head_row=False)")
-        return self.k + 2
 
 
 def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:

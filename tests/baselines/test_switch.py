@@ -49,7 +49,7 @@ def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
     rest = fine.propagator.step(plan.X[-1:], dM[-1:], np.array([plan.d]))[0]
     assert np.abs(rest - plan.X[-1]).max() < 1e-6
     # it reaches the other branch: the head ends upstream of the root (x(1) < 0)
-    Qs, _ = task._position_rows
+    Qs, _ = task.admissibility.position_rows
     th = task.theta0[1:] + plan.X[-1]
     assert (Qs @ np.cos(th))[-1] < 0 < (Qs @ np.cos(task.theta0[1:]))[-1]
     assert 0.15 < plan.cost[-1] < 0.3

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from eelenv.dynamics import task as task_module
+from eelenv.dynamics.admissibility import BOX_SPLIT
 from eelenv.dynamics.task import build_task
 from eelenv.posture import spectral
 from eelenv.tasks import scene_of
@@ -17,16 +17,17 @@ def test_single_rows_and_a_batch_give_the_same_crossings():
     a brute-force segment check): each row alone takes the few-rows filter, the whole
     set the batch filter; both must name the same crossing rows, both kinds present."""
     t = build_task(scene_of("switch"))
-    Qs, q0 = t._position_rows
+    adm = t.admissibility
+    Qs, q0 = adm.position_rows
     rng = np.random.default_rng(7)
     s = t.sigma[1:]
     th = np.array([math.pi / 2 + sum(rng.normal() * rng.uniform(0.2, 2.5)
                                      * np.sin((m + 0.5) * math.pi * s) for m in range(6))
                    for _ in range(200)])
     ys = np.sin(th) @ Qs.T + q0
-    assert len(th) >= task_module._BOX_SPLIT
-    batch = t._crosses(th, ys)
-    alone = np.array([t._crosses(th[i:i + 1], ys[i:i + 1])[0] for i in range(len(th))])
+    assert len(th) >= BOX_SPLIT
+    batch = adm.crosses(th, ys)
+    alone = np.array([adm.crosses(th[i:i + 1], ys[i:i + 1])[0] for i in range(len(th))])
     assert 20 < batch.sum() < 180  # 161 of 200 cross
     np.testing.assert_array_equal(alone, batch)
 

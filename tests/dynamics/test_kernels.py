@@ -232,7 +232,7 @@ def test_narrow_base_skips_no_crossing_the_kernel_must_find():
     """On a base whose angle range is under π (the stable hold's, made nonlinear and
     admissible), the range filter decides which rows are tested in both forms."""
     t = build_task(scene_of("forward").replace(dynamics="nonlinear", termination="admissible"))
-    assert not t._base_is_wide and t.propagator.backend == "numba"
+    assert not t.admissibility.base_is_wide and t.propagator.backend == "numba"
     tn = _numpy_task(t)
     X = _wiggles(t, 80, seed=11, amp=(0.1, 3.0))
     ref = tn.inadmissibility(X)

@@ -49,7 +49,7 @@ def test_crossing_test_agrees_with_a_brute_force_segment_check(task):
     """Random wiggly shapes: the pruned vectorised crossing test equals the plain
     O(n²) check of every non-adjacent segment pair of the node polyline."""
     n = task.n
-    Qs, q0 = task._position_rows
+    Qs, q0 = task.admissibility.position_rows
     rng = np.random.default_rng(3)
     s = task.sigma[1:]
     th = np.array([math.pi / 2 + sum(rng.normal() * rng.uniform(0.5, 6) * np.sin((m + 0.5)
@@ -72,7 +72,7 @@ def test_crossing_test_agrees_with_a_brute_force_segment_check(task):
         return False
 
     expected = np.array([brute(t) for t in th])
-    got = task._crosses(th, np.sin(th) @ Qs.T + q0)
+    got = task.admissibility.crosses(th, np.sin(th) @ Qs.T + q0)
     assert 50 < expected.sum() < 300  # both kinds present
     np.testing.assert_array_equal(got, expected)
 
@@ -83,7 +83,7 @@ def test_a_loop_above_the_seabed_is_inadmissible(task):
         return math.pi / 2 + 2.2 * math.pi * np.clip((s - 0.3) / 0.4, 0.0, 1.0)
 
     th = loop(task.sigma[1:])
-    Qs, q0 = task._position_rows
+    Qs, q0 = task.admissibility.position_rows
     assert (np.sin(th) @ Qs.T + q0).min() > 0
     assert task.inadmissibility(_dtheta(task, loop)[None])[0] == 1.0
     # the optimal postures of both branches are admissible
