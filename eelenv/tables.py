@@ -66,14 +66,14 @@ class Table:
 
 
 def _comparison(report: dict[str, Any]) -> str:
-    from eelenv.baselines.compare import table
+    from eelenv.baselines.report import table
 
     return "```\n" + table(report, legend=False) + "\n```"
 
 
 def _leaderboard(part: str) -> Callable[[dict[str, Any]], str]:
     def render(report: dict[str, Any]) -> str:
-        from eelenv.baselines.compare import leaderboard
+        from eelenv.baselines.report import leaderboard
 
         return leaderboard(report, part)
 

@@ -23,7 +23,8 @@ LINEAR = ("GardenEelForward-v0", "GardenEel-v1", "GardenEelWeak-v0", "GardenEelS
 
 _SCORE = """
 import json, sys
-from eelenv.baselines.compare import _score_text, build_controller, shipped_label
+from eelenv.baselines.compare import build_controller, shipped_label
+from eelenv.baselines.report import score_text
 from eelenv.baselines.references import reference_scores
 from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
 from eelenv.tasks import rung_of, scene_of
@@ -33,7 +34,7 @@ for rung in sys.argv[1:]:
     label = shipped_label(name)
     pol = build_controller(scene_of(name), label, {}, name)
     s = evaluate(pol, scene_of(name), seeds=DEFAULT_SEEDS, kicks=0, growth_rate=False)
-    out[rung] = f"{_score_text(s.as_dict())}, {s.survival:.2g} ({label.split()[0]})"
+    out[rung] = f"{score_text(s.as_dict())}, {s.survival:.2g} ({label.split()[0]})"
 print(json.dumps(out))
 """
 
