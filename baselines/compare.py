@@ -251,7 +251,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     """Score every controller on every scene; returns the report (also written).
 
     Two phases, each parallel (processes, or the Dask cluster ``scheduler``, as the
-    sweeps: :func:`eelenv.sweeps.executor`): (1) per scene, its stability, the
+    sweeps: :func:`eelenv.workers.executor`): (1) per scene, its stability, the
     tuning on training seeds and a probe timing every controller; the expected time
     of (2) is printed; (2) per controller and chunk of the held-out seeds, the
     episodes (each chunk rebuilds its controller from the tuned parameters; the
@@ -275,8 +275,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     import eelenv.envs.vector  # noqa: F401
     from eelenv.envs.garden_eel import check_seed
     from eelenv.progress import progress as progress_bar
-    from eelenv.sweeps import executor
     from eelenv.validation import check_int, check_out_dir
+    from eelenv.workers import executor
 
     from .scoring import merge_metrics, summarise
 

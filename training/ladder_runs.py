@@ -6,7 +6,7 @@
 Each run is its own ``python -m eelenv.training.train`` process in
 ``OUT/<algo>/<rung>/seed<k>``: one at a time by default, ``--workers N`` at a time, or
 each as a task on a Dask cluster (``--scheduler ADDRESS``, the sweeps' executor:
-:func:`eelenv.sweeps.executor`), so a cluster runs the plan in the time of its longest
+:func:`eelenv.workers.executor`), so a cluster runs the plan in the time of its longest
 run. A run ends when the process that started it does, even by ``kill -9`` (the plan,
 a local worker or a Dask worker); a task whose Dask worker dies is run again by
 another worker, and resumes from the run's checkpoint. A run whose ``summary.json``
@@ -33,8 +33,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from eelenv.sweeps import die_with_parent
 from eelenv.validation import int_arg
+from eelenv.workers import die_with_parent
 
 __all__ = ["execute", "main", "plan", "run_dir", "status"]
 
@@ -191,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if jobs and not args.dry_run:
         import concurrent.futures as cf
 
-        from eelenv.sweeps import executor
+        from eelenv.workers import executor
 
         with executor(args.scheduler, args.workers) as (ex, _):
             futures = {ex.submit(execute, cmd, str(run), args.timesteps): (head, run)

@@ -42,8 +42,8 @@ from pathlib import Path
 from typing import Any
 
 from eelenv.policies import ALGOS  # the algorithms with a sampler: every one
-from eelenv.sweeps import die_with_parent
 from eelenv.validation import check_out_dir, int_arg
+from eelenv.workers import die_with_parent
 
 __all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
 
@@ -336,7 +336,7 @@ def _on_cluster(scheduler: str, workers: int | None, cmd: Sequence[str]) -> list
     cluster at ``scheduler``; their exit statuses (−1: the task itself failed)."""
     import concurrent.futures as cf
 
-    from eelenv.sweeps import executor
+    from eelenv.workers import executor
 
     with executor(scheduler, None) as (ex, slots):
         futures = [ex.submit(worker_task, list(cmd)) for _ in range(workers or slots)]
