@@ -32,16 +32,13 @@ from numpy.typing import NDArray
 from eelenv.cache import cached, key_of
 from eelenv.dynamics.task import TaskDynamics, actuator_shapes
 
+from .errors import NotApplicable
 from .model import LinearModel, linear_model
 
 Array = NDArray[np.float64]
 
 __all__ = ["Controller", "LQR", "MPC", "NotApplicable", "Observer", "Passive", "Proprioceptive",
            "QuasiStaticExpert"]
-
-
-class NotApplicable(ValueError):
-    """The controller does not apply to this scene (a comparison row says n/a and why)."""
 
 
 def _task_of(env_or_task: Any) -> TaskDynamics:

@@ -51,7 +51,7 @@ from eelenv.dynamics.step_model import casadi_step, step_sensitivities
 from eelenv.dynamics.task import TaskDynamics
 
 from .controllers import Controller, Observer, quiet_stdout, unpack_estimator_state
-from .model import LinearModel, linear_model
+from .model import LinearModel, cost_terms, linear_model
 
 Array = NDArray[np.float64]
 
@@ -63,17 +63,6 @@ ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
 
 
 # -- the env's model ------------------------------------------------------------------
-def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
-    """(H, g, e) of the env's cost after a step, read off its read-out matrix:
-    actuation c₀ + 2g·a + aᵀHa, head angle h₀ + e·δθ₊ (exact in both modes)."""
-    n = task.n
-    ls = task.linear_step()
-    H, g = ls.H, ls.g
-    e = np.zeros(n)
-    e[n - 1] = 1.0  # δθ₊(1): the last node (the env's head row)
-    return 0.5 * (H + H.T), g, e
-
-
 def _task_is_linear(task: TaskDynamics) -> bool:
     return task.step_matrix_T is not None
 
@@ -612,7 +601,7 @@ SHAPE_WEIGHTS = (1e2, 3e2, 1e3, 3e3, 1e4)
 def tuned_shape_weight(task: TaskDynamics, seeds: Sequence[int] | None = None) -> float:
     """The LQR shape weight with the lowest cost on training seeds (the comparison's rule)."""
     from .controllers import LQR
-    from .scoring import TRAIN_SEEDS, tune
+    from .rollout import TRAIN_SEEDS, tune
 
     w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, task.scene,
                 seeds=TRAIN_SEEDS if seeds is None else seeds)

@@ -416,7 +416,7 @@ def tune_hedge(scene: Any, grid: Sequence[dict[str, Any]], *,
     from eelenv.dynamics.task import build_task
 
     from .expert import tuned_shape_weight
-    from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate
+    from .rollout import DEFAULT_SEEDS, TRAIN_SEEDS, measure
 
     seeds = TRAIN_SEEDS if seeds is None else tuple(seeds)
     if set(seeds) & set(DEFAULT_SEEDS):
@@ -429,8 +429,7 @@ def tune_hedge(scene: Any, grid: Sequence[dict[str, Any]], *,
     for kw in grid:
         kw = dict(kw)
         kw.setdefault("shape_weight", beta)
-        s = evaluate(Hedge(task, **kw), scene, seeds=seeds, kicks=0, growth_rate=False,
-                     normalise_score=False)
+        s = measure(Hedge(task, **kw), scene, seeds, kicks=0, growth_rate=False)
         results.append((kw, s.cost_rate))
     low = min(c for _, c in results)
     return next(kw for kw, c in results if c <= low * (1.0 + TIE_RTOL)), results

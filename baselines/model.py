@@ -29,7 +29,7 @@ from .linalg import LQRGain, dlqr, steady_target
 
 Array = NDArray[np.float64]
 
-__all__ = ["LinearModel", "linear_model"]
+__all__ = ["LinearModel", "cost_terms", "linear_model"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,3 +181,14 @@ def linear_model(task: TaskDynamics, shape_weight: float = 0.0) -> LinearModel:
     return LinearModel(task=task, E=E, B=B, g_flow=np.asarray(g_flow), A=A, Bz=Bz, C=C,
                        Q=Q, R=0.5 * (Rm + Rm.T), N=N, q=q, r=r, S0=S0,
                        flow_decay=task.ou_decay, flow_scale=task.flow_scale, dt=sc.dt)
+
+
+def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
+    """(H, g, e) of the env's cost after a step, read off its read-out matrix:
+    actuation c₀ + 2g·a + aᵀHa, head angle h₀ + e·δθ₊ (exact in both modes)."""
+    n = task.n
+    ls = task.linear_step()
+    H, g = ls.H, ls.g
+    e = np.zeros(n)
+    e[n - 1] = 1.0  # δθ₊(1): the last node (the env's head row)
+    return 0.5 * (H + H.T), g, e

@@ -35,17 +35,16 @@ from numpy.typing import NDArray
 from eelenv.dynamics.step_model import casadi_step
 from eelenv.dynamics.task import TaskDynamics
 
-from .expert import Expert, cost_terms
+from .errors import NotApplicable
+from .model import cost_terms
 
 Array = NDArray[np.float64]
 
-__all__ = ["head_expr", "head_residual", "observed_targets", "rung_expert", "static_optimum"]
+__all__ = ["head_expr", "head_residual", "observed_targets", "static_optimum"]
 
 
 def _check_reach(task: TaskDynamics) -> None:
     if task.reach_center is None:
-        from .controllers import NotApplicable
-
         raise NotApplicable("the scene has no head target (reach_radius = 0)")
 
 
@@ -171,13 +170,3 @@ def head_residual(task: TaskDynamics, X: Array, targets: Array, *, jacobian: boo
     th = X + task.theta0[1:]
     w = task.weights[1:]
     return rho, np.stack([-w * np.sin(th), w * np.cos(th)], axis=-2)
-
-
-def rung_expert(task: TaskDynamics, shape_weight: float | str = "tuned") -> Expert:
-    """The reach rung's expert for the comparison (``baselines.compare._controllers``):
-    the :class:`~eelenv.baselines.expert.Expert`, which on a reach task (``reach_radius``
-    > 0) reads the target from the observation, solves :func:`static_optimum` toward
-    it at each episode start and carries the head residual in its stage cost (see
-    the module docstring). ``NotApplicable`` on a task without a target."""
-    _check_reach(task)
-    return Expert(task, shape_weight=shape_weight)

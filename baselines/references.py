@@ -54,7 +54,7 @@ from eelenv.cache import key_of
 from eelenv.scene import Scene
 from eelenv.tasks import preset_name
 
-from .scoring import TRAIN_SEEDS, Score, tune
+from .rollout import TRAIN_SEEDS, Score, tune
 
 __all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "drift",
            "expert_controller", "expert_kind", "normalised", "reference_scores", "shipped_key",
@@ -306,7 +306,7 @@ def _write_body(path: Path, body: dict[str, Any]) -> None:
 def _from_body(scene: Scene, body: dict[str, Any], seeds: Sequence[int], where: str,
                source: str) -> dict[str, Any]:
     """The references of ``seeds`` (all in ``body["seeds"]``) as :class:`Score` rows."""
-    from .scoring import summarise
+    from .rollout import summarise
 
     pos = {s: i for i, s in enumerate(body["seeds"])}
     index = [pos[s] for s in seeds]
@@ -343,7 +343,7 @@ def _compute(scene: Scene, seeds: tuple[int, ...]) -> tuple[dict[str, Any], dict
     from eelenv.dynamics.task import build_task
 
     from .controllers import Passive
-    from .scoring import episode_metrics
+    from .rollout import episode_metrics
 
     task = build_task(scene)
     tuned, rows = tuned_parameters(scene)
@@ -450,7 +450,7 @@ def write_references(names: Sequence[str], out: str | Path = SHIPPED_DIR, *,
     from eelenv.progress import progress
     from eelenv.tasks import rung_of, scene_of
 
-    from .scoring import DEFAULT_SEEDS
+    from .rollout import DEFAULT_SEEDS
 
     seeds = tuple(int(s) for s in (DEFAULT_SEEDS if seeds is None else seeds))
     if not seeds:

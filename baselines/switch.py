@@ -53,7 +53,8 @@ from eelenv.dynamics.step_model import casadi_namespace, casadi_step, step_sensi
 from eelenv.dynamics.task import TaskDynamics, build_task
 
 from .controllers import quiet_stdout
-from .expert import Expert, cost_terms
+from .expert import Expert
+from .model import cost_terms
 
 Array = NDArray[np.float64]
 

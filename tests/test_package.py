@@ -80,6 +80,14 @@ def test_import_layers_contract_catches_an_upward_import(tmp_path):
                                                "import gymnasium\n"))
     r = tool.check(staged=staged)
     assert r.returncode != 0 and "gymnasium" in r.stdout
+    model.write_text(model.read_text().replace("\nimport gymnasium\n", "\n"))
+    # a circle inside a package, by a lazy import: rollout is below references
+    rollout = staged / "eelenv" / "baselines" / "rollout.py"
+    rollout.write_text(rollout.read_text()
+                       + "\n\ndef _late():\n    from .references import reference_scores\n")
+    r = tool.check(staged=staged)
+    assert r.returncode != 0
+    assert "No cycles are allowed in eelenv.baselines" in r.stdout, r.stdout
 
 
 def test_no_generic_top_level_packages_are_installed():

@@ -32,8 +32,7 @@ def _scene(**kw: Any) -> Any:
 
 def scores(beta: float | None = None, seeds: int = 32) -> dict[str, Any]:
     from eelenv.baselines.controllers import LQR, MPC, Passive, Proprioceptive
-    from eelenv.baselines.expert import SHAPE_WEIGHTS
-    from eelenv.baselines.reach import rung_expert
+    from eelenv.baselines.expert import SHAPE_WEIGHTS, Expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate, normalise, tune
 
     from eelenv.dynamics.task import build_task
@@ -53,7 +52,7 @@ def scores(beta: float | None = None, seeds: int = 32) -> dict[str, Any]:
     for name, make in (("passive", lambda: Passive(task)),
                        ("lqr", lambda: LQR(task, shape_weight=beta)),
                        ("mpc", lambda: MPC(task, shape_weight=beta)),
-                       ("expert", lambda: rung_expert(task, shape_weight=beta))):
+                       ("expert", lambda: Expert(task, shape_weight=beta))):
         t0 = time.perf_counter()
         res[name] = evaluate(make(), sc, seeds=DEFAULT_SEEDS[:seeds], kicks=0,
                              normalise_score=False, name=name)
@@ -70,12 +69,12 @@ def scores(beta: float | None = None, seeds: int = 32) -> dict[str, Any]:
 
 def _expert_episode(sc: Any, seed: int, steps: int) -> tuple[Any, Any, Any, Any]:
     """The expert's first ``steps`` steps on the single env: (env, δθ₀, actions, d)."""
-    from eelenv.baselines.reach import rung_expert
+    from eelenv.baselines.expert import Expert
 
     from eelenv.envs.garden_eel import GardenEelEnv
 
     env = GardenEelEnv(scene=sc)
-    ctrl = rung_expert(env.task, shape_weight=3000.0)
+    ctrl = Expert(env.task, shape_weight=3000.0)
     obs, _ = env.reset(seed=seed)
     x0 = env.dtheta
     acts, ds, got = [], [], []

@@ -473,7 +473,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     1000000-1000031 --out DIR``: one ``ceiling_<scene>.json`` per task."""
     from eelenv.progress import terminal_text
 
-    from ..scoring import DEFAULT_SEEDS
+    from ..rollout import DEFAULT_SEEDS
 
     ap = argparse.ArgumentParser(prog="python -m eelenv.baselines.ceiling",
                                  description=terminal_text(__doc__).split("\n\n")[0])

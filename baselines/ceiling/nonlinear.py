@@ -64,7 +64,7 @@ def start_policies(sc: Scene) -> dict[str, Any]:
 
     from ..controllers import Passive
     from ..references import expert_controller, shipped_references, tuned_parameters
-    from ..scoring import DEFAULT_SEEDS
+    from ..rollout import DEFAULT_SEEDS
 
     task = task_of(sc)
     refs = shipped_references(sc, list(DEFAULT_SEEDS)[:1])
@@ -88,7 +88,7 @@ def start_episodes(sc: Scene, seeds: Sequence[int]) -> dict[str, dict[str, Array
     states and actions of each seed
     (one batched rollout of the env per policy,
     :func:`~eelenv.baselines.scoring.episode_metrics`)."""
-    from ..scoring import episode_metrics
+    from ..rollout import episode_metrics
 
     task = task_of(sc)
     N, H = len(seeds), sc.horizon
@@ -139,7 +139,7 @@ def replay_nonlinear(sc: Scene, seed: int, actions: Array, states: Array | None 
     episode of :func:`~eelenv.baselines.scoring.episode_metrics`, ``reset(seed=seed)``),
     tracking the planned ``states`` with ``gain`` when given. Returns (return, held
     steps, max c/(C c_ref) over the held steps, actions applied; zeros after a loss)."""
-    from ..scoring import episode_metrics
+    from ..rollout import episode_metrics
 
     task = task_of(sc)
     o = task.outcome

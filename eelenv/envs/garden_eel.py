@@ -14,9 +14,10 @@ from gymnasium import spaces
 from ..dynamics import noise
 from ..dynamics.outcome import SCALAR, drag_factor, finite_or_zero
 from ..dynamics.task import CHUNK, OBS_BOUND, TaskDynamics, build_task
-from ..scene import Scene, make_scene
+from ..scene import MAX_HORIZON, Scene, make_scene
 
-__all__ = ["GardenEelEnv", "check_action_dtype", "check_reset_options", "check_seed"]
+__all__ = ["GardenEelEnv", "check_action_dtype", "check_reset_options", "check_seed",
+           "horizon_kwargs"]
 
 _copyto = np.copyto
 _F32 = np.float32
@@ -588,3 +589,40 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     def target(self) -> np.ndarray | None:
         """The episode's head target r* = (x*, y*) (reach rung; None otherwise)."""
         return self._target.copy() if self._reach else None
+
+
+def horizon_kwargs(kwargs: dict[str, Any], max_episode_steps: Any) -> dict[str, Any]:
+    """The env's keyword arguments with ``max_episode_steps`` mapped onto ``horizon``.
+
+    Parameters
+    ----------
+    kwargs : dict
+        Scene fields (and ``scene``, ``render_mode``) as given to ``gym.make``.
+    max_episode_steps : int or None
+        The episode length asked of Gymnasium; ``None`` (or -1, Gymnasium's "no
+        TimeLimit") leaves ``kwargs`` unchanged.
+
+    Returns
+    -------
+    dict
+        ``kwargs`` plus ``horizon=max_episode_steps`` (a ``scene`` given too has
+        its horizon replaced, as any other field given with it).
+
+    Raises
+    ------
+    ValueError
+        ``max_episode_steps`` not an integer in [1, 10⁹], or an explicit ``horizon``
+        that differs from it.
+    """
+    if max_episode_steps is None or max_episode_steps == -1:
+        return kwargs
+    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) \
+            or not 1 <= max_episode_steps <= MAX_HORIZON:
+        raise ValueError(f"max_episode_steps must be an integer in [1, {MAX_HORIZON}] (or "
+                         f"None), got {max_episode_steps!r}")
+    horizon = kwargs.get("horizon")
+    if horizon is not None and horizon != max_episode_steps:
+        raise ValueError(f"max_episode_steps={max_episode_steps!r} disagrees with "
+                         f"horizon={horizon!r}: the episode length of GardenEel-v1 is the "
+                         "scene's horizon; give one of them")
+    return {**kwargs, "horizon": max_episode_steps}

@@ -19,49 +19,9 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-__all__ = ["ENV_ID", "horizon_kwargs", "make_env", "make_vector_env",
-           "register_envs"]
+__all__ = ["ENV_ID", "make_env", "make_vector_env", "register_envs"]
 
 ENV_ID = "GardenEel-v1"
-
-
-def horizon_kwargs(kwargs: dict[str, Any], max_episode_steps: Any) -> dict[str, Any]:
-    """The env's keyword arguments with ``max_episode_steps`` mapped onto ``horizon``.
-
-    Parameters
-    ----------
-    kwargs : dict
-        Scene fields (and ``scene``, ``render_mode``) as given to ``gym.make``.
-    max_episode_steps : int or None
-        The episode length asked of Gymnasium; ``None`` (or -1, Gymnasium's "no
-        TimeLimit") leaves ``kwargs`` unchanged.
-
-    Returns
-    -------
-    dict
-        ``kwargs`` plus ``horizon=max_episode_steps`` (a ``scene`` given too has
-        its horizon replaced, as any other field given with it).
-
-    Raises
-    ------
-    ValueError
-        ``max_episode_steps`` not an integer in [1, 10⁹], or an explicit ``horizon``
-        that differs from it.
-    """
-    if max_episode_steps is None or max_episode_steps == -1:
-        return kwargs
-    from ..scene import MAX_HORIZON
-
-    if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, int) \
-            or not 1 <= max_episode_steps <= MAX_HORIZON:
-        raise ValueError(f"max_episode_steps must be an integer in [1, {MAX_HORIZON}] (or "
-                         f"None), got {max_episode_steps!r}")
-    horizon = kwargs.get("horizon")
-    if horizon is not None and horizon != max_episode_steps:
-        raise ValueError(f"max_episode_steps={max_episode_steps!r} disagrees with "
-                         f"horizon={horizon!r}: the episode length of GardenEel-v1 is the "
-                         "scene's horizon; give one of them")
-    return {**kwargs, "horizon": max_episode_steps}
 
 
 def _max_episode_steps_of_make() -> Any:
@@ -125,10 +85,11 @@ def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
 def make_env(**kwargs: Any) -> Any:
     """``GardenEel-v1``'s entry point: the single env, horizon = ``max_episode_steps``.
 
-    See :func:`horizon_kwargs`; ``gym.make("GardenEel-v1", max_episode_steps=1000)``
-    runs episodes of 1000 steps (the scene's default horizon is 400).
+    See :func:`~eelenv.envs.garden_eel.horizon_kwargs`;
+    ``gym.make("GardenEel-v1", max_episode_steps=1000)`` runs episodes of 1000 steps
+    (the scene's default horizon is 400).
     """
-    from .garden_eel import GardenEelEnv
+    from .garden_eel import GardenEelEnv, horizon_kwargs
 
     return GardenEelEnv(**horizon_kwargs(_task_kwargs(kwargs), _max_episode_steps_of_make()))
 
@@ -136,6 +97,7 @@ def make_env(**kwargs: Any) -> Any:
 def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
                     **kwargs: Any) -> Any:
     """``GardenEel-v1``'s vector entry point: the native batched env (``gym.make_vec``)."""
+    from .garden_eel import horizon_kwargs
     from .vector import GardenEelVectorEnv
 
     return GardenEelVectorEnv(num_envs=num_envs,

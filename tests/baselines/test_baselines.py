@@ -164,7 +164,7 @@ def test_named_guess_lands_on_its_branch_across_drag():
 def test_kick_recovery_time_of_the_passive_body_is_the_propagator_s(stable_scene):
     """Passive in still water: the kicked shape is E^t kick and the unkicked one
     stays 0, so recovery is the first t with max|E^t kick| ≤ 0.2 max|kick|."""
-    from eelenv.baselines.scoring import _RECOVERY, _kick_rollout, kick_shape
+    from eelenv.baselines.rollout import _RECOVERY, _kick_rollout, kick_shape
 
     task = build_task(stable_scene)
     E = linear_model(task).E

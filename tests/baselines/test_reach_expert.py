@@ -164,13 +164,11 @@ def test_proprioceptive_and_quasi_static_do_not_apply(reach_task):
         QuasiStaticExpert(reach_task)
 
 
-def test_rung_expert_needs_a_target(named_scene, task_of):
+def test_the_static_optimum_needs_a_target(named_scene, task_of):
     from eelenv.baselines.controllers import NotApplicable
-    from eelenv.baselines.reach import rung_expert, static_optimum
+    from eelenv.baselines.reach import static_optimum
 
     t = task_of(named_scene("forward"))
-    with pytest.raises(NotApplicable):
-        rung_expert(t, shape_weight=100.0)
     with pytest.raises(NotApplicable):
         static_optimum(t, np.zeros((1, 2)))
 
@@ -193,7 +191,8 @@ def test_expert_reaches_the_targets_and_beats_the_servo_lqr(named_scene):
     within 0.06 of the target (w_r is finite); the LQ servo toward the linearised
     steady state earns less reward. Scores on 32 seeds: docs/ladder-reach.md."""
     from eelenv.baselines.controllers import LQR
-    from eelenv.baselines.reach import rung_expert, static_optimum
+    from eelenv.baselines.expert import Expert
+    from eelenv.baselines.reach import static_optimum
     from eelenv.baselines.scoring import DEFAULT_SEEDS
 
     from eelenv.envs.vector import GardenEelVectorEnv
@@ -203,7 +202,7 @@ def test_expert_reaches_the_targets_and_beats_the_servo_lqr(named_scene):
     returns, final = {}, {}
     for name in ("expert", "lqr"):
         env = GardenEelVectorEnv(num_envs=len(seeds), scene=sc)
-        ctrl = (rung_expert(env.task, shape_weight=3000.0) if name == "expert"
+        ctrl = (Expert(env.task, shape_weight=3000.0) if name == "expert"
                 else LQR(env.task, shape_weight=3000.0))
         obs, _ = env.reset(seed=seeds)
         targets = env.target

@@ -226,7 +226,7 @@ def test_nonlinear_accuracy_during_the_expert_transient(reach):
     flow of the held-out episode with the farthest target: every step of the large
     transient (the body moves by ~0.8 rad) within 1e-2 rad (measured 1.2e-3:
     tools/reach_rung.py accuracy)."""
-    from eelenv.baselines.reach import rung_expert
+    from eelenv.baselines.expert import Expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS
 
     from eelenv.dynamics.reference import CollocationReference
@@ -236,7 +236,7 @@ def test_nonlinear_accuracy_during_the_expert_transient(reach):
     keys = key_from_seed(np.array(DEFAULT_SEEDS))
     T = t.targets(keys, np.zeros(len(DEFAULT_SEEDS), np.uint64))
     seed = int(DEFAULT_SEEDS[int(np.argmax(np.hypot(*(T - t.head_base).T)))])
-    ctrl = rung_expert(t, shape_weight=3000.0)
+    ctrl = Expert(t, shape_weight=3000.0)
     obs, _ = env.reset(seed=seed)
     x0, acts, ds, got = env.dtheta, [], [], []
     state = None
