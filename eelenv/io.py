@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "npz_bytes",
+__all__ = ["Busy", "atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "npz_bytes",
            "open_locked", "read_npz", "sha256_hex", "source_root"]
 
 _TAG = b"sha256="
@@ -137,11 +137,16 @@ def read_npz(path: str | os.PathLike[str], *, data: bytes | None = None,
 
 
 # -- locks ------------------------------------------------------------------------------
+class Busy(ValueError):
+    """Another process holds the lock of a file (:func:`open_locked`)."""
+
+
 def open_locked(path: str | os.PathLike[str], busy: str, *, append: bool = False) -> int:
     """Open (creating) ``path`` and take an exclusive non-blocking ``flock`` on it.
 
     Returns the file descriptor; closing it releases the lock (so does the death of
-    the process). Raises ``ValueError(busy)`` when another open file holds the lock.
+    the process). Raises :class:`Busy` (a ``ValueError``) with the message ``busy``
+    when another open file holds the lock.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -155,7 +160,7 @@ def open_locked(path: str | os.PathLike[str], busy: str, *, append: bool = False
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         os.close(fd)
-        raise ValueError(busy) from None
+        raise Busy(busy) from None
     return fd
 
 

@@ -33,9 +33,16 @@ import numpy as np
 
 from .config import TrainConfig
 
-__all__ = ["CHECKPOINT", "PREVIOUS", "RESUMABLE", "checkpoint_candidates", "env_state",
+__all__ = ["CHECKPOINT", "PREVIOUS", "RESUMABLE", "CheckpointError", "checkpoint_candidates",
+           "env_state",
            "latest_checkpoint", "load_checkpoint", "restored_rollout", "set_env_state",
            "set_replay", "set_rng_state", "write_checkpoint"]
+
+
+class CheckpointError(ValueError):
+    """A run cannot start or resume as asked: its folder holds no usable checkpoint, or
+    one that does not fit this run (its config, env, buffers or RNG state), or it
+    already holds a run. ``eelenv train`` prints it as one line and exits 1."""
 
 CHECKPOINT = "checkpoint.npz"
 #: The checkpoint before the newest one, the fallback when the newest is damaged.
@@ -125,13 +132,13 @@ def set_env_state(venv: Any, arrays: dict[str, np.ndarray]) -> None:
     have = {k: (v.shape, v.dtype.str) for k, v in wrap.items()}
     if have != want:
         diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
-        raise ValueError(f"checkpoint env state does not fit this env: wrapper arrays "
+        raise CheckpointError(f"checkpoint env state does not fit this env: wrapper arrays "
                          f"{diff[:5]} differ (checkpoint {[have.get(k) for k in diff[:2]]}, "
                          f"env {[want.get(k) for k in diff[:2]]})")
     try:
         inner.set_state(state)  # checks before it changes anything
     except ValueError as e:
-        raise ValueError(f"checkpoint env state does not fit this env: {e}") from None
+        raise CheckpointError(f"checkpoint env state does not fit this env: {e}") from None
     for layer in _layers(venv):
         if isinstance(layer, VecNormalize):
             for name in ("obs_rms", "ret_rms"):
@@ -197,7 +204,7 @@ def _rollout_arrays(model: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         if buf and isinstance(buf[0], dict):
             keys = sorted(buf[0])
             if any(sorted(e) != keys for e in buf):
-                raise ValueError(f"{name}: entries with different keys")
+                raise CheckpointError(f"{name}: entries with different keys")
             for k in keys:
                 arrays[f"model/{name}.{k}"] = np.array([e[k] for e in buf])
             meta[name] = {"keys": keys, "maxlen": getattr(model, name).maxlen}
@@ -243,10 +250,10 @@ def set_replay(model: Any, arrays: dict[str, np.ndarray], path: Path) -> None:
     have = {k[len("replay/"):]: (v.shape, v.dtype.str) for k, v in arrays.items()
             if k.startswith("replay/") and k not in ("replay/pos", "replay/full")}
     if have != want:
-        raise ValueError(f"{path}: replay buffer {have} does not fit this run's {want}")
+        raise CheckpointError(f"{path}: replay buffer {have} does not fit this run's {want}")
     pos = int(arrays["replay/pos"])
     if not 0 <= pos <= rb.buffer_size:
-        raise ValueError(f"{path}: replay buffer position {pos} out of range")
+        raise CheckpointError(f"{path}: replay buffer position {pos} out of range")
     for k in want:
         setattr(rb, k, arrays[f"replay/{k}"].copy())
     rb.pos, rb.full = pos, bool(arrays["replay/full"])
@@ -268,15 +275,15 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
         state = json.loads(arrays.pop("state.json").tobytes().decode())
         model = arrays.pop("model.zip").tobytes()
     except (KeyError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not a training checkpoint ({type(e).__name__}: {e})"
+        raise CheckpointError(f"{path}: not a training checkpoint ({type(e).__name__}: {e})"
                          ) from None
     if not isinstance(state, dict) or state.get("version") != _CHECKPOINT_VERSION:
         got = state.get("version") if isinstance(state, dict) else state
-        raise ValueError(f"{path}: checkpoint version {got!r}, expected {_CHECKPOINT_VERSION}")
+        raise CheckpointError(f"{path}: checkpoint version {got!r}, expected {_CHECKPOINT_VERSION}")
     missing = [k for k in ("step", "rng", "callbacks", "elapsed", "config", "rollout")
                if k not in state]
     if missing:
-        raise ValueError(f"{path}: checkpoint lacks {missing}")
+        raise CheckpointError(f"{path}: checkpoint lacks {missing}")
     _check_content(state, arrays, path)
     return {"state": state, "model": model, "arrays": arrays, "step": int(state["step"]),
             "path": path}
@@ -294,58 +301,58 @@ def _check_content(state: dict[str, Any], arrays: dict[str, np.ndarray], path: P
     check_int(state["step"], f"{where}step", 0)
     check_finite(state["elapsed"], f"{where}elapsed", nonnegative=True)
     if not isinstance(state["config"], dict):
-        raise ValueError(f"{where}config must be a run config (a mapping), got "
+        raise CheckpointError(f"{where}config must be a run config (a mapping), got "
                          f"{type(state['config']).__name__}")
     try:
         TrainConfig.from_dict(state["config"])
     except (ValueError, TypeError) as e:
-        raise ValueError(f"{where}config is not a run config ({e})") from None
+        raise CheckpointError(f"{where}config is not a run config ({e})") from None
     cbs = state["callbacks"]
     if not isinstance(cbs, dict) or sorted(cbs) != ["checkpoint", "eval"]:
-        raise ValueError(f"{where}callbacks must hold the states of 'eval' and "
+        raise CheckpointError(f"{where}callbacks must hold the states of 'eval' and "
                          f"'checkpoint', got {sorted(cbs) if isinstance(cbs, dict) else cbs!r}")
     try:
         ScoreEval.check_state(cbs["eval"], "callbacks.eval")
         Checkpointer.check_state(cbs["checkpoint"], "callbacks.checkpoint")
     except ValueError as e:
-        raise ValueError(f"{where}{e}") from None
+        raise CheckpointError(f"{where}{e}") from None
     rollout = state["rollout"]
     names = ("ep_info_buffer", "ep_success_buffer")
     if not isinstance(rollout, dict) or sorted(rollout) != sorted(names):
-        raise ValueError(f"{where}rollout must describe {list(names)}, got "
+        raise CheckpointError(f"{where}rollout must describe {list(names)}, got "
                          f"{sorted(rollout) if isinstance(rollout, dict) else rollout!r}")
     for name in names:
         m, at = rollout[name], f"{where}rollout.{name}"
         if not isinstance(m, dict) or sorted(m) != ["keys", "maxlen"]:
-            raise ValueError(f"{at} must be a mapping of keys and maxlen, got {m!r}")
+            raise CheckpointError(f"{at} must be a mapping of keys and maxlen, got {m!r}")
         maxlen = m["maxlen"]
         if maxlen is not None:
             if isinstance(maxlen, float):  # json gives an int for a length
-                raise ValueError(f"{at}.maxlen must be a whole number, got {maxlen!r}")
+                raise CheckpointError(f"{at}.maxlen must be a whole number, got {maxlen!r}")
             check_int(maxlen, f"{at}.maxlen", 1)
         keys = m["keys"]
         if keys is not None and not (isinstance(keys, list) and keys and all(
                 isinstance(k, str) for k in keys) and len(set(keys)) == len(keys)):
-            raise ValueError(f"{at}.keys must be None or a list of distinct names, got "
+            raise CheckpointError(f"{at}.keys must be None or a list of distinct names, got "
                              f"{keys!r}")
         cols = [f"model/{name}"] if keys is None else [f"model/{name}.{k}" for k in keys]
         lengths = set()
         for col in cols:
             if col not in arrays:
-                raise ValueError(f"{at}: {col} is missing (keys {keys!r})")
+                raise CheckpointError(f"{at}: {col} is missing (keys {keys!r})")
             if arrays[col].ndim != 1:
-                raise ValueError(f"{at}: {col} must be 1-D, got shape {arrays[col].shape}")
+                raise CheckpointError(f"{at}: {col} must be 1-D, got shape {arrays[col].shape}")
             lengths.add(len(arrays[col]))
         if len(lengths) > 1 or (maxlen is not None and max(lengths) > maxlen):
-            raise ValueError(f"{at}: columns of lengths {sorted(lengths)} (maxlen {maxlen})")
+            raise CheckpointError(f"{at}: columns of lengths {sorted(lengths)} (maxlen {maxlen})")
     _check_rng(state["rng"], where)
     for key, a in arrays.items():
         if a.dtype.kind == "f" and not np.isfinite(a).all():
-            raise ValueError(f"{where}{key} holds NaN or infinite values")
+            raise CheckpointError(f"{where}{key} holds NaN or infinite values")
     for key in ("vecnormalize/obs_rms.var", "vecnormalize/ret_rms.var",
                 "vecnormalize/obs_rms.count", "vecnormalize/ret_rms.count"):
         if key in arrays and (arrays[key] < 0).any():
-            raise ValueError(f"{where}{key} must be non-negative")
+            raise CheckpointError(f"{where}{key} must be non-negative")
 
 
 def _check_rng(d: Any, where: str) -> None:
@@ -363,7 +370,7 @@ def _check_rng(d: Any, where: str) -> None:
         r = d["random"]
         random.Random().setstate((r["version"], tuple(r["internal"]), r["gauss_next"]))
     except (KeyError, TypeError, ValueError, RuntimeError, OverflowError, binascii.Error) as e:
-        raise ValueError(f"{where}rng does not read back ({type(e).__name__}: {e})") from None
+        raise CheckpointError(f"{where}rng does not read back ({type(e).__name__}: {e})") from None
 
 
 def _check_fits(ck: dict[str, Any], venv: Any) -> None:
@@ -377,7 +384,7 @@ def _check_fits(ck: dict[str, Any], venv: Any) -> None:
                              ("model/_last_original_obs", (n, *obs), "f"),
                              ("model/_last_episode_starts", (n,), "b")):
         if key in a and (a[key].shape != shape or a[key].dtype.kind != kind):
-            raise ValueError(f"{where}{key} is {a[key].dtype} of shape {a[key].shape}; this "
+            raise CheckpointError(f"{where}{key} is {a[key].dtype} of shape {a[key].shape}; this "
                              f"run's env needs shape {shape}")
 
     def layout(arrays: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -387,7 +394,7 @@ def _check_fits(ck: dict[str, Any], venv: Any) -> None:
     have, want = layout(a), layout(env_state(venv))
     if have != want:
         diff = sorted(k for k in set(have) | set(want) if have.get(k) != want.get(k))
-        raise ValueError(f"{where}{diff[0]} does not fit this run's env (checkpoint "
+        raise CheckpointError(f"{where}{diff[0]} does not fit this run's env (checkpoint "
                          f"{have.get(diff[0])}, env {want.get(diff[0])}; {len(diff)} "
                          f"entries differ)")
 
@@ -419,8 +426,8 @@ def latest_checkpoint(out: str | Path, venv: Any = None) -> dict[str, Any]:
             continue
         return ck
     if not errors:
-        raise ValueError(f"--resume: no checkpoint in {out}")
-    raise ValueError(f"--resume: no usable checkpoint in {out}: " + "; ".join(errors))
+        raise CheckpointError(f"--resume: no checkpoint in {out}")
+    raise CheckpointError(f"--resume: no usable checkpoint in {out}: " + "; ".join(errors))
 
 
 def write_checkpoint(out: Path, model: Any, cfg: TrainConfig, callbacks: dict[str, Any],

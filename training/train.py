@@ -42,10 +42,13 @@ from typing import Any
 
 import numpy as np
 
+from eelenv.io import Busy
+
 from .checkpoint import (
     CHECKPOINT,
     PREVIOUS,
     RESUMABLE,
+    CheckpointError,
     checkpoint_candidates,
     env_state,
     latest_checkpoint,
@@ -173,7 +176,7 @@ def _set_lstm_states(model: Any, arrays: dict[str, np.ndarray], path: Path) -> N
         for i, t in enumerate(pair):
             a = arrays.get(f"model/_last_lstm_states.{part}.{i}")
             if a is None or a.shape != tuple(t.shape):
-                raise ValueError(f"{path}: LSTM state {part}.{i} missing or of shape "
+                raise CheckpointError(f"{path}: LSTM state {part}.{i} missing or of shape "
                                  f"{None if a is None else a.shape}, expected {tuple(t.shape)}")
             got.append(torch.as_tensor(a.copy(), dtype=t.dtype))
         parts.append(tuple(got))
@@ -185,17 +188,17 @@ def _resolve(cfg: TrainConfig, resume: bool) -> TrainConfig:
     saved = out / "config.json"
     if resume:
         if not checkpoint_candidates(out):
-            raise ValueError(f"--resume: no checkpoint ({CHECKPOINT}) in {out}")
+            raise CheckpointError(f"--resume: no checkpoint ({CHECKPOINT}) in {out}")
         if not saved.exists():
-            raise ValueError(f"--resume: no config.json in {out}")
+            raise CheckpointError(f"--resume: no config.json in {out}")
         old = TrainConfig.from_json(saved)
         bad = [k for k, v in cfg.to_dict().items()
                if k not in RESUMABLE and k != "out" and v != getattr(old, k)]
         if bad:
-            raise ValueError(f"--resume: config differs from {saved} in {bad}")
+            raise CheckpointError(f"--resume: config differs from {saved} in {bad}")
         return cfg
     if checkpoint_candidates(out):
-        raise ValueError(f"{out} already holds a run; pass --resume to continue it "
+        raise CheckpointError(f"{out} already holds a run; pass --resume to continue it "
                          f"or choose another --out")
     return cfg
 
@@ -273,7 +276,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     # new run in a folder left by a run killed before its first checkpoint recomputes.
     refs = json.loads(ref_path.read_text()) if ck is not None and ref_path.exists() else None
     if refs is not None and "expert" not in refs:
-        raise ValueError(f"{out}: this run was scored against MPC (before the score was the "
+        raise CheckpointError(f"{out}: this run was scored against MPC (before the score was the "
                          f"task's expert's); its evaluation history cannot be continued in "
                          f"the new score: start it again in a new folder")
     if refs is None:
@@ -298,7 +301,7 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
         try:
             set_rng_state(ck["state"]["rng"])
         except (KeyError, TypeError, ValueError, RuntimeError) as e:
-            raise ValueError(f"{ck['path']}: its RNG state does not read back ({e!r})"
+            raise CheckpointError(f"{ck['path']}: its RNG state does not read back ({e!r})"
                              ) from None
         clock = Clock(ck["state"]["elapsed"])
     model.set_logger(_logger(out, ck["step"] if ck else None))
@@ -484,9 +487,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     try:
         summary = train(cfg, resume=resume)
-    except ValueError as e:
-        if "in use by another training run" not in str(e) and "checkpoint" not in str(e):
-            raise
+    except (Busy, CheckpointError) as e:
         print(f"{ap.prog}: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
     f = summary["final"]

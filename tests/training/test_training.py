@@ -763,6 +763,33 @@ def test_bad_flags_give_one_line_naming_the_flag(tmp_path, capsys, args, flag):
     assert not (tmp_path / "r" / "config.json").exists()
 
 
+@pytest.mark.parametrize("error", ["CheckpointError", "Busy"])
+def test_a_run_that_cannot_start_is_one_line_by_its_type_not_its_words(
+        tmp_path, capsys, monkeypatch, error):
+    """``main`` tells a run that cannot start or resume (a checkpoint that does not fit,
+    a folder in use) by the error's type: a message without the word "checkpoint" is
+    one line and exit 1 too, and any other ValueError is not swallowed."""
+    from eelenv.io import Busy
+    from eelenv.training import train as train_module
+    from eelenv.training.checkpoint import CheckpointError
+
+    kind = {"CheckpointError": CheckpointError, "Busy": Busy}[error]
+
+    def refuse(cfg, resume=False):
+        raise kind("replay buffer (8, 3) does not fit this run's (16, 3)")
+
+    monkeypatch.setattr(train_module, "train", refuse)
+    code, err = _cli(["--out", str(tmp_path / "r")], capsys)
+    assert code == 1 and err.count("\n") == 1 and "does not fit this run's" in err, err
+
+    def bug(cfg, resume=False):
+        raise ValueError("a bug, not a refused run")
+
+    monkeypatch.setattr(train_module, "train", bug)
+    with pytest.raises(ValueError, match="a bug"):
+        _cli(["--out", str(tmp_path / "r")], capsys)
+
+
 def test_a_bad_yaml_or_saved_config_is_one_line_naming_the_flag(tmp_path, capsys):
     p = tmp_path / "bad.yml"
     for text, says in [(TINY.replace("n_steps: 16", "n_steps: 16\n  env_wrapper: x"),
