@@ -157,9 +157,10 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         there, so which solution it finds depends neither on the mesh nor on the
         linear algebra: "forward" follows Λ_D up from 25 in warm steps of ≤ 25
         (the forward branch of docs/model.md §2.3, reached by sweeping Λ_D upward);
-        "reclining" is solved cold from the question mark and, if that lands
-        elsewhere, reached with θ(1) = θ* held and α released in warm steps (finite
-        α) or followed down from Λ_D = 300 (smaller Λ_D). The path taken is in
+        "reclining" with a finite α is reached with θ(1) = θ* held and α released in
+        warm steps (its branch is that continuation: a cold solve's landing depends on
+        the solver's version); otherwise it is solved cold from the question mark and,
+        if that lands elsewhere, followed down from Λ_D = 300 (smaller Λ_D). The path taken is in
         ``stats.guess``; check ``posture.branch`` (at the paper settings the
         downward sweep in steps of 10 jumps to the forward branch between
         Λ_D = 50 and 40, so small-Λ_D reclining guesses end forward).

@@ -228,10 +228,13 @@ def landing(problem: ControlProblem, guess: str) -> tuple[Posture, str]:
 
     * forward (Λ_D > 25, built-in load): cold at Λ_D = 25, then warm steps of ≤ 25
       in Λ_D up to Λ_D;
-    * otherwise a cold solve from the shape; for reclining, if that lands elsewhere,
-      with a soft head angle: land with θ(1) = θ* held, then warm steps down in α
-      from 1e4 (factor ≤ 10); below Λ_D = 300: the question mark at 300, then warm
-      steps of ≤ 25 down in Λ_D.
+    * reclining with a soft head angle: land with θ(1) = θ* held, then warm steps down
+      in α from 1e4 (factor ≤ 10), whatever a cold solve would find;
+    * otherwise a cold solve from the shape; for reclining, if that lands elsewhere
+      below Λ_D = 300: the question mark at 300, then warm steps of ≤ 25 down in Λ_D.
+
+    A path that fails falls through to the next (the cold solve last), and the path
+    taken is returned.
     """
     drag = problem.drag
     if guess == "forward" and drag > _FORWARD_START and problem.load is None:
@@ -241,18 +244,21 @@ def landing(problem: ControlProblem, guess: str) -> tuple[Posture, str]:
             if p is not None:
                 return p, (f"forward: proprioceptive shape at Λ_D = {_FORWARD_START:g}, "
                            f"then warm steps of ≤ {_LANDING_STEP:g} in Λ_D up to {drag:g}")
-    direct = solve_from(problem, guess)
-    how = direct.stats.guess if direct.stats is not None else guess
-    landed = direct.success and direct.branch == "reclining"
-    if guess == "reclining" and not problem.hard_angle and not landed:
-        # A soft head angle lets the cold solve slide to the forward branch: land
-        # with θ(1) = θ* held, then release it (α from 1e4 down in warm steps).
+    if guess == "reclining" and not problem.hard_angle:
+        # With a soft head angle the reclining branch is the continuation of the
+        # hard-angle optimum: land with θ(1) = θ* held, then release it (α from 1e4 down
+        # in warm steps). A cold solve lands on whichever local optimum the solver's
+        # version finds (at Λ_D = 300, α = 10: the forward branch with casadi 3.8.1, a
+        # reclining-signed one of cost 70 with 3.8.2, against the branch's 396).
         hard, _ = landing(problem.replace(alpha=math.inf), "reclining")
         if hard.success and hard.branch == "reclining":
             p = _walk_in(problem, "alpha", _alpha_steps(problem.alpha), hard)
             if p is not None:
                 return p, (f"reclining: landed with θ(1) = θ* held, then warm steps "
                            f"down in α from {_ALPHA_START:g} to {problem.alpha:g}")
+    direct = solve_from(problem, guess)
+    how = direct.stats.guess if direct.stats is not None else guess
+    landed = direct.success and direct.branch == "reclining"
     if (guess == "reclining" and drag < _RECLINING_START and problem.load is None
             and not landed):
         start = solve_from(problem.replace(drag=_RECLINING_START), "reclining")

@@ -63,12 +63,18 @@ def test_reclining_guess_below_the_paper_drag() -> None:
 
 
 def test_reclining_guess_with_a_soft_head_angle() -> None:
-    """A cold solve at α = 10 slides to the forward branch; the landing path holds
-    θ(1) first and then releases it, staying reclining (Fig. 3d's α sweep)."""
+    """At α = 10 the reclining guess is the hard-angle optimum continued in α (Fig. 3d's
+    α sweep), not where a cold solve lands (the forward branch with casadi 3.8.1, a
+    reclining-signed optimum of cost 70 with 3.8.2): the same posture as a separate
+    α sweep from the hard-angle optimum, cheaper than it, its head angle released."""
     p = optimal(300.0, alpha=10.0, guess="reclining")
     assert p.success and p.branch == "reclining", p.stats.guess
+    assert "θ(1) = θ* held, then warm steps down in α" in p.stats.guess
     hard = optimal(300.0, guess="reclining")
     assert p.cost < hard.cost and p.terminal_cost > 0
+    swept = optimal_sweep("alpha", [3e3, 300.0, 30.0, 10.0], drag=300.0, guess=hard)
+    assert swept.success and swept[-1].branch == "reclining"
+    assert p.cost == pytest.approx(swept[-1].cost, rel=1e-6)
 
 
 def test_paper_bounds_hold(branches: dict[str, Posture]) -> None:
