@@ -38,7 +38,6 @@ A file that fails its SHA-256, or whose stored key differs, is reported with a
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import warnings
@@ -164,7 +163,7 @@ def _code_fingerprint() -> str:
 
 
 def _scene_fields(scene: Scene) -> dict[str, str]:
-    return {f.name: repr(getattr(scene, f.name)) for f in dataclasses.fields(scene)}
+    return {name: repr(v) for name, v in scene.key_fields().items()}
 
 
 def shipped_key(scene: Scene) -> str:

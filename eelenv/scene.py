@@ -54,6 +54,7 @@ REWARD_FORMS = ("bounded", "cost")
 
 __all__ = [
     "BASE_FIELDS",
+    "KEY_NEUTRAL",
     "BasePosture",
     "STORE_RESOLUTION",
     "Scene",
@@ -69,6 +70,14 @@ Array = NDArray[np.float64]
 STORE_RESOLUTION = 96
 #: Bumped when the stored format or the meaning of a field changes.
 FORMAT_VERSION = 1
+#: Fields added to :class:`Scene` after files keyed by all its fields shipped (the
+#: ceilings, the references), each with the value that reproduces the definition from
+#: before it: a scene with that value leaves the field out of its key
+#: (:meth:`Scene.key_fields`), so a new field keeps every shipped key of the scenes
+#: that do not use it. A field whose neutral value is not its default would leave a
+#: default scene's key unchanged though its definition changed: give it its neutral
+#: value as default.
+KEY_NEUTRAL: dict[str, Any] = {}
 
 _DATA = Path(__file__).resolve().parent / "data"
 DEFAULT_BASE_FILE = _DATA / "default_base.npz"
@@ -267,6 +276,13 @@ class Scene:
         if unknown:
             raise ValueError(f"unknown Scene field(s): {sorted(unknown)}")
         return Scene(**{**asdict(self), **changes})
+
+    def key_fields(self) -> dict[str, Any]:
+        """The fields that key a file made for this scene: every field, except one of
+        :data:`KEY_NEUTRAL` at its neutral value."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if not (f.name in KEY_NEUTRAL
+                        and getattr(self, f.name) == KEY_NEUTRAL[f.name])}
 
     def base_fields(self) -> dict[str, Any]:
         """The fields that define the base posture (the cache key)."""

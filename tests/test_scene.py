@@ -69,6 +69,27 @@ def test_base_key_depends_on_base_fields_only():
     assert p.base_key() == Scene(base="passive", control_bound=5.0).base_key()
 
 
+def test_key_fields_leave_out_a_later_field_only_at_its_neutral_value(monkeypatch):
+    """A file keyed by a scene's fields (a ceiling, the references) keeps its key when a
+    field is added at its neutral value (KEY_NEUTRAL), and changes with any other."""
+    from eelenv.baselines.ceiling import ceiling_key
+    from eelenv.baselines.references import shipped_key
+    from eelenv.tasks import scene_of
+
+    sc = scene_of("gusts")
+    assert sc.key_fields() == dataclasses.asdict(sc)  # nothing is neutral today
+    keys = ceiling_key(sc), shipped_key(sc)
+    # as if flow_time had been added later with neutral value gusts' own: left out
+    monkeypatch.setitem(scene_mod.KEY_NEUTRAL, "flow_time", sc.flow_time)
+    assert "flow_time" not in sc.key_fields()
+    assert (ceiling_key(sc), shipped_key(sc)) != keys
+    other = sc.replace(flow_time=2 * sc.flow_time)
+    assert other.key_fields()["flow_time"] == 2 * sc.flow_time
+    assert ceiling_key(other) != ceiling_key(sc)
+    monkeypatch.delitem(scene_mod.KEY_NEUTRAL, "flow_time")
+    assert (ceiling_key(sc), shipped_key(sc)) == keys
+
+
 def test_the_cache_folder_follows_eelenv_cache_then_xdg(tmp_path, monkeypatch):
     from eelenv.scene import cache_dir
 

@@ -219,10 +219,11 @@ _METHODS = {"linear": linear_ceilings, "nonlinear": nonlinear_ceilings}
 
 # -- files ----------------------------------------------------------------------------------
 def ceiling_key(scene: Scene) -> str:
-    """The key of a scene's ceiling file: a hash of every Scene field and :data:`FORMAT`."""
+    """The key of a scene's ceiling file: a hash of its fields
+    (:meth:`~eelenv.scene.Scene.key_fields`) and :data:`FORMAT`."""
     from eelenv.cache import key_of
 
-    return key_of({"scene": dataclasses.asdict(scene), "format": FORMAT})
+    return key_of({"scene": scene.key_fields(), "format": FORMAT})
 
 
 def _digest(body: dict[str, Any]) -> str:
