@@ -85,11 +85,12 @@ def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:
 def make_env(**kwargs: Any) -> Any:
     """``GardenEel-v1``'s entry point: the single env, horizon = ``max_episode_steps``.
 
-    See :func:`~eelenv.envs.garden_eel.horizon_kwargs`;
+    See :func:`~eelenv.envs.arguments.horizon_kwargs`;
     ``gym.make("GardenEel-v1", max_episode_steps=1000)`` runs episodes of 1000 steps
     (the scene's default horizon is 400).
     """
-    from .garden_eel import GardenEelEnv, horizon_kwargs
+    from .arguments import horizon_kwargs
+    from .garden_eel import GardenEelEnv
 
     return GardenEelEnv(**horizon_kwargs(_task_kwargs(kwargs), _max_episode_steps_of_make()))
 
@@ -97,7 +98,7 @@ def make_env(**kwargs: Any) -> Any:
 def make_vector_env(num_envs: int = 1, max_episode_steps: Any = None,
                     **kwargs: Any) -> Any:
     """``GardenEel-v1``'s vector entry point: the native batched env (``gym.make_vec``)."""
-    from .garden_eel import horizon_kwargs
+    from .arguments import horizon_kwargs
     from .vector import GardenEelVectorEnv
 
     return GardenEelVectorEnv(num_envs=num_envs,

@@ -32,7 +32,7 @@ from ..dynamics import noise
 from ..dynamics.outcome import drag_factor, finite_or_zero
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
-from .garden_eel import check_action_dtype, check_reset_options, check_seed, horizon_kwargs
+from .arguments import check_action_dtype, check_reset_options, check_seed, horizon_kwargs
 
 __all__ = ["GardenEelVectorEnv"]
 
