@@ -32,7 +32,7 @@ from eelenv.policies import SHIPPED_SUFFIX, shipped_policy
 from eelenv.scene import Scene
 from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 
-from .expert import SHAPE_WEIGHTS
+from .controllers import SHAPE_WEIGHTS
 from .references import GAINS, expert_controller, tuned_parameters
 from .report import CLONE, LABELS, LEARNED, leaderboard, table, unscored, write_report
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise

@@ -37,8 +37,8 @@ from .model import LinearModel, linear_model
 
 Array = NDArray[np.float64]
 
-__all__ = ["Controller", "LQR", "MPC", "NotApplicable", "Observer", "Passive", "Proprioceptive",
-           "QuasiStaticExpert"]
+__all__ = ["SHAPE_WEIGHTS", "Controller", "LQR", "MPC", "NotApplicable", "Observer", "Passive",
+           "Proprioceptive", "QuasiStaticExpert", "tuned_shape_weight"]
 
 
 def _task_of(env_or_task: Any) -> TaskDynamics:
@@ -524,3 +524,16 @@ class QuasiStaticExpert(Controller):
         return np.column_stack([np.interp(d, self.d_grid, self.table[:, j])
                                 for j in range(self.k)]), None
 
+
+#: Shape weights the comparison tunes on training seeds (the expert and MPC take the LQR's).
+SHAPE_WEIGHTS = (1e2, 3e2, 1e3, 3e3, 1e4)
+
+
+def tuned_shape_weight(task: TaskDynamics, seeds: Sequence[int] | None = None) -> float:
+    """The LQR shape weight with the lowest cost on training seeds (the comparison's rule)."""
+    from .controllers import LQR
+    from .rollout import TRAIN_SEEDS, tune
+
+    w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, task.scene,
+                seeds=TRAIN_SEEDS if seeds is None else seeds)
+    return w

@@ -1,4 +1,4 @@
-"""The expert: receding-horizon optimal control on the env's own model (issue 12).
+"""The expert: receding-horizon optimal control on the env's own model.
 
 Every env step the expert solves, from its estimate x̂ of δθ and the observed flow, ::
 
@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -48,23 +47,25 @@ from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.step_model import casadi_step, step_sensitivities
-from eelenv.dynamics.task import TaskDynamics
 
-from .controllers import Controller, Observer, quiet_stdout, unpack_estimator_state
+from .controllers import (
+    SHAPE_WEIGHTS,
+    Controller,
+    Observer,
+    quiet_stdout,
+    tuned_shape_weight,
+    unpack_estimator_state,
+)
 from .model import LinearModel, cost_terms, linear_model
 
 Array = NDArray[np.float64]
 
 # casadi_step and step_sensitivities are the env's step model (eelenv.dynamics.step_model),
 # named here too for the callers that import them from the expert
-__all__ = ["ESTIMATORS", "Expert", "casadi_step", "cost_terms", "step_sensitivities"]
+__all__ = ["ESTIMATORS", "SHAPE_WEIGHTS", "Expert", "casadi_step", "cost_terms",
+           "step_sensitivities", "tuned_shape_weight"]
 
 ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
-
-
-# -- the env's model ------------------------------------------------------------------
-def _task_is_linear(task: TaskDynamics) -> bool:
-    return task.step_matrix_T is not None
 
 
 # -- the expert -------------------------------------------------------------------------
@@ -108,14 +109,14 @@ class Expert(Controller):
                  iterations: int | None = None, viability: float | None = None) -> None:
         super().__init__(env_or_task)
         if horizon is None:
-            horizon = 5 if _task_is_linear(self.task) else 20
+            horizon = 5 if self.task.scene.dynamics == "linear" else 20
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         if iterations is None:  # nonlinear default scene, 8 held-out seeds (bench expert):
             # survival 0 / 0.88 / 0.88 / 1.0 at 1 / 2 / 3 / 4 iterations; the reach rung
             # (a saturated plan toward far targets) lost held-out seed 1000012 at 4 and
             # held it at 5, 6 and 8 (docs/ladder-reach.md)
-            iterations = (1 if _task_is_linear(self.task)
+            iterations = (1 if self.task.scene.dynamics == "linear"
                           else 6 if self.task.reach_center is not None else 4)
         if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
                 or iterations < 1):
@@ -593,16 +594,3 @@ class Expert(Controller):
 VIABILITY_PENALTY = 1e4
 #: "No bound" for qpOASES (an IEEE inf in a constraint row made it report infeasible).
 _BIG = 1e20
-
-#: Shape weights the comparison tunes on training seeds (also ``compare.SHAPE_WEIGHTS``).
-SHAPE_WEIGHTS = (1e2, 3e2, 1e3, 3e3, 1e4)
-
-
-def tuned_shape_weight(task: TaskDynamics, seeds: Sequence[int] | None = None) -> float:
-    """The LQR shape weight with the lowest cost on training seeds (the comparison's rule)."""
-    from .controllers import LQR
-    from .rollout import TRAIN_SEEDS, tune
-
-    w, _ = tune(lambda v: LQR(task, shape_weight=v), SHAPE_WEIGHTS, task.scene,
-                seeds=TRAIN_SEEDS if seeds is None else seeds)
-    return w

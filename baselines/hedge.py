@@ -415,7 +415,7 @@ def tune_hedge(scene: Any, grid: Sequence[dict[str, Any]], *,
     the simpler settings first). Also every (setting, cost rate)."""
     from eelenv.dynamics.task import build_task
 
-    from .expert import tuned_shape_weight
+    from .controllers import tuned_shape_weight
     from .rollout import DEFAULT_SEEDS, TRAIN_SEEDS, measure
 
     seeds = TRAIN_SEEDS if seeds is None else tuple(seeds)
@@ -451,7 +451,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from eelenv.dynamics.task import build_task
     from eelenv.tasks import scene_of
 
-    from .expert import tuned_shape_weight
+    from .controllers import tuned_shape_weight
 
     ap = argparse.ArgumentParser(prog="python -m eelenv.baselines.hedge")
     ap.add_argument("rungs", nargs="*", default=list(TUNED), choices=list(TUNED))

@@ -82,8 +82,7 @@ def tuned_parameters(scene: Scene, *, quick: bool = False
     saying why, not an abort)."""
     from eelenv.dynamics.task import build_task
 
-    from .controllers import LQR, NotApplicable, Proprioceptive
-    from .expert import SHAPE_WEIGHTS
+    from .controllers import LQR, SHAPE_WEIGHTS, NotApplicable, Proprioceptive
 
     task = build_task(scene)
     seeds = TRAIN_SEEDS[:8] if quick else TRAIN_SEEDS

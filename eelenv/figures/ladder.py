@@ -6,7 +6,7 @@ held-out episode, as the env's own ``render_mode="rgb_array"`` frames.
 Each rung of :data:`eelenv.tasks.LADDER` gets two frames side by side: the start of
 the episode (seed ``DEFAULT_SEEDS[0]``) and its end (the horizon, or the step the
 posture was lost at), under the rung's expert as the comparison builds it (the LQR
-shape weight tuned on the training seeds, :func:`~eelenv.baselines.expert.tuned_shape_weight`).
+shape weight tuned on the training seeds, :func:`~eelenv.baselines.controllers.tuned_shape_weight`).
 The frames show what each task is about: the base posture as a grey ghost, the flow
 arrow, the target disc and the target on Reach, the forward branch to reach and the
 seabed on Switch. The PNG is written atomically.
@@ -27,7 +27,7 @@ __all__ = ["ladder_figure"]
 def _episode(rung: Any, steps: int | None, seed: int) -> tuple[np.ndarray, np.ndarray, str]:
     """(first frame, last frame, what happened) of one episode under the rung's expert."""
     from eelenv.baselines.compare import build_controller
-    from eelenv.baselines.expert import tuned_shape_weight
+    from eelenv.baselines.controllers import tuned_shape_weight
     from eelenv.dynamics.task import build_task
     from eelenv.envs.garden_eel import GardenEelEnv
     from eelenv.tasks import scene_of

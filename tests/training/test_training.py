@@ -769,9 +769,10 @@ def test_a_run_that_cannot_start_is_one_line_by_its_type_not_its_words(
     """``main`` tells a run that cannot start or resume (a checkpoint that does not fit,
     a folder in use) by the error's type: a message without the word "checkpoint" is
     one line and exit 1 too, and any other ValueError is not swallowed."""
-    from eelenv.io import Busy
     from eelenv.training import train as train_module
     from eelenv.training.checkpoint import CheckpointError
+
+    from eelenv.io import Busy
 
     kind = {"CheckpointError": CheckpointError, "Busy": Busy}[error]
 
