@@ -1,7 +1,8 @@
-"""The published leaderboard reproduces: the shipped learned policies' scores on the linear
-rungs, recomputed against the shipped references, equal the README's cells to the
-printed digits, with one BLAS thread and with two (which sum the batched products in
-another order)."""
+"""The published leaderboard reproduces: the shipped learned policies' scores, recomputed
+against the shipped references, equal the README's cells to the printed digits on the
+linear rungs and within :data:`NONLINEAR_TOLERANCE` on the nonlinear ones (survival
+equal), with one BLAS thread and with two (which sum the batched products in another
+order)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,14 @@ ROOT = Path(__file__).resolve().parents[2]
 #: The linear rungs: their episodes are exact linear algebra, so rounding is all that a
 #: machine or a thread count can change.
 LINEAR = ("GardenEelForward-v0", "GardenEel-v1", "GardenEelWeak-v0", "GardenEelSparse-v0")
+#: The nonlinear rungs with a shipped learned policy (Gusts-v1 has none).
+NONLINEAR = ("GardenEelGusts-v0", "GardenEelSwitch-v0", "GardenEelReach-v0")
+#: How far a nonlinear rung's recomputed score may lie from the published one. On one
+#: machine its steps are the same to the bit whatever the batching (the compiled kernels
+#: work column by column; docs/numerics.md), so the printed digits come back; another
+#: CPU or compiler may round the integrator's arithmetic differently, and 400 nonlinear
+#: steps can carry that into the last printed digit, not into a held or lost episode.
+NONLINEAR_TOLERANCE = 1e-3
 
 _SCORE = """
 import json, sys
@@ -66,3 +75,25 @@ def test_the_shipped_policies_scores_on_the_linear_rungs_reproduce_to_the_printe
     published = _published()
     for rung in LINEAR:
         assert got[rung] == published[rung], (rung, threads)
+
+
+def _parts(cell: str) -> tuple[float, str]:
+    """(score, "survival (algo)") of a leaderboard cell "0.94 [0.9329, 0.9471], 1 (sac)"."""
+    score, rest = cell.split(" [", 1)
+    return float(score), rest.split("], ", 1)[1]
+
+
+@pytest.mark.slow  # 3 rungs × 32 episodes of each shipped policy, twice
+@pytest.mark.parametrize("threads", ["1", "2"])
+def test_the_shipped_policies_scores_on_the_nonlinear_rungs_reproduce_within_the_tolerance(
+        threads):
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+    out = subprocess.run([sys.executable, "-c", _SCORE, *NONLINEAR], capture_output=True,
+                         text=True, env=env, cwd=ROOT, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    published = _published()
+    for rung in NONLINEAR:
+        (g, g_rest), (p, p_rest) = _parts(got[rung]), _parts(published[rung])
+        assert abs(g - p) <= NONLINEAR_TOLERANCE and g_rest == p_rest, (rung, threads,
+                                                                      got[rung])
