@@ -63,16 +63,21 @@ def _published() -> dict[str, str]:
     return cells
 
 
+def _recomputed(rungs: tuple[str, ...], threads: str) -> dict[str, str]:
+    """The shipped learned policy's leaderboard cell of each rung, recomputed in a fresh
+    process with ``threads`` BLAS threads."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
+    out = subprocess.run([sys.executable, "-c", _SCORE, *rungs], capture_output=True,
+                         text=True, env=env, cwd=ROOT, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.slow  # 4 rungs × 32 episodes of each shipped policy, twice
 @pytest.mark.parametrize("threads", ["1", "2"])
 def test_the_shipped_policies_scores_on_the_linear_rungs_reproduce_to_the_printed_digits(
         threads):
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
-    out = subprocess.run([sys.executable, "-c", _SCORE, *LINEAR], capture_output=True,
-                         text=True, env=env, cwd=ROOT, check=False)
-    assert out.returncode == 0, out.stderr[-2000:]
-    got = json.loads(out.stdout.strip().splitlines()[-1])
-    published = _published()
+    got, published = _recomputed(LINEAR, threads), _published()
     for rung in LINEAR:
         assert got[rung] == published[rung], (rung, threads)
 
@@ -87,12 +92,7 @@ def _parts(cell: str) -> tuple[float, str]:
 @pytest.mark.parametrize("threads", ["1", "2"])
 def test_the_shipped_policies_scores_on_the_nonlinear_rungs_reproduce_within_the_tolerance(
         threads):
-    env = {**os.environ, "OPENBLAS_NUM_THREADS": threads, "OMP_NUM_THREADS": threads}
-    out = subprocess.run([sys.executable, "-c", _SCORE, *NONLINEAR], capture_output=True,
-                         text=True, env=env, cwd=ROOT, check=False)
-    assert out.returncode == 0, out.stderr[-2000:]
-    got = json.loads(out.stdout.strip().splitlines()[-1])
-    published = _published()
+    got, published = _recomputed(NONLINEAR, threads), _published()
     for rung in NONLINEAR:
         (g, g_rest), (p, p_rest) = _parts(got[rung]), _parts(published[rung])
         assert abs(g - p) <= NONLINEAR_TOLERANCE and g_rest == p_rest, (rung, threads,
