@@ -123,11 +123,11 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
 
 def _clone_path(scene: str | None) -> Path:
     """``eelenv/data/bc_<scene>.npz``: the expert's behaviour clone shipped for a scene."""
-    import eelenv
+    from eelenv.policies import shipped_clone_path
 
     if scene is None:
         raise RuntimeError("the behaviour clone needs the scene's name")
-    return Path(eelenv.__file__).resolve().parent / "data" / f"bc_{scene}.npz"
+    return shipped_clone_path(scene)
 
 
 def shipped_label(scene: str) -> str:

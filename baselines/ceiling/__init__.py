@@ -78,9 +78,12 @@ optimum that every controller and policy it starts from is below by construction
 (:func:`nonlinear_ceilings`):
 
 1. **Starts**: the episode played by the passive body, by the rung's expert
-   (:func:`~eelenv.baselines.references.expert_controller`, its shipped tuned β) and
-   by the learned policy shipped for the rung (when one ships), each recording the
-   true states and the applied actions.
+   (:func:`~eelenv.baselines.references.expert_controller`, its shipped tuned β), by
+   the comparison's proprioceptive law, LQR and MPC (their shipped tuned gain and β),
+   and by the learned policy and the expert clone shipped for the rung (when they
+   ship), each recording the true states and the applied actions. A file computed
+   before a start joined them is raised to that start's episodes
+   (:func:`raise_to_starts`, ``--raise-to-starts``).
 2. **Refinement**: from the start that holds longest (then the best return), the
    multiple-shooting NLP of :mod:`eelenv.baselines.shooting` (Ipopt on the env's
    ETD2RK step, exact Hessian) for W(T_b) at its held length T_b.
@@ -277,10 +280,6 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
     rung's episode takes minutes); the journal is removed once the file is written.
     A journal of another scene or format is a ``ValueError`` naming it; a torn last
     line is dropped."""
-
-    from eelenv.io import atomic_write_json
-    from eelenv.tasks import rung_of
-
     sc, name = scene_and_name(scene)
     _check_supported(sc)
     seeds = [check_seed(s) for s in seeds]
@@ -304,7 +303,18 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
 
     if todo:
         compute_ceilings(sc, todo, show=show, done=done)
-    records = [have[s] for s in seeds]
+    path = _write_file(sc, name, seeds, [have[s] for s in seeds], out)
+    journal.unlink(missing_ok=True)
+    return path
+
+
+def _write_file(sc: Scene, name: str, seeds: list[int], records: list[dict[str, Any]],
+                out: str | Path) -> Path:
+    """``ceiling_<name>.json`` in ``out``, atomically: the body and its digest."""
+    from eelenv.io import atomic_write_json
+    from eelenv.tasks import rung_of
+
+    key = ceiling_key(sc)
     task = task_of(sc)
     try:
         rung = rung_of(name).id
@@ -327,8 +337,33 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
             "solver": solver, "summary": _summary(records, sc.horizon), "ceilings": records}
     path = Path(out) / _file_name(name)
     atomic_write_json(path, {**body, "digest": _digest(body)})
-    journal.unlink(missing_ok=True)
     return path
+
+
+def raise_to_starts(scene: Scene | str, out: str | Path = DATA_DIR, *,
+                    skip: Sequence[str] = ("expert",)) -> dict[int, str]:
+    """Raise the nonlinear ceiling file of ``scene`` in ``out`` to the episodes of every
+    start policy (:func:`~eelenv.baselines.ceiling.nonlinear.start_policies`) but
+    ``skip`` (the file's own expert episodes are in it already), without its NLP
+    solves again: for a file computed before a start joined the search (LQR and MPC
+    joined after Gusts-v0's and Gusts-v1's were computed, and beat Gusts-v1's on two
+    episodes). Rewrites the file with the raised records; returns seed → the start
+    that raised it."""
+    from .nonlinear import raised_to_starts
+
+    sc, name = scene_and_name(scene)
+    if sc.dynamics != "nonlinear":
+        raise ValueError(f"scene: raise_to_starts is for the nonlinear rungs' best-known "
+                         f"ceilings; {name!r} is linear (its ceiling is certified)")
+    path = Path(out) / _file_name(name)
+    if not path.exists():
+        raise ValueError(f"out: no ceiling file {path}")
+    doc = json.loads(path.read_text())
+    seeds = [int(s) for s in doc["seeds"]]
+    recs = load_ceilings(sc, seeds, path=path, compute_missing=False)
+    raised_recs, raised = raised_to_starts(sc, recs, skip)
+    _write_file(sc, name, seeds, [raised_recs[s] for s in seeds], out)
+    return raised
 
 
 def _read_journal(path: Path, key: str) -> dict[int, dict[str, Any]]:
@@ -485,8 +520,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="seeds or ranges a-b (default: the 32 held-out seeds)")
     ap.add_argument("--out", default=str(DATA_DIR), help="output folder")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
+    ap.add_argument("--raise-to-starts", action="store_true",
+                    help="raise each nonlinear task's file in --out to the episodes of its "
+                         "start policies (those added since it was computed), without its "
+                         "NLP solves")
     args = ap.parse_args(argv)
     seeds = _parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
+    if args.raise_to_starts:
+        for task in args.tasks:
+            raised = raise_to_starts(task, args.out)
+            print(f"{task}: {len(raised)} episode(s) raised"
+                  + "".join(f"; {s} by {who}" for s, who in sorted(raised.items())))
+        return 0
     for task in args.tasks:
         path = write_ceilings(task, seeds, args.out, show=args.progress)
         s = json.loads(path.read_text())["summary"]

@@ -56,21 +56,37 @@ class _Recorder:
         return a, state
 
 
-def start_policies(sc: Scene) -> dict[str, Any]:
+def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
     """The policies whose episodes start the nonlinear search: passive, the rung's
-    expert (its shipped tuned β) and the learned policy shipped for the rung."""
-    from eelenv.policies import shipped_policy
+    expert (its shipped tuned β), the comparison's proprioceptive law, LQR and MPC
+    (their shipped tuned gain and β), and the learned policy and expert clone shipped
+    for the rung, so that the ceiling is at least every one of them by construction.
+    ``skip``: labels not to build."""
+    from eelenv.policies import BCPolicy, shipped_clone_path, shipped_policy
     from eelenv.tasks import preset_name
 
-    from ..controllers import Passive
+    from ..controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive
     from ..references import expert_controller, shipped_references, tuned_parameters
     from ..rollout import DEFAULT_SEEDS
 
     task = task_of(sc)
     refs = shipped_references(sc, list(DEFAULT_SEEDS)[:1])
     tuned = refs["tuned"] if refs is not None else tuned_parameters(sc)[0]
-    out: dict[str, Any] = {"passive": Passive(task),
-                           "expert": expert_controller(task, tuned["lqr_shape_weight"])}
+    beta, gain = tuned["lqr_shape_weight"], tuned.get("proprioceptive_gain")
+    makers: dict[str, Callable[[], Any]] = {
+        "passive": lambda: Passive(task),
+        "expert": lambda: expert_controller(task, beta),
+        "proprioceptive": lambda: Proprioceptive(task, gain=gain),
+        "lqr": lambda: LQR(task, shape_weight=beta),
+        "mpc": lambda: MPC(task, shape_weight=beta)}
+    out: dict[str, Any] = {}
+    for label, make in makers.items():
+        if label in skip or (label == "proprioceptive" and gain is None):
+            continue
+        try:
+            out[label] = make()
+        except NotApplicable:
+            continue
     name = preset_name(sc)
     if name is not None:
         try:
@@ -78,12 +94,16 @@ def start_policies(sc: Scene) -> dict[str, Any]:
         except ImportError as e:
             raise RuntimeError(f"the ceiling of {name!r} starts from its shipped policy, "
                                f"which needs the [rl] extra ({e})") from e
-        if pol is not None:
+        if pol is not None and pol.name not in skip:
             out[pol.name] = pol
+        clone = shipped_clone_path(name)
+        if clone.exists() and "bc (expert clone)" not in skip:
+            out["bc (expert clone)"] = BCPolicy.load(clone, name="bc (expert clone)")
     return out
 
 
-def start_episodes(sc: Scene, seeds: Sequence[int]) -> dict[str, dict[str, Array]]:
+def start_episodes(sc: Scene, seeds: Sequence[int], skip: Sequence[str] = ()
+                   ) -> dict[str, dict[str, Array]]:
     """Per start policy: the return, held steps, largest c/(C c_ref) of a held step,
     states and actions of each seed
     (one batched rollout of the env per policy,
@@ -94,7 +114,7 @@ def start_episodes(sc: Scene, seeds: Sequence[int]) -> dict[str, dict[str, Array
     N, H = len(seeds), sc.horizon
     scale = task.outcome.reward_clip * task.outcome.cost_ref
     out = {}
-    for label, pol in start_policies(sc).items():
+    for label, pol in start_policies(sc, skip).items():
         rec = _Recorder(pol, N, H, task.n, task.k)
         r = episode_metrics(rec, sc, seeds)
         held = (r["steps"] - r["failed"]).astype(int)
@@ -255,3 +275,33 @@ def nonlinear_ceilings(sc: Scene, seeds: Sequence[int], show: bool,
             bar.update(1)
     return out
 
+
+def raised_to_starts(sc: Scene, records: dict[int, dict[str, Any]], skip: Sequence[str]
+                     ) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
+    """``records`` (seed → a file's record) raised to the episodes of the start policies
+    not in ``skip`` (those a file was computed with): where such an episode returns
+    more than its record, it becomes the record ("best known" still, its NLP solves
+    kept in the status). Returns (records, seed → the start that raised it). For a file
+    computed before a start joined :func:`start_policies`."""
+    seeds = sorted(records)
+    H = sc.horizon
+    starts = start_episodes(sc, seeds, skip)
+    out, raised = dict(records), {}
+    for i, seed in enumerate(seeds):
+        rec = records[seed]
+        best = max(starts, key=lambda k: starts[k]["return"][i])
+        ret = float(starts[best]["return"][i])
+        if ret <= rec["return"]:
+            continue
+        held = int(starts[best]["held"][i])
+        solves = rec["status"].split(": ", 1)[1].split(" NLP solve(s)", 1)[0]
+        notes = "".join(f"; {n}" for n in rec["status"].split("; ")[1:])
+        out[seed] = {**rec, "return": ret, "held_steps": held,
+                     "cost_rate": float(cost_rate_of_return(ret, H, sc.reward_clip)),
+                     "max_clip_ratio": float(starts[best]["worst"][i]),
+                     "primal_objective": math.nan, "kkt_residual": math.nan,
+                     "status": (("held" if held >= H else f"lost at {held}")
+                                + f": {solves} NLP solve(s), then "
+                                f"{', '.join(starts)}: {best}" + notes)}
+        raised[seed] = best
+    return out, raised

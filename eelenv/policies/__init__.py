@@ -28,19 +28,20 @@ importable from ``eelenv.policies``.
 
 from .bc import BCPolicy
 from .files import (
-                    LEGACY_SIDECAR_SUFFIX,
-                    SHIPPED_SUFFIX,
-                    SIDECAR_SUFFIX,
-                    NormalizedPolicy,
-                    existing_sidecar,
-                    export_policy,
-                    load_policy,
-                    shipped_algo,
-                    shipped_model,
-                    shipped_model_path,
-                    shipped_policy,
-                    shipped_policy_path,
-                    sidecar_path,
+    LEGACY_SIDECAR_SUFFIX,
+    SHIPPED_SUFFIX,
+    SIDECAR_SUFFIX,
+    NormalizedPolicy,
+    existing_sidecar,
+    export_policy,
+    load_policy,
+    shipped_algo,
+    shipped_clone_path,
+    shipped_model,
+    shipped_model_path,
+    shipped_policy,
+    shipped_policy_path,
+    sidecar_path,
 )
 from .folding import fold_normalization, fold_policy_file, input_layers, replace_policy_state
 from .literals import ACTIVATIONS, MAX_LAYER_UNITS, MAX_LAYERS, check_policy_kwargs, parse_literal
@@ -50,6 +51,7 @@ __all__ = ["ACTIVATIONS", "ALGOS", "BCPolicy", "MAX_LAYERS", "MAX_LAYER_UNITS",
            "NormalizedPolicy", "RECURRENT", "algo_class", "check_policy_kwargs",
            "default_policy", "export_policy", "fold_normalization", "fold_policy_file",
            "input_layers", "load_model", "load_policy", "parse_literal",
-           "replace_policy_state", "shipped_algo", "shipped_model", "shipped_model_path",
+           "replace_policy_state", "shipped_algo", "shipped_clone_path", "shipped_model",
+           "shipped_model_path",
            "shipped_policy", "shipped_policy_path", "sidecar_path", "SHIPPED_SUFFIX",
            "existing_sidecar", "SIDECAR_SUFFIX", "LEGACY_SIDECAR_SUFFIX"]

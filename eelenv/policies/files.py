@@ -222,6 +222,14 @@ def shipped_policy_path(scene: str = "default") -> Path:
     return found[0] if found else data / f"ppo_{scene}.zip"
 
 
+def shipped_clone_path(scene: str) -> Path:
+    """``eelenv/data/bc_<scene>.npz``: the expert's behaviour clone shipped for ``scene``
+    (a scene name of :mod:`eelenv.tasks`; check ``.exists()``)."""
+    import eelenv
+
+    return Path(eelenv.__file__).resolve().parent / "data" / f"bc_{scene}.npz"
+
+
 #: The suffix of a shipped learned policy's name (``"sac (shipped)"``): the label of
 #: its comparison row.
 SHIPPED_SUFFIX = " (shipped)"

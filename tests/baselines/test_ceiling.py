@@ -332,6 +332,37 @@ def test_shipped_nonlinear_ceilings_are_best_known_and_above_their_starts():
                 assert r["kkt_residual"] < 1e-6, r
 
 
+def test_raise_to_starts_lifts_only_a_record_that_a_start_beats(tmp_path):
+    """A file computed before a start joined the search is raised to that start's
+    episode where it returns more, and nowhere else: the first record of a two-seed
+    Gusts file lowered below its episode's LQR, the second left as shipped (skipping
+    the policies whose batched arithmetic depends on the batch size, so that the
+    two-seed batch replays the 32-seed one to the bit)."""
+    from eelenv.cache import body_digest
+
+    doc = json.loads((cm.DATA_DIR / "ceiling_gusts.json").read_text())
+    seeds = [int(s) for s in doc["seeds"][:2]]
+    recs = [dict(r) for r in doc["ceilings"][:2]]
+    recs[0]["return"] = -1.0
+    body = {k: v for k, v in doc.items() if k != "digest"}
+    body.update(seeds=seeds, ceilings=recs)
+    (tmp_path / "ceiling_gusts.json").write_text(
+        json.dumps({**body, "digest": body_digest(body)}, default=float))
+    skip = ("expert", "sac (shipped)", "bc (expert clone)")
+    raised = cm.raise_to_starts("gusts", tmp_path, skip=skip)
+    assert set(raised) == {seeds[0]} and raised[seeds[0]] in start_policies(
+        scene_of("gusts"), skip)
+    got = cm.load_ceilings("gusts", seeds, path=tmp_path / "ceiling_gusts.json",
+                           compute_missing=False)
+    best = max(episode_metrics(p, scene_of("gusts"), seeds[:1])["return"][0]
+               for p in start_policies(scene_of("gusts"), skip).values())
+    assert got[seeds[0]]["return"] == pytest.approx(best, abs=1e-9)
+    assert f": {raised[seeds[0]]}" in got[seeds[0]]["status"]
+    assert got[seeds[1]] == recs[1]
+    with pytest.raises(ValueError, match="linear"):
+        cm.raise_to_starts("weak", tmp_path)
+
+
 @pytest.mark.slow
 def test_shipped_nonlinear_ceilings_recomputed_and_no_controller_beats_them():
     """A Gusts seed whose every solve converged, recomputed, equals the shipped file
