@@ -67,6 +67,7 @@ def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
 
     from ..controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive
     from ..references import expert_controller, shipped_references, tuned_parameters
+    from ..report import CLONE
     from ..rollout import DEFAULT_SEEDS
 
     task = task_of(sc)
@@ -97,8 +98,8 @@ def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
         if pol is not None and pol.name not in skip:
             out[pol.name] = pol
         clone = shipped_clone_path(name)
-        if clone.exists() and "bc (expert clone)" not in skip:
-            out["bc (expert clone)"] = BCPolicy.load(clone, name="bc (expert clone)")
+        if clone.exists() and CLONE not in skip:
+            out[CLONE] = BCPolicy.load(clone, name=CLONE)
     return out
 
 

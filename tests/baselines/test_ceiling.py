@@ -348,7 +348,9 @@ def test_raise_to_starts_lifts_only_a_record_that_a_start_beats(tmp_path):
     body.update(seeds=seeds, ceilings=recs)
     (tmp_path / "ceiling_gusts.json").write_text(
         json.dumps({**body, "digest": body_digest(body)}, default=float))
-    skip = ("expert", "sac (shipped)", "bc (expert clone)")
+    from eelenv.baselines.report import CLONE
+
+    skip = ("expert", "sac (shipped)", CLONE)
     raised = cm.raise_to_starts("gusts", tmp_path, skip=skip)
     assert set(raised) == {seeds[0]} and raised[seeds[0]] in start_policies(
         scene_of("gusts"), skip)
