@@ -26,7 +26,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["NUMBA_VERSION", "etd2rk", "etd2rk_controlled", "inadmissibility", "measures"]
+__all__ = ["BLOCK", "NUMBA_VERSION", "etd2rk", "etd2rk_controlled", "inadmissibility", "measures"]
 
 NUMBA_VERSION = numba.__version__
 
@@ -50,6 +50,11 @@ def _check(x, QdM, d, out):  # pragma: no cover
         raise ValueError("d must have N entries or one")
 
 
+#: Columns stepped together by :func:`_block` (each matrix entry read once for all
+#: four; a column's sums are those of :func:`_column`, term by term in the same order).
+BLOCK = 4
+
+
 @_jit
 def etd2rk(x, QdM, d, theta0, S1T, S2T, count, c1, c2, out, err):  # pragma: no cover
     """One step of ``count`` ETD2RK sub-steps per column (NonlinearPropagator's
@@ -57,15 +62,24 @@ def etd2rk(x, QdM, d, theta0, S1T, S2T, count, c1, c2, out, err):  # pragma: no 
     (1,), θ₀ (n + 1,), S1ᵀ (2m + 2, 2m) and S2ᵀ (3m, m) with m = n + 1 (transposed:
     the products run as sums of columns, which vectorise without reordering a sum);
     writes δθ₊ into ``out`` (n, N) and, if ``err`` has N entries, the largest
-    |φ₊ − a| per column (NaN if any is NaN, as NumPy's max)."""
+    |φ₊ − a| per column (NaN if any is NaN, as NumPy's max). Columns go by blocks of
+    :data:`BLOCK` (the rest one by one), each computed exactly as alone."""
     _check(x, QdM, d, out)
     n, N = x.shape
-    m = n + 1
-    Z, Z2, shift = np.zeros(2 * m + 2), np.zeros(3 * m), np.zeros(m)
     want = err.shape[0] == N
-    for c in range(N):
-        dc = d[c] if d.shape[0] > 1 else d[0]
-        e = _column(x, QdM, c, dc, theta0, S1T, S2T, count, c1, c2, want, Z, Z2, shift, out)
+    w = _work(n)
+    cols = np.arange(N)
+    full = N - N % BLOCK
+    for s in range(0, full, BLOCK):
+        _block(x, QdM, d, cols[s:s + BLOCK], theta0, S1T, S2T, count, c1, c2, want, False,
+               0.0, w)
+        for b in range(BLOCK):
+            for i in range(n):
+                out[i, s + b] = w[5][b, i]
+            if want:
+                err[s + b] = w[4][b]
+    for c in range(full, N):
+        e = _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, False, 0.0, w, out)
         if want:
             err[c] = e
 
@@ -77,71 +91,204 @@ def etd2rk_controlled(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, e
     column is stepped with level 0's ``counts[0]`` sub-steps and, while its largest
     correction exceeds ``tol`` (or is NaN), again from its start with the next level's
     (S1Ts[l], S2Ts[l], counts[l]), up to the last level. Writes δθ₊, the accepted
-    level's largest correction ``err`` (N,) and the level ``levels`` (N,) per column."""
+    level's largest correction ``err`` (N,) and the level ``levels`` (N,) per column.
+
+    The columns still open at a level are stepped together, by blocks of
+    :data:`BLOCK`; below the last level a step stops at the first sub-step where every
+    column of its block is over ``tol`` (the level is rejected whatever follows, so
+    each column gets the result it would get alone and stepped in full)."""
     _check(x, QdM, d, out)
     if err.shape[0] != x.shape[1] or levels.shape[0] != x.shape[1]:
         raise ValueError("err and levels must have N entries")
     n, N = x.shape
-    m = n + 1
-    Z, Z2, shift = np.zeros(2 * m + 2), np.zeros(3 * m), np.zeros(m)
+    w = _work(n)
     top = counts.shape[0] - 1
-    for c in range(N):
-        dc = d[c] if d.shape[0] > 1 else d[0]
-        lev = 0
-        while True:
-            e = _column(x, QdM, c, dc, theta0, S1Ts[lev], S2Ts[lev], counts[lev], c1, c2,
-                        True, Z, Z2, shift, out)
-            if e <= tol or lev == top:
-                break
-            lev += 1
-        err[c] = e
-        levels[c] = lev
+    active, nxt = np.arange(N), np.empty(N, dtype=np.int64)
+    na, lev = N, 0
+    while na > 0:
+        nn = 0
+        full = na - na % BLOCK
+        last = lev == top
+        for s in range(0, full, BLOCK):
+            stopped = _block(x, QdM, d, active[s:s + BLOCK], theta0, S1Ts[lev], S2Ts[lev],
+                             counts[lev], c1, c2, True, not last, tol, w)
+            for b in range(BLOCK):
+                c = active[s + b]
+                e = w[4][b]
+                if not stopped and (e <= tol or last):
+                    for i in range(n):
+                        out[i, c] = w[5][b, i]
+                    err[c] = e
+                    levels[c] = lev
+                else:
+                    nxt[nn] = c
+                    nn += 1
+        for s in range(full, na):
+            c = active[s]
+            e = _column(x, QdM, c, d, theta0, S1Ts[lev], S2Ts[lev], counts[lev], c1, c2,
+                        True, not last, tol, w, w[6])
+            if e <= tol or last:
+                for i in range(n):
+                    out[i, c] = w[6][i, 0]
+                err[c] = e
+                levels[c] = lev
+            else:
+                nxt[nn] = c
+                nn += 1
+        active, nxt = nxt, active
+        na = nn
+        lev += 1
 
 
 @_jit
-def _column(x, QdM, c, dc, theta0, S1T, S2T, count, c1, c2, want, Z, Z2, shift,
-            out):  # pragma: no cover
-    """Column ``c`` of :func:`etd2rk` into ``out[:, c]``; returns its largest
-    correction (0 unless ``want``). Z, Z2, shift: scratch of 2m + 2, 3m and m."""
+def _work(n):  # pragma: no cover
+    """Scratch of one kernel call: a block's [φ; g; 1; d] (Z), [a; r; g(a) − g(φ)]
+    (Z2), θ₀ − QδM (shift), c₂(1 + d), largest corrections and results by column; and
+    one column's result (col)."""
+    m = n + 1
+    return (np.zeros((BLOCK, 2 * m + 2)), np.zeros((BLOCK, 3 * m)), np.zeros((BLOCK, m)),
+            np.zeros(BLOCK), np.zeros(BLOCK), np.zeros((BLOCK, n)), np.zeros((n, 1)))
+
+
+@_jit
+def _start(x, QdM, d, c, theta0, c2, Z, Z2, shift, b):  # pragma: no cover
+    """Row ``b`` of the scratch for column ``c``: φ = δθ + QδM (φ(0) = 0), the
+    constant 1 and d, θ₀ − QδM; returns c₂(1 + d)."""
+    m = x.shape[0] + 1
+    dc = d[c] if d.shape[0] > 1 else d[0]
+    for i in range(m):
+        shift[b, i] = theta0[i] - QdM[i, c]
+    Z[b, 0] = 0.0
+    for i in range(1, m):
+        Z[b, i] = x[i - 1, c] + QdM[i, c]
+    Z[b, 2 * m] = 1.0
+    Z[b, 2 * m + 1] = dc
+    return c2 * (1.0 + dc)
+
+
+@_jit
+def _largest(Z, Z2, b, m, em):  # pragma: no cover
+    """max(em, |φ₊ − a|) over row ``b`` (NaN stays NaN, as NumPy's max)."""
+    if em == em:
+        for r in range(m):
+            e = abs(Z[b, r] - Z2[b, r])
+            if e > em or e != e:
+                em = e
+                if e != e:
+                    break
+    return em
+
+
+@_jit
+def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
+           w):  # pragma: no cover
+    """Columns ``cols`` (:data:`BLOCK` of them) of :func:`etd2rk` into ``w[5]``
+    (``w[5]``: BLOCK × n), their largest corrections into ``w[4]`` (0 unless ``want``). With
+    ``stop``, returns True (results unset) at the first sub-step after which every
+    column's correction so far exceeds ``tol`` (or is NaN).
+
+    The products skip the entries that are zero by construction (S1's r-rows against
+    g, 1 and d; S2's identity block is added), in the order of :func:`_column`'s sums,
+    so each column equals :func:`_column`'s result bit for bit."""
     n = x.shape[0]
     m = n + 1
-    c2d = c2 * (1.0 + dc)
-    for i in range(m):
-        shift[i] = theta0[i] - QdM[i, c]
-    Z[0] = 0.0
-    for i in range(1, m):
-        Z[i] = x[i - 1, c] + QdM[i, c]
-    Z[2 * m] = 1.0
-    Z[2 * m + 1] = dc
+    Z, Z2, shift, c2d, emax = w[0], w[1], w[2], w[3], w[4]
+    for b in range(BLOCK):
+        c2d[b] = _start(x, QdM, d, cols[b], theta0, c2, Z, Z2, shift, b)
+        emax[b] = 0.0
+    for _ in range(count):
+        for b in range(BLOCK):  # g(φ)
+            cd = c2d[b]
+            for i in range(m):
+                cs = math.cos(Z[b, i] + shift[b, i])
+                Z[b, m + i] = (cs * cd + c1) * cs
+        for b in range(BLOCK):  # [a; r] = S1 Z
+            for r in range(2 * m):
+                Z2[b, r] = 0.0
+        for j in range(2 * m + 2):
+            z0, z1, z2, z3 = Z[0, j], Z[1, j], Z[2, j], Z[3, j]
+            for r in range(2 * m if j < m else m):
+                s = S1T[j, r]
+                Z2[0, r] += s * z0
+                Z2[1, r] += s * z1
+                Z2[2, r] += s * z2
+                Z2[3, r] += s * z3
+        for b in range(BLOCK):  # g(a) − g(φ)
+            cd = c2d[b]
+            for i in range(m):
+                cs = math.cos(Z2[b, i] + shift[b, i])
+                Z2[b, 2 * m + i] = (cs * cd + c1) * cs - Z[b, m + i]
+        for b in range(BLOCK):  # φ₊ = S2 [a; r; g(a) − g(φ)]
+            for r in range(m):
+                Z[b, r] = 0.0
+        for j in range(3 * m):
+            if m <= j < 2 * m:  # the identity block
+                for b in range(BLOCK):
+                    Z[b, j - m] += Z2[b, j]
+                continue
+            z0, z1, z2, z3 = Z2[0, j], Z2[1, j], Z2[2, j], Z2[3, j]
+            for r in range(m):
+                s = S2T[j, r]
+                Z[0, r] += s * z0
+                Z[1, r] += s * z1
+                Z[2, r] += s * z2
+                Z[3, r] += s * z3
+        if want:
+            over = True
+            for b in range(BLOCK):
+                emax[b] = _largest(Z, Z2, b, m, emax[b])
+                if emax[b] <= tol:
+                    over = False
+            if stop and over:
+                return True
+    for b in range(BLOCK):
+        c = cols[b]
+        for i in range(n):
+            w[5][b, i] = Z[b, i + 1] - QdM[i + 1, c]
+    return False
+
+
+@_jit
+def _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, stop, tol, w,
+            out):  # pragma: no cover
+    """Column ``c`` of :func:`etd2rk` into ``out[:, c]`` (or ``out[:, 0]`` if ``out``
+    has one column); returns its largest correction (0 unless ``want``). With
+    ``stop``, returns at the first sub-step whose correction so far exceeds ``tol``
+    (or is NaN), ``out`` unset. Row 0 of ``w``'s block scratch is used."""
+    n = x.shape[0]
+    m = n + 1
+    Z, Z2, shift = w[0], w[1], w[2]
+    c2d = _start(x, QdM, d, c, theta0, c2, Z, Z2, shift, 0)
     emax = 0.0
     for _ in range(count):
         for i in range(m):  # g(φ)
-            cs = math.cos(Z[i] + shift[i])
-            Z[m + i] = (cs * c2d + c1) * cs
+            cs = math.cos(Z[0, i] + shift[0, i])
+            Z[0, m + i] = (cs * c2d + c1) * cs
         for r in range(2 * m):  # [a; r] = S1 Z
-            Z2[r] = 0.0
+            Z2[0, r] = 0.0
         for j in range(2 * m + 2):
-            zj = Z[j]
-            for r in range(2 * m):
-                Z2[r] += S1T[j, r] * zj
+            zj = Z[0, j]
+            for r in range(2 * m if j < m else m):
+                Z2[0, r] += S1T[j, r] * zj
         for i in range(m):  # g(a) − g(φ)
-            cs = math.cos(Z2[i] + shift[i])
-            Z2[2 * m + i] = (cs * c2d + c1) * cs - Z[m + i]
+            cs = math.cos(Z2[0, i] + shift[0, i])
+            Z2[0, 2 * m + i] = (cs * c2d + c1) * cs - Z[0, m + i]
         for r in range(m):  # φ₊ = S2 [a; r; g(a) − g(φ)]
-            Z[r] = 0.0
+            Z[0, r] = 0.0
         for j in range(3 * m):
-            zj = Z2[j]
+            if m <= j < 2 * m:
+                Z[0, j - m] += Z2[0, j]
+                continue
+            zj = Z2[0, j]
             for r in range(m):
-                Z[r] += S2T[j, r] * zj
-        if want and emax == emax:  # (NaN stays NaN, as NumPy's max)
-            for r in range(m):
-                e = abs(Z[r] - Z2[r])
-                if e > emax or e != e:
-                    emax = e
-                    if e != e:
-                        break
+                Z[0, r] += S2T[j, r] * zj
+        if want:
+            emax = _largest(Z, Z2, 0, m, emax)
+            if stop and not emax <= tol:
+                return emax
+    k = c if out.shape[1] > 1 else 0
     for i in range(n):
-        out[i, c] = Z[i + 1] - QdM[i + 1, c]
+        out[i, k] = Z[0, i + 1] - QdM[i + 1, c]
     return emax
 
 

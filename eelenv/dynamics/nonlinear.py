@@ -39,7 +39,9 @@ For a few columns (a single env's step: one), NumPy's cost is its per-call overh
 dozen array operations per sub-step on arrays of 25 numbers, so with
 ``backend="numba"`` batches of at most
 :data:`KERNEL_COLUMNS` columns are stepped by a compiled kernel
-(:mod:`eelenv.dynamics._kernels`) that does the same arithmetic column by column;
+(:mod:`eelenv.dynamics._kernels`) that does the same arithmetic column by column
+(four columns at a time, each matrix entry read once for the four, and a rejected
+level stopped at the first sub-step where its columns are all over the tolerance);
 larger batches keep the matrix products (BLAS is faster there). The two agree to
 rounding (tests/dynamics/test_kernels.py). A column's result is therefore exact across batch
 sizes on one side of :data:`KERNEL_COLUMNS` and equal to rounding across it. The
@@ -374,6 +376,10 @@ class NonlinearPropagator:
         got = self._levels_T.get(level)
         if got is None:
             S1, S2, count = self._level(level)
+            m = self.n + 1
+            # the kernels skip these entries (zero and identity by construction, _S1, _S2)
+            if S1[m:, m:].any() or not np.array_equal(S2[:, m:2 * m], np.eye(m)):
+                raise RuntimeError("the folded ETD2RK matrices lost their block structure")
             got = self._levels_T[level] = (np.ascontiguousarray(S1.T),
                                            np.ascontiguousarray(S2.T), count)
         return got

@@ -10,6 +10,7 @@ a sub-step or a crossing would differ by far more than the tolerances here.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -318,3 +319,38 @@ def test_a_column_does_not_depend_on_its_batch_up_to_the_kernel_limit(switch_tas
     m = switch_task.inadmissibility(rows)
     np.testing.assert_array_equal(
         m, [switch_task.inadmissibility(rows[i:i + 1])[0] for i in range(N)])
+
+
+@pytest.mark.parametrize("N", [1, 6, 13])
+def test_controlled_kernel_is_the_first_level_within_tol_stepped_in_full(switch_task, N):
+    """The controlled kernel stops a level at the first sub-step where its block is all
+    over the tolerance and steps four columns together: each column must still be, bit
+    for bit, the uncontrolled kernel's step at the first level whose full step is within
+    tol (every level below it over tol), stepped alone."""
+    P = replace(switch_task.propagator)
+    K = nonlinear.compiled_kernels()
+    n = P.n
+    rng = np.random.default_rng(N)
+    amp = np.geomspace(0.01, 2.0, N)[None, :]  # from no refinement to the last level
+    x = amp * rng.standard_normal((n, N))
+    QdM = 0.2 * amp * rng.standard_normal((n + 1, N))
+    d = 0.3 * rng.uniform(-1, 1, N)
+    out = np.empty((n, N))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a column over tol at the top
+        P.advance(x, QdM, d, out)
+    _, c1, c2 = P._cos
+    levels = []
+    for c in range(N):
+        for level in range(P.max_level + 1):
+            S1T, S2T, count = P._level_T(level)
+            alone, err = np.empty((n, 1)), np.empty(1)
+            K.etd2rk(x[:, c:c + 1], QdM[:, c:c + 1], d[c:c + 1], P.theta0, S1T, S2T, count,
+                     c1, c2, alone, err)
+            if err[0] <= P.tol or level == P.max_level:
+                break
+        levels.append(level)
+        np.testing.assert_array_equal(alone[:, 0], out[:, c])
+    assert P.refinements == sum(levels)
+    if N > 1:
+        assert len(set(levels)) > 1  # the batch mixes levels
