@@ -68,6 +68,21 @@ def test_bench_env(tmp_path):
     # so only their presence and sign are checked.
     assert {"ratio_eel_vs_cartpole", "ratio_nonlinear_vs_linear"} <= set(rep)
     assert isinstance(rep["rounds"], int) and rep["rounds"] >= 1
+    # the batch-size table (issue 28): every nonlinear rung at every size, and the
+    # accepted sub-steps per step behind its bounds at least the rung's fixed count
+    from eelenv.bench.env import BATCH_SIZES
+    from eelenv.dynamics.task import build_task
+    from eelenv.tasks import LADDER, scene_of
+
+    for rung in LADDER:
+        sc = scene_of(rung.scene)
+        if sc.dynamics != "nonlinear":
+            continue
+        assert all(f"{rung.id}_x{N}_steps_per_s" in rep for N in BATCH_SIZES)
+        base = build_task(sc).propagator.substeps
+        assert rep[f"{rung.id}_substeps"] >= base
+        if sc.substep_tol is None:  # no error control: exactly the fixed count
+            assert rep[f"{rung.id}_substeps"] == base
 
 
 @pytest.mark.slow  # ~60 s under load

@@ -219,6 +219,135 @@ def measure_ladder(quick: bool = False) -> dict[str, float]:
     return res
 
 
+#: Batch sizes of the batch-size table (issue 28): one env through gym.make, then
+#: gym.make_vec copies.
+BATCH_SIZES = (1, 16, 64, 256, 1024)
+
+
+def _vector_rate(venv: Any, actions: np.ndarray, steps: int) -> float:
+    """Env-steps per second of a vector env (it resets the copies that end)."""
+    N = actions.shape[1]
+    t0 = time.perf_counter()
+    for i in range(steps):
+        venv.step(actions[i % len(actions)])
+    return N * steps / (time.perf_counter() - t0)
+
+
+def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]],
+                                                      dict[str, float]]:
+    """Env-steps/s of GardenEel-v1 and of each nonlinear rung, one env and
+    :data:`BATCH_SIZES` copies, under actions 0.1·uniform with episodes reset as they
+    end; each round times every cell back to back and a cell is its median over rounds.
+
+    Also two bounds on a nonlinear rung's rate on this workload, from s, the sub-steps
+    of the accepted steps per env-step of the 1024 copies (the propagator's
+    ``accepted_substeps``: what error control requires of this env's definition; the
+    rejected levels' work is left out), and from this run's machine: every sub-step
+    evaluates the remainder's cos θ at 2(n + 1) nodes (two stages), so no
+    implementation with this machine's cosine steps faster than 1/(s·2(n + 1)·t_cos),
+    t_cos NumPy's cosine per element over a long array; and the two folded products
+    of a sub-step are m(2m + 2) + m² + 2m² multiply-adds per column (m = n + 1, the
+    zero and identity blocks left out), so none is faster than a 512² product's flop
+    rate over twice that times s."""
+    import gymnasium as gym
+
+    from ..envs import register_envs
+    from ..tasks import LADDER, scene_of
+
+    register_envs()
+    ids = ["GardenEel-v1"] + [r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"]
+    rounds = 2 if quick else 5
+    budget = 2_000 if quick else 20_000  # env-steps per cell and round
+    rates: dict[str, dict[int, list[float]]] = {i: {N: [] for N in BATCH_SIZES} for i in ids}
+    envs: dict[tuple[str, int], Any] = {}
+    for i in ids:
+        for N in BATCH_SIZES:
+            env = gym.make(i) if N == 1 else gym.make_vec(i, num_envs=N)
+            env.reset(seed=0)
+            k = (env.action_space.shape[0] if N == 1 else env.unwrapped.task.k)
+            shape = (1024, k) if N == 1 else (8, N, k)
+            acts = (0.1 * np.random.default_rng(N).uniform(-1, 1, shape)).astype(np.float32)
+            envs[i, N] = (env, acts)
+            if N > 1:
+                _vector_rate(env, acts, 2)  # warm-up: kernels compiled, buffers built
+            else:
+                _rate(env, acts, 50)
+    work = {i: [0, 0] for i in ids}  # accepted sub-steps, env-steps (1024 copies)
+    for r in range(rounds):
+        for (i, N), (env, acts) in envs.items():
+            steps = max(budget // N, 4)
+            if i != "GardenEel-v1":
+                steps = max(steps // 4, 2)
+            P = env.unwrapped.task.propagator
+            before = P.accepted_substeps if P is not None else 0
+            rate = (_rate(env, acts, steps, seed=None) if N == 1
+                    else _vector_rate(env, acts, steps))
+            rates[i][N].append(rate)
+            if P is not None and N == BATCH_SIZES[-1]:  # error control's accepted work
+                work[i][0] += P.accepted_substeps - before
+                work[i][1] += N * steps
+    for env, _ in envs.values():
+        env.close()
+    table = {i: {N: float(np.median(v)) for N, v in row.items()} for i, row in rates.items()}
+    # the machine: NumPy's cosine per element and a large product's flop rate
+    x = np.random.default_rng(0).uniform(-3, 3, 1 << 16)
+    y = np.empty_like(x)
+    A = np.random.default_rng(1).standard_normal((512, 512))
+    C = np.empty_like(A)
+    tc, tf = [], []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        np.cos(x, out=y)
+        tc.append((time.perf_counter() - t0) / x.size)
+        t0 = time.perf_counter()
+        np.dot(A, A, out=C)
+        tf.append(2 * 512**3 / (time.perf_counter() - t0))
+    t_cos, flops = float(np.median(tc)), float(np.median(tf))
+    bounds: dict[str, float] = {"t_cos_ns": 1e9 * t_cos, "gflops": flops / 1e9}
+    from ..dynamics.task import build_task
+
+    for i in ids[1:]:
+        P = build_task(scene_of(_scene_of_id(i))).propagator
+        m = P.n + 1
+        macs = m * (2 * m + 2) + m * m + m * 2 * m  # S1 (its r-rows: m), S2 (no identity)
+        sub = work[i][0] / work[i][1]
+        bounds[f"{i}_substeps"] = sub
+        bounds[f"{i}_cos_bound"] = 1.0 / (sub * 2 * m * t_cos)
+        bounds[f"{i}_flop_bound"] = flops / (2 * macs * sub)
+    return table, bounds
+
+
+def _scene_of_id(env_id: str) -> str:
+    from ..tasks import LADDER
+
+    (name,) = [r.scene for r in LADDER if r.id == env_id]
+    return name
+
+
+def print_batch_sizes(table: dict[str, dict[int, float]], bounds: dict[str, float]) -> None:
+    """The batch-size table with issue 28's goals marked: at 1024 copies a nonlinear
+    rung ≥ 0.3 of GardenEel-v1's rate, every batch of 16 or more ≥ 2× its single env."""
+    def k(v: float) -> str:
+        return f"{v / 1e6:.2f}M" if v >= 1e6 else f"{v / 1e3:.0f}k"
+
+    lin = table["GardenEel-v1"][BATCH_SIZES[-1]]
+    print(f"\nenv-steps/s (t_cos {bounds['t_cos_ns']:.1f} ns, products "
+          f"{bounds['gflops']:.1f} GFLOP/s)")
+    print("| id | single | " + " | ".join(f"batched {N}" for N in BATCH_SIZES[1:])
+          + " | 1024 / linear (goal ≥ 0.3) | bound: cos, flops | batched ≥ 2× single |")
+    print("|---|" + "---|" * (len(BATCH_SIZES) + 3))
+    for i, row in table.items():
+        cells = " | ".join(k(row[N]) for N in BATCH_SIZES)
+        if i == "GardenEel-v1":
+            print(f"| {i} (linear) | {cells} | | | |")
+            continue
+        r = row[BATCH_SIZES[-1]] / lin
+        cb, fb = bounds[f"{i}_cos_bound"] / lin, bounds[f"{i}_flop_bound"] / lin
+        worst = min(row[N] for N in BATCH_SIZES[1:]) / row[1]
+        print(f"| {i} | {cells} | {r:.3f} {'met' if r >= 0.3 else 'NOT met'} | "
+              f"{cb:.3f}, {fb:.3f} (s = {bounds[f'{i}_substeps']:.1f}) | {worst:.2f}× {'met' if worst >= 2 else 'NOT met'} |")
+
+
 def main(quick: bool = False) -> dict[str, float]:
     """Print the measurements and the goals met; returns them."""
     import os
@@ -258,6 +387,10 @@ def main(quick: bool = False) -> dict[str, float]:
             ok = v >= target if op == "≥" else v < target if op == "<" else v <= target
             line += f"   goal {op} {target:g}: {'met' if ok else 'NOT met'}"
         print(line)
+    table, bounds = measure_batch_sizes(quick)
+    print_batch_sizes(table, bounds)
+    res.update({f"{i}_x{N}_steps_per_s": v for i, row in table.items() for N, v in row.items()})
+    res.update(bounds)
     print(json.dumps(res))
     return res
 

@@ -220,15 +220,18 @@ class NonlinearPropagator:
             if N == 1:
                 lev = levels.item()
                 self._counts[0] += lev
+                self._counts[3] += counts[lev]
                 if lev == self.max_level and not err.item() <= self.tol:
                     self._unresolved(err)
                 return
             self._counts[0] += int(levels.sum())
+            self._counts[3] += int(counts[levels].sum())
             bad = np.nonzero((levels == self.max_level) & ~(err <= self.tol))[0]
             if bad.size:
                 self._unresolved(err[bad])
             return
         err = self._advance_level(x, QdM, d, out, 0)
+        self._counts[3] += self.substeps * x.shape[1]
         if err is None or (err.shape[0] == 1 and err.item() <= self.tol):  # one column
             return
         level = 0
@@ -241,6 +244,7 @@ class NonlinearPropagator:
                 return
             level += 1
             self._counts[0] += bad.size
+            self._counts[3] += bad.size * self.substeps * (2**level - 2**(level - 1))
             sub_out = np.empty((self.n, bad.size))
             err_sub = self._advance_level(x[:, bad], QdM[:, bad], np.asarray(d)[bad]
                                           if np.size(d) > 1 else d, sub_out, level)
@@ -278,9 +282,16 @@ class NonlinearPropagator:
         """Columns accepted at the finest level above the tolerance (warned once)."""
         return self._counts[1]
 
+    @property
+    def accepted_substeps(self) -> int:
+        """Sub-steps of the accepted steps, summed over columns, since the propagator was
+        built (without error control: ``substeps`` per column step; with it, each
+        column's accepted level's count; the rejected levels' work is not counted)."""
+        return self._counts[3]
+
     @cached_property
     def _counts(self) -> list[int]:
-        return [0, 0, 0]  # refinements, unresolved, warned
+        return [0, 0, 0, 0]  # refinements, unresolved, warned, accepted sub-steps
 
     def _advance_level(self, x: Array, QdM: Array, d: Array, out: Array,
                        level: int) -> Array | None:

@@ -94,6 +94,7 @@ def test_error_control_refines_the_same_columns_with_either_backend(switch_task)
         Pn.advance(xb, QdM, d, yb)
         xa, xb = ya, yb
     assert P.refinements > 0 and P.refinements == Pn.refinements
+    assert P.accepted_substeps == Pn.accepted_substeps > 5 * N * P.substeps
     np.testing.assert_allclose(xa, xb, rtol=0, atol=1e-10)
     # one column at a time (a single env's path) gives the same columns
     P1 = replace(P)
@@ -105,6 +106,7 @@ def test_error_control_refines_the_same_columns_with_either_backend(switch_task)
             xc = yc
         np.testing.assert_allclose(xc[:, 0], xb[:, c], rtol=0, atol=1e-10)
     assert P1.refinements == Pn.refinements
+    assert P1.accepted_substeps == Pn.accepted_substeps
 
 
 def test_buoyancy_enters_the_kernel_as_in_numpy(switch_task):
@@ -352,5 +354,6 @@ def test_controlled_kernel_is_the_first_level_within_tol_stepped_in_full(switch_
         levels.append(level)
         np.testing.assert_array_equal(alone[:, 0], out[:, c])
     assert P.refinements == sum(levels)
+    assert P.accepted_substeps == sum(P.substeps * 2**lv for lv in levels)
     if N > 1:
         assert len(set(levels)) > 1  # the batch mixes levels
