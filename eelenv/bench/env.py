@@ -273,7 +273,7 @@ def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]
             else:
                 _rate(env, acts, 50)
     work = {i: [0, 0] for i in ids}  # accepted sub-steps, env-steps (1024 copies)
-    for r in range(rounds):
+    for _ in range(rounds):
         for (i, N), (env, acts) in envs.items():
             steps = max(budget // N, 4)
             if i != "GardenEel-v1":
@@ -344,8 +344,10 @@ def print_batch_sizes(table: dict[str, dict[int, float]], bounds: dict[str, floa
         r = row[BATCH_SIZES[-1]] / lin
         cb, fb = bounds[f"{i}_cos_bound"] / lin, bounds[f"{i}_flop_bound"] / lin
         worst = min(row[N] for N in BATCH_SIZES[1:]) / row[1]
+        s = bounds[f"{i}_substeps"]
         print(f"| {i} | {cells} | {r:.3f} {'met' if r >= 0.3 else 'NOT met'} | "
-              f"{cb:.3f}, {fb:.3f} (s = {bounds[f'{i}_substeps']:.1f}) | {worst:.2f}× {'met' if worst >= 2 else 'NOT met'} |")
+              f"{cb:.3f}, {fb:.3f} (s = {s:.1f}) | "
+              f"{worst:.2f}× {'met' if worst >= 2 else 'NOT met'} |")
 
 
 def main(quick: bool = False) -> dict[str, float]:
