@@ -28,12 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from eelenv.policies import SHIPPED_SUFFIX, shipped_policy
+from eelenv.policies import SHIPPED_SUFFIX
 from eelenv.scene import Scene
 from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 
 from .controllers import SHAPE_WEIGHTS
-from .references import GAINS, expert_controller, tuned_parameters
+from .references import GAINS, build_controller, clone_path, shipped_label, tuned_parameters
 from .report import CLONE, LABELS, LEARNED, leaderboard, table, unscored, write_report
 from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
@@ -62,43 +62,6 @@ def base_stability(scene: Scene) -> dict[str, Any]:
             "converged": sp.success, "message": sp.message}
 
 
-def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
-                     name: str | None = None) -> Any:
-    """The controller ``label`` of ``scene`` with its tuned parameters (the same object in
-    any process: a worker rebuilds it from these arguments). ``"<algo> (shipped)"`` is the
-    learned policy shipped for the scene named ``name``; another label is a policy file path
-    (:func:`~eelenv.baselines.scoring.as_policy`). Raises ``NotApplicable`` or the
-    build's own error."""
-    from eelenv.dynamics.task import build_task
-
-    from .controllers import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert
-    from .scoring import as_policy
-
-    task = build_task(scene)
-    w = tuned.get("lqr_shape_weight", 0.0)
-    makers = {"passive": lambda: Passive(task),
-              "proprioceptive": lambda: Proprioceptive(task, gain=tuned["proprioceptive_gain"]),
-              "lqr": lambda: LQR(task, shape_weight=w),
-              "mpc": lambda: MPC(task, shape_weight=w),
-              "expert": lambda: expert_controller(task, w),
-              "expert-static": lambda: QuasiStaticExpert(task)}
-    if label in makers:
-        return makers[label]()
-    if label == CLONE:
-        from eelenv.policies import BCPolicy
-
-        return BCPolicy.load(_clone_path(name), name=CLONE)
-    if label.endswith(SHIPPED_SUFFIX):
-        if name is not None and label not in (LEARNED, shipped_label(name)):
-            raise ValueError(f"{label!r}: the policy shipped for {name!r} is "
-                             f"{shipped_label(name)!r}")
-        pol = shipped_policy(name, name=label) if name is not None else None
-        if pol is None:
-            raise RuntimeError(f"no shipped policy for scene {name!r}")
-        return pol
-    return as_policy(label)
-
-
 def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
                  ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
     """The controllers of a scene, tuned on training seeds. A controller that does not
@@ -119,22 +82,6 @@ def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
             rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
     ctrls.extend(extra)
     return ctrls, tuned, rows
-
-
-def _clone_path(scene: str | None) -> Path:
-    """``eelenv/data/bc_<scene>.npz``: the expert's behaviour clone shipped for a scene."""
-    from eelenv.policies import shipped_clone_path
-
-    if scene is None:
-        raise RuntimeError("the behaviour clone needs the scene's name")
-    return shipped_clone_path(scene)
-
-
-def shipped_label(scene: str) -> str:
-    """The row label of the policy shipped for ``scene``: ``"<algo> (shipped)"``."""
-    from eelenv.policies import shipped_algo, shipped_policy_path
-
-    return shipped_algo(shipped_policy_path(scene)) + SHIPPED_SUFFIX
 
 
 def _has_shipped(scene: str) -> bool:
@@ -317,7 +264,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             labels = [path for _, path in paths]
             if include_shipped and not scene_kwargs and _has_shipped(name):
                 labels.append(shipped_label(name))  # trained on the unmodified scene only
-            if include_shipped and not scene_kwargs and _clone_path(name).exists():
+            if include_shipped and not scene_kwargs and clone_path(name).exists():
                 labels.append(CLONE)
             asked[name] = labels
             prep_jobs[name] = ex.submit(_prepare, name, built[name], quick=quick,

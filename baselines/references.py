@@ -55,9 +55,10 @@ from eelenv.tasks import preset_name
 
 from .rollout import TRAIN_SEEDS, Score, tune
 
-__all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "drift",
-           "expert_controller", "expert_kind", "normalised", "reference_scores", "shipped_key",
-           "shipped_path", "shipped_references", "tuned_parameters", "write_references"]
+__all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "build_controller",
+           "clone_path", "drift", "expert_controller", "expert_kind", "normalised",
+           "reference_scores", "shipped_key", "shipped_label", "shipped_path",
+           "shipped_references", "tuned_parameters", "write_references"]
 
 #: Candidate proprioceptive gains tuned on TRAIN_SEEDS.
 GAINS = (-2.0, -1.0, -0.5, 0.0, 0.5, 1.0, 2.0, 4.0)
@@ -134,6 +135,61 @@ def expert_controller(task: Any, shape_weight: float) -> Any:
     from .expert import Expert
 
     return Expert(task, shape_weight=shape_weight)
+
+
+def build_controller(scene: Scene, label: str, tuned: dict[str, Any],
+                     name: str | None = None) -> Any:
+    """The controller ``label`` of ``scene`` with its tuned parameters (the same object in
+    any process: a worker rebuilds it from these arguments). ``"<algo> (shipped)"`` is the
+    learned policy shipped for the scene named ``name``; another label is a policy file path
+    (:func:`~eelenv.baselines.scoring.as_policy`). Raises ``NotApplicable`` or the
+    build's own error."""
+    from eelenv.dynamics.task import build_task
+    from eelenv.policies import shipped_policy
+
+    from .controllers import LQR, MPC, Passive, Proprioceptive, QuasiStaticExpert
+    from .report import CLONE, LEARNED, SHIPPED_SUFFIX
+    from .rollout import as_policy
+
+    task = build_task(scene)
+    w = tuned.get("lqr_shape_weight", 0.0)
+    makers = {"passive": lambda: Passive(task),
+              "proprioceptive": lambda: Proprioceptive(task, gain=tuned["proprioceptive_gain"]),
+              "lqr": lambda: LQR(task, shape_weight=w),
+              "mpc": lambda: MPC(task, shape_weight=w),
+              "expert": lambda: expert_controller(task, w),
+              "expert-static": lambda: QuasiStaticExpert(task)}
+    if label in makers:
+        return makers[label]()
+    if label == CLONE:
+        from eelenv.policies import BCPolicy
+
+        return BCPolicy.load(clone_path(name), name=CLONE)
+    if label.endswith(SHIPPED_SUFFIX):
+        if name is not None and label not in (LEARNED, shipped_label(name)):
+            raise ValueError(f"{label!r}: the policy shipped for {name!r} is "
+                             f"{shipped_label(name)!r}")
+        pol = shipped_policy(name, name=label) if name is not None else None
+        if pol is None:
+            raise RuntimeError(f"no shipped policy for scene {name!r}")
+        return pol
+    return as_policy(label)
+
+
+def clone_path(scene: str | None) -> Path:
+    """``eelenv/data/bc_<scene>.npz``: the expert's behaviour clone shipped for a scene."""
+    from eelenv.policies import shipped_clone_path
+
+    if scene is None:
+        raise RuntimeError("the behaviour clone needs the scene's name")
+    return shipped_clone_path(scene)
+
+
+def shipped_label(scene: str) -> str:
+    """The row label of the policy shipped for ``scene``: ``"<algo> (shipped)"``."""
+    from eelenv.policies import SHIPPED_SUFFIX, shipped_algo, shipped_policy_path
+
+    return shipped_algo(shipped_policy_path(scene)) + SHIPPED_SUFFIX
 
 
 def normalised(cost: float, refs: dict[str, Any]) -> float:

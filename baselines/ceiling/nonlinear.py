@@ -62,44 +62,39 @@ def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
     (their shipped tuned gain and β), and the learned policy and expert clone shipped
     for the rung, so that the ceiling is at least every one of them by construction.
     ``skip``: labels not to build."""
-    from eelenv.policies import BCPolicy, shipped_clone_path, shipped_policy
+    from eelenv.policies import shipped_clone_path, shipped_policy_path
     from eelenv.tasks import preset_name
 
-    from ..controllers import LQR, MPC, NotApplicable, Passive, Proprioceptive
-    from ..references import expert_controller, shipped_references, tuned_parameters
+    from ..controllers import NotApplicable
+    from ..references import build_controller, shipped_label, shipped_references, tuned_parameters
     from ..report import CLONE
     from ..rollout import DEFAULT_SEEDS
 
-    task = task_of(sc)
     refs = shipped_references(sc, list(DEFAULT_SEEDS)[:1])
     tuned = refs["tuned"] if refs is not None else tuned_parameters(sc)[0]
-    beta, gain = tuned["lqr_shape_weight"], tuned.get("proprioceptive_gain")
-    makers: dict[str, Callable[[], Any]] = {
-        "passive": lambda: Passive(task),
-        "expert": lambda: expert_controller(task, beta),
-        "proprioceptive": lambda: Proprioceptive(task, gain=gain),
-        "lqr": lambda: LQR(task, shape_weight=beta),
-        "mpc": lambda: MPC(task, shape_weight=beta)}
-    out: dict[str, Any] = {}
-    for label, make in makers.items():
-        if label in skip or (label == "proprioceptive" and gain is None):
-            continue
-        try:
-            out[label] = make()
-        except NotApplicable:
-            continue
+    labels = ["passive", "expert", "proprioceptive", "lqr", "mpc"]
+    if tuned.get("proprioceptive_gain") is None:
+        labels.remove("proprioceptive")
     name = preset_name(sc)
     if name is not None:
+        if shipped_policy_path(name).exists():
+            labels.append(shipped_label(name))
+        if shipped_clone_path(name).exists():
+            labels.append(CLONE)
+    unknown = sorted(set(skip) - {*labels, "proprioceptive", CLONE})
+    if unknown:
+        raise ValueError(f"skip: no start policy named {unknown} (the starts: {labels})")
+    out: dict[str, Any] = {}
+    for label in labels:
+        if label in skip:
+            continue
         try:
-            pol = shipped_policy(name, missing_ok=False)
+            out[label] = build_controller(sc, label, tuned, name)
+        except NotApplicable:
+            continue
         except ImportError as e:
-            raise RuntimeError(f"the ceiling of {name!r} starts from its shipped policy, "
-                               f"which needs the [rl] extra ({e})") from e
-        if pol is not None and pol.name not in skip:
-            out[pol.name] = pol
-        clone = shipped_clone_path(name)
-        if clone.exists() and CLONE not in skip:
-            out[CLONE] = BCPolicy.load(clone, name=CLONE)
+            raise RuntimeError(f"the ceiling of {name!r} starts from its shipped policy "
+                               f"{label!r}, which needs the [rl] extra ({e})") from e
     return out
 
 

@@ -151,7 +151,10 @@ def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_pat
     env.close()
     pol = BCPolicy(np.zeros(d), np.ones(d), [0.01 * rng.standard_normal((d, k))], [np.zeros(k)])
     path = pol.save(tmp_path / "bc_weak.npz")
-    monkeypatch.setattr(cm, "_clone_path", lambda name: tmp_path / f"bc_{name}.npz")
+    import eelenv.policies
+
+    monkeypatch.setattr(eelenv.policies, "shipped_clone_path",
+                        lambda name: tmp_path / f"bc_{name}.npz")
     rep = compare(["weak"], seeds=SEEDS[:2], out=None, progress=False, workers=1,
                   include_shipped=True)
     row = rep["scenes"]["weak"]["scores"][cm.CLONE]
@@ -260,12 +263,12 @@ def test_a_run_whose_scores_cannot_be_normalised_exits_1_naming_the_rows(tmp_pat
 
     from eelenv.baselines.controllers import NotApplicable
 
-    cm = importlib.import_module("eelenv.baselines.compare")
+    refs = importlib.import_module("eelenv.baselines.references")
 
     def no_expert(*a, **k):
         raise NotApplicable("made inapplicable by the test")
 
-    monkeypatch.setattr(cm, "expert_controller", no_expert)
+    monkeypatch.setattr(refs, "expert_controller", no_expert)  # build_controller's
     assert main([*TINY_RUN, "--out", str(tmp_path / "out")]) == 1
     last = capsys.readouterr().err.strip().splitlines()[-1]
     head, _, rows = last.partition(": weak: ")
