@@ -15,9 +15,9 @@ rate) and the cheap forward branch must be reached. Two parts:
    over the episode's T = horizon steps (the plan's last state is held for the
    rest), with c the env's cost rate after the step (c₀ + 2g·a + aᵀHa + w(h₀ + x₊(1))²,
    :func:`~eelenv.baselines.expert.cost_terms`) and d̄ = E[d] = a_f² the mean drag
-   factor of the flow. The solve is cached on disk (``switch-plan-<key>.npz``,
-   hash-checked) and its status is part of the plan: a failed solve is reported,
-   never used silently.
+   factor of the flow. The rung's plan ships (:data:`SHIPPED_PLAN`, the one the
+   shipped references tracked); any other is cached on disk (``switch-plan-<key>.npz``, hash-checked). Its status is
+   part of the plan: a failed solve is reported, never used silently.
 
 2. :class:`SwitchExpert`: the plan tracked by time-varying LQR on the env's step
    linearised along it (:func:`~eelenv.dynamics.step_model.step_sensitivities`), with
@@ -42,11 +42,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+import eelenv
 from eelenv.cache import key_of
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.step_model import casadi_namespace, casadi_step, step_sensitivities
@@ -59,6 +61,7 @@ from .model import cost_terms
 Array = NDArray[np.float64]
 
 __all__ = ["ACTION_WEIGHT", "PLAN_STEPS", "PLAN_SUBSTEPS", "SEABED_MARGIN", "SHAPE_WEIGHT",
+           "SHIPPED_PLAN",
            "SwitchExpert", "TransitionPlan", "plan_cost",
            "rung_expert", "transition_plan"]
 
@@ -79,6 +82,12 @@ ACTION_WEIGHT = 1000.0
 SHAPE_WEIGHT = 1e4
 #: m of the plan's seabed constraint y(σᵢ) ≥ m σᵢ (the base has y/σ ≥ 0.2).
 SEABED_MARGIN = 0.18
+#: The Switch rung's plan as shipped (read when its key is this problem's, before the
+#: cache): the plan the shipped references tracked, so that every machine tracks it
+#: without minutes of Ipopt, and a plan cached by another state of the planner under
+#: the same key (the key holds the problem's fields, not the code) is not read instead.
+#: Solved afresh with casadi 3.8.1 and 3.8.2 its mean cost agrees to 2e-12.
+SHIPPED_PLAN = Path(eelenv.__file__).resolve().parent / "data" / "switch_plan.npz"
 #: Bump when the plan's problem changes (invalidates cached plans).
 _PLAN_FORMAT = 4
 
@@ -176,7 +185,8 @@ def transition_plan(task: TaskDynamics, steps: int = PLAN_STEPS, *, use_cache: b
 
     return cached("switch-plan", _plan_key(task, steps),
                   lambda: _solve_plan(task, steps, max_iter), encode=encode, decode=decode,
-                  use_cache=use_cache, keep=lambda plan: plan.success, what="switch plan")
+                  shipped=[SHIPPED_PLAN], use_cache=use_cache,
+                  keep=lambda plan: plan.success, what="switch plan")
 
 
 def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan:

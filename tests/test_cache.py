@@ -240,3 +240,24 @@ def test_references_of_another_key_are_not_used(cache, named_scene, monkeypatch)
     with pytest.warns(RuntimeWarning, match="another key"):
         got = R.reference_scores(scene, [1, 2], use_shipped=False)
     assert "stand-in" in got  # computed again (and failed), not read from the foreign file
+
+
+def test_the_switch_plan_ships_and_is_the_one_the_references_were_computed_with(
+        cache, task_of, named_scene, monkeypatch):
+    """Ipopt's converged plan depends on its build (casadi 3.8.1 and 3.8.2 end apart),
+    so the plan ships: with an empty cache and no solver it is read, under this
+    problem's key, and its mean cost is the one the shipped references' expert
+    recorded (bit for bit: the references' expert tracked this plan)."""
+    import json
+
+    import eelenv.baselines.switch as S
+    from eelenv.baselines.references import SHIPPED_DIR
+
+    def no_solve(*args):
+        raise AssertionError("the shipped plan was not read")
+
+    monkeypatch.setattr(S, "_solve_plan", no_solve)
+    plan = S.transition_plan(task_of(named_scene("switch")))
+    assert plan.success and plan.seconds == 0.0 and not list(cache.iterdir())
+    body = json.loads((SHIPPED_DIR / "references_switch.json").read_text())["body"]
+    assert float(plan.cost.mean()) == body["expert"]["report"]["plan_cost"]
