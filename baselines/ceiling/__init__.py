@@ -524,11 +524,16 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="raise each nonlinear task's file in --out to the episodes of its "
                          "start policies (those added since it was computed), without its "
                          "NLP solves")
+    ap.add_argument("--skip", nargs="+", default=["expert"], metavar="LABEL",
+                    help="with --raise-to-starts: start policies not rerun (default: "
+                         "expert, whose episodes the file has; 'none' reruns every one, "
+                         "for a file computed while the expert was another)")
     args = ap.parse_args(argv)
+    skip = () if args.skip == ["none"] else tuple(args.skip)
     seeds = _parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
     if args.raise_to_starts:
         for task in args.tasks:
-            raised = raise_to_starts(task, args.out)
+            raised = raise_to_starts(task, args.out, skip=skip)
             print(f"{task}: {len(raised)} episode(s) raised"
                   + "".join(f"; {s} by {who}" for s, who in sorted(raised.items())))
         return 0

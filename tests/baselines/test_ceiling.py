@@ -632,3 +632,13 @@ def test_scoring_uses_a_nonlinear_ceiling_only_where_its_file_ships(tmp_path, mo
     assert why == "ceiling labels: ['best known']"
     costs, why = cm.ceiling_costs(scene.replace(horizon=21), seeds)  # another scene's file
     assert costs is None and "shipped" in why
+
+
+def test_a_misspelt_start_to_skip_is_an_error_naming_skip():
+    """``skip`` names start policies; a label that is none of them (a typo) would
+    silently skip nothing, so it is refused with the starts listed."""
+    from eelenv.baselines.ceiling.nonlinear import start_policies
+
+    with pytest.raises(ValueError, match=r"skip: no start policy named \['exprt'\].*'expert'"):
+        start_policies(scene_of("gusts"), skip=("exprt",))
+    assert "expert" not in start_policies(scene_of("gusts"), skip=("expert",))
