@@ -43,7 +43,7 @@ EXTRAS: dict[str, tuple[str, str]] = {
     "hypothesis": ("hypothesis", "dev"),
 }
 
-BENCHES = ("equilibrium", "stepping", "control", "env", "expert")
+BENCHES = ("equilibrium", "stepping", "control", "env", "training", "expert")
 
 
 def format_eigenvalues(values: Any) -> str:
@@ -132,12 +132,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 print(f"wrote {draw(rep, out / f'bench_{name}')}")
             except ImportError:
                 print("(matplotlib missing: no plot; pip install 'eelenv[figures]')")
-        elif name == "env":
+        elif name in ("env", "training"):
             import json
 
             from .io import atomic_write_bytes
 
-            atomic_write_bytes(out / "bench_env.json", json.dumps(rep, indent=1).encode())
+            atomic_write_bytes(out / f"bench_{name}.json", json.dumps(rep, indent=1).encode())
     return 0
 
 

@@ -198,3 +198,19 @@ def test_knife_edges_resume_only_rungs_measured_against_the_same_references(tmp_
     assert ("default", "passive") in measured
     text = ke.table(json.loads(out.read_text()))
     assert "Not measured yet: `GardenEelForward-v0`, `GardenEelGusts-v0`" in text
+
+
+@pytest.mark.slow  # ~50 s: twelve short SB3 runs
+def test_bench_training(tmp_path):
+    """PPO and SAC on Pendulum-v1, GardenEel-v1 and each nonlinear rung: a rate and the
+    env's share of the run, a fraction in (0, 1)."""
+    pytest.importorskip("stable_baselines3")
+    from eelenv.tasks import LADDER, scene_of
+
+    rep = _bench(tmp_path, "training")
+    ids = ["Pendulum-v1", "GardenEel-v1"] + [
+        r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"]
+    for algo in ("ppo", "sac"):
+        for i in ids:
+            assert rep[f"train_{algo}_{i}_steps_per_s"] > 0
+            assert 0 < rep[f"train_{algo}_{i}_env_share"] < 1
