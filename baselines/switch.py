@@ -16,8 +16,9 @@ rate) and the cheap forward branch must be reached. Two parts:
    rest), with c the env's cost rate after the step (c₀ + 2g·a + aᵀHa + w(h₀ + x₊(1))²,
    :func:`~eelenv.baselines.expert.cost_terms`) and d̄ = E[d] = a_f² the mean drag
    factor of the flow. The rung's plan ships (:data:`SHIPPED_PLAN`, the one the
-   shipped references tracked); any other is cached on disk (``switch-plan-<key>.npz``, hash-checked). Its status is
-   part of the plan: a failed solve is reported, never used silently.
+   shipped references tracked); any other is cached on disk
+   (``switch-plan-<key>.npz``, hash-checked). Its status is part of the plan: a
+   failed solve is reported, never used silently.
 
 2. :class:`SwitchExpert`: the plan tracked by time-varying LQR on the env's step
    linearised along it (:func:`~eelenv.dynamics.step_model.step_sensitivities`), with

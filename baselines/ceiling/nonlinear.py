@@ -93,8 +93,10 @@ def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
         except NotApplicable:
             continue
         except ImportError as e:
-            raise RuntimeError(f"the ceiling of {name!r} starts from its shipped policy "
-                               f"{label!r}, which needs the [rl] extra ({e})") from e
+            raise RuntimeError(f"the ceiling of {name or 'this scene'!r} starts from "
+                               f"{label!r}, which cannot be built here ({e}; the shipped "
+                               "policies need the [rl] extra, MPC and the expert casadi)"
+                               ) from e
     return out
 
 
