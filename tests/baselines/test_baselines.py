@@ -54,6 +54,7 @@ def test_stable_scene_ordering(stable_scene):
     assert s["lqr"].growth_rate < s["passive"].growth_rate < 0
 
 
+@pytest.mark.slow  # 65 s on this machine, warm cache
 def test_unstable_scene_passive_fails_lqr_and_expert_hold(unstable_scene):
     task = build_task(unstable_scene)
     p = evaluate(Passive(task), unstable_scene, seeds=SEEDS, kicks=0)
@@ -92,6 +93,7 @@ def test_lqr_gain_is_optimal_on_its_model(stable_scene):
     assert _model_cost(m, K, as_ * 1.5 + 0.01, zs) > best
 
 
+@pytest.mark.slow  # 74 s on this machine, warm cache
 def test_mpc_equals_lqr_when_bounds_are_inactive_and_helps_when_they_bind():
     scene = Scene(branch="forward", **CALM)
     task = build_task(scene)

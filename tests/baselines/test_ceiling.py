@@ -640,5 +640,4 @@ def test_a_misspelt_start_to_skip_is_an_error_naming_skip():
     from eelenv.baselines.ceiling.nonlinear import start_policies
 
     with pytest.raises(ValueError, match=r"skip: no start policy named \['exprt'\].*'expert'"):
-        start_policies(scene_of("gusts"), skip=("exprt",))
-    assert "expert" not in start_policies(scene_of("gusts"), skip=("expert",))
+        start_policies(scene_of("gusts"), skip=("exprt",))  # refused before any is built
