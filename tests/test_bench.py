@@ -205,11 +205,10 @@ def test_bench_training(tmp_path):
     """PPO and SAC on Pendulum-v1, GardenEel-v1 and each nonlinear rung: a rate and the
     env's share of the run, a fraction in (0, 1)."""
     pytest.importorskip("stable_baselines3")
-    from eelenv.tasks import LADDER, scene_of
+    from eelenv.bench.common import nonlinear_rung_ids
 
     rep = _bench(tmp_path, "training")
-    ids = ["Pendulum-v1", "GardenEel-v1"] + [
-        r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"]
+    ids = ["Pendulum-v1", "GardenEel-v1", *nonlinear_rung_ids()]
     for algo in ("ppo", "sac"):
         for i in ids:
             assert rep[f"train_{algo}_{i}_steps_per_s"] > 0

@@ -244,9 +244,9 @@ def test_references_of_another_key_are_not_used(cache, named_scene, monkeypatch)
 
 def test_the_switch_plan_ships_and_is_the_one_the_references_were_computed_with(
         cache, task_of, named_scene, monkeypatch):
-    """Ipopt's converged plan depends on its build (casadi 3.8.1 and 3.8.2 end apart),
-    so the plan ships: with an empty cache and no solver it is read, under this
-    problem's key, and its mean cost is the one the shipped references' expert
+    """The plan ships (a plan cached by another state of the planner under the same
+    key was once read instead): with an empty cache and no solver it is read, under
+    this problem's key, and its mean cost is the one the shipped references' expert
     recorded (bit for bit: the references' expert tracked this plan)."""
     import json
 

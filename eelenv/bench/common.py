@@ -25,6 +25,13 @@ def median_time(fn: Callable[[], Any], repeats: int = 3) -> tuple[float, Any]:
     return float(np.median(ts)), out
 
 
+def nonlinear_rung_ids() -> list[str]:
+    """The ids of the task ladder's nonlinear rungs, in ladder order."""
+    from ..tasks import LADDER, scene_of
+
+    return [r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"]
+
+
 def write_report(out: str | None, report: Any) -> None:
     """Write ``report`` as JSON atomically (``out`` None: nothing) and say where."""
     if out:

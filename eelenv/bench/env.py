@@ -55,6 +55,15 @@ def _rate(env: Any, actions: np.ndarray, steps: int, seed: int | None = 0) -> fl
     return steps / (time.perf_counter() - t0)
 
 
+def _vector_rate(venv: Any, actions: np.ndarray, steps: int) -> float:
+    """Env-steps per second of a vector env (it resets the copies that end)."""
+    N = actions.shape[1]
+    t0 = time.perf_counter()
+    for i in range(steps):
+        venv.step(actions[i % len(actions)])
+    return N * steps / (time.perf_counter() - t0)
+
+
 def _small_actions(k: int, m: int = 1024) -> np.ndarray:
     # Small random actions: the flow still ends an episode in about 8 steps.
     return (0.01 * np.random.default_rng(0).uniform(-1, 1, (m, k))).astype(np.float32)
@@ -134,10 +143,7 @@ def measure(quick: bool = False) -> dict[str, float]:
     rates: dict[str, list[float]] = {k: [] for k in (*venvs, *products)}
     for _ in range(rounds):
         for name, venv in venvs.items():
-            t0 = time.perf_counter()
-            for i in range(bsteps):
-                venv.step(bacts[name][i % 8])
-            rates[name].append(N * bsteps / (time.perf_counter() - t0))
+            rates[name].append(_vector_rate(venv, bacts[name], bsteps))
         for name, (A, B) in products.items():
             out = np.empty((A.shape[0], N))
             t0 = time.perf_counter()
@@ -206,10 +212,7 @@ def measure_ladder(quick: bool = False) -> dict[str, float]:
         bsteps = max((40 if quick else 200) // (4 if count[name] < per else 1), 5)
         b, m = [], []
         for _ in range(3 if quick else 5):
-            t0 = time.perf_counter()
-            for i in range(bsteps):
-                venv.step(bacts[i % 8])
-            b.append(N * bsteps / (time.perf_counter() - t0))
+            b.append(_vector_rate(venv, bacts, bsteps))
             t0 = time.perf_counter()
             for _ in range(bsteps):
                 np.dot(A64, B64, out=out)
@@ -222,15 +225,6 @@ def measure_ladder(quick: bool = False) -> dict[str, float]:
 #: Batch sizes of the batch-size table (issue 28): one env through gym.make, then
 #: gym.make_vec copies.
 BATCH_SIZES = (1, 16, 64, 256, 1024)
-
-
-def _vector_rate(venv: Any, actions: np.ndarray, steps: int) -> float:
-    """Env-steps per second of a vector env (it resets the copies that end)."""
-    N = actions.shape[1]
-    t0 = time.perf_counter()
-    for i in range(steps):
-        venv.step(actions[i % len(actions)])
-    return N * steps / (time.perf_counter() - t0)
 
 
 def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]],
@@ -252,10 +246,10 @@ def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]
     import gymnasium as gym
 
     from ..envs import register_envs
-    from ..tasks import LADDER, scene_of
+    from .common import nonlinear_rung_ids
 
     register_envs()
-    ids = ["GardenEel-v1"] + [r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"]
+    ids = ["GardenEel-v1", *nonlinear_rung_ids()]
     rounds = 2 if quick else 5
     budget = 2_000 if quick else 20_000  # env-steps per cell and round
     rates: dict[str, dict[int, list[float]]] = {i: {N: [] for N in BATCH_SIZES} for i in ids}
@@ -286,6 +280,7 @@ def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]
             if P is not None and N == BATCH_SIZES[-1]:  # error control's accepted work
                 work[i][0] += P.accepted_substeps - before
                 work[i][1] += N * steps
+    props = {i: envs[i, 1][0].unwrapped.task.propagator for i in ids[1:]}
     for env, _ in envs.values():
         env.close()
     table = {i: {N: float(np.median(v)) for N, v in row.items()} for i, row in rates.items()}
@@ -304,10 +299,7 @@ def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]
         tf.append(2 * 512**3 / (time.perf_counter() - t0))
     t_cos, flops = float(np.median(tc)), float(np.median(tf))
     bounds: dict[str, float] = {"t_cos_ns": 1e9 * t_cos, "gflops": flops / 1e9}
-    from ..dynamics.task import build_task
-
-    for i in ids[1:]:
-        P = build_task(scene_of(_scene_of_id(i))).propagator
+    for i, P in props.items():
         m = P.n + 1
         macs = m * (2 * m + 2) + m * m + m * 2 * m  # S1 (its r-rows: m), S2 (no identity)
         sub = work[i][0] / work[i][1]
@@ -315,13 +307,6 @@ def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]
         bounds[f"{i}_cos_bound"] = 1.0 / (sub * 2 * m * t_cos)
         bounds[f"{i}_flop_bound"] = flops / (2 * macs * sub)
     return table, bounds
-
-
-def _scene_of_id(env_id: str) -> str:
-    from ..tasks import LADDER
-
-    (name,) = [r.scene for r in LADDER if r.id == env_id]
-    return name
 
 
 def print_batch_sizes(table: dict[str, dict[int, float]], bounds: dict[str, float]) -> None:

@@ -31,7 +31,7 @@ def measure(quick: bool = False) -> dict[str, float] | None:
         print(f"training throughput skipped: {e} (pip install 'eelenv[rl]')")
         return None
     from ..envs import register_envs
-    from ..tasks import LADDER, scene_of
+    from .common import nonlinear_rung_ids
 
     register_envs()
 
@@ -52,8 +52,7 @@ def measure(quick: bool = False) -> dict[str, float] | None:
             self.seconds += time.perf_counter() - t0
             return out
 
-    ids = ["Pendulum-v1", "GardenEel-v1"] + [
-        r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"]
+    ids = ["Pendulum-v1", "GardenEel-v1", *nonlinear_rung_ids()]
     import torch
 
     threads = torch.get_num_threads()
@@ -78,9 +77,9 @@ def measure(quick: bool = False) -> dict[str, float] | None:
 def table(res: dict[str, float]) -> None:
     """The training table with issue 28's goal marked: on a nonlinear rung the env's
     share of training time ≤ 25 %."""
-    from ..tasks import LADDER, scene_of
+    from .common import nonlinear_rung_ids
 
-    nonlinear = {r.id for r in LADDER if scene_of(r.scene).dynamics == "nonlinear"}
+    nonlinear = set(nonlinear_rung_ids())
     print("\nSB3 training steps/s (one env, CPU) and the env's share of the time")
     print("| id | PPO steps/s | PPO env share | SAC steps/s | SAC env share | "
           "goal: share ≤ 25 % |")

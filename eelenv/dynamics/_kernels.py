@@ -79,7 +79,9 @@ def etd2rk(x, QdM, d, theta0, S1T, S2T, count, c1, c2, out, err):  # pragma: no 
             if want:
                 err[s + b] = w[4][b]
     for c in range(full, N):
-        e = _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, False, 0.0, w, out)
+        e = _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, False, 0.0, w)
+        for i in range(n):
+            out[i, c] = w[5][0, i]
         if want:
             err[c] = e
 
@@ -126,10 +128,10 @@ def etd2rk_controlled(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, e
         for s in range(full, na):
             c = active[s]
             e = _column(x, QdM, c, d, theta0, S1Ts[lev], S2Ts[lev], counts[lev], c1, c2,
-                        True, not last, tol, w, w[6])
+                        True, not last, tol, w)
             if e <= tol or last:
                 for i in range(n):
-                    out[i, c] = w[6][i, 0]
+                    out[i, c] = w[5][0, i]
                 err[c] = e
                 levels[c] = lev
             else:
@@ -143,15 +145,14 @@ def etd2rk_controlled(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, e
 @_jit
 def _work(n):  # pragma: no cover
     """Scratch of one kernel call: a block's [φ; g; 1; d] (Z), [a; r; g(a) − g(φ)]
-    (Z2), θ₀ − QδM (shift), c₂(1 + d), largest corrections and results by column; and
-    one column's result (col)."""
+    (Z2), θ₀ − QδM (shift), c₂(1 + d), largest corrections and results by column."""
     m = n + 1
     return (np.zeros((BLOCK, 2 * m + 2)), np.zeros((BLOCK, 3 * m)), np.zeros((BLOCK, m)),
-            np.zeros(BLOCK), np.zeros(BLOCK), np.zeros((BLOCK, n)), np.zeros((n, 1)))
+            np.zeros(BLOCK), np.zeros(BLOCK), np.zeros((BLOCK, n)))
 
 
 @_jit
-def _start(x, QdM, d, c, theta0, c2, Z, Z2, shift, b):  # pragma: no cover
+def _start(x, QdM, d, c, theta0, c2, Z, shift, b):  # pragma: no cover
     """Row ``b`` of the scratch for column ``c``: φ = δθ + QδM (φ(0) = 0), the
     constant 1 and d, θ₀ − QδM; returns c₂(1 + d)."""
     m = x.shape[0] + 1
@@ -182,8 +183,8 @@ def _largest(Z, Z2, b, m, em):  # pragma: no cover
 @_jit
 def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
            w):  # pragma: no cover
-    """Columns ``cols`` (:data:`BLOCK` of them) of :func:`etd2rk` into ``w[5]``
-    (``w[5]``: BLOCK × n), their largest corrections into ``w[4]`` (0 unless ``want``). With
+    """Columns ``cols`` (:data:`BLOCK` of them) of :func:`etd2rk` into the rows of
+    ``w[5]`` (BLOCK × n), their largest corrections into ``w[4]`` (0 unless ``want``). With
     ``stop``, returns True (results unset) at the first sub-step after which every
     column's correction so far exceeds ``tol`` (or is NaN).
 
@@ -194,7 +195,7 @@ def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
     m = n + 1
     Z, Z2, shift, c2d, emax = w[0], w[1], w[2], w[3], w[4]
     for b in range(BLOCK):
-        c2d[b] = _start(x, QdM, d, cols[b], theta0, c2, Z, Z2, shift, b)
+        c2d[b] = _start(x, QdM, d, cols[b], theta0, c2, Z, shift, b)
         emax[b] = 0.0
     for _ in range(count):
         for b in range(BLOCK):  # g(φ)
@@ -249,16 +250,16 @@ def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
 
 
 @_jit
-def _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, stop, tol, w,
-            out):  # pragma: no cover
-    """Column ``c`` of :func:`etd2rk` into ``out[:, c]`` (or ``out[:, 0]`` if ``out``
-    has one column); returns its largest correction (0 unless ``want``). With
-    ``stop``, returns at the first sub-step whose correction so far exceeds ``tol``
-    (or is NaN), ``out`` unset. Row 0 of ``w``'s block scratch is used."""
+def _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
+            w):  # pragma: no cover
+    """Column ``c`` of :func:`etd2rk` into row 0 of ``w[5]``, as :func:`_block` with one
+    column; returns its largest correction (0 unless ``want``). With ``stop``, returns
+    at the first sub-step whose correction so far exceeds ``tol`` (or is NaN), the
+    result unset."""
     n = x.shape[0]
     m = n + 1
     Z, Z2, shift = w[0], w[1], w[2]
-    c2d = _start(x, QdM, d, c, theta0, c2, Z, Z2, shift, 0)
+    c2d = _start(x, QdM, d, c, theta0, c2, Z, shift, 0)
     emax = 0.0
     for _ in range(count):
         for i in range(m):  # g(φ)
@@ -286,9 +287,8 @@ def _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, stop, tol, w,
             emax = _largest(Z, Z2, 0, m, emax)
             if stop and not emax <= tol:
                 return emax
-    k = c if out.shape[1] > 1 else 0
     for i in range(n):
-        out[i, k] = Z[0, i + 1] - QdM[i + 1, c]
+        w[5][0, i] = Z[0, i + 1] - QdM[i + 1, c]
     return emax
 
 
