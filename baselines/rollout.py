@@ -28,8 +28,8 @@ from eelenv.scene import Scene
 Array = NDArray[np.float64]
 
 __all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "bootstrap_ci",
-           "episode_metrics", "growth_rate_of", "measure", "merge_metrics", "normalise",
-           "summarise", "tune"]
+           "ceiling_fraction", "episode_metrics", "growth_rate_of", "measure",
+           "merge_metrics", "normalise", "summarise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
 DEFAULT_SEEDS = tuple(range(1_000_000, 1_000_032))
@@ -370,6 +370,15 @@ def measure(policy: Any, scene: Scene, seeds: Sequence[int], *, kicks: int = 8,
                      growth_rate=growth_rate_of(pol, scene.dt) if growth_rate else None)
 
 
+def ceiling_fraction(cost_rate: float, passive_cost_rate: float,
+                     ceiling_costs: Sequence[float]) -> float:
+    """The fraction of the hindsight ceiling, (c_passive − c)/(c_passive − mean c_ceiling):
+    passive 0, the ceiling 1, the cost rates over the same episodes (NaN where the ceiling
+    costs what passive costs)."""
+    top = passive_cost_rate - float(np.mean(ceiling_costs))
+    return (passive_cost_rate - cost_rate) / top if top != 0 else math.nan
+
+
 def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "expert",
               *, refs: dict[str, Any] | None = None, ceiling: Sequence[float] | None = None,
               ceiling_note: str = "") -> dict[str, Score]:
@@ -411,8 +420,7 @@ def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = 
         if span == 0:
             s.note = s.note or "score undefined: the expert costs what passive costs"
         if cc is not None:
-            top = cp - float(cc.mean())
-            s.ceiling_fraction = (cp - s.cost_rate) / top if top != 0 else math.nan
+            s.ceiling_fraction = ceiling_fraction(s.cost_rate, cp, cc)
             s.ceiling_fraction_ci = _score_ci(c, cpe, cc)
         elif ceiling_note:
             s.extra = {**s.extra, "ceiling": ceiling_note}

@@ -47,6 +47,7 @@ from .rollout import (
     Score,
     as_policy,
     bootstrap_ci,
+    ceiling_fraction,
     episode_metrics,
     growth_rate_of,
     measure,
@@ -57,8 +58,8 @@ from .rollout import (
 )
 
 __all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "bootstrap_ci",
-           "episode_metrics", "evaluate", "growth_rate_of", "measure", "merge_metrics",
-           "normalise", "summarise", "tune"]
+           "ceiling_fraction", "episode_metrics", "evaluate", "growth_rate_of", "measure",
+           "merge_metrics", "normalise", "summarise", "tune"]
 
 
 def evaluate(policy: Any, scene: Scene | None = None, *, seeds: Sequence[int] = DEFAULT_SEEDS,

@@ -111,6 +111,7 @@ def _run(summary: Path) -> dict[str, Any]:
                "chosen": _finite_or_none((s.get("best_on_validation") or {}).get("score"))}
     except (OSError, KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
+    run["ceiling"], run["ceiling_note"] = _ceiling_of(s, summary)
     if "expert" not in s.get("references", {}):  # scored on MPC before the ladder's score
         raise ValueError(f"{summary}: scored against MPC (a run from before the score was the "
                          f"task's expert's); its scores do not mix with the others: rerun it")
@@ -119,6 +120,35 @@ def _run(summary: Path) -> dict[str, Any]:
     run["curve"] = _read_eval(summary.parent / "eval.csv")
     run["to_threshold"] = first_reach(run["curve"])
     return run
+
+
+def _ceiling_of(s: dict[str, Any], summary: Path) -> tuple[float | None, str | None]:
+    """The final model's fraction of the hindsight ceiling on its held-out seeds (passive
+    0, the ceiling 1; :func:`eelenv.baselines.scoring.ceiling_fraction`), from the cost
+    rates the run recorded (its own and its references' passive, on the seeds its
+    references name) and the shipped ceilings of its scene, with ``None`` and why where
+    it cannot be had: no cost rates recorded, scene overrides (another scene than the
+    one the ceilings ship for), or no ceiling shipped for the scene or those seeds."""
+    from eelenv.baselines.ceiling import ceiling_costs
+    from eelenv.baselines.scoring import ceiling_fraction
+
+    from eelenv.tasks import scene_of
+
+    cfg, refs, final = s["config"], s.get("references", {}), s["final"]
+    cost, passive = final.get("cost_rate"), (refs.get("passive") or {}).get("cost_rate")
+    seeds = refs.get("seeds")
+    if not (isinstance(cost, (int, float)) and isinstance(passive, (int, float)) and seeds):
+        return None, "the run recorded no cost rates"
+    if cfg.get("scene_kwargs"):
+        return None, "scene overrides (the shipped ceilings are the named scene's)"
+    if final.get("episodes") not in (None, len(seeds)):
+        raise ValueError(f"{summary}: final scored {final.get('episodes')} episodes, its "
+                         f"references name {len(seeds)} seeds")
+    costs, why = ceiling_costs(scene_of(str(cfg["scene"])), [int(x) for x in seeds],
+                               show=False)
+    if costs is None:
+        return None, why
+    return float(ceiling_fraction(float(cost), float(passive), costs)), None
 
 
 #: The file of transcribed run records (runs whose folders are gone).
@@ -141,7 +171,9 @@ def _transcribed(path: Path) -> list[dict[str, Any]]:
                    "seed": int(r["seed"]), "steps": int(float(r["steps"])),
                    "train_seconds": None, "score": float(r["score"]), "survival": None,
                    "chosen": float(r["chosen"]) if r["chosen"].strip() else None,
-                   "source": r["source"], "curve": None,
+                   "source": r["source"], "curve": None, "ceiling": None,
+                   "ceiling_note": "a transcribed score, against the expert of its day, "
+                                   "without the cost rates to place it against the ceiling",
                    "to_threshold": {"step": math.nan, "seconds": math.nan}}
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise ValueError(f"{path}, record {i}: not a transcribed run record ({e})") from None
@@ -256,6 +288,12 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
         groups[(r["algo"], r["rung"])].append(r)
     mats = {f"{a}|{g}": np.array([[r["score"]] for r in rs]) for (a, g), rs in groups.items()}
     per = _metrics(mats, reps, seed)
+    # against the hindsight ceiling (1 = the optimum knowing the current): the groups
+    # whose every run has its fraction
+    ceiled = {f"{a}|{g}": np.array([[r["ceiling"]] for r in rs])
+              for (a, g), rs in groups.items()
+              if all(r.get("ceiling") is not None for r in rs)}
+    per_ceiling = _metrics(ceiled, reps, seed) if ceiled else {}
     rows = []
     for (a, g), rs in sorted(groups.items()):
         rs = sorted(rs, key=lambda r: r["seed"])
@@ -273,6 +311,10 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
                      "steps": [r["steps"] for r in rs],
                      "train_seconds": [r["train_seconds"] for r in rs],
                      **per[f"{a}|{g}"],
+                     "ceiling": ({"fractions": [r["ceiling"] for r in rs],
+                                  **per_ceiling[f"{a}|{g}"]} if f"{a}|{g}" in per_ceiling
+                                 else {"why_not": sorted({r["ceiling_note"] for r in rs
+                                                          if r.get("ceiling") is None})}),
                      "reached": int(hit.sum()) if recorded else None,
                      "steps_to_threshold": [None if not h else float(v) for h, v in zip(hit, st)],
                      "seconds_to_threshold": [None if not h else float(v)
@@ -313,8 +355,28 @@ def _fmt(x: float | None, ci: Sequence[float] | None = None) -> str:
     return f"{x:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]" if ci is not None else f"{x:.3g}"
 
 
-def markdown(res: dict[str, Any]) -> str:
-    """The table of :func:`aggregate`: one row per (algorithm, rung)."""
+#: The parts of :func:`markdown`, in order.
+PARTS = ("groups", "ceiling", "algorithms")
+
+
+def markdown(res: dict[str, Any], parts: Sequence[str] = PARTS) -> str:
+    """The tables of :func:`aggregate`: ``"groups"``, one row per (algorithm, rung);
+    ``"ceiling"``, the groups against the hindsight ceiling; ``"algorithms"``, one row per
+    algorithm over its rungs."""
+    bad = [p for p in parts if p not in PARTS]
+    if bad or not parts:
+        raise ValueError(f"parts must be some of {PARTS}, got {list(parts)!r}")
+    out = []
+    if "groups" in parts:
+        out.append(_groups_table(res))
+    if "ceiling" in parts:
+        out.append(_ceiling_table(res))
+    if "algorithms" in parts:
+        out.append(_algorithms_table(res))
+    return "\n".join(x for x in out if x)
+
+
+def _groups_table(res: dict[str, Any]) -> str:
     t = res["threshold"]
     lines = [f"| algorithm | rung | runs | IQM [95 % CI] | mean [95 % CI] | optimality gap "
              f"(γ = {res['gamma']:g}) [95 % CI] | scores (by seed) | best/ (by seed) | "
@@ -347,8 +409,37 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append("")
         lines.append("n/a: the group has transcribed runs (scores.csv: their folders are "
                      "gone), whose learning curves and times were not recorded.")
+    return "\n".join(lines) + "\n"
+
+
+def _ceiling_table(res: dict[str, Any]) -> str:
+    lines: list[str] = []
+    ceiled = [g for g in res["groups"] if "fractions" in g.get("ceiling", {})]
+    if ceiled:
+        lines += ["Against the hindsight ceiling (passive 0, the best return knowing the "
+                  "episode's current in advance 1; docs/ladder.md), the groups whose runs "
+                  "recorded their cost rates:", "",
+                  f"| algorithm | rung | runs | fraction of the ceiling: IQM [95 % CI] | "
+                  f"optimality gap to the ceiling (γ = {res['gamma']:g}) [95 % CI] | "
+                  f"fractions (by seed) |", "|---|---|---|---|---|---|"]
+        for g in ceiled:
+            c = g["ceiling"]
+            lines.append(f"| {g['algo']} | {g['rung']} | {g['n_runs']} | "
+                         f"{_fmt(c['iqm'], c['iqm_ci'])} | "
+                         f"{_fmt(c['optimality_gap'], c['optimality_gap_ci'])} | "
+                         f"{', '.join(f'{x:.3f}' for x in c['fractions'])} |")
+    missing = sorted({w for g in res["groups"] for w in g.get("ceiling", {}).get("why_not", ())})
+    if missing:
+        n = sum("why_not" in g.get("ceiling", {}) for g in res["groups"])
+        lines += ["", f"Not placed against the ceiling ({n} group(s)): " + "; ".join(missing)
+                  + "."]
+    return "\n".join(lines).strip("\n") + "\n" if lines else ""
+
+
+def _algorithms_table(res: dict[str, Any]) -> str:
+    lines: list[str] = []
     if res["algorithms"]:
-        lines += ["", "| algorithm | rungs | IQM [95 % CI] | optimality gap [95 % CI] |",
+        lines += ["| algorithm | rungs | IQM [95 % CI] | optimality gap [95 % CI] |",
                   "|---|---|---|---|"]
         for a, m in sorted(res["algorithms"].items()):
             lines.append(f"| {a} | {', '.join(m['rungs'])} | {_fmt(m['iqm'], m['iqm_ci'])} | "
@@ -356,7 +447,7 @@ def markdown(res: dict[str, Any]) -> str:
     for a, why in sorted(res.get("algorithms_not_aggregated", {}).items()):
         lines.append(f"\n{a}: not aggregated over its rungs ({why}; rliable needs a runs × "
                      f"rungs matrix)")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines).strip("\n") + "\n" if lines else ""
 
 
 def _png(fig: Any, path: Path) -> None:

@@ -64,13 +64,19 @@ def _kill_parent_leaves_no_child(cmd, marker, children, cwd):
 
 
 def _fake_run(root: Path, algo: str, scene: str, seed: int, score: float,
-         curve: list[tuple[float, float, float]] = ()) -> Path:
-    """A run folder as train.py leaves it (the fields aggregate reads)."""
+         curve: list[tuple[float, float, float]] = (), *,
+         costs: tuple[float, float, list[int]] | None = None) -> Path:
+    """A run folder as train.py leaves it (the fields aggregate reads); ``costs`` =
+    (the final model's cost rate, passive's, the held-out seeds) records them as
+    train.py does."""
     d = root / algo / scene / f"seed{seed}"
     d.mkdir(parents=True)
     summary = {"config": {"algo": algo, "scene": scene, "seed": seed}, "steps": 1000,
                "train_seconds": 12.5, "final": {"score": score, "survival": 1.0},
                "references": {"passive": {"cost_rate": 10.0}, "expert": {"cost_rate": 1.0}}}
+    if costs is not None:
+        summary["final"].update(cost_rate=costs[0], episodes=len(costs[2]))
+        summary["references"].update(passive={"cost_rate": costs[1]}, seeds=list(costs[2]))
     (d / "summary.json").write_text(json.dumps(summary))
     if curve:
         rows = ["step,seconds,cost_rate,survival,score,eval_seconds"] + [

@@ -56,6 +56,31 @@ def test_identical_scores_have_a_zero_width_interval(tmp_path, fake_run):
         pytest.approx(0.3)
 
 
+def test_runs_that_recorded_cost_rates_are_placed_against_the_shipped_ceiling(tmp_path,
+                                                                              fake_run):
+    """A run's fraction of the ceiling is (c_passive − c)/(c_passive − mean c_ceiling)
+    over its held-out seeds, with the shipped ceilings' own cost rates; a group with a
+    run that did not record them (a transcribed score) has none, and says why."""
+    from eelenv.baselines.ceiling import load_ceilings
+
+    seeds = list(range(1_000_000, 1_000_032))
+    top = np.mean([r["cost_rate"] for r in load_ceilings("weak", seeds,
+                                                         compute_missing=False).values()])
+    cp = 9.87
+    for seed, c in enumerate([4.0, 3.0, 2.0]):
+        fake_run(tmp_path, "ppo", "weak", seed, 0.5, costs=(c, cp, seeds))
+    fake_run(tmp_path, "sac", "weak", 0, 0.5)  # the fixture's run: no cost rates
+    res = aggregate(collect([tmp_path]), reps=50)
+    g = {r["algo"]: r for r in res["groups"]}
+    want = [(cp - c) / (cp - top) for c in (4.0, 3.0, 2.0)]
+    assert g["ppo"]["ceiling"]["fractions"] == pytest.approx(want, rel=1e-12)
+    assert g["ppo"]["ceiling"]["optimality_gap"] == pytest.approx(np.mean(1 - np.array(want)))
+    assert g["sac"]["ceiling"] == {"why_not": ["the run recorded no cost rates"]}
+    md = markdown(res)
+    assert f"| ppo | GardenEelWeak-v0 | 3 | {np.mean(want):.3f} [" in md
+    assert "Not placed against the ceiling (1 group(s)): the run recorded no cost rates" in md
+
+
 def test_first_reach():
     c = [{"step": 1.0, "seconds": 0.5, "score": 0.1},
          {"step": 2.0, "seconds": 1.5, "score": 0.9}, {"step": 3.0, "seconds": 2.0,
