@@ -19,6 +19,7 @@ one command regenerates every published table from the shipped references.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import re
 import shutil
@@ -80,11 +81,26 @@ def _leaderboard(part: str) -> Callable[[dict[str, Any]], str]:
     return render
 
 
+def _aggregate(*parts: str) -> Callable[[dict[str, Any]], str]:
+    def render(report: dict[str, Any]) -> str:
+        from eelenv.training.aggregate import markdown
+
+        return markdown(report, parts).rstrip("\n")
+
+    return render
+
+
 def _knife_edges(report: dict[str, Any]) -> str:
     from eelenv.bench.knife_edges import table
 
     return table(report)
 
+
+#: The archived training runs (relative to the repository root, where the commands run).
+RUNS = "docs/runs/ladder"
+#: The seven rungs every algorithm of the archive was trained on (Gusts-v1 has one run).
+SEVEN = ("GardenEel-v1", "GardenEelForward-v0", "GardenEelWeak-v0", "GardenEelSparse-v0",
+         "GardenEelGusts-v0", "GardenEelSwitch-v0", "GardenEelReach-v0")
 
 #: The JSON files of the published tables and the commands that write them.
 SOURCES: dict[str, Source] = {
@@ -94,6 +110,14 @@ SOURCES: dict[str, Source] = {
     "ladder.json": Source("ladder.json", "eelenv.baselines.compare",
                           ("--tasks", "ladder", "--out", "{out}", "--no-progress"),
                           "compare.json", slim=("traces",)),
+    "aggregate.json": Source("aggregate.json", "eelenv.training.aggregate",
+                             (RUNS, "--out", "{out}", "--no-figures"), "aggregate.json"),
+    "aggregate_ladder.json": Source("aggregate_ladder.json", "eelenv.training.aggregate",
+                                    (RUNS, "--rungs", *SEVEN, "--out", "{out}",
+                                     "--no-figures"), "aggregate.json"),
+    "aggregate_holds.json": Source("aggregate_holds.json", "eelenv.training.aggregate",
+                                   (RUNS, "--rungs", "GardenEel-v1", "GardenEelForward-v0",
+                                    "--out", "{out}", "--no-figures"), "aggregate.json"),
     "knife_edges.json": Source("knife_edges.json", "eelenv.bench.knife_edges",
                                ("--tasks", "ladder", "--out", "{results}/knife_edges.json",
                                 "--no-markdown", "--fresh"), "knife_edges.json"),
@@ -105,6 +129,11 @@ TABLES: tuple[Table, ...] = (
     Table("leaderboard", "ladder.json", "README.md", _leaderboard("score")),
     Table("ceiling-fractions", "ladder.json", "docs/ladder.md", _leaderboard("ceiling")),
     Table("knife-edges", "knife_edges.json", "docs/ladder.md", _knife_edges),
+    Table("aggregate", "aggregate.json", "docs/learning.md", _aggregate("groups", "ceiling")),
+    Table("aggregate-ladder", "aggregate_ladder.json", "docs/learning.md",
+          _aggregate("algorithms")),
+    Table("aggregate-holds", "aggregate_holds.json", "docs/learning.md",
+          _aggregate("algorithms")),
 )
 
 _OPEN = re.compile(r"^<!-- table:(?P<name>[a-z0-9-]+) .*-->$")
@@ -212,40 +241,45 @@ def _slimmed(report: dict[str, Any], drop: Sequence[str]) -> dict[str, Any]:
 
 def run_sources(root: Path, names: Sequence[str] | None = None) -> None:
     """Rerun the commands behind the JSON files ``names`` (default: all of
-    :data:`SOURCES`) and keep their reports under ``root/docs/results`` (slimmed,
-    written atomically, one at a time: a run killed part-way keeps the files already
-    done)."""
-    import importlib
-
-    from eelenv.io import atomic_write_json
+    :data:`SOURCES`), in ``root`` (their relative paths are its), and keep their reports
+    under ``root/docs/results`` (slimmed, written atomically, one at a time: a run
+    killed part-way keeps the files already done)."""
+    import importlib.util
 
     names = list(SOURCES) if names is None else list(names)
     for n in names:
         if n not in SOURCES:
             raise ValueError(f"--run: no source {n!r}; sources are {sorted(SOURCES)}")
-    import importlib.util
-
     for module in ("casadi", "clarabel"):  # the commands score against the experts
         if importlib.util.find_spec(module) is None:
             raise ModuleNotFoundError(f"No module named {module!r}", name=module)
-    for n in names:
-        src = SOURCES[n]
-        tmp = Path(tempfile.mkdtemp(prefix="eelenv-tables-"))
-        try:
-            argv = [a.replace("{out}", str(tmp)).replace("{results}", str(root / RESULTS))
-                    for a in src.argv]
-            shown = f"python -m {src.command} {' '.join(argv)}"
-            print(f"tables: {shown}", flush=True)
-            rc = importlib.import_module(src.command).main(argv)
-            if rc != 0:
-                kept = ("keeps the rungs measured so far" if "{results}" in " ".join(src.argv)
-                        else "is left as it was")
-                raise RuntimeError(f"tables: `{shown}` exited {rc}; {RESULTS / n} {kept}")
-            if any("{out}" in a for a in src.argv):
-                report = json.loads((tmp / src.report).read_text(encoding="utf-8"))
-                atomic_write_json(root / RESULTS / n, _slimmed(report, src.slim))
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+    with contextlib.chdir(root):
+        for n in names:
+            _run_source(root, SOURCES[n])
+
+
+def _run_source(root: Path, src: Source) -> None:
+    """Run the command of ``src`` and keep its report (see :func:`run_sources`)."""
+    import importlib
+
+    from eelenv.io import atomic_write_json
+
+    tmp = Path(tempfile.mkdtemp(prefix="eelenv-tables-"))
+    try:
+        argv = [a.replace("{out}", str(tmp)).replace("{results}", str(root / RESULTS))
+                for a in src.argv]
+        shown = f"python -m {src.command} {' '.join(argv)}"
+        print(f"tables: {shown}", flush=True)
+        rc = importlib.import_module(src.command).main(argv)
+        if rc != 0:
+            kept = ("keeps the rungs measured so far" if "{results}" in " ".join(src.argv)
+                    else "is left as it was")
+            raise RuntimeError(f"tables: `{shown}` exited {rc}; {RESULTS / src.file} {kept}")
+        if any("{out}" in a for a in src.argv):
+            report = json.loads((tmp / src.report).read_text(encoding="utf-8"))
+            atomic_write_json(root / RESULTS / src.file, _slimmed(report, src.slim))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
