@@ -18,8 +18,8 @@ import numpy as np
 
 from eelenv.policies import SHIPPED_SUFFIX
 
-__all__ = ["CLONE", "LABELS", "LEADERBOARD_PARTS", "LEARNED", "leaderboard", "score_text",
-           "table", "unscored", "write_report"]
+__all__ = ["CLONE", "LABELS", "LEADERBOARD_PARTS", "LEARNED", "leaderboard", "score_number",
+           "score_text", "table", "unscored", "write_report"]
 
 #: The comparison's own controllers, in table order.
 LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
@@ -87,14 +87,25 @@ def table(report: dict[str, Any], *, legend: bool = True) -> str:
     return "\n".join(lines)
 
 
+def score_number(x: float) -> str:
+    """A score as printed: rounded to 4 decimals, trailing zeros dropped, never "-0"
+    ("0.7168", "1", "0.0076"). The scale is passive 0, expert (or ceiling) 1, and a row
+    recomputed on another CPU moves by about 1e-10 (its BLAS rounds differently;
+    ``drift`` in the comparison's references), far below the last printed digit."""
+    r = round(float(x), 4) + 0.0  # + 0.0 turns -0.0 into 0.0
+    return f"{r:.4f}".rstrip("0").rstrip(".")
+
+
 def score_text(s: dict[str, Any], interval: bool = True, key: str = "score") -> str:
     """A row's score (or ``key``: "ceiling_fraction") as printed: "0.7168 [0.5521, 0.8794]"
-    (— when undefined)."""
+    (— when undefined; :func:`score_number`)."""
     sc = s.get(key)
     if sc is None or not math.isfinite(sc):
         return "—"
     lo, hi = s.get(key + "_ci", (math.nan, math.nan))
-    return f"{sc:.4g} [{lo:.4g}, {hi:.4g}]" if interval and math.isfinite(lo) else f"{sc:.4g}"
+    if interval and math.isfinite(lo):
+        return f"{score_number(sc)} [{score_number(lo)}, {score_number(hi)}]"
+    return score_number(sc)
 
 
 #: The parts of :func:`leaderboard`.
@@ -169,7 +180,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
         if s and s.get("status", "ok") == "ok" and ci and ci[0] is not None \
                 and math.isfinite(ci[0]) and ci[0] > 1.0:
             above.append(f"`{ids.get(name, name)}` ({k.removesuffix(SHIPPED_SUFFIX)}, "
-                         f"{s['score']:.4g} [{ci[0]:.4g}, {ci[1]:.4g}])")
+                         f"{score_text(s)})")
     if above:
         lines += ["", "The shipped learned policy beats the expert on " + ", ".join(above)
                   + ": no causal controller built here reaches it (docs/expert.md lists the "

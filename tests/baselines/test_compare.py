@@ -12,6 +12,7 @@ pytest.importorskip("gymnasium")
 from eelenv.baselines.compare import compare, leaderboard, main  # noqa: E402
 from eelenv.baselines.controllers import LQR  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
+from eelenv.baselines.report import score_number, score_text  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics, merge_metrics, summarise  # noqa: E402
 
 from eelenv.dynamics.task import build_task  # noqa: E402
@@ -84,7 +85,20 @@ def test_two_workers_give_the_scores_of_one_process(monkeypatch):
     assert board[0].startswith("| task | passive | proprioceptive | lqr | mpc | expert")
     row = board[2].split(" | ")
     assert row[0] == "| `GardenEelWeak-v0`" and row[1] == f"0, {s1['passive']['survival']:.2g}"
-    assert row[3].startswith(f"{s1['lqr']['score']:.4g} [")
+    assert row[3].startswith(f"{score_number(s1['lqr']['score'])} [")
+
+
+def test_scores_print_to_four_decimals_so_another_cpus_rounding_does_not_show():
+    """A passive row recomputed on another CPU scores about ±1e-11 against the shipped
+    references (its BLAS rounds differently): printed, it is 0, never "1.4e-11" or
+    "-0"; real differences keep their four decimals."""
+    assert [score_number(x) for x in (1.4e-11, -9.8e-11, 0.0, 1.0, 0.99995)] == \
+        ["0", "0", "0", "1", "1"]
+    assert [score_number(x) for x in (0.007591, 1.395, -0.0729, 0.99984)] == \
+        ["0.0076", "1.395", "-0.0729", "0.9998"]
+    row = {"score": -1.454e-11, "score_ci": (-2.751e-11, 7.1e-12)}
+    assert score_text(row) == "0 [0, 0]"
+    assert score_text({"score": float("nan")}) == "—"
 
 
 def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
