@@ -301,8 +301,16 @@ def test_switch_ceiling_keeps_the_body_above_the_seabed_and_is_best_known():
 
 
 # -- the nonlinear rungs' shipped "best known" ceilings --------------------------------------
-#: The nonlinear rungs whose best-known ceiling may ship (an episode takes minutes).
+#: The nonlinear rungs, each with a shipped best-known ceiling.
 NONLINEAR = ("gusts", "gusts-v1", "switch", "reach")
+#: How far (relative) a nonlinear controller's episode may lie above a best-known ceiling
+#: that is that controller's own episode as computed on another CPU: 400 nonlinear steps
+#: carry a different rounding of the same arithmetic into the return (measured on a
+#: second CPU against the files as first computed: MPC 2.5e-8 above on Gusts-v1's seed
+#: 1000012, the expert 0.027 above a return of 353 (8e-5) on its seed 1000019, each that
+#: seed's own winner; the files were then raised to those episodes). On a CPU that
+#: computed or raised a file every start is at most its ceiling, to the bit.
+CROSS_CPU = 1e-4
 
 
 def _shipped_nonlinear():
@@ -310,14 +318,14 @@ def _shipped_nonlinear():
 
 
 def test_shipped_nonlinear_ceilings_are_best_known_and_above_their_starts():
-    """Every held-out seed of each shipped nonlinear file (Gusts-v0's at least) is
-    labelled "best known" with no bound, its KKT residual small where a plan won, and at
-    least the shipped references' expert and passive returns on every episode (they are
-    among its starts)."""
+    """Every nonlinear rung's file ships, and every held-out seed of each is labelled
+    "best known" with no bound, its KKT residual small where a plan won, and at least
+    the shipped references' expert and passive returns on every episode (they are among
+    its starts)."""
     from eelenv.baselines.references import shipped_references
 
     names = _shipped_nonlinear()
-    assert "gusts" in names
+    assert names == list(NONLINEAR)
     for name in names:
         recs = cm.load_ceilings(name, DEFAULT_SEEDS, compute_missing=False)
         assert {r["label"] for r in recs.values()} == {"best known"}
@@ -393,7 +401,8 @@ def test_shipped_nonlinear_ceilings_recomputed_and_no_controller_beats_them():
         ceil = np.array([recs[s]["return"] for s in DEFAULT_SEEDS])
         for label, pol in ctrls.items():
             ret = episode_metrics(pol, scene, DEFAULT_SEEDS)["return"]
-            assert (ret <= ceil + 1e-9).all(), (name, label, float(np.max(ret - ceil)))
+            assert (ret <= ceil + CROSS_CPU * np.abs(ceil)).all(), \
+                (name, label, float(np.max(ret - ceil)))
 
 
 def test_scoring_never_computes_a_nonlinear_ceiling_and_the_clip_bound_is_honest():
