@@ -341,14 +341,16 @@ def _write_file(sc: Scene, name: str, seeds: list[int], records: list[dict[str, 
 
 
 def raise_to_starts(scene: Scene | str, out: str | Path = DATA_DIR, *,
-                    skip: Sequence[str] = ("expert",)) -> dict[int, str]:
+                    skip: Sequence[str] = ("expert",), extra: Sequence[str | Path] = ()
+                    ) -> dict[int, str]:
     """Raise the nonlinear ceiling file of ``scene`` in ``out`` to the episodes of every
     start policy (:func:`~eelenv.baselines.ceiling.nonlinear.start_policies`) but
     ``skip`` (the file's own expert episodes are in it already), without its NLP
     solves again: for a file computed before a start joined the search (LQR and MPC
     joined after Gusts-v0's and Gusts-v1's were computed, and beat Gusts-v1's on two
-    episodes). Rewrites the file with the raised records; returns seed → the start
-    that raised it."""
+    episodes). ``extra``: policy files that raise it too (labelled by file name).
+    Rewrites the file with the raised records; returns seed → the start that raised
+    it."""
     from .nonlinear import raised_to_starts
 
     sc, name = scene_and_name(scene)
@@ -361,7 +363,7 @@ def raise_to_starts(scene: Scene | str, out: str | Path = DATA_DIR, *,
     doc = json.loads(path.read_text())
     seeds = [int(s) for s in doc["seeds"]]
     recs = load_ceilings(sc, seeds, path=path, compute_missing=False)
-    raised_recs, raised = raised_to_starts(sc, recs, skip)
+    raised_recs, raised = raised_to_starts(sc, recs, skip, extra)
     _write_file(sc, name, seeds, [raised_recs[s] for s in seeds], out)
     return raised
 
@@ -528,12 +530,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="with --raise-to-starts: start policies not rerun (default: "
                          "expert, whose episodes the file has; 'none' reruns every one, "
                          "for a file computed while the expert was another)")
+    ap.add_argument("--start", nargs="+", default=[], metavar="POLICY",
+                    help="with --raise-to-starts: policy files (SB3 .zip, clone .npz) whose "
+                         "episodes raise the file too, e.g. the policy shipped for another "
+                         "version of the task")
     args = ap.parse_args(argv)
+    if args.start and not args.raise_to_starts:
+        ap.error("--start: only with --raise-to-starts")
     skip = () if args.skip == ["none"] else tuple(args.skip)
     seeds = _parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
     if args.raise_to_starts:
         for task in args.tasks:
-            raised = raise_to_starts(task, args.out, skip=skip)
+            raised = raise_to_starts(task, args.out, skip=skip, extra=args.start)
             print(f"{task}: {len(raised)} episode(s) raised"
                   + "".join(f"; {s} by {who}" for s, who in sorted(raised.items())))
         return 0

@@ -9,6 +9,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -56,12 +57,16 @@ class _Recorder:
         return a, state
 
 
-def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
+def start_policies(sc: Scene, skip: Sequence[str] = (), extra: Sequence[str | Path] = ()
+                   ) -> dict[str, Any]:
     """The policies whose episodes start the nonlinear search: passive, the rung's
     expert (its shipped tuned β), the comparison's proprioceptive law, LQR and MPC
     (their shipped tuned gain and β), and the learned policy and expert clone shipped
     for the rung, so that the ceiling is at least every one of them by construction.
-    ``skip``: labels not to build."""
+    ``skip``: labels not to build. ``extra``: policy files (an SB3 ``.zip`` with its
+    sidecar, or a clone's ``.npz``) that start it too, each labelled by its file name:
+    e.g. the policy shipped for another version of the same task (Gusts-v0's SAC on
+    Gusts-v1, which has none of its own)."""
     from eelenv.policies import shipped_clone_path, shipped_policy_path
     from eelenv.tasks import preset_name
 
@@ -85,6 +90,16 @@ def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
     if unknown:
         raise ValueError(f"skip: no start policy named {unknown} (the starts: {labels})")
     out: dict[str, Any] = {}
+    for path in map(Path, extra):
+        if not path.is_file():
+            raise ValueError(f"extra: no policy file {path}")
+        if path.name in labels or path.name in out:
+            raise ValueError(f"extra: {path.name!r} names a start twice")
+        try:
+            out[path.name] = build_controller(sc, str(path), tuned, name)
+        except ImportError as e:
+            raise RuntimeError(f"extra: {path} cannot be built here ({e}; SB3 policies "
+                               "need the [rl] extra)") from e
     for label in labels:
         if label in skip:
             continue
@@ -100,10 +115,10 @@ def start_policies(sc: Scene, skip: Sequence[str] = ()) -> dict[str, Any]:
     return out
 
 
-def start_episodes(sc: Scene, seeds: Sequence[int], skip: Sequence[str] = ()
-                   ) -> dict[str, dict[str, Array]]:
-    """Per start policy: the return, held steps, largest c/(C c_ref) of a held step,
-    states and actions of each seed
+def start_episodes(sc: Scene, seeds: Sequence[int], skip: Sequence[str] = (),
+                   extra: Sequence[str | Path] = ()) -> dict[str, dict[str, Array]]:
+    """Per start policy (:func:`start_policies` with ``skip`` and ``extra``): the return,
+    held steps, largest c/(C c_ref) of a held step, states and actions of each seed
     (one batched rollout of the env per policy,
     :func:`~eelenv.baselines.scoring.episode_metrics`)."""
     from ..rollout import episode_metrics
@@ -112,7 +127,7 @@ def start_episodes(sc: Scene, seeds: Sequence[int], skip: Sequence[str] = ()
     N, H = len(seeds), sc.horizon
     scale = task.outcome.reward_clip * task.outcome.cost_ref
     out = {}
-    for label, pol in start_policies(sc, skip).items():
+    for label, pol in start_policies(sc, skip, extra).items():
         rec = _Recorder(pol, N, H, task.n, task.k)
         r = episode_metrics(rec, sc, seeds)
         held = (r["steps"] - r["failed"]).astype(int)
@@ -274,16 +289,18 @@ def nonlinear_ceilings(sc: Scene, seeds: Sequence[int], show: bool,
     return out
 
 
-def raised_to_starts(sc: Scene, records: dict[int, dict[str, Any]], skip: Sequence[str]
+def raised_to_starts(sc: Scene, records: dict[int, dict[str, Any]], skip: Sequence[str],
+                     extra: Sequence[str | Path] = ()
                      ) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
     """``records`` (seed → a file's record) raised to the episodes of the start policies
-    not in ``skip`` (those a file was computed with): where such an episode returns
+    not in ``skip`` (those a file was computed with) and of the policy files ``extra``
+    (:func:`start_policies`): where such an episode returns
     more than its record, it becomes the record ("best known" still, its NLP solves
     kept in the status). Returns (records, seed → the start that raised it). For a file
     computed before a start joined :func:`start_policies`."""
     seeds = sorted(records)
     H = sc.horizon
-    starts = start_episodes(sc, seeds, skip)
+    starts = start_episodes(sc, seeds, skip, extra)
     out, raised = dict(records), {}
     for i, seed in enumerate(seeds):
         rec = records[seed]

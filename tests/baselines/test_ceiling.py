@@ -650,3 +650,36 @@ def test_a_misspelt_start_to_skip_is_an_error_naming_skip():
 
     with pytest.raises(ValueError, match=r"skip: no start policy named \['exprt'\].*'expert'"):
         start_policies(scene_of("gusts"), skip=("exprt",))  # refused before any is built
+
+
+def test_an_extra_start_that_is_no_policy_file_is_an_error_naming_extra(tmp_path, capsys):
+    """An extra start names a policy file; a missing one, or one whose name is already a
+    start's, is refused before any episode is run; ``--start`` without
+    ``--raise-to-starts`` is a usage error."""
+    from eelenv.baselines.ceiling.nonlinear import start_policies
+
+    with pytest.raises(ValueError, match="extra: no policy file"):
+        start_policies(scene_of("gusts"), extra=[tmp_path / "nope.zip"])
+    with pytest.raises(SystemExit):
+        cm.main(["--tasks", "gusts-v1", "--start", str(tmp_path / "nope.zip")])
+    assert "--start: only with --raise-to-starts" in capsys.readouterr().err
+
+
+def test_gusts_v1s_ceiling_is_at_least_gusts_v0s_shipped_policy_on_v1():
+    """Gusts-v1 is Gusts-v0 with error control and has no shipped policy of its own, so
+    v0's shipped SAC applies to it; its ceiling was raised to that policy's episodes
+    (``--raise-to-starts --start eelenv/data/sac_gusts.zip``), which beat the file as
+    first computed on 15 of the 32 episodes, by up to 258 in return. Every episode of
+    that policy on v1 is at most the shipped ceiling (the cross-CPU allowance of the
+    nonlinear rungs)."""
+    pytest.importorskip("stable_baselines3")
+    from eelenv.baselines.rollout import as_policy
+
+    from eelenv.policies import shipped_policy_path
+
+    scene = scene_of("gusts-v1")
+    recs = cm.load_ceilings(scene, DEFAULT_SEEDS, compute_missing=False)
+    ceil = np.array([recs[s]["return"] for s in DEFAULT_SEEDS])
+    ret = episode_metrics(as_policy(shipped_policy_path("gusts")), scene,
+                          DEFAULT_SEEDS)["return"]
+    assert (ret <= ceil + CROSS_CPU * np.abs(ceil)).all(), float(np.max(ret - ceil))
