@@ -111,7 +111,7 @@ def _run(summary: Path) -> dict[str, Any]:
                "chosen": _finite_or_none((s.get("best_on_validation") or {}).get("score"))}
     except (OSError, KeyError, TypeError, ValueError) as e:
         raise ValueError(f"{summary}: not a summary.json of train.py ({e!r})") from None
-    run["ceiling"], run["ceiling_note"] = _ceiling_of(s, summary)
+    run["ceiling"], run["ceiling_note"], run["above_ceiling"] = _ceiling_of(s, summary)
     if "expert" not in s.get("references", {}):  # scored on MPC before the ladder's score
         raise ValueError(f"{summary}: scored against MPC (a run from before the score was the "
                          f"task's expert's); its scores do not mix with the others: rerun it")
@@ -122,13 +122,17 @@ def _run(summary: Path) -> dict[str, Any]:
     return run
 
 
-def _ceiling_of(s: dict[str, Any], summary: Path) -> tuple[float | None, str | None]:
+def _ceiling_of(s: dict[str, Any], summary: Path
+                ) -> tuple[float | None, str | None, int | None]:
     """The final model's fraction of the hindsight ceiling on its held-out seeds (passive
     0, the ceiling 1; :func:`eelenv.baselines.scoring.ceiling_fraction`), from the cost
     rates the run recorded (its own and its references' passive, on the seeds its
     references name) and the shipped ceilings of its scene, with ``None`` and why where
     it cannot be had: no cost rates recorded, scene overrides (another scene than the
-    one the ceilings ship for), or no ceiling shipped for the scene or those seeds."""
+    one the ceilings ship for), or no ceiling shipped for the scene or those seeds.
+    Third: on how many of its episodes the run costs less than the ceiling (None
+    without per-episode costs): a best-known ceiling (the nonlinear rungs) is a lower
+    bound on the optimum, and a run above it shows where it is loose."""
     from eelenv.baselines.ceiling import ceiling_costs
     from eelenv.baselines.scoring import ceiling_fraction
 
@@ -138,17 +142,25 @@ def _ceiling_of(s: dict[str, Any], summary: Path) -> tuple[float | None, str | N
     cost, passive = final.get("cost_rate"), (refs.get("passive") or {}).get("cost_rate")
     seeds = refs.get("seeds")
     if not (isinstance(cost, (int, float)) and isinstance(passive, (int, float)) and seeds):
-        return None, "the run recorded no cost rates"
+        return None, "the run recorded no cost rates", None
     if cfg.get("scene_kwargs"):
-        return None, "scene overrides (the shipped ceilings are the named scene's)"
+        return None, "scene overrides (the shipped ceilings are the named scene's)", None
     if final.get("episodes") not in (None, len(seeds)):
         raise ValueError(f"{summary}: final scored {final.get('episodes')} episodes, its "
                          f"references name {len(seeds)} seeds")
     costs, why = ceiling_costs(scene_of(str(cfg["scene"])), [int(x) for x in seeds],
                                show=False)
     if costs is None:
-        return None, why
-    return float(ceiling_fraction(float(cost), float(passive), costs)), None
+        return None, why, None
+    own = final.get("episode_costs")
+    above = (int(np.sum(np.asarray(own, dtype=float) < np.asarray(costs) - ABOVE_TOL))
+             if own is not None and len(own) == len(costs) else None)
+    return float(ceiling_fraction(float(cost), float(passive), costs)), None, above
+
+
+#: A run's episode is above the ceiling where it costs less by more than this (cost
+#: rate; the shipped episodes' own rounding is below 1e-9).
+ABOVE_TOL = 1e-9
 
 
 #: The file of transcribed run records (runs whose folders are gone).
@@ -312,6 +324,7 @@ def aggregate(runs: Sequence[dict[str, Any]], reps: int = 2000, seed: int = 0
                      "train_seconds": [r["train_seconds"] for r in rs],
                      **per[f"{a}|{g}"],
                      "ceiling": ({"fractions": [r["ceiling"] for r in rs],
+                                  "episodes_above": [r.get("above_ceiling") for r in rs],
                                   **per_ceiling[f"{a}|{g}"]} if f"{a}|{g}" in per_ceiling
                                  else {"why_not": sorted({r["ceiling_note"] for r in rs
                                                           if r.get("ceiling") is None})}),
@@ -428,6 +441,17 @@ def _ceiling_table(res: dict[str, Any]) -> str:
                          f"{_fmt(c['iqm'], c['iqm_ci'])} | "
                          f"{_fmt(c['optimality_gap'], c['optimality_gap_ci'])} | "
                          f"{', '.join(f'{x:.3f}' for x in c['fractions'])} |")
+    above = []
+    for g in ceiled:
+        n = sum(x or 0 for x in g["ceiling"].get("episodes_above", ()))
+        if n:
+            above.append(f"{g['algo']} on {g['rung']} ({n})")
+    if above:
+        lines += ["", "Runs above the ceiling on some of their episodes (episodes summed "
+                  "over the runs): " + ", ".join(above) + ". A best-known ceiling (the "
+                  "nonlinear rungs) is a lower bound on the optimum; such a run shows it is "
+                  "loose there (a run's model is not archived, so its episodes cannot raise "
+                  "the shipped file)."]
     missing = sorted({w for g in res["groups"] for w in g.get("ceiling", {}).get("why_not", ())})
     if missing:
         n = sum("why_not" in g.get("ceiling", {}) for g in res["groups"])

@@ -65,10 +65,11 @@ def _kill_parent_leaves_no_child(cmd, marker, children, cwd):
 
 def _fake_run(root: Path, algo: str, scene: str, seed: int, score: float,
          curve: list[tuple[float, float, float]] = (), *,
-         costs: tuple[float, float, list[int]] | None = None) -> Path:
+         costs: tuple[float, float, list[int]] | None = None,
+         episode_costs: list[float] | None = None) -> Path:
     """A run folder as train.py leaves it (the fields aggregate reads); ``costs`` =
     (the final model's cost rate, passive's, the held-out seeds) records them as
-    train.py does."""
+    train.py does, ``episode_costs`` the final model's per episode."""
     d = root / algo / scene / f"seed{seed}"
     d.mkdir(parents=True)
     summary = {"config": {"algo": algo, "scene": scene, "seed": seed}, "steps": 1000,
@@ -77,6 +78,8 @@ def _fake_run(root: Path, algo: str, scene: str, seed: int, score: float,
     if costs is not None:
         summary["final"].update(cost_rate=costs[0], episodes=len(costs[2]))
         summary["references"].update(passive={"cost_rate": costs[1]}, seeds=list(costs[2]))
+    if episode_costs is not None:
+        summary["final"]["episode_costs"] = list(episode_costs)
     (d / "summary.json").write_text(json.dumps(summary))
     if curve:
         rows = ["step,seconds,cost_rate,survival,score,eval_seconds"] + [

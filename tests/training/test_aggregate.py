@@ -81,6 +81,30 @@ def test_runs_that_recorded_cost_rates_are_placed_against_the_shipped_ceiling(tm
     assert "Not placed against the ceiling (1 group(s)): the run recorded no cost rates" in md
 
 
+def test_a_run_above_the_ceiling_on_an_episode_is_counted_and_said(tmp_path, fake_run):
+    """A run's episodes that cost less than the shipped ceiling's are counted per run
+    and named under the table (a best-known ceiling is a lower bound; such a run shows
+    where it is loose); a run at or below it everywhere is not named."""
+    from eelenv.baselines.ceiling import load_ceilings
+
+    seeds = list(range(1_000_000, 1_000_032))
+    ceil = [load_ceilings("weak", seeds, compute_missing=False)[s]["cost_rate"]
+            for s in seeds]
+    own = [c + 0.1 for c in ceil]
+    own[3] = ceil[3] - 0.2
+    fake_run(tmp_path, "ppo", "weak", 0, 0.5, costs=(float(np.mean(own)), 9.87, seeds),
+             episode_costs=own)
+    fake_run(tmp_path, "sac", "weak", 0, 0.5, costs=(float(np.mean(ceil)), 9.87, seeds),
+             episode_costs=ceil)
+    res = aggregate(collect([tmp_path]), reps=50)
+    g = {r["algo"]: r for r in res["groups"]}
+    assert g["ppo"]["ceiling"]["episodes_above"] == [1]
+    assert g["sac"]["ceiling"]["episodes_above"] == [0]
+    md = markdown(res)
+    assert "Runs above the ceiling on some of their episodes" in md
+    assert "ppo on GardenEelWeak-v0 (1)" in md and "sac on GardenEelWeak-v0" not in md
+
+
 def test_first_reach():
     c = [{"step": 1.0, "seconds": 0.5, "score": 0.1},
          {"step": 2.0, "seconds": 1.5, "score": 0.9}, {"step": 3.0, "seconds": 2.0,
