@@ -247,7 +247,8 @@ def test_the_switch_plan_ships_and_is_the_one_the_references_were_computed_with(
     """The plan ships (a plan cached by another state of the planner under the same
     key was once read instead): with an empty cache and no solver it is read, under
     this problem's key, and its mean cost is the one the shipped references' expert
-    recorded (bit for bit: the references' expert tracked this plan)."""
+    recorded (the references' expert tracked this plan; the cost is recomputed from the
+    plan's arrays, so it agrees to this CPU's rounding, 4e-16 on a second CPU)."""
     import json
 
     import eelenv.baselines.switch as S
@@ -260,4 +261,5 @@ def test_the_switch_plan_ships_and_is_the_one_the_references_were_computed_with(
     plan = S.transition_plan(task_of(named_scene("switch")))
     assert plan.success and plan.seconds == 0.0 and not list(cache.iterdir())
     body = json.loads((SHIPPED_DIR / "references_switch.json").read_text())["body"]
-    assert float(plan.cost.mean()) == body["expert"]["report"]["plan_cost"]
+    assert float(plan.cost.mean()) == pytest.approx(body["expert"]["report"]["plan_cost"],
+                                                    rel=1e-12, abs=0)
