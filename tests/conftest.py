@@ -10,6 +10,24 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 import pytest  # noqa: E402
 
 
+def pytest_configure(config):
+    """The suite's own disk cache: a fresh temporary folder per run (removed after it),
+    so the tests neither read what a user's ``~/.cache/eelenv`` holds nor leave files
+    there, and every run starts cold as on a clean machine (the default suite takes
+    about as long either way: the bulky artefacts ship in ``eelenv/data``).
+    ``EELENV_TEST_CACHE`` names a folder to use instead (kept between runs)."""
+    import shutil
+    import tempfile
+
+    kept = os.environ.get("EELENV_TEST_CACHE")
+    if kept:
+        os.environ["EELENV_CACHE"] = kept
+        return
+    folder = tempfile.mkdtemp(prefix="eelenv-test-cache-")
+    os.environ["EELENV_CACHE"] = folder
+    config.add_cleanup(lambda: shutil.rmtree(folder, ignore_errors=True))
+
+
 @pytest.fixture(scope="session")
 def named_scene():
     """``named_scene("default")``: a named task of :mod:`eelenv.tasks` (with overrides)."""

@@ -30,6 +30,21 @@ def _builder(value):
 ENC = {"encode": lambda v: {"x": v}, "decode": lambda z: np.array(z["x"])}
 
 
+def test_the_suite_runs_on_its_own_temporary_cache():
+    """tests/conftest.py points ``EELENV_CACHE`` at a fresh temporary folder for the run
+    (unless ``EELENV_TEST_CACHE`` names one): not the user's ``~/.cache/eelenv``."""
+    import tempfile
+    from pathlib import Path
+
+    from eelenv.cache import cache_dir
+
+    here = cache_dir().resolve()
+    assert here != (Path.home() / ".cache" / "eelenv").resolve()
+    if not os.environ.get("EELENV_TEST_CACHE"):
+        assert here.parent == Path(tempfile.gettempdir()).resolve()
+        assert here.name.startswith("eelenv-test-cache-")
+
+
 def test_key_of_is_the_hash_every_artefact_was_keyed_with():
     """The shipped files' keys were made with sha256(json, sorted keys)[:24]: the one
     formula keeps them (the shipped default base is found under Scene().base_key())."""

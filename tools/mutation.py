@@ -318,7 +318,9 @@ def _run(cmd, cwd: Path, env: dict, timeout: float) -> tuple[str, int, str]:
 
 
 def _env(copy: Path, cache: Path) -> dict:
+    # EELENV_TEST_CACHE: the suite's conftest would otherwise give pytest a fresh cache
     env = dict(os.environ, PYTHONPATH=str(copy), EELENV_CACHE=str(cache),
+               EELENV_TEST_CACHE=str(cache),
                OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                PYTHONDONTWRITEBYTECODE="1")
     return env
