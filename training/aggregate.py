@@ -122,6 +122,11 @@ def _run(summary: Path) -> dict[str, Any]:
     return run
 
 
+#: A run's episode is above the ceiling where it costs less by more than this (cost
+#: rate; the shipped episodes' own rounding is below 1e-9).
+ABOVE_TOL = 1e-9
+
+
 def _ceiling_of(s: dict[str, Any], summary: Path
                 ) -> tuple[float | None, str | None, int | None]:
     """The final model's fraction of the hindsight ceiling on its held-out seeds (passive
@@ -157,10 +162,6 @@ def _ceiling_of(s: dict[str, Any], summary: Path
              if own is not None and len(own) == len(costs) else None)
     return float(ceiling_fraction(float(cost), float(passive), costs)), None, above
 
-
-#: A run's episode is above the ceiling where it costs less by more than this (cost
-#: rate; the shipped episodes' own rounding is below 1e-9).
-ABOVE_TOL = 1e-9
 
 
 #: The file of transcribed run records (runs whose folders are gone).
