@@ -90,6 +90,12 @@ def _aggregate(*parts: str) -> Callable[[dict[str, Any]], str]:
     return render
 
 
+def _ceiling_check(report: dict[str, Any]) -> str:
+    from eelenv.baselines.ceiling import ceiling_check
+
+    return ceiling_check(report)
+
+
 def _knife_edges(report: dict[str, Any]) -> str:
     from eelenv.bench.knife_edges import table
 
@@ -128,6 +134,7 @@ TABLES: tuple[Table, ...] = (
     Table("comparison", "compare.json", "docs/results.md", _comparison),
     Table("leaderboard", "ladder.json", "README.md", _leaderboard("score")),
     Table("ceiling-fractions", "ladder.json", "docs/ladder.md", _leaderboard("ceiling")),
+    Table("ceiling-check", "ladder.json", "docs/ladder.md", _ceiling_check),
     Table("knife-edges", "knife_edges.json", "docs/ladder.md", _knife_edges),
     Table("aggregate", "aggregate.json", "docs/learning.md", _aggregate("groups", "ceiling")),
     Table("aggregate-ladder", "aggregate_ladder.json", "docs/learning.md",

@@ -158,9 +158,9 @@ from .nonlinear import (
 
 __all__ = ["DATA_DIR", "EXTEND_TRIES", "FORMAT", "GAP_TOL", "MARGIN", "NL_MARGIN",
            "NL_RETRY_MARGIN", "Ceiling", "EpisodeFlow", "LinearCeiling", "ceiling",
-           "ceiling_costs", "ceiling_key", "clip_bound", "compute_ceilings", "episode_flow",
-           "load_ceilings", "main", "replay", "replay_nonlinear", "why_unsupported",
-           "write_ceilings"]
+           "ceiling_check", "ceiling_costs", "ceiling_key", "clip_bound", "compute_ceilings",
+           "episode_flow", "load_ceilings", "main", "replay", "replay_nonlinear",
+           "why_unsupported", "write_ceilings"]
 
 #: Version of the ceiling files (bump when what a file means changes).
 FORMAT = 1
@@ -470,6 +470,37 @@ def ceiling_costs(scene: Scene, seeds: Sequence[int], *, show: bool = True
     labels = {recs[int(s)]["label"] for s in seeds}
     return costs, ("certified optimal" if labels == {"optimal"}
                    else f"ceiling labels: {sorted(labels)}")
+
+
+def ceiling_check(report: dict[str, Any]) -> str:
+    """Per scene of a comparison report, episode by episode: the largest return any row
+    gets above the shipped hindsight ceiling (≤ 0: no controller beats it), and which
+    row, from the rows' recorded per-episode cost rates (return = H (1 − c/C), the
+    ceiling's bounded reward). A scene without a shipped ceiling is left out."""
+    from eelenv.tasks import LADDER, scene_of
+
+    ids = {r.scene: r.id for r in LADDER}
+    seeds = [int(s) for s in report["seeds"]]
+    lines = ["| task | ceiling | largest return above it | row | episode |",
+             "|---|---|---|---|---|"]
+    for name, block in report["scenes"].items():
+        sc = scene_of(name)
+        ceil, _ = ceiling_costs(sc, seeds, show=False)
+        if ceil is None:
+            continue
+        recs = load_ceilings(sc, seeds, compute_missing=False, show=False)
+        kind = ", ".join(sorted({r["label"] for r in recs.values()}))
+        best = (-math.inf, "", 0)
+        for label, s in block["scores"].items():
+            costs = s.get("episode_costs")
+            if s.get("status", "ok") != "ok" or not costs:
+                continue
+            gain = sc.horizon / sc.reward_clip * (ceil - np.asarray(costs, dtype=float))
+            i = int(np.argmax(gain))
+            best = max(best, (float(gain[i]), label, seeds[i]))
+        lines.append(f"| `{ids.get(name, name)}` | {kind} | {best[0]:.3g} | {best[1]} | "
+                     f"{best[2]} |")
+    return "\n".join(lines)
 
 
 def _shipped_matches(sc: Scene, name: str) -> bool:

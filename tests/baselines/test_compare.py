@@ -101,6 +101,26 @@ def test_scores_print_to_four_decimals_so_another_cpus_rounding_does_not_show():
     assert score_text({"score": float("nan")}) == "—"
 
 
+def test_the_ceiling_check_names_the_row_and_episode_above_a_ceiling():
+    """The per-episode check of a report: a row 0.5 below the ceiling's cost rate on one
+    episode is H/C·0.5 = 20 above it in return, named with its episode; rows above the
+    ceiling's cost everywhere give a negative largest excess."""
+    from eelenv.baselines.ceiling import ceiling_check, ceiling_costs
+
+    seeds = list(DEFAULT_SEEDS)
+    ceil, _ = ceiling_costs(scene_of("weak"), seeds, show=False)
+    worse = list(ceil + 1.0)
+    better = list(ceil + 1.0)
+    better[5] = ceil[5] - 0.5
+    rep = {"seeds": seeds, "scenes": {"weak": {"scores": {
+        "lqr": {"status": "ok", "episode_costs": worse},
+        "mpc": {"status": "ok", "episode_costs": better}}}}}
+    row = ceiling_check(rep).splitlines()[2]
+    assert row == f"| `GardenEelWeak-v0` | optimal | 20 | mpc | {seeds[5]} |"
+    del rep["scenes"]["weak"]["scores"]["mpc"]
+    assert ceiling_check(rep).splitlines()[2].split(" | ")[2] == "-40"
+
+
 def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
     with pytest.raises(ValueError, match="workers must be a positive integer"):
         compare(["default"], workers=0, out=None)
