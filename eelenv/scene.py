@@ -77,7 +77,11 @@ FORMAT_VERSION = 1
 #: that do not use it. A field whose neutral value is not its default would leave a
 #: default scene's key unchanged though its definition changed: give it its neutral
 #: value as default.
-KEY_NEUTRAL: dict[str, Any] = {}
+KEY_NEUTRAL: dict[str, Any] = {"sensor_noise": 0.0, "flow_noise": 0.0,
+                               "flow_sensing": "next"}
+#: The largest sensor or flow noise σ: the observation bound (an observation is
+#: clipped to ±10, so a larger σ only makes the sensor say nothing faster).
+MAX_NOISE = 10.0
 
 _DATA = Path(__file__).resolve().parent / "data"
 DEFAULT_BASE_FILE = _DATA / "default_base.npz"
@@ -141,6 +145,20 @@ class Scene:
         v1 halved it from 20, see the env card).
         sensors : sensor points σ_i = i/sensors, i = 1 … sensors (8).
         sense : ``"angle"``, ``"curvature"`` or ``"both"`` (both).
+        sensor_noise : σ of independent Gaussian noise on every sensor entry of the
+        observation, in its units (0: exact sensors). The angle entries are
+        δθ/max_deviation, so σ is a fraction of the held range; the curvature
+        entries are δκ/(2·max_deviation). At most 10 (the observation bound).
+        flow_noise : σ of Gaussian noise on the flow entry, in its units (the
+        flow's stationary standard deviation; 0: exact). At most 10.
+        flow_sensing : what the flow entry reports: ``"next"`` (the speed the next
+        step will see, known before the action that meets it: a privileged
+        observation, every id before ``GardenEelSparse-v1``) or ``"last"`` (the
+        speed during the step just taken, ``info["flow_speed"]``, as a flow sensor
+        reports it: the coming step's speed is not known when its action is
+        chosen; on reset, before any step, the entry is its noise alone).
+        The noise is drawn from its own stream (domain 2 of
+        :mod:`eelenv.dynamics.noise`): turning it on changes no start or flow.
     Numerics
         n : Chebyshev resolution (24). dt : step (0.005). horizon : steps per
         episode (400). dynamics : ``"linear"`` or ``"nonlinear"``.
@@ -214,6 +232,10 @@ class Scene:
     reach_weight: float = 100.0
     # -- switch rung --
     termination: Literal["deviation", "admissible"] = "deviation"
+    # -- noisy sensing (GardenEelSparse-v1) --
+    sensor_noise: float = 0.0
+    flow_noise: float = 0.0
+    flow_sensing: Literal["next", "last"] = "next"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -261,6 +283,10 @@ class Scene:
         set_(self, "reach_weight", _real(self.reach_weight, "reach_weight", lo=0.0, hi=1e8))
         set_(self, "termination", _choice(self.termination, "termination",
                                           ("deviation", "admissible")))
+        for name in ("sensor_noise", "flow_noise"):
+            set_(self, name, _real(getattr(self, name), name, lo=0.0, hi=MAX_NOISE))
+        set_(self, "flow_sensing", _choice(self.flow_sensing, "flow_sensing",
+                                           ("next", "last")))
         if self.init_amplitude >= self.max_deviation:
             raise ValueError(f"init_amplitude must be below max_deviation "
                              f"({self.max_deviation!r}), got {self.init_amplitude!r}")

@@ -78,7 +78,10 @@ def test_key_fields_leave_out_a_later_field_only_at_its_neutral_value(monkeypatc
     from eelenv.tasks import scene_of
 
     sc = scene_of("gusts")
-    assert sc.key_fields() == dataclasses.asdict(sc)  # nothing is neutral today
+    # only the fields added later (noisy sensing), at their neutral values, are left out
+    assert sc.key_fields() == {k: v for k, v in dataclasses.asdict(sc).items()
+                               if k not in scene_mod.KEY_NEUTRAL}
+    assert set(scene_of("sparse-v1").key_fields()) == set(dataclasses.asdict(sc))
     keys = ceiling_key(sc), shipped_key(sc)
     # as if flow_time had been added later with neutral value gusts' own: left out
     monkeypatch.setitem(scene_mod.KEY_NEUTRAL, "flow_time", sc.flow_time)

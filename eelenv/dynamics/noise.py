@@ -70,7 +70,7 @@ def stream_seed(key: NDArray[np.uint64], episode: NDArray[np.uint64],
     """The SplitMix64 seed of the streams (key, episode, domain): fixed for an
     episode, so a batched env computes it once per episode (see :func:`normal_at`)."""
     z = np.asarray(episode, dtype=np.uint64) * _EPISODE
-    z += np.uint64(domain) * _DOMAIN
+    z += np.uint64((int(domain) * int(_DOMAIN)) % 2**64)  # (wraps: no scalar overflow)
     z += np.asarray(key, dtype=np.uint64)
     _mix_inplace(z, np.empty_like(z))
     return z

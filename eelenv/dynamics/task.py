@@ -46,7 +46,8 @@ from .nonlinear import (
 from .outcome import StepOutcome
 from .step_model import NUMPY
 
-__all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "LinearStep", "StepLayout", "TaskDynamics",
+__all__ = ["CHUNK", "OBS_BOUND", "REACH_DOMAIN", "SENSING_DOMAIN", "LinearStep", "StepLayout",
+           "TaskDynamics",
            "actuator_shapes", "build_task"]
 
 Array = NDArray[np.float64]
@@ -58,6 +59,10 @@ CHUNK = 32
 OBS_BOUND = 10.0
 #: Noise domain of the reach rung's head targets (domain 0: start and flow).
 REACH_DOMAIN = 1
+#: Noise domain of the sensor and flow measurement noise (``sensor_noise``,
+#: ``flow_noise``): entries t·p … t·p + p − 1 of the stream (key, episode, 2) are
+#: the noise of the observation after t steps (t = 0: the reset's), p = readout_dim.
+SENSING_DOMAIN = 2
 #: Least height of the reach rung's target disc above the seabed, c_y − R.
 REACH_SEABED_MARGIN = 0.05
 
@@ -157,6 +162,11 @@ class TaskDynamics:
         ∂r(1)/∂δθ at the base: (−w ∘ sin θ₀, w ∘ cos θ₀) on σ_1 … σ_n.
     reach_center : ndarray, shape (2,) or None
         Centre c of the reach rung's target disc (None without a target).
+    sensing_sigma : ndarray, shape (readout_dim,) or None
+        σ of the measurement noise of each read-out entry (``sensor_noise`` on the
+        sensors, ``flow_noise`` on the flow), None when both are 0.
+    flow_lagged : bool
+        ``flow_sensing == "last"``: the flow entry reports the step just taken.
     """
 
     scene: Scene
@@ -186,6 +196,8 @@ class TaskDynamics:
     head_base: Array | None = None
     head_jacobian: Array | None = None
     reach_center: Array | None = None
+    sensing_sigma: Array | None = None
+    flow_lagged: bool = False
 
     # -- layout of W and Y ----------------------------------------------------------
     @property
@@ -301,12 +313,15 @@ class TaskDynamics:
                           obs_dim=p, neg_state=neg_state, obs_blocks=obs_blocks,
                           linear=self.step_matrix_T is not None, head_row=head_row)
 
-    def observation(self, x: Array, xi: Array, targets: Array | None = None
-                    ) -> NDArray[np.float32]:
+    def observation(self, x: Array, xi: Array, targets: Array | None = None,
+                    noise_rows: Array | None = None) -> NDArray[np.float32]:
         """Observations (rows, clipped, float32) of shapes ``x`` (rows of δθ on
         σ_1 … σ_n) and flow deviations ``xi``: the read-out the step matrices apply,
         for episode starts, which no step produces. On the reach rung ``targets``
-        (rows of r*) give the last two entries (:meth:`target_observation`)."""
+        (rows of r*) give the last two entries (:meth:`target_observation`);
+        ``noise_rows`` (rows of ``readout_dim``, :meth:`sensing_noise` of step 0) is
+        added to the read-out entries before the clip. With ``flow_sensing="last"``
+        the flow entry is 0 (plus its noise): no step has been measured yet."""
         p = self.readout_dim
         if self.reach_center is None:
             obs = np.dot(x, self._obs_of_state)
@@ -316,9 +331,35 @@ class TaskDynamics:
             obs = np.empty((x.shape[0], self.obs_dim))
             obs[:, :p] = np.dot(x, self._obs_of_state)
             obs[:, p:] = self.target_observation(targets)
-        np.multiply(xi, self.flow_scale, out=obs[:, p - 1])
+        if self.flow_lagged:  # no step taken yet: nothing measured
+            obs[:, p - 1] = 0.0
+        else:
+            np.multiply(xi, self.flow_scale, out=obs[:, p - 1])
+        if noise_rows is not None:
+            obs[:, :p] += noise_rows
         np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
         return obs.astype(np.float32)
+
+    def sensing_seed(self, key: Array, episode: Array) -> NDArray[np.uint64]:
+        """The stream seeds of the measurement noise of episodes (key, episode)."""
+        return noise.stream_seed(np.atleast_1d(key), np.atleast_1d(episode), SENSING_DOMAIN)
+
+    def sensing_noise(self, seed: NDArray[np.uint64], step: Array | int,
+                      steps: int = 1) -> Array:
+        """The measurement noise of the observations after ``step`` … ``step + steps
+        − 1`` steps of the copies with noise seeds ``seed`` (:meth:`sensing_seed`):
+        shape (N, steps, readout_dim), σ (:attr:`sensing_sigma`) times the entries
+        of :data:`SENSING_DOMAIN`'s stream. ``step`` may differ per copy
+        (``steps`` = 1 then). ``ValueError`` when the task has no noise."""
+        if self.sensing_sigma is None:
+            raise ValueError("this task has no measurement noise (sensor_noise = "
+                             "flow_noise = 0)")
+        p = self.readout_dim
+        start = np.asarray(step, dtype=np.int64) * p
+        z = noise.normals_from_seed(seed, start if start.ndim else int(start), steps * p)
+        z = z.reshape(seed.shape[0], steps, p)
+        z *= self.sensing_sigma
+        return z
 
     # -- the reach rung's head target -----------------------------------------------
     def head_position(self, x: Array) -> Array:
@@ -546,6 +587,12 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
                              f"{center[1]:.4g}): choose reach_radius ≤ {largest:.4g}")
         obs_dim += 2
 
+    # Measurement noise σ per read-out entry: the sensors', then the flow's.
+    sigma = None
+    if scene.sensor_noise > 0 or scene.flow_noise > 0:
+        sigma = np.full(readout_dim, scene.sensor_noise)
+        sigma[-1] = scene.flow_noise
+
     a = math.exp(-scene.dt / scene.flow_time)
     return TaskDynamics(
         scene=scene, base=base, n=n, k=k, obs_dim=obs_dim, sigma=np.array(s), theta0=theta0,
@@ -563,6 +610,6 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
                             reach_weight=scene.reach_weight if R_reach > 0 else 0.0,
                             cost_reward=scene.reward == "cost"),
         readout_dim=readout_dim, head_base=head_base, head_jacobian=head_jac,
-        reach_center=center,
+        reach_center=center, sensing_sigma=sigma, flow_lagged=scene.flow_sensing == "last",
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
         flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))

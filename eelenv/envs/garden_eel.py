@@ -83,11 +83,15 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     |---|---|---|
     | angles | δθ(σⱼ)/max_deviation | sense = "angle" or "both" |
     | curvatures | δκ(σⱼ)/(2 max_deviation) | sense = "curvature" or "both" |
-    | flow | (v/v₀ − 1)/flow_amplitude for the next step (0 if no noise) | always |
+    | flow | (v/v₀ − 1)/flow_amplitude for the next step (0 if no noise)¹ | always |
     | target | (r* − c)/reach_radius: the episode's head target (2 entries) | reach_radius > 0 |
 
     obs_dim = sensors·(2 if sense == "both" else 1) + 1 (17 by default), + 2 with a
     head target (the reach rung: ``Scene.reach_radius``, docs/ladder-reach.md).
+    ¹ With ``flow_sensing="last"``: for the step just taken (0 on reset).
+    ``sensor_noise`` and ``flow_noise`` (σ, in these units) add independent Gaussian
+    noise to the angle/curvature entries and to the flow entry, from a stream of
+    their own: it changes no start, flow or reward (``GardenEelSparse-v1``).
 
     ## Rewards
 
@@ -173,6 +177,13 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
       does not apply; a policy without memory cannot recover the shape from two
       angles, a Kalman filter can (exactly: the sensors are noise-free), so LQR on
       its estimate matches the expert (the separation principle).
+    * ``GardenEelSparse-v1`` — **sparse, noisy sensing**: Sparse-v0's two angle
+      sensors as a body has them: Gaussian noise of σ = 0.02 of the held range on
+      each, and the current measured as the speed of the step just taken (noise σ =
+      0.1 of its spread), not the next step's exact speed. No filter recovers the
+      state exactly; the expert, LQR and MPC act on a Kalman filter that estimates
+      the current too (:class:`eelenv.baselines.controllers.FlowObserver`, its OU
+      law known); a policy must filter, which needs memory.
     * ``GardenEelSwitch-v0`` — **switch**: the eel starts on the reclining optimum
       (c_ref = 415.6, its own cost rate) and must reach the forward-leaning branch,
       whose cheapest posture the preset's 8 wide actuators (scale 30) can hold costs
@@ -224,6 +235,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     | `GardenEelGusts-v1` | error control (`substep_tol` 5e-3): steps within 1e-2 rad | unreleased |
     | `GardenEelWeak-v0` | initial | 0.1.0 |
     | `GardenEelSparse-v0` | initial | 0.1.0 |
+    | `GardenEelSparse-v1` | noisy sensors; the current measured after its step | unreleased |
     | `GardenEelSwitch-v0` | initial | 0.1.0 |
     | `GardenEelReach-v0` | initial (error tolerance 0.05 → 0.02: same task) | 0.1.0 |
 
@@ -285,6 +297,13 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._target = np.zeros(2)
         self._target_xy = (0.0, 0.0)
         self._target_obs = np.zeros(2, np.float32)
+        # Noisy sensing (sensor_noise, flow_noise): the episode's noise stream seed and
+        # a chunk of its noise rows, steps [_sense_start, _sense_start + len).
+        self._noisy = t.sensing_sigma is not None
+        self._lag_flow = t.flow_lagged
+        self._sense_seed = np.zeros(1, np.uint64)
+        self._sense = np.zeros((0, t.readout_dim))
+        self._sense_start = 0
 
     def _build_views(self) -> None:
         """The views of the two buffers that a step reads and writes."""
@@ -332,8 +351,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         keys = np.repeat(self._key, size)
         x0, xi0, z = t.initial(keys, eps)
         targets = t.targets(keys, eps) if self._reach else None
+        sensed = (t.sensing_noise(t.sensing_seed(keys, eps), 0)[:, 0] if self._noisy
+                  else None)
         self._block = _StartBlock(self._episode, list(zip(
-            x0, xi0.tolist(), z.tolist(), self.task.observation(x0, xi0, targets),
+            x0, xi0.tolist(), z.tolist(), self.task.observation(x0, xi0, targets, sensed),
             np.abs(x0).max(axis=1).tolist())), targets)
         self._block_size = min(2 * size, _MAX_BLOCK)
 
@@ -344,6 +365,14 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         ep = np.array([self._episode], dtype=np.uint64)
         self._flow = t.flow_noise(self._key, ep, step, count)[0].tolist()  # type: ignore[arg-type]
         self._flow_start, self._flow_end = step, step + count
+
+    def _sensing(self, step: int) -> np.ndarray:
+        """The measurement noise of the observation after ``step`` steps, (readout_dim,)."""
+        i = step - self._sense_start
+        if not 0 <= i < self._sense.shape[0]:
+            self._sense_start, i = step, 0
+            self._sense = self.task.sensing_noise(self._sense_seed, step, CHUNK)[0]
+        return self._sense[i]
 
     # -- Gymnasium API --------------------------------------------------------------
     def reset(self, *, seed: int | None = None,
@@ -375,11 +404,16 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._target = blk.targets[i].copy()
             self._target_xy = tuple(self._target.tolist())
             self._target_obs = obs[-2:].copy()
+        if self._noisy:
+            self._sense_seed = self.task.sensing_seed(self._key, np.array([self._episode],
+                                                                           np.uint64))
+            self._sense, self._sense_start = self._sense[:0], 0
         if options:
             x0 = x0 if x_opt is None else x_opt[0]
             xi = xi if xi_opt is None else float(xi_opt[0])
             obs = self.task.observation(x0[None, :], np.array([xi]),
-                                        self._target[None, :] if self._reach else None)[0]
+                                        self._target[None, :] if self._reach else None,
+                                        self._sensing(0)[None, :] if self._noisy else None)[0]
             dev = float(np.abs(x0).max())
         self._bufs[self._cur][2][:] = x0
         self._xi = xi
@@ -417,7 +451,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._next_flow(step)
         xi_new = decay * xi + kick * self._flow[step - self._flow_start]
         Wdf[0] = d
-        Wdf[1] = xi_new * fscale
+        Wdf[1] = (xi if self._lag_flow else xi_new) * fscale
         x_new = self._bufs[1 - cur][2]
         if self._linear:
             _dot(self._M, W, Y)
@@ -450,7 +484,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
                 cost, cost_act, cost_angle, cost_reach, head, reach)
         self._t = step = step + 1
         truncated = step >= horizon and not terminated
-        if obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
+        if self._noisy:
+            obs = np.clip(obs_rows + self._sensing(step), -OBS_BOUND, OBS_BOUND).astype(_F32)
+        elif obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
             obs = obs_rows.astype(_F32)
         else:
             obs = np.clip(obs_rows, -OBS_BOUND, OBS_BOUND).astype(np.float32)  # rare: no hot path

@@ -169,7 +169,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pool_xi0[slot, rows] = xi0
         self._pool_seed[slot, rows] = seed
         targets = t.targets(self._key[rows], eps) if self._reach else None
-        self._pool_obs[slot, rows] = self.task.observation(x0, xi0, targets)
+        sensed = (t.sensing_noise(t.sensing_seed(self._key[rows], eps), 0)[:, 0]
+                  if t.sensing_sigma is not None else None)
+        self._pool_obs[slot, rows] = self.task.observation(x0, xi0, targets, sensed)
         self._pool_end[:] = nxt + Q
 
     # -- VectorEnv API ------------------------------------------------------------------
@@ -209,8 +211,11 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if xi_opt is not None:
             self._xi[:] = xi_opt
         if options:
-            obs = self.task.observation(self._state().T, self._xi,
-                                        self._targets() if self._reach else None)
+            t = self.task
+            sensed = (t.sensing_noise(t.sensing_seed(self._key, self._episode), 0)[:, 0]
+                      if t.sensing_sigma is not None else None)
+            obs = t.observation(self._state().T, self._xi,
+                                self._targets() if self._reach else None, sensed)
         return obs, {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -241,7 +246,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         steps = self._t
         z = noise.normal_at(self._seed, steps + t.flow_offset)
         xi_new = t.ou_decay * xi + t.ou_kick * z
-        np.multiply(xi_new, t.flow_scale, out=W[n + k + 1])
+        # the flow entry: the next step's speed, or (flow_sensing "last") this step's
+        np.multiply(xi if t.flow_lagged else xi_new, t.flow_scale, out=W[n + k + 1])
         x_new = Yn[:n]
         if t.step_matrix_T is not None:
             np.dot(self._M_state, W, out=x_new)
@@ -274,6 +280,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             cost, cost_act, cost_angle, cost_reach, head, reach = finite_or_zero(
                 cost, cost_act, cost_angle, cost_reach, head, reach)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
+        if t.sensing_sigma is not None:  # the measurement noise of this observation
+            seed = t.sensing_seed(self._key, self._episode)
+            obs_rows += t.sensing_noise(seed, steps)[:, 0].T
         np.clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
         if self._reach:
             obs = np.empty((N, t.obs_dim), np.float32)
