@@ -37,8 +37,9 @@ from .model import LinearModel, linear_model
 
 Array = NDArray[np.float64]
 
-__all__ = ["SHAPE_WEIGHTS", "Controller", "LQR", "MPC", "NotApplicable", "Observer", "Passive",
-           "Proprioceptive", "QuasiStaticExpert", "tuned_shape_weight"]
+__all__ = ["SHAPE_WEIGHTS", "Controller", "FlowObserver", "LQR", "MPC", "NotApplicable",
+           "Observer", "Passive", "Proprioceptive", "QuasiStaticExpert", "observer_for",
+           "tuned_shape_weight"]
 
 
 def _task_of(env_or_task: Any) -> TaskDynamics:
@@ -188,6 +189,117 @@ class Observer:
         return prior + np.einsum("bij,bj->bi", self.gains[idx], innov)
 
 
+    def filter(self, xhat: Array, a_prev: Array, xi_prev: Array, obs: Array, t: Array,
+               starts: NDArray[np.bool_]) -> tuple[Array, Array]:
+        """(x̂, ξ) of this step from the last (x̂, a, ξ) and the observation rows
+        ``obs`` (sensors, then the flow): the flow is read off its entry, exact."""
+        p = self.model.C.shape[0]
+        xhat = self.update(xhat, a_prev, xi_prev, obs[:, :p], t, starts)
+        scale = self.model.flow_scale
+        return xhat, (obs[:, p] / scale if scale > 0 else np.zeros(obs.shape[0]))
+
+
+class FlowObserver:
+    """Time-varying Kalman filter on z = (δθ, ξ, ξ₋) for sensing that does not give
+    the flow exactly (``flow_sensing="last"`` or ``flow_noise > 0``; docs/ladder.md,
+    Sparse-v1).
+
+    ξ is the flow deviation of the coming step and ξ₋ the last step's, with the
+    current's law (Ornstein–Uhlenbeck, ξ₊ = ρξ + k z, stationary std A =
+    flow_amplitude) in the filter: δθ₊ = E δθ + B a + 2 g_f ξ (d = ξ(2 + ξ)
+    linearised for the gains; the prior mean uses E[d] = ξ̂(2 + ξ̂) + P_ξξ). The
+    sensors read C δθ, the flow entry ξ·flow_scale (``"next"``) or ξ₋·flow_scale
+    (``"last"``; on reset, before any step, nothing), each with the scene's noise σ
+    (``sensor_noise``, ``flow_noise``; at least ``measurement``, the float32
+    rounding). Prior δθ₀ ~ N(0, S0), ξ₀ ~ N(0, A²). The gains and covariances do not
+    depend on the data: computed once, shared by every copy of a batch.
+
+    Attributes
+    ----------
+    gains : ndarray, shape (T, n + 2, p + 1)
+        L_t, until they converge (then the last one).
+    covariances : ndarray, shape (T, n + 2, n + 2)
+        The posterior covariance of z after the update of step t.
+    """
+
+    def __init__(self, model: LinearModel, *, process: float = 1e-4,
+                 measurement: float = 1e-6, steps: int = 400) -> None:
+        task = model.task
+        sc = task.scene
+        n, p = model.n, model.C.shape[0]
+        E, C = model.E, model.C
+        F = np.zeros((n + 2, n + 2))
+        F[:n, :n] = E
+        F[:n, n] = 2.0 * model.g_flow
+        F[n, n] = task.ou_decay
+        F[n + 1, n] = 1.0
+        Wn = np.diag([process**2] * n + [task.ou_kick**2, 0.0])
+        lag = sc.flow_sensing == "last"
+        H = np.zeros((p + 1, n + 2))
+        H[:p, :n] = C
+        H[p, n + 1 if lag else n] = task.flow_scale
+        V = np.diag([max(sc.sensor_noise, measurement)**2] * p
+                    + [max(sc.flow_noise, measurement)**2])
+        A2 = sc.flow_amplitude**2
+        P = np.zeros((n + 2, n + 2))
+        P[:n, :n] = model.S0
+        P[n:, n:] = A2 * np.array([[1.0, task.ou_decay], [task.ou_decay, 1.0]])
+        P += 1e-12 * np.eye(n + 2)
+        gains, covs = [], []
+        for t in range(steps):
+            if t > 0:
+                P = F @ P @ F.T + Wn
+            Ht = H.copy()
+            if lag and t == 0:
+                Ht[p] = 0.0  # the reset's flow entry measures nothing
+            S = Ht @ P @ Ht.T + V
+            L = np.linalg.solve(S, Ht @ P).T
+            P = (np.eye(n + 2) - L @ Ht) @ P
+            P = 0.5 * (P + P.T)
+            gains.append(L)
+            covs.append(P)
+            if t > 10 and np.abs(gains[-1] - gains[-2]).max() < 1e-12 * (1 + np.abs(L).max()):
+                break
+        self.gains, self.covariances = np.array(gains), np.array(covs)
+        self.model, self._F, self._H, self._n, self._p = model, F, H, n, p
+        self._lag = lag
+
+    def filter(self, xhat: Array, a_prev: Array, xi_prev: Array, obs: Array, t: Array,
+               starts: NDArray[np.bool_]) -> tuple[Array, Array]:
+        """(x̂, ξ̂) of this step from the last posterior means (x̂, ξ̂), the last action
+        and the observation rows ``obs`` (sensors, then the flow)."""
+        m, n, p = self.model, self._n, self._p
+        N = obs.shape[0]
+        last = np.minimum(np.maximum(t - 1, 0), len(self.covariances) - 1)
+        d = xi_prev * (2.0 + xi_prev) + self.covariances[last, n, n]
+        z = np.empty((N, n + 2))
+        z[:, :n] = xhat @ m.E.T + a_prev @ m.B.T + np.outer(d, m.g_flow)
+        z[:, n] = self.model.task.ou_decay * xi_prev
+        z[:, n + 1] = xi_prev
+        z[starts] = 0.0
+        idx = np.minimum(t, len(self.gains) - 1)
+        y = obs[:, :p + 1]
+        innov = y - z @ self._H.T
+        if self._lag:
+            innov[t == 0, p] = 0.0  # (its gain is 0 anyway)
+        z += np.einsum("bij,bj->bi", self.gains[idx], innov)
+        return z[:, :n], z[:, n]
+
+
+def observer_for(model: LinearModel, **observer: float) -> Observer | FlowObserver:
+    """The Kalman filter for the task's sensing: :class:`Observer` when the flow
+    entry is the next step's exact speed (``flow_sensing="next"``, ``flow_noise`` 0),
+    its sensors' noise (``sensor_noise``) as the measurement noise, else
+    :class:`FlowObserver`, which estimates the flow too."""
+    sc = model.task.scene
+    if sc.flow_sensing == "next" and sc.flow_noise == 0.0:
+        if sc.sensor_noise > 0:
+            observer = {**observer, "measurement": max(observer.get("measurement", 1e-6),
+                                                        sc.sensor_noise)}
+        return Observer(model, **observer)
+    return FlowObserver(model, **observer)
+
+
 def unpack_estimator_state(state: Any, starts: NDArray[np.bool_], N: int, n: int, k: int
                            ) -> tuple[Array, Array, NDArray[np.bool_]]:
     """The estimator state rows [x̂ (n), a (k), ξ, t] of N copies (a fresh start where
@@ -210,16 +322,15 @@ class _Estimating(Controller):
             raise ValueError(f"shape_weight must be finite and ≥ 0, got {shape_weight!r}")
         self.shape_weight = float(shape_weight)
         self.model = linear_model(self.task, shape_weight=self.shape_weight)
-        self.observer = Observer(self.model, **observer)
+        self.observer = observer_for(self.model, **observer)
 
     def _estimate(self, obs: Array, state: Any, starts: NDArray[np.bool_]
                   ) -> tuple[Array, Array, Array]:
         n, k = self.model.n, self.k
         N = obs.shape[0]
         st, t, starts = unpack_estimator_state(state, starts, N, n, k)
-        xhat = self.observer.update(st[:, :n], st[:, n:n + k], st[:, n + k],
-                                    obs[:, :self.p], t, starts)
-        xi = self.flow(obs)
+        xhat, xi = self.observer.filter(st[:, :n], st[:, n:n + k], st[:, n + k], obs, t,
+                                        starts)
         return xhat, xi, np.column_stack([xhat, np.zeros((N, k)), xi, t])
 
     def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:

@@ -30,8 +30,10 @@ that fails falls back to the clipped unconstrained plan, counted in
 :meth:`Expert.report` and in the comparison row, never silently.
 
 Information: by default what a policy sees, through an estimator (the Kalman
-:class:`~eelenv.baselines.controllers.Observer` in linear mode, an EKF on the
-env's nonlinear step in nonlinear mode); ``estimator="privileged"`` reads the
+:class:`~eelenv.baselines.controllers.Observer` in linear mode, or, where the
+sensing does not give the flow exactly (GardenEelSparse-v1), the
+:class:`~eelenv.baselines.controllers.FlowObserver` that estimates it too; an EKF on
+the env's nonlinear step in nonlinear mode); ``estimator="privileged"`` reads the
 true state from the env it is bound to (:meth:`Expert.bind_env`, done by
 :func:`~eelenv.baselines.scoring.evaluate`) and is labelled "(privileged)".
 """
@@ -51,11 +53,13 @@ from eelenv.dynamics.step_model import casadi_step, step_sensitivities
 from .controllers import (
     SHAPE_WEIGHTS,
     Controller,
-    Observer,
+    FlowObserver,
+    observer_for,
     quiet_stdout,
     tuned_shape_weight,
     unpack_estimator_state,
 )
+from .errors import NotApplicable
 from .model import LinearModel, cost_terms, linear_model
 
 Array = NDArray[np.float64]
@@ -150,7 +154,13 @@ class Expert(Controller):
         if estimator == "privileged":
             self.name = "expert (privileged)"
         self.model: LinearModel = linear_model(t, shape_weight=beta)
-        self.observer = Observer(self.model)
+        self.observer = observer_for(self.model)
+        if isinstance(self.observer, FlowObserver) and estimator != "kalman":
+            raise NotApplicable(f"the {estimator!r} estimator reads the flow off the "
+                                f"observation, which this scene's sensing does not give "
+                                f"exactly (flow_sensing={t.scene.flow_sensing!r}, "
+                                f"flow_noise={t.scene.flow_noise!r}): use 'kalman' "
+                                f"(linear dynamics)")
         self._setup_cost()
         self._setup_qp()
         self._env: Any = None
@@ -305,7 +315,8 @@ class Expert(Controller):
             if xhat.shape != (N, n):
                 raise ValueError(f"bound env has state shape {xhat.shape}, expected {(N, n)}")
         elif self.estimator == "kalman":
-            xhat = self.observer.update(st[:, :n], st[:, n:n + k], st[:, n + k], y, t, starts)
+            xhat, xi = self.observer.filter(st[:, :n], st[:, n:n + k], st[:, n + k], obs, t,
+                                            starts)
         else:
             xhat = self._ekf(st[:, :n], st[:, n:n + k], st[:, n + k], y, starts)
         return xhat, xi, np.column_stack([xhat, np.zeros((N, k)), xi, t])

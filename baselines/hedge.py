@@ -95,6 +95,8 @@ TUNED: dict[str, dict[str, Any]] = {
     "default": {**HEDGE_SETTINGS, "shape_weight": 1e3},
     "forward": {**HEDGE_SETTINGS, "shape_weight": None},
     "sparse": {**HEDGE_SETTINGS, "shape_weight": 1e3},
+    # Sparse-v0's, not swept again: the same dynamics and bounds, noisier estimates
+    "sparse-v1": {**HEDGE_SETTINGS, "shape_weight": 1e3},
 }
 
 

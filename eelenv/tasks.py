@@ -54,6 +54,13 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the unstable hold seen through two angle sensors only (no curvature): a policy
     # must estimate the shape from them (a Kalman filter does so exactly, docs/ladder.md)
     "sparse": MappingProxyType({"sense": "angle", "sensors": 2}),
+    # GardenEelSparse-v1: the same two angle sensors as a body has them (issue 24):
+    # noisy (σ 2 % of the held range: a quarter of the held signal's spread under
+    # LQR, 0.08-0.12, and half its change in a step) and the current measured as the
+    # speed of the step just taken, with noise 10 % of its spread, instead of the next
+    # step's exact speed, so no filter reconstructs the state exactly
+    "sparse-v1": MappingProxyType({"sense": "angle", "sensors": 2, "sensor_noise": 0.02,
+                                   "flow_noise": 0.1, "flow_sensing": "last"}),
     # rung 7, reach: a head target per episode in the disc of radius 0.11 inside the
     # forward base's head (docs/ladder-reach.md); nonlinear dynamics with a held range
     # that allows the large motions (max_deviation 2) and error control (tol 0.02) that
@@ -121,6 +128,9 @@ LADDER: tuple[Rung, ...] = (
     # exact (LQG; the separation principle), so LQR scores 0.9998 here as on
     # GardenEel-v1. Hard for policies without memory (docs/ladder.md).
     Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", False),
+    # v0 with sensors as a body has them: noisy, and the current known only after it acted
+    Rung("GardenEelSparse-v1", "sparse-v1", "sparse, noisy sensing: the current measured late",
+         False),
     Rung("GardenEelSwitch-v0", "switch", "switch: reclining to the cheaper forward branch", True),
     Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True),
 )

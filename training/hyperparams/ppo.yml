@@ -51,3 +51,6 @@ GardenEelForward-v0:
 GardenEelWeak-v0:
   <<: *hold
   policy_kwargs: "dict(log_std_init=-2.4, ortho_init=True, activation_fn=nn.Tanh, net_arch=dict(pi=[], vf=[64, 64]))"
+# GardenEelSparse-v1 (noisy sensors, the current measured late): v1's values, as
+# GardenEelSparse-v0 (which reads them by default) was trained.
+GardenEelSparse-v1: *hold

@@ -46,3 +46,8 @@ GardenEelSparse-v0:
 GardenEelWeak-v0:
   <<: *hold
   policy_kwargs: "dict(log_std_init=-2.4, ortho_init=True, activation_fn=nn.Tanh, lstm_hidden_size=32, enable_critic_lstm=False, net_arch=dict(pi=[], vf=[64, 64]))"
+# GardenEelSparse-v1 (noisy sensors, the current measured late): v1's entry (an MLP
+# critic), not Sparse-v0's: with the critic LSTM, Sparse-v0's three seeds ended at a
+# validation cost rate of 8.6-8.8 at 3e6 steps, next to passive's 9.9
+# (eelenv/data/ppo_sparse.command.txt), while the MLP critic learnt GardenEel-v1.
+GardenEelSparse-v1: *hold
