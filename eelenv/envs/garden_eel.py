@@ -41,6 +41,10 @@ class _StartBlock(NamedTuple):
     first: int
     starts: list[tuple[np.ndarray, float, list[float], np.ndarray, float]]
     targets: np.ndarray | None = None
+    #: noisy sensing: each episode's noise seed (N,) and the noise of its observations
+    #: after 0 … CHUNK steps (N, CHUNK + 1, readout_dim)
+    sense_seeds: np.ndarray | None = None
+    sense: np.ndarray | None = None
 
 
 class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -351,11 +355,14 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         keys = np.repeat(self._key, size)
         x0, xi0, z = t.initial(keys, eps)
         targets = t.targets(keys, eps) if self._reach else None
-        sensed = (t.sensing_noise(t.sensing_seed(keys, eps), 0)[:, 0] if self._noisy
-                  else None)
+        seeds = sense = None
+        if self._noisy:  # the noise of every episode's first CHUNK + 1 observations
+            seeds = t.sensing_seed(keys, eps)
+            sense = t.sensing_noise(seeds, 0, CHUNK + 1)
         self._block = _StartBlock(self._episode, list(zip(
-            x0, xi0.tolist(), z.tolist(), self.task.observation(x0, xi0, targets, sensed),
-            np.abs(x0).max(axis=1).tolist())), targets)
+            x0, xi0.tolist(), z.tolist(),
+            self.task.observation(x0, xi0, targets, None if sense is None else sense[:, 0]),
+            np.abs(x0).max(axis=1).tolist())), targets, seeds, sense)
         self._block_size = min(2 * size, _MAX_BLOCK)
 
     def _next_flow(self, step: int) -> None:
@@ -369,7 +376,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
     def _sensing(self, step: int) -> np.ndarray:
         """The measurement noise of the observation after ``step`` steps, (readout_dim,)."""
         i = step - self._sense_start
-        if not 0 <= i < self._sense.shape[0]:
+        if not 0 <= i < len(self._sense):
             self._sense_start, i = step, 0
             self._sense = self.task.sensing_noise(self._sense_seed, step, CHUNK)[0]
         return self._sense[i]
@@ -405,9 +412,9 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._target_xy = tuple(self._target.tolist())
             self._target_obs = obs[-2:].copy()
         if self._noisy:
-            self._sense_seed = self.task.sensing_seed(self._key, np.array([self._episode],
-                                                                           np.uint64))
-            self._sense, self._sense_start = self._sense[:0], 0
+            assert blk.sense_seeds is not None and blk.sense is not None
+            self._sense_seed = blk.sense_seeds[i:i + 1]
+            self._sense, self._sense_start = blk.sense[i], 0
         if options:
             x0 = x0 if x_opt is None else x_opt[0]
             xi = xi if xi_opt is None else float(xi_opt[0])
@@ -485,7 +492,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t = step = step + 1
         truncated = step >= horizon and not terminated
         if self._noisy:
-            obs = np.clip(obs_rows + self._sensing(step), -OBS_BOUND, OBS_BOUND).astype(_F32)
+            x = obs_rows + self._sensing(step)
+            xl = x.tolist()
+            if -OBS_BOUND <= min(xl) and max(xl) <= OBS_BOUND:
+                obs = x.astype(_F32)
+            else:
+                obs = np.clip(x, -OBS_BOUND, OBS_BOUND).astype(_F32)
         elif obs_pm.item(obs_pm.argmax()) <= OBS_BOUND:
             obs = obs_rows.astype(_F32)
         else:
