@@ -367,6 +367,8 @@ def main(quick: bool = False) -> dict[str, float]:
                 goals[f"rung_{rung.scene}_batched_vs_matmul64"] = ("≥", 0.5)
         else:
             goals[f"rung_{rung.scene}_slowdown_vs_linear"] = ("≤", 5.0)
+    # Gusts-v1 (issue 24): its error control at most 3x GardenEel-v1's step
+    goals["rung_gusts-v1_slowdown_vs_linear"] = ("≤", 3.0)
     for k, v in res.items():
         line = f"{k:40s} {v:14.4g}"
         if k in goals:

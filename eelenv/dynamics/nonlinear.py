@@ -213,7 +213,8 @@ class NonlinearPropagator:
             d = _flow_vector(d)
             S1Ts, S2Ts, counts = self._stacked_levels
             N = x.shape[1]
-            err, levels = np.empty(N), np.empty(N, dtype=np.int64)
+            err, levels = self._one_column if N == 1 else (np.empty(N),
+                                                           np.empty(N, dtype=np.int64))
             _, c1, c2 = self._cos
             compiled_kernels().etd2rk_controlled(x, QdM, d, self.theta0, S1Ts, S2Ts, counts,
                                           self.tol, c1, c2, out, err, levels)
@@ -251,6 +252,12 @@ class NonlinearPropagator:
             out[:, bad] = sub_out
             err = np.zeros(err.shape)
             err[bad] = err_sub
+
+    @cached_property
+    def _one_column(self) -> tuple[Array, NDArray[np.int64]]:
+        """The controlled kernel's outputs (error, level) of a one-column step, reused
+        (the single env's every step)."""
+        return np.empty(1), np.empty(1, dtype=np.int64)
 
     def _unresolved(self, err: Array) -> None:
         """Count the columns accepted at the finest level above the tolerance (their

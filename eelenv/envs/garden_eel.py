@@ -322,11 +322,17 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             scratch = np.zeros(t.w_size)
             QdM = np.zeros((n + 1, 1))
             self._nl_scratch = (scratch, scratch[:n, None], QdM, QdM[:, 0])
+            # per parity: the views of the buffer read that a nonlinear step passes on
+            k = t.k
+            self._nl_io = [(W[n:], W[n:n + k], W[:n, None]) for W in
+                           (self._bufs[c][1] for c in (0, 1))]
+            self._nl_fixed = (t.moment_integral, t.propagator.advance,  # type: ignore[union-attr]
+                              scratch[n:], scratch[n + k:n + k + 1])
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would come back from a copy as arrays of their own: rebuild them.
         state = self.__dict__.copy()
-        for key in ("_bufs", "_io", "_nl_scratch"):
+        for key in ("_bufs", "_io", "_nl_scratch", "_nl_io", "_nl_fixed"):
             state.pop(key, None)
         return state
 
@@ -467,7 +473,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             head_now = self.task.head_position(x_new).tolist() if self._reach else None
             inadm = inadmissibility(x_new[None, :]).item() if inadmissibility else 0.0
         else:
-            self._nonlinear(W, Y)
+            self._nonlinear(cur, Y)
             tail = tail_rows.tolist()
             # exact: Λ_D(t)∫sin²θ, r(1) and admissibility of the nonlinear shape
             drag_force, head_now, inadm = self.task.shape_measures(x_new, d)
@@ -517,15 +523,15 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, reward, terminated, truncated, info
 
-    def _nonlinear(self, W: np.ndarray, Y: np.ndarray) -> None:
-        """Nonlinear mode: δθ₊ by the ETD2RK step into a scratch [δθ₊, a, d, f],
-        then its read-out into ``Y``."""
-        t = self.task
-        n = t.n
+    def _nonlinear(self, cur: int, Y: np.ndarray) -> None:
+        """Nonlinear mode: δθ₊ by the ETD2RK step of buffer ``cur``'s W into a scratch
+        [δθ₊, a, d, f], then its read-out into ``Y`` (every view built once)."""
         scratch, x_new, QdM, QdM_flat = self._nl_scratch
-        scratch[n:] = W[n:]
-        _dot(t.moment_integral, W[n:n + t.k], QdM_flat)
-        t.propagator.advance(W[:n, None], QdM, scratch[n + t.k:n + t.k + 1], x_new)  # type: ignore[union-attr]
+        moment_integral, advance, scratch_tail, d_view = self._nl_fixed
+        W_tail, W_a, W_x = self._nl_io[cur]
+        _copyto(scratch_tail, W_tail)
+        _dot(moment_integral, W_a, QdM_flat)
+        advance(W_x, QdM, d_view, x_new)
         _dot(self._M, scratch, Y)
 
     # -- rendering (nothing is computed unless a render mode is set) -----------------
