@@ -349,8 +349,8 @@ def raise_to_starts(scene: Scene | str, out: str | Path = DATA_DIR, *,
     solves again: for a file computed before a start joined the search (LQR and MPC
     joined after Gusts-v0's and Gusts-v1's were computed, and beat Gusts-v1's on two
     episodes). ``extra``: policy files that raise it too (labelled by file name).
-    Rewrites the file with the raised records; returns seed → the start that raised
-    it."""
+    Rewrites the file with the raised records (leaves it as it was when none is);
+    returns seed → the start that raised it."""
     from .nonlinear import raised_to_starts
 
     sc, name = scene_and_name(scene)
@@ -364,7 +364,8 @@ def raise_to_starts(scene: Scene | str, out: str | Path = DATA_DIR, *,
     seeds = [int(s) for s in doc["seeds"]]
     recs = load_ceilings(sc, seeds, path=path, compute_missing=False)
     raised_recs, raised = raised_to_starts(sc, recs, skip, extra)
-    _write_file(sc, name, seeds, [raised_recs[s] for s in seeds], out)
+    if raised:
+        _write_file(sc, name, seeds, [raised_recs[s] for s in seeds], out)
     return raised
 
 

@@ -369,6 +369,11 @@ def test_raise_to_starts_lifts_only_a_record_that_a_start_beats(tmp_path):
     assert got[seeds[0]]["return"] == pytest.approx(best, abs=1e-9)
     assert f": {raised[seeds[0]]}" in got[seeds[0]]["status"]
     assert got[seeds[1]] == recs[1]
+    # the shipped file itself, which no start beats: left as it is, to the byte
+    shipped = (cm.DATA_DIR / "ceiling_gusts.json").read_bytes()
+    (tmp_path / "ceiling_gusts.json").write_bytes(shipped)
+    assert cm.raise_to_starts("gusts", tmp_path, skip=skip) == {}
+    assert (tmp_path / "ceiling_gusts.json").read_bytes() == shipped
     with pytest.raises(ValueError, match="linear"):
         cm.raise_to_starts("weak", tmp_path)
 
