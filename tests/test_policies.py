@@ -199,8 +199,9 @@ def test_a_shipped_policy_loads_by_task_name_from_anywhere(tmp_path, monkeypatch
 def test_a_task_without_a_shipped_policy_is_named():
     import eelenv
 
-    with pytest.raises(ValueError, match="no learned policy ships for 'GardenEelGusts-v1'"):
-        eelenv.shipped_model("GardenEelGusts-v1")
+    # (every rung has one; GardenEel-v0's preset, superseded, has none)
+    with pytest.raises(ValueError, match="no learned policy ships for 'default-v0'"):
+        eelenv.shipped_model("default-v0")
     with pytest.raises(ValueError, match="no ladder rung 'nosuch'"):
         eelenv.shipped_model_path("nosuch")
 
