@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.cache import cached, key_of
+from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.task import TaskDynamics, actuator_shapes
 
 from .errors import NotApplicable
@@ -38,7 +39,8 @@ from .model import LinearModel, linear_model
 Array = NDArray[np.float64]
 
 __all__ = ["SHAPE_WEIGHTS", "Controller", "FlowObserver", "LQR", "MPC", "NotApplicable",
-           "Observer", "Passive", "Proprioceptive", "QuasiStaticExpert", "observer_for",
+           "Observer", "Passive", "Proprioceptive", "QuasiStaticExpert", "kalman_gains",
+           "observer_for",
            "tuned_shape_weight"]
 
 
@@ -148,6 +150,37 @@ class Proprioceptive(Controller):
         return m.E + m.B @ self.G @ Cc
 
 
+def kalman_gains(F: Array, H: Array, W: Array, V: Array, P0: Array, steps: int,
+                 H0: Array | None = None) -> tuple[Array, Array]:
+    """The time-varying Kalman gains L_t and posterior covariances P_t of x₊ = F x + w
+    (cov W), y = H x + v (cov V) from the prior covariance P0, step 0 measured by
+    ``H0`` (default ``H``), until the gains converge (at most ``steps``). They do not
+    depend on the data, so every copy of a batch shares them. Shapes (T, n, p) and
+    (T, n, n). One recursion for :class:`Observer` and :class:`FlowObserver`."""
+    n = F.shape[0]
+    P = P0
+    gains, covs = [], []
+    for t in range(steps):
+        if t > 0:
+            P = F @ P @ F.T + W
+        Ht = H if t > 0 or H0 is None else H0
+        S = Ht @ P @ Ht.T + V
+        L = np.linalg.solve(S, Ht @ P).T  # P Hᵀ S⁻¹
+        P = (np.eye(n) - L @ Ht) @ P
+        P = 0.5 * (P + P.T)
+        gains.append(L)
+        covs.append(P)
+        if t > 10 and np.abs(gains[-1] - gains[-2]).max() < 1e-12 * (1 + np.abs(L).max()):
+            break
+    return np.array(gains), np.array(covs)
+
+
+def _shape_prior(m: LinearModel, xhat: Array, a_prev: Array, d: Array) -> Array:
+    """The one-step prediction of δθ from the last estimate, action and d (the
+    env's linear step)."""
+    return xhat @ m.E.T + a_prev @ m.B.T + np.outer(d, m.g_flow)
+
+
 class Observer:
     """Time-varying Kalman filter on δθ from the sensors (exact model in linear mode).
 
@@ -161,33 +194,18 @@ class Observer:
                  measurement: float = 1e-6, steps: int = 400) -> None:
         E, C = model.E, model.C
         n, p = E.shape[0], C.shape[0]
-        W = process**2 * np.eye(n)
-        V = measurement**2 * np.eye(p)
-        P = model.S0 + 1e-12 * np.eye(n)
-        gains = []
-        for t in range(steps):
-            if t > 0:
-                P = E @ P @ E.T + W
-            S = C @ P @ C.T + V
-            L = np.linalg.solve(S, C @ P).T  # P Cᵀ S⁻¹
-            P = (np.eye(n) - L @ C) @ P
-            P = 0.5 * (P + P.T)
-            gains.append(L)
-            if t > 10 and np.abs(gains[-1] - gains[-2]).max() < 1e-12 * (1 + np.abs(L).max()):
-                break
-        self.gains = np.array(gains)
+        self.gains, _ = kalman_gains(E, C, process**2 * np.eye(n), measurement**2 * np.eye(p),
+                                     model.S0 + 1e-12 * np.eye(n), steps)
         self.model = model
 
     def update(self, xhat: Array, a_prev: Array, xi_prev: Array, y: Array, t: Array,
                starts: NDArray[np.bool_]) -> Array:
         m = self.model
-        d = xi_prev * (2.0 + xi_prev)  # the env's exact d for the last step
-        prior = xhat @ m.E.T + a_prev @ m.B.T + np.outer(d, m.g_flow)
+        prior = _shape_prior(m, xhat, a_prev, drag_factor(xi_prev))  # the last step's d
         prior[starts] = 0.0
         idx = np.minimum(t, len(self.gains) - 1)
         innov = y - prior @ m.C.T
         return prior + np.einsum("bij,bj->bi", self.gains[idx], innov)
-
 
     def filter(self, xhat: Array, a_prev: Array, xi_prev: Array, obs: Array, t: Array,
                starts: NDArray[np.bool_]) -> tuple[Array, Array]:
@@ -211,8 +229,8 @@ class FlowObserver:
     sensors read C δθ, the flow entry ξ·flow_scale (``"next"``) or ξ₋·flow_scale
     (``"last"``; on reset, before any step, nothing), each with the scene's noise σ
     (``sensor_noise``, ``flow_noise``; at least ``measurement``, the float32
-    rounding). Prior δθ₀ ~ N(0, S0), ξ₀ ~ N(0, A²). The gains and covariances do not
-    depend on the data: computed once, shared by every copy of a batch.
+    rounding). Prior δθ₀ ~ N(0, S0), ξ₀ ~ N(0, A²). Gains and covariances from
+    :func:`kalman_gains`.
 
     Attributes
     ----------
@@ -227,61 +245,46 @@ class FlowObserver:
         task = model.task
         sc = task.scene
         n, p = model.n, model.C.shape[0]
-        E, C = model.E, model.C
         F = np.zeros((n + 2, n + 2))
-        F[:n, :n] = E
+        F[:n, :n] = model.E
         F[:n, n] = 2.0 * model.g_flow
         F[n, n] = task.ou_decay
         F[n + 1, n] = 1.0
-        Wn = np.diag([process**2] * n + [task.ou_kick**2, 0.0])
         lag = sc.flow_sensing == "last"
         H = np.zeros((p + 1, n + 2))
-        H[:p, :n] = C
+        H[:p, :n] = model.C
         H[p, n + 1 if lag else n] = task.flow_scale
+        H0 = None
+        if lag:  # the reset's flow entry measures nothing
+            H0 = H.copy()
+            H0[p] = 0.0
         V = np.diag([max(sc.sensor_noise, measurement)**2] * p
                     + [max(sc.flow_noise, measurement)**2])
-        A2 = sc.flow_amplitude**2
-        P = np.zeros((n + 2, n + 2))
-        P[:n, :n] = model.S0
-        P[n:, n:] = A2 * np.array([[1.0, task.ou_decay], [task.ou_decay, 1.0]])
-        P += 1e-12 * np.eye(n + 2)
-        gains, covs = [], []
-        for t in range(steps):
-            if t > 0:
-                P = F @ P @ F.T + Wn
-            Ht = H.copy()
-            if lag and t == 0:
-                Ht[p] = 0.0  # the reset's flow entry measures nothing
-            S = Ht @ P @ Ht.T + V
-            L = np.linalg.solve(S, Ht @ P).T
-            P = (np.eye(n + 2) - L @ Ht) @ P
-            P = 0.5 * (P + P.T)
-            gains.append(L)
-            covs.append(P)
-            if t > 10 and np.abs(gains[-1] - gains[-2]).max() < 1e-12 * (1 + np.abs(L).max()):
-                break
-        self.gains, self.covariances = np.array(gains), np.array(covs)
-        self.model, self._F, self._H, self._n, self._p = model, F, H, n, p
-        self._lag = lag
+        P0 = np.zeros((n + 2, n + 2))
+        P0[:n, :n] = model.S0
+        P0[n:, n:] = sc.flow_amplitude**2 * np.array([[1.0, task.ou_decay],
+                                                      [task.ou_decay, 1.0]])
+        P0 += 1e-12 * np.eye(n + 2)
+        Wn = np.diag([process**2] * n + [task.ou_kick**2, 0.0])
+        self.gains, self.covariances = kalman_gains(F, H, Wn, V, P0, steps, H0)
+        self.model, self._H, self._n, self._p = model, H, n, p
 
     def filter(self, xhat: Array, a_prev: Array, xi_prev: Array, obs: Array, t: Array,
                starts: NDArray[np.bool_]) -> tuple[Array, Array]:
         """(x̂, ξ̂) of this step from the last posterior means (x̂, ξ̂), the last action
-        and the observation rows ``obs`` (sensors, then the flow)."""
+        and the observation rows ``obs`` (sensors, then the flow). On reset the flow
+        entry's gain is 0 (``H0``), so it measures nothing there."""
         m, n, p = self.model, self._n, self._p
-        N = obs.shape[0]
         last = np.minimum(np.maximum(t - 1, 0), len(self.covariances) - 1)
-        d = xi_prev * (2.0 + xi_prev) + self.covariances[last, n, n]
-        z = np.empty((N, n + 2))
-        z[:, :n] = xhat @ m.E.T + a_prev @ m.B.T + np.outer(d, m.g_flow)
-        z[:, n] = self.model.task.ou_decay * xi_prev
+        z = np.empty((obs.shape[0], n + 2))
+        # E[d] of the last step: d = ξ(2 + ξ) at the estimate, plus its variance
+        z[:, :n] = _shape_prior(m, xhat, a_prev,
+                                drag_factor(xi_prev) + self.covariances[last, n, n])
+        z[:, n] = m.task.ou_decay * xi_prev
         z[:, n + 1] = xi_prev
         z[starts] = 0.0
         idx = np.minimum(t, len(self.gains) - 1)
-        y = obs[:, :p + 1]
-        innov = y - z @ self._H.T
-        if self._lag:
-            innov[t == 0, p] = 0.0  # (its gain is 0 anyway)
+        innov = obs[:, :p + 1] - z @ self._H.T
         z += np.einsum("bij,bj->bi", self.gains[idx], innov)
         return z[:, :n], z[:, n]
 

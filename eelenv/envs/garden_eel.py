@@ -306,7 +306,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._noisy = t.sensing_sigma is not None
         self._lag_flow = t.flow_lagged
         self._sense_seed = np.zeros(1, np.uint64)
-        self._sense: Any = []  # rows of noise: an array's or a list's
+        self._sense = np.zeros((0, t.readout_dim))
         self._sense_start = 0
 
     def _build_views(self) -> None:
@@ -384,8 +384,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         i = step - self._sense_start
         if not 0 <= i < len(self._sense):
             self._sense_start, i = step, 0
-            # rows as a list: indexing it is a third of an array row's view
-            self._sense = list(self.task.sensing_noise(self._sense_seed, step, CHUNK)[0])
+            self._sense = self.task.sensing_noise(self._sense_seed, step, CHUNK)[0]
         return self._sense[i]
 
     # -- Gymnasium API --------------------------------------------------------------
@@ -421,7 +420,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._noisy:
             assert blk.sense_seeds is not None and blk.sense is not None
             self._sense_seed = blk.sense_seeds[i:i + 1]
-            self._sense, self._sense_start = blk.sense[i], 0  # (rows: an array's, then lists)
+            self._sense, self._sense_start = blk.sense[i], 0
         if options:
             x0 = x0 if x_opt is None else x_opt[0]
             xi = xi if xi_opt is None else float(xi_opt[0])
@@ -499,8 +498,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._t = step = step + 1
         truncated = step >= horizon and not terminated
         if self._noisy:
-            i = step - self._sense_start
-            x = obs_rows + (self._sense[i] if i < len(self._sense) else self._sensing(step))
+            x = obs_rows + self._sensing(step)
             xl = x.tolist()
             if -OBS_BOUND <= min(xl) and max(xl) <= OBS_BOUND:
                 obs = x.astype(_F32)

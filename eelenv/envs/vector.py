@@ -107,6 +107,9 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._t = np.zeros(N, np.int64)
         self._xi = np.zeros(N)
         self._seed = np.zeros(N, np.uint64)  # stream seed of each copy's episode
+        # noisy sensing: each copy's noise stream seed for its episode, set at its start
+        # (derived from key and episode: not part of the state, rebuilt by set_state)
+        self._sense_seed = np.zeros(N, np.uint64)
         # A ring of pre-drawn episode starts per copy: episode e sits in slot e % Q
         # and is there while e < pool_end (see _start).
         Q = self._pool_depth = int(np.clip(_POOL_ROWS // N, 2, 8))
@@ -147,6 +150,8 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         flat = (ep % np.uint64(Q)).astype(np.intp) * N + idx  # slot-major rows
         x0 = self._pool_x0.reshape(Q * N, -1).take(flat, axis=0)
         self._seed[idx] = self._pool_seed.reshape(-1).take(flat)
+        if self.task.sensing_sigma is not None:
+            self._sense_seed[idx] = self.task.sensing_seed(self._key[idx], ep)
         self._t[idx] = 0
         self._xi[idx] = self._pool_xi0.reshape(-1).take(flat)
         self._state()[:, idx] = x0.T
@@ -212,7 +217,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._xi[:] = xi_opt
         if options:
             t = self.task
-            sensed = (t.sensing_noise(t.sensing_seed(self._key, self._episode), 0)[:, 0]
+            sensed = (t.sensing_noise(self._sense_seed, 0)[:, 0]
                       if t.sensing_sigma is not None else None)
             obs = t.observation(self._state().T, self._xi,
                                 self._targets() if self._reach else None, sensed)
@@ -281,8 +286,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 cost, cost_act, cost_angle, cost_reach, head, reach)
         truncated = np.greater(steps >= sc.horizon, terminated)  # and not terminated
         if t.sensing_sigma is not None:  # the measurement noise of this observation
-            seed = t.sensing_seed(self._key, self._episode)
-            obs_rows += t.sensing_noise(seed, steps)[:, 0].T
+            obs_rows += t.sensing_noise(self._sense_seed, steps)[:, 0].T
         np.clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
         if self._reach:
             obs = np.empty((N, t.obs_dim), np.float32)
@@ -411,4 +415,6 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if name not in ("np_random", "cur", "seeded"):
                 setattr(self, attr, np.array(state.arrays[name], copy=True))
         self._cur, self._seeded = cur, bool(state.arrays["seeded"])
+        if self.task.sensing_sigma is not None:
+            self._sense_seed = self.task.sensing_seed(self._key, self._episode)
         self._np_random = gen

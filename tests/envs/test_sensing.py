@@ -117,3 +117,21 @@ def test_the_largest_noise_keeps_observations_finite_and_inside_the_space():
         obs, _, term, trunc, _ = env.step(env.action_space.sample())
         if term or trunc:
             obs, _ = env.reset()
+
+
+def test_a_restored_batched_env_draws_the_noise_of_the_state_it_was_given():
+    """The per-copy noise seed is derived state (from key and episode), not stored:
+    a fresh env given another's state (a training checkpoint) continues its noise."""
+    make = lambda: gym.make_vec(V1, num_envs=4, vectorization_mode="vector_entry_point")  # noqa: E731
+    a = np.zeros((4, 4), np.float32)
+    env = make()
+    env.reset(seed=3)
+    for _ in range(20):  # past the first episode ends (zero action)
+        env.step(a)
+    state = env.unwrapped.get_state()
+    want = [env.step(a)[0] for _ in range(5)]
+    fresh = make()
+    fresh.reset(seed=99)
+    fresh.unwrapped.set_state(state)
+    got = [fresh.step(a)[0] for _ in range(5)]
+    assert all(np.array_equal(w, g) for w, g in zip(want, got))

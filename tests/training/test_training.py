@@ -286,7 +286,9 @@ def test_env_state_covers_the_batched_env():
     assert {k[4:] for k in state if k.startswith("env/")} == {*VECTOR_STATE_FIELDS, "version"}
     # Every mutable array the env has is in the state (constants are rebuilt).
     inner = env.venv
-    rebuilt = {"_ones", "_M_state", "_M_read"}
+    # (_sense_seed: derived from key and episode, rebuilt by set_state; tested in
+    # tests/envs/test_sensing.py)
+    rebuilt = {"_ones", "_M_state", "_M_read", "_sense_seed"}
     arrays = {k for k, v in vars(inner).items() if isinstance(v, np.ndarray)} - rebuilt
     assert arrays <= set(VECTOR_STATE_FIELDS.values())
     env.close()
