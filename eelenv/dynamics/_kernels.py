@@ -190,7 +190,10 @@ def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
 
     The products skip the entries that are zero by construction (S1's r-rows against
     g, 1 and d; S2's identity block is added), in the order of :func:`_column`'s sums,
-    so each column equals :func:`_column`'s result bit for bit."""
+    so each column equals :func:`_column`'s result bit for bit. S2's three blocks are
+    three loops (a's terms, the identity's one term per row, the correction's terms:
+    each row's sum in the order of j), not one loop over j with a branch, which the
+    compiler does not vectorise (a sub-step's S2 product 0.43 → 0.31 µs)."""
     n = x.shape[0]
     m = n + 1
     Z, Z2, shift, c2d, emax = w[0], w[1], w[2], w[3], w[4]
@@ -222,18 +225,13 @@ def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
         for b in range(BLOCK):  # φ₊ = S2 [a; r; g(a) − g(φ)]
             for r in range(m):
                 Z[b, r] = 0.0
-        for j in range(3 * m):
-            if m <= j < 2 * m:  # the identity block
-                for b in range(BLOCK):
-                    Z[b, j - m] += Z2[b, j]
-                continue
-            z0, z1, z2, z3 = Z2[0, j], Z2[1, j], Z2[2, j], Z2[3, j]
+        for j in range(m):
+            _axpy4(Z, Z2, S2T, j, m)
+        for b in range(BLOCK):  # the identity block: row r's term m + r, in order
             for r in range(m):
-                s = S2T[j, r]
-                Z[0, r] += s * z0
-                Z[1, r] += s * z1
-                Z[2, r] += s * z2
-                Z[3, r] += s * z3
+                Z[b, r] += Z2[b, m + r]
+        for j in range(2 * m, 3 * m):
+            _axpy4(Z, Z2, S2T, j, m)
         if want:
             over = True
             for b in range(BLOCK):
@@ -247,6 +245,39 @@ def _block(x, QdM, d, cols, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
         for i in range(n):
             w[5][b, i] = Z[b, i + 1] - QdM[i + 1, c]
     return False
+
+
+@_jit
+def _axpy4(Z, Z2, S2T, j, m):  # pragma: no cover
+    """Rows 0…3 of Z[:, :m] += S2ᵀ[j] · Z2[:, j] (one term of φ₊'s sum per column)."""
+    z0, z1, z2, z3 = Z2[0, j], Z2[1, j], Z2[2, j], Z2[3, j]
+    for r in range(m):
+        s = S2T[j, r]
+        Z[0, r] += s * z0
+        Z[1, r] += s * z1
+        Z[2, r] += s * z2
+        Z[3, r] += s * z3
+
+
+@_jit
+def _gemv(acc, z, MT, lo, hi, rows):  # pragma: no cover
+    """acc[0, r] += MT[j, r]·z[0, j] for j = lo … hi − 1 in that order, r < ``rows``.
+
+    Four j at a time in one pass over r, each term added in turn (the sum and its
+    rounding are those of one j at a time: bit for bit), so that acc is loaded and
+    stored once per four terms (a sub-step's products 0.47 → 0.29 µs)."""
+    j = lo
+    while j + 4 <= hi:
+        z0, z1, z2, z3 = z[0, j], z[0, j + 1], z[0, j + 2], z[0, j + 3]
+        for r in range(rows):
+            acc[0, r] = (((acc[0, r] + MT[j, r] * z0) + MT[j + 1, r] * z1)
+                         + MT[j + 2, r] * z2) + MT[j + 3, r] * z3
+        j += 4
+    while j < hi:
+        zj = z[0, j]
+        for r in range(rows):
+            acc[0, r] += MT[j, r] * zj
+        j += 1
 
 
 @_jit
@@ -267,22 +298,17 @@ def _column(x, QdM, c, d, theta0, S1T, S2T, count, c1, c2, want, stop, tol,
             Z[0, m + i] = (cs * c2d + c1) * cs
         for r in range(2 * m):  # [a; r] = S1 Z
             Z2[0, r] = 0.0
-        for j in range(2 * m + 2):
-            zj = Z[0, j]
-            for r in range(2 * m if j < m else m):
-                Z2[0, r] += S1T[j, r] * zj
+        _gemv(Z2, Z, S1T, 0, m, 2 * m)
+        _gemv(Z2, Z, S1T, m, 2 * m + 2, m)
         for i in range(m):  # g(a) − g(φ)
             cs = math.cos(Z2[0, i] + shift[0, i])
             Z2[0, 2 * m + i] = (cs * c2d + c1) * cs - Z[0, m + i]
-        for r in range(m):  # φ₊ = S2 [a; r; g(a) − g(φ)]
+        for r in range(m):  # φ₊ = S2 [a; r; g(a) − g(φ)], as in _block
             Z[0, r] = 0.0
-        for j in range(3 * m):
-            if m <= j < 2 * m:
-                Z[0, j - m] += Z2[0, j]
-                continue
-            zj = Z2[0, j]
-            for r in range(m):
-                Z[0, r] += S2T[j, r] * zj
+        _gemv(Z, Z2, S2T, 0, m, m)
+        for r in range(m):
+            Z[0, r] += Z2[0, m + r]
+        _gemv(Z, Z2, S2T, 2 * m, 3 * m, m)
         if want:
             emax = _largest(Z, Z2, 0, m, emax)
             if stop and not emax <= tol:

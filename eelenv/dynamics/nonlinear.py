@@ -54,8 +54,10 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -211,20 +213,15 @@ class NonlinearPropagator:
         if self.tol is not None and self.backend == "numba" and x.shape[1] <= KERNEL_COLUMNS:
             # the same control per column, inside the compiled kernel
             d = _flow_vector(d)
-            S1Ts, S2Ts, counts = self._stacked_levels
             N = x.shape[1]
-            err, levels = self._one_column if N == 1 else (np.empty(N),
-                                                           np.empty(N, dtype=np.int64))
+            if N == 1:
+                self._advance_one(x, QdM, d, out)
+                return
+            S1Ts, S2Ts, counts = self._stacked_levels
+            err, levels = np.empty(N), np.empty(N, dtype=np.int64)
             _, c1, c2 = self._cos
             compiled_kernels().etd2rk_controlled(x, QdM, d, self.theta0, S1Ts, S2Ts, counts,
-                                          self.tol, c1, c2, out, err, levels)
-            if N == 1:
-                lev = levels.item()
-                self._counts[0] += lev
-                self._counts[3] += counts[lev]
-                if lev == self.max_level and not err.item() <= self.tol:
-                    self._unresolved(err)
-                return
+                                                 self.tol, c1, c2, out, err, levels)
             self._counts[0] += int(levels.sum())
             self._counts[3] += int(counts[levels].sum())
             bad = np.nonzero((levels == self.max_level) & ~(err <= self.tol))[0]
@@ -253,11 +250,33 @@ class NonlinearPropagator:
             err = np.zeros(err.shape)
             err[bad] = err_sub
 
+    def column_advance(self) -> Callable[[Array, Array, Array, Array], None]:
+        """:meth:`advance` for one column at a time (the single env's step, bound once):
+        the same results, without the batch's dispatch where error control runs in the
+        compiled kernel. Its ``d`` must be a 1-d float array (one entry)."""
+        if self.tol is not None and self.backend == "numba":
+            return self._advance_one
+        return self.advance
+
+    def _advance_one(self, x: Array, QdM: Array, d: Array, out: Array) -> None:
+        """One column's controlled step in the compiled kernel (:meth:`advance`)."""
+        fixed, err, levels, count_of = self._one_column
+        compiled_kernels().etd2rk_controlled(x, QdM, d, *fixed, out, err, levels)
+        lev = levels.item()
+        tally = self._counts
+        tally[0] += lev
+        tally[3] += count_of[lev]
+        if lev == self.max_level and not err.item() <= self.tol:
+            self._unresolved(err)
+
     @cached_property
-    def _one_column(self) -> tuple[Array, NDArray[np.int64]]:
-        """The controlled kernel's outputs (error, level) of a one-column step, reused
-        (the single env's every step)."""
-        return np.empty(1), np.empty(1, dtype=np.int64)
+    def _one_column(self) -> tuple[tuple[Any, ...], Array, NDArray[np.int64], list[int]]:
+        """A one-column controlled step's fixed kernel arguments (θ₀ … c₂), its outputs
+        (error, level), reused, and the sub-step count of each level as ints."""
+        S1Ts, S2Ts, counts = self._stacked_levels
+        _, c1, c2 = self._cos
+        return ((self.theta0, S1Ts, S2Ts, counts, self.tol, c1, c2), np.empty(1),
+                np.empty(1, dtype=np.int64), counts.tolist())
 
     def _unresolved(self, err: Array) -> None:
         """Count the columns accepted at the finest level above the tolerance (their

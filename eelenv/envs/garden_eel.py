@@ -326,7 +326,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             k = t.k
             self._nl_io = [(W[n:], W[n:n + k], W[:n, None]) for W in
                            (self._bufs[c][1] for c in (0, 1))]
-            self._nl_fixed = (t.moment_integral, t.propagator.advance,  # type: ignore[union-attr]
+            self._nl_fixed = (t.moment_integral, t.propagator.column_advance(),  # type: ignore[union-attr]
                               scratch[n:], scratch[n + k:n + k + 1])
 
     def __getstate__(self) -> dict[str, Any]:

@@ -104,3 +104,29 @@ def test_an_automatic_count_above_the_cap_names_dt_and_substeps():
     with pytest.raises(ValueError, match=r"automatic sub-step count 416667.*dt=1\.0.*substeps"):
         GardenEelEnv(base="passive", drag=1e5, dynamics="nonlinear", dt=1.0,
                      flow_amplitude=0.5, substep_tol=1e-12)
+
+
+@pytest.mark.parametrize("tol", [5e-3, None])
+def test_the_single_envs_column_advance_is_the_batch_step(base, tol):
+    """The bound one-column step (what the single env calls) gives each column of a
+    batched advance bit for bit (a column's result does not depend on its batch) and
+    counts the same refinements and sub-steps per column, with error control in the
+    compiled kernel and without it."""
+    pytest.importorskip("numba")
+    theta0, load = base
+    make = lambda: nonlinear_propagator(theta0, load, 0.005, 1, tol=tol, backend="numba")  # noqa: E731
+    P, Q = make(), make()
+    one = Q.column_advance()
+    assert (one == Q._advance_one) == (tol is not None)
+    s = spectral.nodes(N)[1:]
+    for amp in np.linspace(-0.9, 0.9, 13):  # small to refined-twice swings
+        x = amp * np.sin(0.5 * np.pi * s)[:, None]
+        QdM = 0.05 * amp * np.ones((N + 1, 1))
+        d = np.array([0.3 * amp])
+        a, b = np.empty((N, 2)), np.empty((N, 1))
+        P.advance(np.hstack([x, x]), np.hstack([QdM, QdM]), np.r_[d, d], a)
+        one(x, QdM, d, b)
+        np.testing.assert_array_equal(a[:, :1], b)
+        np.testing.assert_array_equal(a[:, 1:], b)
+    assert (P.refinements, P.accepted_substeps) == (2 * Q.refinements, 2 * Q.accepted_substeps)
+    assert tol is None or Q.refinements > 0
