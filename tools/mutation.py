@@ -1,7 +1,9 @@
-"""Operator mutation testing of the physics core and the envs (issue 15).
+"""Operator mutation testing of the physics core, the envs and the baselines.
 
-One mutant changes one operator on one source line of ``eelenv/posture``,
-``eelenv/dynamics`` or ``eelenv/envs``:
+One mutant changes one operator on one source line of a group of packages
+(``--group``): ``core`` is ``eelenv/posture``, ``eelenv/dynamics`` and ``eelenv/envs``
+(``envs`` samples ``eelenv/envs`` alone, with the core's probe); ``baselines`` is
+``baselines/`` (the controllers, the experts, the rollout and scores, the ceiling):
 
 * arithmetic swapped: ``+ ↔ −``, ``* ↔ /`` (binary operators and ``+= −= *= /=``);
 * comparisons negated (``< → >=``, ``<= → >``, ``> → <=``, ``>= → <``, ``== ↔ !=``)
@@ -12,7 +14,8 @@ Sites are found from the AST (so operators inside strings, comments, ``*args`` o
 unary minus are never mutated) and sampled with a seeded RNG. Each mutant runs in a
 scratch copy of the checkout (the worktree is never edited), with the default
 tests (``-m 'not slow'``) of the matching folder (``eelenv/posture/x.py`` →
-``tests/posture``, likewise ``dynamics`` and ``envs``), ``-x`` and a timeout.
+``tests/posture``, likewise ``dynamics`` and ``envs``; ``baselines/…`` →
+``tests/baselines``), ``-x`` and a timeout.
 
 Classification of a mutant
 --------------------------
@@ -23,7 +26,9 @@ timeout
 equivalent-looking
     the tests pass *and* a behaviour probe (:func:`probe`: solver outputs, the
     propagator matrices rebuilt from scratch, seeded single and batched env
-    rollouts) gives the same numbers as the unmutated code to a relative
+    rollouts; for ``baselines``, :func:`probe_baselines`: scored episodes of each
+    controller, their actions along a rollout, the filters' gains, the intervals)
+    gives the same numbers as the unmutated code to a relative
     ``PROBE_RTOL`` = 1e-9 (the solvers' own tolerance), and the mutated line runs
     in the probe. Such a mutant changes nothing a user sees (e.g. an initial
     guess or a branch that only reorders identical work); it is not a test gap.
@@ -48,6 +53,8 @@ seconds (so one run stays within a time slot); rerun to continue.
 
     python tools/mutation.py --count 40 --seed 15 --budget 540
     python tools/mutation.py --report                # summary of the journal
+    python tools/mutation.py --group baselines --count 40 --seed 25 \
+        --journal tools/mutation-results/baselines-seed25.json
 """
 
 from __future__ import annotations
@@ -69,7 +76,11 @@ import tokenize
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-CORE = ("eelenv/posture", "eelenv/dynamics", "eelenv/envs")
+GROUPS = {"core": ("eelenv/posture", "eelenv/dynamics", "eelenv/envs"),
+          "envs": ("eelenv/envs",),  # the core's env code alone (the core's probe)
+          "baselines": ("baselines", "baselines/ceiling")}
+#: Top-level packages that the scratch copy holds inside ``eelenv/`` (as an install does).
+NESTED = ("baselines", "training")
 PROBE_RTOL = 1e-9
 
 BINARY = {ast.Add: ("+", "-"), ast.Sub: ("-", "+"), ast.Mult: ("*", "/"), ast.Div: ("/", "*")}
@@ -132,9 +143,9 @@ def sites(path: Path) -> list[dict]:
     return [uniq[k] for k in sorted(uniq)]
 
 
-def all_sites() -> list[dict]:
+def all_sites(group: str = "core") -> list[dict]:
     found = []
-    for folder in CORE:
+    for folder in GROUPS[group]:
         for p in sorted((ROOT / folder).glob("*.py")):
             found.extend(sites(p.relative_to(ROOT)))
     return found
@@ -159,7 +170,15 @@ def apply(source: str, s: dict) -> str:
 
 
 def test_folder(file: str) -> str:
-    return "tests/" + Path(file).parent.name
+    """The tests of a source file: ``eelenv/<pkg>/…`` → ``tests/<pkg>``, and a top-level
+    package's (``baselines/ceiling/x.py``) → ``tests/baselines``."""
+    parts = Path(file).parts
+    return "tests/" + (parts[1] if parts[0] == "eelenv" else parts[0])
+
+
+def copy_path(copy: Path, file: str) -> Path:
+    """Where a checkout file lies in the scratch copy (:func:`scratch_copy`)."""
+    return copy / ("eelenv/" + file if Path(file).parts[0] in NESTED else file)
 
 
 # --------------------------------------------------------------------------- probe
@@ -243,6 +262,109 @@ def probe() -> dict:
                 rec.append(np.asarray([x for x in info["final_obs"] if x is not None],
                                       dtype=float).ravel())
         put(f"venv.{dyn}", np.concatenate(rec))
+    # the other versions' and rungs' env code: v0's reward, noisy sensing, the reach target
+    for env_id in ("GardenEel-v0", "GardenEelSparse-v1", "GardenEelReach-v0"):
+        env = gym.make(env_id)
+        k = env.action_space.shape[0]
+        obs, _ = env.reset(seed=4)
+        rec = [obs]
+        for _ in range(30):
+            obs, r, term, trunc, info = env.step(rng.uniform(-0.3, 0.3, k).astype(np.float32))
+            rec.append(np.r_[obs, r, term, trunc, [info[key] for key in sorted(info)
+                                                   if np.isscalar(info[key])]])
+            if term or trunc:
+                obs, _ = env.reset()
+        put(f"env.{env_id}", np.concatenate(rec))
+    venv = gym.make_vec("GardenEelSparse-v1", num_envs=3)
+    obs, _ = venv.reset(seed=6)
+    rec = [obs.ravel()]
+    for _ in range(30):
+        obs, r, term, trunc, info = venv.step(rng.uniform(-0.3, 0.3, (3, 4)).astype(np.float32))
+        rec.append(np.r_[obs.ravel(), r, term, trunc])
+    put("venv.GardenEelSparse-v1", np.concatenate(rec))
+    return out
+
+
+def probe_baselines() -> dict:
+    """Deterministic outputs of the baselines (run in the copy): each controller's
+    scored episodes on the default, Weak, Sparse-v1 and Gusts-v0 scenes (costs,
+    survival, scores against the shipped references and ceilings, intervals), its
+    actions along a seeded rollout, the Kalman gains and the interval helpers."""
+    import gymnasium as gym
+    import numpy as np
+    from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, evaluate
+    from eelenv.baselines.controllers import kalman_gains
+    from eelenv.baselines.references import expert_controller
+    from eelenv.baselines.rollout import bootstrap_ci, ceiling_fraction
+
+    from eelenv.dynamics.task import build_task
+    from eelenv.envs import register_envs
+    from eelenv.tasks import scene_of
+
+    out: dict = {}
+    register_envs()
+
+    def put(name, value):
+        out[name] = np.asarray(value, dtype=float).ravel().tolist()
+
+    def guarded(name, f, *args):
+        # A mutant that makes one of these raise changes behaviour: recorded as an error.
+        try:
+            f(*args)
+        except Exception as e:
+            put(name + ".error", [len(type(e).__name__)])
+
+    def score(name, ctrl, scene, seeds):
+        r = evaluate(ctrl, scene, seeds=seeds, kicks=1)
+        put(name, [r.cost_rate, r.survival, r.score, *r.score_ci, r.ceiling_fraction,
+                   *r.ceiling_fraction_ci, r.cost_actuation, r.cost_angle, r.drag_force,
+                   r.time_to_failure, r.recovery_time, r.recovered, *r.episode_costs,
+                   np.nan if r.growth_rate is None else r.growth_rate])
+
+    def actions(name, ctrl, env_id, steps=40):
+        env = gym.make(env_id)
+        obs, _ = env.reset(seed=11)
+        rec, state, start = [], None, True
+        for _ in range(steps):
+            a, state = ctrl.predict(obs, state=state, episode_start=np.array([start]))
+            rec.append(a)
+            obs, _, term, trunc, _ = env.step(a)
+            start = term or trunc
+            if start:
+                obs, _ = env.reset()
+        put(name, np.concatenate(rec))
+
+    def controller(label, task):
+        if label == "passive":
+            return Passive(task)
+        if label == "proprio":
+            return Proprioceptive(task, 0.5)
+        if label in ("lqr", "mpc"):
+            return (LQR if label == "lqr" else MPC)(task, shape_weight=100.0)
+        return expert_controller(task, 100.0)
+
+    def scored_run(name, label, task, scene, env_id, seeds):
+        score(name, controller(label, task), scene, seeds)
+        actions(name + ".actions", controller(label, task), env_id)
+
+    seeds = (1000000, 1000001)
+    for rung, env_id in (("default", "GardenEel-v1"), ("weak", "GardenEelWeak-v0"),
+                         ("sparse-v1", "GardenEelSparse-v1")):
+        scene = scene_of(rung)
+        task = build_task(scene)
+        for label in ("passive", "proprio", "lqr", "mpc", "expert"):
+            guarded(f"{rung}.{label}", scored_run, f"{rung}.{label}", label, task, scene,
+                    env_id, seeds)
+    gusts = scene_of("gusts")
+    guarded("gusts.lqr", score, "gusts.lqr", controller("lqr", build_task(gusts)), gusts,
+            seeds[:1])
+    rng = np.random.default_rng(4)
+    F, H = 0.3 * rng.standard_normal((4, 4)), rng.standard_normal((2, 4))
+    guarded("kalman", lambda: put("kalman", np.concatenate(
+        [g.ravel() for g in kalman_gains(F, H, 0.1 * np.eye(4), 0.01 * np.eye(2),
+                                         np.eye(4), 6)])))
+    guarded("ci", lambda: put("ci", [*bootstrap_ci([0.1, 0.5, 0.2, 0.9, 0.4]),
+                                     ceiling_fraction(3.0, 9.0, 1.0)]))
     return out
 
 
@@ -250,8 +372,8 @@ def _fields(obj, names):
     return [getattr(obj, a) for a in names]
 
 
-def _probe_main(target: str, dest: str) -> None:
-    """Run :func:`probe`, tracing whether any line of ``target`` runs."""
+def _probe_main(target: str, dest: str, group: str = "core") -> None:
+    """Run the group's probe, tracing whether any line of ``target`` runs."""
     hit = {"lines": set()}
     target = os.path.abspath(target)
 
@@ -265,7 +387,7 @@ def _probe_main(target: str, dest: str) -> None:
 
     sys.settrace(glob)
     try:
-        out = probe()
+        out = probe_baselines() if group == "baselines" else probe()
         err = None
     except Exception as e:  # the probe itself breaking is a behaviour change
         out, err = {}, f"{type(e).__name__}: {e}"
@@ -336,8 +458,8 @@ def fresh_cache(seed_cache: Path, dest: Path) -> Path:
 
 
 def run_mutant(s: dict, copy: Path, work: Path, seed_cache: Path, baseline: dict,
-               timeout: float) -> dict:
-    src_path = copy / s["file"]
+               timeout: float, group: str = "core") -> dict:
+    src_path = copy_path(copy, s["file"])
     original = src_path.read_text()
     mutated = apply(original, s)
     src_path.write_text(mutated)
@@ -358,8 +480,8 @@ def run_mutant(s: dict, copy: Path, work: Path, seed_cache: Path, baseline: dict
         else:
             env = _env(copy, fresh_cache(seed_cache, work / "cache"))
             state, rc, text = _run([sys.executable, str(copy / "tools" / "mutation.py"),
-                                    "--probe-run", str(src_path), str(work / "probe.json")],
-                                   copy, env, timeout)
+                                    "--probe-run", str(src_path), str(work / "probe.json"),
+                                    "--group", group], copy, env, timeout)
             if state == "timeout" or rc != 0:
                 rec["status"] = "survived"
                 rec["detail"] = f"probe {state} rc={rc}"
@@ -403,6 +525,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--count", type=int, default=40, help="mutants to sample (40)")
     ap.add_argument("--seed", type=int, default=15)
+    ap.add_argument("--group", choices=sorted(GROUPS), default="core",
+                    help="which packages to mutate (core: posture, dynamics, envs)")
     ap.add_argument("--journal", default="mutation-journal.json")
     ap.add_argument("--timeout", type=float, default=180.0, help="seconds per mutant's tests")
     ap.add_argument("--budget", type=float, default=540.0, help="stop after this many seconds")
@@ -412,18 +536,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--probe-run", nargs=2, metavar=("TARGET", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.probe_run:
-        _probe_main(*args.probe_run)
+        _probe_main(*args.probe_run, group=args.group)
         return 0
     if args.count < 1:
         raise ValueError(f"count must be positive, got {args.count!r}")
     jpath = Path(args.journal)
-    population = all_sites()
+    population = all_sites(args.group)
     if jpath.exists():
         journal = json.loads(jpath.read_text())
         if journal["seed"] != args.seed:
             raise ValueError(f"journal {jpath} has seed {journal['seed']}, not {args.seed}")
+        if journal.get("group", "core") != args.group:
+            raise ValueError(f"journal {jpath} is of group {journal.get('group', 'core')!r}, "
+                             f"not {args.group!r}")
     else:
-        journal = {"seed": args.seed, "population": len(population), "mutants": {}}
+        journal = {"seed": args.seed, "group": args.group, "population": len(population),
+                   "mutants": {}}
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
                           capture_output=True).stdout.strip()
     if args.report:
@@ -444,7 +572,7 @@ def main(argv: list[str] | None = None) -> int:
         # The reference numbers belong to this version of the probe: a changed probe
         # (or tool) gets its own baseline file instead of being compared with old numbers.
         tag = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
-        base_file = jpath.with_suffix(f".baseline-{tag}.json")
+        base_file = jpath.with_suffix(f".baseline-{args.group}-{tag}.json")
         if base_file.exists():
             baseline = json.loads(base_file.read_text())
         else:
@@ -458,7 +586,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(text[-3000:])
                     raise SystemExit(f"unmutated {folder} does not pass: no mutation run")
             state, rc, text = _run([sys.executable, str(copy / "tools" / "mutation.py"),
-                                    "--probe-run", "-", str(work / "probe.json")], copy,
+                                    "--probe-run", "-", str(work / "probe.json"),
+                                    "--group", args.group], copy,
                                    _env(copy, fresh_cache(seed_cache, work / "cache")),
                                    args.timeout)
             baseline = json.loads((work / "probe.json").read_text())
@@ -469,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
             if time.time() - start > args.budget:
                 print("budget spent; rerun to continue", flush=True)
                 break
-            rec = run_mutant(s, copy, work, seed_cache, baseline, args.timeout)
+            rec = run_mutant(s, copy, work, seed_cache, baseline, args.timeout, args.group)
             rec["commit"] = head  # the tests it ran against (plus uncommitted edits)
             journal["mutants"][rec["id"]] = rec
             tmpj = jpath.with_suffix(".tmp")
