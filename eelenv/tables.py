@@ -12,7 +12,8 @@ that measured them (:data:`SOURCES`). ``eelenv tables`` rewrites every marked ta
 from its JSON; ``eelenv tables --check`` only says which differ (exit 1; the docs test
 runs it, so a hand-edited number fails CI); ``eelenv tables --run`` first reruns the
 commands that write the JSON (the comparison on the default scenes, the comparison on
-the whole ladder against the shipped references, the knife-edge benchmark), so that
+the whole ladder against the shipped references, the knife-edge benchmark, the env
+speed benchmark), so that
 one command regenerates every published table from the shipped references.
 """
 
@@ -102,6 +103,12 @@ def _knife_edges(report: dict[str, Any]) -> str:
     return table(report)
 
 
+def _env_speed(report: dict[str, Any]) -> str:
+    from eelenv.bench.env import markdown
+
+    return markdown(report)
+
+
 #: The archived training runs (relative to the repository root, where the commands run).
 RUNS = "docs/runs/ladder"
 #: The seven rungs every algorithm of the archive was trained on (Gusts-v1 has one run).
@@ -127,6 +134,8 @@ SOURCES: dict[str, Source] = {
     "knife_edges.json": Source("knife_edges.json", "eelenv.bench.knife_edges",
                                ("--tasks", "ladder", "--out", "{results}/knife_edges.json",
                                 "--no-markdown", "--fresh"), "knife_edges.json"),
+    "bench_env.json": Source("bench_env.json", "eelenv.cli", ("bench", "env", "--out", "{out}"),
+                             "bench_env.json"),
 }
 
 #: Every published table.
@@ -136,6 +145,7 @@ TABLES: tuple[Table, ...] = (
     Table("ceiling-fractions", "ladder.json", "docs/ladder.md", _leaderboard("ceiling")),
     Table("ceiling-check", "ladder.json", "docs/ladder.md", _ceiling_check),
     Table("knife-edges", "knife_edges.json", "docs/ladder.md", _knife_edges),
+    Table("env-speed", "bench_env.json", "docs/numerics.md", _env_speed),
     Table("aggregate", "aggregate.json", "docs/learning.md", _aggregate("groups", "ceiling")),
     Table("aggregate-ladder", "aggregate_ladder.json", "docs/learning.md",
           _aggregate("algorithms")),

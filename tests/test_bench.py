@@ -83,6 +83,27 @@ def test_bench_env(tmp_path):
         assert rep[f"{rung.id}_substeps"] >= base
         if sc.substep_tol is None:  # no error control: exactly the fixed count
             assert rep[f"{rung.id}_substeps"] == base
+    # the published table (docs/numerics.md, `eelenv tables`): one row per goal with
+    # the report's value and its verdict, then a row per id of the batch-size table
+    from eelenv.bench.env import goals, markdown, met
+
+    md = markdown(rep)
+    rows = md.split("\n\n")[0].splitlines()[2:]  # the goals table, below its header
+    targets = goals()
+    assert len(rows) == len(targets)
+    for row, (key, (op, target)) in zip(rows, targets.items(), strict=True):
+        verdict = "met" if met(rep[key], op, target) else "NOT met"
+        assert row.endswith(f"| {op} {target:g} | {verdict} |"), (key, row)
+    assert all(f"| {i}" in md for i in ("GardenEel-v1 (linear)", "GardenEelGusts-v1 |"))
+
+
+def test_a_goal_is_met_at_its_bound_and_never_by_nan():
+    from eelenv.bench.env import met
+
+    assert met(3.0, "≤", 3.0) and not met(3.0001, "≤", 3.0)
+    assert met(1.0, "≥", 1.0) and not met(0.9999, "≥", 1.0)
+    assert not met(50.0, "<", 50.0) and met(49.9, "<", 50.0)
+    assert not any(met(float("nan"), op, 1.0) for op in ("≤", "≥", "<"))
 
 
 @pytest.mark.slow  # ~60 s under load

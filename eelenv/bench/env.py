@@ -309,30 +309,105 @@ def measure_batch_sizes(quick: bool = False) -> tuple[dict[str, dict[int, float]
     return table, bounds
 
 
-def print_batch_sizes(table: dict[str, dict[int, float]], bounds: dict[str, float]) -> None:
-    """The batch-size table with issue 28's goals marked: at 1024 copies a nonlinear
-    rung ≥ 0.3 of GardenEel-v1's rate, every batch of 16 or more ≥ 2× its single env."""
+def batch_sizes_markdown(table: dict[str, dict[int, float]], bounds: dict[str, float]) -> str:
+    """The batch-size table with its goals marked: at 1024 copies a nonlinear rung ≥ 0.3
+    of GardenEel-v1's rate, every batch of 16 or more ≥ 2× its single env."""
     def k(v: float) -> str:
         return f"{v / 1e6:.2f}M" if v >= 1e6 else f"{v / 1e3:.0f}k"
 
     lin = table["GardenEel-v1"][BATCH_SIZES[-1]]
-    print(f"\nenv-steps/s (t_cos {bounds['t_cos_ns']:.1f} ns, products "
-          f"{bounds['gflops']:.1f} GFLOP/s)")
-    print("| id | single | " + " | ".join(f"batched {N}" for N in BATCH_SIZES[1:])
-          + " | 1024 / linear (goal ≥ 0.3) | bound: cos, flops | batched ≥ 2× single |")
-    print("|---|" + "---|" * (len(BATCH_SIZES) + 3))
+    lines = [f"env-steps/s (t_cos {bounds['t_cos_ns']:.1f} ns, products "
+             f"{bounds['gflops']:.1f} GFLOP/s)", "",
+             "| id | single | " + " | ".join(f"batched {N}" for N in BATCH_SIZES[1:])
+             + " | 1024 / linear (goal ≥ 0.3) | bound: cos, flops | batched ≥ 2× single |",
+             "|---|" + "---|" * (len(BATCH_SIZES) + 3)]
     for i, row in table.items():
         cells = " | ".join(k(row[N]) for N in BATCH_SIZES)
         if i == "GardenEel-v1":
-            print(f"| {i} (linear) | {cells} | | | |")
+            lines.append(f"| {i} (linear) | {cells} | | | |")
             continue
         r = row[BATCH_SIZES[-1]] / lin
         cb, fb = bounds[f"{i}_cos_bound"] / lin, bounds[f"{i}_flop_bound"] / lin
         worst = min(row[N] for N in BATCH_SIZES[1:]) / row[1]
         s = bounds[f"{i}_substeps"]
-        print(f"| {i} | {cells} | {r:.3f} {'met' if r >= 0.3 else 'NOT met'} | "
-              f"{cb:.3f}, {fb:.3f} (s = {s:.1f}) | "
-              f"{worst:.2f}× {'met' if worst >= 2 else 'NOT met'} |")
+        lines.append(f"| {i} | {cells} | {r:.3f} {'met' if r >= 0.3 else 'NOT met'} | "
+                     f"{cb:.3f}, {fb:.3f} (s = {s:.1f}) | "
+                     f"{worst:.2f}× {'met' if worst >= 2 else 'NOT met'} |")
+    return "\n".join(lines)
+
+
+def print_batch_sizes(table: dict[str, dict[int, float]], bounds: dict[str, float]) -> None:
+    print("\n" + batch_sizes_markdown(table, bounds))
+
+
+def goals() -> dict[str, tuple[str, float]]:
+    """What each measured ratio must reach: key of :func:`main`'s report → (op, target)."""
+    from ..tasks import LADDER, scene_of
+
+    out = {
+        "ratio_eel_vs_cartpole": ("≥", 1.0),
+        "ratio_eel_steady_vs_cartpole": ("≥", 1.0),
+        "ratio_batched_vs_matmul64": ("≥", 0.5),
+        "ratio_batched_steady_vs_matmul64": ("≥", 0.5),
+        "make_default_fresh_ms": ("<", 50.0),
+        "ratio_nonlinear_vs_linear": ("≤", 5.0),
+    }
+    for rung in LADDER:  # linear rungs: GardenEel-v1's goals; nonlinear: within 5x of it
+        if scene_of(rung.scene).dynamics == "linear":
+            if rung.scene != "default":  # (GardenEel-v1 itself: the lines above)
+                out[f"rung_{rung.scene}_single_vs_cartpole"] = ("≥", 1.0)
+                out[f"rung_{rung.scene}_batched_vs_matmul64"] = ("≥", 0.5)
+        else:
+            out[f"rung_{rung.scene}_slowdown_vs_linear"] = ("≤", 5.0)
+    # Gusts-v1: its error control at most 3x GardenEel-v1's step
+    out["rung_gusts-v1_slowdown_vs_linear"] = ("≤", 3.0)
+    return out
+
+
+def met(value: float, op: str, target: float) -> bool:
+    """Whether ``value`` reaches a goal (NaN reaches none)."""
+    return value >= target if op == "≥" else value < target if op == "<" else value <= target
+
+
+def _label(key: str) -> str:
+    """What a goal's key measures, in words."""
+    from ..tasks import LADDER
+
+    fixed = {
+        "ratio_eel_vs_cartpole": "single `GardenEel-v1` / CartPole-v1, small random actions",
+        "ratio_eel_steady_vs_cartpole": "the same, no episode ending early (steady)",
+        "ratio_batched_vs_matmul64": "1024 copies / a 64×64 product on 1024 columns",
+        "ratio_batched_steady_vs_matmul64": "the same, steady",
+        "make_default_fresh_ms": "`gym.make` of the default scene, fresh interpreter (ms)",
+        "ratio_nonlinear_vs_linear": "nonlinear default scene's step / the linear one's",
+    }
+    if key in fixed:
+        return fixed[key]
+    ids = {r.scene: r.id for r in LADDER}
+    for suffix, words in (("_single_vs_cartpole", "single / CartPole-v1"),
+                          ("_batched_vs_matmul64", "1024 copies / the 64×64 product"),
+                          ("_slowdown_vs_linear", "step / `GardenEel-v1`'s step")):
+        if key.startswith("rung_") and key.endswith(suffix):
+            scene = key[len("rung_"):-len(suffix)]
+            return f"`{ids.get(scene, scene)}` {words}"
+    return key
+
+
+def markdown(report: dict[str, Any]) -> str:
+    """The goals table and the batch-size table of a report written by :func:`main`
+    (``eelenv bench env``), as published in docs/numerics.md."""
+    rows = ["| measure | measured | goal | |", "|---|---|---|---|"]
+    for key, (op, target) in goals().items():
+        if key not in report:
+            continue
+        v = float(report[key])
+        rows.append(f"| {_label(key)} | {v:.3g} | {op} {target:g} | "
+                    f"{'met' if met(v, op, target) else 'NOT met'} |")
+    ids = list(dict.fromkeys(k[:k.index("_x")] for k in report
+                             if k.endswith("_steps_per_s") and "_x" in k))
+    table = {i: {N: float(report[f"{i}_x{N}_steps_per_s"]) for N in BATCH_SIZES}
+             for i in ids}
+    return "\n".join(rows) + "\n\n" + batch_sizes_markdown(table, report)
 
 
 def main(quick: bool = False) -> dict[str, float]:
@@ -350,31 +425,12 @@ def main(quick: bool = False) -> dict[str, float]:
            else "'numpy' (numba not installed)"))
     res = measure(quick)
     res.update(measure_ladder(quick))
-    goals = {
-        "ratio_eel_vs_cartpole": ("≥", 1.0),
-        "ratio_eel_steady_vs_cartpole": ("≥", 1.0),
-        "ratio_batched_vs_matmul64": ("≥", 0.5),
-        "ratio_batched_steady_vs_matmul64": ("≥", 0.5),
-        "make_default_fresh_ms": ("<", 50.0),
-        "ratio_nonlinear_vs_linear": ("≤", 5.0),
-    }
-    from ..tasks import LADDER, scene_of
-
-    for rung in LADDER:  # linear rungs: GardenEel-v1's goals; nonlinear: within 5x of it
-        if scene_of(rung.scene).dynamics == "linear":
-            if rung.scene != "default":  # (GardenEel-v1 itself: the lines above)
-                goals[f"rung_{rung.scene}_single_vs_cartpole"] = ("≥", 1.0)
-                goals[f"rung_{rung.scene}_batched_vs_matmul64"] = ("≥", 0.5)
-        else:
-            goals[f"rung_{rung.scene}_slowdown_vs_linear"] = ("≤", 5.0)
-    # Gusts-v1 (issue 24): its error control at most 3x GardenEel-v1's step
-    goals["rung_gusts-v1_slowdown_vs_linear"] = ("≤", 3.0)
+    targets = goals()
     for k, v in res.items():
         line = f"{k:40s} {v:14.4g}"
-        if k in goals:
-            op, target = goals[k]
-            ok = v >= target if op == "≥" else v < target if op == "<" else v <= target
-            line += f"   goal {op} {target:g}: {'met' if ok else 'NOT met'}"
+        if k in targets:
+            op, target = targets[k]
+            line += f"   goal {op} {target:g}: {'met' if met(v, op, target) else 'NOT met'}"
         print(line)
     table, bounds = measure_batch_sizes(quick)
     print_batch_sizes(table, bounds)
