@@ -30,9 +30,9 @@ that fails falls back to the clipped unconstrained plan, counted in
 :meth:`Expert.report` and in the comparison row, never silently.
 
 Information: by default what a policy sees, through an estimator (the Kalman
-:class:`~eelenv.baselines.controllers.Observer` in linear mode, or, where the
+:class:`~eelenv.baselines.observers.Observer` in linear mode, or, where the
 sensing does not give the flow exactly (GardenEelSparse-v1), the
-:class:`~eelenv.baselines.controllers.FlowObserver` that estimates it too; an EKF on
+:class:`~eelenv.baselines.observers.FlowObserver` that estimates it too; an EKF on
 the env's nonlinear step in nonlinear mode); ``estimator="privileged"`` reads the
 true state from the env it is bound to (:meth:`Expert.bind_env`, done by
 :func:`~eelenv.baselines.scoring.evaluate`) and is labelled "(privileged)".
@@ -50,17 +50,10 @@ from numpy.typing import NDArray
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.step_model import casadi_step, step_sensitivities
 
-from .controllers import (
-    SHAPE_WEIGHTS,
-    Controller,
-    FlowObserver,
-    observer_for,
-    quiet_stdout,
-    tuned_shape_weight,
-    unpack_estimator_state,
-)
+from .controllers import SHAPE_WEIGHTS, Controller, quiet_stdout, tuned_shape_weight
 from .errors import NotApplicable
 from .model import LinearModel, cost_terms, linear_model
+from .observers import FlowObserver, observer_for, unpack_estimator_state
 
 Array = NDArray[np.float64]
 

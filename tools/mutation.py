@@ -293,7 +293,7 @@ def probe_baselines() -> dict:
     import gymnasium as gym
     import numpy as np
     from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, evaluate
-    from eelenv.baselines.controllers import kalman_gains
+    from eelenv.baselines.observers import kalman_gains
     from eelenv.baselines.references import expert_controller
     from eelenv.baselines.rollout import bootstrap_ci, ceiling_fraction
 

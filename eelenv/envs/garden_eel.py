@@ -186,7 +186,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
       each, and the current measured as the speed of the step just taken (noise σ =
       0.1 of its spread), not the next step's exact speed. No filter recovers the
       state exactly; the expert, LQR and MPC act on a Kalman filter that estimates
-      the current too (:class:`eelenv.baselines.controllers.FlowObserver`, its OU
+      the current too (:class:`eelenv.baselines.observers.FlowObserver`, its OU
       law known); a policy must filter, which needs memory.
     * ``GardenEelSwitch-v0`` — **switch**: the eel starts on the reclining optimum
       (c_ref = 415.6, its own cost rate) and must reach the forward-leaning branch,
