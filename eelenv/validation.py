@@ -20,22 +20,31 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["check_finite", "check_int", "check_out_dir", "int_arg"]
+__all__ = ["FieldError", "check_finite", "check_int", "check_out_dir", "int_arg"]
+
+
+class FieldError(ValueError):
+    """A ``ValueError`` about one named argument or field: ``field`` names it, so that a
+    caller can say which flag or key to fix without reading the message."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 def check_finite(value: object, name: str, *, nonnegative: bool = False,
                  allow_inf: bool = False) -> float:
-    """Return ``value`` as a float or raise ``ValueError`` naming ``name``."""
+    """Return ``value`` as a float or raise :class:`FieldError` naming ``name``."""
     if isinstance(value, (str, bytes, bool, np.bool_)):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
+        raise FieldError(name, f"{name} must be a real number, got {value!r}")
     try:
         v = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
+        raise FieldError(name, f"{name} must be a real number, got {value!r}") from None
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise FieldError(name, f"{name} must be finite, got {value!r}")
     if nonnegative and v < 0:
-        raise ValueError(f"{name} must be non-negative, got {value!r}")
+        raise FieldError(name, f"{name} must be non-negative, got {value!r}")
     return v
 
 
@@ -62,7 +71,7 @@ def _as_int(value: object, lo: int | None, hi: int | None) -> tuple[int | None, 
 
 
 def check_int(value: object, name: str, lo: int | None = None, hi: int | None = None) -> int:
-    """``value`` as an ``int``, or ``ValueError`` naming ``name``.
+    """``value`` as an ``int``, or :class:`FieldError` naming ``name``.
 
     An integer (Python's or NumPy's) is taken exactly; a real number only when it is
     finite and whole (``2e5``, not ``1.5``, NaN or ±inf). Bools, strings and
@@ -70,7 +79,7 @@ def check_int(value: object, name: str, lo: int | None = None, hi: int | None = 
     """
     v, why = _as_int(value, lo, hi)
     if v is None:
-        raise ValueError(f"{name} {why}, got {value!r}")
+        raise FieldError(name, f"{name} {why}, got {value!r}")
     return v
 
 

@@ -71,3 +71,26 @@ def test_check_out_dir_refuses_a_file_a_path_under_a_file_and_an_unwritable_plac
 def test_check_finite_still_names_the_argument():
     with pytest.raises(ValueError, match="^dt must be finite"):
         check_finite(math.nan, "dt")
+
+
+@pytest.mark.parametrize("call", [lambda: check_int(1.5, "n_steps", 1),
+                                  lambda: check_int(0, "n_steps", 1),
+                                  lambda: check_finite(float("nan"), "n_steps")])
+def test_a_bad_value_is_a_field_error_that_names_its_field(call):
+    """Callers say which flag or key to fix from ``field``, not from the message."""
+    from eelenv.validation import FieldError
+
+    with pytest.raises(FieldError) as err:
+        call()
+    assert err.value.field == "n_steps" and isinstance(err.value, ValueError)
+
+
+def test_a_train_config_error_names_its_field():
+    from eelenv.training.config import TrainConfig
+
+    from eelenv.validation import FieldError
+
+    for field, value in (("timesteps", 0), ("seed", -1), ("threads", 0), ("algo", "dqn")):
+        with pytest.raises(FieldError) as err:
+            TrainConfig(**{"algo": "ppo", field: value})
+        assert err.value.field == field

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from eelenv.policies import ACTIVATIONS, check_policy_kwargs, parse_literal
-from eelenv.validation import check_finite, check_int
+from eelenv.validation import FieldError, check_finite, check_int
 
 __all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_YAML_BYTES",
            "MAX_YAML_NODES", "AlgoSpec", "TrainConfig", "check_hyperparams", "hyperparams_key",
@@ -461,7 +461,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
-            raise ValueError(f"algo must be one of {ALGOS}, got {self.algo!r}")
+            raise FieldError("algo", f"algo must be one of {ALGOS}, got {self.algo!r}")
         from eelenv.tasks import SCENES, rung_of
 
         if isinstance(self.scene, str) and self.scene not in SCENES:
@@ -472,17 +472,19 @@ class TrainConfig:
         for name in ("timesteps", "n_envs"):
             v = getattr(self, name)
             if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
-                raise ValueError(f"{name} must be a positive integer or None, got {v!r}")
+                raise FieldError(name, f"{name} must be a positive integer or None, got {v!r}")
         for name in ("eval_freq", "checkpoint_freq", "seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+                raise FieldError(name, f"{name} must be a non-negative integer, got {v!r}")
         if self.eval_episodes < 2:
-            raise ValueError(f"eval_episodes must be at least 2, got {self.eval_episodes!r}")
+            raise FieldError("eval_episodes",
+                             f"eval_episodes must be at least 2, got {self.eval_episodes!r}")
         if self.threads < 1:
-            raise ValueError(f"threads must be at least 1, got {self.threads!r}")
+            raise FieldError("threads", f"threads must be at least 1, got {self.threads!r}")
         if not math.isfinite(self.target_score):
-            raise ValueError(f"target_score must be finite, got {self.target_score!r}")
+            raise FieldError("target_score",
+                             f"target_score must be finite, got {self.target_score!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from eelenv.io import Busy
+from eelenv.validation import FieldError
 
 from .checkpoint import (
     CHECKPOINT,
@@ -464,14 +465,9 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: A config field named at the start of an error message -> its flag.
-def _flag_of(message: str) -> str | None:
-    from dataclasses import fields
-
-    names = sorted((f.name for f in fields(TrainConfig)), key=len, reverse=True)
-    for name in names:
-        if message.startswith(name):
-            return "--no-progress" if name == "progress" else "--" + name.replace("_", "-")
-    return None
+def _flag_of(field: str) -> str:
+    """The command-line flag of a :class:`TrainConfig` field."""
+    return "--no-progress" if field == "progress" else "--" + field.replace("_", "-")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -514,19 +510,21 @@ def _checked_config(given: dict[str, Any], resume: bool) -> TrainConfig:
             raise ValueError(f"--resume: {saved} is not a readable run config ({e})") from None
     try:
         cfg = TrainConfig.from_dict({**base, **given})
-    except ValueError as e:
-        flag = _flag_of(str(e))
-        raise ValueError(f"{flag}: {e}" if flag else str(e)) from None
+    except FieldError as e:
+        raise ValueError(f"{_flag_of(e.field)}: {e}") from None
     _resolve(cfg, resume)  # its messages name --resume or the folder
     try:
         cfg.spec()
     except (ValueError, OSError) as e:
         raise ValueError(f"--hyperparams: {e}") from None
+    try:  # the name alone first: its error is --scene's, an override's --scene-kwargs'
+        scene_of(cfg.scene)
+    except ValueError as e:
+        raise ValueError(f"--scene: {e}") from None
     try:
         scene_of(cfg.scene, **(cfg.scene_kwargs or {}))
     except ValueError as e:
-        flag = "--scene" if str(e).startswith("scene must be") else "--scene-kwargs"
-        raise ValueError(f"{flag}: {e}") from None
+        raise ValueError(f"--scene-kwargs: {e}") from None
     return cfg
 
 
