@@ -406,7 +406,8 @@ def same_values(a: dict, b: dict, rtol: float = PROBE_RTOL) -> tuple[bool, str]:
         x, y = np.asarray(a[k], float), np.asarray(b[k], float)
         if x.shape != y.shape:
             return False, f"{k}: shape {x.shape} vs {y.shape}"
-        scale = max(float(np.abs(y).max()) if y.size else 0.0, 1e-300)
+        finite = np.abs(y[np.isfinite(y)])  # a NaN entry (an undefined score) sets no scale
+        scale = max(float(finite.max()) if finite.size else 0.0, 1e-300)
         if not np.allclose(x, y, rtol=rtol, atol=rtol * scale, equal_nan=True):
             return False, f"{k}: max diff {float(np.nanmax(np.abs(x - y))):.3g}"
     return True, ""
