@@ -44,7 +44,7 @@ counted as a ``fallback`` (the comparison row's note says so) and warned about.
 Settings (:data:`TUNED`, per rung) were tuned on the training seeds
 (:data:`~eelenv.baselines.scoring.TRAIN_SEEDS`) against the benchmark's cost rate;
 ``python -m eelenv.baselines.hedge [rung ...]`` reruns the final sweep (:data:`SWEEP`).
-Measured (issue 23): on Weak the quantile forecast with the soft range holds 0.56 of the
+Measured: on Weak the quantile forecast with the soft range holds 0.56 of the
 held-out episodes (expert 0.31, shipped PPO 0.375), and without the soft range (penalty
 below the exact-penalty threshold) the same forecast loses nearly every episode; where no
 bound binds (default, forward, sparse) the tuned plan is the OU mean (certainty
@@ -85,10 +85,9 @@ HEDGE_SETTINGS: dict[str, Any] = {
     "margin": 0.9, "penalty": 1e3,
 }
 
-#: The settings tuned per rung on TRAIN_SEEDS against the cost rate (tune_hedge; the
-#: sweeps and their numbers: the notes of issue 23). A scene equal to one of these
-#: presets (``eelenv.tasks.scene_of(name)``) takes them; "shape_weight" None: the LQR's
-#: tuned β (the expert's).
+#: The settings tuned per rung on TRAIN_SEEDS against the cost rate (tune_hedge). A
+#: scene equal to one of these presets (``eelenv.tasks.scene_of(name)``) takes them;
+#: "shape_weight" None: the LQR's tuned β (the expert's).
 TUNED: dict[str, dict[str, Any]] = {
     "weak": {"horizon": 8, "forecast": "quantile", "quantile": 0.9, "tube": 0.0,
              "margin": 0.9, "penalty": 1e3, "shape_weight": 1e3},

@@ -1,4 +1,4 @@
-"""The Switch rung's expert: an optimal transition in time, tracked (issue 13, rung 6).
+"""The Switch rung's expert: an optimal transition in time, tracked (rung 6).
 
 The episode starts on the reclining optimum (the scene's base, c_ref = its cost
 rate) and the cheap forward branch must be reached. Two parts:

@@ -189,7 +189,7 @@ class Scene:
         task is built). The observation gains (r* − c)/R (two entries, after the flow).
         reach_weight : w_r of the distance term w_r |r(1) − r*|² added to the cost
         rate, r(1) = (∫cos θ, ∫sin θ) the head position (100; at most 1e8).
-    Switch rung (issue 13, rung 6)
+    Switch rung (rung 6)
         termination : ``"deviation"`` (default: the posture is lost when max|δθ| >
         max_deviation) or ``"admissible"`` (only an inadmissible shape ends an
         episode: part of the body below the seabed, y(σᵢ) = ∫₀^σᵢ sin θ < 0 at a

@@ -39,7 +39,7 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # error control (substep_tol 5e-3) would cost 3x for no need (15.9x linear vs 4.7x)
     "gusts": MappingProxyType({"dynamics": "nonlinear", "flow_amplitude": 0.2,
                                "max_deviation": 1.0}),
-    # GardenEelGusts-v1: the same task with error control (issue 24). The 3 fixed
+    # GardenEelGusts-v1: the same task with error control. The 3 fixed
     # sub-steps err by 2.7e-2 rad over a 5-step transient from 0.6 rad to 1.1 rad and
     # by up to 0.16 rad in one step of a random-action swing to the held range; with
     # substep_tol 5e-3 every step of those motions is within 4.1e-3 rad of the
@@ -54,7 +54,7 @@ SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     # the unstable hold seen through two angle sensors only (no curvature): a policy
     # must estimate the shape from them (a Kalman filter does so exactly, docs/ladder.md)
     "sparse": MappingProxyType({"sense": "angle", "sensors": 2}),
-    # GardenEelSparse-v1: the same two angle sensors as a body has them (issue 24):
+    # GardenEelSparse-v1: the same two angle sensors as a body has them
     # noisy (σ 2 % of the held range: a quarter of the held signal's spread under
     # LQR, 0.08-0.12, and half its change in a step) and the current measured as the
     # speed of the step just taken, with noise 10 % of its spread, instead of the next
@@ -121,7 +121,7 @@ LADDER: tuple[Rung, ...] = (
     Rung("GardenEelForward-v0", "forward", "stable hold (forward-leaning optimum)", False),
     Rung("GardenEel-v1", "default", "unstable hold (reclining optimum)", False),
     Rung("GardenEelGusts-v0", "gusts", "gusts: nonlinear dynamics, strong current", True),
-    # v0 with error control: every step of a large motion within 1e-2 rad (issue 24)
+    # v0 with error control: every step of a large motion within 1e-2 rad
     Rung("GardenEelGusts-v1", "gusts-v1", "gusts, accurate: v0 with error control", True),
     Rung("GardenEelWeak-v0", "weak", "weak actuators: the bounds bind", True),
     # Not hard for LQR: it acts on a Kalman estimate, which two exact angle sensors make

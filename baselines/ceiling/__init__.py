@@ -9,7 +9,7 @@ does exactly this). A controller that knew that realised flow in advance and saw
 the true state could do no better than the **ceiling** computed here: the
 maximum of the return over every action sequence, under the env's own step,
 action bounds, cost and termination (:func:`ceiling`). It knows the future: it is
-a bound on what feedback can achieve, not a controller (issue 23).
+a bound on what feedback can achieve, not a controller.
 
 Linear rungs (``dynamics="linear"``: GardenEel-v1 ``"default"``, ``"forward"``,
 ``"weak"``, ``"sparse"``)

@@ -1,4 +1,4 @@
-"""Run time against error for the optimal-control solver (issue 3).
+"""Run time against error for the optimal-control solver.
 
 Three problems at Λ_D = 300 with the paper settings (𝒦 = 28, 𝒰 = 600, ε = 0.01):
 the forward branch and the reclining branch with θ(1) = π hard, and the

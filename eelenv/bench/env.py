@@ -3,7 +3,7 @@ references measured in the same run.
 
     python -m eelenv.bench.env [--quick]
 
-Goals (issue 4): the linear env through ``gym.make`` at least as fast as
+Goals: the linear env through ``gym.make`` at least as fast as
 ``CartPole-v1`` (ratio ≥ 1), the batched env at 1024 copies at ≥ 50 % of the raw
 batched matrix-product rate, ``gym.make`` of the default scene under 50 ms (in a
 fresh interpreter, imports of gymnasium and eelenv excluded; and warm), the
@@ -222,7 +222,7 @@ def measure_ladder(quick: bool = False) -> dict[str, float]:
     return res
 
 
-#: Batch sizes of the batch-size table (issue 28): one env through gym.make, then
+#: Batch sizes of the batch-size table: one env through gym.make, then
 #: gym.make_vec copies.
 BATCH_SIZES = (1, 16, 64, 256, 1024)
 

@@ -1,4 +1,4 @@
-"""Run time against error for equilibria and the leading eigenvalue (issue 2).
+"""Run time against error for equilibria and the leading eigenvalue.
 
 Passive posture at Λ_D ∈ {10, 100, 1000}: the spectral Newton solver over its
 resolution n against scipy's solve_bvp over its tolerance, error = max |θ − θ_ref|

@@ -298,7 +298,7 @@ def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps:
     return out
 
 
-#: The large-motion episodes of the Gusts rung (issue 24), the same for every setting:
+#: The large-motion episodes of the Gusts rung, the same for every setting:
 #: the transient (zero action from a start of max |δθ| 0.6 rad, δθ ∝ σ(1.2 − σ), and
 #: flow +21 %, reset seed 0: v0 reaches 1.05 rad in 5 steps, the step that loses it),
 #: small random actions (uniform, 0.03 of full scale, seeded as the episode) on
@@ -446,7 +446,7 @@ def main(quick: bool = False, out: str | None = "results/bench_stepping.json") -
         from . import stepping_switch
 
         print("\n" + stepping_switch.run(quick))
-        # the same trade-off on the env benchmark's random actions (issue 13's speed)
+        # the same trade-off on the env benchmark's random actions
         rep["random_action"] = []
         for rung in ("switch", "reach"):
             tr = stepping_switch.random_action_tradeoff(rung)

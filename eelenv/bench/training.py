@@ -1,5 +1,5 @@
 """SB3 training throughput on the task ladder's rungs, against Pendulum-v1 in the same
-run, and the env's share of the training time (issue 28: ≤ 25 % on the nonlinear
+run, and the env's share of the training time (the goal: ≤ 25 % on the nonlinear
 rungs).
 
     python -m eelenv.bench.training [--quick]    (or: eelenv bench training)
@@ -75,7 +75,7 @@ def measure(quick: bool = False) -> dict[str, float] | None:
 
 
 def table(res: dict[str, float]) -> None:
-    """The training table with issue 28's goal marked: on a nonlinear rung the env's
+    """The training table with its goal marked: on a nonlinear rung the env's
     share of training time ≤ 25 %."""
     from .common import nonlinear_rung_ids
 
