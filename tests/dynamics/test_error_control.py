@@ -117,7 +117,7 @@ def test_the_single_envs_column_advance_is_the_batch_step(base, tol):
     make = lambda: nonlinear_propagator(theta0, load, 0.005, 1, tol=tol, backend="numba")  # noqa: E731
     P, Q = make(), make()
     one = Q.column_advance()
-    assert (one == Q._advance_one) == (tol is not None)
+    assert (one == Q.advance) == (tol is None)  # the batch path only without the kernel control
     s = spectral.nodes(N)[1:]
     for amp in np.linspace(-0.9, 0.9, 13):  # small to refined-twice swings
         x = amp * np.sin(0.5 * np.pi * s)[:, None]
