@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -65,7 +66,12 @@ def test_two_workers_give_the_scores_of_one_process(monkeypatch):
 
     kw = dict(seeds=DEFAULT_SEEDS[:6], quick=True, out=None, progress=False,
               include_shipped=False, horizon=80)
+    t0 = time.perf_counter()
     one = compare(["weak"], workers=1, **kw)
+    wall = time.perf_counter() - t0
+    # the report's times are of this run: the evaluation within the whole, the whole
+    # within what the caller saw
+    assert 0 < one["evaluation_seconds"] <= one["seconds"] <= wall
     monkeypatch.setattr(compare_module, "CHUNK_SECONDS", 1e-9)  # split every run
     two = compare(["weak"], workers=2, **kw)
     assert two["workers"] == 2 and one["workers"] == 1

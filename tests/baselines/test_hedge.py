@@ -139,6 +139,8 @@ def test_qp_failures_are_counted_and_a_fallback_is_loud(monkeypatch):
     seeds = TRAIN_SEEDS[:2]
     ok = Hedge(task, shape_weight=BETA)
     r_ok = episode_metrics(ok, scene, seeds)
+    # the solver's work is counted (report()): active-set iterations beyond the warm start
+    assert ok.stats["qp_failures"] == 0 and ok.stats["qp_iterations"] > 0
     h = Hedge(task, shape_weight=BETA)
 
     class Failing:
