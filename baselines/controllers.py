@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.cache import cached, key_of
+from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.task import TaskDynamics, actuator_shapes
 
 from .errors import NotApplicable
@@ -393,8 +394,8 @@ class QuasiStaticExpert(Controller):
         amp = max(sc.flow_amplitude, 1e-3)
         # d = ξ(2 + ξ) over ξ ∈ ±4 standard deviations: d ≥ −1 (v = 0), increasing
         lo_xi, hi_xi = -4 * amp, 4 * amp
-        d_lo = -1.0 if lo_xi <= -1.0 else lo_xi * (2 + lo_xi)
-        d_grid = np.linspace(d_lo, hi_xi * (2 + hi_xi), points)
+        d_lo = -1.0 if lo_xi <= -1.0 else drag_factor(lo_xi)
+        d_grid = np.linspace(d_lo, drag_factor(hi_xi), points)
         key = key_of({"base": sc.base_key(), "d": d_grid.tolist(), "k": self.k,
                       "w": sc.actuator_width, "s": sc.actuator_scale, "format": 2})
 
@@ -467,7 +468,7 @@ class QuasiStaticExpert(Controller):
 
     def _act(self, obs: Array, state: Any, starts: NDArray[np.bool_]) -> tuple[Array, Any]:
         xi = self.flow(obs)
-        d = xi * (2 + xi)
+        d = drag_factor(xi)
         return np.column_stack([np.interp(d, self.d_grid, self.table[:, j])
                                 for j in range(self.k)]), None
 

@@ -147,6 +147,7 @@ def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0
     Returns {"rung", "states", "max_dtheta", "rows": [{substeps, tol, error, ratio,
     refinements_per_step}]}.
     """
+    from ..dynamics.outcome import drag_factor
     from ..dynamics.reference import CollocationReference
     from ..envs.garden_eel import GardenEelEnv
     from ..tasks import scene_of
@@ -168,7 +169,7 @@ def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0
             env.reset()
     ref = CollocationReference.for_task(task, m=m)
     want = [ref.to_env(ref.advance(ref.from_env(x), np.asarray(a, dtype=float),
-                                   xi * (2.0 + xi)), task.n) for x, xi, a in rec]
+                                   drag_factor(xi)), task.n) for x, xi, a in rec]
     envs = [GardenEelEnv(scene=scene.replace(substeps=sub, substep_tol=tol))
             for sub, tol in settings]
     rows = []

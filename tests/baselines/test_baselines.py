@@ -180,3 +180,26 @@ def test_kick_recovery_time_of_the_passive_body_is_the_propagator_s(stable_scene
     assert math.isfinite(want) and want > 2 * stable_scene.dt
     got = _kick_rollout(Passive(task), stable_scene, SEEDS[:3])
     np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_the_quasi_static_table_covers_four_standard_deviations_of_the_flow():
+    """Its grid in d = ξ(2 + ξ) runs from ξ = −4A to ξ = +4A (A the flow's standard
+    deviation), and every action interpolates the table at the flow's d."""
+    from eelenv.baselines.controllers import QuasiStaticExpert
+
+    from eelenv.dynamics.outcome import drag_factor
+    from eelenv.tasks import scene_of
+
+    scene = scene_of("default")
+    task = build_task(scene)
+    qs = QuasiStaticExpert(task, points=5)
+    A = scene.flow_amplitude
+    assert qs.d_grid[0] == drag_factor(-4 * A) and qs.d_grid[-1] == drag_factor(4 * A)
+    assert np.all(np.diff(qs.d_grid) > 0) and np.isfinite(qs.table).all()
+    xi = np.array([-3.9 * A, 0.0, 2.5 * A])
+    obs = np.zeros((3, task.obs_dim))
+    obs[:, task.readout_dim - 1] = xi * task.flow_scale  # the flow entry, after the sensors
+    a, _ = qs.predict(obs)
+    want = np.column_stack([np.interp(drag_factor(xi), qs.d_grid, qs.table[:, j])
+                            for j in range(task.k)])
+    np.testing.assert_allclose(a, np.clip(want, -1, 1).astype(np.float32), rtol=1e-6)
