@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import eelenv.scene as scene_mod
-from eelenv.dynamics.task import DEFAULT_PROPAGATOR_FILE, _propagator_key
+from eelenv.dynamics.linear_cache import DEFAULT_PROPAGATOR_FILE, propagator_key
 from eelenv.scene import DEFAULT_BASE_FILE, BasePosture, Scene, base_posture
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -182,7 +182,7 @@ def test_shipped_default_propagator_matches_a_fresh_build():
 
     s = Scene()
     with np.load(DEFAULT_PROPAGATOR_FILE) as z:
-        assert str(z["key"]) == _propagator_key(s)
+        assert str(z["key"]) == propagator_key(s)
         E, G = z["E"], z["G_moment"]
     theta0 = BasePosture.load(DEFAULT_BASE_FILE).resample(s.n)[0]
     P = linear_propagator(theta0, s.load, s.dt)

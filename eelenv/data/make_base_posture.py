@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from eelenv.dynamics.linear import linear_propagator
-from eelenv.dynamics.task import DEFAULT_PROPAGATOR_FILE, _propagator_key
+from eelenv.dynamics.linear_cache import DEFAULT_PROPAGATOR_FILE, propagator_key
 from eelenv.io import atomic_write_npz
 from eelenv.scene import DEFAULT_BASE_FILE, SHIPPED_BASES, Scene, solve_base_posture
 
@@ -56,7 +56,7 @@ def main() -> None:
     P = linear_propagator(theta0, scene.load, scene.dt)
     path = Path(DEFAULT_PROPAGATOR_FILE)
     # checked .npz (SHA-256 in the zip comment), as the loader requires
-    atomic_write_npz(path, {"key": np.array(_propagator_key(scene)), "E": P.E,
+    atomic_write_npz(path, {"key": np.array(propagator_key(scene)), "E": P.E,
                             "G_moment": P.G_moment, "g_flow": P.g_flow})
     print(f"wrote {DEFAULT_BASE_FILE} and {path}")
 

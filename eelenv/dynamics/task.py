@@ -23,20 +23,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..cache import key_of
 from ..posture import spectral
-from ..posture.model import Load
 from ..scene import MAX_SUBSTEPS, BasePosture, Scene
 from . import noise
 from .admissibility import Admissibility
 from .layout import LinearStep, StepLayout
-from .linear import linear_propagator
+from .linear_cache import cached_linear_propagator
 from .nonlinear import (
     NonlinearPropagator,
     auto_substeps,
@@ -66,9 +63,6 @@ SENSING_DOMAIN = 2
 #: Least height of the reach rung's target disc above the seabed, c_y − R.
 REACH_SEABED_MARGIN = 0.05
 
-DEFAULT_PROPAGATOR_FILE = Path(__file__).resolve().parent.parent / "data" / "default_propagator.npz"
-
-
 def actuator_shapes(sigma: Array, count: int, width: float) -> tuple[Array, Array]:
     """Gaussian bumps b_i(σ) centred at (i + ½)/count and their second derivatives.
 
@@ -78,43 +72,6 @@ def actuator_shapes(sigma: Array, count: int, width: float) -> tuple[Array, Arra
     z = (np.asarray(sigma)[:, None] - c[None, :]) / width
     b = np.exp(-0.5 * z * z)
     return b, b * (z * z - 1.0) / width**2
-
-
-def _propagator_key(scene: Scene) -> str:
-    return key_of({"base": scene.base_key(), "n": scene.n, "dt": repr(scene.dt), "format": 1})
-
-
-def _cached_linear(scene: Scene, theta0: Array) -> tuple[Array, Array, Array]:
-    """(E, G_moment, g_flow) of the linear propagator: shipped, cached or built.
-
-    Through :func:`eelenv.cache.cached` (``linear-<key>.npz``): a file that fails the
-    hash (edited, even under its own key, or damaged), has no hash, another key, other
-    shapes or non-finite entries is reported with a :class:`RuntimeWarning` and
-    rebuilt. The shipped file of the default scene is checked the same way.
-    """
-    from ..cache import cached
-
-    key = _propagator_key(scene)
-    n = scene.n
-
-    def decode(z: dict[str, Array]) -> tuple[Array, Array, Array]:
-        E, G, g = (np.array(z[k], dtype=float) for k in ("E", "G_moment", "g_flow"))
-        if not (E.shape == (n, n) and G.shape == (n, n + 1) and g.shape == (n,)):
-            raise ValueError(f"shapes {E.shape}, {G.shape}, {g.shape} for n = {n}")
-        if not (np.isfinite(E).all() and np.isfinite(G).all() and np.isfinite(g).all()):
-            raise ValueError("non-finite entries")
-        return E, G, g
-
-    def build() -> tuple[Array, Array, Array]:
-        P = linear_propagator(theta0, Load(drag=scene.drag, buoyancy=scene.buoyancy),
-                              scene.dt)
-        return P.E, P.G_moment, P.g_flow
-
-    # the shipped file is the default scene's only
-    shipped = [DEFAULT_PROPAGATOR_FILE] if key == _propagator_key(Scene()) else []
-    return cached("linear", key, build, decode=decode, shipped=shipped,
-                  encode=lambda v: {"E": v[0], "G_moment": v[1], "g_flow": v[2]},
-                  what="propagator", stacklevel=3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -409,7 +366,8 @@ class TaskDynamics:
             T = self.step_matrix_T  # Y = W @ T, W = [δθ, a, d, f]
             E, B, f = T[:n, :n].T, T[n:n + k, :n].T, T[n + k, :n]
         else:  # the linearisation the linear mode would step
-            E, G_moment, f = _cached_linear(self.scene.replace(dynamics="linear"), self.theta0)
+            E, G_moment, f = cached_linear_propagator(self.scene.replace(dynamics="linear"),
+                                                      self.theta0)
             B = G_moment @ self.actuators
         R = self.readout_T  # Y = [δθ₊, a, d, f] @ readout_T
         return LinearStep(E=np.array(E), B=np.array(B), f=np.array(f),
@@ -544,7 +502,7 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
     step_T = None
     prop = None
     if scene.dynamics == "linear":
-        E, G_moment, g_flow = _cached_linear(scene, theta0)
+        E, G_moment, g_flow = cached_linear_propagator(scene, theta0)
         T = np.zeros((size, size))
         T[:n, :n] = E
         T[:n, n:n + k] = G_moment @ act
