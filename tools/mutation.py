@@ -542,6 +542,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.count < 1:
         raise ValueError(f"count must be positive, got {args.count!r}")
     jpath = Path(args.journal)
+    if args.report:  # a summary of what the journal holds, whatever its seed and group
+        if not jpath.is_file():
+            raise SystemExit(f"no journal at {jpath}")
+        print(report(json.loads(jpath.read_text())))
+        return 0
     population = all_sites(args.group)
     if jpath.exists():
         journal = json.loads(jpath.read_text())
@@ -555,9 +560,6 @@ def main(argv: list[str] | None = None) -> int:
                    "mutants": {}}
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
                           capture_output=True).stdout.strip()
-    if args.report:
-        print(report(journal))
-        return 0
     sample = random.Random(args.seed).sample(population, min(args.count, len(population)))
     if args.only:
         wanted = args.only.split(",")
