@@ -12,8 +12,8 @@ the env's read-out matrix), plus the design weight β∫δθ² of the LQR (the h
 range, which the reward enforces only by termination). ``f`` is the env's step:
 in linear mode its exact ZOH matrix (the problem is a QP), in nonlinear mode its
 ETD2RK step (:mod:`eelenv.dynamics.step_model`: :func:`casadi_step`, and
-:func:`step_sensitivities` for x₊ and its Jacobians, with the propagator's
-matrices and sub-steps). The flow forecast is the Ornstein–Uhlenbeck conditional
+:func:`step_jacobians` for the Jacobians of a planned horizon in one pass, with the
+propagator's matrices and sub-steps). The flow forecast is the Ornstein–Uhlenbeck conditional
 mean E[d_j | ξ_0] = 2ρ^j ξ_0 + ρ^{2j} ξ_0² + a²(1 − ρ^{2j}) (d = ξ(2 + ξ), ρ =
 e^{−Δt/τ_f}, a the flow amplitude): exact for the linear mode, whose step is affine
 in d. V is the LQ relative value function about the held steady target (z*, a*):
@@ -48,7 +48,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
-from eelenv.dynamics.step_model import casadi_step, step_sensitivities
+from eelenv.dynamics.step_model import casadi_step, step_jacobians, step_sensitivities
 
 from .controllers import SHAPE_WEIGHTS, Controller, quiet_stdout, tuned_shape_weight
 from .errors import NotApplicable
@@ -372,17 +372,22 @@ class Expert(Controller):
         return gx + gu
 
     def _rollout(self, x0: Array, U: Array, D: Array) -> tuple[Array, Array]:
-        """Nonlinear rollout and its sensitivities G (N, H, n, H·k)."""
+        """Nonlinear rollout and its sensitivities G (N, H, n, H·k): the states by the
+        env's step, then the Jacobians of all H steps in one pass (stacked (H, N, ·))."""
         N, n, k, Hh = x0.shape[0], self.task.n, self.k, self.horizon
-        X = np.zeros((N, Hh, n))
+        X = self._plain_rollout(x0, U, D)
+        starts = np.empty((Hh, N, n))
+        starts[0] = x0
+        starts[1:] = X[:, :-1].transpose(1, 0, 2)
+        A, B = step_jacobians(self.task, starts,
+                              np.ascontiguousarray(U.reshape(N, Hh, k).transpose(1, 0, 2)),
+                              np.ascontiguousarray(D[:, :Hh].T))
         G = np.zeros((N, Hh, n, Hh * k))
-        x = x0
         Gp = np.zeros((N, n, Hh * k))
         for j in range(Hh):
-            x, A, B = step_sensitivities(self.task, x, U[:, j * k:(j + 1) * k], D[:, j])
-            Gp = np.matmul(A, Gp)
-            Gp[:, :, j * k:(j + 1) * k] += B
-            X[:, j], G[:, j] = x, Gp
+            Gp = np.matmul(A[j], Gp)
+            Gp[:, :, j * k:(j + 1) * k] += B[j]
+            G[:, j] = Gp
         return X, G
 
     def _control(self, x0: Array, xi: Array, starts: NDArray[np.bool_],

@@ -40,7 +40,7 @@ if TYPE_CHECKING:
     from .task import TaskDynamics
 
 __all__ = ["NUMPY", "StepParts", "casadi_namespace", "casadi_step", "etd2rk", "etd2rk_jvp",
-           "linear_parts", "step_parts", "step_sensitivities"]
+           "linear_parts", "step_jacobians", "step_parts", "step_sensitivities"]
 
 Array = NDArray[np.float64]
 
@@ -74,7 +74,9 @@ def step_parts(p: NonlinearPropagator) -> StepParts:
 
 
 class _NumpyRows:
-    """NumPy, a batch as rows (N, m)."""
+    """NumPy, a batch as rows (N, m), or stacked batches (…, N, m): every product is the
+    one of its own (N, m) batch (``matmul`` by slices), so a stack of batches gives each
+    batch's result bit for bit."""
 
     symbolic = False
     cos = staticmethod(np.cos)
@@ -92,13 +94,13 @@ class _NumpyRows:
     @staticmethod
     def inner(y: Array) -> Array:
         """The entries on σ_1 … σ_n (the burrow node σ_0 dropped)."""
-        return y[:, 1:]
+        return y[..., 1:]
 
     @staticmethod
     def with_base(v: Array) -> Array:
         """``v`` on σ_1 … σ_n with 0 prepended at σ_0."""
-        out = np.zeros((v.shape[0], v.shape[1] + 1))
-        out[:, 1:] = v
+        out = np.zeros((*v.shape[:-1], v.shape[-1] + 1))
+        out[..., 1:] = v
         return out
 
     @staticmethod
@@ -150,10 +152,11 @@ def etd2rk(x: Any, QdM: Any, d: Any, parts: StepParts, xp: Any = NUMPY,
     """δθ₊ after one step from δθ ``x`` with ∫₀^σ δM ``QdM`` and drag factor ``d`` held
     over it (the module docstring's formula).
 
-    NumPy (:data:`NUMPY`): ``x`` (N, n), ``QdM`` (N, n + 1), ``d`` (N, 1). CasADi: column
-    vectors and a scalar ``d``. ``tangent`` (NumPy only): (dx (N or 1, n, r), dQdM (N or
-    1, n + 1, r)), r directions of (x, QdM) (``d`` held); then returns (δθ₊, dδθ₊ (N, n,
-    r)).
+    NumPy (:data:`NUMPY`): ``x`` (N, n), ``QdM`` (N, n + 1), ``d`` (N, 1), or stacks of
+    such batches (…, N, ·), each stepped as its own batch. CasADi: column vectors and a
+    scalar ``d``. ``tangent`` (NumPy only): (dx (N or 1, n, r), dQdM (N or 1, n + 1, r)),
+    r directions of (x, QdM) (``d`` held), broadcast against the batch; then returns
+    (δθ₊, dδθ₊ (…, N, n, r)).
     """
     E, P1, P2 = xp.const(parts.E), xp.const(parts.P1), xp.const(parts.P2)
     q, k0 = xp.const(parts.q), xp.const(parts.k0)
@@ -178,9 +181,9 @@ def etd2rk(x: Any, QdM: Any, d: Any, parts: StepParts, xp: Any = NUMPY,
         # in place, two (N, n + 1, r) arrays (a fresh large array costs its page faults);
         # dshift full-size (a broadcast operand slows the sub-steps' sums), and 0.0 − dQdM
         # (0.0, not −0.0, where dQdM is 0)
-        T = np.zeros((x.shape[0], dx.shape[-2] + 1, dx.shape[-1]))
-        T[:, 1:] = dx
-        T[:, 1:] += dQdM[..., 1:, :]
+        T = np.zeros((*x.shape[:-1], dx.shape[-2] + 1, dx.shape[-1]))
+        T[..., 1:, :] = dx
+        T[..., 1:, :] += dQdM[..., 1:, :]
         dshift = np.zeros_like(T)
         dshift -= dQdM
         qT = q[:, None]
@@ -188,20 +191,20 @@ def etd2rk(x: Any, QdM: Any, d: Any, parts: StepParts, xp: Any = NUMPY,
         hp, sp = h(phi)
         av = xp.with_base(xp.apply(E, xp.inner(phi)) + xp.apply(P1, hp))
         if tangent is not None:  # (NumPy: rows of (n + 1, r) tangents, updated in place)
-            dhp = qT * T + sp[:, :, None] * (T + dshift)
+            dhp = qT * T + sp[..., None] * (T + dshift)
             Ta = np.zeros_like(T)
-            Ta[:, 1:] = np.matmul(E, T[:, 1:]) + np.matmul(P1, dhp)
+            Ta[..., 1:, :] = np.matmul(E, T[..., 1:, :]) + np.matmul(P1, dhp)
         ha, sa = h(av)
         phi = av + xp.with_base(xp.apply(P2, ha - hp))
         if tangent is not None:
-            dha = qT * Ta + sa[:, :, None] * (Ta + dshift)
+            dha = qT * Ta + sa[..., None] * (Ta + dshift)
             T = Ta
-            T[:, 1:] += np.matmul(P2, dha - dhp)
+            T[..., 1:, :] += np.matmul(P2, dha - dhp)
     out = xp.inner(phi) - xp.inner(QdM)
     if tangent is None:
         return out
-    T[:, 1:] -= dQdM[..., 1:, :]
-    return out, T[:, 1:]
+    T[..., 1:, :] -= dQdM[..., 1:, :]
+    return out, T[..., 1:, :]
 
 
 def etd2rk_jvp(x: Array, QdM: Array, d: Array, parts: StepParts, dx: Array, dQdM: Array
@@ -211,7 +214,7 @@ def etd2rk_jvp(x: Array, QdM: Array, d: Array, parts: StepParts, dx: Array, dQdM
     r), ``dQdM`` (N or 1, n + 1, r) (the drag factor held)."""
     x, QdM = np.atleast_2d(x), np.atleast_2d(QdM)
     d = np.atleast_1d(np.asarray(d, dtype=float))
-    return etd2rk(x, QdM, d[:, None], parts, NUMPY, tangent=(dx, dQdM))
+    return etd2rk(x, QdM, d[..., None], parts, NUMPY, tangent=(dx, dQdM))
 
 
 def linear_parts(task: TaskDynamics) -> tuple[Array, Array, Array]:
@@ -244,27 +247,24 @@ def casadi_step(task: TaskDynamics) -> Any:
     return ca.Function("step", [x, a, d], [x_next], ["x", "a", "d"], ["x_next"])
 
 
-def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
-                       ) -> tuple[Array, Array, Array]:
-    """The env's step and its Jacobians for a batch: (x₊, ∂x₊/∂x, ∂x₊/∂a).
-
-    ``x`` (N, n), ``a`` (N, k), ``d`` (N,). Linear mode: the ZOH matrices.
-    Nonlinear mode: the forward tangents of :func:`etd2rk` (NumPy, batched: a CasADi
-    Jacobian per copy and horizon step was 10–100× too slow for a step budget of
-    milliseconds); x₊ is the env's own :meth:`NonlinearPropagator.step`.
-    """
+def step_jacobians(task: TaskDynamics, x: Array, a: Array, d: Array) -> tuple[Array, Array]:
+    """∂x₊/∂x and ∂x₊/∂a of the env's step at (``x``, ``a``, ``d``), for a batch ``x``
+    (N, n), ``a`` (N, k), ``d`` (N,) or for stacked batches (…, N, ·) at once (a horizon
+    of states: each batch's Jacobians bit for bit those of its own call, one NumPy pass for
+    all). Linear mode: the ZOH matrices. Nonlinear mode: the forward tangents of
+    :func:`etd2rk` (NumPy: a CasADi Jacobian per copy and horizon step was 10–100× too
+    slow for a step budget of milliseconds)."""
     x = np.atleast_2d(np.asarray(x, dtype=float))
     a = np.atleast_2d(np.asarray(a, dtype=float))
     d = np.atleast_1d(np.asarray(d, dtype=float))
-    N, n = x.shape
-    k = a.shape[1]
+    n, k = x.shape[-1], a.shape[-1]
     if task.step_matrix_T is not None:
-        E, B, gf = linear_parts(task)
-        xn = x @ E.T + a @ B.T + np.outer(d, gf)
-        return xn, np.broadcast_to(E, (N, n, n)), np.broadcast_to(B, (N, n, k))
+        E, B, _ = linear_parts(task)
+        lead = x.shape[:-1]
+        return np.broadcast_to(E, (*lead, n, n)), np.broadcast_to(B, (*lead, n, k))
     p = task.propagator
     if p is None:
-        raise ValueError("step_sensitivities: the task has neither a ZOH matrix nor a "
+        raise ValueError("step_jacobians: the task has neither a ZOH matrix nor a "
                          "propagator")
     Qa = task.moment_integral  # ∫₀^σ δM per unit action, (n + 1, k)
     # the directions [δx (n) | δa (k)]
@@ -273,5 +273,25 @@ def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
     dQdM = np.zeros((1, n + 1, n + k))
     dQdM[0, :, n:] = Qa
     _, J = etd2rk_jvp(x, a @ Qa.T, d, step_parts(p), dx, dQdM)
-    xn = p.step(x, a @ task.actuators.T, d)
-    return xn, J[:, :, :n], J[:, :, n:]
+    return J[..., :n], J[..., n:]
+
+
+def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
+                       ) -> tuple[Array, Array, Array]:
+    """The env's step and its Jacobians for a batch: (x₊, ∂x₊/∂x, ∂x₊/∂a), ``x`` (N, n),
+    ``a`` (N, k), ``d`` (N,): x₊ is the env's own step (the ZOH matrices, or
+    :meth:`NonlinearPropagator.step`), the Jacobians :func:`step_jacobians`."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    d = np.atleast_1d(np.asarray(d, dtype=float))
+    if task.step_matrix_T is not None:
+        E, B, gf = linear_parts(task)
+        xn = x @ E.T + a @ B.T + np.outer(d, gf)
+    else:
+        p = task.propagator
+        if p is None:
+            raise ValueError("step_sensitivities: the task has neither a ZOH matrix nor a "
+                             "propagator")
+        xn = p.step(x, a @ task.actuators.T, d)
+    A, B = step_jacobians(task, x, a, d)
+    return xn, A, B

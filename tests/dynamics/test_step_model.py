@@ -126,6 +126,27 @@ def test_the_jvp_is_the_derivative_of_the_shared_form(gusts_task):
     np.testing.assert_array_equal(J2, J)
 
 
+@pytest.mark.parametrize("scene", ["gusts", "default"])
+def test_a_stack_of_batches_has_each_batchs_jacobians(gusts_task, scene):
+    """step_jacobians on a horizon of states stacked (H, N, ·) gives, slice by slice, the
+    Jacobians of step_sensitivities on that slice alone, bit for bit (the expert's plan
+    is the same whether its horizon is differentiated at once or step by step), in the
+    nonlinear and the linear (ZOH) mode."""
+    t = gusts_task if scene == "gusts" else build_task(scene_of(scene))
+    rng = np.random.default_rng(3)
+    H, N = 4, 5
+    x = 0.4 * rng.standard_normal((H, N, t.n))
+    a = rng.uniform(-1, 1, (H, N, t.k))
+    d = 0.3 * rng.standard_normal((H, N))
+    A, B = step_model.step_jacobians(t, x, a, d)
+    assert A.shape == (H, N, t.n, t.n) and B.shape == (H, N, t.n, t.k)
+    for j in range(H):
+        _, Aj, Bj = step_model.step_sensitivities(t, x[j], a[j], d[j])
+        np.testing.assert_array_equal(A[j], Aj)
+        np.testing.assert_array_equal(B[j], Bj)
+    assert len({A[j].tobytes() for j in range(H)}) == (H if scene == "gusts" else 1)
+
+
 def test_the_linear_parts_need_the_linear_mode(gusts_task):
     with pytest.raises(ValueError, match="nonlinear mode"):
         step_model.linear_parts(gusts_task)
