@@ -63,8 +63,8 @@ from typing import Any
 
 from .workers import die_with_parent, executor
 
-__all__ = ["Line", "SweepResult", "die_with_parent", "executor", "load_records", "run_sweep",
-           "to_jsonable"]
+__all__ = ["Line", "SweepResult", "check_journal", "die_with_parent", "executor",
+           "load_records", "run_sweep", "to_jsonable"]
 
 
 # ----------------------------------------------------------------------------------
@@ -272,14 +272,14 @@ def _is_record(line: bytes) -> bool:
     return isinstance(rec, dict) and isinstance(rec.get("key"), str) and "fingerprint" in rec
 
 
-def _check_journal(path: Path) -> None:
+def check_journal(path: Path) -> None:
     """Refuse an ``out`` that is not a journal to append to, before any work.
 
     A symbolic link (followed, it would write where the link leads), anything but a
-    regular file, or an existing file whose first non-empty line is not a journal
-    record (:func:`_is_record`; the file's only line may be one cut off by a kill,
-    recognised by its start) is a ``ValueError`` naming the path. A missing or empty
-    file is a new journal.
+    regular file, or an existing file with a non-empty line that is not a journal
+    record (:func:`_is_record`) nor the start of one cut off by a kill (a later run
+    appends after it) is a ``ValueError`` naming the path. A missing or empty file is a
+    new journal.
     """
     if path.is_symlink():
         raise ValueError(f"out={str(path)!r} is a symbolic link: a journal is written "
@@ -289,26 +289,23 @@ def _check_journal(path: Path) -> None:
     if not path.is_file():
         raise ValueError(f"out={str(path)!r} is not a file")
     with open(path, "rb") as f:
-        for raw in f:
+        for number, raw in enumerate(f, 1):
             line = raw.strip()
-            if not line:
-                continue
-            cut = not raw.endswith(b"\n") and _RECORD_START.match(line) is not None
-            if _is_record(line) or cut:
-                return
-            raise ValueError(f"out={str(path)!r} is not a sweep journal (its first line is "
-                             "not a record of one): give a new file or a journal")
+            if line and not (_is_record(line) or _RECORD_START.match(line)):
+                raise ValueError(f"out={str(path)!r} is not a sweep journal (its line "
+                                 f"{number} is not a record of one): give a new file or "
+                                 "a journal")
 
 
 class _Journal:
     """Append-only JSON Lines file, locked against a second writer; the path must be a
-    journal or new (:func:`_check_journal`)."""
+    journal or new (:func:`check_journal`)."""
 
     def __init__(self, path: Path) -> None:
         from .io import open_locked
 
         self.path = path
-        _check_journal(path)
+        check_journal(path)
         self.fd = open_locked(path, f"out={str(path)!r} is being written by another sweep",
                               append=True)
         if not os.path.samestat(os.fstat(self.fd), os.lstat(path)):  # replaced meanwhile

@@ -232,7 +232,14 @@ def test_edited_or_null_records_are_recomputed_with_a_warning(tmp_path: Path) ->
         assert set(load_records(out)) == {"sq/2"}
     with pytest.warns(RuntimeWarning, match="sha256.*sq/0"):
         res = run_sweep(_lines(3, calls=str(calls)), out=out, workers=1, progress=False)
-    assert sorted(res.computed) == ["sq/0", "sq/1"] and res.reused == ["sq/2"]
+    assert sorted(res.computed) == ["sq/0", "sq/1"]
+    # a record cut off by a kill inside a journal that later runs appended to
+    inner = tmp_path / "inner.jsonl"
+    run_sweep(_lines(1), out=inner, workers=1, progress=False)
+    inner.write_bytes(b'{"key":"sq/9","fingerprint":"01","sta\n' + inner.read_bytes())
+    with pytest.warns(RuntimeWarning, match="corrupt"):
+        res = run_sweep(_lines(2), out=inner, workers=1, progress=False)
+    assert res.computed == ["sq/1"] and res.reused == ["sq/2"]
     assert [res[f"sq/{i}"]["y"] for i in range(3)] == [0.0, 1.0, 4.0]
     assert _calls(calls) == [0.0, 1.0, 2.0, 0.0, 1.0]
     # The recomputed records verify: a third run reuses everything, silently.
@@ -331,10 +338,12 @@ def test_kill_9_of_eelenv_sweep_leaves_no_process_behind(tmp_path: Path) -> None
     "\n\n[1, 2, 3]\n",
     '{"not": "a journal record"}\n',
     "key,fingerprint\n",
+    '{"key": "sq/0", "fingerprint": "0123"}\n# notes follow\nprose\n',
 ])
 def test_an_existing_file_that_is_not_a_journal_is_refused(tmp_path: Path, text: str) -> None:
-    """issue 25.6: an existing notes.md got two JSON lines appended. A file whose first
-    non-empty line is not a journal record is refused, naming it, before any line runs."""
+    """An existing notes.md got two JSON lines appended. A file with a non-empty line
+    that is not a journal record (the first line or a later one) is refused, naming it,
+    before any line runs."""
     out, calls = tmp_path / "notes.md", tmp_path / "calls.txt"
     out.write_text(text)
     with pytest.raises(ValueError, match=rf"out={str(out)!r}.* is not a sweep journal"):
@@ -372,3 +381,10 @@ def test_journals_are_still_accepted(tmp_path: Path) -> None:
     with pytest.warns(RuntimeWarning, match="corrupt"):
         res = run_sweep(_lines(2), out=cut, workers=1, progress=False)
     assert sorted(res.computed) == ["sq/0", "sq/1"]
+    # a record cut off by a kill inside a journal that later runs appended to
+    inner = tmp_path / "inner.jsonl"
+    run_sweep(_lines(1), out=inner, workers=1, progress=False)
+    inner.write_bytes(b'{"key":"sq/9","fingerprint":"01","sta\n' + inner.read_bytes())
+    with pytest.warns(RuntimeWarning, match="corrupt"):
+        res = run_sweep(_lines(2), out=inner, workers=1, progress=False)
+    assert res.computed == ["sq/1"]

@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any
 
 from ..io import atomic_write_bytes
-from ..sweeps import to_jsonable
+from ..sweeps import check_journal, to_jsonable
+from ..validation import check_int, check_out_dir
 from .paper import EXPERIMENTS, default_out
 
 __all__ = ["build_parser", "main", "run", "summary"]
@@ -103,16 +104,21 @@ def run(name: str, *, quick: bool = False, out: str | os.PathLike[str] | None = 
     if name != "all" and name not in EXPERIMENTS:
         raise ValueError(f"experiment name must be one of {sorted(EXPERIMENTS)} or 'all', "
                          f"got {name!r}")
-    if workers is not None and workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if workers is not None:
+        check_int(workers, "workers", lo=1)
     names = list(EXPERIMENTS) if name == "all" else [name]
-    results = {}
-    for n in names:
+    paths = {}
+    for n in names:  # every journal's folder and file checked before any work
         if name == "all":
             base = Path(out) if out is not None else default_out(n, quick).parent
             path = base / f"{n}.jsonl"
         else:
             path = Path(out) if out is not None else default_out(n, quick)
+        check_out_dir(path.parent, "--out")
+        check_journal(path)
+        paths[n] = path
+    results = {}
+    for n, path in paths.items():
         data = EXPERIMENTS[n](quick=quick, out=path, scheduler=scheduler, workers=workers,
                               progress=progress)
         s = summary(n, data)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 from ..progress import progress, terminal_text
@@ -39,8 +38,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if unknown:
         raise ValueError(f"unknown figure name(s) {unknown}; choose from {list(FIGURES)}")
     from ..plotting import save
+    from ..validation import check_out_dir
 
-    out = Path(args.out)
+    out = check_out_dir(args.out, "--out")  # both folders checked before any work
+    check_out_dir(out / "sweeps", "--out")
     bar = progress(names, desc="figures", unit="fig")
     for name in bar:
         t0 = time.perf_counter()

@@ -124,6 +124,29 @@ def test_main_writes_summary_and_resumes(tmp_path: Path, capsys: pytest.CaptureF
     assert "0 line(s) computed, 2 reused" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("name", ["branches", "all"])
+def test_a_journal_path_that_cannot_be_written_is_refused_before_any_line(
+        tmp_path: Path, capsys: pytest.CaptureFixture, name: str) -> None:
+    """--out under /proc, under a regular file, or naming a file that is not a journal:
+    exit 2 with one line naming --out (or out=), before any line runs and nothing
+    written (they were raw FileNotFoundError / FileExistsError tracebacks)."""
+    afile = tmp_path / "afile"
+    afile.write_text("x\n")
+    notes = tmp_path / "notes.md"
+    notes.write_text("# notes\n")
+    cases = ["/proc/nope/deeper.jsonl", str(afile / "sub.jsonl")]
+    if name == "branches":
+        cases.append(str(notes))
+    for out in cases:
+        argv = [name, "--quick", "--out", out, "--workers", "1", "--no-progress"]
+        assert ex.main(argv) == 2
+        err = capsys.readouterr().err
+        assert "--out" in err or "out=" in err, err
+        assert len(err.strip().splitlines()) == 1
+    assert afile.read_text() == "x\n" and notes.read_text() == "# notes\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "notes.md"]
+
+
 def test_bad_arguments() -> None:
     assert ex.main(["nope"]) == 2
     with pytest.raises(ValueError, match="experiment name"):

@@ -23,6 +23,17 @@ def test_equilibrium_figures_quick(tmp_path):
     assert b["slope_longest"] == pytest.approx(-2 / 3, abs=1e-5)
 
 
+def test_an_out_folder_that_cannot_be_written_is_refused_before_any_figure(tmp_path):
+    """figures --out /proc/nope computed the figure and then died writing it; a regular
+    file as --out gave NotADirectoryError on its sweeps/ folder."""
+    afile = tmp_path / "f"
+    afile.write_text("x")
+    for out in ("/proc/nope", str(afile)):
+        with pytest.raises(ValueError, match="--out"):
+            main(["--quick", "--out", out, "fig2b"])
+    assert afile.read_text() == "x" and [p.name for p in tmp_path.iterdir()] == ["f"]
+
+
 def test_unknown_figure_name():
     with pytest.raises(ValueError, match="unknown figure"):
         main(["--quick", "fig99"])
