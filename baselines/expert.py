@@ -11,14 +11,14 @@ step (actuation ∫(M² + εu²) = c₀ + 2g·a + aᵀHa and the head-angle term
 the env's read-out matrix), plus the design weight β∫δθ² of the LQR (the held
 range, which the reward enforces only by termination). ``f`` is the env's step:
 in linear mode its exact ZOH matrix (the problem is a QP), in nonlinear mode its
-ETD2RK step (:mod:`eelenv.dynamics.step_model`: :func:`casadi_step`, and
-:func:`step_jacobians` for the Jacobians of a planned horizon in one pass, with the
-propagator's matrices and sub-steps). The flow forecast is the Ornstein–Uhlenbeck conditional
-mean E[d_j | ξ_0] = 2ρ^j ξ_0 + ρ^{2j} ξ_0² + a²(1 − ρ^{2j}) (d = ξ(2 + ξ), ρ =
-e^{−Δt/τ_f}, a the flow amplitude): exact for the linear mode, whose step is affine
-in d. V is the LQ relative value function about the held steady target (z*, a*):
-V = z̃ᵀP z̃ − 2λᵀz̃ with P the Riccati solution and λ the target's multiplier, so
-the horizon cost plus V is the infinite-horizon cost when no bound binds.
+ETD2RK step (:mod:`eelenv.dynamics.step_model`; the Jacobians of a planned horizon
+in one pass, :func:`~eelenv.dynamics.step_model.step_jacobians`). The flow forecast
+is the Ornstein–Uhlenbeck conditional mean E[d_j | ξ_0] = 2ρ^j ξ_0 + ρ^{2j} ξ_0² +
+a²(1 − ρ^{2j}) (d = ξ(2 + ξ), ρ = e^{−Δt/τ_f}, a the flow amplitude): exact for
+the linear mode, whose step is affine in d. V is the LQ relative value function
+about the held steady target (z*, a*): V = z̃ᵀP z̃ − 2λᵀz̃ with P the Riccati solution
+and λ the target's multiplier, so the horizon cost plus V is the infinite-horizon cost
+when no bound binds.
 
 Solution (condensed single shooting, Gauss–Newton SQP, real-time iteration as in
 acados): the previous plan shifted by one step warm-starts; the rollout X̄(Ū)
@@ -40,7 +40,6 @@ true state from the env it is bound to (:meth:`Expert.bind_env`, done by
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any
 
@@ -48,7 +47,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
-from eelenv.dynamics.step_model import casadi_step, step_jacobians, step_sensitivities
+from eelenv.dynamics.step_model import step_jacobians, step_sensitivities
+from eelenv.validation import check_finite, check_int
 
 from .controllers import SHAPE_WEIGHTS, Controller, quiet_stdout, tuned_shape_weight
 from .errors import NotApplicable
@@ -57,10 +57,7 @@ from .observers import FlowObserver, observer_for, unpack_estimator_state
 
 Array = NDArray[np.float64]
 
-# casadi_step and step_sensitivities are the env's step model (eelenv.dynamics.step_model),
-# named here too for the callers that import them from the expert
-__all__ = ["ESTIMATORS", "SHAPE_WEIGHTS", "Expert", "casadi_step", "cost_terms",
-           "step_sensitivities", "tuned_shape_weight"]
+__all__ = ["ESTIMATORS", "SHAPE_WEIGHTS", "Expert", "tuned_shape_weight"]
 
 ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
 
@@ -90,13 +87,11 @@ class Expert(Controller):
         of the nonlinear default scene), 6 on the reach rung.
     viability : float or None
         Off by default (measured: it did not help, docs/expert.md). Growing
-        modes of the base (|μ| > 1 in the linear step) are kept within
-        this fraction of the largest amplitude saturated actuators can still
-        bring back, |ℓ·δθ_j| ≤ viability·Σ|ℓ·B_i|/(|μ| − 1), as a soft constraint
-        (one slack, penalised): an attempt to stop the quadratic cost, whose
-        terminal term assumes unbounded actuators, letting the mode drift to the
-        edge under weak actuators. Measured on actuators=2, actuator_scale=5 it
-        changed nothing (the current alone then exceeds the actuators' authority).
+        modes of the base (|μ| > 1 in the linear step) are kept within this fraction
+        of the largest amplitude saturated actuators can still bring back,
+        |ℓ·δθ_j| ≤ viability·Σ|ℓ·B_i|/(|μ| − 1), as a soft constraint (one slack,
+        penalised), lest the quadratic cost, whose terminal term assumes unbounded
+        actuators, let the mode drift to the edge under weak actuators.
     """
 
     name = "expert"
@@ -107,17 +102,14 @@ class Expert(Controller):
         super().__init__(env_or_task)
         if horizon is None:
             horizon = 5 if self.task.scene.dynamics == "linear" else 20
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        horizon = check_int(horizon, "horizon", lo=1)
         if iterations is None:  # nonlinear default scene, 8 held-out seeds (bench expert):
             # survival 0 / 0.88 / 0.88 / 1.0 at 1 / 2 / 3 / 4 iterations; the reach rung
             # (a saturated plan toward far targets) lost held-out seed 1000012 at 4 and
             # held it at 5, 6 and 8 (docs/ladder-reach.md)
             iterations = (1 if self.task.scene.dynamics == "linear"
                           else 6 if self.task.reach_center is not None else 4)
-        if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
-                or iterations < 1):
-            raise ValueError(f"iterations must be a positive integer, got {iterations!r}")
+        iterations = check_int(iterations, "iterations", lo=1)
         if viability is not None and not (isinstance(viability, (int, float))
                                           and 0 < viability <= 1):
             raise ValueError(f"viability must be None or in (0, 1], got {viability!r}")
@@ -129,13 +121,7 @@ class Expert(Controller):
                 raise ValueError(f"shape_weight must be a number ≥ 0 or 'tuned', got "
                                  f"{shape_weight!r}")
             shape_weight = tuned_shape_weight(self.task)
-        try:
-            beta = float(shape_weight)
-        except (TypeError, ValueError):
-            raise ValueError(f"shape_weight must be a number ≥ 0 or 'tuned', got "
-                             f"{shape_weight!r}") from None
-        if not (math.isfinite(beta) and beta >= 0):
-            raise ValueError(f"shape_weight must be finite and ≥ 0, got {shape_weight!r}")
+        beta = check_finite(shape_weight, "shape_weight", nonnegative=True)
         t = self.task
         self.linear = t.step_matrix_T is not None
         if estimator == "auto":
@@ -226,25 +212,25 @@ class Expert(Controller):
             Jh = t.head_jacobian
             Qb = Qb + 2.0 * self._w_r * (Jh.T @ Jh)[None]
         self._Rb = np.kron(np.eye(Hh), 2.0 * Ha)
-        if True:  # the condensed linear model (exact in linear mode; the start of the
-            # nonlinear mode's iterations, about the base)
-            E, B, gf = m.E, m.B, m.g_flow
-            G = np.zeros((Hh, n, Hh * k))
-            Phi = np.zeros((Hh, n, n))
-            Psi = np.zeros((Hh, n, Hh))
-            Gp, Fp, Pp = np.zeros((n, Hh * k)), np.eye(n), np.zeros((n, Hh))
-            for jj in range(Hh):
-                Gp = E @ Gp
-                Gp[:, jj * k:(jj + 1) * k] += B
-                Fp = E @ Fp
-                Pp = E @ Pp
-                Pp[:, jj] += gf
-                G[jj], Phi[jj], Psi[jj] = Gp, Fp, Pp
-            self._G, self._Phi, self._Psi = G, Phi, Psi
-            Gr = G.reshape(-1, G.shape[-1])
-            Hc = Gr.T @ np.matmul(Qb, G).reshape(-1, G.shape[-1]) + self._Rb
-            self._Hc = 0.5 * (Hc + Hc.T)
-            self._Hc_inv = np.linalg.inv(self._Hc)
+        # the condensed linear model (exact in linear mode; the start of the nonlinear
+        # mode's iterations, about the base)
+        E, B, gf = m.E, m.B, m.g_flow
+        G = np.zeros((Hh, n, Hh * k))
+        Phi = np.zeros((Hh, n, n))
+        Psi = np.zeros((Hh, n, Hh))
+        Gp, Fp, Pp = np.zeros((n, Hh * k)), np.eye(n), np.zeros((n, Hh))
+        for jj in range(Hh):
+            Gp = E @ Gp
+            Gp[:, jj * k:(jj + 1) * k] += B
+            Fp = E @ Fp
+            Pp = E @ Pp
+            Pp[:, jj] += gf
+            G[jj], Phi[jj], Psi[jj] = Gp, Fp, Pp
+        self._G, self._Phi, self._Psi = G, Phi, Psi
+        Gr = G.reshape(-1, G.shape[-1])
+        Hc = Gr.T @ np.matmul(Qb, G).reshape(-1, G.shape[-1]) + self._Rb
+        self._Hc = 0.5 * (Hc + Hc.T)
+        self._Hc_inv = np.linalg.inv(self._Hc)
 
     def _setup_rows(self) -> None:
         """The soft state rows |ℓ_r·δθ_j| ≤ c_r (+ one slack) of the QP (``viability``):
@@ -373,21 +359,25 @@ class Expert(Controller):
 
     def _rollout(self, x0: Array, U: Array, D: Array) -> tuple[Array, Array]:
         """Nonlinear rollout and its sensitivities G (N, H, n, H·k): the states by the
-        env's step, then the Jacobians of all H steps in one pass (stacked (H, N, ·))."""
+        env's step, then the Jacobians of several steps per pass (stacked (h, N, ·), at
+        most 64 rows: larger stacks leave the cache and were slower than step by step)."""
         N, n, k, Hh = x0.shape[0], self.task.n, self.k, self.horizon
         X = self._plain_rollout(x0, U, D)
         starts = np.empty((Hh, N, n))
         starts[0] = x0
         starts[1:] = X[:, :-1].transpose(1, 0, 2)
-        A, B = step_jacobians(self.task, starts,
-                              np.ascontiguousarray(U.reshape(N, Hh, k).transpose(1, 0, 2)),
-                              np.ascontiguousarray(D[:, :Hh].T))
+        Us = np.ascontiguousarray(U.reshape(N, Hh, k).transpose(1, 0, 2))
+        Ds = np.ascontiguousarray(D[:, :Hh].T)
         G = np.zeros((N, Hh, n, Hh * k))
         Gp = np.zeros((N, n, Hh * k))
-        for j in range(Hh):
-            Gp = np.matmul(A[j], Gp)
-            Gp[:, :, j * k:(j + 1) * k] += B[j]
-            G[:, j] = Gp
+        per = max(1, 64 // N)
+        for j0 in range(0, Hh, per):
+            A, B = step_jacobians(self.task, starts[j0:j0 + per], Us[j0:j0 + per],
+                                  Ds[j0:j0 + per])
+            for j in range(j0, j0 + A.shape[0]):
+                Gp = np.matmul(A[j - j0], Gp)
+                Gp[:, :, j * k:(j + 1) * k] += B[j - j0]
+                G[:, j] = Gp
         return X, G
 
     def _control(self, x0: Array, xi: Array, starts: NDArray[np.bool_],

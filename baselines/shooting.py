@@ -48,7 +48,7 @@ from eelenv.dynamics.step_model import casadi_step
 from eelenv.dynamics.task import TaskDynamics
 
 from .controllers import quiet_stdout
-from .expert import cost_terms
+from .model import cost_terms
 
 Array = NDArray[np.float64]
 

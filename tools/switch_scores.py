@@ -79,8 +79,9 @@ def actuator_study() -> list[tuple[int, float, float, float]]:
     env's step, started at the forward optimum), per (count, scale, width)."""
     import casadi as ca
     from eelenv.baselines.controllers import quiet_stdout
-    from eelenv.baselines.expert import casadi_step, cost_terms
+    from eelenv.baselines.model import cost_terms
 
+    from eelenv.dynamics.step_model import casadi_step
     from eelenv.dynamics.task import build_task
     from eelenv.scene import base_posture
     from eelenv.tasks import scene_of

@@ -51,7 +51,7 @@ def test_the_continuous_optimum_toward_the_target_costs_no_more(reach_task):
     """``optimal`` with the hard head target (α = 0: no angle term, as the rung's
     cost) at the mean drag: a lower bound of the actuators' cost (its moment is any
     smooth M, theirs M₀ + Σ aᵢbᵢ), within the n = 24 discretisation's error."""
-    from eelenv.baselines.expert import cost_terms
+    from eelenv.baselines.model import cost_terms
     from eelenv.baselines.reach import static_optimum
 
     from eelenv.posture.control import optimal
@@ -75,7 +75,7 @@ def test_the_continuous_optimum_toward_the_target_costs_no_more(reach_task):
 def test_soft_static_optimum_trades_distance_for_effort(reach_task):
     """The soft problem lands short of the target (w_r finite), closer for larger w_r,
     and never costs more than the hard one."""
-    from eelenv.baselines.expert import cost_terms
+    from eelenv.baselines.model import cost_terms
     from eelenv.baselines.reach import static_optimum
 
     t = reach_task
