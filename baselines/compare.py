@@ -214,37 +214,19 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     would refuse, or a folder that cannot be created and written, is a ``ValueError``
     naming it.
     """
-    import concurrent.futures as cf
-
     # The episodes need the env extra (gymnasium) and the expert the control extra
     # (casadi): import them here so a missing one fails in this process, naming it,
     # and not as a failed row from every worker.
     import eelenv.envs.vector  # noqa: F401
-    from eelenv.envs.garden_eel import check_seed
-    from eelenv.progress import progress as progress_bar
     from eelenv.validation import check_int, check_out_dir
     from eelenv.workers import executor
-
-    from .scoring import merge_metrics, summarise
 
     unknown = [s for s in scenes if s not in SCENES]
     if unknown:
         raise ValueError(f"unknown scene(s) {unknown}; choose from {list(SCENES)}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
-        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
-    if seeds is None:
-        episodes = check_int(episodes, "episodes", lo=2)
-        seeds = tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + episodes))
-    if len(seeds) == 0:
-        raise ValueError("seeds must not be empty")
-    checked = []
-    for i, s in enumerate(seeds):  # the env's own rule: a seed it refuses fails every row
-        seed = check_seed(s, f"seeds[{i}]")
-        if seed is None:
-            raise ValueError(f"seeds[{i}] must be a non-negative integer, got None")
-        checked.append(seed)
-    seeds = tuple(checked)
+    if workers is not None:
+        workers = check_int(workers, "workers", lo=1)
+    seeds = _checked_seeds(seeds, episodes)
     kicks = 4 if quick else 8
     paths = [(lab, str(p)) for lab, p in policies if isinstance(p, (str, Path))]
     objects = [(lab, p) for lab, p in policies if not isinstance(p, (str, Path))]
@@ -258,115 +240,179 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     with executor(scheduler, workers) as (ex, slots):
         # -- phase 1: stability, tuning, probes (one job per scene) ------------------
         say(f"compare: tuning {len(scenes)} scene(s) on {slots} worker(s)…", flush=True)
-        prep_jobs = {}
-        asked: dict[str, list[str]] = {}  # the extra rows of each scene, in table order
-        for name in scenes:
-            labels = [path for _, path in paths]
-            if include_shipped and not scene_kwargs and _has_shipped(name):
-                labels.append(shipped_label(name))  # trained on the unmodified scene only
-            if include_shipped and not scene_kwargs and clone_path(name).exists():
-                labels.append(CLONE)
-            asked[name] = labels
-            prep_jobs[name] = ex.submit(_prepare, name, built[name], quick=quick,
-                                        copies=len(seeds), kicks=kicks, labels=labels)
-        bar = progress_bar(total=len(prep_jobs), desc="compare: tuning", unit="scene",
-                           enabled=progress, leave=False)
-        for fut in cf.as_completed(prep_jobs.values()):
-            bar.update(1)
-            fut.result()
-        bar.close()
-        prep = {name: fut.result() for name, fut in prep_jobs.items()}
+        prep, asked = _prepare_scenes(ex, built, [path for _, path in paths],
+                                      include_shipped and not scene_kwargs, quick=quick,
+                                      copies=len(seeds), kicks=kicks, progress=progress)
         label_of = {path: lab for lab, path in paths}
 
         # -- phase 2: the episodes (one job per controller and chunk of seeds) -------
-        jobs: list[tuple[str, str, int, Any]] = []
-        total = 0.0
-        for name in scenes:
-            for label, secs in prep[name]["expected"].items():
-                chunks = 1
-                if math.isfinite(secs):
-                    total += secs
-                    chunks = max(1, min(slots, math.ceil(secs / CHUNK_SECONDS),
-                                        len(seeds) // 2))
-                parts = np.array_split(np.asarray(seeds), chunks)
-                for i, part in enumerate(parts):
-                    fut = ex.submit(_run_chunk, name, built[name], label, prep[name]["tuned"],
-                                    tuple(int(s) for s in part),
-                                    seeds[:kicks] if i == 0 else (), i == 0)
-                    jobs.append((name, label, i, fut))
+        jobs, total = _submit_episodes(ex, slots, scenes, built, prep, seeds, kicks)
         say(f"compare: expected time of the evaluation ≈ {total / slots:.0f} s on {slots} "
             f"worker(s) ({len(jobs)} jobs; from the first {PROBE_STEPS + 1} steps of every "
             "controller: lost episodes end sooner, nonlinear motions that grow later "
             "take longer)", flush=True)
         t_eval = time.perf_counter()
-        results: dict[tuple[str, str], dict[int, Any]] = {}
-        for name in scenes:  # in-process policies run while the workers work
-            for label, pol in objects:
-                try:
-                    results.setdefault((name, label), {})[0] = _run_chunk(
-                        name, built[name], label, {}, seeds, seeds[:kicks], True, policy=pol)
-                except Exception as exc:  # noqa: BLE001 - the row says so
-                    results.setdefault((name, label), {})[0] = exc
-        bar = progress_bar(total=len(jobs), desc="compare: episodes", unit="job",
-                           enabled=progress, leave=False)
-        index = {fut: (name, label, i) for name, label, i, fut in jobs}
-        for fut in cf.as_completed(index):
-            name, label, i = index[fut]
-            try:
-                res = fut.result()
-            except Exception as exc:  # noqa: BLE001 - the row says so; the others run
-                res = exc
-            results.setdefault((name, label), {})[i] = res
-            bar.update(1)
-            bar.set_postfix_str(f"{name}: {label_of.get(label, label)}")
-        bar.close()
+        results = _gather(jobs, objects, built, seeds, kicks, label_of, progress)
         report["expected_seconds"] = total / slots
         report["evaluation_seconds"] = time.perf_counter() - t_eval
         say(f"compare: the evaluation took {report['evaluation_seconds']:.0f} s "
             f"(expected {report['expected_seconds']:.0f} s)", flush=True)
 
     for name in scenes:
-        scene, p = built[name], prep[name]
-        rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
-        traces = {}
-        for (sc_name, label), parts in results.items():
-            if sc_name != name:
-                continue
-            shown = label_of.get(label, label)
-            errors = [r for r in parts.values() if isinstance(r, Exception)]
-            if errors:
-                e = errors[0]
-                rows[shown] = Score.unavailable(shown, "failed", f"{type(e).__name__}: {e}",
-                                                len(seeds))
-                continue
-            ordered = [parts[i] for i in sorted(parts)]
-            try:
-                rows[shown] = summarise(shown, scene,
-                                        merge_metrics([r["metrics"] for r in ordered]),
-                                        growth_rate=ordered[0]["growth"])
-            except Exception as exc:  # noqa: BLE001 - the row says so; the others stand
-                rows[shown] = Score.unavailable(shown, "failed",
-                                                f"{type(exc).__name__}: {exc}", len(seeds))
-                continue
-            traces[shown] = ordered[0]["trace"]
-        # table order: the comparison's own, then the extra rows as asked (not as the
-        # jobs happened to finish)
-        order = [*LABELS, *(label_of.get(k, k) for k in asked[name])]
-        scores = {k: rows[k] for k in order if k in rows}
-        scores.update({k: v for k, v in rows.items() if k not in scores})
-        references = _normalise_against_references(scene, seeds, scores, say,
-                                                   progress=progress)
-        report["scenes"][name] = {
-            "scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
-                      for k, v in scene.__dict__.items()},
-            "stability": p["stability"], "tuned": p["tuned"], "references": references,
-            "scores": {k: v.as_dict() for k, v in scores.items()},
-            "traces": {k: traces[k] for k in scores if k in traces}}
+        parts = {label: r for (sc_name, label), r in results.items() if sc_name == name}
+        report["scenes"][name] = _scene_report(built[name], prep[name], parts, label_of,
+                                               asked[name], seeds, say, progress)
     report["seconds"] = time.perf_counter() - t0
     report["workers"] = slots
     if out is not None:
         write_report(report, Path(out))
     return report
+
+
+def _prepare_scenes(ex: Any, built: dict[str, Scene], paths: list[str], shipped: bool, *,
+                    quick: bool, copies: int, kicks: int, progress: bool
+                    ) -> tuple[dict[str, Any], dict[str, list[str]]]:
+    """Phase 1, one job per scene (:func:`_prepare`); returns each scene's preparation
+    and its extra rows in table order: the policy files, then (``shipped``: the
+    unmodified scene) the shipped learned policy and the expert clone where they ship."""
+    import concurrent.futures as cf
+
+    from eelenv.progress import progress as progress_bar
+
+    jobs, asked = {}, {}
+    for name, scene in built.items():
+        labels = list(paths)
+        if shipped and _has_shipped(name):
+            labels.append(shipped_label(name))  # trained on the unmodified scene only
+        if shipped and clone_path(name).exists():
+            labels.append(CLONE)
+        asked[name] = labels
+        jobs[name] = ex.submit(_prepare, name, scene, quick=quick, copies=copies,
+                               kicks=kicks, labels=labels)
+    bar = progress_bar(total=len(jobs), desc="compare: tuning", unit="scene",
+                       enabled=progress, leave=False)
+    for fut in cf.as_completed(jobs.values()):
+        bar.update(1)
+        fut.result()
+    bar.close()
+    return {name: fut.result() for name, fut in jobs.items()}, asked
+
+
+def _gather(jobs: list[tuple[str, str, int, Any]], objects: list[tuple[str, Any]],
+            built: dict[str, Scene], seeds: tuple[int, ...], kicks: int,
+            label_of: dict[str, str], progress: bool) -> dict[tuple[str, str], dict[int, Any]]:
+    """Phase 2's results by (scene, label) and chunk: the in-process policies run here
+    while the workers work, then the workers' chunks as they finish (an exception is
+    kept as the chunk's result: the row says so, the others run)."""
+    import concurrent.futures as cf
+
+    from eelenv.progress import progress as progress_bar
+
+    results: dict[tuple[str, str], dict[int, Any]] = {}
+    for name, scene in built.items():
+        for label, pol in objects:
+            try:
+                results.setdefault((name, label), {})[0] = _run_chunk(
+                    name, scene, label, {}, seeds, seeds[:kicks], True, policy=pol)
+            except Exception as exc:  # noqa: BLE001 - the row says so
+                results.setdefault((name, label), {})[0] = exc
+    bar = progress_bar(total=len(jobs), desc="compare: episodes", unit="job",
+                       enabled=progress, leave=False)
+    index = {fut: (name, label, i) for name, label, i, fut in jobs}
+    for fut in cf.as_completed(index):
+        name, label, i = index[fut]
+        try:
+            res = fut.result()
+        except Exception as exc:  # noqa: BLE001 - the row says so; the others run
+            res = exc
+        results.setdefault((name, label), {})[i] = res
+        bar.update(1)
+        bar.set_postfix_str(f"{name}: {label_of.get(label, label)}")
+    bar.close()
+    return results
+
+
+def _checked_seeds(seeds: Sequence[int] | None, episodes: int) -> tuple[int, ...]:
+    """The held-out seeds: ``seeds``, or ``episodes`` from the first default one, each
+    by the env's own rule (a seed it refuses would fail every row)."""
+    from eelenv.envs.garden_eel import check_seed
+    from eelenv.validation import check_int
+
+    if seeds is None:
+        episodes = check_int(episodes, "episodes", lo=2)
+        seeds = tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + episodes))
+    if len(seeds) == 0:
+        raise ValueError("seeds must not be empty")
+    checked = []
+    for i, s in enumerate(seeds):
+        seed = check_seed(s, f"seeds[{i}]")
+        if seed is None:
+            raise ValueError(f"seeds[{i}] must be a non-negative integer, got None")
+        checked.append(seed)
+    return tuple(checked)
+
+
+def _submit_episodes(ex: Any, slots: int, scenes: Sequence[str], built: dict[str, Scene],
+                     prep: dict[str, Any], seeds: tuple[int, ...], kicks: int
+                     ) -> tuple[list[tuple[str, str, int, Any]], float]:
+    """Phase 2's jobs: per scene and controller, its held-out seeds in chunks (as many as
+    its probed time fills, at most one per worker and two seeds each); returns the jobs
+    (scene, label, chunk, future) and their expected total seconds."""
+    jobs: list[tuple[str, str, int, Any]] = []
+    total = 0.0
+    for name in scenes:
+        for label, secs in prep[name]["expected"].items():
+            chunks = 1
+            if math.isfinite(secs):
+                total += secs
+                chunks = max(1, min(slots, math.ceil(secs / CHUNK_SECONDS), len(seeds) // 2))
+            for i, part in enumerate(np.array_split(np.asarray(seeds), chunks)):
+                fut = ex.submit(_run_chunk, name, built[name], label, prep[name]["tuned"],
+                                tuple(int(s) for s in part),
+                                seeds[:kicks] if i == 0 else (), i == 0)
+                jobs.append((name, label, i, fut))
+    return jobs, total
+
+
+def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, Any]],
+                  label_of: dict[str, str], asked: list[str], seeds: tuple[int, ...],
+                  say: Any, progress: bool) -> dict[str, Any]:
+    """One scene's entry of the report: its rows (each joined from its chunks in seed
+    order, or failed with the first chunk's error), in table order, normalised against
+    the shipped references."""
+    from .scoring import merge_metrics, summarise
+
+    rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
+    traces = {}
+    for label, parts in results.items():
+        shown = label_of.get(label, label)
+        errors = [r for r in parts.values() if isinstance(r, Exception)]
+        if errors:
+            e = errors[0]
+            rows[shown] = Score.unavailable(shown, "failed", f"{type(e).__name__}: {e}",
+                                            len(seeds))
+            continue
+        ordered = [parts[i] for i in sorted(parts)]
+        try:
+            rows[shown] = summarise(shown, scene,
+                                    merge_metrics([r["metrics"] for r in ordered]),
+                                    growth_rate=ordered[0]["growth"])
+        except Exception as exc:  # noqa: BLE001 - the row says so; the others stand
+            rows[shown] = Score.unavailable(shown, "failed",
+                                            f"{type(exc).__name__}: {exc}", len(seeds))
+            continue
+        traces[shown] = ordered[0]["trace"]
+    # table order: the comparison's own, then the extra rows as asked (not as the jobs
+    # happened to finish)
+    order = [*LABELS, *(label_of.get(k, k) for k in asked)]
+    scores = {k: rows[k] for k in order if k in rows}
+    scores.update({k: v for k, v in rows.items() if k not in scores})
+    references = _normalise_against_references(scene, seeds, scores, say, progress=progress)
+    return {"scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
+                      for k, v in scene.__dict__.items()},
+            "stability": p["stability"], "tuned": p["tuned"], "references": references,
+            "scores": {k: v.as_dict() for k, v in scores.items()},
+            "traces": {k: traces[k] for k in scores if k in traces}}
 
 
 def _normalise_against_references(scene: Scene, seeds: Sequence[int],

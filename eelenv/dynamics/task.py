@@ -455,7 +455,6 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
     n, k = scene.n, scene.actuators
     s = spectral.nodes(n)
     theta0, _, moment0, control0 = base.resample(n)
-    load = scene.load
 
     # Actuators and the actuation cost, integrated on the fine storage grid.
     m = base.sigma.shape[0] - 1
@@ -472,53 +471,10 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
     cost_base = cost_moment0 + scene.angle_weight * head0**2
     cost_ref = max(cost_base, 1.0)
 
-    # Sensors: δθ and δκ at σ_i = i/sensors, from δθ on σ_1 … σ_n (δθ(0) = 0).
-    sens = np.arange(1, scene.sensors + 1) / scene.sensors
-    Es = spectral.interpolation_matrix(n, sens)
-    D = spectral.differentiation_matrix(n)
-    rows = []
-    if scene.sense in ("angle", "both"):
-        rows.append(Es[:, 1:] / scene.max_deviation)
-    if scene.sense in ("curvature", "both"):
-        rows.append((Es @ D)[:, 1:] / (2.0 * scene.max_deviation))
-    O = np.vstack(rows)
-    obs_dim = O.shape[0] + 1
     w = spectral.quadrature_weights(n)
     drag0 = float(w @ np.sin(theta0) ** 2)
-
-    # Read-out R: rows of Y from [δθ₊ (n), a (k), d, f].
-    size = n + k + 2
-    nrows = 2 * n + obs_dim + k + 2
-    R = np.zeros((nrows, size))
-    R[:n, :n] = np.eye(n)
-    R[n:2 * n, :n] = -np.eye(n)
-    R[2 * n:2 * n + O.shape[0], :n] = O
-    R[2 * n + O.shape[0], n + k + 1] = 1.0  # flow observation passes through
-    r = 2 * n + obs_dim
-    R[r:r + k, n:n + k] = H
-    R[r + k, n:n + k] = g
-    R[r + k + 1, :n] = w[1:] * np.sin(2 * theta0[1:])  # d/dθ sin²θ = sin 2θ
-
-    step_T = None
-    prop = None
-    if scene.dynamics == "linear":
-        E, G_moment, g_flow = cached_linear_propagator(scene, theta0)
-        T = np.zeros((size, size))
-        T[:n, :n] = E
-        T[:n, n:n + k] = G_moment @ act
-        T[:n, n + k] = g_flow
-        T[n:, n:] = np.eye(k + 2)
-        step_T = np.ascontiguousarray((R @ T).T)
-        step_T[np.abs(step_T) < 1e-300] = 0.0  # no subnormals in the product
-    else:
-        sub = scene.substeps or auto_substeps(load, scene.dt, scene.flow_amplitude)
-        if sub > MAX_SUBSTEPS:
-            raise ValueError(
-                f"the automatic sub-step count {sub} (from dt={scene.dt!r}, "
-                f"drag={scene.drag!r}, buoyancy={scene.buoyancy!r}, flow_amplitude="
-                f"{scene.flow_amplitude!r}) exceeds {MAX_SUBSTEPS}: lower dt or the load, "
-                f"or give substeps (at most {MAX_SUBSTEPS}) explicitly")
-        prop = nonlinear_propagator(theta0, load, scene.dt, sub, tol=scene.substep_tol)
+    R, obs_dim = _readout(scene, theta0, w, H, g)
+    step_T, prop = _step(scene, theta0, R, act)
 
     # Start shapes: sin((j − ½)πσ)/j, normalised so the expected size is init_amplitude.
     j = np.arange(1, scene.init_modes + 1)
@@ -529,20 +485,10 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
     # the reach rung's target disc (docs/model.md §2.4: x(1), y(1)).
     head_base = np.array([w @ np.cos(theta0), w @ np.sin(theta0)])
     head_jac = np.vstack([-w[1:] * np.sin(theta0[1:]), w[1:] * np.cos(theta0[1:])])
-    center = None
     readout_dim = obs_dim
     R_reach = scene.reach_radius
-    if R_reach > 0:
-        rho = float(np.hypot(*head_base))
-        if not R_reach < rho:
-            raise ValueError(f"reach_radius must be below the base head's distance from the "
-                             f"burrow ({rho:.4g}), got {R_reach!r}")
-        center = head_base * (1.0 - R_reach / rho)
-        if center[1] - R_reach < REACH_SEABED_MARGIN:
-            largest = (head_base[1] - REACH_SEABED_MARGIN) / (1 + head_base[1] / rho)
-            raise ValueError(f"reach_radius {R_reach!r} puts targets below y = "
-                             f"{REACH_SEABED_MARGIN} (the disc's centre is at height "
-                             f"{center[1]:.4g}): choose reach_radius ≤ {largest:.4g}")
+    center = _reach_center(R_reach, head_base) if R_reach > 0 else None
+    if center is not None:
         obs_dim += 2
 
     # Measurement noise σ per read-out entry: the sensors', then the flow's.
@@ -571,3 +517,76 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         reach_center=center, sensing_sigma=sigma, flow_lagged=scene.flow_sensing == "last",
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
         flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))
+
+
+def _readout(scene: Scene, theta0: Array, w: Array, H: Array, g: Array
+             ) -> tuple[Array, int]:
+    """The read-out R (rows of Y from [δθ₊ (n), a (k), d, f]: δθ₊, −δθ₊, the
+    observation, the actuation cost's H a and g·a, the drag's slope) and the
+    observation's size (sensors and the flow)."""
+    n, k = scene.n, scene.actuators
+    # Sensors: δθ and δκ at σ_i = i/sensors, from δθ on σ_1 … σ_n (δθ(0) = 0).
+    sens = np.arange(1, scene.sensors + 1) / scene.sensors
+    Es = spectral.interpolation_matrix(n, sens)
+    D = spectral.differentiation_matrix(n)
+    rows = []
+    if scene.sense in ("angle", "both"):
+        rows.append(Es[:, 1:] / scene.max_deviation)
+    if scene.sense in ("curvature", "both"):
+        rows.append((Es @ D)[:, 1:] / (2.0 * scene.max_deviation))
+    O = np.vstack(rows)
+    obs_dim = O.shape[0] + 1
+    size = n + k + 2
+    R = np.zeros((2 * n + obs_dim + k + 2, size))
+    R[:n, :n] = np.eye(n)
+    R[n:2 * n, :n] = -np.eye(n)
+    R[2 * n:2 * n + O.shape[0], :n] = O
+    R[2 * n + O.shape[0], n + k + 1] = 1.0  # flow observation passes through
+    r = 2 * n + obs_dim
+    R[r:r + k, n:n + k] = H
+    R[r + k, n:n + k] = g
+    R[r + k + 1, :n] = w[1:] * np.sin(2 * theta0[1:])  # d/dθ sin²θ = sin 2θ
+    return R, obs_dim
+
+
+def _step(scene: Scene, theta0: Array, R: Array, act: Array
+          ) -> tuple[Array | None, NonlinearPropagator | None]:
+    """The step: linear mode, the ZOH matrix folded with the read-out (``step_T``);
+    nonlinear mode, the propagator (its sub-step count at most MAX_SUBSTEPS)."""
+    n, k = scene.n, scene.actuators
+    if scene.dynamics == "linear":
+        size = n + k + 2
+        E, G_moment, g_flow = cached_linear_propagator(scene, theta0)
+        T = np.zeros((size, size))
+        T[:n, :n] = E
+        T[:n, n:n + k] = G_moment @ act
+        T[:n, n + k] = g_flow
+        T[n:, n:] = np.eye(k + 2)
+        step_T = np.ascontiguousarray((R @ T).T)
+        step_T[np.abs(step_T) < 1e-300] = 0.0  # no subnormals in the product
+        return step_T, None
+    load = scene.load
+    sub = scene.substeps or auto_substeps(load, scene.dt, scene.flow_amplitude)
+    if sub > MAX_SUBSTEPS:
+        raise ValueError(
+            f"the automatic sub-step count {sub} (from dt={scene.dt!r}, "
+            f"drag={scene.drag!r}, buoyancy={scene.buoyancy!r}, flow_amplitude="
+            f"{scene.flow_amplitude!r}) exceeds {MAX_SUBSTEPS}: lower dt or the load, "
+            f"or give substeps (at most {MAX_SUBSTEPS}) explicitly")
+    return None, nonlinear_propagator(theta0, load, scene.dt, sub, tol=scene.substep_tol)
+
+
+def _reach_center(radius: float, head_base: Array) -> Array:
+    """The centre of the reach rung's target disc of ``radius``: on the line from the
+    burrow to the base's head, the disc touching the head, and above the seabed margin."""
+    rho = float(np.hypot(*head_base))
+    if not radius < rho:
+        raise ValueError(f"reach_radius must be below the base head's distance from the "
+                         f"burrow ({rho:.4g}), got {radius!r}")
+    center = head_base * (1.0 - radius / rho)
+    if center[1] - radius < REACH_SEABED_MARGIN:
+        largest = (head_base[1] - REACH_SEABED_MARGIN) / (1 + head_base[1] / rho)
+        raise ValueError(f"reach_radius {radius!r} puts targets below y = "
+                         f"{REACH_SEABED_MARGIN} (the disc's centre is at height "
+                         f"{center[1]:.4g}): choose reach_radius ≤ {largest:.4g}")
+    return center

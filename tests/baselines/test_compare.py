@@ -128,8 +128,10 @@ def test_the_ceiling_check_names_the_row_and_episode_above_a_ceiling():
 
 
 def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
-    with pytest.raises(ValueError, match="workers must be a positive integer"):
-        compare(["default"], workers=0, out=None)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="workers must be") as e:
+            compare(["default"], workers=bad, out=None)
+        assert e.value.field == "workers"
     with pytest.raises(SystemExit):
         main(["--tasks", "GardenEelNope-v0"])
     assert "--tasks: no ladder rung 'GardenEelNope-v0'" in capsys.readouterr().err
