@@ -97,6 +97,31 @@ def test_sparse_v1_single_env_draws_what_its_batch_copies_draw_across_resets():
     assert np.array_equal(ov, np.array(os_))
 
 
+def test_a_long_episode_draws_the_same_noise_past_its_first_block():
+    """The single env draws its noise in blocks of CHUNK + 1 steps from the episode's
+    noise seed, then again from that seed: an episode held (by LQR) past the first
+    block sees, step for step, what its copy in the batch sees."""
+    pytest.importorskip("casadi")
+    from eelenv.baselines.controllers import LQR
+
+    from eelenv.dynamics.task import CHUNK
+
+    single = gym.make(V1).unwrapped
+    V = gym.make_vec(V1, num_envs=1, vectorization_mode="vector_entry_point")
+    ctrl = LQR(single.task, shape_weight=1000.0)
+    o1, _ = single.reset(seed=1)
+    ov, _ = V.reset(seed=1)
+    state, steps = None, 0
+    for steps in range(1, 3 * CHUNK + 1):
+        a, state = ctrl.predict(o1, state=state, episode_start=np.array([steps == 1]))
+        o1, _, term, trunc, _ = single.step(a)
+        ov, _, tv, _, _ = V.step(a[None])
+        assert np.array_equal(o1, ov[0]), steps
+        if term or trunc:
+            break
+    assert steps > 2 * CHUNK  # past the first and second blocks
+
+
 @pytest.mark.parametrize("field", ["sensor_noise", "flow_noise"])
 @pytest.mark.parametrize("value", [-0.1, float("nan"), float("inf"), 11.0, "x"])
 def test_a_bad_noise_sigma_is_an_error_naming_it(field, value):
