@@ -460,7 +460,8 @@ def _normalise_against_references(scene: Scene, seeds: Sequence[int],
     return out
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> Any:
+    """The ``eelenv compare`` command line."""
     import argparse
 
     from eelenv.progress import terminal_text
@@ -486,6 +487,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--scheduler", default=None,
                     help="a Dask scheduler address: run the jobs on that cluster")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
+    return ap
+
+
+def _policy_flags(specs: Sequence[str]) -> list[tuple[str, str]]:
+    """``--policy NAME=PATH`` flags as (label, path), each file present (the workers
+    load it)."""
+    extra = []
+    for spec in specs:
+        label, _, path = spec.partition("=")
+        if not path:
+            raise ValueError(f"--policy must be NAME=PATH, got {spec!r}")
+        if not Path(path).exists():
+            raise ValueError(f"--policy {spec!r}: no file {path!r}")
+        extra.append((label, path))
+    return extra
+
+
+def _set_flags(specs: Sequence[str]) -> dict[str, Any]:
+    """``--set FIELD=VALUE`` flags as Scene overrides (a value JSON where it parses, else
+    the string, e.g. dynamics=nonlinear)."""
+    overrides: dict[str, Any] = {}
+    for spec in specs:
+        field, _, value = spec.partition("=")
+        if not value:
+            raise ValueError(f"--set must be FIELD=VALUE, got {spec!r}")
+        try:
+            overrides[field] = json.loads(value)
+        except json.JSONDecodeError:
+            overrides[field] = value
+    return overrides
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.scenes is not None and args.tasks is not None:
         ap.error("give --scenes or --tasks, not both")
@@ -497,26 +532,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             ap.error(f"--tasks: {exc}")
     else:
         scenes = args.scenes or ["default", "forward"]
-    extra = []
-    for spec in args.policy:
-        label, _, path = spec.partition("=")
-        if not path:
-            raise ValueError(f"--policy must be NAME=PATH, got {spec!r}")
-        if not Path(path).exists():
-            raise ValueError(f"--policy {spec!r}: no file {path!r}")
-        extra.append((label, path))  # loaded by the workers
-    overrides: dict[str, Any] = {}
-    for spec in args.set:
-        field, _, value = spec.partition("=")
-        if not value:
-            raise ValueError(f"--set must be FIELD=VALUE, got {spec!r}")
-        try:
-            overrides[field] = json.loads(value)
-        except json.JSONDecodeError:
-            overrides[field] = value  # a string field, e.g. dynamics=nonlinear
+    extra = _policy_flags(args.policy)
+    overrides = _set_flags(args.set)
     if args.episodes < 2:
         raise ValueError(f"--episodes must be at least 2, got {args.episodes!r}")
-    # Every seed within the env's range (2**64 − 1 used to fail every row, exit 0).
+    # every seed within the env's range, before the work (a refused seed fails every row)
     from eelenv.envs.garden_eel import check_seed
 
     check_seed(args.first_seed, "--first-seed")
