@@ -266,6 +266,24 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
                                     **kw)
         return subs[name]
 
+    _add_solve(add)
+    add("compare", "controller comparison on the named scenes (the main job)", add_help=False)
+    add("sweep", "rerun the paper's sweeps (resumable; local processes or Dask)",
+        add_help=False)
+    add("figures", "regenerate the paper's figures (PNG + JSON data)", add_help=False)
+    add("tables", "rewrite the published tables from their JSON (--run: rerun their "
+        "commands first)", add_help=False)
+    for name, (_, text) in TRAINING_COMMANDS.items():
+        add(name, text, add_help=False)
+
+    _add_bench(add)
+    _add_animate(add)
+    _add_test_and_lint(add)
+    return ap, subs
+
+
+def _add_solve(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """The ``solve`` command."""
     s = add("solve", "solve one equilibrium or optimal posture and its linear stability",
             "Solve one posture of the filament θ''' + M'' = Λ_B cos θ − Λ_D sin²θ\n"
             "(docs/model.md §2) and print its summary and leading eigenvalues\n"
@@ -290,15 +308,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
                    help="skip the linear stability (eigenvalues with M held fixed)")
     s.set_defaults(func=_cmd_solve)
 
-    add("compare", "controller comparison on the named scenes (the main job)", add_help=False)
-    add("sweep", "rerun the paper's sweeps (resumable; local processes or Dask)",
-        add_help=False)
-    add("figures", "regenerate the paper's figures (PNG + JSON data)", add_help=False)
-    add("tables", "rewrite the published tables from their JSON (--run: rerun their "
-        "commands first)", add_help=False)
-    for name, (_, text) in TRAINING_COMMANDS.items():
-        add(name, text, add_help=False)
 
+def _add_bench(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """The ``bench`` command."""
     b = add("bench", "time against error of the solvers and the env (JSON + PNG)",
             "Run time-against-error benchmarks and write bench_NAME.json and\n"
             "work-precision plots bench_NAME.png under --out. Speeds measured on a\n"
@@ -310,6 +322,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
                    help="output folder (default: %(default)s)")
     b.set_defaults(func=_cmd_bench)
 
+
+def _add_animate(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """The ``animate`` command."""
     an = add("animate", "a GIF of one episode under passive, the expert and the shipped "
              "policy", terminal_text(_animation_doc()))
     an.add_argument("--out", default="results/animation/garden_eel.gif",
@@ -335,6 +350,9 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
                          "(default: %(default)g)")
     an.set_defaults(func=_cmd_animate)
 
+
+def _add_test_and_lint(add: Callable[..., argparse.ArgumentParser]) -> None:
+    """The ``test`` and ``lint`` commands (a source checkout)."""
     t = add("test", "run the test suite (source checkout; pytest)",
             "Run the test suite with pytest in the source checkout. Every argument\n"
             "after 'test' goes to pytest unchanged, e.g. './eel test -q -x\n"
@@ -351,7 +369,6 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, argparse.Argument
              "contracts in pyproject.toml) in the source checkout; exit status is the\n"
              "first failure's.")
     li.set_defaults(func=_cmd_lint)
-    return ap, subs
 
 
 def _missing_extra(command: str, e: ModuleNotFoundError) -> str | None:
