@@ -243,6 +243,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.dry_run:
         return 0
 
+    print(_ship(best, cands, held, summary, step, data))
+    return 0
+
+
+def _ship(best: dict[str, Any], cands: Sequence[dict[str, Any]], held: dict[str, Any] | None,
+          summary: dict[str, Any], step: dict[str, Any], data: Path) -> str:
+    """Fold, score and install the chosen run's policy under ``data`` (every shipped
+    file changes only once all of it worked, and all together), replacing another
+    algorithm's policy of the scene; returns the command file's text."""
     import tempfile
 
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
@@ -298,8 +307,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for other in replaced:
         print(f"replaced the {other} policy shipped for {scene_name!r} "
               f"({other}_{scene_name}.zip)")
-    print(text)
-    return 0
+    return text
 
 
 def _command_text(best: dict[str, Any], cands: Sequence[dict[str, Any]],
