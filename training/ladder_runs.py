@@ -131,7 +131,8 @@ def _archive(run: Path, into: str, head: str) -> str | None:
     return None
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The ``eelenv ladder-runs`` command line."""
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.ladder_runs",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--algos", nargs="+", required=True, metavar="ALGO")
@@ -156,6 +157,44 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="copy each finished run's record into DIR (e.g. docs/runs/ladder)")
     ap.add_argument("--dry-run", action="store_true", help="print what would run")
     ap.add_argument("--no-aggregate", action="store_true")
+    return ap
+
+
+def _run_jobs(jobs: list[tuple[str, Path, list[str]]], args: argparse.Namespace,
+              counts: dict[str, int], failed: list[str]) -> None:
+    """Start or resume every run of ``jobs`` (head, run folder, command), ``--workers`` at
+    a time or on the ``--scheduler``'s cluster; a failed run is counted and listed in
+    ``failed``, a finished one archived (``--archive``)."""
+    import concurrent.futures as cf
+
+    from eelenv.workers import executor
+
+    with executor(args.scheduler, args.workers) as (ex, _):
+        futures = {ex.submit(execute, cmd, str(run), args.timesteps): (head, run)
+                   for head, run, cmd in jobs}
+        for fut in cf.as_completed(futures):
+            head, run = futures[fut]
+            try:
+                rc = fut.result()
+            except Exception as exc:  # the task itself failed (not the run)
+                rc, why = -1, f"{type(exc).__name__}: {exc}"
+            else:
+                why = f"exit {rc}"
+            if rc != 0:
+                counts["failed"] += 1
+                failed.append(f"{run} ({why})")
+                print(f"{head}: FAILED ({why})", flush=True)
+                continue
+            print(f"{head}: finished", flush=True)
+            if args.archive is not None:
+                refused = _archive(run, args.archive, head)
+                if refused:
+                    counts["failed"] += 1
+                    failed.append(refused)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = _parser()
     args = ap.parse_args(argv)
     try:
         todo = plan(args.algos, args.rungs, args.seeds)
@@ -189,32 +228,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (" --resume" if st == "resume" else ""), flush=True)
         jobs.append((head, run, cmd))
     if jobs and not args.dry_run:
-        import concurrent.futures as cf
-
-        from eelenv.workers import executor
-
-        with executor(args.scheduler, args.workers) as (ex, _):
-            futures = {ex.submit(execute, cmd, str(run), args.timesteps): (head, run)
-                       for head, run, cmd in jobs}
-            for fut in cf.as_completed(futures):
-                head, run = futures[fut]
-                try:
-                    rc = fut.result()
-                except Exception as exc:  # the task itself failed (not the run)
-                    rc, why = -1, f"{type(exc).__name__}: {exc}"
-                else:
-                    why = f"exit {rc}"
-                if rc != 0:
-                    counts["failed"] += 1
-                    failed.append(f"{run} ({why})")
-                    print(f"{head}: FAILED ({why})", flush=True)
-                    continue
-                print(f"{head}: finished", flush=True)
-                if args.archive is not None:
-                    refused = _archive(run, args.archive, head)
-                    if refused:
-                        counts["failed"] += 1
-                        failed.append(refused)
+        _run_jobs(jobs, args, counts, failed)
     print(f"plan: {len(todo)} runs; {counts['done']} already finished, {counts['resume']} "
           f"resumed, {counts['new']} started, {counts['failed']} failed "
           f"({time.perf_counter() - t0:.0f} s)", flush=True)
