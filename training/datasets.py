@@ -56,6 +56,8 @@ from typing import Any
 
 import numpy as np
 
+from .dataset_checks import check_metadata
+
 __all__ = ["FIRST_SEED", "POLICIES", "check_metadata", "dataset_id", "load", "main",
            "make_dataset", "provenance", "record", "replay", "rungs", "tuned_parameters"]
 
@@ -344,100 +346,6 @@ def _data_path(did: str) -> Path:
     return Path(get_dataset_path(did)) / "data"
 
 
-def _registered_spec(env_id: str) -> Any:
-    import gymnasium as gym
-
-    from eelenv.envs import register_envs
-
-    register_envs()
-    return gym.spec(env_id)
-
-
-def _check_spec(where: str, text: Any, rung_id: str) -> None:
-    """``text`` (the JSON of an env spec in a dataset's metadata) is the rung's registered
-    spec in every field that decides what is built; ``ValueError`` naming ``where``."""
-    from eelenv.tasks import published_ids
-
-    try:
-        spec = json.loads(text) if isinstance(text, str) else None
-    except json.JSONDecodeError:
-        spec = None
-    if not isinstance(spec, dict):
-        raise ValueError(f"{where}: not the JSON of an env spec")
-    ids = list(published_ids())  # every id eelenv registers (register_envs)
-    env_id = spec.get("id")
-    if env_id not in ids:
-        raise ValueError(f"{where}: id {env_id!r} is not one of eelenv's registered ids "
-                         f"{ids}")
-    if env_id != rung_id:
-        raise ValueError(f"{where}: id {env_id!r} is not the rung's ({rung_id!r})")
-    want = _registered_spec(rung_id)
-    if spec.get("entry_point") != want.entry_point:
-        raise ValueError(f"{where}: entry point {spec.get('entry_point')!r} is not eelenv's "
-                         f"{want.entry_point!r}")
-    if spec.get("vector_entry_point") not in (None, want.vector_entry_point):
-        raise ValueError(f"{where}: vector entry point {spec.get('vector_entry_point')!r} "
-                         f"is not eelenv's {want.vector_entry_point!r}")
-    if spec.get("kwargs") != want.kwargs:
-        raise ValueError(f"{where}: kwargs {spec.get('kwargs')!r} are not the registered "
-                         f"{want.kwargs!r}")
-    if spec.get("additional_wrappers") not in (None, []):
-        raise ValueError(f"{where}: additional_wrappers {spec.get('additional_wrappers')!r}: "
-                         "a dataset of the rung records its env without wrappers")
-    if spec.get("max_episode_steps") != want.max_episode_steps:
-        raise ValueError(f"{where}: max_episode_steps {spec.get('max_episode_steps')!r} is "
-                         f"not the registered {want.max_episode_steps!r}")
-
-
-def check_metadata(path: str | Path, rung_id: str) -> dict[str, Any]:
-    """Check a dataset's ``data/metadata.json`` as data, before Minari reads it.
-
-    Its ``env_spec`` (and ``eval_env_spec``, if any) must be the rung's registered spec
-    in each field that decides what ``gym.make`` builds (id, entry points, kwargs,
-    ``max_episode_steps``, no wrappers), and its ``observation_space`` and ``action_space`` must
-    be present and the rung's (a missing one is refused, never rebuilt from the spec).
-    Nothing in the file is built or imported. Returns the parsed metadata.
-
-    Raises
-    ------
-    ValueError
-        Naming ``path`` and the entry.
-    """
-    import gymnasium as gym
-    from minari.serialization import serialize_space
-
-    path = Path(path)
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not JSON ({type(e).__name__}: {e})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{path}: not a JSON object")
-    if "env_spec" not in meta:
-        raise ValueError(f"{path}: no env_spec (the rung's env is recorded with its data)")
-    for key in ("env_spec", "eval_env_spec"):
-        if key in meta:
-            _check_spec(f"{path}: {key}", meta[key], rung_id)
-    _registered_spec(rung_id)  # registered, then built: our own env, for its spaces
-    env = gym.make(rung_id)
-    try:
-        for key, want in (("observation_space", env.observation_space),
-                          ("action_space", env.action_space)):
-            if key not in meta:
-                raise ValueError(f"{path}: no {key} (the rung's is recorded with its data; "
-                                 "it is not rebuilt)")
-            try:
-                got = json.loads(meta[key]) if isinstance(meta[key], str) else None
-            except json.JSONDecodeError:
-                got = None
-            if got != json.loads(serialize_space(want)):
-                shown = meta[key] if len(str(meta[key])) < 200 else f"{str(meta[key])[:200]}…"
-                raise ValueError(f"{path}: {key} {shown} is not the rung's ({want})")
-    finally:
-        env.close()
-    return meta
-
-
 def stale_scene(task: str, prov: dict[str, Any]) -> str | None:
     """Why a dataset's recorded scene is not the rung's preset now (None: it is): a
     preset changed since (e.g. an integrator tolerance), the episodes are another task's."""
@@ -496,10 +404,8 @@ def replay(dataset: Any, episode: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(observations), np.array(rewards)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from eelenv.baselines.controllers import NotApplicable
-
-    from eelenv.io import atomic_write_json
+def _parser() -> argparse.ArgumentParser:
+    """The ``eelenv datasets`` command line."""
     from eelenv.tasks import LADDER
 
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.datasets",
@@ -523,6 +429,62 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help="JSON of what was made, kept or skipped, with the seconds "
                          "(default: %(default)s)")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
+    return ap
+
+
+def _one_dataset(ap: argparse.ArgumentParser, args: argparse.Namespace, rung: Any,
+                 policy: str, tuned: dict[str, Any]) -> dict[str, Any]:
+    """Make (or keep) the dataset of ``policy`` on ``rung``; returns its report row, whose
+    ``status`` is "made", "kept", "n/a" or "failed". ``tuned``: the rung's tuned
+    parameters by rung id, filled on first use (one tuning for both policies)."""
+    import minari
+    from eelenv.baselines.controllers import NotApplicable
+
+    did = dataset_id(rung.id, policy)
+    row: dict[str, Any] = {"rung": rung.id, "policy": policy, "dataset": did}
+    if _data_path(did).is_dir():
+        try:
+            prov = provenance(load(rung.id, policy))
+        except ValueError as exc:  # not the rung's dataset: never remade over
+            ap.error(f"{did}: {exc}")
+        same = (prov.get("episodes"), prov.get("first_seed")) == (
+            args.episodes, args.first_seed) and stale_scene(rung.id, prov) is None
+        if same and not args.overwrite:
+            print(f"kept {did}: made with the same episodes and seeds "
+                  f"({prov.get('record_seconds', math.nan):.0f} s then)")
+            return {**row, "status": "kept", "seconds": prov.get("record_seconds")}
+        if not args.overwrite:
+            why = stale_scene(rung.id, prov) or (
+                f"{prov.get('episodes')} episodes from seed {prov.get('first_seed')}")
+            ap.error(f"{did} exists with {why}: give --overwrite to remake it")
+        minari.delete_dataset(did)
+    try:
+        if rung.id not in tuned:
+            t0 = time.perf_counter()
+            print(f"{rung.id}: tuning on the training seeds as compare does …", flush=True)
+            tuned[rung.id] = tuned_parameters(rung.id)
+            print(f"  tuned in {time.perf_counter() - t0:.0f} s", flush=True)
+        ds = make_dataset(rung.id, policy, args.episodes, args.first_seed,
+                          tuned=tuned[rung.id], progress=args.progress)
+    except NotApplicable as exc:
+        print(f"skipped {did}: the {policy} controller does not apply to {rung.id} ({exc})")
+        return {**row, "status": "n/a", "note": str(exc)}
+    except Exception as exc:  # noqa: BLE001 - counted and reported, the rest runs
+        print(f"FAILED {did}: {type(exc).__name__}: {exc}")
+        return {**row, "status": "failed", "note": f"{type(exc).__name__}: {exc}"}
+    prov = provenance(ds)
+    lost = sum(1 for ep in ds.iterate_episodes() if ep.terminations[-1])
+    print(f"wrote {did}: {ds.total_episodes} episodes, {ds.total_steps} steps "
+          f"({lost} lost before the horizon), {prov['record_seconds']:.1f} s")
+    return {**row, "status": "made", "episodes": ds.total_episodes,
+            "steps": ds.total_steps, "lost": lost, "seconds": prov["record_seconds"]}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from eelenv.io import atomic_write_json
+    from eelenv.validation import check_out_dir
+
+    ap = _parser()
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be at least 1")
@@ -530,63 +492,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         chosen = rungs(args.tasks)
     except ValueError as exc:
         ap.error(f"--tasks: {exc}")
-    import minari
-
+    if args.report:  # before the work, not after it
+        try:
+            check_out_dir(Path(args.report).parent, "--report")
+        except ValueError as exc:
+            ap.error(str(exc))
     _set_root(args.root)
     rows: list[dict[str, Any]] = []
     counts = {"made": 0, "kept": 0, "n/a": 0, "failed": 0}
+    tuned: dict[str, Any] = {}
     for rung in chosen:
-        tuned: dict[str, Any] | None = None
         for policy in args.policies:
-            did = dataset_id(rung.id, policy)
-            row: dict[str, Any] = {"rung": rung.id, "policy": policy, "dataset": did}
-            if _data_path(did).is_dir():
-                try:
-                    prov = provenance(load(rung.id, policy))
-                except ValueError as exc:  # not the rung's dataset: never remade over
-                    ap.error(f"{did}: {exc}")
-                same = (prov.get("episodes"), prov.get("first_seed")) == (
-                    args.episodes, args.first_seed) and stale_scene(rung.id, prov) is None
-                if same and not args.overwrite:
-                    print(f"kept {did}: made with the same episodes and seeds "
-                          f"({prov.get('record_seconds', math.nan):.0f} s then)")
-                    counts["kept"] += 1
-                    rows.append({**row, "status": "kept",
-                                 "seconds": prov.get("record_seconds")})
-                    continue
-                if not args.overwrite:
-                    why = stale_scene(rung.id, prov) or (
-                        f"{prov.get('episodes')} episodes from seed {prov.get('first_seed')}")
-                    ap.error(f"{did} exists with {why}: give --overwrite to remake it")
-                minari.delete_dataset(did)
-            try:
-                if tuned is None:
-                    t0 = time.perf_counter()
-                    print(f"{rung.id}: tuning on the training seeds as compare does …",
-                          flush=True)
-                    tuned = tuned_parameters(rung.id)
-                    print(f"  tuned in {time.perf_counter() - t0:.0f} s", flush=True)
-                ds = make_dataset(rung.id, policy, args.episodes, args.first_seed,
-                                  tuned=tuned, progress=args.progress)
-            except NotApplicable as exc:
-                print(f"skipped {did}: the {policy} controller does not apply to "
-                      f"{rung.id} ({exc})")
-                counts["n/a"] += 1
-                rows.append({**row, "status": "n/a", "note": str(exc)})
-                continue
-            except Exception as exc:  # noqa: BLE001 - counted and reported, the rest runs
-                print(f"FAILED {did}: {type(exc).__name__}: {exc}")
-                counts["failed"] += 1
-                rows.append({**row, "status": "failed", "note": f"{type(exc).__name__}: {exc}"})
-                continue
-            prov = provenance(ds)
-            lost = sum(1 for ep in ds.iterate_episodes() if ep.terminations[-1])
-            print(f"wrote {did}: {ds.total_episodes} episodes, {ds.total_steps} steps "
-                  f"({lost} lost before the horizon), {prov['record_seconds']:.1f} s")
-            counts["made"] += 1
-            rows.append({**row, "status": "made", "episodes": ds.total_episodes,
-                         "steps": ds.total_steps, "lost": lost,
-                         "seconds": prov["record_seconds"]})
+            rows.append(_one_dataset(ap, args, rung, policy, tuned))
+            counts[rows[-1]["status"]] += 1
     print(f"datasets: {counts['made']} made, {counts['kept']} kept, {counts['n/a']} skipped "
           f"(policy does not apply), {counts['failed']} failed")
     if args.report:

@@ -90,6 +90,23 @@ def test_bad_arguments_are_named(tmp_path, monkeypatch):
         datasets.load("reach", "expert")
 
 
+def test_a_report_that_cannot_be_written_is_refused_before_any_dataset(tmp_path, monkeypatch,
+                                                                      capsys):
+    """--report under /proc or under a regular file: argparse's error naming --report
+    (exit 2) before any tuning or recording (it was written, and failed, at the end)."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for rep in ("/proc/nope/rep.json", str(afile / "rep.json")):
+        with pytest.raises(SystemExit) as e:
+            datasets.main(["--tasks", "forward", "--policies", "expert", "--root",
+                           str(tmp_path), "--report", rep, "--no-progress"])
+        assert e.value.code == 2
+        captured = capsys.readouterr()
+        assert "--report" in captured.err and "tuning" not in captured.out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
 # -- a dataset is data: nothing in its files runs, its env and spaces are the rung's -------
 
 
