@@ -61,6 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .validation import check_int
 from .workers import die_with_parent, executor
 
 __all__ = ["Line", "SweepResult", "check_journal", "die_with_parent", "executor",
@@ -276,10 +277,11 @@ def check_journal(path: Path) -> None:
     """Refuse an ``out`` that is not a journal to append to, before any work.
 
     A symbolic link (followed, it would write where the link leads), anything but a
-    regular file, or an existing file with a non-empty line that is not a journal
-    record (:func:`_is_record`) nor the start of one cut off by a kill (a later run
-    appends after it) is a ``ValueError`` naming the path. A missing or empty file is a
-    new journal.
+    regular file, or an existing file whose first non-empty line is not a journal
+    record (:func:`_is_record`) nor the start of one cut off by a kill, or with a later
+    line that is not even a JSON object's start (a damaged record is skipped and its
+    line rerun when the journal is read; prose is not a journal) is a ``ValueError``
+    naming the path. A missing or empty file is a new journal.
     """
     if path.is_symlink():
         raise ValueError(f"out={str(path)!r} is a symbolic link: a journal is written "
@@ -288,13 +290,19 @@ def check_journal(path: Path) -> None:
         return
     if not path.is_file():
         raise ValueError(f"out={str(path)!r} is not a file")
+    first = True
     with open(path, "rb") as f:
         for number, raw in enumerate(f, 1):
             line = raw.strip()
-            if line and not (_is_record(line) or _RECORD_START.match(line)):
+            if not line:
+                continue
+            ok = (_is_record(line) or _RECORD_START.match(line) is not None if first
+                  else line.startswith(b"{"))
+            if not ok:
                 raise ValueError(f"out={str(path)!r} is not a sweep journal (its line "
                                  f"{number} is not a record of one): give a new file or "
                                  "a journal")
+            first = False
 
 
 class _Journal:
@@ -434,15 +442,9 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
         Bad arguments, duplicate keys, ``out`` not a journal (a symbolic link, a folder,
         a file of something else), or the journal locked by another sweep.
     """
-    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
-                                or workers < 1):
-        raise ValueError(f"workers must be a positive integer or None, got {workers!r}")
-    if scheduler is not None and not isinstance(scheduler, str):
-        from distributed import Client
-
-        if not isinstance(scheduler, Client):
-            raise ValueError(f"scheduler must be an address string, a distributed.Client "
-                             f"or None, got {type(scheduler).__name__}")
+    if workers is not None:
+        check_int(workers, "workers", lo=1)
+    _check_scheduler(scheduler)
     todo_lines = _check_lines(lines)
     path = Path(out)
     t0 = time.perf_counter()
@@ -450,16 +452,7 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
     try:
         old, bad, unverified = _read_records(path)
         _warn_skipped(path, bad, unverified, "; their lines rerun")
-        records: dict[str, dict[str, Any]] = {}
-        reused, failed, todo = [], [], []
-        for ln in todo_lines:
-            rec = old.get(ln.key)
-            if rec is not None and rec.get("fingerprint") == ln.fingerprint and (
-                    rec.get("status") == "ok" or not retry_errors):
-                records[ln.key] = rec
-                (reused if rec.get("status") == "ok" else failed).append(ln.key)
-            else:
-                todo.append(ln)
+        records, reused, failed, todo = _reuse(todo_lines, old, retry_errors)
         computed: list[str] = []
         bar = None
         if progress:
@@ -488,6 +481,34 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
     ordered = {ln.key: records[ln.key] for ln in todo_lines}
     return SweepResult(records=ordered, computed=computed, reused=reused, failed=failed,
                        out=path, elapsed=time.perf_counter() - t0)
+
+
+def _check_scheduler(scheduler: Any) -> None:
+    """A scheduler is None, an address string or a ``distributed.Client``."""
+    if scheduler is not None and not isinstance(scheduler, str):
+        from distributed import Client
+
+        if not isinstance(scheduler, Client):
+            raise ValueError(f"scheduler must be an address string, a distributed.Client "
+                             f"or None, got {type(scheduler).__name__}")
+
+
+def _reuse(lines: list[Line], old: dict[str, dict[str, Any]], retry_errors: bool
+           ) -> tuple[dict[str, dict[str, Any]], list[str], list[str], list[Line]]:
+    """The journal's records that stand for ``lines`` (same key and fingerprint, "ok",
+    or any status without ``retry_errors``): (records by key, reused keys, failed keys,
+    the lines still to run)."""
+    records: dict[str, dict[str, Any]] = {}
+    reused, failed, todo = [], [], []
+    for ln in lines:
+        rec = old.get(ln.key)
+        if rec is not None and rec.get("fingerprint") == ln.fingerprint and (
+                rec.get("status") == "ok" or not retry_errors):
+            records[ln.key] = rec
+            (reused if rec.get("status") == "ok" else failed).append(ln.key)
+        else:
+            todo.append(ln)
+    return records, reused, failed, todo
 
 
 def _stream(ex: cf.Executor, todo: list[Line], *, window: int) -> Iterator[dict[str, Any]]:

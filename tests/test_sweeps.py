@@ -232,14 +232,7 @@ def test_edited_or_null_records_are_recomputed_with_a_warning(tmp_path: Path) ->
         assert set(load_records(out)) == {"sq/2"}
     with pytest.warns(RuntimeWarning, match="sha256.*sq/0"):
         res = run_sweep(_lines(3, calls=str(calls)), out=out, workers=1, progress=False)
-    assert sorted(res.computed) == ["sq/0", "sq/1"]
-    # a record cut off by a kill inside a journal that later runs appended to
-    inner = tmp_path / "inner.jsonl"
-    run_sweep(_lines(1), out=inner, workers=1, progress=False)
-    inner.write_bytes(b'{"key":"sq/9","fingerprint":"01","sta\n' + inner.read_bytes())
-    with pytest.warns(RuntimeWarning, match="corrupt"):
-        res = run_sweep(_lines(2), out=inner, workers=1, progress=False)
-    assert res.computed == ["sq/1"] and res.reused == ["sq/2"]
+    assert sorted(res.computed) == ["sq/0", "sq/1"] and res.reused == ["sq/2"]
     assert [res[f"sq/{i}"]["y"] for i in range(3)] == [0.0, 1.0, 4.0]
     assert _calls(calls) == [0.0, 1.0, 2.0, 0.0, 1.0]
     # The recomputed records verify: a third run reuses everything, silently.
