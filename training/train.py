@@ -245,20 +245,15 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
 
 def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     import torch
-    from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
+    from eelenv.baselines.scoring import DEFAULT_SEEDS
 
     from eelenv.io import atomic_write_bytes
 
-    from .algos import load_policy
     from .callbacks import (
         VALIDATION_SEEDS,
         Checkpointer,
-        Clock,
         ProgressBar,
         ScoreEval,
-        live_policy,
-        normalised,
-        references,
     )
 
     torch.set_num_threads(cfg.threads)
@@ -272,39 +267,10 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
         raise
     seeds = DEFAULT_SEEDS[:cfg.eval_episodes] if cfg.eval_episodes <= len(DEFAULT_SEEDS) \
         else tuple(range(DEFAULT_SEEDS[0], DEFAULT_SEEDS[0] + cfg.eval_episodes))
-    ref_path = out / "references.json"
-    # Reused only by a resumed run, whose config (scene, seeds) was checked equal; a
-    # new run in a folder left by a run killed before its first checkpoint recomputes.
-    refs = json.loads(ref_path.read_text()) if ck is not None and ref_path.exists() else None
-    if refs is not None and "expert" not in refs:
-        raise CheckpointError(f"{out}: this run was scored against MPC (before the score was the "
-                         f"task's expert's); its evaluation history cannot be continued in "
-                         f"the new score: start it again in a new folder")
-    if refs is None:
-        refs = references(scene, seeds)
-        atomic_write_bytes(ref_path, json.dumps(refs, indent=1).encode())
+    refs = _run_references(out, scene, seeds, resumed=ck is not None)
     atomic_write_bytes(out / "config.json", json.dumps(cfg.to_dict(), indent=1).encode())
 
-    Algo = _algo(cfg.algo)
-    if ck is None:
-        noise = {"action_noise": _action_noise(spec, venv)} if spec.action_noise else {}
-        model = Algo(spec.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
-                     **spec.kwargs, **noise)
-        clock = Clock()
-    else:
-        model = _restore_model(ck, Algo, venv, spec, cfg.algo)
-        set_env_state(venv, {k: v for k, v in ck["arrays"].items()
-                             if k.startswith(("env/", "vecmonitor/", "vecnormalize/"))})
-        if getattr(model, "replay_buffer", None) is not None:
-            set_replay(model, ck["arrays"], ck["path"])
-        if getattr(model, "_last_lstm_states", None) is not None:
-            _set_lstm_states(model, ck["arrays"], ck["path"])
-        try:
-            set_rng_state(ck["state"]["rng"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as e:
-            raise CheckpointError(f"{ck['path']}: its RNG state does not read back ({e!r})"
-                             ) from None
-        clock = Clock(ck["state"]["elapsed"])
+    model, clock = _model(cfg, spec, venv, ck)
     model.set_logger(_logger(out, ck["step"] if ck else None))
 
     def save_best() -> None:
@@ -336,6 +302,73 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
         evaluator.evaluate()
     write_checkpoint(out, model, cfg, named, clock)
 
+    summary = _finish(model, cfg, spec, scene, seeds, refs, evaluator, train_seconds)
+    venv.close()
+    return summary
+
+
+def _run_references(out: Path, scene: Any, seeds: tuple[int, ...], *, resumed: bool
+                    ) -> dict[str, Any]:
+    """The run's reference scores (references.json): reused only by a resumed run, whose
+    config (scene, seeds) was checked equal; a new run in a folder left by a run killed
+    before its first checkpoint recomputes them."""
+    from eelenv.io import atomic_write_bytes
+
+    from .callbacks import references
+
+    ref_path = out / "references.json"
+    refs = json.loads(ref_path.read_text()) if resumed and ref_path.exists() else None
+    if refs is not None and "expert" not in refs:
+        raise CheckpointError(f"{out}: this run was scored against MPC (before the score was the "
+                         f"task's expert's); its evaluation history cannot be continued in "
+                         f"the new score: start it again in a new folder")
+    if refs is None:
+        refs = references(scene, seeds)
+        atomic_write_bytes(ref_path, json.dumps(refs, indent=1).encode())
+    return refs
+
+
+def _model(cfg: TrainConfig, spec: Any, venv: Any, ck: dict[str, Any] | None
+           ) -> tuple[Any, Any]:
+    """The SB3 model and the run's clock: new, or restored from the checkpoint ``ck``
+    (weights, the env's and the replay buffer's state, LSTM states, RNG, elapsed time)."""
+    from .callbacks import Clock
+
+    Algo = _algo(cfg.algo)
+    if ck is None:
+        noise = {"action_noise": _action_noise(spec, venv)} if spec.action_noise else {}
+        model = Algo(spec.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
+                     **spec.kwargs, **noise)
+        clock = Clock()
+    else:
+        model = _restore_model(ck, Algo, venv, spec, cfg.algo)
+        set_env_state(venv, {k: v for k, v in ck["arrays"].items()
+                             if k.startswith(("env/", "vecmonitor/", "vecnormalize/"))})
+        if getattr(model, "replay_buffer", None) is not None:
+            set_replay(model, ck["arrays"], ck["path"])
+        if getattr(model, "_last_lstm_states", None) is not None:
+            _set_lstm_states(model, ck["arrays"], ck["path"])
+        try:
+            set_rng_state(ck["state"]["rng"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            raise CheckpointError(f"{ck['path']}: its RNG state does not read back ({e!r})"
+                             ) from None
+        clock = Clock(ck["state"]["elapsed"])
+    return model, clock
+
+
+def _finish(model: Any, cfg: TrainConfig, spec: Any, scene: Any, seeds: tuple[int, ...],
+            refs: dict[str, Any], evaluator: Any, train_seconds: float) -> dict[str, Any]:
+    """Export the final policy, score it and the best on validation on ``seeds``, and
+    write summary.json; returns the summary."""
+    from eelenv.baselines.scoring import evaluate
+
+    from eelenv.io import atomic_write_bytes
+
+    from .algos import load_policy
+    from .callbacks import live_policy, normalised
+
+    out = Path(cfg.out)
     _export(model, model.get_vec_normalize_env(), out / "final" / "model.zip", cfg.algo)
     s = evaluate(live_policy(model), scene, seeds=seeds, name=cfg.algo, normalise_score=False)
     best: dict[str, Any] | None = None
@@ -358,7 +391,6 @@ def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     }
     atomic_write_bytes(out / "summary.json",
                        json.dumps(summary, indent=1, default=float).encode())
-    venv.close()
     return summary
 
 
