@@ -227,18 +227,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                                                  np.ndarray, dict[str, Any]]:
         t, sc = self.task, self.scene
         n, k = t.n, t.k
-        N = self.num_envs
-        a = actions if isinstance(actions, np.ndarray) else np.asarray(actions)
-        if a.dtype.kind != "f":  # (the clip below casts floats)
-            check_action_dtype(a, "actions")
-            a = a.astype(np.float64)
-        if not self._seeded:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        if a.shape != (N, k):
-            raise ValueError(f"actions must have shape {(N, k)}, got {a.shape}")
-        if not np.isfinite(a.sum()) and not np.isfinite(a).all():
-            bad = np.nonzero(~np.isfinite(a).all(axis=1))[0]
-            raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not")
+        a = self._checked_actions(actions)
         cur = self._cur
         m = n + k + 2
         Yc, Yn = self._Y[cur], self._Y[1 - cur]
@@ -289,7 +278,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             obs_rows += t.sensing_noise(self._sense_seed, steps)[:, 0].T
         np.clip(obs_rows, -OBS_BOUND, OBS_BOUND, out=obs_rows)
         if self._reach:
-            obs = np.empty((N, t.obs_dim), np.float32)
+            obs = np.empty((self.num_envs, t.obs_dim), np.float32)
             obs[:, :t.readout_dim] = obs_rows.T
             obs[:, t.readout_dim:] = t.target_observation(targets)
         else:
@@ -309,6 +298,33 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             info["cost_reach"], info["distance"] = cost_reach, np.sqrt(reach)
             keys = _INFO_KEYS + _REACH_INFO_KEYS
 
+        self._autoreset(obs, reward, terminated, truncated, info, keys)
+        return obs, reward, terminated, truncated, info
+
+    def _checked_actions(self, actions: Any) -> np.ndarray:
+        """The batch's actions as a float array of shape (N, k), finite, after a reset;
+        else the error naming them."""
+        a = actions if isinstance(actions, np.ndarray) else np.asarray(actions)
+        if a.dtype.kind != "f":  # (the clip in step casts floats)
+            check_action_dtype(a, "actions")
+            a = a.astype(np.float64)
+        if not self._seeded:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        N, k = self.num_envs, self.task.k
+        if a.shape != (N, k):
+            raise ValueError(f"actions must have shape {(N, k)}, got {a.shape}")
+        if not np.isfinite(a.sum()) and not np.isfinite(a).all():
+            bad = np.nonzero(~np.isfinite(a).all(axis=1))[0]
+            raise ValueError(f"actions must be finite; copies {bad[:10].tolist()} are not")
+        return a
+
+    def _autoreset(self, obs: np.ndarray, reward: np.ndarray, terminated: np.ndarray,
+                   truncated: np.ndarray, info: dict[str, Any], keys: tuple[str, ...]
+                   ) -> None:
+        """Gymnasium's autoreset of the copies whose episode ended, in place: NEXT_STEP,
+        the copies that ended on the previous step start anew now (their reward 0, not
+        done); SAME_STEP, the copies ending now start anew, their last observation in
+        ``info["final_obs"]``. Sets the info keys' masks."""
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             prev = np.nonzero(self._done)[0]
             if prev.size:
@@ -337,7 +353,6 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 info["_final_obs"] = ended
                 self._episode[done] += np.uint64(1)
                 obs[done] = self._start(done)
-        return obs, reward, terminated, truncated, info
 
     def _nonlinear(self, W: np.ndarray, Y: np.ndarray) -> None:
         """Nonlinear mode: δθ₊ by the ETD2RK step into ``Y``'s state rows, a, d, f
