@@ -52,7 +52,14 @@ from eelenv.validation import check_finite, check_int
 
 from .controllers import SHAPE_WEIGHTS, Controller, quiet_stdout, tuned_shape_weight
 from .errors import NotApplicable
-from .model import LinearModel, cost_terms, linear_model
+from .model import (
+    NO_BOUND,
+    VIABILITY_PENALTY,
+    LinearModel,
+    cost_terms,
+    linear_model,
+    viability_rows,
+)
 from .observers import FlowObserver, observer_for, unpack_estimator_state
 
 Array = NDArray[np.float64]
@@ -232,31 +239,10 @@ class Expert(Controller):
         self._Hc = 0.5 * (Hc + Hc.T)
         self._Hc_inv = np.linalg.inv(self._Hc)
 
-    def _setup_rows(self) -> None:
-        """The soft state rows |ℓ_r·δθ_j| ≤ c_r (+ one slack) of the QP (``viability``):
-        left eigenvectors ℓ of the growing modes of the linear step (|μ| > 1),
-        c = viability·Σ|ℓ·B_i|/(|μ| − 1), the largest amplitude from which saturated
-        actuators can still bring the mode back in still water. (The same rows on
-        the shape itself, the held range at every third node, made qrqp take seconds
-        a QP at H = 20: not kept.)"""
-        E, B = self.model.E, self.model.B
-        n = E.shape[0]
-        rows: list[Array] = []
-        limits: list[float] = []
-        if self.viability is not None:
-            mu, V = np.linalg.eig(E.T)
-            for i in np.nonzero((np.abs(mu) > 1.0) & (np.abs(mu.imag) < 1e-12))[0]:
-                ell = np.real(V[:, i])
-                ell /= np.abs(ell).max()
-                rows.append(ell)
-                limits.append(self.viability * np.abs(ell @ B).sum() / (abs(mu[i].real) - 1.0))
-        self._ell = np.array(rows).reshape(len(rows), n)
-        self._row_limit = np.array(limits)
-
     def _setup_qp(self) -> None:
         import casadi as ca
 
-        self._setup_rows()
+        self._ell, self._row_limit = viability_rows(self.model, self.viability)
         nv = self.horizon * self.k
         opts = {"printLevel": "none", "print_time": False, "error_on_fail": False,
                 "sparse": False}
@@ -357,12 +343,15 @@ class Expert(Controller):
         gu = 2.0 * (U.reshape(Nb, self.horizon, self.k) @ self._Ha + self._g).reshape(Nb, -1)
         return gx + gu
 
-    def _rollout(self, x0: Array, U: Array, D: Array) -> tuple[Array, Array]:
+    def _rollout(self, x0: Array, U: Array, D: Array, X: Array | None = None
+                 ) -> tuple[Array, Array]:
         """Nonlinear rollout and its sensitivities G (N, H, n, H·k): the states by the
-        env's step, then the Jacobians of several steps per pass (stacked (h, N, ·), at
-        most 64 rows: larger stacks leave the cache and were slower than step by step)."""
+        env's step (or ``X``, those of this plan already rolled out), then the Jacobians
+        of several steps per pass (stacked (h, N, ·), at most 64 rows: larger stacks
+        leave the cache and were slower than step by step)."""
         N, n, k, Hh = x0.shape[0], self.task.n, self.k, self.horizon
-        X = self._plain_rollout(x0, U, D)
+        if X is None:
+            X = self._plain_rollout(x0, U, D)
         starts = np.empty((Hh, N, n))
         starts[0] = x0
         starts[1:] = X[:, :-1].transpose(1, 0, 2)
@@ -404,6 +393,7 @@ class Expert(Controller):
         """The plan: one QP on the condensed linear model (``linear``), else
         ``iterations`` Gauss–Newton steps on the env's nonlinear step, each with a
         backtracking line search on the nonlinear cost (RTI without it oscillated)."""
+        X = None
         for _ in range(1 if linear else self.iterations):
             if linear:
                 X = (np.einsum("jnm,bm->bjn", self._Phi, x0)
@@ -414,7 +404,7 @@ class Expert(Controller):
                 dU = -grad @ self._Hc_inv  # symmetric
                 Hc = None
             else:
-                X, G = self._rollout(x0, U, D)
+                X, G = self._rollout(x0, U, D, X)
                 grad = self._gradient(X, U, G, xi_H, ctx)
                 Nb = G.shape[0]
                 QG = np.matmul(self._Qb[None], G).reshape(Nb, -1, G.shape[-1])
@@ -427,7 +417,7 @@ class Expert(Controller):
                 dU = -np.linalg.solve(Hc, grad[:, :, None])[:, :, 0]
             Unew = self._bounded(U + dU, U, dU, X, G, grad, Hc)
             if not linear:
-                Unew = self._line_search(x0, U, Unew, X, D, xi_H, ctx)
+                Unew, X = self._line_search(x0, U, Unew, X, D, xi_H, ctx)
             U = Unew
         return U
 
@@ -459,23 +449,34 @@ class Expert(Controller):
         return X
 
     def _line_search(self, x0: Array, U: Array, Unew: Array, X: Array, D: Array,
-                     xi_H: Array, ctx: tuple[Array, ...] | None = None) -> Array:
+                     xi_H: Array, ctx: tuple[Array, ...] | None = None
+                     ) -> tuple[Array, Array | None]:
+        """The plan after a backtracking search from U toward Unew (each copy's first
+        step length that lowers its cost; U itself where none does) and its rollout
+        where the next iteration's would give it bit for bit (every copy accepted at the
+        full step, rolled out with the whole batch, or kept at U), else None."""
         J0 = self._cost(X, U, xi_H, ctx)
-        out = U.copy()
+        out, Xout = U.copy(), X.copy()
         todo = np.ones(U.shape[0], dtype=bool)
         for alpha in (1.0, 0.5, 0.25, 0.125):
             Ua = U[todo] + alpha * (Unew[todo] - U[todo])
             sub = None if ctx is None else tuple(c[todo] for c in ctx)
-            Ja = self._cost(self._plain_rollout(x0[todo], Ua, D[todo]), Ua, xi_H[todo], sub)
-            ok = Ja < J0[todo]
+            Xa = self._plain_rollout(x0[todo], Ua, D[todo])
+            ok = self._cost(Xa, Ua, xi_H[todo], sub) < J0[todo]
             idx = np.nonzero(todo)[0]
+            if alpha < 1.0 and ok.any():
+                # rolled out as a part of the batch: a product's rows may round
+                # otherwise than in the whole batch's, so the next rollout is redone
+                Xout = None
             out[idx[ok]] = Ua[ok]
+            if Xout is not None:
+                Xout[idx[ok]] = Xa[ok]
             todo[idx[ok]] = False
             if not todo.any():
                 break
         self.stats["line_search_rejects"] = self.stats.get("line_search_rejects", 0) + int(
             todo.sum())
-        return out
+        return out, Xout
 
     def _bounded(self, Unew: Array, U: Array, dU: Array, X: Array, G: Array, grad: Array,
                  Hc: Array | None) -> Array:
@@ -524,13 +525,13 @@ class Expert(Controller):
             Hs[nv, nv] = rho
             gs = np.concatenate([grad, [rho]])
             A = np.block([[M, -np.ones((M.shape[0], 1))], [M, np.ones((M.shape[0], 1))]])
-            lba = np.concatenate([np.full(M.shape[0], -_BIG), -c - mbar])
-            uba = np.concatenate([c - mbar, np.full(M.shape[0], _BIG)])
+            lba = np.concatenate([np.full(M.shape[0], -NO_BOUND), -c - mbar])
+            uba = np.concatenate([c - mbar, np.full(M.shape[0], NO_BOUND)])
             s0 = max(0.0, float(np.abs(mbar + M @ x0).max() - c.min()))
             with quiet_stdout():
                 sol = self._qp_v(h=Hs, g=gs, a=A, lba=lba, uba=uba,
                                  lbx=np.concatenate([lo, [0.0]]),
-                                 ubx=np.concatenate([hi, [_BIG]]),
+                                 ubx=np.concatenate([hi, [NO_BOUND]]),
                                  x0=np.concatenate([x0, [s0]]))
             st = self._qp_v.stats()
         self.stats["qp_iterations"] += int(st.get("iter_count", 0) or 0)
@@ -586,10 +587,3 @@ class Expert(Controller):
         s["horizon"], s["iterations"] = self.horizon, self.iterations
         s["shape_weight"], s["estimator"] = self.shape_weight, self.estimator
         return s
-
-
-#: Penalty on the viability slack, relative to the largest diagonal entry of the QP's
-#: Hessian (large: the rows act as constraints unless they cannot be met).
-VIABILITY_PENALTY = 1e4
-#: "No bound" for qpOASES (an IEEE inf in a constraint row made it report infeasible).
-_BIG = 1e20

@@ -65,7 +65,8 @@ from numpy.typing import NDArray
 from eelenv.dynamics.outcome import drag_factor
 
 from .controllers import NotApplicable, quiet_stdout
-from .expert import _BIG, Expert
+from .expert import Expert
+from .model import NO_BOUND
 
 Array = NDArray[np.float64]
 
@@ -337,12 +338,12 @@ class Hedge(Expert):
         else:
             gs = np.concatenate([grad, np.full(Hh, self.penalty)])
             lim = self._limit_flat
-            up = np.where(rows, lim - X0f, _BIG)
-            lo = np.where(rows, -lim - X0f, -_BIG)
-            lba = np.concatenate([np.full(X0f.size, -_BIG), lo])
-            uba = np.concatenate([up, np.full(X0f.size, _BIG)])
+            up = np.where(rows, lim - X0f, NO_BOUND)
+            lo = np.where(rows, -lim - X0f, -NO_BOUND)
+            lba = np.concatenate([np.full(X0f.size, -NO_BOUND), lo])
+            uba = np.concatenate([up, np.full(X0f.size, NO_BOUND)])
             lbx = np.concatenate([-np.ones(nv), np.zeros(Hh)])
-            ubx = np.concatenate([np.ones(nv), np.full(Hh, _BIG)])
+            ubx = np.concatenate([np.ones(nv), np.full(Hh, NO_BOUND)])
             with quiet_stdout():
                 sol = self._qp_h(h=self._Hs_c, g=gs, a=self._A_c, lba=lba, uba=uba, lbx=lbx,
                                  ubx=ubx, x0=x0)

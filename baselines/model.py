@@ -29,7 +29,8 @@ from .linalg import LQRGain, dlqr, steady_target
 
 Array = NDArray[np.float64]
 
-__all__ = ["LinearModel", "cost_terms", "linear_model"]
+__all__ = ["NO_BOUND", "VIABILITY_PENALTY", "LinearModel", "cost_terms", "linear_model",
+           "viability_rows"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,3 +193,31 @@ def cost_terms(task: TaskDynamics) -> tuple[Array, Array, Array]:
     e = np.zeros(n)
     e[n - 1] = 1.0  # δθ₊(1): the last node (the env's head row)
     return 0.5 * (H + H.T), g, e
+
+
+#: Penalty on the viability slack, relative to the largest diagonal entry of the QP's
+#: Hessian (large: the rows act as constraints unless they cannot be met).
+VIABILITY_PENALTY = 1e4
+#: "No bound" for qpOASES (an IEEE inf in a constraint row made it report infeasible).
+NO_BOUND = 1e20
+
+
+def viability_rows(model: LinearModel, viability: float | None) -> tuple[Array, Array]:
+    """The soft state rows |ℓ_r·δθ_j| ≤ c_r (+ one slack) of the expert's QP: left
+    eigenvectors ℓ (rows, largest entry 1) of the growing modes of the linear step
+    (|μ| > 1, real), c = viability·Σ|ℓ·B_i|/(|μ| − 1), the largest amplitude from which
+    saturated actuators can still bring the mode back in still water. None: no rows.
+    (The same rows on the shape itself, the held range at every third node, made qrqp
+    take seconds a QP at H = 20: not kept.)"""
+    E, B = model.E, model.B
+    n = E.shape[0]
+    rows: list[Array] = []
+    limits: list[float] = []
+    if viability is not None:
+        mu, V = np.linalg.eig(E.T)
+        for i in np.nonzero((np.abs(mu) > 1.0) & (np.abs(mu.imag) < 1e-12))[0]:
+            ell = np.real(V[:, i])
+            ell /= np.abs(ell).max()
+            rows.append(ell)
+            limits.append(viability * np.abs(ell @ B).sum() / (abs(mu[i].real) - 1.0))
+    return np.array(rows).reshape(len(rows), n), np.array(limits)

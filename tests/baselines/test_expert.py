@@ -193,3 +193,28 @@ def test_nonlinear_expert_holds_the_default_scene():
     ex = evaluate(ctrl, scene, seeds=SEEDS[:4], kicks=0, normalise_score=False)
     assert ex.survival == lqr.survival == 1.0
     assert ex.cost_rate <= lqr.cost_rate * 1.01
+
+
+def test_the_line_searchs_rollout_is_reused_only_where_it_is_bit_for_bit_the_same():
+    """The next Gauss–Newton iteration reuses the line search's states where they are
+    what its own rollout would give; a batch of 8 Gusts copies for 30 steps plans the
+    same actions, bit for bit, as the expert that always rolls out again."""
+    import gymnasium as gym
+
+    def actions(force_rollout: bool) -> list[np.ndarray]:
+        env = gym.make_vec("GardenEelGusts-v0", num_envs=8,
+                           vectorization_mode="vector_entry_point")
+        ex = Expert(env.unwrapped.task, shape_weight=100.0)
+        if force_rollout:
+            search = ex._line_search
+            ex._line_search = lambda *a, **k: (search(*a, **k)[0], None)
+        obs, _ = env.reset(seed=3)
+        out, state = [], None
+        for i in range(30):
+            a, state = ex.predict(obs, state=state, episode_start=np.full(8, i == 0))
+            out.append(a)
+            obs, *_ = env.step(a)
+        return out
+
+    reused, again = actions(False), actions(True)
+    assert all(np.array_equal(a, b) for a, b in zip(reused, again, strict=True))
