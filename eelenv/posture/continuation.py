@@ -279,23 +279,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
     lam, last = a, p0
     lo, hi = min(a, stop), max(a, stop)
 
-    def metric(pr: _Problem) -> Array:
-        A = integral_operators(pr.n, pr.tip)[0]
-        w = spectral.quadrature_weights(pr.n)
-        m = pr.size
-        W = np.zeros((m + 1, m + 1))
-        W[:m, :m] = A.T @ (w[:, None] * A)
-        W[m, m] = 1.0 / lam_ref**2
-        return W
-
-    def bordered(pr: _Problem, uu: Array, ll: float, t: Array, W: Array) -> Array:
-        pr, load = _at(pr, last, parameter, ll)
-        J = pr.jacobian(uu, load)
-        g_l = pr.dparam(uu, parameter)
-        top = np.column_stack([J, g_l])
-        return np.vstack([top, (W @ t)[None, :]])
-
-    W = metric(problem)
+    W = _metric(problem, lam_ref)
     # Initial tangent: the natural direction.
     problem, load0 = _at(problem, last, parameter, lam)
     du = np.linalg.solve(problem.jacobian(u, load0), -problem.dparam(u, parameter) * sgn)
@@ -308,24 +292,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
                     max_step=max_step if max_step is not None else 5.0, grow=1.5)
     while len(branch.postures) < max_points:
         h = rule.h
-        zp = np.append(u, lam) + h * t
-        z = zp.copy()
-        ok = False
-        its = 0
-        for its in range(1, 16):  # noqa: B007 - its is reported below
-            uu, ll = z[:-1], z[-1]
-            pr_l, load = _at(problem, last, parameter, ll)
-            G = np.append(pr_l.residual(uu, load), t @ W @ (z - zp))
-            if not np.all(np.isfinite(G)):
-                break
-            try:
-                dz = np.linalg.solve(bordered(problem, uu, ll, t, W), -G)
-            except np.linalg.LinAlgError:
-                break
-            z = z + dz
-            if np.linalg.norm(dz, np.inf) <= tol * (1 + np.linalg.norm(z, np.inf)):
-                ok = True
-                break
+        z, ok, its = _correct(problem, last, parameter, np.append(u, lam) + h * t, t, W, tol)
         jump = float(np.max(np.abs(problem.theta(z[:-1]) - problem.theta(u)))) if ok else math.inf
         if not ok or jump > max_angle:
             if rule.rejected(lam):
@@ -334,28 +301,15 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
                 return
             continue
         u_new, lam_new = z[:-1], float(z[-1])
-        # New tangent, oriented along the old one.
-        B = bordered(problem, u_new, lam_new, t, W)
-        rhs = np.zeros(B.shape[0])
-        rhs[-1] = 1.0
-        t_new = np.linalg.solve(B, rhs)
-        t_new /= math.sqrt(t_new @ W @ t_new)
-        if t_new @ W @ t < 0:
-            t_new = -t_new
+        t_new = _tangent(problem, last, parameter, u_new, lam_new, t, W)
         if t_new[-1] * t[-1] < 0:  # λ-component changed sign: a fold in between
             branch.folds.append(0.5 * (lam + lam_new))
         crossed = (lam_new - stop) * sgn >= 0
         left = lam_new < lo - 1e-12 * (1 + abs(lo)) or lam_new > hi + 1e-12 * (1 + abs(hi))
         if crossed:
-            # Land exactly on stop with a natural solve from the interpolated state.
-            f = (stop - lam) / (lam_new - lam)
-            guess = u + f * (u_new - u)
-            pr_s, load = _at(problem, last, parameter, stop)
-            res = _newton(pr_s, guess, load, tol=tol)
-            if res.converged:
-                last = _make_posture(problem, res.u, last, parameter, stop, res.iterations,
-                                     res.residual, res.message)
-                branch.add(stop, last)
+            landed = _land(problem, last, parameter, stop, (lam, u), (lam_new, u_new), tol)
+            if landed is not None:
+                branch.add(stop, landed)
                 if bar is not None:
                     bar.update(max(0.0, abs(stop - lam)))
                 branch.success = True
@@ -369,7 +323,7 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
         if problem2.n != problem.n:
             # Resolution changed: restart the tangent on the new grid.
             problem, u_new = problem2, u_ref
-            W = metric(problem)
+            W = _metric(problem, lam_ref)
             du = np.linalg.solve(problem.jacobian(u_new, load),
                                  -problem.dparam(u_new, parameter) * np.sign(t[-1] or sgn))
             t_new = np.append(du, np.sign(t[-1] or sgn))
@@ -387,3 +341,74 @@ def _arclength(branch: Branch, p0: Posture, parameter: str, stop: float, *,
         rule.accepted(lam, its <= 3 and jump < 0.5 * max_angle)
     branch.message = f"max_points={max_points} reached at {parameter}={lam:.8g}"
 
+def _metric(pr: _Problem, lam_ref: float) -> Array:
+    """The arclength metric on (unknowns, λ): the L² norm of the shape the unknowns
+    give, and λ in units of ``lam_ref``."""
+    A = integral_operators(pr.n, pr.tip)[0]
+    w = spectral.quadrature_weights(pr.n)
+    m = pr.size
+    W = np.zeros((m + 1, m + 1))
+    W[:m, :m] = A.T @ (w[:, None] * A)
+    W[m, m] = 1.0 / lam_ref**2
+    return W
+
+
+def _bordered(pr: _Problem, last: Posture, parameter: str, uu: Array, ll: float, t: Array,
+              W: Array) -> Array:
+    """The bordered Jacobian [∂R/∂u, ∂R/∂λ; (W t)ᵀ] at (uu, λ = ll)."""
+    pr, load = _at(pr, last, parameter, ll)
+    J = pr.jacobian(uu, load)
+    g_l = pr.dparam(uu, parameter)
+    top = np.column_stack([J, g_l])
+    return np.vstack([top, (W @ t)[None, :]])
+
+
+def _correct(problem: _Problem, last: Posture, parameter: str, zp: Array, t: Array,
+             W: Array, tol: float) -> tuple[Array, bool, int]:
+    """The pseudo-arclength corrector from the predictor ``zp``: Newton on the residual
+    bordered by ⟨t, z − zp⟩_W = 0 (at most 15 iterations); returns (z, converged,
+    iterations)."""
+    z = zp.copy()
+    its = 0
+    for its in range(1, 16):  # noqa: B007 - its is returned
+        uu, ll = z[:-1], z[-1]
+        pr_l, load = _at(problem, last, parameter, ll)
+        G = np.append(pr_l.residual(uu, load), t @ W @ (z - zp))
+        if not np.all(np.isfinite(G)):
+            return z, False, its
+        try:
+            dz = np.linalg.solve(_bordered(problem, last, parameter, uu, ll, t, W), -G)
+        except np.linalg.LinAlgError:
+            return z, False, its
+        z = z + dz
+        if np.linalg.norm(dz, np.inf) <= tol * (1 + np.linalg.norm(z, np.inf)):
+            return z, True, its
+    return z, False, its
+
+
+def _tangent(problem: _Problem, last: Posture, parameter: str, u: Array, lam: float,
+             t: Array, W: Array) -> Array:
+    """The branch's unit tangent at (u, λ) in the metric W, oriented along ``t``."""
+    B = _bordered(problem, last, parameter, u, lam, t, W)
+    rhs = np.zeros(B.shape[0])
+    rhs[-1] = 1.0
+    t_new = np.linalg.solve(B, rhs)
+    t_new /= math.sqrt(t_new @ W @ t_new)
+    if t_new @ W @ t < 0:
+        t_new = -t_new
+    return t_new
+
+
+def _land(problem: _Problem, last: Posture, parameter: str, stop: float,
+          before: tuple[float, Array], after: tuple[float, Array], tol: float
+          ) -> Posture | None:
+    """The posture exactly at λ = ``stop``, between two points of the branch (λ, u): a
+    natural solve from the state interpolated between them (None if it fails)."""
+    (lam, u), (lam_new, u_new) = before, after
+    f = (stop - lam) / (lam_new - lam)
+    pr_s, load = _at(problem, last, parameter, stop)
+    res = _newton(pr_s, u + f * (u_new - u), load, tol=tol)
+    if not res.converged:
+        return None
+    return _make_posture(problem, res.u, last, parameter, stop, res.iterations,
+                         res.residual, res.message)
