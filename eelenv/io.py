@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["Busy", "atomic_write_bytes", "atomic_write_json", "atomic_write_npz", "npz_bytes",
-           "open_locked", "read_npz", "sha256_hex", "source_root"]
+           "open_locked", "read_json_object", "read_npz", "sha256_hex", "source_root"]
 
 _TAG = b"sha256="
 _TRAILER = len(_TAG) + 64
@@ -67,6 +67,19 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
 
 
 # -- checked .npz -----------------------------------------------------------------------
+def read_json_object(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The JSON object in the file ``path`` (a record from elsewhere, read as data);
+    ``ValueError`` naming the file when it cannot be read, is not JSON or is not an
+    object."""
+    try:
+        obj = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not JSON ({type(e).__name__}: {e})") from None
+    if not isinstance(obj, dict):
+        raise ValueError(f"{path}: not a JSON object")
+    return obj
+
+
 def npz_bytes(arrays: Mapping[str, Any]) -> bytes:
     """``np.savez`` of ``arrays`` with the file's SHA-256 as the archive comment.
 

@@ -10,7 +10,7 @@ import zipfile
 import numpy as np
 import pytest
 
-import eelenv.dynamics.task as task_mod
+import eelenv.dynamics.linear_cache as linear_cache
 import eelenv.scene as scene_mod
 from eelenv.dynamics.task import build_task
 from eelenv.io import atomic_write_npz, npz_bytes, read_npz
@@ -103,7 +103,7 @@ def test_a_cached_propagator_edited_under_its_key_is_rebuilt(tmp_path, monkeypat
     s = Scene(base="passive", drag=123.0, n=16)
     good = build_task(s).step_matrix_T
     [path] = tmp_path.glob("linear-*.npz")
-    calls = _count_calls(monkeypatch, task_mod, "linear_propagator")
+    calls = _count_calls(monkeypatch, linear_cache, "linear_propagator")
     assert np.array_equal(build_task(s).step_matrix_T, good) and calls == []
     for damage, content in damaged(path.read_bytes()).items():
         path.write_bytes(content)

@@ -74,13 +74,10 @@ def check_metadata(path: str | Path, rung_id: str) -> dict[str, Any]:
     import gymnasium as gym
     from minari.serialization import serialize_space
 
+    from eelenv.io import read_json_object
+
     path = Path(path)
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not JSON ({type(e).__name__}: {e})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{path}: not a JSON object")
+    meta = read_json_object(path)
     if "env_spec" not in meta:
         raise ValueError(f"{path}: no env_spec (the rung's env is recorded with its data)")
     for key in ("env_spec", "eval_env_spec"):

@@ -35,12 +35,13 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import math
 import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from eelenv.io import read_json_object
 
 __all__ = ["choose", "incumbent", "main"]
 
@@ -53,12 +54,7 @@ def _candidate(run: Path) -> dict[str, Any]:
             raise ValueError(f"{run}: no {p.relative_to(run)} (not a finished train.py run)")
     from .config import record_name
 
-    try:
-        cfg = json.loads(cfg_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{cfg_path}: not JSON ({e})") from None
-    if not isinstance(cfg, dict):
-        raise ValueError(f"{cfg_path}: not a JSON object")
+    cfg = read_json_object(cfg_path)
     # names that make the shipped files' names: known ones only (no path in them)
     algo = record_name(cfg.get("algo"), "algo", record=cfg_path, field="algo")
     scene = record_name(cfg.get("scene"), "scene", record=cfg_path, field="scene")
@@ -161,12 +157,7 @@ def _record(run: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     out = []
     for path, keys in ((run / "summary.json", ("steps", "train_seconds")),
                        (run / "best" / "step.json", ("step",))):
-        try:
-            rec = json.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: not JSON ({e})") from None
-        if not isinstance(rec, dict):
-            raise ValueError(f"{path}: not a JSON object")
+        rec = read_json_object(path)
         for k in keys:
             v = rec.get(k)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
