@@ -113,6 +113,26 @@ def test_mpc_equals_lqr_when_bounds_are_inactive_and_helps_when_they_bind():
     assert mw.cost_rate <= lw.cost_rate * 1.02
 
 
+def test_mpc_plans_within_both_bounds_on_the_weak_rung():
+    """On GardenEelWeak-v0 the unconstrained plan breaks one bound or the other: MPC
+    solves the QP for every copy whose plan leaves [lo, hi] on either side and so does
+    clearly better than LQR (5.81 against 7.20 on these 8 held-out seeds). An MPC that
+    took a plan inside one bound as feasible solved no QP and scored LQR's cost exactly."""
+    from eelenv.baselines.scoring import DEFAULT_SEEDS
+
+    from eelenv.tasks import scene_of
+
+    weak = scene_of("weak")
+    task = build_task(weak)
+    seeds = DEFAULT_SEEDS[:8]
+    lqr = evaluate(LQR(task, shape_weight=1e3), weak, seeds=seeds, kicks=0,
+                   normalise_score=False)
+    ctrl = MPC(task, shape_weight=1e3)
+    mpc = evaluate(ctrl, weak, seeds=seeds, kicks=0, normalise_score=False)
+    assert ctrl.qp_solves > 0 and ctrl.unconstrained > 0
+    assert mpc.cost_rate < 0.9 * lqr.cost_rate
+
+
 def test_kalman_estimate_converges_to_the_true_shape(unstable_scene):
     task = build_task(unstable_scene)
     env = GardenEelEnv(scene=unstable_scene)
