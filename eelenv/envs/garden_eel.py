@@ -436,6 +436,10 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, {"deviation": dev}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Gymnasium's step. One body on purpose, like a kernel: it is the hot path
+        ``./eel bench env`` measures against CartPole, where a Python call costs about
+        1 % (its parts are the task's: the step matrices,
+        :class:`~eelenv.dynamics.outcome.StepOutcome`, the shape measures)."""
         a = action if type(action) is np.ndarray else np.asarray(action)
         if a.dtype.kind != "f":
             check_action_dtype(a)
