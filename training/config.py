@@ -28,7 +28,8 @@ from typing import Any, Literal
 from eelenv.policies import ACTIVATIONS, check_policy_kwargs, parse_literal
 from eelenv.validation import FieldError, check_finite, check_int
 
-__all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_YAML_BYTES",
+__all__ = ["ACTIVATIONS", "ENV_ID", "HYPERPARAMS_DIR", "MAX_N_ENVS", "MAX_TIMESTEPS",
+           "MAX_YAML_BYTES",
            "MAX_YAML_NODES", "AlgoSpec", "TrainConfig", "check_hyperparams", "hyperparams_key",
            "inside", "load_hyperparams", "parse_literal", "parse_zoo", "record_name"]
 
@@ -55,6 +56,9 @@ MAX_YAML_BYTES = 1_000_000
 MAX_YAML_NODES = 100_000
 #: The most env copies a run may ask for.
 MAX_N_ENVS = 4096
+#: The most env steps a run may ask for (about three weeks at the batched linear env's
+#: five million steps a second on this project's 2-core machines).
+MAX_TIMESTEPS = 10**13
 #: Keyword arguments of the algorithms that the run sets itself.
 _SET_BY_RUN = {"policy": "the Zoo key policy", "env": "--scene",
                "seed": "--seed", "device": "training runs on the CPU",
@@ -342,6 +346,8 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
             raise ValueError(f"{key} must be a positive integer, got {value!r}")
     if n_envs > MAX_N_ENVS:
         raise ValueError(f"n_envs must be at most {MAX_N_ENVS}, got {n_envs!r}")
+    if n_timesteps > MAX_TIMESTEPS:
+        raise ValueError(f"n_timesteps must be at most {MAX_TIMESTEPS}, got {n_timesteps!r}")
     norm = _parse_normalize(hp.pop("normalize", False))
     if norm is not None and "gamma" in hp:
         norm["gamma"] = hp["gamma"]  # the Zoo discounts normalised returns with gamma
@@ -469,10 +475,10 @@ class TrainConfig:
                 object.__setattr__(self, "scene", rung_of(self.scene).scene)
             except ValueError:
                 pass  # scene_of names the bad scene when the run is checked
-        for name in ("timesteps", "n_envs"):
+        for name, hi in (("timesteps", MAX_TIMESTEPS), ("n_envs", None)):
             v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
-                raise FieldError(name, f"{name} must be a positive integer or None, got {v!r}")
+            if v is not None:
+                object.__setattr__(self, name, check_int(v, name, lo=1, hi=hi))
         for name in ("eval_freq", "checkpoint_freq", "seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:

@@ -36,6 +36,8 @@ from pathlib import Path
 from eelenv.validation import int_arg
 from eelenv.workers import die_with_parent
 
+from .config import MAX_TIMESTEPS
+
 __all__ = ["execute", "main", "plan", "run_dir", "status"]
 
 #: A step count on the command line: a whole number ≥ 0 (1e5 or 100000).
@@ -140,7 +142,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="ladder ids or scene names")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], metavar="SEED")
     ap.add_argument("--out", required=True, metavar="DIR")
-    ap.add_argument("--timesteps", type=_WHOLE, default=None, metavar="N",
+    ap.add_argument("--timesteps", type=int_arg(lo=0, hi=MAX_TIMESTEPS), default=None,
+                    metavar="N",
                     help="env steps per run (default: each YAML's n_timesteps)")
     ap.add_argument("--eval-freq", type=_WHOLE, default=None, metavar="N")
     ap.add_argument("--eval-episodes", type=int, default=None, metavar="N")

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from eelenv.io import Busy
-from eelenv.validation import FieldError
+from eelenv.validation import FieldError, int_arg
 
 from .checkpoint import (
     CHECKPOINT,
@@ -60,7 +60,7 @@ from .checkpoint import (
     set_rng_state,
     write_checkpoint,
 )
-from .config import TrainConfig
+from .config import MAX_TIMESTEPS, TrainConfig
 
 __all__ = ["CHECKPOINT", "PREVIOUS", "env_state", "load_checkpoint", "main",
            "set_env_state", "train"]
@@ -420,18 +420,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see --help)\n")
 
 
-def _whole(text: str) -> int:
-    """A whole number, written as an integer or in exponent form (5e6)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number such as 5e6, got {text!r}"
-                                         ) from None
-    if not v.is_integer():
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}")
-    return int(v)
-
-
 def _json_object(text: str) -> dict[str, Any]:
     try:
         v = json.loads(text)
@@ -471,7 +459,7 @@ def _parser() -> argparse.ArgumentParser:
     add("--seed", "seed", "seeds torch, NumPy, Python and the env copies (copy i: seed + i)",
         type=int)
     add("--timesteps", "timesteps", "total env steps, e.g. 5e6", "the YAML's n_timesteps",
-        type=_whole, metavar="N")
+        type=int_arg(lo=1, hi=MAX_TIMESTEPS), metavar="N")
     add("--n-envs", "n_envs", "copies of the batched env", "the YAML's n_envs", type=int,
         metavar="N")
     ap.add_argument("--out", required=True, metavar="DIR",
@@ -479,13 +467,13 @@ def _parser() -> argparse.ArgumentParser:
     add("--hyperparams", "hyperparams", "an RL-Zoo-format YAML file",
         "training/hyperparams/<algo>.yml", metavar="YAML")
     add("--eval-freq", "eval_freq", "env steps between held-out evaluations (0: at the "
-        "end only)", type=_whole, metavar="N")
+        "end only)", type=int_arg(lo=0), metavar="N")
     add("--eval-episodes", "eval_episodes", "held-out episodes per evaluation", type=int,
         metavar="N")
     add("--target-score", "target_score", "the expert-normalised score whose first "
         "crossing is reported", type=float, metavar="X")
     add("--checkpoint-freq", "checkpoint_freq", "env steps between checkpoints (taken at "
-        "the next rollout boundary)", type=_whole, metavar="N")
+        "the next rollout boundary)", type=int_arg(lo=0), metavar="N")
     add("--keep-checkpoints", "keep_checkpoints", "also keep every checkpoint as "
         "checkpoints/step_<n>.npz", action="store_true")
     add("--threads", "threads", "torch threads", type=int, metavar="N")

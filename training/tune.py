@@ -45,6 +45,8 @@ from eelenv.policies import ALGOS  # the algorithms with a sampler: every one
 from eelenv.validation import check_out_dir, int_arg
 from eelenv.workers import die_with_parent
 
+from .config import MAX_TIMESTEPS
+
 __all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
 
 #: Seconds between a worker's heartbeats, and how long a missing one is tolerated.
@@ -233,7 +235,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="a ladder rung, by id or preset name (default: %(default)s)")
     ap.add_argument("--trials", type=int, default=20,
                     help="finished trials the study should reach (default: %(default)s)")
-    ap.add_argument("--timesteps", type=int_arg(lo=1), default=200_000,
+    ap.add_argument("--timesteps", type=int_arg(lo=1, hi=MAX_TIMESTEPS), default=200_000,
                     help="env steps per trial, a whole number such as 2e5 "
                          "(default: %(default)g)")
     ap.add_argument("--eval-freq", type=int_arg(lo=1), default=50_000,

@@ -121,6 +121,14 @@ def test_config_validation_names_the_field():
         TrainConfig(algo="dqn")
     with pytest.raises(ValueError, match="timesteps"):
         TrainConfig(timesteps=0)
+    from eelenv.training.config import MAX_TIMESTEPS
+
+    for bad in (MAX_TIMESTEPS + 1, 1.5, True):
+        with pytest.raises(ValueError, match="timesteps"):
+            TrainConfig(timesteps=bad)
+    assert TrainConfig(timesteps=5e6).timesteps == 5_000_000  # a whole real, as an int
+    with pytest.raises(ValueError, match="n_timesteps must be at most"):
+        parse_zoo({"n_timesteps": 1e30})
     with pytest.raises(ValueError, match="eval_episodes"):
         TrainConfig(eval_episodes=1)
     with pytest.raises(ValueError, match="unknown config"):
@@ -747,8 +755,9 @@ def _cli(args: list[str], capsys) -> tuple[int, str]:
 
 
 @pytest.mark.parametrize("args, flag", [
-    (["--timesteps", "0"], "--timesteps: timesteps must be a positive integer"),
-    (["--timesteps", "1.5"], "argument --timesteps: expected a whole number"),
+    (["--timesteps", "0"], "argument --timesteps: must be at least 1"),
+    (["--timesteps", "1.5"], "argument --timesteps: must be a whole number"),
+    (["--timesteps", "1e30"], "argument --timesteps: must be at most 10000000000000"),
     (["--scene", "defualt"], "--scene: scene must be one of ['default', 'forward', "),
     (["--scene-kwargs", '{"flow_amplitud": 0.05}'], "--scene-kwargs: unknown scene field"),
     (["--scene-kwargs", '{"flow_amplitude": -1}'], "--scene-kwargs: flow_amplitude must be"),

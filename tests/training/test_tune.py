@@ -174,12 +174,14 @@ def test_killing_the_parent_of_two_workers_ends_both(tmp_path, kill_parent_leave
 
 @pytest.mark.parametrize("flag, text", [("--timesteps", "nan"), ("--timesteps", "inf"),
                                         ("--timesteps", "1.5"), ("--timesteps", "0"),
+                                        ("--timesteps", "1e30"),
                                         ("--eval-freq", "nan"), ("--eval-freq", "2.5"),
                                         ("--eval-episodes", "1"), ("--seed", "-1"),
                                         ("--seed", str(2**32))])
 def test_a_step_count_that_is_not_a_whole_number_is_argparse_s_error(tmp_path, capsys, flag,
                                                                       text):
-    """Before: nan and inf were tracebacks, 1.5 a 1-step trial recorded in the study."""
+    """Before: nan and inf were tracebacks, 1.5 a 1-step trial recorded in the study, and
+    1e30 was a run of 1e30 steps."""
     from eelenv.training.tune import main
 
     out = tmp_path / "tune"
