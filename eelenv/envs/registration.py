@@ -17,6 +17,7 @@ agrees with it); one that disagrees with an explicit ``horizon`` is a ValueError
 from __future__ import annotations
 
 import sys
+import warnings
 from typing import Any
 
 __all__ = ["ENV_ID", "make_env", "make_vector_env", "register_envs"]
@@ -47,9 +48,15 @@ def _max_episode_steps_of_make() -> Any:
 #: Superseded ids already warned about in this process (each warns once).
 _WARNED: set[str] = set()
 
+# Gymnasium's own convention for its deprecation warnings (gymnasium/logger.py): shown
+# once, and never turned into an error by ``-W error`` (a published id stays makeable
+# under any warning filter given at start-up). For this module's warnings only.
+warnings.filterwarnings("once", category=DeprecationWarning, module=r"^eelenv\.envs\.registration$")
+
 
 def _warn_superseded(task: str) -> None:
-    """Gymnasium's deprecation warning, once per process, when ``task`` is the preset of
+    """Gymnasium's deprecation warning (``gymnasium.logger.deprecation``: a
+    ``DeprecationWarning``, "WARN: …"), once per process, when ``task`` is the preset of
     a superseded id (:data:`eelenv.tasks.SUPERSEDED`): it works, and says why the
     successor is recommended."""
     from ..tasks import superseded_of
@@ -57,14 +64,11 @@ def _warn_superseded(task: str) -> None:
     old = superseded_of(task)
     if old is None or old.id in _WARNED:
         return
-    import logging
+    from gymnasium import logger
 
     _WARNED.add(old.id)
-    # a log record, not a DeprecationWarning: under -W error a warning would make a
-    # published id unmakeable, and an id is a promise
-    logging.getLogger("eelenv").warning(
-        f"{old.id} is kept as published for reproducing results on it; "
-        f"{old.successor} is recommended: {old.why}.")
+    logger.deprecation(f"{old.id} is kept as published for reproducing results on it; "
+                       f"{old.successor} is recommended: {old.why}.")
 
 
 def _task_kwargs(kwargs: dict[str, Any]) -> dict[str, Any]:

@@ -136,8 +136,9 @@ def test_cost_rate_of_return_names_a_bad_reward_form():
 
 
 def test_v0_warns_once_that_v1_is_recommended_and_why():
-    """A warning log record of the "eelenv" logger, once per process however often v0
-    is made; v0 still works, also with every warning an error (python -W error)."""
+    """Gymnasium's deprecation warning (a DeprecationWarning, "WARN: …"), once per
+    process however often v0 is made; v0 still works, also with every warning an error
+    (python -W error), as Gymnasium's own deprecation warnings do."""
     code = ("import warnings, gymnasium as gym, eelenv\n"
             "warnings.simplefilter('always')\n"
             "for _ in range(3):\n"
@@ -149,10 +150,16 @@ def test_v0_warns_once_that_v1_is_recommended_and_why():
     out = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True,
                          text=True, cwd=ROOT)
     assert out.returncode == 0, out.stderr
-    ours = [line for line in out.stderr.splitlines() if "kept as published" in line]
+    ours = [line for line in out.stderr.splitlines()
+            if "DeprecationWarning" in line and "kept as published" in line]
     assert len(ours) == 1, out.stderr
     assert "GardenEel-v1 is recommended" in ours[0]
     assert "[0, 1]" in ours[0]  # the why
+    out = subprocess.run([sys.executable, "-W", "error", "-c", "import gymnasium as gym, "
+                          "eelenv; gym.make('GardenEel-v0').reset(seed=0)"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr  # -W error alone: shown, not raised
+    assert "WARN: GardenEel-v0 is kept as published" in out.stderr
 
 
 def test_env_card_version_table_lists_every_published_id():
