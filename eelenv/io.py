@@ -66,7 +66,6 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> None:
     atomic_write_bytes(path, json.dumps(obj, indent=1, default=float).encode())
 
 
-# -- checked .npz -----------------------------------------------------------------------
 def read_json_object(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The JSON object in the file ``path`` (a record from elsewhere, read as data);
     ``ValueError`` naming the file when it cannot be read, is not JSON or is not an
@@ -80,6 +79,7 @@ def read_json_object(path: str | os.PathLike[str]) -> dict[str, Any]:
     return obj
 
 
+# -- checked .npz -----------------------------------------------------------------------
 def npz_bytes(arrays: Mapping[str, Any]) -> bytes:
     """``np.savez`` of ``arrays`` with the file's SHA-256 as the archive comment.
 

@@ -443,7 +443,7 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
         a file of something else), or the journal locked by another sweep.
     """
     if workers is not None:
-        check_int(workers, "workers", lo=1)
+        workers = check_int(workers, "workers", lo=1)
     _check_scheduler(scheduler)
     todo_lines = _check_lines(lines)
     path = Path(out)

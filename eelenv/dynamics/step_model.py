@@ -284,14 +284,9 @@ def step_sensitivities(task: TaskDynamics, x: Array, a: Array, d: Array
     x = np.atleast_2d(np.asarray(x, dtype=float))
     a = np.atleast_2d(np.asarray(a, dtype=float))
     d = np.atleast_1d(np.asarray(d, dtype=float))
+    A, B = step_jacobians(task, x, a, d)  # (refuses a task with neither step)
     if task.step_matrix_T is not None:
-        E, B, gf = linear_parts(task)
-        xn = x @ E.T + a @ B.T + np.outer(d, gf)
-    else:
-        p = task.propagator
-        if p is None:
-            raise ValueError("step_sensitivities: the task has neither a ZOH matrix nor a "
-                             "propagator")
-        xn = p.step(x, a @ task.actuators.T, d)
-    A, B = step_jacobians(task, x, a, d)
-    return xn, A, B
+        E, Ba, gf = linear_parts(task)
+        return x @ E.T + a @ Ba.T + np.outer(d, gf), A, B
+    assert task.propagator is not None
+    return task.propagator.step(x, a @ task.actuators.T, d), A, B

@@ -105,7 +105,7 @@ def run(name: str, *, quick: bool = False, out: str | os.PathLike[str] | None = 
         raise ValueError(f"experiment name must be one of {sorted(EXPERIMENTS)} or 'all', "
                          f"got {name!r}")
     if workers is not None:
-        check_int(workers, "workers", lo=1)
+        workers = check_int(workers, "workers", lo=1)
     names = list(EXPERIMENTS) if name == "all" else [name]
     paths = {}
     for n in names:  # every journal's folder and file checked before any work

@@ -40,8 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from ..plotting import save
     from ..validation import check_out_dir
 
-    out = check_out_dir(args.out, "--out")  # both folders checked before any work
-    check_out_dir(out / "sweeps", "--out")
+    out = check_out_dir(args.out, "--out")  # before any work (sweep journals go below)
     bar = progress(names, desc="figures", unit="fig")
     for name in bar:
         t0 = time.perf_counter()
