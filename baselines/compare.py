@@ -171,19 +171,16 @@ def _trace(policy: Any, scene: Scene, seed: int) -> dict[str, Any]:
     """One episode on the single env: deviation, cost and the final shape."""
     from eelenv.envs.garden_eel import GardenEelEnv
 
+    from .rollout import play
+
     env = GardenEelEnv(scene=scene)
     obs, _ = env.reset(seed=seed)
-    dev, cost, state, start = [], [], None, True
+    dev, cost = [], []
     shape = env.dtheta
-    for _ in range(scene.horizon):
-        a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
-        start = False
-        obs, _, term, trunc, info = env.step(np.asarray(a, dtype=np.float64))
-        dev.append(info["deviation"])
-        cost.append(info["cost"])
+    for s in play(policy, env, obs):
+        dev.append(s.info["deviation"])
+        cost.append(s.info["cost"])
         shape = env.dtheta
-        if term or trunc:
-            break
     t = env.task
     env.close()
     return {"deviation": dev, "cost": cost, "dtheta": shape.tolist(),

@@ -1,4 +1,5 @@
-"""The one rollout and what it measures: every controller on the same seeded
+"""The one rollout and what it measures: the one episode loop (:func:`play`, a
+policy on a single or batched env, step by step), every controller on the same seeded
 episodes, as one batch on the native batched env (:func:`episode_metrics`), summed up
 as a :class:`Score` (:func:`summarise`), normalised against references
 (:func:`normalise`), and tuned on the training seeds (:func:`tune`).
@@ -14,7 +15,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,9 +28,9 @@ from eelenv.scene import Scene
 
 Array = NDArray[np.float64]
 
-__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "as_policy", "bootstrap_ci",
+__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "Transition", "as_policy", "bootstrap_ci",
            "ceiling_fraction", "episode_metrics", "growth_rate_of", "measure",
-           "merge_metrics", "normalise", "summarise", "tune"]
+           "merge_metrics", "normalise", "play", "summarise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
 DEFAULT_SEEDS = tuple(range(1_000_000, 1_000_032))
@@ -155,6 +156,86 @@ def as_policy(policy: Any, name: str | None = None) -> Any:
                      f"{type(policy).__name__}")
 
 
+@dataclass(frozen=True)
+class Transition:
+    """One step of :func:`play`: the policy chose ``action`` on ``obs`` and the env
+    answered ``next_obs, reward, terminated, truncated, info``.
+
+    On a batched env every field has one entry per copy and ``live`` says which
+    copies were still in their first episode before this step (a copy that ended it
+    has been reset by the env and is stepped on, but is not part of the play); on a
+    single env ``live`` is True. ``t`` counts steps from 1; ``predict_seconds`` and
+    ``step_seconds`` are the wall times of this step's ``predict`` and ``env.step``.
+    """
+
+    t: int
+    obs: Any
+    action: Array
+    next_obs: Any
+    reward: Any
+    terminated: Any
+    truncated: Any
+    info: dict[str, Any]
+    live: Any
+    predict_seconds: float
+    step_seconds: float
+
+
+def play(policy: Any, env: Any, obs: Any, *, steps: int | None = None,
+         deterministic: bool = True) -> Iterator[Transition]:
+    """The one episode loop: ``policy`` acts on ``env`` from ``obs``, the observation
+    of the reset the caller made, one :class:`Transition` per step.
+
+    A single env plays one episode: the loop stops after the step that terminates
+    or truncates it. A batched env (a ``gymnasium.vector.VectorEnv``) plays every
+    copy's first episode: the loop stops once each has ended (the env truncates
+    every episode at its horizon, so it ends). ``steps`` stops it earlier. The
+    policy's recurrent state and ``episode_start`` are carried as SB3 does
+    (``episode_start`` True on the first step only); a policy with ``bind_env``
+    (the privileged expert) is bound to ``env`` first. Actions are passed to the
+    env as float64, one row per copy on a batched env (on a single env a batch of
+    one, ``(1, k)``, is its one action).
+    """
+    from gymnasium.vector import VectorEnv
+
+    from eelenv.validation import check_int
+
+    limit = None if steps is None else check_int(steps, "steps", lo=1)
+    if hasattr(policy, "bind_env"):
+        policy.bind_env(env)
+    return _play(policy, env, obs, limit, deterministic, isinstance(env, VectorEnv))
+
+
+def _play(policy: Any, env: Any, obs: Any, steps: int | None, deterministic: bool,
+          batched: bool) -> Iterator[Transition]:
+    """:func:`play`'s loop (its arguments checked, so that a bad one raises at the
+    call, not at the first step)."""
+    N = env.num_envs if batched else 1
+    shape = (N, -1) if batched else env.action_space.shape  # a batch of one: the action
+    start: Any = np.ones(N, dtype=bool) if batched else True
+    not_start: Any = np.zeros(N, dtype=bool) if batched else False
+    live: Any = np.ones(N, dtype=bool) if batched else True
+    state, t = None, 0
+    clock = time.perf_counter
+    while steps is None or t < steps:
+        t0 = clock()
+        a, state = policy.predict(obs, state, episode_start=start,
+                                  deterministic=deterministic)
+        a = np.asarray(a, dtype=np.float64).reshape(shape)
+        t1 = clock()
+        next_obs, r, term, trunc, info = env.step(a)
+        t2 = clock()
+        t += 1
+        yield Transition(t, obs, a, next_obs, r, term, trunc, info, live, t1 - t0, t2 - t1)
+        start, obs = not_start, next_obs
+        if batched:
+            live = live & ~(term | trunc)
+            if not live.any():
+                return
+        elif term or trunc:
+            return
+
+
 def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
              start_offset: Array | None = None) -> dict[str, Array]:
     """Run the first episode of every copy; per-episode arrays of the metrics.
@@ -163,29 +244,19 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
 
     N = len(seeds)
     env = GardenEelVectorEnv(num_envs=N, scene=scene)
-    if hasattr(policy, "bind_env"):  # the privileged expert reads the true state
-        policy.bind_env(env)
     try:
         obs, _ = env.reset(seed=list(seeds))
         if start_offset is not None:  # the same episodes, seeded again, from moved starts
             start = env.dtheta + np.asarray(start_offset, dtype=float)
             obs, _ = env.reset(seed=list(seeds), options={"dtheta": start})
-        H = scene.horizon
-        active = np.ones(N, dtype=bool)
         ret = np.zeros(N)
         steps = np.zeros(N, dtype=int)
         sums = {k: np.zeros(N) for k in ("cost_actuation", "cost_angle", "head_err",
                                          "drag_force")}
         failed = np.zeros(N, dtype=bool)
         peak = np.zeros(N)  # the largest cost c of a held step
-        state = None
-        start = np.ones(N, dtype=bool)
-        for _ in range(H):
-            a, state = policy.predict(obs, state, episode_start=start, deterministic=True)
-            start = np.zeros(N, dtype=bool)
-            a = np.asarray(a, dtype=np.float64).reshape(N, -1)
-            obs, r, term, trunc, info = env.step(a)
-            live = active
+        for s in play(policy, env, obs):
+            live, r, term, info = s.live, s.reward, s.terminated, s.info
             ret[live] += r[live]
             steps[live] += 1
             ok = live & ~term
@@ -195,9 +266,6 @@ def _rollout(policy: Any, scene: Scene, seeds: Sequence[int],
             sums["drag_force"][ok] += info["drag_force"][ok]
             np.maximum(peak, np.where(ok, info["cost"], 0.0), out=peak)  # no index arrays
             failed |= live & term
-            active = live & ~(term | trunc)
-            if not active.any():
-                break
     finally:
         env.close()
     alive = np.maximum(steps - failed, 1)
@@ -222,8 +290,6 @@ def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
     S = len(seeds)
     still = scene.replace(flow_amplitude=0.0)
     env = GardenEelVectorEnv(num_envs=2 * S, scene=still)
-    if hasattr(policy, "bind_env"):
-        policy.bind_env(env)
     kick = kick_shape(scene, env.task.n)
     dev0 = float(np.abs(kick).max())
     out = np.full(S, np.nan)
@@ -232,16 +298,12 @@ def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
         obs, _ = env.reset(seed=[int(s) for s in seeds] * 2,
                            options={"dtheta": start, "flow": 0.0})
         live = np.ones(S, dtype=bool)
-        state = None
-        first = np.ones(2 * S, dtype=bool)
-        for step in range(1, scene.horizon + 1):
-            a, state = policy.predict(obs, state, episode_start=first, deterministic=True)
-            first = np.zeros(2 * S, dtype=bool)
-            obs, _, term, trunc, _ = env.step(np.asarray(a, dtype=np.float64).reshape(2 * S, -1))
+        for s in play(policy, env, obs):
+            term, trunc = s.terminated, s.truncated
             lost = term[:S] | term[S:]
             x = env.dtheta
             done = live & ~lost & (np.abs(x[:S] - x[S:]).max(axis=1) <= _RECOVERY * dev0)
-            out[done] = step * scene.dt
+            out[done] = s.t * scene.dt
             live &= ~(lost | done | trunc[:S])
             if not live.any():
                 break

@@ -127,25 +127,18 @@ def clip_binding(policy: Any, scene: Any, seeds: Sequence[int]) -> tuple[int, in
     :class:`~eelenv.policies.NormalizedPolicy` with statistics) on the episodes of
     ``seeds``: the steps on which the folded policy may act differently."""
     import numpy as np
+    from eelenv.baselines.rollout import play
 
     from eelenv.envs.vector import GardenEelVectorEnv
 
     env = GardenEelVectorEnv(num_envs=len(seeds), scene=scene)
     try:
         obs, _ = env.reset(seed=list(seeds))
-        live = np.ones(len(seeds), dtype=bool)
-        state, start, bound, total = None, np.ones(len(seeds), dtype=bool), 0, 0
-        for _ in range(scene.horizon):
-            z = np.abs((np.asarray(obs, dtype=np.float64) - policy.mean) / policy.std)
-            bound += int((z.max(axis=1) > policy.clip_obs)[live].sum())
-            total += int(live.sum())
-            a, state = policy.predict(obs, state=state, episode_start=start,
-                                      deterministic=True)
-            start = np.zeros(len(seeds), dtype=bool)
-            obs, _, term, trunc, _ = env.step(np.asarray(a, dtype=np.float64))
-            live &= ~(np.asarray(term) | np.asarray(trunc))
-            if not live.any():
-                break
+        bound = total = 0
+        for s in play(policy, env, obs):
+            z = np.abs((np.asarray(s.obs, dtype=np.float64) - policy.mean) / policy.std)
+            bound += int((z.max(axis=1) > policy.clip_obs)[s.live].sum())
+            total += int(s.live.sum())
     finally:
         env.close()
     return bound, total

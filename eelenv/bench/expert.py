@@ -23,22 +23,12 @@ SEEDS = tuple(range(1_000_000, 1_000_016))
 
 def _step_times(ctrl: Any, scene: Any, seed: int) -> list[float]:
     """Wall time of every ``predict`` over one single-env episode."""
+    from ..baselines.rollout import play
     from ..envs.garden_eel import GardenEelEnv
 
     env = GardenEelEnv(scene=scene)
-    bind = getattr(ctrl, "bind_env", None)
-    if bind is not None:
-        bind(env)
     obs, _ = env.reset(seed=seed)
-    state, start, ts = None, True, []
-    for _ in range(scene.horizon):
-        t0 = time.perf_counter()
-        a, state = ctrl.predict(obs, state, episode_start=start)
-        ts.append(time.perf_counter() - t0)
-        start = False
-        obs, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            break
+    ts = [s.predict_seconds for s in play(ctrl, env, obs)]
     env.close()
     return ts
 

@@ -250,8 +250,7 @@ def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps:
     each step counted), with ``trajectory`` also ``"trajectory_error"`` and
     ``"trajectory_errors"`` (of the steps replayed).
     """
-    import time
-
+    from ..baselines.rollout import play
     from ..dynamics.reference import CollocationReference
     from ..envs.garden_eel import GardenEelEnv
 
@@ -261,31 +260,25 @@ def episode_accuracy(scene: Scene, policy: Any, *, seed: int = 1_000_000, steps:
     n = env.task.n
     ref = CollocationReference.for_task(env.task, m=m)
     obs, _ = env.reset(seed=seed, options=options)
-    state, start, dev, t_env, done = None, True, 0.0, 0.0, 0
+    dev, t_env, done = 0.0, 0.0, 0
     errs: list[float] = []
     before, after, acts, ds = [], [], [], []
-    for _ in range(steps):
-        a, state = policy.predict(obs[None], state, episode_start=np.array([start]),
-                                  deterministic=True)
-        start = False
-        a = np.asarray(a, dtype=float).reshape(-1)
-        x = env.dtheta.copy()
-        t0 = time.perf_counter()
-        obs, _, term, trunc, info = env.step(a)
-        t_env += time.perf_counter() - t0
+    x = env.dtheta.copy()  # the state before each step
+    for s in play(policy, env, obs, steps=steps):
+        t_env += s.step_seconds
         done += 1
-        if term and not terminal:  # the state that ended the episode is not part of the task
+        if s.terminated and not terminal:  # the state that ended it is not part of the task
             break
+        a, info, y = s.action, s.info, env.dtheta.copy()
         d = info["flow_speed"] ** 2 - 1.0
         want = ref.to_env(ref.advance(ref.from_env(x), a, d), n)
-        errs.append(float(np.abs(env.dtheta - want).max()))
+        errs.append(float(np.abs(y - want).max()))
         dev = max(dev, float(info["deviation"]))
         before.append(x)
-        after.append(env.dtheta.copy())
+        after.append(y)
         acts.append(a)
         ds.append(d)
-        if term or trunc:
-            break
+        x = y
     out = {"error": max(errs, default=0.0), "max_dtheta": dev, "steps": done,
            "ms_per_step": 1e3 * t_env / done, "errors": errs}
     if trajectory:

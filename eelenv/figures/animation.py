@@ -84,24 +84,20 @@ def _episode(ctrl: Any, scene: Any, seed: int, draw: list[int]
              ) -> tuple[list[np.ndarray], int | None, float]:
     """Frames at the steps in ``draw`` (stops when the posture is lost), the step it
     was lost at (None if held) and the episode's return (sum of rewards)."""
+    from eelenv.baselines.rollout import play
     from eelenv.envs.garden_eel import GardenEelEnv
 
     env = GardenEelEnv(scene=scene, render_mode="rgb_array")
     try:
         obs, _ = env.reset(seed=seed)
         frames = [env.render()]
-        wanted, state, start, lost, rewards = set(draw), None, True, None, []
-        for t in range(1, draw[-1] + 1):
-            a, state = ctrl.predict(obs, state, episode_start=start, deterministic=True)
-            start = False
-            obs, r, term, trunc, _ = env.step(np.asarray(a, dtype=np.float64))
-            rewards.append(r)
-            if term:
-                lost = t
-            if t in wanted or term:
+        wanted, lost, rewards = set(draw), None, []
+        for s in play(ctrl, env, obs, steps=draw[-1]):
+            rewards.append(s.reward)
+            if s.terminated:
+                lost = s.t
+            if s.t in wanted or s.terminated:
                 frames.append(env.render())
-            if term or trunc:
-                break
     finally:
         env.close()
     return frames, lost, float(np.sum(rewards))

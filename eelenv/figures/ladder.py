@@ -28,6 +28,7 @@ def _episode(rung: Any, steps: int | None, seed: int) -> tuple[np.ndarray, np.nd
     """(first frame, last frame, what happened) of one episode under the rung's expert."""
     from eelenv.baselines.compare import build_controller
     from eelenv.baselines.controllers import tuned_shape_weight
+    from eelenv.baselines.rollout import play
     from eelenv.dynamics.task import build_task
     from eelenv.envs.garden_eel import GardenEelEnv
     from eelenv.tasks import scene_of
@@ -40,16 +41,10 @@ def _episode(rung: Any, steps: int | None, seed: int) -> tuple[np.ndarray, np.nd
     try:
         obs, _ = env.reset(seed=seed)
         first = env.render()
-        state, start, what = None, True, f"held to step {horizon}"
-        for t in range(1, horizon + 1):
-            a, state = ctrl.predict(obs, state, episode_start=start, deterministic=True)
-            start = False
-            obs, _, term, trunc, _ = env.step(np.asarray(a, dtype=np.float64))
-            if term:
-                what = f"lost at step {t}"
-                break
-            if trunc:
-                break
+        what = f"held to step {horizon}"
+        for s in play(ctrl, env, obs, steps=horizon):
+            if s.terminated:
+                what = f"lost at step {s.t}"
         last = env.render()
     finally:
         env.close()
