@@ -48,9 +48,9 @@ from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.step_model import step_jacobians, step_sensitivities
-from eelenv.validation import check_finite, check_int
+from eelenv.validation import FieldError, check_finite, check_int
 
-from .controllers import SHAPE_WEIGHTS, Controller, quiet_stdout, tuned_shape_weight
+from .controllers import SHAPE_WEIGHTS, Controller, quiet_stdout
 from .errors import NotApplicable
 from .model import (
     NO_BOUND,
@@ -64,7 +64,7 @@ from .observers import FlowObserver, observer_for, unpack_estimator_state
 
 Array = NDArray[np.float64]
 
-__all__ = ["ESTIMATORS", "SHAPE_WEIGHTS", "Expert", "tuned_shape_weight"]
+__all__ = ["ESTIMATORS", "SHAPE_WEIGHTS", "Expert"]
 
 ESTIMATORS = ("auto", "kalman", "ekf", "privileged")
 
@@ -82,9 +82,11 @@ class Expert(Controller):
         did as well or better: it relies less on saturating later), 20 in
         nonlinear mode (H = 5 lost half the default episodes that H = 20 holds);
         ``./eel bench expert``.
-    shape_weight : float or "tuned"
-        β of the design term β∫δθ² (≥ 0); "tuned" picks the LQR's weight on
-        training seeds (:func:`tuned_shape_weight`), as the comparison does.
+    shape_weight : float
+        β of the design term β∫δθ² (≥ 0), keyword only and required: the expert
+        does not tune itself. The comparison's β is the LQR's weight tuned on the
+        training seeds, ``shape_weight=tuned_shape_weight(task)``
+        (:func:`~eelenv.baselines.controllers.tuned_shape_weight`).
     estimator : {"auto", "kalman", "ekf", "privileged"}
         "auto": Kalman in linear mode, EKF in nonlinear mode.
     iterations : int or None
@@ -103,8 +105,8 @@ class Expert(Controller):
 
     name = "expert"
 
-    def __init__(self, env_or_task: Any, horizon: int | None = None,
-                 shape_weight: float | str = "tuned", estimator: str = "auto",
+    def __init__(self, env_or_task: Any, horizon: int | None = None, *,
+                 shape_weight: float, estimator: str = "auto",
                  iterations: int | None = None, viability: float | None = None) -> None:
         super().__init__(env_or_task)
         if horizon is None:
@@ -123,11 +125,10 @@ class Expert(Controller):
         self.viability = viability
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")
-        if isinstance(shape_weight, str):
-            if shape_weight != "tuned":
-                raise ValueError(f"shape_weight must be a number ≥ 0 or 'tuned', got "
-                                 f"{shape_weight!r}")
-            shape_weight = tuned_shape_weight(self.task)
+        if isinstance(shape_weight, str):  # "tuned" was accepted: name the replacement
+            raise FieldError("shape_weight", "shape_weight must be a number ≥ 0 (the expert "
+                             "does not tune itself: shape_weight=tuned_shape_weight(task), "
+                             f"from eelenv.baselines.controllers), got {shape_weight!r}")
         beta = check_finite(shape_weight, "shape_weight", nonnegative=True)
         t = self.task
         self.linear = t.step_matrix_T is not None

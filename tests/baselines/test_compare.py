@@ -22,7 +22,8 @@ from eelenv.tasks import scene_of  # noqa: E402
 SEEDS = DEFAULT_SEEDS[:6]
 
 
-@pytest.mark.parametrize("make", [lambda t: LQR(t, shape_weight=3000.0), Expert],
+@pytest.mark.parametrize("make", [lambda t: LQR(t, shape_weight=3000.0),
+                                  lambda t: Expert(t, shape_weight=3000.0)],
                          ids=["lqr", "expert"])
 def test_chunks_of_episodes_merge_into_the_one_batch_run(make):
     scene = scene_of("weak", horizon=120)  # bounds bind: the expert solves QPs

@@ -18,6 +18,7 @@ from eelenv.dynamics.step_model import casadi_step, step_sensitivities  # noqa: 
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
 from eelenv.scene import Scene  # noqa: E402
+from eelenv.validation import FieldError  # noqa: E402
 
 SEEDS = tuple(range(2_000_000, 2_000_008))
 
@@ -65,6 +66,25 @@ def test_bad_configuration_raises_naming_the_argument():
                      (dict(iterations=0), "iterations")):
         with pytest.raises(ValueError, match=name):
             Expert(task, **{"shape_weight": 100.0, **kw})
+
+
+def test_the_expert_takes_its_beta_and_never_tunes_itself(monkeypatch):
+    """β is the caller's: required, and the "tuned" of old is refused naming its
+    replacement (no LQR is evaluated in the constructor)."""
+    import eelenv.baselines.rollout as rollout
+
+    def no_tuning(*a, **k):
+        raise AssertionError("the constructor ran an evaluation")
+
+    monkeypatch.setattr(rollout, "tune", no_tuning)
+    monkeypatch.setattr(rollout, "measure", no_tuning)
+    task = build_task(Scene(branch="forward", flow_amplitude=0.03))
+    with pytest.raises(TypeError, match="shape_weight"):
+        Expert(task)
+    with pytest.raises(FieldError, match="tuned_shape_weight") as e:
+        Expert(task, shape_weight="tuned")
+    assert e.value.field == "shape_weight"
+    assert Expert(task, shape_weight=3000.0).shape_weight == 3000.0
 
 
 def test_expert_at_least_lqr_on_a_stable_linear_scene():

@@ -89,10 +89,10 @@ def test_the_filter_is_the_one_the_sensing_calls_for():
 
 def test_the_estimators_that_read_the_flow_refuse_sparse_v1():
     with pytest.raises(NotApplicable, match="flow_sensing"):
-        Expert(build_task(scene_of("sparse-v1")), estimator="privileged")
+        Expert(build_task(scene_of("sparse-v1")), shape_weight=100.0, estimator="privileged")
     nonlinear = build_task(scene_of("sparse-v1").replace(dynamics="nonlinear"))
     with pytest.raises(NotApplicable, match="flow_sensing"):
-        Expert(nonlinear)  # its EKF
+        Expert(nonlinear, shape_weight=100.0)  # its EKF
 
 
 def test_sparse_v1_references_stand_on_the_filter_and_its_ceiling_is_sparse_v0s():
