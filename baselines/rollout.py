@@ -28,8 +28,9 @@ from eelenv.scene import Scene
 
 Array = NDArray[np.float64]
 
-__all__ = ["DEFAULT_SEEDS", "TRAIN_SEEDS", "Score", "Transition", "as_policy", "bootstrap_ci",
-           "ceiling_fraction", "episode_metrics", "growth_rate_of", "measure",
+__all__ = ["DEFAULT_SEEDS", "RECOVERY_FRACTION", "TRAIN_SEEDS", "Score", "Transition",
+           "as_policy", "bootstrap_ci", "ceiling_fraction", "episode_metrics",
+           "growth_rate_of", "measure",
            "merge_metrics", "normalise", "play", "summarise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
@@ -281,7 +282,7 @@ def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
 
     For every seed a kicked copy and an unkicked one (δθ₀ = 0) of the same
     controller are stepped side by side in one batch; recovery is the first time
-    their shapes differ by at most ``_RECOVERY`` of the kick, so a controller that
+    their shapes differ by at most ``RECOVERY_FRACTION`` of the kick, so a controller that
     holds a steady offset from the base is not penalised for it. NaN: lost or not
     recovered.
     """
@@ -302,7 +303,7 @@ def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
             term, trunc = s.terminated, s.truncated
             lost = term[:S] | term[S:]
             x = env.dtheta
-            done = live & ~lost & (np.abs(x[:S] - x[S:]).max(axis=1) <= _RECOVERY * dev0)
+            done = live & ~lost & (np.abs(x[:S] - x[S:]).max(axis=1) <= RECOVERY_FRACTION * dev0)
             out[done] = s.t * scene.dt
             live &= ~(lost | done | trunc[:S])
             if not live.any():
@@ -312,8 +313,9 @@ def _kick_rollout(policy: Any, scene: Scene, seeds: Sequence[int]) -> Array:
     return out
 
 
-#: Recovery threshold: the kick has decayed to this fraction.
-_RECOVERY = 0.2
+#: Recovery threshold: the kick has decayed to this fraction (the recovery time of
+#: :func:`episode_metrics`'s ``kick_seeds``).
+RECOVERY_FRACTION = 0.2
 
 
 def kick_shape(scene: Scene, n: int) -> Array:

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BCPolicy", "fit", "main", "score_rung", "table"]
+__all__ = ["BCPolicy", "fit", "main", "score_rung", "table", "training_pairs"]
 
 from eelenv.policies import BCPolicy  # noqa: E402  (NumPy inference, below the baselines)
 
@@ -42,7 +42,7 @@ def fit(observations: np.ndarray, actions: np.ndarray, *, hidden: Sequence[int] 
         epochs: int = 200, batch_size: int = 512, lr: float = 1e-3, seed: int = 0,
         name: str = "bc", history: int = 1) -> BCPolicy:
     """Fit a :class:`BCPolicy` to (input, action) pairs by mean-squared error; the
-    inputs are observation windows of ``history`` observations (:func:`_pairs`)."""
+    inputs are observation windows of ``history`` observations (:func:`training_pairs`)."""
     import torch
 
     X = np.asarray(observations, dtype=np.float64)
@@ -84,7 +84,7 @@ def fit(observations: np.ndarray, actions: np.ndarray, *, hidden: Sequence[int] 
                     history=history)
 
 
-def _pairs(dataset: Any, history: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def training_pairs(dataset: Any, history: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(input, action) of every step: the window of the ``history`` observations up to
     the one before the action, newest first, the first observation repeated before the
     episode's start (:class:`BCPolicy`'s input)."""
@@ -129,7 +129,7 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
     if stale is not None:
         raise ValueError(f"{dataset_id(rung.id, policy)} was recorded on {stale}: remake it "
                          f"(python -m eelenv.training.datasets --tasks {rung.id} --overwrite)")
-    X, Y = _pairs(ds, history)
+    X, Y = training_pairs(ds, history)
     t0 = time.perf_counter()
     pol = fit(X, Y, hidden=hidden, epochs=epochs, seed=seed, name=f"bc ({policy})",
               history=history)

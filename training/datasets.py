@@ -58,7 +58,7 @@ import numpy as np
 
 from .dataset_checks import check_metadata
 
-__all__ = ["FIRST_SEED", "POLICIES", "check_metadata", "dataset_id", "load", "main",
+__all__ = ["FIRST_SEED", "POLICIES", "build_parser", "check_metadata", "dataset_id", "load", "main",
            "make_dataset", "provenance", "record", "replay", "rungs", "tuned_parameters"]
 
 FIRST_SEED = 3_000_000
@@ -404,7 +404,7 @@ def replay(dataset: Any, episode: int) -> tuple[np.ndarray, np.ndarray]:
     return np.array(observations), np.array(rewards)
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     """The ``eelenv datasets`` command line."""
     from eelenv.tasks import LADDER
 
@@ -484,7 +484,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from eelenv.io import atomic_write_json
     from eelenv.validation import check_out_dir
 
-    ap = _parser()
+    ap = build_parser()
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be at least 1")

@@ -38,7 +38,7 @@ from eelenv.workers import die_with_parent
 
 from .config import MAX_TIMESTEPS
 
-__all__ = ["execute", "main", "plan", "run_dir", "status"]
+__all__ = ["build_parser", "execute", "main", "plan", "run_dir", "status"]
 
 #: A step count on the command line: a whole number ≥ 0 (1e5 or 100000).
 _WHOLE = int_arg(lo=0)
@@ -133,7 +133,7 @@ def _archive(run: Path, into: str, head: str) -> str | None:
     return None
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     """The ``eelenv ladder-runs`` command line."""
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.ladder_runs",
                                  description=__doc__.split("\n\n")[0])
@@ -197,7 +197,7 @@ def _run_jobs(jobs: list[tuple[str, Path, list[str]]], args: argparse.Namespace,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = _parser()
+    ap = build_parser()
     args = ap.parse_args(argv)
     try:
         todo = plan(args.algos, args.rungs, args.seeds)

@@ -62,7 +62,7 @@ from .checkpoint import (
 )
 from .config import MAX_TIMESTEPS, TrainConfig
 
-__all__ = ["CHECKPOINT", "PREVIOUS", "env_state", "load_checkpoint", "main",
+__all__ = ["CHECKPOINT", "PREVIOUS", "build_parser", "env_state", "load_checkpoint", "main",
            "set_env_state", "train"]
 
 def _restore_model(ck: dict[str, Any], Algo: Any, venv: Any, spec: Any, algo: str) -> Any:
@@ -436,7 +436,8 @@ def _default(name: str) -> Any:
     return next(f for f in fields(TrainConfig) if f.name == name).default
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The ``eelenv train`` command line."""
     ap = _Parser(prog="python -m eelenv.training.train", description=_DESCRIPTION,
                  epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
 
@@ -492,7 +493,7 @@ def _flag_of(field: str) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; usage errors print one line and return 2."""
-    ap = _parser()
+    ap = build_parser()
     args = vars(ap.parse_args(argv))
     resume = args.pop("resume")
     given = {k: v for k, v in args.items() if v is not None}

@@ -47,7 +47,8 @@ from eelenv.workers import die_with_parent
 
 from .config import MAX_TIMESTEPS
 
-__all__ = ["ALGOS", "main", "objective", "sample_hyperparams", "study_storage", "summary"]
+__all__ = ["ALGOS", "build_parser", "main", "objective", "sample_hyperparams", "study_storage",
+           "summary"]
 
 #: Seconds between a worker's heartbeats, and how long a missing one is tolerated.
 HEARTBEAT = 10
@@ -224,7 +225,8 @@ def _worker(args: argparse.Namespace, storage: Any) -> int:
     return 0
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
+    """The ``eelenv tune`` command line."""
     ap = argparse.ArgumentParser(prog="python -m eelenv.training.tune",
                                  description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -266,7 +268,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    ap = _parser()
+    ap = build_parser()
     args = ap.parse_args(argv)
     from eelenv.tasks import rung_of
 

@@ -186,7 +186,7 @@ def test_named_guess_lands_on_its_branch_across_drag():
 def test_kick_recovery_time_of_the_passive_body_is_the_propagator_s(stable_scene):
     """Passive in still water: the kicked shape is E^t kick and the unkicked one
     stays 0, so recovery is the first t with max|E^t kick| ≤ 0.2 max|kick|."""
-    from eelenv.baselines.rollout import _RECOVERY, _kick_rollout, kick_shape
+    from eelenv.baselines.rollout import RECOVERY_FRACTION, episode_metrics, kick_shape
 
     task = build_task(stable_scene)
     E = linear_model(task).E
@@ -194,11 +194,12 @@ def test_kick_recovery_time_of_the_passive_body_is_the_propagator_s(stable_scene
     x, want = kick.copy(), math.nan
     for step in range(1, stable_scene.horizon + 1):
         x = E @ x
-        if np.abs(x).max() <= _RECOVERY * np.abs(kick).max():
+        if np.abs(x).max() <= RECOVERY_FRACTION * np.abs(kick).max():
             want = step * stable_scene.dt
             break
     assert math.isfinite(want) and want > 2 * stable_scene.dt
-    got = _kick_rollout(Passive(task), stable_scene, SEEDS[:3])
+    got = episode_metrics(Passive(task), stable_scene, SEEDS[:1], kick_seeds=SEEDS[:3])["recovery"]
+    assert got.shape == (3,)
     np.testing.assert_allclose(got, want, rtol=1e-12)
 
 

@@ -9,7 +9,7 @@ pytest.importorskip("torch")
 minari = pytest.importorskip("minari")
 
 from eelenv.training import datasets  # noqa: E402
-from eelenv.training.bc import BCPolicy, _pairs, fit  # noqa: E402
+from eelenv.training.bc import BCPolicy, fit, training_pairs  # noqa: E402
 
 
 def test_linear_bc_recovers_the_proprioceptive_law(tmp_path, monkeypatch):
@@ -17,7 +17,7 @@ def test_linear_bc_recovers_the_proprioceptive_law(tmp_path, monkeypatch):
     tuned = datasets.tuned_parameters("forward")
     ds = datasets.make_dataset("forward", "proprioceptive", episodes=3, first_seed=5,
                                tuned=tuned, progress=False, say=lambda *a, **k: None)
-    X, Y = _pairs(ds)
+    X, Y = training_pairs(ds)
     law, _ = datasets._controller("forward", "proprioceptive", tuned)
     # the law is linear in the observation: clipping aside, a = K obs exactly
     assert np.abs(Y).max() < 1.0
@@ -92,15 +92,15 @@ def test_a_rungs_bc_score_is_the_ladder_comparisons(tmp_path, monkeypatch):
 
 
 def test_a_windowed_clone_sees_what_it_was_fitted_on(tmp_path, monkeypatch):
-    """With history k the fitted inputs (_pairs) are the windows predict builds step by
+    """With history k the fitted inputs (training_pairs) are the windows predict builds step by
     step: newest first, the first observation repeated before the start, reset per copy
     at episode_start; saved and loaded with its window length."""
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     ds = datasets.make_dataset("sparse", "expert", episodes=2, first_seed=3,
                                progress=False, say=lambda *a, **k: None)
     k = 3
-    X, Y = _pairs(ds, history=k)
-    X1, _ = _pairs(ds)
+    X, Y = training_pairs(ds, history=k)
+    X1, _ = training_pairs(ds)
     d = X1.shape[1]
     assert X.shape == (len(Y), k * d)
     np.testing.assert_array_equal(X[:, :d], X1)  # the newest entry is the observation

@@ -828,9 +828,9 @@ def test_a_bad_yaml_or_saved_config_is_one_line_naming_the_flag(tmp_path, capsys
 def test_help_has_a_working_example_and_every_flag_its_help_and_default():
     import shlex
 
-    from eelenv.training.train import _parser
+    from eelenv.training.train import build_parser
 
-    ap = _parser()
+    ap = build_parser()
     for act in ap._actions:
         if act.dest in ("help",):
             continue
