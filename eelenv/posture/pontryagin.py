@@ -34,6 +34,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,65 +99,23 @@ def pontryagin(drag: float, buoyancy: float = 0.0, *, target_angle: float = math
         in ``extra["costates"]`` (rows p_θ, p_κ, p_κ', p_M, p_M' on ``sigma``).
         ``at(s)`` uses the solver's C¹ cubic interpolant.
     """
-    from scipy.integrate import cumulative_trapezoid, solve_bvp
+    from scipy.integrate import solve_bvp
 
-    drag = check_finite(drag, "drag", nonnegative=True)
-    buoyancy = check_finite(buoyancy, "buoyancy")
-    target_angle = check_finite(target_angle, "target_angle")
-    alpha = check_finite(alpha, "alpha", nonnegative=True, allow_inf=True)
-    eps = check_finite(eps, "eps", nonnegative=True)
-    if eps <= 0:
-        raise ValueError(f"eps must be positive for the Pontryagin control, got {eps!r}")
+    drag, buoyancy, target_angle, alpha, eps = _checked(drag, buoyancy, target_angle, alpha,
+                                                        eps)
     load = Load(drag=drag, buoyancy=buoyancy)
     hard = math.isinf(alpha)
     t0 = time.perf_counter()
-
-    def rhs(s: Array, Y: Array) -> Array:
-        th = Y[_TH]
-        u = (Y[_PDK] - Y[_PDM]) / (2 * eps)
-        return np.vstack([
-            Y[_K], Y[_DK], load.force(th) - u, Y[_DM], u,
-            -Y[_PDK] * load.dforce(th), -Y[_PTH], -Y[_PK], -2 * Y[_M], -Y[_PM],
-        ])
-
-    def bc(a: Array, b: Array) -> Array:
-        end = b[_TH] - target_angle if hard else b[_PTH] - 2 * alpha * (b[_TH] - target_angle)
-        return np.array([
-            a[_TH] - BASE_ANGLE, a[_PK], a[_PDK], a[_PM], a[_PDM],
-            b[_K] + b[_M], b[_DK] + b[_DM], b[_PK] - b[_PM], b[_PDK] - b[_PDM], end,
-        ])
-
+    rhs, bc = _equations(load, target_angle, alpha, eps, hard)
     s = np.linspace(0.0, 1.0, nodes)
-    if guess is not None:
-        Y0 = _guess_from_posture(guess, s, eps)
-    else:
-        Y0 = np.zeros((10, s.size))
-        Y0[_TH] = BASE_ANGLE + (target_angle - BASE_ANGLE) * s
-        Y0[_K] = target_angle - BASE_ANGLE
-        Y0[_M] = -Y0[_K]
+    Y0 = _guess_from_posture(guess, s, eps) if guess is not None else _arc_guess(s, target_angle)
     sol = solve_bvp(rhs, bc, s, Y0, tol=tol, bc_tol=tol, max_nodes=max_nodes)
 
-    # --- derived quantities on a fine grid (Gauss panels for the cost) -----------
     sg = sol.x
     Y = sol.y
-    panels = np.linspace(0.0, 1.0, 2 * sg.size + 1)
-    g, gw = np.polynomial.legendre.leggauss(6)
-    a, b = panels[:-1, None], panels[1:, None]
-    sq = (a + (b - a) * (g[None, :] + 1) / 2).ravel()
-    wq = ((b - a) * gw[None, :] / 2).ravel()
-    Yq = sol.sol(sq)
-    uq = (Yq[_PDK] - Yq[_PDM]) / (2 * eps)
-    J_run = float(wq @ (Yq[_M] ** 2 + eps * uq ** 2))
+    J_run = _running_cost(sol, eps)
     J_term = 0.0 if hard else alpha * float((Y[_TH, -1] - target_angle) ** 2)
-    fine = np.linspace(0.0, 1.0, max(40 * sg.size, 20001))
-    thf = sol.sol(fine)[_TH]
-    xf = cumulative_trapezoid(np.cos(thf), fine, initial=0.0)
-    yf = cumulative_trapezoid(np.sin(thf), fine, initial=0.0)
-    # Trapezoid plus its end correction (h²/12)(f'(0) − f'(1)) is fourth order.
-    hstep = fine[1] - fine[0]
-    kq = sol.sol(fine)[_K]
-    xf = xf + hstep ** 2 / 12 * (-np.sin(thf[0]) * kq[0] + np.sin(thf) * kq)
-    yf = yf + hstep ** 2 / 12 * (np.cos(thf[0]) * kq[0] - np.cos(thf) * kq)
+    fine, xf, yf = _head_path(sol)
 
     def interpolant(sv: Array) -> Array:
         Z = sol.sol(sv)
@@ -180,3 +140,75 @@ def pontryagin(drag: float, buoyancy: float = 0.0, *, target_angle: float = math
     if raise_on_failure and not result.success:
         raise SolverError(f"Pontryagin BVP failed: {sol.message}", result)
     return result
+
+
+def _checked(drag: float, buoyancy: float, target_angle: float, alpha: float,
+             eps: float) -> tuple[float, float, float, float, float]:
+    """Check the load and cost arguments of :func:`pontryagin` (``eps`` must be > 0)."""
+    drag = check_finite(drag, "drag", nonnegative=True)
+    buoyancy = check_finite(buoyancy, "buoyancy")
+    target_angle = check_finite(target_angle, "target_angle")
+    alpha = check_finite(alpha, "alpha", nonnegative=True, allow_inf=True)
+    eps = check_finite(eps, "eps", nonnegative=True)
+    if eps <= 0:
+        raise ValueError(f"eps must be positive for the Pontryagin control, got {eps!r}")
+    return drag, buoyancy, target_angle, alpha, eps
+
+
+def _equations(load: Load, target_angle: float, alpha: float, eps: float, hard: bool
+               ) -> tuple[Callable[[Array, Array], Array], Callable[[Array, Array], Array]]:
+    """The BVP's right-hand side and boundary conditions, for ``solve_bvp``."""
+
+    def rhs(s: Array, Y: Array) -> Array:
+        th = Y[_TH]
+        u = (Y[_PDK] - Y[_PDM]) / (2 * eps)
+        return np.vstack([
+            Y[_K], Y[_DK], load.force(th) - u, Y[_DM], u,
+            -Y[_PDK] * load.dforce(th), -Y[_PTH], -Y[_PK], -2 * Y[_M], -Y[_PM],
+        ])
+
+    def bc(a: Array, b: Array) -> Array:
+        end = b[_TH] - target_angle if hard else b[_PTH] - 2 * alpha * (b[_TH] - target_angle)
+        return np.array([
+            a[_TH] - BASE_ANGLE, a[_PK], a[_PDK], a[_PM], a[_PDM],
+            b[_K] + b[_M], b[_DK] + b[_DM], b[_PK] - b[_PM], b[_PDK] - b[_PDM], end,
+        ])
+
+    return rhs, bc
+
+
+def _arc_guess(s: Array, target_angle: float) -> Array:
+    """The default start: the arc θ = π/2 + (θ* − π/2)σ, zero moment and costates."""
+    Y0 = np.zeros((10, s.size))
+    Y0[_TH] = BASE_ANGLE + (target_angle - BASE_ANGLE) * s
+    Y0[_K] = target_angle - BASE_ANGLE
+    Y0[_M] = -Y0[_K]
+    return Y0
+
+
+def _running_cost(sol: Any, eps: float) -> float:
+    """∫(M² + εu²) dσ of the BVP solution by 6-point Gauss panels on its mesh."""
+    panels = np.linspace(0.0, 1.0, 2 * sol.x.size + 1)
+    g, gw = np.polynomial.legendre.leggauss(6)
+    a, b = panels[:-1, None], panels[1:, None]
+    sq = (a + (b - a) * (g[None, :] + 1) / 2).ravel()
+    wq = ((b - a) * gw[None, :] / 2).ravel()
+    Yq = sol.sol(sq)
+    uq = (Yq[_PDK] - Yq[_PDM]) / (2 * eps)
+    return float(wq @ (Yq[_M] ** 2 + eps * uq ** 2))
+
+
+def _head_path(sol: Any) -> tuple[Array, Array, Array]:
+    """x(σ), y(σ) of the BVP solution on a fine grid: (grid, x, y), fourth order."""
+    from scipy.integrate import cumulative_trapezoid
+
+    fine = np.linspace(0.0, 1.0, max(40 * sol.x.size, 20001))
+    thf = sol.sol(fine)[_TH]
+    xf = cumulative_trapezoid(np.cos(thf), fine, initial=0.0)
+    yf = cumulative_trapezoid(np.sin(thf), fine, initial=0.0)
+    # Trapezoid plus its end correction (h²/12)(f'(0) − f'(1)) is fourth order.
+    hstep = fine[1] - fine[0]
+    kq = sol.sol(fine)[_K]
+    xf = xf + hstep ** 2 / 12 * (-np.sin(thf[0]) * kq[0] + np.sin(thf) * kq)
+    yf = yf + hstep ** 2 / 12 * (np.cos(thf[0]) * kq[0] - np.cos(thf) * kq)
+    return fine, xf, yf
