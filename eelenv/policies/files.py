@@ -134,7 +134,7 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
         hash differs), an entry out of its range or of the wrong shape, pickled
         weights, a network larger than the bounds, or not a model this loads.
     """
-    from eelenv.io import read_npz, sha256_hex
+    from eelenv.io import read_npz
 
     path = Path(path)
     if not path.exists():
@@ -146,6 +146,18 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
                          f"and holds the zip's SHA-256, which is required; write both with "
                          f"eelenv.policies.export_policy)")
     z = read_npz(side)
+    algo, eps, clip = _checked_sidecar(z, side, path, data)
+    model = load_model(data, algo, device=device, label=str(path))
+    mean, var = _checked_statistics(z, side, model)
+    return NormalizedPolicy(model, mean, var, epsilon=eps, clip_obs=clip,
+                            name=name or path.stem)
+
+
+def _checked_sidecar(z: Mapping[str, np.ndarray], side: Path, path: Path, data: bytes
+                     ) -> tuple[str, float, float]:
+    """The sidecar's algo, epsilon and clip_obs, checked with its hash and its mean/var pair."""
+    from eelenv.io import sha256_hex
+
     algo = _side_text(z, "algo", side)
     if algo not in ALGOS:
         raise ValueError(f"{side}: algo must be one of {ALGOS}, got {algo!r}")
@@ -164,7 +176,12 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
     if ("mean" in z) != ("var" in z):
         raise ValueError(f"{side}: mean and var come together, got only "
                          f"{'mean' if 'mean' in z else 'var'}")
-    model = load_model(data, algo, device=device, label=str(path))
+    return algo, eps, clip
+
+
+def _checked_statistics(z: Mapping[str, np.ndarray], side: Path, model: Any
+                        ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The sidecar's mean and var (None, None without them), checked against the model."""
     mean = var = None
     if "mean" in z:
         shape = tuple(model.observation_space.shape)
@@ -177,8 +194,7 @@ def load_policy(path: str | Path, device: str = "cpu", name: str | None = None
                 raise ValueError(f"{side}: {key} holds NaN or infinite values")
         if (var < 0).any():
             raise ValueError(f"{side}: var must be non-negative, got {float(var.min())!r}")
-    return NormalizedPolicy(model, mean, var, epsilon=eps, clip_obs=clip,
-                            name=name or path.stem)
+    return mean, var
 
 
 def _side_text(z: Mapping[str, np.ndarray], key: str, side: Path) -> str:
