@@ -121,6 +121,60 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
         ``success`` tells whether ``stop`` was reached; failures and folds are in
         ``message`` and ``folds``, never skipped silently.
     """
+    stop, step, min_step, max_step, scale, tol, max_angle_step, n = _checked(
+        start, parameter, stop, method, step=step, min_step=min_step, max_step=max_step,
+        scale=scale, tol=tol, max_points=max_points, max_angle_step=max_angle_step, n=n,
+        params=params)
+    t0 = time.perf_counter()
+    p0 = _start_posture(start, parameter, params, tol, n)
+    a = float(p0.params[parameter])
+    span = abs(stop - a)
+    kind = p0.kind
+    direction = "up" if stop >= a else "down"
+    branch = Branch(parameter=parameter, label=label or f"{kind} {parameter} {direction}",
+                    method=method)
+    branch.add(a, p0)
+    if span == 0.0:
+        branch.success, branch.message = True, "start equals stop"
+        return branch
+    _follow(branch, p0, parameter, stop, method, span=span, progress=progress, step=step,
+            min_step=min_step, max_step=max_step, max_points=max_points,
+            max_angle=max_angle_step, scale=scale, tol=tol)
+    branch.solve_time = time.perf_counter() - t0
+    return branch
+
+
+def _follow(branch: Branch, p0: Posture, parameter: str, stop: float, method: str, *,
+            span: float, progress: bool, step: float | None, min_step: float | None,
+            max_step: float | None, max_points: int, max_angle: float, scale: float | None,
+            tol: float) -> None:
+    """Run the natural or arclength loop from ``p0`` into ``branch``, with its progress bar."""
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=span, desc=branch.label, unit=parameter, leave=False)
+    try:
+        if method == "natural":
+            _natural(branch, p0, parameter, stop, step=step, min_step=min_step,
+                     max_step=max_step, max_points=max_points, max_angle=max_angle,
+                     tol=tol, bar=bar)
+        else:
+            _arclength(branch, p0, parameter, stop, step=step, min_step=min_step,
+                       max_step=max_step, max_points=max_points, max_angle=max_angle,
+                       scale=scale, tol=tol, bar=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _checked(start: Posture | str, parameter: str, stop: float, method: str, *,
+             step: float | None, min_step: float | None, max_step: float | None,
+             scale: float | None, tol: float, max_points: int, max_angle_step: float,
+             n: int | None, params: dict[str, float]
+             ) -> tuple[float, float | None, float | None, float | None, float | None, float,
+                        float, int | None]:
+    """Check the arguments of :func:`continuation` and return the checked values, in order."""
     if parameter not in _PARAMETERS:
         raise ValueError(f"parameter must be one of {_PARAMETERS}, got {parameter!r}")
     if method not in ("natural", "arclength"):
@@ -149,37 +203,7 @@ def continuation(start: Posture | str, parameter: Parameter, stop: float, *,
     bad = set(params) - known
     if bad:
         raise ValueError(f"unknown parameter(s) {sorted(bad)}; expected {sorted(known)}")
-    t0 = time.perf_counter()
-    p0 = _start_posture(start, parameter, params, tol, n)
-    a = float(p0.params[parameter])
-    span = abs(stop - a)
-    kind = p0.kind
-    direction = "up" if stop >= a else "down"
-    branch = Branch(parameter=parameter, label=label or f"{kind} {parameter} {direction}",
-                    method=method)
-    branch.add(a, p0)
-    if span == 0.0:
-        branch.success, branch.message = True, "start equals stop"
-        return branch
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=span, desc=branch.label, unit=parameter, leave=False)
-    try:
-        if method == "natural":
-            _natural(branch, p0, parameter, stop, step=step, min_step=min_step,
-                     max_step=max_step, max_points=max_points, max_angle=max_angle_step,
-                     tol=tol, bar=bar)
-        else:
-            _arclength(branch, p0, parameter, stop, step=step, min_step=min_step,
-                       max_step=max_step, max_points=max_points, max_angle=max_angle_step,
-                       scale=scale, tol=tol, bar=bar)
-    finally:
-        if bar is not None:
-            bar.close()
-    branch.solve_time = time.perf_counter() - t0
-    return branch
+    return stop, step, min_step, max_step, scale, tol, max_angle_step, n
 
 
 def _load_of(p: Posture, parameter: str, value: float) -> Load:
