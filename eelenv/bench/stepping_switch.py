@@ -50,44 +50,70 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
     docstring). Returns {"steps", "transient", "max_dtheta", "rows": [...]}, each
     row with substeps, tol, error_transient, error, time_per_step, refinements and
     whether the episode was terminated."""
-    from ..baselines.switch import SwitchExpert, transition_plan
-    from ..dynamics.reference import CollocationReference
+    from ..baselines.switch import transition_plan
     from ..dynamics.task import build_task
-    from ..envs.garden_eel import GardenEelEnv
     from ..tasks import scene_of
 
     scene = scene_of("switch")
     plan = transition_plan(build_task(scene))
-
-    def run_env(sub: int | None, tol: float | None) -> dict[str, Any]:
-        env = GardenEelEnv(scene=scene.replace(substeps=sub, substep_tol=tol))
-        ctrl = SwitchExpert(env, estimator="privileged", plan=plan)
-        ctrl.bind_env(env)
-        obs, _ = env.reset(seed=seed)
-        xs, flows, fobs, acts = [], [], [], []
-        state, start, spent, term = None, True, 0.0, False
-        before = env.task.propagator.refinements  # type: ignore[union-attr]
-        for _ in range(steps):
-            a, state = ctrl.predict(obs, state, np.array([start]))
-            start = False
-            fobs.append(float(obs[-1]))
-            acts.append(a)
-            t0 = time.perf_counter()
-            obs, _, terminated, _, info = env.step(a)
-            spent += time.perf_counter() - t0
-            term = term or bool(terminated)
-            xs.append(env.dtheta)
-            flows.append(float(info["flow_speed"]))
-        return {"x": np.array(xs), "flow": flows, "flow_obs": fobs, "time": spent / steps,
-                "actions": acts,
-                "substeps": env.task.propagator.substeps,  # type: ignore[union-attr]
-                "refinements": env.task.propagator.refinements - before,  # type: ignore[union-attr]
-                "terminated": term, "task": env.task}
-
-    runs = [run_env(sub, tol) for sub, tol in settings]
+    runs = [_env_run(scene, plan, sub, tol, seed, steps) for sub, tol in settings]
     task = runs[0]["task"]
-    n = task.n
     # the reference closed loop: the same expert on the reference's state, same flow
+    R = _reference_run(scene, task, plan, seed, steps, m, runs[0])
+    # the time ratio's denominator: the same preset in linear mode (exact ZOH step),
+    # stepped with the first run's actions
+    linear_time = _linear_time(scene, seed, runs[0]["actions"], steps)
+    rows = []
+    for (_, tol), r in zip(settings, runs):
+        err = np.abs(r["x"] - R).max(axis=1)
+        rows.append({"substeps": r["substeps"], "tol": tol, "fixed": tol is None,
+                     "error_transient": float(err[:TRANSIENT].max()), "error": float(err.max()),
+                     "time_per_step": r["time"], "refinements": r["refinements"],
+                     "terminated": r["terminated"]})
+    return {"steps": steps, "transient": min(TRANSIENT, steps),
+            "max_dtheta": float(np.abs(R).max()), "linear_time_per_step": linear_time,
+            "rows": rows}
+
+
+def _env_run(scene: Any, plan: Any, sub: int | None, tol: float | None, seed: int,
+             steps: int) -> dict[str, Any]:
+    """The expert's closed loop on the env at one setting, ``steps`` steps from ``seed``."""
+    from ..baselines.switch import SwitchExpert
+    from ..envs.garden_eel import GardenEelEnv
+
+    env = GardenEelEnv(scene=scene.replace(substeps=sub, substep_tol=tol))
+    ctrl = SwitchExpert(env, estimator="privileged", plan=plan)
+    ctrl.bind_env(env)
+    obs, _ = env.reset(seed=seed)
+    xs, flows, fobs, acts = [], [], [], []
+    state, start, spent, term = None, True, 0.0, False
+    before = env.task.propagator.refinements  # type: ignore[union-attr]
+    for _ in range(steps):
+        a, state = ctrl.predict(obs, state, np.array([start]))
+        start = False
+        fobs.append(float(obs[-1]))
+        acts.append(a)
+        t0 = time.perf_counter()
+        obs, _, terminated, _, info = env.step(a)
+        spent += time.perf_counter() - t0
+        term = term or bool(terminated)
+        xs.append(env.dtheta)
+        flows.append(float(info["flow_speed"]))
+    return {"x": np.array(xs), "flow": flows, "flow_obs": fobs, "time": spent / steps,
+            "actions": acts,
+            "substeps": env.task.propagator.substeps,  # type: ignore[union-attr]
+            "refinements": env.task.propagator.refinements - before,  # type: ignore[union-attr]
+            "terminated": term, "task": env.task}
+
+
+def _reference_run(scene: Any, task: Any, plan: Any, seed: int, steps: int, m: int,
+                   run0: dict[str, Any]) -> np.ndarray:
+    """The reference closed loop (the expert on its state, ``run0``'s flow): δθ per step."""
+    from ..baselines.switch import SwitchExpert
+    from ..dynamics.reference import CollocationReference
+    from ..envs.garden_eel import GardenEelEnv
+
+    n = task.n
     ref = CollocationReference.for_task(task, m=m)
     holder = _Holder()
     ctrl = SwitchExpert(task, estimator="privileged", plan=plan)
@@ -100,30 +126,24 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
         x = ref.to_env(y, n)
         holder.dtheta = x[None, :]
         o = np.array(task.observation(x[None, :], np.zeros(1))[0], dtype=np.float64)
-        o[-1] = runs[0]["flow_obs"][k]  # the flow the env observed (action-independent)
+        o[-1] = run0["flow_obs"][k]  # the flow the env observed (action-independent)
         a, state = ctrl.predict(o, state, np.array([start]))
         start = False
-        y = ref.advance(y, a, runs[0]["flow"][k] ** 2 - 1.0)
+        y = ref.advance(y, a, run0["flow"][k] ** 2 - 1.0)
         want.append(ref.to_env(y, n))
-    R = np.array(want)
-    # the time ratio's denominator: the same preset in linear mode (exact ZOH step),
-    # stepped with the first run's actions
+    return np.array(want)
+
+
+def _linear_time(scene: Any, seed: int, actions: list[Any], steps: int) -> float:
+    """Seconds per step of the preset in linear mode (exact ZOH step) under ``actions``."""
+    from ..envs.garden_eel import GardenEelEnv
+
     lin = GardenEelEnv(scene=scene.replace(dynamics="linear"))
     lin.reset(seed=seed)
     t0 = time.perf_counter()
-    for a in runs[0]["actions"]:
+    for a in actions:
         lin.step(a)
-    linear_time = (time.perf_counter() - t0) / steps
-    rows = []
-    for (_, tol), r in zip(settings, runs):
-        err = np.abs(r["x"] - R).max(axis=1)
-        rows.append({"substeps": r["substeps"], "tol": tol, "fixed": tol is None,
-                     "error_transient": float(err[:TRANSIENT].max()), "error": float(err.max()),
-                     "time_per_step": r["time"], "refinements": r["refinements"],
-                     "terminated": r["terminated"]})
-    return {"steps": steps, "transient": min(TRANSIENT, steps),
-            "max_dtheta": float(np.abs(R).max()), "linear_time_per_step": linear_time,
-            "rows": rows}
+    return (time.perf_counter() - t0) / steps
 
 
 def random_action_tradeoff(rung: str = "switch", states: int = 40, seed: int = 0,
