@@ -394,33 +394,12 @@ def solve(problem: ControlProblem, start: Start, nlp: _NLP, cache_hit: bool) -> 
     m = mesh.size
     pval = problem.parameters()
     lbx, ubx = problem.bounds()
-    K, Mb, Ub = problem.curvature_bound, problem.moment_bound, problem.control_bound
     w0 = np.clip(start.w0, lbx, ubx)
 
     reason = problem.infeasible_by_bounds()
     warm = start.lam_x0 is not None
-    built = 0.0 if cache_hit else nlp.build_time
-    if reason is not None:
-        # Ipopt would wander for its whole iteration budget: say why at once.
-        status, message, ipopt_time, stats = "Infeasible_Bounds", reason, 0.0, {}
-        sol = {"x": w0, "g": np.full(nlp.n_g, np.nan), "lam_x": np.zeros(nlp.n_w),
-               "lam_g": np.zeros(nlp.n_g)}
-    else:
-        args: dict[str, Any] = {"x0": w0, "p": pval, "lbx": lbx, "ubx": ubx,
-                                "lbg": 0.0, "ubg": 0.0}
-        if warm:
-            args["lam_x0"], args["lam_g0"] = start.lam_x0, start.lam_g0
-            b0 = nlp.build_time
-            solver = nlp.warm_solver()
-            built += nlp.build_time - b0  # the warm solver is compiled on first use
-        else:
-            solver = nlp.cold
-        t0 = time.perf_counter()
-        sol = solver(**args)
-        ipopt_time = time.perf_counter() - t0
-        stats = solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        message = f"Ipopt: {status}"
+    sol, status, message, ipopt_time, stats, built = _run_ipopt(
+        nlp, start, warm, cache_hit, reason, w0, pval, lbx, ubx)
     success = status in _SUCCESS
 
     wv = np.asarray(sol["x"]).ravel()
@@ -436,21 +415,13 @@ def solve(problem: ControlProblem, start: Start, nlp: _NLP, cache_hit: bool) -> 
     if not np.all(np.isfinite(wv)):
         success = False
     sigma = mesh.sigma
-    control = np.empty(m)
-    control[mesh.collocation_index] = uc
-    ist = mesh.start_index
-    control[ist] = mesh.interpolate_control(uc, np.minimum(sigma[ist], 1.0))
+    control = _node_control(mesh, uc)
     cols5 = Xs[:, [ITH, IK, IX, IY, IM]].copy()
 
     def interpolant(s: Array, _mesh: Mesh = mesh, _t: Array = cols5) -> Array:
         return _mesh.interpolate(_t, s)
 
-    tol_act = 1e-6
-    active = {
-        "curvature": int(np.sum(np.abs(Xs[:, IK]) >= K - tol_act * max(K, 1))),
-        "moment": int(np.sum(np.abs(Xs[:, IM]) >= Mb - tol_act * max(Mb, 1))),
-        "control": int(np.sum(np.abs(uc) >= Ub - tol_act * max(Ub, 1))),
-    } if np.isfinite([K, Mb, Ub]).any() else {"curvature": 0, "moment": 0, "control": 0}
+    active = _active_nodes(problem, Xs, uc)
     solution = CollocationSolution(
         structure=nlp.key, mesh=mesh, states=Xs, controls=uc, w=wv,
         lam_x=np.asarray(sol["lam_x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel(),
@@ -475,3 +446,53 @@ def solve(problem: ControlProblem, start: Start, nlp: _NLP, cache_hit: bool) -> 
         quadrature=mesh.quadrature, collocation=solution, stats=info,
         _interpolant=interpolant,
     )
+
+
+def _run_ipopt(nlp: _NLP, start: Start, warm: bool, cache_hit: bool, reason: str | None,
+               w0: Array, pval: Array, lbx: Array, ubx: Array
+               ) -> tuple[Any, str, str, float, Mapping[str, Any], float]:
+    """Run Ipopt from ``w0``, or not at all given a ``reason``; return its outputs and times."""
+    built = 0.0 if cache_hit else nlp.build_time
+    if reason is not None:
+        # Ipopt would wander for its whole iteration budget: say why at once.
+        status, message, ipopt_time, stats = "Infeasible_Bounds", reason, 0.0, {}
+        sol = {"x": w0, "g": np.full(nlp.n_g, np.nan), "lam_x": np.zeros(nlp.n_w),
+               "lam_g": np.zeros(nlp.n_g)}
+    else:
+        args: dict[str, Any] = {"x0": w0, "p": pval, "lbx": lbx, "ubx": ubx,
+                                "lbg": 0.0, "ubg": 0.0}
+        if warm:
+            args["lam_x0"], args["lam_g0"] = start.lam_x0, start.lam_g0
+            b0 = nlp.build_time
+            solver = nlp.warm_solver()
+            built += nlp.build_time - b0  # the warm solver is compiled on first use
+        else:
+            solver = nlp.cold
+        t0 = time.perf_counter()
+        sol = solver(**args)
+        ipopt_time = time.perf_counter() - t0
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        message = f"Ipopt: {status}"
+    return sol, status, message, ipopt_time, stats, built
+
+
+def _node_control(mesh: Mesh, uc: Array) -> Array:
+    """The control on every node: ``uc`` at the Gauss points, interpolated at interval starts."""
+    sigma = mesh.sigma
+    control = np.empty(mesh.size)
+    control[mesh.collocation_index] = uc
+    ist = mesh.start_index
+    control[ist] = mesh.interpolate_control(uc, np.minimum(sigma[ist], 1.0))
+    return control
+
+
+def _active_nodes(problem: ControlProblem, Xs: Array, uc: Array) -> dict[str, int]:
+    """How many nodes hold each path bound (|κ| = 𝒦, |M| = ℳ, |u| = 𝒰) to 1e-6 relative."""
+    K, Mb, Ub = problem.curvature_bound, problem.moment_bound, problem.control_bound
+    tol_act = 1e-6
+    return {
+        "curvature": int(np.sum(np.abs(Xs[:, IK]) >= K - tol_act * max(K, 1))),
+        "moment": int(np.sum(np.abs(Xs[:, IM]) >= Mb - tol_act * max(Mb, 1))),
+        "control": int(np.sum(np.abs(uc) >= Ub - tol_act * max(Ub, 1))),
+    } if np.isfinite([K, Mb, Ub]).any() else {"curvature": 0, "moment": 0, "control": 0}
