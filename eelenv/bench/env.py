@@ -89,20 +89,11 @@ def measure(quick: bool = False) -> dict[str, float]:
     steps = 20_000 if quick else 200_000
     res: dict[str, float] = {}
 
-    cart = gym.make("CartPole-v1")
-    cart_actions = np.random.default_rng(0).integers(0, 2, 1024)
-    eel = gym.make("GardenEel-v1")
-    acts = _small_actions(eel.action_space.shape[0])
-    steady = gym.make("GardenEel-v1", **QUIET)
-    nl = gym.make("GardenEel-v1", dynamics="nonlinear")
     # Many short rounds, each timing every contestant back to back: a ratio is the
     # median over rounds of the ratio within a round, so that load on the machine,
     # which drifts over seconds, hits both sides of a ratio alike.
     rounds = 10 if quick else 40
-    per = steps // rounds
-    single = {"cartpole": (cart, cart_actions, per), "eel_linear": (eel, acts, per),
-              "eel_linear_steady": (steady, 0.0 * acts, per),
-              "eel_nonlinear": (nl, acts, max(per // 4, 1))}
+    single = _single_contestants(gym, steps // rounds)
     srates: dict[str, list[float]] = {k: [] for k in single}
     for r in range(rounds):
         for name, (env, a, count) in single.items():
@@ -121,25 +112,7 @@ def measure(quick: bool = False) -> dict[str, float]:
     # Batched env against raw products over the same batch (see the module docstring).
     N = 1024
     bsteps = (200 if quick else 4000) // rounds
-    venvs, bacts = {}, {}
-    for name, kwargs in (("batched", {}), ("batched_steady", QUIET)):
-        venvs[name] = gym.make_vec("GardenEel-v1", num_envs=N, **kwargs)
-        venvs[name].reset(seed=0)
-        task = venvs[name].unwrapped.task
-        # The steady scene holds the (unstable) base only with exactly zero action.
-        scale = 0.0 if kwargs else 0.01
-        bacts[name] = (scale * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))
-                       ).astype(np.float32)
-    lay = task.batch_layout
-    # The rows the batched env computes (it skips the zero slot rows), as one product.
-    M = np.ascontiguousarray(np.vstack([lay.state_rows, lay.readout_rows]))
-    rng = np.random.default_rng(0)
-    products = {
-        "raw_matmul64": (rng.standard_normal((64, 64)), rng.standard_normal((64, N))),
-        "raw_own_matmul": (M, rng.standard_normal((M.shape[1], N))),
-        "raw_state_matmul": (lay.state_rows,
-                             rng.standard_normal((M.shape[1], N))),
-    }
+    venvs, bacts, products = _batched_contestants(gym, N)
     rates: dict[str, list[float]] = {k: [] for k in (*venvs, *products)}
     for _ in range(rounds):
         for name, venv in venvs.items():
@@ -163,6 +136,44 @@ def measure(quick: bool = False) -> dict[str, float]:
     res["make_default_warm_ms"] = 1e3 * (time.perf_counter() - t0)
     res["make_default_fresh_ms"] = 1e3 * _make_time_fresh()
     return res
+
+
+def _single_contestants(gym: Any, per: int) -> dict[str, tuple[Any, np.ndarray, int]]:
+    """:func:`measure`'s single envs, each with its actions and its steps per round."""
+    cart = gym.make("CartPole-v1")
+    cart_actions = np.random.default_rng(0).integers(0, 2, 1024)
+    eel = gym.make("GardenEel-v1")
+    acts = _small_actions(eel.action_space.shape[0])
+    steady = gym.make("GardenEel-v1", **QUIET)
+    nl = gym.make("GardenEel-v1", dynamics="nonlinear")
+    return {"cartpole": (cart, cart_actions, per), "eel_linear": (eel, acts, per),
+            "eel_linear_steady": (steady, 0.0 * acts, per),
+            "eel_nonlinear": (nl, acts, max(per // 4, 1))}
+
+
+def _batched_contestants(gym: Any, N: int
+                         ) -> tuple[dict[str, Any], dict[str, np.ndarray], dict[str, Any]]:
+    """:func:`measure`'s batched envs (reset) with their actions, and the raw products."""
+    venvs, bacts = {}, {}
+    for name, kwargs in (("batched", {}), ("batched_steady", QUIET)):
+        venvs[name] = gym.make_vec("GardenEel-v1", num_envs=N, **kwargs)
+        venvs[name].reset(seed=0)
+        task = venvs[name].unwrapped.task
+        # The steady scene holds the (unstable) base only with exactly zero action.
+        scale = 0.0 if kwargs else 0.01
+        bacts[name] = (scale * np.random.default_rng(1).uniform(-1, 1, (8, N, task.k))
+                       ).astype(np.float32)
+    lay = task.batch_layout
+    # The rows the batched env computes (it skips the zero slot rows), as one product.
+    M = np.ascontiguousarray(np.vstack([lay.state_rows, lay.readout_rows]))
+    rng = np.random.default_rng(0)
+    products = {
+        "raw_matmul64": (rng.standard_normal((64, 64)), rng.standard_normal((64, N))),
+        "raw_own_matmul": (M, rng.standard_normal((M.shape[1], N))),
+        "raw_state_matmul": (lay.state_rows,
+                             rng.standard_normal((M.shape[1], N))),
+    }
+    return venvs, bacts, products
 
 
 def measure_ladder(quick: bool = False) -> dict[str, float]:
