@@ -103,6 +103,57 @@ def _episode(ctrl: Any, scene: Any, seed: int, draw: list[int]
     return frames, lost, float(np.sum(rewards))
 
 
+def _panel_figure(ctrls: list[tuple[str, Any]], runs: dict[str, Any]
+                  ) -> tuple[Any, list[Any], list[Any], Any]:
+    """The figure: each panel's first frame under its label and status text, and a title."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    h, w = runs[ctrls[0][0]][0][0].shape[:2]
+    n, head = len(ctrls), 70
+    fig = Figure(figsize=(n * w / 100, (h + head) / 100), dpi=100)
+    FigureCanvasAgg(fig)
+    images, status = [], []
+    for i, (label, _) in enumerate(ctrls):
+        ax = fig.add_axes((i / n, 0.0, 1 / n, h / (h + head)))
+        ax.set_axis_off()
+        images.append(ax.imshow(runs[label][0][0], interpolation="none"))
+        fig.text((i + 0.5) / n, (h + 22) / (h + head), label, ha="center", fontsize=13,
+                 weight="bold")
+        status.append(fig.text((i + 0.5) / n, (h + 5) / (h + head), "", ha="center",
+                               fontsize=10))
+    title = fig.text(0.5, (h + head - 20) / (h + head), "", ha="center", fontsize=11)
+    return fig, images, status, title
+
+
+def _pictures(ctrls: list[tuple[str, Any]], runs: dict[str, Any], draw: list[int], sc: Any,
+              scene: str, seed: int, scale: float) -> list[Any]:
+    """The GIF's pictures: the panels drawn at each step of ``draw``, scaled by ``scale``."""
+    from PIL import Image
+
+    fig, images, status, title = _panel_figure(ctrls, runs)
+    posture = f"{sc.base} {sc.branch}" if sc.base == "optimal" else sc.base
+    base = f"GardenEel-v1 {scene!r}: {posture} posture at Λ_D = {sc.drag:g}, seed {seed}"
+    dt = sc.dt
+    pictures = []
+    for k, step in enumerate(draw):
+        title.set_text(f"{base}:  t = {step * dt:.3f}  (step {step})")
+        for i, (label, _) in enumerate(ctrls):
+            frames, lost, _ = runs[label]
+            images[i].set_data(frames[min(k, len(frames) - 1)])
+            status[i].set_text(f"posture lost at t = {lost * dt:.3f}"
+                               if lost is not None and step >= lost else
+                               "held to the end" if step == draw[-1] else "holding")
+        fig.canvas.draw()
+        rgb = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
+        im = Image.fromarray(np.ascontiguousarray(rgb))
+        if scale != 1:
+            im = im.resize((round(im.width * scale), round(im.height * scale)),
+                           Image.Resampling.LANCZOS)
+        pictures.append(im)
+    return pictures
+
+
 def animate(out: str | Path, *, scene: str = "default", panels: Sequence[str] = PANELS,
             seed: int | None = None, steps: int | None = None, slow: int = 40,
             stride: int = 5, fps: float = 20.0, scale: float = 0.75) -> dict[str, Any]:
@@ -157,42 +208,7 @@ def animate(out: str | Path, *, scene: str = "default", panels: Sequence[str] = 
     ctrls = _controllers(scene, list(panels))
     runs = {label: _episode(ctrl, sc, seed, draw) for label, ctrl in ctrls}
 
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    h, w = runs[ctrls[0][0]][0][0].shape[:2]
-    n, head = len(ctrls), 70
-    fig = Figure(figsize=(n * w / 100, (h + head) / 100), dpi=100)
-    FigureCanvasAgg(fig)
-    images, status = [], []
-    for i, (label, _) in enumerate(ctrls):
-        ax = fig.add_axes((i / n, 0.0, 1 / n, h / (h + head)))
-        ax.set_axis_off()
-        images.append(ax.imshow(runs[label][0][0], interpolation="none"))
-        fig.text((i + 0.5) / n, (h + 22) / (h + head), label, ha="center", fontsize=13,
-                 weight="bold")
-        status.append(fig.text((i + 0.5) / n, (h + 5) / (h + head), "", ha="center",
-                               fontsize=10))
-    title = fig.text(0.5, (h + head - 20) / (h + head), "", ha="center", fontsize=11)
-    posture = f"{sc.base} {sc.branch}" if sc.base == "optimal" else sc.base
-    base = f"GardenEel-v1 {scene!r}: {posture} posture at Λ_D = {sc.drag:g}, seed {seed}"
-    dt = sc.dt
-    pictures = []
-    for k, step in enumerate(draw):
-        title.set_text(f"{base}:  t = {step * dt:.3f}  (step {step})")
-        for i, (label, _) in enumerate(ctrls):
-            frames, lost, _ = runs[label]
-            images[i].set_data(frames[min(k, len(frames) - 1)])
-            status[i].set_text(f"posture lost at t = {lost * dt:.3f}"
-                               if lost is not None and step >= lost else
-                               "held to the end" if step == draw[-1] else "holding")
-        fig.canvas.draw()
-        rgb = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
-        im = Image.fromarray(np.ascontiguousarray(rgb))
-        if scale != 1:
-            im = im.resize((round(im.width * scale), round(im.height * scale)),
-                           Image.Resampling.LANCZOS)
-        pictures.append(im)
+    pictures = _pictures(ctrls, runs, draw, sc, scene, seed, scale)
     # One palette for all frames (from the first), no dithering: flat colours compress.
     palette = pictures[0].quantize(colors=64, method=Image.Quantize.MEDIANCUT)
     gif = [p.quantize(palette=palette, dither=Image.Dither.NONE) for p in pictures]
@@ -205,3 +221,4 @@ def animate(out: str | Path, *, scene: str = "default", panels: Sequence[str] = 
             "bytes": len(payload), "seed": seed, "steps": draw[-1],
             "panels": {label: {"lost_at_step": runs[label][1],
                                "return": runs[label][2]} for label, _ in ctrls}}
+
