@@ -91,25 +91,7 @@ def optimal_line(parameter: str, values: Sequence[float], guess: str,
     vals = [float(v) for v in values]
     if not vals:
         raise ValueError("values must not be empty")
-    start: Any = guess
-    if guess == "passive":
-        from ..posture import passive
-
-        first = {**dict(fixed), parameter: vals[0]}
-        start = passive(float(first["drag"]), float(first.get("buoyancy", 0.0)))
-    # The approach: warm steps through the overrides, going on past failures.
-    steps = [dict(s) for s in approach or ()]
-
-    def approach_solve(i: float, g: Any) -> Any:
-        kw = {**dict(fixed), parameter: vals[0],
-              **{k: float(v) for k, v in steps[int(i)].items()}}
-        return solve_point("drag", float(kw["drag"]), g, kw)
-
-    path = walk(approach_solve, range(len(steps)), start, parameter="approach step",
-                stop_on_failure=False)
-    approach_ok = all(n["accepted"] for n in path.notes)
-    start = path.last if path.last is not None else start
-    start_branch = start.branch if not isinstance(start, str) else start
+    start, approach_ok, start_branch = _approach(parameter, vals[0], guess, fixed, approach)
 
     def jumped(last: Any, p: Any) -> bool:
         return p.branch != last.branch or shape_distance(last, p) > jump_angle
@@ -118,12 +100,43 @@ def optimal_line(parameter: str, values: Sequence[float], guess: str,
                 parameter=parameter, retry=lambda last: last.branch, jumped=jumped,
                 refine=refine, log=log, jump_angle=jump_angle, stop_on_failure=False,
                 max_failures=max_failures)
+    return {"parameter": parameter, **_records(line, parameter, arrays=arrays,
+                                               spectrum=spectrum),
+            "approach_ok": approach_ok, "start_branch": start_branch,
+            "elapsed": time.perf_counter() - t0}
+
+
+def _approach(parameter: str, value: float, guess: str, fixed: Mapping[str, Any],
+              approach: Sequence[Mapping[str, float]] | None) -> tuple[Any, bool, str]:
+    """Walk the approach from ``guess`` to the line's first point: (start, all ok, branch)."""
+    start: Any = guess
+    if guess == "passive":
+        from ..posture import passive
+
+        first = {**dict(fixed), parameter: value}
+        start = passive(float(first["drag"]), float(first.get("buoyancy", 0.0)))
+    # The approach: warm steps through the overrides, going on past failures.
+    steps = [dict(s) for s in approach or ()]
+
+    def approach_solve(i: float, g: Any) -> Any:
+        kw = {**dict(fixed), parameter: value,
+              **{k: float(v) for k, v in steps[int(i)].items()}}
+        return solve_point("drag", float(kw["drag"]), g, kw)
+
+    path = walk(approach_solve, range(len(steps)), start, parameter="approach step",
+                stop_on_failure=False)
+    approach_ok = all(n["accepted"] for n in path.notes)
+    start = path.last if path.last is not None else start
+    start_branch = start.branch if not isinstance(start, str) else start
+    return start, approach_ok, start_branch
+
+
+def _records(line: Any, parameter: str, *, arrays: bool, spectrum: bool) -> dict[str, Any]:
+    """The walked line's ``points``, ``jumps`` and ``failures`` entries of the result."""
     points = [point_record(p, parameter, v, arrays=arrays, spectrum=spectrum,
                            refine=n["refine"], retried=n["retried"])
               for v, p, n in zip(line.points, line.postures, line.notes)]
     jumps = [{**j.record(), "cost_before": j.before.cost, "cost_after": j.after.cost}
              for j in line.jumps]
     failures = sum(not n["accepted"] and not n["refine"] for n in line.notes)
-    return {"parameter": parameter, "points": points, "jumps": jumps,
-            "failures": failures, "approach_ok": approach_ok, "start_branch": start_branch,
-            "elapsed": time.perf_counter() - t0}
+    return {"points": points, "jumps": jumps, "failures": failures}
