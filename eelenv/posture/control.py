@@ -125,9 +125,8 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
             intervals: int = 100, degree: int = 3,
             guess: Literal["forward", "reclining"] | Posture = "forward",
             running_cost: RunningCost = "effort", head_x: float | None = None,
-            head_y: float | None = None,
-            terminal_weights: Mapping[str, float] | None = None, load: Any = None,
-            ipopt_options: Mapping[str, Any] | None = None,
+            head_y: float | None = None, terminal_weights: Mapping[str, float] | None = None,
+            load: Any = None, ipopt_options: Mapping[str, Any] | None = None,
             raise_on_failure: bool = False) -> Posture:
     """Least-cost posture: minimise J[u] = ∫ j_R dσ + α (θ(1) − θ*)² (docs/model.md §2.3).
 
@@ -146,24 +145,18 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
         𝒦, ℳ, 𝒰 ≥ 0 in |κ| ≤ 𝒦, |M| ≤ ℳ, |u| ≤ 𝒰 at every node (``inf``: no bound).
         Defaults are the paper's 𝒦 = 28, ℳ = ∞, 𝒰 = 600.
     intervals, degree : int
-        Mesh: ``intervals`` ≥ 2 equal intervals of Legendre collocation of
-        ``degree`` 1 … 9 (paper: 100 × 3).
+        Mesh: ``intervals`` ≥ 2 equal intervals, Legendre ``degree`` 1 … 9 (paper: 100 × 3).
     guess : {"forward", "reclining"} or Posture
         Starting point: a forward-leaning shape (x(1) < 0), a question-mark
         reclining shape (x(1) > 0), or a previous posture. A posture solved on the
         same structure warm-starts Ipopt from its primal and dual solution; one
-        from another mesh is interpolated (primal only). A named guess first lands
-        on the paper's 100 × 3 mesh along a fixed path and is interpolated from
-        there, so which solution it finds depends neither on the mesh nor on the
-        linear algebra: "forward" follows Λ_D up from 25 in warm steps of ≤ 25
-        (the forward branch of docs/model.md §2.3, reached by sweeping Λ_D upward);
-        "reclining" with a finite α is reached with θ(1) = θ* held and α released in
-        warm steps (its branch is that continuation: a cold solve's landing depends on
-        the solver's version); otherwise it is solved cold from the question mark and,
-        if that lands elsewhere, followed down from Λ_D = 300 (smaller Λ_D). The path taken is in
-        ``stats.guess``; check ``posture.branch`` (at the paper settings the
-        downward sweep in steps of 10 jumps to the forward branch between
-        Λ_D = 50 and 40, so small-Λ_D reclining guesses end forward).
+        from another mesh is interpolated (primal only). A named guess lands on
+        the paper's 100 × 3 mesh along its fixed path of warm steps
+        (:func:`~eelenv.posture.guesses.landing` lists them) and is interpolated
+        from there, so which solution it finds depends neither on the mesh nor on
+        the linear algebra. The path taken is in ``stats.guess``; check
+        ``posture.branch`` (small-Λ_D reclining guesses end forward: the downward
+        sweep jumps to the forward branch between Λ_D = 50 and 40).
     running_cost : {"effort", "moment", "work"}
         j_R = M² + εu², M², or M κ (docs/model.md §2.4).
     head_x, head_y : float, optional
@@ -186,20 +179,13 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
     Returns
     -------
     Posture
-        ``kind="optimal"`` on the collocation nodes (base → head, both ends), with
-        ``moment``, ``control``, ``cost`` = ``running_cost`` + ``terminal_cost``;
-        ``at(s)`` evaluates the collocation polynomials; ``quadrature`` holds the
-        weights (``quadrature @ f ≈ ∫ f``), ``stats`` the Ipopt statistics, timings
-        and start (:class:`~eelenv.posture.result.SolveStats`) and ``collocation``
-        the solution and multipliers later solves warm-start from
-        (:class:`~eelenv.posture.result.CollocationSolution`). ``success`` is True only when Ipopt
-        returned Solve_Succeeded or Solved_To_Acceptable_Level; the branch label
-        is ``posture.branch`` (x(1) sign).
+        ``kind="optimal"`` on the collocation nodes (base → head), with ``moment``,
+        ``control``, ``cost`` = ``running_cost`` + ``terminal_cost``; ``at(s)``
+        evaluates the collocation polynomials, ``quadrature @ f ≈ ∫ f``; ``stats``
+        (:class:`~eelenv.posture.result.SolveStats`): Ipopt's statistics, timings,
+        start; ``collocation``: the solution and multipliers later solves warm-start
+        from. ``success``: Ipopt's Solve_Succeeded or Solved_To_Acceptable_Level.
 
-    Examples
-    --------
-    >>> p = optimal(300.0, guess="reclining")          # doctest: +SKIP
-    >>> p.success, p.branch, round(p.cost, 2)          # doctest: +SKIP
     """
     t_start = time.perf_counter()
     problem = _problem(drag, buoyancy, target_angle=target_angle, alpha=alpha, eps=eps,
@@ -208,20 +194,25 @@ def optimal(drag: float, buoyancy: float = 0.0, *, target_angle: float = math.pi
                        running_cost=running_cost, head_x=head_x, head_y=head_y,
                        terminal_weights=terminal_weights, load=load,
                        ipopt_options=ipopt_options)
-    if isinstance(guess, Posture):
-        result = solve_from(problem, guess)
-    elif isinstance(guess, str) and guess in GUESSES:
-        if problem.drag > MAX_DRAG:
-            raise ValueError(f"drag must be at most MAX_DRAG = {MAX_DRAG:g} with a named guess "
-                             f"(its landing path takes a warm step per 25 of Λ_D; start "
-                             f"from a Posture instead), got {drag!r}")
-        result = solve_named(problem, guess)
-    else:
-        raise ValueError(f"guess must be a Posture or one of {GUESSES}, got {guess!r}")
+    result = _solve_guess(problem, guess, drag)
     result = result.replace(solve_time=time.perf_counter() - t_start)
     if raise_on_failure and not result.success:
         raise SolverError(f"optimal control solve failed: {result.status}", result)
     return result
+
+
+def _solve_guess(problem: ControlProblem, guess: Any, drag: float) -> Posture:
+    """:func:`optimal`'s solve from its ``guess`` (a posture or a named one; ``drag``
+    as given, for the message)."""
+    if isinstance(guess, Posture):
+        return solve_from(problem, guess)
+    if isinstance(guess, str) and guess in GUESSES:
+        if problem.drag > MAX_DRAG:
+            raise ValueError(f"drag must be at most MAX_DRAG = {MAX_DRAG:g} with a named guess "
+                             f"(its landing path takes a warm step per 25 of Λ_D; start "
+                             f"from a Posture instead), got {drag!r}")
+        return solve_named(problem, guess)
+    raise ValueError(f"guess must be a Posture or one of {GUESSES}, got {guess!r}")
 
 
 def optimal_sweep(parameter: str, values: Sequence[float], *,
