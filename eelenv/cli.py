@@ -182,7 +182,7 @@ def _cmd_lint(args: argparse.Namespace) -> int:
     rc = subprocess.call([sys.executable, "-m", "ruff", "check", "."], cwd=root)
     if rc != 0:
         return rc
-    return subprocess.call([sys.executable, "tools/check_layers.py"], cwd=root)
+    return subprocess.call([str(Path(sys.executable).with_name("lint-imports"))], cwd=root)
 
 
 #: The training tools, each ``eelenv NAME`` as well as ``python -m eelenv.training.MODULE``:
@@ -365,7 +365,7 @@ def _add_test_and_lint(add: Callable[..., argparse.ArgumentParser]) -> None:
     t.set_defaults(func=_cmd_test)
 
     li = add("lint", "ruff and the import-layer contract (source checkout)",
-             "Run 'ruff check .' and tools/check_layers.py (the import-linter layer\n"
+             "Run 'ruff check .' and 'lint-imports' (the import-linter layer\n"
              "contracts in pyproject.toml) in the source checkout; exit status is the\n"
              "first failure's.")
     li.set_defaults(func=_cmd_lint)

@@ -188,7 +188,6 @@ def test_knife_edges_resume_only_rungs_measured_against_the_same_references(tmp_
     the references shipped now (their SHA-256): a rung from other references, or any
     rung with fresh=True, is measured again; the table names rungs not measured yet."""
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.bench import knife_edges as ke
 
     row = {"held_shipped": 32, "flipped_here": [], "flipped_perturbed": [],

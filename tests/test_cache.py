@@ -228,9 +228,8 @@ def test_expert_static_table_of_another_scene_is_not_used(cache, task_of, named_
 
 
 def test_references_of_another_key_are_not_used(cache, named_scene, monkeypatch):
-    from eelenv.baselines import references as R
-
     import eelenv.cache as cache_mod
+    from eelenv.baselines import references as R
 
     monkeypatch.setattr(R, "_MEMO", {})
     scene = named_scene("weak", horizon=20)

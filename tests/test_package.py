@@ -34,58 +34,64 @@ def test_cli_solve_and_errors():
     assert bad.returncode == 2 and "drag" in bad.stderr
 
 
-def _layers_tool():
-    import importlib.util
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+
+def _lint_imports(where):
+    """Plain ``lint-imports`` (the contracts of ``where``'s pyproject.toml) on the
+    ``eelenv`` package found first on the path from ``where``."""
+    import os
     from pathlib import Path
 
-    path = Path(__file__).resolve().parent.parent / "tools" / "check_layers.py"
-    spec = importlib.util.spec_from_file_location("check_layers", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    exe = Path(sys.executable).with_name("lint-imports")
+    env = {**os.environ, "PYTHONPATH": str(where)}
+    return subprocess.run([str(exe), "--no-cache"], cwd=where, env=env, capture_output=True,
+                          text=True)
 
 
 def test_import_layers_contract_is_kept():
     """physics core → envs → baselines → training → command line (pyproject's
-    import-linter contracts, on the installed layout)."""
-    r = _layers_tool().check()
+    import-linter contracts), read by plain ``lint-imports`` from the checkout: the
+    layout is the installed one (eelenv/baselines and eelenv/training are links to the
+    top-level folders), so the tool needs no staged copy."""
+    for name in ("baselines", "training"):  # links, not copies: the code lives once
+        link = ROOT / "eelenv" / name
+        assert link.is_symlink() and link.resolve() == ROOT / name, name
+    r = _lint_imports(ROOT)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "0 broken" in r.stdout
 
 
 def test_import_layers_contract_catches_an_upward_import(tmp_path):
     """The same check fails when a core module imports the baselines, or the core
-    imports gymnasium; the staged layout holds every package's modules (a sub-package
-    of a mapped folder, eelenv.baselines.ceiling, included)."""
-    import tomllib
-    from pathlib import Path
+    imports gymnasium, or a package imports in a circle (on a copy of the package,
+    its linked folders copied as files, a sub-package of them included)."""
+    import shutil
 
-    tool = _layers_tool()
-    staged = tool.stage(tmp_path)
-    root = Path(__file__).resolve().parent.parent
-    for pkg in tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
-            "packages"]:
-        assert list((staged / pkg.replace(".", "/")).glob("*.py")), pkg
-    ceiling = staged / "eelenv" / "baselines" / "ceiling" / "linear.py"
+    shutil.copytree(ROOT / "eelenv", tmp_path / "eelenv",
+                    ignore=shutil.ignore_patterns("__pycache__", "data"))
+    shutil.copy(ROOT / "pyproject.toml", tmp_path)
+    assert _lint_imports(tmp_path).returncode == 0
+    ceiling = tmp_path / "eelenv" / "baselines" / "ceiling" / "linear.py"
     ceiling.write_text(ceiling.read_text() + "\nimport eelenv.training.train\n")
-    r = tool.check(staged=staged)
+    r = _lint_imports(tmp_path)
     assert r.returncode != 0 and "eelenv.baselines is not allowed to import" in r.stdout
     ceiling.write_text(ceiling.read_text().replace("\nimport eelenv.training.train\n", ""))
-    model = staged / "eelenv" / "posture" / "spectral.py"
+    model = tmp_path / "eelenv" / "posture" / "spectral.py"
     model.write_text(model.read_text() + "\nimport eelenv.baselines.scoring\n")
-    r = tool.check(staged=staged)
+    r = _lint_imports(tmp_path)
     assert r.returncode != 0
     assert "eelenv.posture is not allowed to import eelenv.baselines" in r.stdout
     model.write_text(model.read_text().replace("import eelenv.baselines.scoring\n",
                                                "import gymnasium\n"))
-    r = tool.check(staged=staged)
+    r = _lint_imports(tmp_path)
     assert r.returncode != 0 and "gymnasium" in r.stdout
     model.write_text(model.read_text().replace("\nimport gymnasium\n", "\n"))
     # a circle inside a package, by a lazy import: rollout is below references
-    rollout = staged / "eelenv" / "baselines" / "rollout.py"
+    rollout = tmp_path / "eelenv" / "baselines" / "rollout.py"
     rollout.write_text(rollout.read_text()
                        + "\n\ndef _late():\n    from .references import reference_scores\n")
-    r = tool.check(staged=staged)
+    r = _lint_imports(tmp_path)
     assert r.returncode != 0
     assert "No cycles are allowed in eelenv.baselines" in r.stdout, r.stdout
 

@@ -74,7 +74,6 @@ def test_key_fields_leave_out_a_later_field_only_at_its_neutral_value(monkeypatc
     field is added at its neutral value (KEY_NEUTRAL), and changes with any other."""
     from eelenv.baselines.ceiling import ceiling_key
     from eelenv.baselines.references import shipped_key
-
     from eelenv.tasks import scene_of
 
     sc = scene_of("gusts")

@@ -87,7 +87,6 @@ def test_a_bad_value_is_a_field_error_that_names_its_field(call):
 
 def test_a_train_config_error_names_its_field():
     from eelenv.training.config import TrainConfig
-
     from eelenv.validation import FieldError
 
     for field, value in (("timesteps", 0), ("seed", -1), ("threads", 0), ("algo", "dqn")):

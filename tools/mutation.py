@@ -292,11 +292,11 @@ def probe_baselines() -> dict:
     actions along a seeded rollout, the Kalman gains and the interval helpers."""
     import gymnasium as gym
     import numpy as np
+
     from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, evaluate
     from eelenv.baselines.observers import kalman_gains
     from eelenv.baselines.references import expert_controller
     from eelenv.baselines.rollout import bootstrap_ci, ceiling_fraction
-
     from eelenv.dynamics.task import build_task
     from eelenv.envs import register_envs
     from eelenv.tasks import scene_of

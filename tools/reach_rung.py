@@ -34,7 +34,6 @@ def scores(beta: float | None = None, seeds: int = 32) -> dict[str, Any]:
     from eelenv.baselines.controllers import LQR, MPC, Passive, Proprioceptive
     from eelenv.baselines.expert import SHAPE_WEIGHTS, Expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate, normalise, tune
-
     from eelenv.dynamics.task import build_task
 
     sc = _scene()
@@ -70,7 +69,6 @@ def scores(beta: float | None = None, seeds: int = 32) -> dict[str, Any]:
 def _expert_episode(sc: Any, seed: int, steps: int) -> tuple[Any, Any, Any, Any]:
     """The expert's first ``steps`` steps on the single env: (env, δθ₀, actions, d)."""
     from eelenv.baselines.expert import Expert
-
     from eelenv.envs.garden_eel import GardenEelEnv
 
     env = GardenEelEnv(scene=sc)
@@ -94,7 +92,6 @@ def _expert_episode(sc: Any, seed: int, steps: int) -> tuple[Any, Any, Any, Any]
 def farthest_seed(sc: Any) -> int:
     """The held-out seed whose first target is farthest from the base's head."""
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.dynamics.noise import key_from_seed
     from eelenv.dynamics.task import build_task
 
@@ -156,7 +153,6 @@ def step_time_ratio(sc: Any, steps: int = 400, actions: Any = None, seed: int = 
 
 def region(points: int = 12) -> dict[str, Any]:
     from eelenv.baselines.reach import static_optimum
-
     from eelenv.dynamics.task import build_task
 
     task = build_task(_scene())

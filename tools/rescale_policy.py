@@ -55,7 +55,6 @@ def main() -> int:
     print(f"rescaled {args.src} → {args.dst}: action layer × {c:g}, log_std + {math.log(c):.4f}")
 
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.envs.vector import GardenEelVectorEnv
     from eelenv.policies import load_policy
     from eelenv.tasks import scene_of

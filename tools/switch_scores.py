@@ -26,7 +26,6 @@ def main(episodes: int = 32, kicks: int = 0, hold: bool = True) -> dict:
     from eelenv.baselines.expert import Expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate, normalise, tune
     from eelenv.baselines.switch import rung_expert
-
     from eelenv.dynamics.task import build_task
     from eelenv.tasks import scene_of
 
@@ -78,9 +77,9 @@ def actuator_study() -> list[tuple[int, float, float, float]]:
     actuators): min c/c_ref over (x, a) with x = f(x, a, 0) and |a| ≤ 1 (Ipopt on the
     env's step, started at the forward optimum), per (count, scale, width)."""
     import casadi as ca
+
     from eelenv.baselines.controllers import quiet_stdout
     from eelenv.baselines.model import cost_terms
-
     from eelenv.dynamics.step_model import casadi_step
     from eelenv.dynamics.task import build_task
     from eelenv.scene import base_posture
@@ -123,7 +122,6 @@ def expert_at_flow(flow: float, episodes: int = 32) -> None:
     from eelenv.baselines.controllers import Passive
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
     from eelenv.baselines.switch import SwitchExpert
-
     from eelenv.dynamics.task import build_task
     from eelenv.tasks import scene_of
 

@@ -140,7 +140,6 @@ def _ceiling_of(s: dict[str, Any], summary: Path
     bound on the optimum, and a run above it shows where it is loose."""
     from eelenv.baselines.ceiling import ceiling_costs
     from eelenv.baselines.scoring import ceiling_fraction
-
     from eelenv.tasks import scene_of
 
     cfg, refs, final = s["config"], s.get("references", {}), s["final"]

@@ -109,7 +109,6 @@ def score_rung(task: str, out: Path, *, policy: str = "expert", episodes: int = 
     record written to ``<out>/<scene>/score.json``.
     """
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate, normalise
-
     from eelenv.io import atomic_write_json
     from eelenv.tasks import rung_of, scene_of
 

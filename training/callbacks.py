@@ -18,9 +18,9 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from eelenv.baselines.references import normalised
 from stable_baselines3.common.callbacks import BaseCallback
 
+from eelenv.baselines.references import normalised
 from eelenv.policies import NormalizedPolicy
 
 __all__ = ["VALIDATION_SEEDS", "Checkpointer", "Clock", "ProgressBar", "ScoreEval",
@@ -70,7 +70,6 @@ def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
     from eelenv.baselines.controllers import LQR, MPC, Proprioceptive
     from eelenv.baselines.references import reference_scores
     from eelenv.baselines.scoring import evaluate
-
     from eelenv.dynamics.task import build_task
 
     refs = reference_scores(scene, seeds)

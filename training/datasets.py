@@ -92,7 +92,6 @@ def tuned_parameters(task: str) -> dict[str, Any]:
     LQR shape weight, also the expert's), plus ``"not_applicable"``: for each
     controller that does not apply there (or failed to build in the tuning) the reason."""
     from eelenv.baselines.references import tuned_parameters as tune
-
     from eelenv.tasks import rung_of, scene_of
 
     tuned, rows = tune(scene_of(rung_of(task).scene), quick=False)
@@ -105,7 +104,6 @@ def _controller(task: str, policy: str, tuned: dict[str, Any]) -> tuple[Any, dic
     ``NotApplicable`` where it does not apply) and its settings, for the provenance."""
     from eelenv.baselines.compare import build_controller
     from eelenv.baselines.controllers import NotApplicable
-
     from eelenv.tasks import rung_of, scene_of
 
     if policy not in POLICIES:
@@ -438,6 +436,7 @@ def _one_dataset(ap: argparse.ArgumentParser, args: argparse.Namespace, rung: An
     ``status`` is "made", "kept", "n/a" or "failed". ``tuned``: the rung's tuned
     parameters by rung id, filled on first use (one tuning for both policies)."""
     import minari
+
     from eelenv.baselines.controllers import NotApplicable
 
     did = dataset_id(rung.id, policy)

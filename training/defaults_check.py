@@ -40,7 +40,6 @@ def _ret(score: Any, scene: Any) -> float:
 def references(task: str, seeds: Sequence[int]) -> dict[str, Any]:
     """Zero action and uniformly random actions on the held-out seeds."""
     from eelenv.baselines import Passive, evaluate
-
     from eelenv.dynamics.task import build_task
     from eelenv.tasks import scene_of
 
@@ -64,10 +63,10 @@ def run_one(algo: str, task: str, seed: int, steps: int, seeds: Sequence[int],
     """Train ``algo`` with SB3's defaults on ``task`` and score it (deterministic), with
     torch on ``threads`` threads."""
     import torch
-    from eelenv.baselines import evaluate
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
 
+    from eelenv.baselines import evaluate
     from eelenv.envs.registration import ENV_ID
     from eelenv.tasks import SCENES, scene_of
 
@@ -109,7 +108,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.steps < 1 or args.episodes < 1 or args.threads < 1:
         ap.error("--steps, --episodes and --threads must be positive")
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.io import atomic_write_json
 
     seeds = DEFAULT_SEEDS[:args.episodes]

@@ -88,10 +88,9 @@ def incumbent(scene_name: str, data: Path) -> dict[str, Any] | None:
     """The policy shipped for ``scene_name`` in ``data`` with its validation cost, or
     None when there is none. Evaluated as train.py's validation evaluates a run."""
     from eelenv.baselines.scoring import evaluate
-    from eelenv.training.callbacks import VALIDATION_SEEDS
-
     from eelenv.policies import ALGOS, load_policy
     from eelenv.tasks import scene_of
+    from eelenv.training.callbacks import VALIDATION_SEEDS
 
     found = [(a, data / f"{a}_{scene_name}.zip") for a in ALGOS
              if (data / f"{a}_{scene_name}.zip").exists()]
@@ -127,8 +126,8 @@ def clip_binding(policy: Any, scene: Any, seeds: Sequence[int]) -> tuple[int, in
     :class:`~eelenv.policies.NormalizedPolicy` with statistics) on the episodes of
     ``seeds``: the steps on which the folded policy may act differently."""
     import numpy as np
-    from eelenv.baselines.rollout import play
 
+    from eelenv.baselines.rollout import play
     from eelenv.envs.vector import GardenEelVectorEnv
 
     env = GardenEelVectorEnv(num_envs=len(seeds), scene=scene)
@@ -239,8 +238,6 @@ def _ship(best: dict[str, Any], cands: Sequence[dict[str, Any]], held: dict[str,
     import tempfile
 
     from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate
-    from eelenv.training.callbacks import VALIDATION_SEEDS
-
     from eelenv.io import atomic_write_bytes
     from eelenv.policies import (
         ALGOS,
@@ -250,6 +247,7 @@ def _ship(best: dict[str, Any], cands: Sequence[dict[str, Any]], held: dict[str,
         sidecar_path,
     )
     from eelenv.tasks import scene_of
+    from eelenv.training.callbacks import VALIDATION_SEEDS
 
     from .config import inside
 

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from eelenv.baselines.references import normalised
 
 __all__ = ["collect", "main", "table"]

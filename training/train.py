@@ -245,8 +245,8 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
 
 def _train(cfg: TrainConfig, resume: bool) -> dict[str, Any]:
     import torch
-    from eelenv.baselines.scoring import DEFAULT_SEEDS
 
+    from eelenv.baselines.scoring import DEFAULT_SEEDS
     from eelenv.io import atomic_write_bytes
 
     from .callbacks import (
@@ -362,7 +362,6 @@ def _finish(model: Any, cfg: TrainConfig, spec: Any, scene: Any, seeds: tuple[in
     """Export the final policy, score it and the best on validation on ``seeds``, and
     write summary.json; returns the summary."""
     from eelenv.baselines.scoring import evaluate
-
     from eelenv.io import atomic_write_bytes
 
     from .algos import load_policy

@@ -148,10 +148,9 @@ def objective(trial: Any, args: argparse.Namespace) -> float:
     """Train one run with the trial's hyperparameters; its best validation cost rate."""
     import csv
 
+    from eelenv.tasks import rung_of
     from eelenv.training.config import TrainConfig
     from eelenv.training.train import train
-
-    from eelenv.tasks import rung_of
 
     out = Path(args.out) / f"trial-{trial.number}"
     out.mkdir(parents=True, exist_ok=True)

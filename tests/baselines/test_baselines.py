@@ -11,7 +11,6 @@ pytest.importorskip("casadi")
 from eelenv.baselines import LQR, MPC, Passive, Proprioceptive, evaluate, normalise  # noqa: E402
 from eelenv.baselines.compare import base_stability  # noqa: E402
 from eelenv.baselines.model import linear_model  # noqa: E402
-
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
 from eelenv.scene import Scene  # noqa: E402
@@ -119,7 +118,6 @@ def test_mpc_plans_within_both_bounds_on_the_weak_rung():
     clearly better than LQR (5.81 against 7.20 on these 8 held-out seeds). An MPC that
     took a plan inside one bound as feasible solved no QP and scored LQR's cost exactly."""
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.tasks import scene_of
 
     weak = scene_of("weak")
@@ -207,7 +205,6 @@ def test_the_quasi_static_table_covers_four_standard_deviations_of_the_flow():
     """Its grid in d = ξ(2 + ξ) runs from ξ = −4A to ξ = +4A (A the flow's standard
     deviation), and every action interpolates the table at the flow's d."""
     from eelenv.baselines.controllers import QuasiStaticExpert
-
     from eelenv.dynamics.outcome import drag_factor
     from eelenv.tasks import scene_of
 

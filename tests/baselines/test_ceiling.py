@@ -14,7 +14,6 @@ from eelenv.baselines import ceiling as cm  # noqa: E402
 from eelenv.baselines.ceiling import linear as cl  # noqa: E402
 from eelenv.baselines.ceiling.nonlinear import start_policies  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics  # noqa: E402
-
 from eelenv.dynamics.outcome import drag_factor  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
@@ -679,7 +678,6 @@ def test_gusts_v1s_ceiling_is_at_least_gusts_v0s_shipped_policy_on_v1():
     nonlinear rungs)."""
     pytest.importorskip("stable_baselines3")
     from eelenv.baselines.rollout import as_policy
-
     from eelenv.policies import shipped_policy_path
 
     scene = scene_of("gusts-v1")

@@ -15,7 +15,6 @@ from eelenv.baselines.controllers import LQR  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.report import score_number, score_text  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics, merge_metrics, summarise  # noqa: E402
-
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.tasks import scene_of  # noqa: E402
 
@@ -181,7 +180,6 @@ def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_pat
     import importlib
 
     from eelenv.baselines.scoring import evaluate
-
     from eelenv.policies import BCPolicy
 
     cm = importlib.import_module("eelenv.baselines.compare")

@@ -12,7 +12,6 @@ from eelenv.baselines import LQR, Passive, evaluate  # noqa: E402
 from eelenv.baselines.compare import _controllers  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.scoring import Score, bootstrap_ci, normalise  # noqa: E402
-
 from eelenv.dynamics.outcome import drag_factor  # noqa: E402
 from eelenv.dynamics.step_model import casadi_step, step_sensitivities  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402

@@ -20,7 +20,6 @@ from eelenv.baselines.errors import NotApplicable  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.model import linear_model  # noqa: E402
 from eelenv.baselines.observers import FlowObserver, Observer, observer_for  # noqa: E402
-
 from eelenv.dynamics.task import build_task  # noqa: E402
 
 N = 64

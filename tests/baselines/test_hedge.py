@@ -14,7 +14,6 @@ from eelenv.baselines.controllers import NotApplicable  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.hedge import Hedge  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, episode_metrics, evaluate  # noqa: E402
-
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.vector import GardenEelVectorEnv  # noqa: E402
 from eelenv.scene import Scene  # noqa: E402

@@ -28,7 +28,6 @@ def _edge(task, points):
 
 def test_every_edge_target_is_held_within_the_actuator_bounds(reach_task):
     from eelenv.baselines.reach import static_optimum
-
     from eelenv.dynamics.step_model import casadi_step
 
     t = reach_task
@@ -53,7 +52,6 @@ def test_the_continuous_optimum_toward_the_target_costs_no_more(reach_task):
     smooth M, theirs M₀ + Σ aᵢbᵢ), within the n = 24 discretisation's error."""
     from eelenv.baselines.model import cost_terms
     from eelenv.baselines.reach import static_optimum
-
     from eelenv.posture.control import optimal
 
     t = reach_task
@@ -194,7 +192,6 @@ def test_expert_reaches_the_targets_and_beats_the_servo_lqr(named_scene):
     from eelenv.baselines.expert import Expert
     from eelenv.baselines.reach import static_optimum
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.envs.vector import GardenEelVectorEnv
 
     sc = named_scene("reach", horizon=120)

@@ -13,7 +13,6 @@ pytest.importorskip("gymnasium")
 from eelenv.baselines import references as R  # noqa: E402
 from eelenv.baselines.compare import compare  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, evaluate  # noqa: E402
-
 from eelenv.cache import body_digest  # noqa: E402
 from eelenv.tasks import LADDER, scene_of  # noqa: E402
 
@@ -47,7 +46,6 @@ def test_the_references_are_the_comparisons_passive_and_expert_rows(cache, scene
     lqr = rows["lqr"]
     assert math.isfinite(lqr["score"]) and lqr["score"] != 1.0
     from eelenv.baselines.controllers import LQR
-
     from eelenv.dynamics.task import build_task
 
     s = evaluate(LQR(build_task(scene), shape_weight=refs["tuned"]["lqr_shape_weight"]),
@@ -197,7 +195,6 @@ def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):
     certified ceilings; no controller exceeds 1 (the ceiling is a bound)."""
     from eelenv.baselines.ceiling import load_ceilings
     from eelenv.baselines.controllers import LQR
-
     from eelenv.dynamics.task import build_task
 
     sc = scene_of("weak")

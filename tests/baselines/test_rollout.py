@@ -9,7 +9,6 @@ pytest.importorskip("gymnasium")
 
 from eelenv.baselines import LQR, Passive  # noqa: E402
 from eelenv.baselines.rollout import play  # noqa: E402
-
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
 from eelenv.envs.vector import GardenEelVectorEnv  # noqa: E402
 from eelenv.validation import FieldError  # noqa: E402

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from eelenv.baselines.switch import SwitchExpert, _plan_task, transition_plan
 
 

@@ -8,7 +8,6 @@ import pytest
 pytest.importorskip("gymnasium")
 
 from eelenv.baselines.controllers import LQR  # noqa: E402
-
 from eelenv.bench.stepping import episode_accuracy  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.tasks import scene_of  # noqa: E402

@@ -228,7 +228,6 @@ def test_nonlinear_accuracy_during_the_expert_transient(reach):
     tools/reach_rung.py accuracy)."""
     from eelenv.baselines.expert import Expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-
     from eelenv.dynamics.reference import CollocationReference
 
     env = GardenEelEnv(scene=reach)

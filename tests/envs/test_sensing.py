@@ -103,7 +103,6 @@ def test_a_long_episode_draws_the_same_noise_past_its_first_block():
     block sees, step for step, what its copy in the batch sees."""
     pytest.importorskip("casadi")
     from eelenv.baselines.controllers import LQR
-
     from eelenv.dynamics.task import CHUNK
 
     single = gym.make(V1).unwrapped

@@ -94,10 +94,10 @@ def _tiny(root, task="weak", policy="expert", seeds=(5, 6), steps=3):
     import gymnasium as gym
     import minari
     import numpy as np
-    from eelenv.training import datasets
     from minari.data_collector.episode_buffer import EpisodeBuffer
 
     from eelenv.tasks import rung_of
+    from eelenv.training import datasets
 
     rung = rung_of(task)
     env = gym.make(rung.id)

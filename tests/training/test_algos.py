@@ -16,6 +16,7 @@ pytest.importorskip("yaml")
 
 import torch  # noqa: E402
 import yaml  # noqa: E402
+
 from eelenv.training.algos import ALGOS, algo_class, load_model, load_policy  # noqa: E402
 from eelenv.training.config import (  # noqa: E402
     HYPERPARAMS_DIR,
@@ -109,7 +110,6 @@ def test_recurrent_policy_state_is_carried_by_the_scoring():
     state the LSTM returned the step before, episodes not restarting; and the state
     changes the actions (so forgetting it would be a different policy)."""
     from eelenv.baselines.scoring import evaluate
-
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
     from eelenv.tasks import scene_of
 
@@ -216,9 +216,8 @@ def test_references_on_the_sparse_rung_say_the_proprioceptive_law_does_not_apply
     the proprioceptive entry is NaN with the reason (it used to abort the run)."""
     import math
 
-    from eelenv.training.callbacks import normalised, references
-
     from eelenv.tasks import scene_of
+    from eelenv.training.callbacks import normalised, references
 
     refs = references(scene_of("sparse"), (1_000_000, 1_000_001))
     assert math.isnan(refs["proprioceptive"]["cost_rate"])

@@ -16,7 +16,6 @@ from eelenv.training import datasets  # noqa: E402
 
 def test_a_weak_rung_expert_episode_replays_bit_for_bit(tmp_path, monkeypatch):
     from eelenv.baselines.compare import build_controller
-
     from eelenv.tasks import SCENES, scene_of
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))

@@ -20,6 +20,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 import torch  # noqa: E402
+
 from eelenv.training.config import (  # noqa: E402
     ENV_ID,
     HYPERPARAMS_DIR,
@@ -253,9 +254,9 @@ def test_existing_run_needs_resume_and_resume_needs_the_same_config(reference_ru
 
 
 def test_exported_policy_applies_the_saved_normalisation(reference_run):
-    from eelenv.baselines.scoring import as_policy
     from stable_baselines3 import PPO
 
+    from eelenv.baselines.scoring import as_policy
     from eelenv.policies import load_policy
 
     _, cfg, _ = reference_run
@@ -303,10 +304,9 @@ def test_env_state_covers_the_batched_env():
 
 
 def test_an_env_state_of_another_layout_is_refused():
-    from eelenv.training.train import set_env_state
-
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
     from eelenv.envs.state import EnvState
+    from eelenv.training.train import set_env_state
 
     a = GardenEelSB3VecEnv(num_envs=2, seed=0)
     a.reset()
@@ -342,9 +342,8 @@ def test_an_env_state_of_another_layout_is_refused():
 def test_a_restored_env_state_continues_exactly():
     """Checkpointed mid-run (episodes ending at different steps, the rings of starts
     part used), restored into a fresh env: the same steps as the original."""
-    from eelenv.training.train import set_env_state
-
     from eelenv.envs.sb3 import GardenEelSB3VecEnv
+    from eelenv.training.train import set_env_state
 
     rng = np.random.default_rng(0)
     acts = rng.uniform(-0.05, 0.05, (120, 6, 4)).astype(np.float32)
@@ -441,7 +440,6 @@ def test_shipped_policy_beats_the_proprioceptive_law_on_held_out_seeds():
     from eelenv.baselines.compare import GAINS
     from eelenv.baselines.controllers import Proprioceptive
     from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, evaluate, tune
-
     from eelenv.dynamics.task import build_task
     from eelenv.policies import load_policy, shipped_policy_path
     from eelenv.scene import Scene
@@ -780,10 +778,9 @@ def test_a_run_that_cannot_start_is_one_line_by_its_type_not_its_words(
     """``main`` tells a run that cannot start or resume (a checkpoint that does not fit,
     a folder in use) by the error's type: a message without the word "checkpoint" is
     one line and exit 1 too, and any other ValueError is not swallowed."""
+    from eelenv.io import Busy
     from eelenv.training import train as train_module
     from eelenv.training.checkpoint import CheckpointError
-
-    from eelenv.io import Busy
 
     kind = {"CheckpointError": CheckpointError, "Busy": Busy}[error]
 
@@ -891,9 +888,8 @@ def test_summarize_reads_the_runs_it_is_given(reference_run, tmp_path, capsys):
 def test_summarize_table_on_hand_made_runs(tmp_path, capsys):
     """Two hand-written runs of one scene: the normalised scores, the mean ± std row
     and the missing time-to-target are the numbers worked out here by hand."""
-    from eelenv.training.summarize import collect, main
-
     from eelenv.io import atomic_write_json
+    from eelenv.training.summarize import collect, main
 
     refs = {"passive": {"cost_rate": 2.0}, "expert": {"cost_rate": 1.0},
             "lqr": {"cost_rate": 1.25}, "proprioceptive": {"cost_rate": 1.5}}
@@ -923,10 +919,10 @@ def test_ship_picks_the_lowest_validation_cost_and_stock_sb3_loads_it(reference_
                                                                       capsys):
     """Two runs of one scene: the one with the lower validation cost ships, folded, and
     stock ``PPO.load`` on raw observations acts as the unfolded policy does."""
-    from eelenv.training.ship import choose, main
     from stable_baselines3 import PPO
 
     from eelenv.policies import load_policy, shipped_algo
+    from eelenv.training.ship import choose, main
 
     tmp, cfg, summary = reference_run
     a = Path(cfg.out)
@@ -1082,6 +1078,7 @@ def test_a_yaml_entry_that_is_not_a_mapping_is_refused(tmp_path):
 
 def test_the_hyperparameter_check_accepts_every_shipped_entry():
     import yaml
+
     from eelenv.training.config import check_hyperparams
 
     for algo in ("ppo", "sac", "td3", "tqc", "recurrentppo"):
@@ -1186,6 +1183,7 @@ def test_defaults_check_trains_on_the_threads_it_is_given(monkeypatch):
     """SB3 with library defaults runs on one torch thread unless told otherwise (torch's
     own default is 8-10x slower for these networks on a 2-core machine)."""
     import torch
+
     from eelenv.baselines.scoring import DEFAULT_SEEDS
     from eelenv.training.defaults_check import run_one
 

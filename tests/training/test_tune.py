@@ -61,6 +61,7 @@ def test_a_td3_trial_runs_at_a_tiny_budget(tmp_path, capsys):
     YAML is keyed by the rung's id and is what the run trained with (its action noise),
     and the trial completes with the run's best validation cost as its value."""
     import yaml
+
     from eelenv.training.tune import main, summary
 
     out = tmp_path / "tune"
