@@ -51,7 +51,7 @@ import numpy as np
 import eelenv
 from eelenv.cache import key_of
 from eelenv.scene import Scene
-from eelenv.tasks import preset_name
+from eelenv.tasks import named_expert, preset_name
 
 from .rollout import TRAIN_SEEDS, Score, tune
 
@@ -105,10 +105,17 @@ def tuned_parameters(scene: Scene, *, quick: bool = False
 
 
 def expert_kind(scene: Scene) -> str:
-    """Which expert a task has: ``"switch"`` (termination "admissible": the transition
-    plan), ``"hedge"`` (linear dynamics holding the base in its range, no head target:
-    :class:`~eelenv.baselines.hedge.Hedge`) or ``"nmpc"`` (the receding-horizon
-    Gauss–Newton :class:`~eelenv.baselines.expert.Expert`, nonlinear rungs and Reach)."""
+    """Which expert a task has (:data:`eelenv.tasks.EXPERT_KINDS`): the one its rung
+    names (:attr:`eelenv.tasks.Rung.expert`; :func:`eelenv.tasks.named_expert`). A
+    scene that is no published task's preset (a rung's scene with fields overridden)
+    gets the expert of its kind of task: ``"switch"``, the transition plan, where only
+    an inadmissible shape ends an episode (termination "admissible"); ``"hedge"``,
+    :class:`~eelenv.baselines.hedge.Hedge`, for a hold of the base in linear dynamics
+    with no head target; ``"nmpc"``, the receding-horizon Gauss–Newton
+    :class:`~eelenv.baselines.expert.Expert`, otherwise."""
+    named = named_expert(scene)
+    if named is not None:
+        return named
     if scene.termination == "admissible":
         return "switch"
     if scene.dynamics == "linear" and scene.reach_radius == 0:

@@ -17,13 +17,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cache
 from types import MappingProxyType
 from typing import Any
 
 from .scene import Scene, make_scene
 
-__all__ = ["LADDER", "REACHED", "Rung", "SCENES", "SUPERSEDED", "Superseded", "ladder_scenes",
-           "preset_name", "published_ids", "rung_of", "scene_of", "superseded_of"]
+__all__ = ["EXPERT_KINDS", "LADDER", "REACHED", "Rung", "SCENES", "SUPERSEDED", "Superseded",
+           "ladder_scenes", "named_expert", "preset_name", "published_ids", "rung_of", "scene_of",
+           "superseded_of"]
 
 #: Named scenes: Scene field overrides (read-only).
 SCENES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
@@ -108,31 +110,53 @@ class Rung:
     hard : bool
         A hard rung must discriminate: the best of passive, proprioceptive and LQR
         scores at most 0.8 on it (passive 0, expert 1), measured in docs/ladder.md.
+    expert : str
+        Its expert, the score's 1 (one of :data:`EXPERT_KINDS`).
     """
 
     id: str
     scene: str
     title: str
     hard: bool
+    expert: str
+
+    def __post_init__(self) -> None:
+        _check_expert(self.expert, self.id)
+
+
+#: The experts a published task names (:attr:`Rung.expert`): "hedge", the hedging
+#: linear hold (``eelenv.baselines.hedge``); "nmpc", receding-horizon optimal control
+#: on the env's model (``eelenv.baselines.expert``); "switch", the Switch rung's
+#: transition plan (``eelenv.baselines.switch``).
+EXPERT_KINDS = ("hedge", "nmpc", "switch")
+
+
+def _check_expert(expert: object, task: str) -> None:
+    if expert not in EXPERT_KINDS:
+        raise ValueError(f"expert of {task} must be one of {EXPERT_KINDS}, got {expert!r}")
 
 
 #: The task ladder, easy to hard.
 LADDER: tuple[Rung, ...] = (
-    Rung("GardenEelForward-v0", "forward", "stable hold (forward-leaning optimum)", False),
-    Rung("GardenEel-v1", "default", "unstable hold (reclining optimum)", False),
-    Rung("GardenEelGusts-v0", "gusts", "gusts: nonlinear dynamics, strong current", True),
+    Rung("GardenEelForward-v0", "forward", "stable hold (forward-leaning optimum)", False,
+         "hedge"),
+    Rung("GardenEel-v1", "default", "unstable hold (reclining optimum)", False, "hedge"),
+    Rung("GardenEelGusts-v0", "gusts", "gusts: nonlinear dynamics, strong current", True,
+         "nmpc"),
     # v0 with error control: every step of a large motion within 1e-2 rad
-    Rung("GardenEelGusts-v1", "gusts-v1", "gusts, accurate: v0 with error control", True),
-    Rung("GardenEelWeak-v0", "weak", "weak actuators: the bounds bind", True),
+    Rung("GardenEelGusts-v1", "gusts-v1", "gusts, accurate: v0 with error control", True,
+         "nmpc"),
+    Rung("GardenEelWeak-v0", "weak", "weak actuators: the bounds bind", True, "hedge"),
     # Not hard for LQR: it acts on a Kalman estimate, which two exact angle sensors make
     # exact (LQG; the separation principle), so LQR scores 0.9998 here as on
     # GardenEel-v1. Hard for policies without memory (docs/ladder.md).
-    Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", False),
+    Rung("GardenEelSparse-v0", "sparse", "sparse sensing: two angle sensors", False, "hedge"),
     # v0 with sensors as a body has them: noisy, and the current known only after it acted
     Rung("GardenEelSparse-v1", "sparse-v1", "sparse, noisy sensing: the current measured late",
-         False),
-    Rung("GardenEelSwitch-v0", "switch", "switch: reclining to the cheaper forward branch", True),
-    Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True),
+         False, "hedge"),
+    Rung("GardenEelSwitch-v0", "switch", "switch: reclining to the cheaper forward branch", True,
+         "switch"),
+    Rung("GardenEelReach-v0", "reach", "reach: a head target drawn per episode", True, "nmpc"),
 )
 
 
@@ -152,19 +176,26 @@ class Superseded:
         The id that replaces it.
     why : str
         What the successor changes, in one clause (the warning ``gym.make`` gives).
+    expert : str
+        Its expert (one of :data:`EXPERT_KINDS`), as :attr:`Rung.expert`.
     """
 
     id: str
     scene: str
     successor: str
     why: str
+    expert: str
+
+    def __post_init__(self) -> None:
+        _check_expert(self.expert, self.id)
 
 
 #: Published ids outside the ladder, superseded but kept (the env card's version table).
 SUPERSEDED: tuple[Superseded, ...] = (
     Superseded("GardenEel-v0", "default-v0", "GardenEel-v1",
                "its reward lies in [0, 1] (v0 charges a lost posture up to -4000 on one "
-               "step, which swamps value learning) and an action means half v0's moment"),
+               "step, which swamps value learning) and an action means half v0's moment",
+               "hedge"),
 )
 
 
@@ -207,6 +238,25 @@ def preset_name(scene: Scene) -> str | None:
         except ValueError:  # a preset that cannot be built here is not this scene
             continue
     return None
+
+
+def named_expert(scene: Scene) -> str | None:
+    """The expert (:data:`EXPERT_KINDS`) that the published task whose preset is
+    ``scene`` names (:attr:`Rung.expert`, :attr:`Superseded.expert`), or None for a
+    scene that is no published task's preset."""
+    return _named_experts().get(scene)
+
+
+@cache
+def _named_experts() -> dict[Scene, str]:
+    """Every published task's preset scene and its expert (built once)."""
+    out: dict[Scene, str] = {}
+    for task in LADDER + SUPERSEDED:
+        try:
+            out[scene_of(task.scene)] = task.expert
+        except ValueError:  # a preset that cannot be built here names nothing
+            continue
+    return out
 
 
 def scene_of(name: str, **overrides: Any) -> Scene:

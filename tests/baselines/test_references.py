@@ -215,3 +215,27 @@ def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):
 
     costs, why = ceiling_costs(scene_of("default-v0"), seeds)  # the "cost" reward
     assert costs is None and "reward='cost'" in why
+
+
+def test_every_published_task_names_its_expert_and_the_name_decides(monkeypatch):
+    """Each rung and superseded id names its expert (Rung.expert); expert_kind follows
+    the name, and only a scene that is no published preset gets the rule of its kind."""
+    from eelenv.tasks import EXPERT_KINDS, SUPERSEDED, Rung, named_expert
+
+    assert set(R.EXPERT_VERSIONS) == set(EXPERT_KINDS)
+    for task in LADDER + SUPERSEDED:
+        sc = scene_of(task.scene)
+        assert named_expert(sc) == task.expert == R.expert_kind(sc), task.id
+    assert {r.scene: r.expert for r in LADDER if r.expert != "hedge"} == {
+        "gusts": "nmpc", "gusts-v1": "nmpc", "switch": "switch", "reach": "nmpc"}
+    # overridden fields make a scene no rung's: the rule of its kind of task
+    for sc, kind in ((scene_of("switch", flow_amplitude=0.06), "switch"),
+                     (scene_of("default", dynamics="nonlinear"), "nmpc"),
+                     (scene_of("gusts", dynamics="linear"), "hedge"),
+                     (scene_of("reach", dynamics="linear"), "nmpc")):
+        assert named_expert(sc) is None and R.expert_kind(sc) == kind
+    # the name decides, not the fields: a rung that named another expert would get it
+    monkeypatch.setattr(R, "named_expert", lambda scene: "hedge")
+    assert R.expert_kind(scene_of("switch")) == "hedge"
+    with pytest.raises(ValueError, match="expert of GardenEelX-v0 must be one of"):
+        Rung("GardenEelX-v0", "default", "x", False, "lqr")
