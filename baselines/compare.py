@@ -237,9 +237,10 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     with executor(scheduler, workers) as (ex, slots):
         # -- phase 1: stability, tuning, probes (one job per scene) ------------------
         say(f"compare: tuning {len(scenes)} scene(s) on {slots} worker(s)…", flush=True)
-        prep, asked = _prepare_scenes(ex, built, [path for _, path in paths],
-                                      include_shipped and not scene_kwargs, quick=quick,
-                                      copies=len(seeds), kicks=kicks, progress=progress)
+        prep, asked, learned = _prepare_scenes(ex, built, [path for _, path in paths],
+                                               include_shipped and not scene_kwargs,
+                                               quick=quick, copies=len(seeds), kicks=kicks,
+                                               progress=progress)
         label_of = {path: lab for lab, path in paths}
 
         # -- phase 2: the episodes (one job per controller and chunk of seeds) -------
@@ -259,6 +260,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         parts = {label: r for (sc_name, label), r in results.items() if sc_name == name}
         report["scenes"][name] = _scene_report(built[name], prep[name], parts, label_of,
                                                asked[name], seeds, say, progress)
+        report["scenes"][name]["learned"] = learned[name]
     report["seconds"] = time.perf_counter() - t0
     report["workers"] = slots
     if out is not None:
@@ -268,19 +270,25 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
 
 def _prepare_scenes(ex: Any, built: dict[str, Scene], paths: list[str], shipped: bool, *,
                     quick: bool, copies: int, kicks: int, progress: bool
-                    ) -> tuple[dict[str, Any], dict[str, list[str]]]:
-    """Phase 1, one job per scene (:func:`_prepare`); returns each scene's preparation
-    and its extra rows in table order: the policy files, then (``shipped``: the
-    unmodified scene) the shipped learned policy and the expert clone where they ship."""
+                    ) -> tuple[dict[str, Any], dict[str, list[str]], dict[str, Any]]:
+    """Phase 1, one job per scene (:func:`_prepare`); returns each scene's preparation,
+    its extra rows in table order (the policy files, then, ``shipped``: the
+    unmodified scene, the shipped learned policy and the expert clone where they ship)
+    and its shipped learned policy's row, ``{"label", "algo"}`` (None where none is
+    compared): the report's ``learned`` entry, which the leaderboard's column reads."""
     import concurrent.futures as cf
 
+    from eelenv.policies import shipped_algo, shipped_policy_path
     from eelenv.progress import progress as progress_bar
 
-    jobs, asked = {}, {}
+    jobs, asked, learned = {}, {}, {}
     for name, scene in built.items():
         labels = list(paths)
+        learned[name] = None
         if shipped and _has_shipped(name):
             labels.append(shipped_label(name))  # trained on the unmodified scene only
+            learned[name] = {"label": shipped_label(name),
+                             "algo": shipped_algo(shipped_policy_path(name))}
         if shipped and clone_path(name).exists():
             labels.append(CLONE)
         asked[name] = labels
@@ -292,7 +300,7 @@ def _prepare_scenes(ex: Any, built: dict[str, Scene], paths: list[str], shipped:
         bar.update(1)
         fut.result()
     bar.close()
-    return {name: fut.result() for name, fut in jobs.items()}, asked
+    return {name: fut.result() for name, fut in jobs.items()}, asked, learned
 
 
 def _gather(jobs: list[tuple[str, str, int, Any]], objects: list[tuple[str, Any]],

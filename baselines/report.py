@@ -124,12 +124,20 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
         raise ValueError(f"part must be one of {LEADERBOARD_PARTS}, got {part!r}")
     ids = {r.scene: r.id for r in LADDER}
 
-    def learned(scores: dict[str, Any]) -> str | None:
-        return next((k for k in scores if k.endswith(SHIPPED_SUFFIX)), None)
+    def learned(block: dict[str, Any]) -> str | None:
+        """The row label of the block's shipped learned policy (its ``learned`` entry)."""
+        if "learned" not in block:
+            raise ValueError("a report without the scenes' 'learned' entry (written "
+                             "before eelenv named the shipped policy's row): run "
+                             "compare again")
+        return None if block["learned"] is None else block["learned"]["label"]
+
+    def algo(block: dict[str, Any]) -> str:
+        return block["learned"]["algo"]
 
     labels = [lab for lab in LABELS
               if any(lab in b["scores"] for b in report["scenes"].values())]
-    if any(learned(b["scores"]) for b in report["scenes"].values()):
+    if any(learned(b) for b in report["scenes"].values()):
         labels.append(LEARNED)
     if any(CLONE in b["scores"] for b in report["scenes"].values()):
         labels.append(CLONE)
@@ -139,7 +147,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
         for name, block in blocks.items():
             cells = []
             for lab in labels:
-                k = learned(block["scores"]) if lab == LEARNED else lab
+                k = learned(block) if lab == LEARNED else lab
                 s = block["scores"].get(k) if k is not None else None
                 if s is None:
                     cells.append("—")
@@ -148,8 +156,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
                 else:  # a reference is its own value by definition: no interval
                     cells.append(f"{score_text(s, lab not in exact, key)}, "
                                  f"{s['survival']:.2g}"
-                                 + (f" ({k.removesuffix(SHIPPED_SUFFIX)})" if lab == LEARNED
-                                    else ""))
+                                 + (f" ({algo(block)})" if lab == LEARNED else ""))
             lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
         return lines
 
@@ -164,7 +171,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     lines = board("score", () if shipped else ("passive", "expert"), blocks)
     below = []  # rungs whose shipped learned policy stays below REACHED
     for name, block in blocks.items():
-        k = learned(block["scores"])
+        k = learned(block)
         s = block["scores"].get(k) if k else None
         if s and s.get("status", "ok") == "ok" and s["score"] is not None \
                 and math.isfinite(s["score"]) and s["score"] < REACHED:
@@ -174,12 +181,12 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
                       f"{', '.join(below)}."]
     above = []  # rungs whose shipped learned policy beats the expert beyond its interval
     for name, block in blocks.items():
-        k = learned(block["scores"])
+        k = learned(block)
         s = block["scores"].get(k) if k else None
         ci = s.get("score_ci") if s else None
         if s and s.get("status", "ok") == "ok" and ci and ci[0] is not None \
                 and math.isfinite(ci[0]) and ci[0] > 1.0:
-            above.append(f"`{ids.get(name, name)}` ({k.removesuffix(SHIPPED_SUFFIX)}, "
+            above.append(f"`{ids.get(name, name)}` ({algo(block)}, "
                          f"{score_text(s)})")
     if above:
         lines += ["", "The shipped learned policy beats the expert on " + ", ".join(above)

@@ -141,17 +141,22 @@ def test_bad_workers_and_tasks_are_errors_naming_them(capsys):
 
 
 def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
-    """A scene's "<algo> (shipped)" row, whatever the algorithm, is the one "learned
-    (shipped)" column, its algorithm named; a scene without one shows a dash."""
+    """The row a scene's ``learned`` entry names (its shipped policy, whatever the
+    algorithm) is the one "learned (shipped)" column, its algorithm named; a scene
+    without one shows a dash. The entry decides, not the row's label."""
     def row(score, surv):
         return {"score": score, "score_ci": (score - 0.1, score + 0.05), "survival": surv,
                 "status": "ok"}
 
+    def learned(algo):
+        return {"label": f"{algo} (shipped)", "algo": algo}
+
     base = {"passive": row(0.0, 0.0), "expert": row(1.0, 1.0)}
     report = {"scenes": {
-        "weak": {"scores": {**base, "sac (shipped)": row(0.93, 0.5)}},
-        "default": {"scores": {**base, "ppo (shipped)": row(0.99, 1.0)}},
-        "gusts": {"scores": dict(base)}}}
+        "weak": {"scores": {**base, "sac (shipped)": row(0.93, 0.5)}, "learned": learned("sac")},
+        "default": {"scores": {**base, "ppo (shipped)": row(0.99, 1.0)},
+                    "learned": learned("ppo")},
+        "gusts": {"scores": dict(base), "learned": None}}}
     lines = leaderboard(report).splitlines()
     assert lines[0] == "| task | passive | expert | learned (shipped) |"
     assert lines[2].endswith("| 0.93 [0.83, 0.98], 0.5 (sac) |")
@@ -159,8 +164,10 @@ def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
     assert lines[4].startswith("| `GardenEelGusts-v0` |") and lines[4].endswith("| — |")
     # Below 0.9 of the expert: said under the table (Weak's 0.93 is not; 0.89 is).
     assert len(lines) == 5
+    report["scenes"]["gusts"]["scores"]["td3 (shipped)"] = row(-0.2, 0.0)  # not named
+    assert leaderboard(report).splitlines() == lines
     report["scenes"]["weak"]["scores"]["sac (shipped)"] = row(0.89, 0.5)
-    report["scenes"]["gusts"]["scores"]["td3 (shipped)"] = row(-0.2, 0.0)
+    report["scenes"]["gusts"]["learned"] = learned("td3")
     assert leaderboard(report).splitlines()[5:] == [
         "", "No shipped learned policy reaches 0.9 of the expert on `GardenEelWeak-v0` (0.89), "
             "`GardenEelGusts-v0` (-0.2)."]
@@ -172,12 +179,16 @@ def test_the_leaderboard_puts_every_shipped_policy_in_one_learned_column():
     assert tail.startswith("The shipped learned policy beats the expert on "
                            "`GardenEelGusts-v0` (td3, 1.3 [1.2, 1.35]): ")
     assert "causal reference" in tail and "Default" not in tail
+    del report["scenes"]["gusts"]["learned"]  # a report written before the entry
+    with pytest.raises(ValueError, match="'learned' entry"):
+        leaderboard(report)
 
 
 def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_path, monkeypatch):
     """``eelenv/data/bc_<scene>.npz`` joins the comparison as "bc (expert clone)" and the
     leaderboard as its own column; its score is evaluate()'s of the same file."""
     import importlib
+    import importlib.util
 
     from eelenv.baselines.scoring import evaluate
     from eelenv.policies import BCPolicy
@@ -203,6 +214,16 @@ def test_a_shipped_behaviour_clone_is_a_row_scored_as_evaluate_scores_it(tmp_pat
     assert row["cost_rate"] == pytest.approx(direct.cost_rate, rel=1e-12)
     assert row["score"] == pytest.approx(direct.score, rel=1e-9)
     assert leaderboard(rep).splitlines()[0].endswith("| bc (expert clone) |")
+    # the shipped learned policy's row is named by the report, not found by its label
+    learned = rep["scenes"]["weak"]["learned"]
+    if importlib.util.find_spec("stable_baselines3") is None:
+        assert learned is None
+    else:
+        from eelenv.policies import shipped_algo, shipped_policy_path
+
+        algo = shipped_algo(shipped_policy_path("weak"))
+        assert learned == {"label": f"{algo} (shipped)", "algo": algo}
+        assert learned["label"] in rep["scenes"]["weak"]["scores"]
 
 
 def _no_work(monkeypatch):
