@@ -68,7 +68,8 @@ def table(report: dict[str, Any], *, legend: bool = True) -> str:
             row = [s.get(c) for c in cols[1:]]
             cells = "".join(f"{'—':>9}" if v is None or (isinstance(v, float) and
                                                          math.isnan(v))
-                            else f"{v:9.3g}" for v in row)
+                            else f"{score_number(v):>9}" if c == "ceiling_fraction"
+                            else f"{v:9.3g}" for c, v in zip(cols[1:], row, strict=True))
             lines.append(f"  {label:<{width}}{cell:>28}{cells}")
             if s.get("note") and "normalised" not in s["note"]:
                 notes.append(f"  ({label}: {s['note']})")

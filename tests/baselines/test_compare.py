@@ -105,6 +105,21 @@ def test_scores_print_to_four_decimals_so_another_cpus_rounding_does_not_show():
     row = {"score": -1.454e-11, "score_ci": (-2.751e-11, 7.1e-12)}
     assert score_text(row) == "0 [0, 0]"
     assert score_text({"score": float("nan")}) == "—"
+    # the comparison's text table prints the ceiling fraction (its own 0-1 scale) so too
+    from eelenv.baselines.report import table
+
+    nan = float("nan")
+    rep = {"scenes": {"forward": {
+        "stability": {"stable": True, "branch": "forward", "abscissa": -1.0},
+        "scene": {"base": "optimal", "drag": 300.0}, "tuned": {"lqr_shape_weight": 100.0},
+        "scores": {"passive": {"score": 1.4e-11, "score_ci": (8.9e-12, 2.2e-11),
+                               "ceiling_fraction": 1.39e-11, "cost_rate": 6.04,
+                               **dict.fromkeys(("cost_actuation", "cost_angle",
+                                                "head_angle_error", "drag_force", "survival",
+                                                "time_to_failure", "recovery_time",
+                                                "growth_rate"), nan)}}}}}
+    cells = table(rep, legend=False).splitlines()[-1].split()
+    assert cells[:6] == ["passive", "0", "[0,", "0]", "0", "6.04"], cells
 
 
 def test_the_ceiling_check_names_the_row_and_episode_above_a_ceiling():
