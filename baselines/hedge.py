@@ -63,6 +63,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eelenv.dynamics.outcome import drag_factor
+from eelenv.validation import FieldError
 
 from .controllers import NotApplicable, quiet_stdout
 from .expert import Expert
@@ -132,9 +133,12 @@ class Hedge(Expert):
     ----------
     horizon : int
         H, in env steps (≥ 1).
-    shape_weight : float or "tuned"
-        β of the design term β∫δθ² (≥ 0); "tuned": the rung's tuned β, else the LQR's
-        weight tuned on the training seeds (the expert's).
+    shape_weight : float or None
+        β of the design term β∫δθ² (≥ 0). None: the rung's tuned β (:data:`TUNED`);
+        a task without one (``"forward"``, whose sweep chose the LQR's β, or a scene
+        that is no tuned rung) needs it given, as the comparison does with the LQR's
+        weight tuned on the training seeds, ``tuned_shape_weight(task)``: the hedge
+        does not tune itself (:class:`~eelenv.baselines.expert.Expert`).
     forecast : {"mean", "persist", "quantile"}
         The flow forecast of the plan (module docstring).
     quantile : float
@@ -154,7 +158,7 @@ class Hedge(Expert):
     name = "hedge"
 
     def __init__(self, env_or_task: Any, horizon: int | None = None,
-                 shape_weight: float | str = "tuned", forecast: str | None = None,
+                 shape_weight: float | None = None, forecast: str | None = None,
                  quantile: float | None = None, tube: float | None = None,
                  margin: float | None = None, penalty: float | None = None,
                  estimator: str = "auto") -> None:
@@ -168,8 +172,13 @@ class Hedge(Expert):
             raise NotApplicable("the hedging expert holds the base within the held range "
                                 "(termination 'deviation', no reach target)")
         self.rung, s = tuned_settings(task)
-        if isinstance(shape_weight, str) and shape_weight == "tuned" and s["shape_weight"]:
+        if shape_weight is None:
             shape_weight = s["shape_weight"]
+            if shape_weight is None:
+                raise FieldError("shape_weight", "shape_weight must be given: no tuned β "
+                                 f"ships for the hedge of {self.rung or 'this scene'} (the "
+                                 "comparison passes tuned_shape_weight(task), from "
+                                 "eelenv.baselines.controllers)")
         horizon = s["horizon"] if horizon is None else horizon
         forecast = s["forecast"] if forecast is None else forecast
         if forecast not in FORECASTS:

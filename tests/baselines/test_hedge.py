@@ -10,14 +10,15 @@ pytest.importorskip("gymnasium")
 pytest.importorskip("casadi")
 
 from eelenv.baselines import LQR  # noqa: E402
-from eelenv.baselines.controllers import NotApplicable  # noqa: E402
+from eelenv.baselines.controllers import NotApplicable, tuned_shape_weight  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
-from eelenv.baselines.hedge import Hedge  # noqa: E402
+from eelenv.baselines.hedge import TUNED, Hedge  # noqa: E402
 from eelenv.baselines.scoring import DEFAULT_SEEDS, TRAIN_SEEDS, episode_metrics, evaluate  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.vector import GardenEelVectorEnv  # noqa: E402
 from eelenv.scene import Scene  # noqa: E402
 from eelenv.tasks import scene_of  # noqa: E402
+from eelenv.validation import FieldError  # noqa: E402
 
 #: β of the LQR tuned on TRAIN_SEEDS (tuned_shape_weight) on weak and default: 3000.
 BETA = 3000.0
@@ -198,9 +199,12 @@ def test_no_held_out_episode_beats_its_ceiling(name):
 
     scene = scene_of(name)
     ceil = load_ceilings(name, DEFAULT_SEEDS, compute_missing=False)
+    task = build_task(scene)
+    # forward ships no tuned β: the comparison's, the LQR's tuned weight (the caller's)
+    beta = tuned_shape_weight(task) if TUNED[name]["shape_weight"] is None else None
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
-        h = Hedge(build_task(scene))
+        h = Hedge(task, shape_weight=beta)
         r = episode_metrics(h, scene, DEFAULT_SEEDS)
     bound = np.array([ceil[s]["upper_bound"] for s in DEFAULT_SEEDS])
     assert (r["return"] <= bound + 1e-7).all(), r["return"] - bound
@@ -218,7 +222,7 @@ def test_tuning_refuses_held_out_seeds_and_an_empty_grid():
 
 
 def test_rungs_take_their_tuned_settings_and_other_scenes_the_generic_ones():
-    from eelenv.baselines.hedge import HEDGE_SETTINGS, TUNED
+    from eelenv.baselines.hedge import HEDGE_SETTINGS
 
     h = Hedge(build_task(scene_of("weak")))
     assert (h.rung, h.forecast, h.quantile, h.horizon, h.shape_weight) == (
@@ -227,3 +231,11 @@ def test_rungs_take_their_tuned_settings_and_other_scenes_the_generic_ones():
     g = Hedge(build_task(scene_of("weak", flow_amplitude=0.05)), shape_weight=BETA)
     assert g.rung is None and g.forecast == HEDGE_SETTINGS["forecast"]
     assert Hedge(build_task(scene_of("weak")), quantile=0.3).quantile == 0.3
+    # no tuned β ships (another scene, or forward's): given, never tuned here
+    for task in (build_task(scene_of("weak", flow_amplitude=0.05)),
+                 build_task(scene_of("forward"))):
+        with pytest.raises(FieldError, match="shape_weight must be given") as e:
+            Hedge(task)
+        assert e.value.field == "shape_weight"
+    with pytest.raises(FieldError, match="tuned_shape_weight"):
+        Hedge(build_task(scene_of("weak")), shape_weight="tuned")
