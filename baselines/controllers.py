@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from eelenv.cache import cached, key_of
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.task import TaskDynamics, actuator_shapes
+from eelenv.validation import check_int
 
 from .errors import NotApplicable
 from .model import linear_model
@@ -286,8 +287,7 @@ class MPC(LQR):
     def __init__(self, env_or_task: Any, horizon: int = 5, shape_weight: float = 0.0,
                  **observer: float) -> None:
         super().__init__(env_or_task, shape_weight=shape_weight, **observer)
-        if not isinstance(horizon, int) or horizon < 1:
-            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        horizon = check_int(horizon, "horizon", lo=1, exact=True)
         import casadi as ca
 
         m = self.model

@@ -113,6 +113,19 @@ def score_text(s: dict[str, Any], interval: bool = True, key: str = "score") -> 
 LEADERBOARD_PARTS = ("all", "score", "ceiling")
 
 
+def _learned(block: dict[str, Any]) -> str | None:
+    """The row label of a scene block's shipped learned policy (its ``learned`` entry)."""
+    if "learned" not in block:
+        raise ValueError("a report without the scenes' 'learned' entry (written before "
+                         "eelenv named the shipped policy's row): run compare again")
+    return None if block["learned"] is None else block["learned"]["label"]
+
+
+def _algo(block: dict[str, Any]) -> str:
+    """The algorithm of a scene block's shipped learned policy."""
+    return str(block["learned"]["algo"])
+
+
 def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     """The comparison as markdown tables, a row per scene (its ladder id where it is a
     rung): each controller's score [95 % CI] and survival (passive 0, expert 1), then
@@ -125,20 +138,9 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
         raise ValueError(f"part must be one of {LEADERBOARD_PARTS}, got {part!r}")
     ids = {r.scene: r.id for r in LADDER}
 
-    def learned(block: dict[str, Any]) -> str | None:
-        """The row label of the block's shipped learned policy (its ``learned`` entry)."""
-        if "learned" not in block:
-            raise ValueError("a report without the scenes' 'learned' entry (written "
-                             "before eelenv named the shipped policy's row): run "
-                             "compare again")
-        return None if block["learned"] is None else block["learned"]["label"]
-
-    def algo(block: dict[str, Any]) -> str:
-        return block["learned"]["algo"]
-
     labels = [lab for lab in LABELS
               if any(lab in b["scores"] for b in report["scenes"].values())]
-    if any(learned(b) for b in report["scenes"].values()):
+    if any(_learned(b) for b in report["scenes"].values()):
         labels.append(LEARNED)
     if any(CLONE in b["scores"] for b in report["scenes"].values()):
         labels.append(CLONE)
@@ -148,7 +150,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
         for name, block in blocks.items():
             cells = []
             for lab in labels:
-                k = learned(block) if lab == LEARNED else lab
+                k = _learned(block) if lab == LEARNED else lab
                 s = block["scores"].get(k) if k is not None else None
                 if s is None:
                     cells.append("—")
@@ -157,7 +159,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
                 else:  # a reference is its own value by definition: no interval
                     cells.append(f"{score_text(s, lab not in exact, key)}, "
                                  f"{s['survival']:.2g}"
-                                 + (f" ({algo(block)})" if lab == LEARNED else ""))
+                                 + (f" ({_algo(block)})" if lab == LEARNED else ""))
             lines.append(f"| `{ids.get(name, name)}` | " + " | ".join(cells) + " |")
         return lines
 
@@ -172,7 +174,7 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     lines = board("score", () if shipped else ("passive", "expert"), blocks)
     below = []  # rungs whose shipped learned policy stays below REACHED
     for name, block in blocks.items():
-        k = learned(block)
+        k = _learned(block)
         s = block["scores"].get(k) if k else None
         if s and s.get("status", "ok") == "ok" and s["score"] is not None \
                 and math.isfinite(s["score"]) and s["score"] < REACHED:
@@ -182,12 +184,12 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
                       f"{', '.join(below)}."]
     above = []  # rungs whose shipped learned policy beats the expert beyond its interval
     for name, block in blocks.items():
-        k = learned(block)
+        k = _learned(block)
         s = block["scores"].get(k) if k else None
         ci = s.get("score_ci") if s else None
         if s and s.get("status", "ok") == "ok" and ci and ci[0] is not None \
                 and math.isfinite(ci[0]) and ci[0] > 1.0:
-            above.append(f"`{ids.get(name, name)}` ({algo(block)}, "
+            above.append(f"`{ids.get(name, name)}` ({_algo(block)}, "
                          f"{score_text(s)})")
     if above:
         lines += ["", "The shipped learned policy beats the expert on " + ", ".join(above)

@@ -54,6 +54,7 @@ from eelenv.cache import key_of
 from eelenv.dynamics.outcome import drag_factor
 from eelenv.dynamics.step_model import casadi_namespace, casadi_step, step_sensitivities
 from eelenv.dynamics.task import TaskDynamics, build_task
+from eelenv.validation import check_int
 
 from .controllers import quiet_stdout
 from .expert import Expert
@@ -166,9 +167,7 @@ def transition_plan(task: TaskDynamics, steps: int = PLAN_STEPS, *, use_cache: b
     """
     from eelenv.cache import cached
 
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 2:
-        raise ValueError(f"steps must be an integer ≥ 2, got {steps!r}")
-    steps = int(steps)
+    steps = check_int(steps, "steps", lo=2, exact=True)
     n, k = task.n, task.k
 
     def decode(z: dict[str, Array]) -> TransitionPlan:

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from .cache import cache_dir, key_of
 from .posture import spectral
 from .posture.model import Load, holding_moment
-from .validation import check_finite
+from .validation import check_finite, check_int
 
 #: The most ETD2RK sub-steps of one step, however they are chosen (``substeps``, the
 #: automatic count or error control's refinements): beyond it a step would take
@@ -99,14 +99,6 @@ def _real(value: object, name: str, *, lo: float | None = None, hi: float | None
     if hi is not None and v > hi:
         raise ValueError(f"{name} must be ≤ {hi:g}, got {value!r}")
     return v
-
-
-def _integer(value: object, name: str, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not lo <= int(value) <= hi:
-        raise ValueError(f"{name} must be between {lo} and {hi}, got {value!r}")
-    return int(value)
 
 
 def _choice(value: object, name: str, options: tuple[str, ...]) -> str:
@@ -253,23 +245,24 @@ class Scene:
         set_(self, "flow_amplitude", _real(self.flow_amplitude, "flow_amplitude", lo=0.0, hi=0.5))
         set_(self, "flow_time", _real(self.flow_time, "flow_time", lo=0.0, lo_open=True))
         set_(self, "init_amplitude", _real(self.init_amplitude, "init_amplitude", lo=0.0))
-        set_(self, "init_modes", _integer(self.init_modes, "init_modes", 1, 16))
-        set_(self, "actuators", _integer(self.actuators, "actuators", 1, 32))
+        set_(self, "init_modes", check_int(self.init_modes, "init_modes", 1, 16, exact=True))
+        set_(self, "actuators", check_int(self.actuators, "actuators", 1, 32, exact=True))
         set_(self, "actuator_width", _real(self.actuator_width, "actuator_width",
                                            lo=0.02, hi=10.0))
         # Upper bounds keep every cost of a step finite in float64 (a·H a ~ scale²).
         set_(self, "actuator_scale", _real(self.actuator_scale, "actuator_scale", lo=0.0,
                                            hi=1e4))
-        set_(self, "sensors", _integer(self.sensors, "sensors", 1, 64))
+        set_(self, "sensors", check_int(self.sensors, "sensors", 1, 64, exact=True))
         set_(self, "sense", _choice(self.sense, "sense", ("angle", "curvature", "both")))
         set_(self, "n", spectral.check_resolution(self.n, "n"))
         if self.n > 128:
             raise ValueError(f"n must be at most 128 for the env, got {self.n!r}")
         set_(self, "dt", _real(self.dt, "dt", lo=0.0, lo_open=True, hi=1.0))
-        set_(self, "horizon", _integer(self.horizon, "horizon", 1, MAX_HORIZON))
+        set_(self, "horizon", check_int(self.horizon, "horizon", 1, MAX_HORIZON, exact=True))
         set_(self, "dynamics", _choice(self.dynamics, "dynamics", ("linear", "nonlinear")))
         if self.substeps is not None:
-            set_(self, "substeps", _integer(self.substeps, "substeps", 1, MAX_SUBSTEPS))
+            set_(self, "substeps",
+                 check_int(self.substeps, "substeps", 1, MAX_SUBSTEPS, exact=True))
         if self.substep_tol is not None:
             set_(self, "substep_tol", _real(self.substep_tol, "substep_tol", lo=1e-12,
                                             hi=1.0))

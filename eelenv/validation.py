@@ -48,11 +48,14 @@ def check_finite(value: object, name: str, *, nonnegative: bool = False,
     return v
 
 
-def _as_int(value: object, lo: int | None, hi: int | None) -> tuple[int | None, str]:
+def _as_int(value: object, lo: int | None, hi: int | None, exact: bool = False
+            ) -> tuple[int | None, str]:
     """(the int, "") or (None, what is wrong): the one rule of :func:`check_int` and
     :func:`int_arg`."""
     if isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)):
         v = int(value)
+    elif exact:
+        return None, "must be an integer"
     else:
         f = math.nan
         if not isinstance(value, (str, bytes, bool, np.bool_, complex, np.complexfloating)):
@@ -70,14 +73,17 @@ def _as_int(value: object, lo: int | None, hi: int | None) -> tuple[int | None, 
     return v, ""
 
 
-def check_int(value: object, name: str, lo: int | None = None, hi: int | None = None) -> int:
+def check_int(value: object, name: str, lo: int | None = None, hi: int | None = None, *,
+              exact: bool = False) -> int:
     """``value`` as an ``int``, or :class:`FieldError` naming ``name``.
 
     An integer (Python's or NumPy's) is taken exactly; a real number only when it is
-    finite and whole (``2e5``, not ``1.5``, NaN or ±inf). Bools, strings and
-    complex numbers are refused. ``lo`` / ``hi``: inclusive bounds, where given.
+    finite and whole (``2e5``, not ``1.5``, NaN or ±inf), unless ``exact``: then
+    only an integer, as NumPy's and Gymnasium's integer arguments (a ``Scene``
+    field, a batch size). Bools, strings and complex numbers are refused. ``lo`` /
+    ``hi``: inclusive bounds, where given.
     """
-    v, why = _as_int(value, lo, hi)
+    v, why = _as_int(value, lo, hi, exact)
     if v is None:
         raise FieldError(name, f"{name} {why}, got {value!r}")
     return v

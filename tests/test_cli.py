@@ -263,8 +263,11 @@ def test_frame_steps():
     assert frame_steps(12, slow=3, stride=4) == [0, 1, 2, 3, 7, 11, 12]
     assert frame_steps(5, slow=40) == [0, 1, 2, 3, 4, 5]
     assert frame_steps(400) == [*range(41), *range(45, 401, 5)]
-    with pytest.raises(ValueError, match="stride must be an integer ≥ 1, got 0"):
+    with pytest.raises(ValueError, match="stride must be at least 1, got 0"):
         frame_steps(10, stride=0)
+    for bad in (12.0, 2.5, True, "3", float("nan")):
+        with pytest.raises(ValueError, match="steps"):
+            frame_steps(bad)
 
 
 def test_animate_writes_a_small_gif_of_the_three_panels(tmp_path):

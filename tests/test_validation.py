@@ -26,6 +26,18 @@ def test_check_int_refuses_what_is_not_a_whole_number(bad):
         check_int(bad, "n_steps")
 
 
+def test_exact_check_int_takes_integers_only_as_numpy_does():
+    """exact=True (a Scene field, a batch size): Python's and NumPy's integers, never a
+    whole real; the bounds as without it."""
+    assert check_int(np.int64(3), "n", exact=True) == 3 and check_int(3, "n", exact=True) == 3
+    for bad in (3.0, 2e5, True, np.bool_(True), "3", math.nan):
+        with pytest.raises(ValueError, match=r"^n must be an integer, got"):
+            check_int(bad, "n", exact=True)
+    with pytest.raises(ValueError, match="n must be at least 4, got 3"):
+        check_int(3, "n", lo=4, exact=True)
+    assert check_int(3.0, "n") == 3  # without it, a whole real is taken
+
+
 def test_check_int_bounds_name_the_argument_and_the_bound():
     with pytest.raises(ValueError, match=r"^episodes must be at least 2, got 1$"):
         check_int(1, "episodes", lo=2)

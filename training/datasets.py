@@ -56,6 +56,8 @@ from typing import Any
 
 import numpy as np
 
+from eelenv.validation import check_int
+
 from .dataset_checks import check_metadata
 
 __all__ = ["FIRST_SEED", "POLICIES", "build_parser", "check_metadata", "dataset_id", "load", "main",
@@ -239,8 +241,7 @@ def make_dataset(task: str, policy: str, episodes: int = 32, first_seed: int = F
     rung = rung_of(task)
     if policy not in POLICIES:
         raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    episodes = check_int(episodes, "episodes", lo=1, exact=True)
     _set_root(root)
     if tuned is None:
         tuned = tuned_parameters(rung.id)

@@ -32,6 +32,7 @@ from ..dynamics import noise
 from ..dynamics.outcome import drag_factor, finite_or_zero
 from ..dynamics.task import OBS_BOUND, TaskDynamics, build_task
 from ..scene import Scene, make_scene
+from ..validation import check_int
 from .arguments import check_action_dtype, check_reset_options, check_seed, horizon_kwargs
 
 __all__ = ["GardenEelVectorEnv"]
@@ -72,9 +73,7 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  scene: Scene | None = None, max_episode_steps: int | None = None,
                  **kwargs: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) \
-                or not 1 <= num_envs <= MAX_ENVS:
-            raise ValueError(f"num_envs must be an integer in [1, {MAX_ENVS}], got {num_envs!r}")
+        num_envs = check_int(num_envs, "num_envs", lo=1, hi=MAX_ENVS, exact=True)
         if max_episode_steps is not None:
             kwargs.update(horizon_kwargs(kwargs, max_episode_steps))
         mode = AutoresetMode(autoreset_mode)

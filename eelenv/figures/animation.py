@@ -24,6 +24,7 @@ import numpy as np
 
 from eelenv.baselines.compare import LEARNED as SHIPPED
 from eelenv.baselines.compare import SHIPPED_SUFFIX
+from eelenv.validation import check_int
 
 __all__ = ["EXPERT", "PANELS", "SHIPPED", "animate", "frame_steps"]
 
@@ -43,9 +44,8 @@ def frame_steps(steps: int, slow: int = 40, stride: int = 5) -> list[int]:
     >>> frame_steps(12, slow=3, stride=4)
     [0, 1, 2, 3, 7, 11, 12]
     """
-    for name, v, low in (("steps", steps, 1), ("slow", slow, 0), ("stride", stride, 1)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-            raise ValueError(f"{name} must be an integer ≥ {low}, got {v!r}")
+    steps, slow, stride = (check_int(v, name, lo=low, exact=True) for name, v, low in
+                           (("steps", steps, 1), ("slow", slow, 0), ("stride", stride, 1)))
     out = list(range(min(slow, steps) + 1))
     out += list(range(out[-1] + stride, steps + 1, stride))
     if out[-1] != steps:

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from eelenv.validation import check_int
+
 __all__ = ["ladder_figure"]
 
 
@@ -61,9 +63,7 @@ def ladder_figure(out: str | Path = "docs/figures/ladder.png", *, steps: int | N
     from eelenv.io import atomic_write_bytes
     from eelenv.tasks import LADDER
 
-    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
-                              or steps < 1):
-        raise ValueError(f"steps must be a positive integer or None, got {steps!r}")
+    steps = None if steps is None else check_int(steps, "steps", lo=1, exact=True)
     seed = DEFAULT_SEEDS[0] if seed is None else int(seed)
     runs = {r.id: (r, *_episode(r, steps, seed)) for r in LADDER}
     h, w = next(iter(runs.values()))[1].shape[:2]

@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..validation import check_finite
+from ..validation import check_finite, check_int
 from . import spectral
 from .equilibrium import (
     DEFAULT_TOL,
@@ -194,8 +194,7 @@ def _checked(start: Posture | str, parameter: str, stop: float, method: str, *,
             isinstance(start, Posture) and start.kind == "proprioceptive")):
         raise ValueError("parameter 'tip_angle' needs a proprioceptive start (head held at "
                          "an angle)")
-    if not isinstance(max_points, int) or max_points < 2:
-        raise ValueError(f"max_points must be an integer ≥ 2, got {max_points!r}")
+    max_points = check_int(max_points, "max_points", lo=2, exact=True)
     max_angle_step = check_finite(max_angle_step, "max_angle_step", nonnegative=True)
     if n is not None:
         n = spectral.check_resolution(n, "n")

@@ -42,9 +42,7 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
-import numpy as np
-
-from ..validation import check_finite
+from ..validation import check_finite, check_int
 from .collocation import MAX_DEGREE, STATES, Mesh, collocation_tables
 from .guesses import GUESSES, MAX_DRAG, reclining_shape, solve_from, solve_named, states_from_shape
 from .model import Load
@@ -61,14 +59,6 @@ RunningCost = Literal["moment", "effort", "work"]
 RUNNING_COSTS = ("moment", "effort", "work")
 SWEEP_PARAMETERS = ("drag", "buoyancy", "alpha", "target_angle", "moment_bound",
                     "curvature_bound", "control_bound", "eps")
-
-
-def _check_int(value: object, name: str, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if not lo <= int(value) <= hi:
-        raise ValueError(f"{name} must be between {lo} and {hi}, got {value!r}")
-    return int(value)
 
 
 def _problem(drag: object, buoyancy: object, *, target_angle: object, alpha: object,
@@ -113,8 +103,9 @@ def _problem(drag: object, buoyancy: object, *, target_angle: object, alpha: obj
                                   allow_inf=True),
         control_bound=check_finite(control_bound, "control_bound", nonnegative=True,
                                    allow_inf=True),
-        intervals=_check_int(intervals, "intervals", 2, 100_000),
-        degree=_check_int(degree, "degree", 1, MAX_DEGREE), running_cost=str(running_cost),
+        intervals=check_int(intervals, "intervals", 2, 100_000, exact=True),
+        degree=check_int(degree, "degree", 1, MAX_DEGREE, exact=True),
+        running_cost=str(running_cost),
         head_x=hx, head_y=hy, terminal_weights=tuple(tw.items()), load=load,
         ipopt_options=ipopt_options)  # type: ignore[arg-type]
 

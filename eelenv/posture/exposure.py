@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..units import PHYSICAL, Physical
-from ..validation import check_finite
+from ..validation import check_finite, check_int
 from .equilibrium import proprioceptive
 from .result import Posture
 
@@ -126,8 +126,7 @@ def exposure_tradeoff(speeds: Sequence[float] | Array, *, total_length: float = 
         raise ValueError("total_length must be positive")
     Dmax = check_finite(drag_ceiling, "drag_ceiling", nonnegative=True)
     g = check_finite(gain, "gain", nonnegative=True)
-    if not isinstance(samples, int) or samples < 4:
-        raise ValueError(f"samples must be an integer ≥ 4, got {samples!r}")
+    samples = check_int(samples, "samples", lo=4, exact=True)
     longest, highest, height, binds = [], [], [], []
     ok, notes = True, []
     postures: list[Posture] = []

@@ -21,6 +21,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
+from ..validation import check_int
+
 __all__ = [
     "MIN_RESOLUTION",
     "nodes",
@@ -52,13 +54,7 @@ def check_resolution(n: object, name: str = "n") -> int:
         If ``n`` is not an integer in ``[MIN_RESOLUTION, MAX_RESOLUTION]``; the
         message names the argument.
     """
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {n!r}")
-    if not MIN_RESOLUTION <= int(n) <= MAX_RESOLUTION:
-        raise ValueError(
-            f"{name} must be between {MIN_RESOLUTION} and {MAX_RESOLUTION}, got {n!r}"
-        )
-    return int(n)
+    return check_int(n, name, lo=MIN_RESOLUTION, hi=MAX_RESOLUTION, exact=True)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:

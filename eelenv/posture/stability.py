@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..validation import check_finite
+from ..validation import check_finite, check_int
 from . import spectral
 from .model import Load, linearised_system
 from .result import Posture
@@ -112,8 +112,7 @@ def spectrum_of(theta0_fn, load: Load, *, count: int = 8, rtol: float = 1e-9,
     The callable is sampled on each Chebyshev grid, so the base shape's own
     accuracy bounds what can be confirmed.
     """
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
-        raise ValueError(f"count must be an integer ≥ 1, got {count!r}")
+    count = check_int(count, "count", lo=1, exact=True)
     rtol = check_finite(rtol, "rtol")
     if not rtol > 0:
         raise ValueError(f"rtol must be positive, got {rtol!r}")
