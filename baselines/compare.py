@@ -259,8 +259,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     for name in scenes:
         parts = {label: r for (sc_name, label), r in results.items() if sc_name == name}
         report["scenes"][name] = _scene_report(built[name], prep[name], parts, label_of,
-                                               asked[name], seeds, say, progress)
-        report["scenes"][name]["learned"] = learned[name]
+                                               asked[name], learned[name], seeds, say,
+                                               progress)
     report["seconds"] = time.perf_counter() - t0
     report["workers"] = slots
     if out is not None:
@@ -285,10 +285,10 @@ def _prepare_scenes(ex: Any, built: dict[str, Scene], paths: list[str], shipped:
     for name, scene in built.items():
         labels = list(paths)
         learned[name] = None
-        if shipped and _has_shipped(name):
-            labels.append(shipped_label(name))  # trained on the unmodified scene only
+        if shipped and _has_shipped(name):  # trained on the unmodified scene only
             learned[name] = {"label": shipped_label(name),
                              "algo": shipped_algo(shipped_policy_path(name))}
+            labels.append(learned[name]["label"])
         if shipped and clone_path(name).exists():
             labels.append(CLONE)
         asked[name] = labels
@@ -380,11 +380,11 @@ def _submit_episodes(ex: Any, slots: int, scenes: Sequence[str], built: dict[str
 
 
 def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, Any]],
-                  label_of: dict[str, str], asked: list[str], seeds: tuple[int, ...],
-                  say: Any, progress: bool) -> dict[str, Any]:
+                  label_of: dict[str, str], asked: list[str], learned: dict[str, str] | None,
+                  seeds: tuple[int, ...], say: Any, progress: bool) -> dict[str, Any]:
     """One scene's entry of the report: its rows (each joined from its chunks in seed
     order, or failed with the first chunk's error), in table order, normalised against
-    the shipped references."""
+    the shipped references, and which row is the shipped learned policy (``learned``)."""
     from .scoring import merge_metrics, summarise
 
     rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
@@ -417,7 +417,7 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
                       for k, v in scene.__dict__.items()},
             "stability": p["stability"], "tuned": p["tuned"], "references": references,
             "scores": {k: v.as_dict() for k, v in scores.items()},
-            "traces": {k: traces[k] for k in scores if k in traces}}
+            "traces": {k: traces[k] for k in scores if k in traces}, "learned": learned}
 
 
 def _normalise_against_references(scene: Scene, seeds: Sequence[int],

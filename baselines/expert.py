@@ -119,9 +119,11 @@ class Expert(Controller):
             iterations = (1 if self.task.scene.dynamics == "linear"
                           else 6 if self.task.reach_center is not None else 4)
         iterations = check_int(iterations, "iterations", lo=1)
-        if viability is not None and not (isinstance(viability, (int, float))
-                                          and 0 < viability <= 1):
-            raise ValueError(f"viability must be None or in (0, 1], got {viability!r}")
+        if viability is not None:
+            viability = check_finite(viability, "viability")
+            if not 0 < viability <= 1:
+                raise FieldError("viability", f"viability must be None or in (0, 1], got "
+                                 f"{viability!r}")
         self.viability = viability
         if estimator not in ESTIMATORS:
             raise ValueError(f"estimator must be one of {ESTIMATORS}, got {estimator!r}")

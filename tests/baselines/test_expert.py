@@ -62,7 +62,9 @@ def test_bad_configuration_raises_naming_the_argument():
                      (dict(shape_weight=-1.0), "shape_weight"),
                      (dict(shape_weight="big"), "shape_weight"),
                      (dict(estimator="particle"), "estimator"),
-                     (dict(iterations=0), "iterations")):
+                     (dict(iterations=0), "iterations"), (dict(viability=0.0), "viability"),
+                     (dict(viability=1.5), "viability"), (dict(viability=True), "viability"),
+                     (dict(viability=math.nan), "viability")):
         with pytest.raises(ValueError, match=name):
             Expert(task, **{"shape_weight": 100.0, **kw})
 
