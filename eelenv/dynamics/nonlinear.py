@@ -215,7 +215,7 @@ class NonlinearPropagator:
             d = _flow_vector(d)
             N = x.shape[1]
             if N == 1:
-                self._advance_one(x, QdM, d, out)
+                self.column_advance()(x, QdM, d, out)
                 return
             S1Ts, S2Ts, counts = self._stacked_levels
             err, levels = np.empty(N), np.empty(N, dtype=np.int64)
@@ -253,21 +253,26 @@ class NonlinearPropagator:
     def column_advance(self) -> Callable[[Array, Array, Array, Array], None]:
         """:meth:`advance` for one column at a time (the single env's step, bound once):
         the same results, without the batch's dispatch where error control runs in the
-        compiled kernel. Its ``d`` must be a 1-d float array (one entry)."""
-        if self.tol is not None and self.backend == "numba":
-            return self._advance_one
-        return self.advance
+        compiled kernel. Its ``d`` must be a 1-d float array (one entry).
 
-    def _advance_one(self, x: Array, QdM: Array, d: Array, out: Array) -> None:
-        """One column's controlled step in the compiled kernel (:meth:`advance`)."""
-        fixed, err, levels, count_of = self._one_column
-        compiled_kernels().etd2rk_controlled(x, QdM, d, *fixed, out, err, levels)
-        lev = levels.item()
-        tally = self._counts
-        tally[0] += lev
-        tally[3] += count_of[lev]
-        if lev == self.max_level and not err.item() <= self.tol:
-            self._unresolved(err)
+        Where it does, the function returned is one column's controlled step in the
+        compiled kernel with its fixed arguments bound (a closure: call this again in a
+        copy of the propagator; it is not pickled with it)."""
+        if not (self.tol is not None and self.backend == "numba"):
+            return self.advance
+        kernel = compiled_kernels().etd2rk_controlled
+        (theta0, S1Ts, S2Ts, counts, tol, c1, c2), err, levels, count_of = self._one_column
+        tally, top, unresolved = self._counts, self.max_level, self._unresolved
+
+        def advance_one(x: Array, QdM: Array, d: Array, out: Array) -> None:
+            kernel(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, err, levels)
+            lev = levels.item()
+            tally[0] += lev
+            tally[3] += count_of[lev]
+            if lev == top and not err.item() <= tol:
+                unresolved(err)
+
+        return advance_one
 
     @cached_property
     def _one_column(self) -> tuple[tuple[Any, ...], Array, NDArray[np.int64], list[int]]:
