@@ -39,7 +39,7 @@ from .scoring import DEFAULT_SEEDS, TRAIN_SEEDS, Score, normalise
 
 __all__ = ["CLONE", "GAINS", "LABELS", "LEARNED", "SHAPE_WEIGHTS", "SHIPPED_SUFFIX",
            "base_stability", "build_controller", "compare", "comparison_controllers",
-           "leaderboard", "main", "shipped_label", "unscored"]
+           "leaderboard", "main", "shipped_label", "tuned_controllers", "unscored"]
 
 
 
@@ -62,8 +62,8 @@ def base_stability(scene: Scene) -> dict[str, Any]:
             "converged": sp.success, "message": sp.message}
 
 
-def _controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]]
-                 ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
+def tuned_controllers(scene: Scene, *, quick: bool, extra: Sequence[tuple[str, Any]] = ()
+                      ) -> tuple[list[tuple[str, Any]], dict[str, Any], dict[str, Score]]:
     """The controllers of a scene, tuned on training seeds. A controller that does not
     apply (``NotApplicable``) or fails to build is a row saying so (third value), not
     an abort."""
@@ -129,7 +129,7 @@ def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
     """Phase 1 of a scene (one job): its stability, the tuning, which controllers
     apply and the expected seconds of each one's evaluation (from a probe)."""
     stab = base_stability(scene)
-    ctrls, tuned, rows = _controllers(scene, quick=quick, extra=())
+    ctrls, tuned, rows = tuned_controllers(scene, quick=quick, extra=())
     built = dict(ctrls)
     for label in labels:
         try:
@@ -577,5 +577,5 @@ def comparison_controllers(scene: Scene, *, quick: bool = False) -> dict[str, An
     "lqr", "mpc", "expert", "expert-static"), tuned on the training seeds exactly as
     :func:`compare` tunes them; a controller that does not apply or fails to build is
     left out (``compare`` reports why). For the datasets and the animation."""
-    ctrls, _, _ = _controllers(scene, quick=quick, extra=())
+    ctrls, _, _ = tuned_controllers(scene, quick=quick, extra=())
     return dict(ctrls)

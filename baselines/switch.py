@@ -64,7 +64,7 @@ Array = NDArray[np.float64]
 
 __all__ = ["ACTION_WEIGHT", "PLAN_STEPS", "PLAN_SUBSTEPS", "SEABED_MARGIN", "SHAPE_WEIGHT",
            "SHIPPED_PLAN",
-           "SwitchExpert", "TransitionPlan", "plan_cost",
+           "SwitchExpert", "TransitionPlan", "plan_cost", "plan_task",
            "rung_expert", "transition_plan"]
 
 #: Steps of the planned transition (0.5 time units at dt = 0.005): 60 steps end at
@@ -129,7 +129,7 @@ class TransitionPlan:
         return int(self.A.shape[0])
 
 
-def _plan_task(task: TaskDynamics) -> TaskDynamics:
+def plan_task(task: TaskDynamics) -> TaskDynamics:
     """The scene's task with the plan's fixed sub-steps (no error control)."""
     sc = task.scene.replace(dynamics="nonlinear", substeps=PLAN_SUBSTEPS, substep_tol=None)
     return task if sc == task.scene else build_task(sc, base=task.base)
@@ -194,7 +194,7 @@ def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan
 
     from eelenv.scene import base_posture
 
-    fine = _plan_task(task)
+    fine = plan_task(task)
     n, k, N = task.n, task.k, steps
     sc = task.scene
     Ha, g, _ = cost_terms(task)
@@ -302,7 +302,7 @@ class SwitchExpert(Expert):
     def _gains(self) -> None:
         """K_j, K_d,j along the plan and K_f, K_d,f at its end (module docstring)."""
         t, P = self.task, self.plan
-        fine = _plan_task(t)
+        fine = plan_task(t)
         N, n, k = P.steps, t.n, t.k
         Xs, As = P.X, P.A
         _, Aj, Bj = step_sensitivities(fine, Xs[:-1], As, np.full(N, P.d))
@@ -362,7 +362,7 @@ class SwitchExpert(Expert):
 
 
 def rung_expert(task: TaskDynamics, shape_weight: float | None = None) -> SwitchExpert:
-    """The Switch rung's expert for ``baselines.compare._controllers``.
+    """The Switch rung's expert for ``baselines.compare.tuned_controllers``.
 
     ``shape_weight`` is the comparison's LQR weight, accepted for the common
     interface and not used: LQR loses every Switch episode, so its tuned weight

@@ -64,7 +64,7 @@ from typing import Any
 from .validation import check_int
 from .workers import die_with_parent, executor
 
-__all__ = ["Line", "SweepResult", "check_journal", "die_with_parent", "executor",
+__all__ = ["Journal", "Line", "SweepResult", "check_journal", "die_with_parent", "executor",
            "load_records", "run_sweep", "to_jsonable"]
 
 
@@ -305,7 +305,7 @@ def check_journal(path: Path) -> None:
             first = False
 
 
-class _Journal:
+class Journal:
     """Append-only JSON Lines file, locked against a second writer; the path must be a
     journal or new (:func:`check_journal`)."""
 
@@ -448,7 +448,7 @@ def run_sweep(lines: Sequence[Line] | Iterable[Line], *, out: str | os.PathLike[
     todo_lines = _check_lines(lines)
     path = Path(out)
     t0 = time.perf_counter()
-    journal = _Journal(path)
+    journal = Journal(path)
     try:
         old, bad, unverified = _read_records(path)
         _warn_skipped(path, bad, unverified, "; their lines rerun")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from eelenv.sweeps import Line, _Journal, load_records, run_sweep
+from eelenv.sweeps import Journal, Line, load_records, run_sweep
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -185,7 +185,7 @@ def test_bad_arguments(tmp_path: Path) -> None:
         Line(key="k", task="test_sweeps:square", params={"x": object()})
     with pytest.raises(ValueError, match="key"):
         Line(key="", task="test_sweeps:square")
-    held = _Journal(out)
+    held = Journal(out)
     try:
         with pytest.raises(ValueError, match="another sweep"):
             run_sweep(_lines(1), out=out, workers=1, progress=False)

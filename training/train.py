@@ -63,7 +63,7 @@ from .checkpoint import (
 from .config import MAX_TIMESTEPS, TrainConfig
 
 __all__ = ["CHECKPOINT", "PREVIOUS", "build_parser", "env_state", "load_checkpoint", "main",
-           "set_env_state", "train"]
+           "lock_run", "set_env_state", "train"]
 
 def _restore_model(ck: dict[str, Any], Algo: Any, venv: Any, spec: Any, algo: str) -> Any:
     """The SB3 model of checkpoint ``ck`` on ``venv``, without unpickling: the
@@ -219,7 +219,10 @@ def prepare(cfg: TrainConfig, resume: bool = False) -> tuple[TrainConfig, Any, A
     return cfg, spec, scene
 
 
-def _lock(out: Path) -> int:
+def lock_run(out: Path) -> int:
+    """Lock run folder ``out`` (its ``.lock``) for this process; returns the file
+    descriptor, which holds the lock until closed. A ValueError if another run holds
+    it."""
     from eelenv.io import open_locked
 
     return open_locked(out / ".lock", f"{out} is in use by another training run (it holds "
@@ -236,7 +239,7 @@ def train(cfg: TrainConfig, *, resume: bool = False) -> dict[str, Any]:
     """
     out = Path(cfg.out)
     cfg.spec()  # the hyperparameters are checked before the folder (and its lock) is made
-    lock = _lock(out)
+    lock = lock_run(out)
     try:
         return _train(cfg, resume)
     finally:

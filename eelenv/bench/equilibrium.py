@@ -18,7 +18,7 @@ import numpy as np
 
 from ..posture import passive, spectral, stability
 from ..posture.model import Load
-from ..posture.stability import _raw_spectrum
+from ..posture.stability import raw_spectrum
 from .common import check_report_path, median_time, write_report
 
 
@@ -53,7 +53,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     erows = []
     for n in (8, 12, 16, 24, 32, 48, 64, 96):
         th = p.at(spectral.nodes(n)).theta
-        t, (lam, _) = median_time(lambda n=n, th=th: _raw_spectrum(th, load, n, False), rep)
+        t, (lam, _) = median_time(lambda n=n, th=th: raw_spectrum(th, load, n, False), rep)
         erows.append({"n": n, "time": t, "error": float(abs(lam[0] - lam_ref) / abs(lam_ref))})
     t, sp = median_time(lambda: stability(p, count=5, modes=False), rep)
     erows.append({"n": f"stability() auto -> {sp.n}", "time": t, "error": 0.0})

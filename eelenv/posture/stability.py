@@ -28,7 +28,7 @@ from . import spectral
 from .model import Load, linearised_system
 from .result import Posture
 
-__all__ = ["Spectrum", "stability", "spectrum_of"]
+__all__ = ["Spectrum", "raw_spectrum", "stability", "spectrum_of"]
 
 Array = NDArray[np.float64]
 CArray = NDArray[np.complex128]
@@ -87,8 +87,12 @@ class Spectrum:
         return complex(self.eigenvalues[0])
 
 
-def _raw_spectrum(theta0: Array, load: Load, n: int,
-                  want_modes: bool) -> tuple[CArray, CArray | None]:
+def raw_spectrum(theta0: Array, load: Load, n: int,
+                 want_modes: bool) -> tuple[CArray, CArray | None]:
+    """The eigenvalues λ (largest real part first) about ``theta0`` on the ``n``-point
+    Chebyshev grid and, with ``want_modes``, their modes δθ, at that one resolution:
+    unconfirmed (:func:`spectrum_of` confirms them by doubling ``n``). The infinite
+    eigenvalue of the singular mass matrix and round-off-sized ones are dropped."""
     sysm = linearised_system(theta0, load, n)
     G = np.linalg.solve(sysm.A, sysm.K)
     if want_modes:
@@ -118,10 +122,10 @@ def spectrum_of(theta0_fn, load: Load, *, count: int = 8, rtol: float = 1e-9,
         raise ValueError(f"rtol must be positive, got {rtol!r}")
     n = spectral.check_resolution(n, "n")
     t0 = time.perf_counter()
-    lam_c, _ = _raw_spectrum(theta0_fn(spectral.nodes(n)), load, n, False)
+    lam_c, _ = raw_spectrum(theta0_fn(spectral.nodes(n)), load, n, False)
     while True:
         n2 = 2 * n
-        lam_f, V = _raw_spectrum(theta0_fn(spectral.nodes(n2)), load, n2, modes)
+        lam_f, V = raw_spectrum(theta0_fn(spectral.nodes(n2)), load, n2, modes)
         # Match each coarse eigenvalue to its nearest fine one.
         if lam_c.size and lam_f.size:
             d = np.abs(lam_c[:, None] - lam_f[None, :])

@@ -9,7 +9,7 @@ pytest.importorskip("gymnasium")
 pytest.importorskip("casadi")
 
 from eelenv.baselines import LQR, Passive, evaluate  # noqa: E402
-from eelenv.baselines.compare import _controllers  # noqa: E402
+from eelenv.baselines.compare import tuned_controllers  # noqa: E402
 from eelenv.baselines.expert import Expert  # noqa: E402
 from eelenv.baselines.scoring import Score, bootstrap_ci, normalise  # noqa: E402
 from eelenv.dynamics.outcome import drag_factor  # noqa: E402
@@ -152,7 +152,7 @@ def test_qp_failure_falls_back_visibly(monkeypatch):
 
 def test_rows_that_do_not_apply_say_why_and_the_others_run():
     scene = Scene(sense="angle", sensors=2, base="passive", drag=200.0, flow_amplitude=0.03)
-    ctrls, tuned, rows = _controllers(scene, quick=True, extra=())
+    ctrls, tuned, rows = tuned_controllers(scene, quick=True, extra=())
     labels = [lab for lab, _ in ctrls]
     assert rows["proprioceptive"].status == "n/a" and "curvature" in rows["proprioceptive"].note
     assert rows["expert-static"].status == "n/a" and "optimal base" in rows["expert-static"].note

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eelenv.baselines.switch import SwitchExpert, _plan_task, transition_plan
+from eelenv.baselines.switch import SwitchExpert, plan_task, transition_plan
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
     assert plan.success, plan.status
     assert np.abs(plan.A).max() <= 1.0
     assert (task.inadmissibility(plan.X[1:]) < 0).all()
-    fine = _plan_task(task)
+    fine = plan_task(task)
     dM = plan.A @ fine.actuators.T
     nxt = fine.propagator.step(plan.X[:-1], dM, np.full(plan.steps, plan.d))
     assert np.abs(nxt - plan.X[1:]).max() < 1e-6

@@ -6,7 +6,7 @@ import pytest
 
 from eelenv.posture import passive, proprioceptive, spectral, stability
 from eelenv.posture.model import Load
-from eelenv.posture.stability import _raw_spectrum, spectrum_of
+from eelenv.posture.stability import raw_spectrum, spectrum_of
 
 
 def _char_det(lam: complex) -> complex:
@@ -45,7 +45,7 @@ def test_unloaded_spectrum_matches_characteristic_determinant():
 def test_eigenvalues_converge_under_refinement():
     p = passive(300.0)
     load = Load(drag=300.0)
-    lam = {n: _raw_spectrum(p.at(spectral.nodes(n)).theta, load, n, False)[0][:5]
+    lam = {n: raw_spectrum(p.at(spectral.nodes(n)).theta, load, n, False)[0][:5]
            for n in (12, 16, 32, 64)}
     err = {n: (np.abs(lam[n] - lam[64]) / np.abs(lam[64])).max() for n in (12, 16, 32)}
     assert err[12] > 1e-6  # coarse grids are visibly off ...

@@ -722,12 +722,12 @@ def test_damaged_checkpoints_are_named_and_the_previous_one_is_used(reference_ru
 def test_a_second_run_on_a_locked_folder_is_refused(reference_run, tmp_path):
     import os
 
-    from eelenv.training.train import _lock
+    from eelenv.training.train import lock_run
 
     tmp, cfg, _ = reference_run
     out = Path(cfg.out)
     before = (out / "progress.csv").read_bytes()
-    fd = _lock(out)  # as a running `--resume` holds it
+    fd = lock_run(out)  # as a running `--resume` holds it
     try:
         with pytest.raises(ValueError, match="in use by another training run"):
             train(cfg, resume=True)
