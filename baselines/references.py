@@ -53,7 +53,7 @@ from eelenv.cache import key_of
 from eelenv.scene import Scene
 from eelenv.tasks import named_expert, preset_name
 
-from .rollout import TRAIN_SEEDS, Score, tune
+from .rollout import TRAIN_SEEDS, Score, score_of, tune
 
 __all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "build_controller",
            "clone_path", "drift", "expert_controller", "expert_kind", "normalised",
@@ -200,15 +200,14 @@ def shipped_label(scene: str) -> str:
 
 
 def normalised(cost: float, refs: dict[str, Any]) -> float:
-    """(c_passive − c)/(c_passive − c_expert) from a record of cost rates
+    """:func:`~eelenv.baselines.rollout.score_of` from a record of cost rates
     (``refs["passive"]["cost_rate"]``, ``refs["expert"]["cost_rate"]``, as a training
     run's ``references.json``): passive 0, the task's expert 1. ``ValueError`` when the
     record has no expert (runs scored on MPC before the ladder's score)."""
     if "expert" not in refs:
         raise ValueError("references without the expert's cost (written before the "
                          "score was the expert's): train again or rescore the run")
-    cp, ce = refs["passive"]["cost_rate"], refs["expert"]["cost_rate"]
-    return (cp - cost) / (cp - ce) if cp != ce else math.nan
+    return score_of(cost, refs["passive"]["cost_rate"], refs["expert"]["cost_rate"])
 
 
 @cache

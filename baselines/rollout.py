@@ -31,7 +31,7 @@ Array = NDArray[np.float64]
 __all__ = ["DEFAULT_SEEDS", "RECOVERY_FRACTION", "TRAIN_SEEDS", "Score", "Transition",
            "as_policy", "bootstrap_ci", "ceiling_fraction", "episode_metrics",
            "growth_rate_of", "measure",
-           "merge_metrics", "normalise", "play", "summarise", "tune"]
+           "merge_metrics", "normalise", "play", "score_of", "summarise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
 DEFAULT_SEEDS = tuple(range(1_000_000, 1_000_032))
@@ -434,13 +434,20 @@ def measure(policy: Any, scene: Scene, seeds: Sequence[int], *, kicks: int = 8,
                      growth_rate=growth_rate_of(pol, scene.dt) if growth_rate else None)
 
 
+def score_of(cost_rate: float, passive_cost_rate: float, top_cost_rate: float) -> float:
+    """The one normalisation of a cost rate: (c_passive − c)/(c_passive − c_top), passive
+    0 and the reference ``top`` 1 (the expert: the score; the ceiling:
+    :func:`ceiling_fraction`); NaN where the reference costs what passive costs."""
+    top = passive_cost_rate - top_cost_rate
+    return (passive_cost_rate - cost_rate) / top if top != 0 else math.nan
+
+
 def ceiling_fraction(cost_rate: float, passive_cost_rate: float,
                      ceiling_costs: Sequence[float]) -> float:
     """The fraction of the hindsight ceiling, (c_passive − c)/(c_passive − mean c_ceiling):
     passive 0, the ceiling 1, the cost rates over the same episodes (NaN where the ceiling
     costs what passive costs)."""
-    top = passive_cost_rate - float(np.mean(ceiling_costs))
-    return (passive_cost_rate - cost_rate) / top if top != 0 else math.nan
+    return score_of(cost_rate, passive_cost_rate, float(np.mean(ceiling_costs)))
 
 
 def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = "expert",
@@ -479,7 +486,7 @@ def normalise(scores: dict[str, Score], passive: str = "passive", expert: str = 
         if s.status != "ok":
             continue
         c = np.asarray(s.episode_costs)
-        s.score = (cp - s.cost_rate) / span if span != 0 else math.nan
+        s.score = score_of(s.cost_rate, cp, ce)
         s.score_ci = _score_ci(c, cpe, cee)
         if span == 0:
             s.note = s.note or "score undefined: the expert costs what passive costs"

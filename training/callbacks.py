@@ -24,7 +24,7 @@ from eelenv.baselines.references import normalised
 from eelenv.policies import NormalizedPolicy
 
 __all__ = ["VALIDATION_SEEDS", "Checkpointer", "Clock", "ProgressBar", "ScoreEval",
-           "references"]
+           "run_references"]
 
 #: Seeds for picking the best model during training: disjoint from the held-out
 #: DEFAULT_SEEDS (which only report) and from the training copies' seeds (small ints).
@@ -58,7 +58,7 @@ def _keys(d: Any, name: str, keys: Sequence[str]) -> dict[str, Any]:
     return d
 
 
-def references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
+def run_references(scene: Any, seeds: Sequence[int]) -> dict[str, Any]:
     """Cost rates of the baselines on ``seeds``, tuned and scored as ``eelenv compare``
     does (:mod:`eelenv.baselines.references`): passive, proprioceptive, LQR, MPC and the
     task's expert, whose cost is the score's 1 (the passive body's is its 0).

@@ -61,7 +61,7 @@ from eelenv.validation import check_int
 from .dataset_checks import check_metadata
 
 __all__ = ["FIRST_SEED", "POLICIES", "build_parser", "check_metadata", "dataset_id", "load", "main",
-           "make_dataset", "provenance", "record", "replay", "rungs", "tuned_parameters"]
+           "make_dataset", "provenance", "record", "replay", "rung_parameters", "rungs"]
 
 FIRST_SEED = 3_000_000
 POLICIES = ("expert", "proprioceptive")
@@ -88,7 +88,7 @@ def dataset_id(task: str, policy: str) -> str:
     return f"eelenv/{rung_of(task).scene}/{policy}-v0"
 
 
-def tuned_parameters(task: str) -> dict[str, Any]:
+def rung_parameters(task: str) -> dict[str, Any]:
     """The parameters ``eelenv compare`` tunes for the rung ``task`` on the training
     seeds (:func:`eelenv.baselines.references.tuned_parameters`: proprioceptive gain,
     LQR shape weight, also the expert's), plus ``"not_applicable"``: for each
@@ -223,7 +223,7 @@ def make_dataset(task: str, policy: str, episodes: int = 32, first_seed: int = F
     root : str, optional
         Minari's dataset folder (sets ``MINARI_DATASETS_PATH``).
     tuned : dict, optional
-        The compare tuning of the rung (:func:`tuned_parameters`); tuned here if None.
+        The compare tuning of the rung (:func:`rung_parameters`); tuned here if None.
 
     Raises
     ------
@@ -244,7 +244,7 @@ def make_dataset(task: str, policy: str, episodes: int = 32, first_seed: int = F
     episodes = check_int(episodes, "episodes", lo=1, exact=True)
     _set_root(root)
     if tuned is None:
-        tuned = tuned_parameters(rung.id)
+        tuned = rung_parameters(rung.id)
     ctrl, settings = _controller(rung.id, policy, tuned)
     seeds = [first_seed + i for i in range(episodes)]
     eps, seconds = record(ctrl, rung.id, seeds, progress=progress, say=say,
@@ -462,7 +462,7 @@ def _one_dataset(ap: argparse.ArgumentParser, args: argparse.Namespace, rung: An
         if rung.id not in tuned:
             t0 = time.perf_counter()
             print(f"{rung.id}: tuning on the training seeds as compare does …", flush=True)
-            tuned[rung.id] = tuned_parameters(rung.id)
+            tuned[rung.id] = rung_parameters(rung.id)
             print(f"  tuned in {time.perf_counter() - t0:.0f} s", flush=True)
         ds = make_dataset(rung.id, policy, args.episodes, args.first_seed,
                           tuned=tuned[rung.id], progress=args.progress)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["main", "run_one", "references"]
+__all__ = ["main", "run_one", "trivial_references"]
 
 ALGOS = ("ppo", "sac")
 TASKS = ("default", "forward")
@@ -37,7 +37,7 @@ def _ret(score: Any, scene: Any) -> float:
     return float(scene.horizon * (1.0 - score.cost_rate / scene.reward_clip))
 
 
-def references(task: str, seeds: Sequence[int]) -> dict[str, Any]:
+def trivial_references(task: str, seeds: Sequence[int]) -> dict[str, Any]:
     """Zero action and uniformly random actions on the held-out seeds."""
     from eelenv.baselines import Passive, evaluate
     from eelenv.dynamics.task import build_task
@@ -118,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if ref_path.exists():
             refs = json.loads(ref_path.read_text())
         else:
-            refs = references(task, seeds)
+            refs = trivial_references(task, seeds)
             atomic_write_json(ref_path, refs)
         for algo in args.algos:
             for seed in args.seeds:

@@ -317,7 +317,7 @@ def _run_references(out: Path, scene: Any, seeds: tuple[int, ...], *, resumed: b
     before its first checkpoint recomputes them."""
     from eelenv.io import atomic_write_bytes
 
-    from .callbacks import references
+    from .callbacks import run_references
 
     ref_path = out / "references.json"
     refs = json.loads(ref_path.read_text()) if resumed and ref_path.exists() else None
@@ -326,7 +326,7 @@ def _run_references(out: Path, scene: Any, seeds: tuple[int, ...], *, resumed: b
                          f"task's expert's); its evaluation history cannot be continued in "
                          f"the new score: start it again in a new folder")
     if refs is None:
-        refs = references(scene, seeds)
+        refs = run_references(scene, seeds)
         atomic_write_bytes(ref_path, json.dumps(refs, indent=1).encode())
     return refs
 

@@ -217,9 +217,9 @@ def test_references_on_the_sparse_rung_say_the_proprioceptive_law_does_not_apply
     import math
 
     from eelenv.tasks import scene_of
-    from eelenv.training.callbacks import normalised, references
+    from eelenv.training.callbacks import normalised, run_references
 
-    refs = references(scene_of("sparse"), (1_000_000, 1_000_001))
+    refs = run_references(scene_of("sparse"), (1_000_000, 1_000_001))
     assert math.isnan(refs["proprioceptive"]["cost_rate"])
     assert "curvature sensors" in refs["proprioceptive"]["note"]
     assert refs["proprioceptive_gain"] is None

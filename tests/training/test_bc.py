@@ -14,7 +14,7 @@ from eelenv.training.bc import BCPolicy, fit, training_pairs  # noqa: E402
 
 def test_linear_bc_recovers_the_proprioceptive_law(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    tuned = datasets.tuned_parameters("forward")
+    tuned = datasets.rung_parameters("forward")
     ds = datasets.make_dataset("forward", "proprioceptive", episodes=3, first_seed=5,
                                tuned=tuned, progress=False, say=lambda *a, **k: None)
     X, Y = training_pairs(ds)

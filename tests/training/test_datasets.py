@@ -60,7 +60,7 @@ def test_a_policy_that_does_not_apply_is_a_counted_skip(tmp_path, capsys, monkey
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))  # restored after --root
 
-    tuned = datasets.tuned_parameters("sparse")
+    tuned = datasets.rung_parameters("sparse")
     assert "proprioceptive" in tuned["not_applicable"]
     with pytest.raises(NotApplicable, match="curvature"):
         datasets.make_dataset("sparse", "proprioceptive", episodes=1, tuned=tuned,
