@@ -56,6 +56,7 @@ from eelenv.tasks import named_expert, preset_name
 from .rollout import TRAIN_SEEDS, Score, score_of, tune
 
 __all__ = ["EXPERT_VERSIONS", "GAINS", "REFERENCE_FORMAT", "SHIPPED_DIR", "build_controller",
+           "cache_key", "clear_memo",
            "clone_path", "drift", "expert_controller", "expert_kind", "normalised",
            "reference_scores", "shipped_key", "shipped_label", "shipped_path",
            "shipped_references", "tuned_parameters", "write_references"]
@@ -236,7 +237,7 @@ def shipped_key(scene: Scene) -> str:
     return key_of(payload)
 
 
-def _key(scene: Scene, seeds: tuple[int, ...]) -> str:
+def cache_key(scene: Scene, seeds: tuple[int, ...]) -> str:
     """The key of a cached (computed) references file: the scene, the seeds, the format,
     the expert's version and the code."""
     payload = {"format": REFERENCE_FORMAT, "scene": _scene_fields(scene), "seeds": list(seeds),
@@ -417,6 +418,12 @@ def _compute(scene: Scene, seeds: tuple[int, ...]) -> tuple[dict[str, Any], dict
 _MEMO: dict[tuple[Scene, tuple[int, ...], bool], dict[str, Any] | str] = {}
 
 
+def clear_memo() -> None:
+    """Forget the references :func:`reference_scores` returned in this process (it then
+    reads its disk cache, or the shipped files, again)."""
+    _MEMO.clear()
+
+
 def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = True,
                      use_shipped: bool = True) -> dict[str, Any] | str:
     """The passive body's and the expert's scores on ``seeds`` (``kicks=0``).
@@ -453,7 +460,7 @@ def reference_scores(scene: Scene, seeds: Sequence[int], *, use_cache: bool = Tr
         except ValueError as exc:
             warnings.warn(f"shipped references not used, computing them: {exc}",
                           RuntimeWarning, stacklevel=2)
-    key = _key(scene, seeds)
+    key = cache_key(scene, seeds)
     path = cache_file("references", key, ".json")
     if got is None and use_cache and path.exists():
         try:

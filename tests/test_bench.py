@@ -193,7 +193,7 @@ def test_knife_edges_resume_only_rungs_measured_against_the_same_references(tmp_
     row = {"held_shipped": 32, "flipped_here": [], "flipped_perturbed": [],
            "flipped_two_threads": [], "chaotic": []}
     out = tmp_path / "knife.json"
-    sha = ke._shipped_sha("default")
+    sha = ke.shipped_sha("default")
     rep = {"seeds": list(DEFAULT_SEEDS), "perturbation": ke.PERTURBATION,
            "rungs": {"GardenEel-v1": {"passive": row, "expert": row}},
            "references": {"GardenEel-v1": sha}}

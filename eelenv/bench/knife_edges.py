@@ -82,7 +82,7 @@ def _in_two_threads(name: str, controller: str, seeds: Sequence[int]) -> list[bo
     return [bool(v) for v in json.loads(out.stdout.strip().splitlines()[-1])]
 
 
-def _shipped_sha(name: str) -> str:
+def shipped_sha(name: str) -> str:
     """The SHA-256 of the references shipped for the preset ``name`` (what a rung's
     flips are counted against: a rung measured against other references is stale)."""
     from eelenv.baselines.references import shipped_path
@@ -127,7 +127,7 @@ def run(names: Sequence[str], seeds: Sequence[int] | None = None, *,
     from eelenv.tasks import rung_of, scene_of
 
     seeds = tuple(DEFAULT_SEEDS if seeds is None else seeds)
-    shas = {rung_of(n).id: _shipped_sha(n) for n in names}
+    shas = {rung_of(n).id: shipped_sha(n) for n in names}
     done = {} if fresh else _resumed(out, seeds, shas)
     report: dict[str, Any] = {"seeds": list(seeds), "perturbation": PERTURBATION,
                               "rungs": {}, "references": {}}

@@ -562,6 +562,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._bufs[self._cur][2].copy()
 
     @property
+    def flow_deviation(self) -> float:
+        """Current flow deviation ξ (the flow speed is 1 + ξ): the state the next step's
+        drag factor is computed from (:func:`~eelenv.dynamics.outcome.drag_factor`)."""
+        return self._xi
+
+    @property
     def target(self) -> np.ndarray | None:
         """The episode's head target r* = (x*, y*) (reach rung; None otherwise)."""
         return self._target.copy() if self._reach else None

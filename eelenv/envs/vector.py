@@ -369,6 +369,12 @@ class GardenEelVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Current δθ of every copy on σ_1 … σ_n, shape (num_envs, n) (a copy)."""
         return self._state().T.copy()
 
+    @property
+    def flow_deviation(self) -> np.ndarray:
+        """Current flow deviation ξ of every copy (the flow speed is 1 + ξ), shape
+        (num_envs,) (a copy): the hidden state an observer of the current estimates."""
+        return self._xi.copy()
+
     def _targets(self) -> np.ndarray:
         """Every copy's head target r* for its current episode, (N, 2)."""
         return self.task.targets(self._key, self._episode)

@@ -32,7 +32,7 @@ def test_one_casadi_step_is_the_env_step(dynamics):
     rng = np.random.default_rng(0)
     env.reset(seed=3)
     for _ in range(3):
-        x, xi = env.dtheta, env._xi
+        x, xi = env.dtheta, env.flow_deviation
         a = rng.uniform(-1, 1, t.k).astype(np.float32)
         d = drag_factor(xi)
         env.step(a)

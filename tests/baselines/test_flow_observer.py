@@ -38,7 +38,7 @@ def _estimate_errors(scene, steps=300):
     for t in range(steps):
         a, state = ctl.predict(obs, state, start)
         if t >= 50:
-            exi.append((state[:, n + k] - env.unwrapped._xi)[alive])  # noqa: SLF001
+            exi.append((state[:, n + k] - env.unwrapped.flow_deviation)[alive])
             ex.append((state[:, n - 1] - env.unwrapped.dtheta[:, n - 1])[alive])
         obs, _, term, trunc, _ = env.step(a)
         alive &= ~(term | trunc)

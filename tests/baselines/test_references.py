@@ -56,7 +56,7 @@ def test_the_references_are_the_comparisons_passive_and_expert_rows(cache, scene
 def test_the_cache_is_read_back_and_a_damaged_file_is_recomputed(cache, scene, monkeypatch):
     first = R.reference_scores(scene, SEEDS)
     (path,) = cache.glob("references-*.json")
-    R._MEMO.clear()
+    R.clear_memo()
 
     def no_evaluation(*a, **k):
         raise AssertionError("evaluated although the references were on disk")
@@ -71,18 +71,18 @@ def test_the_cache_is_read_back_and_a_damaged_file_is_recomputed(cache, scene, m
     doc = json.loads(path.read_text())
     doc["body"]["expert"]["return"][0] = 0.0  # an edited episode: the hash no longer matches
     path.write_text(json.dumps(doc))
-    R._MEMO.clear()
+    R.clear_memo()
     with pytest.warns(RuntimeWarning, match="SHA-256"):
         fixed = R.reference_scores(scene, SEEDS)
     assert fixed["expert"].cost_rate == first["expert"].cost_rate
 
 
 def test_the_key_depends_on_the_seeds_the_scene_and_the_code(scene, monkeypatch):
-    k = R._key(scene, SEEDS)
-    assert R._key(scene, SEEDS[:2]) != k
-    assert R._key(scene.replace(actuator_scale=5.0), SEEDS) != k
+    k = R.cache_key(scene, SEEDS)
+    assert R.cache_key(scene, SEEDS[:2]) != k
+    assert R.cache_key(scene.replace(actuator_scale=5.0), SEEDS) != k
     monkeypatch.setattr(R, "_code_fingerprint", lambda: "edited")
-    assert R._key(scene, SEEDS) != k
+    assert R.cache_key(scene, SEEDS) != k
 
 
 def test_an_expert_that_fails_is_a_reason_not_a_cost(cache, scene, monkeypatch):
