@@ -26,7 +26,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["BLOCK", "NUMBA_VERSION", "etd2rk", "etd2rk_controlled", "inadmissibility", "measures"]
+__all__ = ["BLOCK", "NUMBA_VERSION", "column_step", "etd2rk", "etd2rk_controlled",
+           "inadmissibility", "measures", "pack_column_step"]
 
 NUMBA_VERSION = numba.__version__
 
@@ -410,9 +411,16 @@ def measures(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out): 
     Σ wᵢ sin²θᵢ (∫sin²θ, the drag force's integral), the head r(1) = (Σ wᵢ cos θᵢ,
     Σ wᵢ sin θᵢ) (both with the burrow node's w₀: cos(π/2) = 0, sin(π/2) = 1) and, if
     ``admissible``, the inadmissibility (:func:`inadmissibility`; else 0)."""
-    n = x.shape[0]
-    if theta0_inner.shape[0] != n or out.shape[0] != 4:
+    if theta0_inner.shape[0] != x.shape[0] or out.shape[0] != 4:
         raise ValueError("shapes: x (n,) as theta0_inner (n,); out (4,)")
+    _measure(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out, 0)
+
+
+@_jit
+def _measure(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out,
+             o):  # pragma: no cover
+    """:func:`measures` into ``out[o:o + 4]``, unchecked."""
+    n = x.shape[0]
     sn, cn = np.empty(n), np.empty(n)
     lo, hi, nan = _trig(x, theta0_inner, sn, cn)
     ssq = w0
@@ -422,10 +430,56 @@ def measures(x, theta0_inner, w_inner, w0, Qs, q0, admissible, base_wide, out): 
         ssq += w_inner[i] * sn[i] * sn[i]
         hx += w_inner[i] * cn[i]
         hy += w_inner[i] * sn[i]
-    out[0] = ssq
-    out[1] = hx
-    out[2] = hy
-    out[3] = 0.0
+    out[o] = ssq
+    out[o + 1] = hx
+    out[o + 2] = hy
+    out[o + 3] = 0.0
     if admissible:  # the same sines and cosines: computed once
-        out[3] = _row_inadmissibility(sn, cn, lo, hi, nan, Qs, q0, base_wide,
-                                      np.zeros(n + 1), np.zeros(n + 1))
+        out[o + 3] = _row_inadmissibility(sn, cn, lo, hi, nan, Qs, q0, base_wide,
+                                          np.zeros(n + 1), np.zeros(n + 1))
+
+
+def pack_column_step(theta0, S1Ts, S2Ts, counts, tol, c1, c2, theta0_inner, w_inner, w0,
+                     Qs, q0, admissible, base_wide):  # noqa: ANN001, ANN201
+    """The fixed arguments of :func:`column_step`, packed: a float array (tol, c₁, c₂,
+    w₀, then θ₀, S1Ts, S2Ts, θ₀ inner, w inner, Qs, q0, each flattened) and an int array
+    (m, levels, n, admissible, base_wide, then the levels' sub-step counts). Two
+    arguments instead of fourteen: numba's call costs about 0.05 µs an argument."""
+    L, m = counts.shape[0], theta0.shape[0]
+    n = theta0_inner.shape[0]
+    if (S1Ts.shape != (L, 2 * m + 2, 2 * m) or S2Ts.shape != (L, 3 * m, m)
+            or w_inner.shape != (n,) or Qs.shape != (n, n) or q0.shape != (n,) or m != n + 1):
+        raise ValueError("pack_column_step: shapes of the step's and the measures' "
+                         "arguments do not agree")
+    F = np.concatenate([np.array([tol, c1, c2, w0], dtype=np.float64), theta0,
+                        S1Ts.ravel(), S2Ts.ravel(), theta0_inner, w_inner, Qs.ravel(), q0])
+    ints = np.concatenate([np.array([m, L, n, int(admissible), int(base_wide)]), counts])
+    return F, ints.astype(np.int64)
+
+
+@_jit
+def column_step(x, QdM, d, F, ints, out, res):  # pragma: no cover
+    """One column's :func:`etd2rk_controlled` step and the :func:`measures` of its δθ₊,
+    in one call, with the fixed arguments packed by :func:`pack_column_step`: the same
+    numbers bit for bit (the same functions on the same values). ``x`` (n, 1),
+    ``out`` (n, 1); writes ``res`` = (largest correction, level, Σwᵢsin²θᵢ, x, y of
+    r(1), inadmissibility)."""
+    m, L, n = ints[0], ints[1], ints[2]
+    o = 4
+    theta0 = F[o:o + m]
+    o += m
+    S1Ts = F[o:o + L * (2 * m + 2) * 2 * m].reshape((L, 2 * m + 2, 2 * m))
+    o += L * (2 * m + 2) * 2 * m
+    S2Ts = F[o:o + L * 3 * m * m].reshape((L, 3 * m, m))
+    o += L * 3 * m * m
+    theta0_inner = F[o:o + n]
+    w_inner = F[o + n:o + 2 * n]
+    Qs = F[o + 2 * n:o + 2 * n + n * n].reshape((n, n))
+    q0 = F[o + 2 * n + n * n:o + 3 * n + n * n]
+    err, levels = np.empty(1), np.empty(1, dtype=np.int64)
+    etd2rk_controlled(x, QdM, d, theta0, S1Ts, S2Ts, ints[5:5 + L], F[0], F[1], F[2], out,
+                      err, levels)
+    res[0] = err[0]
+    res[1] = levels[0]
+    _measure(out[:, 0], theta0_inner, w_inner, F[3], Qs, q0, ints[3] != 0, ints[4] != 0,
+             res, 2)

@@ -1,6 +1,7 @@
 """The step's two layouts as data: :class:`LinearStep`, the linear model of one step
 that LQ design and the ceiling read, and :class:`StepLayout`, the rows of ``Y`` in
-the order the envs read them (built by :class:`eelenv.dynamics.task.TaskDynamics`).
+the order the envs read them (built by :class:`eelenv.dynamics.task.TaskDynamics`), and
+:func:`readout`, the matrix that computes those rows.
 
 Never imports gymnasium.
 """
@@ -9,12 +10,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["LinearStep", "StepLayout"]
+from ..posture import spectral
+
+if TYPE_CHECKING:
+    from ..scene import Scene
+
+__all__ = ["LinearStep", "StepLayout", "readout"]
 
 Array = NDArray[np.float64]
 
@@ -138,3 +144,33 @@ class StepLayout:
         if not self.head_row:
             raise ValueError("this layout has no head row (head_row=False)")
         return self.k + 2
+
+
+def readout(scene: Scene, theta0: Array, w: Array, H: Array, g: Array
+             ) -> tuple[Array, int]:
+    """The read-out R (rows of Y from [δθ₊ (n), a (k), d, f]: δθ₊, −δθ₊, the
+    observation, the actuation cost's H a and g·a, the drag's slope) and the
+    observation's size (sensors and the flow)."""
+    n, k = scene.n, scene.actuators
+    # Sensors: δθ and δκ at σ_i = i/sensors, from δθ on σ_1 … σ_n (δθ(0) = 0).
+    sens = np.arange(1, scene.sensors + 1) / scene.sensors
+    Es = spectral.interpolation_matrix(n, sens)
+    D = spectral.differentiation_matrix(n)
+    rows = []
+    if scene.sense in ("angle", "both"):
+        rows.append(Es[:, 1:] / scene.max_deviation)
+    if scene.sense in ("curvature", "both"):
+        rows.append((Es @ D)[:, 1:] / (2.0 * scene.max_deviation))
+    O = np.vstack(rows)
+    obs_dim = O.shape[0] + 1
+    size = n + k + 2
+    R = np.zeros((2 * n + obs_dim + k + 2, size))
+    R[:n, :n] = np.eye(n)
+    R[n:2 * n, :n] = -np.eye(n)
+    R[2 * n:2 * n + O.shape[0], :n] = O
+    R[2 * n + O.shape[0], n + k + 1] = 1.0  # flow observation passes through
+    r = 2 * n + obs_dim
+    R[r:r + k, n:n + k] = H
+    R[r + k, n:n + k] = g
+    R[r + k + 1, :n] = w[1:] * np.sin(2 * theta0[1:])  # d/dθ sin²θ = sin 2θ
+    return R, obs_dim

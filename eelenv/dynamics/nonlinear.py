@@ -261,18 +261,50 @@ class NonlinearPropagator:
         if not (self.tol is not None and self.backend == "numba"):
             return self.advance
         kernel = compiled_kernels().etd2rk_controlled
-        (theta0, S1Ts, S2Ts, counts, tol, c1, c2), err, levels, count_of = self._one_column
-        tally, top, unresolved = self._counts, self.max_level, self._unresolved
+        (theta0, S1Ts, S2Ts, counts, tol, c1, c2), err, levels, _ = self._one_column
+        tally = self._tally_one
 
         def advance_one(x: Array, QdM: Array, d: Array, out: Array) -> None:
             kernel(x, QdM, d, theta0, S1Ts, S2Ts, counts, tol, c1, c2, out, err, levels)
-            lev = levels.item()
-            tally[0] += lev
-            tally[3] += count_of[lev]
-            if lev == top and not err.item() <= tol:
-                unresolved(err)
+            tally(levels.item(), err.item())
 
         return advance_one
+
+    def column_step(self, measure: tuple[Any, ...]
+                    ) -> Callable[[Array, Array, Array, Array], list[float]] | None:
+        """:meth:`column_advance`'s step and the compiled shape measures of its δθ₊
+        (``measure``: their fixed arguments, :meth:`TaskDynamics.shape_measures
+        <eelenv.dynamics.task.TaskDynamics.shape_measures>`'s) in one compiled call,
+        its fixed arguments packed: the function returned writes δθ₊ into ``out`` and
+        returns [Σwᵢsin²θᵢ, x, y of r(1), inadmissibility], bit for bit what the two
+        calls give. None where the step is not one compiled call (no error control, or
+        the NumPy backend). A closure, as :meth:`column_advance`'s."""
+        if not (self.tol is not None and self.backend == "numba"):
+            return None
+        k = compiled_kernels()
+        kernel = k.column_step
+        (theta0, S1Ts, S2Ts, counts, tol, c1, c2), _, _, _ = self._one_column
+        F, ints = k.pack_column_step(theta0, S1Ts, S2Ts, counts, tol, c1, c2, *measure)
+        res = np.empty(6)
+        tally = self._tally_one
+
+        def step_one(x: Array, QdM: Array, d: Array, out: Array) -> list[float]:
+            kernel(x, QdM, d, F, ints, out, res)
+            err, lev, *measured = res.tolist()
+            tally(int(lev), err)
+            return measured
+
+        return step_one
+
+    def _tally_one(self, lev: int, err: float) -> None:
+        """Count one column's controlled step accepted at level ``lev`` with largest
+        correction ``err`` (:attr:`refinements`, :attr:`accepted_substeps`,
+        :attr:`unresolved`)."""
+        tally = self._counts
+        tally[0] += lev
+        tally[3] += self._one_column[3][lev]
+        if lev == self.max_level and not err <= self.tol:
+            self._unresolved(np.array([err]))
 
     @cached_property
     def _one_column(self) -> tuple[tuple[Any, ...], Array, NDArray[np.int64], list[int]]:

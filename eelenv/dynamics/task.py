@@ -21,6 +21,7 @@ Never imports gymnasium.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -32,7 +33,7 @@ from ..posture import spectral
 from ..scene import MAX_SUBSTEPS, BasePosture, Scene
 from . import noise
 from .admissibility import Admissibility
-from .layout import LinearStep, StepLayout
+from .layout import LinearStep, StepLayout, readout
 from .linear_cache import cached_linear_propagator
 from .nonlinear import (
     NonlinearPropagator,
@@ -218,6 +219,27 @@ class TaskDynamics:
         m = float(self.inadmissibility(x[None, :])[0]) if admissible else 0.0
         hx, hy = self.head_position(x).tolist()
         return float(self.drag_force(x, d)), (hx, hy), m
+
+    def column_step(self) -> Callable[[Array, Array, Array, Array, float],
+                                      tuple[float, tuple[float, float], float]] | None:
+        """One column's nonlinear step (the propagator's
+        :meth:`~eelenv.dynamics.nonlinear.NonlinearPropagator.column_step`) and
+        :meth:`shape_measures` of its δθ₊ in one compiled call: ``f(x, QdM, dv, out, d)``
+        writes δθ₊ into ``out`` and returns shape_measures' triple for flow factor ``d``
+        (``dv``: the same as a 1-entry array), bit for bit the two calls' results. None
+        where the step is not one compiled call (no error control, or NumPy)."""
+        P = self.propagator
+        fused = P.column_step(self._measures_args) if P is not None else None
+        if fused is None:
+            return None
+        drag = self.scene.drag
+
+        def step(x: Array, QdM: Array, dv: Array, out: Array,
+                 d: float) -> tuple[float, tuple[float, float], float]:
+            drag_sum, hx, hy, m = fused(x, QdM, dv, out)
+            return drag * (1.0 + d) * drag_sum, (hx, hy), m
+
+        return step
 
     @cached_property
     def _measures_args(self) -> tuple[Any, ...]:
@@ -473,7 +495,7 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
 
     w = spectral.quadrature_weights(n)
     drag0 = float(w @ np.sin(theta0) ** 2)
-    R, obs_dim = _readout(scene, theta0, w, H, g)
+    R, obs_dim = readout(scene, theta0, w, H, g)
     step_T, prop = _step(scene, theta0, R, act)
 
     # Start shapes: sin((j − ½)πσ)/j, normalised so the expected size is init_amplitude.
@@ -517,36 +539,6 @@ def build_task(scene: Scene, base: BasePosture | None = None) -> TaskDynamics:
         reach_center=center, sensing_sigma=sigma, flow_lagged=scene.flow_sensing == "last",
         ou_kick=scene.flow_amplitude * math.sqrt(max(0.0, 1.0 - a * a)),
         flow_scale=(1.0 / scene.flow_amplitude if scene.flow_amplitude > 0 else 0.0))
-
-
-def _readout(scene: Scene, theta0: Array, w: Array, H: Array, g: Array
-             ) -> tuple[Array, int]:
-    """The read-out R (rows of Y from [δθ₊ (n), a (k), d, f]: δθ₊, −δθ₊, the
-    observation, the actuation cost's H a and g·a, the drag's slope) and the
-    observation's size (sensors and the flow)."""
-    n, k = scene.n, scene.actuators
-    # Sensors: δθ and δκ at σ_i = i/sensors, from δθ on σ_1 … σ_n (δθ(0) = 0).
-    sens = np.arange(1, scene.sensors + 1) / scene.sensors
-    Es = spectral.interpolation_matrix(n, sens)
-    D = spectral.differentiation_matrix(n)
-    rows = []
-    if scene.sense in ("angle", "both"):
-        rows.append(Es[:, 1:] / scene.max_deviation)
-    if scene.sense in ("curvature", "both"):
-        rows.append((Es @ D)[:, 1:] / (2.0 * scene.max_deviation))
-    O = np.vstack(rows)
-    obs_dim = O.shape[0] + 1
-    size = n + k + 2
-    R = np.zeros((2 * n + obs_dim + k + 2, size))
-    R[:n, :n] = np.eye(n)
-    R[n:2 * n, :n] = -np.eye(n)
-    R[2 * n:2 * n + O.shape[0], :n] = O
-    R[2 * n + O.shape[0], n + k + 1] = 1.0  # flow observation passes through
-    r = 2 * n + obs_dim
-    R[r:r + k, n:n + k] = H
-    R[r + k, n:n + k] = g
-    R[r + k + 1, :n] = w[1:] * np.sin(2 * theta0[1:])  # d/dθ sin²θ = sin 2θ
-    return R, obs_dim
 
 
 def _step(scene: Scene, theta0: Array, R: Array, act: Array

@@ -327,7 +327,7 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self._nl_io = [(W[n:], W[n:n + k], W[:n, None]) for W in
                            (self._bufs[c][1] for c in (0, 1))]
             self._nl_fixed = (t.moment_integral, t.propagator.column_advance(),  # type: ignore[union-attr]
-                              scratch[n:], scratch[n + k:n + k + 1])
+                              scratch[n:], scratch[n + k:n + k + 1], t.column_step())
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would come back from a copy as arrays of their own: rebuild them.
@@ -469,18 +469,17 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
         xi_new = decay * xi + kick * self._flow[step - self._flow_start]
         Wdf[0] = d
         Wdf[1] = (xi if self._lag_flow else xi_new) * fscale
-        x_new = self._bufs[1 - cur][2]
         if self._linear:
             _dot(self._M, W, Y)
+            x_new = self._bufs[1 - cur][2]
             tail = tail_rows.tolist()
             drag_force = linear_drag(d, tail[i_drag])
             head_now = self.task.head_position(x_new).tolist() if self._reach else None
             inadm = inadmissibility(x_new[None, :]).item() if inadmissibility else 0.0
         else:
-            self._nonlinear(cur, Y)
-            tail = tail_rows.tolist()
             # exact: Λ_D(t)∫sin²θ, r(1) and admissibility of the nonlinear shape
-            drag_force, head_now, inadm = self.task.shape_measures(x_new, d)
+            drag_force, head_now, inadm = self._nonlinear(cur, Y, d)
+            tail = tail_rows.tolist()
         dev = dev_rows.item(dev_rows.argmax())  # NaN is the argmax if present
         reach = 0.0
         if self._reach:  # |r(1) − r*|² of the posture after the step
@@ -527,16 +526,24 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return obs, reward, terminated, truncated, info
 
-    def _nonlinear(self, cur: int, Y: np.ndarray) -> None:
+    def _nonlinear(self, cur: int, Y: np.ndarray,
+                   d: float) -> tuple[float, tuple[float, float], float]:
         """Nonlinear mode: δθ₊ by the ETD2RK step of buffer ``cur``'s W into a scratch
-        [δθ₊, a, d, f], then its read-out into ``Y`` (every view built once)."""
+        [δθ₊, a, d, f], then its read-out into ``Y`` (every view built once); returns
+        the task's shape measures of δθ₊ (drag force, head, inadmissibility), from the
+        step's own compiled call where the task has one (TaskDynamics.column_step)."""
         scratch, x_new, QdM, QdM_flat = self._nl_scratch
-        moment_integral, advance, scratch_tail, d_view = self._nl_fixed
+        moment_integral, advance, scratch_tail, d_view, fused = self._nl_fixed
         W_tail, W_a, W_x = self._nl_io[cur]
         _copyto(scratch_tail, W_tail)
         _dot(moment_integral, W_a, QdM_flat)
+        if fused is not None:
+            measured = fused(W_x, QdM, d_view, x_new, d)
+            _dot(self._M, scratch, Y)
+            return measured
         advance(W_x, QdM, d_view, x_new)
         _dot(self._M, scratch, Y)
+        return self.task.shape_measures(self._bufs[1 - cur][2], d)
 
     # -- rendering (nothing is computed unless a render mode is set) -----------------
     def render(self) -> np.ndarray | None:

@@ -357,3 +357,59 @@ def test_controlled_kernel_is_the_first_level_within_tol_stepped_in_full(switch_
     assert P.accepted_substeps == sum(P.substeps * 2**lv for lv in levels)
     if N > 1:
         assert len(set(levels)) > 1  # the batch mixes levels
+
+
+@pytest.mark.parametrize("scene", ["switch", "reach", "gusts-v1"])
+def test_the_fused_column_step_is_the_step_then_the_measures(scene):
+    """TaskDynamics.column_step (the single env's one compiled call) gives δθ₊ and the
+    shape measures bit for bit as column_advance followed by shape_measures, counting
+    the same refinements and sub-steps, over swings from small to ones that are refined
+    and shapes that cross themselves (Switch's admissibility)."""
+    t, u = build_task(scene_of(scene)), build_task(scene_of(scene))
+    fused, advance = t.column_step(), u.propagator.column_advance()
+    assert fused is not None
+    n, levels = t.n, set()
+    X = _wiggles(t, 24, seed=5, amp=(0.02, 1.5))
+    rng = np.random.default_rng(6)
+    for x in X:
+        QdM = rng.normal(0.0, 0.05, (n + 1, 1))
+        dv = np.array([rng.uniform(-0.3, 0.3)])
+        a, b = np.empty((n, 1)), np.empty((n, 1))
+        before = u.propagator.refinements
+        got = fused(x[:, None].copy(), QdM, dv, a, float(dv[0]))
+        advance(x[:, None].copy(), QdM, dv, b)
+        levels.add(u.propagator.refinements - before)
+        np.testing.assert_array_equal(a, b)
+        assert got == u.shape_measures(b[:, 0], float(dv[0]))
+    assert (t.propagator.refinements, t.propagator.accepted_substeps) == (
+        u.propagator.refinements, u.propagator.accepted_substeps)
+    assert len(levels) >= 2  # accepted at the first level and refined
+    if t.scene.termination == "admissible":
+        assert any(u.shape_measures(x, 0.0)[2] >= 1.0 for x in X)  # a crossing shape
+
+
+def test_no_fused_step_without_error_control_in_the_kernel():
+    """Fixed sub-steps (Gusts-v0) or the NumPy backend: no fused call (the env then
+    steps and measures separately)."""
+    t = build_task(scene_of("gusts"))
+    assert t.propagator.tol is None and t.column_step() is None
+    assert _numpy_task(build_task(scene_of("switch"))).column_step() is None
+
+
+def test_packing_refuses_arguments_that_do_not_agree():
+    from eelenv.dynamics import _kernels
+
+    n, L = 5, 3
+    m = n + 1
+    good = dict(theta0=np.zeros(m), S1Ts=np.zeros((L, 2 * m + 2, 2 * m)),
+                S2Ts=np.zeros((L, 3 * m, m)), counts=np.array([3, 6, 12]), tol=0.01,
+                c1=0.0, c2=1.0, theta0_inner=np.zeros(n), w_inner=np.ones(n), w0=0.1,
+                Qs=np.zeros((n, n)), q0=np.zeros(n), admissible=True, base_wide=False)
+    F, ints = _kernels.pack_column_step(**good)
+    assert F.size == 4 + m + L * (2 * m + 2) * 2 * m + L * 3 * m * m + 3 * n + n * n
+    assert ints.tolist() == [m, L, n, 1, 0, 3, 6, 12]
+    for name, bad in [("S1Ts", np.zeros((L, 2 * m + 1, 2 * m))), ("S2Ts", np.zeros((L, m, m))),
+                      ("w_inner", np.ones(n - 1)), ("Qs", np.zeros((n, m))),
+                      ("theta0", np.zeros(m + 1))]:
+        with pytest.raises(ValueError, match="do not agree"):
+            _kernels.pack_column_step(**{**good, name: bad})
