@@ -7,8 +7,9 @@ the LQR's tuned on the training seeds (the comparison's rule) unless ``--beta``.
 
 ``python tools/reach_rung.py accuracy`` — the nonlinear mode's shape error during
 the expert's transient toward the farthest held-out target, against the
-converged collocation/Radau reference (``CollocationReference.replay``), for the
-preset's sub-stepping and a few alternatives, with the step time ratio to linear.
+converged collocation/Radau reference, by the project's accuracy protocol
+(``eelenv.bench.stepping.episode_accuracy``), for the preset's sub-stepping and a
+few alternatives, with the step time ratio to GardenEel-v1 (``bench env``'s).
 
 ``python tools/reach_rung.py region`` — the static optimum with the head put on
 the target exactly at points of the region's edge: feasible within |a| ≤ 1?
@@ -66,29 +67,6 @@ def scores(beta: float | None = None, seeds: int = 32) -> dict[str, Any]:
     return {"beta": beta, "tuning": table, "rows": rows}
 
 
-def _expert_episode(sc: Any, seed: int, steps: int) -> tuple[Any, Any, Any, Any]:
-    """The expert's first ``steps`` steps on the single env: (env, δθ₀, actions, d)."""
-    from eelenv.baselines.expert import Expert
-    from eelenv.envs.garden_eel import GardenEelEnv
-
-    env = GardenEelEnv(scene=sc)
-    ctrl = Expert(env.task, shape_weight=3000.0)
-    obs, _ = env.reset(seed=seed)
-    x0 = env.dtheta
-    acts, ds, got = [], [], []
-    state = None
-    for j in range(steps):
-        a, state = ctrl.predict(obs, state, episode_start=np.array([j == 0]))
-        obs, _, term, _, info = env.step(a)
-        xi = info["flow_speed"] - 1.0
-        acts.append(np.clip(np.asarray(a, dtype=float), -1, 1))
-        ds.append(xi * (2.0 + xi))
-        got.append(env.dtheta)
-        if term:
-            break
-    return env, x0, (np.array(acts), np.array(ds)), np.array(got)
-
-
 def farthest_seed(sc: Any) -> int:
     """The held-out seed whose first target is farthest from the base's head."""
     from eelenv.baselines.scoring import DEFAULT_SEEDS
@@ -102,7 +80,15 @@ def farthest_seed(sc: Any) -> int:
 
 
 def accuracy(steps: int = 60, m: int = 48) -> dict[str, Any]:
-    from eelenv.dynamics.reference import CollocationReference
+    """The expert's first ``steps`` steps toward the farthest held-out target, measured
+    by the project's accuracy protocol (:func:`eelenv.bench.stepping.episode_accuracy`:
+    the one-step error against the collocation/Radau reference of resolution ``m`` at
+    every step, and the trajectory error of the reference's replay of the episode
+    from its start), for the preset and a few other sub-steppings; and the preset's
+    step time against GardenEel-v1's as ``bench env`` measures it."""
+    from eelenv.baselines.expert import Expert
+    from eelenv.bench.stepping import episode_accuracy, speed_ratio
+    from eelenv.dynamics.task import build_task
 
     out: dict[str, Any] = {}
     base = _scene()
@@ -112,43 +98,13 @@ def accuracy(steps: int = 60, m: int = 48) -> dict[str, Any]:
                       ("tol 5e-3", {"substep_tol": 5e-3}), ("tol 1e-3", {"substep_tol": 1e-3}),
                       ("64 fixed", {"substeps": 64, "substep_tol": None})):
         sc = base.replace(**kw)
-        env, x0, (acts, ds), got = _expert_episode(sc, seed, steps)
-        ref = CollocationReference.for_task(env.task, m=m)
-        want = ref.replay(x0, acts, ds, env.task.n)
-        err = np.abs(got - want).max(axis=1)
-        out[label] = {"max_error": float(err.max()), "step_of_max": int(err.argmax()),
-                      "max_motion": float(np.abs(want).max()),
-                      "error_first_10": float(err[:10].max())}
-    out["time_ratio_to_linear (random small actions)"] = step_time_ratio(base, 2000)
-    _, _, (acts, _), _ = _expert_episode(base, seed, 400)
-    out["time_ratio_to_linear (the expert's actions)"] = step_time_ratio(
-        base, actions=acts, seed=seed, repeats=5)
+        got = episode_accuracy(sc, Expert(build_task(sc), shape_weight=3000.0), seed=seed,
+                               steps=steps, m=m, trajectory=True)
+        out[label] = {"one_step_error": got["error"], "trajectory_error": got["trajectory_error"],
+                      "trajectory_error_first_10": max(got["trajectory_errors"][:10], default=0.0),
+                      "max_dtheta": got["max_dtheta"], "steps": got["steps"]}
+    out["step_time_ratio_to_GardenEel-v1"] = speed_ratio(base)
     return out
-
-
-def step_time_ratio(sc: Any, steps: int = 400, actions: Any = None, seed: int = 1,
-                    repeats: int = 1) -> float:
-    """Env step time of the preset over the same scene in linear mode (one run, same
-    seed): random small actions (which lose the posture every ~30 steps: large
-    motions, refined steps) or the given ``actions`` (e.g. an expert episode's),
-    replayed ``repeats`` times. Noisy: a ratio within one run."""
-    from eelenv.envs.garden_eel import GardenEelEnv
-
-    rng = np.random.default_rng(0)
-    times = {}
-    for mode in ("nonlinear", "linear"):
-        env = GardenEelEnv(scene=sc.replace(dynamics=mode))
-        A = (np.asarray(actions, dtype=np.float32) if actions is not None else
-             (0.05 * rng.standard_normal((steps, env.task.k))).astype(np.float32))
-        t0 = time.perf_counter()
-        for _ in range(repeats):
-            env.reset(seed=seed)
-            for a in A:
-                _, _, term, trunc, _ = env.step(a)
-                if term or trunc:
-                    env.reset()
-        times[mode] = time.perf_counter() - t0
-    return times["nonlinear"] / times["linear"]
 
 
 def region(points: int = 12) -> dict[str, Any]:

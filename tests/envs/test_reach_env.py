@@ -222,32 +222,21 @@ def test_rgb_frames_draw_the_target(reach):
 @pytest.mark.slow
 def test_nonlinear_accuracy_during_the_expert_transient(reach):
     """The preset's nonlinear step (error control at substep_tol) against the
-    independent collocation/Radau reference, replaying the expert's actions and the
-    flow of the held-out episode with the farthest target: every step of the large
-    transient (the body moves by ~0.8 rad) within 1e-2 rad (measured 1.2e-3:
-    tools/reach_rung.py accuracy)."""
+    independent collocation/Radau reference along the expert's held-out episode with
+    the farthest target, by the project's accuracy protocol (bench.stepping.
+    episode_accuracy): every step of the large transient (the body moves by ~0.8 rad)
+    within 1e-2 rad, one step from the env's state and along the replay of the
+    episode from its start (tools/reach_rung.py accuracy measures it)."""
     from eelenv.baselines.expert import Expert
     from eelenv.baselines.scoring import DEFAULT_SEEDS
-    from eelenv.dynamics.reference import CollocationReference
+    from eelenv.bench.stepping import episode_accuracy
 
-    env = GardenEelEnv(scene=reach)
-    t = env.task
+    t = GardenEelEnv(scene=reach).task
     keys = key_from_seed(np.array(DEFAULT_SEEDS))
     T = t.targets(keys, np.zeros(len(DEFAULT_SEEDS), np.uint64))
     seed = int(DEFAULT_SEEDS[int(np.argmax(np.hypot(*(T - t.head_base).T)))])
-    ctrl = Expert(t, shape_weight=3000.0)
-    obs, _ = env.reset(seed=seed)
-    x0, acts, ds, got = env.dtheta, [], [], []
-    state = None
-    for j in range(40):
-        a, state = ctrl.predict(obs, state, episode_start=np.array([j == 0]))
-        obs, _, term, _, info = env.step(a)
-        assert not term
-        xi = info["flow_speed"] - 1.0
-        acts.append(np.clip(a.astype(float), -1, 1))
-        ds.append(xi * (2.0 + xi))
-        got.append(env.dtheta)
-    want = CollocationReference.for_task(t, m=32).replay(x0, acts, ds, t.n)
-    err = np.abs(np.array(got) - want).max(axis=1)
-    assert np.abs(want[:10]).max() > 0.6  # a large motion, in the first ten steps
-    assert err.max() < 1e-2  # every step: during the transient, not only after it
+    got = episode_accuracy(reach, Expert(t, shape_weight=3000.0), seed=seed, steps=40, m=32,
+                           trajectory=True)
+    assert len(got["errors"]) == 40  # held: every step counted
+    assert got["max_dtheta"] > 0.6  # a large motion
+    assert got["error"] < 1e-2 and got["trajectory_error"] < 1e-2
