@@ -198,7 +198,7 @@ def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan
     n, k, N = task.n, task.k, steps
     sc = task.scene
     Ha, g, _ = cost_terms(task)
-    F = casadi_step(fine)
+    F = casadi_step(fine, mx=True)
     dbar = sc.flow_amplitude**2  # E[ξ(2 + ξ)] of the stationary flow
     opti = ca.Opti()
     X = opti.variable(n, N + 1)

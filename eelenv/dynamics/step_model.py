@@ -225,16 +225,23 @@ def linear_parts(task: TaskDynamics) -> tuple[Array, Array, Array]:
     return ls.E, ls.B, ls.f
 
 
-def casadi_step(task: TaskDynamics) -> Any:
-    """The env's step as a CasADi function ``f(x, a, d) -> x₊`` (SX, built from the
-    env's own matrices): the ZOH matrix in linear mode, :func:`etd2rk` on the CasADi
-    namespace with ``task.propagator``'s matrices and sub-steps in nonlinear mode."""
+def casadi_step(task: TaskDynamics, *, mx: bool = False) -> Any:
+    """The env's step as a CasADi function ``f(x, a, d) -> x₊`` (built from the env's
+    own matrices): the ZOH matrix in linear mode, :func:`etd2rk` on the CasADi
+    namespace with ``task.propagator``'s matrices and sub-steps in nonlinear mode.
+
+    SX by default (scalar expressions: fastest for the small problems of the experts).
+    With ``mx``, MX: the matrix products stay matrix operations, so a large NLP's
+    derivatives cost about a quarter of SX's scalar expansion (the Switch plan: 275
+    Ipopt iterations in 63 s instead of 400 s); the same function, its sums rounded in
+    another order."""
     import casadi as ca
 
     n, k = task.n, task.k
-    x = ca.SX.sym("x", n)
-    a = ca.SX.sym("a", k)
-    d = ca.SX.sym("d")
+    Sym = ca.MX if mx else ca.SX
+    x = Sym.sym("x", n)
+    a = Sym.sym("a", k)
+    d = Sym.sym("d")
     if task.step_matrix_T is not None:
         E, B, gf = linear_parts(task)
         return ca.Function("step", [x, a, d], [ca.mtimes(ca.DM(E), x) + ca.mtimes(ca.DM(B), a)

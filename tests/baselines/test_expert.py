@@ -24,11 +24,11 @@ SEEDS = tuple(range(2_000_000, 2_000_008))
 
 @pytest.mark.parametrize("dynamics", ["linear", "nonlinear"])
 def test_one_casadi_step_is_the_env_step(dynamics):
-    """The CasADi model of one step and the batched sensitivities' step equal the env's
-    step to round-off; their Jacobians equal central differences."""
+    """The CasADi model of one step (SX and MX) and the batched sensitivities' step equal
+    the env's step to round-off; their Jacobians equal central differences."""
     env = GardenEelEnv(scene=Scene(dynamics=dynamics, flow_amplitude=0.25))
     t = env.task
-    f = casadi_step(t)
+    f, fm = casadi_step(t), casadi_step(t, mx=True)
     rng = np.random.default_rng(0)
     env.reset(seed=3)
     for _ in range(3):
@@ -38,8 +38,10 @@ def test_one_casadi_step_is_the_env_step(dynamics):
         env.step(a)
         want = env.dtheta
         got = np.array(f(x, a.astype(float), d)).ravel()
+        got_mx = np.array(fm(x, a.astype(float), d)).ravel()  # the plan's MX form
         xs, A, B = step_sensitivities(t, x[None], a[None].astype(float), np.array([d]))
         assert np.abs(got - want).max() <= 1e-14 * max(1.0, np.abs(want).max())
+        assert np.abs(got_mx - want).max() <= 1e-14 * max(1.0, np.abs(want).max())
         assert np.abs(xs[0] - want).max() <= 1e-14 * max(1.0, np.abs(want).max())
     h = 1e-6
     J = np.zeros((t.n, t.n + t.k))

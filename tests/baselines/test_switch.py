@@ -20,7 +20,7 @@ def task(switch, task_of):
 
 @pytest.fixture(scope="module")
 def plan(task):
-    """The plan (an Ipopt solve of 1–5 minutes unless cached in $EELENV_CACHE)."""
+    """The shipped plan (solving it again takes about a minute)."""
     return transition_plan(task)
 
 
@@ -55,6 +55,18 @@ def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
     assert (Qs @ np.cos(th))[-1] < 0 < (Qs @ np.cos(task.theta0[1:]))[-1]
     assert 0.15 < plan.cost[-1] < 0.3
     assert plan.cost.mean() < 0.5
+
+
+@pytest.mark.slow
+def test_an_uncached_solve_is_the_shipped_plan(task, plan):
+    """The plan solved again (no cache, no shipped file) is the shipped one: Ipopt from
+    the same start converges to the same optimum (measured 1.5e-9 in the states,
+    1.3e-8 in the actions; the NLP on the MX step, about a minute here)."""
+    again = transition_plan(task, use_cache=False)
+    assert again.success, again.status
+    np.testing.assert_allclose(again.X, plan.X, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(again.A, plan.A, rtol=0, atol=1e-6)
+    assert again.cost.mean() == pytest.approx(plan.cost.mean(), rel=1e-9)
 
 
 @pytest.mark.slow
