@@ -25,7 +25,9 @@ than the NLP's, so a plan's return in the env is at least its planned one.
 
 **Solver: Ipopt** through CasADi: the step as CasADi's own expression of the one ETD2RK
 formula (:func:`~eelenv.dynamics.step_model.casadi_step`, mapped over the T steps),
-the exact Hessian from CasADi's derivatives of that map, a warm start from a played
+the exact Hessian from CasADi's derivatives of that map (the step's MX form: its
+matrix products stay matrix operations, an iteration about 4× cheaper than on SX's
+scalar expansion, 0.085 against 0.38 s on Gusts-v1 at T = 60), a warm start from a played
 episode, and limits on the iterations and the seconds of a solve. (Expanding the
 whole problem to one SX graph, 111 s to build at T = 60, and a Gauss–Newton SQP on
 the NumPy sensitivities, which did not converge from a cold start, were slower or
@@ -100,7 +102,7 @@ class EpisodeNLP:
         self.reach = task.reach_center is not None
         self.reach_weight = float(task.scene.reach_weight) if self.reach else 0.0
         self.admissible = task.scene.termination == "admissible"
-        self._step = casadi_step(task)
+        self._step = casadi_step(task, mx=True)  # MX: ~4x cheaper derivatives than SX
         self._opts = {"print_time": False,
                       "ipopt": {"print_level": 0, "max_iter": int(max_iter),
                                 "max_cpu_time": float(max_seconds), "tol": float(tol),
