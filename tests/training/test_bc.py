@@ -18,7 +18,10 @@ def test_linear_bc_recovers_the_proprioceptive_law(tmp_path, monkeypatch):
     ds = datasets.make_dataset("forward", "proprioceptive", episodes=3, first_seed=5,
                                tuned=tuned, progress=False, say=lambda *a, **k: None)
     X, Y = training_pairs(ds)
-    law, _ = datasets._controller("forward", "proprioceptive", tuned)
+    from eelenv.baselines.compare import build_controller
+    from eelenv.tasks import scene_of
+
+    law = build_controller(scene_of("forward"), "proprioceptive", tuned)  # the recorded one
     # the law is linear in the observation: clipping aside, a = K obs exactly
     assert np.abs(Y).max() < 1.0
     pol = fit(X, Y, hidden=(), epochs=300, lr=1e-2, batch_size=256)
