@@ -147,7 +147,7 @@ class StepLayout:
 
 
 def readout(scene: Scene, theta0: Array, w: Array, H: Array, g: Array
-             ) -> tuple[Array, int]:
+            ) -> tuple[Array, int]:
     """The read-out R (rows of Y from [δθ₊ (n), a (k), d, f]: δθ₊, −δθ₊, the
     observation, the actuation cost's H a and g·a, the drag's slope) and the
     observation's size (sensors and the flow)."""
