@@ -129,7 +129,7 @@ def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
     """Phase 1 of a scene (one job): its stability, the tuning, which controllers
     apply and the expected seconds of each one's evaluation (from a probe)."""
     stab = base_stability(scene)
-    ctrls, tuned, rows = tuned_controllers(scene, quick=quick, extra=())
+    ctrls, tuned, rows = tuned_controllers(scene, quick=quick)
     built = dict(ctrls)
     for label in labels:
         try:
@@ -577,5 +577,5 @@ def comparison_controllers(scene: Scene, *, quick: bool = False) -> dict[str, An
     "lqr", "mpc", "expert", "expert-static"), tuned on the training seeds exactly as
     :func:`compare` tunes them; a controller that does not apply or fails to build is
     left out (``compare`` reports why). For the datasets and the animation."""
-    ctrls, _, _ = tuned_controllers(scene, quick=quick, extra=())
+    ctrls, _, _ = tuned_controllers(scene, quick=quick)
     return dict(ctrls)

@@ -250,13 +250,7 @@ def named_expert(scene: Scene) -> str | None:
 @cache
 def _named_experts() -> dict[Scene, str]:
     """Every published task's preset scene and its expert (built once)."""
-    out: dict[Scene, str] = {}
-    for task in LADDER + SUPERSEDED:
-        try:
-            out[scene_of(task.scene)] = task.expert
-        except ValueError:  # a preset that cannot be built here names nothing
-            continue
-    return out
+    return {scene_of(task.scene): task.expert for task in LADDER + SUPERSEDED}
 
 
 def scene_of(name: str, **overrides: Any) -> Scene:

@@ -210,7 +210,7 @@ class NonlinearPropagator:
         again, alone, with twice the sub-steps (see the module docstring);
         :attr:`refinements` counts the columns stepped again.
         """
-        if self.tol is not None and self.backend == "numba" and x.shape[1] <= KERNEL_COLUMNS:
+        if self.controls_in_kernel and x.shape[1] <= KERNEL_COLUMNS:
             # the same control per column, inside the compiled kernel
             d = _flow_vector(d)
             N = x.shape[1]
@@ -250,6 +250,13 @@ class NonlinearPropagator:
             err = np.zeros(err.shape)
             err[bad] = err_sub
 
+    @property
+    def controls_in_kernel(self) -> bool:
+        """Whether error control runs inside the compiled kernel (a tolerance and the
+        numba backend): then :meth:`column_advance` and :meth:`column_step` are one
+        compiled call a column."""
+        return self.tol is not None and self.backend == "numba"
+
     def column_advance(self) -> Callable[[Array, Array, Array, Array], None]:
         """:meth:`advance` for one column at a time (the single env's step, bound once):
         the same results, without the batch's dispatch where error control runs in the
@@ -258,7 +265,7 @@ class NonlinearPropagator:
         Where it does, the function returned is one column's controlled step in the
         compiled kernel with its fixed arguments bound (a closure: call this again in a
         copy of the propagator; it is not pickled with it)."""
-        if not (self.tol is not None and self.backend == "numba"):
+        if not self.controls_in_kernel:
             return self.advance
         kernel = compiled_kernels().etd2rk_controlled
         (theta0, S1Ts, S2Ts, counts, tol, c1, c2), err, levels, _ = self._one_column
@@ -279,7 +286,7 @@ class NonlinearPropagator:
         returns [Σwᵢsin²θᵢ, x, y of r(1), inadmissibility], bit for bit what the two
         calls give. None where the step is not one compiled call (no error control, or
         the NumPy backend). A closure, as :meth:`column_advance`'s."""
-        if not (self.tol is not None and self.backend == "numba"):
+        if not self.controls_in_kernel:
             return None
         k = compiled_kernels()
         kernel = k.column_step

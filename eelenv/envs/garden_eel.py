@@ -326,8 +326,12 @@ class GardenEelEnv(gym.Env[np.ndarray, np.ndarray]):
             k = t.k
             self._nl_io = [(W[n:], W[n:n + k], W[:n, None]) for W in
                            (self._bufs[c][1] for c in (0, 1))]
-            self._nl_fixed = (t.moment_integral, t.propagator.column_advance(),  # type: ignore[union-attr]
-                              scratch[n:], scratch[n + k:n + k + 1], t.column_step())
+            # one compiled call for the step and its shape measures where the task has
+            # it (error control in the kernel); else the propagator's step, then them
+            fused = t.column_step()
+            advance = t.propagator.column_advance() if fused is None else None  # type: ignore[union-attr]
+            self._nl_fixed = (t.moment_integral, advance, scratch[n:], scratch[n + k:n + k + 1],
+                              fused)
 
     def __getstate__(self) -> dict[str, Any]:
         # Views would come back from a copy as arrays of their own: rebuild them.
