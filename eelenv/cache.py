@@ -36,6 +36,8 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from .validation import check_choice
+
 __all__ = ["body_digest", "cache_dir", "cache_file", "cached", "code_fingerprint", "key_of",
            "read_cached", "write_cached"]
 
@@ -92,8 +94,7 @@ def body_digest(body: Mapping[str, Any]) -> str:
 
 def cache_file(kind: str, key: str, suffix: str = ".npz") -> Path:
     """``<cache_dir>/<kind>-<key><suffix>``."""
-    if suffix not in (".npz", ".json"):
-        raise ValueError(f"suffix must be '.npz' or '.json', got {suffix!r}")
+    check_choice(suffix, "suffix", (".npz", ".json"))
     return cache_dir() / f"{kind}-{key}{suffix}"
 
 

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from .cache import cache_dir, key_of
 from .posture import spectral
 from .posture.model import Load, holding_moment
-from .validation import check_finite, check_int
+from .validation import check_choice, check_finite, check_int
 
 #: The most ETD2RK sub-steps of one step, however they are chosen (``substeps``, the
 #: automatic count or error control's refinements): beyond it a step would take
@@ -89,22 +89,6 @@ DEFAULT_BASE_FILE = _DATA / "default_base.npz"
 #: (``python -m eelenv.data.make_base_posture``), so that ``gym.make`` of any
 #: published id needs neither casadi nor a cache, and every machine steps the same base.
 SHIPPED_BASES = _DATA / "bases"
-
-
-def _real(value: object, name: str, *, lo: float | None = None, hi: float | None = None,
-          lo_open: bool = False, allow_inf: bool = False) -> float:
-    v = check_finite(value, name, allow_inf=allow_inf)
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ValueError(f"{name} must be {'>' if lo_open else '≥'} {lo:g}, got {value!r}")
-    if hi is not None and v > hi:
-        raise ValueError(f"{name} must be ≤ {hi:g}, got {value!r}")
-    return v
-
-
-def _choice(value: object, name: str, options: tuple[str, ...]) -> str:
-    if value not in options:
-        raise ValueError(f"{name} must be one of {options}, got {value!r}")
-    return str(value)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -230,56 +214,55 @@ class Scene:
     flow_sensing: Literal["next", "last"] = "next"
 
     def __post_init__(self) -> None:
-        set_ = object.__setattr__
-        set_(self, "drag", _real(self.drag, "drag", lo=0.0, hi=1e5))
-        set_(self, "buoyancy", _real(self.buoyancy, "buoyancy", lo=-1e5, hi=1e5))
-        set_(self, "base", _choice(self.base, "base", ("optimal", "proprioceptive", "passive")))
-        set_(self, "branch", _choice(self.branch, "branch", ("reclining", "forward")))
-        set_(self, "target_angle", _real(self.target_angle, "target_angle",
-                                         lo=-2 * math.pi, hi=2 * math.pi))
-        set_(self, "alpha", _real(self.alpha, "alpha", lo=0.0, allow_inf=True))
-        set_(self, "eps", _real(self.eps, "eps", lo=0.0))
+        def real(name: str, **bounds: Any) -> None:
+            object.__setattr__(self, name, check_finite(getattr(self, name), name, **bounds))
+
+        def choice(name: str, options: tuple[str, ...]) -> None:
+            object.__setattr__(self, name, check_choice(getattr(self, name), name, options))
+
+        def whole(name: str, lo: int, hi: int) -> None:
+            object.__setattr__(self, name, check_int(getattr(self, name), name, lo, hi,
+                                                     exact=True))
+
+        real("drag", lo=0.0, hi=1e5)
+        real("buoyancy", lo=-1e5, hi=1e5)
+        choice("base", ("optimal", "proprioceptive", "passive"))
+        choice("branch", ("reclining", "forward"))
+        real("target_angle", lo=-2 * math.pi, hi=2 * math.pi)
+        real("alpha", lo=0.0, allow_inf=True)
+        real("eps", lo=0.0)
         for name in ("curvature_bound", "moment_bound", "control_bound"):
-            set_(self, name, _real(getattr(self, name), name, lo=0.0, lo_open=True,
-                                   allow_inf=True))
-        set_(self, "flow_amplitude", _real(self.flow_amplitude, "flow_amplitude", lo=0.0, hi=0.5))
-        set_(self, "flow_time", _real(self.flow_time, "flow_time", lo=0.0, lo_open=True))
-        set_(self, "init_amplitude", _real(self.init_amplitude, "init_amplitude", lo=0.0))
-        set_(self, "init_modes", check_int(self.init_modes, "init_modes", 1, 16, exact=True))
-        set_(self, "actuators", check_int(self.actuators, "actuators", 1, 32, exact=True))
-        set_(self, "actuator_width", _real(self.actuator_width, "actuator_width",
-                                           lo=0.02, hi=10.0))
+            real(name, lo=0.0, lo_open=True, allow_inf=True)
+        real("flow_amplitude", lo=0.0, hi=0.5)
+        real("flow_time", lo=0.0, lo_open=True)
+        real("init_amplitude", lo=0.0)
+        whole("init_modes", 1, 16)
+        whole("actuators", 1, 32)
+        real("actuator_width", lo=0.02, hi=10.0)
         # Upper bounds keep every cost of a step finite in float64 (a·H a ~ scale²).
-        set_(self, "actuator_scale", _real(self.actuator_scale, "actuator_scale", lo=0.0,
-                                           hi=1e4))
-        set_(self, "sensors", check_int(self.sensors, "sensors", 1, 64, exact=True))
-        set_(self, "sense", _choice(self.sense, "sense", ("angle", "curvature", "both")))
-        set_(self, "n", spectral.check_resolution(self.n, "n"))
+        real("actuator_scale", lo=0.0, hi=1e4)
+        whole("sensors", 1, 64)
+        choice("sense", ("angle", "curvature", "both"))
+        object.__setattr__(self, "n", spectral.check_resolution(self.n, "n"))
         if self.n > 128:
             raise ValueError(f"n must be at most 128 for the env, got {self.n!r}")
-        set_(self, "dt", _real(self.dt, "dt", lo=0.0, lo_open=True, hi=1.0))
-        set_(self, "horizon", check_int(self.horizon, "horizon", 1, MAX_HORIZON, exact=True))
-        set_(self, "dynamics", _choice(self.dynamics, "dynamics", ("linear", "nonlinear")))
+        real("dt", lo=0.0, lo_open=True, hi=1.0)
+        whole("horizon", 1, MAX_HORIZON)
+        choice("dynamics", ("linear", "nonlinear"))
         if self.substeps is not None:
-            set_(self, "substeps",
-                 check_int(self.substeps, "substeps", 1, MAX_SUBSTEPS, exact=True))
+            whole("substeps", 1, MAX_SUBSTEPS)
         if self.substep_tol is not None:
-            set_(self, "substep_tol", _real(self.substep_tol, "substep_tol", lo=1e-12,
-                                            hi=1.0))
-        set_(self, "angle_weight", _real(self.angle_weight, "angle_weight", lo=0.0, hi=1e8))
-        set_(self, "max_deviation", _real(self.max_deviation, "max_deviation", lo=0.0,
-                                          lo_open=True, hi=10.0))
-        set_(self, "reward_clip", _real(self.reward_clip, "reward_clip", lo=0.0, lo_open=True,
-                                        hi=1e6))
-        set_(self, "reward", _choice(self.reward, "reward", REWARD_FORMS))
-        set_(self, "reach_radius", _real(self.reach_radius, "reach_radius", lo=0.0, hi=0.5))
-        set_(self, "reach_weight", _real(self.reach_weight, "reach_weight", lo=0.0, hi=1e8))
-        set_(self, "termination", _choice(self.termination, "termination",
-                                          ("deviation", "admissible")))
+            real("substep_tol", lo=1e-12, hi=1.0)
+        real("angle_weight", lo=0.0, hi=1e8)
+        real("max_deviation", lo=0.0, lo_open=True, hi=10.0)
+        real("reward_clip", lo=0.0, lo_open=True, hi=1e6)
+        choice("reward", REWARD_FORMS)
+        real("reach_radius", lo=0.0, hi=0.5)
+        real("reach_weight", lo=0.0, hi=1e8)
+        choice("termination", ("deviation", "admissible"))
         for name in ("sensor_noise", "flow_noise"):
-            set_(self, name, _real(getattr(self, name), name, lo=0.0, hi=MAX_NOISE))
-        set_(self, "flow_sensing", _choice(self.flow_sensing, "flow_sensing",
-                                           ("next", "last")))
+            real(name, lo=0.0, hi=MAX_NOISE)
+        choice("flow_sensing", ("next", "last"))
         if self.init_amplitude >= self.max_deviation:
             raise ValueError(f"init_amplitude must be below max_deviation "
                              f"({self.max_deviation!r}), got {self.init_amplitude!r}")

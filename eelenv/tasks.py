@@ -22,6 +22,7 @@ from types import MappingProxyType
 from typing import Any
 
 from .scene import Scene, make_scene
+from .validation import check_choice
 
 __all__ = ["EXPERT_KINDS", "LADDER", "REACHED", "Rung", "SCENES", "SUPERSEDED", "Superseded",
            "ladder_scenes", "named_expert", "preset_name", "published_ids", "rung_of", "scene_of",
@@ -132,8 +133,7 @@ EXPERT_KINDS = ("hedge", "nmpc", "switch")
 
 
 def _check_expert(expert: object, task: str) -> None:
-    if expert not in EXPERT_KINDS:
-        raise ValueError(f"expert of {task} must be one of {EXPERT_KINDS}, got {expert!r}")
+    check_choice(expert, f"expert of {task}", EXPERT_KINDS)
 
 
 #: The task ladder, easy to hard.

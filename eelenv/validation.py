@@ -1,7 +1,8 @@
 """Argument checks shared by every layer: a bad value raises ``ValueError`` naming
 the argument and the value.
 
-* :func:`check_finite`: a finite real number (optionally non-negative);
+* :func:`check_finite`: a finite real number, optionally bounded;
+* :func:`check_choice`: one of a fixed set of options;
 * :func:`check_int`: a whole number (an integer, or a real with no fraction such as
   ``2e5``), optionally bounded; :func:`int_arg` is the same check as an argparse
   ``type`` for command-line text (the error then names the flag);
@@ -15,12 +16,15 @@ import argparse
 import math
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
-__all__ = ["FieldError", "check_finite", "check_int", "check_out_dir", "int_arg"]
+_T = TypeVar("_T")
+
+__all__ = ["FieldError", "check_choice", "check_finite", "check_int", "check_out_dir", "int_arg"]
 
 
 class FieldError(ValueError):
@@ -33,8 +37,14 @@ class FieldError(ValueError):
 
 
 def check_finite(value: object, name: str, *, nonnegative: bool = False,
-                 allow_inf: bool = False) -> float:
-    """Return ``value`` as a float or raise :class:`FieldError` naming ``name``."""
+                 allow_inf: bool = False, lo: float | None = None, hi: float | None = None,
+                 lo_open: bool = False) -> float:
+    """Return ``value`` as a float or raise :class:`FieldError` naming ``name``.
+
+    A real number (bools and strings are refused), finite unless ``allow_inf``.
+    ``nonnegative``: ≥ 0. ``lo`` / ``hi``: inclusive bounds, where given (``lo``
+    excluded when ``lo_open``).
+    """
     if isinstance(value, (str, bytes, bool, np.bool_)):
         raise FieldError(name, f"{name} must be a real number, got {value!r}")
     try:
@@ -45,7 +55,23 @@ def check_finite(value: object, name: str, *, nonnegative: bool = False,
         raise FieldError(name, f"{name} must be finite, got {value!r}")
     if nonnegative and v < 0:
         raise FieldError(name, f"{name} must be non-negative, got {value!r}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise FieldError(name, f"{name} must be {'>' if lo_open else '≥'} {lo:g}, got {value!r}")
+    if hi is not None and v > hi:
+        raise FieldError(name, f"{name} must be ≤ {hi:g}, got {value!r}")
     return v
+
+
+def check_choice(value: object, name: str, options: Collection[_T]) -> _T:
+    """The option of ``options`` equal to ``value`` (so ``np.str_("a")`` comes back
+    as the option ``"a"``), else :class:`FieldError` naming ``name`` and listing them."""
+    for option in options:
+        try:
+            if bool(value == option):
+                return option
+        except (TypeError, ValueError):  # an array's truth: not an option
+            break
+    raise FieldError(name, f"{name} must be one of {options}, got {value!r}")
 
 
 def _as_int(value: object, lo: int | None, hi: int | None, exact: bool = False

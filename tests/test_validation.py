@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from eelenv.validation import check_finite, check_int, check_out_dir, int_arg
+from eelenv.validation import check_choice, check_finite, check_int, check_out_dir, int_arg
 
 
 def test_check_int_takes_integers_and_whole_reals():
@@ -85,9 +85,30 @@ def test_check_finite_still_names_the_argument():
         check_finite(math.nan, "dt")
 
 
+def test_check_finite_bounds_are_inclusive_unless_lo_is_open():
+    assert check_finite(0.0, "dt", lo=0.0) == 0.0 and check_finite(1.0, "dt", hi=1.0) == 1.0
+    assert check_finite(math.inf, "bound", lo=0.0, lo_open=True, allow_inf=True) == math.inf
+    for call, match in ((lambda: check_finite(0.0, "dt", lo=0.0, lo_open=True), "^dt must be > 0"),
+                        (lambda: check_finite(-1e-300, "dt", lo=0.0), "^dt must be ≥ 0"),
+                        (lambda: check_finite(1.5, "dt", hi=1.0), "^dt must be ≤ 1"),
+                        (lambda: check_finite(math.inf, "dt", hi=1.0), "^dt must be finite")):
+        with pytest.raises(ValueError, match=match):
+            call()
+
+
+def test_check_choice_returns_the_option_and_lists_the_options():
+    got = check_choice(np.str_("linear"), "dynamics", ("linear", "nonlinear"))
+    assert got == "linear" and type(got) is str  # the option itself, not NumPy's string
+    for bad in ("Linear", None, np.array(["linear", "linear"]), ["linear"]):
+        with pytest.raises(ValueError, match=r"^dynamics must be one of \('linear', 'nonlinear'\)"):
+            check_choice(bad, "dynamics", ("linear", "nonlinear"))
+
+
 @pytest.mark.parametrize("call", [lambda: check_int(1.5, "n_steps", 1),
                                   lambda: check_int(0, "n_steps", 1),
-                                  lambda: check_finite(float("nan"), "n_steps")])
+                                  lambda: check_finite(float("nan"), "n_steps"),
+                                  lambda: check_finite(3.0, "n_steps", hi=2.0),
+                                  lambda: check_choice("x", "n_steps", ("a",))])
 def test_a_bad_value_is_a_field_error_that_names_its_field(call):
     """Callers say which flag or key to fix from ``field``, not from the message."""
     from eelenv.validation import FieldError

@@ -65,6 +65,7 @@ from numpy.typing import NDArray
 from ..posture import spectral
 from ..posture.model import Load, linearised_system
 from ..scene import MAX_SUBSTEPS
+from ..validation import check_choice
 from .linear import augmented_exponential, flush_tiny
 
 __all__ = ["BACKENDS", "DEFAULT_TOL", "KERNEL_COLUMNS", "NonlinearPropagator", "auto_substeps",
@@ -531,8 +532,7 @@ def nonlinear_propagator(theta0: Array, load: Load, dt: float, substeps: int,
     """Build the ETD2RK matrices about θ₀ (given on ``spectral.nodes(n)``); ``tol``
     turns on error control, ``backend`` picks who steps a few columns (module
     docstring: "auto", "numba" or "numpy"; "numba" without numba is an error)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    check_choice(backend, "backend", BACKENDS)
     if backend != "numpy" and kernels() is None:
         if backend == "numba":
             raise ValueError("backend='numba' needs numba (pip install 'eelenv[env]' or "

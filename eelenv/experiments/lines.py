@@ -20,6 +20,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..posture.stepper import shape_distance, walk
+from ..validation import check_choice
 from .records import point_record
 
 __all__ = ["optimal_line", "solve_point"]
@@ -85,8 +86,7 @@ def optimal_line(parameter: str, values: Sequence[float], guess: str,
         ``"refine": true``), ``jumps`` (list of ``{from, to, between, interval,
         distance, continuous, step}``), ``failures`` and ``elapsed``.
     """
-    if guess not in ("forward", "reclining", "passive"):
-        raise ValueError(f"guess must be 'forward', 'reclining' or 'passive', got {guess!r}")
+    check_choice(guess, "guess", ("forward", "reclining", "passive"))
     t0 = time.perf_counter()
     vals = [float(v) for v in values]
     if not vals:

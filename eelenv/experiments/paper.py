@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..sweeps import Line, SweepResult, run_sweep
+from ..validation import check_choice
 from .post import crossovers, jumps_of, nesting_violations, point_columns, segments_of
 
 __all__ = ["BOUND_SETS", "EXPERIMENTS", "PAPER", "alpha", "alpha_lines", "branches",
@@ -235,8 +236,7 @@ def moment_bound_lines(*, quick: bool = False, drag: float = 300.0,
              "alpha": math.inf, "ipopt_options": {"max_iter": int(max_iter)}, **overrides}
     fixed.pop("moment_bound", None)
     for g in starts:
-        if g not in ("forward", "reclining"):
-            raise ValueError(f"starts must hold 'forward' or 'reclining', got {g!r}")
+        check_choice(g, "starts[…]", ("forward", "reclining"))
     vals = [float(v) for v in values]
     return [Line(f"moment-bound/{g}", _OPTIMAL_LINE,
                  {"parameter": "moment_bound", "values": vals, "guess": g, "fixed": fixed,

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from ..validation import check_choice
 from .literals import check_policy_kwargs, parse_literal
 
 #: Every algorithm a policy file may hold: stable-baselines3's PPO, SAC, TD3 and
@@ -33,8 +34,7 @@ RECURRENT = ("recurrentppo",)
 
 def algo_class(algo: str) -> Any:
     """The SB3 / sb3-contrib class of ``algo`` (one of :data:`ALGOS`)."""
-    if algo not in ALGOS:
-        raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
+    check_choice(algo, "algo", ALGOS)
     if algo in ("ppo", "sac", "td3"):
         import stable_baselines3 as sb3
 

@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..validation import check_finite, check_int
+from ..validation import check_choice, check_finite, check_int
 from . import spectral
 from .equilibrium import (
     DEFAULT_TOL,
@@ -175,10 +175,8 @@ def _checked(start: Posture | str, parameter: str, stop: float, method: str, *,
              ) -> tuple[float, float | None, float | None, float | None, float | None, float,
                         float, int | None]:
     """Check the arguments of :func:`continuation` and return the checked values, in order."""
-    if parameter not in _PARAMETERS:
-        raise ValueError(f"parameter must be one of {_PARAMETERS}, got {parameter!r}")
-    if method not in ("natural", "arclength"):
-        raise ValueError(f"method must be 'natural' or 'arclength', got {method!r}")
+    check_choice(parameter, "parameter", _PARAMETERS)
+    check_choice(method, "method", ("natural", "arclength"))
     stop = check_finite(stop, "stop", nonnegative=(parameter == "drag"))
     if parameter != "tip_angle" and abs(stop) > MAX_LOAD:
         raise ValueError(f"stop must be at most MAX_LOAD = {MAX_LOAD:g} in magnitude for "

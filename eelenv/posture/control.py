@@ -42,7 +42,7 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
-from ..validation import check_finite, check_int
+from ..validation import check_choice, check_finite, check_int
 from .collocation import MAX_DEGREE, STATES, Mesh, collocation_tables
 from .guesses import GUESSES, MAX_DRAG, reclining_shape, solve_from, solve_named, states_from_shape
 from .model import Load
@@ -69,8 +69,7 @@ def _problem(drag: object, buoyancy: object, *, target_angle: object, alpha: obj
     """Validate the arguments of :func:`optimal` (``ValueError`` naming the argument)."""
     d = check_finite(drag, "drag", nonnegative=True)
     b = check_finite(buoyancy, "buoyancy")
-    if running_cost not in RUNNING_COSTS:
-        raise ValueError(f"running_cost must be one of {RUNNING_COSTS}, got {running_cost!r}")
+    check_choice(running_cost, "running_cost", RUNNING_COSTS)
     hx = None if head_x is None else check_finite(head_x, "head_x")
     hy = None if head_y is None else check_finite(head_y, "head_y")
     if terminal_weights is not None and not isinstance(terminal_weights, Mapping):
@@ -244,8 +243,7 @@ def optimal_sweep(parameter: str, values: Sequence[float], *,
         One posture per attempted value, in order (``values``, ``notes``,
         ``jumps``, ``success``: every value solved and accepted).
     """
-    if parameter not in SWEEP_PARAMETERS:
-        raise ValueError(f"parameter must be one of {SWEEP_PARAMETERS}, got {parameter!r}")
+    check_choice(parameter, "parameter", SWEEP_PARAMETERS)
     if parameter in fixed:
         raise ValueError(f"{parameter!r} is swept; do not also pass it as fixed")
     if "guess" in fixed:

@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..validation import check_finite, check_int
+from ..validation import check_choice, check_finite, check_int
 from . import spectral
 from .model import BASE_ANGLE, Load
 from .model import integral_operators as _operators
@@ -209,9 +209,7 @@ def _newton(problem: _Problem, u0: Array, load: Load, *, tol: float,
 # Public solvers
 # ----------------------------------------------------------------------------------
 def _check_tip(tip: object) -> Tip:
-    if tip not in ("free", "angle"):
-        raise ValueError(f"tip must be 'free' or 'angle', got {tip!r}")
-    return tip  # type: ignore[return-value]
+    return check_choice(tip, "tip", ("free", "angle"))
 
 
 def _check_guess_samples(guess: object) -> Array:
@@ -323,8 +321,7 @@ def equilibrium(load: Load, *, tip: Tip = "free", tip_angle: float = math.pi,
     if gain is not None:
         gain = check_finite(gain, "gain", nonnegative=True)
     bvp_nodes = check_int(bvp_nodes, "bvp_nodes", lo=MIN_BVP_NODES, hi=MAX_BVP_NODES)
-    if method not in ("spectral", "solve_bvp"):
-        raise ValueError(f"method must be 'spectral' or 'solve_bvp', got {method!r}")
+    check_choice(method, "method", ("spectral", "solve_bvp"))
     if n is not None:
         n = spectral.check_resolution(n, "n")
     params = dict(params or {"drag": load.drag, "buoyancy": load.buoyancy})
