@@ -140,21 +140,10 @@ def _parse_normalize(value: Any) -> dict[str, Any] | None:
             raise ValueError(f"normalize: {k} must be {' or '.join(t.__name__ for t in types)}"
                              f", got {v!r}")
         if k == "gamma":
-            _check_real(v, "normalize: gamma", 0, 1)
+            check_finite(v, "normalize: gamma", lo=0, hi=1)
         elif k in ("clip_obs", "clip_reward", "epsilon"):
-            _check_real(v, f"normalize: {k}", 0, open_lo=True)
+            check_finite(v, f"normalize: {k}", lo=0, lo_open=True)
     return norm
-
-
-def _check_real(value: Any, key: str, lo: float | None = None, hi: float | None = None,
-                *, open_lo: bool = False) -> float:
-    """A finite real number in [lo, hi] (lo excluded when ``open_lo``)."""
-    v = check_finite(value, key)
-    if (lo is not None and (v < lo or (open_lo and v == lo))) or (hi is not None and v > hi):
-        rng = f"{'(' if open_lo else '['}{lo if lo is not None else '-inf'}, " \
-              f"{hi if hi is not None else 'inf'}{')' if hi is None else ']'}"
-        raise ValueError(f"{key} must be in {rng}, got {value!r}")
-    return v
 
 
 #: Ranges of the algorithms' numeric keyword arguments: (lo, hi, lo excluded) for
@@ -174,23 +163,39 @@ _INTS: dict[str, tuple[int | None, int | None]] = {
 _BOOLS = ("normalize_advantage", "use_sde", "use_sde_at_warmup", "optimize_memory_usage")
 
 
-def _check_value(key: str, value: Any) -> None:
+def _positive_text(text: str) -> bool:
+    """Whether ``text`` reads as a finite real number > 0 (``auto_<initial>``'s tail)."""
+    try:
+        v = float(text)
+    except ValueError:
+        return False
+    return math.isfinite(v) and v > 0
+
+
+#: The algorithms whose ``ent_coef`` may be learned (``"auto"``, ``"auto_<initial>"``).
+_LEARNED_ENTROPY = ("sac", "tqc")
+
+
+def _check_value(key: str, value: Any, algo: str) -> None:
     """One algorithm keyword argument of a YAML entry, before schedules are built."""
     if key in _SCHEDULES and isinstance(value, str):
         value = float(value.partition("_")[2]) if value.startswith("lin_") else value
     if key == "ent_coef" and isinstance(value, str):
         head, _, tail = value.partition("_")
-        if head == "auto" and (not tail or _check_real(tail, "ent_coef", 0, open_lo=True)):
+        if head == "auto" and algo not in _LEARNED_ENTROPY:
+            raise ValueError(f"ent_coef {value!r}: a learned entropy coefficient is "
+                             f"{' and '.join(_LEARNED_ENTROPY)}'s; {algo} takes a number")
+        if head == "auto" and (not tail or _positive_text(tail)):
             return
-        raise ValueError(f"ent_coef must be a number >= 0, 'auto' or 'auto_<initial>', "
-                         f"got {value!r}")
+        raise ValueError(f"ent_coef must be a number >= 0, 'auto' or 'auto_<initial>' "
+                         f"(initial > 0), got {value!r}")
     if key == "target_entropy" and value == "auto":
         return
     if key in _REALS:
         if value is None and key in ("clip_range_vf", "target_kl"):
             return
         lo, hi, open_lo = _REALS[key]
-        _check_real(value, key, lo, hi, open_lo=open_lo)
+        check_finite(value, key, lo=lo, hi=hi, lo_open=open_lo)
     elif key in _INTS:
         check_int(value, key, *_INTS[key])
     elif key in _BOOLS and not isinstance(value, bool):
@@ -379,7 +384,8 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
     for key in ("learning_rate", "gamma", "gae_lambda", "ent_coef", "vf_coef",
                 "max_grad_norm", "tau"):
         value = hp.get(key)
-        if isinstance(value, str) and key not in _SCHEDULES and value != "auto":
+        if isinstance(value, str) and key not in _SCHEDULES and value != "auto" \
+                and not (key == "ent_coef" and value.startswith("auto_")):
             raise ValueError(f"{key} must be a number, got the string {value!r} "
                              f"(YAML reads 3e-4 as a string: write !!float 3e-4)")
     spec = AlgoSpec(algo=algo, policy=str(policy), n_envs=int(n_envs),
@@ -387,7 +393,7 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
                     action_noise=noise)
     check_hyperparams(spec)
     for key, value in given.items():
-        _check_value(key, value)
+        _check_value(key, value, algo)
     return spec
 
 

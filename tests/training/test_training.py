@@ -112,6 +112,14 @@ def test_zoo_preprocessing(tmp_path):
         parse_zoo({"n_envs": 0})
     with pytest.raises(ValueError, match="env_wrapper"):
         parse_zoo({"env_wrapper": "x"})
+    # a learned entropy coefficient, as SB3 reads it: SAC's and TQC's only
+    assert parse_zoo({"ent_coef": "auto_0.1"}, "sac").kwargs["ent_coef"] == "auto_0.1"
+    assert parse_zoo({"ent_coef": "auto"}, "tqc").kwargs["ent_coef"] == "auto"
+    with pytest.raises(ValueError, match="ent_coef 'auto': a learned entropy .* ppo takes"):
+        parse_zoo({"ent_coef": "auto"}, "ppo")
+    for bad in ("auto_0", "auto_x", "auto_nan"):
+        with pytest.raises(ValueError, match="ent_coef must be a number >= 0, 'auto' or"):
+            parse_zoo({"ent_coef": bad}, "sac")
     with pytest.raises(ValueError, match="no entry"):
         load_hyperparams("ppo", env_id="Other-v0")
     assert ENV_ID in (HYPERPARAMS_DIR / "ppo.yml").read_text()
@@ -1038,6 +1046,7 @@ _BAD_HYPERPARAMS = [
     ({"learning_rate": "lin_-3e-4"}, "learning_rate must be"),
     ({"clip_range": 0}, "clip_range must be"),
     ({"ent_coef": -0.1}, "ent_coef must be"),
+    ({"ent_coef": "auto_0.1"}, "ent_coef 'auto_0.1': a learned entropy coefficient is"),
     ({"max_grad_norm": math.inf}, "max_grad_norm must be"),
     ({"normalize": "dict(norm_obs=True, epsilon=-1e-8)"}, "normalize: epsilon must be"),
     ({"normalize": "dict(norm_obs=True, clip_obs=-10.0)"}, "normalize: clip_obs must be"),
