@@ -183,14 +183,17 @@ class Transition:
 
 
 def play(policy: Any, env: Any, obs: Any, *, steps: int | None = None,
-         deterministic: bool = True) -> Iterator[Transition]:
+         deterministic: bool = True, stop_at_end: bool = True) -> Iterator[Transition]:
     """The one episode loop: ``policy`` acts on ``env`` from ``obs``, the observation
     of the reset the caller made, one :class:`Transition` per step.
 
     A single env plays one episode: the loop stops after the step that terminates
     or truncates it. A batched env (a ``gymnasium.vector.VectorEnv``) plays every
     copy's first episode: the loop stops once each has ended (the env truncates
-    every episode at its horizon, so it ends). ``steps`` stops it earlier. The
+    every episode at its horizon, so it ends). ``steps`` stops it earlier; with
+    ``stop_at_end`` False a single env is stepped on past its episode's end for
+    exactly ``steps`` steps (a fixed-length trajectory, as an accuracy protocol
+    compares; ``steps`` is then required). The
     policy's recurrent state and ``episode_start`` are carried as SB3 does
     (``episode_start`` True on the first step only); a policy with ``bind_env``
     (the privileged expert) is bound to ``env`` first. Actions are passed to the
@@ -202,13 +205,17 @@ def play(policy: Any, env: Any, obs: Any, *, steps: int | None = None,
     from eelenv.validation import check_int
 
     limit = None if steps is None else check_int(steps, "steps", lo=1)
+    batched = isinstance(env, VectorEnv)
+    if not stop_at_end and (limit is None or batched):
+        raise ValueError("stop_at_end=False steps a single env for a given number of "
+                         "steps: pass steps, and a single env")
     if hasattr(policy, "bind_env"):
         policy.bind_env(env)
-    return _play(policy, env, obs, limit, deterministic, isinstance(env, VectorEnv))
+    return _play(policy, env, obs, limit, deterministic, batched, stop_at_end)
 
 
 def _play(policy: Any, env: Any, obs: Any, steps: int | None, deterministic: bool,
-          batched: bool) -> Iterator[Transition]:
+          batched: bool, stop_at_end: bool) -> Iterator[Transition]:
     """:func:`play`'s loop (its arguments checked, so that a bad one raises at the
     call, not at the first step)."""
     N = env.num_envs if batched else 1
@@ -233,7 +240,7 @@ def _play(policy: Any, env: Any, obs: Any, steps: int | None, deterministic: boo
             live = live & ~(term | trunc)
             if not live.any():
                 return
-        elif term or trunc:
+        elif stop_at_end and (term or trunc):
             return
 
 

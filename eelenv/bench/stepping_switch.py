@@ -78,27 +78,23 @@ def switching_errors(steps: int = 40, seed: int = 1_000_000, m: int = 32,
 def _env_run(scene: Any, plan: Any, sub: int | None, tol: float | None, seed: int,
              steps: int) -> dict[str, Any]:
     """The expert's closed loop on the env at one setting, ``steps`` steps from ``seed``."""
+    from ..baselines.rollout import play
     from ..baselines.switch import SwitchExpert
     from ..envs.garden_eel import GardenEelEnv
 
     env = GardenEelEnv(scene=scene.replace(substeps=sub, substep_tol=tol))
     ctrl = SwitchExpert(env, estimator="privileged", plan=plan)
-    ctrl.bind_env(env)
     obs, _ = env.reset(seed=seed)
     xs, flows, fobs, acts = [], [], [], []
-    state, start, spent, term = None, True, 0.0, False
+    spent, term = 0.0, False
     before = env.task.propagator.refinements  # type: ignore[union-attr]
-    for _ in range(steps):
-        a, state = ctrl.predict(obs, state, np.array([start]))
-        start = False
-        fobs.append(float(obs[-1]))
-        acts.append(a)
-        t0 = time.perf_counter()
-        obs, _, terminated, _, info = env.step(a)
-        spent += time.perf_counter() - t0
-        term = term or bool(terminated)
+    for s in play(ctrl, env, obs, steps=steps, stop_at_end=False):
+        fobs.append(float(s.obs[-1]))
+        acts.append(s.action)
+        spent += s.step_seconds
+        term = term or bool(s.terminated)
         xs.append(env.dtheta)
-        flows.append(float(info["flow_speed"]))
+        flows.append(float(s.info["flow_speed"]))
     return {"x": np.array(xs), "flow": flows, "flow_obs": fobs, "time": spent / steps,
             "actions": acts,
             "substeps": env.task.propagator.substeps,  # type: ignore[union-attr]

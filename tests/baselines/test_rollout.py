@@ -63,6 +63,25 @@ def test_steps_stops_the_play_early_and_is_checked_at_the_call(named_scene, task
             play(policy, env, obs, steps=bad)  # not at the first step
 
 
+def test_stop_at_end_false_steps_a_fixed_count_past_the_end(named_scene, task_of):
+    """Passive loses the Gusts body before 120 steps; with ``stop_at_end=False`` the
+    play goes on to exactly the steps asked, the end's step the same as the stopping
+    play's, and it is refused without ``steps`` or on a batched env."""
+    sc = named_scene("gusts-v1", horizon=400)
+    policy = Passive(task_of(sc))
+    env, again = GardenEelEnv(scene=sc), GardenEelEnv(scene=sc)
+    ended = list(play(policy, env, env.reset(seed=SEEDS[0])[0]))
+    assert ended[-1].terminated and len(ended) < 120
+    on = list(play(policy, again, again.reset(seed=SEEDS[0])[0], steps=120, stop_at_end=False))
+    assert len(on) == 120 and on[len(ended) - 1].terminated
+    assert [s.reward for s in on[:len(ended)]] == [s.reward for s in ended]
+    with pytest.raises(ValueError, match="pass steps"):
+        play(policy, env, env.reset(seed=SEEDS[0])[0], stop_at_end=False)
+    venv = GardenEelVectorEnv(num_envs=2, scene=sc)
+    with pytest.raises(ValueError, match="a single env"):
+        play(policy, venv, venv.reset(seed=SEEDS[:2])[0], steps=5, stop_at_end=False)
+
+
 def test_a_batched_env_plays_every_copys_first_episode(named_scene, task_of):
     """Passive on Gusts loses its copies at different steps: each copy's live steps
     are its own single-env episode, and the play ends with the last one."""
