@@ -66,6 +66,7 @@ from ..posture import spectral
 from ..posture.model import Load, linearised_system
 from ..scene import MAX_SUBSTEPS
 from ..validation import check_choice
+from ..warn import warn
 from .linear import augmented_exponential, flush_tiny
 
 __all__ = ["BACKENDS", "DEFAULT_TOL", "KERNEL_COLUMNS", "NonlinearPropagator", "auto_substeps",
@@ -329,11 +330,11 @@ class NonlinearPropagator:
         self._counts[1] += err.size
         if not self._counts[2]:
             self._counts[2] = 1
-            warnings.warn(f"ETD2RK error control: {err.size} column(s) stepped with "
-                          f"{self.substeps * 2**self.max_level} sub-steps still exceed "
-                          f"tol={self.tol:g} (largest correction "
-                          f"{float(np.fmax.reduce(err)):.2g}); accepted (see "
-                          f"NonlinearPropagator.unresolved)", RuntimeWarning, stacklevel=4)
+            warn(f"ETD2RK error control: {err.size} column(s) stepped with "
+                 f"{self.substeps * 2**self.max_level} sub-steps still exceed "
+                 f"tol={self.tol:g} (largest correction "
+                 f"{float(np.fmax.reduce(err)):.2g}); accepted (see "
+                 f"NonlinearPropagator.unresolved)", RuntimeWarning)
 
     @cached_property
     def _stacked_levels(self) -> tuple[Array, Array, NDArray[np.int64]]:

@@ -130,3 +130,33 @@ def test_the_single_envs_column_advance_is_the_batch_step(base, tol):
         np.testing.assert_array_equal(a[:, 1:], b)
     assert (P.refinements, P.accepted_substeps) == (2 * Q.refinements, 2 * Q.accepted_substeps)
     assert tol is None or Q.refinements > 0
+
+
+@pytest.mark.parametrize("path", ["propagator", "single env", "batched env"])
+def test_the_unresolved_warning_points_at_the_callers_line(path):
+    """Raised at another depth on each path (the single env's fused step, the batch's
+    step, the propagator itself), the warning names the line of this file that
+    called into eelenv, not a frame of eelenv's own."""
+    import warnings
+
+    from eelenv.envs.garden_eel import GardenEelEnv
+    from eelenv.envs.vector import GardenEelVectorEnv
+
+    kw = {"dynamics": "nonlinear", "substep_tol": 1e-12}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if path == "propagator":
+            theta0, load = passive(300.0).at(spectral.nodes(N)).theta, Load(drag=300.0)
+            P = replace(nonlinear_propagator(theta0, load, 0.005, 1, tol=1e-12), max_level=0)
+            P.step(-0.8 * np.sin(0.5 * np.pi * spectral.nodes(N)[1:])[None],
+                   np.zeros((1, N + 1)), np.array([0.0]))
+        elif path == "single env":
+            env = GardenEelEnv(**kw)
+            env.reset(seed=0)
+            env.step(np.ones(env.action_space.shape))
+        else:
+            venv = GardenEelVectorEnv(num_envs=3, **kw)
+            venv.reset(seed=0)
+            venv.step(np.ones((3, *venv.single_action_space.shape)))
+    ours = [w for w in caught if "still exceed" in str(w.message)]
+    assert len(ours) == 1 and ours[0].filename == __file__
