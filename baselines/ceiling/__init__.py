@@ -125,7 +125,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -133,6 +132,7 @@ from typing import Any
 import numpy as np
 
 import eelenv
+from eelenv.cache import body_digest
 from eelenv.scene import Scene
 
 from .episode import (
@@ -159,7 +159,7 @@ from .nonlinear import (
 __all__ = ["DATA_DIR", "EXTEND_TRIES", "FORMAT", "GAP_TOL", "MARGIN", "NL_MARGIN",
            "NL_RETRY_MARGIN", "Ceiling", "EpisodeFlow", "LinearCeiling", "ceiling",
            "ceiling_check", "ceiling_costs", "ceiling_key", "clip_bound", "compute_ceilings",
-           "episode_flow", "load_ceilings", "main", "replay", "replay_nonlinear",
+           "episode_flow", "load_ceilings", "main", "parse_seeds", "replay", "replay_nonlinear",
            "why_unsupported", "write_ceilings"]
 
 #: Version of the ceiling files (bump when what a file means changes).
@@ -229,12 +229,6 @@ def ceiling_key(scene: Scene) -> str:
     return key_of({"scene": scene.key_fields(), "format": FORMAT})
 
 
-def _digest(body: dict[str, Any]) -> str:
-    from eelenv.cache import body_digest
-
-    return body_digest(body)
-
-
 def _summary(records: Sequence[dict[str, Any]], horizon: int) -> dict[str, Any]:
     ret = np.array([r["return"] for r in records])
     return {"episodes": len(records), "mean_return": float(ret.mean()),
@@ -274,12 +268,16 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
     per-seed records (:meth:`Ceiling.record`, no actions), a summary and a digest of
     the whole body.
 
-    Each episode's record is journalled as soon as it is computed (``ceiling_<scene>
-    .journal.jsonl`` in ``out``, one line a record with the scene's key and its own
-    digest), so a run killed part-way resumes with the seeds it lacks (a nonlinear
-    rung's episode takes minutes); the journal is removed once the file is written.
-    A journal of another scene or format is a ``ValueError`` naming it; a torn last
-    line is dropped."""
+    Each episode's record is journalled as soon as it is computed
+    (``ceiling_<scene>.journal.jsonl`` in ``out``: a sweep journal,
+    :class:`eelenv.sweeps.Journal`, locked against a second writer, each record
+    sealed by its hash, with the scene's key as its fingerprint), so a run killed
+    part-way resumes with the seeds it lacks (a nonlinear rung's episode takes
+    minutes); the journal is removed once the file is written. A journal of another
+    scene or format is a ``ValueError`` naming it; a torn or damaged line is skipped
+    with a ``RuntimeWarning`` and its episode computed again."""
+    from eelenv.sweeps import Journal
+
     sc, name = scene_and_name(scene)
     _check_supported(sc)
     seeds = [check_seed(s) for s in seeds]
@@ -289,20 +287,18 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
     journal = Path(out) / (_file_name(name).removesuffix(".json") + ".journal.jsonl")
     have = _read_journal(journal, key)
     todo = [s for s in seeds if s not in have]
-
-    def done(c: Ceiling) -> None:
-        rec = c.record()
-        line = json.dumps({"key": key, "record": rec, "digest": _digest(rec)},
-                          default=float)
-        Path(out).mkdir(parents=True, exist_ok=True)
-        with open(journal, "a", encoding="utf-8") as f:
-            f.write(line + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        have[c.seed] = json.loads(json.dumps(rec, default=float))
-
     if todo:
-        compute_ceilings(sc, todo, show=show, done=done)
+        Path(out).mkdir(parents=True, exist_ok=True)
+        writer = Journal(journal)
+
+        def done(c: Ceiling) -> None:
+            writer.append({"key": f"seed:{c.seed}", "fingerprint": key, "record": c.record()})
+            have[c.seed] = json.loads(json.dumps(c.record(), default=float))
+
+        try:
+            compute_ceilings(sc, todo, show=show, done=done)
+        finally:
+            writer.close()
     path = _write_file(sc, name, seeds, [have[s] for s in seeds], out)
     journal.unlink(missing_ok=True)
     return path
@@ -336,7 +332,7 @@ def _write_file(sc: Scene, name: str, seeds: list[int], records: list[dict[str, 
             "clip_bound": clip_bound(task), "margin": margin, "gap_tol": GAP_TOL,
             "solver": solver, "summary": _summary(records, sc.horizon), "ceilings": records}
     path = Path(out) / _file_name(name)
-    atomic_write_json(path, {**body, "digest": _digest(body)})
+    atomic_write_json(path, {**body, "digest": body_digest(body)})
     return path
 
 
@@ -372,27 +368,15 @@ def raise_to_starts(scene: Scene | str, out: str | Path = DATA_DIR, *,
 def _read_journal(path: Path, key: str) -> dict[int, dict[str, Any]]:
     """The records of a ceiling journal by seed (empty without one); see
     :func:`write_ceilings`."""
-    if not path.exists():
-        return {}
+    from eelenv.sweeps import check_journal, load_records
+
+    check_journal(path)
     out: dict[int, dict[str, Any]] = {}
-    lines = path.read_text(encoding="utf-8").split("\n")
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        try:
-            entry = json.loads(line)
-            rec = entry["record"]
-            ok = entry["digest"] == _digest(rec)
-        except (ValueError, KeyError, TypeError):
-            ok = False
-        if not ok:
-            if i >= len(lines) - 2:  # the last line, torn by a kill: computed again
-                continue
-            raise ValueError(f"{path}: line {i + 1} is damaged (its digest does not match)")
-        if entry.get("key") != key:
+    for entry in load_records(path).values():
+        if entry.get("fingerprint") != key or not isinstance(entry.get("record"), dict):
             raise ValueError(f"{path}: a journal of another scene or format (key "
-                             f"{entry.get('key')!r}, this scene's is {key!r})")
-        out[int(rec["seed"])] = rec
+                             f"{entry.get('fingerprint')!r}, this scene's is {key!r})")
+        out[int(entry["record"]["seed"])] = entry["record"]
     return out
 
 
@@ -414,7 +398,7 @@ def load_ceilings(scene: Scene | str, seeds: Sequence[int] | None = None, *,
         try:
             doc = json.loads(p.read_text())
             body = {k: v for k, v in doc.items() if k != "digest"}
-            ok = doc.get("digest") == _digest(body)
+            ok = doc.get("digest") == body_digest(body)
         except (OSError, ValueError, AttributeError) as e:
             raise ValueError(f"{p}: not a readable ceiling file ({e})") from None
         if not ok:
@@ -515,8 +499,9 @@ def _shipped_matches(sc: Scene, name: str) -> bool:
         return True  # load_ceilings names the damaged file
 
 # -- command line ---------------------------------------------------------------------------
-def _parse_seeds(items: Sequence[str]) -> list[int]:
-    """``1000000-1000031`` ranges and single seeds."""
+def parse_seeds(items: Sequence[str]) -> list[int]:
+    """Seeds from command-line text: ``1000000-1000031`` ranges and single seeds,
+    separated by commas or given apart (``["3-5", "7,9"]`` is 3, 4, 5, 7, 9)."""
     out: list[int] = []
     for item in items:
         for part in item.split(","):
@@ -570,7 +555,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.start and not args.raise_to_starts:
         ap.error("--start: only with --raise-to-starts")
     skip = () if args.skip == ["none"] else tuple(args.skip)
-    seeds = _parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
+    seeds = parse_seeds(args.seeds) if args.seeds else list(DEFAULT_SEEDS)
     if args.raise_to_starts:
         for task in args.tasks:
             raised = raise_to_starts(task, args.out, skip=skip, extra=args.start)

@@ -218,9 +218,11 @@ class LinearCeiling:
         j = np.arange(1, T + 1)
         return j - (low + j * self.const)
 
-    def _farkas(self, T: int, ep: EpisodeFlow, y: Array) -> bool:
-        """Whether ``y`` proves that no v in the exact box satisfies the dynamics:
-        min over the box of y·(A_eq v − b) > 0 (for y or −y)."""
+    def certifies_infeasible(self, T: int, ep: EpisodeFlow, y: Array) -> bool:
+        """Whether ``y`` is a Farkas certificate that no v in the exact box satisfies
+        the dynamics of ``T`` steps of ``ep``: min over the box of y·(A_eq v − b) > 0
+        (for y or −y). Clarabel's infeasibility claim of the tightened problem
+        counts only when this holds on the exact one."""
         M = self.matrices(T)
         s = M["AeqT"] @ y
         spread = float(M["ub"] @ np.abs(s))
@@ -259,8 +261,8 @@ class LinearCeiling:
                           residual=residual, achieved=achieved, held=held, clip_ratio=worst)
         if status in ("PrimalInfeasible", "AlmostPrimalInfeasible"):
             # the certificate is of the tightened problem: check it on the exact one
-            return _Solve(T=T, status=status, feasible=False, certified=self._farkas(T, ep, y),
-                          residual=residual)
+            return _Solve(T=T, status=status, feasible=False,
+                          certified=self.certifies_infeasible(T, ep, y), residual=residual)
         return _Solve(T=T, status=status, feasible=None, certified=False, residual=residual)
 
 

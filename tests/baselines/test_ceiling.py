@@ -17,6 +17,7 @@ from eelenv.baselines.scoring import DEFAULT_SEEDS, episode_metrics  # noqa: E40
 from eelenv.dynamics.outcome import drag_factor  # noqa: E402
 from eelenv.dynamics.task import build_task  # noqa: E402
 from eelenv.envs.garden_eel import GardenEelEnv  # noqa: E402
+from eelenv.sweeps import Journal  # noqa: E402
 from eelenv.tasks import scene_of  # noqa: E402
 
 #: Held-out seeds of Weak with losses: 1000003 (lost at 9), 1000017 (146), and a held one.
@@ -508,7 +509,7 @@ def test_a_wrong_infeasibility_certificate_is_refused():
     s = prob.solve(10, ep)
     assert s.feasible is False and s.certified
     rng = np.random.default_rng(0)
-    assert not prob._farkas(10, ep, rng.standard_normal(prob.n * 10))
+    assert not prob.certifies_infeasible(10, ep, rng.standard_normal(prob.n * 10))
     c = cm.ceiling(scene, 1_000_003)
     assert c.held_steps == 9 and c.label == "optimal" and c.loss_times[-1] == 9
 
@@ -579,7 +580,7 @@ def test_shipped_files_cover_the_held_out_seeds():
 
 
 def test_command_line_writes_one_file_per_task(tmp_path, capsys):
-    assert cm._parse_seeds(["3-5", "7,9"]) == [3, 4, 5, 7, 9]
+    assert cm.parse_seeds(["3-5", "7,9"]) == [3, 4, 5, 7, 9]
     assert cm.main(["--tasks", "GardenEelWeak-v0", "--seeds", "1000000", "--out",
                     str(tmp_path), "--no-progress"]) == 0
     doc = json.loads((tmp_path / "ceiling_weak.json").read_text())
@@ -591,10 +592,10 @@ def test_command_line_writes_one_file_per_task(tmp_path, capsys):
 
 
 def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
-    """write_ceilings journals each episode as it is computed: a run killed after the
-    first seed computes only the second when run again, a torn last line is computed
-    again, a journal of another scene is refused, and the journal goes once the file
-    is written."""
+    """write_ceilings journals each episode as it is computed (a sweep journal): a run
+    killed after the first seed computes only the second when run again, a torn last
+    line is skipped with a warning, a journal of another scene is refused, and the
+    journal goes once the file is written."""
     scene = scene_of("weak", horizon=20)
     journal = tmp_path / "ceiling_custom.journal.jsonl"
     real = cl.linear_ceiling
@@ -615,7 +616,8 @@ def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
     computed = []
     monkeypatch.setattr(cl, "linear_ceiling", lambda sc, seed: computed.append(seed)
                         or real(sc, seed))
-    path = cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
+    with pytest.warns(RuntimeWarning, match="skipped 1 corrupt record"):
+        path = cm.write_ceilings(scene, [5, 6], tmp_path, show=False)
     assert computed == [6] and not journal.exists()
     fresh = cm.write_ceilings(scene, [5, 6], tmp_path / "fresh", show=False)
     def timeless(doc):  # the same file but for the timings
@@ -624,8 +626,9 @@ def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
     assert timeless(json.loads(path.read_text())) == timeless(json.loads(fresh.read_text()))
     other = tmp_path / "other"
     other.mkdir()
-    (other / journal.name).write_text(json.dumps(
-        {"key": "x", "record": {"seed": 5}, "digest": cm._digest({"seed": 5})}) + "\n")
+    j = Journal(other / journal.name)  # a valid journal, sealed, of another key
+    j.append({"key": "seed:5", "fingerprint": "x", "record": {"seed": 5}})
+    j.close()
     with pytest.raises(ValueError, match="another scene"):
         cm.write_ceilings(scene, [5], other, show=False)
 
