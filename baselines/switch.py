@@ -62,10 +62,10 @@ from .model import cost_terms
 
 Array = NDArray[np.float64]
 
-__all__ = ["ACTION_WEIGHT", "PLAN_STEPS", "PLAN_SUBSTEPS", "SEABED_MARGIN", "SHAPE_WEIGHT",
-           "SHIPPED_PLAN",
-           "SwitchExpert", "TransitionPlan", "plan_cost", "plan_task",
-           "rung_expert", "transition_plan"]
+__all__ = ["ACTION_WEIGHT", "PLAN_STEPS", "PLAN_SUBSTEPS", "POLISH_OPTIONS", "SEABED_MARGIN",
+           "SHAPE_WEIGHT", "SHIPPED_PLAN",
+           "SwitchExpert", "TransitionPlan", "plan_cost", "plan_nlp", "plan_start", "plan_task",
+           "polish_plan", "rung_expert", "solve_plan", "transition_plan"]
 
 #: Steps of the planned transition (0.5 time units at dt = 0.005): 60 steps end at
 #: rest in a costlier equilibrium; 100 reach the cheapest one found (measured, see
@@ -189,13 +189,15 @@ def transition_plan(task: TaskDynamics, steps: int = PLAN_STEPS, *, use_cache: b
                   keep=lambda plan: plan.success, what="switch plan")
 
 
-def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan:
+def plan_nlp(task: TaskDynamics, steps: int = PLAN_STEPS) -> tuple[Any, Any, Any, float]:
+    """The transition's NLP (the module docstring's problem) as a CasADi ``Opti``:
+    ``(opti, X (n, N + 1), A (k, N), d̄)``, without a start or a solver. What
+    :func:`transition_plan` solves; a check of a plan (``tools/switch_plan.py``)
+    solves it again from the plan."""
     import casadi as ca
 
-    from eelenv.scene import base_posture
-
     fine = plan_task(task)
-    n, k, N = task.n, task.k, steps
+    n, k, N = task.n, task.k, check_int(steps, "steps", lo=2, exact=True)
     sc = task.scene
     Ha, g, _ = cost_terms(task)
     F = casadi_step(fine, mx=True)
@@ -221,17 +223,37 @@ def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan
             + sc.angle_weight * head[-1] ** 2)
     opti.minimize((act + sc.angle_weight * ca.sumsqr(head) + rest * last)
                   / (task.cost_ref * (N + rest)))
-    # Start from a straight ramp to the forward optimum (its shape on the env's grid)
-    # held by the actions closest to its moment: Ipopt from the base alone stays there.
-    fwd = base_posture(sc.replace(branch="forward"))
-    thf, _, Mf, _ = fwd.resample(n)
+    return opti, X, A, dbar
+
+
+def plan_start(task: TaskDynamics, steps: int = PLAN_STEPS) -> tuple[Array, Array]:
+    """The plan's start, (X (n, N + 1), A (k, N)): a straight ramp to the forward
+    optimum (its shape on the env's grid) over the first half, held by the actions
+    closest to its moment. Ipopt from the base alone stays there."""
+    from eelenv.scene import base_posture
+
+    N = steps
+    fwd = base_posture(task.scene.replace(branch="forward"))
+    thf, _, Mf, _ = fwd.resample(task.n)
     xf = (thf - task.theta0)[1:]
     a0 = np.clip(np.linalg.lstsq(task.actuators, Mf - task.moment0, rcond=None)[0], -1, 1)
     ramp = np.minimum(1.0, np.arange(N + 1) / (N / 2))
-    opti.set_initial(X, np.outer(xf, ramp))
-    opti.set_initial(A, np.outer(a0, np.ones(N)))
+    return np.outer(xf, ramp), np.outer(a0, np.ones(N))
+
+
+def solve_plan(task: TaskDynamics, nlp: tuple[Any, Any, Any, float], start: tuple[Array, Array],
+               *, max_iter: int = 1000, tol: float = 1e-6,
+               options: dict[str, Any] | None = None) -> tuple[TransitionPlan, dict[str, Any]]:
+    """Ipopt on ``nlp`` (:func:`plan_nlp`) from ``start`` (X (n, N + 1), A (k, N)) to
+    ``tol``; ``options``: further Ipopt options. The plan (``success`` False where
+    Ipopt did not succeed) and Ipopt's statistics (``opti.stats()``)."""
+    opti, X, A, dbar = nlp
+    n, k, N = task.n, task.k, int(A.shape[1])
+    opti.set_initial(X, start[0])
+    opti.set_initial(A, start[1])
     opti.solver("ipopt", {"print_time": False},
-                {"print_level": 0, "max_iter": int(max_iter), "tol": 1e-6, "sb": "yes"})
+                {"print_level": 0, "max_iter": int(max_iter), "tol": float(tol), "sb": "yes",
+                 **(options or {})})
     t0 = time.perf_counter()
     with quiet_stdout():
         try:
@@ -242,10 +264,33 @@ def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan
     Xs = np.asarray(opti.debug.value(X), dtype=float).T.reshape(N + 1, n)
     As = np.asarray(opti.debug.value(A), dtype=float).T.reshape(N, k)
     ok = bool(st.get("success", False)) and np.isfinite(Xs).all() and np.isfinite(As).all()
-    return TransitionPlan(X=Xs, A=np.clip(As, -1.0, 1.0), cost=plan_cost(task, Xs, As),
+    plan = TransitionPlan(X=Xs, A=np.clip(As, -1.0, 1.0), cost=plan_cost(task, Xs, As),
                           success=ok, status=str(st.get("return_status", "unknown")),
                           iterations=int(st.get("iter_count", 0)),
                           seconds=time.perf_counter() - t0, d=dbar)
+    return plan, st
+
+
+#: Ipopt options of :func:`polish_plan`: a warm start that keeps the given point (small
+#: pushes off the bounds, a small barrier parameter).
+POLISH_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-7,
+                  "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
+                  "bound_push": 1e-9, "bound_frac": 1e-9}
+
+
+def polish_plan(task: TaskDynamics, plan: TransitionPlan, *, tol: float = 1e-9,
+                max_iter: int = 400) -> tuple[TransitionPlan, dict[str, Any]]:
+    """Ipopt on the plan's NLP again from ``plan``, warm-started, to ``tol``: the
+    converged optimum next to it, and Ipopt's statistics. The shipped plan is Ipopt's
+    stopping point at tol 1e-6; this measures how far that is from the optimum
+    (``tools/switch_plan.py``, docs/ladder-switch.md)."""
+    return solve_plan(task, plan_nlp(task, plan.steps), (plan.X.T, plan.A.T), tol=tol,
+                      max_iter=max_iter, options=POLISH_OPTIONS)
+
+
+def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan:
+    return solve_plan(task, plan_nlp(task, steps), plan_start(task, steps),
+                      max_iter=max_iter)[0]
 
 
 def _flow_sensitivity(task: TaskDynamics, X: Array, A: Array, d: float) -> Array:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eelenv.baselines.switch import SwitchExpert, plan_task, transition_plan
+from eelenv.baselines.switch import SwitchExpert, plan_task, polish_plan, transition_plan
 
 
 @pytest.fixture(scope="module")
@@ -60,13 +60,28 @@ def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
 @pytest.mark.slow
 def test_an_uncached_solve_is_the_shipped_plan(task, plan):
     """The plan solved again (no cache, no shipped file) is the shipped one: Ipopt from
-    the same start converges to the same optimum (measured 1.5e-9 in the states,
-    1.3e-8 in the actions; the NLP on the MX step, about a minute here)."""
+    the same start follows the same path to the same stopping point (measured 1.5e-9
+    in the states, 1.3e-8 in the actions; the NLP on the MX step, about a minute
+    here). That point is not the converged optimum: see the next test."""
     again = transition_plan(task, use_cache=False)
     assert again.success, again.status
     np.testing.assert_allclose(again.X, plan.X, rtol=0, atol=1e-7)
     np.testing.assert_allclose(again.A, plan.A, rtol=0, atol=1e-6)
     assert again.cost.mean() == pytest.approx(plan.cost.mean(), rel=1e-9)
+
+
+@pytest.mark.slow
+def test_the_shipped_plan_costs_within_a_thousandth_of_the_converged_optimum(task, plan):
+    """Ipopt from the shipped plan, warm-started, to tol 1e-9 (polish_plan): the
+    converged optimum next to it costs less, by less than 1e-3 of the plan's mean
+    cost (measured 4.9e-4), though it lies 5e-2 rad away in the states: the shipped
+    plan is Ipopt's stopping point at tol 1e-6 in a flat valley of its objective.
+    Both plans satisfy every constraint of the NLP."""
+    best, _ = polish_plan(task, plan)
+    assert best.success, best.status
+    gap = float(plan.cost.mean() - best.cost.mean())
+    assert 0.0 < gap < 1e-3 * float(plan.cost.mean())
+    assert (task.inadmissibility(best.X[1:]) < 0).all() and np.abs(best.A).max() <= 1.0
 
 
 @pytest.mark.slow
