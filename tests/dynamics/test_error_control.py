@@ -132,11 +132,11 @@ def test_the_single_envs_column_advance_is_the_batch_step(base, tol):
     assert tol is None or Q.refinements > 0
 
 
-@pytest.mark.parametrize("path", ["propagator", "single env", "batched env"])
+@pytest.mark.parametrize("path", ["propagator", "single env", "gym.make env", "batched env"])
 def test_the_unresolved_warning_points_at_the_callers_line(path):
-    """Raised at another depth on each path (the single env's fused step, the batch's
-    step, the propagator itself), the warning names the line of this file that
-    called into eelenv, not a frame of eelenv's own."""
+    """Raised at another depth on each path (the single env's fused step, through
+    gym.make's wrappers, the batch's step, the propagator itself), the warning names the
+    line of this file that called into eelenv, not a frame of eelenv's or Gymnasium's."""
     import warnings
 
     from eelenv.envs.garden_eel import GardenEelEnv
@@ -150,10 +150,15 @@ def test_the_unresolved_warning_points_at_the_callers_line(path):
             P = replace(nonlinear_propagator(theta0, load, 0.005, 1, tol=1e-12), max_level=0)
             P.step(-0.8 * np.sin(0.5 * np.pi * spectral.nodes(N)[1:])[None],
                    np.zeros((1, N + 1)), np.array([0.0]))
-        elif path == "single env":
-            env = GardenEelEnv(**kw)
+        elif path in ("single env", "gym.make env"):
+            if path == "single env":
+                env = GardenEelEnv(**kw)
+            else:
+                import gymnasium as gym
+
+                env = gym.make("GardenEel-v1", **kw)
             env.reset(seed=0)
-            env.step(np.ones(env.action_space.shape))
+            env.step(np.ones(env.action_space.shape, dtype=np.float32))
         else:
             venv = GardenEelVectorEnv(num_envs=3, **kw)
             venv.reset(seed=0)
