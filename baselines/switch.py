@@ -15,8 +15,11 @@ rate) and the cheap forward branch must be reached. Two parts:
    over the episode's T = horizon steps (the plan's last state is held for the
    rest), with c the env's cost rate after the step (c₀ + 2g·a + aᵀHa + w(h₀ + x₊(1))²,
    :func:`~eelenv.baselines.expert.cost_terms`) and d̄ = E[d] = a_f² the mean drag
-   factor of the flow. The rung's plan ships (:data:`SHIPPED_PLAN`, the one the
-   shipped references tracked); any other is cached on disk
+   factor of the flow. Solved to its optimum (:func:`solve_transition`: a first
+   solve to :data:`FIRST_TOL`, then a polish to :data:`POLISH_TOL`; the objective's
+   valley is flat, so a path stopped at tol 1e-6 may lie 5e-2 rad from it). The
+   rung's plan ships (:data:`SHIPPED_PLAN`, the one the shipped references tracked);
+   any other is cached on disk
    (``switch-plan-<key>.npz``, hash-checked). Its status is part of the plan: a
    failed solve is reported, never used silently.
 
@@ -42,7 +45,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -62,10 +65,10 @@ from .model import cost_terms
 
 Array = NDArray[np.float64]
 
-__all__ = ["ACTION_WEIGHT", "PLAN_STEPS", "PLAN_SUBSTEPS", "POLISH_OPTIONS", "SEABED_MARGIN",
-           "SHAPE_WEIGHT", "SHIPPED_PLAN",
+__all__ = ["ACTION_WEIGHT", "FIRST_TOL", "PLAN_STEPS", "PLAN_SUBSTEPS", "POLISH_OPTIONS",
+           "POLISH_TOL", "SEABED_MARGIN", "SHAPE_WEIGHT", "SHIPPED_PLAN",
            "SwitchExpert", "TransitionPlan", "plan_cost", "plan_nlp", "plan_start", "plan_task",
-           "polish_plan", "rung_expert", "solve_plan", "transition_plan"]
+           "polish_plan", "rung_expert", "solve_plan", "solve_transition", "transition_plan"]
 
 #: Steps of the planned transition (0.5 time units at dt = 0.005): 60 steps end at
 #: rest in a costlier equilibrium; 100 reach the cheapest one found (measured, see
@@ -86,12 +89,24 @@ SHAPE_WEIGHT = 1e4
 SEABED_MARGIN = 0.18
 #: The Switch rung's plan as shipped (read when its key is this problem's, before the
 #: cache): the plan the shipped references tracked, so that every machine tracks it
-#: without minutes of Ipopt, and a plan cached by another state of the planner under
+#: without solving it, and a plan cached by another state of the planner under
 #: the same key (the key holds the problem's fields, not the code) is not read instead.
-#: Solved afresh with casadi 3.8.1 and 3.8.2 its mean cost agrees to 2e-12.
 SHIPPED_PLAN = Path(eelenv.__file__).resolve().parent / "data" / "switch_plan.npz"
-#: Bump when the plan's problem changes (invalidates cached plans).
-_PLAN_FORMAT = 4
+#: Bump when the plan's problem or its solve changes (invalidates cached plans). 5: the
+#: converged optimum (a first solve, then a polish to POLISH_TOL); 4 was Ipopt's
+#: stopping point at tol 1e-6, 5.1e-2 rad from that optimum.
+_PLAN_FORMAT = 5
+#: Ipopt's tolerance of the plan's first solve (from :func:`plan_start`, Ipopt's
+#: default options otherwise). Its first ~90 iterations follow the central path to
+#: the optimum's neighbourhood; to tol 1e-6 it then converges linearly for ~180
+#: more in the objective's flat valley (275 in all, about a minute here). Stopped
+#: at 1e-4, the polish takes over.
+FIRST_TOL = 1e-4
+#: Threads of the plan's step map (CasADi's "thread" map; the machines have 2 cores).
+PLAN_THREADS = 2
+#: Ipopt's tolerance of the polish (:func:`polish_plan`): two paths to the optimum agree
+#: in the mean cost to 2e-6 at this tolerance (tools/switch_plan.py).
+POLISH_TOL = 1e-8
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,7 +221,10 @@ def plan_nlp(task: TaskDynamics, steps: int = PLAN_STEPS) -> tuple[Any, Any, Any
     X = opti.variable(n, N + 1)
     A = opti.variable(k, N)
     opti.subject_to(X[:, 0] == 0)
-    opti.subject_to(X[:, 1:] == F.map(N)(X[:, :-1], A, ca.DM.ones(1, N) * dbar))
+    # the N steps (and their derivatives) evaluated on two threads: each step alone, so
+    # the same numbers as serially (measured bit for bit), a quarter less time
+    step_all = F.map(N, "thread", PLAN_THREADS)
+    opti.subject_to(X[:, 1:] == step_all(X[:, :-1], A, ca.DM.ones(1, N) * dbar))
     opti.subject_to(X[:, N] == F(X[:, N], A[:, N - 1], dbar))
     opti.subject_to(opti.bounded(-1.0, ca.vec(A), 1.0))
     # above the seabed with a margin: y(σᵢ) ≥ m σᵢ at the nodes (the env ends an
@@ -246,7 +264,8 @@ def solve_plan(task: TaskDynamics, nlp: tuple[Any, Any, Any, float], start: tupl
                options: dict[str, Any] | None = None) -> tuple[TransitionPlan, dict[str, Any]]:
     """Ipopt on ``nlp`` (:func:`plan_nlp`) from ``start`` (X (n, N + 1), A (k, N)) to
     ``tol``; ``options``: further Ipopt options. The plan (``success`` False where
-    Ipopt did not succeed) and Ipopt's statistics (``opti.stats()``)."""
+    Ipopt did not succeed) and Ipopt's statistics (``opti.stats()`` and ``seconds``,
+    the solve's wall time)."""
     opti, X, A, dbar = nlp
     n, k, N = task.n, task.k, int(A.shape[1])
     opti.set_initial(X, start[0])
@@ -260,37 +279,54 @@ def solve_plan(task: TaskDynamics, nlp: tuple[Any, Any, Any, float], start: tupl
             opti.solve()
         except RuntimeError:
             pass  # reported through the stats below
-    st = opti.stats()
+    seconds = time.perf_counter() - t0
+    st = {**opti.stats(), "seconds": seconds}
     Xs = np.asarray(opti.debug.value(X), dtype=float).T.reshape(N + 1, n)
     As = np.asarray(opti.debug.value(A), dtype=float).T.reshape(N, k)
     ok = bool(st.get("success", False)) and np.isfinite(Xs).all() and np.isfinite(As).all()
     plan = TransitionPlan(X=Xs, A=np.clip(As, -1.0, 1.0), cost=plan_cost(task, Xs, As),
                           success=ok, status=str(st.get("return_status", "unknown")),
-                          iterations=int(st.get("iter_count", 0)),
-                          seconds=time.perf_counter() - t0, d=dbar)
+                          iterations=int(st.get("iter_count", 0)), seconds=seconds, d=dbar)
     return plan, st
 
 
 #: Ipopt options of :func:`polish_plan`: a warm start that keeps the given point (small
-#: pushes off the bounds, a small barrier parameter).
+#: pushes off the bounds, a small barrier parameter), and no "acceptable" stop (Ipopt
+#: would otherwise accept a point 1e-6 from optimal with constraints violated by up to
+#: 1e-2): the polish reaches POLISH_TOL or fails visibly.
 POLISH_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-7,
                   "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9,
-                  "bound_push": 1e-9, "bound_frac": 1e-9}
+                  "bound_push": 1e-9, "bound_frac": 1e-9, "acceptable_iter": 0}
 
 
-def polish_plan(task: TaskDynamics, plan: TransitionPlan, *, tol: float = 1e-9,
+def polish_plan(task: TaskDynamics, plan: TransitionPlan, *, tol: float = POLISH_TOL,
                 max_iter: int = 400) -> tuple[TransitionPlan, dict[str, Any]]:
     """Ipopt on the plan's NLP again from ``plan``, warm-started, to ``tol``: the
-    converged optimum next to it, and Ipopt's statistics. The shipped plan is Ipopt's
-    stopping point at tol 1e-6; this measures how far that is from the optimum
-    (``tools/switch_plan.py``, docs/ladder-switch.md)."""
+    converged optimum next to it, and Ipopt's statistics (the second stage of
+    :func:`solve_transition`; from any plan, a check that it is converged)."""
     return solve_plan(task, plan_nlp(task, plan.steps), (plan.X.T, plan.A.T), tol=tol,
                       max_iter=max_iter, options=POLISH_OPTIONS)
 
 
+def solve_transition(task: TaskDynamics, steps: int = PLAN_STEPS, *, max_iter: int = 1000,
+                     first_options: dict[str, Any] | None = None
+                     ) -> tuple[TransitionPlan, list[dict[str, Any]]]:
+    """The plan as :func:`transition_plan` solves it, uncached: Ipopt from
+    :func:`plan_start` to :data:`FIRST_TOL` (``first_options``: further Ipopt options
+    of that solve, e.g. another path for a check), then :func:`polish_plan` from its
+    result. The plan (its iterations and seconds those of both solves; a failed first
+    solve is returned as it is, ``success`` False) and each solve's Ipopt statistics."""
+    one, st1 = solve_plan(task, plan_nlp(task, steps), plan_start(task, steps),
+                          max_iter=max_iter, tol=FIRST_TOL, options=first_options)
+    if not one.success:
+        return one, [st1]
+    two, st2 = polish_plan(task, one, max_iter=max_iter)
+    return replace(two, iterations=one.iterations + two.iterations,
+                   seconds=one.seconds + two.seconds), [st1, st2]
+
+
 def _solve_plan(task: TaskDynamics, steps: int, max_iter: int) -> TransitionPlan:
-    return solve_plan(task, plan_nlp(task, steps), plan_start(task, steps),
-                      max_iter=max_iter)[0]
+    return solve_transition(task, steps, max_iter=max_iter)[0]
 
 
 def _flow_sensitivity(task: TaskDynamics, X: Array, A: Array, d: float) -> Array:

@@ -1,22 +1,21 @@
-"""How far the Switch rung's shipped transition plan is from the optimum of its NLP,
-and where its uncached solve spends its time.
+"""The Switch rung's transition plan: where its uncached solve spends its time, and
+whether the shipped plan is the optimum of its NLP (not the stopping point of one path).
 
-    .venv/bin/python tools/switch_plan.py [--out docs/results/switch_plan.json] [--no-solve]
+    .venv/bin/python tools/switch_plan.py [--out docs/results/switch_plan.json]
 
-Three measurements (``eelenv.baselines.switch``: ``plan_nlp``, ``plan_start``,
-``solve_plan``, ``polish_plan``; Ipopt with one BLAS thread):
+Three measurements (``eelenv.baselines.switch``; Ipopt with one BLAS thread):
 
-* ``solve``: the uncached solve, as ``transition_plan`` makes it (from
-  ``plan_start``, ``tol`` 1e-6): its iterations, wall time and Ipopt's split of it
-  (the Hessian of the Lagrangian, the constraint Jacobian, the rest: MUMPS and Ipopt
-  itself), and its distance to the shipped plan. ``--no-solve`` skips it (a minute).
-* ``polish`` (``polish_plan``): Ipopt again from the shipped plan, warm-started, to
-  ``tol`` 1e-9: the converged optimum next to the stopping point that ships. Its
-  distance in the states and actions, and its mean cost against the shipped plan's
-  (the shipped plan's suboptimality in the plan's own objective).
-* ``paths``: a second path to that optimum (a first solve from ``plan_start`` with
-  ``bound_push`` = ``bound_frac`` = 1e-4, then the same polish): whether the
-  optimum is one point (two paths agree) and what a faster start costs in time.
+* ``solve``: the uncached solve as ``transition_plan`` makes it
+  (``solve_transition``: a first solve from ``plan_start`` to ``FIRST_TOL``, then
+  ``polish_plan`` to ``POLISH_TOL``): per stage its iterations, wall time and Ipopt's
+  split of it (the Hessian of the Lagrangian, the constraint Jacobian, the rest:
+  MUMPS and Ipopt itself); the plan's distance to the shipped one.
+* ``polish``: ``polish_plan`` from the shipped plan: how far a converged plan moves.
+* ``second_path``: another path from the same start (``bound_push`` =
+  ``bound_frac`` = 1e-4), then the same polish: its distance to the shipped plan
+  (states, actions, mean cost relative).
+* ``stopping_point``: Ipopt's defaults to tol 1e-6 alone (the route that ends in the
+  objective's flat valley): its distance to the shipped plan.
 
 Writes the JSON (``--out``) and prints a line per measurement.
 """
@@ -26,14 +25,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before NumPy: a BLAS thread fights Ipopt
 
 import numpy as np  # noqa: E402
 
-FAST_START = {"bound_push": 1e-4, "bound_frac": 1e-4}
 _SPLIT = ("t_wall_nlp_hess_l", "t_wall_nlp_jac_g", "t_wall_nlp_g", "t_wall_nlp_f",
           "t_wall_nlp_grad_f")
 
@@ -44,20 +41,29 @@ def _apart(p, q) -> dict:
             "mean_cost_relative": float(p.cost.mean() / q.cost.mean() - 1.0)}
 
 
-def _record(plan, st) -> dict:
+def _stage(st: dict) -> dict:
+    """One Ipopt solve's status, iterations, wall time and its split."""
     split = {k.removeprefix("t_wall_"): float(st.get(k, 0.0)) for k in _SPLIT}
-    total = float(st.get("t_wall_total", plan.seconds))
+    total = float(st["seconds"])
     split["rest"] = total - sum(split.values())
-    return {"status": plan.status, "iterations": plan.iterations, "seconds": plan.seconds,
-            "split": split}
+    return {"status": str(st.get("return_status")), "iterations": int(st.get("iter_count", 0)),
+            "seconds": total, "split": split}
 
 
-def main(out: str | None = None, solve: bool = True) -> dict:
+def _say(name: str, rec: dict) -> None:
+    stages = "; ".join(f"{s['status']}, {s['iterations']} iterations, {s['seconds']:.1f} s ("
+                       + ", ".join(f"{k} {v:.1f} s" for k, v in s["split"].items()) + ")"
+                       for s in rec["stages"])
+    print(f"{name}: {stages}; from the shipped plan {rec['from_shipped']}")
+
+
+def main(out: str | None = None) -> dict:
     from eelenv.baselines.switch import (
         plan_nlp,
         plan_start,
         polish_plan,
         solve_plan,
+        solve_transition,
         transition_plan,
     )
     from eelenv.dynamics.task import build_task
@@ -67,27 +73,21 @@ def main(out: str | None = None, solve: bool = True) -> dict:
     shipped = transition_plan(task)  # the shipped file (keyed, hash-checked)
     doc: dict = {"shipped": {"status": shipped.status, "iterations": shipped.iterations,
                              "mean_cost": float(shipped.cost.mean())}}
-    if solve:
-        plan, st = solve_plan(task, plan_nlp(task), plan_start(task))
-        rec = _record(plan, st)
-        doc["solve"] = {**rec, "from_shipped": _apart(plan, shipped)}
-        print(f"solve: {rec['status']}, {rec['iterations']} iterations, {rec['seconds']:.1f} s"
-              f" ({', '.join(f'{k} {v:.1f} s' for k, v in rec['split'].items())}); "
-              f"from the shipped plan {doc['solve']['from_shipped']}")
-    best, st = polish_plan(task, shipped)
-    rec = _record(best, st)
-    doc["polish"] = {**rec, "shipped_from_optimum": _apart(shipped, best)}
-    print(f"polish: {rec['status']}, {rec['iterations']} iterations, {rec['seconds']:.1f} s; "
-          f"the shipped plan from the optimum {doc['polish']['shipped_from_optimum']}")
-    t0 = time.perf_counter()
-    first, st1 = solve_plan(task, plan_nlp(task), plan_start(task), options=FAST_START)
-    second, st2 = polish_plan(task, first)
-    rec1, rec2 = _record(first, st1), _record(second, st2)
-    doc["paths"] = {"first": rec1, "polish": rec2, "seconds": time.perf_counter() - t0,
-                    "from_optimum": _apart(second, best)}
-    print(f"paths: {rec1['iterations']} + {rec2['iterations']} iterations "
-          f"({rec1['status']}, {rec2['status']}), {doc['paths']['seconds']:.1f} s; "
-          f"from the polished optimum {doc['paths']['from_optimum']}")
+    plan, stats = solve_transition(task)
+    doc["solve"] = {"stages": [_stage(st) for st in stats], "seconds": plan.seconds,
+                    "from_shipped": _apart(plan, shipped)}
+    _say("solve", doc["solve"])
+    again, st = polish_plan(task, shipped)
+    doc["polish"] = {"stages": [_stage(st)], "from_shipped": _apart(again, shipped)}
+    _say("polish", doc["polish"])
+    other, stats = solve_transition(task, first_options={"bound_push": 1e-4,
+                                                         "bound_frac": 1e-4})
+    doc["second_path"] = {"stages": [_stage(st) for st in stats],
+                          "from_shipped": _apart(other, shipped)}
+    _say("second path", doc["second_path"])
+    stop, st = solve_plan(task, plan_nlp(task), plan_start(task))
+    doc["stopping_point"] = {"stages": [_stage(st)], "from_shipped": _apart(stop, shipped)}
+    _say("stopping point", doc["stopping_point"])
     if out:
         Path(out).write_text(json.dumps(doc, indent=1) + "\n")
     return doc
@@ -96,6 +96,4 @@ def main(out: str | None = None, solve: bool = True) -> dict:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=None, help="the JSON to write (default: none)")
-    ap.add_argument("--no-solve", action="store_true", help="skip the uncached solve")
-    a = ap.parse_args()
-    main(a.out, solve=not a.no_solve)
+    main(ap.parse_args().out)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from eelenv.baselines.switch import SwitchExpert, plan_task, polish_plan, transition_plan
+from eelenv.baselines.switch import SwitchExpert, plan_task, transition_plan
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def task(switch, task_of):
 
 @pytest.fixture(scope="module")
 def plan(task):
-    """The shipped plan (solving it again takes about a minute)."""
+    """The shipped plan (solving it again takes about 25 s)."""
     return transition_plan(task)
 
 
@@ -57,31 +57,39 @@ def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
     assert plan.cost.mean() < 0.5
 
 
+#: How closely two paths of Ipopt agree on the plan's optimum (tools/switch_plan.py,
+#: measured 3e-4 rad in the states, 3e-3 in the actions, 3e-8 in the mean cost): the
+#: valley is flat, the cost sharp. The stopping point at tol 1e-6 lies 5.1e-2, 0.11 and
+#: 4.9e-4 away.
+OPTIMUM_STATES, OPTIMUM_ACTIONS, OPTIMUM_COST = 1e-3, 1e-2, 1e-7
+
+
+def _same_optimum(got, plan):
+    assert got.success, got.status
+    np.testing.assert_allclose(got.X, plan.X, rtol=0, atol=OPTIMUM_STATES)
+    np.testing.assert_allclose(got.A, plan.A, rtol=0, atol=OPTIMUM_ACTIONS)
+    assert got.cost.mean() == pytest.approx(plan.cost.mean(), rel=OPTIMUM_COST)
+
+
 @pytest.mark.slow
 def test_an_uncached_solve_is_the_shipped_plan(task, plan):
-    """The plan solved again (no cache, no shipped file) is the shipped one: Ipopt from
-    the same start follows the same path to the same stopping point (measured 1.5e-9
-    in the states, 1.3e-8 in the actions; the NLP on the MX step, about a minute
-    here). That point is not the converged optimum: see the next test."""
-    again = transition_plan(task, use_cache=False)
-    assert again.success, again.status
-    np.testing.assert_allclose(again.X, plan.X, rtol=0, atol=1e-7)
-    np.testing.assert_allclose(again.A, plan.A, rtol=0, atol=1e-6)
-    assert again.cost.mean() == pytest.approx(plan.cost.mean(), rel=1e-9)
+    """The plan solved again (no cache, no shipped file: the first solve to tol 1e-4,
+    then the polish; about 25 s here) is the shipped one, to the precision of the
+    optimum (on this machine the same path: 1e-9)."""
+    _same_optimum(transition_plan(task, use_cache=False), plan)
 
 
 @pytest.mark.slow
-def test_the_shipped_plan_costs_within_a_thousandth_of_the_converged_optimum(task, plan):
-    """Ipopt from the shipped plan, warm-started, to tol 1e-9 (polish_plan): the
-    converged optimum next to it costs less, by less than 1e-3 of the plan's mean
-    cost (measured 4.9e-4), though it lies 5e-2 rad away in the states: the shipped
-    plan is Ipopt's stopping point at tol 1e-6 in a flat valley of its objective.
-    Both plans satisfy every constraint of the NLP."""
-    best, _ = polish_plan(task, plan)
-    assert best.success, best.status
-    gap = float(plan.cost.mean() - best.cost.mean())
-    assert 0.0 < gap < 1e-3 * float(plan.cost.mean())
-    assert (task.inadmissibility(best.X[1:]) < 0).all() and np.abs(best.A).max() <= 1.0
+def test_a_second_path_reaches_the_shipped_optimum(task, plan):
+    """Ipopt on another path from the same start (bound_push = bound_frac = 1e-4: off
+    the central path the shipped route follows), then the same polish: the shipped
+    plan again, to the optimum's precision, so the plan is the NLP's optimum and not a
+    stopping point of one path."""
+    from eelenv.baselines.switch import solve_transition
+
+    got, stats = solve_transition(task, first_options={"bound_push": 1e-4, "bound_frac": 1e-4})
+    assert len(stats) == 2
+    _same_optimum(got, plan)
 
 
 @pytest.mark.slow
