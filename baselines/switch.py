@@ -65,8 +65,9 @@ from .model import cost_terms
 
 Array = NDArray[np.float64]
 
-__all__ = ["ACTION_WEIGHT", "FIRST_TOL", "PLAN_STEPS", "PLAN_SUBSTEPS", "POLISH_OPTIONS",
-           "POLISH_TOL", "SEABED_MARGIN", "SHAPE_WEIGHT", "SHIPPED_PLAN",
+__all__ = ["ACTION_WEIGHT", "FIRST_TOL", "PLAN_STEPS", "PLAN_SUBSTEPS", "PLAN_THREADS",
+           "POLISH_MAX_ITER", "POLISH_OPTIONS", "POLISH_TOL", "SEABED_MARGIN", "SHAPE_WEIGHT",
+           "SHIPPED_PLAN",
            "SwitchExpert", "TransitionPlan", "plan_cost", "plan_nlp", "plan_start", "plan_task",
            "polish_plan", "rung_expert", "solve_plan", "solve_transition", "transition_plan"]
 
@@ -105,8 +106,10 @@ FIRST_TOL = 1e-4
 #: Threads of the plan's step map (CasADi's "thread" map; the machines have 2 cores).
 PLAN_THREADS = 2
 #: Ipopt's tolerance of the polish (:func:`polish_plan`): two paths to the optimum agree
-#: in the mean cost to 2e-6 at this tolerance (tools/switch_plan.py).
+#: in the mean cost to 3e-8 at this tolerance (tools/switch_plan.py).
 POLISH_TOL = 1e-8
+#: Ipopt's iteration limit of the polish (measured: 19–36 iterations from a first solve).
+POLISH_MAX_ITER = 200
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,7 +303,7 @@ POLISH_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-7,
 
 
 def polish_plan(task: TaskDynamics, plan: TransitionPlan, *, tol: float = POLISH_TOL,
-                max_iter: int = 400) -> tuple[TransitionPlan, dict[str, Any]]:
+                max_iter: int = POLISH_MAX_ITER) -> tuple[TransitionPlan, dict[str, Any]]:
     """Ipopt on the plan's NLP again from ``plan``, warm-started, to ``tol``: the
     converged optimum next to it, and Ipopt's statistics (the second stage of
     :func:`solve_transition`; from any plan, a check that it is converged)."""
@@ -314,13 +317,15 @@ def solve_transition(task: TaskDynamics, steps: int = PLAN_STEPS, *, max_iter: i
     """The plan as :func:`transition_plan` solves it, uncached: Ipopt from
     :func:`plan_start` to :data:`FIRST_TOL` (``first_options``: further Ipopt options
     of that solve, e.g. another path for a check), then :func:`polish_plan` from its
-    result. The plan (its iterations and seconds those of both solves; a failed first
-    solve is returned as it is, ``success`` False) and each solve's Ipopt statistics."""
+    result. The plan (its iterations and seconds those of both solves; a failed solve,
+    the first or the polish, gives ``success`` False and its status: the first
+    solve's less converged plan is not used instead) and each solve's Ipopt
+    statistics. ``max_iter`` bounds the first solve, :data:`POLISH_MAX_ITER` the polish."""
     one, st1 = solve_plan(task, plan_nlp(task, steps), plan_start(task, steps),
                           max_iter=max_iter, tol=FIRST_TOL, options=first_options)
     if not one.success:
         return one, [st1]
-    two, st2 = polish_plan(task, one, max_iter=max_iter)
+    two, st2 = polish_plan(task, one)
     return replace(two, iterations=one.iterations + two.iterations,
                    seconds=one.seconds + two.seconds), [st1, st2]
 

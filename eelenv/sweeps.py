@@ -273,6 +273,18 @@ def _is_record(line: bytes) -> bool:
     return isinstance(rec, dict) and isinstance(rec.get("key"), str) and "fingerprint" in rec
 
 
+def _is_torn_record(line: bytes) -> bool:
+    """Whether ``line`` is the start of a record cut off by a kill: a record's start
+    that is not whole JSON (a whole object without a record's fields is another file)."""
+    if _RECORD_START.match(line) is None:
+        return False
+    try:
+        json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return True
+    return False
+
+
 def check_journal(path: Path) -> None:
     """Refuse an ``out`` that is not a journal to append to, before any work.
 
@@ -296,7 +308,7 @@ def check_journal(path: Path) -> None:
             line = raw.strip()
             if not line:
                 continue
-            ok = (_is_record(line) or _RECORD_START.match(line) is not None if first
+            ok = (_is_record(line) or _is_torn_record(line) if first
                   else line.startswith(b"{"))
             if not ok:
                 raise ValueError(f"out={str(path)!r} is not a sweep journal (its line "

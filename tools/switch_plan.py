@@ -3,7 +3,7 @@ whether the shipped plan is the optimum of its NLP (not the stopping point of on
 
     .venv/bin/python tools/switch_plan.py [--out docs/results/switch_plan.json]
 
-Three measurements (``eelenv.baselines.switch``; Ipopt with one BLAS thread):
+Four measurements (``eelenv.baselines.switch``; Ipopt with one BLAS thread):
 
 * ``solve``: the uncached solve as ``transition_plan`` makes it
   (``solve_transition``: a first solve from ``plan_start`` to ``FIRST_TOL``, then

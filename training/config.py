@@ -185,7 +185,7 @@ def _check_value(key: str, value: Any, algo: str) -> None:
         if head == "auto" and algo not in _LEARNED_ENTROPY:
             raise ValueError(f"ent_coef {value!r}: a learned entropy coefficient is "
                              f"{' and '.join(_LEARNED_ENTROPY)}'s; {algo} takes a number")
-        if head == "auto" and (not tail or _positive_text(tail)):
+        if value == "auto" or (head == "auto" and _positive_text(tail)):
             return
         raise ValueError(f"ent_coef must be a number >= 0, 'auto' or 'auto_<initial>' "
                          f"(initial > 0), got {value!r}")

@@ -631,6 +631,10 @@ def test_a_killed_run_resumes_from_its_journal(tmp_path, monkeypatch):
     j.close()
     with pytest.raises(ValueError, match="another scene"):
         cm.write_ceilings(scene, [5], other, show=False)
+    # a whole JSON line that is no journal record (the earlier ceiling journal's format)
+    (other / journal.name).write_text(json.dumps({"key": "x", "record": {"seed": 5}}) + "\n")
+    with pytest.raises(ValueError, match="not a sweep journal"):
+        cm.write_ceilings(scene, [5], other, show=False)
 
 
 def test_scoring_uses_a_nonlinear_ceiling_only_where_its_file_ships(tmp_path, monkeypatch):

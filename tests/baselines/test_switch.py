@@ -59,8 +59,8 @@ def test_the_transition_is_feasible_within_the_actuator_bounds(task, plan):
 
 #: How closely two paths of Ipopt agree on the plan's optimum (tools/switch_plan.py,
 #: measured 3e-4 rad in the states, 3e-3 in the actions, 3e-8 in the mean cost): the
-#: valley is flat, the cost sharp. The stopping point at tol 1e-6 lies 5.1e-2, 0.11 and
-#: 4.9e-4 away.
+#: valley is flat, the cost sharp. The stopping point at tol 1e-6 lies 5.1e-2, 0.12 and
+#: 4.8e-4 away.
 OPTIMUM_STATES, OPTIMUM_ACTIONS, OPTIMUM_COST = 1e-3, 1e-2, 1e-7
 
 

@@ -117,7 +117,7 @@ def test_zoo_preprocessing(tmp_path):
     assert parse_zoo({"ent_coef": "auto"}, "tqc").kwargs["ent_coef"] == "auto"
     with pytest.raises(ValueError, match="ent_coef 'auto': a learned entropy .* ppo takes"):
         parse_zoo({"ent_coef": "auto"}, "ppo")
-    for bad in ("auto_0", "auto_x", "auto_nan"):
+    for bad in ("auto_0", "auto_x", "auto_nan", "auto_"):
         with pytest.raises(ValueError, match="ent_coef must be a number >= 0, 'auto' or"):
             parse_zoo({"ent_coef": bad}, "sac")
     with pytest.raises(ValueError, match="no entry"):
