@@ -287,7 +287,10 @@ def solve_plan(task: TaskDynamics, nlp: tuple[Any, Any, Any, float], start: tupl
     Xs = np.asarray(opti.debug.value(X), dtype=float).T.reshape(N + 1, n)
     As = np.asarray(opti.debug.value(A), dtype=float).T.reshape(N, k)
     ok = bool(st.get("success", False)) and np.isfinite(Xs).all() and np.isfinite(As).all()
-    plan = TransitionPlan(X=Xs, A=np.clip(As, -1.0, 1.0), cost=plan_cost(task, Xs, As),
+    # Ipopt's bounds hold to its tolerance: the plan's actions clipped, and its cost
+    # theirs (as a cached or shipped plan's, decoded)
+    As = np.clip(As, -1.0, 1.0)
+    plan = TransitionPlan(X=Xs, A=As, cost=plan_cost(task, Xs, As),
                           success=ok, status=str(st.get("return_status", "unknown")),
                           iterations=int(st.get("iter_count", 0)), seconds=seconds, d=dbar)
     return plan, st

@@ -42,9 +42,11 @@ def check_finite(value: object, name: str, *, nonnegative: bool = False,
     """Return ``value`` as a float or raise :class:`FieldError` naming ``name``.
 
     A real number (bools and strings are refused), finite unless ``allow_inf``.
-    ``nonnegative``: ≥ 0. ``lo`` / ``hi``: inclusive bounds, where given (``lo``
-    excluded when ``lo_open``).
+    ``lo`` / ``hi``: inclusive bounds, where given (``lo`` excluded when
+    ``lo_open``); ``nonnegative`` is ``lo=0``.
     """
+    if nonnegative and (lo is None or lo < 0):
+        lo = 0.0
     if isinstance(value, (str, bytes, bool, np.bool_)):
         raise FieldError(name, f"{name} must be a real number, got {value!r}")
     try:
@@ -53,8 +55,6 @@ def check_finite(value: object, name: str, *, nonnegative: bool = False,
         raise FieldError(name, f"{name} must be a real number, got {value!r}") from None
     if math.isnan(v) or (math.isinf(v) and not allow_inf):
         raise FieldError(name, f"{name} must be finite, got {value!r}")
-    if nonnegative and v < 0:
-        raise FieldError(name, f"{name} must be non-negative, got {value!r}")
     if lo is not None and (v < lo or (lo_open and v == lo)):
         raise FieldError(name, f"{name} must be {'>' if lo_open else '≥'} {lo:g}, got {value!r}")
     if hi is not None and v > hi:

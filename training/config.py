@@ -384,8 +384,9 @@ def parse_zoo(raw: dict[str, Any], algo: str = "ppo") -> AlgoSpec:
     for key in ("learning_rate", "gamma", "gae_lambda", "ent_coef", "vf_coef",
                 "max_grad_norm", "tau"):
         value = hp.get(key)
-        if isinstance(value, str) and key not in _SCHEDULES and value != "auto" \
-                and not (key == "ent_coef" and value.startswith("auto_")):
+        # ent_coef's strings ("auto", "auto_<initial>") are checked by _check_value
+        if isinstance(value, str) and key not in _SCHEDULES and key != "ent_coef" \
+                and value != "auto":
             raise ValueError(f"{key} must be a number, got the string {value!r} "
                              f"(YAML reads 3e-4 as a string: write !!float 3e-4)")
     spec = AlgoSpec(algo=algo, policy=str(policy), n_envs=int(n_envs),

@@ -292,8 +292,9 @@ def write_ceilings(scene: Scene | str, seeds: Sequence[int], out: str | Path, *,
         writer = Journal(journal)
 
         def done(c: Ceiling) -> None:
-            writer.append({"key": f"seed:{c.seed}", "fingerprint": key, "record": c.record()})
-            have[c.seed] = json.loads(json.dumps(c.record(), default=float))
+            rec = c.record()
+            writer.append({"key": f"seed:{c.seed}", "fingerprint": key, "record": rec})
+            have[c.seed] = json.loads(json.dumps(rec, default=float))
 
         try:
             compute_ceilings(sc, todo, show=show, done=done)
