@@ -30,7 +30,7 @@ import numpy as np
 
 from eelenv.policies import SHIPPED_SUFFIX
 from eelenv.scene import Scene
-from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
+from eelenv.tasks import LADDER, SCENES, ladder_scenes, preset_name, rung_of, scene_of
 
 from .controllers import SHAPE_WEIGHTS
 from .references import GAINS, build_controller, clone_path, shipped_label, tuned_parameters
@@ -125,9 +125,10 @@ def _probe(policy: Any, scene: Scene, copies: int) -> tuple[float, float]:
 
 
 def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
-             labels: Sequence[str]) -> dict[str, Any]:
+             labels: Sequence[str], unprobed: Sequence[str] = ()) -> dict[str, Any]:
     """Phase 1 of a scene (one job): its stability, the tuning, which controllers
-    apply and the expected seconds of each one's evaluation (from a probe)."""
+    apply and the expected seconds of each one's evaluation (from a probe; NaN for
+    the labels ``unprobed``, whose episodes are not run)."""
     stab = base_stability(scene)
     ctrls, tuned, rows = tuned_controllers(scene, quick=quick)
     built = dict(ctrls)
@@ -138,6 +139,9 @@ def _prepare(name: str, scene: Scene, *, quick: bool, copies: int, kicks: int,
             rows[label] = Score.unavailable(label, "failed", f"{type(exc).__name__}: {exc}")
     expected = {}
     for label, ctrl in built.items():
+        if label in unprobed:
+            expected[label] = math.nan
+            continue
         try:
             first, per_step = _probe(ctrl, scene, copies)
         except Exception as exc:  # noqa: BLE001 - the evaluation will report it
@@ -156,14 +160,17 @@ def _run_chunk(name: str, scene: Scene, label: str, tuned: dict[str, Any],
                policy: Any = None) -> dict[str, Any]:
     """Phase 2 (one job): one controller on a chunk of the held-out seeds, rebuilt in
     this process from its tuned parameters unless given. The first chunk also runs
-    the kick test, the growth rate and the trace of the figure."""
-    from .scoring import episode_metrics, growth_rate_of
+    the kick test, the growth rate and the trace of the figure; with no ``seeds``, only
+    those (the expert whose episodes ship)."""
+    from .rollout import episode_metrics, growth_rate_of, kick_metrics
 
     ctrl = policy if policy is not None else build_controller(scene, label, tuned, name)
-    out: dict[str, Any] = {"metrics": episode_metrics(ctrl, scene, seeds, kick_seeds=kick_seeds)}
+    out: dict[str, Any] = {"metrics": episode_metrics(ctrl, scene, seeds, kick_seeds=kick_seeds)
+                           if len(seeds) else kick_metrics(ctrl, scene, kick_seeds)}
     if first:
         out["growth"] = growth_rate_of(ctrl, scene.dt)
-        out["trace"] = _trace(ctrl, scene, int(seeds[0]))
+        # the first held-out seed (the kick test's first one, without episodes)
+        out["trace"] = _trace(ctrl, scene, int((seeds if len(seeds) else kick_seeds)[0]))
     return out
 
 
@@ -191,7 +198,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
             episodes: int = 32, quick: bool = False, policies: Sequence[tuple[str, Any]] = (),
             out: str | Path | None = "results/compare", progress: bool = True,
             include_shipped: bool = True, workers: int | None = None, scheduler: Any = None,
-            **scene_kwargs: Any) -> dict[str, Any]:
+            rerun_expert: bool = False, **scene_kwargs: Any) -> dict[str, Any]:
     """Score every controller on every scene; returns the report (also written).
 
     Two phases, each parallel (processes, or the Dask cluster ``scheduler``, as the
@@ -206,6 +213,14 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     that unmodified scene) joins it when present and torch/stable-baselines3 import.
     ``policies`` are (label, policy) pairs: a policy given as a file path runs in the
     workers, any other object in this process.
+
+    The expert's episodes on seeds whose references ship (every rung's held-out seeds)
+    are the shipped ones (:func:`~eelenv.baselines.references.shipped_episodes`), not
+    run again: the scores are normalised against them anyway, and on the nonlinear
+    rungs they are most of the comparison's time (about three minutes each). The kick
+    test, the growth rate and the figure's trace of the expert still run, and its row
+    says where its episodes come from. ``rerun_expert`` runs its episodes too and
+    reports their drift from the shipped ones (as the passive row's always is).
 
     ``seeds`` (or ``episodes``) and ``out`` are checked before the work: a seed the env
     would refuse, or a folder that cannot be created and written, is a ``ValueError``
@@ -234,17 +249,19 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
 
     report: dict[str, Any] = {"seeds": list(seeds), "scenes": {}}
     t0 = time.perf_counter()
+    shipped = {} if rerun_expert else _shipped_expert_episodes(built, seeds)
     with executor(scheduler, workers) as (ex, slots):
         # -- phase 1: stability, tuning, probes (one job per scene) ------------------
         say(f"compare: tuning {len(scenes)} scene(s) on {slots} worker(s)…", flush=True)
         prep, asked, learned = _prepare_scenes(ex, built, [path for _, path in paths],
                                                include_shipped and not scene_kwargs,
                                                quick=quick, copies=len(seeds), kicks=kicks,
+                                               expert_shipped=set(shipped),
                                                progress=progress)
         label_of = {path: lab for lab, path in paths}
 
         # -- phase 2: the episodes (one job per controller and chunk of seeds) -------
-        jobs, total = _submit_episodes(ex, slots, scenes, built, prep, seeds, kicks)
+        jobs, total = _submit_episodes(ex, slots, scenes, built, prep, seeds, kicks, shipped)
         say(f"compare: expected time of the evaluation ≈ {total / slots:.0f} s on {slots} "
             f"worker(s) ({len(jobs)} jobs; from the first {PROBE_STEPS + 1} steps of every "
             "controller: lost episodes end sooner, nonlinear motions that grow later "
@@ -260,7 +277,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
         parts = {label: r for (sc_name, label), r in results.items() if sc_name == name}
         report["scenes"][name] = _scene_report(built[name], prep[name], parts, label_of,
                                                asked[name], learned[name], seeds, say,
-                                               progress)
+                                               progress, shipped.get(name))
     report["seconds"] = time.perf_counter() - t0
     report["workers"] = slots
     if out is not None:
@@ -269,13 +286,15 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
 
 
 def _prepare_scenes(ex: Any, built: dict[str, Scene], paths: list[str], shipped: bool, *,
-                    quick: bool, copies: int, kicks: int, progress: bool
+                    quick: bool, copies: int, kicks: int, expert_shipped: set[str],
+                    progress: bool
                     ) -> tuple[dict[str, Any], dict[str, list[str]], dict[str, Any]]:
     """Phase 1, one job per scene (:func:`_prepare`); returns each scene's preparation,
     its extra rows in table order (the policy files, then, ``shipped``: the
     unmodified scene, the shipped learned policy and the expert clone where they ship)
     and its shipped learned policy's row, ``{"label", "algo"}`` (None where none is
-    compared): the report's ``learned`` entry, which the leaderboard's column reads."""
+    compared): the report's ``learned`` entry, which the leaderboard's column reads.
+    The scenes of ``expert_shipped`` do not probe their expert (its episodes ship)."""
     import concurrent.futures as cf
 
     from eelenv.policies import shipped_algo, shipped_policy_path
@@ -293,7 +312,8 @@ def _prepare_scenes(ex: Any, built: dict[str, Scene], paths: list[str], shipped:
             labels.append(CLONE)
         asked[name] = labels
         jobs[name] = ex.submit(_prepare, name, scene, quick=quick, copies=copies,
-                               kicks=kicks, labels=labels)
+                               kicks=kicks, labels=labels,
+                               unprobed=("expert",) if name in expert_shipped else ())
     bar = progress_bar(total=len(jobs), desc="compare: tuning", unit="scene",
                        enabled=progress, leave=False)
     for fut in cf.as_completed(jobs.values()):
@@ -358,33 +378,65 @@ def _checked_seeds(seeds: Sequence[int] | None, episodes: int) -> tuple[int, ...
 
 
 def _submit_episodes(ex: Any, slots: int, scenes: Sequence[str], built: dict[str, Scene],
-                     prep: dict[str, Any], seeds: tuple[int, ...], kicks: int
-                     ) -> tuple[list[tuple[str, str, int, Any]], float]:
+                     prep: dict[str, Any], seeds: tuple[int, ...], kicks: int,
+                     shipped: dict[str, Any]) -> tuple[list[tuple[str, str, int, Any]], float]:
     """Phase 2's jobs: per scene and controller, its held-out seeds in chunks (as many as
-    its probed time fills, at most one per worker and two seeds each); returns the jobs
+    its probed time fills, at most one per worker and two seeds each), submitted
+    longest first (the last job to finish is then a short one); the expert of a scene
+    in ``shipped`` (its episodes ship) runs one job without episodes. Returns the jobs
     (scene, label, chunk, future) and their expected total seconds."""
-    jobs: list[tuple[str, str, int, Any]] = []
+    specs: list[tuple[float, str, str, int, tuple[int, ...]]] = []
     total = 0.0
     for name in scenes:
         for label, secs in prep[name]["expected"].items():
+            if label == "expert" and name in shipped:
+                specs.append((0.0, name, label, 0, ()))
+                continue
             chunks = 1
             if math.isfinite(secs):
                 total += secs
                 chunks = max(1, min(slots, math.ceil(secs / CHUNK_SECONDS), len(seeds) // 2))
+            each = secs / chunks if math.isfinite(secs) else math.inf
             for i, part in enumerate(np.array_split(np.asarray(seeds), chunks)):
-                fut = ex.submit(_run_chunk, name, built[name], label, prep[name]["tuned"],
-                                tuple(int(s) for s in part),
-                                seeds[:kicks] if i == 0 else (), i == 0)
-                jobs.append((name, label, i, fut))
+                specs.append((each, name, label, i, tuple(int(s) for s in part)))
+    specs.sort(key=lambda spec: -spec[0])  # stable: equal times keep their order
+    jobs: list[tuple[str, str, int, Any]] = []
+    for _, name, label, i, part in specs:
+        fut = ex.submit(_run_chunk, name, built[name], label, prep[name]["tuned"], part,
+                        seeds[:kicks] if i == 0 else (), i == 0)
+        jobs.append((name, label, i, fut))
     return jobs, total
+
+
+def _shipped_expert_episodes(built: dict[str, Scene], seeds: tuple[int, ...]
+                             ) -> dict[str, dict[str, Any]]:
+    """The scenes of ``built`` whose expert episodes on ``seeds`` ship, with those
+    episodes (:func:`~eelenv.baselines.references.shipped_episodes`); a file that
+    cannot be used leaves its scene out (its expert runs, and the normalisation warns
+    why)."""
+    from .references import shipped_episodes
+
+    out = {}
+    for name, scene in built.items():
+        try:
+            got = shipped_episodes(scene, seeds, "expert")
+        except ValueError:
+            continue
+        if got is not None:
+            out[name] = got
+    return out
 
 
 def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, Any]],
                   label_of: dict[str, str], asked: list[str], learned: dict[str, str] | None,
-                  seeds: tuple[int, ...], say: Any, progress: bool) -> dict[str, Any]:
+                  seeds: tuple[int, ...], say: Any, progress: bool,
+                  expert_shipped: dict[str, Any] | None = None) -> dict[str, Any]:
     """One scene's entry of the report: its rows (each joined from its chunks in seed
     order, or failed with the first chunk's error), in table order, normalised against
-    the shipped references, and which row is the shipped learned policy (``learned``)."""
+    the shipped references, and which row is the shipped learned policy (``learned``).
+    ``expert_shipped``: the expert's shipped episodes, which its row joins to the kick
+    test of its one job."""
+    from .references import shipped_path
     from .scoring import merge_metrics, summarise
 
     rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
@@ -398,21 +450,30 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
                                             len(seeds))
             continue
         ordered = [parts[i] for i in sorted(parts)]
+        metrics = [r["metrics"] for r in ordered]
+        if label == "expert" and expert_shipped is not None:
+            metrics = [{**expert_shipped, "recovery": metrics[0]["recovery"],
+                        "seconds": metrics[0]["seconds"]}]
         try:
-            rows[shown] = summarise(shown, scene,
-                                    merge_metrics([r["metrics"] for r in ordered]),
+            rows[shown] = summarise(shown, scene, merge_metrics(metrics),
                                     growth_rate=ordered[0]["growth"])
         except Exception as exc:  # noqa: BLE001 - the row says so; the others stand
             rows[shown] = Score.unavailable(shown, "failed",
                                             f"{type(exc).__name__}: {exc}", len(seeds))
             continue
         traces[shown] = ordered[0]["trace"]
+        if label == "expert" and expert_shipped is not None:
+            name = shipped_path(preset_name(scene) or "").name
+            rows[shown].note = ((rows[shown].note + "; ") if rows[shown].note else "") + (
+                f"episodes shipped ({name}; --rerun-expert runs them)")
     # table order: the comparison's own, then the extra rows as asked (not as the jobs
     # happened to finish)
     order = [*LABELS, *(label_of.get(k, k) for k in asked)]
     scores = {k: rows[k] for k in order if k in rows}
     scores.update({k: v for k, v in rows.items() if k not in scores})
-    references = _normalise_against_references(scene, seeds, scores, say, progress=progress)
+    references = _normalise_against_references(scene, seeds, scores, say, progress=progress,
+                                               rerun=("passive",) if expert_shipped is not None
+                                               else ("passive", "expert"))
     return {"scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
                       for k, v in scene.__dict__.items()},
             "stability": p["stability"], "tuned": p["tuned"], "references": references,
@@ -422,12 +483,15 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
 
 def _normalise_against_references(scene: Scene, seeds: Sequence[int],
                                   scores: dict[str, Score], say: Any, *,
-                                  progress: bool) -> dict[str, Any]:
+                                  progress: bool, rerun: Sequence[str] = ("passive", "expert")
+                                  ) -> dict[str, Any]:
     """Score the rows of one scene against its references: the shipped ones where they
-    cover the seeds (this run's passive and expert rows are then compared with them,
+    cover the seeds (this run's rows of ``rerun``, the passive and expert rows whose
+    episodes ran here, are then compared with them,
     :func:`~eelenv.baselines.references.drift`, and scored like any row), else this
     run's own passive and expert rows; and against the hindsight ceiling where one is
-    defined. Returns what the report says of the references."""
+    defined. Returns what the report says of the references (``expert_episodes``:
+    "this run" or "shipped")."""
     import warnings
 
     from .ceiling import ceiling_costs
@@ -441,7 +505,8 @@ def _normalise_against_references(scene: Scene, seeds: Sequence[int],
         warnings.warn(f"shipped references not used, this run's are: {exc}",
                       RuntimeWarning, stacklevel=2)
     costs, ceiling_note = ceiling_costs(scene, seeds, show=progress)
-    out: dict[str, Any] = {"ceiling": ceiling_note}
+    out: dict[str, Any] = {"ceiling": ceiling_note,
+                           "expert_episodes": "this run" if "expert" in rerun else "shipped"}
     if refs is None:
         normalise(scores, passive="passive", expert="expert", ceiling=costs,
                   ceiling_note=ceiling_note)
@@ -449,7 +514,7 @@ def _normalise_against_references(scene: Scene, seeds: Sequence[int],
         return out
     normalise(scores, refs=refs, ceiling=costs, ceiling_note=ceiling_note)
     out.update(source=refs["source"], provenance=refs["provenance"], drift={})
-    for who in ("passive", "expert"):
+    for who in rerun:
         row = scores.get(who)
         if row is None or row.status != "ok":
             continue
@@ -491,6 +556,10 @@ def build_parser() -> Any:
                     help="worker processes (default: one per core; 1: this process only)")
     ap.add_argument("--scheduler", default=None,
                     help="a Dask scheduler address: run the jobs on that cluster")
+    ap.add_argument("--rerun-expert", action="store_true",
+                    help="run the expert's episodes although its references ship for the "
+                         "seeds, and print their drift from the shipped ones (the nonlinear "
+                         "rungs' experts take about three minutes each)")
     ap.add_argument("--no-progress", dest="progress", action="store_false")
     return ap
 
@@ -556,7 +625,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     check_out_dir(args.out, "--out")  # before the work, not after it
     rep = compare(scenes, seeds=seeds, quick=args.quick, policies=extra, out=args.out,
                   progress=args.progress, workers=args.workers, scheduler=args.scheduler,
-                  **overrides)
+                  rerun_expert=args.rerun_expert, **overrides)
     print(table(rep))
     print("\nleaderboard (score [95 % CI], survival):\n" + leaderboard(rep))
     print(f"\nwrote {args.out}/compare.json, compare.txt, leaderboard.md, compare.png "

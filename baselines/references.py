@@ -52,6 +52,7 @@ import eelenv
 from eelenv.cache import key_of
 from eelenv.scene import Scene
 from eelenv.tasks import named_expert, preset_name
+from eelenv.validation import check_choice
 
 from .rollout import TRAIN_SEEDS, Score, score_of, tune
 
@@ -369,12 +370,27 @@ def _from_body(scene: Scene, body: dict[str, Any], seeds: Sequence[int], where: 
     """The references of ``seeds`` (all in ``body["seeds"]``) as :class:`Score` rows."""
     from .rollout import summarise
 
-    pos = {s: i for i, s in enumerate(body["seeds"])}
-    index = [pos[s] for s in seeds]
+    index = _index_of(body, seeds)
     out = {who: summarise(who, scene, _episodes_of(body[who], f"{where}: {who}", index))
            for who in ("passive", "expert")}
     return {**out, "tuned": dict(body["tuned"]), "notes": dict(body["notes"]),
             "source": source, "provenance": dict(body.get("provenance", {}))}
+
+
+def _shipped_body(scene: Scene, seeds: Sequence[int]) -> tuple[dict[str, Any], Path] | None:
+    """The checked body of ``scene``'s shipped references file and its path, or None
+    when none ships for ``seeds`` (not a preset, no file, or a seed the file lacks).
+    Raises ``ValueError`` as :func:`shipped_references`."""
+    name = preset_name(scene)
+    if name is None:
+        return None
+    path = shipped_path(name)
+    if not path.exists():
+        return None
+    body = _read_body(path, shipped_key(scene))
+    if not set(seeds) <= set(body["seeds"]):
+        return None
+    return body, path
 
 
 def shipped_references(scene: Scene, seeds: Sequence[int]) -> dict[str, Any] | None:
@@ -385,16 +401,31 @@ def shipped_references(scene: Scene, seeds: Sequence[int]) -> dict[str, Any] | N
     Raises ``ValueError`` naming the file when the preset's file is corrupt or keyed
     for another definition of the task (a file is never used for another scene).
     """
-    name = preset_name(scene)
-    if name is None:
+    got = _shipped_body(scene, seeds)
+    if got is None:
         return None
-    path = shipped_path(name)
-    if not path.exists():
-        return None
-    body = _read_body(path, shipped_key(scene))
-    if not set(seeds) <= set(body["seeds"]):
-        return None
+    body, path = got
     return _from_body(scene, body, seeds, str(path), f"shipped ({path.name})")
+
+
+def shipped_episodes(scene: Scene, seeds: Sequence[int], who: str) -> dict[str, Any] | None:
+    """The shipped episodes of ``who`` ("passive" or "expert") on ``seeds``, in their
+    order, as :func:`~eelenv.baselines.rollout.episode_metrics` gives them without the
+    kick test (``recovery`` empty; ``report`` and ``seconds`` those of the shipped run,
+    the seconds pro rata); None where none ship for them (:func:`shipped_path` names
+    the file). Raises ``ValueError`` as :func:`shipped_references`."""
+    check_choice(who, "who", ("passive", "expert"))
+    got = _shipped_body(scene, seeds)
+    if got is None:
+        return None
+    body, path = got
+    return _episodes_of(body[who], f"{path}: {who}", _index_of(body, seeds))
+
+
+def _index_of(body: dict[str, Any], seeds: Sequence[int]) -> list[int]:
+    """The positions of ``seeds`` (all in the file) in a body's episode lists."""
+    pos = {int(s): i for i, s in enumerate(body["seeds"])}
+    return [pos[int(s)] for s in seeds]
 
 
 def _compute(scene: Scene, seeds: tuple[int, ...]) -> tuple[dict[str, Any], dict[str, Any],

@@ -30,7 +30,7 @@ Array = NDArray[np.float64]
 
 __all__ = ["DEFAULT_SEEDS", "RECOVERY_FRACTION", "TRAIN_SEEDS", "Score", "Transition",
            "as_policy", "bootstrap_ci", "ceiling_fraction", "episode_metrics",
-           "growth_rate_of", "measure",
+           "growth_rate_of", "kick_metrics", "measure",
            "merge_metrics", "normalise", "play", "score_of", "summarise", "tune"]
 
 #: Held-out evaluation seeds (training and tuning never use them).
@@ -353,11 +353,20 @@ def episode_metrics(policy: Any, scene: Scene, seeds: Sequence[int], *,
         raise ValueError(f"start_offset must have one row per seed ({len(seeds)}), got "
                          f"shape {np.shape(start_offset)}")
     r = _rollout(policy, scene, seeds, start_offset)
-    r["recovery"] = (_kick_rollout(policy, scene, kick_seeds) if len(kick_seeds)
-                     else np.zeros(0))
-    r["report"] = dict(policy.report()) if hasattr(policy, "report") else {}
+    r.update(kick_metrics(policy, scene, kick_seeds))
     r["seconds"] = time.perf_counter() - t0
     return r
+
+
+def kick_metrics(policy: Any, scene: Scene, kick_seeds: Sequence[int]) -> dict[str, Any]:
+    """The kick test of :func:`episode_metrics` alone: ``recovery`` (one entry per kick
+    on ``kick_seeds``; empty without them), the controller's ``report()`` and the
+    ``seconds`` it took."""
+    t0 = time.perf_counter()
+    rec = _kick_rollout(policy, scene, kick_seeds) if len(kick_seeds) else np.zeros(0)
+    return {"recovery": rec,
+            "report": dict(policy.report()) if hasattr(policy, "report") else {},
+            "seconds": time.perf_counter() - t0}
 
 
 def merge_metrics(parts: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -174,7 +174,7 @@ def test_scores_use_the_shipped_references_and_compare_reports_their_drift(cache
     monkeypatch.setattr(R, "SHIPPED_DIR", tmp_path)
     R.shipped_path("weak").write_text(json.dumps({"body": body, "sha256": body_digest(body)}))
     rep = compare(["weak"], seeds=seeds, out=None, progress=False, workers=1,
-                  include_shipped=False)
+                  include_shipped=False, rerun_expert=True)
     block = rep["scenes"]["weak"]
     refs = block["references"]
     assert refs["source"].startswith("shipped")
@@ -188,6 +188,51 @@ def test_scores_use_the_shipped_references_and_compare_reports_their_drift(cache
             assert row["score"] == pytest.approx((cp - row["cost_rate"]) / (cp - ce),
                                                  rel=1e-12)
     assert block["scores"]["expert"]["score"] > 1  # this run's expert beats the shipped one
+
+
+def test_compare_takes_the_experts_shipped_episodes_unless_asked_to_rerun_them(
+        cache, monkeypatch):
+    """Where its references ship, compare's expert row is the shipped episodes joined to
+    this run's kick test: its episodes are not run (on the nonlinear rungs they are most
+    of the ladder's time), the row and the report say so, and every scored field equals
+    that of a run that runs them (``rerun_expert``, which also reports their drift)."""
+    from eelenv.baselines import rollout
+    from eelenv.baselines.hedge import Hedge
+
+    ran = []
+    real = rollout.episode_metrics
+
+    def spy(policy, scene, seeds, **kw):
+        ran.append(type(policy))
+        return real(policy, scene, seeds, **kw)
+
+    monkeypatch.setattr(rollout, "episode_metrics", spy)
+    kw = dict(seeds=SEEDS, out=None, progress=False, workers=1, include_shipped=False)
+    fast = compare(["weak"], **kw)["scenes"]["weak"]
+    assert Hedge not in ran and ran  # the other rows ran
+    ran.clear()
+    full = compare(["weak"], rerun_expert=True, **kw)["scenes"]["weak"]
+    assert Hedge in ran
+    assert fast["references"]["expert_episodes"] == "shipped"
+    assert full["references"]["expert_episodes"] == "this run"
+    assert set(fast["references"]["drift"]) == {"passive"}
+    assert set(full["references"]["drift"]) == {"passive", "expert"}
+    a, b = fast["scores"]["expert"], full["scores"]["expert"]
+    assert "episodes shipped (references_weak.json" in a["note"]
+    assert a["status"] == b["status"] == "ok"
+    for key in ("score", "score_ci", "cost_rate", "cost_rate_ci", "survival",
+                "time_to_failure", "cost_actuation", "head_angle_error", "recovery_time",
+                "recovered", "growth_rate", "episode_costs", "episode_held",
+                "ceiling_fraction"):
+        assert a[key] == b[key] or (a[key] != a[key] and b[key] != b[key]), key
+    assert fast["traces"]["expert"] == full["traces"]["expert"]
+    for label in fast["scores"]:  # the other rows do not depend on where it came from
+        assert fast["scores"][label]["score"] == full["scores"][label]["score"] or \
+            math.isnan(fast["scores"][label]["score"]), label
+    # a scene that is not a preset has no shipped episodes: its expert runs
+    ran.clear()
+    compare(["weak"], horizon=60, **kw)
+    assert Hedge in ran
 
 
 def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):

@@ -67,14 +67,13 @@ def test_a_rungs_bc_score_is_the_ladder_comparisons(tmp_path, monkeypatch):
     rep = compare(["forward"], seeds=seeds, workers=1, out=None, progress=False,
                   include_shipped=False, policies=[("bc", pol)])
     rows = rep["scenes"]["forward"]["scores"]
-    # both score against the shipped references; compare's own passive and expert rows
-    # are recomputed here, equal to them to the bit on the CPU that wrote them and to
-    # its rounding elsewhere (docs/ladder.md)
+    # both score against the shipped references; compare's own passive row is
+    # recomputed here, equal to them to the bit on the CPU that wrote them and to its
+    # rounding elsewhere (docs/ladder.md), and its expert row is the shipped episodes
     shipped = rep["scenes"]["forward"]["references"]["drift"]
     assert shipped["passive"]["cost_rate"]["shipped"] == cp
-    assert shipped["expert"]["cost_rate"]["shipped"] == ce
     assert rows["passive"]["cost_rate"] == pytest.approx(cp, rel=1e-9)
-    assert rows["expert"]["cost_rate"] == pytest.approx(ce, rel=1e-9)
+    assert rows["expert"]["cost_rate"] == ce
     assert rows["bc"]["cost_rate"] == c
     assert rows["bc"]["score"] == pytest.approx(rec["score"], rel=1e-12)
     assert list(rows["bc"]["score_ci"]) == pytest.approx(rec["score_ci"], rel=1e-12)
