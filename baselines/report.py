@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,8 +19,8 @@ import numpy as np
 
 from eelenv.policies import SHIPPED_SUFFIX
 
-__all__ = ["CLONE", "LABELS", "LEADERBOARD_PARTS", "LEARNED", "leaderboard", "score_number",
-           "score_text", "table", "unscored", "write_report"]
+__all__ = ["CLONE", "LABELS", "LEADERBOARD_PARTS", "LEARNED", "leaderboard", "scene_rows",
+           "score_number", "score_text", "table", "unscored", "write_report"]
 
 #: The comparison's own controllers, in table order.
 LABELS = ("passive", "proprioceptive", "lqr", "mpc", "expert", "expert-static")
@@ -199,6 +200,25 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     if ceiled and part == "all":
         lines += ["", "Fraction of the hindsight ceiling [95 % CI], survival (passive 0, "
                       "ceiling 1):", ""] + board("ceiling_fraction", (), ceiled)
+    return "\n".join(lines)
+
+
+def scene_rows(report: dict[str, Any], scene: str, labels: Sequence[str]) -> str:
+    """One scene's rows ``labels`` of the comparison as a markdown table: score [95 %
+    CI] (:func:`score_text`), cost rate and survival (a row that failed: its status)."""
+    block = report["scenes"].get(scene)
+    if block is None:
+        raise ValueError(f"scene {scene!r} is not in the report: {list(report['scenes'])}")
+    lines = ["| controller | score [95 % CI] | cost rate | survival |", "|---|---|---|---|"]
+    for lab in labels:
+        s = block["scores"].get(lab)
+        if s is None:
+            raise ValueError(f"no row {lab!r} for scene {scene!r}: {list(block['scores'])}")
+        if s.get("status", "ok") != "ok":
+            lines.append(f"| {lab} | {s['status']} | — | — |")
+            continue
+        lines.append(f"| {lab} | {score_text(s)} | {s['cost_rate']:.4g} | "
+                     f"{s['survival']:.2g} |")
     return "\n".join(lines)
 
 

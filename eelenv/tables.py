@@ -97,6 +97,15 @@ def _ceiling_check(report: dict[str, Any]) -> str:
     return ceiling_check(report)
 
 
+def _scene_rows(scene: str, labels: tuple[str, ...]) -> Callable[[dict[str, Any]], str]:
+    def render(report: dict[str, Any]) -> str:
+        from eelenv.baselines.report import scene_rows
+
+        return scene_rows(report, scene, labels)
+
+    return render
+
+
 def _knife_edges(report: dict[str, Any]) -> str:
     from eelenv.bench.knife_edges import table
 
@@ -145,6 +154,8 @@ TABLES: tuple[Table, ...] = (
     Table("ceiling-fractions", "ladder.json", "docs/ladder.md", _leaderboard("ceiling")),
     Table("ceiling-check", "ladder.json", "docs/ladder.md", _ceiling_check),
     Table("knife-edges", "knife_edges.json", "docs/ladder.md", _knife_edges),
+    Table("switch-rows", "ladder.json", "docs/ladder-switch.md",
+          _scene_rows("switch", ("passive", "proprioceptive", "lqr", "mpc", "expert"))),
     Table("env-speed", "bench_env.json", "docs/numerics.md", _env_speed),
     Table("aggregate", "aggregate.json", "docs/learning.md", _aggregate("groups", "ceiling")),
     Table("aggregate-ladder", "aggregate_ladder.json", "docs/learning.md",

@@ -353,3 +353,21 @@ def test_a_run_whose_scores_cannot_be_normalised_exits_1_naming_the_rows(tmp_pat
     named = dict(r.rsplit(" (", 1) for r in rows.split(", "))
     assert named.get("passive") == "not normalised)" and named.get("lqr") == "not normalised)"
     assert "expert" not in named  # n/a: it does not apply, which is not a failure
+
+
+def test_one_scenes_rows_print_as_the_leaderboard_prints_them():
+    """scene_rows: a row per label, its score as the leaderboard prints it, cost rate and
+    survival; a failed row shows its status; an unknown scene or label is an error
+    naming it."""
+    from eelenv.baselines.report import scene_rows
+
+    ok = {"status": "ok", "score": 0.71684, "score_ci": [0.55211, 0.87944],
+          "cost_rate": 1.12654, "survival": 0.9375}
+    rep = {"scenes": {"switch": {"scores": {"ppo": ok, "mpc": {"status": "failed"}}}}}
+    lines = scene_rows(rep, "switch", ("ppo", "mpc")).splitlines()
+    assert lines[2] == f"| ppo | {score_text(ok)} | 1.127 | 0.94 |"
+    assert lines[3] == "| mpc | failed | — | — |"
+    with pytest.raises(ValueError, match="'reach'"):
+        scene_rows(rep, "reach", ("ppo",))
+    with pytest.raises(ValueError, match="'lqr'"):
+        scene_rows(rep, "switch", ("lqr",))
