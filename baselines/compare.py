@@ -203,7 +203,8 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
 
     Two phases, each parallel (processes, or the Dask cluster ``scheduler``, as the
     sweeps: :func:`eelenv.workers.executor`): (1) per scene, its stability, the
-    tuning on training seeds and a probe timing every controller; the expected time
+    tuning on training seeds and a probe timing every controller whose episodes run;
+    the expected time
     of (2) is printed; (2) per controller and chunk of the held-out seeds, the
     episodes (each chunk rebuilds its controller from the tuned parameters; the
     per-episode results are joined in seed order, so the scores do not depend on
@@ -219,8 +220,11 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
     run again: the scores are normalised against them anyway, and on the nonlinear
     rungs they are most of the comparison's time (about three minutes each). The kick
     test, the growth rate and the figure's trace of the expert still run, and its row
-    says where its episodes come from. ``rerun_expert`` runs its episodes too and
-    reports their drift from the shipped ones (as the passive row's always is).
+    says where its episodes come from (its ``seconds`` and solver counts are then the
+    kick test's; ``extra["shipped_report"]`` is the shipped run's, over the file's
+    seeds). Only an expert built as the shipped one was (the same tuned shape weight;
+    ``quick`` tunes on fewer seeds) takes them. ``rerun_expert`` runs its episodes too
+    and reports their drift from the shipped ones (as the passive row's always is).
 
     ``seeds`` (or ``episodes``) and ``out`` are checked before the work: a seed the env
     would refuse, or a folder that cannot be created and written, is a ``ValueError``
@@ -259,6 +263,7 @@ def compare(scenes: Sequence[str] = ("default", "forward"), *, seeds: Sequence[i
                                                expert_shipped=set(shipped),
                                                progress=progress)
         label_of = {path: lab for lab, path in paths}
+        shipped = _as_shipped(shipped, prep)
 
         # -- phase 2: the episodes (one job per controller and chunk of seeds) -------
         jobs, total = _submit_episodes(ex, slots, scenes, built, prep, seeds, kicks, shipped)
@@ -383,14 +388,16 @@ def _submit_episodes(ex: Any, slots: int, scenes: Sequence[str], built: dict[str
     """Phase 2's jobs: per scene and controller, its held-out seeds in chunks (as many as
     its probed time fills, at most one per worker and two seeds each), submitted
     longest first (the last job to finish is then a short one); the expert of a scene
-    in ``shipped`` (its episodes ship) runs one job without episodes. Returns the jobs
-    (scene, label, chunk, future) and their expected total seconds."""
+    in ``shipped`` (its episodes ship) runs one job without episodes, not probed and
+    so neither counted in the expected total nor ranked: it goes first, with the
+    controllers whose probe failed. Returns the jobs (scene, label, chunk, future) and
+    their expected total seconds."""
     specs: list[tuple[float, str, str, int, tuple[int, ...]]] = []
     total = 0.0
     for name in scenes:
         for label, secs in prep[name]["expected"].items():
-            if label == "expert" and name in shipped:
-                specs.append((0.0, name, label, 0, ()))
+            if label == "expert" and name in shipped:  # not probed: a trace episode and the
+                specs.append((math.inf, name, label, 0, ()))  # kicks, first among equals
                 continue
             chunks = 1
             if math.isfinite(secs):
@@ -411,20 +418,32 @@ def _submit_episodes(ex: Any, slots: int, scenes: Sequence[str], built: dict[str
 def _shipped_expert_episodes(built: dict[str, Scene], seeds: tuple[int, ...]
                              ) -> dict[str, dict[str, Any]]:
     """The scenes of ``built`` whose expert episodes on ``seeds`` ship, with those
-    episodes (:func:`~eelenv.baselines.references.shipped_episodes`); a file that
+    episodes (:func:`~eelenv.baselines.references.shipped_episodes`) and the shape
+    weight the shipped expert was built with (``"lqr_shape_weight"``); a file that
     cannot be used leaves its scene out (its expert runs, and the normalisation warns
     why)."""
-    from .references import shipped_episodes
+    from .references import shipped_episodes, shipped_references
 
     out = {}
     for name, scene in built.items():
         try:
             got = shipped_episodes(scene, seeds, "expert")
+            refs = shipped_references(scene, seeds) if got is not None else None
         except ValueError:
             continue
-        if got is not None:
-            out[name] = got
+        if got is not None and refs is not None:
+            out[name] = {"episodes": got,
+                         "lqr_shape_weight": refs["tuned"].get("lqr_shape_weight", 0.0)}
     return out
+
+
+def _as_shipped(shipped: dict[str, dict[str, Any]], prep: dict[str, Any]
+                ) -> dict[str, dict[str, Any]]:
+    """The shipped expert episodes of the scenes whose expert this run builds as the
+    shipped one was built (the same tuned shape weight: ``--quick`` tunes on fewer
+    seeds and may pick another; then the expert runs)."""
+    return {name: got["episodes"] for name, got in shipped.items()
+            if prep[name]["tuned"].get("lqr_shape_weight", 0.0) == got["lqr_shape_weight"]}
 
 
 def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, Any]],
@@ -441,6 +460,7 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
 
     rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
     traces = {}
+    from_shipped = False  # the expert's row is its shipped episodes
     for label, parts in results.items():
         shown = label_of.get(label, label)
         errors = [r for r in parts.values() if isinstance(r, Exception)]
@@ -451,9 +471,10 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
             continue
         ordered = [parts[i] for i in sorted(parts)]
         metrics = [r["metrics"] for r in ordered]
-        if label == "expert" and expert_shipped is not None:
+        reused = label == "expert" and expert_shipped is not None
+        if reused:  # the shipped episodes; this run's kick test, its report and time
             metrics = [{**expert_shipped, "recovery": metrics[0]["recovery"],
-                        "seconds": metrics[0]["seconds"]}]
+                        "report": metrics[0]["report"], "seconds": metrics[0]["seconds"]}]
         try:
             rows[shown] = summarise(shown, scene, merge_metrics(metrics),
                                     growth_rate=ordered[0]["growth"])
@@ -462,17 +483,22 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
                                             f"{type(exc).__name__}: {exc}", len(seeds))
             continue
         traces[shown] = ordered[0]["trace"]
-        if label == "expert" and expert_shipped is not None:
-            name = shipped_path(preset_name(scene) or "").name
-            rows[shown].note = ((rows[shown].note + "; ") if rows[shown].note else "") + (
-                f"episodes shipped ({name}; --rerun-expert runs them)")
+        if reused:
+            from_shipped = True
+            row = rows[shown]
+            row.extra["shipped_report"] = expert_shipped["report"]
+            fell = expert_shipped["report"].get("fallbacks")
+            row.note = ((row.note + "; ") if row.note else "") + (
+                f"episodes shipped ({shipped_path(preset_name(scene) or '').name}"
+                + (f", whose run had {fell} solver fallbacks" if fell else "")
+                + "; --rerun-expert runs them; seconds and solver counts: the kick test's)")
     # table order: the comparison's own, then the extra rows as asked (not as the jobs
     # happened to finish)
     order = [*LABELS, *(label_of.get(k, k) for k in asked)]
     scores = {k: rows[k] for k in order if k in rows}
     scores.update({k: v for k, v in rows.items() if k not in scores})
     references = _normalise_against_references(scene, seeds, scores, say, progress=progress,
-                                               rerun=("passive",) if expert_shipped is not None
+                                               rerun=("passive",) if from_shipped
                                                else ("passive", "expert"))
     return {"scene": {k: (v if not (isinstance(v, float) and math.isinf(v)) else "inf")
                       for k, v in scene.__dict__.items()},

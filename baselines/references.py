@@ -23,9 +23,10 @@ them, a key (:func:`shipped_key`: the task's fields, :data:`REFERENCE_FORMAT`,
 :data:`EXPERT_VERSIONS`) and a SHA-256 of the content. :func:`reference_scores` reads
 them first: a policy's score then depends on its own episodes only.
 ``python -m eelenv.baselines.references --tasks ladder`` writes them again;
-``eelenv compare`` recomputes the passive and expert rows and reports their drift from
-the shipped ones (:func:`drift`, per seed, flipped episodes named) without changing the
-scores.
+``eelenv compare`` recomputes the passive row (and, with ``--rerun-expert``, the
+expert's; otherwise the expert's row is its shipped episodes, :func:`shipped_episodes`)
+and reports their drift from the shipped ones (:func:`drift`, per seed, flipped episodes
+named) without changing the scores.
 
 Seeds or scenes that ship no references are computed and kept on disk
 (``references-<key>.json`` in :func:`eelenv.cache.cache_dir`, through

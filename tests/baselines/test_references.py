@@ -190,24 +190,32 @@ def test_scores_use_the_shipped_references_and_compare_reports_their_drift(cache
     assert block["scores"]["expert"]["score"] > 1  # this run's expert beats the shipped one
 
 
-def test_compare_takes_the_experts_shipped_episodes_unless_asked_to_rerun_them(
-        cache, monkeypatch):
-    """Where its references ship, compare's expert row is the shipped episodes joined to
-    this run's kick test: its episodes are not run (on the nonlinear rungs they are most
-    of the ladder's time), the row and the report say so, and every scored field equals
-    that of a run that runs them (``rerun_expert``, which also reports their drift)."""
+@pytest.fixture
+def ran(monkeypatch):
+    """The controller classes whose episodes ran (compare's jobs, in this process)."""
     from eelenv.baselines import rollout
-    from eelenv.baselines.hedge import Hedge
 
-    ran = []
+    got = []
     real = rollout.episode_metrics
 
     def spy(policy, scene, seeds, **kw):
-        ran.append(type(policy))
+        got.append(type(policy))
         return real(policy, scene, seeds, **kw)
 
     monkeypatch.setattr(rollout, "episode_metrics", spy)
-    kw = dict(seeds=SEEDS, out=None, progress=False, workers=1, include_shipped=False)
+    return got
+
+
+def test_compare_takes_the_experts_shipped_episodes_unless_asked_to_rerun_them(cache, ran):
+    """Where its references ship, compare's expert row is the shipped episodes of its
+    seeds, in their order, joined to this run's kick test: its episodes are not run
+    (on the nonlinear rungs they are most of the ladder's time), the row and the report
+    say so, and a run that runs them (``rerun_expert``, which also reports their drift)
+    gives the same row, to the rounding of another CPU."""
+    from eelenv.baselines.hedge import Hedge
+
+    seeds = (DEFAULT_SEEDS[7], DEFAULT_SEEDS[2], DEFAULT_SEEDS[30])  # not the file's order
+    kw = dict(seeds=seeds, out=None, progress=False, workers=1, include_shipped=False)
     fast = compare(["weak"], **kw)["scenes"]["weak"]
     assert Hedge not in ran and ran  # the other rows ran
     ran.clear()
@@ -217,22 +225,97 @@ def test_compare_takes_the_experts_shipped_episodes_unless_asked_to_rerun_them(
     assert full["references"]["expert_episodes"] == "this run"
     assert set(fast["references"]["drift"]) == {"passive"}
     assert set(full["references"]["drift"]) == {"passive", "expert"}
+    shipped = R.shipped_references(scene_of("weak"), seeds)["expert"]
     a, b = fast["scores"]["expert"], full["scores"]["expert"]
     assert "episodes shipped (references_weak.json" in a["note"]
     assert a["status"] == b["status"] == "ok"
-    for key in ("score", "score_ci", "cost_rate", "cost_rate_ci", "survival",
-                "time_to_failure", "cost_actuation", "head_angle_error", "recovery_time",
-                "recovered", "growth_rate", "episode_costs", "episode_held",
-                "ceiling_fraction"):
-        assert a[key] == b[key] or (a[key] != a[key] and b[key] != b[key]), key
+    assert a["episode_costs"] == shipped.episode_costs  # exactly: they are the file's
+    assert a["episode_held"] == shipped.episode_held == b["episode_held"]
+    assert a["score"] == 1.0 and a["cost_rate"] == shipped.cost_rate
+    for key in ("cost_rate", "cost_actuation", "head_angle_error", "ceiling_fraction"):
+        assert a[key] == pytest.approx(b[key], rel=1e-9), key
+    assert a["episode_costs"] == pytest.approx(b["episode_costs"], rel=1e-9)
+    # the kick test, the growth rate and the trace ran here both times
+    assert (a["recovery_time"], a["recovered"], a["growth_rate"]) == (
+        b["recovery_time"], b["recovered"], b["growth_rate"])
     assert fast["traces"]["expert"] == full["traces"]["expert"]
+    assert a["extra"]["shipped_report"]["counters"]  # the shipped run's solver counts
     for label in fast["scores"]:  # the other rows do not depend on where it came from
-        assert fast["scores"][label]["score"] == full["scores"][label]["score"] or \
-            math.isnan(fast["scores"][label]["score"]), label
+        x, y = fast["scores"][label]["score"], full["scores"][label]["score"]
+        assert x == y or (math.isnan(x) and math.isnan(y)), label
     # a scene that is not a preset has no shipped episodes: its expert runs
     ran.clear()
-    compare(["weak"], horizon=60, **kw)
+    assert compare(["weak"], horizon=60, **kw)["scenes"]["weak"]["references"][
+        "expert_episodes"] == "this run"
     assert Hedge in ran
+
+
+def test_the_shipped_expert_runs_in_a_worker_process_and_joins_in_seed_order(cache):
+    """On two worker processes (the expert's one job without episodes on the pool), the
+    rows are those of one process, the expert's the file's episodes in the seeds'
+    order."""
+    seeds = (DEFAULT_SEEDS[9], DEFAULT_SEEDS[0], DEFAULT_SEEDS[5], DEFAULT_SEEDS[1])
+    kw = dict(seeds=seeds, out=None, progress=False, include_shipped=False)
+    one = compare(["weak"], workers=1, **kw)["scenes"]["weak"]["scores"]
+    two = compare(["weak"], workers=2, **kw)["scenes"]["weak"]["scores"]
+    assert two["expert"]["episode_costs"] == one["expert"]["episode_costs"] == \
+        R.shipped_references(scene_of("weak"), seeds)["expert"].episode_costs
+    assert two["expert"]["recovery_time"] == one["expert"]["recovery_time"]
+    for label in one:
+        assert one[label]["status"] == two[label]["status"], label
+        if one[label]["status"] == "ok":
+            assert two[label]["score"] == pytest.approx(one[label]["score"], rel=1e-9), label
+
+
+def _shipped_weak_edited(tmp_path, monkeypatch, edit):
+    """The shipped Weak references with ``edit(body)`` applied, digest renewed, as the
+    only shipped file."""
+    doc = json.loads(R.shipped_path("weak").read_text())
+    body = doc["body"]
+    edit(body)
+    monkeypatch.setattr(R, "SHIPPED_DIR", tmp_path)
+    R.shipped_path("weak").write_text(json.dumps({"body": body, "sha256": body_digest(body)}))
+
+
+def test_an_expert_tuned_otherwise_or_a_damaged_file_runs_the_expert(cache, ran, tmp_path,
+                                                                     monkeypatch):
+    """The shipped episodes are the expert's row only for an expert built as the shipped
+    one was: a file whose expert had another shape weight (as ``--quick``'s shorter
+    tuning may pick), or a file that cannot be used, and the expert runs."""
+    from eelenv.baselines.hedge import Hedge
+
+    kw = dict(seeds=SEEDS, out=None, progress=False, workers=1, include_shipped=False)
+
+    def other_weight(body):
+        body["tuned"]["lqr_shape_weight"] = 2 * body["tuned"]["lqr_shape_weight"] + 1.0
+
+    _shipped_weak_edited(tmp_path, monkeypatch, other_weight)
+    got = compare(["weak"], **kw)["scenes"]["weak"]
+    assert Hedge in ran and got["references"]["expert_episodes"] == "this run"
+    assert "expert" in got["references"]["drift"]
+    ran.clear()
+    R.shipped_path("weak").write_text("{not json")
+    with pytest.warns(RuntimeWarning, match="shipped references not used"):
+        got = compare(["weak"], **kw)["scenes"]["weak"]
+    assert Hedge in ran and got["references"]["expert_episodes"] == "this run"
+    assert got["scores"]["expert"]["status"] == "ok"
+
+
+def test_the_rerun_expert_flag_reaches_compare(monkeypatch, tmp_path):
+    import importlib
+
+    compare_module = importlib.import_module("eelenv.baselines.compare")
+    seen = {}
+
+    def fake(scenes, **kw):
+        seen.update(kw)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(compare_module, "compare", fake)
+    for argv, want in (([], False), (["--rerun-expert"], True)):
+        with pytest.raises(SystemExit):
+            compare_module.main(["--scenes", "weak", "--out", str(tmp_path), *argv])
+        assert seen["rerun_expert"] is want
 
 
 def test_the_ceiling_fraction_is_against_the_shipped_ceilings(cache):
