@@ -134,7 +134,10 @@ def measure(quick: bool = False) -> dict[str, float]:
     t0 = time.perf_counter()
     gym.make("GardenEel-v1")
     res["make_default_warm_ms"] = 1e3 * (time.perf_counter() - t0)
-    res["make_default_fresh_ms"] = 1e3 * _make_time_fresh()
+    # the median of three fresh interpreters: one alone read 22–86 ms on this machine
+    # (the first process after other work pays the disk cache)
+    res["make_default_fresh_ms"] = 1e3 * float(np.median([_make_time_fresh()
+                                                          for _ in range(3)]))
     return res
 
 
