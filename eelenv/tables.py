@@ -13,7 +13,7 @@ from its JSON; ``eelenv tables --check`` only says which differ (exit 1; the doc
 runs it, so a hand-edited number fails CI); ``eelenv tables --run`` first reruns the
 commands that write the JSON (the comparison on the default scenes, the comparison on
 the whole ladder against the shipped references, the knife-edge benchmark, the env
-speed benchmark), so that
+speed benchmark, the switching episode's accuracy), so that
 one command regenerates every published table from the shipped references.
 """
 
@@ -106,6 +106,12 @@ def _scene_rows(scene: str, labels: tuple[str, ...]) -> Callable[[dict[str, Any]
     return render
 
 
+def _switch_accuracy(report: dict[str, Any]) -> str:
+    from eelenv.bench.stepping_switch import table
+
+    return table(report)
+
+
 def _knife_edges(report: dict[str, Any]) -> str:
     from eelenv.bench.knife_edges import table
 
@@ -145,6 +151,9 @@ SOURCES: dict[str, Source] = {
                                 "--no-markdown", "--fresh"), "knife_edges.json"),
     "bench_env.json": Source("bench_env.json", "eelenv.cli", ("bench", "env", "--out", "{out}"),
                              "bench_env.json"),
+    "stepping_switch.json": Source("stepping_switch.json", "eelenv.bench.stepping_switch",
+                                   ("--out", "{out}/stepping_switch.json"),
+                                   "stepping_switch.json"),
 }
 
 #: Every published table.
@@ -154,6 +163,8 @@ TABLES: tuple[Table, ...] = (
     Table("ceiling-fractions", "ladder.json", "docs/ladder.md", _leaderboard("ceiling")),
     Table("ceiling-check", "ladder.json", "docs/ladder.md", _ceiling_check),
     Table("knife-edges", "knife_edges.json", "docs/ladder.md", _knife_edges),
+    Table("switch-accuracy", "stepping_switch.json", "docs/ladder-switch.md",
+          _switch_accuracy),
     Table("switch-rows", "ladder.json", "docs/ladder-switch.md",
           _scene_rows("switch", ("passive", "proprioceptive", "lqr", "mpc", "expert"))),
     Table("env-speed", "bench_env.json", "docs/numerics.md", _env_speed),

@@ -22,7 +22,9 @@ episodes, and the time per step as a ratio to the linear ``GardenEel-v1``.
 
 from __future__ import annotations
 
+import argparse
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -246,3 +248,52 @@ def run(quick: bool = False) -> str:
                      f"{r['error_transient']:16.2e}{r['error']:11.2e}"
                      + ("  (terminated)" if r["terminated"] else ""))
     return "\n".join(lines)
+
+
+def tol_text(x: float, digits: int = 0) -> str:
+    """A number in the docs' short exponent form: 5e-3, 1e-2 (``digits`` after the
+    point: 3.5e-3)."""
+    return f"{x:.{digits}e}".replace("e-0", "e-").replace("e+0", "e")
+
+
+def table(rep: dict[str, Any]) -> str:
+    """The accuracy of :func:`switching_errors`' report as a markdown table: per
+    setting the largest shape error during the transition and over the run (the
+    switch preset's own setting in bold; times are left out: they are the
+    machine's)."""
+    from ..tasks import scene_of
+
+    preset = scene_of("switch").substep_tol
+    lines = [f"| setting | error, first {rep['transient']} steps (rad) | "
+             f"error, {rep['steps']} steps |", "|---|---|---|"]
+    for r in rep["rows"]:
+        label = f"{r['substeps']} fixed" if r["fixed"] else f"tol {tol_text(r['tol'])}"
+        cells = [label, tol_text(r["error_transient"], 1), tol_text(r["error"], 1)]
+        if not r["fixed"] and r["tol"] == preset:
+            cells = [f"**{c}**" for c in (label + " (preset)", *cells[1:])]
+        if r["terminated"]:
+            cells[0] += " (terminated)"
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m eelenv.bench.stepping_switch [--quick] [--out FILE]``: the switching
+    episode's accuracy and time per setting, printed and written as JSON."""
+    from .common import check_report_path, write_report
+
+    ap = argparse.ArgumentParser(prog="python -m eelenv.bench.stepping_switch",
+                                 description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="20 steps instead of 60")
+    ap.add_argument("--out", default="results/bench/stepping_switch.json",
+                    help="the JSON report")
+    args = ap.parse_args(argv)
+    check_report_path(args.out)
+    rep = switching_errors(steps=20 if args.quick else 60)
+    print(table(rep))
+    write_report(args.out, rep)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -128,3 +128,26 @@ def test_nonlinear_error_during_the_switch_is_within_1e_2(plan):
     assert not tol_row["terminated"] and tol_row["refinements"] > 0
     assert tol_row["error_transient"] < 6e-3
     assert fixed_row["error_transient"] > 0.1
+
+
+def test_the_published_switching_accuracy_is_within_1e_2_at_the_preset():
+    """The JSON behind docs/ladder-switch.md's accuracy table (``python -m
+    eelenv.bench.stepping_switch``): the preset's tolerance keeps the switching
+    episode within 1e-2 rad of the reference over the whole run, the stability rule's
+    2 fixed sub-steps do not, and the table marks the preset's row."""
+    import json
+    from pathlib import Path
+
+    from eelenv.bench.stepping_switch import table, tol_text
+    from eelenv.tasks import scene_of
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "results" / "stepping_switch.json"
+    rep = json.loads(path.read_text(encoding="utf-8"))
+    rows = {(r["substeps"] if r["fixed"] else r["tol"]): r for r in rep["rows"]}
+    preset = scene_of("switch").substep_tol
+    assert rep["max_dtheta"] > 3.0 and rep["steps"] == 60
+    assert rows[preset]["error"] < 1e-2 and not rows[preset]["terminated"]
+    assert rows[2]["error_transient"] > 0.1
+    text = table(rep)
+    assert f"| **tol {tol_text(preset)} (preset)** |" in text and tol_text(5e-3) == "5e-3"
+    assert len(text.splitlines()) == 2 + len(rep["rows"])
