@@ -203,22 +203,27 @@ def leaderboard(report: dict[str, Any], part: str = "all") -> str:
     return "\n".join(lines)
 
 
-def scene_rows(report: dict[str, Any], scene: str, labels: Sequence[str]) -> str:
+def scene_rows(report: dict[str, Any], scene: str, labels: Sequence[str],
+               extra: Sequence[tuple[str, str]] = ()) -> str:
     """One scene's rows ``labels`` of the comparison as a markdown table: score [95 %
-    CI] (:func:`score_text`), cost rate and survival (a row that failed: its status)."""
+    CI] (:func:`score_text`), cost rate, survival and the ``extra`` (key, header)
+    columns of each row (a row that failed or does not apply: its status)."""
     block = report["scenes"].get(scene)
     if block is None:
         raise ValueError(f"scene {scene!r} is not in the report: {list(report['scenes'])}")
-    lines = ["| controller | score [95 % CI] | cost rate | survival |", "|---|---|---|---|"]
+    heads = ["controller", "score [95 % CI]", "cost rate", "survival",
+             *(h for _, h in extra)]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
     for lab in labels:
         s = block["scores"].get(lab)
         if s is None:
             raise ValueError(f"no row {lab!r} for scene {scene!r}: {list(block['scores'])}")
         if s.get("status", "ok") != "ok":
-            lines.append(f"| {lab} | {s['status']} | — | — |")
-            continue
-        lines.append(f"| {lab} | {score_text(s)} | {s['cost_rate']:.4g} | "
-                     f"{s['survival']:.2g} |")
+            cells = [lab, s["status"], *["—"] * (len(heads) - 2)]
+        else:
+            cells = [lab, score_text(s), f"{s['cost_rate']:.4g}", f"{s['survival']:.2g}",
+                     *(f"{s[k]:.4g}" for k, _ in extra)]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -97,11 +97,12 @@ def _ceiling_check(report: dict[str, Any]) -> str:
     return ceiling_check(report)
 
 
-def _scene_rows(scene: str, labels: tuple[str, ...]) -> Callable[[dict[str, Any]], str]:
+def _scene_rows(scene: str, labels: tuple[str, ...], extra: tuple[tuple[str, str], ...] = ()
+                ) -> Callable[[dict[str, Any]], str]:
     def render(report: dict[str, Any]) -> str:
         from eelenv.baselines.report import scene_rows
 
-        return scene_rows(report, scene, labels)
+        return scene_rows(report, scene, labels, extra)
 
     return render
 
@@ -167,6 +168,9 @@ TABLES: tuple[Table, ...] = (
           _switch_accuracy),
     Table("switch-rows", "ladder.json", "docs/ladder-switch.md",
           _scene_rows("switch", ("passive", "proprioceptive", "lqr", "mpc", "expert"))),
+    Table("reach-rows", "ladder.json", "docs/ladder-reach.md",
+          _scene_rows("reach", ("passive", "proprioceptive", "lqr", "mpc", "expert"),
+                      (("cost_actuation", "J_act"),))),
     Table("env-speed", "bench_env.json", "docs/numerics.md", _env_speed),
     Table("aggregate", "aggregate.json", "docs/learning.md", _aggregate("groups", "ceiling")),
     Table("aggregate-ladder", "aggregate_ladder.json", "docs/learning.md",

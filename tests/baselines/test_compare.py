@@ -367,6 +367,11 @@ def test_one_scenes_rows_print_as_the_leaderboard_prints_them():
     lines = scene_rows(rep, "switch", ("ppo", "mpc")).splitlines()
     assert lines[2] == f"| ppo | {score_text(ok)} | 1.127 | 0.94 |"
     assert lines[3] == "| mpc | failed | — | — |"
+    ok["cost_actuation"] = 55.9321
+    wide = scene_rows(rep, "switch", ("ppo", "mpc"), (("cost_actuation", "J_act"),))
+    assert wide.splitlines()[0].endswith("| survival | J_act |")
+    assert wide.splitlines()[2].endswith("| 0.94 | 55.93 |")
+    assert wide.splitlines()[3] == "| mpc | failed | — | — | — |"
     with pytest.raises(ValueError, match="'reach'"):
         scene_rows(rep, "reach", ("ppo",))
     with pytest.raises(ValueError, match="'lqr'"):
