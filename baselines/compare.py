@@ -30,7 +30,7 @@ import numpy as np
 
 from eelenv.policies import SHIPPED_SUFFIX
 from eelenv.scene import Scene
-from eelenv.tasks import LADDER, SCENES, ladder_scenes, preset_name, rung_of, scene_of
+from eelenv.tasks import LADDER, SCENES, ladder_scenes, rung_of, scene_of
 
 from .controllers import SHAPE_WEIGHTS
 from .references import GAINS, build_controller, clone_path, shipped_label, tuned_parameters
@@ -417,33 +417,33 @@ def _submit_episodes(ex: Any, slots: int, scenes: Sequence[str], built: dict[str
 
 def _shipped_expert_episodes(built: dict[str, Scene], seeds: tuple[int, ...]
                              ) -> dict[str, dict[str, Any]]:
-    """The scenes of ``built`` whose expert episodes on ``seeds`` ship, with those
-    episodes (:func:`~eelenv.baselines.references.shipped_episodes`) and the shape
-    weight the shipped expert was built with (``"lqr_shape_weight"``); a file that
+    """The scenes of ``built`` whose expert episodes on ``seeds`` ship, with what
+    :func:`~eelenv.baselines.references.shipped_episodes` gives of them; a file that
     cannot be used leaves its scene out (its expert runs, and the normalisation warns
     why)."""
-    from .references import shipped_episodes, shipped_references
+    from .references import shipped_episodes
 
     out = {}
     for name, scene in built.items():
         try:
             got = shipped_episodes(scene, seeds, "expert")
-            refs = shipped_references(scene, seeds) if got is not None else None
         except ValueError:
             continue
-        if got is not None and refs is not None:
-            out[name] = {"episodes": got,
-                         "lqr_shape_weight": refs["tuned"].get("lqr_shape_weight", 0.0)}
+        if got is not None:
+            out[name] = got
     return out
 
 
 def _as_shipped(shipped: dict[str, dict[str, Any]], prep: dict[str, Any]
                 ) -> dict[str, dict[str, Any]]:
-    """The shipped expert episodes of the scenes whose expert this run builds as the
-    shipped one was built (the same tuned shape weight: ``--quick`` tunes on fewer
-    seeds and may pick another; then the expert runs)."""
-    return {name: got["episodes"] for name, got in shipped.items()
-            if prep[name]["tuned"].get("lqr_shape_weight", 0.0) == got["lqr_shape_weight"]}
+    """Those of ``shipped`` whose expert this run builds as the shipped one was built
+    (the same tuned shape weight: ``--quick`` tunes on fewer seeds and may pick
+    another; then the expert runs)."""
+    def weight(tuned: dict[str, Any]) -> float:
+        return tuned.get("lqr_shape_weight", 0.0)  # as build_controller reads it
+
+    return {name: got for name, got in shipped.items()
+            if weight(prep[name]["tuned"]) == weight(got["tuned"])}
 
 
 def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, Any]],
@@ -453,9 +453,8 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
     """One scene's entry of the report: its rows (each joined from its chunks in seed
     order, or failed with the first chunk's error), in table order, normalised against
     the shipped references, and which row is the shipped learned policy (``learned``).
-    ``expert_shipped``: the expert's shipped episodes, which its row joins to the kick
-    test of its one job."""
-    from .references import shipped_path
+    ``expert_shipped``: the expert's shipped episodes (:func:`_shipped_expert_episodes`),
+    which its row joins to the kick test of its one job."""
     from .scoring import merge_metrics, summarise
 
     rows = {label_of.get(k, k): v for k, v in p["rows"].items()}
@@ -473,7 +472,7 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
         metrics = [r["metrics"] for r in ordered]
         reused = label == "expert" and expert_shipped is not None
         if reused:  # the shipped episodes; this run's kick test, its report and time
-            metrics = [{**expert_shipped, "recovery": metrics[0]["recovery"],
+            metrics = [{**expert_shipped["episodes"], "recovery": metrics[0]["recovery"],
                         "report": metrics[0]["report"], "seconds": metrics[0]["seconds"]}]
         try:
             rows[shown] = summarise(shown, scene, merge_metrics(metrics),
@@ -486,10 +485,11 @@ def _scene_report(scene: Scene, p: dict[str, Any], results: dict[str, dict[int, 
         if reused:
             from_shipped = True
             row = rows[shown]
-            row.extra["shipped_report"] = expert_shipped["report"]
-            fell = expert_shipped["report"].get("fallbacks")
+            shipped_report = expert_shipped["episodes"]["report"]
+            row.extra["shipped_report"] = shipped_report
+            fell = shipped_report.get("fallbacks")
             row.note = ((row.note + "; ") if row.note else "") + (
-                f"episodes shipped ({shipped_path(preset_name(scene) or '').name}"
+                f"episodes shipped ({expert_shipped['file']}"
                 + (f", whose run had {fell} solver fallbacks" if fell else "")
                 + "; --rerun-expert runs them; seconds and solver counts: the kick test's)")
     # table order: the comparison's own, then the extra rows as asked (not as the jobs

@@ -411,16 +411,19 @@ def shipped_references(scene: Scene, seeds: Sequence[int]) -> dict[str, Any] | N
 
 def shipped_episodes(scene: Scene, seeds: Sequence[int], who: str) -> dict[str, Any] | None:
     """The shipped episodes of ``who`` ("passive" or "expert") on ``seeds``, in their
-    order, as :func:`~eelenv.baselines.rollout.episode_metrics` gives them without the
-    kick test (``recovery`` empty; ``report`` and ``seconds`` those of the shipped run,
-    the seconds pro rata); None where none ship for them (:func:`shipped_path` names
-    the file). Raises ``ValueError`` as :func:`shipped_references`."""
+    order, from one read of the file: ``{"episodes": …, "tuned": …, "file": …}``, the
+    episodes as :func:`~eelenv.baselines.rollout.episode_metrics` gives them without
+    the kick test (``recovery`` empty; ``report`` and ``seconds`` those of the shipped
+    run, the seconds pro rata), the tuned parameters the shipped controllers were built
+    with and the file's name; None where none ship for them. Raises ``ValueError`` as
+    :func:`shipped_references`."""
     check_choice(who, "who", ("passive", "expert"))
     got = _shipped_body(scene, seeds)
     if got is None:
         return None
     body, path = got
-    return _episodes_of(body[who], f"{path}: {who}", _index_of(body, seeds))
+    return {"episodes": _episodes_of(body[who], f"{path}: {who}", _index_of(body, seeds)),
+            "tuned": dict(body["tuned"]), "file": path.name}
 
 
 def _index_of(body: dict[str, Any], seeds: Sequence[int]) -> list[int]:

@@ -250,7 +250,7 @@ def run(quick: bool = False) -> str:
     return "\n".join(lines)
 
 
-def tol_text(x: float, digits: int = 0) -> str:
+def short_e(x: float, digits: int = 0) -> str:
     """A number in the docs' short exponent form: 5e-3, 1e-2 (``digits`` after the
     point: 3.5e-3)."""
     return f"{x:.{digits}e}".replace("e-0", "e-").replace("e+0", "e")
@@ -267,8 +267,8 @@ def table(rep: dict[str, Any]) -> str:
     lines = [f"| setting | error, first {rep['transient']} steps (rad) | "
              f"error, {rep['steps']} steps |", "|---|---|---|"]
     for r in rep["rows"]:
-        label = f"{r['substeps']} fixed" if r["fixed"] else f"tol {tol_text(r['tol'])}"
-        cells = [label, tol_text(r["error_transient"], 1), tol_text(r["error"], 1)]
+        label = f"{r['substeps']} fixed" if r["fixed"] else f"tol {short_e(r['tol'])}"
+        cells = [label, short_e(r["error_transient"], 1), short_e(r["error"], 1)]
         if not r["fixed"] and r["tol"] == preset:
             cells = [f"**{c}**" for c in (label + " (preset)", *cells[1:])]
         if r["terminated"]:

@@ -138,7 +138,7 @@ def test_the_published_switching_accuracy_is_within_1e_2_at_the_preset():
     import json
     from pathlib import Path
 
-    from eelenv.bench.stepping_switch import table, tol_text
+    from eelenv.bench.stepping_switch import short_e, table
     from eelenv.tasks import scene_of
 
     path = Path(__file__).resolve().parents[2] / "docs" / "results" / "stepping_switch.json"
@@ -149,5 +149,5 @@ def test_the_published_switching_accuracy_is_within_1e_2_at_the_preset():
     assert rows[preset]["error"] < 1e-2 and not rows[preset]["terminated"]
     assert rows[2]["error_transient"] > 0.1
     text = table(rep)
-    assert f"| **tol {tol_text(preset)} (preset)** |" in text and tol_text(5e-3) == "5e-3"
+    assert f"| **tol {short_e(preset)} (preset)** |" in text and short_e(5e-3) == "5e-3"
     assert len(text.splitlines()) == 2 + len(rep["rows"])
